@@ -158,20 +158,22 @@
     </collision>
   </link>
 
-  <!-- Fingertip: the end of the forearm, 284 mm from the elbow axis. Its x axis is the normal of the
-       lacrosse head's pocket (the side the ball leaves from). -->
+  <!-- Fingertip: the end of the forearm, 284 mm from the elbow axis. Turned half a turn about z so
+       that its x axis is the normal of the lacrosse head's pocket: the forearm's -x side, the side
+       the hand moves to when the elbow extends (the throwing side). -->
   <joint name="fingertip_joint" type="fixed">
     <parent link="forearm"/>
     <child link="fingertip"/>
-    <origin xyz="0 0 -0.284" rpy="0 0 0"/>
+    <origin xyz="0 0 -0.284" rpy="0 0 3.141592653589793"/>
   </joint>
   <link name="fingertip"/>
 
-  <!-- Ball centre while held: in the pocket, one ball radius (34 mm) in front of the head. -->
+  <!-- Ball centre while held: in the pocket, one ball radius (34 mm) in front of the head on the
+       throwing side; frame x = the pocket normal (the way the ball leaves), as the fingertip's. -->
   <joint name="ball_joint" type="fixed">
     <parent link="forearm"/>
     <child link="ball"/>
-    <origin xyz="0.034 0 -0.26" rpy="0 0 0"/>
+    <origin xyz="-0.034 0 -0.26" rpy="0 0 3.141592653589793"/>
   </joint>
   <link name="ball">
     <visual>
