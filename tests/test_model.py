@@ -23,7 +23,10 @@ def test_urdf_figures_read_with_pinocchio() -> None:
     pm = pin.buildModelFromUrdf(str(DEFAULT_URDF))
     data = pm.createData()
     assert pm.nq == 4 and pm.nv == 4
-    assert all("Revolute" in j.shortname() or j.shortname().startswith("JointModelR") for j in pm.joints[1:])
+    assert all(
+        "Revolute" in j.shortname() or j.shortname().startswith("JointModelR")
+        for j in pm.joints[1:]
+    )
     assert list(pm.names[1:]) == ["shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow"]
     total = sum(inertia.mass for inertia in pm.inertias)
     assert total == pytest.approx(4.1, abs=0.05)
@@ -66,14 +69,18 @@ def test_joint_axes_move_the_arm_as_documented(model) -> None:
 
 def test_loaded_model_adds_the_ball(model) -> None:
     loaded = model.loaded_model()
-    assert sum(i.mass for i in loaded.inertias) == pytest.approx(model.total_mass_kg + model.arm.ball_mass_kg)
+    assert sum(i.mass for i in loaded.inertias) == pytest.approx(
+        model.total_mass_kg + model.arm.ball_mass_kg
+    )
     # the ball adds its own gravity torque at the ball frame: check against a Jacobian
     q = np.array([0.8, 0.3, 0.2, 1.2])
     extra = model.gravity_torque(q, loaded=True) - model.gravity_torque(q)
     data = model.create_data()
     pin.computeJointJacobians(model.pin_model, data, q)
     pin.updateFramePlacements(model.pin_model, data)
-    J = pin.getFrameJacobian(model.pin_model, data, model.ball_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    J = pin.getFrameJacobian(
+        model.pin_model, data, model.ball_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    )
     expected = J[:3].T @ np.array([0.0, 0.0, model.arm.ball_mass_kg * 9.81])
     np.testing.assert_allclose(extra, expected, atol=1e-9)
 
@@ -85,7 +92,9 @@ def test_check_state_errors_name_the_problem(model) -> None:
         model.check_state([0, 0, float("nan"), 0])
     with pytest.raises(StateError, match=r"q_rad\[3\] \(elbow\) = 3.0000 rad is outside"):
         model.check_state([0, 0, 0, 3.0])
-    with pytest.raises(StateError, match=r"dq_rad_s\[0\] \(shoulder_pitch\) = 30.0000 rad/s exceeds"):
+    with pytest.raises(
+        StateError, match=r"dq_rad_s\[0\] \(shoulder_pitch\) = 30.0000 rad/s exceeds"
+    ):
         model.check_state([0, 0, 0, 1.0], [30.0, 0, 0, 0])
     q, dq = model.check_state([0, 0, 0, 1.0])
     assert q.tolist() == [0, 0, 0, 1.0] and dq.tolist() == [0, 0, 0, 0]

@@ -23,7 +23,11 @@ def _robots() -> list[tuple[str, pin.Model, str]]:
     arm = load_model()
     ur5 = pin.buildModelFromUrdf(str(example_robot_urdf("ur5")))
     panda = pin.buildModelFromUrdf(str(example_robot_urdf("panda")))
-    return [("agile_arm", arm.pin_model, "ball"), ("ur5", ur5, "tool0"), ("panda", panda, "panda_hand_tcp")]
+    return [
+        ("agile_arm", arm.pin_model, "ball"),
+        ("ur5", ur5, "tool0"),
+        ("panda", panda, "panda_hand_tcp"),
+    ]
 
 
 ROBOTS = _robots()
@@ -58,12 +62,20 @@ def test_rnea_mass_and_aba_match_pinocchio(robot) -> None:
     data = pm.createData()
     for q, dq, ddq, tau in _random_states(pm, seed=1):
         expected = pin.rnea(pm, data, q, dq, ddq)
-        np.testing.assert_allclose(_np(fns["rnea"](q, dq, ddq)), expected, atol=TOL, rtol=0, err_msg=f"{name} rnea")
+        np.testing.assert_allclose(
+            _np(fns["rnea"](q, dq, ddq)), expected, atol=TOL, rtol=0, err_msg=f"{name} rnea"
+        )
         mass = pin.crba(pm, data, q)
         mass = np.triu(mass) + np.triu(mass, 1).T
-        np.testing.assert_allclose(np.array(fns["mass"](q)), mass, atol=TOL, rtol=0, err_msg=f"{name} M(q)")
         np.testing.assert_allclose(
-            _np(fns["aba"](q, dq, tau)), pin.aba(pm, data, q, dq, tau), atol=1e-8, rtol=1e-9, err_msg=f"{name} aba"
+            np.array(fns["mass"](q)), mass, atol=TOL, rtol=0, err_msg=f"{name} M(q)"
+        )
+        np.testing.assert_allclose(
+            _np(fns["aba"](q, dq, tau)),
+            pin.aba(pm, data, q, dq, tau),
+            atol=1e-8,
+            rtol=1e-9,
+            err_msg=f"{name} aba",
         )
 
 
@@ -89,22 +101,32 @@ def test_frame_placement_and_velocity_match_pinocchio(robot, reference: Referenc
         np.testing.assert_allclose(_np(p), data.oMf[fid].translation, atol=TOL, rtol=0)
         v, w = velocity(q, dq)
         expected = pin.getFrameVelocity(pm, data, fid, pin_reference)
-        np.testing.assert_allclose(_np(v), expected.linear, atol=TOL, rtol=0, err_msg=f"{name} {reference}")
-        np.testing.assert_allclose(_np(w), expected.angular, atol=TOL, rtol=0, err_msg=f"{name} {reference}")
+        np.testing.assert_allclose(
+            _np(v), expected.linear, atol=TOL, rtol=0, err_msg=f"{name} {reference}"
+        )
+        np.testing.assert_allclose(
+            _np(w), expected.angular, atol=TOL, rtol=0, err_msg=f"{name} {reference}"
+        )
 
 
 def test_classical_acceleration_matches_pinocchio(robot) -> None:
     name, pm, frame = robot
     sym = SymbolicModel(pm)
     q_s, dq_s, ddq_s = ca.SX.sym("q", pm.nq), ca.SX.sym("dq", pm.nv), ca.SX.sym("ddq", pm.nv)
-    fn = ca.Function("a", [q_s, dq_s, ddq_s], [sym.frame_classical_acceleration(q_s, dq_s, ddq_s, frame)])
+    fn = ca.Function(
+        "a", [q_s, dq_s, ddq_s], [sym.frame_classical_acceleration(q_s, dq_s, ddq_s, frame)]
+    )
     data = pm.createData()
     fid = pm.getFrameId(frame)
     for q, dq, ddq, _ in _random_states(pm, seed=3):
         pin.forwardKinematics(pm, data, q, dq, ddq)
         pin.updateFramePlacements(pm, data)
-        expected = pin.getFrameClassicalAcceleration(pm, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        np.testing.assert_allclose(_np(fn(q, dq, ddq)), expected.linear, atol=1e-8, rtol=0, err_msg=name)
+        expected = pin.getFrameClassicalAcceleration(
+            pm, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
+        np.testing.assert_allclose(
+            _np(fn(q, dq, ddq)), expected.linear, atol=1e-8, rtol=0, err_msg=name
+        )
 
 
 def test_rnea_jacobian_matches_finite_differences() -> None:
@@ -120,7 +142,8 @@ def test_rnea_jacobian_matches_finite_differences() -> None:
     step = 1e-6
     fd = np.column_stack(
         [
-            (pin.rnea(pm, data, q + step * e, dq, ddq) - pin.rnea(pm, data, q - step * e, dq, ddq)) / (2 * step)
+            (pin.rnea(pm, data, q + step * e, dq, ddq) - pin.rnea(pm, data, q - step * e, dq, ddq))
+            / (2 * step)
             for e in np.eye(pm.nq)
         ]
     )

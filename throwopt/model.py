@@ -118,7 +118,7 @@ class RobotModel:
 
     def joint_axes(self) -> tuple[tuple[float, float, float], ...]:
         """Each joint's axis in its parent's frame at the zero pose (revolute/prismatic)."""
-        axes = []
+        axes: list[tuple[float, float, float]] = []
         for joint in self.pin_model.joints[1:]:
             short = joint.shortname()
             if short.endswith(("RX", "PX")):
@@ -128,8 +128,9 @@ class RobotModel:
             elif short.endswith(("RZ", "PZ")):
                 axes.append((0.0, 0.0, 1.0))
             else:
-                axes.append(tuple(float(a) for a in joint.extract().axis))
-        return tuple(axes)  # type: ignore[return-value]
+                x, y, z = (float(a) for a in joint.extract().axis)
+                axes.append((x, y, z))
+        return tuple(axes)
 
     # ------------------------------------------------------------------ checks
     def check_state(

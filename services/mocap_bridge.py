@@ -1,0 +1,135 @@
+"""The mocap bridge: ArmFrames from a recording (real-time replay), the synthetic operator or
+NatNet, published on ``throwopt/v1/mocap/<operator>`` (schema ``throwopt.arm_frame``, see
+:mod:`throwopt.wire`). ``throwopt teleop --source zenoh --operator NAME`` consumes them.
+NatNet needs the ``natnet`` package and is not tested here (no OptiTrack server)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import threading
+from types import FrameType
+
+import zenoh
+
+from throwopt.clock import Clock, MonotonicClock
+from throwopt.errors import ConfigError
+from throwopt.recording import ArmFrame, Recording, read_recording
+from throwopt.transport import add_zenoh_arguments, mocap_key, open_session, settings_from_args
+from throwopt.wire import encode_arm_frame
+
+__all__ = ["MocapBridge", "add_arguments", "run"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+
+class MocapBridge:
+    """Publishes one operator's frames (session not owned)."""
+
+    def __init__(self, session: zenoh.Session, operator: str) -> None:
+        self.operator = operator
+        self.key = mocap_key(operator)
+        self._publisher = session.declare_publisher(self.key)
+        self.published = 0
+
+    def publish(self, frame: ArmFrame) -> None:
+        self._publisher.put(encode_arm_frame(frame, operator=self.operator))
+        self.published += 1
+
+    def replay(
+        self,
+        recording: Recording,
+        clock: Clock,
+        *,
+        stop: threading.Event | None = None,
+        loop: bool = False,
+        duration_s: float | None = None,
+    ) -> int:
+        """Publish ``recording`` in real time on ``clock`` (frame ``k`` at ``t_k - t_0`` after
+        the start, stamped with the bridge's clock); returns the frames published."""
+        if len(recording) == 0:
+            raise ConfigError("the recording has no frames")
+        start_s = clock.now_s()
+        t0 = float(recording.t_s[0])
+        span_s = recording.duration_s + 1.0 / max(recording.rate_hz, 1.0)
+        count = 0
+        lap = 0
+        while True:
+            for frame in recording.frames():
+                at_s = start_s + lap * span_s + (frame.t_s - t0)
+                if duration_s is not None and at_s - start_s > duration_s:
+                    return count
+                if stop is not None and stop.is_set():
+                    return count
+                clock.sleep_until(at_s)
+                stamped = ArmFrame(
+                    t_s=at_s,
+                    shoulder_m=frame.shoulder_m,
+                    elbow_m=frame.elbow_m,
+                    hand_m=frame.hand_m,
+                    ua_quat_wxyz=frame.ua_quat_wxyz,
+                    fa_quat_wxyz=frame.fa_quat_wxyz,
+                )
+                self.publish(stamped)
+                count += 1
+            if not loop:
+                return count
+            lap += 1
+
+    def close(self) -> None:
+        self._publisher.undeclare()
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``throwopt bridge``."""
+    add_zenoh_arguments(parser, default_connect=("tcp/127.0.0.1:7447",))
+    parser.add_argument("--operator", default="operator", help="key segment of the operator")
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--recording", metavar="CSV", help="replay this recording in real time")
+    source.add_argument("--synthetic", type=int, metavar="SEED", help="synthetic throws")
+    source.add_argument("--natnet-server", metavar="HOST", help="OptiTrack NatNet (untested)")
+    parser.add_argument("--loop", action="store_true", help="replay the recording forever")
+    parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Publish until the recording ends, ``--duration`` or SIGTERM/SIGINT."""
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    clock = MonotonicClock()
+    session = open_session(settings_from_args(args))
+    try:
+        bridge = MocapBridge(session, args.operator)
+        try:
+            print(json.dumps({"event": "ready", "key": bridge.key}), flush=True)
+            if args.natnet_server:
+                from services.teleop_service import NatNetSource
+
+                source = NatNetSource(clock, server=args.natnet_server)
+                while not stop.wait(0.005):
+                    for received in source.poll(clock.now_s()):
+                        bridge.publish(received.frame)
+            else:
+                if args.recording:
+                    recording = read_recording(args.recording)
+                else:
+                    from services.teleop_service import synthetic_recording
+
+                    seed = args.synthetic if args.synthetic is not None else 0
+                    recording = synthetic_recording(seed, args.duration or 10.0)
+                bridge.replay(recording, clock, stop=stop, loop=args.loop, duration_s=args.duration)
+            print(json.dumps({"event": "stopped", "published": bridge.published}), flush=True)
+        finally:
+            bridge.close()
+    finally:
+        session.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0

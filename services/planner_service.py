@@ -1,0 +1,457 @@
+"""The planner service: a Zenoh queryable on ``throwopt/v1/plan`` backed by warm planners.
+
+Every query gets exactly one answer (see :mod:`throwopt.wire` for the schema and the status
+table): a plan reply or an error reply, never silence and never a crash.
+
+* The Zenoh callback decodes the request (cheap, bounded by ``MAX_REQUEST_BYTES``); a payload
+  that cannot be accepted is answered there with an error reply, so garbage never occupies a
+  worker.
+* A valid request goes to a bounded queue served by ``workers`` threads, each with its own warm
+  planner (CasADi function objects and Pinocchio data are per-thread scratch; the model is shared).
+  A full queue answers ``busy`` at once instead of letting the query expire.
+* Concurrency and the GIL: CasADi/IPOPT solves mostly hold the GIL (measured: two threads
+  solving at once gain about 1.2x over one), so extra threads give concurrency (a long solve
+  does not block the replies of the others) but not CPU parallelism. For parallel throughput run
+  several service processes on the same key (Zenoh's ``BEST_MATCHING`` target sends each query to
+  one of them; the queryables are declared *complete*); ``tests/test_planner_service.py`` does.
+* ``stop()`` (SIGTERM/SIGINT in :func:`run`): the queryable is undeclared, queued queries are
+  answered ``shutting_down``, running solves finish and reply, then the session is closed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import FrameType
+from typing import Any, Protocol
+
+import zenoh
+
+from throwopt.errors import ConfigError
+from throwopt.planner.result import Plan, PlanRequest
+from throwopt.transport import (
+    PLAN_KEY,
+    add_zenoh_arguments,
+    open_session,
+    process_name,
+    settings_from_args,
+)
+from throwopt.wire import (
+    ErrorCode,
+    ErrorReply,
+    WireError,
+    decode_request,
+    encode_error,
+    encode_plan,
+    error_for_status,
+    is_reply_status,
+)
+
+__all__ = ["PlannerLike", "PlannerService", "ServiceStats", "add_arguments", "run"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+#: The request each worker solves once at start so that the first real query is warm.
+WARM_UP_REQUEST = PlanRequest(azimuth_deg=0.0, elevation_deg=20.0, speed_mps=3.0)
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+#: The GIL switch interval of the service process [s] (Python's default is 5 ms): a thread
+#: waiting to send a reply gets the GIL within this time instead of 5 ms.
+SWITCH_INTERVAL_S = 0.0005
+#: Environment-free, clearly named test hook: ``--test-delay-ms`` sleeps before each solve.
+TEST_DELAY_OPTION = "--test-delay-ms"
+
+
+class PlannerLike(Protocol):
+    """What the service needs of a planner (``throwopt.planner.Planner``)."""
+
+    def solve(self, request: PlanRequest) -> Plan: ...
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceStats:
+    """Counters of a running service.
+
+    Attributes:
+        received: Queries received.
+        plan_replies: Answered with a plan reply.
+        error_replies: Answered with an error reply.
+        by_code: Error replies per :class:`~throwopt.wire.ErrorCode` value.
+        reply_failures: Replies Zenoh refused to send (the querier was gone).
+    """
+
+    received: int
+    plan_replies: int
+    error_replies: int
+    by_code: dict[str, int]
+    reply_failures: int
+
+
+def default_planner_factory() -> Callable[[], PlannerLike]:
+    """``throwopt.planner.Planner`` on one shared, loaded model."""
+    from throwopt.model import load_model
+    from throwopt.planner import Planner  # type: ignore[attr-defined]
+
+    model = load_model()
+    return lambda: Planner(model)
+
+
+def load_factory(spec: str) -> Callable[[], PlannerLike]:
+    """``"package.module:callable"`` -> that callable (a planner factory)."""
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise ConfigError(f"--planner-factory {spec!r} must look like package.module:callable")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ConfigError(
+            f"--planner-factory {spec!r}: cannot import {module_name}: {exc}"
+        ) from exc
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ConfigError(f"--planner-factory {spec!r}: {attr} is not a callable of {module_name}")
+    return factory  # type: ignore[no-any-return]
+
+
+class PlannerService:
+    """The queryable and its worker threads, on a session owned by the caller.
+
+    Args:
+        session: An open Zenoh session.
+        planner_factory: Builds one planner; called once in each worker thread.
+        workers: Worker threads (each with its own planner).
+        key: The key to serve.
+        max_queue: Requests waiting beyond the running ones before ``busy`` is answered.
+        name: This server's name in the replies (default ``planner-<host>-<pid>``).
+        test_delay_s: Testing only: extra latency before each solve [s], to make a slow planner.
+        samples_dtype: dtype of the 1 ms samples on the wire (``"<f4"`` or ``"<f8"``).
+        warm_up: Solve :data:`WARM_UP_REQUEST` in each worker before serving.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        planner_factory: Callable[[], PlannerLike],
+        *,
+        workers: int = 2,
+        key: str = PLAN_KEY,
+        max_queue: int = 64,
+        name: str | None = None,
+        test_delay_s: float = 0.0,
+        samples_dtype: str = "<f4",
+        warm_up: bool = True,
+    ) -> None:
+        if workers < 1:
+            raise ConfigError(f"workers={workers} must be >= 1")
+        if max_queue < 1:
+            raise ConfigError(f"max_queue={max_queue} must be >= 1")
+        if not (math.isfinite(test_delay_s) and test_delay_s >= 0.0):
+            raise ConfigError(f"test_delay_s={test_delay_s} must be finite and >= 0 s")
+        self._session = session
+        self._factory = planner_factory
+        self.workers = workers
+        self.key = key
+        self.name = name or process_name("planner")
+        self.test_delay_s = float(test_delay_s)
+        self.samples_dtype = samples_dtype
+        self.warm_up = warm_up
+        self._queue: queue.Queue[tuple[zenoh.Query, PlanRequest]] = queue.Queue(max_queue)
+        self._stopping = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._ready = threading.Barrier(workers + 1)
+        self._queryable: Any = None
+        self._lock = threading.Lock()
+        self._counts: Counter[str] = Counter()
+        self._by_code: Counter[str] = Counter()
+        self._start_errors: list[BaseException] = []
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def start(self, timeout_s: float = 120.0) -> None:
+        """Build and warm the planners, then declare the queryable."""
+        for index in range(self.workers):
+            thread = threading.Thread(
+                target=self._worker, args=(index,), name=f"planner-worker-{index}", daemon=True
+            )
+            thread.start()
+            self._threads.append(thread)
+        try:
+            self._ready.wait(timeout_s)
+        except threading.BrokenBarrierError as exc:
+            self._stopping.set()
+            cause = self._start_errors[0] if self._start_errors else None
+            raise ConfigError(f"planner workers did not start within {timeout_s} s: {cause}") from (
+                cause or exc
+            )
+        self._queryable = self._session.declare_queryable(self.key, self._on_query, complete=True)
+        logger.info(
+            "planner service %s serving %s with %d workers", self.name, self.key, self.workers
+        )
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Stop serving: undeclare, answer queued queries ``shutting_down``, join the workers."""
+        self._stopping.set()
+        if self._queryable is not None:
+            try:
+                self._queryable.undeclare()
+            except Exception as exc:  # a closed session: nothing left to undeclare
+                logger.debug("undeclare: %s", exc)
+            self._queryable = None
+        while True:
+            try:
+                query, _ = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            self._reply_error(query, ErrorReply(ErrorCode.SHUTTING_DOWN, "the service is stopping"))
+        deadline_s = time.monotonic() + timeout_s
+        for thread in self._threads:
+            thread.join(max(0.0, deadline_s - time.monotonic()))
+        alive = [t.name for t in self._threads if t.is_alive()]
+        if alive:
+            logger.warning("workers still running after %.1f s: %s", timeout_s, alive)
+        logger.info("planner service %s stopped: %s", self.name, self.stats)
+
+    def __enter__(self) -> PlannerService:
+        self.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()
+
+    @property
+    def stats(self) -> ServiceStats:
+        with self._lock:
+            return ServiceStats(
+                received=self._counts["received"],
+                plan_replies=self._counts["plan"],
+                error_replies=self._counts["error"],
+                by_code=dict(self._by_code),
+                reply_failures=self._counts["reply_failure"],
+            )
+
+    # -- serving -----------------------------------------------------------------------------
+
+    def _count(self, name: str, code: str | None = None) -> None:
+        with self._lock:
+            self._counts[name] += 1
+            if code is not None:
+                self._by_code[code] += 1
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        self._count("received")
+        try:
+            if self._stopping.is_set():
+                self._reply_error(
+                    query, ErrorReply(ErrorCode.SHUTTING_DOWN, "the service is stopping")
+                )
+                return
+            payload = query.payload
+            if payload is None:
+                self._reply_error(
+                    query,
+                    ErrorReply(
+                        ErrorCode.MALFORMED, "the query has no payload; expected a plan request"
+                    ),
+                )
+                return
+            try:
+                request = decode_request(payload.to_bytes())
+            except WireError as exc:
+                self._reply_error(query, ErrorReply.from_wire_error(exc))
+                return
+            try:
+                self._queue.put_nowait((query, request))
+            except queue.Full:
+                self._reply_error(
+                    query,
+                    ErrorReply(
+                        ErrorCode.BUSY,
+                        f"{self._queue.maxsize} requests are already waiting; try again",
+                    ),
+                )
+        except Exception as exc:  # never let the Zenoh callback die silently
+            logger.exception("query handling failed")
+            self._reply_error(
+                query, ErrorReply(ErrorCode.INTERNAL, f"query handling failed: {exc}")
+            )
+
+    def _worker(self, index: int) -> None:
+        try:
+            planner = self._factory()
+            if self.warm_up:
+                start_s = time.perf_counter()
+                plan = planner.solve(WARM_UP_REQUEST)
+                logger.info(
+                    "worker %d warm in %.0f ms (%s)",
+                    index,
+                    1e3 * (time.perf_counter() - start_s),
+                    plan.status.value,
+                )
+        except Exception as exc:
+            logger.exception("worker %d could not build its planner", index)
+            self._start_errors.append(exc)
+            self._ready.abort()
+            return
+        try:
+            self._ready.wait()
+        except threading.BrokenBarrierError:
+            return
+        while not self._stopping.is_set():
+            try:
+                query, request = self._queue.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            self._serve(planner, query, request)
+
+    def _serve(self, planner: PlannerLike, query: zenoh.Query, request: PlanRequest) -> None:
+        try:
+            if self.test_delay_s > 0.0:
+                time.sleep(self.test_delay_s)  # testing only: simulate a slow planner
+            plan = planner.solve(request)
+        except Exception as exc:
+            logger.exception("planner raised on %s", request)
+            self._reply_error(query, ErrorReply(ErrorCode.INTERNAL, f"the planner raised: {exc}"))
+            return
+        try:
+            if is_reply_status(plan.status):
+                payload = encode_plan(plan, server=self.name, samples_dtype=self.samples_dtype)
+            else:
+                self._reply_error(query, error_for_status(plan))
+                return
+        except Exception as exc:
+            logger.exception("cannot encode the plan (%s)", plan.status.value)
+            self._reply_error(
+                query, ErrorReply(ErrorCode.INTERNAL, f"cannot encode the plan: {exc}")
+            )
+            return
+        try:
+            query.reply(self.key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+            self._count("plan")
+        except Exception as exc:  # the querier has gone (deadline passed): nothing to answer
+            self._count("reply_failure")
+            logger.info("plan reply not sent: %s", exc)
+        finally:
+            _drop(query)
+
+    def _reply_error(self, query: zenoh.Query, error: ErrorReply) -> None:
+        error = ErrorReply(error.code, error.message, error.status, self.name)
+        try:
+            query.reply_err(encode_error(error), encoding=zenoh.Encoding.APPLICATION_JSON)
+            self._count("error", error.code.value)
+        except Exception as exc:  # the querier has gone
+            self._count("reply_failure")
+            logger.info("error reply not sent: %s", exc)
+        finally:
+            _drop(query)
+        logger.debug("error reply %s: %s", error.code.value, error.message)
+
+
+def _drop(query: zenoh.Query) -> None:
+    try:
+        query.drop()
+    except Exception as exc:  # already dropped
+        logger.debug("query drop: %s", exc)
+
+
+# --------------------------------------------------------------------------------------------
+# program
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``throwopt serve planner``."""
+    add_zenoh_arguments(parser, default_listen=(DEFAULT_LISTEN,))
+    parser.add_argument("--workers", type=int, default=2, help="worker threads (default 2)")
+    parser.add_argument(
+        "--queue", type=int, default=64, help="waiting requests before 'busy' (default 64)"
+    )
+    parser.add_argument("--name", default=None, help="server name in replies")
+    parser.add_argument(
+        "--samples-dtype",
+        choices=("f4", "f8"),
+        default="f4",
+        help="precision of the 1 ms samples on the wire (frames are always f8)",
+    )
+    parser.add_argument(
+        "--planner-factory",
+        metavar="MODULE:CALLABLE",
+        default=None,
+        help="build planners with this callable instead of throwopt.planner.Planner",
+    )
+    parser.add_argument(
+        TEST_DELAY_OPTION,
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="TESTING ONLY: sleep this long before every solve (a slow planner)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve until SIGTERM or SIGINT; prints one JSON line ``{"event": "ready", ...}`` when
+    serving and ``{"event": "stopped", ...}`` at the end."""
+    settings = settings_from_args(args)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    factory = (
+        load_factory(args.planner_factory) if args.planner_factory else default_planner_factory()
+    )
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        logger.info("signal %d: stopping", signum)
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    session = open_session(settings)
+    try:
+        service = PlannerService(
+            session,
+            factory,
+            workers=args.workers,
+            max_queue=args.queue,
+            name=args.name,
+            test_delay_s=args.test_delay_ms / 1e3,
+            samples_dtype="<" + args.samples_dtype,
+        )
+        service.start()
+        try:
+            _announce("ready", service, settings.listen, settings.connect)
+            while not stop.wait(0.2):
+                pass
+        finally:
+            service.stop()
+        _announce("stopped", service, settings.listen, settings.connect)
+    finally:
+        session.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def _announce(
+    event: str, service: PlannerService, listen: tuple[str, ...], connect: tuple[str, ...]
+) -> None:
+    stats = service.stats
+    line = {
+        "event": event,
+        "name": service.name,
+        "key": service.key,
+        "workers": service.workers,
+        "listen": list(listen),
+        "connect": list(connect),
+        "received": stats.received,
+        "plan_replies": stats.plan_replies,
+        "error_replies": stats.error_replies,
+    }
+    print(json.dumps(line), flush=True)
+    sys.stdout.flush()

@@ -1,0 +1,565 @@
+"""The headless teleop client program: mocap in, MIT frames out, plans over Zenoh, telemetry.
+
+Parts (each injected into :class:`throwopt.client.TeleopClient`):
+
+* **mocap source** (``--source``): ``recording`` (a CSV replayed in real time),
+  ``synthetic`` (the synthetic operator: seeded throws back to back), ``zenoh`` (ArmFrames from
+  ``throwopt/v1/mocap/<operator>``, e.g. from ``throwopt bridge``) or ``natnet`` (OptiTrack live;
+  needs the ``natnet`` package, imported lazily; **not tested here**: no NatNet server is
+  available on this machine);
+* **planner port**: :class:`throwopt.planclient.ZenohPlanner` on a worker thread
+  (:class:`throwopt.client.ThreadedPlannerPort`), deadline 10 ms by default; a late, failed or
+  rejected plan leaves the arm in manual control (the client core decides);
+* **motors** (``--can-interface``/``--can-channel``): python-can. The default is the ``virtual``
+  interface with :class:`throwopt.simbus.SimulatedMotors` driving a real-time
+  :class:`throwopt.physics.ArmSimulator` on the same channel; any other interface
+  (``socketcan``, ``pcan``...) talks to real motors;
+* **telemetry**: every tick on ``throwopt/v1/telemetry/<name>`` (:class:`throwopt.wire.Telemetry`:
+  t, alpha, q_cmd, mode, events) and state changes on ``throwopt/v1/status/<name>``
+  (``running``, ``safe`` with the fault, ``stopped`` with the counters).
+
+Telemetry events: the detector's (``throw_started``, ``forecast_updated``, ``throw_ended``), the
+plan's fate in the client (``plan_accepted``, ``plan_late``, ``plan_failed``, ``plan_rejected``),
+what the wire saw (``plan_reply:<status>``, ``plan_no_reply``) and ``fault``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import math
+import re
+import signal
+import sys
+import threading
+import uuid
+from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import can
+import numpy as np
+import zenoh
+
+from throwopt.client import (
+    ClientConfig,
+    FaultPolicy,
+    MocapSource,
+    QueueSource,
+    ReceivedFrame,
+    RecordingSource,
+    TeleopClient,
+    ThreadedPlannerPort,
+    TickReport,
+)
+from throwopt.client import run as run_client
+from throwopt.clock import Clock, MonotonicClock, RateLimiter
+from throwopt.driver import AK80Driver
+from throwopt.errors import ConfigError, ThrowoptError
+from throwopt.intent import ThrowDetector
+from throwopt.model import RobotModel, load_model
+from throwopt.planclient import ZenohPlanner
+from throwopt.planner.result import Plan, PlanRequest
+from throwopt.recording import ArmFrame, Recording, read_recording
+from throwopt.retarget import Calibration, Retargeter
+from throwopt.speedmap import SpeedMap, SpeedMapping
+from throwopt.transport import (
+    add_zenoh_arguments,
+    mocap_key,
+    open_session,
+    process_name,
+    settings_from_args,
+    status_key,
+    telemetry_key,
+)
+from throwopt.wire import Telemetry, WireError, decode_arm_frame, encode_status, encode_telemetry
+
+__all__ = [
+    "NatNetSource",
+    "SimulatedArm",
+    "TelemetryPublisher",
+    "TeleopService",
+    "ZenohMocapSource",
+    "add_arguments",
+    "run",
+    "synthetic_recording",
+]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+SOURCES = ("recording", "synthetic", "zenoh", "natnet")
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+
+
+def _snake(name: str) -> str:
+    return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
+
+
+# --------------------------------------------------------------------------------------------
+# sources
+
+
+def synthetic_recording(seed: int, duration_s: float) -> Recording:
+    """Seeded synthetic throws back to back, at least ``duration_s`` [s] long."""
+    from throwopt.synthetic import OperatorSpec, random_throw, synthesize_throw
+
+    rng = np.random.default_rng(seed)
+    frames: list[ArmFrame] = []
+    offset_s = 0.0
+    while offset_s < duration_s or not frames:
+        throw = synthesize_throw(random_throw(rng), OperatorSpec(), rng).recording
+        start_s = float(throw.t_s[0])
+        for frame in throw.frames():
+            frames.append(dataclasses.replace(frame, t_s=offset_s + frame.t_s - start_s))
+        offset_s = frames[-1].t_s + 1.0 / 240.0
+    return Recording.from_frames(frames, source=f"synthetic seed {seed}")
+
+
+class ZenohMocapSource:
+    """ArmFrames arriving on ``throwopt/v1/mocap/<operator>``; unreadable samples are counted
+    and logged, never raised."""
+
+    def __init__(self, session: zenoh.Session, operator: str, clock: Clock) -> None:
+        self._queue = QueueSource(clock)
+        self.rejected = 0
+        self._subscriber = session.declare_subscriber(mocap_key(operator), self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            _, frame = decode_arm_frame(sample.payload.to_bytes())
+        except WireError as exc:
+            self.rejected += 1
+            logger.warning("mocap sample rejected: %s", exc)
+            return
+        self._queue.push(frame)
+
+    def poll(self, now_s: float) -> Sequence[ReceivedFrame]:
+        return self._queue.poll(now_s)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
+class NatNetSource:
+    """OptiTrack rigid bodies through NatNet (the ``natnet`` package, imported lazily).
+
+    Rigid bodies ``upper_arm_id`` and ``forearm_id`` give the segment orientations and the
+    shoulder and elbow positions; ``hand_id`` gives the hand. Positions are taken relative to
+    the shoulder body (the recording format's origin). Untested here: no NatNet server.
+    """
+
+    def __init__(
+        self,
+        clock: Clock,
+        *,
+        server: str,
+        upper_arm_id: int = 1,
+        forearm_id: int = 2,
+        hand_id: int = 3,
+    ) -> None:
+        try:
+            import natnet  # type: ignore[import-not-found]
+        except ImportError as exc:
+            raise ConfigError(
+                "--source natnet needs the 'natnet' package: pip install 'throwopt[natnet]' "
+                f"({exc})"
+            ) from exc
+        self._queue = QueueSource(clock)
+        self._clock = clock
+        self._ids = (upper_arm_id, forearm_id, hand_id)
+        self._client = natnet.Client.connect(server)
+        self._client.set_callback(self._on_frame)
+        self._thread = threading.Thread(target=self._client.spin, name="natnet", daemon=True)
+        self._thread.start()
+
+    def _on_frame(self, rigid_bodies: Any, markers: Any, timing: Any) -> None:
+        bodies = {body.id_: body for body in rigid_bodies}
+        if not all(i in bodies for i in self._ids):
+            return
+        upper, fore, hand = (bodies[i] for i in self._ids)
+        origin = np.asarray(upper.position, dtype=float)
+
+        def rel(body: Any) -> tuple[float, float, float]:
+            x, y, z = np.asarray(body.position, dtype=float) - origin
+            return (float(x), float(y), float(z))
+
+        def wxyz(body: Any) -> tuple[float, float, float, float]:
+            x, y, z, w = body.orientation
+            return (float(w), float(x), float(y), float(z))
+
+        self._queue.push(
+            ArmFrame(
+                t_s=self._clock.now_s(),
+                shoulder_m=(0.0, 0.0, 0.0),
+                elbow_m=rel(fore),
+                hand_m=rel(hand),
+                ua_quat_wxyz=wxyz(upper),
+                fa_quat_wxyz=wxyz(fore),
+            )
+        )
+
+    def poll(self, now_s: float) -> Sequence[ReceivedFrame]:
+        return self._queue.poll(now_s)
+
+
+# --------------------------------------------------------------------------------------------
+# telemetry and the planner port's wire events
+
+
+class TelemetryPublisher:
+    """Publishes each tick and each state change of one client (session not owned)."""
+
+    def __init__(self, session: zenoh.Session, name: str) -> None:
+        self.name = name
+        self._telemetry = session.declare_publisher(telemetry_key(name))
+        self._status = session.declare_publisher(status_key(name))
+        self._extra: deque[str] = deque()
+        self.published = 0
+
+    def add_event(self, event: str) -> None:
+        """An event from another thread (the planner port), sent with the next tick."""
+        self._extra.append(event)
+
+    def tick(self, report: TickReport) -> None:
+        events = [_snake(type(e).__name__) for e in report.events]
+        if report.plan_outcome is not None:
+            events.append(f"plan_{report.plan_outcome.value}")
+        while self._extra:
+            events.append(self._extra.popleft())
+        if report.fault is not None:
+            events.append("fault")
+        output = report.output
+        if output is None:
+            mode, alpha, q_cmd = "safe", math.nan, (math.nan,) * 4
+        else:
+            mode, alpha, q_cmd = output.phase.value, output.alpha, tuple(output.q_cmd_rad)
+        sample = Telemetry(
+            self.name, report.t_s, alpha, tuple(map(float, q_cmd)), mode, tuple(events)
+        )
+        self._telemetry.put(encode_telemetry(sample))
+        self.published += 1
+
+    def status(self, state: str, **details: Any) -> None:
+        self._status.put(encode_status(self.name, state, **details))
+
+    def close(self) -> None:
+        self._telemetry.undeclare()
+        self._status.undeclare()
+
+
+class _ReportingPlanner:
+    """The Zenoh planner as a planner function, reporting what the wire saw."""
+
+    def __init__(self, planner: ZenohPlanner, publisher: TelemetryPublisher) -> None:
+        self.planner = planner
+        self.publisher = publisher
+
+    def __call__(self, request: PlanRequest, deadline_s: float) -> Plan:
+        plan, info = self.planner.plan_with_info(request, timeout_s=deadline_s)
+        if info.got_reply:
+            self.publisher.add_event(f"plan_reply:{plan.status.value}")
+        else:
+            self.publisher.add_event("plan_no_reply")
+        logger.info(
+            "plan %s in %.1f ms from %s", plan.status.value, info.roundtrip_ms, info.server or "-"
+        )
+        return plan
+
+
+# --------------------------------------------------------------------------------------------
+# the simulated arm
+
+
+class SimulatedArm:
+    """The driver and the simulated motors, with the physics kept at the loop's clock.
+
+    Each call first advances the physics to ``clock.now_s()`` (in the simulator's own steps),
+    then lets the motors answer the frames waiting on the virtual bus: the robot runs in real
+    time without a second thread competing for the GIL with the control loop.
+    """
+
+    def __init__(self, driver: AK80Driver, motors: Any, simulator: Any, clock: Clock) -> None:
+        self.driver = driver
+        self.motors = motors
+        self.simulator = simulator
+        self.clock = clock
+        self._last_s = clock.now_s()
+
+    def _catch_up(self) -> None:
+        now_s = self.clock.now_s()
+        elapsed_s = min(now_s - self._last_s, 0.05)  # a stalled loop does not explode physics
+        if elapsed_s > 0.0:
+            self.simulator.advance(elapsed_s)
+        self._last_s = now_s
+
+    def send_commands(self, commands: Sequence[Any]) -> None:
+        self._catch_up()
+        self.driver.send_commands(commands)
+        self.motors.poll(timeout_s=0.0)
+
+    def collect_replies(self, *, timeout_s: float | None = None) -> tuple[Any, ...]:
+        return self.driver.collect_replies(timeout_s=timeout_s)
+
+    def safe_stop(self) -> tuple[int, ...]:
+        sent = self.driver.safe_stop()
+        self.motors.poll(timeout_s=0.0)
+        return sent
+
+    def enter_motor_mode(self) -> tuple[Any, ...]:
+        from throwopt.ak80 import SpecialFrame
+
+        self.driver.send_special(SpecialFrame.ENTER_MOTOR_MODE)
+        self.motors.poll(timeout_s=0.0)
+        return self.driver.collect_replies(timeout_s=0.05)
+
+
+# --------------------------------------------------------------------------------------------
+# the service
+
+
+class TeleopService:
+    """The client core, paced in real time, publishing telemetry.
+
+    Args:
+        client: The assembled client core.
+        publisher: Telemetry and status.
+        clock: The loop's clock.
+        rate_hz: Control rate [Hz].
+    """
+
+    def __init__(
+        self,
+        client: TeleopClient,
+        publisher: TelemetryPublisher,
+        clock: Clock,
+        *,
+        rate_hz: float = 100.0,
+    ) -> None:
+        self.client = client
+        self.publisher = publisher
+        self.limiter = RateLimiter(rate_hz, clock, name="teleop")
+        self._was_safe = False
+
+    def _on_tick(self, report: TickReport) -> None:
+        self.publisher.tick(report)
+        if report.is_safe_state and not self._was_safe:
+            self.publisher.status(
+                "safe",
+                fault=report.fault,
+                policy=self.client.config.fault_policy.value,
+                t_s=report.t_s,
+            )
+        self._was_safe = report.is_safe_state
+
+    def run(self, *, duration_s: float | None, stop: threading.Event | None = None) -> int:
+        """Run until ``duration_s`` [s] or ``stop``; returns the ticks run."""
+        self.publisher.status("running", mode=self.client.config.mode)
+        ticks = run_client(
+            self.client, self.limiter, duration_s=duration_s, stop=stop, on_tick=self._on_tick
+        )
+        self.publisher.status(
+            "stopped",
+            ticks=ticks,
+            late_ticks=self.limiter.late_count,
+            is_safe_state=self.client.is_safe_state,
+            counters=dataclasses.asdict(self.client.counters),
+        )
+        return ticks
+
+
+def build_client(
+    model: RobotModel,
+    *,
+    source: MocapSource,
+    motors: Any,
+    clock: Clock,
+    planner: ZenohPlanner | None,
+    publisher: TelemetryPublisher,
+    mode: str = "assist",
+    deadline_s: float = 0.010,
+    fault_policy: FaultPolicy = FaultPolicy.HOLD,
+    max_speed_mps: float = 7.0,
+    calibration: Calibration | None = None,
+    initial_q_rad: np.ndarray | None = None,
+) -> TeleopClient:
+    """The client core with the Zenoh planner port on a worker thread."""
+    port = None
+    if planner is not None:
+        port = ThreadedPlannerPort(_ReportingPlanner(planner, publisher), clock)
+
+    def envelope(azimuth_deg: float, elevation_deg: float) -> float:
+        return max_speed_mps
+
+    config = ClientConfig(mode=mode, deadline_s=deadline_s, fault_policy=fault_policy)
+    return TeleopClient(
+        model,
+        source=source,
+        motors=motors,
+        clock=clock,
+        retargeter=Retargeter(model, calibration),
+        detector=ThrowDetector(),
+        speed_map=SpeedMap(envelope, SpeedMapping()),
+        planner=port,
+        config=config,
+        initial_q_rad=initial_q_rad,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# program
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``throwopt teleop``."""
+    add_zenoh_arguments(parser, default_connect=(DEFAULT_CONNECT,))
+    parser.add_argument("--source", choices=SOURCES, default="synthetic", help="mocap source")
+    parser.add_argument("--recording", default=None, metavar="CSV", help="for --source recording")
+    parser.add_argument("--seed", type=int, default=0, help="for --source synthetic")
+    parser.add_argument("--operator", default="operator", help="for --source zenoh: key segment")
+    parser.add_argument("--natnet-server", default="127.0.0.1", help="for --source natnet")
+    parser.add_argument("--duration", type=float, default=None, metavar="S", help="run time [s]")
+    parser.add_argument(
+        "--mode",
+        dest="client_mode",
+        choices=("manual", "assist"),
+        default="assist",
+        help="manual: copy the operator only; assist: plan and blend throws (default)",
+    )
+    parser.add_argument(
+        "--deadline-ms", type=float, default=10.0, help="plan deadline [ms] (default 10)"
+    )
+    parser.add_argument("--fault-policy", choices=[p.value for p in FaultPolicy], default="hold")
+    parser.add_argument(
+        "--max-speed-mps", type=float, default=7.0, help="robot speed ceiling of the speed map"
+    )
+    parser.add_argument(
+        "--can-interface", default="virtual", help="python-can interface (virtual: simulated arm)"
+    )
+    parser.add_argument("--can-channel", default=None, help="python-can channel")
+    parser.add_argument("--name", default=None, help="client name in the telemetry keys")
+    parser.add_argument("--summary-json", default=None, metavar="PATH", help="write the counters")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the teleop client until ``--duration`` or SIGTERM/SIGINT."""
+    from throwopt.physics import ArmSimulator
+    from throwopt.simbus import SimulatedMotors
+
+    if args.deadline_ms <= 0 or not math.isfinite(args.deadline_ms):
+        raise ConfigError(f"--deadline-ms {args.deadline_ms} must be > 0 ms")
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration {args.duration} must be > 0 s")
+    # the client loop, the simulated motors' thread and Zenoh share the GIL: hand it over
+    # within 0.5 ms instead of Python's 5 ms so that motor replies are read in time
+    sys.setswitchinterval(0.0005)
+    model = load_model()
+    clock = MonotonicClock()
+    name = args.name or process_name("teleop")
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        logger.info("signal %d: stopping", signum)
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    session = open_session(settings_from_args(args))
+    buses: list[can.BusABC] = []
+    motors_sim: SimulatedMotors | None = None
+    closers: list[Any] = []
+    try:
+        publisher = TelemetryPublisher(session, name)
+        closers.append(publisher)
+        recording: Recording | None = None
+        source: MocapSource
+        if args.source == "recording":
+            if not args.recording:
+                raise ConfigError("--source recording needs --recording CSV")
+            recording = read_recording(args.recording)
+        elif args.source == "synthetic":
+            recording = synthetic_recording(args.seed, args.duration or 60.0)
+        if recording is not None:
+            source = RecordingSource(recording, start_s=clock.now_s())
+        elif args.source == "zenoh":
+            zsource = ZenohMocapSource(session, args.operator, clock)
+            closers.append(zsource)
+            source = zsource
+        else:
+            source = NatNetSource(clock, server=args.natnet_server)
+        calibration = None
+        if recording is not None:
+            try:
+                calibration = Calibration.from_still(recording)
+            except ThrowoptError:
+                calibration = None
+        q0 = np.clip(np.zeros(model.nv), model.min_q_rad, model.max_q_rad)
+        channel = args.can_channel or (
+            f"throwopt-teleop-{uuid.uuid4().hex}" if args.can_interface == "virtual" else None
+        )
+        client_bus = can.Bus(interface=args.can_interface, channel=channel)
+        buses.append(client_bus)
+        driver = AK80Driver.for_robot(client_bus, model)
+        motors: Any = driver
+        if args.can_interface == "virtual":
+            motor_bus = can.Bus(interface="virtual", channel=channel)
+            buses.append(motor_bus)
+            simulator = ArmSimulator(model, q0, with_ball=True)
+            motors_sim = SimulatedMotors(
+                motor_bus,
+                simulator,
+                can_ids=model.arm.can_ids,
+                models=[a or "AK80-9" for a in model.actuators],
+            )
+            motors = SimulatedArm(driver, motors_sim, simulator, clock)
+        motors.enter_motor_mode()
+        planner = None
+        if args.client_mode == "assist":
+            planner = ZenohPlanner(session, timeout_s=args.deadline_ms / 1e3)
+        client = build_client(
+            model,
+            source=source,
+            motors=motors,
+            clock=clock,
+            planner=planner,
+            publisher=publisher,
+            mode=args.client_mode,
+            deadline_s=args.deadline_ms / 1e3,
+            fault_policy=FaultPolicy(args.fault_policy),
+            max_speed_mps=args.max_speed_mps,
+            calibration=calibration,
+            initial_q_rad=q0,
+        )
+        service = TeleopService(client, publisher, clock)
+        print(json.dumps({"event": "ready", "name": name, "mode": args.client_mode}), flush=True)
+        ticks = service.run(duration_s=args.duration, stop=stop)
+        summary = {
+            "event": "stopped",
+            "name": name,
+            "ticks": ticks,
+            "late_ticks": service.limiter.late_count,
+            "is_safe_state": client.is_safe_state,
+            "counters": dataclasses.asdict(client.counters),
+        }
+        if motors_sim is not None:
+            summary["motors"] = dataclasses.asdict(motors_sim.stats)
+        if args.summary_json:
+            Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
+        if not client.is_safe_state:
+            motors.safe_stop()
+        print(json.dumps(summary), flush=True)
+    finally:
+        for closer in reversed(closers):
+            try:
+                closer.close()
+            except Exception as exc:  # closing must not hide the original error
+                logger.debug("close: %s", exc)
+        for bus in buses:
+            bus.shutdown()
+        session.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0

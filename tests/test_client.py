@@ -1,0 +1,210 @@
+"""The client core in lock-step: synthetic operators no one tuned on, real driver/codec on a
+python-can virtual bus, simulated AK80s and arm, a test-double planner port."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+import uuid
+
+import can
+import numpy as np
+import pytest
+from plan_double import DoublePlannerPort, make_double_plan
+
+from throwopt.cli.simulate import LockstepMotors
+from throwopt.client import (
+    ClientConfig,
+    FaultPolicy,
+    PlanOutcome,
+    QueueSource,
+    RecordingSource,
+    StartStatePredictor,
+    TeleopClient,
+    ThreadedPlannerPort,
+)
+from throwopt.clock import FakeClock, MonotonicClock
+from throwopt.driver import AK80Driver
+from throwopt.intent import ThrowDetector
+from throwopt.model import load_model
+from throwopt.physics import ArmSimulator
+from throwopt.planner.result import PlanRequest, PlanStatus
+from throwopt.recording import ArmFrame
+from throwopt.retarget import Calibration, Retargeter
+from throwopt.simbus import SimulatedMotors
+from throwopt.speedmap import SpeedMap
+from throwopt.synthetic import random_operator, random_throw, synthesize_throw
+
+#: Seeds of operators no one tuned on (the detector was tuned on others).
+UNTUNED_SEEDS = (7101, 7202)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+def recording_for(seed: int):
+    rng = np.random.default_rng(seed)
+    return synthesize_throw(random_throw(rng), random_operator(rng), rng).recording
+
+
+def run_client(
+    model, recording, *, mode="assist", port=None, silent_at_s=None, policy=FaultPolicy.HOLD
+):
+    t0 = float(recording.t_s[0])
+    calibration = Calibration.from_still(recording)
+    q0 = Retargeter(model, calibration).retarget(recording.frame(0))
+    clock = FakeClock(t0)
+    simulator = ArmSimulator(model, q0, t0_s=t0)
+    channel = f"test-client-{uuid.uuid4().hex}"
+    motor_bus = can.Bus(interface="virtual", channel=channel)
+    client_bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        motors = SimulatedMotors(
+            motor_bus, simulator, can_ids=model.arm.can_ids, models=model.actuators
+        )
+        sink = LockstepMotors(AK80Driver.for_robot(client_bus, model), motors)
+        sink.enter_motor_mode()
+        client = TeleopClient(
+            model,
+            source=RecordingSource(recording, start_s=t0),
+            motors=sink,
+            clock=clock,
+            retargeter=Retargeter(model, calibration),
+            detector=ThrowDetector(),
+            speed_map=SpeedMap(lambda az, el: 7.0),
+            planner=port,
+            config=ClientConfig(mode=mode, fault_policy=policy),
+            initial_q_rad=q0,
+        )
+        reports, states = [], []
+        for k in range(round((recording.duration_s + 0.6) / 0.01)):
+            now = t0 + k * 0.01
+            clock.set(max(now, clock.now_s()))
+            if silent_at_s is not None and now >= silent_at_s:
+                motors.set_silent(model.arm.can_ids[2])
+            reports.append(client.tick(now))
+            states.append((now, simulator.q_rad.copy(), simulator.dq_rad_s.copy()))
+            simulator.advance(0.01)
+        held = [motors.held_command(i) for i in model.arm.can_ids]
+    finally:
+        client_bus.shutdown()
+        motor_bus.shutdown()
+    return client, reports, states, held
+
+
+@pytest.mark.parametrize("seed", UNTUNED_SEEDS)
+def test_assist_engages_returns_and_respects_the_velocity_limit(model, seed) -> None:
+    port = DoublePlannerPort(model)
+    client, reports, states, _ = run_client(model, recording_for(seed), port=port)
+    assert client.counters.plans_accepted == 1, client.counters
+    out = [r.output for r in reports]
+    alpha = np.array([o.alpha for o in out])
+    assert np.all((alpha >= 0) & (alpha <= 1))
+    assert alpha.max() > 0.99 and alpha[-1] == 0.0
+    q = np.array([o.q_cmd_rad for o in out])
+    ratio = np.abs(np.diff(q, axis=0)) / (model.max_dq_rad_s * 0.01)
+    assert ratio.max() <= 1.0 + 1e-9, f"a tick steps {ratio.max():.3f} of the velocity limit"
+    back = max(k for k, o in enumerate(out) if o.alpha > 0) + 1
+    assert back < len(out) - 3
+    for o in out[back:]:
+        np.testing.assert_array_equal(o.q_cmd_rad, o.q_manual_rad)
+    # the prediction of the start state: the arm's actual state when the plan started
+    start = next(k for k, r in enumerate(reports) if r.plan_outcome is PlanOutcome.ACCEPTED)
+    request = port.requests[0]
+    _, q_actual, dq_actual = states[start]
+    _, q_before, _ = states[start - 1]
+    error = np.abs(np.array(request.start_q_rad) - q_actual)
+    naive = np.abs(q_before - q_actual)  # not predicting: the state one tick earlier
+    assert error.max() < 3e-3, f"start position predicted within {error.max():.4f} rad"
+    assert error.max() < 0.2 * naive.max(), "the prediction must beat holding the last state"
+    dq_error = np.abs(np.array(request.start_dq_rad_s) - dq_actual)
+    assert dq_error.max() < 0.2 * max(np.abs(dq_actual).max(), 1.0)
+
+
+def test_manual_mode_keeps_alpha_zero_and_asks_for_nothing(model) -> None:
+    port = DoublePlannerPort(model)
+    client, reports, _, _ = run_client(
+        model, recording_for(UNTUNED_SEEDS[0]), mode="manual", port=port
+    )
+    assert all(r.output.alpha == 0.0 for r in reports)
+    assert port.requests == [] and client.counters.throws_detected == 1
+    assert len(client.intents) == 1 and client.intents[0].request is None
+
+
+@pytest.mark.parametrize(
+    ("port_options", "counter"),
+    [
+        (
+            {"corrupt": lambda p: dataclasses.replace(p, q_rad=np.full_like(p.q_rad, np.nan))},
+            "plans_rejected",
+        ),
+        ({"latency_s": 0.015}, "plans_late"),
+        ({"status": PlanStatus.INFEASIBLE}, "plans_failed"),
+    ],
+)
+def test_a_bad_or_late_plan_leaves_the_arm_manual(model, port_options, counter) -> None:
+    port = DoublePlannerPort(model, **port_options)
+    client, reports, _, _ = run_client(model, recording_for(UNTUNED_SEEDS[1]), port=port)
+    assert len(port.requests) == 1
+    assert getattr(client.counters, counter) == 1, client.counters
+    assert client.counters.plans_accepted == 0
+    assert all(r.output.alpha == 0.0 for r in reports)
+
+
+def test_a_silent_motor_puts_the_client_in_the_hold_state(model) -> None:
+    recording = recording_for(UNTUNED_SEEDS[0])
+    fault_s = float(recording.t_s[0]) + 0.5
+    client, reports, _, held = run_client(model, recording, mode="manual", silent_at_s=fault_s)
+    faults = [r for r in reports if r.fault is not None]
+    assert len(faults) == 1 and "MotorTimeoutError" in faults[0].fault
+    assert client.counters.motor_faults == 1 and client.is_safe_state
+    after = [r for r in reports if r.t_s > faults[0].t_s]
+    assert after and all(r.is_safe_state and r.output is None for r in after)
+    # the motors that still listen hold with the damping gains
+    cfg = ClientConfig()
+    for index, command in enumerate(held):
+        if index != 2:
+            assert command.kp == pytest.approx(cfg.hold_kp_nm_rad, abs=0.2)
+            assert command.kd == pytest.approx(cfg.hold_kd_nm_s_rad, abs=0.01)
+            assert command.v_rad_s == pytest.approx(0.0, abs=0.05)
+
+
+def test_start_state_predictor_matches_the_simulator(model) -> None:
+    from throwopt.command import MotorCommand
+
+    q0 = np.array([1.0, 0.2, 0.5, 1.0])
+    dq0 = np.array([2.0, -0.5, 1.0, 0.0])
+    commands = [
+        MotorCommand(p_rad=q + 0.1, v_rad_s=1.0, kp=40.0, kd=1.5, tau_ff_nm=0.5) for q in q0
+    ]
+    simulator = ArmSimulator(model, q0, dq0)
+    simulator.set_commands(commands)
+    simulator.advance(0.01)
+    q, dq = StartStatePredictor(model).predict(q0, dq0, commands, 0.01)
+    np.testing.assert_allclose(q, simulator.q_rad, atol=1e-3)
+    # the ball rides in a compliant pocket in the simulator, rigidly in the predictor
+    np.testing.assert_allclose(dq, simulator.dq_rad_s, atol=0.1)
+
+
+def test_threaded_port_and_queue_source(model) -> None:
+    clock = MonotonicClock()
+    port = ThreadedPlannerPort(lambda request, deadline_s: make_double_plan(model, request), clock)
+    request = PlanRequest(0.0, 10.0, 5.0, start_q_rad=(1.5, 0.3, 1.0, 1.2))
+    pending = port.submit(request, now_s=clock.now_s(), deadline_s=0.5)
+    deadline = time.monotonic() + 10.0
+    reply = None
+    while reply is None and time.monotonic() < deadline:
+        reply = pending.poll(clock.now_s())
+    assert reply is not None and reply.plan.status is PlanStatus.OK
+    source = QueueSource(clock)
+    frames = [ArmFrame(t_s=0.01 * k) for k in range(3)]
+    pusher = threading.Thread(target=lambda: [source.push(f) for f in frames])
+    pusher.start()
+    pusher.join()
+    received = source.poll(clock.now_s())
+    assert [r.frame.t_s for r in received] == [0.0, 0.01, 0.02]
+    assert all(r.arrival_s <= clock.now_s() for r in received)
+    assert source.poll(clock.now_s()) == []

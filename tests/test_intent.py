@@ -1,0 +1,180 @@
+"""The throw detector: velocity estimator, rules, events, config, forward axis."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from throwopt.errors import ConfigError
+from throwopt.intent import (
+    DetectorConfig,
+    ForecastUpdated,
+    ThrowDetector,
+    ThrowEnded,
+    ThrowStarted,
+    learn_forward_azimuth_deg,
+)
+from throwopt.recording import ArmFrame
+from throwopt.synthetic import OperatorSpec, ThrowSpec, synthesize_non_throw, synthesize_throw
+
+
+@pytest.mark.parametrize("rate_hz", [120.0, 240.0, 360.0])
+def test_causal_fit_is_exact_on_a_quadratic_with_jitter_and_dropouts(rate_hz: float) -> None:
+    rng = np.random.default_rng(int(rate_hz))
+    detector = ThrowDetector()
+    t = np.cumsum(rng.uniform(0.7, 1.3, 201) / rate_hz)
+    for k, tk in enumerate(t):
+        if k % 7 == 3:
+            detector.update(ArmFrame(tk))  # occluded
+            continue
+        pos = (0.3 * tk + 1.5 * tk * tk, -0.2 * tk, 0.1 - 2.0 * tk * tk)
+        detector.update(ArmFrame(tk, hand_m=pos, elbow_m=(0, 0, -0.3)))
+    tk = float(t[-1])
+    np.testing.assert_allclose(detector.velocity_mps, (0.3 + 3 * tk, -0.2, -4 * tk), atol=1e-8)
+    np.testing.assert_allclose(detector.acceleration_mps2, (3.0, 0.0, -4.0), atol=1e-6)
+
+
+def _events(sample, config: DetectorConfig | None = None) -> list:
+    detector = ThrowDetector(config)
+    events = []
+    for frame in sample.recording.frames():
+        events += detector.update(frame)
+    return events
+
+
+def test_a_clean_throw_is_detected_once_with_a_forecast_before_the_peak() -> None:
+    sample = synthesize_throw(
+        ThrowSpec(peak_speed_mps=16.0), OperatorSpec(rate_hz=240.0), np.random.default_rng(1)
+    )
+    events = _events(sample)
+    starts = [e for e in events if isinstance(e, ThrowStarted)]
+    ends = [e for e in events if isinstance(e, ThrowEnded)]
+    assert len(starts) == 1 and len(ends) == 1 and ends[0].reason == "rules"
+    assert sample.truth is not None
+    forecast = starts[0].forecast
+    assert forecast.t_s == starts[0].t_s < sample.truth.t_peak_s
+    assert sample.truth.fast_phase_s[0] - 0.05 < forecast.t_s
+    refits = [e for e in events if isinstance(e, ForecastUpdated)]
+    assert 1 <= len(refits) <= DetectorConfig().max_refits
+    assert all(starts[0].t_s < e.t_s < ends[0].t_s for e in refits)
+    assert math.isfinite(forecast.peak_speed_mps) and forecast.peak_speed_mps > 7.0
+
+
+@pytest.mark.parametrize("kind", ["slow_reach", "underhand_swing", "raise_arm"])
+def test_non_throws_do_not_fire(kind: str) -> None:
+    sample = synthesize_non_throw(kind, OperatorSpec(noise_m=0.001), np.random.default_rng(9))
+    assert not [e for e in _events(sample) if isinstance(e, ThrowStarted)]
+
+
+def test_the_rules_need_the_hand_behind_the_elbow() -> None:
+    sample = synthesize_throw(ThrowSpec(), OperatorSpec(), np.random.default_rng(1))
+    strict = dataclasses.replace(DetectorConfig(), max_hand_ahead_of_elbow_m=-1.0)
+    assert not [e for e in _events(sample, strict) if isinstance(e, ThrowStarted)]
+
+
+def test_forward_axis_learned_at_calibration_handles_a_turned_operator() -> None:
+    sample = synthesize_throw(
+        ThrowSpec(azimuth_deg=100.0), OperatorSpec(), np.random.default_rng(2)
+    )
+    forward = learn_forward_azimuth_deg(sample.recording)
+    assert forward == pytest.approx(100.0, abs=1e-6)
+    plain = [e for e in _events(sample) if isinstance(e, ThrowStarted)]
+    turned = dataclasses.replace(DetectorConfig(), forward_azimuth_deg=forward)
+    learned = [e for e in _events(sample, turned) if isinstance(e, ThrowStarted)]
+    assert not plain and len(learned) == 1
+    assert sample.truth is not None
+    assert abs(learned[0].forecast.azimuth_deg - sample.truth.azimuth_deg) < 30.0
+
+
+def test_bad_config_and_time_going_back() -> None:
+    with pytest.raises(ConfigError, match="min_start_speed_mps"):
+        DetectorConfig(min_start_speed_mps=-1.0)
+    with pytest.raises(ConfigError, match="min_fit_samples"):
+        DetectorConfig(min_fit_samples=2)
+    detector = ThrowDetector()
+    detector.update(ArmFrame(1.0))
+    with pytest.raises(ValueError, match="does not come after"):
+        detector.update(ArmFrame(1.0))
+
+
+def test_wave_does_not_fire() -> None:
+    for seed in range(4):
+        sample = synthesize_non_throw(
+            "wave", OperatorSpec(noise_m=0.001), np.random.default_rng(seed)
+        )
+        assert not [e for e in _events(sample) if isinstance(e, ThrowStarted)], seed
+
+
+def test_closed_form_forecast_is_plain_and_reasonable() -> None:
+    sample = synthesize_throw(
+        ThrowSpec(peak_speed_mps=16.0), OperatorSpec(rate_hz=240.0), np.random.default_rng(1)
+    )
+    config = DetectorConfig(forecast_method="closed_form")
+    starts = [e for e in _events(sample, config) if isinstance(e, ThrowStarted)]
+    assert len(starts) == 1 and sample.truth is not None
+    forecast = starts[0].forecast
+    assert forecast.method == "min_jerk" and math.isfinite(forecast.azimuth_deg)
+    # the closed form is biased low (onset pinned at the speed minimum) but bounded
+    assert 0.4 * sample.truth.peak_speed_mps < forecast.peak_speed_mps
+    assert forecast.peak_speed_mps < 1.5 * sample.truth.peak_speed_mps
+    assert config.min_duration_s <= forecast.duration_s <= config.max_duration_s
+    with pytest.raises(ConfigError, match="forecast_method"):
+        DetectorConfig(forecast_method="neural")
+
+
+def _first_forecast(sample, config: DetectorConfig):
+    starts = [e for e in _events(sample, config) if isinstance(e, ThrowStarted)]
+    assert len(starts) == 1, f"expected one detection, got {len(starts)}"
+    return starts[0].forecast
+
+
+def test_joint_forecast_turns_with_the_operator() -> None:
+    # a throw turned about the vertical (with the forward axis turned to match) must give the
+    # same forecast turned by the same angle: the joint-space method may not lean on the frame
+    operator = OperatorSpec(rate_hz=120.0, upper_arm_m=0.33, forearm_m=0.28)
+    angle_deg = 37.0
+    plain = synthesize_throw(ThrowSpec(azimuth_deg=0.0), operator, np.random.default_rng(3))
+    turned = synthesize_throw(ThrowSpec(azimuth_deg=angle_deg), operator, np.random.default_rng(3))
+    config = DetectorConfig(forecast_method="joint")
+    f0 = _first_forecast(plain, config)
+    f1 = _first_forecast(turned, dataclasses.replace(config, forward_azimuth_deg=angle_deg))
+    assert f0.method == "joint_min_jerk" and f1.method == "joint_min_jerk"
+    turn = (f1.azimuth_deg - f0.azimuth_deg + 180.0) % 360.0 - 180.0
+    assert abs(turn - angle_deg) < 1e-6, f"forecast azimuth turned {turn} deg, not {angle_deg}"
+    assert abs(f1.peak_speed_mps - f0.peak_speed_mps) < 1e-6 * f0.peak_speed_mps
+    assert abs(f1.elevation_deg - f0.elevation_deg) < 1e-6
+
+
+def test_joint_forecast_reads_a_rising_peak_and_falls_back_without_the_arm() -> None:
+    operator = OperatorSpec(rate_hz=240.0)
+    sample = synthesize_throw(ThrowSpec(peak_speed_mps=15.0), operator, np.random.default_rng(4))
+    config = DetectorConfig(forecast_method="joint")
+    detector = ThrowDetector(config)
+    first = None
+    for frame in sample.recording.frames():
+        for event in detector.update(frame):
+            if isinstance(event, ThrowStarted):
+                first = event.forecast
+                speed_now = math.sqrt(sum(v * v for v in detector.velocity_mps))
+    assert first is not None and first.method == "joint_min_jerk"
+    assert first.peak_speed_mps >= speed_now - 1e-9, "the forecast peak is below the current speed"
+    assert first.t_peak_s >= first.t_s
+    assert math.isfinite(first.azimuth_deg) and math.isfinite(first.elevation_deg)
+    # without shoulder/elbow history the joint variant cannot run: it says so by the method name
+    bare = ThrowDetector(config)
+    for k in range(40):
+        t = 0.01 * k
+        bare.update(ArmFrame(t, hand_m=(t, 0.0, 0.3)))
+    assert bare.forecast(0.39).method == "min_jerk_grid"
+
+
+def test_joint_config_is_checked() -> None:
+    with pytest.raises(ConfigError, match="joint_upper_arm_decay_s"):
+        DetectorConfig(joint_upper_arm_decay_s=0.0)
+    with pytest.raises(ConfigError, match="joint_elbow_end_deg"):
+        DetectorConfig(joint_elbow_end_deg=190.0)
+    with pytest.raises(ConfigError, match="forecast_method"):
+        DetectorConfig(forecast_method="nope")

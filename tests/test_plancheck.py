@@ -1,0 +1,132 @@
+"""The client's plan check: a valid plan passes, each kind of defect is rejected with its reason."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from plan_double import make_double_plan
+
+from throwopt.model import load_model
+from throwopt.plancheck import PlanCheckConfig, PlanChecker
+from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+@pytest.fixture(scope="module")
+def checker(model):
+    return PlanChecker(model)
+
+
+@pytest.fixture(scope="module")
+def plan(model):
+    request = PlanRequest(
+        azimuth_deg=0.0,
+        elevation_deg=10.0,
+        speed_mps=5.0,
+        start_q_rad=(1.5, 0.3, 1.0, 1.2),
+        start_dq_rad_s=(0.4, 0.0, -0.2, 0.0),
+    )
+    return make_double_plan(model, request)
+
+
+def with_frames(plan: Plan, **changes) -> Plan:
+    assert plan.frames is not None
+    return dataclasses.replace(plan, frames=dataclasses.replace(plan.frames, **changes))
+
+
+def edited(array: np.ndarray, index, value: float) -> np.ndarray:
+    out = np.array(array)
+    out[index] = value
+    return out
+
+
+def test_valid_plan_passes(checker, plan) -> None:
+    result = checker.check(plan)
+    assert result.is_ok, result.reason
+    assert result.reason == ""
+    assert result.max_torque_ratio <= 1.0 + 1e-9
+    assert 0.0 < result.max_step_ratio <= 1.0
+
+
+def test_torque_is_recomputed_with_the_ball_until_the_release(model, checker, plan) -> None:
+    tau = checker.recompute_torque(plan)
+    # the double's samples are forward dynamics of the applied torque: rnea gives it back
+    np.testing.assert_allclose(tau, plan.tau_nm, atol=1e-9, err_msg="rnea must invert aba")
+    # without the ball before the release the torque differs measurably
+    data = model.pin_model.createData()
+    k = 10
+    assert plan.release is not None and plan.t_s[k] < plan.release.t_s
+    unloaded = pin.rnea(model.pin_model, data, plan.q_rad[k], plan.dq_rad_s[k], plan.ddq_rad_s2[k])
+    assert np.max(np.abs(unloaded - plan.tau_nm[k])) > 1e-3
+
+
+@pytest.mark.parametrize(
+    ("name", "corrupt", "words"),
+    [
+        ("status", lambda p: dataclasses.replace(p, status=PlanStatus.INFEASIBLE), "infeasible"),
+        ("no frames", lambda p: dataclasses.replace(p, frames=None), "no frames"),
+        ("nan", lambda p: dataclasses.replace(p, q_rad=edited(p.q_rad, (5, 1), np.nan)), "finite"),
+        ("shape", lambda p: dataclasses.replace(p, dq_rad_s=p.dq_rad_s[:-1]), "shape"),
+        (
+            "joint limit",
+            lambda p: dataclasses.replace(p, q_rad=edited(p.q_rad, (40, 3), 2.7)),
+            "outside",
+        ),
+        (
+            "velocity",
+            lambda p: with_frames(p, dq_rad_s=edited(p.frames.dq_rad_s, (3, 0), 30.0)),
+            "exceeds the limit",
+        ),
+        (
+            "torque",
+            lambda p: dataclasses.replace(p, ddq_rad_s2=p.ddq_rad_s2 * 20.0),
+            "recomputed torque",
+        ),
+        (
+            "codec kd",
+            lambda p: with_frames(p, kd_nm_s_rad=edited(p.frames.kd_nm_s_rad, 2, 6.0)),
+            "codec range",
+        ),
+        (
+            "codec torque",
+            lambda p: with_frames(p, tau_ff_nm=edited(p.frames.tau_ff_nm, (4, 3), 13.0)),
+            "codec range",
+        ),
+        (
+            "start",
+            lambda p: dataclasses.replace(
+                p, request=dataclasses.replace(p.request, start_q_rad=(1.5, 0.3, 1.0, 1.25))
+            ),
+            "start q_rad[3]",
+        ),
+        (
+            "step",
+            lambda p: with_frames(
+                p, q_rad=edited(p.frames.q_rad, (12, 2), p.frames.q_rad[11, 2] + 0.3)
+            ),
+            "step 11->12",
+        ),
+        ("period", lambda p: with_frames(p, period_s=0.02, t_s=p.frames.t_s * 2), "period"),
+    ],
+)
+def test_defects_are_rejected_with_the_reason(checker, plan, name, corrupt, words) -> None:
+    result = checker.check(corrupt(plan))
+    assert not result.is_ok, f"{name}: a defective plan passed"
+    assert words in result.reason, f"{name}: reason {result.reason!r} does not say {words!r}"
+
+
+def test_tolerances_are_configurable(model, plan) -> None:
+    moved = dataclasses.replace(
+        plan, request=dataclasses.replace(plan.request, start_q_rad=(1.5, 0.3, 1.0, 1.2005))
+    )
+    assert PlanChecker(model).check(moved).is_ok
+    strict = PlanChecker(model, PlanCheckConfig(start_position_tolerance_rad=1e-4))
+    assert not strict.check(moved).is_ok
+    assert isinstance(plan.frames, Frames)

@@ -1,0 +1,140 @@
+"""Retargeting: a round trip through the URDF's kinematics, limits, continuity, occlusion."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from throwopt.model import load_model
+from throwopt.recording import ArmFrame, Recording
+from throwopt.retarget import (
+    SEGMENT_IN_LINK,
+    Calibration,
+    Retargeter,
+    joint_angles_to_segments,
+    matrix_to_quat,
+    quat_to_matrix,
+)
+
+MODEL = load_model()
+
+
+def _segments_from_urdf(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Segment rotations of the robot at q from Pinocchio (independent of retarget's maths)."""
+    data = MODEL.create_data()
+    pin.forwardKinematics(MODEL.pin_model, data, q)
+    upper = data.oMi[3].rotation  # shoulder_yaw's frame = the upper arm
+    fore = data.oMi[4].rotation  # elbow's frame = the forearm
+    return upper @ SEGMENT_IN_LINK, fore @ SEGMENT_IN_LINK
+
+
+def _frame(q: np.ndarray, t: float = 0.0) -> ArmFrame:
+    ua, fa = _segments_from_urdf(q)
+    return ArmFrame(
+        t, ua_quat_wxyz=tuple(matrix_to_quat(ua)), fa_quat_wxyz=tuple(matrix_to_quat(fa))
+    )
+
+
+def test_chain_matches_the_urdf() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(MODEL.min_q_rad, MODEL.max_q_rad)
+        upper, fore = joint_angles_to_segments(q)
+        ua, fa = _segments_from_urdf(q)
+        np.testing.assert_allclose(upper @ SEGMENT_IN_LINK, ua, atol=1e-12)
+        np.testing.assert_allclose(fore @ SEGMENT_IN_LINK, fa, atol=1e-12)
+
+
+def test_round_trip_recovers_q_in_the_interior() -> None:
+    rng = np.random.default_rng(4)
+    margin = 0.05
+    worst = 0.0
+    for _ in range(200):
+        q = rng.uniform(MODEL.min_q_rad + margin, MODEL.max_q_rad - margin)
+        if abs(math.cos(q[1])) < 0.05:
+            continue  # near the Euler singularity q is not unique (tested below)
+        # start near the answer: the branch choice follows the previous solution
+        retargeter = Retargeter(MODEL, initial_q_rad=q + rng.normal(0, 0.2, 4))
+        result = retargeter.solve(_frame(q))
+        worst = max(worst, float(np.max(np.abs(result.q_rad - q))))
+        assert not any(result.is_clamped)
+    assert worst < 1e-9, f"round trip error {worst:.2e} rad"
+
+
+def test_continuous_through_wrap_and_singularity_and_a_straight_arm() -> None:
+    retargeter = Retargeter(MODEL)
+    times = np.linspace(0.0, 1.0, 400)
+    path = np.column_stack(
+        [
+            0.3 + 0.2 * np.sin(2 * np.pi * times),
+            np.linspace(0.2, 2.5, times.size),  # through q2 = pi/2 (singular)
+            np.linspace(-1.2, 1.8, times.size),
+            np.maximum(0.0, 0.8 * np.sin(3 * np.pi * times)),  # straight arm at times
+        ]
+    )
+    previous = None
+    for q in path:
+        got = retargeter.retarget(_frame(q))
+        if previous is not None:
+            step = float(np.max(np.abs(got - previous)))
+            assert step < 0.05, f"jump of {step:.3f} rad at q={q}"
+        previous = got
+    assert previous is not None
+    np.testing.assert_allclose(previous, path[-1], atol=1e-6)
+
+
+def test_limits_are_clamped_and_reported() -> None:
+    q = np.array([0.5, 0.2, 0.3, 0.0])
+    ua, _ = _segments_from_urdf(q)
+    _, fa_over = _segments_from_urdf(np.array([0.5, 0.2, 0.3, -0.4]))  # hyperextended elbow
+    result = Retargeter(MODEL).solve_rotations(ua, fa_over)
+    assert result.is_clamped == (False, False, False, True)
+    assert result.q_rad[3] == 0.0 and result.unclamped_q_rad[3] == pytest.approx(-0.4, abs=1e-9)
+
+
+def test_occluded_frame_holds_the_last_value() -> None:
+    retargeter = Retargeter(MODEL)
+    q = np.array([0.7, 0.3, -0.2, 1.1])
+    first = retargeter.retarget(_frame(q))
+    held = retargeter.solve(ArmFrame(0.01))
+    assert held.is_held
+    np.testing.assert_array_equal(held.q_rad, first)
+
+
+def test_calibration_from_a_still_segment_cancels_marker_offsets() -> None:
+    offset = quat_to_matrix([0.96, 0.1, -0.2, 0.15])  # markers rotated on the bone
+    rng = np.random.default_rng(5)
+    n = 120
+    q_still = np.zeros(4)
+    ua0, fa0 = _segments_from_urdf(q_still)
+    quat_ua = np.array([matrix_to_quat(ua0 @ offset)] * n)
+    quat_fa = np.array([matrix_to_quat(fa0 @ offset.T)] * n)
+    t = np.arange(n) / 120.0
+    hand = np.zeros((n, 3)) + rng.normal(0, 0.001, (n, 3))
+    rec = Recording(t, np.zeros((n, 3)), np.zeros((n, 3)), hand, quat_ua, quat_fa)
+    calibration = Calibration.from_still(rec)
+    q = np.array([1.0, 0.4, 0.5, 0.9])
+    ua, fa = _segments_from_urdf(q)
+    got = Retargeter(MODEL, calibration).solve_rotations(ua @ offset, fa @ offset.T).q_rad
+    np.testing.assert_allclose(got, q, atol=1e-9)
+    moving = Recording(t, np.zeros((n, 3)), np.zeros((n, 3)), hand * 100, quat_ua, quat_fa)
+    with pytest.raises(Exception, match="not still"):
+        Calibration.from_still(moving)
+
+
+def test_a_clamp_is_logged_once_per_episode_and_counted(caplog: pytest.LogCaptureFixture) -> None:
+    retargeter = Retargeter(MODEL)
+    rng = np.random.default_rng(5)
+    with caplog.at_level("WARNING", logger="throwopt.retarget"):
+        for k in range(50):
+            # the elbow straight, jittering just below and above 0 (clamps on about half)
+            q = np.array([0.3, 0.1, 0.0, float(rng.normal(0.0, 0.01))])
+            retargeter.solve(_frame(q, 0.01 * k))
+    clamped = sum(1 for r in caplog.records if "elbow" in r.getMessage())
+    assert clamped == 1, caplog.text
+    assert 10 < retargeter.clamp_counts[3] < 40
+    retargeter.reset()
+    assert retargeter.clamp_counts == [0, 0, 0, 0]

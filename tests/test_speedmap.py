@@ -1,0 +1,85 @@
+"""The speed mapping: both modes, both clips, the envelope table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from throwopt.errors import ConfigError, RequestError
+from throwopt.speedmap import SpeedMap, SpeedMapping, envelope_from_table
+
+
+def constant(speed_mps: float):
+    return lambda azimuth_deg, elevation_deg: speed_mps
+
+
+def test_faithful_is_proportional_below_the_knee() -> None:
+    speed_map = SpeedMap(constant(10.0), SpeedMapping(mode="faithful", ratio=0.3))
+    for hand in (4.0, 10.0, 20.0):
+        # ceiling 9.5, knee 7.6: 0.3 * 20 = 6 is below it
+        assert speed_map.robot_speed_mps(hand, 0.0, 10.0) == pytest.approx(0.3 * hand, abs=1e-12)
+
+
+def test_soft_clip_is_monotone_continuous_and_below_the_ceiling() -> None:
+    mapping = SpeedMapping(mode="faithful", ratio=0.5, margin=0.9, knee=0.8)
+    speed_map = SpeedMap(constant(8.0), mapping)
+    ceiling = 0.9 * 8.0
+    hands = np.linspace(0.0, 60.0, 6001)
+    speeds = np.array([speed_map.robot_speed_mps(h, 0.0, 0.0) for h in hands])
+    assert np.all(np.diff(speeds[hands > 2.0]) > 0.0), "the order of throws must be kept"
+    assert speeds.max() < ceiling
+    knee = 0.8 * ceiling
+    eps = 1e-7
+    below = speed_map.clip(knee - eps, ceiling)
+    above = speed_map.clip(knee + eps, ceiling)
+    assert above - below == pytest.approx(2 * eps, rel=1e-5), "slope 1 on both sides of the knee"
+
+
+def test_hard_clip_and_minimum() -> None:
+    speed_map = SpeedMap(constant(6.0), SpeedMapping(ratio=0.5, clip="hard", margin=1.0))
+    assert speed_map.robot_speed_mps(20.0, 0.0, 0.0) == 6.0
+    assert speed_map.robot_speed_mps(0.5, 0.0, 0.0) == 1.0  # min_speed_mps
+
+
+def test_enhanced_spans_the_reachable_range() -> None:
+    mapping = SpeedMapping(
+        mode="enhanced",
+        human_min_mps=5.0,
+        human_max_mps=25.0,
+        enhanced_min_share=0.4,
+        margin=1.0,
+        clip="hard",
+    )
+    speed_map = SpeedMap(constant(10.0), mapping)
+    assert speed_map.robot_speed_mps(5.0, 0.0, 0.0) == pytest.approx(4.0, abs=1e-12)
+    assert speed_map.robot_speed_mps(15.0, 0.0, 0.0) == pytest.approx(7.0, abs=1e-12)
+    assert speed_map.robot_speed_mps(25.0, 0.0, 0.0) == pytest.approx(10.0, abs=1e-12)
+
+
+def test_envelope_table_is_bilinear_and_clamped() -> None:
+    az = np.array([-30.0, 0.0, 30.0])
+    el = np.array([0.0, 40.0])
+    table = np.array([[5.0, 6.0], [7.0, 9.0], [6.0, 8.0]])
+    envelope = envelope_from_table(az, el, table)
+    # at (15, 10): along az between rows 1 and 2 at 0.5, along el at 0.25
+    expected = 0.5 * (7.0 + 0.25 * (9.0 - 7.0)) + 0.5 * (6.0 + 0.25 * (8.0 - 6.0))
+    assert envelope(15.0, 10.0) == pytest.approx(expected, abs=1e-12)
+    assert envelope(90.0, 80.0) == pytest.approx(8.0, abs=1e-12)
+    speed_map = SpeedMap(envelope, SpeedMapping(ratio=1.0, clip="hard", margin=1.0))
+    assert speed_map.robot_speed_mps(50.0, -30.0, 0.0) == pytest.approx(5.0, abs=1e-12)
+    with pytest.raises(ConfigError):
+        envelope_from_table(az, el, table[:2])
+
+
+def test_bad_values_raise() -> None:
+    with pytest.raises(ConfigError):
+        SpeedMapping(mode="fast")
+    with pytest.raises(ConfigError):
+        SpeedMapping(human_min_mps=10.0, human_max_mps=5.0)
+    speed_map = SpeedMap(constant(5.0))
+    with pytest.raises(RequestError):
+        speed_map.robot_speed_mps(-1.0, 0.0, 0.0)
+    with pytest.raises(RequestError):
+        speed_map.robot_speed_mps(float("nan"), 0.0, 0.0)
+    with pytest.raises(RequestError):
+        SpeedMap(constant(float("nan"))).robot_speed_mps(10.0, 0.0, 0.0)

@@ -1,0 +1,66 @@
+"""The synthetic operator: consistent kinematics, truth matching the samples, seeded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from throwopt.intent import hand_motion
+from throwopt.retarget import quat_to_matrix
+from throwopt.synthetic import (
+    NON_THROW_KINDS,
+    OperatorSpec,
+    ThrowSpec,
+    synthesize_non_throw,
+    synthesize_throw,
+    synthetic_set,
+)
+
+
+def test_positions_and_quaternions_are_consistent() -> None:
+    operator = OperatorSpec(upper_arm_m=0.31, forearm_m=0.26, rate_hz=240.0)
+    sample = synthesize_throw(ThrowSpec(azimuth_deg=20.0), operator, np.random.default_rng(1))
+    rec = sample.recording
+    for i in range(0, len(rec), 37):
+        ua = quat_to_matrix(rec.ua_quat_wxyz[i])
+        fa = quat_to_matrix(rec.fa_quat_wxyz[i])
+        upper = rec.elbow_m[i] - rec.shoulder_m[i]
+        fore = rec.hand_m[i] - rec.elbow_m[i]
+        np.testing.assert_allclose(ua[:, 0] * 0.31, upper, atol=1e-9)
+        np.testing.assert_allclose(fa[:, 0] * 0.26, fore, atol=1e-9)
+        # the hinge axis is shared by both segments
+        np.testing.assert_allclose(ua[:, 1], fa[:, 1], atol=1e-9)
+
+
+def test_still_start_and_truth_matches_the_recorded_hand() -> None:
+    sample = synthesize_throw(
+        ThrowSpec(azimuth_deg=-15.0, peak_speed_mps=16.0, cocked_yaw_rad=0.0),
+        OperatorSpec(rate_hz=360.0),
+        np.random.default_rng(2),
+    )
+    rec, truth = sample.recording, sample.truth
+    assert truth is not None
+    still = rec.between(0.0, 1.0).hand_m
+    assert float(np.ptp(still, axis=0).max()) < 1e-12
+    np.testing.assert_allclose(still[0], [0.0, 0.0, -0.57], atol=1e-9)  # hanging
+    assert truth.peak_speed_mps == pytest.approx(16.0, rel=0.02)
+    seen = hand_motion(rec, truth.t_peak_s - 0.2, truth.t_peak_s + 0.2, half_window_s=0.004)
+    assert seen.peak_speed_mps == pytest.approx(truth.peak_speed_mps, rel=0.03)
+    assert seen.azimuth_deg == pytest.approx(truth.azimuth_deg, abs=1.0)
+    assert seen.elevation_deg == pytest.approx(truth.elevation_deg, abs=1.5)
+    assert abs(truth.azimuth_deg - (-15.0)) < 2.0  # no sideways curve without yaw
+
+
+def test_degradations_and_seeds() -> None:
+    operator = OperatorSpec(
+        rate_hz=120.0, noise_m=0.002, dropout_probability=0.05, jitter_s=0.001, burst_s=0.03
+    )
+    a = synthesize_throw(ThrowSpec(), operator, np.random.default_rng(7)).recording
+    b = synthesize_throw(ThrowSpec(), operator, np.random.default_rng(7)).recording
+    np.testing.assert_array_equal(a.t_s, b.t_s)
+    assert np.isnan(a.hand_m[:, 0]).mean() > 0.02
+    assert np.all(np.diff(a.t_s) > 0.0) and np.std(np.diff(a.t_s)) > 1e-4
+    kinds = {s.kind for s in synthetic_set(3, n_throws=2, n_non_throws_each=1)}
+    assert kinds == {"throw", *NON_THROW_KINDS}
+    with pytest.raises(ValueError, match="unknown non-throw"):
+        synthesize_non_throw("juggle", operator, np.random.default_rng(0))

@@ -1,0 +1,199 @@
+"""The headless teleop client: planner killed and restarted (multi-process), motor faults."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import uuid
+
+import can
+import numpy as np
+import pytest
+from service_doubles import ServiceProcess, endpoint, free_port, planner_process, poll, session
+
+from services.teleop_service import (
+    SimulatedArm,
+    TelemetryPublisher,
+    TeleopService,
+    build_client,
+    synthetic_recording,
+)
+from throwopt.client import FaultPolicy, RecordingSource
+from throwopt.clock import MonotonicClock
+from throwopt.driver import AK80Driver
+from throwopt.model import load_model
+from throwopt.physics import ArmSimulator
+from throwopt.simbus import SimulatedMotors
+from throwopt.transport import status_key, telemetry_key
+from throwopt.wire import decode_status, decode_telemetry
+
+pytestmark = pytest.mark.timeout(150)
+
+
+class Telemetry:
+    """Collects one client's telemetry and status from a loopback session."""
+
+    def __init__(self, zsession, name: str) -> None:
+        self.samples: list = []
+        self.statuses: list[dict] = []
+        self.lock = threading.Lock()
+        self._subs = [
+            zsession.declare_subscriber(telemetry_key(name), self._on_tick),
+            zsession.declare_subscriber(status_key(name), self._on_status),
+        ]
+
+    def _on_tick(self, sample) -> None:
+        with self.lock:
+            self.samples.append(decode_telemetry(sample.payload.to_bytes()))
+
+    def _on_status(self, sample) -> None:
+        with self.lock:
+            self.statuses.append(decode_status(sample.payload.to_bytes()))
+
+    def index_of(self, prefix: str, start: int = 0) -> int | None:
+        with self.lock:
+            for index in range(start, len(self.samples)):
+                if any(e.startswith(prefix) for e in self.samples[index].events):
+                    return index
+        return None
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+
+
+def test_planner_killed_mid_run_client_stays_manual_and_uses_it_again_when_back():
+    planner_port, teleop_port = free_port(), free_port()
+    name = f"teleop-test-{uuid.uuid4().hex[:6]}"
+    planner = planner_process(planner_port)
+    planner.wait_event("ready", 60.0)
+    teleop = ServiceProcess(
+        [
+            "teleop",
+            "--source",
+            "synthetic",
+            "--seed",
+            "3",
+            "--duration",
+            "60",
+            "--connect",
+            endpoint(planner_port),
+            "--listen",
+            endpoint(teleop_port),
+            "--name",
+            name,
+        ]
+    )
+    zsession = session(connect=[endpoint(teleop_port)])
+    telemetry = Telemetry(zsession, name)
+    try:
+        teleop.wait_event("ready", 60.0)
+        first = poll(lambda: telemetry.index_of("plan_reply:"), timeout_s=25.0)
+        assert first is not None, "no plan reply while the planner was up"
+        planner.kill()
+        dead_from = len(telemetry.samples)
+        missed = poll(lambda: telemetry.index_of("plan_no_reply", dead_from), timeout_s=25.0)
+        assert missed is not None, "no throw was planned while the planner was down"
+        with telemetry.lock:
+            while_dead = telemetry.samples[dead_from : missed + 50]
+        assert while_dead and all(s.alpha == 0.0 for s in while_dead), "left manual control"
+        assert all(s.mode != "safe" for s in while_dead)
+        planner = planner_process(planner_port)
+        planner.wait_event("ready", 60.0)
+        back_from = len(telemetry.samples)
+        again = poll(lambda: telemetry.index_of("plan_reply:", back_from), timeout_s=25.0)
+        assert again is not None, "the client never used the restarted planner"
+        assert teleop.terminate() == 0
+        stopped = teleop.wait_event("stopped", 10.0)
+        counters = stopped["counters"]
+        assert counters["motor_faults"] == 0 and counters["plans_requested"] >= 3
+        print(
+            f"teleop counters {counters}, late ticks {stopped['late_ticks']} of {stopped['ticks']}"
+        )
+    finally:
+        telemetry.close()
+        zsession.close()
+        teleop.kill()
+        planner.kill()
+
+
+@pytest.mark.parametrize("fault", ["silent", "error"])
+@pytest.mark.parametrize("policy", [FaultPolicy.HOLD, FaultPolicy.EXIT])
+def test_motor_fault_brings_the_client_to_its_safe_state(fault, policy, caplog):
+    caplog.set_level(logging.ERROR, logger="throwopt.client")
+    model = load_model()
+    port = free_port()
+    service_session = session(listen=[endpoint(port)])
+    observer = session(connect=[endpoint(port)])
+    channel = f"test-teleop-{uuid.uuid4().hex}"
+    client_bus = can.Bus(interface="virtual", channel=channel)
+    motor_bus = can.Bus(interface="virtual", channel=channel)
+    name = f"fault-{fault}-{policy.value}"
+    telemetry = Telemetry(observer, name)
+    publisher = TelemetryPublisher(service_session, name)
+    try:
+        clock = MonotonicClock()
+        q0 = np.clip(np.zeros(4), model.min_q_rad, model.max_q_rad)
+        simulator = ArmSimulator(model, q0, with_ball=True)
+        motors = SimulatedMotors(
+            motor_bus,
+            simulator,
+            can_ids=model.arm.can_ids,
+            models=[a or "AK80-9" for a in model.actuators],
+        )
+        arm = SimulatedArm(AK80Driver.for_robot(client_bus, model), motors, simulator, clock)
+        arm.enter_motor_mode()
+        recording = synthetic_recording(1, 3.0)
+        client = build_client(
+            model,
+            source=RecordingSource(recording, start_s=clock.now_s()),
+            motors=arm,
+            clock=clock,
+            planner=None,
+            publisher=publisher,
+            mode="manual",
+            fault_policy=policy,
+            initial_q_rad=q0,
+        )
+        service = TeleopService(client, publisher, clock)
+        stop = threading.Event()
+        thread = threading.Thread(target=service.run, kwargs={"duration_s": 10.0, "stop": stop})
+        thread.start()
+        try:
+            assert poll(lambda: len(telemetry.samples) > 30, timeout_s=10.0), "no telemetry"
+            assert not client.is_safe_state
+            if fault == "silent":
+                motors.set_silent(3)
+            else:
+                motors.set_error(2, 1)
+            safe = poll(
+                lambda: [s for s in telemetry.statuses if s["state"] == "safe"], timeout_s=5.0
+            )
+            assert safe, "no 'safe' status published"
+            assert safe[0]["policy"] == policy.value
+            assert "motor" in safe[0]["fault"].lower() or "error" in safe[0]["fault"].lower()
+            assert client.is_safe_state
+            after = poll(lambda: [s for s in telemetry.samples if s.mode == "safe"], timeout_s=2.0)
+            assert after and any("fault" in s.events for s in after)
+        finally:
+            stop.set()
+            thread.join(10.0)
+        assert not thread.is_alive()
+        assert any("motor fault" in r.getMessage() for r in caplog.records)
+        if policy is FaultPolicy.EXIT:
+            assert not motors.is_in_motor_mode(1), "EXIT policy must take the motors out"
+        else:
+            held = motors.held_command(1)
+            assert held.kp > 0.0, "HOLD policy must keep holding the healthy motors"
+        stopped = poll(
+            lambda: [s for s in telemetry.statuses if s["state"] == "stopped"], timeout_s=5.0
+        )
+        assert stopped and stopped[0]["is_safe_state"] is True
+        assert stopped[0]["counters"]["motor_faults"] == 1
+    finally:
+        telemetry.close()
+        publisher.close()
+        client_bus.shutdown()
+        motor_bus.shutdown()
+        observer.close()
+        service_session.close()

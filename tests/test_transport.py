@@ -1,0 +1,152 @@
+"""Zenoh session configuration, key names, and a router joining peers on loopback."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+from service_doubles import endpoint, free_port, planner_process, poll, session
+
+from throwopt.errors import ConfigError
+from throwopt.planclient import ZenohPlanner
+from throwopt.planner.result import PlanRequest, PlanStatus
+from throwopt.transport import (
+    PLAN_KEY,
+    SessionSettings,
+    add_zenoh_arguments,
+    build_config,
+    mocap_key,
+    settings_from_args,
+    status_key,
+    telemetry_key,
+)
+
+pytestmark = pytest.mark.timeout(90)
+
+
+def _get(config, key: str):
+    return json.loads(config.get_json(key))
+
+
+def test_keys_live_under_throwopt_v1() -> None:
+    assert PLAN_KEY == "throwopt/v1/plan"
+    assert telemetry_key("c1") == "throwopt/v1/telemetry/c1"
+    assert status_key("c1") == "throwopt/v1/status/c1"
+    assert mocap_key("alice") == "throwopt/v1/mocap/alice"
+    for bad in ("", "a/b", "*", "x$", " a"):
+        with pytest.raises(ConfigError):
+            mocap_key(bad)
+
+
+def test_defaults_are_peer_on_loopback_without_multicast() -> None:
+    config = build_config(SessionSettings())
+    assert _get(config, "mode") == "peer"
+    assert _get(config, "scouting/multicast/enabled") is False
+    assert _get(config, "listen/endpoints") == []
+    assert _get(config, "connect/endpoints") == []
+    config = build_config(
+        SessionSettings(listen=("tcp/127.0.0.1:7001",), connect=("tcp/127.0.0.1:7002",))
+    )
+    assert _get(config, "listen/endpoints") == ["tcp/127.0.0.1:7001"]
+    assert _get(config, "connect/endpoints") == ["tcp/127.0.0.1:7002"]
+
+
+def test_config_file_is_applied_and_flags_override_it(tmp_path) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text(
+        '{ // a comment, JSON5\n mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7010"] } }'
+    )
+    config = build_config(SessionSettings(config_path=str(path)))
+    assert _get(config, "mode") == "client"
+    assert _get(config, "connect/endpoints") == ["tcp/127.0.0.1:7010"]
+    assert _get(config, "scouting/multicast/enabled") is False
+    config = build_config(
+        SessionSettings(config_path=str(path), mode="peer", connect=("tcp/127.0.0.1:7011",))
+    )
+    assert _get(config, "mode") == "peer"
+    assert _get(config, "connect/endpoints") == ["tcp/127.0.0.1:7011"]
+    with pytest.raises(ConfigError):
+        build_config(SessionSettings(config_path=str(tmp_path / "missing.json5")))
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(ConfigError):
+        build_config(SessionSettings(config_path=str(bad)))
+
+
+def test_bad_settings_raise() -> None:
+    with pytest.raises(ConfigError):
+        SessionSettings(mode="satellite")
+    with pytest.raises(ConfigError):
+        SessionSettings(connect=("127.0.0.1:7447",))
+
+
+def test_command_line_options() -> None:
+    parser = argparse.ArgumentParser()
+    add_zenoh_arguments(parser, default_connect=("tcp/127.0.0.1:7447",))
+    settings = settings_from_args(parser.parse_args([]))
+    assert settings.connect == ("tcp/127.0.0.1:7447",) and settings.mode is None
+    settings = settings_from_args(
+        parser.parse_args(
+            [
+                "--zenoh-mode",
+                "client",
+                "--connect",
+                "tcp/127.0.0.1:1",
+                "--connect",
+                "tcp/127.0.0.1:2",
+            ]
+        )
+    )
+    assert settings.mode == "client"
+    assert settings.connect == ("tcp/127.0.0.1:1", "tcp/127.0.0.1:2")
+    settings = settings_from_args(parser.parse_args(["--config", "z.json5"]))
+    assert settings.connect == () and settings.config_path == "z.json5"
+
+
+def test_two_peers_talk_on_loopback() -> None:
+    port = free_port()
+    listener = session(listen=[endpoint(port)])
+    try:
+        talker = session(connect=[endpoint(port)])
+        try:
+            received: list[bytes] = []
+            subscriber = listener.declare_subscriber(
+                "throwopt/v1/test/ping", lambda s: received.append(s.payload.to_bytes())
+            )
+
+            def ping() -> bool:
+                talker.put("throwopt/v1/test/ping", b"ping")
+                return bool(received)
+
+            assert poll(ping, timeout_s=10.0), "the peers never connected"
+            subscriber.undeclare()
+        finally:
+            talker.close()
+    finally:
+        listener.close()
+
+
+def test_a_router_joins_a_planner_and_clients_that_only_know_the_router() -> None:
+    """Router on one port; the planner service (a peer) and a client-mode session and a
+    peer-mode session connect only to the router: plans flow through it."""
+    router_port, planner_port = free_port(), free_port()
+    router = session(listen=[endpoint(router_port)], mode="router")
+    try:
+        with planner_process(planner_port, "--connect", endpoint(router_port)) as planner:
+            planner.wait_event("ready", 60.0)
+            for mode in ("client", "peer"):
+                zsession = session(connect=[endpoint(router_port)], mode=mode)
+                try:
+                    remote = ZenohPlanner(zsession, timeout_s=0.5)
+
+                    def served(r: ZenohPlanner = remote) -> bool:
+                        return r.plan(PlanRequest(0.0, 20.0, 3.0)).status.is_usable
+
+                    plan = poll(served, timeout_s=15.0)
+                    assert plan, f"no plan through the router for a {mode}-mode session"
+                    assert remote.plan(PlanRequest(0.0, 20.0, 3.0)).status is PlanStatus.OK
+                finally:
+                    zsession.close()
+    finally:
+        router.close()

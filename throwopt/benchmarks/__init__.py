@@ -1,0 +1,1 @@
+"""Benchmarks behind ``throwopt bench``: each writes its figures as JSON."""

@@ -1,0 +1,137 @@
+"""The plan round trip through Zenoh: ``throwopt bench plan --via zenoh --connect ENDPOINT``.
+
+:func:`run_zenoh_bench` sends ``n`` seeded requests (directions and speeds drawn like the
+envelope's, from the ready pose) one after the other to the planner service and writes::
+
+    {"via": "zenoh", "connect": [str], "n": int, "ok": int, "statuses": {status: count},
+     "roundtrip_ms": {"p50", "p90", "p99", "max"}, "solve_time_ms": {"p50", "p90", "p99", "max"},
+     "timeout_s": float}
+
+``ok`` counts usable plans. The round trip is measured at the client, from encoding the request
+to a decoded plan; ``solve_time_ms`` is what the service's planner reported.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from throwopt.planclient import ZenohPlanner
+from throwopt.planner.result import Plan, PlanRequest
+from throwopt.transport import SessionSettings, open_session
+
+__all__ = ["plan_via_zenoh", "run_zenoh_bench"]
+
+
+def _endpoints(connect: str | Sequence[str]) -> tuple[str, ...]:
+    return (connect,) if isinstance(connect, str) else tuple(connect)
+
+
+def _percentiles(values: Sequence[float]) -> dict[str, float | None]:
+    finite = np.asarray([v for v in values if math.isfinite(v)], dtype=float)
+    if finite.size == 0:
+        return {"p50": None, "p90": None, "p99": None, "max": None}
+    return {
+        "p50": float(np.percentile(finite, 50)),
+        "p90": float(np.percentile(finite, 90)),
+        "p99": float(np.percentile(finite, 99)),
+        "max": float(finite.max()),
+    }
+
+
+def _wait_for_planner(planner: ZenohPlanner, request: PlanRequest, timeout_s: float) -> None:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        _, info = planner.plan_with_info(request, timeout_s=min(2.0, timeout_s))
+        if info.got_reply:
+            return
+        time.sleep(0.05)
+
+
+def plan_via_zenoh(
+    connect: str | Sequence[str],
+    request: PlanRequest,
+    timeout_s: float = 1.0,
+    *,
+    config_path: str | None = None,
+) -> Plan:
+    """One plan from the service at ``connect`` (a session opened and closed here).
+
+    Waits up to ``timeout_s`` [s] for the session to reach the service, then queries with the
+    same deadline; the result is a :class:`Plan` in every case (``timeout`` if nothing answered).
+    """
+    session = open_session(SessionSettings(connect=_endpoints(connect), config_path=config_path))
+    try:
+        planner = ZenohPlanner(session, timeout_s=timeout_s)
+        _wait_for_planner(planner, request, timeout_s)
+        return planner.plan(request, timeout_s=timeout_s)
+    finally:
+        session.close()
+
+
+def bench_requests(n: int, seed: int) -> list[PlanRequest]:
+    """``n`` seeded requests: azimuth -45..45 deg, elevation 0..40 deg, speed 2..6 m/s."""
+    rng = np.random.default_rng(seed)
+    return [
+        PlanRequest(
+            azimuth_deg=float(rng.uniform(-45.0, 45.0)),
+            elevation_deg=float(rng.uniform(0.0, 40.0)),
+            speed_mps=float(rng.uniform(2.0, 6.0)),
+        )
+        for _ in range(n)
+    ]
+
+
+def run_zenoh_bench(
+    connect: str | Sequence[str],
+    n: int,
+    seed: int,
+    json_path: str | Path | None,
+    *,
+    timeout_s: float = 1.0,
+    config_path: str | None = None,
+) -> dict[str, Any]:
+    """Benchmark ``n`` plan queries; writes the figures to ``json_path`` (None or ``-``: not)."""
+    if n < 1:
+        raise ValueError(f"n={n} must be >= 1")
+    requests = bench_requests(n, seed)
+    session = open_session(SessionSettings(connect=_endpoints(connect), config_path=config_path))
+    try:
+        planner = ZenohPlanner(session, timeout_s=timeout_s)
+        _wait_for_planner(planner, requests[0], 10.0)
+        statuses: Counter[str] = Counter()
+        roundtrips: list[float] = []
+        solves: list[float] = []
+        ok = 0
+        for request in requests:
+            plan, info = planner.plan_with_info(request, timeout_s=timeout_s)
+            statuses[plan.status.value] += 1
+            roundtrips.append(info.roundtrip_ms)
+            if info.got_reply and not info.is_error_reply:
+                solves.append(plan.solve_time_ms)
+            ok += int(plan.status.is_usable)
+    finally:
+        session.close()
+    result: dict[str, Any] = {
+        "via": "zenoh",
+        "connect": list(_endpoints(connect)),
+        "n": n,
+        "ok": ok,
+        "statuses": dict(statuses),
+        "roundtrip_ms": _percentiles(roundtrips),
+        "solve_time_ms": _percentiles(solves),
+        "timeout_s": timeout_s,
+    }
+    if json_path is not None and str(json_path) != "-":
+        path = Path(json_path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result, indent=1) + "\n")
+    return result

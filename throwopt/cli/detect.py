@@ -1,0 +1,134 @@
+"""``throwopt detect RECORDING.csv``: retargeting and the throw detector over one recording.
+
+Writes (``--json OUT``) exactly::
+
+    {"throws": [{"t_start_s", "t_end_s",
+                 "forecast": {"t_s", "peak_speed_mps", "azimuth_deg", "elevation_deg"},
+                 "actual": {"peak_speed_mps", "t_peak_s", "azimuth_deg", "elevation_deg"},
+                 "forecast_t_peak_s", "refinements": [...], "baseline": {...},
+                 "end_reason"}]}
+
+``forecast`` is the first forecast (the one a plan would be made from); ``refinements`` lists the
+later ones and ``baseline`` the constant-acceleration forecast made at the same moment. ``actual``
+is what the hand really did around the throw, read from the whole recording afterwards.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from typing import Any
+
+from throwopt.cli._common import write_json
+from throwopt.intent import (
+    DetectorConfig,
+    Forecast,
+    ThrowDetector,
+    ThrowEnded,
+    ThrowStarted,
+    hand_motion,
+    learn_forward_azimuth_deg,
+)
+from throwopt.recording import Recording, read_recording
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("detect", help="detect throws and forecast them in a recording")
+    parser.add_argument("recording", help="CSV recording (see DESIGN.md, recording format)")
+    parser.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
+    parser.add_argument(
+        "--forward-azimuth-deg",
+        type=float,
+        default=None,
+        help="the operator's forward direction in the recording frame [deg] (default 0 = +x)",
+    )
+    parser.add_argument(
+        "--learn-forward",
+        action="store_true",
+        help="learn the forward direction from the first still second (arm hanging)",
+    )
+    parser.add_argument(
+        "--min-start-speed-mps", type=float, default=None, help="start rule 2 threshold [m/s]"
+    )
+    parser.set_defaults(func=run)
+
+
+def _forecast_json(forecast: Forecast, *, with_peak_time: bool = True) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "t_s": forecast.t_s,
+        "peak_speed_mps": forecast.peak_speed_mps,
+        "azimuth_deg": forecast.azimuth_deg,
+        "elevation_deg": forecast.elevation_deg,
+    }
+    if with_peak_time:
+        out["t_peak_s"] = forecast.t_peak_s
+    return out
+
+
+def detect_throws(recording: Recording, config: DetectorConfig | None = None) -> list[dict]:
+    """Run the detector over ``recording``; one dict per throw (the CLI's JSON entries)."""
+    detector = ThrowDetector(config or DetectorConfig())
+    throws: list[dict] = []
+    current: dict | None = None
+    for frame in recording.frames():
+        for event in detector.update(frame):
+            if isinstance(event, ThrowStarted):
+                current = {
+                    "t_start_s": event.t_s,
+                    "t_end_s": math.nan,
+                    "forecast": _forecast_json(event.forecast, with_peak_time=False),
+                    "forecast_t_peak_s": event.forecast.t_peak_s,
+                    "baseline": _forecast_json(event.baseline),
+                    "refinements": [],
+                }
+                throws.append(current)
+            elif isinstance(event, ThrowEnded):
+                if current is not None:
+                    current["t_end_s"] = event.t_s
+                    current["end_reason"] = event.reason
+                current = None
+            elif current is not None:
+                current["refinements"].append(_forecast_json(event.forecast))
+    for index, throw in enumerate(throws):
+        start = throw["t_start_s"]
+        stop = throw["t_end_s"] if math.isfinite(throw["t_end_s"]) else float(recording.t_s[-1])
+        # the peak lies after the start; look a little before it for the fast-phase start
+        if index + 1 < len(throws):
+            stop = min(stop, throws[index + 1]["t_start_s"])
+        actual = hand_motion(recording, start, stop)
+        throw["actual"] = {
+            "peak_speed_mps": actual.peak_speed_mps,
+            "t_peak_s": actual.t_peak_s,
+            "azimuth_deg": actual.azimuth_deg,
+            "elevation_deg": actual.elevation_deg,
+        }
+    return throws
+
+
+def run(args: argparse.Namespace) -> int:
+    recording = read_recording(args.recording)
+    config = DetectorConfig()
+    if args.learn_forward:
+        config = dataclasses.replace(
+            config, forward_azimuth_deg=learn_forward_azimuth_deg(recording)
+        )
+    if args.forward_azimuth_deg is not None:
+        config = dataclasses.replace(config, forward_azimuth_deg=args.forward_azimuth_deg)
+    if args.min_start_speed_mps is not None:
+        config = dataclasses.replace(config, min_start_speed_mps=args.min_start_speed_mps)
+    throws = detect_throws(recording, config)
+    print(
+        f"{args.recording}: {len(recording)} frames, {recording.rate_hz:.0f} Hz, "
+        f"{recording.duration_s:.2f} s, {len(throws)} throw(s)"
+    )
+    for i, throw in enumerate(throws):
+        f, a = throw["forecast"], throw["actual"]
+        print(
+            f"  throw {i}: {throw['t_start_s']:.3f}-{throw['t_end_s']:.3f} s; forecast at "
+            f"{f['t_s']:.3f} s: {f['peak_speed_mps']:.1f} m/s az {f['azimuth_deg']:+.1f} deg "
+            f"el {f['elevation_deg']:+.1f} deg; actual: {a['peak_speed_mps']:.1f} m/s at "
+            f"{a['t_peak_s']:.3f} s az {a['azimuth_deg']:+.1f} deg el {a['elevation_deg']:+.1f} deg"
+        )
+    write_json(args.json, {"throws": throws})
+    return 0

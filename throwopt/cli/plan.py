@@ -1,0 +1,81 @@
+"""``throwopt plan``: plan one throw, or a batch in one warm process (directly or over Zenoh)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from throwopt.cli._common import parse_floats, write_json
+from throwopt.errors import RequestError
+from throwopt.planner.io import plan_to_json, request_from_json
+from throwopt.planner.result import Plan, PlanRequest
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("plan", help="plan a torque-limited throw")
+    parser.add_argument("--azimuth-deg", type=float, help="release direction in the xy-plane from +x [deg]")
+    parser.add_argument("--elevation-deg", type=float, help="release direction above the xy-plane [deg]")
+    parser.add_argument("--speed-mps", type=float, help="ball speed at release [m/s]")
+    parser.add_argument("--start-q", default=None, help="start joint positions q1,q2,q3,q4 [rad]")
+    parser.add_argument("--start-dq", default=None, help="start joint velocities [rad/s]")
+    parser.add_argument("--agility", type=float, default=0.5, help="0 faithful .. 1 aggressive")
+    parser.add_argument("--batch", default=None, metavar="REQUESTS.json", help="a JSON list of requests")
+    parser.add_argument("--json", default=None, metavar="OUT", help="write the result(s) as JSON")
+    parser.add_argument("--via", choices=("direct", "zenoh"), default="direct")
+    parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="planner service endpoint (--via zenoh)")
+    parser.add_argument("--timeout-ms", type=float, default=None, help="solve / query deadline [ms]")
+    parser.set_defaults(func=run)
+
+
+def _requests(args: argparse.Namespace) -> tuple[list[PlanRequest], bool]:
+    if args.batch:
+        path = Path(args.batch)
+        if not path.is_file():
+            raise RequestError(f"--batch {path}: no such file")
+        try:
+            items = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise RequestError(f"--batch {path}: not JSON ({exc})") from exc
+        if not isinstance(items, list):
+            raise RequestError(f"--batch {path}: expected a JSON list of requests")
+        return [request_from_json(item, i) for i, item in enumerate(items)], True
+    missing = [n for n in ("azimuth_deg", "elevation_deg", "speed_mps") if getattr(args, n) is None]
+    if missing:
+        raise RequestError("give --" + ", --".join(m.replace("_", "-") for m in missing) + " (or --batch)")
+    item = {
+        "azimuth_deg": args.azimuth_deg,
+        "elevation_deg": args.elevation_deg,
+        "speed_mps": args.speed_mps,
+        "agility": args.agility,
+        "timeout_ms": args.timeout_ms,
+    }
+    if args.start_q:
+        item["start_q_rad"] = parse_floats(args.start_q, what="--start-q")
+    if args.start_dq:
+        item["start_dq_rad_s"] = parse_floats(args.start_dq, what="--start-dq")
+    return [request_from_json(item)], False
+
+
+def run(args: argparse.Namespace) -> int:
+    requests, is_batch = _requests(args)
+    plans: list[Plan] = []
+    if args.via == "zenoh":
+        from throwopt.benchmarks.plan_zenoh import plan_via_zenoh
+
+        timeout_s = (args.timeout_ms or 2000.0) / 1e3
+        plans = [plan_via_zenoh(args.connect, request, timeout_s) for request in requests]
+    else:
+        from throwopt.planner.factory import default_planner
+
+        planner = default_planner()
+        plans = [planner.solve(request) for request in requests]
+    for request, plan in zip(requests, plans, strict=True):
+        speed = "" if plan.release is None else f", release at {plan.release.t_s:.3f} s"
+        print(
+            f"az {request.azimuth_deg:+6.1f} el {request.elevation_deg:+5.1f} speed {request.speed_mps:5.2f}: "
+            f"{plan.status.value} in {plan.solve_time_ms:.1f} ms{speed} -- {plan.message}"
+        )
+    payload = [plan_to_json(p) for p in plans]
+    write_json(args.json, payload if is_batch else payload[0])
+    return 0 if all(p.status.is_usable for p in plans) or is_batch else 1

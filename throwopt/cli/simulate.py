@@ -1,0 +1,457 @@
+"""``throwopt simulate RECORDING.csv --mode manual|assist --json OUT``: one recording through the
+whole client and the simulated robot, in lock-step.
+
+The teleop client (:class:`throwopt.client.TeleopClient`) runs on a fake clock at 100 Hz; its
+MIT frames go through the real AK80 driver and codec on a python-can ``virtual`` bus to
+:class:`throwopt.simbus.SimulatedMotors`, which drive :class:`throwopt.physics.ArmSimulator`
+(stepped 10 ms per tick). The planner runs in-process. The ball leaves the head by physics; its
+flight is filmed at 140 Hz and measured as the study did (:func:`throwopt.ball.measure_throw`).
+``--synthetic SEED`` replaces the recording with a synthetic operator's throw.
+
+The JSON holds::
+
+    {"mode", "source",
+     "intent": {"t_s", "azimuth_deg", "elevation_deg", "speed_mps", "hand_speed_mps"} | null,
+     "commands": {"t_s": [K], "alpha": [K], "phase": [K],
+                  "q_manual_rad": [K][n], "q_auto_rad": [K][n], "q_cmd_rad": [K][n],
+                  "dq_cmd_rad_s": [K][n], "measured_q_rad": [K][n]},
+     "velocity_limit_rad_s": [n], "period_s",
+     "ball": {"release_t_s", "release_speed_mps", "samples": {"t_s": [M], "position_m": [M][3]},
+              "landing_position_m"} ,
+     "measured": {"azimuth_deg", "speed_mps", "launch_speed_mps", "launch_elevation_deg",
+                  "landing_position_m"} | null,
+     "plan": {"outcome", "status", "solve_time_ms", "check", "release_t_s",
+              "ball_velocity_mps", "start_t_s"} | null,
+     "seamless": {"max_jerk_rad_s3", "entry_max_jerk_rad_s3", "handback_max_jerk_rad_s3",
+                  "manual_max_jerk_rad_s3", ...},
+     "counters": {...}}
+
+``intent`` is what was (in manual mode: would have been) planned for: the forecast direction and
+the robot-scale speed. Times are seconds on the recording's clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import uuid
+from collections.abc import Sequence
+from typing import Any
+
+import can
+import numpy as np
+
+from throwopt.ak80 import MotorReply
+from throwopt.ball import MeasurementError, camera_samples, measure_throw
+from throwopt.cli._common import write_json
+from throwopt.client import (
+    ClientConfig,
+    InProcessPlannerPort,
+    PlannerFunction,
+    PlanOutcome,
+    RecordingSource,
+    TeleopClient,
+    TickReport,
+)
+from throwopt.clock import FakeClock
+from throwopt.command import MotorCommand
+from throwopt.driver import AK80Driver
+from throwopt.errors import RecordingError, ThrowoptError
+from throwopt.intent import DetectorConfig, ThrowDetector
+from throwopt.model import RobotModel, load_model
+from throwopt.physics import ArmSimulator
+from throwopt.planner.result import Plan, PlanRequest
+from throwopt.recording import Recording, read_recording
+from throwopt.retarget import Calibration, Retargeter
+from throwopt.simbus import SimulatedMotors
+from throwopt.speedmap import Envelope, SpeedMap, SpeedMapping
+
+__all__ = ["LockstepMotors", "add_parser", "real_planner", "run", "simulate"]
+
+
+class LockstepMotors:
+    """The driver and the simulated motors in one thread: frames are answered at once."""
+
+    def __init__(self, driver: AK80Driver, motors: SimulatedMotors) -> None:
+        self.driver = driver
+        self.motors = motors
+
+    def send_commands(self, commands: Sequence[MotorCommand]) -> None:
+        self.driver.send_commands(commands)
+        self.motors.poll(timeout_s=0.0)
+
+    def collect_replies(self, *, timeout_s: float | None = None) -> tuple[MotorReply, ...]:
+        return self.driver.collect_replies(timeout_s=timeout_s)
+
+    def safe_stop(self) -> tuple[int, ...]:
+        sent = self.driver.safe_stop()
+        self.motors.poll(timeout_s=0.0)
+        return sent
+
+    def enter_motor_mode(self) -> tuple[MotorReply, ...]:
+        from throwopt.ak80 import SpecialFrame
+
+        self.driver.send_special(SpecialFrame.ENTER_MOTOR_MODE)
+        self.motors.poll(timeout_s=0.0)
+        return self.driver.collect_replies(timeout_s=0.05)
+
+
+def real_planner(model: RobotModel) -> PlannerFunction:
+    """``throwopt.planner.Planner(model)`` as a planner function.
+
+    Raises:
+        ThrowoptError: the planner is not available in this checkout.
+    """
+    try:
+        from throwopt.planner import Planner  # type: ignore[attr-defined]
+    except ImportError as exc:
+        raise ThrowoptError(
+            f"assist mode needs throwopt.planner.Planner, which is not available ({exc})"
+        ) from exc
+    import dataclasses
+
+    planner = Planner(model)
+
+    def solve(request: PlanRequest, deadline_s: float) -> Plan:
+        return planner.solve(dataclasses.replace(request, timeout_ms=deadline_s * 1e3))
+
+    return solve
+
+
+def _constant_envelope(speed_mps: float) -> Envelope:
+    def envelope(azimuth_deg: float, elevation_deg: float) -> float:
+        return speed_mps
+
+    return envelope
+
+
+def _jsonable_report_rows(reports: list[TickReport], n: int) -> dict[str, Any]:
+    nan = [math.nan] * n
+    out: dict[str, list[Any]] = {
+        "t_s": [],
+        "alpha": [],
+        "phase": [],
+        "q_manual_rad": [],
+        "q_auto_rad": [],
+        "q_cmd_rad": [],
+        "dq_cmd_rad_s": [],
+        "measured_q_rad": [],
+    }
+    for report in reports:
+        out["t_s"].append(report.t_s)
+        o = report.output
+        out["alpha"].append(o.alpha if o is not None else math.nan)
+        out["phase"].append(o.phase.value if o is not None else "safe")
+        out["q_manual_rad"].append(o.q_manual_rad.tolist() if o is not None else nan)
+        out["q_auto_rad"].append(o.q_auto_rad.tolist() if o is not None else nan)
+        out["q_cmd_rad"].append(o.q_cmd_rad.tolist() if o is not None else nan)
+        out["dq_cmd_rad_s"].append(o.dq_cmd_rad_s.tolist() if o is not None else nan)
+        measured = report.measured_q_rad
+        out["measured_q_rad"].append(measured.tolist() if measured is not None else nan)
+    return out
+
+
+def _manual_jerk(reports: list[TickReport], period_s: float) -> np.ndarray:
+    q = np.array([r.output.q_manual_rad for r in reports if r.output is not None])
+    if q.shape[0] < 4:
+        return np.zeros(q.shape[1] if q.ndim == 2 else 0)
+    return np.max(np.abs(np.diff(q, n=3, axis=0)), axis=0) / period_s**3
+
+
+def simulate(
+    recording: Recording,
+    *,
+    mode: str = "assist",
+    model: RobotModel | None = None,
+    solve: PlannerFunction | None = None,
+    envelope: Envelope | None = None,
+    mapping: SpeedMapping | None = None,
+    config: ClientConfig | None = None,
+    detector_config: DetectorConfig | None = None,
+    planner_latency_s: float | None = None,
+    tail_s: float = 0.6,
+    camera_rate_hz: float = 140.0,
+) -> dict[str, Any]:
+    """Run ``recording`` through the client and the simulated robot; the JSON payload.
+
+    Args:
+        recording: The operator.
+        mode: ``"manual"`` or ``"assist"``.
+        model: The robot (default: the agile arm).
+        solve: The planner function (default in assist mode: :func:`real_planner`).
+        envelope: Reachable speed per direction (default: a constant 7 m/s).
+        mapping: Speed mapping.
+        config: Client settings (``mode`` is overridden by ``mode``).
+        detector_config: Detector settings.
+        planner_latency_s: Report this planning latency instead of the measured one [s].
+        tail_s: Simulated time after the recording's end [s].
+        camera_rate_hz: Frame rate of the ball's camera samples [Hz].
+    """
+    if len(recording) < 2:
+        raise RecordingError("the recording needs at least 2 frames", path=recording.source)
+    model = model if model is not None else load_model()
+    base = config if config is not None else ClientConfig()
+    import dataclasses
+
+    config = dataclasses.replace(base, mode=mode)
+    if mode == "assist" and solve is None:
+        solve = real_planner(model)
+    try:
+        calibration = Calibration.from_still(recording)
+    except RecordingError:
+        calibration = Calibration.ideal()
+    retargeter = Retargeter(model, calibration)
+    t0 = float(recording.t_s[0])
+    q0 = np.clip(np.zeros(model.nv), model.min_q_rad, model.max_q_rad)
+    for frame in recording.frames():
+        if frame.has_orientations:
+            q0 = Retargeter(model, calibration).retarget(frame)
+            break
+    clock = FakeClock(t0)
+    simulator = ArmSimulator(model, q0, t0_s=t0, with_ball=True)
+    channel = f"throwopt-simulate-{uuid.uuid4().hex}"
+    motor_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    client_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    reports: list[TickReport] = []
+    try:
+        motors = SimulatedMotors(
+            motor_bus,
+            simulator,
+            can_ids=model.arm.can_ids,
+            models=[a or "AK80-9" for a in model.actuators],
+        )
+        driver = AK80Driver.for_robot(client_bus, model)
+        sink = LockstepMotors(driver, motors)
+        sink.enter_motor_mode()
+        port = InProcessPlannerPort(solve, latency_s=planner_latency_s) if solve else None
+        client = TeleopClient(
+            model,
+            source=RecordingSource(recording, start_s=t0),
+            motors=sink,
+            clock=clock,
+            retargeter=retargeter,
+            detector=ThrowDetector(detector_config),
+            speed_map=SpeedMap(envelope or _constant_envelope(7.0), mapping),
+            planner=port,
+            config=config,
+            initial_q_rad=q0,
+        )
+        period = config.period_s
+        ticks = math.ceil((recording.duration_s + tail_s) / period) + 1
+        for k in range(ticks):
+            now = t0 + k * period
+            clock.set(max(now, clock.now_s()))
+            reports.append(client.tick(now))
+            simulator.advance(period)
+    finally:
+        client_bus.shutdown()
+        motor_bus.shutdown()
+    return _payload(recording, mode, model, client, simulator, reports, camera_rate_hz)
+
+
+def _payload(
+    recording: Recording,
+    mode: str,
+    model: RobotModel,
+    client: TeleopClient,
+    simulator: ArmSimulator,
+    reports: list[TickReport],
+    camera_rate_hz: float,
+) -> dict[str, Any]:
+    period = client.config.period_s
+    intent = client.intents[0] if client.intents else None
+    intent_json = None
+    if intent is not None:
+        intent_json = {
+            "t_s": intent.t_s,
+            "azimuth_deg": intent.azimuth_deg,
+            "elevation_deg": intent.elevation_deg,
+            "speed_mps": intent.speed_mps,
+            "hand_speed_mps": intent.hand_speed_mps,
+        }
+    plan_json: dict[str, Any] | None = None
+    start_t_s = math.nan
+    for report in reports:
+        if report.plan_outcome is None:
+            continue
+        accepted = report.plan_outcome is PlanOutcome.ACCEPTED
+        start_t_s = report.t_s if accepted else math.nan
+        check = report.plan_check
+        plan_json = {
+            "outcome": report.plan_outcome.value,
+            "start_t_s": report.t_s if accepted else None,
+            "check": None
+            if check is None
+            else {
+                "is_ok": check.is_ok,
+                "reason": check.reason,
+                "max_torque_ratio": check.max_torque_ratio,
+                "max_step_ratio": check.max_step_ratio,
+            },
+        }
+        break
+    accepted_plan = _accepted_plan(reports, client)
+    if plan_json is not None and accepted_plan is not None:
+        plan_json["status"] = accepted_plan.status.value
+        plan_json["solve_time_ms"] = accepted_plan.solve_time_ms
+        if accepted_plan.release is not None:
+            plan_json["release_t_s"] = start_t_s + accepted_plan.release.t_s
+            plan_json["ball_velocity_mps"] = accepted_plan.release.ball_velocity_mps.tolist()
+            plan_json["ball_speed_mps"] = float(
+                np.linalg.norm(accepted_plan.release.ball_velocity_mps)
+            )
+    ball = simulator.ball
+    release = ball.release if ball is not None else None
+    ball_json: dict[str, Any] = {
+        "release_t_s": None,
+        "samples": {"t_s": [], "position_m": []},
+        "landing_position_m": None,
+    }
+    measured_json = None
+    flight = simulator.ball_flight()
+    if release is not None and flight is not None:
+        samples = camera_samples(flight, rate_hz=camera_rate_hz)
+        ball_json = {
+            "release_t_s": release.t_s,
+            "release_speed_mps": release.speed_mps,
+            "release_velocity_mps": release.velocity_mps.tolist(),
+            "samples": {"t_s": samples.t_s.tolist(), "position_m": samples.position_m.tolist()},
+            "landing_position_m": flight.landing_position_m.tolist(),
+            "rate_hz": samples.rate_hz,
+        }
+        try:
+            measurement = measure_throw(
+                samples.t_s, samples.position_m, floor_z_m=simulator.floor_z_m
+            )
+        except MeasurementError:
+            measurement = None
+        if measurement is not None:
+            measured_json = {
+                "azimuth_deg": measurement.azimuth_deg,
+                "speed_mps": measurement.speed_mps,
+                "launch_speed_mps": measurement.launch_speed_mps,
+                "launch_elevation_deg": measurement.launch_elevation_deg,
+                "landing_position_m": measurement.landing_position_m.tolist(),
+            }
+    seamless = client.blender.seamless_report()
+    counters = client.counters
+    return {
+        "mode": mode,
+        "source": recording.source,
+        "period_s": period,
+        "intent": intent_json,
+        "commands": _jsonable_report_rows(reports, model.nv),
+        "velocity_limit_rad_s": model.max_dq_rad_s.tolist(),
+        "ball": ball_json,
+        "measured": measured_json,
+        "plan": plan_json,
+        "seamless": {
+            "max_jerk_rad_s3": seamless.max_jerk_rad_s3,
+            "entry_max_jerk_rad_s3": seamless.entry_max_jerk_rad_s3.tolist(),
+            "handback_max_jerk_rad_s3": seamless.handback_max_jerk_rad_s3.tolist(),
+            "manual_max_jerk_rad_s3": _manual_jerk(reports, period).tolist(),
+            "handovers": seamless.handovers,
+            "alpha_limited_ticks": seamless.alpha_limited_ticks,
+        },
+        "counters": {
+            "ticks": counters.ticks,
+            "frames": counters.frames,
+            "throws_detected": counters.throws_detected,
+            "plans_requested": counters.plans_requested,
+            "plans_accepted": counters.plans_accepted,
+            "plans_late": counters.plans_late,
+            "plans_failed": counters.plans_failed,
+            "plans_rejected": counters.plans_rejected,
+            "motor_faults": counters.motor_faults,
+            "hard_stop_contacts": list(simulator.stop_contacts),
+        },
+    }
+
+
+def _accepted_plan(reports: list[TickReport], client: TeleopClient) -> Plan | None:
+    return client.accepted_plans[0] if client.accepted_plans else None
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "simulate", help="run a recording through the client and the simulated robot"
+    )
+    parser.add_argument("recording", nargs="?", help="CSV recording (or use --synthetic SEED)")
+    parser.add_argument("--mode", choices=("manual", "assist"), default="assist")
+    parser.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
+    parser.add_argument(
+        "--synthetic", type=int, default=None, metavar="SEED", help="a synthetic operator's throw"
+    )
+    parser.add_argument(
+        "--agility", choices=("faithful", "enhanced"), default="faithful", help="speed mapping"
+    )
+    parser.add_argument("--alpha-max", type=float, default=1.0, help="alpha while a plan runs")
+    parser.add_argument(
+        "--max-speed-mps",
+        type=float,
+        default=7.0,
+        help="reachable ball speed used as the envelope (every direction) [m/s]",
+    )
+    parser.add_argument(
+        "--deadline-ms", type=float, default=10.0, help="planning deadline [ms] (one period)"
+    )
+    parser.add_argument(
+        "--planner-latency-ms",
+        type=float,
+        default=None,
+        help="count this planning latency instead of the measured solve time [ms]",
+    )
+    parser.set_defaults(func=run)
+
+
+def _synthetic_recording(seed: int) -> Recording:
+    from throwopt.synthetic import random_operator, random_throw, synthesize_throw
+
+    rng = np.random.default_rng(seed)
+    operator = random_operator(rng)
+    return synthesize_throw(random_throw(rng), operator, rng).recording
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.synthetic is not None:
+        recording = _synthetic_recording(int(args.synthetic))
+    elif args.recording:
+        recording = read_recording(args.recording)
+    else:
+        raise ThrowoptError("give a RECORDING.csv or --synthetic SEED")
+    from throwopt.blend import BlendConfig
+
+    config = ClientConfig(
+        deadline_s=args.deadline_ms * 1e-3, blend=BlendConfig(alpha_max=args.alpha_max)
+    )
+    latency = None if args.planner_latency_ms is None else args.planner_latency_ms * 1e-3
+    payload = simulate(
+        recording,
+        mode=args.mode,
+        envelope=_constant_envelope(args.max_speed_mps),
+        mapping=SpeedMapping(mode=args.agility),
+        config=config,
+        planner_latency_s=latency,
+    )
+    intent = payload["intent"]
+    measured = payload["measured"]
+    print(f"{payload['source'] or 'recording'}: mode {args.mode}")
+    if intent is None:
+        print("  no throw detected")
+    else:
+        print(
+            f"  intent: azimuth {intent['azimuth_deg']:+.1f} deg, elevation "
+            f"{intent['elevation_deg']:+.1f} deg, {intent['speed_mps']:.2f} m/s at robot scale"
+        )
+    if payload["plan"] is not None:
+        print(f"  plan: {payload['plan']['outcome']}")
+    if measured is None:
+        print("  ball: not thrown")
+    else:
+        print(
+            f"  ball: azimuth {measured['azimuth_deg']:+.1f} deg, {measured['speed_mps']:.2f} m/s"
+            f" (launch {measured['launch_speed_mps']:.2f} m/s)"
+        )
+    print(f"  seamless: peak hand-over jerk {payload['seamless']['max_jerk_rad_s3']:.0f} rad/s^3")
+    write_json(args.json, payload)
+    return 0

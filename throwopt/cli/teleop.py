@@ -1,0 +1,25 @@
+"""``throwopt teleop``: the headless teleop client (mocap -> core -> CAN, plans over Zenoh)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "teleop",
+        help="the headless teleop client (plans over Zenoh, CAN via python-can)",
+        description="Run the teleop client in real time: a mocap source, the client core with "
+        "the Zenoh planner port, CAN output (default: the virtual bus with the simulated arm) "
+        "and telemetry on throwopt/v1/telemetry/<name>.",
+    )
+    from services.teleop_service import add_arguments
+
+    add_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from services.teleop_service import run as run_teleop
+
+    return run_teleop(args)

@@ -1,0 +1,828 @@
+"""The headless teleop client core: one 100 Hz tick from mocap frames to MIT frames.
+
+Per tick (:meth:`TeleopClient.tick`):
+
+1. the mocap frames that arrived since the last tick go through the detector (every frame) and
+   the retargeter (the latest gives the manual target);
+2. the manual target is limited to the joint limits and to ``manual_velocity_share`` of the
+   velocity limit per tick, with gravity compensation as feed-forward (:class:`ManualTarget`);
+3. a plan requested earlier is due: it is taken if it arrived by its deadline, is usable and
+   passes the client's own check (:class:`~throwopt.plancheck.PlanChecker`), else it is dropped
+   (late, failed or rejected: logged and counted) and the arm stays manual;
+4. the blender (:class:`~throwopt.blend.Blender`) gives the command; it is sent to the motors;
+5. on ``ThrowStarted`` (assist mode, blender idle): the intent's speed is mapped to robot scale
+   (:class:`~throwopt.speedmap.SpeedMap`), the robot's state at the plan's start (one deadline
+   ahead, rounded up to whole ticks) is predicted from the motors' replies with the command just
+   sent held (:class:`StartStatePredictor`), and the plan is requested through the planner port.
+
+A motor fault (no reply in time, an error code, a refused frame) puts the client in a defined
+safe state (:class:`FaultPolicy`): hold the last measured position with damping, or exit motor
+mode. It stays there until :meth:`TeleopClient.clear_fault`.
+
+Everything is injected: the mocap source, the planner port, the motors and the clock, so the
+same core runs lock-step in ``throwopt simulate`` and in real time in the teleop service
+(:func:`run`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Protocol
+
+import numpy as np
+import pinocchio as pin
+
+from throwopt.ak80 import MotorReply
+from throwopt.blend import BlendConfig, Blender, BlendOutput, ManualTarget
+from throwopt.clock import Clock, RateLimiter
+from throwopt.command import MotorCommand
+from throwopt.errors import ConfigError, MotorError, ThrowoptError
+from throwopt.intent import ThrowDetector, ThrowEnded, ThrowEvent, ThrowStarted
+from throwopt.model import RobotModel
+from throwopt.plancheck import PlanCheck, PlanChecker
+from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.recording import ArmFrame, Recording
+from throwopt.retarget import Retargeter
+from throwopt.speedmap import SpeedMap
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+__all__ = [
+    "ClientConfig",
+    "ClientCounters",
+    "FaultPolicy",
+    "InProcessPlannerPort",
+    "Intent",
+    "MocapSource",
+    "MotorSink",
+    "PendingPlan",
+    "PlanOutcome",
+    "PlanReply",
+    "PlannerFunction",
+    "PlannerPort",
+    "QueueSource",
+    "ReceivedFrame",
+    "RecordingSource",
+    "StartStatePredictor",
+    "TeleopClient",
+    "ThreadedPlannerPort",
+    "TickReport",
+    "run",
+]
+
+#: A planner as a function: ``(request, deadline_s) -> Plan`` (e.g. ``ZenohPlanner``).
+PlannerFunction = Callable[[PlanRequest, float], Plan]
+
+
+# ---------------------------------------------------------------------------------- ports
+@dataclass(frozen=True, slots=True)
+class ReceivedFrame:
+    """A mocap frame and when it reached the client (client clock) [s]."""
+
+    frame: ArmFrame
+    arrival_s: float
+
+
+class MocapSource(Protocol):
+    """Where mocap frames come from."""
+
+    def poll(self, now_s: float) -> Sequence[ReceivedFrame]:
+        """Every frame that arrived since the last poll, oldest first."""
+        ...
+
+
+class MotorSink(Protocol):
+    """The motors, as :class:`throwopt.driver.AK80Driver` offers them."""
+
+    def send_commands(self, commands: Sequence[MotorCommand]) -> None: ...
+
+    def collect_replies(self, *, timeout_s: float | None = None) -> tuple[MotorReply, ...]: ...
+
+    def safe_stop(self) -> tuple[int, ...]: ...
+
+
+@dataclass(frozen=True, slots=True)
+class PlanReply:
+    """A planner's answer and when it arrived (client clock) [s]. Also a resolved
+    :class:`PendingPlan`: ``poll`` returns it once ``now_s >= arrived_s``."""
+
+    plan: Plan
+    arrived_s: float
+
+    @classmethod
+    def ready(cls, plan: Plan, *, arrived_s: float) -> PlanReply:
+        return cls(plan, float(arrived_s))
+
+    def poll(self, now_s: float) -> PlanReply | None:
+        return self if now_s >= self.arrived_s - 1e-12 else None
+
+    def cancel(self) -> None:
+        return None
+
+
+class PendingPlan(Protocol):
+    """A plan request in flight."""
+
+    def poll(self, now_s: float) -> PlanReply | None:
+        """The reply if it has arrived by ``now_s``, else ``None`` (never blocks)."""
+        ...
+
+    def cancel(self) -> None:
+        """The client no longer wants the answer."""
+        ...
+
+
+class PlannerPort(Protocol):
+    """How the client asks for plans."""
+
+    def submit(self, request: PlanRequest, *, now_s: float, deadline_s: float) -> PendingPlan:
+        """Send ``request`` at ``now_s``; the answer is wanted within ``deadline_s`` [s]."""
+        ...
+
+
+class InProcessPlannerPort:
+    """Solves synchronously in ``submit`` (lock-step simulation).
+
+    The reply's arrival time is ``now_s`` plus the measured wall-clock solve time, or plus
+    ``latency_s`` when given (deterministic runs).
+
+    Args:
+        solve: The planner function.
+        latency_s: Fixed latency to report instead of the measured one [s].
+    """
+
+    def __init__(self, solve: PlannerFunction, *, latency_s: float | None = None) -> None:
+        self.solve = solve
+        self.latency_s = latency_s
+        self.last_solve_s = math.nan
+
+    def submit(self, request: PlanRequest, *, now_s: float, deadline_s: float) -> PendingPlan:
+        start = time.perf_counter()
+        plan = self.solve(request, deadline_s)
+        self.last_solve_s = time.perf_counter() - start
+        latency = self.last_solve_s if self.latency_s is None else self.latency_s
+        return PlanReply.ready(plan, arrived_s=now_s + latency)
+
+
+class _ThreadedPending:
+    def __init__(self) -> None:
+        self.reply: PlanReply | None = None
+        self.cancelled = False
+        self.lock = threading.Lock()
+
+    def poll(self, now_s: float) -> PlanReply | None:
+        with self.lock:
+            return self.reply
+
+    def cancel(self) -> None:
+        with self.lock:
+            self.cancelled = True
+
+
+class ThreadedPlannerPort:
+    """Solves on a worker thread so the real-time loop never blocks (teleop service).
+
+    Args:
+        solve: The planner function (e.g. :class:`throwopt.planclient.ZenohPlanner`).
+        clock: Stamps the arrival of each reply.
+    """
+
+    def __init__(self, solve: PlannerFunction, clock: Clock) -> None:
+        self.solve = solve
+        self.clock = clock
+
+    def submit(self, request: PlanRequest, *, now_s: float, deadline_s: float) -> PendingPlan:
+        pending = _ThreadedPending()
+
+        def work() -> None:
+            try:
+                plan = self.solve(request, deadline_s)
+            except ThrowoptError as exc:
+                plan = Plan(
+                    status=PlanStatus.FAILED,
+                    message=f"planner port: {exc}",
+                    solve_time_ms=math.nan,
+                    request=request,
+                    joint_names=(),
+                    urdf="",
+                    ball_frame="",
+                )
+            arrived = self.clock.now_s()
+            with pending.lock:
+                if not pending.cancelled:
+                    pending.reply = PlanReply(plan, arrived)
+
+        threading.Thread(target=work, name="plan-request", daemon=True).start()
+        return pending
+
+
+class RecordingSource:
+    """Replays a recording on the client's clock: frame ``k`` arrives at
+    ``start_s + (t_k - t_0) + latency_s``."""
+
+    def __init__(self, recording: Recording, *, start_s: float, latency_s: float = 0.0) -> None:
+        self.recording = recording
+        self.start_s = float(start_s)
+        self.latency_s = float(latency_s)
+        self._index = 0
+        self._t0 = float(recording.t_s[0]) if len(recording) else 0.0
+
+    @property
+    def is_exhausted(self) -> bool:
+        return self._index >= len(self.recording)
+
+    def arrival_s(self, index: int) -> float:
+        return self.start_s + float(self.recording.t_s[index]) - self._t0 + self.latency_s
+
+    def poll(self, now_s: float) -> Sequence[ReceivedFrame]:
+        out = []
+        while self._index < len(self.recording) and self.arrival_s(self._index) <= now_s + 1e-12:
+            out.append(
+                ReceivedFrame(self.recording.frame(self._index), self.arrival_s(self._index))
+            )
+            self._index += 1
+        return out
+
+
+class QueueSource:
+    """Frames pushed from another thread (a NatNet callback, a Zenoh subscriber), stamped with
+    the client clock on arrival."""
+
+    def __init__(self, clock: Clock, *, max_frames: int = 1024) -> None:
+        self.clock = clock
+        self._frames: deque[ReceivedFrame] = deque(maxlen=max_frames)
+        self._lock = threading.Lock()
+
+    def push(self, frame: ArmFrame) -> None:
+        received = ReceivedFrame(frame, self.clock.now_s())
+        with self._lock:
+            self._frames.append(received)
+
+    def poll(self, now_s: float) -> Sequence[ReceivedFrame]:
+        with self._lock:
+            out = list(self._frames)
+            self._frames.clear()
+        return out
+
+
+# ---------------------------------------------------------------------------------- prediction
+class StartStatePredictor:
+    """Predicts the arm's state a few ticks ahead under held MIT commands.
+
+    The firmware law ``tau = kp (p* - q) + kd (v* - dq) + tau_ff`` (saturated at the peak
+    torque) drives Pinocchio's forward dynamics of the arm carrying the ball, integrated with
+    semi-implicit Euler at ``step_s``.
+    """
+
+    def __init__(self, model: RobotModel, *, step_s: float = 5e-4, with_ball: bool = True) -> None:
+        if not (math.isfinite(step_s) and 0.0 < step_s <= 1e-3):
+            raise ConfigError(f"step_s={step_s} must be in (0, 0.001] s")
+        self.model = model
+        self.step_s = float(step_s)
+        self._pin = model.loaded_model() if with_ball else model.pin_model
+        self._data = self._pin.createData()
+
+    def predict(
+        self,
+        q_rad: np.ndarray,
+        dq_rad_s: np.ndarray,
+        commands: Sequence[MotorCommand],
+        duration_s: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """State after ``duration_s`` [s] from ``(q, dq)`` with ``commands`` held."""
+        q = np.array(q_rad, dtype=float)
+        dq = np.array(dq_rad_s, dtype=float)
+        p = np.array([c.p_rad for c in commands])
+        v = np.array([c.v_rad_s for c in commands])
+        kp = np.array([c.kp for c in commands])
+        kd = np.array([c.kd for c in commands])
+        ff = np.array([c.tau_ff_nm for c in commands])
+        peak = self.model.max_tau_nm
+        steps = max(round(duration_s / self.step_s), 0)
+        for _ in range(steps):
+            tau = np.clip(kp * (p - q) + kd * (v - dq) + ff, -peak, peak)
+            ddq = pin.aba(self._pin, self._data, q, dq, tau)
+            dq = dq + self.step_s * ddq
+            q = q + self.step_s * dq
+        return q, dq
+
+
+# ---------------------------------------------------------------------------------- values
+class FaultPolicy(StrEnum):
+    """What the client does when a motor fails."""
+
+    #: Hold the last measured position with damping (gains ``hold_kp``/``hold_kd``).
+    HOLD = "hold"
+    #: Exit motor mode on every motor (limp); nothing more is sent.
+    EXIT = "exit"
+
+
+class PlanOutcome(StrEnum):
+    """What became of one plan request."""
+
+    PENDING = "pending"
+    ACCEPTED = "accepted"
+    LATE = "late"
+    FAILED = "failed"
+    REJECTED = "rejected"
+
+
+@dataclass(frozen=True, slots=True)
+class ClientConfig:
+    """Settings of the client.
+
+    Attributes:
+        mode: ``"manual"`` (alpha = 0 always) or ``"assist"``.
+        period_s: Control period [s] (100 Hz).
+        deadline_s: Planning deadline [s]: the plan starts this long (rounded up to whole ticks)
+            after the request, and must have arrived by then.
+        manual_kp_nm_rad, manual_kd_nm_s_rad: Gains of manual control, per joint.
+        manual_velocity_share: Share of the velocity limit the manual target may move at.
+        agility: Passed to the planner (0 faithful .. 1 aggressive).
+        reply_timeout_s: Deadline for the motors' replies to one tick's frames [s].
+        fault_policy: What to do on a motor fault.
+        hold_kp_nm_rad, hold_kd_nm_s_rad: Gains of the HOLD safe state.
+        blend: The blender's tuning.
+    """
+
+    mode: str = "assist"
+    period_s: float = 0.01
+    deadline_s: float = 0.01
+    manual_kp_nm_rad: tuple[float, ...] = (60.0, 60.0, 30.0, 30.0)
+    manual_kd_nm_s_rad: tuple[float, ...] = (2.0, 2.0, 1.0, 1.0)
+    manual_velocity_share: float = 0.9
+    agility: float = 0.5
+    reply_timeout_s: float = 0.004
+    fault_policy: FaultPolicy = FaultPolicy.HOLD
+    hold_kp_nm_rad: float = 10.0
+    hold_kd_nm_s_rad: float = 1.0
+    blend: BlendConfig = field(default_factory=BlendConfig)
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("manual", "assist"):
+            raise ConfigError(f"mode={self.mode!r} must be 'manual' or 'assist'")
+        for name in ("period_s", "deadline_s", "reply_timeout_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"{name}={value} must be a finite number > 0 s")
+        if not (0.0 < self.manual_velocity_share <= 1.0):
+            raise ConfigError(
+                f"manual_velocity_share={self.manual_velocity_share} must be in (0, 1]"
+            )
+        if abs(self.blend.period_s - self.period_s) > 1e-12:
+            raise ConfigError(
+                f"blend.period_s={self.blend.period_s} must equal period_s={self.period_s}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class Intent:
+    """What a detected throw asked for, at robot scale.
+
+    Attributes:
+        t_s: Detection time (client clock) [s].
+        azimuth_deg, elevation_deg: Forecast direction [deg] (base frame = mocap frame axes).
+        hand_speed_mps: Forecast peak hand speed (human) [m/s].
+        speed_mps: The mapped robot ball speed [m/s].
+        request: The plan request (``None`` in manual mode or when none could be made).
+    """
+
+    t_s: float
+    azimuth_deg: float
+    elevation_deg: float
+    hand_speed_mps: float
+    speed_mps: float
+    request: PlanRequest | None = None
+
+
+@dataclass(slots=True)
+class ClientCounters:
+    """What happened so far (mutable counters, read them as a snapshot with ``copy``)."""
+
+    ticks: int = 0
+    frames: int = 0
+    throws_detected: int = 0
+    plans_requested: int = 0
+    plans_accepted: int = 0
+    plans_late: int = 0
+    plans_failed: int = 0
+    plans_rejected: int = 0
+    motor_faults: int = 0
+
+    def copy(self) -> ClientCounters:
+        return dataclasses.replace(self)
+
+
+@dataclass(frozen=True, slots=True)
+class TickReport:
+    """One tick of the client.
+
+    Attributes:
+        t_s: The tick's time [s].
+        output: The blended command (``None`` in the safe state).
+        events: Detector events of this tick.
+        intent: A throw detected in this tick, if any.
+        plan_outcome: What became of a plan this tick (accepted / late / failed / rejected).
+        plan_check: The check of the plan taken this tick, if one was checked.
+        measured_q_rad, measured_dq_rad_s: The motors' replies (``None`` if none) [rad, rad/s].
+        latest_frame_arrival_s: Arrival time of the newest mocap frame used [s].
+        commands_sent_s: When this tick's CAN frames were sent [s].
+        fault: A motor fault message, if one happened this tick.
+        is_safe_state: Whether the client is in its safe state.
+    """
+
+    t_s: float
+    output: BlendOutput | None
+    events: tuple[ThrowEvent, ...] = ()
+    intent: Intent | None = None
+    plan_outcome: PlanOutcome | None = None
+    plan_check: PlanCheck | None = None
+    measured_q_rad: np.ndarray | None = None
+    measured_dq_rad_s: np.ndarray | None = None
+    latest_frame_arrival_s: float | None = None
+    commands_sent_s: float | None = None
+    fault: str | None = None
+    is_safe_state: bool = False
+
+
+# ---------------------------------------------------------------------------------- the client
+class TeleopClient:
+    """The teleop client core (see the module docstring).
+
+    Args:
+        model: The client's own robot model (limits, dynamics for prediction and checking).
+        source: Mocap frames.
+        motors: The motors (an :class:`~throwopt.driver.AK80Driver` or a lock-step adapter).
+        clock: Time of the commands' send stamps.
+        retargeter: Frames -> joint angles.
+        detector: The throw detector.
+        speed_map: Intent speed -> robot speed (with the envelope).
+        planner: The planner port (may be ``None`` in manual mode).
+        config: Settings.
+        initial_q_rad: The manual target before the first frame (default: the first reply's
+            position, else the zero pose).
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        *,
+        source: MocapSource,
+        motors: MotorSink,
+        clock: Clock,
+        retargeter: Retargeter,
+        detector: ThrowDetector,
+        speed_map: SpeedMap,
+        planner: PlannerPort | None = None,
+        config: ClientConfig | None = None,
+        initial_q_rad: np.ndarray | None = None,
+        checker: PlanChecker | None = None,
+    ) -> None:
+        self.model = model
+        self.source = source
+        self.motors = motors
+        self.clock = clock
+        self.retargeter = retargeter
+        self.detector = detector
+        self.speed_map = speed_map
+        self.planner = planner
+        self.config = config if config is not None else ClientConfig()
+        if self.config.mode == "assist" and planner is None:
+            raise ConfigError("assist mode needs a planner port")
+        n = model.nv
+        for name in ("manual_kp_nm_rad", "manual_kd_nm_s_rad"):
+            if len(getattr(self.config, name)) != n:
+                raise ConfigError(f"config.{name} needs {n} values")
+        self.checker = checker if checker is not None else PlanChecker(model)
+        self.predictor = StartStatePredictor(model)
+        unloaded = model.pin_model
+        unloaded_data = unloaded.createData()
+
+        def feedforward(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+            return np.array(pin.rnea(unloaded, unloaded_data, q, dq, ddq))
+
+        self.blender = Blender(model.max_dq_rad_s, self.config.blend, feedforward=feedforward)
+        self._loaded = model.loaded_model()
+        self._loaded_data = self._loaded.createData()
+        self._unloaded_data = model.pin_model.createData()
+        self._kp = np.asarray(self.config.manual_kp_nm_rad, dtype=float)
+        self._kd = np.asarray(self.config.manual_kd_nm_s_rad, dtype=float)
+        self._step_limit = (
+            self.config.manual_velocity_share * model.max_dq_rad_s * self.config.period_s
+        )
+        self._q_target: np.ndarray | None = (
+            None
+            if initial_q_rad is None
+            else np.clip(initial_q_rad, model.min_q_rad, model.max_q_rad)
+        )
+        self._q_manual: np.ndarray | None = None
+        self._has_ball = True
+        self._pending: PendingPlan | None = None
+        self._pending_start_s = math.nan
+        self._pending_request: PlanRequest | None = None
+        self._measured: tuple[np.ndarray, np.ndarray] | None = None
+        self._latest_arrival_s: float | None = None
+        self._is_safe_state = False
+        self._hold_q: np.ndarray | None = None
+        self.counters = ClientCounters()
+        self.intents: list[Intent] = []
+        self.accepted_plans: list[Plan] = []
+
+    # ------------------------------------------------------------------ state
+    @property
+    def is_safe_state(self) -> bool:
+        return self._is_safe_state
+
+    def clear_fault(self) -> None:
+        """Leave the safe state: manual control resumes from the next tick."""
+        self._is_safe_state = False
+        self._hold_q = None
+        self._q_manual = None
+
+    # ------------------------------------------------------------------ the tick
+    def tick(self, now_s: float) -> TickReport:
+        """Run one control tick at ``now_s`` [s] (call once per period)."""
+        self.counters.ticks += 1
+        if self._is_safe_state:
+            return self._safe_tick(now_s)
+        events: list[ThrowEvent] = []
+        for received in self.source.poll(now_s):
+            self.counters.frames += 1
+            events.extend(self.detector.update(received.frame))
+            self._q_target = self.retargeter.retarget(received.frame)
+            self._latest_arrival_s = received.arrival_s
+        for event in events:
+            if isinstance(event, ThrowEnded):
+                self._has_ball = False
+        manual = self._manual_target()
+        outcome, check = self._take_due_plan(now_s)
+        output = self.blender.step(now_s, manual)
+        commands = output.motor_commands()
+        sent_s: float | None = None
+        try:
+            self.motors.send_commands(commands)
+            sent_s = self.clock.now_s()
+            replies = self.motors.collect_replies(timeout_s=self.config.reply_timeout_s)
+        except MotorError as exc:
+            return self._enter_safe_state(now_s, exc, output, tuple(events), sent_s)
+        self._measured = (
+            np.array([r.position_rad for r in replies]),
+            np.array([r.velocity_rad_s for r in replies]),
+        )
+        intent = None
+        for event in events:
+            if isinstance(event, ThrowStarted):
+                intent = self._on_throw_started(now_s, event, commands)
+        return TickReport(
+            t_s=float(now_s),
+            output=output,
+            events=tuple(events),
+            intent=intent,
+            plan_outcome=outcome,
+            plan_check=check,
+            measured_q_rad=self._measured[0],
+            measured_dq_rad_s=self._measured[1],
+            latest_frame_arrival_s=self._latest_arrival_s,
+            commands_sent_s=sent_s,
+        )
+
+    # ------------------------------------------------------------------ internals
+    def _manual_target(self) -> ManualTarget:
+        model = self.model
+        n = model.nv
+        previous = self._q_manual
+        target = self._q_target
+        if target is None:
+            target = (
+                self._measured[0].copy()
+                if self._measured is not None
+                else np.clip(np.zeros(n), model.min_q_rad, model.max_q_rad)
+            )
+            self._q_target = target
+        target = np.clip(target, model.min_q_rad, model.max_q_rad)
+        if previous is None:
+            q = target
+            dq = np.zeros(n)
+        else:
+            step = np.clip(target - previous, -self._step_limit, self._step_limit)
+            q = previous + step
+            dq = step / self.config.period_s
+        self._q_manual = q
+        if self._has_ball:
+            tau = pin.computeGeneralizedGravity(self._loaded, self._loaded_data, q)
+        else:
+            tau = pin.computeGeneralizedGravity(model.pin_model, self._unloaded_data, q)
+        return ManualTarget(q, dq, np.array(tau), self._kp, self._kd)
+
+    def _take_due_plan(self, now_s: float) -> tuple[PlanOutcome | None, PlanCheck | None]:
+        if self._pending is None or now_s < self._pending_start_s - 1e-9:
+            return None, None
+        pending, self._pending = self._pending, None
+        reply = pending.poll(now_s)
+        if reply is None or reply.arrived_s > self._pending_start_s + 1e-9:
+            pending.cancel()
+            self.counters.plans_late += 1
+            logger.warning(
+                "plan late (due at %.3f s, %s); staying manual",
+                self._pending_start_s,
+                "not arrived" if reply is None else f"arrived at {reply.arrived_s:.4f} s",
+            )
+            return PlanOutcome.LATE, None
+        plan = reply.plan
+        if not plan.status.is_usable:
+            self.counters.plans_failed += 1
+            logger.warning("plan %s: %s; staying manual", plan.status.value, plan.message)
+            return PlanOutcome.FAILED, None
+        check = self.checker.check(plan)
+        if not check.is_ok:
+            self.counters.plans_rejected += 1
+            logger.warning("plan rejected by the client's check: %s; staying manual", check.reason)
+            return PlanOutcome.REJECTED, check
+        if not self.blender.is_idle:
+            self.counters.plans_rejected += 1
+            logger.warning(
+                "plan arrived while the blender is %s; dropped", self.blender.phase.value
+            )
+            return PlanOutcome.REJECTED, check
+        self.blender.engage(plan, start_s=now_s)
+        self.accepted_plans.append(plan)
+        self.counters.plans_accepted += 1
+        return PlanOutcome.ACCEPTED, check
+
+    def _on_throw_started(
+        self, now_s: float, event: ThrowStarted, commands: Sequence[MotorCommand]
+    ) -> Intent:
+        self.counters.throws_detected += 1
+        forecast = event.forecast
+        try:
+            speed = self.speed_map.robot_speed_mps(
+                forecast.peak_speed_mps, forecast.azimuth_deg, forecast.elevation_deg
+            )
+        except ThrowoptError as exc:
+            logger.warning("throw at %.3f s: no intent (%s)", now_s, exc)
+            return Intent(
+                now_s,
+                forecast.azimuth_deg,
+                forecast.elevation_deg,
+                forecast.peak_speed_mps,
+                math.nan,
+            )
+        request = None
+        if self.config.mode == "assist" and self.blender.is_idle and self._pending is None:
+            cfg = self.config
+            ticks = max(1, math.ceil(cfg.deadline_s / cfg.period_s - 1e-9))
+            horizon_s = ticks * cfg.period_s
+            if self._measured is not None:
+                q_now, dq_now = self._measured
+            else:
+                q_now = np.array([c.p_rad for c in commands])
+                dq_now = np.array([c.v_rad_s for c in commands])
+            q_start, dq_start = self.predictor.predict(q_now, dq_now, commands, horizon_s)
+            q_start = np.clip(q_start, self.model.min_q_rad, self.model.max_q_rad)
+            dq_start = np.clip(dq_start, -self.model.max_dq_rad_s, self.model.max_dq_rad_s)
+            request = PlanRequest(
+                azimuth_deg=float(forecast.azimuth_deg),
+                elevation_deg=float(forecast.elevation_deg),
+                speed_mps=float(speed),
+                start_q_rad=tuple(float(x) for x in q_start),
+                start_dq_rad_s=tuple(float(x) for x in dq_start),
+                agility=cfg.agility,
+                timeout_ms=cfg.deadline_s * 1e3,
+            )
+            if self.planner is None:
+                raise ConfigError("assist mode needs a planner port")
+            self.counters.plans_requested += 1
+            self._pending_start_s = now_s + horizon_s
+            self._pending_request = request
+            try:
+                self._pending = self.planner.submit(request, now_s=now_s, deadline_s=cfg.deadline_s)
+            except ThrowoptError as exc:
+                self._pending = None
+                self.counters.plans_failed += 1
+                logger.warning("plan request failed: %s; staying manual", exc)
+        intent = Intent(
+            t_s=float(now_s),
+            azimuth_deg=float(forecast.azimuth_deg),
+            elevation_deg=float(forecast.elevation_deg),
+            hand_speed_mps=float(forecast.peak_speed_mps),
+            speed_mps=float(speed),
+            request=request,
+        )
+        self.intents.append(intent)
+        logger.info(
+            "throw at %.3f s: azimuth %.1f deg, elevation %.1f deg, hand %.1f -> robot %.2f m/s",
+            now_s,
+            intent.azimuth_deg,
+            intent.elevation_deg,
+            intent.hand_speed_mps,
+            intent.speed_mps,
+        )
+        return intent
+
+    def _hold_commands(self) -> tuple[MotorCommand, ...]:
+        q = self._hold_q if self._hold_q is not None else np.zeros(self.model.nv)
+        tau = pin.computeGeneralizedGravity(self.model.pin_model, self._unloaded_data, q)
+        return tuple(
+            MotorCommand(
+                p_rad=float(q[i]),
+                v_rad_s=0.0,
+                kp=self.config.hold_kp_nm_rad,
+                kd=self.config.hold_kd_nm_s_rad,
+                tau_ff_nm=float(tau[i]),
+            )
+            for i in range(self.model.nv)
+        )
+
+    def _enter_safe_state(
+        self,
+        now_s: float,
+        exc: MotorError,
+        output: BlendOutput,
+        events: tuple[ThrowEvent, ...],
+        sent_s: float | None,
+    ) -> TickReport:
+        self.counters.motor_faults += 1
+        self._is_safe_state = True
+        self.blender.reset()
+        if self._pending is not None:
+            self._pending.cancel()
+            self._pending = None
+        message = f"{type(exc).__name__}: {exc}"
+        logger.error(
+            "motor fault at %.3f s (%s); safe state %s",
+            now_s,
+            message,
+            self.config.fault_policy.value,
+        )
+        if self._measured is not None:
+            self._hold_q = self._measured[0].copy()
+        else:
+            self._hold_q = np.array(output.q_cmd_rad)
+        if self.config.fault_policy is FaultPolicy.EXIT:
+            self.motors.safe_stop()
+        else:
+            self._send_hold()
+        return TickReport(
+            t_s=float(now_s),
+            output=None,
+            events=events,
+            commands_sent_s=sent_s,
+            fault=message,
+            is_safe_state=True,
+        )
+
+    def _send_hold(self) -> None:
+        try:
+            self.motors.send_commands(self._hold_commands())
+            self.motors.collect_replies(timeout_s=self.config.reply_timeout_s)
+        except MotorError as exc:
+            logger.error("safe state: hold command not acknowledged (%s)", exc)
+
+    def _safe_tick(self, now_s: float) -> TickReport:
+        # keep reading frames so the detector and retargeter stay current
+        for received in self.source.poll(now_s):
+            self.counters.frames += 1
+            self.detector.update(received.frame)
+            self._q_target = self.retargeter.retarget(received.frame)
+        if self.config.fault_policy is FaultPolicy.HOLD:
+            self._send_hold()
+        return TickReport(t_s=float(now_s), output=None, is_safe_state=True)
+
+
+def run(
+    client: TeleopClient,
+    limiter: RateLimiter,
+    *,
+    duration_s: float | None = None,
+    stop: threading.Event | None = None,
+    on_tick: Callable[[TickReport], None] | None = None,
+) -> int:
+    """Run ``client`` paced by ``limiter`` until ``duration_s`` [s] passed or ``stop`` is set.
+
+    Returns the number of ticks run. Late ticks are counted (and logged) by the limiter.
+    """
+    clock = limiter.clock
+    start = clock.now_s()
+    ticks = 0
+    limiter.reset()
+    while True:
+        now = clock.now_s()
+        if duration_s is not None and now - start >= duration_s - 1e-12:
+            break
+        if stop is not None and stop.is_set():
+            break
+        report = client.tick(now)
+        ticks += 1
+        if on_tick is not None:
+            on_tick(report)
+        limiter.sleep()
+    return ticks

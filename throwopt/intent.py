@@ -1,0 +1,1130 @@
+"""The throw detector: a small state machine fed one ``ArmFrame`` at a time.
+
+Rules (the original system, §III.A), evaluated on every frame in the detector's *forward frame*
+(the recording frame turned about z by ``DetectorConfig.forward_azimuth_deg``; 0 = the operator
+faces +x as the recording format says):
+
+Start, when all four hold at once (``idle`` -> ``throwing``):
+  1. the hand moves forward: ``vx > min_forward_speed_mps`` (default 0);
+  2. the hand is fast: ``|v| > min_start_speed_mps``;
+  3. the hand is behind the elbow: ``hand_x - elbow_x < max_hand_ahead_of_elbow_m`` (default 0);
+  4. the hand is raised: ``hand_z - shoulder_z > min_hand_height_m``.
+End, when all three hold (``throwing`` -> ``idle``):
+  1. a throw is in progress;
+  2. the arm is extended: the hand-elbow distance in the xy-plane ``> min_extension_xy_m``;
+  3. the hand is slow: ``|v| < max_end_speed_mps``.
+Two safety additions, both reported: a throw also ends after ``max_throw_duration_s`` (reason
+``"timeout"``), and a new throw cannot start within ``min_rest_s`` of the last end.
+
+Velocities come from a causal local quadratic fit of the hand positions over the last
+``velocity_window_s`` seconds (a time window, not a sample count, so any frame rate and uneven
+timestamps work; occluded frames are simply absent from the fit). The window stretches up to
+2.5x while it holds fewer than ``min_fit_samples``; with fewer still there is no estimate and no
+rule that needs one holds.
+
+The forecast (:class:`Forecast`), made at detection and then every ``refit_interval_s`` while the
+throw lasts (:class:`ForecastUpdated`):
+
+* **Samples fitted:** the causal speed estimates of the frames in the last ``fit_window_s`` before
+  the forecast time (the detector keeps them in a ring buffer).
+  Only the samples since the last speed minimum in that window are kept (the onset of this rise).
+* **Model:** minimum jerk (Flash & Hogan) along the hand's path on top of the wind-up's speed:
+  ``v(t) = base + (V - base) * 16 tau^2 (1 - tau)^2`` with ``tau = (t - t0) / T`` in [0, 1], i.e.
+  the speed profile of a minimum-jerk movement of length ``(V - base) T / 1.875``.
+* **Parameters fitted:** ``t0`` and ``T`` by a grid search (``T`` geometric in ``[min_duration_s,
+  max_duration_s]``, 20 values; the current phase ``tau_now`` in [0.05, 0.75], 18 values) and
+  ``base``, ``V`` by linear least squares for each grid point (``V`` at least the fastest speed
+  seen), with a weak log-normal prior on ``T`` (``prior_duration_s``) that
+  keeps early, ill-conditioned fits (a few samples of a rising flank fit many (V, T) pairs) near
+  typical fast phases.
+* **Path:** from the current hand position, the current direction of motion turning at the
+  current curvature (``|v x a| / |v|^3`` from the same causal fit, in the osculating plane): a
+  circular arc, capped at ``max_turn_deg`` of turn. Real throws curve (the hand swings across the
+  body); a straight-line model reads the early direction, which is up to 60 deg off.
+* **Prediction:** the path is sampled up to ``horizon_s`` (300 ms) ahead; the intended peak speed
+  is ``V``, the peak time ``t0 + T/2``, and the direction (azimuth, elevation) is that of the
+  hand's displacement over the predicted fast phase (speed >= ``fast_fraction`` of the peak),
+  using the observed path for the part already past, the same definition as the truth.
+
+Re-forecasting: every refit uses more of the rising flank (and, after the peak, the peak itself),
+so ``T`` and ``V`` are better determined; once the observed speed has passed its maximum the
+forecast converges to the observed peak. The benchmark reports the errors of the first forecast
+and of the one 20 ms later.
+
+A third variant, ``forecast_method="joint"`` (``ThrowDetector._forecast_joint``), forecasts in
+joint space: minimum jerk on the elbow flexion (from its last maximum to a ~30 deg end prior, the
+duration by a small grid with a log-normal prior), the upper arm turning on about its current
+angular-velocity axis at a linearly decaying rate, mapped through the operator's own segment
+lengths (from the markers) to the hand. It is rotation-covariant (no use of the frame's axes). On
+the real pitches it halves the speed error of the grid on CMU but not the azimuth error, and it
+fails the synthetic set (whose elbow ends near 9 deg, not 30): see ``throwopt bench detect``.
+It is not the default.
+
+The baseline (:func:`constant_acceleration_forecast`) extrapolates the current causal position,
+velocity and acceleration at constant acceleration over the same horizon and reads the same
+figures off that path.
+
+Per-frame cost: the rule path uses plain floats and preallocated ring buffers (no numpy); numpy is
+only used by the forecast, i.e. on detection and refit frames. ``throwopt bench detect`` measures
+both.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from throwopt.errors import ConfigError
+from throwopt.recording import ArmFrame, Recording
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+__all__ = [
+    "FORECAST_METHODS",
+    "DetectorConfig",
+    "Forecast",
+    "ForecastUpdated",
+    "HandMotion",
+    "ThrowDetector",
+    "ThrowEnded",
+    "ThrowEvent",
+    "ThrowStarted",
+    "constant_acceleration_forecast",
+    "hand_motion",
+    "learn_forward_azimuth_deg",
+]
+
+
+#: The forecast variants (``DetectorConfig.forecast_method``).
+FORECAST_METHODS = ("grid", "closed_form", "joint")
+
+
+# ---------------------------------------------------------------------------------------- config
+@dataclass(frozen=True, slots=True)
+class DetectorConfig:
+    """Thresholds and parameters of :class:`ThrowDetector` (SI units; defaults tuned on the
+    synthetic tuning seeds and the real pitches, see ``throwopt bench detect``).
+
+    Attributes:
+        min_forward_speed_mps: Start rule 1: the hand's forward velocity must exceed this [m/s].
+        min_start_speed_mps: Start rule 2: the hand speed must exceed this [m/s].
+        max_hand_ahead_of_elbow_m: Start rule 3: ``hand_x - elbow_x`` (forward frame) must be
+            below this [m]; 0 is the original rule "hand x < elbow x".
+        min_hand_height_m: Start rule 4: ``hand_z - shoulder_z`` must exceed this [m].
+        min_extension_xy_m: End rule 2: hand-elbow distance in the xy-plane above this [m].
+        max_end_speed_mps: End rule 3: hand speed below this [m/s].
+        max_throw_duration_s: A throw that has not ended after this long ends (``"timeout"``) [s].
+        min_rest_s: No new start within this time of the last end [s].
+        velocity_window_s: Length of the causal polynomial fit window for velocity [s].
+        min_fit_samples: Fewest samples in that window for an estimate (>= 4 for a quadratic).
+        max_marker_hold_s: An occluded elbow/shoulder is replaced by its last position for at
+            most this long [s].
+        forward_azimuth_deg: Azimuth of the operator's forward direction in the recording frame
+            [deg] (0: the operator faces +x). See :func:`learn_forward_azimuth_deg`.
+        fit_window_s: The forecast fits the speed estimates of this last stretch of time [s].
+        horizon_s: The forecast predicts this far ahead [s] (300 ms as in the original system).
+        refit_interval_s: Re-forecast at most this often while a throw lasts [s].
+        max_refits: At most this many refits per throw (they cover the time before the peak,
+            when a plan can still use them; it also bounds the per-frame cost).
+        min_duration_s, max_duration_s, prior_duration_s: Grid range and prior (geometric
+            centre) of the minimum-jerk duration ``T`` [s].
+        prior_weight: Weight of the log-duration prior relative to the mean squared speed
+            residual (relative to the squared current speed).
+        max_turn_deg: Cap on the predicted path's turn over the horizon [deg].
+        fast_fraction: The fast phase is where speed >= this fraction of the peak.
+        forecast_method: ``"grid"`` (numpy grid search, ~350 us per forecast, the more accurate
+            on the synthetic set) or ``"closed_form"`` (one pass in plain floats, ~30 us; the
+            onset is pinned at the last speed minimum, which biases it low: see the report).
+        grid_prior_weight: The grid variant's weight of the log-duration prior (relative to the
+            mean squared speed residual over the squared current speed); ``prior_weight`` is the
+            closed form's weight of its prior pseudo-sample [s^2].
+        joint_elbow_end_deg: ``"joint"`` forecast: the elbow flexion the extension ends at [deg]
+            (the prior end point; real pitches end near 30 deg).
+        joint_elbow_prior_duration_s: ``"joint"``: geometric centre of the log-normal prior on
+            the elbow extension's minimum-jerk duration [s].
+        joint_prior_weight: ``"joint"``: weight of that prior relative to the mean squared elbow
+            angle residual over (10 deg)^2.
+        joint_upper_arm_decay_s: ``"joint"``: the upper arm's angular rate is assumed to fall
+            linearly to zero over this time [s] (``inf``: it keeps its current rate).
+    """
+
+    min_forward_speed_mps: float = 0.0
+    min_start_speed_mps: float = 7.0
+    max_hand_ahead_of_elbow_m: float = 0.0
+    min_hand_height_m: float = 0.0
+    min_extension_xy_m: float = 0.12
+    max_end_speed_mps: float = 3.0
+    max_throw_duration_s: float = 1.5
+    min_rest_s: float = 0.3
+    velocity_window_s: float = 0.03
+    min_fit_samples: int = 4
+    max_marker_hold_s: float = 0.1
+    forward_azimuth_deg: float = 0.0
+    fit_window_s: float = 0.1
+    horizon_s: float = 0.3
+    refit_interval_s: float = 0.01
+    max_refits: int = 6
+    min_duration_s: float = 0.08
+    max_duration_s: float = 0.5
+    prior_duration_s: float = 0.14
+    prior_weight: float = 0.002
+    max_turn_deg: float = 150.0
+    fast_fraction: float = 0.5
+    forecast_method: str = "grid"
+    grid_prior_weight: float = 0.002
+    joint_elbow_end_deg: float = 30.0
+    joint_elbow_prior_duration_s: float = 0.07
+    joint_prior_weight: float = 0.3
+    joint_upper_arm_decay_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        positive = (
+            "min_start_speed_mps",
+            "min_extension_xy_m",
+            "max_end_speed_mps",
+            "max_throw_duration_s",
+            "velocity_window_s",
+            "max_marker_hold_s",
+            "fit_window_s",
+            "horizon_s",
+            "refit_interval_s",
+            "min_duration_s",
+            "prior_duration_s",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"DetectorConfig.{name}={value!r} must be a finite value > 0")
+        if self.min_fit_samples < 4:
+            raise ConfigError(
+                f"DetectorConfig.min_fit_samples={self.min_fit_samples} must be >= 4 "
+                "(a quadratic fit needs 3 samples plus one for noise)"
+            )
+        if not self.max_duration_s > self.min_duration_s:
+            raise ConfigError(
+                f"DetectorConfig.max_duration_s={self.max_duration_s} must exceed "
+                f"min_duration_s={self.min_duration_s}"
+            )
+        if self.forecast_method not in FORECAST_METHODS:
+            raise ConfigError(
+                f"DetectorConfig.forecast_method={self.forecast_method!r}: expected one of "
+                f"{FORECAST_METHODS}"
+            )
+        for name in ("joint_elbow_prior_duration_s", "joint_upper_arm_decay_s"):
+            value = getattr(self, name)
+            if not value > 0.0:
+                raise ConfigError(f"DetectorConfig.{name}={value!r} must be > 0")
+        if not 0.0 <= self.joint_elbow_end_deg < 180.0:
+            raise ConfigError(
+                f"DetectorConfig.joint_elbow_end_deg={self.joint_elbow_end_deg} not in [0, 180) deg"
+            )
+        if not 0.0 < self.fast_fraction < 1.0:
+            raise ConfigError(f"DetectorConfig.fast_fraction={self.fast_fraction} not in (0, 1)")
+        if self.min_rest_s < 0.0 or self.prior_weight < 0.0:
+            raise ConfigError("DetectorConfig.min_rest_s and prior_weight must be >= 0")
+
+
+# ---------------------------------------------------------------------------------------- values
+@dataclass(frozen=True, slots=True)
+class Forecast:
+    """What the operator is about to throw, predicted at ``t_s``.
+
+    Attributes:
+        t_s: Time the forecast was made (the frame's time) [s].
+        peak_speed_mps: Predicted peak hand speed [m/s].
+        t_peak_s: Predicted time of that peak [s].
+        azimuth_deg: Direction of the hand's fast-phase displacement in the recording frame's
+            xy-plane [deg] (0 = +x, +90 = +y).
+        elevation_deg: Its elevation above the horizontal [deg].
+        method: ``"min_jerk"`` or ``"constant_acceleration"``.
+        duration_s: Fitted minimum-jerk duration ``T`` [s] (NaN for the baseline).
+        n_samples: Number of speed samples fitted.
+    """
+
+    t_s: float
+    peak_speed_mps: float
+    t_peak_s: float
+    azimuth_deg: float
+    elevation_deg: float
+    method: str = "min_jerk"
+    duration_s: float = math.nan
+    n_samples: int = 0
+
+    @property
+    def lead_time_s(self) -> float:
+        """How long before the predicted peak the forecast was made [s]."""
+        return self.t_peak_s - self.t_s
+
+
+@dataclass(frozen=True, slots=True)
+class ThrowStarted:
+    """The start rules held at ``t_s``; ``forecast`` is the first forecast (plan from this one)."""
+
+    t_s: float
+    forecast: Forecast
+    baseline: Forecast
+
+
+@dataclass(frozen=True, slots=True)
+class ForecastUpdated:
+    """A refined forecast made at ``t_s`` while the throw lasts."""
+
+    t_s: float
+    forecast: Forecast
+
+
+@dataclass(frozen=True, slots=True)
+class ThrowEnded:
+    """The throw that started at ``t_start_s`` ended at ``t_s`` (``reason``: ``"rules"`` or
+    ``"timeout"``)."""
+
+    t_s: float
+    t_start_s: float
+    reason: str = "rules"
+
+
+ThrowEvent = ThrowStarted | ForecastUpdated | ThrowEnded
+
+
+# ---------------------------------------------------------------------------------------- helpers
+class _Ring:
+    """Preallocated ring buffer of rows of floats (plain lists: fast for scalars)."""
+
+    __slots__ = ("capacity", "columns", "count", "head")
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self.capacity = capacity
+        self.columns = [[0.0] * capacity for _ in range(width)]
+        self.head = 0  # index of the next write
+        self.count = 0
+
+    def push(self, *values: float) -> None:
+        head = self.head
+        for column, value in zip(self.columns, values, strict=True):
+            column[head] = value
+        self.head = (head + 1) % self.capacity
+        if self.count < self.capacity:
+            self.count += 1
+
+    def clear(self) -> None:
+        self.head = 0
+        self.count = 0
+
+    def index(self, age: int) -> int:
+        return (self.head - 1 - age) % self.capacity
+
+    def arrays(self, since_s: float) -> list[np.ndarray]:
+        """Entries with column 0 >= since_s, oldest first, as numpy arrays per column."""
+        idx = [self.index(k) for k in range(self.count)]
+        times = self.columns[0]
+        idx = [i for i in idx if times[i] >= since_s][::-1]
+        return [np.array([column[i] for i in idx]) for column in self.columns]
+
+
+def _rotate_z(x: float, y: float, cos_a: float, sin_a: float) -> tuple[float, float]:
+    """Express a recording-frame xy vector in a frame turned by the angle (cos_a, sin_a)."""
+    return cos_a * x + sin_a * y, -sin_a * x + cos_a * y
+
+
+def _direction_deg(dx: float, dy: float, dz: float) -> tuple[float, float]:
+    return math.degrees(math.atan2(dy, dx)), math.degrees(math.atan2(dz, math.hypot(dx, dy)))
+
+
+def _fast_phase_direction(
+    t: np.ndarray, pos: np.ndarray, speed: np.ndarray, fraction: float
+) -> tuple[float, float, float, float]:
+    """Peak speed, its time, and the azimuth/elevation [deg] of the displacement over the
+    contiguous interval around the peak where ``speed >= fraction * peak``."""
+    k = int(np.argmax(speed))
+    peak = float(speed[k])
+    lo = k
+    while lo > 0 and speed[lo - 1] >= fraction * peak:
+        lo -= 1
+    hi = k
+    while hi < len(speed) - 1 and speed[hi + 1] >= fraction * peak:
+        hi += 1
+    if hi == lo:
+        lo, hi = max(lo - 1, 0), min(hi + 1, len(speed) - 1)
+    d = pos[hi] - pos[lo]
+    az, el = _direction_deg(float(d[0]), float(d[1]), float(d[2]))
+    return peak, float(t[k]), az, el
+
+
+# ---------------------------------------------------------------------------------------- detector
+class ThrowDetector:
+    """Throw detection and the minimum-jerk forecast, one frame at a time.
+
+    Usage::
+
+        detector = ThrowDetector(DetectorConfig())
+        for frame in recording.frames():
+            for event in detector.update(frame):
+                ...  # ThrowStarted / ForecastUpdated / ThrowEnded
+
+    ``update`` uses the frame's own time ``frame.t_s`` (it must increase); the detector keeps no
+    clock of its own. A frame with the hand occluded only advances time.
+    """
+
+    def __init__(self, config: DetectorConfig | None = None) -> None:
+        self.config = config or DetectorConfig()
+        cfg = self.config
+        angle = math.radians(cfg.forward_azimuth_deg)
+        self._cos = math.cos(angle)
+        self._sin = math.sin(angle)
+        # hand samples (t, x, y, z) in the forward frame, relative times kept as absolute floats
+        self._hand = _Ring(256, 4)
+        # per-frame estimates (t, speed, vx, vy, vz, ax, ay, az, px, py, pz) for the forecast
+        self._history = _Ring(512, 11)
+        # (t, shoulder xyz, elbow xyz, hand xyz) in the recording frame, for the "joint" forecast
+        self._arm = _Ring(256, 10)
+        self._elbow: tuple[float, float, float, float] | None = None  # (t, x, y, z)
+        self._shoulder: tuple[float, float, float, float] | None = None
+        self._last_t = -math.inf
+        self._in_throw = False
+        self._t_start = math.nan
+        self._t_last_end = -math.inf
+        self._t_last_fit = -math.inf
+        #: The latest causal hand velocity [m/s] and acceleration [m/s^2] in the recording frame
+        #: (NaN when unknown).
+        self.velocity_mps: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        self.acceleration_mps2: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        #: The forecasts of the current (or last) throw, first one first.
+        self.forecasts: list[Forecast] = []
+
+    @property
+    def is_throwing(self) -> bool:
+        """True between a ThrowStarted and its ThrowEnded."""
+        return self._in_throw
+
+    def reset(self) -> None:
+        """Forget all samples and any throw in progress."""
+        self.__init__(self.config)  # type: ignore[misc]
+
+    # ------------------------------------------------------------------ estimation (hot path)
+    def _fit(self, t_now: float) -> tuple[float, ...] | None:
+        """Quadratic least-squares fit of the hand over the window ending at t_now.
+
+        Returns (vx, vy, vz, ax, ay, az, px, py, pz) at t_now (forward frame) or None.
+        """
+        ring = self._hand
+        cols = ring.columns
+        ts, xs, ys, zs = cols
+        window = self.config.velocity_window_s
+        scale = 1.0 / window
+        s0 = s1 = s2 = s3 = s4 = 0.0
+        bx0 = bx1 = bx2 = by0 = by1 = by2 = bz0 = bz1 = bz2 = 0.0
+        n = 0
+        min_n = self.config.min_fit_samples
+        cap = ring.capacity
+        i = ring.head - 1
+        for _ in range(ring.count):
+            if i < 0:
+                i += cap
+            d = (ts[i] - t_now) * scale
+            # the window stretches (to at most 2.5 windows) until it holds enough samples
+            if d < -1.0 - 1e-9 and (n >= min_n or d < -2.5):
+                break
+            d2 = d * d
+            s1 += d
+            s2 += d2
+            s3 += d2 * d
+            s4 += d2 * d2
+            x = xs[i]
+            y = ys[i]
+            z = zs[i]
+            bx0 += x
+            bx1 += x * d
+            bx2 += x * d2
+            by0 += y
+            by1 += y * d
+            by2 += y * d2
+            bz0 += z
+            bz1 += z * d
+            bz2 += z * d2
+            n += 1
+            i -= 1
+        if n < self.config.min_fit_samples:
+            return None
+        s0 = float(n)
+        # normal equations [[s0 s1 s2][s1 s2 s3][s2 s3 s4]] c = b, by Cramer's rule
+        c00 = s2 * s4 - s3 * s3
+        c01 = s1 * s4 - s2 * s3
+        c02 = s1 * s3 - s2 * s2
+        det = s0 * c00 - s1 * c01 + s2 * c02
+        if abs(det) < 1e-12:
+            return None
+        inv = 1.0 / det
+        # cofactors for the rows of the inverse (symmetric matrix)
+        m00 = c00
+        m01 = -(s1 * s4 - s3 * s2)
+        m02 = s1 * s3 - s2 * s2
+        m11 = s0 * s4 - s2 * s2
+        m12 = -(s0 * s3 - s2 * s1)
+        m22 = s0 * s2 - s1 * s1
+        out = []
+        for b0, b1, b2 in ((bx0, bx1, bx2), (by0, by1, by2), (bz0, bz1, bz2)):
+            p = (m00 * b0 + m01 * b1 + m02 * b2) * inv
+            v = (m01 * b0 + m11 * b1 + m12 * b2) * inv * scale
+            a = 2.0 * (m02 * b0 + m12 * b1 + m22 * b2) * inv * scale * scale
+            out.append((p, v, a))
+        return (
+            out[0][1],
+            out[1][1],
+            out[2][1],
+            out[0][2],
+            out[1][2],
+            out[2][2],
+            out[0][0],
+            out[1][0],
+            out[2][0],
+        )
+
+    def update(self, frame: ArmFrame) -> list[ThrowEvent]:
+        """Feed one frame; returns the events it caused (usually none).
+
+        Raises:
+            ValueError: ``frame.t_s`` does not increase.
+        """
+        cfg = self.config
+        t = frame.t_s
+        if not t > self._last_t:
+            raise ValueError(
+                f"frame t_s={t!r} s does not come after the previous frame's {self._last_t!r} s"
+            )
+        self._last_t = t
+        cos_a = self._cos
+        sin_a = self._sin
+        hx, hy, hz = frame.hand_m
+        if hx == hx:  # not NaN
+            fx, fy = _rotate_z(hx, hy, cos_a, sin_a)
+            self._hand.push(t, fx, fy, hz)
+        ex, ey, ez = frame.elbow_m
+        if ex == ex:
+            fex, fey = _rotate_z(ex, ey, cos_a, sin_a)
+            self._elbow = (t, fex, fey, ez)
+        sx, sy, sz = frame.shoulder_m
+        if sx == sx:
+            self._shoulder = (t, sx, sy, sz)
+        if hx == hx and ex == ex and sx == sx:
+            self._arm.push(t, sx, sy, sz, ex, ey, ez, hx, hy, hz)
+
+        fit = self._fit(t) if hx == hx else None
+        if fit is None:
+            self.velocity_mps = (math.nan, math.nan, math.nan)
+            self.acceleration_mps2 = (math.nan, math.nan, math.nan)
+            return self._check_timeout(t)
+        vx, vy, vz, ax, ay, az = fit[:6]
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        rvx, rvy = _rotate_z(vx, vy, cos_a, -sin_a)
+        rax, ray = _rotate_z(ax, ay, cos_a, -sin_a)
+        self.velocity_mps = (rvx, rvy, vz)
+        self.acceleration_mps2 = (rax, ray, az)
+        self._history.push(t, speed, rvx, rvy, vz, rax, ray, az, hx, hy, hz)
+
+        elbow = self._elbow
+        has_elbow = elbow is not None and t - elbow[0] <= cfg.max_marker_hold_s
+        events: list[ThrowEvent] = []
+        if not self._in_throw:
+            if t - self._t_last_end < cfg.min_rest_s:
+                return events
+            if not (vx > cfg.min_forward_speed_mps and speed > cfg.min_start_speed_mps):
+                return events
+            if not has_elbow or elbow is None:
+                return events
+            _, fex, _, _ = elbow
+            shoulder = self._shoulder
+            shoulder_z = 0.0
+            if shoulder is not None and t - shoulder[0] <= cfg.max_marker_hold_s:
+                shoulder_z = shoulder[3]
+            hand_fx = self._hand.columns[1][self._hand.index(0)]
+            if hand_fx - fex < cfg.max_hand_ahead_of_elbow_m and hz - shoulder_z > (
+                cfg.min_hand_height_m
+            ):
+                self._in_throw = True
+                self._t_start = t
+                self._t_last_fit = t
+                first = self.forecast(t)
+                baseline = self.baseline(t)
+                self.forecasts = [first]
+                logger.debug("throw started at %.4f s: %s", t, first)
+                events.append(ThrowStarted(t, first, baseline))
+            return events
+        # in a throw
+        if t - self._t_start > cfg.max_throw_duration_s:
+            return self._end(t, "timeout")
+        if has_elbow and elbow is not None:
+            hand_fx = self._hand.columns[1][self._hand.index(0)]
+            hand_fy = self._hand.columns[2][self._hand.index(0)]
+            extension = math.hypot(hand_fx - elbow[1], hand_fy - elbow[2])
+            if extension > cfg.min_extension_xy_m and speed < cfg.max_end_speed_mps:
+                return self._end(t, "rules")
+        if (
+            len(self.forecasts) <= cfg.max_refits
+            and t - self._t_last_fit >= cfg.refit_interval_s - 1e-9
+        ):
+            self._t_last_fit = t
+            refined = self.forecast(t)
+            self.forecasts.append(refined)
+            events.append(ForecastUpdated(t, refined))
+        return events
+
+    def _check_timeout(self, t: float) -> list[ThrowEvent]:
+        if self._in_throw and t - self._t_start > self.config.max_throw_duration_s:
+            return self._end(t, "timeout")
+        return []
+
+    def _end(self, t: float, reason: str) -> list[ThrowEvent]:
+        self._in_throw = False
+        self._t_last_end = t
+        logger.debug("throw ended at %.4f s (%s)", t, reason)
+        return [ThrowEnded(t, self._t_start, reason)]
+
+    # ------------------------------------------------------------------ forecast (plain floats)
+    def _window(self, since_s: float) -> list[int]:
+        """History ring indices with t >= since_s, oldest first."""
+        ring = self._history
+        times = ring.columns[0]
+        out: list[int] = []
+        for age in range(ring.count):
+            i = ring.index(age)
+            if times[i] < since_s:
+                break
+            out.append(i)
+        out.reverse()
+        return out
+
+    def forecast(self, t_now: float) -> Forecast:
+        """The minimum-jerk forecast from the samples up to ``t_now`` (see the module docstring).
+
+        Closed form in plain floats (one pass over the fit window) unless
+        ``config.forecast_method == "grid"``. Normally called by :meth:`update` on detection and
+        refit frames; public for tests and tuning.
+        """
+        cfg = self.config
+        if cfg.forecast_method == "grid":
+            return self._forecast_grid(t_now)
+        if cfg.forecast_method == "joint":
+            joint = self._forecast_joint(t_now)
+            if joint is not None:
+                return joint
+            return self._forecast_grid(t_now)
+        cols = self._history.columns
+        ts, speeds = cols[0], cols[1]
+        fit_idx = self._window(t_now - cfg.fit_window_s)
+        last = fit_idx[-1]
+        # the onset: the last speed minimum in the fit window
+        k0 = min(range(len(fit_idx)), key=lambda k: speeds[fit_idx[k]])
+        onset = fit_idx[k0]
+        t0 = ts[onset]
+        base = speeds[onset]
+        # sqrt(v - base) / (t - t0) = beta (t1 - t): weighted line fit, weight (t - t0)^2,
+        # plus the prior as a pseudo-sample "zero at t0 + prior_duration_s"
+        tp = t0 + cfg.prior_duration_s
+        w_sum = cfg.prior_weight
+        wt = w_sum * (tp - t_now)
+        wtt = wt * (tp - t_now)
+        wy = wty = 0.0
+        n = 0
+        for i in fit_idx[k0 + 1 :]:
+            u = ts[i] - t0
+            rise = speeds[i] - base
+            if u <= 0.0 or rise <= 0.0:
+                continue
+            w = u * u
+            x = ts[i] - t_now
+            y = math.sqrt(rise) / u
+            w_sum += w
+            wt += w * x
+            wtt += w * x * x
+            wy += w * y
+            wty += w * x * y
+            n += 1
+        det = w_sum * wtt - wt * wt
+        duration = cfg.prior_duration_s
+        beta = 0.0
+        is_fitted = False
+        if n >= 2 and det > 0.0:
+            slope = (w_sum * wty - wt * wy) / det
+            intercept = (wy - slope * wt) / w_sum  # y at t_now
+            if slope < 0.0 and intercept > 0.0:
+                beta = -slope
+                duration = t_now + intercept / beta - t0
+                is_fitted = cfg.min_duration_s <= duration <= cfg.max_duration_s
+        duration = min(max(duration, cfg.min_duration_s), cfg.max_duration_s)
+        u_now = min(max(t_now - t0, 0.0), duration)
+        if not is_fitted:
+            # refit c = beta^2 for the clipped duration from the current speed
+            g_now = u_now * u_now * (duration - u_now) ** 2
+            rise_now = max(speeds[last] - base, 0.0)
+            beta = math.sqrt(rise_now / g_now) if g_now > 0.0 else 0.0
+        c = beta * beta
+        half = 0.5 * duration
+        peak = max(base + c * half**4, max(speeds[i] for i in fit_idx))
+        t_peak = t0 + half if t0 + half > t_now else t_now
+        # the fast phase of the fitted bell: speed >= fast_fraction * peak
+        threshold = cfg.fast_fraction * peak - base
+        m = math.sqrt(threshold / c) if c > 0.0 and threshold > 0.0 else 0.0
+        u_lo = half - math.sqrt(max(half * half - m, 0.0))
+        t_lo = t0 + u_lo
+        t_hi = t0 + duration - u_lo
+        p_lo = self._observed_position(t_lo) if t_lo <= t_now else None
+        # arc length from now to t_hi along the bell (plus the base speed)
+        s_ahead = base * (t_hi - t_now) + c * (
+            _bell_integral(duration - u_lo, duration) - _bell_integral(u_now, duration)
+        )
+        v = (cols[2][last], cols[3][last], cols[4][last])
+        a = (cols[5][last], cols[6][last], cols[7][last])
+        p = (cols[8][last], cols[9][last], cols[10][last])
+        max_turn = math.radians(cfg.max_turn_deg)
+        p_hi = _arc_point(p, v, a, s_ahead, s_ahead, max_turn)
+        if p_lo is None:
+            s_lo = base * (t_lo - t_now) + c * (
+                _bell_integral(u_lo, duration) - _bell_integral(u_now, duration)
+            )
+            p_lo = _arc_point(p, v, a, s_lo, s_ahead, max_turn)
+        az, el = _direction_deg(p_hi[0] - p_lo[0], p_hi[1] - p_lo[1], p_hi[2] - p_lo[2])
+        return Forecast(
+            t_s=t_now,
+            peak_speed_mps=peak,
+            t_peak_s=t_peak,
+            azimuth_deg=az,
+            elevation_deg=el,
+            method="min_jerk",
+            duration_s=duration,
+            n_samples=n,
+        )
+
+    # ------------------------------------------------------------------ forecast (numpy grid)
+    def _forecast_grid(self, t_now: float) -> Forecast:
+        """The grid-search variant (``DetectorConfig.forecast_method="grid"``): the speed bell
+        ``base + rise * 16 tau^2 (1 - tau)^2`` fitted over a 20 x 18 grid of (T, current phase)
+        with (base, rise) by linear least squares and a log-normal prior on T (numpy, ~350 us)."""
+        cfg = self.config
+        hist = self._history.arrays(t_now - cfg.horizon_s)
+        t_obs, s_obs = hist[0], hist[1]
+        fit_mask = t_obs >= t_now - cfg.fit_window_s
+        tf, sf = t_obs[fit_mask], s_obs[fit_mask]
+        v_now = np.array([hist[2][-1], hist[3][-1], hist[4][-1]])
+        a_now = np.array([hist[5][-1], hist[6][-1], hist[7][-1]])
+        p_now = np.array([hist[8][-1], hist[9][-1], hist[10][-1]])
+        speed_now = float(np.linalg.norm(v_now))
+        k0 = int(np.argmin(sf)) if sf.size else 0
+        tf, sf = tf[k0:], sf[k0:]
+        durations = np.geomspace(cfg.min_duration_s, cfg.max_duration_s, 20)[:, None]
+        phases = np.linspace(0.05, 0.75, 18)[None, :]
+        t0_grid = t_now - phases * durations
+        tau = (tf[None, None, :] - t0_grid[:, :, None]) / durations[:, :, None]
+        inside = (tau > 0.0) & (tau < 1.0)
+        g = np.where(inside, 16.0 * tau**2 * (1.0 - tau) ** 2, 0.0)
+        n = float(max(tf.size, 1))
+        sg = g.sum(axis=2)
+        sgg = (g * g).sum(axis=2)
+        ss = float(sf.sum())
+        sgs = (g * sf[None, None, :]).sum(axis=2)
+        det = n * sgg - sg * sg
+        ok = det > 1e-12
+        safe = np.where(ok, det, 1.0)
+        rise = np.where(ok, (n * sgs - sg * ss) / safe, 0.0)
+        base = np.clip(np.where(ok, (ss - rise * sg) / n, 0.0), 0.0, None)
+        rise = np.maximum(rise, (float(sf.max()) if sf.size else 0.0) - base)
+        resid = np.mean((sf[None, None, :] - base[:, :, None] - rise[:, :, None] * g) ** 2, axis=2)
+        norm = max(speed_now, 1.0) ** 2
+        prior = cfg.grid_prior_weight * np.log(durations / cfg.prior_duration_s) ** 2
+        i, j = np.unravel_index(int(np.argmin(resid / norm + prior)), resid.shape)
+        duration = float(durations[i, 0])
+        t0_fit = float(t0_grid[i, j])
+        peak = float(base[i, j] + rise[i, j])
+        base_fit = float(base[i, j])
+        dt = 1.0 / 400.0
+        t_pred = t_now + np.arange(1, round(cfg.horizon_s / dt) + 1) * dt
+        tau_p = np.clip((t_pred - t0_fit) / duration, 0.0, 1.0)
+        tau_n = min(max((t_now - t0_fit) / duration, 0.0), 1.0)
+
+        def arc(x: np.ndarray) -> np.ndarray:
+            return 16.0 * (x**3 / 3.0 - x**4 / 2.0 + x**5 / 5.0)
+
+        s_pred = (peak - base_fit) * duration * (arc(tau_p) - float(arc(np.array(tau_n))))
+        s_pred = s_pred + base_fit * (t_pred - t_now)
+        speed_pred = base_fit + (peak - base_fit) * 16.0 * tau_p**2 * (1.0 - tau_p) ** 2
+        pos_pred = _arc_path(p_now, v_now, a_now, s_pred, math.radians(cfg.max_turn_deg))
+        t_all = np.concatenate([t_obs, t_pred])
+        speed_all = np.concatenate([s_obs, speed_pred])
+        pos_all = np.concatenate([np.column_stack(hist[8:11]), pos_pred])
+        _, _, az, el = _fast_phase_direction(t_all, pos_all, speed_all, cfg.fast_fraction)
+        return Forecast(
+            t_s=t_now,
+            peak_speed_mps=peak,
+            t_peak_s=t0_fit + 0.5 * duration,
+            azimuth_deg=az,
+            elevation_deg=el,
+            method="min_jerk_grid",
+            duration_s=duration,
+            n_samples=int(tf.size),
+        )
+
+    # ------------------------------------------------------------------ forecast (joint space)
+    def _forecast_joint(self, t_now: float) -> Forecast | None:
+        """The joint-space variant (``DetectorConfig.forecast_method="joint"``), or None when
+        the shoulder/elbow/hand history is too short (the caller then uses the grid variant).
+
+        * **Samples:** the shoulder, elbow and hand markers of the last 0.3 s (recording frame).
+        * **Arm:** segment lengths are the medians of |elbow - shoulder| and |hand - elbow|; the
+          elbow flexion ``theta`` is the angle between the two segments.
+        * **Elbow model:** minimum jerk from the last flexion maximum ``theta_max`` (at
+          ``t_max``) to ``joint_elbow_end_deg``; the duration ``T`` by a 24-point geometric grid
+          over the observed extension since ``t_max`` with a log-normal prior
+          (``joint_elbow_prior_duration_s``, ``joint_prior_weight``).
+        * **Upper arm:** its direction keeps turning about its current angular-velocity axis,
+          the rate falling linearly to zero over ``joint_upper_arm_decay_s``; the forearm plane
+          turns with it (humeral rotation is not modelled). The shoulder keeps its velocity.
+        * **Prediction:** the hand = shoulder + upper arm + forearm every 2.5 ms over
+          ``horizon_s``, offset to the current hand; peak speed and fast-phase direction read
+          off the observed + predicted path (the truth's definition).
+        """
+        cfg = self.config
+        ring = self._arm
+        since = t_now - 0.3
+        rows = [ring.index(k) for k in range(ring.count)]
+        cols = ring.columns
+        rows = [i for i in rows if cols[0][i] >= since][::-1]
+        if len(rows) < 6:
+            return None
+        data = np.array([[column[i] for column in cols] for i in rows])
+        t = data[:, 0]
+        shoulder, elbow, hand = data[:, 1:4], data[:, 4:7], data[:, 7:10]
+        upper = elbow - shoulder
+        fore = hand - elbow
+        upper_len = np.linalg.norm(upper, axis=1)
+        fore_len = np.linalg.norm(fore, axis=1)
+        if np.any(upper_len < 1e-6) or np.any(fore_len < 1e-6):
+            return None
+        u = upper / upper_len[:, None]
+        f = fore / fore_len[:, None]
+        theta = np.arccos(np.clip(np.sum(u * f, axis=1), -1.0, 1.0))
+        # current state: quadratic fit over the last 25 ms (at least 3 samples)
+        recent = t >= t_now - 0.025
+        if int(recent.sum()) < 3:
+            recent = np.zeros(t.size, dtype=bool)
+            recent[-3:] = True
+        basis = np.vander(t[recent] - t_now, 3, increasing=True)
+        coef_u = np.linalg.lstsq(basis, u[recent], rcond=None)[0]
+        coef_s = np.linalg.lstsq(basis, shoulder[recent], rcond=None)[0]
+        u_now = coef_u[0] / np.linalg.norm(coef_u[0])
+        omega = np.cross(u_now, coef_u[1])
+        rate = float(np.linalg.norm(omega))
+        axis = omega / rate if rate > 1e-9 else np.array([0.0, 0.0, 1.0])
+        # elbow: minimum jerk from the last flexion maximum to the end prior
+        k_max = int(np.argmax(theta))
+        t_max, theta_max = float(t[k_max]), float(theta[k_max])
+        theta_end = math.radians(cfg.joint_elbow_end_deg)
+        after = t > t_max
+        durations = np.geomspace(0.03, 0.25, 24)
+        tau = (t[after][None, :] - t_max) / durations[:, None]
+        pred = theta_max + (theta_end - theta_max) * _min_jerk(tau)
+        resid = (
+            np.mean((pred - theta[after][None, :]) ** 2, axis=1)
+            if after.any()
+            else np.zeros(durations.size)
+        )
+        cost = resid / math.radians(10.0) ** 2 + cfg.joint_prior_weight * (
+            np.log(durations / cfg.joint_elbow_prior_duration_s) ** 2
+        )
+        duration = float(durations[int(np.argmin(cost))])
+        # prediction
+        dt = 0.0025
+        h = np.arange(1, round(cfg.horizon_s / dt) + 1) * dt
+        t_pred = t_now + h
+        theta_pred = theta_max + (theta_end - theta_max) * _min_jerk((t_pred - t_max) / duration)
+        decay = cfg.joint_upper_arm_decay_s
+        hh = np.minimum(h, decay)
+        angle = rate * (hh - hh * hh / (2.0 * decay)) if math.isfinite(decay) else rate * h
+        f_now = f[-1]
+        normal = f_now - float(f_now @ u_now) * u_now
+        normal_len = float(np.linalg.norm(normal))
+        if normal_len < 1e-6:
+            return None
+        normal = normal / normal_len
+        u_pred = _rotate_about(u_now, axis, angle)
+        n_pred = _rotate_about(normal, axis, angle)
+        f_pred = np.cos(theta_pred)[:, None] * u_pred + np.sin(theta_pred)[:, None] * n_pred
+        lu, lf = float(np.median(upper_len)), float(np.median(fore_len))
+        s_pred = shoulder[-1][None, :] + h[:, None] * coef_s[1][None, :]
+        hand_pred = s_pred + lu * u_pred + lf * f_pred
+        model_now = (
+            shoulder[-1]
+            + lu * u_now
+            + lf * (math.cos(theta[-1]) * u_now + math.sin(theta[-1]) * normal)
+        )
+        hand_pred = hand_pred + (hand[-1] - model_now)[None, :]
+        speed_pred = np.linalg.norm(np.gradient(hand_pred, t_pred, axis=0), axis=1)
+        hist = self._history.arrays(since)
+        t_all = np.concatenate([hist[0], t_pred])
+        speed_all = np.concatenate([hist[1], speed_pred])
+        pos_all = np.concatenate([np.column_stack(hist[8:11]), hand_pred])
+        peak, t_peak, az, el = _fast_phase_direction(t_all, pos_all, speed_all, cfg.fast_fraction)
+        return Forecast(
+            t_s=t_now,
+            peak_speed_mps=peak,
+            t_peak_s=t_peak,
+            azimuth_deg=az,
+            elevation_deg=el,
+            method="joint_min_jerk",
+            duration_s=duration,
+            n_samples=int(after.sum()),
+        )
+
+    def _observed_position(self, t_s: float) -> tuple[float, float, float]:
+        """The hand position [m] (recording frame) of the history sample nearest ``t_s``."""
+        ring = self._history
+        cols = ring.columns
+        best = ring.index(0)
+        for age in range(ring.count):
+            i = ring.index(age)
+            best = i
+            if cols[0][i] <= t_s:
+                break
+        return cols[8][best], cols[9][best], cols[10][best]
+
+    def baseline(self, t_now: float) -> Forecast:
+        """The constant-acceleration baseline from the latest causal state (see
+        :func:`constant_acceleration_forecast`)."""
+        ring = self._history
+        cols = ring.columns
+        last = ring.index(0)
+        observed = [
+            [cols[k][i] for i in self._window(t_now - self.config.horizon_s)]
+            for k in range(len(cols))
+        ]
+        return constant_acceleration_forecast(
+            t_now,
+            (cols[8][last], cols[9][last], cols[10][last]),
+            (cols[2][last], cols[3][last], cols[4][last]),
+            (cols[5][last], cols[6][last], cols[7][last]),
+            observed,
+            self.config,
+        )
+
+
+def _arc_path(
+    p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, s: np.ndarray, max_turn_rad: float
+) -> np.ndarray:
+    """Vectorised :func:`_arc_point` for the arc lengths ``s`` [m] (grid variant)."""
+    total = float(s[-1]) if s.size else 0.0
+    speed = float(np.linalg.norm(v0))
+    if speed < 1e-9 or not s.size:
+        return np.repeat(p0[None, :], len(s), axis=0)
+    e = v0 / speed
+    a_perp = a0 - float(np.dot(a0, e)) * e
+    kappa = float(np.linalg.norm(a_perp)) / speed**2
+    if not (kappa > 1e-9 and math.isfinite(kappa)):
+        return p0[None, :] + s[:, None] * e[None, :]
+    if kappa * abs(total) > max_turn_rad:
+        kappa = max_turn_rad / abs(total)
+    n = a_perp / np.linalg.norm(a_perp)
+    phi = kappa * s
+    return (
+        p0[None, :]
+        + (np.sin(phi) / kappa)[:, None] * e[None, :]
+        + ((1.0 - np.cos(phi)) / kappa)[:, None] * n[None, :]
+    )
+
+
+def _min_jerk(tau: np.ndarray) -> np.ndarray:
+    """Minimum-jerk progress ``10 x^3 - 15 x^4 + 6 x^5`` with ``x = clip(tau, 0, 1)``."""
+    x = np.clip(tau, 0.0, 1.0)
+    return x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+
+
+def _rotate_about(vector: np.ndarray, axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """``vector`` (3,) turned about the unit ``axis`` by each of ``angles`` [rad] (Rodrigues)."""
+    c = np.cos(angles)[:, None]
+    s = np.sin(angles)[:, None]
+    cross = np.cross(axis, vector)
+    along = float(axis @ vector) * axis
+    return vector[None, :] * c + cross[None, :] * s + along[None, :] * (1.0 - c)
+
+
+def _bell_integral(u: float, duration: float) -> float:
+    """``integral_0^u x^2 (duration - x)^2 dx`` for u in [0, duration]."""
+    u = min(max(u, 0.0), duration)
+    return duration * duration * u**3 / 3.0 - duration * u**4 / 2.0 + u**5 / 5.0
+
+
+def _arc_point(
+    p0: tuple[float, float, float],
+    v0: tuple[float, float, float],
+    a0: tuple[float, float, float],
+    s: float,
+    s_total: float,
+    max_turn_rad: float,
+) -> tuple[float, float, float]:
+    """The point at arc length ``s`` [m] along the circle through ``p0`` tangent to ``v0`` with
+    the curvature of (``v0``, ``a0``) (the osculating circle); the curvature is capped so that
+    the turn over ``s_total`` stays below ``max_turn_rad``."""
+    speed = math.sqrt(v0[0] ** 2 + v0[1] ** 2 + v0[2] ** 2)
+    if speed < 1e-9:
+        return p0
+    e = (v0[0] / speed, v0[1] / speed, v0[2] / speed)
+    along = a0[0] * e[0] + a0[1] * e[1] + a0[2] * e[2]
+    perp = (a0[0] - along * e[0], a0[1] - along * e[1], a0[2] - along * e[2])
+    perp_norm = math.sqrt(perp[0] ** 2 + perp[1] ** 2 + perp[2] ** 2)
+    kappa = perp_norm / (speed * speed)
+    if not (kappa > 1e-9 and math.isfinite(kappa)):
+        return (p0[0] + s * e[0], p0[1] + s * e[1], p0[2] + s * e[2])
+    if kappa * abs(s_total) > max_turn_rad:
+        kappa = max_turn_rad / abs(s_total)
+    nrm = (perp[0] / perp_norm, perp[1] / perp_norm, perp[2] / perp_norm)
+    phi = kappa * s
+    f_e = math.sin(phi) / kappa
+    f_n = (1.0 - math.cos(phi)) / kappa
+    return (
+        p0[0] + f_e * e[0] + f_n * nrm[0],
+        p0[1] + f_e * e[1] + f_n * nrm[1],
+        p0[2] + f_e * e[2] + f_n * nrm[2],
+    )
+
+
+def constant_acceleration_forecast(
+    t_now: float,
+    position_m: tuple[float, float, float],
+    velocity_mps: tuple[float, float, float],
+    acceleration_mps2: tuple[float, float, float],
+    observed: list[list[float]],
+    config: DetectorConfig,
+) -> Forecast:
+    """The baseline: extrapolate at constant acceleration for ``config.horizon_s``.
+
+    Args:
+        t_now: Forecast time [s].
+        position_m, velocity_mps, acceleration_mps2: The hand's current causal state
+            (recording frame).
+        observed: The detector's history columns (t, speed, v, a, p) for the observed past,
+            oldest first.
+        config: Horizon and fast-phase fraction.
+
+    The predicted peak speed is the largest extrapolated speed within the horizon (for an
+    accelerating hand, the speed at the horizon), the direction is that of the displacement over
+    the predicted fast phase (observed and extrapolated samples, 2.5 ms apart).
+    """
+    px, py, pz = position_m
+    vx, vy, vz = velocity_mps
+    ax, ay, az_ = acceleration_mps2
+    times = list(observed[0])
+    speed = list(observed[1])
+    pos = list(zip(observed[8], observed[9], observed[10], strict=True))
+    dt = 0.0025
+    for k in range(1, round(config.horizon_s / dt) + 1):
+        h = k * dt
+        times.append(t_now + h)
+        speed.append(math.sqrt((vx + h * ax) ** 2 + (vy + h * ay) ** 2 + (vz + h * az_) ** 2))
+        hh = 0.5 * h * h
+        pos.append((px + h * vx + hh * ax, py + h * vy + hh * ay, pz + h * vz + hh * az_))
+    k = max(range(len(speed)), key=speed.__getitem__)
+    peak = speed[k]
+    lo = hi = k
+    while lo > 0 and speed[lo - 1] >= config.fast_fraction * peak:
+        lo -= 1
+    while hi < len(speed) - 1 and speed[hi + 1] >= config.fast_fraction * peak:
+        hi += 1
+    if hi == lo:
+        lo, hi = max(lo - 1, 0), min(hi + 1, len(speed) - 1)
+    d = [pos[hi][j] - pos[lo][j] for j in range(3)]
+    azimuth, elevation = _direction_deg(d[0], d[1], d[2])
+    return Forecast(t_now, peak, times[k], azimuth, elevation, method="constant_acceleration")
+
+
+# ---------------------------------------------------------------------------------------- truth
+@dataclass(frozen=True, slots=True)
+class HandMotion:
+    """What the hand actually did around one throw, read from the whole recording.
+
+    Attributes:
+        peak_speed_mps: Peak hand speed [m/s] (centred local quadratic fit).
+        t_peak_s: Its time [s].
+        azimuth_deg, elevation_deg: Direction of the hand's displacement over the fast phase
+            (the contiguous interval around the peak with speed >= half the peak) [deg].
+        fast_phase_s: That interval (start, end) [s].
+    """
+
+    peak_speed_mps: float
+    t_peak_s: float
+    azimuth_deg: float
+    elevation_deg: float
+    fast_phase_s: tuple[float, float] = field(default=(math.nan, math.nan))
+
+
+def _centred_speed(t: np.ndarray, pos: np.ndarray, half_window_s: float) -> np.ndarray:
+    n = len(t)
+    speed = np.full(n, np.nan)
+    for k in range(n):
+        m = np.abs(t - t[k]) <= half_window_s + 1e-9
+        if m.sum() < 3:
+            m = np.zeros(n, dtype=bool)
+            m[max(k - 1, 0) : k + 2] = True
+        d = t[m] - t[k]
+        if d.size < 3:
+            continue
+        A = np.vander(d, 3, increasing=True)
+        coef = np.linalg.lstsq(A, pos[m], rcond=None)[0]
+        speed[k] = float(np.linalg.norm(coef[1]))
+    return speed
+
+
+def hand_motion(
+    recording: Recording,
+    start_s: float = -math.inf,
+    stop_s: float = math.inf,
+    *,
+    half_window_s: float = 0.0125,
+    fast_fraction: float = 0.5,
+) -> HandMotion:
+    """The hand's peak speed and fast-phase direction between ``start_s`` and ``stop_s`` [s].
+
+    Occluded frames are bridged by linear interpolation of the hand positions.
+    """
+    seen = ~np.isnan(recording.hand_m[:, 0])
+    t_all = recording.t_s
+    keep = seen & (t_all >= start_s - 0.05) & (t_all <= stop_s + 0.05)
+    t = t_all[keep]
+    pos = recording.hand_m[keep]
+    if t.size < 3:
+        nan = math.nan
+        return HandMotion(nan, nan, nan, nan)
+    speed = _centred_speed(t, pos, half_window_s)
+    inside = (t >= start_s) & (t <= stop_s)
+    speed_in = np.where(inside, speed, -np.inf)
+    k = int(np.nanargmax(speed_in))
+    peak = float(speed[k])
+    lo = hi = k
+    while lo > 0 and speed[lo - 1] >= fast_fraction * peak:
+        lo -= 1
+    while hi < len(t) - 1 and speed[hi + 1] >= fast_fraction * peak:
+        hi += 1
+    d = pos[hi] - pos[lo]
+    az, el = _direction_deg(float(d[0]), float(d[1]), float(d[2]))
+    return HandMotion(peak, float(t[k]), az, el, (float(t[lo]), float(t[hi])))
+
+
+def learn_forward_azimuth_deg(recording: Recording, *, still_s: float = 1.0) -> float:
+    """The operator's forward direction [deg] from a still segment with the arm hanging.
+
+    With the arm hanging, the upper arm's segment z axis (x proximal->distal, y the elbow hinge)
+    points backwards (the forearm flexes forwards about +y): forward is its horizontal opposite.
+    Pass the result as ``DetectorConfig.forward_azimuth_deg``.
+    """
+    from throwopt.retarget import quat_to_matrix  # local: retarget imports model/pinocchio
+
+    t = recording.t_s
+    if len(recording) == 0:
+        raise ValueError("an empty recording has no still segment")
+    keep = (t <= t[0] + still_s) & ~np.isnan(recording.ua_quat_wxyz[:, 0])
+    if not np.any(keep):
+        raise ValueError(f"no upper-arm orientation in the first {still_s} s")
+    backward = np.zeros(3)
+    for quat in recording.ua_quat_wxyz[keep]:
+        backward += quat_to_matrix(quat)[:, 2]
+    return math.degrees(math.atan2(-backward[1], -backward[0]))

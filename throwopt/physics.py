@@ -1,0 +1,854 @@
+"""The arm, its four motors and the ball in the lacrosse head, integrated in time.
+
+:class:`ArmSimulator` is the robot that the simulated AK80s (and everything above them) drive:
+
+- **Motors.** Each joint runs the firmware law ``tau = kp (p* - q) + kd (v* - dq) + tau_ff``,
+  saturated at the joint's peak torque (``RobotModel.max_tau_nm``). A command is held until the
+  next one (:meth:`ArmSimulator.set_command`), exactly like a CAN frame held by the firmware.
+- **Arm.** Pinocchio's forward dynamics (``pin.aba``) of the URDF model *without* the ball; the ball
+  is a separate body whose contact force acts back on the forearm (``fext``), so the arm feels the
+  ball's mass exactly while it is held and not at all after it has left.
+- **Hard stops** beyond the URDF limits: a stiff, damped, one-sided spring per joint. Contacts are
+  counted (:attr:`ArmSimulator.stop_contacts`) and logged.
+- **Joint friction** (viscous and Coulomb), named parameters, default 0 so that plans made on the
+  nominal model execute exactly.
+- **Ball.** A point mass (``ArmConfig.ball_mass_kg``) in the lacrosse head's net, a bag far wider
+  at its opening than the ball. While the ball is *held*, the net holds it by a spring-damper on
+  the full 3-D offset ``d = p_ball - p_pocket`` from the pocket point (the URDF ``ball`` frame),
+  split along the pocket normal ``n`` (ball frame +x, the way out) into ``s = d . n`` and the
+  lateral rest. Along ``n`` the spring-damper pushes without bound (``s < 0``, the ball pressed
+  into the net) but can pull the ball back (tension, ``s > 0``) only up to the retention force
+  ``F_hold`` (:attr:`PocketContact.retention_force_n`, default twice the ball's weight): a net bag
+  keeps a ball through gentle motion in any orientation. Laterally it holds without bound.
+  The ball becomes free for good at the start of the first step in which
+
+  - the tension the net would need to carry the ball along, ``-m (a_pocket - g) . n`` with the
+    pocket point's acceleration ``a_pocket`` over that step, exceeds ``F_hold``: the head brakes
+    along ``n`` harder than ``F_hold / m`` (~20 m/s^2 with gravity), or
+  - ``s`` exceeds the rim depth (:attr:`PocketContact.rim_depth_m`, default 5 mm): the net could
+    not keep it (its tension saturated at ``F_hold``).
+
+  Lateral loads alone never release the ball. Once free there is no contact of any kind: the
+  ball flies under gravity and quadratic drag (:mod:`throwopt.ball`) to the floor
+  (``z = -shoulder_height_m``). So the ball leaves when the head lets it go, never at a declared
+  time, and it leaves with the velocity it had in the net at that instant (the head's, to within
+  the net's compliance). :attr:`BallState.release` records that instant.
+
+Integration: semi-implicit (symplectic) Euler at ``dt_s`` (default 0.5 ms): ``v+ = v + dt a``,
+``q+ = q + dt v+``, one ``pin.aba`` per step. The joint-space forces that are linear in the state --
+the motors' PD terms, the hard stops, viscous friction -- are taken *implicitly* (linearly
+implicit Euler, as MuJoCo does for damping): the applied motor torque is the firmware law at the
+end-of-step state ``(q+, v+)``, clipped at the peak. This keeps the firmware's full gain range
+(kp up to 500 N m/rad, kd up to 5 N m s/rad) stable on joints with an inertia as small as the
+shoulder yaw's 1e-3 kg m^2 (``kd dt / I = 2.5`` would blow up explicit Euler); the acceleration is
+then ``(I + M^-1 D)^-1 a_aba`` with ``D = dt kd + dt^2 kp`` on the unsaturated joints. The net
+is linearly implicit the same way, coupled with the arm: its force is the spring-damper at the
+end-of-step offset, ``f = f0 - dt (dt K + C) (a_ball - a_point)`` with ``a_point = J a + drift``
+the forearm's acceleration at the ball (point Jacobian ``J``), and the arm's response
+``a = a0 - W J^T (f - f0)``, ``W = (I + M^-1 D)^-1 M^-1``: one 3 x 3 solve per step. So the net
+can be stiff (1e5 N/m, its modes near 1300 rad/s and higher with a light joint) and stable at
+any step up to 1 ms, and the arm feels exactly the force the ball feels (Newton's third law
+holds step by step). RK4 was not chosen: the contact and the stops are only C0 (one-sided) and
+the implicit terms do not fit a multi-stage explicit scheme, so RK4 would cost four ``aba`` per
+step for no gain in order there. The scheme is first order; the tests measure it against a
+DOP853 reference (0.44 mrad after a 0.3 s swing at 0.5 ms, halving with the step), against energy
+conservation of the free arm (error under 2 % of the kinetic energy over 0.5 s, halving with the
+step) and the release of a throw against a 0.1 ms run (speed within 0.5 %, direction within
+0.3 deg). At 0.1 ms the ball leaves at the braking onset with the pocket point's velocity within
+0.2 % and 0.15 deg; at the default 0.5 ms the same instant, within 0.3 % and 0.55 deg of
+``J(q) dq`` at that step's start state (the first-order lag of the scheme's velocities).
+Cost: about 100 us per 0.5 ms step with the ball held, 30 us without (this machine).
+
+Frames and units: the arm's base frame (origin at the shoulder centre, x forward, y left, z up),
+SI units, URDF joint order.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from throwopt.ball import BallDrag, Flight, fly
+from throwopt.command import MotorCommand
+from throwopt.errors import ThrowoptError
+from throwopt.model import RobotModel
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+__all__ = [
+    "ArmSimulator",
+    "BallRelease",
+    "BallState",
+    "HardStops",
+    "PocketContact",
+    "SimulationError",
+    "SimulationRecord",
+]
+
+
+class SimulationError(ThrowoptError, ValueError):
+    """A simulator input is invalid (bad command, joint index, duration...)."""
+
+
+def _frozen(values: object) -> np.ndarray:
+    array = np.array(values, dtype=float)
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, slots=True)
+class PocketContact:
+    """The lacrosse net's hold on the ball while it is held (see the module docstring).
+
+    Attributes:
+        normal_stiffness_n_m: Spring of the net along the pocket normal [N/m].
+        normal_damping_n_s_m: Damper along the normal [N s/m] (critical is ``2 sqrt(k m)``, ~155
+            for the defaults; the net does not bounce).
+        lateral_stiffness_n_m: Spring of the net on the lateral offset [N/m].
+        lateral_damping_n_s_m: Damper on the lateral offset [N s/m].
+        retention_force_n: Largest tension the net can pull the ball back with [N], ``F_hold``;
+            ``None`` is ``retention_weights`` times the ball's weight.
+        retention_weights: ``F_hold`` in ball weights when ``retention_force_n`` is ``None``.
+        rim_depth_m: Offset along the normal beyond which the ball has left the net [m].
+    """
+
+    normal_stiffness_n_m: float = 1.0e5
+    normal_damping_n_s_m: float = 150.0
+    lateral_stiffness_n_m: float = 1.0e5
+    lateral_damping_n_s_m: float = 150.0
+    retention_force_n: float | None = None
+    retention_weights: float = 2.0
+    rim_depth_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in (
+            "normal_stiffness_n_m",
+            "normal_damping_n_s_m",
+            "lateral_stiffness_n_m",
+            "lateral_damping_n_s_m",
+            "retention_weights",
+            "rim_depth_m",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise SimulationError(f"PocketContact.{name}={value} must be finite and >= 0")
+        force = self.retention_force_n
+        if force is not None and not (math.isfinite(force) and force >= 0.0):
+            raise SimulationError(
+                f"PocketContact.retention_force_n={force} must be finite and >= 0 N (or None)"
+            )
+
+    def retention_force_for(self, ball_mass_kg: float, gravity_mps2: float) -> float:
+        """``F_hold`` [N] for a ball of ``ball_mass_kg`` [kg] under ``gravity_mps2`` [m/s^2]."""
+        if self.retention_force_n is not None:
+            return float(self.retention_force_n)
+        return float(self.retention_weights * ball_mass_kg * gravity_mps2)
+
+
+@dataclass(frozen=True, slots=True)
+class HardStops:
+    """The mechanical stops beyond each joint's URDF limit.
+
+    Attributes:
+        stiffness_nm_rad: Spring of a stop per radian of penetration [N m/rad].
+        damping_nm_s_rad: Damper of a stop while in contact [N m s/rad] (never pulls).
+    """
+
+    stiffness_nm_rad: float = 2000.0
+    damping_nm_s_rad: float = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class BallRelease:
+    """The moment the ball left the net, base frame.
+
+    Attributes:
+        t_s: Release time [s]: the start of the first step in which the ball is free.
+        position_m, velocity_mps: Ball state at that time [m], [m/s].
+        q_rad, dq_rad_s: Arm state at that time [rad], [rad/s].
+        separation_t_s: When the net let the ball go [s]: equal to ``t_s`` (the ball is free
+            from the instant the net lets go; kept for the earlier contract).
+        cause: ``"retention"`` (the head braked along the normal beyond ``F_hold / m``) or
+            ``"rim"`` (the ball slid out past the rim with the net's tension saturated).
+    """
+
+    t_s: float
+    position_m: np.ndarray = field(repr=False)
+    velocity_mps: np.ndarray = field(repr=False)
+    q_rad: np.ndarray = field(repr=False)
+    dq_rad_s: np.ndarray = field(repr=False)
+    separation_t_s: float | None = None
+    cause: str = "retention"
+
+    def __post_init__(self) -> None:
+        for name in ("position_m", "velocity_mps", "q_rad", "dq_rad_s"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+
+    @property
+    def speed_mps(self) -> float:
+        """Ball speed at release [m/s]."""
+        return float(np.linalg.norm(self.velocity_mps))
+
+
+@dataclass(frozen=True, slots=True)
+class BallState:
+    """A snapshot of the ball.
+
+    Attributes:
+        t_s: Simulation time [s].
+        position_m, velocity_mps: Ball centre and velocity, base frame [m], [m/s].
+        is_held: Still held by the net.
+        has_landed: Reached the floor; it then lies still at ``landing_position_m``.
+        contact_force_n: Force of the net on the ball during the last step, base frame [N].
+        normal_offset_m: Offset from the pocket centre along the pocket normal [m] (``nan`` once
+            free).
+        release: The release, once it happened.
+        landing_t_s, landing_position_m: When and where it reached the floor, once it did.
+    """
+
+    t_s: float
+    position_m: np.ndarray = field(repr=False)
+    velocity_mps: np.ndarray = field(repr=False)
+    is_held: bool
+    has_landed: bool
+    contact_force_n: np.ndarray = field(repr=False)
+    normal_offset_m: float
+    release: BallRelease | None = None
+    landing_t_s: float | None = None
+    landing_position_m: np.ndarray | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        for name in ("position_m", "velocity_mps", "contact_force_n"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        if self.landing_position_m is not None:
+            object.__setattr__(self, "landing_position_m", _frozen(self.landing_position_m))
+
+    @property
+    def is_free(self) -> bool:
+        """The ball has left the head."""
+        return not self.is_held
+
+
+@dataclass(frozen=True, slots=True)
+class SimulationRecord:
+    """Every integration step since the simulator was made (``record=True``).
+
+    Row ``k`` is the state at ``t_s[k]`` and what acted over the step ``[t_s[k], t_s[k] + dt]``:
+    the acceleration used, the motor torque (the firmware law at the end of the step, clipped),
+    the passive joint torque (stops and friction) and the ball's contact force. With them,
+    ``rnea(q, dq, ddq) + J_ball^T contact_force = tau + tau_passive`` holds row by row.
+
+    Attributes:
+        t_s: (K,) [s]; q_rad, dq_rad_s, ddq_rad_s2, tau_nm, tau_passive_nm: (K, n);
+        ball_position_m, ball_velocity_mps, contact_force_n: (K, 3), base frame ([m], [m/s], [N]);
+        NaN when there is no ball.
+    """
+
+    t_s: np.ndarray
+    q_rad: np.ndarray = field(repr=False)
+    dq_rad_s: np.ndarray = field(repr=False)
+    ddq_rad_s2: np.ndarray = field(repr=False)
+    tau_nm: np.ndarray = field(repr=False)
+    tau_passive_nm: np.ndarray = field(repr=False)
+    ball_position_m: np.ndarray = field(repr=False)
+    ball_velocity_mps: np.ndarray = field(repr=False)
+    contact_force_n: np.ndarray = field(repr=False)
+
+
+_RECORD_FIELDS = SimulationRecord.__dataclass_fields__.keys()
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross costs ~10 us of Python per call)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _per_joint(value: float | Sequence[float], nv: int, what: str) -> np.ndarray:
+    array = np.broadcast_to(np.asarray(value, dtype=float), (nv,)).copy()
+    if not np.all(np.isfinite(array)) or np.any(array < 0):
+        raise SimulationError(f"{what} must be finite and >= 0 per joint, got {value!r}")
+    return array
+
+
+class ArmSimulator:
+    """The arm with its four motors and the ball, stepped at ``dt_s``.
+
+    Args:
+        model: The robot model (the ball's figures come from ``model.arm``).
+        q0_rad: Start joint positions [rad], URDF order.
+        dq0_rad_s: Start joint velocities [rad/s]; ``None`` is rest.
+        dt_s: Integration step [s] (1 kHz or finer; default 0.5 ms).
+        with_ball: Put the ball in the pocket at the start.
+        contact: The head's hold on the ball.
+        stops: The hard stops beyond the URDF limits.
+        damping_nm_s_rad: Viscous joint friction [N m s/rad], scalar or per joint (default 0).
+        friction_nm: Coulomb joint friction [N m], scalar or per joint (default 0); linear below
+            ``friction_velocity_rad_s`` so that it can stop a joint without chattering.
+        friction_velocity_rad_s: Width of that linear region [rad/s].
+        drag: Air drag of the free ball; ``None`` is drag-free. Default: the arm's ball, Cd 0.5.
+        t0_s: Time of the start [s].
+        record: Keep every step for :meth:`record` (costs memory and a little time).
+
+    The motors start with the zero command (no torque). Raises :class:`SimulationError` or
+    :class:`throwopt.errors.StateError` on bad input.
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        q0_rad: object,
+        dq0_rad_s: object | None = None,
+        *,
+        dt_s: float = 5e-4,
+        with_ball: bool = True,
+        contact: PocketContact | None = None,
+        stops: HardStops | None = None,
+        damping_nm_s_rad: float | Sequence[float] = 0.0,
+        friction_nm: float | Sequence[float] = 0.0,
+        friction_velocity_rad_s: float = 0.05,
+        drag: BallDrag | str | None = "default",
+        t0_s: float = 0.0,
+        record: bool = False,
+    ) -> None:
+        if not (math.isfinite(dt_s) and 0 < dt_s <= 1e-3):
+            raise SimulationError(
+                f"dt_s={dt_s} must be in (0, 0.001] s (physics at 1 kHz or finer)"
+            )
+        if not (math.isfinite(friction_velocity_rad_s) and friction_velocity_rad_s > 0):
+            raise SimulationError(f"friction_velocity_rad_s={friction_velocity_rad_s} must be > 0")
+        q, dq = model.check_state(q0_rad, dq0_rad_s, check_limits=False, what="start state")
+        self._model = model
+        self._pin = model.pin_model
+        self._data = self._pin.createData()
+        nv = model.nv
+        self._nv = nv
+        self._dt = float(dt_s)
+        self._t0 = float(t0_s)
+        self._steps = 0
+        self._q = q.copy()
+        self._v = dq.copy()
+        self._a = np.zeros(nv)
+        self._tau = np.zeros(nv)
+        self._tau_passive = np.zeros(nv)
+        self._peak = np.array(model.max_tau_nm, dtype=float)
+        self._lower = np.array(model.min_q_rad, dtype=float)
+        self._upper = np.array(model.max_q_rad, dtype=float)
+        # Held commands.
+        self._p_cmd = np.zeros(nv)
+        self._v_cmd = np.zeros(nv)
+        self._kp = np.zeros(nv)
+        self._kd = np.zeros(nv)
+        self._ff = np.zeros(nv)
+        # Passive joint forces.
+        self._stops = stops or HardStops()
+        self._damping = _per_joint(damping_nm_s_rad, nv, "damping_nm_s_rad")
+        self._friction = _per_joint(friction_nm, nv, "friction_nm")
+        self._friction_slope = self._friction / friction_velocity_rad_s
+        self._friction_velocity = float(friction_velocity_rad_s)
+        self._in_stop = np.zeros(nv, dtype=bool)
+        self._stop_contacts = np.zeros(nv, dtype=int)
+        self._identity = np.eye(nv)
+        self._upper_mask = np.triu(np.ones((nv, nv), dtype=bool))
+        self._zeros = np.zeros(nv)
+        self._zeros.setflags(write=False)
+        self._has_friction = bool(self._damping.any() or self._friction.any())
+        # Ball.
+        arm = model.arm
+        self._contact = contact or PocketContact()
+        self._rim = float(self._contact.rim_depth_m)
+        self._ball_mass = float(arm.ball_mass_kg)
+        if isinstance(drag, str) and drag != "default":
+            raise SimulationError(f"drag={drag!r}: give a BallDrag, None or 'default'")
+        resolved_drag = BallDrag.for_arm(arm) if isinstance(drag, str) else drag
+        self._drag = resolved_drag
+        self._drag_factor = 0.0 if resolved_drag is None else resolved_drag.factor_per_m
+        self._floor_z = -float(arm.shoulder_height_m)
+        self._gravity = np.array(self._pin.gravity.linear, dtype=float)
+        self._retention = self._contact.retention_force_for(
+            self._ball_mass, float(np.linalg.norm(self._gravity))
+        )
+        self._normal = np.zeros(3)
+        self._eye3 = np.eye(3)
+        self._no_force = np.zeros(3)
+        self._no_force.setflags(write=False)
+        self._point_jacobian = np.zeros((3, self._nv))
+        self._point_drift = np.zeros(3)
+        self._lever_local = np.zeros(3)
+        self._contact_gain = np.zeros((3, 3))
+        self._normal_local = np.asarray(arm.pocket_normal_local, dtype=float)
+        self._ball_frame = model.ball_frame_id
+        self._ball_joint = int(self._pin.frames[model.ball_frame_id].parentJoint)
+        self._fext = pin.StdVec_Force()
+        for _ in range(self._pin.njoints):
+            self._fext.append(pin.Force.Zero())
+        self._has_ball = False
+        self._ball_p = np.full(3, np.nan)
+        self._ball_v = np.full(3, np.nan)
+        self._ball_f = np.zeros(3)
+        self._ball_s = math.nan
+        self._held = False
+        self._landed = False
+        self._release: BallRelease | None = None
+        self._landing_t: float | None = None
+        self._landing_p: np.ndarray | None = None
+        self._record: dict[str, list[np.ndarray | float]] | None = (
+            {name: [] for name in _RECORD_FIELDS} if record else None
+        )
+        if with_ball:
+            self.load_ball()
+
+    # ------------------------------------------------------------------ read-only state
+    @property
+    def model(self) -> RobotModel:
+        return self._model
+
+    @property
+    def dt_s(self) -> float:
+        """Integration step [s]."""
+        return self._dt
+
+    @property
+    def t_s(self) -> float:
+        """Simulation time [s]."""
+        return self._t0 + self._steps * self._dt
+
+    @property
+    def q_rad(self) -> np.ndarray:
+        """Joint positions [rad] (a copy)."""
+        return self._q.copy()
+
+    @property
+    def dq_rad_s(self) -> np.ndarray:
+        """Joint velocities [rad/s] (a copy)."""
+        return self._v.copy()
+
+    @property
+    def ddq_rad_s2(self) -> np.ndarray:
+        """Joint accelerations of the last step [rad/s^2] (a copy)."""
+        return self._a.copy()
+
+    @property
+    def tau_nm(self) -> np.ndarray:
+        """Motor torque applied over the last step [N m]: the firmware law, clipped at the peak."""
+        return self._tau.copy()
+
+    @property
+    def tau_passive_nm(self) -> np.ndarray:
+        """Stop and friction torque of the last step [N m]."""
+        return self._tau_passive.copy()
+
+    @property
+    def stop_contacts(self) -> tuple[int, ...]:
+        """How many times each joint has hit a hard stop."""
+        return tuple(int(c) for c in self._stop_contacts)
+
+    @property
+    def commands(self) -> tuple[MotorCommand, ...]:
+        """The commands the motors hold now."""
+        return tuple(
+            MotorCommand(
+                p_rad=float(self._p_cmd[i]),
+                v_rad_s=float(self._v_cmd[i]),
+                kp=float(self._kp[i]),
+                kd=float(self._kd[i]),
+                tau_ff_nm=float(self._ff[i]),
+            )
+            for i in range(self._nv)
+        )
+
+    @property
+    def ball(self) -> BallState | None:
+        """The ball's state, or ``None`` if there is no ball."""
+        if not self._has_ball:
+            return None
+        return BallState(
+            t_s=self.t_s,
+            position_m=self._ball_p,
+            velocity_mps=self._ball_v,
+            is_held=self._held,
+            has_landed=self._landed,
+            contact_force_n=self._ball_f,
+            normal_offset_m=self._ball_s if self._held else math.nan,
+            release=self._release,
+            landing_t_s=self._landing_t,
+            landing_position_m=self._landing_p,
+        )
+
+    @property
+    def contact(self) -> PocketContact:
+        """The net's parameters."""
+        return self._contact
+
+    @property
+    def retention_force_n(self) -> float:
+        """``F_hold``: the largest tension the net pulls the ball back with [N]."""
+        return self._retention
+
+    @property
+    def floor_z_m(self) -> float:
+        """Floor height in the base frame [m]."""
+        return self._floor_z
+
+    # ------------------------------------------------------------------ inputs
+    def set_command(self, joint_index: int, command: MotorCommand) -> None:
+        """Give one motor a new command, held until the next one.
+
+        Raises:
+            SimulationError: an index outside ``0..n-1``, a non-finite field, a negative gain.
+        """
+        if not (isinstance(joint_index, int | np.integer) and 0 <= joint_index < self._nv):
+            raise SimulationError(
+                f"joint_index={joint_index!r} must be an int in 0..{self._nv - 1}"
+            )
+        values = (command.p_rad, command.v_rad_s, command.kp, command.kd, command.tau_ff_nm)
+        if not all(math.isfinite(v) for v in values):
+            raise SimulationError(f"joint {joint_index}: command {command} has a non-finite field")
+        if command.kp < 0 or command.kd < 0:
+            raise SimulationError(
+                f"joint {joint_index}: gains kp={command.kp}, kd={command.kd} must be >= 0"
+            )
+        i = int(joint_index)
+        self._p_cmd[i] = command.p_rad
+        self._v_cmd[i] = command.v_rad_s
+        self._kp[i] = command.kp
+        self._kd[i] = command.kd
+        self._ff[i] = command.tau_ff_nm
+
+    def set_commands(self, commands: Sequence[MotorCommand]) -> None:
+        """Give every motor a new command (one per joint, URDF order)."""
+        if len(commands) != self._nv:
+            raise SimulationError(f"set_commands needs {self._nv} commands, got {len(commands)}")
+        for i, command in enumerate(commands):
+            self.set_command(i, command)
+
+    def load_ball(self) -> None:
+        """Put a (new) ball at rest in the pocket, moving with the head."""
+        position, velocity = self._pocket_point_state()
+        self._has_ball = True
+        self._ball_p = position
+        self._ball_v = velocity
+        self._ball_f = np.zeros(3)
+        self._ball_s = 0.0
+        self._held = True
+        self._landed = False
+        self._release = None
+        self._landing_t = None
+        self._landing_p = None
+
+    def _pocket_point_state(self) -> tuple[np.ndarray, np.ndarray]:
+        pin.forwardKinematics(self._pin, self._data, self._q, self._v)
+        placement = pin.updateFramePlacement(self._pin, self._data, self._ball_frame)
+        velocity = pin.getFrameVelocity(
+            self._pin, self._data, self._ball_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
+        return np.array(placement.translation), np.array(velocity.linear)
+
+    # ------------------------------------------------------------------ time
+    def advance(self, duration_s: float) -> None:
+        """Integrate for ``duration_s`` [s] with the commands held, rounded to whole steps."""
+        if not (math.isfinite(duration_s) and duration_s >= 0):
+            raise SimulationError(f"duration_s={duration_s} must be finite and >= 0 [s]")
+        target = round((self.t_s + duration_s - self._t0) / self._dt)
+        for _ in range(max(0, target - self._steps)):
+            self._step()
+
+    def ball_flight(self, *, dt_s: float = 1e-3) -> Flight | None:
+        """The ball's flight from its release to the floor (gravity and drag), or ``None`` if it
+        has not been released. Independent of how far the simulation has run."""
+        if self._release is None:
+            return None
+        return fly(
+            self._release.position_m,
+            self._release.velocity_mps,
+            floor_z_m=self._floor_z,
+            drag=self._drag,
+            gravity_mps2=float(-self._gravity[2]),
+            dt_s=dt_s,
+            t0_s=self._release.t_s,
+        )
+
+    def record(self) -> SimulationRecord:
+        """Every step so far (needs ``record=True``)."""
+        if self._record is None:
+            raise SimulationError("make the simulator with record=True to keep its steps")
+        nv = self._nv
+        arrays = {}
+        for name, rows in self._record.items():
+            width = 1 if name == "t_s" else (3 if name.startswith(("ball", "contact")) else nv)
+            array = np.array(rows, dtype=float).reshape(len(rows), width)
+            arrays[name] = _frozen(array[:, 0] if name == "t_s" else array)
+        return SimulationRecord(**arrays)
+
+    # ------------------------------------------------------------------ one step
+    def _ball_contact(self) -> bool:
+        """The net at the start of the step: its explicit force on the ball at the end-of-step
+        offset (``self._ball_f``), the point Jacobian and drift acceleration of the forearm at
+        the ball, and the implicit coefficients. Returns ``False`` if the ball is past the rim
+        (it is then free and nothing is applied)."""
+        model, data = self._pin, self._data
+        pin.forwardKinematics(model, data, self._q, self._v, self._zeros)
+        frame = pin.updateFramePlacement(model, data, self._ball_frame)
+        normal = frame.rotation @ self._normal_local
+        offset = self._ball_p - frame.translation
+        s = float(offset @ normal)
+        self._ball_s = s
+        self._normal = normal
+        if s > self._rim:
+            self._free_ball("rim")
+            return False
+        joint = self._ball_joint
+        placement = data.oMi[joint]
+        rotation = placement.rotation
+        lever_local = rotation.T @ (self._ball_p - placement.translation)
+        twist = data.v[joint]
+        omega_local = twist.angular
+        point_velocity_local = twist.linear + _cross(omega_local, lever_local)
+        drift = data.a[joint]  # the acceleration at a = 0 (velocity product terms only)
+        drift_local = (
+            drift.linear
+            + _cross(drift.angular, lever_local)
+            + _cross(omega_local, point_velocity_local)
+        )
+        jacobian = pin.computeJointJacobian(model, data, self._q, joint)
+        linear, angular = jacobian[:3], jacobian[3:]
+        skew = np.array(
+            [
+                [0.0, -lever_local[2], lever_local[1]],
+                [lever_local[2], 0.0, -lever_local[0]],
+                [-lever_local[1], lever_local[0], 0.0],
+            ]
+        )
+        self._point_jacobian = rotation @ (linear - skew @ angular)
+        self._point_drift = rotation @ drift_local
+        self._lever_local = lever_local
+        relative = self._ball_v - rotation @ point_velocity_local
+        s_dot = float(relative @ normal)
+        contact = self._contact
+        dt = self._dt
+        # Linearly implicit Euler, as for the motors' PD: the force at the end-of-step offset
+        # d + dt d' (explicit part) plus (dt k + c) dt (relative acceleration) (implicit part).
+        along = (
+            -contact.normal_stiffness_n_m * (s + dt * s_dot) - contact.normal_damping_n_s_m * s_dot
+        )
+        normal_gain = dt * contact.normal_stiffness_n_m + contact.normal_damping_n_s_m
+        if along < -self._retention:  # the net's tension is at its limit: constant, explicit
+            along = -self._retention
+            normal_gain = 0.0
+        lateral_offset = offset - s * normal
+        lateral_velocity = relative - s_dot * normal
+        self._ball_f = (
+            along * normal
+            - contact.lateral_stiffness_n_m * (lateral_offset + dt * lateral_velocity)
+            - contact.lateral_damping_n_s_m * lateral_velocity
+        )
+        lateral_gain = dt * contact.lateral_stiffness_n_m + contact.lateral_damping_n_s_m
+        outer = np.outer(normal, normal)
+        self._contact_gain = dt * (normal_gain * outer + lateral_gain * (self._eye3 - outer))
+        self._set_reaction(self._ball_f)
+        return True
+
+    def _set_reaction(self, force: np.ndarray) -> None:
+        """The ball's reaction ``-force`` [N, base frame] on the forearm, at the ball."""
+        rotation = self._data.oMi[self._ball_joint].rotation
+        linear_local = rotation.T @ (-force)
+        self._fext[self._ball_joint] = pin.Force(
+            linear_local, _cross(self._lever_local, linear_local)
+        )
+
+    def _joint_acceleration(
+        self, law: np.ndarray, passive: np.ndarray, passive_gain: np.ndarray, held: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The step's joint acceleration, motor torque and net force on the ball (implicit PD
+        and net, peak-torque active set)."""
+        dt = self._dt
+        q, v = self._q, self._v
+        motor_gain = dt * self._kd + dt * dt * self._kp
+        saturated = np.zeros(self._nv, dtype=bool)
+        saturated_torque = np.zeros(self._nv)
+        fext = self._fext if held else None
+        minv: np.ndarray | None = None
+        force = self._no_force
+        # Active set on the peak torque: clip the joints whose law exceeds it, solve again.
+        for _ in range(self._nv + 1):
+            gain = passive_gain + np.where(saturated, 0.0, motor_gain)
+            explicit = np.where(saturated, saturated_torque, law) + passive
+            if fext is None:
+                a = pin.aba(self._pin, self._data, q, v, explicit)
+            else:
+                a = pin.aba(self._pin, self._data, q, v, explicit, fext)
+            has_gain = bool(gain.any())
+            if (has_gain or held) and minv is None:
+                minv = pin.computeMinverse(self._pin, self._data, q)
+                minv = np.where(self._upper_mask, minv, minv.T)  # pin fills the upper half
+            mobility = minv
+            if has_gain and minv is not None:
+                inverse = np.linalg.inv(self._identity + minv * gain)
+                a = inverse @ a
+                mobility = inverse @ minv
+            if held and mobility is not None:
+                # The net's implicit part: df = -H (a_ball - a_point) with the arm's response
+                # a = a0 - W J^T df, W = (I + M^-1 G)^-1 M^-1 (mobility), solved for df (3 x 3).
+                jacobian = self._point_jacobian
+                jw = jacobian @ mobility
+                gain3 = self._contact_gain
+                relative = (
+                    self._gravity
+                    + self._ball_f / self._ball_mass
+                    - (jacobian @ a + self._point_drift)
+                )
+                compliance = self._eye3 / self._ball_mass + jw @ jacobian.T
+                df = -np.linalg.solve(self._eye3 + gain3 @ compliance, gain3 @ relative)
+                a = a - jw.T @ df
+                force = self._ball_f + df
+            motor = np.where(saturated, saturated_torque, law - motor_gain * a)
+            over = ~saturated & (np.abs(motor) > self._peak)
+            if not over.any():
+                break
+            saturated_torque = np.where(over, np.sign(motor) * self._peak, saturated_torque)
+            saturated |= over
+        return a, motor, force
+
+    def _needs_more_than_retention(self, a: np.ndarray) -> bool:
+        """Whether carrying the ball along with the forearm's acceleration at the ball over this
+        step (joint accelerations ``a``) needs more tension along the normal than ``F_hold``."""
+        acceleration = self._point_jacobian @ a + self._point_drift
+        needed = self._ball_mass * float((acceleration - self._gravity) @ self._normal)
+        return needed < -self._retention
+
+    def _step(self) -> None:
+        dt = self._dt
+        q, v = self._q, self._v
+        held = self._has_ball and self._held
+        if held:
+            held = self._ball_contact()
+        # Passive joint torques: their value at a = 0 and the coefficient of -a (implicit part).
+        passive = self._zeros
+        passive_gain = self._zeros
+        if self._has_friction:
+            slow = np.abs(v) < self._friction_velocity
+            passive = -self._damping * v - np.where(
+                slow, self._friction_slope * v, self._friction * np.sign(v)
+            )
+            passive_gain = dt * self._damping + np.where(slow, dt * self._friction_slope, 0.0)
+        above = q - self._upper
+        below = q - self._lower
+        if (above > 0).any() or (below < 0).any() or self._in_stop.any():
+            stops = self._stops
+            penetration = np.where(above > 0, above, np.minimum(below, 0.0))
+            stop_torque = -stops.stiffness_nm_rad * penetration - stops.damping_nm_s_rad * v
+            # A stop pushes, never pulls: no contact while its damper would hold the joint in.
+            in_stop = ((above > 0) & (stop_torque <= 0)) | ((below < 0) & (stop_torque >= 0))
+            self._note_stops(in_stop)
+            passive = passive + np.where(
+                in_stop, stop_torque - dt * stops.stiffness_nm_rad * v, 0.0
+            )
+            passive_gain = passive_gain + np.where(
+                in_stop, dt * stops.damping_nm_s_rad + dt * dt * stops.stiffness_nm_rad, 0.0
+            )
+        # Motors: the firmware law at the end-of-step state, linear in a.
+        law = self._kp * (self._p_cmd - q - dt * v) + self._kd * (self._v_cmd - v) + self._ff
+        a, motor, force = self._joint_acceleration(law, passive, passive_gain, held)
+        if held and self._needs_more_than_retention(a):
+            # The head brakes along n harder than the net can hold: the ball is free from the
+            # start of this step, and the arm no longer feels it.
+            self._free_ball("retention")
+            held = False
+            a, motor, force = self._joint_acceleration(law, passive, passive_gain, held)
+        if held:
+            self._ball_f = force  # what the ball and the arm felt over the step
+        tau_passive = passive - (passive_gain * a)
+        if self._record is not None:
+            self._append_record(a, motor, tau_passive, held)
+        self._a = a
+        self._tau = motor
+        self._tau_passive = tau_passive
+        self._v = v + dt * a
+        self._q = q + dt * self._v
+        if self._has_ball and not self._landed:
+            self._step_ball(held)
+        self._steps += 1
+
+    def _step_ball(self, held: bool) -> None:
+        dt = self._dt
+        velocity = self._ball_v
+        if held:
+            acceleration = self._gravity + self._ball_f / self._ball_mass
+        else:
+            speed = math.sqrt(float(velocity @ velocity))
+            acceleration = self._gravity - self._drag_factor * speed * velocity
+        new_velocity = velocity + dt * acceleration
+        new_position = self._ball_p + dt * new_velocity
+        if not held and new_position[2] <= self._floor_z:
+            fraction = (self._ball_p[2] - self._floor_z) / max(
+                self._ball_p[2] - new_position[2], 1e-300
+            )
+            landing = self._ball_p + fraction * (new_position - self._ball_p)
+            landing[2] = self._floor_z
+            self._landed = True
+            self._landing_t = float(self.t_s + fraction * dt)
+            self._landing_p = landing
+            self._ball_p = landing.copy()
+            self._ball_v = np.zeros(3)
+            logger.info("ball landed at t=%.4f s, (%.3f, %.3f) m", self._landing_t, *landing[:2])
+            return
+        self._ball_v = new_velocity
+        self._ball_p = new_position
+
+    def _free_ball(self, cause: str) -> None:
+        self._held = False
+        self._ball_f = np.zeros(3)
+        self._release = BallRelease(
+            t_s=self.t_s,
+            position_m=self._ball_p,
+            velocity_mps=self._ball_v,
+            q_rad=self._q,
+            dq_rad_s=self._v,
+            separation_t_s=self.t_s,
+            cause=cause,
+        )
+        self._fext[self._ball_joint] = pin.Force.Zero()
+        logger.info(
+            "ball released (%s) at t=%.4f s, speed %.3f m/s",
+            cause,
+            self._release.t_s,
+            self._release.speed_mps,
+        )
+
+    def _note_stops(self, in_stop: np.ndarray) -> None:
+        new = in_stop & ~self._in_stop
+        for i in np.flatnonzero(new):
+            self._stop_contacts[i] += 1
+            logger.info(
+                "joint %d (%s) hit its stop at t=%.4f s: q=%.4f rad, limits [%.4f, %.4f] rad",
+                i,
+                self._model.joint_names[i],
+                self.t_s,
+                self._q[i],
+                self._lower[i],
+                self._upper[i],
+            )
+        self._in_stop = in_stop.copy()
+
+    def _append_record(
+        self, a: np.ndarray, motor: np.ndarray, tau_passive: np.ndarray, held: bool
+    ) -> None:
+        row = self._record
+        if row is None:
+            return
+        row["t_s"].append(self.t_s)
+        row["q_rad"].append(self._q.copy())
+        row["dq_rad_s"].append(self._v.copy())
+        row["ddq_rad_s2"].append(a.copy())
+        row["tau_nm"].append(motor.copy())
+        row["tau_passive_nm"].append(tau_passive.copy())
+        row["ball_position_m"].append(self._ball_p.copy())
+        row["ball_velocity_mps"].append(self._ball_v.copy())
+        row["contact_force_n"].append(self._ball_f.copy() if held else np.zeros(3))

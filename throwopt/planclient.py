@@ -1,0 +1,207 @@
+"""A plan query over Zenoh with a deadline: the teleop client's planner port.
+
+:class:`ZenohPlanner` sends a :class:`~throwopt.planner.PlanRequest` to ``throwopt/v1/plan`` and
+always returns a :class:`~throwopt.planner.Plan`, never raises for what the network or the service
+did:
+
+* a plan reply -> the plan as the service sent it (``ok``, ``ok_fallback``, ``infeasible``);
+* an error reply -> a plan with the reply's status (``invalid``, ``failed``, ``timeout``) and the
+  message ``"<code>: <what is wrong>"``;
+* no reply within the deadline (no planner, a slow planner, a lost link) -> ``timeout``;
+* an unreadable reply -> ``failed``.
+
+Only a plan whose ``status.is_usable`` carries a trajectory; the caller stays in manual control
+otherwise.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.transport import PLAN_KEY
+from throwopt.wire import WireError, decode_error, decode_plan, encode_request, plan_server
+
+__all__ = ["PlanReplyInfo", "ZenohPlanner"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+#: The control period, the default deadline of a plan query [s].
+DEFAULT_TIMEOUT_S = 0.010
+#: The payload of the error reply Zenoh itself delivers when a query's timeout expires.
+ZENOH_TIMEOUT_PAYLOAD = b"Timeout"
+
+
+@dataclass(frozen=True, slots=True)
+class PlanReplyInfo:
+    """What the last query saw on the wire.
+
+    Attributes:
+        roundtrip_ms: From sending the query to decoding its reply (or giving up) [ms].
+        server: The replying service's name ('' when nothing answered).
+        is_error_reply: Whether the service answered with an error reply.
+        got_reply: Whether anything answered before the deadline.
+    """
+
+    roundtrip_ms: float
+    server: str
+    is_error_reply: bool
+    got_reply: bool
+
+
+def _plan_without_trajectory(
+    status: PlanStatus, message: str, request: PlanRequest | None, elapsed_ms: float
+) -> Plan:
+    return Plan(
+        status=status,
+        message=message,
+        solve_time_ms=elapsed_ms,
+        request=request,
+        joint_names=(),
+        urdf="",
+        ball_frame="",
+    )
+
+
+class ZenohPlanner:
+    """Plans through the planner service on a Zenoh session (the session is passed in, not owned).
+
+    Thread-safe: several threads may query at once (each query is its own Zenoh ``get``).
+
+    Args:
+        session: An open Zenoh session that reaches the planner service.
+        key: The planner's key.
+        timeout_s: Default deadline of a query [s] (10 ms, one control period).
+        clock: Monotonic time source for the round-trip figures [s].
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        *,
+        key: str = PLAN_KEY,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        clock: object | None = None,
+    ) -> None:
+        if not (math.isfinite(timeout_s) and timeout_s > 0.0):
+            raise ValueError(f"timeout_s={timeout_s} must be a finite number > 0 s")
+        self._session = session
+        self.key = key
+        self.timeout_s = float(timeout_s)
+        self._now_s = getattr(clock, "now_s", time.perf_counter)
+        self._lock = threading.Lock()
+        self._last = PlanReplyInfo(math.nan, "", False, False)
+
+    @property
+    def last_reply(self) -> PlanReplyInfo:
+        """What the most recent query (of any thread) saw."""
+        with self._lock:
+            return self._last
+
+    def __call__(self, request: PlanRequest, deadline_s: float | None = None) -> Plan:
+        """The planner port: ``deadline_s`` is the time the caller can wait [s] from now."""
+        return self.plan(request, timeout_s=deadline_s)
+
+    def plan(self, request: PlanRequest, *, timeout_s: float | None = None) -> Plan:
+        """Query the planner; returns within about ``timeout_s`` [s] (default :attr:`timeout_s`)."""
+        return self.plan_with_info(request, timeout_s=timeout_s)[0]
+
+    def plan_with_info(
+        self, request: PlanRequest, *, timeout_s: float | None = None
+    ) -> tuple[Plan, PlanReplyInfo]:
+        """Like :meth:`plan`, with what this query saw on the wire (round trip, server)."""
+        budget_s = self.timeout_s if timeout_s is None else float(timeout_s)
+        start_s = self._now_s()
+        if not (math.isfinite(budget_s) and budget_s > 0.0):
+            return self._finish(
+                _plan_without_trajectory(
+                    PlanStatus.TIMEOUT, f"deadline {budget_s} s has already passed", request, 0.0
+                ),
+                start_s,
+                "",
+                False,
+                False,
+            )
+        try:
+            payload = encode_request(request)
+        except WireError as exc:
+            return self._finish(
+                _plan_without_trajectory(
+                    PlanStatus.INVALID, f"{exc.code.value}: {exc}", request, 0.0
+                ),
+                start_s,
+                "",
+                False,
+                False,
+            )
+        try:
+            replies = self._session.get(
+                self.key,
+                payload=payload,
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                target=zenoh.QueryTarget.BEST_MATCHING,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=budget_s,
+            )
+            reply = next(iter(replies), None)
+        except Exception as exc:  # a closed session or a zenoh ZError: report, never raise
+            logger.warning("plan query on %s failed: %s", self.key, exc)
+            elapsed_ms = 1e3 * (self._now_s() - start_s)
+            return self._finish(
+                _plan_without_trajectory(
+                    PlanStatus.FAILED, f"zenoh query failed: {exc}", request, elapsed_ms
+                ),
+                start_s,
+                "",
+                False,
+                False,
+            )
+        elapsed_ms = 1e3 * (self._now_s() - start_s)
+        if reply is not None and reply.err is not None:
+            if reply.err.payload.to_bytes().strip() == ZENOH_TIMEOUT_PAYLOAD:
+                reply = None  # Zenoh's own error reply when the query's timeout expires
+        if reply is None:
+            message = f"no reply on {self.key} within {1e3 * budget_s:.1f} ms"
+            return self._finish(
+                _plan_without_trajectory(PlanStatus.TIMEOUT, message, request, elapsed_ms),
+                start_s,
+                "",
+                False,
+                False,
+            )
+        ok = reply.ok
+        if ok is not None:
+            raw = ok.payload.to_bytes()
+            try:
+                plan = decode_plan(raw)
+            except WireError as exc:
+                logger.warning("unreadable plan reply: %s", exc)
+                plan = _plan_without_trajectory(
+                    PlanStatus.FAILED, f"unreadable plan reply: {exc}", request, elapsed_ms
+                )
+            return self._finish(plan, start_s, plan_server(raw), False, True)
+        err = reply.err
+        raw_err = b"" if err is None else err.payload.to_bytes()
+        error = decode_error(raw_err)
+        status = error.status if error.status is not None else PlanStatus.FAILED
+        plan = _plan_without_trajectory(
+            status, f"{error.code.value}: {error.message}", request, elapsed_ms
+        )
+        return self._finish(plan, start_s, error.server, True, True)
+
+    def _finish(
+        self, plan: Plan, start_s: float, server: str, is_error: bool, got_reply: bool
+    ) -> tuple[Plan, PlanReplyInfo]:
+        info = PlanReplyInfo(1e3 * (self._now_s() - start_s), server, is_error, got_reply)
+        with self._lock:
+            self._last = info
+        if not plan.status.is_usable:
+            logger.info("plan %s: %s", plan.status.value, plan.message)
+        return plan, info

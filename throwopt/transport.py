@@ -1,0 +1,231 @@
+"""Zenoh sessions and key names: the one place that knows how throwopt talks on the network.
+
+Defaults (no ``--config``): peer mode, multicast scouting off, no listener unless ``--listen`` is
+given (Zenoh's own peer default would listen on every interface, ``tcp/[::]:0``), and connect
+endpoints retried quickly (100 ms growing to 1 s), so that a client whose planner restarts finds
+it again within about a second.
+
+``--config ZENOH.json5`` loads a Zenoh configuration file as Zenoh documents it
+(https://zenoh.io/docs/manual/configuration/): routers, TLS (``tls/...`` endpoints and
+``transport/link/tls``), access control (``access_control``) and everything else are then
+configuration. Command-line ``--zenoh-mode``, ``--listen`` and ``--connect`` override the file;
+the file overrides the defaults above, except that multicast scouting stays off unless the file
+turns it on.
+
+A router-mode session (``--zenoh-mode router``) relays between peers and clients that only know the
+router's endpoint: start one, point ``--connect`` of every program at it
+(``tests/test_transport.py`` runs that on loopback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import socket
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from throwopt.errors import ConfigError
+
+__all__ = [
+    "KEY_PREFIX",
+    "PLAN_KEY",
+    "SessionSettings",
+    "add_zenoh_arguments",
+    "build_config",
+    "mocap_key",
+    "open_session",
+    "settings_from_args",
+    "status_key",
+    "telemetry_key",
+]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+#: Every throwopt key lives under this prefix; the ``v1`` is the wire schema version.
+KEY_PREFIX = "throwopt/v1"
+#: The planner service's queryable.
+PLAN_KEY = f"{KEY_PREFIX}/plan"
+#: Liveliness tokens of running planner services (``throwopt/v1/alive/planner/<server>``).
+PLANNER_ALIVE_PREFIX = f"{KEY_PREFIX}/alive/planner"
+MODES = ("peer", "client", "router")
+
+
+def _segment(name: str, what: str) -> str:
+    if not name or any(c in name for c in "/*$?#") or name.strip() != name:
+        raise ConfigError(f"{what}={name!r} must be a non-empty key segment without / * $ ? #")
+    return name
+
+
+def telemetry_key(client: str) -> str:
+    """``throwopt/v1/telemetry/<client>``: per-tick telemetry of one teleop client."""
+    return f"{KEY_PREFIX}/telemetry/{_segment(client, 'client')}"
+
+
+def status_key(client: str) -> str:
+    """``throwopt/v1/status/<client>``: state changes of one program (ready, safe, stopped...)."""
+    return f"{KEY_PREFIX}/status/{_segment(client, 'client')}"
+
+
+def mocap_key(operator: str) -> str:
+    """``throwopt/v1/mocap/<operator>``: arm frames of one tracked operator."""
+    return f"{KEY_PREFIX}/mocap/{_segment(operator, 'operator')}"
+
+
+def process_name(role: str) -> str:
+    """A name for this process on the network: ``<role>-<host>-<pid>``."""
+    host = socket.gethostname().replace(".", "-") or "host"
+    return f"{role}-{host}-{os.getpid()}"
+
+
+@dataclass(frozen=True, slots=True)
+class SessionSettings:
+    """How to open a Zenoh session.
+
+    Attributes:
+        mode: ``peer`` (default), ``client`` or ``router``.
+        listen: Endpoints to listen on, e.g. ``("tcp/127.0.0.1:7447",)``.
+        connect: Endpoints to connect to.
+        config_path: A Zenoh JSON5 configuration file, applied before the fields above.
+        retry_init_ms: First delay between connection attempts [ms].
+        retry_max_ms: Largest delay between connection attempts [ms].
+    """
+
+    mode: str | None = None
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_path: str | None = None
+    retry_init_ms: int = 100
+    retry_max_ms: int = 1000
+
+    def __post_init__(self) -> None:
+        if self.mode is not None and self.mode not in MODES:
+            raise ConfigError(f"zenoh mode={self.mode!r}; expected one of {', '.join(MODES)}")
+        for endpoint in (*self.listen, *self.connect):
+            if "/" not in endpoint:
+                raise ConfigError(
+                    f"zenoh endpoint {endpoint!r} must look like <proto>/<address>, "
+                    "e.g. tcp/127.0.0.1:7447"
+                )
+
+
+def build_config(settings: SessionSettings) -> zenoh.Config:
+    """The Zenoh configuration for ``settings`` (see the module docstring for the precedence)."""
+    if settings.config_path is not None:
+        path = Path(settings.config_path)
+        if not path.is_file():
+            raise ConfigError(f"zenoh config file {path} does not exist")
+        try:
+            config = zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises its own ZError for a bad file
+            raise ConfigError(f"zenoh config file {path}: {exc}") from exc
+        from_file = json.loads(config.get_json("scouting/multicast/enabled") or "null")
+        if from_file is None:
+            config.insert_json5("scouting/multicast/enabled", "false")
+    else:
+        config = zenoh.Config()
+        config.insert_json5("mode", json.dumps("peer"))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("listen/endpoints", "[]")
+        config.insert_json5(
+            "connect/retry",
+            json.dumps(
+                {
+                    "period_init_ms": settings.retry_init_ms,
+                    "period_max_ms": settings.retry_max_ms,
+                    "period_increase_factor": 2,
+                }
+            ),
+        )
+    try:
+        if settings.mode is not None:
+            config.insert_json5("mode", json.dumps(settings.mode))
+        if settings.listen:
+            config.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
+        if settings.connect:
+            config.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
+    except Exception as exc:  # zenoh's ZError on an unparsable endpoint
+        raise ConfigError(f"zenoh settings {settings}: {exc}") from exc
+    return config
+
+
+def open_session(settings: SessionSettings) -> zenoh.Session:
+    """Open a Zenoh session; close it with ``session.close()`` (or use it as a context manager)."""
+    config = build_config(settings)
+    try:
+        session = zenoh.open(config)
+    except Exception as exc:  # zenoh's ZError: port in use, bad endpoint...
+        raise ConfigError(f"cannot open a zenoh session with {settings}: {exc}") from exc
+    logger.info(
+        "zenoh session %s open (mode %s, listen %s, connect %s)",
+        session.zid(),
+        settings.mode or "from config",
+        list(settings.listen),
+        list(settings.connect),
+    )
+    return session
+
+
+def add_zenoh_arguments(
+    parser: argparse.ArgumentParser,
+    *,
+    default_connect: Sequence[str] = (),
+    default_listen: Sequence[str] = (),
+) -> None:
+    """Add ``--zenoh-mode``, ``--listen``, ``--connect`` and ``--config`` to a parser."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument(
+        "--zenoh-mode",
+        dest="zenoh_mode",
+        choices=MODES,
+        default=None,
+        help="zenoh session mode (default: peer)",
+    )
+    group.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        action="append",
+        default=None,
+        help="listen on this endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)"
+        + (f"; default {', '.join(default_listen)}" if default_listen else ""),
+    )
+    group.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        default=None,
+        help="connect to this endpoint (repeatable)"
+        + (f"; default {', '.join(default_connect)}" if default_connect else ""),
+    )
+    group.add_argument(
+        "--config",
+        metavar="ZENOH.json5",
+        default=None,
+        help="a Zenoh configuration file (routers, TLS, access control...)",
+    )
+    parser.set_defaults(
+        _zenoh_default_connect=tuple(default_connect),
+        _zenoh_default_listen=tuple(default_listen),
+    )
+
+
+def settings_from_args(args: argparse.Namespace) -> SessionSettings:
+    """The :class:`SessionSettings` of parsed ``add_zenoh_arguments`` options."""
+    listen = args.listen if args.listen else getattr(args, "_zenoh_default_listen", ())
+    connect = args.connect if args.connect else getattr(args, "_zenoh_default_connect", ())
+    if args.config is not None and not args.listen:
+        listen = ()
+    if args.config is not None and not args.connect:
+        connect = ()
+    return SessionSettings(
+        mode=args.zenoh_mode,
+        listen=tuple(listen),
+        connect=tuple(connect),
+        config_path=args.config,
+    )
