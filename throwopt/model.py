@@ -88,9 +88,9 @@ class RobotModel:
         loaded = pin.Model(self.pin_model)
         frame = loaded.frames[self.ball_frame_id]
         ball = pin.Inertia.FromSphere(self.arm.ball_mass_kg, self.arm.ball_radius_m)
-        loaded.inertias[frame.parentJoint] = loaded.inertias[frame.parentJoint] + frame.placement.act(
-            ball
-        )
+        loaded.inertias[frame.parentJoint] = loaded.inertias[
+            frame.parentJoint
+        ] + frame.placement.act(ball)
         return loaded
 
     # ------------------------------------------------------------------ figures
@@ -149,7 +149,11 @@ class RobotModel:
                 the joint, the value, the bound and the unit.
         """
         q = _as_vector(q_rad, self.nq, f"{what} q_rad")
-        dq = np.zeros(self.nv) if dq_rad_s is None else _as_vector(dq_rad_s, self.nv, f"{what} dq_rad_s")
+        dq = (
+            np.zeros(self.nv)
+            if dq_rad_s is None
+            else _as_vector(dq_rad_s, self.nv, f"{what} dq_rad_s")
+        )
         if check_limits:
             for i, name in enumerate(self.joint_names):
                 if not (self.min_q_rad[i] - 1e-9 <= q[i] <= self.max_q_rad[i] + 1e-9):
@@ -172,7 +176,9 @@ class RobotModel:
         pin.framesForwardKinematics(self.pin_model, data, np.asarray(q_rad, dtype=float))
         return np.array(data.oMf[fid].translation)
 
-    def ball_state(self, q_rad: np.ndarray, dq_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def ball_state(
+        self, q_rad: np.ndarray, dq_rad_s: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Ball-frame position [m], linear velocity [m/s] and pocket normal, all in the base frame."""
         data = self.create_data()
         q = np.asarray(q_rad, dtype=float)
@@ -189,7 +195,9 @@ class RobotModel:
     def gravity_torque(self, q_rad: np.ndarray, *, loaded: bool = False) -> np.ndarray:
         """Joint torques that hold ``q_rad`` still against gravity [N m]."""
         model = self.loaded_model() if loaded else self.pin_model
-        return np.array(pin.computeGeneralizedGravity(model, model.createData(), np.asarray(q_rad, float)))
+        return np.array(
+            pin.computeGeneralizedGravity(model, model.createData(), np.asarray(q_rad, float))
+        )
 
 
 def _as_vector(values: object, size: int, what: str) -> np.ndarray:
@@ -320,4 +328,6 @@ def example_robot_urdf(robot: str) -> Path:
         path = root / relative
         if path.is_file():
             return path
-    raise ModelError(f"example-robot-data has no {relative!r} (looked in {[str(r) for r in roots]})")
+    raise ModelError(
+        f"example-robot-data has no {relative!r} (looked in {[str(r) for r in roots]})"
+    )

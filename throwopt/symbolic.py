@@ -93,8 +93,9 @@ def _axis_of(joint: Any) -> tuple[np.ndarray, bool]:
         axis, revolute = table[name]
         return np.array(axis), revolute
     if name in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
-        axis = np.array(joint.extract().axis, dtype=float).reshape(3)
-        return axis / np.linalg.norm(axis), name == "JointModelRevoluteUnaligned"
+        raw = np.array(joint.extract().axis, dtype=float).reshape(3)
+        unit: np.ndarray = raw / float(np.linalg.norm(raw))
+        return unit, name == "JointModelRevoluteUnaligned"
     raise ModelError(
         f"joint type {name} is not supported by throwopt.symbolic "
         "(only 1-DoF revolute and prismatic joints)"
@@ -148,11 +149,17 @@ class SymbolicModel:
         self._joints = tuple(joints)
         self._idx_q = [int(pin_model.joints[i].idx_q) for i in range(1, pin_model.njoints)]
         self._frames = {
-            frame.name: (int(frame.parentJoint), np.array(frame.placement.rotation), np.array(frame.placement.translation))
+            frame.name: (
+                int(frame.parentJoint),
+                np.array(frame.placement.rotation),
+                np.array(frame.placement.translation),
+            )
             for frame in pin_model.frames
         }
         self._frame_names = [frame.name for frame in pin_model.frames]
-        g = np.array(pin_model.gravity.linear if gravity_mps2 is None else gravity_mps2, dtype=float)
+        g = np.array(
+            pin_model.gravity.linear if gravity_mps2 is None else gravity_mps2, dtype=float
+        )
         self.gravity_mps2 = g.reshape(3)
 
     # ------------------------------------------------------------------ kinematics
@@ -198,7 +205,9 @@ class SymbolicModel:
         oMf = oMi.compose(_Transform(ca.DM(R_f), ca.DM(p_f)))
         return oMf.R, oMf.p
 
-    def _velocities(self, q: Expr, dq: Expr) -> tuple[list[_Transform], list[_Transform], list[tuple[Expr, Expr]]]:
+    def _velocities(
+        self, q: Expr, dq: Expr
+    ) -> tuple[list[_Transform], list[_Transform], list[tuple[Expr, Expr]]]:
         q = self._check(q, "q")
         dq = self._check(dq, "dq")
         local = []
@@ -215,7 +224,11 @@ class SymbolicModel:
         return local, world, velocities
 
     def frame_velocity(
-        self, q: Expr, dq: Expr, frame: str | int, reference: Reference = Reference.LOCAL_WORLD_ALIGNED
+        self,
+        q: Expr,
+        dq: Expr,
+        frame: str | int,
+        reference: Reference = Reference.LOCAL_WORLD_ALIGNED,
     ) -> tuple[Expr, Expr]:
         """Spatial velocity ``(linear, angular)`` of a frame, as ``pinocchio.getFrameVelocity``."""
         parent, R_f, p_f = self._frame_index(frame)
@@ -243,7 +256,9 @@ class SymbolicModel:
     # ------------------------------------------------------------------ dynamics
     def _accelerations(
         self, q: Expr, dq: Expr, ddq: Expr, *, gravity: bool
-    ) -> tuple[list[_Transform], list[_Transform], list[tuple[Expr, Expr]], list[tuple[Expr, Expr]]]:
+    ) -> tuple[
+        list[_Transform], list[_Transform], list[tuple[Expr, Expr]], list[tuple[Expr, Expr]]
+    ]:
         local, world, velocities = self._velocities(q, dq)
         ddq = self._check(ddq, "ddq")
         a0 = ca.DM(-self.gravity_mps2) if gravity else ca.DM.zeros(3)
@@ -277,7 +292,7 @@ class SymbolicModel:
             f_lin = f_lin + ca.cross(w, h_lin)
             f_ang = f_ang + ca.cross(w, h_ang) + ca.cross(v, h_lin)
             forces.append([f_lin, f_ang])
-        tau = [None] * n
+        tau: list[Expr] = [None] * n
         for i in range(n - 1, -1, -1):
             joint = self._joints[i]
             f_lin, f_ang = forces[i]

@@ -9,6 +9,7 @@ rest and half from a moving start near it, none of them seen before by the proce
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 
@@ -46,18 +47,22 @@ def random_requests(n: int, seed: int, max_speed: object) -> list[PlanRequest]:
     return requests
 
 
-def _stats(values: list[float]) -> dict[str, float | None]:
+def _stats(values: list[float]) -> dict[str, Any]:
     if not values:
         return {"p50": None, "p90": None, "p99": None, "max": None}
     a = np.asarray(values)
-    return {k: float(np.percentile(a, q)) for k, q in (("p50", 50), ("p90", 90), ("p99", 99))} | {"max": float(a.max())}
+    return {k: float(np.percentile(a, q)) for k, q in (("p50", 50), ("p90", 90), ("p99", 99))} | {
+        "max": float(a.max())
+    }
 
 
 def run(args: argparse.Namespace) -> int:
     if args.via == "zenoh":
         from throwopt.benchmarks.plan_zenoh import run_zenoh_bench
 
-        result = run_zenoh_bench(args.connect, args.n, args.seed, args.json, timeout_s=args.timeout_ms / 1e3)
+        result = run_zenoh_bench(
+            args.connect, args.n, args.seed, args.json, timeout_s=args.timeout_ms / 1e3
+        )
         print(f"zenoh: {result['ok']}/{result['n']} ok, roundtrip_ms {result['roundtrip_ms']}")
         return 0
     from throwopt.planner.factory import default_planner
@@ -81,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
         "solve_time_ms": _stats(times),
         "solve_time_ok_ms": _stats([t for t, s in zip(times, statuses, strict=True) if s == "ok"]),
     }
-    print(f"plan: {result['ok']}/{result['n']} ok {counts}, solve_time_ms {result['solve_time_ms']}")
+    print(
+        f"plan: {result['ok']}/{result['n']} ok {counts}, solve_time_ms {result['solve_time_ms']}"
+    )
     write_json(args.json, result)
     return 0

@@ -17,6 +17,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     kinds = parser.add_subparsers(dest="bench_kind", metavar="KIND", required=True)
     for name, module_name in BENCHMARKS.items():
         module = importlib.import_module(module_name)
-        sub = kinds.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0] if module.__doc__ else name)
+        sub = kinds.add_parser(
+            name, help=(module.__doc__ or "").strip().splitlines()[0] if module.__doc__ else name
+        )
         module.add_arguments(sub)
         sub.set_defaults(func=module.run)

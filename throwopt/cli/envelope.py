@@ -16,7 +16,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--elevation-deg", default="-10,5,20,35", help="elevation grid [deg]")
     parser.add_argument("--tol-mps", type=float, default=0.15, help="bisection tolerance [m/s]")
     parser.add_argument("--json", default=None, metavar="OUT")
-    parser.add_argument("--write-default", action="store_true", help=f"also write {DEFAULT_ENVELOPE_PATH}")
+    parser.add_argument(
+        "--write-default", action="store_true", help=f"also write {DEFAULT_ENVELOPE_PATH}"
+    )
     parser.set_defaults(func=run)
 
 
@@ -28,7 +30,9 @@ def run(args: argparse.Namespace) -> int:
         parse_floats(args.elevation_deg, what="--elevation-deg"),
         tol_mps=args.tol_mps,
     )
-    print("max release speed [m/s], rows azimuth, columns elevation " + str(list(env.elevation_deg)))
+    print(
+        "max release speed [m/s], rows azimuth, columns elevation " + str(list(env.elevation_deg))
+    )
     for az, row in zip(env.azimuth_deg, env.max_speed_mps, strict=True):
         print(f"  az {az:+6.1f}: " + "  ".join(f"{v:5.2f}" for v in row))
     write_json(args.json, env.to_json())

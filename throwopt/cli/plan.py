@@ -14,17 +14,27 @@ from throwopt.planner.result import Plan, PlanRequest
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("plan", help="plan a torque-limited throw")
-    parser.add_argument("--azimuth-deg", type=float, help="release direction in the xy-plane from +x [deg]")
-    parser.add_argument("--elevation-deg", type=float, help="release direction above the xy-plane [deg]")
+    parser.add_argument(
+        "--azimuth-deg", type=float, help="release direction in the xy-plane from +x [deg]"
+    )
+    parser.add_argument(
+        "--elevation-deg", type=float, help="release direction above the xy-plane [deg]"
+    )
     parser.add_argument("--speed-mps", type=float, help="ball speed at release [m/s]")
     parser.add_argument("--start-q", default=None, help="start joint positions q1,q2,q3,q4 [rad]")
     parser.add_argument("--start-dq", default=None, help="start joint velocities [rad/s]")
     parser.add_argument("--agility", type=float, default=0.5, help="0 faithful .. 1 aggressive")
-    parser.add_argument("--batch", default=None, metavar="REQUESTS.json", help="a JSON list of requests")
+    parser.add_argument(
+        "--batch", default=None, metavar="REQUESTS.json", help="a JSON list of requests"
+    )
     parser.add_argument("--json", default=None, metavar="OUT", help="write the result(s) as JSON")
     parser.add_argument("--via", choices=("direct", "zenoh"), default="direct")
-    parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="planner service endpoint (--via zenoh)")
-    parser.add_argument("--timeout-ms", type=float, default=None, help="solve / query deadline [ms]")
+    parser.add_argument(
+        "--connect", default="tcp/127.0.0.1:7447", help="planner service endpoint (--via zenoh)"
+    )
+    parser.add_argument(
+        "--timeout-ms", type=float, default=None, help="solve / query deadline [ms]"
+    )
     parser.set_defaults(func=run)
 
 
@@ -42,7 +52,9 @@ def _requests(args: argparse.Namespace) -> tuple[list[PlanRequest], bool]:
         return [request_from_json(item, i) for i, item in enumerate(items)], True
     missing = [n for n in ("azimuth_deg", "elevation_deg", "speed_mps") if getattr(args, n) is None]
     if missing:
-        raise RequestError("give --" + ", --".join(m.replace("_", "-") for m in missing) + " (or --batch)")
+        raise RequestError(
+            "give --" + ", --".join(m.replace("_", "-") for m in missing) + " (or --batch)"
+        )
     item = {
         "azimuth_deg": args.azimuth_deg,
         "elevation_deg": args.elevation_deg,

@@ -102,20 +102,34 @@ def real_planner(model: RobotModel) -> PlannerFunction:
     Raises:
         ThrowoptError: the planner is not available in this checkout.
     """
-    try:
-        from throwopt.planner import Planner  # type: ignore[attr-defined]
-    except ImportError as exc:
-        raise ThrowoptError(
-            f"assist mode needs throwopt.planner.Planner, which is not available ({exc})"
-        ) from exc
     import dataclasses
 
-    planner = Planner(model)
+    from throwopt.planner.factory import default_planner
+
+    planner = default_planner(model)
 
     def solve(request: PlanRequest, deadline_s: float) -> Plan:
         return planner.solve(dataclasses.replace(request, timeout_ms=deadline_s * 1e3))
 
     return solve
+
+
+def _table_envelope() -> Envelope:
+    """The planner's shipped envelope table (7 m/s everywhere if there is none)."""
+    from throwopt.model import load_model
+    from throwopt.planner.envelope import load_default_envelope
+    from throwopt.planner.solver import _bilinear
+
+    model = load_model()
+    table = load_default_envelope(model.urdf_path)
+    if table is None:
+        return _constant_envelope(7.0)
+    az, el, speeds = (np.asarray(x, dtype=float) for x in table.as_table())
+
+    def envelope(azimuth_deg: float, elevation_deg: float) -> float:
+        return _bilinear(az, el, speeds, azimuth_deg, elevation_deg)
+
+    return envelope
 
 
 def _constant_envelope(speed_mps: float) -> Envelope:
@@ -389,8 +403,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--max-speed-mps",
         type=float,
-        default=7.0,
-        help="reachable ball speed used as the envelope (every direction) [m/s]",
+        default=None,
+        help="reachable ball speed used as the envelope in every direction [m/s] "
+        "(default: the planner's envelope table)",
     )
     parser.add_argument(
         "--deadline-ms", type=float, default=10.0, help="planning deadline [ms] (one period)"
@@ -428,7 +443,9 @@ def run(args: argparse.Namespace) -> int:
     payload = simulate(
         recording,
         mode=args.mode,
-        envelope=_constant_envelope(args.max_speed_mps),
+        envelope=_constant_envelope(args.max_speed_mps)
+        if args.max_speed_mps
+        else _table_envelope(),
         mapping=SpeedMapping(mode=args.agility),
         config=config,
         planner_latency_s=latency,

@@ -36,7 +36,9 @@ class Envelope:
     max_speed_mps: tuple[tuple[float, ...], ...]
     urdf_sha256: str = ""
 
-    def as_table(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[tuple[float, ...], ...]]:
+    def as_table(
+        self,
+    ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[tuple[float, ...], ...]]:
         return self.azimuth_deg, self.elevation_deg, self.max_speed_mps
 
     def to_json(self) -> dict:
@@ -57,7 +59,6 @@ def compute_envelope(
     azimuth_deg: list[float],
     elevation_deg: list[float],
     *,
-    low_mps: float = 1.0,
     high_mps: float = 14.0,
     tol_mps: float = 0.1,
     agility: float = 0.5,
@@ -68,16 +69,13 @@ def compute_envelope(
         row = []
         for el in elevation_deg:
             lo, hi = 0.0, high_mps
-            speed = low_mps
             while hi - lo > tol_mps:
+                speed = (lo + hi) / 2
                 plan = planner.solve(PlanRequest(az, el, speed, agility=agility))
                 if plan.status.is_usable:
                     lo = speed
                 else:
                     hi = speed
-                speed = (lo + hi) / 2 if lo > 0 else max(speed / 2, 0.05)
-                if lo == 0.0 and speed < low_mps / 4:
-                    break
             row.append(round(lo, 3))
             logger.info("envelope az=%.0f el=%.0f: %.2f m/s", az, el, lo)
         table.append(tuple(row))

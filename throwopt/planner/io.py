@@ -16,7 +16,15 @@ def request_from_json(item: Any, index: int | None = None) -> PlanRequest:
     where = f"request {index}: " if index is not None else ""
     if not isinstance(item, dict):
         raise RequestError(f"{where}expected an object, got {type(item).__name__}")
-    unknown = set(item) - {"azimuth_deg", "elevation_deg", "speed_mps", "start_q_rad", "start_dq_rad_s", "agility", "timeout_ms"}
+    unknown = set(item) - {
+        "azimuth_deg",
+        "elevation_deg",
+        "speed_mps",
+        "start_q_rad",
+        "start_dq_rad_s",
+        "agility",
+        "timeout_ms",
+    }
     if unknown:
         raise RequestError(f"{where}unknown field(s) {sorted(unknown)}")
     values: dict[str, Any] = {}
@@ -28,7 +36,9 @@ def request_from_json(item: Any, index: int | None = None) -> PlanRequest:
         if item.get(name) is not None:
             if not isinstance(item[name], list):
                 raise RequestError(f"{where}{name} must be a list of numbers")
-            values[name] = tuple(_number(v, f"{where}{name}[{i}]") for i, v in enumerate(item[name]))
+            values[name] = tuple(
+                _number(v, f"{where}{name}[{i}]") for i, v in enumerate(item[name])
+            )
     for name in ("agility", "timeout_ms"):
         if item.get(name) is not None:
             values[name] = _number(item[name], f"{where}{name}")

@@ -17,6 +17,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -66,11 +67,15 @@ class PlannerConfig:
     timeout_ms: float = 2000.0
     max_iterations: int = 200
     use_fallback: bool = True
-    envelope: tuple[tuple[float, ...], tuple[float, ...], tuple[tuple[float, ...], ...]] | None = None
+    envelope: tuple[tuple[float, ...], tuple[float, ...], tuple[tuple[float, ...], ...]] | None = (
+        None
+    )
     settings: OcpSettings = field(default_factory=OcpSettings)
 
 
-def validate_request(model: RobotModel, request: PlanRequest, ready_pose: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+def validate_request(
+    model: RobotModel, request: PlanRequest, ready_pose: tuple[float, ...]
+) -> tuple[np.ndarray, np.ndarray]:
     """Check a request; return its start state. Raises :class:`StateError` with the reason."""
     for name, value, bound in (
         ("azimuth_deg", request.azimuth_deg, MAX_ABS_AZIMUTH_DEG),
@@ -115,9 +120,11 @@ def check_samples(model: RobotModel, plan: Plan, *, tol: float = 1e-6) -> str | 
 class _Discretisation:
     """One built problem (one ``n_throw``) with its solvers and last solution (warm start)."""
 
-    def __init__(self, model: RobotModel, settings: OcpSettings, functions: dict, max_iterations: int):
+    def __init__(
+        self, model: RobotModel, settings: OcpSettings, functions: dict, max_iterations: int
+    ):
         self.ocp: ThrowOcp = build_ocp(model, settings, functions)
-        opts = {
+        opts: dict[str, Any] = {
             "structure_detection": "auto",
             "equality": self.ocp.equality,
             "expand": True,
@@ -134,7 +141,16 @@ class _Discretisation:
                 "throw_ipopt",
                 "ipopt",
                 self.ocp.nlp,
-                {"expand": True, "print_time": False, "ipopt": {"print_level": 0, "max_iter": 1000, "sb": "yes"}},
+                {
+                    "expand": True,
+                    "print_time": False,
+                    "ipopt": {
+                        "print_level": 0,
+                        "max_iter": 1000,
+                        "sb": "yes",
+                        "max_wall_time": 5.0,
+                    },
+                },
             )
         return self._fallback
 
@@ -162,7 +178,7 @@ class Planner:
     def solve(self, request: PlanRequest) -> Plan:
         """Plan one throw. Never raises for a bad request: the status says what happened."""
         started = time.perf_counter()
-        base = {
+        base: dict[str, Any] = {
             "request": request,
             "joint_names": self.model.joint_names,
             "urdf": str(self.model.urdf_path),
@@ -171,7 +187,9 @@ class Planner:
         try:
             q0, dq0 = validate_request(self.model, request, self.config.ready_pose_rad)
         except StateError as exc:
-            return Plan(status=PlanStatus.INVALID, message=str(exc), solve_time_ms=_ms(started), **base)
+            return Plan(
+                status=PlanStatus.INVALID, message=str(exc), solve_time_ms=_ms(started), **base
+            )
         reachable = self.max_speed_mps(request.azimuth_deg, request.elevation_deg)
         if reachable is not None and request.speed_mps > reachable:
             return Plan(
@@ -202,8 +220,16 @@ class Planner:
             attempts.append(f"{solver_name} n_throw={n_throw}: {'ok' if ok else 'failed'}")
             if not ok:
                 continue
-            plan = self._plan_from_solution(disc, solution, request, started, base, iterations, solver_name,
-                                            PlanStatus.OK_FALLBACK if use_fallback or n_throw != n_pref else PlanStatus.OK)
+            plan = self._plan_from_solution(
+                disc,
+                solution,
+                request,
+                started,
+                base,
+                iterations,
+                solver_name,
+                PlanStatus.OK_FALLBACK if use_fallback or n_throw != n_pref else PlanStatus.OK,
+            )
             problem = check_samples(self.model, plan)
             if problem is None:
                 disc.last = solution
@@ -223,7 +249,9 @@ class Planner:
         if self.config.envelope is None:
             return None
         az, el, table = self.config.envelope
-        return float(_bilinear(np.asarray(az), np.asarray(el), np.asarray(table), azimuth_deg, elevation_deg))
+        return float(
+            _bilinear(np.asarray(az), np.asarray(el), np.asarray(table), azimuth_deg, elevation_deg)
+        )
 
     # ------------------------------------------------------------------ internals
     def _n_throw(self, agility: float) -> int:
@@ -274,8 +302,14 @@ class Planner:
                 dq = dq + h * a
         return disc.ocp.layout.pack(X, U)
 
-    def _run(self, disc: _Discretisation, params: np.ndarray, q0: np.ndarray, dq0: np.ndarray,
-             use_fallback: bool) -> tuple[dict, int, str, bool]:
+    def _run(
+        self,
+        disc: _Discretisation,
+        params: np.ndarray,
+        q0: np.ndarray,
+        dq0: np.ndarray,
+        use_fallback: bool,
+    ) -> tuple[dict, int, str, bool]:
         ocp = disc.ocp
         if use_fallback:
             solver = disc.fallback()
@@ -299,11 +333,23 @@ class Planner:
         stats = solver.stats()
         ok = bool(stats.get("success", False))
         iterations = int(stats.get("iter_count", 0) or 0)
-        solution = {"x": np.array(result["x"]).reshape(-1), "lam_g": np.array(result["lam_g"]).reshape(-1)}
+        solution = {
+            "x": np.array(result["x"]).reshape(-1),
+            "lam_g": np.array(result["lam_g"]).reshape(-1),
+        }
         return solution, iterations, name, ok
 
-    def _plan_from_solution(self, disc: _Discretisation, solution: dict, request: PlanRequest, started: float,
-                            base: dict, iterations: int, solver_name: str, status: PlanStatus) -> Plan:
+    def _plan_from_solution(
+        self,
+        disc: _Discretisation,
+        solution: dict,
+        request: PlanRequest,
+        started: float,
+        base: dict,
+        iterations: int,
+        solver_name: str,
+        status: PlanStatus,
+    ) -> Plan:
         ocp = disc.ocp
         settings = ocp.settings
         X, A = ocp.layout.unpack(solution["x"])
@@ -334,13 +380,16 @@ class Planner:
         ddq_s.append(np.zeros(nq))
         tau_s.append(pin.rnea(free, data_free, q_end, dq_end, np.zeros(nq)))
         # frames: setpoints at mid-frame, feed-forward = the frame's mean torque (Simpson)
-        kp = np.asarray(self.config.kp_nm_rad[:nq], dtype=float)
-        kd = np.asarray(self.config.kd_nm_s_rad[:nq], dtype=float)
+        kp = np.resize(np.asarray(self.config.kp_nm_rad, dtype=float), nq)
+        kd = np.resize(np.asarray(self.config.kd_nm_s_rad, dtype=float), nq)
         f_q, f_dq, f_tau = [], [], []
         for k in range(N):
             q0, dq0, a = X[k, :nq], X[k, nq:], A[k]
             pm, data = (loaded, data_loaded) if k < R else (free, data_free)
-            taus = [pin.rnea(pm, data, q0 + s * dq0 + 0.5 * s * s * a, dq0 + s * a, a) for s in (0.0, h / 2, h)]
+            taus = [
+                pin.rnea(pm, data, q0 + s * dq0 + 0.5 * s * s * a, dq0 + s * a, a)
+                for s in (0.0, h / 2, h)
+            ]
             f_tau.append((taus[0] + 4 * taus[1] + taus[2]) / 6)
             f_q.append(q0 + h / 2 * dq0 + h * h / 8 * a)
             f_dq.append(dq0 + h / 2 * a)
@@ -359,7 +408,9 @@ class Planner:
         )
         q_r, dq_r = X[R, :nq], X[R, nq:]
         p_ball, v_ball, _ = self.model.ball_state(q_r, dq_r)
-        release = Release(t_s=R * h, q_rad=q_r, dq_rad_s=dq_r, ball_position_m=p_ball, ball_velocity_mps=v_ball)
+        release = Release(
+            t_s=R * h, q_rad=q_r, dq_rad_s=dq_r, ball_position_m=p_ball, ball_velocity_mps=v_ball
+        )
         return Plan(
             status=status,
             message=f"{solver_name}: {iterations} iterations, release at {R * h:.2f} s",

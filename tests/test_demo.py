@@ -1,0 +1,112 @@
+"""``throwopt demo`` end to end in a short mode: planner and teleop as separate processes over
+Zenoh on 127.0.0.1, the experiment planned over Zenoh, the report; and Ctrl-C stops every child."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+pytestmark = pytest.mark.timeout(150)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie counts as gone
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _demo(out: Path, *extra: str) -> subprocess.Popen[str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(TESTS), str(ROOT), env.get("PYTHONPATH", "")])
+    env["PYTHONUNBUFFERED"] = "1"
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from throwopt.cli import main; sys.exit(main())",
+            "demo",
+            "--out",
+            str(out),
+            "--planner-factory",
+            "demo_planner:DoublePlanner",
+            "--planner-latency-ms",
+            "2",
+            *extra,
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def _pids(text: str) -> list[int]:
+    return [int(p) for p in re.findall(r"pid (\d+)", text)]
+
+
+def test_demo_short_mode_leaves_a_report_and_no_process(tmp_path) -> None:
+    out = tmp_path / "demo-out"
+    start = time.monotonic()
+    demo = _demo(out, "--live-s", "4", "--trials", "2", "--recorded", "1")
+    try:
+        stdout, _ = demo.communicate(timeout=140)
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+    elapsed = time.monotonic() - start
+    assert demo.returncode == 0, stdout[-3000:]
+    assert "[1/4] planner service" in stdout and "[4/4] report" in stdout
+    assert "summary" in stdout and "report:" in stdout
+    pids = _pids(stdout)
+    assert len(pids) == 2, stdout
+    assert not any(_alive(p) for p in pids), "a child outlived the demo"
+    report = (out / "report.md").read_text()
+    pngs = sorted(out.glob("*.png"))
+    assert len(pngs) >= 4, pngs
+    for png in pngs:
+        assert png.stat().st_size > 10_000, png
+        assert f"]({png.name})" in report
+    assert "## The live run" in report
+    print(f"short demo in {elapsed:.1f} s")
+
+
+def test_ctrl_c_stops_every_child(tmp_path) -> None:
+    demo = _demo(tmp_path / "out", "--live-s", "30", "--trials", "1", "--recorded", "0")
+    seen = ""
+    try:
+        deadline = time.monotonic() + 90
+        assert demo.stdout is not None
+        while time.monotonic() < deadline:
+            line = demo.stdout.readline()
+            seen += line
+            if "[2/4] teleop client" in line or not line:
+                break
+        pids = _pids(seen)
+        assert len(pids) == 2, seen
+        demo.send_signal(signal.SIGINT)
+        rest, _ = demo.communicate(timeout=40)
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+    assert demo.returncode == 130, seen + rest
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in pids), f"children {pids} still running after Ctrl-C"

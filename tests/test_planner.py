@@ -1,0 +1,181 @@
+"""The throw planner: plans for unseen intents re-checked independently on their 1 ms samples.
+
+Every check recomputes from the samples with Pinocchio (RNEA, forward kinematics), not from the
+planner's own numbers; tolerances are the issue's (1 % speed, 0.5 deg direction) or the
+numerical ones the exact per-frame quadratics allow.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from throwopt.model import example_robot_urdf, load_model
+from throwopt.planner import READY_POSE_RAD, Plan, Planner, PlannerConfig, PlanRequest, PlanStatus
+from throwopt.planner.factory import default_planner
+from throwopt.planner.ocp import OcpSettings, build_ocp
+
+RNG_SEED = 20261212
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+@pytest.fixture(scope="module")
+def planner(model):
+    planner = default_planner(model)
+    planner.warm_up()
+    return planner
+
+
+def _unseen_requests() -> list[PlanRequest]:
+    rng = np.random.default_rng(RNG_SEED)
+    requests = []
+    for i in range(6):
+        az, el = float(rng.uniform(-40, 40)), float(rng.uniform(0, 30))
+        speed = float(rng.uniform(4.0, 6.5))
+        if i % 2:
+            q = np.asarray(READY_POSE_RAD) + rng.uniform(-0.08, 0.08, 4)
+            dq = rng.uniform(-0.8, 0.8, 4)
+            requests.append(PlanRequest(az, el, speed, tuple(q), tuple(dq)))
+        else:
+            requests.append(PlanRequest(az, el, speed))
+    return requests
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(
+        np.degrees(np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+    )
+
+
+def _check_plan(model, request: PlanRequest, plan: Plan) -> None:
+    assert plan.status.is_usable, plan.message
+    t, q, dq, ddq, tau = plan.t_s, plan.q_rad, plan.dq_rad_s, plan.ddq_rad_s2, plan.tau_nm
+    assert np.allclose(np.diff(t), 1e-3, atol=1e-12), "samples every millisecond"
+    assert q.shape == (t.size, model.nq) and tau.shape == (t.size, model.nq)
+    # start state as requested
+    q0 = np.asarray(request.start_q_rad if request.start_q_rad is not None else READY_POSE_RAD)
+    dq0 = (
+        np.zeros(model.nq) if request.start_dq_rad_s is None else np.asarray(request.start_dq_rad_s)
+    )
+    np.testing.assert_allclose(q[0], q0, atol=1e-8)
+    np.testing.assert_allclose(dq[0], dq0, atol=1e-8)
+    # at rest at the end
+    np.testing.assert_allclose(dq[-1], 0.0, atol=1e-6)
+    # limits on every sample
+    assert np.all(q >= model.min_q_rad - 1e-9) and np.all(q <= model.max_q_rad + 1e-9)
+    assert np.all(np.abs(dq) <= model.max_dq_rad_s + 1e-9)
+    # q, dq, ddq consistent: integrate the samples' accelerations (piecewise constant per frame)
+    h = np.diff(t)[:, None]
+    np.testing.assert_allclose(dq[1:], dq[:-1] + h * ddq[:-1], atol=1e-7)
+    np.testing.assert_allclose(q[1:], q[:-1] + h * dq[:-1] + 0.5 * h**2 * ddq[:-1], atol=1e-8)
+    # torques: an independent RNEA, with the ball before the release
+    loaded = model.loaded_model()
+    data_loaded, data_free = loaded.createData(), model.create_data()
+    assert plan.release is not None
+    for i in range(t.size):
+        before = t[i] < plan.release.t_s - 1e-9
+        pm, data = (loaded, data_loaded) if before else (model.pin_model, data_free)
+        expected = pin.rnea(pm, data, q[i], dq[i], ddq[i])
+        np.testing.assert_allclose(tau[i], expected, atol=1e-8)
+        assert np.all(np.abs(expected) <= model.max_tau_nm + 1e-9), f"torque limit at t={t[i]:.3f}"
+    # the ball at release: forward kinematics of the sample at the release time
+    i_rel = int(round(plan.release.t_s / 1e-3))
+    data = model.create_data()
+    pin.forwardKinematics(model.pin_model, data, q[i_rel], dq[i_rel])
+    pin.updateFramePlacements(model.pin_model, data)
+    v = pin.getFrameVelocity(
+        model.pin_model, data, model.ball_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    ).linear
+    target = request.target_velocity_mps()
+    assert abs(np.linalg.norm(v) / request.speed_mps - 1) < 0.01
+    assert _angle_deg(v, target) < 0.5
+    # the pocket faces the throw (the ball leaves through the head's opening)
+    normal = data.oMf[model.ball_frame_id].rotation @ np.asarray(model.arm.pocket_normal_local)
+    assert _angle_deg(normal, target) < 0.5
+    # frames: one per control period, within the AK80 ranges
+    assert plan.frames is not None
+    assert plan.frames.count == round(plan.duration_s / plan.frames.period_s) + 1
+    assert np.all(np.abs(plan.frames.tau_ff_nm) <= model.max_tau_nm + 1e-9)
+
+
+@pytest.mark.parametrize("index", range(6))
+def test_unseen_intents_are_planned_within_every_limit(model, planner, index: int) -> None:
+    request = _unseen_requests()[index]
+    _check_plan(model, request, planner.solve(request))
+
+
+@pytest.mark.parametrize(
+    ("request_", "fragment"),
+    [
+        (PlanRequest(float("nan"), 10, 5), "azimuth_deg=nan"),
+        (PlanRequest(0, 10, -2.0), "speed_mps=-2.0 must be a positive"),
+        (PlanRequest(400, 10, 5), "azimuth_deg=400"),
+        (PlanRequest(0, 95, 5), "elevation_deg=95"),
+        (
+            PlanRequest(0, 10, 5, start_q_rad=(0, 0, 0, 3.0)),
+            "q_rad[3] (elbow) = 3.0000 rad is outside",
+        ),
+        (PlanRequest(0, 10, 5, start_q_rad=(0, 0, 0)), "must have 4 entries"),
+        (PlanRequest(0, 10, 5, start_dq_rad_s=(0, 0, float("inf"), 0)), "dq_rad_s[2] is inf"),
+    ],
+)
+def test_bad_requests_are_invalid_with_a_message(
+    planner, request_: PlanRequest, fragment: str
+) -> None:
+    plan = planner.solve(request_)
+    assert plan.status is PlanStatus.INVALID
+    assert fragment in plan.message
+    assert plan.t_s.size == 0 and plan.frames is None
+
+
+def test_beyond_the_envelope_is_infeasible_with_the_reachable_speed(planner) -> None:
+    reachable = planner.max_speed_mps(0.0, 10.0)
+    assert reachable is not None and 3.0 < reachable < 15.0
+    plan = planner.solve(PlanRequest(0.0, 10.0, reachable * 1.3))
+    assert plan.status is PlanStatus.INFEASIBLE
+    assert plan.max_speed_mps == pytest.approx(reachable)
+    assert f"{reachable:.2f}" in plan.message
+
+
+def test_the_ocp_is_inspectable(model) -> None:
+    settings = OcpSettings(n_throw=10, n_brake=8)
+    ocp = build_ocp(model, settings)
+    assert ocp.layout.size == 18 * 12 + 8
+    assert ocp.nlp["g"].shape[0] == len(ocp.lbg) == len(ocp.ubg)
+    assert sum(ocp.equality) > 0 and ocp.n_params == 17
+
+
+def test_another_arm_with_its_own_limits() -> None:
+    ur5 = load_model(example_robot_urdf("ur5"), ball_frame="tool0", fingertip_frame="tool0")
+    ready = (0.0, -2.0, 1.5, -1.0, -1.57, 0.0)
+    planner = Planner(
+        ur5,
+        PlannerConfig(
+            ready_pose_rad=ready, n_throw_by_agility=(40, 40), n_brake=40, use_fallback=False
+        ),
+    )
+    request = PlanRequest(0.0, 20.0, 2.0)
+    plan = planner.solve(request)
+    assert plan.status is PlanStatus.OK, plan.message
+    assert np.all(np.abs(plan.dq_rad_s) <= ur5.max_dq_rad_s + 1e-9)
+    data = ur5.create_data()
+    for i in range(0, plan.t_s.size, 7):
+        tau = pin.rnea(
+            ur5.loaded_model() if plan.t_s[i] < plan.release.t_s else ur5.pin_model,
+            (ur5.loaded_model() if plan.t_s[i] < plan.release.t_s else ur5.pin_model).createData(),
+            plan.q_rad[i],
+            plan.dq_rad_s[i],
+            plan.ddq_rad_s2[i],
+        )
+        assert np.all(np.abs(tau) <= ur5.max_tau_nm + 1e-9)
+    del data
+    v = plan.release.ball_velocity_mps
+    assert (
+        abs(np.linalg.norm(v) / 2.0 - 1) < 0.01
+        and _angle_deg(v, request.target_velocity_mps()) < 0.5
+    )

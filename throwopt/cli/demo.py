@@ -1,0 +1,77 @@
+"""``throwopt demo [--out DIR]``: the whole system on the embedded default (see
+:mod:`throwopt.demo`). Leaves ``DIR/report.md`` (default ``./demo-out``) with its figures."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "demo", help="the main job end to end: planner and teleop processes, experiment, report"
+    )
+    parser.add_argument("--out", default="demo-out", metavar="DIR", help="report folder")
+    parser.add_argument("--live-s", type=float, default=8.0, help="live teleop run time [s]")
+    parser.add_argument("--trials", type=int, default=6, help="synthetic operators")
+    parser.add_argument("--recorded", type=int, default=4, help="real recordings at most")
+    parser.add_argument("--seed", type=int, default=20240607, help="synthetic operators' seed")
+    parser.add_argument(
+        "--planner-factory", default=None, help="module:callable for the planner service"
+    )
+    parser.add_argument(
+        "--planner-latency-ms",
+        type=float,
+        default=10.0,
+        help="in the lock-step experiment, count this planning latency [ms] (default: the 10 ms "
+        "budget, which the planner does not meet yet: see `throwopt bench plan`); "
+        "--measured-latency counts the real round trip",
+    )
+    parser.add_argument(
+        "--measured-latency",
+        action="store_true",
+        help="count the planner's measured latency (plans are then late: the arm stays manual)",
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from throwopt.cli.evaluate import print_summary
+    from throwopt.demo import DemoSettings, run_demo
+
+    if not args.verbose:  # per-frame clamp and plan-rejection warnings drown the progress
+        logging.getLogger("throwopt").setLevel(logging.ERROR)
+
+    def on_term(signum: int, _frame: FrameType | None) -> None:
+        raise KeyboardInterrupt  # unwinds run_demo's finally: every child is stopped
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        result = run_demo(
+            DemoSettings(
+                out_dir=Path(args.out),
+                live_s=args.live_s,
+                synthetic_trials=args.trials,
+                recorded_trials=args.recorded,
+                seed=args.seed,
+                planner_factory=args.planner_factory,
+                planner_latency_s=None
+                if args.planner_latency_ms is None or args.measured_latency
+                else args.planner_latency_ms * 1e-3,
+            ),
+            say=lambda line: print(line, flush=True),
+        )
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    print("summary")
+    print_summary(result.summary)
+    print(f"  live run: {result.live['telemetry']}")
+    print(f"  report: {result.report_path} ({len(result.figures)} figures)")
+    print(f"  done in {result.timings_s.get('total', 0.0):.1f} s", file=sys.stdout)
+    return 0

@@ -1,0 +1,145 @@
+"""``throwopt evaluate --json OUT [--out DIR] [--trials N] [--seed S]``: the manual-versus-assist
+experiment in simulation (see :mod:`throwopt.evaluate`).
+
+The JSON holds ``{"settings", "summary", "skipped", "trials": [...]}`` (per trial: the hand's
+intent, the forecast, where the plan aimed, the target, and per mode the measured direction,
+speed, launch speed, landing point, target distance and plan outcome). ``--out DIR`` also writes
+``DIR/report.md`` and its figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+
+from throwopt.cli._common import write_json
+from throwopt.errors import ThrowoptError
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "evaluate", help="the manual-versus-assist experiment in simulation"
+    )
+    add_arguments(parser)
+    parser.add_argument(
+        "--measured-latency",
+        action="store_true",
+        help="count the planner's measured latency (plans are then late: the arm stays manual)",
+    )
+    parser.set_defaults(func=run)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from throwopt.evaluate import DEFAULT_SEED
+
+    parser.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON")
+    parser.add_argument("--out", default=None, metavar="DIR", help="write report.md and figures")
+    parser.add_argument("--trials", type=int, default=8, help="synthetic operators (default 8)")
+    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="synthetic operators' seed")
+    parser.add_argument(
+        "--recorded",
+        type=int,
+        default=None,
+        metavar="N",
+        help="use at most N real recordings (default: all found; 0: none)",
+    )
+    parser.add_argument(
+        "--mocap-dir", default=None, help="folder holding csv_throwaligned/ (default ../shared/...)"
+    )
+    parser.add_argument(
+        "--max-speed-mps", type=float, default=7.0, help="reachable speed (envelope) [m/s]"
+    )
+    parser.add_argument(
+        "--agility", choices=("faithful", "enhanced"), default="faithful", help="speed mapping"
+    )
+    parser.add_argument(
+        "--planner-latency-ms",
+        type=float,
+        default=10.0,
+        help="count this planning latency [ms] (default: the 10 ms budget, which the planner "
+        "does not meet yet: see `throwopt bench plan`); --measured-latency counts the real one",
+    )
+
+
+def _progress(index: int, count: int, result: object) -> None:
+    from throwopt.evaluate import TrialResult
+
+    if not isinstance(result, TrialResult):
+        return
+    a, m = result.assist, result.manual
+    fate = a.plan_outcome if a is not None and a.plan_outcome else "no plan"
+    print(
+        f"  [{index + 1}/{count}] {result.trial.name:12s} "
+        f"hand {result.trial.hand.azimuth_deg:+6.1f}"
+        f" deg | manual {m.azimuth_deg if m else float('nan'):+6.1f} deg "
+        f"{m.speed_mps if m else float('nan'):5.2f} m/s | assist "
+        f"{a.azimuth_deg if a else float('nan'):+6.1f} deg "
+        f"{a.speed_mps if a else float('nan'):5.2f} m/s ({fate})",
+        flush=True,
+    )
+
+
+def print_summary(summary: dict) -> None:
+    """The experiment's headline figures, one line each."""
+
+    def line(name: str, stats: dict, unit: str) -> None:
+        print(
+            f"  {name:34s} median {stats['median']:7.2f} {unit}  worst {stats['worst']:7.2f}"
+            f" {unit}  (n={stats['count']})"
+        )
+
+    line("assisted vs plan, direction", summary["assist_vs_plan"]["direction_deg"], "deg")
+    line("assisted vs plan, speed", summary["assist_vs_plan"]["speed_pct"], "%  ")
+    line("assisted vs hand, direction", summary["assist_vs_hand"]["direction_deg"], "deg")
+    line("manual vs hand, direction", summary["manual_vs_hand"]["direction_deg"], "deg")
+    line("assisted, distance to target", summary["target_distance_m"]["assist"], "m  ")
+    line("manual, distance to target", summary["target_distance_m"]["manual"], "m  ")
+    print(f"  speed rank correlation (Spearman)  {summary['speed_rank_correlation']:.3f}")
+    failed = [k for k, c in summary["checks"].items() if not c["holds"]]
+    print("  checks: all hold" if not failed else f"  checks not holding: {', '.join(failed)}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from throwopt.evaluate import recorded_trials, run_experiment, synthetic_trials
+    from throwopt.speedmap import SpeedMapping
+
+    if not args.verbose:  # per-frame clamp and plan-rejection warnings drown the progress
+        logging.getLogger("throwopt").setLevel(logging.ERROR)
+    if args.trials < 0:
+        raise ThrowoptError(f"--trials {args.trials} must be >= 0")
+    start = time.perf_counter()
+    trials = synthetic_trials(args.trials, args.seed)
+    skipped: list[str] = []
+    if args.recorded != 0:
+        recorded, message = recorded_trials(args.mocap_dir, limit=args.recorded)
+        trials += recorded
+        if message:
+            skipped.append(message)
+            print(message, file=sys.stderr)
+    print(f"throwopt evaluate: {len(trials)} trials, manual and assist each", flush=True)
+    latency = (
+        None
+        if args.planner_latency_ms is None or args.measured_latency
+        else args.planner_latency_ms * 1e-3
+    )
+    experiment = run_experiment(
+        trials,
+        max_speed_mps=args.max_speed_mps,
+        mapping=SpeedMapping(mode=args.agility),
+        planner_latency_s=latency,
+        skipped=skipped,
+        progress=_progress,
+    )
+    print_summary(experiment.summary)
+    write_json(args.json, experiment.to_json())
+    if args.out:
+        from throwopt.report import write_report
+
+        report = write_report(experiment, args.out)
+        print(f"  report: {report}")
+    print(f"  done in {time.perf_counter() - start:.1f} s")
+    return 0
