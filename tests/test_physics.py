@@ -280,7 +280,7 @@ def test_ball_leaves_at_once_when_the_head_brakes_with_the_pocket_velocity(
     assert ball is not None and ball.release is not None
     release = ball.release
     record = sim.record()
-    retention_n = 2 * model.arm.ball_mass_kg * 9.81
+    retention_n = PocketContact().retention_weights * model.arm.ball_mass_kg * 9.81
     assert sim.retention_force_n == pytest.approx(retention_n, rel=1e-12)
     # The first instant the head's motion needs more tension than F_hold (independently of the
     # simulator's own test): the braking along n beyond F_hold / m.
@@ -410,7 +410,8 @@ def test_ball_stays_in_the_pocket_under_gentle_motion(model: RobotModel, pose: s
 def test_lateral_loads_alone_never_release_the_ball(model: RobotModel) -> None:
     # Hanging, the normal is -x; the shoulder roll (about x) swings the head in the y-z plane:
     # every load on the ball is lateral, and far beyond F_hold.
-    sim = ArmSimulator(model, HANGING_Q, record=True)
+    # a light net (2 ball weights) so that the shake below loads it laterally at 3x its retention
+    sim = ArmSimulator(model, HANGING_Q, record=True, contact=PocketContact(retention_weights=2.0))
     for k in range(100):
         t = 0.01 * k
         target = HANGING_Q + np.array([0.0, 0.4 + 0.4 * math.sin(4 * math.pi * t), 0.0, 0.0])

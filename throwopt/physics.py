@@ -123,7 +123,7 @@ class PocketContact:
     lateral_stiffness_n_m: float = 1.0e5
     lateral_damping_n_s_m: float = 150.0
     retention_force_n: float | None = None
-    retention_weights: float = 12.0
+    retention_weights: float = 2.0
     rim_depth_m: float = 0.005
 
     def __post_init__(self) -> None:

@@ -85,7 +85,7 @@ class OcpSettings:
         q_margin_rad: Distance kept from the joint limits [rad].
         push_min_mps2: Minimum push of the pocket on the ball just before the release [m/s^2].
         separation_min_mps2: Minimum pull-away of the pocket just after the release [m/s^2]
-            (above the net's retention, ``F_hold / m_ball`` = 12 g by default).
+            (above the net's retention, ``F_hold / m_ball`` = 2 g by default).
     """
 
     period_s: float = 0.01
@@ -95,7 +95,7 @@ class OcpSettings:
     dq_margin: float = 0.97
     q_margin_rad: float = 0.02
     push_min_mps2: float = 5.0
-    separation_min_mps2: float = 140.0
+    separation_min_mps2: float = 40.0
     weights: OcpWeights = field(default_factory=OcpWeights)
 
     @property
