@@ -7,7 +7,6 @@ so nothing waits on a sleep; the timeout outcome waits on a short real deadline 
 from __future__ import annotations
 
 import itertools
-import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -37,29 +36,7 @@ from throwopt.driver import (
 from throwopt.errors import CodecError, MotorError
 from throwopt.simbus import SimulatedMotors
 
-OpenBus = Callable[[], can.BusABC]
-
-
-@pytest.fixture
-def open_bus() -> Iterator[OpenBus]:
-    """Opens virtual buses on one fresh channel; at teardown checks that every one is shut down,
-    that the channel is gone from python-can's registry and that no motor thread is left."""
-    channel = f"throwopt-driver-{uuid.uuid4().hex}"
-    opened: list[can.BusABC] = []
-
-    def factory() -> can.BusABC:
-        bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-        opened.append(bus)
-        return bus
-
-    yield factory
-    leaked = [bus for bus in opened if not bus._is_shutdown]
-    for bus in opened:
-        bus.shutdown()
-    assert not leaked, f"{len(leaked)} bus(es) on {channel} were not shut down by the test"
-    assert channel not in can.interfaces.virtual.channels, f"{channel} still has receivers"
-    threads = [t.name for t in threading.enumerate() if t.name.startswith("SimulatedMotors")]
-    assert not threads, f"motor threads left running: {threads}"
+OpenBus = Callable[[], can.BusABC]  # the `open_bus` fixture (tests/conftest.py)
 
 
 class HeldJointsDouble:

@@ -163,17 +163,13 @@ def test_another_arm_with_its_own_limits() -> None:
     plan = planner.solve(request)
     assert plan.status is PlanStatus.OK, plan.message
     assert np.all(np.abs(plan.dq_rad_s) <= ur5.max_dq_rad_s + 1e-9)
-    data = ur5.create_data()
+    assert plan.release is not None
+    loaded = ur5.loaded_model()
+    models = {True: (loaded, loaded.createData()), False: (ur5.pin_model, ur5.create_data())}
     for i in range(0, plan.t_s.size, 7):
-        tau = pin.rnea(
-            ur5.loaded_model() if plan.t_s[i] < plan.release.t_s else ur5.pin_model,
-            (ur5.loaded_model() if plan.t_s[i] < plan.release.t_s else ur5.pin_model).createData(),
-            plan.q_rad[i],
-            plan.dq_rad_s[i],
-            plan.ddq_rad_s2[i],
-        )
+        pm, data = models[bool(plan.t_s[i] < plan.release.t_s)]
+        tau = pin.rnea(pm, data, plan.q_rad[i], plan.dq_rad_s[i], plan.ddq_rad_s2[i])
         assert np.all(np.abs(tau) <= ur5.max_tau_nm + 1e-9)
-    del data
     v = plan.release.ball_velocity_mps
     assert (
         abs(np.linalg.norm(v) / 2.0 - 1) < 0.01

@@ -3,10 +3,8 @@ MIT frames on two python-can virtual buses on one channel."""
 
 from __future__ import annotations
 
-import threading
 import time
-import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import can
 import can.interfaces.virtual
@@ -20,7 +18,7 @@ from throwopt.model import RobotModel, load_model
 from throwopt.physics import ArmSimulator
 from throwopt.simbus import SimulatedMotors, SimulatedMotorsError
 
-OpenBus = Callable[[], can.BusABC]
+OpenBus = Callable[[], can.BusABC]  # the `open_bus` fixture (tests/conftest.py)
 P_LSB = 25.0 / 65535
 V_LSB = {"AK80-9": 100.0 / 4095, "AK80-6": 152.0 / 4095}
 T_LSB = {"AK80-9": 36.0 / 4095, "AK80-6": 24.0 / 4095}
@@ -31,28 +29,6 @@ TARGET = [0.6, 0.3, 0.2, 1.2]
 @pytest.fixture(scope="module")
 def model() -> RobotModel:
     return load_model()
-
-
-@pytest.fixture
-def open_bus() -> Iterator[OpenBus]:
-    """Virtual buses on one fresh channel; teardown checks every one was shut down, that the
-    channel left python-can's registry and that no motor thread is left running."""
-    channel = f"throwopt-simbus-{uuid.uuid4().hex}"
-    opened: list[can.BusABC] = []
-
-    def factory() -> can.BusABC:
-        bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-        opened.append(bus)
-        return bus
-
-    yield factory
-    leaked = [bus for bus in opened if not bus._is_shutdown]
-    for bus in opened:
-        bus.shutdown()
-    assert not leaked, f"{len(leaked)} bus(es) on {channel} were not shut down by the test"
-    assert channel not in can.interfaces.virtual.channels, f"{channel} still has receivers"
-    threads = [t.name for t in threading.enumerate() if t.name.startswith("SimulatedMotors")]
-    assert not threads, f"motor threads left running: {threads}"
 
 
 def hold(target: list[float], kp: float = 60.0, kd: float = 2.0) -> list[MotorCommand]:

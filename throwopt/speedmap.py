@@ -28,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.interpolate import RegularGridInterpolator
 
 from throwopt.errors import ConfigError, RequestError
@@ -174,7 +175,7 @@ class SpeedMap:
 
 
 def envelope_from_table(
-    azimuth_deg: np.ndarray, elevation_deg: np.ndarray, max_speed_mps: np.ndarray
+    azimuth_deg: ArrayLike, elevation_deg: ArrayLike, max_speed_mps: ArrayLike
 ) -> Envelope:
     """A bilinear envelope from a grid: ``max_speed_mps[i, j]`` at ``(azimuth[i], elevation[j])``.
 

@@ -138,7 +138,7 @@ MAX_ABS_Q_RAD = 2.0 * math.pi
 MAX_ABS_DQ_RAD_S = 100.0
 MAX_TIMEOUT_MS = 60_000.0
 
-_REQUEST_FIELDS = (
+REQUEST_FIELDS = (
     "azimuth_deg",
     "elevation_deg",
     "speed_mps",
@@ -147,7 +147,7 @@ _REQUEST_FIELDS = (
     "agility",
     "timeout_ms",
 )
-_REQUIRED_REQUEST_FIELDS = ("azimuth_deg", "elevation_deg", "speed_mps")
+REQUIRED_REQUEST_FIELDS = ("azimuth_deg", "elevation_deg", "speed_mps")
 _DTYPES: dict[str, np.dtype[Any]] = {"<f4": np.dtype("<f4"), "<f8": np.dtype("<f8")}
 
 
@@ -427,14 +427,14 @@ def _request_fields(request: PlanRequest) -> dict[str, Any]:
 
 
 def _parse_request_fields(obj: Mapping[str, Any], what: str) -> PlanRequest:
-    unknown = sorted(set(obj) - set(_REQUEST_FIELDS) - {"schema", "version"})
+    unknown = sorted(set(obj) - set(REQUEST_FIELDS) - {"schema", "version"})
     if unknown:
         raise WireError(
             ErrorCode.MALFORMED,
             f"{what}: unknown field(s) {', '.join(map(repr, unknown))}; "
-            f"known: {', '.join(_REQUEST_FIELDS)}",
+            f"known: {', '.join(REQUEST_FIELDS)}",
         )
-    missing = [name for name in _REQUIRED_REQUEST_FIELDS if name not in obj]
+    missing = [name for name in REQUIRED_REQUEST_FIELDS if name not in obj]
     if missing:
         raise WireError(ErrorCode.MALFORMED, f"{what}: missing field(s) {', '.join(missing)}")
     azimuth = _bounded(

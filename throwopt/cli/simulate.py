@@ -118,18 +118,12 @@ def _table_envelope() -> Envelope:
     """The planner's shipped envelope table (7 m/s everywhere if there is none)."""
     from throwopt.model import load_model
     from throwopt.planner.envelope import load_default_envelope
-    from throwopt.planner.solver import _bilinear
+    from throwopt.speedmap import envelope_from_table
 
-    model = load_model()
-    table = load_default_envelope(model.urdf_path)
+    table = load_default_envelope(load_model().urdf_path)
     if table is None:
         return _constant_envelope(7.0)
-    az, el, speeds = (np.asarray(x, dtype=float) for x in table.as_table())
-
-    def envelope(azimuth_deg: float, elevation_deg: float) -> float:
-        return _bilinear(az, el, speeds, azimuth_deg, elevation_deg)
-
-    return envelope
+    return envelope_from_table(*table.as_table())
 
 
 def _constant_envelope(speed_mps: float) -> Envelope:

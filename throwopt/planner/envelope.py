@@ -15,8 +15,6 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from throwopt.planner.result import PlanRequest
 from throwopt.planner.solver import Planner
 
@@ -101,7 +99,3 @@ def load_default_envelope(urdf_path: Path, path: Path = DEFAULT_ENVELOPE_PATH) -
         max_speed_mps=tuple(tuple(row) for row in data["max_speed_mps"]),
         urdf_sha256=data["urdf_sha256"],
     )
-
-
-def envelope_grid(table: Envelope) -> np.ndarray:
-    return np.asarray(table.max_speed_mps, dtype=float)

@@ -6,6 +6,7 @@ from typing import Any
 
 from throwopt.errors import RequestError
 from throwopt.planner.result import Plan, PlanRequest
+from throwopt.wire import REQUEST_FIELDS, REQUIRED_REQUEST_FIELDS
 
 __all__ = ["plan_to_json", "request_from_json"]
 
@@ -16,19 +17,11 @@ def request_from_json(item: Any, index: int | None = None) -> PlanRequest:
     where = f"request {index}: " if index is not None else ""
     if not isinstance(item, dict):
         raise RequestError(f"{where}expected an object, got {type(item).__name__}")
-    unknown = set(item) - {
-        "azimuth_deg",
-        "elevation_deg",
-        "speed_mps",
-        "start_q_rad",
-        "start_dq_rad_s",
-        "agility",
-        "timeout_ms",
-    }
+    unknown = set(item) - set(REQUEST_FIELDS)
     if unknown:
         raise RequestError(f"{where}unknown field(s) {sorted(unknown)}")
     values: dict[str, Any] = {}
-    for name in ("azimuth_deg", "elevation_deg", "speed_mps"):
+    for name in REQUIRED_REQUEST_FIELDS:
         if name not in item:
             raise RequestError(f"{where}missing field {name!r}")
         values[name] = _number(item[name], f"{where}{name}")

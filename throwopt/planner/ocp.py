@@ -29,9 +29,8 @@ the pocket normal). Stages ``R..N-1`` brake the free arm to rest.
 * last node: at rest.
 
 **Cost** (weights in :class:`OcpWeights`, dimensionless): effort ``sum h |tau_mid / tau_max|^2``,
-a small velocity term before the release (no needless swinging: smoothness), a strong one after it
-(stop quickly), and a small acceleration-change term folded into the effort through the frame's
-middle torque. The "agility" setting chooses ``n_throw`` (see :mod:`throwopt.planner.solver`).
+a small velocity term before the release (no needless swinging: smoothness), and a strong one
+after it (stop quickly). The "agility" setting chooses ``n_throw`` (see :mod:`throwopt.planner.solver`).
 """
 
 from __future__ import annotations
@@ -139,8 +138,8 @@ class OcpLayout:
 
 
 def model_functions(model: RobotModel) -> dict[str, ca.Function]:
-    """CasADi functions of the model: ``rnea_loaded``/``rnea_free(q, dq, ddq)``, ``aba_loaded``/
-    ``aba_free(q, dq, tau)`` and ``ball(q, dq, ddq) -> (p, v, a, n)`` (ball position, velocity,
+    """CasADi functions of the model: ``rnea_loaded``/``rnea_free(q, dq, ddq)`` and
+    ``ball(q, dq, ddq) -> (p, v, a, n)`` (ball position, velocity,
     classical acceleration and pocket normal, base frame)."""
     nq = model.nq
     q, dq, ddq = ca.SX.sym("q", nq), ca.SX.sym("dq", nq), ca.SX.sym("ddq", nq)
@@ -148,9 +147,6 @@ def model_functions(model: RobotModel) -> dict[str, ca.Function]:
     for name, pin_model in (("loaded", model.loaded_model()), ("free", model.pin_model)):
         sym = SymbolicModel(pin_model)
         out[f"rnea_{name}"] = ca.Function(f"rnea_{name}", [q, dq, ddq], [sym.rnea(q, dq, ddq)])
-        out[f"aba_{name}"] = ca.Function(
-            f"aba_{name}", [q, dq, ddq], [sym.forward_dynamics(q, dq, ddq)]
-        )
     sym = SymbolicModel(model.pin_model)
     R, p = sym.frame_placement(q, model.ball_frame_id)
     v, _ = sym.frame_velocity(q, dq, model.ball_frame_id)

@@ -13,6 +13,7 @@ discretisation fails the neighbouring ones are tried.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -27,6 +28,7 @@ from throwopt.errors import StateError
 from throwopt.model import RobotModel, load_model
 from throwopt.planner.ocp import OcpSettings, ThrowOcp, build_ocp, direction_basis, model_functions
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
+from throwopt.speedmap import envelope_from_table
 
 logger = logging.getLogger(__name__)
 
@@ -169,6 +171,9 @@ class Planner:
         self._functions = model_functions(self.model)
         self._discretisations: dict[int, _Discretisation] = {}
         self._loaded = self.model.loaded_model()
+        self._envelope = (
+            None if self.config.envelope is None else envelope_from_table(*self.config.envelope)
+        )
 
     # ------------------------------------------------------------------ public
     def warm_up(self, agility: float = 0.5) -> None:
@@ -246,12 +251,9 @@ class Planner:
     def max_speed_mps(self, azimuth_deg: float, elevation_deg: float) -> float | None:
         """Reachable release speed for a direction from the ready pose [m/s], from the envelope
         table (bilinear, clamped at the grid's edges); ``None`` without a table."""
-        if self.config.envelope is None:
+        if self._envelope is None:
             return None
-        az, el, table = self.config.envelope
-        return float(
-            _bilinear(np.asarray(az), np.asarray(el), np.asarray(table), azimuth_deg, elevation_deg)
-        )
+        return self._envelope(azimuth_deg, elevation_deg)
 
     # ------------------------------------------------------------------ internals
     def _n_throw(self, agility: float) -> int:
@@ -266,16 +268,8 @@ class Planner:
 
     def _discretisation(self, n_throw: int) -> _Discretisation:
         if n_throw not in self._discretisations:
-            settings = OcpSettings(
-                period_s=self.config.settings.period_s,
-                n_throw=n_throw,
-                n_brake=self.config.n_brake,
-                tau_margin=self.config.settings.tau_margin,
-                dq_margin=self.config.settings.dq_margin,
-                q_margin_rad=self.config.settings.q_margin_rad,
-                push_min_mps2=self.config.settings.push_min_mps2,
-                separation_min_mps2=self.config.settings.separation_min_mps2,
-                weights=self.config.settings.weights,
+            settings = dataclasses.replace(
+                self.config.settings, n_throw=n_throw, n_brake=self.config.n_brake
             )
             self._discretisations[n_throw] = _Discretisation(
                 self.model, settings, self._functions, self.config.max_iterations
@@ -291,12 +285,13 @@ class Planner:
         h = disc.ocp.settings.period_s
         X = np.zeros((N + 1, 2 * self.model.nq))
         U = np.zeros((N, self.model.nq))
-        # brake the start velocity over the first frames, then stand still
+        # brake the start velocity exponentially (time constant brake_s), then stand still
+        brake_s = 0.1
         q, dq = q0.copy(), dq0.copy()
         for k in range(N + 1):
             X[k] = np.concatenate([q, dq])
             if k < N:
-                a = -dq / max(h, 0.1)
+                a = -dq / brake_s
                 U[k] = a
                 q = q + h * dq + h * h / 2 * a
                 dq = dq + h * a
@@ -431,18 +426,3 @@ class Planner:
 
 def _ms(started: float) -> float:
     return (time.perf_counter() - started) * 1e3
-
-
-def _bilinear(xs: np.ndarray, ys: np.ndarray, table: np.ndarray, x: float, y: float) -> float:
-    x = float(np.clip(x, xs[0], xs[-1]))
-    y = float(np.clip(y, ys[0], ys[-1]))
-    i = int(np.clip(np.searchsorted(xs, x) - 1, 0, len(xs) - 2))
-    j = int(np.clip(np.searchsorted(ys, y) - 1, 0, len(ys) - 2))
-    tx = (x - xs[i]) / (xs[i + 1] - xs[i])
-    ty = (y - ys[j]) / (ys[j + 1] - ys[j])
-    return float(
-        (1 - tx) * (1 - ty) * table[i, j]
-        + tx * (1 - ty) * table[i + 1, j]
-        + (1 - tx) * ty * table[i, j + 1]
-        + tx * ty * table[i + 1, j + 1]
-    )
