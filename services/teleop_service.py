@@ -280,15 +280,26 @@ class SimulatedArm:
 
     Each call first advances the physics to ``clock.now_s()`` (in the simulator's own steps),
     then lets the motors answer the frames waiting on the virtual bus: the robot runs in real
-    time without a second thread competing for the GIL with the control loop.
+    time without a second thread competing for the GIL with the control loop. The ball is put
+    into the head ``ball_load_s`` after the start, once the motors hold the arm (as in
+    ``throwopt simulate``).
     """
 
-    def __init__(self, driver: AK80Driver, motors: Any, simulator: Any, clock: Clock) -> None:
+    def __init__(
+        self,
+        driver: AK80Driver,
+        motors: Any,
+        simulator: Any,
+        clock: Clock,
+        *,
+        ball_load_s: float = 0.5,
+    ) -> None:
         self.driver = driver
         self.motors = motors
         self.simulator = simulator
         self.clock = clock
         self._last_s = clock.now_s()
+        self._load_ball_at_s: float | None = self._last_s + ball_load_s
 
     def _catch_up(self) -> None:
         now_s = self.clock.now_s()
@@ -296,6 +307,9 @@ class SimulatedArm:
         if elapsed_s > 0.0:
             self.simulator.advance(elapsed_s)
         self._last_s = now_s
+        if self._load_ball_at_s is not None and now_s >= self._load_ball_at_s:
+            self.simulator.load_ball()
+            self._load_ball_at_s = None
 
     def send_commands(self, commands: Sequence[Any]) -> None:
         self._catch_up()
@@ -383,7 +397,7 @@ def build_client(
     mode: str = "assist",
     deadline_s: float = 0.010,
     fault_policy: FaultPolicy = FaultPolicy.HOLD,
-    max_speed_mps: float = 7.0,
+    max_speed_mps: float | None = None,
     calibration: Calibration | None = None,
     initial_q_rad: np.ndarray | None = None,
 ) -> TeleopClient:
@@ -392,8 +406,14 @@ def build_client(
     if planner is not None:
         port = ThreadedPlannerPort(_ReportingPlanner(planner, publisher), clock)
 
+    from throwopt.planner.envelope import reachable_speed
+
+    shipped = None if max_speed_mps is not None else reachable_speed(model.urdf_path)
+
     def envelope(azimuth_deg: float, elevation_deg: float) -> float:
-        return max_speed_mps
+        if shipped is not None:
+            return shipped(azimuth_deg, elevation_deg)
+        return 7.0 if max_speed_mps is None else max_speed_mps
 
     config = ClientConfig(mode=mode, deadline_s=deadline_s, fault_policy=fault_policy)
     return TeleopClient(
@@ -435,7 +455,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--fault-policy", choices=[p.value for p in FaultPolicy], default="hold")
     parser.add_argument(
-        "--max-speed-mps", type=float, default=7.0, help="robot speed ceiling of the speed map"
+        "--max-speed-mps",
+        type=float,
+        default=None,
+        help="robot speed ceiling of the speed map [m/s] (default: the planner's envelope table)",
     )
     parser.add_argument(
         "--can-interface", default="virtual", help="python-can interface (virtual: simulated arm)"
@@ -507,7 +530,7 @@ def run(args: argparse.Namespace) -> int:
         if args.can_interface == "virtual":
             motor_bus = can.Bus(interface="virtual", channel=channel)
             buses.append(motor_bus)
-            simulator = ArmSimulator(model, q0, with_ball=True)
+            simulator = ArmSimulator(model, q0, with_ball=False)
             motors_sim = SimulatedMotors(
                 motor_bus,
                 simulator,

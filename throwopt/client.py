@@ -351,6 +351,9 @@ class ClientConfig:
         reply_timeout_s: Deadline for the motors' replies to one tick's frames [s].
         fault_policy: What to do on a motor fault.
         hold_kp_nm_rad, hold_kd_nm_s_rad: Gains of the HOLD safe state.
+        limit_margin_rad: The manual target stays this far inside the joint limits [rad]: soft
+            limits inside the hard stops, so that tracking overshoot or noise at a limit (an arm
+            hanging straight has its elbow at 0) does not bang the stop.
         blend: The blender's tuning.
     """
 
@@ -365,6 +368,7 @@ class ClientConfig:
     fault_policy: FaultPolicy = FaultPolicy.HOLD
     hold_kp_nm_rad: float = 10.0
     hold_kd_nm_s_rad: float = 1.0
+    limit_margin_rad: float = 0.03
     blend: BlendConfig = field(default_factory=BlendConfig)
 
     def __post_init__(self) -> None:
@@ -374,6 +378,8 @@ class ClientConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"{name}={value} must be a finite number > 0 s")
+        if not (math.isfinite(self.limit_margin_rad) and 0.0 <= self.limit_margin_rad < 0.5):
+            raise ConfigError(f"limit_margin_rad={self.limit_margin_rad} must be in [0, 0.5) rad")
         if not (0.0 < self.manual_velocity_share <= 1.0):
             raise ConfigError(
                 f"manual_velocity_share={self.manual_velocity_share} must be in (0, 1]"
@@ -608,7 +614,8 @@ class TeleopClient:
                 else np.clip(np.zeros(n), model.min_q_rad, model.max_q_rad)
             )
             self._q_target = target
-        target = np.clip(target, model.min_q_rad, model.max_q_rad)
+        margin = self.config.limit_margin_rad
+        target = np.clip(target, model.min_q_rad + margin, model.max_q_rad - margin)
         if previous is None:
             q = target
             dq = np.zeros(n)

@@ -173,7 +173,8 @@ class DemoSettings:
         planner_factory: ``module:callable`` building planners in the service (``None``: the
             real ``throwopt.planner.Planner``).
         mocap_dir: Folder holding ``csv_throwaligned/`` (``None``: ``../shared/data/mocap``).
-        max_speed_mps: Reachable ball speed used as the envelope [m/s].
+        max_speed_mps: Reachable ball speed used as the envelope in every direction [m/s];
+            ``None``: the planner's envelope table.
         planner_latency_s: In the lock-step experiment, count this planning latency instead of
             the measured round trip [s].
         start_timeout_s: How long a child may take to get ready [s].
@@ -187,7 +188,7 @@ class DemoSettings:
     seed: int = 20240607
     planner_factory: str | None = None
     mocap_dir: Path | None = None
-    max_speed_mps: float = 7.0
+    max_speed_mps: float | None = None
     planner_latency_s: float | None = None
     start_timeout_s: float = 120.0
     extra_pythonpath: tuple[str, ...] = ()
@@ -336,9 +337,12 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
                 teleop_ep,
                 "--name",
                 name,
-                "--max-speed-mps",
-                f"{settings.max_speed_mps:g}",
-            ],
+            ]
+            + (
+                []
+                if settings.max_speed_mps is None
+                else ["--max-speed-mps", f"{settings.max_speed_mps:g}"]
+            ),
             name="teleop client",
             env=env,
         )

@@ -599,7 +599,7 @@ def run_experiment(
     *,
     model: RobotModel | None = None,
     solve: PlannerFunction | None = None,
-    max_speed_mps: float = 7.0,
+    max_speed_mps: float | None = None,
     envelope: Envelope | None = None,
     mapping: SpeedMapping | None = None,
     config: ClientConfig | None = None,
@@ -613,7 +613,8 @@ def run_experiment(
         trials: The operator inputs.
         model: The robot (default: the agile arm).
         solve: The planner function (default: ``throwopt.planner.Planner`` in-process).
-        max_speed_mps: Reachable speed used as a constant envelope when ``envelope`` is None.
+        max_speed_mps: Reachable speed used as a constant envelope when ``envelope`` is None;
+            ``None`` (default) uses the planner's shipped envelope table (7 m/s without one).
         envelope: Reachable speed per direction [m/s].
         mapping: Speed mapping.
         config: Client settings.
@@ -631,7 +632,11 @@ def run_experiment(
         from throwopt.cli.simulate import real_planner
 
         solve = real_planner(model)
-    envelope = envelope if envelope is not None else constant_envelope(max_speed_mps)
+    if envelope is None:
+        from throwopt.planner.envelope import reachable_speed
+
+        table = None if max_speed_mps is not None else reachable_speed(model.urdf_path)
+        envelope = table or constant_envelope(7.0 if max_speed_mps is None else max_speed_mps)
     results = []
     for index, trial in enumerate(trials):
         result = run_trial(

@@ -51,7 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mocap-dir", default=None, help="folder holding csv_throwaligned/ (default ../shared/...)"
     )
     parser.add_argument(
-        "--max-speed-mps", type=float, default=7.0, help="reachable speed (envelope) [m/s]"
+        "--max-speed-mps",
+        type=float,
+        default=None,
+        help="reachable speed in every direction [m/s] (default: the planner's envelope table)",
     )
     parser.add_argument(
         "--agility", choices=("faithful", "enhanced"), default="faithful", help="speed mapping"

@@ -117,13 +117,9 @@ def real_planner(model: RobotModel) -> PlannerFunction:
 def _table_envelope() -> Envelope:
     """The planner's shipped envelope table (7 m/s everywhere if there is none)."""
     from throwopt.model import load_model
-    from throwopt.planner.envelope import load_default_envelope
-    from throwopt.speedmap import envelope_from_table
+    from throwopt.planner.envelope import reachable_speed
 
-    table = load_default_envelope(load_model().urdf_path)
-    if table is None:
-        return _constant_envelope(7.0)
-    return envelope_from_table(*table.as_table())
+    return reachable_speed(load_model().urdf_path) or _constant_envelope(7.0)
 
 
 def _constant_envelope(speed_mps: float) -> Envelope:
@@ -179,6 +175,7 @@ def simulate(
     planner_latency_s: float | None = None,
     tail_s: float = 0.6,
     camera_rate_hz: float = 140.0,
+    ball_load_s: float = 0.5,
 ) -> dict[str, Any]:
     """Run ``recording`` through the client and the simulated robot; the JSON payload.
 
@@ -194,6 +191,9 @@ def simulate(
         planner_latency_s: Report this planning latency instead of the measured one [s].
         tail_s: Simulated time after the recording's end [s].
         camera_rate_hz: Frame rate of the ball's camera samples [Hz].
+        ball_load_s: When the ball is put into the head, after the start [s]: as a person would,
+            once the motors hold the arm (a ball in the head at power-on would be shaken out
+            by the motors taking hold of the arm).
     """
     if len(recording) < 2:
         raise RecordingError("the recording needs at least 2 frames", path=recording.source)
@@ -216,7 +216,7 @@ def simulate(
             q0 = Retargeter(model, calibration).retarget(frame)
             break
     clock = FakeClock(t0)
-    simulator = ArmSimulator(model, q0, t0_s=t0, with_ball=True)
+    simulator = ArmSimulator(model, q0, t0_s=t0, with_ball=False)
     channel = f"throwopt-simulate-{uuid.uuid4().hex}"
     motor_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     client_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
@@ -246,9 +246,13 @@ def simulate(
         )
         period = config.period_s
         ticks = math.ceil((recording.duration_s + tail_s) / period) + 1
+        is_loaded = False
         for k in range(ticks):
             now = t0 + k * period
             clock.set(max(now, clock.now_s()))
+            if not is_loaded and now - t0 >= ball_load_s:
+                simulator.load_ball()
+                is_loaded = True
             reports.append(client.tick(now))
             simulator.advance(period)
     finally:

@@ -17,10 +17,18 @@ from pathlib import Path
 
 from throwopt.planner.result import PlanRequest
 from throwopt.planner.solver import Planner
+from throwopt.speedmap import Envelope as SpeedEnvelope
+from throwopt.speedmap import envelope_from_table
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_ENVELOPE_PATH", "Envelope", "compute_envelope", "load_default_envelope"]
+__all__ = [
+    "DEFAULT_ENVELOPE_PATH",
+    "Envelope",
+    "compute_envelope",
+    "load_default_envelope",
+    "reachable_speed",
+]
 
 DEFAULT_ENVELOPE_PATH = Path(__file__).resolve().parents[1] / "data" / "envelope.json"
 
@@ -99,3 +107,10 @@ def load_default_envelope(urdf_path: Path, path: Path = DEFAULT_ENVELOPE_PATH) -
         max_speed_mps=tuple(tuple(row) for row in data["max_speed_mps"]),
         urdf_sha256=data["urdf_sha256"],
     )
+
+
+def reachable_speed(urdf_path: Path, path: Path = DEFAULT_ENVELOPE_PATH) -> SpeedEnvelope | None:
+    """The shipped table as a function ``(azimuth_deg, elevation_deg) -> speed [m/s]`` (bilinear,
+    clamped at the grid's edges), or ``None`` if there is no table for this URDF."""
+    table = load_default_envelope(urdf_path, path)
+    return None if table is None else envelope_from_table(*table.as_table())
