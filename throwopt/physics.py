@@ -12,27 +12,42 @@
   counted (:attr:`ArmSimulator.stop_contacts`) and logged.
 - **Joint friction** (viscous and Coulomb), named parameters, default 0 so that plans made on the
   nominal model execute exactly.
-- **Ball.** A point mass (``ArmConfig.ball_mass_kg``) in the lacrosse head's net, a bag far wider
-  at its opening than the ball. While the ball is *held*, the net holds it by a spring-damper on
-  the full 3-D offset ``d = p_ball - p_pocket`` from the pocket point (the URDF ``ball`` frame),
-  split along the pocket normal ``n`` (ball frame +x, the way out) into ``s = d . n`` and the
-  lateral rest. Along ``n`` the spring-damper pushes without bound (``s < 0``, the ball pressed
-  into the net) but can pull the ball back (tension, ``s > 0``) only up to the retention force
-  ``F_hold`` (:attr:`PocketContact.retention_force_n`, default twice the ball's weight): a net bag
-  keeps a ball through gentle motion in any orientation. Laterally it holds without bound.
-  The ball becomes free for good at the start of the first step in which
+- **Ball.** A point mass (``ArmConfig.ball_mass_kg``) in the lacrosse head ("head v3"), a
+  deep net bag far wider at its opening than the ball. Let ``d = p_ball - p_pocket`` be the
+  ball's offset from the pocket point (the URDF ``ball`` frame), ``n`` the pocket normal (ball
+  frame +x, the way out) and ``s = d . n``. The net pulls the ball back along ``-n`` with a
+  constant, weak force ``F_hold`` (:attr:`PocketContact.retention_weights`, default 0.3 ball
+  weights; ``retention_force_n`` to give it in newtons). The ball is in one of three phases:
 
-  - the tension the net would need to carry the ball along, ``-m (a_pocket - g) . n`` with the
-    pocket point's acceleration ``a_pocket`` over that step, exceeds ``F_hold``: the head brakes
-    along ``n`` harder than ``F_hold / m`` (~20 m/s^2 with gravity), or
-  - ``s`` exceeds the rim depth (:attr:`PocketContact.rim_depth_m`, default 5 mm): the net could
-    not keep it (its tension saturated at ``F_hold``).
+  - **pressed** (``s <= 0``): on the net. A stiff normal spring-damper pushes it out of the net
+    (never pulls), on top of the constant pull ``F_hold``: the normal force is
+    ``max(-k s - c s', 0) - F_hold``, so at rest the ball sits ``F_hold / k`` (~2 um) deep and
+    the net can carry a pull of at most ``F_hold``. A stiff lateral spring-damper holds the
+    lateral offset without bound (bilateral). Both are solved implicitly with the arm (below).
+    No drag (the net carries the ball; the arm feels exactly the loaded model's ball).
+  - **lifting** (``0 < s < rim_depth_m``, default 30 mm): off the net, inside the head. No
+    spring and no lateral force at all (the opening is far wider than the ball): only ``-F_hold
+    n`` (explicit, its reaction on the forearm at the ball), gravity and air drag (the same
+    drag as in flight, so from lift-off the ball moves as a ball in flight plus the net's weak
+    pull). When ``s`` comes back to ``<= 0`` the ball is pressed again: the normal
+    spring-damper (near critical damping) re-captures it with the pocket's velocity.
+  - **free** for good once ``s >= rim_depth_m``, at the start of that step (:attr:`BallRelease.t_s`).
+    The last lift-off before it (``s`` going from ``<= 0`` to ``> 0``, linearly interpolated
+    within the step) is :attr:`BallRelease.separation_t_s`, with the pocket point's velocity and
+    position then: the planner's release corresponds to lift-off. Then no contact of any kind:
+    the ball flies under gravity and quadratic drag (:mod:`throwopt.ball`) to the floor
+    (``z = -shoulder_height_m``).
 
-  Lateral loads alone never release the ball. Once free there is no contact of any kind: the
-  ball flies under gravity and quadratic drag (:mod:`throwopt.ball`) to the floor
-  (``z = -shoulder_height_m``). So the ball leaves when the head lets it go, never at a declared
-  time, and it leaves with the velocity it had in the net at that instant (the head's, to within
-  the net's compliance). :attr:`BallState.release` records that instant.
+  So a short spell of braking along ``n`` (beyond ``F_hold / m`` ~ 2.9 m/s^2 plus gravity's
+  inward part) lifts the ball a few millimetres and, if the head comes back, it falls back in; a
+  sustained braking at ``a`` lifts it out after ``sqrt(2 rim / (a - F_hold / m))`` (~36 ms at
+  50 m/s^2). Lateral loads alone never lift it (they do not act along ``n``). Gravity alone keeps
+  the ball in every pose where it pulls the ball out along ``n`` by less than ``F_hold`` (the
+  normal within ~17 deg below horizontal, or facing up); a pocket facing further down loses the
+  ball, as a real one does (facing straight down: lifted at once, out after ~94 ms). A ball that
+  lifts while its weight is lateral (the head's opening vertical) falls inside the head and is
+  snapped back onto the pocket point by the lateral spring when re-captured: a hard jolt if it
+  fell far (the net has no memory of where in the bag the ball landed).
 
 Integration: semi-implicit (symplectic) Euler at ``dt_s`` (default 0.5 ms): ``v+ = v + dt a``,
 ``q+ = q + dt v+``, one ``pin.aba`` per step. The joint-space forces that are linear in the state --
@@ -41,22 +56,20 @@ implicit Euler, as MuJoCo does for damping): the applied motor torque is the fir
 end-of-step state ``(q+, v+)``, clipped at the peak. This keeps the firmware's full gain range
 (kp up to 500 N m/rad, kd up to 5 N m s/rad) stable on joints with an inertia as small as the
 shoulder yaw's 1e-3 kg m^2 (``kd dt / I = 2.5`` would blow up explicit Euler); the acceleration is
-then ``(I + M^-1 D)^-1 a_aba`` with ``D = dt kd + dt^2 kp`` on the unsaturated joints. The net
-is linearly implicit the same way, coupled with the arm: its force is the spring-damper at the
-end-of-step offset, ``f = f0 - dt (dt K + C) (a_ball - a_point)`` with ``a_point = J a + drift``
+then ``(I + M^-1 D)^-1 a_aba`` with ``D = dt kd + dt^2 kp`` on the unsaturated joints. The
+pressed net is linearly implicit the same way, coupled with the arm: its force is the
+spring-damper at the end-of-step offset, ``f = f0 - dt (dt K + C) (a_ball - a_point)`` with ``a_point = J a + drift``
 the forearm's acceleration at the ball (point Jacobian ``J``), and the arm's response
 ``a = a0 - W J^T (f - f0)``, ``W = (I + M^-1 D)^-1 M^-1``: one 3 x 3 solve per step. So the net
 can be stiff (1e5 N/m, its modes near 1300 rad/s and higher with a light joint) and stable at
 any step up to 1 ms, and the arm feels exactly the force the ball feels (Newton's third law
-holds step by step). RK4 was not chosen: the contact and the stops are only C0 (one-sided) and
+holds step by step). The normal push is one-sided: if the implicit solve would make it pull, the
+step is solved again with the normal force at ``-F_hold`` (an active set, as for the torques). RK4 was not chosen: the contact and the stops are only C0 (one-sided) and
 the implicit terms do not fit a multi-stage explicit scheme, so RK4 would cost four ``aba`` per
 step for no gain in order there. The scheme is first order; the tests measure it against a
 DOP853 reference (0.44 mrad after a 0.3 s swing at 0.5 ms, halving with the step), against energy
 conservation of the free arm (error under 2 % of the kinetic energy over 0.5 s, halving with the
-step) and the release of a throw against a 0.1 ms run (speed within 0.5 %, direction within
-0.3 deg). At 0.1 ms the ball leaves at the braking onset with the pocket point's velocity within
-0.2 % and 0.15 deg; at the default 0.5 ms the same instant, within 0.3 % and 0.55 deg of
-``J(q) dq`` at that step's start state (the first-order lag of the scheme's velocities).
+step) and a braking of the pocket along ``n`` against ``s = 1/2 (a - F_hold / m) t^2``.
 Cost: about 100 us per 0.5 ms step with the ball held, 30 us without (this machine).
 
 Frames and units: the arm's base frame (origin at the shoulder centre, x forward, y left, z up),
@@ -104,18 +117,22 @@ def _frozen(values: object) -> np.ndarray:
 
 @dataclass(frozen=True, slots=True)
 class PocketContact:
-    """The lacrosse net's hold on the ball while it is held (see the module docstring).
+    """The lacrosse head's hold on the ball while it is in the head (see the module docstring).
 
     Attributes:
-        normal_stiffness_n_m: Spring of the net along the pocket normal [N/m].
-        normal_damping_n_s_m: Damper along the normal [N s/m] (critical is ``2 sqrt(k m)``, ~155
-            for the defaults; the net does not bounce).
-        lateral_stiffness_n_m: Spring of the net on the lateral offset [N/m].
-        lateral_damping_n_s_m: Damper on the lateral offset [N s/m].
-        retention_force_n: Largest tension the net can pull the ball back with [N], ``F_hold``;
-            ``None`` is ``retention_weights`` times the ball's weight.
-        retention_weights: ``F_hold`` in ball weights when ``retention_force_n`` is ``None``.
-        rim_depth_m: Offset along the normal beyond which the ball has left the net [m].
+        normal_stiffness_n_m: Spring of the net along the pocket normal while the ball is
+            pressed (``s <= 0``; it only pushes) [N/m].
+        normal_damping_n_s_m: Damper along the normal while pressed [N s/m] (critical is
+            ``2 sqrt(k m)``, ~155 for the defaults; the net does not bounce).
+        lateral_stiffness_n_m: Spring of the net on the lateral offset while pressed [N/m].
+        lateral_damping_n_s_m: Damper on the lateral offset while pressed [N s/m].
+        retention_force_n: The net's constant pull back along ``-n`` [N], ``F_hold`` (also the
+            largest pull it carries while pressed); ``None`` is ``retention_weights`` times the
+            ball's weight.
+        retention_weights: ``F_hold`` in ball weights when ``retention_force_n`` is ``None``
+            (default 0.3: a pocket facing down loses the ball).
+        rim_depth_m: Lift ``s`` along the normal at which the ball is out of the head for good
+            [m] (default 30 mm, a deep pocket); must be > 0.
     """
 
     normal_stiffness_n_m: float = 1.0e5
@@ -123,8 +140,8 @@ class PocketContact:
     lateral_stiffness_n_m: float = 1.0e5
     lateral_damping_n_s_m: float = 150.0
     retention_force_n: float | None = None
-    retention_weights: float = 2.0
-    rim_depth_m: float = 0.005
+    retention_weights: float = 0.3
+    rim_depth_m: float = 0.030
 
     def __post_init__(self) -> None:
         for name in (
@@ -138,6 +155,8 @@ class PocketContact:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise SimulationError(f"PocketContact.{name}={value} must be finite and >= 0")
+        if self.rim_depth_m <= 0.0:
+            raise SimulationError(f"PocketContact.rim_depth_m={self.rim_depth_m} must be > 0 m")
         force = self.retention_force_n
         if force is not None and not (math.isfinite(force) and force >= 0.0):
             raise SimulationError(
@@ -166,16 +185,19 @@ class HardStops:
 
 @dataclass(frozen=True, slots=True)
 class BallRelease:
-    """The moment the ball left the net, base frame.
+    """The ball's leaving the head, base frame.
 
     Attributes:
-        t_s: Release time [s]: the start of the first step in which the ball is free.
+        t_s: Release time [s]: the start of the first step with the ball past the rim
+            (``s >= rim_depth_m``), free for good from then on.
         position_m, velocity_mps: Ball state at that time [m], [m/s].
         q_rad, dq_rad_s: Arm state at that time [rad], [rad/s].
-        separation_t_s: When the net let the ball go [s]: equal to ``t_s`` (the ball is free
-            from the instant the net lets go; kept for the earlier contract).
-        cause: ``"retention"`` (the head braked along the normal beyond ``F_hold / m``) or
-            ``"rim"`` (the ball slid out past the rim with the net's tension saturated).
+        separation_t_s: Lift-off [s]: the last time before ``t_s`` that ``s`` went from
+            ``<= 0`` to ``> 0`` (interpolated within its step). The planner's release.
+        separation_velocity_mps: The pocket point's velocity at lift-off [m/s] (the ball's, to
+            within the net's compliance).
+        separation_position_m: The pocket point at lift-off [m].
+        cause: Always ``"rim"`` (kept for the earlier contract).
     """
 
     t_s: float
@@ -183,17 +205,31 @@ class BallRelease:
     velocity_mps: np.ndarray = field(repr=False)
     q_rad: np.ndarray = field(repr=False)
     dq_rad_s: np.ndarray = field(repr=False)
-    separation_t_s: float | None = None
-    cause: str = "retention"
+    separation_t_s: float = math.nan
+    separation_velocity_mps: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    separation_position_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    cause: str = "rim"
 
     def __post_init__(self) -> None:
-        for name in ("position_m", "velocity_mps", "q_rad", "dq_rad_s"):
+        for name in (
+            "position_m",
+            "velocity_mps",
+            "q_rad",
+            "dq_rad_s",
+            "separation_velocity_mps",
+            "separation_position_m",
+        ):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
 
     @property
     def speed_mps(self) -> float:
         """Ball speed at release [m/s]."""
         return float(np.linalg.norm(self.velocity_mps))
+
+    @property
+    def separation_speed_mps(self) -> float:
+        """The pocket point's speed at lift-off [m/s]."""
+        return float(np.linalg.norm(self.separation_velocity_mps))
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,13 +239,14 @@ class BallState:
     Attributes:
         t_s: Simulation time [s].
         position_m, velocity_mps: Ball centre and velocity, base frame [m], [m/s].
-        is_held: Still held by the net.
+        is_held: Still in the head (pressed or lifting).
         has_landed: Reached the floor; it then lies still at ``landing_position_m``.
         contact_force_n: Force of the net on the ball during the last step, base frame [N].
-        normal_offset_m: Offset from the pocket centre along the pocket normal [m] (``nan`` once
-            free).
+        normal_offset_m: Offset ``s`` from the pocket centre along the pocket normal at the
+            start of the last step [m] (``<= 0`` pressed, ``> 0`` lifting; ``nan`` once free).
         release: The release, once it happened.
         landing_t_s, landing_position_m: When and where it reached the floor, once it did.
+        is_lifting: In the head but off the net (``0 < s < rim``) during the last step.
     """
 
     t_s: float
@@ -222,6 +259,7 @@ class BallState:
     release: BallRelease | None = None
     landing_t_s: float | None = None
     landing_position_m: np.ndarray | None = field(default=None, repr=False)
+    is_lifting: bool = False
 
     def __post_init__(self) -> None:
         for name in ("position_m", "velocity_mps", "contact_force_n"):
