@@ -99,12 +99,13 @@ class ServiceStats:
 
 
 def default_planner_factory() -> Callable[[], PlannerLike]:
-    """``throwopt.planner.Planner`` on one shared, loaded model."""
+    """``throwopt.planner.Planner`` on one shared, loaded model, with the shipped envelope table
+    (requests beyond reach are answered ``infeasible`` at once)."""
     from throwopt.model import load_model
-    from throwopt.planner import Planner  # type: ignore[attr-defined]
+    from throwopt.planner.factory import default_planner
 
     model = load_model()
-    return lambda: Planner(model)
+    return lambda: default_planner(model)
 
 
 def load_factory(spec: str) -> Callable[[], PlannerLike]:

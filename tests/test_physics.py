@@ -1,8 +1,10 @@
 """Tests of throwopt.physics: the integrator against a fine reference and energy conservation,
 the firmware law and its saturation, consistency with inverse dynamics, hard stops, and the ball
-in the lacrosse net (held at rest in any orientation and under gentle motion, never released by
-lateral loads, released at once when the head brakes along the normal beyond F_hold / m, with
-the pocket point's velocity, felt exactly by the arm)."""
+in the lacrosse head v3 (held at rest wherever gravity pulls it out by less than F_hold -- facing
+down too with the default net of 2 ball weights -- lost facing down by a net weaker than the
+weight, never lifted by lateral loads, lifted a few mm by a short spike of pull and re-captured,
+lifted out by a sustained braking after sqrt(2 rim / a) with the pocket's lift-off velocity and
+nothing touching it on the way out, felt exactly by the arm while pressed)."""
 
 from __future__ import annotations
 
@@ -25,15 +27,30 @@ RAISED_Q = np.array([2.6, 0.0, 0.0, 1.5])
 #: The zero pose: the arm hangs, the pocket faces back (normal (-1, 0, 0)), the net carries the
 #: ball's weight laterally.
 HANGING_Q = np.zeros(4)
-#: The arm held forward, elbow straight: the pocket faces the floor (normal ~ (0, 0, -1)), the
-#: ball hangs in the net (tension).
+#: The arm held forward, elbow straight: the pocket faces the floor (normal ~ (0, 0, -1)).
 FACING_DOWN_Q = np.array([1.57, 0.0, 0.0, 0.0])
-#: Every orientation the net must hold the ball in, with the sign of the normal offset.
+#: Slightly raised forward: the normal ~10 deg below horizontal, gravity pulls the ball out by
+#: ~0.18 weights (< F_hold = 2 by default, and < 0.3 of the weak net below): held.
+TILTED_Q = np.array([0.18, 0.0, 0.0, 0.0])
+#: Further forward: the normal ~29 deg below horizontal, out by ~0.48 weights: held by the
+#: default net, lost by the weak one.
+TILTED_MORE_Q = np.array([0.5, 0.0, 0.0, 0.0])
+#: Every orientation the default net must hold the ball in.
 HOLDING_POSES = {
-    "raised": (RAISED_Q, -1),
-    "hanging": (HANGING_Q, 0),
-    "facing_down": (FACING_DOWN_Q, 1),
+    "raised": RAISED_Q,
+    "hanging": HANGING_Q,
+    "tilted": TILTED_Q,
+    "tilted_more": TILTED_MORE_Q,
+    "facing_down": FACING_DOWN_Q,
 }
+#: A net weaker than the ball's weight (0.3 weights): it loses the ball where gravity pulls it
+#: out by more than that.
+WEAK_NET = PocketContact(retention_weights=0.3)
+#: Forearm vertical, upper arm forward: the normal ~ +x (horizontal), elbow extension moves the
+#: pocket along +n.
+UPRIGHT_Q = np.array([1.57, 0.0, 0.0, 1.75])
+#: The forearm's lever from the elbow axis to the pocket point [m].
+ELBOW_LEVER_M = math.hypot(0.034, 0.26)
 #: A cocked elbow for the throw test (pocket facing up and slightly back).
 COCKED_Q = np.array([2.6, 0.0, 0.0, 2.3])
 
@@ -271,19 +288,23 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(min(1.0, cosine)))
 
 
-def test_ball_leaves_at_once_when_the_head_brakes_with_the_pocket_velocity(
+def _retention_n(model: RobotModel) -> float:
+    return PocketContact().retention_weights * model.arm.ball_mass_kg * 9.81
+
+
+def test_throw_lifts_off_at_the_braking_onset_with_the_pocket_velocity(
     model: RobotModel,
 ) -> None:
-    # A fine step, so that the comparison measures the net, not the integrator's O(dt) lag.
+    # A fine step, so that the comparison measures the head, not the integrator's O(dt) lag.
     sim, brake_t_s = _throw(model, record=True, dt_s=1e-4)
     ball = sim.ball
     assert ball is not None and ball.release is not None
     release = ball.release
     record = sim.record()
-    retention_n = PocketContact().retention_weights * model.arm.ball_mass_kg * 9.81
+    retention_n = _retention_n(model)
     assert sim.retention_force_n == pytest.approx(retention_n, rel=1e-12)
-    # The first instant the head's motion needs more tension than F_hold (independently of the
-    # simulator's own test): the braking along n beyond F_hold / m.
+    # The first instant the head's motion needs more pull than F_hold (independently of the
+    # simulator): the braking along n beyond F_hold / m.
     needs = np.array(
         [
             _pocket_need_n(model, record.q_rad[k], record.dq_rad_s[k], record.ddq_rad_s2[k])
@@ -293,21 +314,23 @@ def test_ball_leaves_at_once_when_the_head_brakes_with_the_pocket_velocity(
     onset = int(np.flatnonzero(needs < -retention_n)[0])
     onset_t_s = float(record.t_s[onset])
     assert brake_t_s - 1e-3 <= onset_t_s <= brake_t_s + 1e-3  # the braking frame started it
-    # Pushed all through the acceleration (several newtons), held until the onset ...
-    held_rows = record.t_s < release.t_s - 1e-12
+    # Pushed all through the acceleration (several newtons) until the onset ...
     pushed = np.einsum("ij,ij->i", record.contact_force_n[:onset], _normals(model, record, onset))
     assert pushed.max() > 5.0 and np.all(pushed[20:] > 0.0)
-    assert np.all(held_rows[:onset])
-    # ... and released within 2 ms of it, by the retention limit, at that very instant.
-    assert onset_t_s - 1e-12 <= release.t_s <= onset_t_s + 2e-3, (onset_t_s, release.t_s)
-    assert release.cause == "retention" and release.separation_t_s == release.t_s
-    # With the velocity the pocket point had at the onset (0.5 %, 0.2 deg).
-    _, pocket_velocity, normal = model.ball_state(record.q_rad[onset], record.dq_rad_s[onset])
+    # ... lifted off (s > 0) within 1.5 ms of it (the net's preload unloads first: ~1 ms at
+    # this peak-torque braking), and out over the rim later (it takes tens of ms).
+    assert 0.0 <= release.separation_t_s - onset_t_s < 1.5e-3, (onset_t_s, release.separation_t_s)
+    assert release.t_s > release.separation_t_s + 0.02
+    assert release.cause == "rim"
+    # Lift-off with the velocity the pocket point had then (0.5 %, 0.2 deg).
+    pocket_velocity = _pocket_velocity_at(model, record, release.separation_t_s)
+    k = int(np.searchsorted(record.t_s, release.separation_t_s))
+    normal = model.ball_state(record.q_rad[k], record.dq_rad_s[k])[2]
     speed = float(np.linalg.norm(pocket_velocity))
     assert speed > 4.0
-    assert abs(release.speed_mps / speed - 1.0) < 5e-3, (release.speed_mps, speed)
-    assert _angle_deg(release.velocity_mps, pocket_velocity) < 0.2
-    assert float(release.velocity_mps @ normal) > 0.95 * release.speed_mps  # out of the pocket
+    assert abs(release.separation_speed_mps / speed - 1.0) < 5e-3
+    assert _angle_deg(release.separation_velocity_mps, pocket_velocity) < 0.2
+    assert float(release.separation_velocity_mps @ normal) > 0.95 * speed  # out of the pocket
     # Then it flies to the floor, the same flight as ball.fly from the release.
     assert ball.has_landed and ball.landing_position_m is not None
     assert ball.landing_position_m[2] == pytest.approx(sim.floor_z_m)
@@ -315,8 +338,18 @@ def test_ball_leaves_at_once_when_the_head_brakes_with_the_pocket_velocity(
     assert flight is not None
     assert flight.t_s[0] == release.t_s
     np.testing.assert_allclose(flight.landing_position_m, ball.landing_position_m, atol=0.01)
-    # Free for good: no contact force after the release.
-    assert np.all(record.contact_force_n[record.t_s >= release.t_s - 1e-12] == 0.0)
+    # Off the net after lift-off: nothing touches the ball, lifting or free.
+    lifting = (record.t_s > release.separation_t_s + 1e-4) & (record.t_s < release.t_s - 1e-12)
+    assert lifting.sum() > 10
+    assert np.all(record.contact_force_n[record.t_s > release.separation_t_s + 1e-4] == 0.0)
+
+
+def _pocket_velocity_at(model: RobotModel, record, t_s: float) -> np.ndarray:
+    """The pocket point's velocity at ``t_s``, linear between the record's rows."""
+    k = int(np.searchsorted(record.t_s, t_s))
+    w = (t_s - record.t_s[k - 1]) / (record.t_s[k] - record.t_s[k - 1])
+    pocket = [model.ball_state(record.q_rad[j], record.dq_rad_s[j])[1] for j in (k - 1, k)]
+    return (1 - w) * pocket[0] + w * pocket[1]
 
 
 def _normals(model: RobotModel, record, rows: int) -> np.ndarray:
@@ -324,15 +357,16 @@ def _normals(model: RobotModel, record, rows: int) -> np.ndarray:
 
 
 def test_release_at_the_default_step(model: RobotModel) -> None:
-    # At 0.5 ms the release is the same instant; its velocity is within the integrator's
-    # first-order lag of the pocket point's (J(q_k) v_k at the step's start state).
-    sim, brake_t_s = _throw(model)
+    # At 0.5 ms the lift-off is the same instant; its velocity is within the integrator's
+    # first-order lag of the pocket point's.
+    sim, brake_t_s = _throw(model, record=True)
     release = sim.ball.release  # type: ignore[union-attr]
-    assert release is not None and release.cause == "retention"
-    assert brake_t_s - 1e-3 <= release.t_s <= brake_t_s + 2e-3
-    _, pocket_velocity, _ = model.ball_state(release.q_rad, release.dq_rad_s)
-    assert abs(release.speed_mps / float(np.linalg.norm(pocket_velocity)) - 1.0) < 5e-3
-    assert _angle_deg(release.velocity_mps, pocket_velocity) < 0.7
+    assert release is not None and release.cause == "rim"
+    assert brake_t_s - 1e-3 <= release.separation_t_s <= brake_t_s + 2e-3
+    record = sim.record()
+    pocket_velocity = _pocket_velocity_at(model, record, release.separation_t_s)
+    assert abs(release.separation_speed_mps / float(np.linalg.norm(pocket_velocity)) - 1) < 5e-3
+    assert _angle_deg(release.separation_velocity_mps, pocket_velocity) < 0.7
 
 
 def test_release_converges_with_the_step(model: RobotModel) -> None:
@@ -340,57 +374,63 @@ def test_release_converges_with_the_step(model: RobotModel) -> None:
     fine, _ = _throw(model, dt_s=1e-4)
     a, b = coarse.ball.release, fine.ball.release  # type: ignore[union-attr]
     assert a is not None and b is not None
-    assert abs(a.speed_mps - b.speed_mps) < 0.005 * b.speed_mps, (a.speed_mps, b.speed_mps)
-    assert _angle_deg(a.velocity_mps, b.velocity_mps) < 0.3
+    speeds = (a.separation_speed_mps, b.separation_speed_mps)
+    assert abs(speeds[0] - speeds[1]) < 0.005 * speeds[1], speeds
+    assert _angle_deg(a.separation_velocity_mps, b.separation_velocity_mps) < 0.6
+    assert abs(a.separation_t_s - b.separation_t_s) < 1e-3
     assert abs(a.t_s - b.t_s) < 1e-3
+    assert abs(a.speed_mps - b.speed_mps) < 0.005 * b.speed_mps
 
 
 @pytest.mark.parametrize("pose", sorted(HOLDING_POSES))
-def test_ball_is_held_at_rest_in_any_orientation(model: RobotModel, pose: str) -> None:
-    q0, offset_sign = HOLDING_POSES[pose]
+def test_ball_is_held_at_rest_where_gravity_pulls_out_less_than_f_hold(
+    model: RobotModel, pose: str
+) -> None:
+    q0 = HOLDING_POSES[pose]
     sim = ArmSimulator(model, q0)
     sim.set_commands(_hold(model, q0))
     sim.advance(2.0)
     ball = sim.ball
     assert ball is not None and ball.is_held and ball.release is None, pose
+    assert not ball.is_lifting and ball.normal_offset_m <= 0.0  # pressed on the net
     pocket, _, normal = model.ball_state(sim.q_rad, sim.dq_rad_s)
     assert np.linalg.norm(ball.position_m - pocket) < 1e-4
-    # The net carries exactly the ball's weight ...
     weight_n = model.arm.ball_mass_kg * 9.81
+    outward_n = -weight_n * normal[2]  # gravity's pull out along n
+    assert outward_n < sim.retention_force_n
+    # The net carries exactly the ball's weight.
     np.testing.assert_allclose(ball.contact_force_n, [0.0, 0.0, weight_n], atol=1e-6)
-    # ... pushing (ball pressed in), laterally, or pulling (ball hanging in the net).
-    along = float(ball.contact_force_n @ normal)
-    if offset_sign < 0:
-        assert along > 0.99 * weight_n * abs(normal[2]) and ball.normal_offset_m < 0
-    elif offset_sign > 0:
-        assert along < -0.99 * weight_n and ball.normal_offset_m > 0
-    else:
-        assert abs(along) < 1e-3 * weight_n
-    assert weight_n < sim.retention_force_n  # the weight alone is within F_hold
 
 
-def test_a_net_weaker_than_the_weight_drops_the_ball_facing_down(model: RobotModel) -> None:
-    weak = PocketContact(retention_force_n=0.5 * model.arm.ball_mass_kg * 9.81)
-    sim = ArmSimulator(model, FACING_DOWN_Q, contact=weak)
-    sim.set_commands(_hold(model, FACING_DOWN_Q))
-    sim.advance(0.05)
+@pytest.mark.parametrize("q0", [FACING_DOWN_Q, TILTED_MORE_Q], ids=["facing_down", "tilted_more"])
+def test_a_weak_net_facing_down_loses_the_ball(model: RobotModel, q0: np.ndarray) -> None:
+    sim = ArmSimulator(model, q0, drag=None, contact=WEAK_NET)
+    sim.set_commands(_hold(model, q0, kp=300.0, kd=6.0))
+    sim.advance(0.5)
     release = sim.ball.release  # type: ignore[union-attr]
-    assert release is not None and release.cause == "retention" and release.t_s == 0.0
-    # the same net holds the ball in the raised pose (it is pressed in, not pulled)
-    raised = ArmSimulator(model, RAISED_Q, contact=weak)
-    raised.set_commands(_hold(model, RAISED_Q))
-    raised.advance(0.5)
-    assert raised.ball is not None and raised.ball.is_held
+    assert release is not None and release.cause == "rim"
+    # Lifted at once (gravity's pull out along n beats F_hold), then nothing holds it: out after
+    # s = 1/2 g_out t^2 = rim.
+    _, _, normal = model.ball_state(q0, np.zeros(4))
+    assert -9.81 * normal[2] * model.arm.ball_mass_kg > sim.retention_force_n
+    out_mps2 = -9.81 * normal[2]
+    expected_s = math.sqrt(2 * WEAK_NET.rim_depth_m / out_mps2)
+    assert release.separation_t_s < 1e-3
+    assert release.t_s == pytest.approx(expected_s, abs=3e-3), (release.t_s, expected_s)
 
 
-@pytest.mark.parametrize("pose", ["raised", "hanging"])
-def test_ball_stays_in_the_pocket_under_gentle_motion(model: RobotModel, pose: str) -> None:
-    q0 = HOLDING_POSES[pose][0]
+@pytest.mark.parametrize(("pose", "scale"), [("raised", 1.0), ("hanging", 0.4)])
+def test_ball_stays_in_the_pocket_under_gentle_motion(
+    model: RobotModel, pose: str, scale: float
+) -> None:
+    # Hanging, the weight is lateral: only F_hold / m ~ 20 m/s^2 of pull along n is allowed
+    # before the ball lifts and drifts out of the (vertical) opening, so the motion is gentler.
+    q0 = HOLDING_POSES[pose]
     sim = ArmSimulator(model, q0)
     deepest = 0.0
     for k in range(150):
         t = 0.01 * k
-        target = q0 + np.array(
+        target = q0 + scale * np.array(
             [
                 0.2 * math.sin(2 * math.pi * t),
                 0.15 * math.sin(math.pi * t),
@@ -402,34 +442,34 @@ def test_ball_stays_in_the_pocket_under_gentle_motion(model: RobotModel, pose: s
         sim.advance(0.01)
         ball = sim.ball
         assert ball is not None and ball.is_held, f"ball left at t={sim.t_s:.2f} s"
-        deepest = max(deepest, abs(ball.normal_offset_m))
-    assert deepest < 1e-3
-    assert np.max(np.abs(sim.q_rad - q0)) > 0.1  # the arm did move
+        deepest = max(deepest, ball.normal_offset_m)
+    assert deepest < PocketContact().rim_depth_m / 3
+    assert np.max(np.abs(sim.q_rad - q0)) > 0.1 * scale  # the arm did move
 
 
 def test_lateral_loads_alone_never_release_the_ball(model: RobotModel) -> None:
     # Hanging, the normal is -x; the shoulder roll (about x) swings the head in the y-z plane:
-    # every load on the ball is lateral, and far beyond F_hold.
-    # a light net (2 ball weights) so that the shake below loads it laterally at 3x its retention
-    sim = ArmSimulator(model, HANGING_Q, record=True, contact=PocketContact(retention_weights=2.0))
+    # every load on the ball is lateral, and far beyond the weak net's F_hold.
+    sim = ArmSimulator(model, HANGING_Q, record=True, contact=WEAK_NET)
     for k in range(100):
         t = 0.01 * k
         target = HANGING_Q + np.array([0.0, 0.4 + 0.4 * math.sin(4 * math.pi * t), 0.0, 0.0])
         sim.set_commands(_hold(model, target, kp=120.0, kd=3.0))
         sim.advance(0.01)
         assert sim.ball is not None and sim.ball.is_held, f"ball left at t={sim.t_s:.2f} s"
+        assert not sim.ball.is_lifting and sim.ball.normal_offset_m <= 0.0
     record = sim.record()
     normals = _normals(model, record, record.t_s.size)
     along = np.einsum("ij,ij->i", record.contact_force_n, normals)
     lateral = np.linalg.norm(record.contact_force_n - along[:, None] * normals, axis=1)
-    assert lateral.max() > 3 * sim.retention_force_n, lateral.max()
-    # the normal force stays far from the limit (small, from the other joints' wobble)
-    assert np.max(np.abs(along)) < 0.25 * sim.retention_force_n
+    assert lateral.max() > 10 * sim.retention_force_n, lateral.max()
+    # along n only the net's pull balanced by its push: never the push's loss (lift-off)
+    assert np.all(along >= -sim.retention_force_n * (1 + 1e-9))
 
 
 @pytest.mark.parametrize("pose", sorted(HOLDING_POSES))
 def test_holding_the_ball_needs_the_loaded_gravity_torque(model: RobotModel, pose: str) -> None:
-    q0 = HOLDING_POSES[pose][0]
+    q0 = HOLDING_POSES[pose]
     # Feed-forward only the arm's own gravity: the PD must make up the ball's share.
     with_ball = ArmSimulator(model, q0)
     without = ArmSimulator(model, q0, with_ball=False)
@@ -510,6 +550,10 @@ def test_bad_input_is_refused(model: RobotModel) -> None:
         PocketContact(retention_force_n=-1.0)
     with pytest.raises(SimulationError, match="rim_depth_m"):
         PocketContact(rim_depth_m=math.nan)
+    with pytest.raises(SimulationError, match="rim_depth_m"):
+        PocketContact(rim_depth_m=0.0)
+    with pytest.raises(SimulationError, match="recentre_time_s"):
+        PocketContact(recentre_time_s=0.0)
 
 
 def test_two_seconds_cost_well_under_two_cpu_seconds(model: RobotModel) -> None:
@@ -533,3 +577,112 @@ def test_flight_after_release_matches_ball_fly(model: RobotModel) -> None:
         t0_s=release.t_s,
     )
     assert flight.t_s[-1] == pytest.approx(sim.ball.landing_t_s, abs=2e-3)  # type: ignore[union-attr]
+
+
+def _drive_elbow(
+    sim: ArmSimulator, model: RobotModel, hold_q: np.ndarray, alpha_rad_s2: float
+) -> None:
+    """One 0.5 ms step: the shoulder held at ``hold_q`` by a stiff PD, the elbow driven by
+    feed-forward torque alone at the angular acceleration ``alpha_rad_s2`` (inverse dynamics of
+    the arm without the ball, a few grams' error)."""
+    pm = model.pin_model
+    q, dq = sim.q_rad, sim.dq_rad_s
+    tau = pin.rnea(pm, pm.createData(), q, dq, np.array([0.0, 0.0, 0.0, alpha_rad_s2]))
+    gravity = model.gravity_torque(q, loaded=True)
+    commands = [
+        MotorCommand(p_rad=float(hold_q[i]), kp=300.0, kd=6.0, tau_ff_nm=float(gravity[i]))
+        for i in range(3)
+    ]
+    commands.append(MotorCommand(tau_ff_nm=float(tau[3])))
+    sim.set_commands(commands)
+    sim.advance(5e-4)
+
+
+def test_a_short_spike_of_pull_lifts_the_ball_and_it_is_recaptured(model: RobotModel) -> None:
+    # Raised pose, at rest; the elbow flexes (pocket along -n) at 100 m/s^2 for 15 ms, then
+    # comes back to rest at 50 m/s^2 (a wind-up twitch), then holds.
+    sim = ArmSimulator(model, RAISED_Q, record=True)
+    sim.set_commands(_hold(model, RAISED_Q, kp=300.0, kd=6.0))
+    sim.advance(0.1)
+    start_t_s = sim.t_s
+    deepest = 0.0
+    while sim.t_s < start_t_s + 0.045 - 1e-9:
+        pull = 100.0 if sim.t_s < start_t_s + 0.015 - 1e-9 else -50.0
+        _drive_elbow(sim, model, RAISED_Q, pull / ELBOW_LEVER_M)
+        deepest = max(deepest, sim.ball.normal_offset_m)  # type: ignore[union-attr]
+    stop_q = sim.q_rad
+    sim.set_commands(_hold(model, stop_q, kp=300.0, kd=6.0))
+    lifted_steps = 0
+    for _ in range(400):  # 0.2 s
+        sim.advance(5e-4)
+        ball = sim.ball
+        assert ball is not None and ball.is_held, f"ball left at t={sim.t_s:.4f} s"
+        deepest = max(deepest, ball.normal_offset_m)
+        lifted_steps += ball.is_lifting
+    sim.advance(0.3)
+    ball = sim.ball
+    assert ball is not None and ball.is_held and ball.release is None
+    # The pull demanded of the net peaked near 100 m/s^2 (independently, from the record) ...
+    record = sim.record()
+    spike = (record.t_s >= start_t_s) & (record.t_s < start_t_s + 0.015)
+    needs = [
+        -_pocket_need_n(model, record.q_rad[k], record.dq_rad_s[k], record.ddq_rad_s2[k])
+        / model.arm.ball_mass_kg
+        for k in np.flatnonzero(spike)
+    ]
+    assert 90.0 < float(np.median(needs)) < 110.0, np.median(needs)
+    # ... it lifted the ball by millimetres, not over the rim, and the ball fell back in.
+    assert 2e-3 < deepest < PocketContact().rim_depth_m, deepest
+    assert lifted_steps > 0
+    assert not ball.is_lifting and ball.normal_offset_m <= 0.0
+    np.testing.assert_allclose(
+        ball.contact_force_n, [0.0, 0.0, model.arm.ball_mass_kg * 9.81], atol=1e-3
+    )
+    pocket, _, _ = model.ball_state(sim.q_rad, sim.dq_rad_s)
+    assert np.linalg.norm(ball.position_m - pocket) < 1e-4
+
+
+@pytest.mark.parametrize("brake_mps2", [40.0, 60.0])
+def test_a_sustained_braking_lifts_the_ball_out_after_the_predicted_time(
+    model: RobotModel, brake_mps2: float
+) -> None:
+    # The elbow extends at 8 rad/s (pocket ~2 m/s along n, normal near horizontal), coasts for
+    # 20 ms (the ball pressed), then brakes along n at brake_mps2.
+    sim = ArmSimulator(model, UPRIGHT_Q, [0.0, 0.0, 0.0, -8.0], record=True, drag=None)
+    mass_kg = model.arm.ball_mass_kg
+    while sim.ball.release is None and sim.t_s < 0.2:  # type: ignore[union-attr]
+        alpha = brake_mps2 / ELBOW_LEVER_M if sim.t_s >= 0.02 - 1e-9 else 0.0
+        _drive_elbow(sim, model, UPRIGHT_Q, alpha)
+    release = sim.ball.release  # type: ignore[union-attr]
+    assert release is not None and release.cause == "rim"
+    record = sim.record()
+    needs = np.array(
+        [
+            -_pocket_need_n(model, record.q_rad[k], record.dq_rad_s[k], record.ddq_rad_s2[k])
+            / mass_kg
+            for k in range(record.t_s.size)
+        ]
+    )
+    # Lift-off at the braking onset (the demanded pull first beyond F_hold / m) ...
+    retention_mps2 = sim.retention_force_n / mass_kg
+    onset_t_s = float(record.t_s[np.flatnonzero(needs > retention_mps2)[0]])
+    assert onset_t_s == pytest.approx(0.02, abs=1e-3)
+    assert abs(release.separation_t_s - onset_t_s) < 1e-3
+    # ... out over the rim after s = 1/2 a t^2 (nothing holds it once lifted), with a the
+    # demanded pull measured over the lift (within 2 m/s^2 of the target).
+    lifting = (record.t_s >= release.separation_t_s) & (record.t_s < release.t_s)
+    pull = float(needs[lifting].mean())
+    assert abs(pull - brake_mps2) < 2.0 and np.ptp(needs[lifting]) < 4.0
+    expected_s = math.sqrt(2 * PocketContact().rim_depth_m / pull)
+    lift_s = release.t_s - release.separation_t_s
+    assert lift_s == pytest.approx(expected_s, abs=2e-3), (lift_s, expected_s)
+    # The recorded lift-off velocity is the pocket point's then (interpolated between rows).
+    pocket_velocity = _pocket_velocity_at(model, record, release.separation_t_s)
+    assert abs(release.separation_speed_mps / np.linalg.norm(pocket_velocity) - 1) < 2e-3
+    assert _angle_deg(release.separation_velocity_mps, pocket_velocity) < 0.1
+    # The ball at the rim moves with the lift-off velocity carried as in flight from lift-off
+    # (gravity only, drag is off here): 1.5 %, 0.5 deg -- so a flight measured from the rim is
+    # the flight of a ball released at lift-off.
+    expected = release.separation_velocity_mps + np.array([0.0, 0.0, -9.81]) * lift_s
+    assert abs(release.speed_mps / np.linalg.norm(expected) - 1) < 0.015
+    assert _angle_deg(release.velocity_mps, expected) < 0.5

@@ -161,9 +161,15 @@ class FailingPhysics:
 
 
 def test_thread_failure_is_raised_by_stop(open_bus: OpenBus) -> None:
-    with open_bus() as motor_side:
+    with open_bus() as host, open_bus() as motor_side:
         motors = SimulatedMotors(motor_side, FailingPhysics())
         motors.start()
+        # the physics runs (and here fails) once a motor is in motor mode
+        host.send(
+            can.Message(
+                arbitration_id=1, data=SpecialFrame.ENTER_MOTOR_MODE.value, is_extended_id=False
+            )
+        )
         deadline_s = time.monotonic() + 5.0
         while motors.is_running and time.monotonic() < deadline_s:
             time.sleep(0.001)  # polling a state with a deadline, not synchronising on time

@@ -15,9 +15,9 @@
 - **Ball.** A point mass (``ArmConfig.ball_mass_kg``) in the lacrosse head ("head v3"), a
   deep net bag far wider at its opening than the ball. Let ``d = p_ball - p_pocket`` be the
   ball's offset from the pocket point (the URDF ``ball`` frame), ``n`` the pocket normal (ball
-  frame +x, the way out) and ``s = d . n``. The net pulls the ball back along ``-n`` with a
-  constant, weak force ``F_hold`` (:attr:`PocketContact.retention_weights`, default 0.3 ball
-  weights; ``retention_force_n`` to give it in newtons). The ball is in one of three phases:
+  frame +x, the way out) and ``s = d . n``. While the ball lies on the net, the net holds it
+  back along ``-n`` with at most ``F_hold`` (:attr:`PocketContact.retention_weights`, default 2
+  ball weights; ``retention_force_n`` to give it in newtons). The ball is in one of three phases:
 
   - **pressed** (``s <= 0``): on the net. A stiff normal spring-damper pushes it out of the net
     (never pulls), on top of the constant pull ``F_hold``: the normal force is
@@ -25,11 +25,10 @@
     the net can carry a pull of at most ``F_hold``. A stiff lateral spring-damper holds the
     lateral offset without bound (bilateral). Both are solved implicitly with the arm (below).
     No drag (the net carries the ball; the arm feels exactly the loaded model's ball).
-  - **lifting** (``0 < s < rim_depth_m``, default 30 mm): off the net, inside the head. No
-    spring and no lateral force at all (the opening is far wider than the ball): only ``-F_hold
-    n`` (explicit, its reaction on the forearm at the ball), gravity and air drag (the same
-    drag as in flight, so from lift-off the ball moves as a ball in flight plus the net's weak
-    pull). When ``s`` comes back to ``<= 0`` the ball is pressed again: the normal
+  - **lifting** (``0 < s < rim_depth_m``, default 30 mm): off the net, inside the head. Nothing
+    touches the ball (the opening is far wider than the ball, and the net's hold acts only on a
+    ball lying on it): gravity and air drag only (the same drag as in flight, so from lift-off
+    the ball moves exactly as a ball in flight). When ``s`` comes back to ``<= 0`` the ball is pressed again: the normal
     spring-damper (near critical damping) re-captures it with the pocket's velocity.
   - **free** for good once ``s >= rim_depth_m``, at the start of that step (:attr:`BallRelease.t_s`).
     The last lift-off before it (``s`` going from ``<= 0`` to ``> 0``, linearly interpolated
@@ -38,13 +37,13 @@
     the ball flies under gravity and quadratic drag (:mod:`throwopt.ball`) to the floor
     (``z = -shoulder_height_m``).
 
-  So a short spell of braking along ``n`` (beyond ``F_hold / m`` ~ 2.9 m/s^2 plus gravity's
+  So a short spell of braking along ``n`` (beyond ``F_hold / m`` ~ 20 m/s^2 plus gravity's
   inward part) lifts the ball a few millimetres and, if the head comes back, it falls back in; a
-  sustained braking at ``a`` lifts it out after ``sqrt(2 rim / (a - F_hold / m))`` (~36 ms at
-  50 m/s^2). Lateral loads alone never lift it (they do not act along ``n``). Gravity alone keeps
-  the ball in every pose where it pulls the ball out along ``n`` by less than ``F_hold`` (the
-  normal within ~17 deg below horizontal, or facing up); a pocket facing further down loses the
-  ball, as a real one does (facing straight down: lifted at once, out after ~94 ms). A ball that
+  sustained braking at ``a`` lifts it out after ``sqrt(2 rim / a)`` (~35 ms at 50 m/s^2), and the
+  flight measured from the rim is the flight of a ball let go at lift-off (the planner's
+  release). Lateral loads alone never lift it (they do not act along ``n``). Gravity alone keeps
+  the ball in every pose where it pulls the ball out along ``n`` by less than ``F_hold``: with the
+  default 2 weights, in any pose; a net weaker than the ball's weight loses it facing down. A ball that
   lifts while its weight is lateral (the head's opening vertical) falls inside the head and is
   snapped back onto the pocket point by the lateral spring when re-captured: a hard jolt if it
   fell far (the net has no memory of where in the bag the ball landed).
@@ -69,7 +68,7 @@ the implicit terms do not fit a multi-stage explicit scheme, so RK4 would cost f
 step for no gain in order there. The scheme is first order; the tests measure it against a
 DOP853 reference (0.44 mrad after a 0.3 s swing at 0.5 ms, halving with the step), against energy
 conservation of the free arm (error under 2 % of the kinetic energy over 0.5 s, halving with the
-step) and a braking of the pocket along ``n`` against ``s = 1/2 (a - F_hold / m) t^2``.
+step) and a braking of the pocket along ``n`` against ``s = 1/2 a t^2``.
 Cost: about 100 us per 0.5 ms step with the ball held, 30 us without (this machine).
 
 Frames and units: the arm's base frame (origin at the shoulder centre, x forward, y left, z up),
@@ -126,13 +125,19 @@ class PocketContact:
             ``2 sqrt(k m)``, ~155 for the defaults; the net does not bounce).
         lateral_stiffness_n_m: Spring of the net on the lateral offset while pressed [N/m].
         lateral_damping_n_s_m: Damper on the lateral offset while pressed [N s/m].
-        retention_force_n: The net's constant pull back along ``-n`` [N], ``F_hold`` (also the
-            largest pull it carries while pressed); ``None`` is ``retention_weights`` times the
-            ball's weight.
+        retention_force_n: ``F_hold`` [N]: the largest pull the net holds a ball lying on it
+            with (a constant preload while pressed; nothing once the ball has lifted);
+            ``None`` is ``retention_weights`` times the ball's weight.
         retention_weights: ``F_hold`` in ball weights when ``retention_force_n`` is ``None``
-            (default 0.3: a pocket facing down loses the ball).
+            (default 2: the ball stays in a pocket facing down, and a braking of the head along
+            ``n`` beyond ~20 m/s^2 lifts it; the planner pulls away at 40 m/s^2 or more).
         rim_depth_m: Lift ``s`` along the normal at which the ball is out of the head for good
             [m] (default 30 mm, a deep pocket); must be > 0.
+        recentre_time_s: Time constant [s] with which a re-captured ball settles back to the
+            pocket point: at re-capture the lateral spring's rest point is where the ball landed
+            on the net, and it relaxes to the pocket point with this time constant (no snap of
+            the stiff lateral spring on a ball that fell centimetres inside the head); must be
+            > 0.
     """
 
     normal_stiffness_n_m: float = 1.0e5
@@ -140,8 +145,9 @@ class PocketContact:
     lateral_stiffness_n_m: float = 1.0e5
     lateral_damping_n_s_m: float = 150.0
     retention_force_n: float | None = None
-    retention_weights: float = 0.3
+    retention_weights: float = 2.0
     rim_depth_m: float = 0.030
+    recentre_time_s: float = 0.05
 
     def __post_init__(self) -> None:
         for name in (
@@ -151,12 +157,14 @@ class PocketContact:
             "lateral_damping_n_s_m",
             "retention_weights",
             "rim_depth_m",
+            "recentre_time_s",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise SimulationError(f"PocketContact.{name}={value} must be finite and >= 0")
-        if self.rim_depth_m <= 0.0:
-            raise SimulationError(f"PocketContact.rim_depth_m={self.rim_depth_m} must be > 0 m")
+        for name in ("rim_depth_m", "recentre_time_s"):
+            if getattr(self, name) <= 0.0:
+                raise SimulationError(f"PocketContact.{name}={getattr(self, name)} must be > 0")
         force = self.retention_force_n
         if force is not None and not (math.isfinite(force) and force >= 0.0):
             raise SimulationError(
@@ -301,6 +309,9 @@ class SimulationRecord:
 
 _RECORD_FIELDS = SimulationRecord.__dataclass_fields__.keys()
 
+# The ball's phase in a step.
+_FREE, _PRESSED, _LIFTING = 0, 1, 2
+
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """3-vector cross product (np.cross costs ~10 us of Python per call)."""
@@ -402,6 +413,9 @@ class ArmSimulator:
         arm = model.arm
         self._contact = contact or PocketContact()
         self._rim = float(self._contact.rim_depth_m)
+        self._recentre_rate = 1.0 / float(self._contact.recentre_time_s)
+        self._anchor_local = np.zeros(3)  # the lateral spring's rest point, forearm frame
+        self._anchored = False
         self._ball_mass = float(arm.ball_mass_kg)
         if isinstance(drag, str) and drag != "default":
             raise SimulationError(f"drag={drag!r}: give a BallDrag, None or 'default'")
@@ -433,6 +447,12 @@ class ArmSimulator:
         self._ball_f = np.zeros(3)
         self._ball_s = math.nan
         self._held = False
+        self._phase = _FREE
+        self._lateral_f = np.zeros(3)
+        self._lateral_gain = 0.0
+        self._normal_active = False
+        self._point_acceleration = np.zeros(3)
+        self._separation: tuple[float, np.ndarray, np.ndarray] | None = None
         self._landed = False
         self._release: BallRelease | None = None
         self._landing_t: float | None = None
@@ -518,6 +538,7 @@ class ArmSimulator:
             release=self._release,
             landing_t_s=self._landing_t,
             landing_position_m=self._landing_p,
+            is_lifting=self._held and self._phase == _LIFTING,
         )
 
     @property
@@ -576,6 +597,9 @@ class ArmSimulator:
         self._ball_f = np.zeros(3)
         self._ball_s = 0.0
         self._held = True
+        self._phase = _PRESSED
+        self._anchored = False
+        self._separation = None
         self._landed = False
         self._release = None
         self._landing_t = None
@@ -626,28 +650,37 @@ class ArmSimulator:
         return SimulationRecord(**arrays)
 
     # ------------------------------------------------------------------ one step
-    def _ball_contact(self) -> bool:
-        """The net at the start of the step: its explicit force on the ball at the end-of-step
-        offset (``self._ball_f``), the point Jacobian and drift acceleration of the forearm at
-        the ball, and the implicit coefficients. Returns ``False`` if the ball is past the rim
-        (it is then free and nothing is applied)."""
+    def _ball_contact(self) -> int:
+        """The head at the start of the step: the ball's phase (``_FREE`` if it is past the
+        rim: it is then released and nothing is applied), the net's explicit force on the ball
+        (``self._ball_f``; pressed: at the end-of-step offset), the point Jacobian and drift
+        acceleration of the forearm at the ball and the implicit coefficients (pressed)."""
         model, data = self._pin, self._data
         pin.forwardKinematics(model, data, self._q, self._v, self._zeros)
         frame = pin.updateFramePlacement(model, data, self._ball_frame)
         normal = frame.rotation @ self._normal_local
         offset = self._ball_p - frame.translation
         s = float(offset @ normal)
+        previous_s = self._ball_s
         self._ball_s = s
         self._normal = normal
-        if s > self._rim:
+        if s >= self._rim:
             self._free_ball("rim")
-            return False
+            return _FREE
         joint = self._ball_joint
         placement = data.oMi[joint]
         rotation = placement.rotation
         lever_local = rotation.T @ (self._ball_p - placement.translation)
+        self._lever_local = lever_local
         twist = data.v[joint]
         omega_local = twist.angular
+        if s > 0.0:
+            if previous_s <= 0.0:
+                self._note_lift_off(s, previous_s, frame.translation, rotation, placement, twist)
+            # Lifting: off the net, nothing touches the ball (the arm feels nothing either).
+            self._ball_f = np.zeros(3)
+            self._set_reaction(self._ball_f)
+            return _LIFTING
         point_velocity_local = twist.linear + _cross(omega_local, lever_local)
         drift = data.a[joint]  # the acceleration at a = 0 (velocity product terms only)
         drift_local = (
@@ -666,32 +699,75 @@ class ArmSimulator:
         )
         self._point_jacobian = rotation @ (linear - skew @ angular)
         self._point_drift = rotation @ drift_local
-        self._lever_local = lever_local
         relative = self._ball_v - rotation @ point_velocity_local
         s_dot = float(relative @ normal)
         contact = self._contact
         dt = self._dt
         # Linearly implicit Euler, as for the motors' PD: the force at the end-of-step offset
         # d + dt d' (explicit part) plus (dt k + c) dt (relative acceleration) (implicit part).
-        along = (
+        push = (
             -contact.normal_stiffness_n_m * (s + dt * s_dot) - contact.normal_damping_n_s_m * s_dot
         )
-        normal_gain = dt * contact.normal_stiffness_n_m + contact.normal_damping_n_s_m
-        if along < -self._retention:  # the net's tension is at its limit: constant, explicit
-            along = -self._retention
-            normal_gain = 0.0
         lateral_offset = offset - s * normal
         lateral_velocity = relative - s_dot * normal
-        self._ball_f = (
-            along * normal
-            - contact.lateral_stiffness_n_m * (lateral_offset + dt * lateral_velocity)
+        if self._phase == _LIFTING:  # re-captured: the rest point is where the ball landed
+            self._anchor_local = rotation.T @ lateral_offset
+            self._anchored = True
+        if self._anchored:
+            anchor = rotation @ self._anchor_local
+            anchor = anchor - float(anchor @ normal) * normal
+            # The rest point slides back to the pocket point, and the damper acts about its motion.
+            lateral_offset = lateral_offset - anchor
+            lateral_velocity = lateral_velocity + self._recentre_rate * anchor
+            self._anchor_local *= math.exp(-dt * self._recentre_rate)
+            if float(self._anchor_local @ self._anchor_local) < 1e-18:  # under 1 nm: settled
+                self._anchored = False
+        self._lateral_f = (
+            -contact.lateral_stiffness_n_m * (lateral_offset + dt * lateral_velocity)
             - contact.lateral_damping_n_s_m * lateral_velocity
         )
-        lateral_gain = dt * contact.lateral_stiffness_n_m + contact.lateral_damping_n_s_m
+        self._lateral_gain = dt * contact.lateral_stiffness_n_m + contact.lateral_damping_n_s_m
+        self._set_pressed_force(push, active=push > 0.0)
+        return _PRESSED
+
+    def _set_pressed_force(self, push: float, *, active: bool) -> None:
+        """The pressed net's explicit force and implicit gain: the push ``push`` [N] (taken
+        implicitly) if ``active``, else none; always the pull ``F_hold`` and the lateral hold."""
+        normal = self._normal
         outer = np.outer(normal, normal)
-        self._contact_gain = dt * (normal_gain * outer + lateral_gain * (self._eye3 - outer))
+        self._normal_active = active
+        along = (push if active else 0.0) - self._retention
+        self._ball_f = along * normal + self._lateral_f
+        gain = self._lateral_gain * (self._eye3 - outer)
+        if active:
+            contact = self._contact
+            gain = (
+                gain
+                + (self._dt * contact.normal_stiffness_n_m + contact.normal_damping_n_s_m) * outer
+            )
+        self._contact_gain = self._dt * gain
         self._set_reaction(self._ball_f)
-        return True
+
+    def _note_lift_off(
+        self,
+        s: float,
+        previous_s: float,
+        pocket: np.ndarray,
+        rotation: np.ndarray,
+        placement: pin.SE3,
+        twist: pin.Motion,
+    ) -> None:
+        """Record a lift-off (``s`` went from ``previous_s <= 0`` to ``s > 0`` over the last
+        step): its time interpolated in that step, the pocket point's position and velocity
+        then (from this step's start, less the last step's acceleration over the fraction)."""
+        fraction = -previous_s / (s - previous_s) if s > previous_s else 1.0
+        back_s = (1.0 - fraction) * self._dt
+        lever = rotation.T @ (pocket - placement.translation)
+        velocity = rotation @ (twist.linear + _cross(twist.angular, lever))
+        velocity = velocity - back_s * self._point_acceleration
+        position = pocket - back_s * velocity
+        self._separation = (self.t_s - back_s, position, velocity)
+        logger.debug("ball lifted off the net at t=%.4f s", self.t_s - back_s)
 
     def _set_reaction(self, force: np.ndarray) -> None:
         """The ball's reaction ``-force`` [N, base frame] on the forearm, at the ball."""
@@ -702,18 +778,19 @@ class ArmSimulator:
         )
 
     def _joint_acceleration(
-        self, law: np.ndarray, passive: np.ndarray, passive_gain: np.ndarray, held: bool
+        self, law: np.ndarray, passive: np.ndarray, passive_gain: np.ndarray, phase: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The step's joint acceleration, motor torque and net force on the ball (implicit PD
-        and net, peak-torque active set)."""
+        and pressed net, peak-torque active set)."""
         dt = self._dt
         q, v = self._q, self._v
         motor_gain = dt * self._kd + dt * dt * self._kp
         saturated = np.zeros(self._nv, dtype=bool)
         saturated_torque = np.zeros(self._nv)
-        fext = self._fext if held else None
+        fext = self._fext if phase != _FREE else None
+        held = phase == _PRESSED
+        force = self._ball_f if phase == _LIFTING else self._no_force
         minv: np.ndarray | None = None
-        force = self._no_force
         # Active set on the peak torque: clip the joints whose law exceeds it, solve again.
         for _ in range(self._nv + 1):
             gain = passive_gain + np.where(saturated, 0.0, motor_gain)
@@ -754,19 +831,11 @@ class ArmSimulator:
             saturated |= over
         return a, motor, force
 
-    def _needs_more_than_retention(self, a: np.ndarray) -> bool:
-        """Whether carrying the ball along with the forearm's acceleration at the ball over this
-        step (joint accelerations ``a``) needs more tension along the normal than ``F_hold``."""
-        acceleration = self._point_jacobian @ a + self._point_drift
-        needed = self._ball_mass * float((acceleration - self._gravity) @ self._normal)
-        return needed < -self._retention
-
     def _step(self) -> None:
         dt = self._dt
         q, v = self._q, self._v
-        held = self._has_ball and self._held
-        if held:
-            held = self._ball_contact()
+        phase = self._ball_contact() if self._has_ball and self._held else _FREE
+        self._phase = phase
         # Passive joint torques: their value at a = 0 and the coefficient of -a (implicit part).
         passive = self._zeros
         passive_gain = self._zeros
@@ -793,15 +862,20 @@ class ArmSimulator:
             )
         # Motors: the firmware law at the end-of-step state, linear in a.
         law = self._kp * (self._p_cmd - q - dt * v) + self._kd * (self._v_cmd - v) + self._ff
-        a, motor, force = self._joint_acceleration(law, passive, passive_gain, held)
-        if held and self._needs_more_than_retention(a):
-            # The head brakes along n harder than the net can hold: the ball is free from the
-            # start of this step, and the arm no longer feels it.
-            self._free_ball("retention")
-            held = False
-            a, motor, force = self._joint_acceleration(law, passive, passive_gain, held)
+        a, motor, force = self._joint_acceleration(law, passive, passive_gain, phase)
+        if (
+            phase == _PRESSED
+            and self._normal_active
+            and float(force @ self._normal) < -self._retention
+        ):
+            # The implicit push came out as a pull: the push is off for this step (active set).
+            self._set_pressed_force(0.0, active=False)
+            a, motor, force = self._joint_acceleration(law, passive, passive_gain, phase)
+        held = phase != _FREE
         if held:
             self._ball_f = force  # what the ball and the arm felt over the step
+        if phase == _PRESSED:
+            self._point_acceleration = self._point_jacobian @ a + self._point_drift
         tau_passive = passive - (passive_gain * a)
         if self._record is not None:
             self._append_record(a, motor, tau_passive, held)
@@ -811,17 +885,17 @@ class ArmSimulator:
         self._v = v + dt * a
         self._q = q + dt * self._v
         if self._has_ball and not self._landed:
-            self._step_ball(held)
+            self._step_ball(phase)
         self._steps += 1
 
-    def _step_ball(self, held: bool) -> None:
+    def _step_ball(self, phase: int) -> None:
         dt = self._dt
         velocity = self._ball_v
-        if held:
-            acceleration = self._gravity + self._ball_f / self._ball_mass
-        else:
+        held = phase != _FREE
+        acceleration = self._gravity + self._ball_f / self._ball_mass if held else self._gravity
+        if phase != _PRESSED and self._drag_factor:
             speed = math.sqrt(float(velocity @ velocity))
-            acceleration = self._gravity - self._drag_factor * speed * velocity
+            acceleration = acceleration - self._drag_factor * speed * velocity
         new_velocity = velocity + dt * acceleration
         new_position = self._ball_p + dt * new_velocity
         if not held and new_position[2] <= self._floor_z:
@@ -842,22 +916,31 @@ class ArmSimulator:
 
     def _free_ball(self, cause: str) -> None:
         self._held = False
+        self._phase = _FREE
         self._ball_f = np.zeros(3)
+        if self._separation is None:  # out in one step from pressed: lift-off is now
+            position, velocity = self._pocket_point_state()
+            self._separation = (self.t_s, position, velocity)
+        separation_t, separation_p, separation_v = self._separation
         self._release = BallRelease(
             t_s=self.t_s,
             position_m=self._ball_p,
             velocity_mps=self._ball_v,
             q_rad=self._q,
             dq_rad_s=self._v,
-            separation_t_s=self.t_s,
+            separation_t_s=separation_t,
+            separation_velocity_mps=separation_v,
+            separation_position_m=separation_p,
             cause=cause,
         )
         self._fext[self._ball_joint] = pin.Force.Zero()
         logger.info(
-            "ball released (%s) at t=%.4f s, speed %.3f m/s",
+            "ball released (%s) at t=%.4f s, speed %.3f m/s (lift-off at t=%.4f s, %.3f m/s)",
             cause,
             self._release.t_s,
             self._release.speed_mps,
+            separation_t,
+            self._release.separation_speed_mps,
         )
 
     def _note_stops(self, in_stop: np.ndarray) -> None:

@@ -16,8 +16,8 @@ Two ways to run:
 
 - lock-step: :meth:`SimulatedMotors.poll` answers the frames that are waiting; the owner advances
   the physics (``simulator.advance(dt)``) between polls;
-- real time: :meth:`SimulatedMotors.start` runs a thread that advances the physics on a
-  monotonic clock in steps of about ``step_s`` and answers frames as they come;
+- real time: :meth:`SimulatedMotors.start` runs a thread that advances the physics (from the first
+  enter-motor-mode frame on: until then the arm rests at its start pose) on a monotonic clock in steps of about ``step_s`` and answers frames as they come;
   :meth:`SimulatedMotors.stop` ends it. While it runs the thread owns the simulator: hold
   :attr:`SimulatedMotors.lock` to read it.
 
@@ -320,17 +320,23 @@ class SimulatedMotors:
         self.stop()
 
     def _run(self) -> None:
+        # Until the first motor enters motor mode the arm rests at its start pose (a powered-down
+        # arm sits on its stand): the physics starts then, so what the host first reads back does
+        # not depend on how long the host took to connect.
         try:
             with self.lock:
                 start_sim_s = float(self._simulator.t_s)
-            start_s = self._clock()
+            start_s: float | None = None
             while not self._stop_event.is_set():
                 message = self._bus.recv(timeout=self._step_s)
                 with self.lock:
-                    # Map the clock onto simulated time (no drift from rounding to steps).
-                    behind_s = start_sim_s + (self._clock() - start_s) - self._simulator.t_s
-                    if behind_s >= self._step_s:
-                        self._simulator.advance(behind_s)
+                    if start_s is None and any(m.in_motor_mode for m in self._motors.values()):
+                        start_s = self._clock()
+                    if start_s is not None:
+                        # Map the clock onto simulated time (no drift from rounding to steps).
+                        behind_s = start_sim_s + (self._clock() - start_s) - self._simulator.t_s
+                        if behind_s >= self._step_s:
+                            self._simulator.advance(behind_s)
                     if message is not None:
                         self._handle(message)
         except Exception as exc:  # recorded and re-raised by stop(); the thread must not die mute

@@ -114,6 +114,16 @@ def real_planner(model: RobotModel) -> PlannerFunction:
     return solve
 
 
+#: The pocket normal's upward component at which the ball is put into the head.
+LOAD_POCKET_UP = 0.7
+
+
+def pocket_faces_up(model: RobotModel, simulator: ArmSimulator) -> bool:
+    """Whether the lacrosse head's pocket faces up enough to put the ball in."""
+    _, _, normal = model.ball_state(simulator.q_rad, simulator.dq_rad_s)
+    return bool(normal[2] >= LOAD_POCKET_UP)
+
+
 def _table_envelope() -> Envelope:
     """The planner's shipped envelope table (7 m/s everywhere if there is none)."""
     from throwopt.model import load_model
@@ -191,9 +201,10 @@ def simulate(
         planner_latency_s: Report this planning latency instead of the measured one [s].
         tail_s: Simulated time after the recording's end [s].
         camera_rate_hz: Frame rate of the ball's camera samples [Hz].
-        ball_load_s: When the ball is put into the head, after the start [s]: as a person would,
-            once the motors hold the arm (a ball in the head at power-on would be shaken out
-            by the motors taking hold of the arm).
+        ball_load_s: The earliest the ball is put into the head, after the start [s]: once the
+            motors hold the arm. It goes in at the first tick after that at which the pocket
+            faces up (normal at least ``LOAD_POCKET_UP`` upwards), as a person would place it: a
+            pocket facing sideways or down (the hanging arm's faces backwards) loses it at once.
     """
     if len(recording) < 2:
         raise RecordingError("the recording needs at least 2 frames", path=recording.source)
@@ -250,7 +261,7 @@ def simulate(
         for k in range(ticks):
             now = t0 + k * period
             clock.set(max(now, clock.now_s()))
-            if not is_loaded and now - t0 >= ball_load_s:
+            if not is_loaded and now - t0 >= ball_load_s and pocket_faces_up(model, simulator):
                 simulator.load_ball()
                 is_loaded = True
             reports.append(client.tick(now))

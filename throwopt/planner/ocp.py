@@ -23,6 +23,8 @@ the pocket normal). Stages ``R..N-1`` brake the free arm to rest.
   are re-checked against the full limits afterwards);
 * release node: the ball velocity equals the target vector (3 equations), the pocket normal lies
   along the target (2 equations, and ``n . d >= 0.5`` to pick the right side);
+* while the ball is carried, at the start of every frame: the pocket pulls away from the ball
+  by at most ``hold_max`` (``(a_ball - g) . n >= -hold_max``), so it does not leave early;
 * the head's physics around the release: at the end of the last pushing frame the pocket still
   pushes, ``(a_ball - g) . d >= push_min``; at the start of the first braking frame it pulls away
   faster than the net can hold the ball, ``(a_ball - g) . d <= -separation_min``;
@@ -83,8 +85,10 @@ class OcpSettings:
         dq_margin: Fraction of the velocity limit the nodes may use.
         q_margin_rad: Distance kept from the joint limits [rad].
         push_min_mps2: Minimum push of the pocket on the ball just before the release [m/s^2].
+        hold_max_mps2: Largest pull-away of the pocket from the ball at the start of every frame
+            before the release [m/s^2] (the net holds up to 2 g; the ball must not leave early).
         separation_min_mps2: Minimum pull-away of the pocket just after the release [m/s^2]
-            (above the net's retention, ``F_hold / m_ball`` = 2 g by default).
+            (above the net's hold, ``F_hold / m_ball`` = 2 g by default).
     """
 
     period_s: float = 0.01
@@ -94,6 +98,7 @@ class OcpSettings:
     dq_margin: float = 0.97
     q_margin_rad: float = 0.02
     push_min_mps2: float = 5.0
+    hold_max_mps2: float = 10.0
     separation_min_mps2: float = 40.0
     weights: OcpWeights = field(default_factory=OcpWeights)
 
@@ -272,6 +277,11 @@ def build_ocp(
             cost += w.effort * h * ca.sumsqr(tau_mid * inv_tau)
             weight = w.throw_velocity if k < R else w.brake_velocity
             cost += weight * h * ca.sumsqr(dqk * inv_dq)
+        if k < R - 1:
+            # while the ball is carried the net keeps it: the pocket never pulls away from it
+            # harder than ``hold_max_mps2`` (below the net's retention, 2 g)
+            _, _, acc, n = ball(qk, dqk, ak)
+            add(ca.dot(acc - gravity, n), -settings.hold_max_mps2, ca.inf)
         if k == R - 1:
             _, _, acc, _ = ball(q_end, dq_end, ak)
             add(ca.dot(acc - gravity, d), settings.push_min_mps2, ca.inf)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -42,6 +43,11 @@ READY_POSE_RAD = (2.0, 0.0, 0.0, 2.4)
 MAX_ABS_AZIMUTH_DEG = 180.0
 MAX_ABS_ELEVATION_DEG = 80.0
 MAX_SPEED_MPS = 50.0
+
+#: Building CasADi expressions and solvers is not thread-safe (concurrent construction in two
+#: planner threads crashed the planner service): every planner builds under this lock. Solving
+#: with solvers already built runs in parallel.
+_BUILD_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,36 +131,41 @@ class _Discretisation:
     def __init__(
         self, model: RobotModel, settings: OcpSettings, functions: dict, max_iterations: int
     ):
-        self.ocp: ThrowOcp = build_ocp(model, settings, functions)
-        opts: dict[str, Any] = {
-            "structure_detection": "auto",
-            "equality": self.ocp.equality,
-            "expand": True,
-            "print_time": False,
-            "fatrop": {"print_level": 0, "max_iter": max_iterations, "tol": 1e-7},
-        }
-        self.fast = ca.nlpsol("throw_fatrop", "fatrop", self.ocp.nlp, opts)
+        with _BUILD_LOCK:
+            self.ocp: ThrowOcp = build_ocp(model, settings, functions)
+            opts: dict[str, Any] = {
+                "structure_detection": "auto",
+                "equality": self.ocp.equality,
+                "expand": True,
+                "print_time": False,
+                "fatrop": {"print_level": 0, "max_iter": max_iterations, "tol": 1e-7},
+            }
+            self.fast = ca.nlpsol("throw_fatrop", "fatrop", self.ocp.nlp, opts)
         self._fallback: ca.Function | None = None
         self.last: dict | None = None
 
     def fallback(self) -> ca.Function:
         if self._fallback is None:
-            self._fallback = ca.nlpsol(
-                "throw_ipopt",
-                "ipopt",
-                self.ocp.nlp,
-                {
-                    "expand": True,
-                    "print_time": False,
-                    "ipopt": {
-                        "print_level": 0,
-                        "max_iter": 1000,
-                        "sb": "yes",
-                        "max_wall_time": 5.0,
-                    },
-                },
-            )
+            with _BUILD_LOCK:
+                self._fallback = self._build_fallback()
         return self._fallback
+
+    def _build_fallback(self) -> ca.Function:
+        return ca.nlpsol(
+            "throw_ipopt",
+            "ipopt",
+            self.ocp.nlp,
+            {
+                "expand": True,
+                "print_time": False,
+                "ipopt": {
+                    "print_level": 0,
+                    "max_iter": 1000,
+                    "sb": "yes",
+                    "max_wall_time": 5.0,
+                },
+            },
+        )
 
 
 class Planner:
@@ -168,7 +179,8 @@ class Planner:
     def __init__(self, model: RobotModel | None = None, config: PlannerConfig | None = None):
         self.model = model or load_model()
         self.config = config or PlannerConfig()
-        self._functions = model_functions(self.model)
+        with _BUILD_LOCK:
+            self._functions = model_functions(self.model)
         self._discretisations: dict[int, _Discretisation] = {}
         self._loaded = self.model.loaded_model()
         self._envelope = (
