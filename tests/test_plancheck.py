@@ -130,3 +130,23 @@ def test_tolerances_are_configurable(model, plan) -> None:
     strict = PlanChecker(model, PlanCheckConfig(start_position_tolerance_rad=1e-4))
     assert not strict.check(moved).is_ok
     assert isinstance(plan.frames, Frames)
+
+
+def test_a_real_plan_sent_as_float32_passes_the_check() -> None:
+    """The wire sends the 1 ms samples as float32: the sample at the release instant must still
+    count as after the release (the arm no longer carries the ball), or its braking torque is
+    recomputed on the loaded arm and the plan is wrongly rejected."""
+    from throwopt.model import load_model
+    from throwopt.planner import PlanRequest
+    from throwopt.planner.factory import default_planner
+    from throwopt.wire import decode_plan, encode_plan
+
+    model = load_model()
+    plan = default_planner(model).solve(PlanRequest(0.0, 15.0, 6.0))
+    assert plan.status.is_usable, plan.message
+    received = decode_plan(encode_plan(plan, samples_dtype="<f4"))
+    assert received.t_s.dtype == np.float64 and not np.array_equal(received.t_s, plan.t_s)
+    assert np.array_equal(received.ball_carried(), plan.ball_carried())
+    assert plan.ball_carried().sum() == round(plan.release.t_s / 1e-3)
+    check = PlanChecker(model).check(received)
+    assert check.is_ok, check.reason

@@ -343,10 +343,10 @@ class PlanChecker:
         Samples before ``plan.release.t_s`` use the arm with the ball; from the release on,
         the arm alone.
         """
-        release_t_s = plan.release.t_s if plan.release is not None else math.inf
+        carried = plan.ball_carried() if plan.release is not None else np.ones(plan.t_s.size, bool)
         tau = np.empty_like(plan.q_rad)
         for k in range(plan.t_s.size):
-            if plan.t_s[k] < release_t_s - 1e-12:
+            if carried[k]:
                 model, data = self._loaded, self._loaded_data
             else:
                 model, data = self._unloaded, self._unloaded_data

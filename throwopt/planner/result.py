@@ -174,3 +174,14 @@ class Plan:
     @property
     def duration_s(self) -> float:
         return float(self.t_s[-1]) if self.t_s.size else 0.0
+
+    def ball_carried(self) -> np.ndarray:
+        """For each 1 ms sample, whether the arm still carries the ball (before the release).
+
+        Compared with half a sample spacing of slack, so that times rounded on the way (the wire
+        sends the samples as float32 by default) stay on their side of the release.
+        """
+        if self.release is None or self.t_s.size == 0:
+            return np.zeros(self.t_s.size, dtype=bool)
+        slack = 0.5 * float(np.median(np.diff(self.t_s))) if self.t_s.size > 1 else 0.0
+        return np.asarray(self.t_s < self.release.t_s - slack)

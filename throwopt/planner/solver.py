@@ -111,14 +111,14 @@ def check_samples(model: RobotModel, plan: Plan, *, tol: float = 1e-6) -> str | 
     """
     loaded = model.loaded_model()
     data_loaded, data_free = loaded.createData(), model.create_data()
-    t_release = plan.release.t_s if plan.release is not None else -1.0
+    carried = plan.ball_carried()
     for i, t in enumerate(plan.t_s):
         q, dq, ddq = plan.q_rad[i], plan.dq_rad_s[i], plan.ddq_rad_s2[i]
         if np.any(q < model.min_q_rad - tol) or np.any(q > model.max_q_rad + tol):
             return f"q out of limits at t={t:.3f} s: {np.round(q, 4).tolist()}"
         if np.any(np.abs(dq) > model.max_dq_rad_s + tol):
             return f"|dq| above the limit at t={t:.3f} s: {np.round(dq, 3).tolist()}"
-        pm, data = (loaded, data_loaded) if t < t_release - 1e-9 else (model.pin_model, data_free)
+        pm, data = (loaded, data_loaded) if carried[i] else (model.pin_model, data_free)
         tau = pin.rnea(pm, data, q, dq, ddq)
         if np.any(np.abs(tau) > model.max_tau_nm + tol):
             return f"|tau| above the limit at t={t:.3f} s: {np.round(tau, 3).tolist()}"
