@@ -57,7 +57,7 @@ from throwopt.client import (
     TickReport,
 )
 from throwopt.client import run as run_client
-from throwopt.clock import Clock, MonotonicClock, RateLimiter
+from throwopt.clock import Clock, MonotonicClock, RateLimiter, RealtimeSettings, realtime_section
 from throwopt.driver import AK80Driver
 from throwopt.errors import ConfigError, ThrowoptError
 from throwopt.intent import ThrowDetector
@@ -558,7 +558,9 @@ def run(args: argparse.Namespace) -> int:
         )
         service = TeleopService(client, publisher, clock)
         print(json.dumps({"event": "ready", "name": name, "mode": args.client_mode}), flush=True)
-        ticks = service.run(duration_s=args.duration, stop=stop)
+        # the collector stays on (a long-running process), only frozen objects are spared
+        with realtime_section(RealtimeSettings(freeze_gc=True)):
+            ticks = service.run(duration_s=args.duration, stop=stop)
         summary = {
             "event": "stopped",
             "name": name,

@@ -57,3 +57,25 @@ def test_real_pitches_are_each_detected_once(tmp_path: Path) -> None:
         actual = throws[0]["actual"]
         assert actual["peak_speed_mps"] == pytest.approx(truth["peak_hand_speed_mps"], rel=0.12)
         assert abs(actual["azimuth_deg"]) < 5.0, csv.stem
+
+
+def test_detect_reports_when_the_rules_held_and_when_it_forecast(tmp_path: Path) -> None:
+    sample = synthesize_throw(
+        ThrowSpec(peak_speed_mps=15.0), OperatorSpec(rate_hz=360.0), np.random.default_rng(6)
+    )
+    csv = tmp_path / "throw.csv"
+    write_recording(csv, sample.recording)
+    out = tmp_path / "out.json"
+    # a low start threshold: the rules hold before the elbow extends, the forecast waits
+    args = ["detect", str(csv), "--json", str(out), "--min-start-speed-mps", "3"]
+    assert main(args) == 0
+    throw = json.loads(out.read_text())["throws"][0]
+    assert throw["t_start_s"] <= throw["forecast"]["t_s"] < throw["actual"]["t_peak_s"]
+    times = [r["t_s"] for r in throw["refinements"]]
+    assert times == sorted(times) and all(t > throw["forecast"]["t_s"] for t in times)
+    assert throw["t_end_s"] > throw["actual"]["t_peak_s"]
+    grid = tmp_path / "grid.json"
+    assert main(["detect", str(csv), "--json", str(grid), "--forecast-method", "grid"]) == 0
+    other = json.loads(grid.read_text())["throws"][0]
+    assert set(other["forecast"]) == set(throw["forecast"])
+    assert other["forecast"]["t_s"] == other["t_start_s"]  # the grid variant does not wait

@@ -51,7 +51,14 @@ def recording_for(seed: int):
 
 
 def run_client(
-    model, recording, *, mode="assist", port=None, silent_at_s=None, policy=FaultPolicy.HOLD
+    model,
+    recording,
+    *,
+    mode="assist",
+    port=None,
+    silent_at_s=None,
+    policy=FaultPolicy.HOLD,
+    silent_ticks=None,
 ):
     t0 = float(recording.t_s[0])
     calibration = Calibration.from_still(recording)
@@ -84,7 +91,8 @@ def run_client(
             now = t0 + k * 0.01
             clock.set(max(now, clock.now_s()))
             if silent_at_s is not None and now >= silent_at_s:
-                motors.set_silent(model.arm.can_ids[2])
+                silent = silent_ticks is None or now < silent_at_s + (silent_ticks - 0.5) * 0.01
+                motors.set_silent(model.arm.can_ids[2], silent)
             reports.append(client.tick(now))
             states.append((now, simulator.q_rad.copy(), simulator.dq_rad_s.copy()))
             simulator.advance(0.01)
@@ -152,6 +160,24 @@ def test_a_bad_or_late_plan_leaves_the_arm_manual(model, port_options, counter) 
     assert getattr(client.counters, counter) == 1, client.counters
     assert client.counters.plans_accepted == 0
     assert all(r.output.alpha == 0.0 for r in reports)
+
+
+def test_a_few_missed_replies_are_ridden_out_and_counted(model) -> None:
+    recording = recording_for(UNTUNED_SEEDS[0])
+    fault_s = float(recording.t_s[0]) + 0.5
+    allowed = ClientConfig().max_missed_replies
+    client, reports, _, _ = run_client(
+        model, recording, mode="manual", silent_at_s=fault_s, silent_ticks=allowed - 1
+    )
+    assert client.counters.missed_replies == allowed - 1
+    assert client.counters.motor_faults == 0 and not client.is_safe_state
+    assert all(r.output is not None for r in reports)
+    # one more silent tick and it is a fault
+    client, reports, _, _ = run_client(
+        model, recording, mode="manual", silent_at_s=fault_s, silent_ticks=allowed
+    )
+    assert client.counters.motor_faults == 1 and client.is_safe_state
+    assert client.counters.missed_replies == allowed
 
 
 def test_a_silent_motor_puts_the_client_in_the_hold_state(model) -> None:

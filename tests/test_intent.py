@@ -18,7 +18,13 @@ from throwopt.intent import (
     learn_forward_azimuth_deg,
 )
 from throwopt.recording import ArmFrame
-from throwopt.synthetic import OperatorSpec, ThrowSpec, synthesize_non_throw, synthesize_throw
+from throwopt.synthetic import (
+    OperatorSpec,
+    ThrowSpec,
+    random_throw,
+    synthesize_non_throw,
+    synthesize_throw,
+)
 
 
 @pytest.mark.parametrize("rate_hz", [120.0, 240.0, 360.0])
@@ -178,3 +184,150 @@ def test_joint_config_is_checked() -> None:
         DetectorConfig(joint_elbow_end_deg=190.0)
     with pytest.raises(ConfigError, match="forecast_method"):
         DetectorConfig(forecast_method="nope")
+
+
+# ------------------------------------------------------------------ the arm forecast (default)
+def _wrap(angle_deg: float) -> float:
+    return (angle_deg + 180.0) % 360.0 - 180.0
+
+
+def test_swing_twist_round_trip_and_geometry() -> None:
+    from throwopt.intent import _swing_twist, _swing_twist_inverse
+
+    rng = np.random.default_rng(7)
+    u_a = rng.normal(size=3)
+    u_a /= np.linalg.norm(u_a)
+    y_a = np.cross(u_a, rng.normal(size=3))
+    y_a /= np.linalg.norm(y_a)
+    swing = rng.normal(size=(50, 3))
+    swing -= (swing @ u_a)[:, None] * u_a[None, :]
+    swing *= (rng.uniform(0.0, 2.5, 50) / np.linalg.norm(swing, axis=1))[:, None]
+    twist = rng.uniform(-2.0, 2.0, 50)
+    u, y = _swing_twist_inverse(u_a, y_a, swing, twist)
+    # independent checks: unit directions at the swing angle from u_a, hinge perpendicular
+    np.testing.assert_allclose(np.linalg.norm(u, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(y, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.sum(u * y, axis=1), 0.0, atol=1e-12)
+    np.testing.assert_allclose(
+        np.arccos(np.clip(u @ u_a, -1, 1)), np.linalg.norm(swing, axis=1), atol=1e-9
+    )
+    swing_back, twist_back = _swing_twist(u_a, y_a, u, y)
+    np.testing.assert_allclose(swing_back, swing, atol=1e-9)
+    np.testing.assert_allclose(
+        (twist_back - twist + math.pi) % (2 * math.pi) - math.pi, 0.0, atol=1e-9
+    )
+
+
+def test_arm_forecast_converges_on_clean_throws() -> None:
+    # noise-free operators at 360 Hz, six random throws: the first forecast is within 25 % and
+    # 8 deg, and a forecast 5 ms before the peak within 10 % and 8 deg (the model's path is a
+    # swing-twist of the upper arm, not the generator's joint chain: a few deg of bias remain)
+    rng = np.random.default_rng(21)
+    for k in range(6):
+        sample = synthesize_throw(random_throw(rng), OperatorSpec(rate_hz=360.0), rng)
+        truth = sample.truth
+        assert truth is not None
+        detector = ThrowDetector()
+        first = None
+        for frame in sample.recording.frames():
+            if frame.t_s > truth.t_peak_s - 0.005:
+                break
+            for event in detector.update(frame):
+                if isinstance(event, ThrowStarted):
+                    first = event.forecast
+        assert first is not None and first.method == "arm_min_jerk", k
+        assert abs(first.peak_speed_mps / truth.peak_speed_mps - 1.0) < 0.25, (k, first)
+        assert abs(_wrap(first.azimuth_deg - truth.azimuth_deg)) < 8.0, (k, first)
+        late = detector.forecast(frame.t_s)
+        assert abs(late.peak_speed_mps / truth.peak_speed_mps - 1.0) < 0.10, (k, late)
+        assert abs(_wrap(late.azimuth_deg - truth.azimuth_deg)) < 8.0, (k, late)
+
+
+def test_arm_forecast_turns_with_the_operator() -> None:
+    operator = OperatorSpec(rate_hz=240.0, upper_arm_m=0.33, forearm_m=0.28)
+    angle_deg = 53.0
+    plain = synthesize_throw(ThrowSpec(azimuth_deg=0.0), operator, np.random.default_rng(5))
+    turned = synthesize_throw(ThrowSpec(azimuth_deg=angle_deg), operator, np.random.default_rng(5))
+    config = DetectorConfig()
+    f0 = _first_forecast(plain, config)
+    f1 = _first_forecast(turned, dataclasses.replace(config, forward_azimuth_deg=angle_deg))
+    assert f0.method == f1.method == "arm_min_jerk"
+    assert abs(_wrap(f1.azimuth_deg - f0.azimuth_deg) - angle_deg) < 1e-6
+    assert f1.peak_speed_mps == pytest.approx(f0.peak_speed_mps, rel=1e-9)
+    assert f1.elevation_deg == pytest.approx(f0.elevation_deg, abs=1e-9)
+
+
+def test_first_forecast_waits_for_the_elbow_to_extend() -> None:
+    # with a low start threshold the rules hold while the elbow has barely moved: the first
+    # forecast waits until it has extended by first_forecast_min_extension_deg (the end
+    # threshold is lowered too, or the slow start would also satisfy the end rules)
+    sample = synthesize_throw(
+        ThrowSpec(peak_speed_mps=16.0), OperatorSpec(rate_hz=360.0), np.random.default_rng(8)
+    )
+    early = DetectorConfig(min_start_speed_mps=1.5, max_end_speed_mps=1.0)
+    ends = [e for e in _events(sample, early) if isinstance(e, ThrowEnded)]
+    assert sample.truth is not None
+    assert len(ends) == 1 and ends[0].t_s > sample.truth.t_peak_s
+    starts = [e for e in _events(sample, early) if isinstance(e, ThrowStarted)]
+    assert len(starts) == 1
+    start = starts[0]
+    assert start.t_rules_s < start.t_s <= start.t_rules_s + early.first_forecast_max_delay_s
+    assert start.t_detected_s == start.t_rules_s
+    rec = sample.recording
+    upper = rec.elbow_m - rec.shoulder_m
+    fore = rec.hand_m - rec.elbow_m
+    flexion = np.degrees(
+        np.arccos(
+            np.sum(upper * fore, axis=1)
+            / (np.linalg.norm(upper, axis=1) * np.linalg.norm(fore, axis=1))
+        )
+    )
+    t = rec.t_s
+    k = int(np.argmin(np.abs(t - start.t_s)))
+    window = (t >= start.t_s - early.first_forecast_extension_window_s) & (t <= start.t_s)
+    assert flexion[window].max() - flexion[k] >= early.first_forecast_min_extension_deg
+    k_prev = k - 1  # one frame earlier it had not yet
+    window_prev = (t >= t[k_prev] - early.first_forecast_extension_window_s) & (t <= t[k_prev])
+    assert flexion[window_prev].max() - flexion[k_prev] < early.first_forecast_min_extension_deg
+    # without the wait the first forecast is made on the detection frame
+    now = dataclasses.replace(early, first_forecast_min_extension_deg=0.0)
+    immediate = [e for e in _events(sample, now) if isinstance(e, ThrowStarted)]
+    assert len(immediate) == 1 and immediate[0].t_s == immediate[0].t_rules_s == start.t_rules_s
+
+
+def test_arm_forecast_peak_is_not_below_what_was_seen_and_falls_back_without_the_arm() -> None:
+    sample = synthesize_throw(
+        ThrowSpec(peak_speed_mps=15.0), OperatorSpec(rate_hz=240.0), np.random.default_rng(4)
+    )
+    detector = ThrowDetector()
+    seen = 0.0
+    forecasts = []
+    for frame in sample.recording.frames():
+        events = detector.update(frame)
+        if detector.is_throwing or events:
+            speed = math.sqrt(sum(v * v for v in detector.velocity_mps))
+            if speed == speed:
+                seen = max(seen, speed)
+        forecasts += [(e.forecast, seen) for e in events if hasattr(e, "forecast")]
+    assert 2 <= len(forecasts) <= 1 + DetectorConfig().max_refits
+    for (before, _), (after, _) in zip(forecasts, forecasts[1:], strict=False):
+        assert after.t_s <= before.t_peak_s, "a refit after the predicted peak"
+    for forecast, fastest in forecasts:
+        assert forecast.method == "arm_min_jerk"
+        assert forecast.peak_speed_mps >= fastest - 1e-9
+    bare = ThrowDetector()
+    for k in range(40):
+        t = 0.01 * k
+        bare.update(ArmFrame(t, hand_m=(t, 0.0, 0.3)))
+    assert bare.forecast(0.39).method == "min_jerk_grid"
+
+
+def test_arm_config_is_checked() -> None:
+    with pytest.raises(ConfigError, match="arm_max_duration_s"):
+        DetectorConfig(arm_min_duration_s=0.5, arm_max_duration_s=0.4)
+    with pytest.raises(ConfigError, match="arm_grid_size"):
+        DetectorConfig(arm_grid_size=2)
+    with pytest.raises(ConfigError, match="arm_angle_sigma_rad"):
+        DetectorConfig(arm_angle_sigma_rad=0.0)
+    with pytest.raises(ConfigError, match="first_forecast_max_delay_s"):
+        DetectorConfig(first_forecast_max_delay_s=-0.1)

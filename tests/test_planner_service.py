@@ -274,7 +274,7 @@ HAS_PLANNER = importlib.util.find_spec("throwopt.planner") is not None and hasat
 
 @pytest.mark.skipif(not HAS_PLANNER, reason="throwopt.planner.Planner is not written yet")
 def test_real_planner_over_zenoh_matches_a_local_solve():
-    from throwopt.planner import Planner  # type: ignore[attr-defined]
+    from throwopt.planner.factory import default_planner
 
     port = free_port()
     with planner_process(port, "--samples-dtype", "f8", factory=None) as process:
@@ -284,7 +284,7 @@ def test_real_planner_over_zenoh_matches_a_local_solve():
             remote = ZenohPlanner(zsession, timeout_s=5.0)
             request = PlanRequest(azimuth_deg=0.0, elevation_deg=20.0, speed_mps=3.0)
             plan = poll(lambda: remote.plan(request), timeout_s=30.0)
-            local = Planner().solve(request)
+            local = default_planner().solve(request)  # what the service runs
             assert plan.status is local.status, (plan.message, local.message)
             if local.status.is_usable:
                 assert plan.frames is not None and local.frames is not None

@@ -44,6 +44,7 @@ from throwopt.ak80 import MotorReply
 from throwopt.blend import BlendConfig, Blender, BlendOutput, ManualTarget
 from throwopt.clock import Clock, RateLimiter
 from throwopt.command import MotorCommand
+from throwopt.driver import MotorTimeoutError
 from throwopt.errors import ConfigError, MotorError, ThrowoptError
 from throwopt.intent import ThrowDetector, ThrowEnded, ThrowEvent, ThrowStarted
 from throwopt.model import RobotModel
@@ -349,6 +350,10 @@ class ClientConfig:
         manual_velocity_share: Share of the velocity limit the manual target may move at.
         agility: Passed to the planner (0 faithful .. 1 aggressive).
         reply_timeout_s: Deadline for the motors' replies to one tick's frames [s].
+        max_missed_replies: Consecutive ticks whose replies may be missing (timed out) before
+            the client goes to its safe state; the missing ticks reuse the last measured state
+            and are counted and logged. 1 = the first missed reply is a fault. A reply with an
+            error code is always a fault at once.
         fault_policy: What to do on a motor fault.
         hold_kp_nm_rad, hold_kd_nm_s_rad: Gains of the HOLD safe state.
         limit_margin_rad: The manual target stays this far inside the joint limits [rad]: soft
@@ -365,6 +370,7 @@ class ClientConfig:
     manual_velocity_share: float = 0.9
     agility: float = 0.5
     reply_timeout_s: float = 0.004
+    max_missed_replies: int = 3
     fault_policy: FaultPolicy = FaultPolicy.HOLD
     hold_kp_nm_rad: float = 10.0
     hold_kd_nm_s_rad: float = 1.0
@@ -378,6 +384,8 @@ class ClientConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"{name}={value} must be a finite number > 0 s")
+        if not (isinstance(self.max_missed_replies, int) and self.max_missed_replies >= 1):
+            raise ConfigError(f"max_missed_replies={self.max_missed_replies} must be an int >= 1")
         if not (math.isfinite(self.limit_margin_rad) and 0.0 <= self.limit_margin_rad < 0.5):
             raise ConfigError(f"limit_margin_rad={self.limit_margin_rad} must be in [0, 0.5) rad")
         if not (0.0 < self.manual_velocity_share <= 1.0):
@@ -423,6 +431,7 @@ class ClientCounters:
     plans_failed: int = 0
     plans_rejected: int = 0
     motor_faults: int = 0
+    missed_replies: int = 0
 
     def copy(self) -> ClientCounters:
         return dataclasses.replace(self)
@@ -538,6 +547,7 @@ class TeleopClient:
         self._measured: tuple[np.ndarray, np.ndarray] | None = None
         self._latest_arrival_s: float | None = None
         self._is_safe_state = False
+        self._missed_in_a_row = 0
         self._hold_q: np.ndarray | None = None
         self.counters = ClientCounters()
         self.intents: list[Intent] = []
@@ -553,6 +563,7 @@ class TeleopClient:
         self._is_safe_state = False
         self._hold_q = None
         self._q_manual = None
+        self._missed_in_a_row = 0
 
     # ------------------------------------------------------------------ the tick
     def tick(self, now_s: float) -> TickReport:
@@ -578,12 +589,27 @@ class TeleopClient:
             self.motors.send_commands(commands)
             sent_s = self.clock.now_s()
             replies = self.motors.collect_replies(timeout_s=self.config.reply_timeout_s)
+        except MotorTimeoutError as exc:
+            self._missed_in_a_row += 1
+            self.counters.missed_replies += 1
+            if self._missed_in_a_row >= self.config.max_missed_replies:
+                return self._enter_safe_state(now_s, exc, output, tuple(events), sent_s)
+            logger.warning(
+                "tick %.3f s: %s (%d in a row of %d allowed): keeping the last measured state",
+                now_s,
+                exc,
+                self._missed_in_a_row,
+                self.config.max_missed_replies,
+            )
+            replies = None
         except MotorError as exc:
             return self._enter_safe_state(now_s, exc, output, tuple(events), sent_s)
-        self._measured = (
-            np.array([r.position_rad for r in replies]),
-            np.array([r.velocity_rad_s for r in replies]),
-        )
+        if replies is not None:
+            self._missed_in_a_row = 0
+            self._measured = (
+                np.array([r.position_rad for r in replies]),
+                np.array([r.velocity_rad_s for r in replies]),
+            )
         intent = None
         for event in events:
             if isinstance(event, ThrowStarted):
@@ -595,8 +621,8 @@ class TeleopClient:
             intent=intent,
             plan_outcome=outcome,
             plan_check=check,
-            measured_q_rad=self._measured[0],
-            measured_dq_rad_s=self._measured[1],
+            measured_q_rad=None if self._measured is None else self._measured[0],
+            measured_dq_rad_s=None if self._measured is None else self._measured[1],
             latest_frame_arrival_s=self._latest_arrival_s,
             commands_sent_s=sent_s,
         )

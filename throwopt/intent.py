@@ -22,34 +22,66 @@ timestamps work; occluded frames are simply absent from the fit). The window str
 2.5x while it holds fewer than ``min_fit_samples``; with fewer still there is no estimate and no
 rule that needs one holds.
 
-The forecast (:class:`Forecast`), made at detection and then every ``refit_interval_s`` while the
-throw lasts (:class:`ForecastUpdated`):
+The forecast (:class:`Forecast`). The first one is made when the start rules hold, or -- with
+the default ``forecast_method="arm"`` -- as soon after as the elbow has begun to extend
+(``first_forecast_min_extension_deg`` below its largest flexion of the last
+``first_forecast_extension_window_s``; at most ``first_forecast_max_delay_s`` later): before
+that the fast phase's clock cannot be fitted. :class:`ThrowStarted` carries it, with the time the
+rules held (``t_rules_s``). Then it is refined every ``refit_interval_s`` (at most
+``max_refits`` times, and not after the predicted peak) as :class:`ForecastUpdated`; each refit
+fits more of the movement, so the errors fall (``throwopt bench detect`` lists them per refit).
 
-* **Samples fitted:** the causal speed estimates of the frames in the last ``fit_window_s`` before
-  the forecast time (the detector keeps them in a ring buffer).
-  Only the samples since the last speed minimum in that window are kept (the onset of this rise).
+The default forecast, ``"arm"`` (:meth:`ThrowDetector._forecast_arm`): a minimum-jerk movement
+of the whole arm on one clock, mapped to the hand through the operator's own arm.
+
+* **Samples fitted:** the shoulder, elbow and hand markers (recording frame, rows with all
+  three visible) from ``arm_pre_s`` before the elbow's largest flexion in the last
+  ``arm_search_s`` (the cocked pose, the anchor) up to the forecast time.
+* **Coordinates:** per sample the upper arm's direction ``u`` and hinge axis ``y = u x f``
+  (from the markers), written relative to the anchor as a *swing* (log map of ``u``: angle
+  times unit tangent, 3 numbers) and a *twist* (the hinge's turn about ``u``, i.e. humeral
+  rotation), and the elbow flexion ``theta``: 5 numbers, no use of the frame's axes.
+* **Model:** each coordinate ``c_k(t) = a_k + b_k * m((t - t0) / T)``, ``m`` the minimum-jerk
+  progress ``10 x^3 - 15 x^4 + 6 x^5`` (0 before ``t0``, 1 after ``t0 + T``): every joint moves
+  from where it was to a free end point on one shared clock.
+* **Parameters fitted:** ``t0`` and ``T`` on an ``arm_grid_size`` x ``arm_grid_size`` grid
+  (``T`` geometric in [``arm_min_duration_s``, ``arm_max_duration_s``], the current phase in
+  [0.02, 0.95]); for each, the five start points ``a_k`` and displacements ``b_k`` (the free end
+  point) by linear least squares. The grid point minimises the squared residuals over
+  ``arm_angle_sigma_rad`` squared plus two priors: the elbow's end flexion ``a + b`` near
+  ``arm_elbow_end_deg`` (+- ``arm_elbow_end_sigma_deg``; it settles the amplitude/duration
+  trade-off of an early fit, whose error then reaches the duration only through a cube root)
+  and a weak log-normal prior on ``T`` (``arm_prior_duration_s``, ``arm_log_duration_sigma``).
+* **Prediction:** the arm every 2.5 ms up to ``horizon_s`` ahead: the shoulder moving at its
+  velocity of the last 30 ms, segments of the median observed lengths, the hand offset to the
+  observed current hand. The peak speed (at least the fastest causal speed already seen), its
+  time, and the direction of the displacement over the predicted fast phase (speed >=
+  ``fast_fraction`` of the peak) are read off it: the truth's definition.
+* **Cost:** numpy, about 1 ms per forecast on the development VM (the rule path is ~7 us): the
+  forecast frames (a few per throw) exceed the 50 us per-frame budget; see the benchmark.
+* **Limits (measured by ``throwopt bench detect``):** on the synthetic operator the first
+  forecast (median lead ~32 ms) keeps a systematic bias (speed ~ -10 %, azimuth ~ +4 deg: a
+  swing-twist path is not the generator's joint chain) and meets 15 % / 5 deg on 30-60 % of the
+  throws; the refits 10-20 ms later on 70-80 %. Real pitches are not one movement on one clock
+  (trunk, shoulder and elbow peak in turn): 30 ms before the peak their elbow is a few degrees
+  into its extension and the forecasts miss (the benchmark says why, per recording).
+
+The previous default, ``forecast_method="grid"`` (:meth:`ThrowDetector._forecast_grid`):
+
+* **Samples fitted:** the causal speed estimates of the frames in the last ``fit_window_s``
+  before the forecast time, from the last speed minimum in that window (the onset of the rise).
 * **Model:** minimum jerk (Flash & Hogan) along the hand's path on top of the wind-up's speed:
-  ``v(t) = base + (V - base) * 16 tau^2 (1 - tau)^2`` with ``tau = (t - t0) / T`` in [0, 1], i.e.
-  the speed profile of a minimum-jerk movement of length ``(V - base) T / 1.875``.
+  ``v(t) = base + (V - base) * 16 tau^2 (1 - tau)^2`` with ``tau = (t - t0) / T`` in [0, 1].
 * **Parameters fitted:** ``t0`` and ``T`` by a grid search (``T`` geometric in ``[min_duration_s,
-  max_duration_s]``, 20 values; the current phase ``tau_now`` in [0.05, 0.75], 18 values) and
-  ``base``, ``V`` by linear least squares for each grid point (``V`` at least the fastest speed
-  seen), with a weak log-normal prior on ``T`` (``prior_duration_s``) that
-  keeps early, ill-conditioned fits (a few samples of a rising flank fit many (V, T) pairs) near
-  typical fast phases.
+  max_duration_s]``, 20 values; the current phase in [0.05, 0.75], 18 values), ``base`` and
+  ``V`` by linear least squares per grid point (``V`` at least the fastest speed seen), a weak
+  log-normal prior on ``T`` (``prior_duration_s``, ``grid_prior_weight``).
 * **Path:** from the current hand position, the current direction of motion turning at the
-  current curvature (``|v x a| / |v|^3`` from the same causal fit, in the osculating plane): a
-  circular arc, capped at ``max_turn_deg`` of turn. Real throws curve (the hand swings across the
-  body); a straight-line model reads the early direction, which is up to 60 deg off.
-* **Prediction:** the path is sampled up to ``horizon_s`` (300 ms) ahead; the intended peak speed
-  is ``V``, the peak time ``t0 + T/2``, and the direction (azimuth, elevation) is that of the
-  hand's displacement over the predicted fast phase (speed >= ``fast_fraction`` of the peak),
-  using the observed path for the part already past, the same definition as the truth.
-
-Re-forecasting: every refit uses more of the rising flank (and, after the peak, the peak itself),
-so ``T`` and ``V`` are better determined; once the observed speed has passed its maximum the
-forecast converges to the observed peak. The benchmark reports the errors of the first forecast
-and of the one 20 ms later.
+  current curvature (``|v x a| / |v|^3``): a circular arc, capped at ``max_turn_deg``.
+* Its speed samples lag (a 30 ms causal window over a 40-100 ms rise) and a constant-curvature
+  path turns too little (real throws turn faster and faster): speed errors up to +250 % on the
+  synthetic set, real-pitch azimuths 9-105 deg off. ``"closed_form"`` is the same model in one
+  pass of plain floats (~30 us), with the onset pinned at the last speed minimum.
 
 A third variant, ``forecast_method="joint"`` (``ThrowDetector._forecast_joint``), forecasts in
 joint space: minimum jerk on the elbow flexion (from its last maximum to a ~30 deg end prior, the
@@ -64,9 +96,9 @@ The baseline (:func:`constant_acceleration_forecast`) extrapolates the current c
 velocity and acceleration at constant acceleration over the same horizon and reads the same
 figures off that path.
 
-Per-frame cost: the rule path uses plain floats and preallocated ring buffers (no numpy); numpy is
-only used by the forecast, i.e. on detection and refit frames. ``throwopt bench detect`` measures
-both.
+Per-frame cost: the rule path uses plain floats and preallocated ring buffers (no numpy; while
+the first forecast waits, a few elbow angles of the last 30 ms); numpy is only used by the
+forecast, i.e. on the first-forecast and refit frames. ``throwopt bench detect`` measures both.
 """
 
 from __future__ import annotations
@@ -100,14 +132,15 @@ __all__ = [
 
 
 #: The forecast variants (``DetectorConfig.forecast_method``).
-FORECAST_METHODS = ("grid", "closed_form", "joint")
+FORECAST_METHODS = ("arm", "grid", "closed_form", "joint")
 
 
 # ---------------------------------------------------------------------------------------- config
 @dataclass(frozen=True, slots=True)
 class DetectorConfig:
-    """Thresholds and parameters of :class:`ThrowDetector` (SI units; defaults tuned on the
-    synthetic tuning seeds and the real pitches, see ``throwopt bench detect``).
+    """Thresholds and parameters of :class:`ThrowDetector` (SI units; the rule thresholds were
+    tuned on synthetic seed 1 and the real pitches, the ``arm_*`` forecast on synthetic seeds 5
+    and 6; ``throwopt bench detect`` evaluates seeds 2 and 11-13).
 
     Attributes:
         min_forward_speed_mps: Start rule 1: the hand's forward velocity must exceed this [m/s].
@@ -128,17 +161,20 @@ class DetectorConfig:
         fit_window_s: The forecast fits the speed estimates of this last stretch of time [s].
         horizon_s: The forecast predicts this far ahead [s] (300 ms as in the original system).
         refit_interval_s: Re-forecast at most this often while a throw lasts [s].
-        max_refits: At most this many refits per throw (they cover the time before the peak,
-            when a plan can still use them; it also bounds the per-frame cost).
+        max_refits: At most this many refits per throw (they cover the time before the
+            predicted peak, when a plan can still use them; it also bounds the forecast frames'
+            share of the per-frame cost).
         min_duration_s, max_duration_s, prior_duration_s: Grid range and prior (geometric
             centre) of the minimum-jerk duration ``T`` [s].
         prior_weight: Weight of the log-duration prior relative to the mean squared speed
             residual (relative to the squared current speed).
         max_turn_deg: Cap on the predicted path's turn over the horizon [deg].
         fast_fraction: The fast phase is where speed >= this fraction of the peak.
-        forecast_method: ``"grid"`` (numpy grid search, ~350 us per forecast, the more accurate
-            on the synthetic set) or ``"closed_form"`` (one pass in plain floats, ~30 us; the
-            onset is pinned at the last speed minimum, which biases it low: see the report).
+        forecast_method: ``"arm"`` (default: the whole arm on one minimum-jerk clock, ~1 ms
+            per forecast, see the module docstring), ``"grid"`` (the hand's speed bell by a
+            numpy grid search, ~350 us), ``"closed_form"`` (the same in one pass of plain
+            floats, ~30 us; the onset is pinned at the last speed minimum, which biases it low)
+            or ``"joint"`` (elbow and upper arm in joint space, separate clocks).
         grid_prior_weight: The grid variant's weight of the log-duration prior (relative to the
             mean squared speed residual over the squared current speed); ``prior_weight`` is the
             closed form's weight of its prior pseudo-sample [s^2].
@@ -150,6 +186,21 @@ class DetectorConfig:
             angle residual over (10 deg)^2.
         joint_upper_arm_decay_s: ``"joint"``: the upper arm's angular rate is assumed to fall
             linearly to zero over this time [s] (``inf``: it keeps its current rate).
+        arm_search_s: ``"arm"``: the anchor (largest elbow flexion) is sought this far back [s].
+        arm_pre_s: ``"arm"``: the fit starts this long before the anchor [s].
+        arm_min_duration_s, arm_max_duration_s: ``"arm"``: range of the clock's duration ``T``
+            [s].
+        arm_grid_size: ``"arm"``: grid points per axis (duration, phase).
+        arm_prior_duration_s, arm_log_duration_sigma: ``"arm"``: log-normal prior on ``T``
+            (geometric centre [s], standard deviation of ``ln T``).
+        arm_elbow_end_deg, arm_elbow_end_sigma_deg: ``"arm"``: prior on the elbow flexion the
+            extension ends at [deg] (mean, standard deviation).
+        arm_angle_sigma_rad: ``"arm"``: residual scale of the swing, twist and flexion [rad].
+        first_forecast_min_extension_deg: ``"arm"``: the first forecast waits until the elbow
+            has extended this much [deg] (0: forecast when the rules hold) ...
+        first_forecast_extension_window_s: ... from its largest flexion of this last stretch
+            [s] (a fast extension, not the wind-up's drift) ...
+        first_forecast_max_delay_s: ... but at most this long after the rules held [s].
     """
 
     min_forward_speed_mps: float = 0.0
@@ -167,19 +218,32 @@ class DetectorConfig:
     fit_window_s: float = 0.1
     horizon_s: float = 0.3
     refit_interval_s: float = 0.01
-    max_refits: int = 6
+    max_refits: int = 3
     min_duration_s: float = 0.08
     max_duration_s: float = 0.5
     prior_duration_s: float = 0.14
     prior_weight: float = 0.002
     max_turn_deg: float = 150.0
     fast_fraction: float = 0.5
-    forecast_method: str = "grid"
+    forecast_method: str = "arm"
     grid_prior_weight: float = 0.002
     joint_elbow_end_deg: float = 30.0
     joint_elbow_prior_duration_s: float = 0.07
     joint_prior_weight: float = 0.3
     joint_upper_arm_decay_s: float = 0.1
+    arm_search_s: float = 0.25
+    arm_pre_s: float = 0.02
+    arm_min_duration_s: float = 0.04
+    arm_max_duration_s: float = 0.4
+    arm_grid_size: int = 20
+    arm_prior_duration_s: float = 0.12
+    arm_log_duration_sigma: float = 1.0
+    arm_elbow_end_deg: float = 20.0
+    arm_elbow_end_sigma_deg: float = 15.0
+    arm_angle_sigma_rad: float = 0.02
+    first_forecast_min_extension_deg: float = 5.0
+    first_forecast_extension_window_s: float = 0.03
+    first_forecast_max_delay_s: float = 0.1
 
     def __post_init__(self) -> None:
         positive = (
@@ -214,13 +278,39 @@ class DetectorConfig:
                 f"DetectorConfig.forecast_method={self.forecast_method!r}: expected one of "
                 f"{FORECAST_METHODS}"
             )
-        for name in ("joint_elbow_prior_duration_s", "joint_upper_arm_decay_s"):
+        for name in (
+            "joint_elbow_prior_duration_s",
+            "joint_upper_arm_decay_s",
+            "arm_search_s",
+            "arm_min_duration_s",
+            "arm_prior_duration_s",
+            "arm_log_duration_sigma",
+            "arm_elbow_end_sigma_deg",
+            "arm_angle_sigma_rad",
+            "first_forecast_extension_window_s",
+        ):
             value = getattr(self, name)
             if not value > 0.0:
                 raise ConfigError(f"DetectorConfig.{name}={value!r} must be > 0")
         if not 0.0 <= self.joint_elbow_end_deg < 180.0:
             raise ConfigError(
                 f"DetectorConfig.joint_elbow_end_deg={self.joint_elbow_end_deg} not in [0, 180) deg"
+            )
+        if not self.arm_max_duration_s > self.arm_min_duration_s:
+            raise ConfigError(
+                f"DetectorConfig.arm_max_duration_s={self.arm_max_duration_s} must exceed "
+                f"arm_min_duration_s={self.arm_min_duration_s}"
+            )
+        if self.arm_grid_size < 4:
+            raise ConfigError(f"DetectorConfig.arm_grid_size={self.arm_grid_size} must be >= 4")
+        if self.arm_pre_s < 0.0 or self.first_forecast_min_extension_deg < 0.0:
+            raise ConfigError(
+                "DetectorConfig.arm_pre_s and first_forecast_min_extension_deg must be >= 0"
+            )
+        if self.first_forecast_max_delay_s < 0.0:
+            raise ConfigError(
+                f"DetectorConfig.first_forecast_max_delay_s={self.first_forecast_max_delay_s} "
+                "must be >= 0"
             )
         if not 0.0 < self.fast_fraction < 1.0:
             raise ConfigError(f"DetectorConfig.fast_fraction={self.fast_fraction} not in (0, 1)")
@@ -262,11 +352,20 @@ class Forecast:
 
 @dataclass(frozen=True, slots=True)
 class ThrowStarted:
-    """The start rules held at ``t_s``; ``forecast`` is the first forecast (plan from this one)."""
+    """A throw is under way: ``forecast`` is the first forecast (plan from this one), made at
+    ``t_s``; the start rules first held at ``t_rules_s`` (<= ``t_s``: the first forecast waits,
+    at most ``first_forecast_max_delay_s``, until the elbow has begun to extend; NaN: same as
+    ``t_s``)."""
 
     t_s: float
     forecast: Forecast
     baseline: Forecast
+    t_rules_s: float = math.nan
+
+    @property
+    def t_detected_s(self) -> float:
+        """When the start rules held [s]."""
+        return self.t_s if math.isnan(self.t_rules_s) else self.t_rules_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -325,6 +424,22 @@ class _Ring:
         return [np.array([column[i] for i in idx]) for column in self.columns]
 
 
+def _flexion_deg(
+    shoulder: tuple[float, float, float],
+    elbow: tuple[float, float, float],
+    hand: tuple[float, float, float],
+) -> float:
+    """Elbow flexion [deg]: the angle between the upper arm and the forearm (NaN if unknown)."""
+    ux, uy, uz = elbow[0] - shoulder[0], elbow[1] - shoulder[1], elbow[2] - shoulder[2]
+    fx, fy, fz = hand[0] - elbow[0], hand[1] - elbow[1], hand[2] - elbow[2]
+    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+    nf = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if not (nu > 1e-9 and nf > 1e-9):  # also False for NaN
+        return math.nan
+    c = (ux * fx + uy * fy + uz * fz) / (nu * nf)
+    return math.degrees(math.acos(min(max(c, -1.0), 1.0)))
+
+
 def _rotate_z(x: float, y: float, cos_a: float, sin_a: float) -> tuple[float, float]:
     """Express a recording-frame xy vector in a frame turned by the angle (cos_a, sin_a)."""
     return cos_a * x + sin_a * y, -sin_a * x + cos_a * y
@@ -341,12 +456,11 @@ def _fast_phase_direction(
     contiguous interval around the peak where ``speed >= fraction * peak``."""
     k = int(np.argmax(speed))
     peak = float(speed[k])
-    lo = k
-    while lo > 0 and speed[lo - 1] >= fraction * peak:
-        lo -= 1
-    hi = k
-    while hi < len(speed) - 1 and speed[hi + 1] >= fraction * peak:
-        hi += 1
+    below = speed < fraction * peak
+    before = np.flatnonzero(below[:k])
+    after = np.flatnonzero(below[k + 1 :])
+    lo = int(before[-1]) + 1 if before.size else 0
+    hi = k + int(after[0]) if after.size else len(speed) - 1
     if hi == lo:
         lo, hi = max(lo - 1, 0), min(hi + 1, len(speed) - 1)
     d = pos[hi] - pos[lo]
@@ -381,6 +495,10 @@ class ThrowDetector:
         self._history = _Ring(512, 11)
         # (t, shoulder xyz, elbow xyz, hand xyz) in the recording frame, for the "joint" forecast
         self._arm = _Ring(256, 10)
+        # the "arm" forecast's grid: durations (n, 1) and onsets relative to now (n, n)
+        n = cfg.arm_grid_size
+        durations = np.geomspace(cfg.arm_min_duration_s, cfg.arm_max_duration_s, n)[:, None]
+        self._arm_grid = (durations, -np.linspace(0.02, 0.95, n)[None, :] * durations)
         self._elbow: tuple[float, float, float, float] | None = None  # (t, x, y, z)
         self._shoulder: tuple[float, float, float, float] | None = None
         self._last_t = -math.inf
@@ -388,6 +506,7 @@ class ThrowDetector:
         self._t_start = math.nan
         self._t_last_end = -math.inf
         self._t_last_fit = -math.inf
+        self._pending = False  # rules held, first forecast not yet issued
         #: The latest causal hand velocity [m/s] and acceleration [m/s^2] in the recording frame
         #: (NaN when unknown).
         self.velocity_mps: tuple[float, float, float] = (math.nan, math.nan, math.nan)
@@ -546,25 +665,32 @@ class ThrowDetector:
             ):
                 self._in_throw = True
                 self._t_start = t
-                self._t_last_fit = t
-                first = self.forecast(t)
-                baseline = self.baseline(t)
-                self.forecasts = [first]
-                logger.debug("throw started at %.4f s: %s", t, first)
-                events.append(ThrowStarted(t, first, baseline))
+                self.forecasts = []
+                if cfg.forecast_method == "arm" and cfg.first_forecast_min_extension_deg > 0.0:
+                    # wait (briefly) for the elbow to start extending: before that the
+                    # fast phase's clock cannot be fitted
+                    self._pending = True
+                    if not self._extension_started(frame, t):
+                        return events
+                events += self._issue_first(t)
             return events
         # in a throw
+        if self._pending and self._extension_started(frame, t):
+            events += self._issue_first(t)
         if t - self._t_start > cfg.max_throw_duration_s:
-            return self._end(t, "timeout")
+            return events + self._end(t, "timeout")
         if has_elbow and elbow is not None:
             hand_fx = self._hand.columns[1][self._hand.index(0)]
             hand_fy = self._hand.columns[2][self._hand.index(0)]
             extension = math.hypot(hand_fx - elbow[1], hand_fy - elbow[2])
             if extension > cfg.min_extension_xy_m and speed < cfg.max_end_speed_mps:
-                return self._end(t, "rules")
+                return events + self._end(t, "rules")
+        if self._pending:
+            return events
         if (
             len(self.forecasts) <= cfg.max_refits
             and t - self._t_last_fit >= cfg.refit_interval_s - 1e-9
+            and t <= self.forecasts[-1].t_peak_s  # a refit after the predicted peak is no use
         ):
             self._t_last_fit = t
             refined = self.forecast(t)
@@ -577,11 +703,54 @@ class ThrowDetector:
             return self._end(t, "timeout")
         return []
 
+    def _issue_first(self, t: float) -> list[ThrowEvent]:
+        """The first forecast (and the ThrowStarted carrying it) at ``t``."""
+        self._pending = False
+        self._t_last_fit = t
+        first = self.forecast(t)
+        baseline = self.baseline(t)
+        self.forecasts = [first]
+        logger.debug("throw started at %.4f s (rules at %.4f s): %s", t, self._t_start, first)
+        return [ThrowStarted(t, first, baseline, t_rules_s=self._t_start)]
+
+    def _recent_max_flexion_deg(self, since_s: float) -> float:
+        """The largest elbow flexion [deg] among the arm samples since ``since_s``."""
+        ring = self._arm
+        cols = ring.columns
+        best = -math.inf
+        for age in range(ring.count):
+            i = ring.index(age)
+            if cols[0][i] < since_s:
+                break
+            flexion = _flexion_deg(
+                (cols[1][i], cols[2][i], cols[3][i]),
+                (cols[4][i], cols[5][i], cols[6][i]),
+                (cols[7][i], cols[8][i], cols[9][i]),
+            )
+            if flexion > best:
+                best = flexion
+        return best
+
+    def _extension_started(self, frame: ArmFrame, t: float) -> bool:
+        """While the first forecast waits: has the elbow extended by at least
+        ``first_forecast_min_extension_deg`` from its largest flexion of the last
+        ``first_forecast_extension_window_s`` (a fast extension, not a slow drift of the
+        wind-up), or has the wait run out?"""
+        cfg = self.config
+        if t - self._t_start >= cfg.first_forecast_max_delay_s - 1e-9:
+            return True
+        flexion = _flexion_deg(frame.shoulder_m, frame.elbow_m, frame.hand_m)
+        if flexion != flexion:  # a marker is occluded
+            return False
+        recent_max = self._recent_max_flexion_deg(t - cfg.first_forecast_extension_window_s)
+        return recent_max - flexion >= cfg.first_forecast_min_extension_deg
+
     def _end(self, t: float, reason: str) -> list[ThrowEvent]:
+        events: list[ThrowEvent] = self._issue_first(t) if self._pending else []
         self._in_throw = False
         self._t_last_end = t
         logger.debug("throw ended at %.4f s (%s)", t, reason)
-        return [ThrowEnded(t, self._t_start, reason)]
+        return [*events, ThrowEnded(t, self._t_start, reason)]
 
     # ------------------------------------------------------------------ forecast (plain floats)
     def _window(self, since_s: float) -> list[int]:
@@ -605,6 +774,9 @@ class ThrowDetector:
         refit frames; public for tests and tuning.
         """
         cfg = self.config
+        if cfg.forecast_method == "arm":
+            arm = self._forecast_arm(t_now)
+            return arm if arm is not None else self._forecast_grid(t_now)
         if cfg.forecast_method == "grid":
             return self._forecast_grid(t_now)
         if cfg.forecast_method == "joint":
@@ -764,6 +936,121 @@ class ThrowDetector:
             method="min_jerk_grid",
             duration_s=duration,
             n_samples=int(tf.size),
+        )
+
+    # ------------------------------------------------------------------ forecast (arm, default)
+    def _arm_samples(self, since_s: float) -> np.ndarray:
+        """The (t, shoulder, elbow, hand) rows of the arm ring since ``since_s``, oldest first."""
+        ring = self._arm
+        times = ring.columns[0]
+        idx = []
+        for age in range(ring.count):
+            i = ring.index(age)
+            if times[i] < since_s:
+                break
+            idx.append(i)
+        idx.reverse()
+        return np.array([[column[i] for i in idx] for column in ring.columns], dtype=float).T
+
+    def _forecast_arm(self, t_now: float) -> Forecast | None:
+        """The default forecast: a minimum-jerk movement of the whole arm with one clock (see
+        the module docstring), or None when the arm samples cannot support it (the caller then
+        uses the grid variant)."""
+        cfg = self.config
+        data = self._arm_samples(t_now - cfg.arm_search_s)
+        if data.shape[0] < 6:
+            return None
+        t = data[:, 0]
+        shoulder, elbow, hand = data[:, 1:4], data[:, 4:7], data[:, 7:10]
+        upper = elbow - shoulder
+        fore = hand - elbow
+        upper_len = np.linalg.norm(upper, axis=1)
+        fore_len = np.linalg.norm(fore, axis=1)
+        if np.any(upper_len < 1e-6) or np.any(fore_len < 1e-6):
+            return None
+        u = upper / upper_len[:, None]
+        f = fore / fore_len[:, None]
+        flexion = np.arccos(np.clip(np.sum(u * f, axis=1), -1.0, 1.0))
+        k_anchor = int(np.argmax(flexion))
+        keep = t >= t[k_anchor] - cfg.arm_pre_s
+        hinge = _cross3(u, f)
+        hinge_len = np.linalg.norm(hinge, axis=1)
+        # the hinge axis needs a bent elbow (sin 3 deg); straight-arm rows keep the last one
+        bent = hinge_len > 0.05
+        if not bent[k_anchor] or int(np.count_nonzero(keep)) < 4:
+            return None
+        hinge = np.where(bent[:, None], hinge / np.maximum(hinge_len, 1e-12)[:, None], np.nan)
+        for k in range(1, len(hinge)):
+            if not bent[k]:
+                hinge[k] = hinge[k - 1]
+        hinge[~np.isfinite(hinge[:, 0])] = hinge[k_anchor]
+        u_a, y_a = u[k_anchor], hinge[k_anchor]
+        swing, twist = _swing_twist(u_a, y_a, u[keep], hinge[keep])
+        sigma = cfg.arm_angle_sigma_rad
+        targets = np.column_stack([swing, twist, flexion[keep]]) / sigma
+        tt = t[keep] - t_now
+        durations, t0 = self._arm_grid
+        g = _min_jerk((tt[None, None, :] - t0[:, :, None]) / durations[:, :, None])
+        g_mean = g.mean(axis=2)
+        g_c = g - g_mean[:, :, None]
+        var = np.einsum("abn,abn->ab", g_c, g_c)
+        y_mean = targets.mean(axis=0)
+        y_c = targets - y_mean
+        cov = np.einsum("abn,nk->abk", g_c, y_c)
+        ok = var > 1e-9
+        safe = np.where(ok, var, 1.0)
+        amp = cov / safe[:, :, None]
+        ssr = float(np.sum(y_c * y_c)) - np.sum(cov * cov, axis=2) / safe
+        off = y_mean[None, None, :] - amp * g_mean[:, :, None]
+        end_deg = np.degrees((off[:, :, 4] + amp[:, :, 4]) * sigma)
+        cost = (
+            ssr
+            + ((end_deg - cfg.arm_elbow_end_deg) / cfg.arm_elbow_end_sigma_deg) ** 2
+            + (np.log(durations / cfg.arm_prior_duration_s) / cfg.arm_log_duration_sigma) ** 2
+        )
+        cost = np.where(ok, cost, np.inf)
+        i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+        duration, onset = float(durations[i, 0]), float(t0[i, j])
+        # the prediction: every 2.5 ms from the first fitted sample to the horizon
+        dt = 0.0025
+        tg = np.arange(math.floor(tt[0] / dt), round(cfg.horizon_s / dt) + 1) * dt
+        progress = _min_jerk((tg - onset) / duration)[:, None]
+        pred = (off[i, j][None, :] + amp[i, j][None, :] * progress) * sigma
+        u_p, hinge_p = _swing_twist_inverse(u_a, y_a, pred[:, :3], pred[:, 3])
+        theta = pred[:, 4]
+        normal = _cross3(u_p, hinge_p)
+        f_p = np.cos(theta)[:, None] * u_p - np.sin(theta)[:, None] * normal
+        recent = tt >= -0.03
+        s_kept = shoulder[keep]
+        drift = np.zeros(3)
+        if int(np.count_nonzero(recent)) >= 2:
+            x = tt[recent] - tt[recent].mean()
+            if float(x @ x) > 0.0:
+                drift = x @ (s_kept[recent] - s_kept[recent].mean(axis=0)) / float(x @ x)
+        hand_p = (
+            shoulder[-1][None, :]
+            + tg[:, None] * drift[None, :]
+            + float(np.median(upper_len)) * u_p
+            + float(np.median(fore_len)) * f_p
+        )
+        k_now = int(np.argmin(np.abs(tg)))
+        hand_p = hand_p + (hand[-1] - hand_p[k_now])[None, :]
+        speed_p = np.linalg.norm(np.gradient(hand_p, tg, axis=0), axis=1)
+        peak, t_peak, az, el = _fast_phase_direction(tg + t_now, hand_p, speed_p, cfg.fast_fraction)
+        # the peak cannot be below a speed already seen (the causal estimates since the anchor)
+        seen = self._history.columns[1]
+        for row in self._window(float(t[k_anchor])):
+            if seen[row] > peak:
+                peak = seen[row]
+        return Forecast(
+            t_s=t_now,
+            peak_speed_mps=peak,
+            t_peak_s=t_peak,
+            azimuth_deg=az,
+            elevation_deg=el,
+            method="arm_min_jerk",
+            duration_s=duration,
+            n_samples=int(tt.size),
         )
 
     # ------------------------------------------------------------------ forecast (joint space)
@@ -931,6 +1218,63 @@ def _arc_path(
         + (np.sin(phi) / kappa)[:, None] * e[None, :]
         + ((1.0 - np.cos(phi)) / kappa)[:, None] * n[None, :]
     )
+
+
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (n, 3) arrays (numpy's ``cross`` costs ~20 us a call)."""
+    a = np.broadcast_to(a, np.broadcast_shapes(a.shape, b.shape))
+    b = np.broadcast_to(b, a.shape)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
+def _rodrigues(vectors: np.ndarray, axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Each row of ``vectors`` turned about the unit row of ``axes`` by ``angles`` [rad]."""
+    c = np.cos(angles)[:, None]
+    s = np.sin(angles)[:, None]
+    along = np.sum(axes * vectors, axis=1)[:, None] * axes
+    return vectors * c + _cross3(axes, vectors) * s + along * (1.0 - c)
+
+
+def _swing_twist(
+    u_a: np.ndarray, y_a: np.ndarray, u: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The upper arm's orientation relative to the anchor (direction ``u_a``, hinge ``y_a``) as
+    a swing (log map of the directions ``u`` about ``u_a``: rotation angle times the unit
+    tangent, (n, 3)) and a twist (the hinge's turn about ``u`` relative to ``y_a`` carried
+    along the swing, unwrapped, (n,)) [rad]."""
+    c = np.clip(u @ u_a, -1.0, 1.0)
+    perp = u - c[:, None] * u_a[None, :]
+    s = np.linalg.norm(perp, axis=1)
+    angle = np.arctan2(s, c)
+    moving = s > 1e-12
+    tangent = np.where(moving[:, None], perp / np.maximum(s, 1e-12)[:, None], 0.0)
+    swing = tangent * angle[:, None]
+    axes = _cross3(np.broadcast_to(u_a, u.shape), tangent)
+    carried = np.where(
+        moving[:, None], _rodrigues(np.broadcast_to(y_a, u.shape), axes, angle), y_a[None, :]
+    )
+    twist = np.arctan2(np.sum(_cross3(carried, y) * u, axis=1), np.sum(carried * y, axis=1))
+    return swing, np.unwrap(twist)
+
+
+def _swing_twist_inverse(
+    u_a: np.ndarray, y_a: np.ndarray, swing: np.ndarray, twist: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Directions and hinge axes (n, 3) from :func:`_swing_twist`'s swing and twist."""
+    swing = swing - (swing @ u_a)[:, None] * u_a[None, :]
+    angle = np.linalg.norm(swing, axis=1)
+    moving = angle > 1e-12
+    tangent = np.where(moving[:, None], swing / np.maximum(angle, 1e-12)[:, None], 0.0)
+    u = np.cos(angle)[:, None] * u_a[None, :] + np.sin(angle)[:, None] * tangent
+    axes = _cross3(np.broadcast_to(u_a, swing.shape), tangent)
+    carried = np.where(
+        moving[:, None],
+        _rodrigues(np.broadcast_to(y_a, swing.shape), axes, angle),
+        y_a[None, :],
+    )
+    return u, _rodrigues(carried, u, twist)
 
 
 def _min_jerk(tau: np.ndarray) -> np.ndarray:

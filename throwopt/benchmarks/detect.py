@@ -1,20 +1,30 @@
 """``throwopt bench detect``: the throw detector's per-frame cost and accuracy.
 
 * Cost: ``ThrowDetector.update`` timed per frame with ``time.perf_counter_ns`` on a synthetic
-  240 Hz recording (p50/p99/max over all frames, and separately over the frames that ran a
-  forecast).
-* Synthetic accuracy: a seeded set (``--seed``, default 2; the defaults were tuned on seed 1) of
-  throws by random operators (arm lengths, 120/240/360 Hz, noise, dropouts, jitter) and
-  non-throws. A throw passes when detected exactly once, the first forecast is made >= 30 ms
-  before the true peak, its speed is within 15 % and its azimuth within 5 deg.
+  240 Hz recording (p50/p99/max over all frames, over the frames without a forecast, and the
+  cost of the frames that ran a forecast, which are few: the first forecast and
+  ``max_refits`` refits per throw).
+* Synthetic accuracy: a seeded set (``--seed``, default 2) of throws by random operators (arm
+  lengths, 120/240/360 Hz, noise, dropouts, jitter) and non-throws, plus the same figures on
+  ``--validation-seeds`` (default 11,12,13; the defaults were tuned on seeds 1, 5 and 6 only).
+  A throw passes the issue's criteria (``pass_rate_issue``) when it is detected exactly once
+  and the first forecast's speed is within 15 % and its azimuth within 5 deg; ``pass_rate``
+  also asks for a lead >= 30 ms before the true peak (as on the real pitches).
+  ``lead_limit`` counts the throws whose hand, 30 ms before its peak, is still slower than the
+  start-speed threshold: no detector with these rules can forecast them 30 ms ahead.
+* Re-forecasting: the errors of each refit (k = 1, 2, ...: ``refit_interval_s`` apart) beside
+  the first forecast's (k = 0), with their lead, to show how the forecast improves.
 * Real pitches: ``<mocap-dir>/csv_throwaligned/*.csv`` against the truth in ``csv/*.json``
   (skipped, saying why, when absent). Pass: detected once, lead >= 30 ms, speed within 10 %,
-  azimuth within 5 deg. Each failing recording says why.
-* The joint-space forecast (``forecast_method="joint"``) side by side (cost, synthetic, real),
-  and a rotation check: each real pitch turned 40 deg about z with the forward axis turned to
-  match; the first forecast's azimuth must turn by 40 deg (a method leaning on the frame fails).
-* ``--also-body-frame`` also runs ``csv/`` (throws go sideways) with the default +x forward axis
-  and with the forward axis taken from the throw's own direction, to show what the detector does.
+  azimuth within 5 deg. Each failing recording says why, with what the hand and elbow were
+  doing 30 ms before the peak (read from the whole recording: the latest admissible moment).
+* The previous default (``forecast_method="grid"``), the closed form and the joint-space
+  forecast side by side (cost, synthetic, real), and a rotation check: each real pitch turned
+  40 deg about z with the forward axis turned to match; the first forecast's azimuth must turn
+  by 40 deg (a method leaning on the frame fails).
+* ``--also-body-frame`` also runs ``csv/`` (throws go sideways, +77..+144 deg) with the default
+  +x forward axis and with the forward axis learned at calibration
+  (:func:`throwopt.intent.learn_forward_azimuth_deg`, the first still second).
 """
 
 from __future__ import annotations
@@ -32,7 +42,15 @@ import numpy as np
 
 from throwopt.cli._common import write_json
 from throwopt.config import REPO_ROOT
-from throwopt.intent import DetectorConfig, Forecast, ThrowDetector, ThrowStarted
+from throwopt.intent import (
+    DetectorConfig,
+    Forecast,
+    ForecastUpdated,
+    ThrowDetector,
+    ThrowStarted,
+    hand_motion,
+    learn_forward_azimuth_deg,
+)
 from throwopt.recording import Recording, read_recording
 from throwopt.synthetic import OperatorSpec, ThrowSpec, synthesize_throw, synthetic_set
 
@@ -44,6 +62,11 @@ DEFAULT_MOCAP_DIR = REPO_ROOT.parent / "shared" / "data" / "mocap"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", default=None, metavar="PATH", help="write the figures as JSON")
     parser.add_argument("--seed", type=int, default=2, help="seed of the evaluation set")
+    parser.add_argument(
+        "--validation-seeds",
+        default="11,12,13",
+        help="further evaluation seeds, comma-separated ('' for none)",
+    )
     parser.add_argument("--n-throws", type=int, default=40, help="synthetic throws")
     parser.add_argument("--n-non-throws", type=int, default=3, help="non-throws of each kind")
     parser.add_argument(
@@ -60,14 +83,24 @@ def _wrap_deg(angle: float) -> float:
     return (angle + 180.0) % 360.0 - 180.0
 
 
-def _run(recording: Recording, config: DetectorConfig) -> list[ThrowStarted]:
+@dataclasses.dataclass
+class _Detection:
+    """One ThrowStarted and the refined forecasts that followed it."""
+
+    start: ThrowStarted
+    refits: list[Forecast]
+
+
+def _run(recording: Recording, config: DetectorConfig) -> list[_Detection]:
     detector = ThrowDetector(config)
-    starts: list[ThrowStarted] = []
+    found: list[_Detection] = []
     for frame in recording.frames():
         for event in detector.update(frame):
             if isinstance(event, ThrowStarted):
-                starts.append(event)
-    return starts
+                found.append(_Detection(event, []))
+            elif isinstance(event, ForecastUpdated) and found:
+                found[-1].refits.append(event.forecast)
+    return found
 
 
 def _errors(forecast: Forecast, peak_mps: float, t_peak_s: float, azimuth_deg: float) -> dict:
@@ -82,49 +115,120 @@ def _errors(forecast: Forecast, peak_mps: float, t_peak_s: float, azimuth_deg: f
 
 
 def _judge(
-    starts: list[ThrowStarted],
+    found: list[_Detection],
     peak_mps: float,
     t_peak_s: float,
     azimuth_deg: float,
     elevation_deg: float,
     *,
     max_speed_error: float,
+    context: str = "",
 ) -> dict[str, Any]:
+    """Errors of the first forecast (and of the refits) against the truth, and why it fails.
+
+    ``context`` is appended to the reasons (what the motion was doing when it failed)."""
     out: dict[str, Any] = {
-        "n_detections": len(starts),
+        "n_detections": len(found),
         "true_peak_speed_mps": peak_mps,
         "true_t_peak_s": t_peak_s,
         "true_azimuth_deg": azimuth_deg,
         "true_elevation_deg": elevation_deg,
     }
-    if not starts:
-        out.update(passed=False, why="not detected")
+    if not found:
+        out.update(passed=False, passed_without_lead=False, why="not detected")
         return out
-    first = starts[0]
+    first = found[0].start
+    out["rules_lead_s"] = t_peak_s - first.t_detected_s
     out["forecast"] = _errors(first.forecast, peak_mps, t_peak_s, azimuth_deg)
     out["baseline"] = _errors(first.baseline, peak_mps, t_peak_s, azimuth_deg)
     out["forecast"]["elevation_error_deg"] = first.forecast.elevation_deg - elevation_deg
+    out["refinements"] = [
+        {"after_first_s": r.t_s - first.t_s, **_errors(r, peak_mps, t_peak_s, azimuth_deg)}
+        for r in found[0].refits
+    ]
     why = []
-    if len(starts) != 1:
-        why.append(f"detected {len(starts)} times")
+    if len(found) != 1:
+        why.append(f"detected {len(found)} times")
     f = out["forecast"]
-    if f["lead_s"] < 0.03:
-        why.append(f"lead {1000 * f['lead_s']:.0f} ms < 30 ms (rules held late)")
-    if abs(f["speed_error"]) > max_speed_error:
+    lead_ok = f["lead_s"] >= 0.03
+    if not lead_ok:
         why.append(
-            f"speed error {100 * f['speed_error']:+.0f} % (> {100 * max_speed_error:.0f} %: the "
-            f"samples up to the forecast ({1000 * f['lead_s']:.0f} ms before the peak) do not pin "
-            "the coming rise; its duration and height come from the model's priors)"
+            f"lead {1000 * f['lead_s']:.0f} ms < 30 ms (rules held "
+            f"{1000 * out['rules_lead_s']:.0f} ms before the peak"
+            + (
+                "; the first forecast waited for the elbow to extend)"
+                if first.t_s > first.t_detected_s
+                else ")"
+            )
         )
-    if abs(f["azimuth_error_deg"]) > 5.0:
-        why.append(
-            f"azimuth error {f['azimuth_error_deg']:+.1f} deg (> 5: the hand path curves and "
-            "most of the fast-phase displacement, including the follow-through after the peak, "
-            "is still to come; the predicted path's turn is a model assumption)"
-        )
+    speed_ok = abs(f["speed_error"]) <= max_speed_error
+    if not speed_ok:
+        why.append(f"speed error {100 * f['speed_error']:+.0f} % (> {100 * max_speed_error:.0f} %)")
+    azimuth_ok = abs(f["azimuth_error_deg"]) <= 5.0
+    if not azimuth_ok:
+        why.append(f"azimuth error {f['azimuth_error_deg']:+.1f} deg (> 5)")
     out["passed"] = not why
+    out["passed_without_lead"] = len(found) == 1 and speed_ok and azimuth_ok
+    if why and context:
+        why.append(context)
     out["why"] = "; ".join(why) if why else "meets the targets"
     return out
+
+
+def motion_context(recording: Recording, t_peak_s: float, fast_phase_s: tuple) -> dict:
+    """What the hand and elbow were doing 30 ms before the peak (the latest moment a forecast
+    may be made), read from the whole recording (centred estimates, not causal): the speed as a
+    fraction of the peak, the velocity's azimuth relative to the fast-phase displacement, and
+    the elbow extension since its largest flexion of the preceding 0.25 s."""
+    from throwopt.intent import _centred_speed  # the truth's own speed estimator
+
+    seen = ~np.isnan(recording.hand_m[:, 0]) & ~np.isnan(recording.elbow_m[:, 0])
+    seen &= ~np.isnan(recording.shoulder_m[:, 0])
+    t = recording.t_s[seen]
+    hand = recording.hand_m[seen]
+    upper = recording.elbow_m[seen] - recording.shoulder_m[seen]
+    fore = hand - recording.elbow_m[seen]
+    near = np.abs(t - t_peak_s) <= 0.3
+    t, hand, upper, fore = t[near], hand[near], upper[near], fore[near]
+    speed = _centred_speed(t, hand, 0.0125)
+    velocity = np.gradient(hand, t, axis=0)
+    lo, hi = fast_phase_s
+    chord = hand[int(np.argmin(np.abs(t - hi)))] - hand[int(np.argmin(np.abs(t - lo)))]
+    chord_az = math.degrees(math.atan2(chord[1], chord[0]))
+    flexion = np.degrees(
+        np.arccos(
+            np.clip(
+                np.sum(upper * fore, axis=1)
+                / (np.linalg.norm(upper, axis=1) * np.linalg.norm(fore, axis=1)),
+                -1.0,
+                1.0,
+            )
+        )
+    )
+    k = int(np.argmin(np.abs(t - (t_peak_s - 0.03))))
+    recent = (t >= t[k] - 0.25) & (t <= t[k])
+    peak = float(np.nanmax(np.where(np.abs(t - t_peak_s) <= 0.05, speed, np.nan)))
+    v_az = math.degrees(math.atan2(velocity[k, 1], velocity[k, 0]))
+    return {
+        "t_s": float(t[k]),
+        "speed_fraction_of_peak": float(speed[k]) / peak,
+        "velocity_azimuth_off_fast_phase_deg": _wrap_deg(v_az - chord_az),
+        "elbow_extension_deg": float(np.max(flexion[recent]) - flexion[k]),
+        "fast_phase_before_peak_s": t_peak_s - lo,
+    }
+
+
+def _context_text(c: dict) -> str:
+    rise = 1.0 / c["speed_fraction_of_peak"] - 1.0 if c["speed_fraction_of_peak"] > 0 else math.nan
+    return (
+        f"30 ms before the peak (the latest admissible forecast) the hand was at "
+        f"{100 * c['speed_fraction_of_peak']:.0f} % of its peak speed (+{100 * rise:.0f} % still to "
+        f"come), its velocity {c['velocity_azimuth_off_fast_phase_deg']:+.0f} deg off the "
+        f"fast-phase direction (the path still had to turn that far), the elbow "
+        f"{c['elbow_extension_deg']:.0f} deg into its extension, the fast phase "
+        f"{1000 * c['fast_phase_before_peak_s']:.0f} ms old; the one-clock arm model must "
+        "extrapolate the rest, and a pitch's trunk, shoulder and elbow peak in turn"
+    )
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -146,6 +250,7 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
     frames = list(sample.recording.frames())
     all_ns: list[int] = []
     forecast_ns: list[int] = []
+    other_ns: list[int] = []
     for _ in range(repeats):
         detector = ThrowDetector(config)
         for frame in frames:
@@ -153,11 +258,13 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
             events = detector.update(frame)
             elapsed = time.perf_counter_ns() - start
             all_ns.append(elapsed)
-            if events and not all(type(e).__name__ == "ThrowEnded" for e in events):
+            if any(isinstance(e, (ThrowStarted, ForecastUpdated)) for e in events):
                 forecast_ns.append(elapsed)
+            else:
+                other_ns.append(elapsed)
     us = np.asarray(all_ns) / 1000.0
     fus = np.asarray(forecast_ns) / 1000.0 if forecast_ns else np.zeros(1)
-    rule_us = np.asarray([n for n in all_ns if n not in set(forecast_ns)]) / 1000.0
+    rule_us = np.asarray(other_ns) / 1000.0
     return {
         "rate_hz": 240.0,
         "n_frames": int(us.size),
@@ -165,13 +272,56 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
         "p99_us": float(np.percentile(us, 99)),
         "max_us": float(np.max(us)),
         "mean_us": float(np.mean(us)),
+        "rules_only_p50_us": float(np.percentile(rule_us, 50)) if rule_us.size else math.nan,
         "rules_only_p99_us": float(np.percentile(rule_us, 99)) if rule_us.size else math.nan,
         "forecast_frames": len(forecast_ns),
+        "forecast_frame_share": len(forecast_ns) / max(int(us.size), 1),
         "forecast_frame_p50_us": float(np.percentile(fus, 50)),
         "forecast_frame_max_us": float(np.max(fus)),
         "budget_us": 50.0,
         "meets_budget_p99": bool(np.percentile(us, 99) <= 50.0),
+        "meets_budget_every_frame": bool(np.max(us) <= 50.0),
     }
+
+
+def _speed_at(recording: Recording, t_s: float) -> float:
+    """The hand speed [m/s] at ``t_s`` (centred quadratic fit over +-12.5 ms, as the truth)."""
+    from throwopt.intent import _centred_speed
+
+    seen = ~np.isnan(recording.hand_m[:, 0]) & (np.abs(recording.t_s - t_s) <= 0.05)
+    t = recording.t_s[seen]
+    if t.size < 3:
+        return math.nan
+    speed = _centred_speed(t, recording.hand_m[seen], 0.0125)
+    return float(speed[int(np.argmin(np.abs(t - t_s)))])
+
+
+def _refinement_summary(throws: list[dict]) -> list[dict[str, Any]]:
+    """Per refit index k (0 = the first forecast): lead and errors over the detected throws."""
+    rows = []
+    for k in range(1 + max((len(r.get("refinements", [])) for r in throws), default=0)):
+        items = []
+        for r in throws:
+            if "forecast" not in r:
+                continue
+            seq = [r["forecast"], *r.get("refinements", [])]
+            if k < len(seq):
+                items.append(seq[k])
+        if not items:
+            break
+        speed = np.abs([i["speed_error"] for i in items])
+        azimuth = np.abs([i["azimuth_error_deg"] for i in items])
+        rows.append(
+            {
+                "k": k,
+                "n": len(items),
+                "lead_median_s": float(np.median([i["lead_s"] for i in items])),
+                "speed_error_median_abs": float(np.median(speed)),
+                "azimuth_error_median_abs_deg": float(np.median(azimuth)),
+                "within_targets": float(np.mean((speed <= 0.15) & (azimuth <= 5.0))),
+            }
+        )
+    return rows
 
 
 def evaluate_synthetic(config: DetectorConfig, seed: int, n_throws: int, n_non: int) -> dict:
@@ -179,37 +329,52 @@ def evaluate_synthetic(config: DetectorConfig, seed: int, n_throws: int, n_non: 
     throws = []
     false_detections: dict[str, int] = {}
     n_non_total = 0
+    lead_limit = 0
     for sample in samples:
-        starts = _run(sample.recording, config)
+        found = _run(sample.recording, config)
         if sample.truth is None:
             n_non_total += 1
-            if starts:
-                false_detections[sample.kind] = false_detections.get(sample.kind, 0) + len(starts)
+            if found:
+                false_detections[sample.kind] = false_detections.get(sample.kind, 0) + len(found)
             continue
         truth = sample.truth
         result = _judge(
-            starts,
+            found,
             truth.peak_speed_mps,
             truth.t_peak_s,
             truth.azimuth_deg,
             truth.elevation_deg,
             max_speed_error=0.15,
         )
+        early = _speed_at(sample.recording, truth.t_peak_s - 0.03)
+        result["speed_30ms_before_peak_mps"] = early
+        if early < config.min_start_speed_mps:
+            lead_limit += 1
         result.update(
             rate_hz=sample.operator.rate_hz,
             upper_arm_m=sample.operator.upper_arm_m,
             forearm_m=sample.operator.forearm_m,
             noise_m=sample.operator.noise_m,
             dropout_probability=sample.operator.dropout_probability,
+            duration_s=truth.duration_s,
         )
         throws.append(result)
     detected = [r for r in throws if r["n_detections"] >= 1]
+    n = max(len(throws), 1)
     return {
         "seed": seed,
         "n_throws": len(throws),
-        "detection_rate": len([r for r in throws if r["n_detections"] == 1]) / max(len(throws), 1),
-        "pass_rate": sum(r["passed"] for r in throws) / max(len(throws), 1),
+        "detection_rate": len([r for r in throws if r["n_detections"] == 1]) / n,
+        "pass_rate": sum(r["passed"] for r in throws) / n,
+        "pass_rate_issue": sum(r["passed_without_lead"] for r in throws) / n,
         "target_pass_rate": 0.9,
+        "lead_limit": {
+            "n": lead_limit,
+            "share": lead_limit / n,
+            "what": "throws whose hand is still below the start-speed threshold "
+            f"({config.min_start_speed_mps} m/s) 30 ms before its peak: the rules cannot hold "
+            "in time, whatever the forecast",
+        },
         "n_non_throws": n_non_total,
         "false_detections": false_detections,
         "lead_s": _stats([r["forecast"]["lead_s"] for r in detected]),
@@ -221,6 +386,7 @@ def evaluate_synthetic(config: DetectorConfig, seed: int, n_throws: int, n_non: 
             "min_jerk": _stats([r["forecast"]["azimuth_error_deg"] for r in detected]),
             "baseline": _stats([r["baseline"]["azimuth_error_deg"] for r in detected]),
         },
+        "refinement": _refinement_summary(detected),
         "throws": throws,
     }
 
@@ -263,11 +429,14 @@ def rotation_check(config: DetectorConfig, mocap_dir: Path, angle_deg: float = 4
         if not plain or not rotated:
             out["recordings"][path.stem] = {"why": "not detected in both"}
             continue
-        turn = _wrap_deg(rotated[0].forecast.azimuth_deg - plain[0].forecast.azimuth_deg)
+        turn = _wrap_deg(
+            rotated[0].start.forecast.azimuth_deg - plain[0].start.forecast.azimuth_deg
+        )
         out["recordings"][path.stem] = {
             "azimuth_turn_deg": turn,
             "turn_error_deg": _wrap_deg(turn - angle_deg),
-            "speed_change": rotated[0].forecast.peak_speed_mps / plain[0].forecast.peak_speed_mps
+            "speed_change": rotated[0].start.forecast.peak_speed_mps
+            / plain[0].start.forecast.peak_speed_mps
             - 1.0,
         }
     errors = [abs(r["turn_error_deg"]) for r in out["recordings"].values() if "turn_error_deg" in r]
@@ -275,7 +444,11 @@ def rotation_check(config: DetectorConfig, mocap_dir: Path, angle_deg: float = 4
     return out
 
 
-def evaluate_real(config: DetectorConfig, mocap_dir: Path, subdir: str) -> dict:
+def evaluate_real(
+    config: DetectorConfig, mocap_dir: Path, subdir: str, *, learn_forward: bool = False
+) -> dict:
+    """The real pitches in ``mocap_dir/subdir`` (``learn_forward``: each recording's forward
+    axis learned from its first still second instead of ``config.forward_azimuth_deg``)."""
     folder = mocap_dir / subdir
     if not folder.is_dir():
         why = (
@@ -291,16 +464,36 @@ def evaluate_real(config: DetectorConfig, mocap_dir: Path, subdir: str) -> dict:
             continue
         truth = json.loads(sidecar.read_text())
         azimuth = float(truth["detector_features"][subdir]["throw_direction_xy_deg"])
-        starts = _run(read_recording(path), config)
+        recording = read_recording(path)
+        used = config
+        if learn_forward:
+            used = dataclasses.replace(
+                config, forward_azimuth_deg=learn_forward_azimuth_deg(recording)
+            )
+        t_peak = float(truth["time_of_peak_s"])
+        context = motion_context(recording, t_peak, tuple(truth["fast_phase_s"]))
         results[path.stem] = _judge(
-            starts,
+            _run(recording, used),
             float(truth["peak_hand_speed_mps"]),
-            float(truth["time_of_peak_s"]),
+            t_peak,
             azimuth,
             float(truth["throw_elevation_deg"]),
             max_speed_error=0.10,
+            context=_context_text(context),
         )
         results[path.stem]["rate_hz"] = truth["frame_rate_hz"]
+        # the same truth as ``throwopt detect`` reads it (centred +-12.5 ms quadratic speed,
+        # hand_motion) beside the sidecar's (Savitzky-Golay): the estimators differ by a few %
+        cli_truth = hand_motion(recording)
+        results[path.stem]["truth_as_detect_reads_it"] = {
+            "peak_speed_mps": cli_truth.peak_speed_mps,
+            "t_peak_s": cli_truth.t_peak_s,
+            "azimuth_deg": cli_truth.azimuth_deg,
+            "sidecar_central_difference_peak_mps": truth.get("peak_hand_speed_central_diff_mps"),
+            "sidecar_speed_estimator": truth.get("speed_estimator"),
+        }
+        results[path.stem]["at_30ms_before_peak"] = context
+        results[path.stem]["forward_azimuth_deg"] = used.forward_azimuth_deg
     return {
         "skipped": False,
         "folder": str(folder),
@@ -310,98 +503,134 @@ def evaluate_real(config: DetectorConfig, mocap_dir: Path, subdir: str) -> dict:
     }
 
 
+def _summary(result: dict) -> dict:
+    return {k: v for k, v in result.items() if k != "throws"}
+
+
+def _parse_seeds(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError as exc:
+        raise ValueError(f"--validation-seeds {text!r}: expected comma-separated integers") from exc
+
+
+def _print_real(key: str, real: dict) -> None:
+    if real["skipped"]:
+        print(f"{key}: skipped: {real['why']}")
+        return
+    print(f"{key}: {real['n_passed']}/{real['n']} meet the targets")
+    for name, r in real["recordings"].items():
+        if r.get("skipped"):
+            print(f"  {name}: skipped: {r['why']}")
+            continue
+        f = r.get("forecast")
+        b = r.get("baseline")
+        if f is None or b is None:
+            print(f"  {name}: {r['why']}")
+            continue
+        refits = r.get("refinements", [])
+        later = ""
+        if refits:
+            last = refits[-1]
+            later = (
+                f"; last refit (lead {1000 * last['lead_s']:.0f} ms): speed "
+                f"{100 * last['speed_error']:+.0f} %, azimuth {last['azimuth_error_deg']:+.1f} deg"
+            )
+        print(
+            f"  {name}: lead {1000 * f['lead_s']:.0f} ms, speed {100 * f['speed_error']:+.0f} %"
+            f" (baseline {100 * b['speed_error']:+.0f} %), azimuth "
+            f"{f['azimuth_error_deg']:+.1f} deg (baseline {b['azimuth_error_deg']:+.1f}){later}: "
+            f"{r['why']}"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     config = DetectorConfig()
+    seeds = _parse_seeds(args.validation_seeds)
     payload: dict[str, Any] = {"config": {k: getattr(config, k) for k in config.__slots__}}
     payload["cost"] = measure_cost(config)
-    closed = DetectorConfig(forecast_method="closed_form")
-    payload["cost_closed_form"] = measure_cost(closed)
-    payload["synthetic_closed_form"] = {
-        k: v
-        for k, v in evaluate_synthetic(closed, args.seed, args.n_throws, args.n_non_throws).items()
-        if k != "throws"
-    }
     payload["synthetic"] = evaluate_synthetic(config, args.seed, args.n_throws, args.n_non_throws)
+    payload["synthetic_validation"] = [
+        _summary(evaluate_synthetic(config, seed, args.n_throws, args.n_non_throws))
+        for seed in seeds
+    ]
     mocap_dir = Path(args.mocap_dir)
     payload["real_throwaligned"] = evaluate_real(config, mocap_dir, "csv_throwaligned")
-    joint = DetectorConfig(forecast_method="joint")
-    payload["cost_joint"] = measure_cost(joint)
-    payload["synthetic_joint"] = {
-        k: v
-        for k, v in evaluate_synthetic(joint, args.seed, args.n_throws, args.n_non_throws).items()
-        if k != "throws"
-    }
-    payload["real_throwaligned_joint"] = evaluate_real(joint, mocap_dir, "csv_throwaligned")
+    others = {}
+    for method in ("grid", "closed_form", "joint"):
+        other = dataclasses.replace(config, forecast_method=method)
+        others[method] = {
+            "cost": measure_cost(other),
+            "synthetic": _summary(
+                evaluate_synthetic(other, args.seed, args.n_throws, args.n_non_throws)
+            ),
+            "real_throwaligned": evaluate_real(other, mocap_dir, "csv_throwaligned"),
+        }
+    payload["other_methods"] = others
     payload["rotation_check"] = {
-        "grid": rotation_check(config, mocap_dir),
-        "joint": rotation_check(joint, mocap_dir),
+        "arm": rotation_check(config, mocap_dir),
+        "grid": rotation_check(dataclasses.replace(config, forecast_method="grid"), mocap_dir),
     }
     if args.also_body_frame:
         payload["real_body_frame_default_axis"] = evaluate_real(config, mocap_dir, "csv")
+        payload["real_body_frame_learned_axis"] = evaluate_real(
+            config, mocap_dir, "csv", learn_forward=True
+        )
     cost = payload["cost"]
-    syn = payload["synthetic"]
     print(
-        f"cost at 240 Hz: p50 {cost['p50_us']:.1f} us, p99 {cost['p99_us']:.1f} us, max "
-        f"{cost['max_us']:.0f} us (forecast frames: p50 {cost['forecast_frame_p50_us']:.0f} us)"
+        f"cost at 240 Hz ({config.forecast_method}): p50 {cost['p50_us']:.1f} us, p99 "
+        f"{cost['p99_us']:.1f} us, max {cost['max_us']:.0f} us; frames without a forecast p99 "
+        f"{cost['rules_only_p99_us']:.1f} us; forecast frames ({100 * cost['forecast_frame_share']:.1f}"
+        f" % of frames) p50 {cost['forecast_frame_p50_us']:.0f} us"
     )
-    print(
-        f"synthetic seed {syn['seed']}: detected once {100 * syn['detection_rate']:.0f} %, "
-        f"pass {100 * syn['pass_rate']:.0f} % (target 90 %), false detections "
-        f"{syn['false_detections'] or 'none'} on {syn['n_non_throws']} non-throws"
-    )
-    cf, cfs = payload["cost_closed_form"], payload["synthetic_closed_form"]
-    print(
-        f"closed-form forecast: p50 {cf['p50_us']:.1f} us, p99 {cf['p99_us']:.1f} us (forecast "
-        f"frames p50 {cf['forecast_frame_p50_us']:.0f} us); synthetic pass "
-        f"{100 * cfs['pass_rate']:.0f} %, |speed error| median "
-        f"{100 * cfs['speed_error']['min_jerk'].get('median_abs', math.nan):.0f} %"
-    )
-    for method in ("min_jerk", "baseline"):
-        s = syn["speed_error"][method]
-        a = syn["azimuth_error_deg"][method]
+    for syn in [payload["synthetic"], *payload["synthetic_validation"]]:
+        s, a = syn["speed_error"]["min_jerk"], syn["azimuth_error_deg"]["min_jerk"]
+        sb, ab = syn["speed_error"]["baseline"], syn["azimuth_error_deg"]["baseline"]
+        print(
+            f"synthetic seed {syn['seed']}: detected once {100 * syn['detection_rate']:.0f} %, "
+            f"pass {100 * syn['pass_rate_issue']:.0f} % (speed 15 %, azimuth 5 deg; target 90 %), "
+            f"with lead >= 30 ms {100 * syn['pass_rate']:.0f} % ({syn['lead_limit']['n']}/"
+            f"{syn['n_throws']} cannot be detected 30 ms ahead); false detections "
+            f"{syn['false_detections'] or 'none'} on {syn['n_non_throws']} non-throws"
+        )
         if s.get("n"):
             print(
-                f"  {method:9s}: |speed error| median {100 * s['median_abs']:.0f} %, p90 "
-                f"{100 * s['p90_abs']:.0f} %; |azimuth error| median {a['median_abs']:.1f} deg, "
-                f"p90 {a['p90_abs']:.1f} deg"
+                f"  lead median {1000 * syn['lead_s']['median_abs']:.0f} ms; |speed error| median "
+                f"{100 * s['median_abs']:.0f} % p90 {100 * s['p90_abs']:.0f} % (baseline "
+                f"{100 * sb['median_abs']:.0f} %); |azimuth error| median {a['median_abs']:.1f} "
+                f"p90 {a['p90_abs']:.1f} deg (baseline {ab['median_abs']:.1f})"
             )
-    jc, js = payload["cost_joint"], payload["synthetic_joint"]
-    print(
-        f"joint-space forecast: p50 {jc['p50_us']:.1f} us, p99 {jc['p99_us']:.1f} us (forecast "
-        f"frames p50 {jc['forecast_frame_p50_us']:.0f} us); synthetic pass "
-        f"{100 * js['pass_rate']:.0f} %, |speed error| median "
-        f"{100 * js['speed_error']['min_jerk'].get('median_abs', math.nan):.0f} %, |azimuth "
-        f"error| median {js['azimuth_error_deg']['min_jerk'].get('median_abs', math.nan):.1f} deg"
-    )
+    print(f"re-forecasting (synthetic seed {payload['synthetic']['seed']}):")
+    for row in payload["synthetic"]["refinement"]:
+        print(
+            f"  k={row['k']}: n {row['n']}, lead median {1000 * row['lead_median_s']:.0f} ms, "
+            f"|speed error| median {100 * row['speed_error_median_abs']:.0f} %, |azimuth error| "
+            f"median {row['azimuth_error_median_abs_deg']:.1f} deg, within both "
+            f"{100 * row['within_targets']:.0f} %"
+        )
+    for method, figures in others.items():
+        oc, osyn = figures["cost"], figures["synthetic"]
+        real = figures["real_throwaligned"]
+        print(
+            f"{method} forecast: forecast frames p50 {oc['forecast_frame_p50_us']:.0f} us, p99 "
+            f"{oc['p99_us']:.1f} us; synthetic pass {100 * osyn['pass_rate_issue']:.0f} % (lead "
+            f">= 30 ms: {100 * osyn['pass_rate']:.0f} %), |speed error| median "
+            f"{100 * osyn['speed_error']['min_jerk'].get('median_abs', math.nan):.0f} %"
+            + ("" if real["skipped"] else f"; real {real['n_passed']}/{real['n']}")
+        )
     for method, check in payload["rotation_check"].items():
         if not check["skipped"]:
             print(
                 f"rotation check ({method}): pitches turned {check['angle_deg']:.0f} deg, forecast "
                 f"azimuth turn error max {check['max_abs_turn_error_deg']:.2f} deg"
             )
-    for key in ("real_throwaligned", "real_throwaligned_joint", "real_body_frame_default_axis"):
-        real = payload.get(key)
-        if real is None:
-            continue
-        if real["skipped"]:
-            print(f"{key}: skipped: {real['why']}")
-            continue
-        print(f"{key}: {real['n_passed']}/{real['n']} meet the targets")
-        for name, r in real["recordings"].items():
-            if r.get("skipped"):
-                print(f"  {name}: skipped: {r['why']}")
-                continue
-            f = r.get("forecast")
-            b = r.get("baseline")
-            if f is None or b is None:
-                print(f"  {name}: {r['why']}")
-                continue
-            print(
-                f"  {name}: lead {1000 * f['lead_s']:.0f} ms, speed {100 * f['speed_error']:+.0f} %"
-                f" (baseline {100 * b['speed_error']:+.0f} %), azimuth "
-                f"{f['azimuth_error_deg']:+.1f} deg (baseline {b['azimuth_error_deg']:+.1f}): "
-                f"{r['why']}"
-            )
+    for key in (
+        "real_throwaligned",
+        "real_body_frame_default_axis",
+        "real_body_frame_learned_axis",
+    ):
+        if key in payload:
+            _print_real(key, payload[key])
     write_json(args.json, payload)
     return 0
 

@@ -1,9 +1,18 @@
 """Planner latency: N random intents across the envelope, from rest and from moving starts.
 
-Writes ``n``, ``ok``, ``statuses`` and ``solve_time_ms`` {p50, p90, p99, max} (direct), or, with
-``--via zenoh --connect ENDPOINT``, ``roundtrip_ms`` through the planner service. Intents are drawn
-with a seeded RNG inside the envelope (80-95 % of the reachable speed), half from the ready pose at
-rest and half from a moving start near it, none of them seen before by the process.
+Writes ``n``, ``ok``, ``statuses``, ``solvers`` and ``solve_time_ms`` {p50, p90, p99, max}
+(direct), or, with ``--via zenoh --connect ENDPOINT``, ``roundtrip_ms`` through the planner
+service. Intents are drawn with a seeded RNG inside the envelope (azimuth +-45 deg, elevation
+-5..30 deg, 50-90 % of the reachable speed), half from the ready pose at rest and half from a
+moving start near it (+-0.1 rad, +-1 rad/s), none of them seen before by the process (the
+warm-start table's grid points are not drawn: the draws are continuous).
+
+Also written: ``startup_s`` (building the planner and its warm-up plan; compiling the generated C
+happens once per machine, ``compiled`` says whether it runs), ``iterations`` per solver, the
+release accuracy of every plan, and ``toppra``: for the first plans from rest, TOPP-RA's
+time-optimal retiming of the plan's own throw path (start to release) under the same torque and
+velocity limits, from rest to the fastest reachable end, beside the plan (release speed,
+duration, compute time).
 """
 
 from __future__ import annotations
@@ -25,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--via", choices=("direct", "zenoh"), default="direct")
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
     parser.add_argument("--timeout-ms", type=float, default=5000.0)
+    parser.add_argument(
+        "--toppra", type=int, default=3, help="plans from rest compared with TOPP-RA (0: none)"
+    )
 
 
 def random_requests(n: int, seed: int, max_speed: object) -> list[PlanRequest]:
@@ -65,17 +77,32 @@ def run(args: argparse.Namespace) -> int:
         )
         print(f"zenoh: {result['ok']}/{result['n']} ok, roundtrip_ms {result['roundtrip_ms']}")
         return 0
+    import time
+
     from throwopt.planner.factory import default_planner
 
+    started = time.perf_counter()
     planner = default_planner()
     planner.warm_up()
+    startup_s = time.perf_counter() - started
     requests = random_requests(args.n, args.seed, planner.max_speed_mps)
-    times, statuses, solvers = [], [], []
+    times, statuses, solvers, iterations = [], [], [], []
+    speed_err: list[float] = []
+    angle_err: list[float] = []
+    plans = []
     for request in requests:
         plan = planner.solve(request)
         times.append(plan.solve_time_ms)
         statuses.append(plan.status.value)
         solvers.append(plan.solver)
+        iterations.append(plan.iterations)
+        if plan.release is not None:
+            target = request.target_velocity_mps()
+            v = plan.release.ball_velocity_mps
+            speed_err.append(float(abs(np.linalg.norm(v) / np.linalg.norm(target) - 1.0) * 100))
+            cos = float(v @ target / (np.linalg.norm(v) * np.linalg.norm(target)))
+            angle_err.append(float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))))
+        plans.append(plan)
     counts = {s: statuses.count(s) for s in sorted(set(statuses))}
     result = {
         "via": "direct",
@@ -85,9 +112,65 @@ def run(args: argparse.Namespace) -> int:
         "solvers": {s: solvers.count(s) for s in sorted(set(solvers))},
         "solve_time_ms": _stats(times),
         "solve_time_ok_ms": _stats([t for t, s in zip(times, statuses, strict=True) if s == "ok"]),
+        "solve_time_by_solver_ms": {
+            name: _stats([t for t, s in zip(times, solvers, strict=True) if s == name])
+            for name in sorted(set(solvers))
+        },
+        "iterations_by_solver": {
+            name: _stats([float(i) for i, s in zip(iterations, solvers, strict=True) if s == name])
+            for name in sorted(set(solvers))
+        },
+        "release_speed_error_pct": _stats(speed_err),
+        "release_direction_error_deg": _stats(angle_err),
+        "startup_s": startup_s,
+        "compiled": planner.compiled,
+        "warmstart_table": planner.config.warmstart is not None,
+        "toppra": _toppra_comparison(planner, requests, plans, args.toppra),
     }
     print(
         f"plan: {result['ok']}/{result['n']} ok {counts}, solve_time_ms {result['solve_time_ms']}"
     )
     write_json(args.json, result)
     return 0
+
+
+def _toppra_comparison(planner: Any, requests: list, plans: list, count: int) -> dict[str, Any]:
+    """TOPP-RA on the throw paths of the first ``count`` usable plans from rest."""
+    import time
+
+    import toppra as ta
+
+    from throwopt.errors import ConfigError
+    from throwopt.tuning import retime_throw
+
+    model = planner.model
+    rows: list[dict[str, Any]] = []
+    for request, plan in zip(requests, plans, strict=True):
+        if len(rows) >= count:
+            break
+        if request.start_q_rad is not None or not plan.status.is_usable or plan.release is None:
+            continue
+        release = int(np.searchsorted(plan.t_s, plan.release.t_s - 1e-9))
+        t = plan.t_s[: release + 1]
+        path = ta.SplineInterpolator(t / t[-1], plan.q_rad[: release + 1])
+        started = time.perf_counter()
+        try:
+            retimed = retime_throw(model, model.max_tau_nm, model.max_dq_rad_s, path=path)
+        except ConfigError as exc:
+            rows.append({"error": str(exc)})
+            continue
+        rows.append(
+            {
+                "plan_release_speed_mps": float(np.linalg.norm(plan.release.ball_velocity_mps)),
+                "plan_throw_s": float(plan.release.t_s),
+                "plan_solve_ms": plan.solve_time_ms,
+                "toppra_release_speed_mps": retimed.release_speed_mps,
+                "toppra_throw_s": retimed.duration_s,
+                "toppra_compute_ms": (time.perf_counter() - started) * 1e3,
+            }
+        )
+    return {
+        "what": "TOPP-RA time-optimal retiming of each plan's own throw path (start to release), "
+        "same torque and velocity limits, from rest to the fastest reachable end",
+        "plans": rows,
+    }

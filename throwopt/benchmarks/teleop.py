@@ -1,41 +1,64 @@
-"""``throwopt bench teleop --json OUT``: the real-time client loop for a few seconds.
+"""``throwopt bench teleop --json OUT``: the real-time client loop, next to an empty paced loop.
 
 Runs :class:`throwopt.client.TeleopClient` in real time at 100 Hz (:func:`throwopt.client.run`
-paced by :class:`throwopt.clock.RateLimiter` on the monotonic clock), with a mocap thread pushing a
-synthetic operator's frames at their own rate into a :class:`~throwopt.client.QueueSource`, the
-real AK80 driver and codec, and the simulated AK80s with their real-time physics:
+paced by :class:`throwopt.clock.RateLimiter` on :class:`throwopt.clock.MonotonicClock`), with a
+mocap thread pushing a synthetic operator's frames at their own rate into a
+:class:`~throwopt.client.QueueSource`, the real AK80 driver and codec, and the simulated AK80s
+with their real-time physics:
 
 - ``--robot process`` (default): in their own process (:class:`throwopt.simprocess.
   SimulatedRobotProcess`) on a :class:`throwopt.simprocess.LoopbackBus` (TCP on 127.0.0.1), so
   the physics does not compete with the loop for the GIL;
-- ``--robot thread``: the earlier set-up, a physics thread in this process on a python-can
-  ``virtual`` bus (kept for comparison: its GIL contention is what the process removes).
+- ``--robot thread``: a physics thread in this process on a python-can ``virtual`` bus (kept for
+  comparison: its GIL contention is what the process removes).
 
-Measured:
+Each repeat (``--repeats``, default 3) runs, under the same conditions (robot running, mocap
+thread feeding, same clock, limiter and real-time settings), first an **empty loop** (the rate
+limiter and nothing else) and then the **teleop loop**, ``--duration-s`` each. The empty loop is
+the floor the machine itself sets (OS timer and scheduler, hypervisor stalls); the teleop loop
+minus that floor is our own cost. Figures, per loop:
 
-- **period jitter**: ``|t_k - t_{k-1} - period|`` over the ticks [ms], p50 / p99 / max;
-- **mocap-to-CAN latency**: from the arrival of the newest mocap frame a tick used to the moment
-  that tick's CAN frames were sent [ms] (it includes the wait for the next tick: up to a period).
+- **period error** ``|t_k - t_{k-1} - period|`` over consecutive tick starts [ms]
+  (``period_jitter_ms``);
+- **tick work**: from the tick's start to the limiter's sleep [ms] (for the teleop loop:
+  retarget, detect, blend, CAN encode and send, the wait for the four replies);
+- **wake error**: how long after its tick the clock handed control back [ms] (the OS/VM part);
+- for the teleop loop, **faults**: ticks whose motor replies missed ``--reply-timeout-ms`` (on a
+  machine that stalls for longer than that, they do); the bench counts them and clears the
+  client's safe state at once, so the run goes on measuring the teleop step;
+- for the teleop loop, **mocap-to-CAN latency**: from the arrival of the newest mocap frame a
+  tick used to the moment that tick's CAN frames were sent [ms] (it includes the wait for the
+  next tick, up to a period), and **tick-to-CAN**: from the tick's start to the send [ms].
+
+Top-level figures are the medians over the repeats of each run's percentile; ``runs`` holds
+every run. ``target`` says whether the issue's p99 <= 1 ms holds and, if not, whether the empty
+loop already misses it (then no change to the loop body can meet it on this machine).
 
 JSON::
 
-    {"rate_hz", "duration_s", "ticks", "late_ticks", "skipped_ticks", "mode", "robot",
+    {"rate_hz", "duration_s", "repeats", "mode", "robot", "ticks", "late_ticks",
+     "skipped_ticks", "faults",
      "period_jitter_ms": {"p50", "p90", "p99", "max"},
      "latency_ms": {"median", "p90", "p99", "max"},
-     "tick_work_ms": {"median", "p99", "max"}, "reply_wait_ms": {"median", "p99", "max"},
-     "faults", "spin_s", "gil_switch_interval_s", "robot_pid", "robot_t_s"}
+     "tick_to_can_ms", "tick_work_ms", "wake_error_ms", "reply_wait_ms": {"p50", "p90", "p99",
+     "max"},
+     "empty_loop": {"ticks", "late_ticks", "skipped_ticks", "period_jitter_ms", "tick_work_ms",
+     "wake_error_ms"},
+     "target": {"p99_ms", "is_met", "is_met_by_empty_loop", "verdict"},
+     "runs": [{"teleop": {...}, "empty_loop": {...}}, ...],
+     "realtime": {"cpus", "fifo_priority", "is_gc_frozen", "is_gc_disabled", "refused"},
+     "spin_s", "gil_switch_interval_s", "robot_pid", "robot_t_s"}
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import gc
 import logging
 import sys
 import threading
 import uuid
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import can
@@ -52,9 +75,17 @@ from throwopt.client import (
     TickReport,
 )
 from throwopt.client import run as run_loop
-from throwopt.clock import MonotonicClock, RateLimiter
+from throwopt.clock import (
+    DEFAULT_SPIN_S,
+    Clock,
+    MonotonicClock,
+    RateLimiter,
+    RealtimeSettings,
+    realtime_section,
+)
 from throwopt.command import MotorCommand
 from throwopt.driver import AK80Driver
+from throwopt.errors import ConfigError
 from throwopt.intent import DetectorConfig, ThrowDetector
 from throwopt.model import load_model
 from throwopt.physics import ArmSimulator
@@ -66,12 +97,31 @@ from throwopt.speedmap import SpeedMap
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-__all__ = ["add_arguments", "measure", "run"]
+__all__ = [
+    "TARGET_P99_MS",
+    "add_arguments",
+    "measure",
+    "median_of_runs",
+    "period_errors_ms",
+    "run",
+    "summarize_ms",
+    "verdict",
+]
+
+TARGET_P99_MS = 1.0
+"""The issue's target: period jitter p99 <= 1 ms at 100 Hz."""
+
+_KEYS = {"p50": 50.0, "p90": 90.0, "p99": 99.0}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
-    parser.add_argument("--duration-s", type=float, default=3.0, help="how long to run [s]")
+    parser.add_argument(
+        "--duration-s", type=float, default=3.0, help="how long each loop runs per repeat [s]"
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="empty + teleop runs; figures are medians"
+    )
     parser.add_argument("--rate-hz", type=float, default=100.0, help="control rate [Hz]")
     parser.add_argument("--seed", type=int, default=5, help="synthetic operator seed")
     parser.add_argument(
@@ -84,7 +134,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="simulated robot in its own process (default) or as a thread in this one",
     )
     parser.add_argument(
-        "--spin-ms", type=float, default=1.0, help="busy-wait before each tick [ms]"
+        "--spin-ms",
+        type=float,
+        default=DEFAULT_SPIN_S * 1e3,
+        help="busy-wait before each tick [ms] (0: OS sleep only)",
+    )
+    parser.add_argument(
+        "--cpu",
+        type=int,
+        action="append",
+        default=None,
+        metavar="N",
+        help="pin the loop thread to CPU N (repeatable; default: no pinning)",
+    )
+    parser.add_argument(
+        "--fifo-priority",
+        type=int,
+        default=None,
+        metavar="P",
+        help="run the loop thread SCHED_FIFO at priority P (1..99) if permitted",
+    )
+    parser.add_argument(
+        "--keep-gc",
+        action="store_true",
+        help="leave the cyclic GC on during the loops (default: frozen and off)",
     )
     parser.add_argument(
         "--mode",
@@ -94,12 +167,106 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _percentiles(values: np.ndarray, keys: dict[str, float]) -> dict[str, float]:
+# ------------------------------------------------------------------------------------ figures
+def summarize_ms(values_ms: Sequence[float] | np.ndarray) -> dict[str, float]:
+    """p50, p90, p99 and max of ``values_ms`` (NaN for no values) [ms]."""
+    values = np.asarray(values_ms, dtype=float)
     if values.size == 0:
-        return dict.fromkeys(keys, float("nan"))
-    return {name: float(np.percentile(values, q)) for name, q in keys.items()}
+        return dict.fromkeys((*_KEYS, "max"), float("nan"))
+    out = {name: float(np.percentile(values, q)) for name, q in _KEYS.items()}
+    out["max"] = float(values.max())
+    return out
 
 
+def period_errors_ms(tick_starts_s: Sequence[float] | np.ndarray, period_s: float) -> np.ndarray:
+    """``|t_k - t_{k-1} - period|`` [ms] for consecutive tick starts ``t`` [s]."""
+    times = np.asarray(tick_starts_s, dtype=float)
+    if times.size < 2:
+        return np.zeros(0)
+    return np.abs(np.diff(times) - period_s) * 1e3
+
+
+def median_of_runs(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Element-wise median over runs of the same shape (nested dicts of numbers), ignoring
+    NaN (a run without a value); labels (str, bool, None) are taken from the first run."""
+    if not runs:
+        raise ConfigError("median_of_runs needs at least one run")
+    first = runs[0]
+    out: dict[str, Any] = {}
+    for key, value in first.items():
+        if isinstance(value, Mapping):
+            out[key] = median_of_runs([run[key] for run in runs])
+        elif isinstance(value, bool) or value is None or isinstance(value, str):
+            out[key] = value
+        else:
+            values = np.array([float(run[key]) for run in runs])
+            finite = values[np.isfinite(values)]
+            out[key] = float(np.median(finite)) if finite.size else float("nan")
+    return out
+
+
+def verdict(teleop_p99_ms: float, empty_p99_ms: float, target_p99_ms: float) -> dict[str, Any]:
+    """Whether the target holds, and what sets the p99 when it does not."""
+    is_met = bool(teleop_p99_ms <= target_p99_ms)
+    is_met_by_empty = bool(empty_p99_ms <= target_p99_ms)
+    if is_met:
+        text = f"met: teleop p99 {teleop_p99_ms:.3f} ms <= {target_p99_ms:g} ms"
+    elif not is_met_by_empty:
+        text = (
+            f"not met on this machine: teleop p99 {teleop_p99_ms:.3f} ms, and an empty paced "
+            f"loop already has p99 {empty_p99_ms:.3f} ms > {target_p99_ms:g} ms (the machine's "
+            "floor: no change to the loop body can meet the target here)"
+        )
+    else:
+        text = (
+            f"not met: teleop p99 {teleop_p99_ms:.3f} ms > {target_p99_ms:g} ms while an empty "
+            f"loop holds p99 {empty_p99_ms:.3f} ms (the loop body is the cost)"
+        )
+    return {
+        "p99_ms": target_p99_ms,
+        "is_met": is_met,
+        "is_met_by_empty_loop": is_met_by_empty,
+        "verdict": text,
+    }
+
+
+def _loop_figures(
+    starts_s: Sequence[float],
+    work_s: Sequence[float],
+    wake_s: Sequence[float],
+    limiter: RateLimiter,
+) -> dict[str, Any]:
+    return {
+        "ticks": len(starts_s),
+        "late_ticks": limiter.late_count,
+        "skipped_ticks": limiter.skipped_ticks,
+        "period_jitter_ms": summarize_ms(period_errors_ms(starts_s, limiter.period_s)),
+        "tick_work_ms": summarize_ms(np.asarray(work_s) * 1e3),
+        "wake_error_ms": summarize_ms(np.asarray(wake_s) * 1e3),
+    }
+
+
+def _empty_loop(clock: Clock, rate_hz: float, duration_s: float) -> dict[str, Any]:
+    """The rate limiter alone for ``duration_s`` [s]: the machine's floor."""
+    limiter = RateLimiter(rate_hz, clock, name="empty bench loop")
+    starts: list[float] = []
+    work: list[float] = []
+    wake: list[float] = []
+    start = clock.now_s()
+    limiter.reset()
+    while True:
+        now = clock.now_s()
+        if now - start >= duration_s - 1e-12:
+            break
+        if starts:
+            wake.append(limiter.last_wake_error_s)
+        starts.append(now)
+        work.append(clock.now_s() - now)
+        limiter.sleep()
+    return _loop_figures(starts, work, wake, limiter)
+
+
+# ---------------------------------------------------------------------------------- the bench
 def measure(
     *,
     duration_s: float = 3.0,
@@ -107,22 +274,33 @@ def measure(
     seed: int = 5,
     mode: str = "manual",
     robot: str = "process",
-    spin_s: float = 1e-3,
+    spin_s: float = DEFAULT_SPIN_S,
     switch_s: float | None = None,
     reply_timeout_s: float = 0.004,
+    repeats: int = 1,
+    realtime: RealtimeSettings | None = None,
 ) -> dict[str, Any]:
-    """Run the loop for ``duration_s`` [s] and return the figures (see the module docstring).
+    """Run the empty and the teleop loop ``repeats`` times, ``duration_s`` [s] each, and return
+    the figures (see the module docstring).
 
     Args:
         robot: ``"process"`` or ``"thread"`` (see the module docstring).
         spin_s: The clock's final busy-wait before each tick [s].
         switch_s: GIL switch interval during the run [s]; ``None``: 0.2 ms with the physics
             thread in this process (it must hand the GIL over fast), else Python's default.
+        repeats: How many (empty loop, teleop loop) pairs to run (>= 1).
+        realtime: What to ask the OS for the loop thread (default: GC frozen and off, no
+            pinning, the normal scheduler).
     """
     from throwopt.synthetic import random_operator, random_throw, synthesize_throw
 
     if robot not in ("process", "thread"):
-        raise ValueError(f"robot={robot!r} must be 'process' or 'thread'")
+        raise ConfigError(f"robot={robot!r} must be 'process' or 'thread'")
+    if repeats < 1:
+        raise ConfigError(f"repeats={repeats} must be >= 1")
+    if not duration_s > 0.0:
+        raise ConfigError(f"duration_s={duration_s} must be > 0 s")
+    realtime = realtime if realtime is not None else RealtimeSettings(disable_gc=True)
     model = load_model()
     rng = np.random.default_rng(seed)
     synthetic = synthesize_throw(random_throw(rng), random_operator(rng), rng)
@@ -131,15 +309,15 @@ def measure(
     q0 = Retargeter(model, calibration).retarget(recording.frame(0))
     clock = MonotonicClock(spin_s=spin_s)
     stop = threading.Event()
-    reports: list[TickReport] = []
-    fresh: list[TickReport] = []
-    work_s: list[float] = []
-    reply_wait_s: list[float] = []
+    runs: list[dict[str, Any]] = []
     buses: list[can.BusABC] = []
     motors: SimulatedMotors | None = None
     process: SimulatedRobotProcess | None = None
+    feeder: threading.Thread | None = None
     robot_t_s = float("nan")
     robot_pid: int | None = None
+    faults = 0
+    realtime_status: dict[str, Any] = {}
     if switch_s is None:
         switch_s = 2e-4 if robot == "thread" else sys.getswitchinterval()
     try:
@@ -175,6 +353,7 @@ def measure(
 
             planner = ThreadedPlannerPort(real_planner(model), clock)
         period = 1.0 / rate_hz
+        reply_wait_s: list[float] = []
         timed_driver = _TimedReplies(driver, clock, reply_wait_s)
         client = TeleopClient(
             model,
@@ -218,74 +397,55 @@ def measure(
 
         feeder = threading.Thread(target=feed, name="bench-mocap", daemon=True)
         feeder.start()
-        limiter = RateLimiter(rate_hz, clock, name="teleop bench")
 
-        frames_seen = [0]
-
-        def on_tick(report: TickReport) -> None:
-            work_s.append(clock.now_s() - report.t_s)
-            if client.counters.frames > frames_seen[0]:  # a new frame was used this tick
-                fresh.append(report)
-            frames_seen[0] = client.counters.frames
-            reports.append(report)
-
-        gc_was_enabled = gc.isenabled()
         switch_interval_s = sys.getswitchinterval()
-        gc.collect()
-        gc.disable()
         sys.setswitchinterval(switch_s)
         try:
-            run_loop(client, limiter, duration_s=duration_s, on_tick=on_tick)
+            with realtime_section(realtime) as status:
+                realtime_status = dataclasses.asdict(status)
+                for _ in range(repeats):
+                    empty = _empty_loop(clock, rate_hz, duration_s)
+                    source.poll(clock.now_s())  # frames that queued meanwhile: not this run's
+                    reply_wait_s.clear()
+                    if client.is_safe_state:  # a fault in the previous run: start afresh
+                        client.clear_fault()
+                    teleop = _teleop_loop(client, clock, rate_hz, duration_s, reply_wait_s)
+                    runs.append({"teleop": teleop, "empty_loop": empty})
         finally:
             sys.setswitchinterval(switch_interval_s)
-            if gc_was_enabled:
-                gc.enable()
+        faults = client.counters.motor_faults
         stop.set()
         feeder.join(timeout=1.0)
         if process is not None:
             robot_t_s = process.snapshot().t_s
     finally:
         stop.set()
+        if feeder is not None and feeder.is_alive():
+            feeder.join(timeout=1.0)
         if motors is not None and motors.is_running:
             motors.stop()
         for bus in buses:
             bus.shutdown()
         if process is not None:
             process.stop()
-    times = np.array([r.t_s for r in reports])
-    jitter_ms = np.abs(np.diff(times) - 1.0 / rate_hz) * 1e3
-    latency_ms = np.array(
-        [
-            (r.commands_sent_s - r.latest_frame_arrival_s) * 1e3
-            for r in fresh
-            if r.commands_sent_s is not None and r.latest_frame_arrival_s is not None
-        ]
-    )
+    teleop_median = median_of_runs([r["teleop"] for r in runs])
+    empty_median = median_of_runs([r["empty_loop"] for r in runs])
     return {
         "rate_hz": rate_hz,
         "duration_s": duration_s,
+        "repeats": repeats,
         "mode": mode,
         "robot": robot,
-        "ticks": len(reports),
-        "late_ticks": limiter.late_count,
-        "skipped_ticks": limiter.skipped_ticks,
-        "period_jitter_ms": {
-            **_percentiles(jitter_ms, {"p50": 50, "p90": 90, "p99": 99}),
-            "max": float(jitter_ms.max()) if jitter_ms.size else float("nan"),
-        },
-        "latency_ms": {
-            **_percentiles(latency_ms, {"median": 50, "p90": 90, "p99": 99}),
-            "max": float(latency_ms.max()) if latency_ms.size else float("nan"),
-        },
-        "tick_work_ms": {
-            **_percentiles(np.array(work_s) * 1e3, {"median": 50, "p99": 99}),
-            "max": float(max(work_s) * 1e3) if work_s else float("nan"),
-        },
-        "reply_wait_ms": {
-            **_percentiles(np.array(reply_wait_s) * 1e3, {"median": 50, "p99": 99}),
-            "max": float(max(reply_wait_s) * 1e3) if reply_wait_s else float("nan"),
-        },
-        "faults": client.counters.motor_faults,
+        **teleop_median,
+        "faults": faults,  # over all runs (the per-run median is in runs[i]["teleop"])
+        "empty_loop": empty_median,
+        "target": verdict(
+            teleop_median["period_jitter_ms"]["p99"],
+            empty_median["period_jitter_ms"]["p99"],
+            TARGET_P99_MS,
+        ),
+        "runs": runs,
+        "realtime": realtime_status,
         "spin_s": spin_s,
         "gil_switch_interval_s": switch_s,
         "robot_pid": robot_pid,
@@ -293,10 +453,61 @@ def measure(
     }
 
 
+def _teleop_loop(
+    client: TeleopClient,
+    clock: Clock,
+    rate_hz: float,
+    duration_s: float,
+    reply_wait_s: list[float],
+) -> dict[str, Any]:
+    limiter = RateLimiter(rate_hz, clock, name="teleop bench")
+    reports: list[TickReport] = []
+    fresh: list[TickReport] = []
+    work: list[float] = []
+    wake: list[float] = []
+    frames_seen = [client.counters.frames]
+    faults_before = client.counters.motor_faults
+    safe_ticks = [0]
+
+    def on_tick(report: TickReport) -> None:
+        work.append(clock.now_s() - report.t_s)
+        if reports:
+            wake.append(limiter.last_wake_error_s)  # of the sleep before this tick
+        if client.counters.frames > frames_seen[0]:  # a new frame was used this tick
+            fresh.append(report)
+        frames_seen[0] = client.counters.frames
+        reports.append(report)
+        if report.is_safe_state:  # a motor fault (a reply late past its deadline): counted,
+            safe_ticks[0] += 1  # then manual control resumes so the run keeps measuring
+            client.clear_fault()  # the teleop step rather than the safe state's
+
+    run_loop(client, limiter, duration_s=duration_s, on_tick=on_tick)
+    figures = _loop_figures([r.t_s for r in reports], work, wake, limiter)
+    figures["faults"] = client.counters.motor_faults - faults_before
+    figures["safe_ticks"] = safe_ticks[0]
+    latency_ms = [
+        (r.commands_sent_s - r.latest_frame_arrival_s) * 1e3
+        for r in fresh
+        if r.commands_sent_s is not None and r.latest_frame_arrival_s is not None
+    ]
+    latency = summarize_ms(latency_ms)
+    figures["latency_ms"] = {
+        "median": latency["p50"],
+        "p90": latency["p90"],
+        "p99": latency["p99"],
+        "max": latency["max"],
+    }
+    figures["tick_to_can_ms"] = summarize_ms(
+        [(r.commands_sent_s - r.t_s) * 1e3 for r in reports if r.commands_sent_s is not None]
+    )
+    figures["reply_wait_ms"] = summarize_ms(np.asarray(reply_wait_s) * 1e3)
+    return figures
+
+
 class _TimedReplies:
     """The driver, timing how long each tick waits for the motors' replies."""
 
-    def __init__(self, driver: AK80Driver, clock: MonotonicClock, out: list[float]) -> None:
+    def __init__(self, driver: AK80Driver, clock: Clock, out: list[float]) -> None:
         self.driver = driver
         self.clock = clock
         self.out = out
@@ -319,7 +530,20 @@ def _blend_config(period_s: float) -> BlendConfig:
     return BlendConfig(period_s=period_s)
 
 
+def _line(name: str, figures: Mapping[str, float], unit: str = "ms") -> str:
+    return (
+        f"  {name:<26s} p50 {figures['p50']:7.3f}  p90 {figures['p90']:7.3f}  "
+        f"p99 {figures['p99']:7.3f}  max {figures['max']:7.3f} {unit}"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
+    realtime = RealtimeSettings(
+        cpus=tuple(args.cpu) if args.cpu else None,
+        fifo_priority=args.fifo_priority,
+        freeze_gc=True,
+        disable_gc=not args.keep_gc,
+    )
     result = measure(
         duration_s=args.duration_s,
         rate_hz=args.rate_hz,
@@ -328,22 +552,35 @@ def run(args: argparse.Namespace) -> int:
         robot=args.robot,
         spin_s=args.spin_ms * 1e-3,
         reply_timeout_s=args.reply_timeout_ms * 1e-3,
+        repeats=args.repeats,
+        realtime=realtime,
     )
-    jitter = result["period_jitter_ms"]
+    empty = result["empty_loop"]
     latency = result["latency_ms"]
     print(
-        f"teleop loop at {result['rate_hz']:.0f} Hz for {result['duration_s']:.1f} s "
-        f"(robot: {result['robot']}): {result['ticks']} ticks, {result['late_ticks']} late, "
-        f"{result['faults']} faults"
+        f"teleop loop at {result['rate_hz']:.0f} Hz, {result['repeats']} x "
+        f"{result['duration_s']:.1f} s (robot: {result['robot']}, spin "
+        f"{result['spin_s'] * 1e3:.2f} ms); medians over the repeats:"
     )
     print(
-        f"  period jitter: p50 {jitter['p50']:.3f} ms, p90 {jitter['p90']:.3f} ms, "
-        f"p99 {jitter['p99']:.3f} ms, "
-        f"max {jitter['max']:.3f} ms"
+        f"  teleop: {result['ticks']:.0f} ticks, {result['late_ticks']:.0f} late, "
+        f"{result['skipped_ticks']:.0f} skipped; {result['faults']} faults in all"
     )
+    print(_line("empty loop period error", empty["period_jitter_ms"]))
+    print(_line("teleop period error", result["period_jitter_ms"]))
+    print(_line("empty loop wake error", empty["wake_error_ms"]))
+    print(_line("teleop wake error", result["wake_error_ms"]))
+    print(_line("teleop tick work", result["tick_work_ms"]))
+    print(_line("  of which reply wait", result["reply_wait_ms"]))
+    print(_line("tick start -> CAN frame", result["tick_to_can_ms"]))
     print(
-        f"  mocap frame -> CAN frame: median {latency['median']:.2f} ms, p90 {latency['p90']:.2f} "
-        f"ms, p99 {latency['p99']:.2f} ms"
+        _line(
+            "mocap frame -> CAN frame",
+            {"p50": latency["median"], **{k: latency[k] for k in ("p90", "p99", "max")}},
+        )
     )
+    for message in result["realtime"].get("refused", ()):
+        print(f"  real-time setting refused: {message}")
+    print(f"  target p99 <= {result['target']['p99_ms']:g} ms: {result['target']['verdict']}")
     write_json(args.json, result)
     return 0

@@ -8,9 +8,14 @@ Writes (``--json OUT``) exactly::
                  "forecast_t_peak_s", "refinements": [...], "baseline": {...},
                  "end_reason"}]}
 
-``forecast`` is the first forecast (the one a plan would be made from); ``refinements`` lists the
-later ones and ``baseline`` the constant-acceleration forecast made at the same moment. ``actual``
-is what the hand really did around the throw, read from the whole recording afterwards.
+``t_start_s`` is when the four start rules held; ``forecast`` is the first forecast (the one a
+plan would be made from), made at ``forecast.t_s`` (at or shortly after the start: it waits up to
+``first_forecast_max_delay_s`` for the elbow to begin extending); ``refinements`` lists the
+later ones and ``baseline`` the constant-acceleration forecast made at the same moment as the
+first. ``actual`` is what the hand really did around the throw, read from the whole recording
+afterwards (:func:`throwopt.intent.hand_motion`): its peak speed between the start and the end,
+and the direction of its displacement over the fast phase (the contiguous interval around the
+peak with speed >= half the peak).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from typing import Any
 
 from throwopt.cli._common import write_json
 from throwopt.intent import (
+    FORECAST_METHODS,
     DetectorConfig,
     Forecast,
     ThrowDetector,
@@ -51,6 +57,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--min-start-speed-mps", type=float, default=None, help="start rule 2 threshold [m/s]"
     )
+    parser.add_argument(
+        "--forecast-method",
+        choices=FORECAST_METHODS,
+        default=None,
+        help=f"forecast variant (default {DetectorConfig().forecast_method})",
+    )
     parser.set_defaults(func=run)
 
 
@@ -75,7 +87,7 @@ def detect_throws(recording: Recording, config: DetectorConfig | None = None) ->
         for event in detector.update(frame):
             if isinstance(event, ThrowStarted):
                 current = {
-                    "t_start_s": event.t_s,
+                    "t_start_s": event.t_detected_s,
                     "t_end_s": math.nan,
                     "forecast": _forecast_json(event.forecast, with_peak_time=False),
                     "forecast_t_peak_s": event.forecast.t_peak_s,
@@ -117,6 +129,8 @@ def run(args: argparse.Namespace) -> int:
         config = dataclasses.replace(config, forward_azimuth_deg=args.forward_azimuth_deg)
     if args.min_start_speed_mps is not None:
         config = dataclasses.replace(config, min_start_speed_mps=args.min_start_speed_mps)
+    if args.forecast_method is not None:
+        config = dataclasses.replace(config, forecast_method=args.forecast_method)
     throws = detect_throws(recording, config)
     print(
         f"{args.recording}: {len(recording)} frames, {recording.rate_hz:.0f} Hz, "

@@ -4,10 +4,21 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
+
+import numpy as np
 
 from throwopt.cli._common import parse_floats, write_json
-from throwopt.planner.envelope import DEFAULT_ENVELOPE_PATH, compute_envelope
+from throwopt.errors import ConfigError
+from throwopt.planner.envelope import (
+    DEFAULT_ENVELOPE_PATH,
+    compute_envelope,
+    load_default_envelope,
+    urdf_digest,
+)
 from throwopt.planner.solver import Planner, PlannerConfig
+from throwopt.planner.warmstart import DEFAULT_WARMSTART_PATH, build_table, merge_azimuths
+from throwopt.speedmap import envelope_from_table
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -19,10 +30,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--write-default", action="store_true", help=f"also write {DEFAULT_ENVELOPE_PATH}"
     )
+    parser.add_argument(
+        "--write-warmstart",
+        action="store_true",
+        help=f"instead, solve the warm-start table over the default envelope and write {DEFAULT_WARMSTART_PATH}",
+    )
+    parser.add_argument(
+        "--speed-fraction", default="0.3,0.45,0.6,0.72,0.84,0.97", help="warm-start speed fractions"
+    )
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes (warm-start table)")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.write_warmstart:
+        return _write_warmstart(args)
     planner = Planner(config=PlannerConfig(use_fallback=False))
     env = compute_envelope(
         planner,
@@ -38,4 +60,44 @@ def run(args: argparse.Namespace) -> int:
     write_json(args.json, env.to_json())
     if args.write_default:
         DEFAULT_ENVELOPE_PATH.write_text(json.dumps(env.to_json(), indent=1) + "\n")
+    return 0
+
+
+def _table_part(azimuths: list[float], elevations: list[float], fractions: list[float]) -> Any:
+    planner = Planner(config=PlannerConfig(use_sqp=False))
+    envelope = load_default_envelope(planner.model.urdf_path)
+    if envelope is None:
+        raise ConfigError("the warm-start table needs the envelope: run --write-default first")
+    reach = envelope_from_table(*envelope.as_table())
+    return build_table(
+        planner,
+        azimuths,
+        elevations,
+        fractions,
+        reach,
+        urdf_sha256=urdf_digest(planner.model.urdf_path),
+    )
+
+
+def _write_warmstart(args: argparse.Namespace) -> int:
+    """Solve the warm-start table with the full-space solvers (no SQP) and write it."""
+    azimuths = parse_floats(args.azimuth_deg, what="--azimuth-deg")
+    elevations = parse_floats(args.elevation_deg, what="--elevation-deg")
+    fractions = parse_floats(args.speed_fraction, what="--speed-fraction")
+    jobs = max(1, min(int(args.jobs), len(azimuths)))
+    if jobs == 1:
+        table = _table_part(azimuths, elevations, fractions)
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        chunks = [list(c) for c in np.array_split(np.asarray(azimuths), jobs)]
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(jobs, mp_context=context) as pool:
+            parts = list(pool.map(_table_part, chunks, [elevations] * jobs, [fractions] * jobs))
+        table = merge_azimuths(parts)
+    missing = int(np.isnan(table.accelerations[..., 0, 0]).sum())
+    print(f"warm-start table: {table.accelerations.shape[:3]} grid, {missing} entries failed")
+    table.save(DEFAULT_WARMSTART_PATH)
+    print(f"wrote {DEFAULT_WARMSTART_PATH}")
     return 0

@@ -1,18 +1,42 @@
-"""The planner as users get it: the agile arm with its shipped envelope table."""
+"""The planner as users get it: the agile arm with its shipped envelope and warm-start tables."""
 
 from __future__ import annotations
 
-from throwopt.model import RobotModel, load_model
-from throwopt.planner.envelope import load_default_envelope
-from throwopt.planner.solver import Planner, PlannerConfig
+import dataclasses
+import logging
 
-__all__ = ["default_planner"]
+from throwopt.model import RobotModel, load_model
+from throwopt.planner.envelope import load_default_envelope, urdf_digest
+from throwopt.planner.solver import Planner, PlannerConfig
+from throwopt.planner.warmstart import load_default_warmstart, settings_digest
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["default_planner", "default_warmstart_settings"]
+
+
+def default_warmstart_settings(config: PlannerConfig, agility: float = 0.5) -> str:
+    """The digest of the OCP settings the default warm-start table is made for (the default
+    agility's discretisation)."""
+    slow, fast = config.n_throw_by_agility
+    n_throw = int(round(slow + (fast - slow) * agility))
+    return settings_digest(
+        dataclasses.replace(config.settings, n_throw=n_throw, n_brake=config.n_brake)
+    )
 
 
 def default_planner(model: RobotModel | None = None, **config: object) -> Planner:
-    """A :class:`Planner` on ``model`` (default: the agile arm) using the envelope shipped for
-    that URDF, if any, to refuse requests beyond reach."""
+    """A :class:`Planner` on ``model`` (default: the agile arm) using the tables shipped for that
+    URDF, if any: the envelope (to refuse requests beyond reach) and the warm starts (for the
+    fast path). Keyword arguments override :class:`PlannerConfig` fields."""
     model = model or load_model()
     envelope = load_default_envelope(model.urdf_path)
     settings = PlannerConfig(envelope=envelope.as_table() if envelope else None, **config)  # type: ignore[arg-type]
+    if settings.warmstart is None and settings.use_sqp:
+        table = load_default_warmstart(
+            urdf_digest(model.urdf_path), default_warmstart_settings(settings)
+        )
+        if table is None:
+            logger.warning("no warm-start table for this arm: the first plans take the slow path")
+        settings = dataclasses.replace(settings, warmstart=table)
     return Planner(model, settings)

@@ -1,10 +1,20 @@
 """``Planner``: validate a request, solve the throw OCP, and turn the solution into a plan.
 
-The fast path is fatrop (a structure-exploiting interior-point solver shipped in the CasADi
-wheel) on the stage-wise problem of :mod:`throwopt.planner.ocp`, warm-started from the last
-solution of the same discretisation. The robust fallback is IPOPT on the same problem from a cold
-start (status ``ok_fallback``). A solution is accepted only when its 1 ms samples pass an
-independent check of every limit (:func:`check_samples`); otherwise the status is ``failed``.
+Solvers, in the order they are tried (each on the same problem, :mod:`throwopt.planner.ocp`):
+
+1. **The fast path**: the condensed Gauss-Newton SQP of :mod:`throwopt.planner.sqp`, warm-started
+   from the precomputed table of optimal throws (:mod:`throwopt.planner.warmstart`) bent onto the
+   requested start, or from the last plan of the same discretisation. Status ``ok``.
+2. fatrop (a structure-exploiting interior-point solver shipped in the CasADi wheel) on the
+   stage-wise problem, warm-started from the last solution. Status ``ok``: it is the same
+   optimum, only slower (the first path for a robot without a table).
+3. **The robust fallback**: IPOPT from a cold start, at the preferred discretisation and then at
+   ``n_throw`` +- 4. Status ``ok_fallback``.
+
+A solution is accepted only when its 1 ms samples pass a check of every limit (positions,
+velocities, and torques recomputed on every sample by the compiled RNEA); otherwise the next
+solver is tried, and the status is ``failed`` when none succeeds. :func:`check_samples` is the
+same check with Pinocchio's own RNEA, for tests and users.
 
 The release time is free over the frame grid: ``n_throw`` is chosen by the agility setting
 (faithful: a longer, gentler throw; aggressive: a short one), and when the preferred
@@ -27,8 +37,11 @@ import pinocchio as pin
 
 from throwopt.errors import StateError
 from throwopt.model import RobotModel, load_model
+from throwopt.planner.compiled import CompiledFunction, compile_function
 from throwopt.planner.ocp import OcpSettings, ThrowOcp, build_ocp, direction_basis, model_functions
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
+from throwopt.planner.sqp import CondensedThrow, SqpOptions, point_function
+from throwopt.planner.warmstart import WarmStartTable, adapt_to_start
 from throwopt.speedmap import envelope_from_table
 
 logger = logging.getLogger(__name__)
@@ -65,6 +78,11 @@ class PlannerConfig:
         use_fallback: Try IPOPT from a cold start when the fast path fails.
         envelope: Optional reachable-speed table ``(azimuth_deg, elevation_deg, max_speed_mps)``
             used to refuse requests beyond reach before solving.
+        use_sqp: Try the warm-started SQP first (:mod:`throwopt.planner.sqp`).
+        use_fatrop: Try fatrop before IPOPT.
+        warmstart: Optional table of optimal throws to start the SQP from.
+        adapt_frames: Frames over which a warm start is bent onto a different start state.
+        sqp: Iteration control of the SQP.
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -79,6 +97,11 @@ class PlannerConfig:
         None
     )
     settings: OcpSettings = field(default_factory=OcpSettings)
+    use_sqp: bool = True
+    use_fatrop: bool = True
+    warmstart: WarmStartTable | None = None
+    adapt_frames: int = 12
+    sqp: SqpOptions = field(default_factory=SqpOptions)
 
 
 def validate_request(
@@ -126,46 +149,71 @@ def check_samples(model: RobotModel, plan: Plan, *, tol: float = 1e-6) -> str | 
 
 
 class _Discretisation:
-    """One built problem (one ``n_throw``) with its solvers and last solution (warm start)."""
+    """One discretisation (one ``n_throw``): its SQP problem, its NLP solvers (built on first
+    use) and its last accepted solution (a warm start)."""
 
     def __init__(
-        self, model: RobotModel, settings: OcpSettings, functions: dict, max_iterations: int
+        self,
+        model: RobotModel,
+        settings: OcpSettings,
+        functions: dict,
+        point: CompiledFunction,
+        config: PlannerConfig,
     ):
+        self.model = model
+        self.settings = settings
+        self._functions = functions
+        self._max_iterations = config.max_iterations
         with _BUILD_LOCK:
-            self.ocp: ThrowOcp = build_ocp(model, settings, functions)
-            opts: dict[str, Any] = {
-                "structure_detection": "auto",
-                "equality": self.ocp.equality,
-                "expand": True,
-                "print_time": False,
-                "fatrop": {"print_level": 0, "max_iter": max_iterations, "tol": 1e-7},
-            }
-            self.fast = ca.nlpsol("throw_fatrop", "fatrop", self.ocp.nlp, opts)
+            self.sqp = CondensedThrow(model, settings, point, config.sqp)
+        self._ocp: ThrowOcp | None = None
+        self._fast: ca.Function | None = None
         self._fallback: ca.Function | None = None
-        self.last: dict | None = None
+        #: last accepted solution: node states (N + 1, 2 nq), accelerations (N, nq)
+        self.last: tuple[np.ndarray, np.ndarray] | None = None
+        self.last_lam_g: np.ndarray | None = None
+
+    @property
+    def ocp(self) -> ThrowOcp:
+        if self._ocp is None:
+            with _BUILD_LOCK:
+                self._ocp = build_ocp(self.model, self.settings, self._functions)
+        return self._ocp
+
+    def fast(self) -> ca.Function:
+        if self._fast is None:
+            ocp = self.ocp
+            with _BUILD_LOCK:
+                opts: dict[str, Any] = {
+                    "structure_detection": "auto",
+                    "equality": ocp.equality,
+                    "expand": True,
+                    "print_time": False,
+                    "fatrop": {"print_level": 0, "max_iter": self._max_iterations, "tol": 1e-7},
+                }
+                self._fast = ca.nlpsol("throw_fatrop", "fatrop", ocp.nlp, opts)
+        return self._fast
 
     def fallback(self) -> ca.Function:
         if self._fallback is None:
+            ocp = self.ocp
             with _BUILD_LOCK:
-                self._fallback = self._build_fallback()
+                self._fallback = ca.nlpsol(
+                    "throw_ipopt",
+                    "ipopt",
+                    ocp.nlp,
+                    {
+                        "expand": True,
+                        "print_time": False,
+                        "ipopt": {
+                            "print_level": 0,
+                            "max_iter": 1000,
+                            "sb": "yes",
+                            "max_wall_time": 5.0,
+                        },
+                    },
+                )
         return self._fallback
-
-    def _build_fallback(self) -> ca.Function:
-        return ca.nlpsol(
-            "throw_ipopt",
-            "ipopt",
-            self.ocp.nlp,
-            {
-                "expand": True,
-                "print_time": False,
-                "ipopt": {
-                    "print_level": 0,
-                    "max_iter": 1000,
-                    "sb": "yes",
-                    "max_wall_time": 5.0,
-                },
-            },
-        )
 
 
 class Planner:
@@ -181,16 +229,34 @@ class Planner:
         self.config = config or PlannerConfig()
         with _BUILD_LOCK:
             self._functions = model_functions(self.model)
+            self._point = compile_function(point_function(self.model))
+            self._rnea2 = compile_function(_rnea_pair(self.model))
         self._discretisations: dict[int, _Discretisation] = {}
         self._loaded = self.model.loaded_model()
         self._envelope = (
             None if self.config.envelope is None else envelope_from_table(*self.config.envelope)
         )
+        self._sample_functions: dict[int, Any] = {}
 
     # ------------------------------------------------------------------ public
     def warm_up(self, agility: float = 0.5) -> None:
-        """Build the preferred discretisation now (it takes a second)."""
-        self._discretisation(self._n_throw(agility))
+        """Build the preferred discretisation now and run one plan through every code path of
+        the fast path (so the first real request finds everything loaded)."""
+        disc = self._discretisation(self._n_throw(agility))
+        disc.sqp.prepare()
+        table = self.config.warmstart
+        if table is not None and table.n_throw == disc.settings.n_throw:
+            az = float(np.median(table.azimuth_deg))
+            el = float(np.median(table.elevation_deg))
+            speed = 0.6 * table.reach(az, el)
+            saved = disc.last
+            self.solve(PlanRequest(az, el, speed, agility=agility))
+            disc.last = saved
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the fast path runs as compiled C (see :mod:`throwopt.planner.compiled`)."""
+        return self._point.compiled
 
     def solve(self, request: PlanRequest) -> Plan:
         """Plan one throw. Never raises for a bad request: the status says what happened."""
@@ -221,9 +287,10 @@ class Planner:
             )
         timeout_ms = request.timeout_ms or self.config.timeout_ms
         n_pref = self._n_throw(request.agility)
-        params = self._params(q0, dq0, request.target_velocity_mps())
+        x0 = np.concatenate([q0, dq0])
+        v_target = request.target_velocity_mps()
         attempts: list[str] = []
-        for n_throw, use_fallback in self._attempts(n_pref):
+        for method, n_throw in self._attempts(n_pref):
             if _ms(started) > timeout_ms:
                 return Plan(
                     status=PlanStatus.TIMEOUT,
@@ -233,23 +300,23 @@ class Planner:
                     **base,
                 )
             disc = self._discretisation(n_throw)
-            solution, iterations, solver_name, ok = self._run(disc, params, q0, dq0, use_fallback)
-            attempts.append(f"{solver_name} n_throw={n_throw}: {'ok' if ok else 'failed'}")
+            outcome = self._run(method, disc, request, x0, v_target, started, timeout_ms)
+            if outcome is None:
+                continue  # nothing to start from
+            X, A, iterations, ok, detail = outcome
+            attempts.append(f"{method} n_throw={n_throw}: {'ok' if ok else 'failed'}{detail}")
             if not ok:
                 continue
-            plan = self._plan_from_solution(
-                disc,
-                solution,
-                request,
-                started,
-                base,
-                iterations,
-                solver_name,
-                PlanStatus.OK_FALLBACK if use_fallback or n_throw != n_pref else PlanStatus.OK,
+            status = (
+                PlanStatus.OK
+                if method in ("sqp", "sqp-last", "fatrop") and n_throw == n_pref
+                else PlanStatus.OK_FALLBACK
             )
-            problem = check_samples(self.model, plan)
+            plan, problem = self._plan_from_trajectory(
+                disc, X, A, request, started, base, iterations, method, status
+            )
             if problem is None:
-                disc.last = solution
+                disc.last = (X, A)
                 return plan
             attempts.append(f"rejected by the sample check: {problem}")
         return Plan(
@@ -272,10 +339,14 @@ class Planner:
         slow, fast = self.config.n_throw_by_agility
         return int(round(slow + (fast - slow) * min(max(agility, 0.0), 1.0)))
 
-    def _attempts(self, n_pref: int) -> list[tuple[int, bool]]:
-        out = [(n_pref, False)]
+    def _attempts(self, n_pref: int) -> list[tuple[str, int]]:
+        out: list[tuple[str, int]] = []
+        if self.config.use_sqp:
+            out += [("sqp", n_pref), ("sqp-last", n_pref)]
+        if self.config.use_fatrop:
+            out.append(("fatrop", n_pref))
         if self.config.use_fallback:
-            out += [(n_pref, True), (n_pref + 4, True), (n_pref - 4, True)]
+            out += [("ipopt", n_pref), ("ipopt", n_pref + 4), ("ipopt", n_pref - 4)]
         return out
 
     def _discretisation(self, n_throw: int) -> _Discretisation:
@@ -284,131 +355,172 @@ class Planner:
                 self.config.settings, n_throw=n_throw, n_brake=self.config.n_brake
             )
             self._discretisations[n_throw] = _Discretisation(
-                self.model, settings, self._functions, self.config.max_iterations
+                self.model, settings, self._functions, self._point, self.config
             )
         return self._discretisations[n_throw]
+
+    def _warm_start(
+        self, method: str, disc: _Discretisation, request: PlanRequest, x0: np.ndarray
+    ) -> np.ndarray | None:
+        h = disc.settings.period_s
+        frames = min(self.config.adapt_frames, disc.settings.n_throw - 2)
+        if method == "sqp":
+            table = self.config.warmstart
+            if table is None or table.n_throw != disc.settings.n_throw:
+                return None
+            a = table.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
+            if a is None or a.shape != (disc.sqp.N, self.model.nq):
+                return None
+            table_start = np.concatenate([table.start_q_rad, np.zeros(self.model.nq)])
+            return adapt_to_start(a, table_start, x0, h, frames)
+        if disc.last is None:
+            return None
+        X, A = disc.last
+        return adapt_to_start(A, X[0], x0, h, frames)
+
+    def _run(
+        self,
+        method: str,
+        disc: _Discretisation,
+        request: PlanRequest,
+        x0: np.ndarray,
+        v_target: np.ndarray,
+        started: float,
+        timeout_ms: float,
+    ) -> tuple[np.ndarray, np.ndarray, int, bool, str] | None:
+        """One attempt: ``(X, A, iterations, converged, detail)``, or ``None`` when the method
+        has nothing to start from."""
+        if method in ("sqp", "sqp-last"):
+            if method == "sqp-last" and self.config.warmstart is not None and disc.last is None:
+                return None
+            a_init = self._warm_start("sqp" if method == "sqp" else "last", disc, request, x0)
+            if a_init is None:
+                return None
+            result = disc.sqp.solve(a_init, x0, v_target, deadline_s=started + timeout_ms / 1e3)
+            detail = (
+                "" if result.success else f" ({result.message}, violation {result.violation:.1e})"
+            )
+            return result.states, result.accelerations, result.iterations, result.success, detail
+        ocp = disc.ocp
+        params = self._params(x0[: self.model.nq], x0[self.model.nq :], v_target)
+        if method == "ipopt":
+            solver = disc.fallback()
+            args: dict = {"x0": self._initial_guess(disc, x0)}
+        else:
+            solver = disc.fast()
+            if disc.last is not None:
+                X, A = disc.last
+                A = adapt_to_start(
+                    A,
+                    X[0],
+                    x0,
+                    disc.settings.period_s,
+                    min(self.config.adapt_frames, disc.settings.n_throw - 2),
+                )
+                X = disc.sqp.rollout(A, x0)
+                args = {"x0": ocp.layout.pack(X, A)}
+            else:
+                args = {"x0": self._initial_guess(disc, x0)}
+        try:
+            solution = solver(p=params, lbg=ocp.lbg, ubg=ocp.ubg, **args)
+        except RuntimeError as exc:
+            logger.warning("%s raised: %s", method, exc)
+            return np.zeros((0,)), np.zeros((0,)), 0, False, f" (raised {exc})"
+        stats = solver.stats()
+        ok = bool(stats.get("success", False))
+        iterations = int(stats.get("iter_count", 0) or 0)
+        X, A = ocp.layout.unpack(np.array(solution["x"]).reshape(-1))
+        # the solution's states differ from the exact roll-out of its accelerations by the
+        # solver's tolerance: use the roll-out, with the last frame ending exactly at rest
+        A[-1] -= disc.sqp.rollout(A, x0)[-1, self.model.nq :] / disc.settings.period_s
+        X = disc.sqp.rollout(A, x0)
+        return X, A, iterations, ok, ""
 
     def _params(self, q0: np.ndarray, dq0: np.ndarray, v_target: np.ndarray) -> np.ndarray:
         e1, e2 = direction_basis(v_target)
         return np.concatenate([q0, dq0, v_target, e1, e2])
 
-    def _initial_guess(self, disc: _Discretisation, q0: np.ndarray, dq0: np.ndarray) -> np.ndarray:
-        N = disc.ocp.layout.n_frames
-        h = disc.ocp.settings.period_s
-        X = np.zeros((N + 1, 2 * self.model.nq))
-        U = np.zeros((N, self.model.nq))
+    def _initial_guess(self, disc: _Discretisation, x0: np.ndarray) -> np.ndarray:
+        N = disc.settings.n_frames
+        nq = self.model.nq
+        h = disc.settings.period_s
         # brake the start velocity exponentially (time constant brake_s), then stand still
         brake_s = 0.1
-        q, dq = q0.copy(), dq0.copy()
-        for k in range(N + 1):
-            X[k] = np.concatenate([q, dq])
-            if k < N:
-                a = -dq / brake_s
-                U[k] = a
-                q = q + h * dq + h * h / 2 * a
-                dq = dq + h * a
+        U = np.zeros((N, nq))
+        dq = x0[nq:].copy()
+        for k in range(N):
+            U[k] = -dq / brake_s
+            dq = dq + h * U[k]
+        X = disc.sqp.rollout(U, x0)
         return disc.ocp.layout.pack(X, U)
 
-    def _run(
-        self,
-        disc: _Discretisation,
-        params: np.ndarray,
-        q0: np.ndarray,
-        dq0: np.ndarray,
-        use_fallback: bool,
-    ) -> tuple[dict, int, str, bool]:
-        ocp = disc.ocp
-        if use_fallback:
-            solver = disc.fallback()
-            x0 = self._initial_guess(disc, q0, dq0)
-            args: dict = {"x0": x0}
-            name = "ipopt"
-        else:
-            solver = disc.fast
-            name = "fatrop"
-            if disc.last is not None:
-                X, U = ocp.layout.unpack(np.array(disc.last["x"]))
-                X[0] = np.concatenate([q0, dq0])
-                args = {"x0": ocp.layout.pack(X, U), "lam_g0": disc.last["lam_g"]}
-            else:
-                args = {"x0": self._initial_guess(disc, q0, dq0)}
-        try:
-            result = solver(p=params, lbg=ocp.lbg, ubg=ocp.ubg, **args)
-        except RuntimeError as exc:
-            logger.warning("%s raised: %s", name, exc)
-            return {}, 0, name, False
-        stats = solver.stats()
-        ok = bool(stats.get("success", False))
-        iterations = int(stats.get("iter_count", 0) or 0)
-        solution = {
-            "x": np.array(result["x"]).reshape(-1),
-            "lam_g": np.array(result["lam_g"]).reshape(-1),
-        }
-        return solution, iterations, name, ok
+    def _sample_function(self, count: int) -> Any:
+        if count not in self._sample_functions:
+            from throwopt.planner.sqp import _Buffered
 
-    def _plan_from_solution(
+            self._sample_functions[count] = _Buffered(self._rnea2.function.map(count))
+        return self._sample_functions[count]
+
+    def _torques(
+        self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, loaded: np.ndarray
+    ) -> np.ndarray:
+        """RNEA torques ``(M, nq)`` at ``M`` states, with the ball where ``loaded``."""
+        nq = self.model.nq
+        (out,) = self._sample_function(len(q))(np.hstack([q, dq, ddq]))
+        out = out.T  # (M, 2 nq)
+        return np.where(loaded[:, None], out[:, :nq], out[:, nq:])
+
+    def _plan_from_trajectory(
         self,
         disc: _Discretisation,
-        solution: dict,
+        X: np.ndarray,
+        A: np.ndarray,
         request: PlanRequest,
         started: float,
         base: dict,
         iterations: int,
         solver_name: str,
         status: PlanStatus,
-    ) -> Plan:
-        ocp = disc.ocp
-        settings = ocp.settings
-        X, A = ocp.layout.unpack(solution["x"])
+    ) -> tuple[Plan, str | None]:
+        """The plan of a trajectory, and ``None`` or why its samples break a limit."""
+        settings = disc.settings
         nq = self.model.nq
         h = settings.period_s
         R, N = settings.n_throw, settings.n_frames
-        # 1 ms samples of the planned motion (exact quadratics per frame) and their RNEA torques
         steps = int(round(h / 1e-3))
-        loaded, free = self._loaded, self.model.pin_model
-        data_loaded, data_free = loaded.createData(), free.createData()
-        t_s, q_s, dq_s, ddq_s, tau_s = [], [], [], [], []
-        for k in range(N):
-            q0, dq0, a = X[k, :nq], X[k, nq:], A[k]
-            pm, data = (loaded, data_loaded) if k < R else (free, data_free)
-            for j in range(steps):
-                s = j * 1e-3
-                q = q0 + s * dq0 + 0.5 * s * s * a
-                dq = dq0 + s * a
-                t_s.append(k * h + s)
-                q_s.append(q)
-                dq_s.append(dq)
-                ddq_s.append(a)
-                tau_s.append(pin.rnea(pm, data, q, dq, a))
-        q_end, dq_end = X[N, :nq], np.zeros(nq)
-        t_s.append(N * h)
-        q_s.append(q_end)
-        dq_s.append(dq_end)
-        ddq_s.append(np.zeros(nq))
-        tau_s.append(pin.rnea(free, data_free, q_end, dq_end, np.zeros(nq)))
+        # 1 ms samples of the planned motion (exact quadratics per frame), then the end at rest
+        frame = np.repeat(np.arange(N), steps)
+        s = np.tile(np.arange(steps) * 1e-3, N)[:, None]
+        q0, dq0, a = X[frame, :nq], X[frame, nq:], A[frame]
+        q_s = np.vstack([q0 + s * dq0 + 0.5 * s * s * a, X[N, :nq]])
+        dq_s = np.vstack([dq0 + s * a, np.zeros(nq)])
+        ddq_s = np.vstack([a, np.zeros(nq)])
+        t_s = np.concatenate([frame * h + s[:, 0], [N * h]])
+        loaded = np.concatenate([frame < R, [False]])
+        tau_s = self._torques(q_s, dq_s, ddq_s, loaded)
+        problem = self._limit_problem(t_s, q_s, dq_s, tau_s)
         # frames: setpoints at mid-frame, feed-forward = the frame's mean torque (Simpson)
         kp = np.resize(np.asarray(self.config.kp_nm_rad, dtype=float), nq)
         kd = np.resize(np.asarray(self.config.kd_nm_s_rad, dtype=float), nq)
-        f_q, f_dq, f_tau = [], [], []
-        for k in range(N):
-            q0, dq0, a = X[k, :nq], X[k, nq:], A[k]
-            pm, data = (loaded, data_loaded) if k < R else (free, data_free)
-            taus = [
-                pin.rnea(pm, data, q0 + s * dq0 + 0.5 * s * s * a, dq0 + s * a, a)
-                for s in (0.0, h / 2, h)
-            ]
-            f_tau.append((taus[0] + 4 * taus[1] + taus[2]) / 6)
-            f_q.append(q0 + h / 2 * dq0 + h * h / 8 * a)
-            f_dq.append(dq0 + h / 2 * a)
-        f_q.append(q_end)
-        f_dq.append(np.zeros(nq))
-        f_tau.append(pin.rnea(free, data_free, q_end, np.zeros(nq), np.zeros(nq)))
+        pf = np.repeat(np.arange(N), 3)
+        ps = np.tile(np.array([0.0, h / 2, h]), N)[:, None]
+        xq, xv, xa = X[pf, :nq], X[pf, nq:], A[pf]
+        tau_p = self._torques(xq + ps * xv + 0.5 * ps * ps * xa, xv + ps * xa, xa, pf < R).reshape(
+            N, 3, nq
+        )
+        f_tau = (tau_p[:, 0] + 4 * tau_p[:, 1] + tau_p[:, 2]) / 6
+        f_q = X[:N, :nq] + h / 2 * X[:N, nq:] + h * h / 8 * A
+        f_dq = X[:N, nq:] + h / 2 * A
+        q_end = X[N, :nq]
+        rest_tau = self._torques(
+            q_end[None], np.zeros((1, nq)), np.zeros((1, nq)), np.zeros(1, dtype=bool)
+        )[0]
         frames = Frames(
             period_s=h,
             t_s=np.arange(N + 1) * h,
-            q_rad=np.array(f_q),
-            dq_rad_s=np.array(f_dq),
-            tau_ff_nm=np.array(f_tau),
+            q_rad=np.vstack([f_q, q_end]),
+            dq_rad_s=np.vstack([f_dq, np.zeros(nq)]),
+            tau_ff_nm=np.vstack([f_tau, rest_tau]),
             kp_nm_rad=kp,
             kd_nm_s_rad=kd,
             release_index=R,
@@ -418,15 +530,15 @@ class Planner:
         release = Release(
             t_s=R * h, q_rad=q_r, dq_rad_s=dq_r, ball_position_m=p_ball, ball_velocity_mps=v_ball
         )
-        return Plan(
+        plan = Plan(
             status=status,
             message=f"{solver_name}: {iterations} iterations, release at {R * h:.2f} s",
             solve_time_ms=_ms(started),
-            t_s=np.array(t_s),
-            q_rad=np.array(q_s),
-            dq_rad_s=np.array(dq_s),
-            ddq_rad_s2=np.array(ddq_s),
-            tau_nm=np.array(tau_s),
+            t_s=t_s,
+            q_rad=q_s,
+            dq_rad_s=dq_s,
+            ddq_rad_s2=ddq_s,
+            tau_nm=tau_s,
             release=release,
             frames=frames,
             max_speed_mps=self.max_speed_mps(request.azimuth_deg, request.elevation_deg),
@@ -434,6 +546,37 @@ class Planner:
             iterations=iterations,
             **base,
         )
+        return plan, problem
+
+    def _limit_problem(
+        self, t_s: np.ndarray, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, tol: float = 1e-6
+    ) -> str | None:
+        m = self.model
+        checks = (
+            ("q out of limits", (q < m.min_q_rad - tol) | (q > m.max_q_rad + tol), q),
+            ("|dq| above the limit", np.abs(dq) > m.max_dq_rad_s + tol, dq),
+            ("|tau| above the limit", np.abs(tau) > m.max_tau_nm + tol, tau),
+        )
+        for what, bad, values in checks:
+            rows = np.nonzero(bad.any(axis=1))[0]
+            if rows.size:
+                i = rows[0]
+                return f"{what} at t={t_s[i]:.3f} s: {np.round(values[i], 3).tolist()}"
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(tau))):
+            return "non-finite samples"
+        return None
+
+
+def _rnea_pair(model: RobotModel) -> ca.Function:
+    """``z = [q; dq; ddq] -> [tau with the ball; tau without]`` (for the 1 ms samples)."""
+    from throwopt.symbolic import SymbolicModel
+
+    nq = model.nq
+    z = ca.SX.sym("z", 3 * nq)
+    q, dq, ddq = z[:nq], z[nq : 2 * nq], z[2 * nq :]
+    loaded = SymbolicModel(model.loaded_model()).rnea(q, dq, ddq)
+    free = SymbolicModel(model.pin_model).rnea(q, dq, ddq)
+    return ca.Function("throwopt_rnea_pair", [z], [ca.vertcat(loaded, free)], ["z"], ["tau"])
 
 
 def _ms(started: float) -> float:

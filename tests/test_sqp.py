@@ -1,0 +1,168 @@
+"""The fast path: the condensed problem's maths against Pinocchio and finite differences, and its
+SQP against the full-space solver (IPOPT) on intents it has not seen."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from throwopt.config import GRAVITY_MPS2
+from throwopt.model import load_model
+from throwopt.planner import PlanRequest
+from throwopt.planner.factory import default_planner
+from throwopt.planner.ocp import OcpSettings
+from throwopt.planner.sqp import CondensedThrow, hat_basis, point_function
+
+SEED = 4242
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+@pytest.fixture(scope="module")
+def planner(model):
+    planner = default_planner(model)
+    planner.warm_up()
+    return planner
+
+
+def test_point_function_matches_pinocchio(model) -> None:
+    f = point_function(model)
+    loaded = model.loaded_model()
+    d_loaded, d_free = loaded.createData(), model.create_data()
+    rng = np.random.default_rng(SEED)
+    nq = model.nq
+    for _ in range(20):
+        q = rng.uniform(model.min_q_rad, model.max_q_rad)
+        dq, ddq = rng.normal(scale=5.0, size=nq), rng.normal(scale=200.0, size=nq)
+        y, jac = (np.array(v) for v in f(np.concatenate([q, dq, ddq])))
+        y = y.ravel()
+        np.testing.assert_allclose(y[:nq], pin.rnea(loaded, d_loaded, q, dq, ddq), atol=1e-9)
+        np.testing.assert_allclose(
+            y[nq : 2 * nq], pin.rnea(model.pin_model, d_free, q, dq, ddq), atol=1e-9
+        )
+        pin.forwardKinematics(model.pin_model, d_free, q, dq, ddq)
+        pin.updateFramePlacements(model.pin_model, d_free)
+        frame = model.ball_frame_id
+        world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        v = pin.getFrameVelocity(model.pin_model, d_free, frame, world).linear
+        acc = pin.getFrameClassicalAcceleration(model.pin_model, d_free, frame, world).linear
+        normal = d_free.oMf[frame].rotation @ np.asarray(model.arm.pocket_normal_local)
+        np.testing.assert_allclose(y[2 * nq : 2 * nq + 3], v, atol=1e-9)
+        np.testing.assert_allclose(y[2 * nq + 3 : 2 * nq + 6], normal, atol=1e-12)
+        np.testing.assert_allclose(y[2 * nq + 6 :], acc, atol=1e-8)
+        # the Jacobian against central differences
+        z = np.concatenate([q, dq, ddq])
+        eps = 1e-6
+        for j in rng.choice(3 * nq, 4, replace=False):
+            zp, zm = z.copy(), z.copy()
+            zp[j] += eps
+            zm[j] -= eps
+            fd = (np.array(f(zp)[0]) - np.array(f(zm)[0])).ravel() / (2 * eps)
+            np.testing.assert_allclose(jac[:, j], fd, rtol=1e-6, atol=1e-5)
+
+
+def test_hat_basis_spans_each_phase_separately() -> None:
+    B = hat_basis(20, 8, 3, 5)
+    np.testing.assert_allclose(B.sum(axis=1), 1.0)  # a partition of unity on every frame
+    throw, brake = B[:, B[:8].any(axis=0)], B[:, B[8:].any(axis=0)]
+    assert throw.shape[1] + brake.shape[1] == B.shape[1], "no hat crosses the release"
+    assert np.all(B >= 0.0) and np.all(B <= 1.0)
+    # piecewise linear: the second difference vanishes away from the knots of each column
+    assert np.linalg.matrix_rank(B) == B.shape[1]
+
+
+def test_condensed_jacobians_match_finite_differences(model) -> None:
+    settings = dataclasses.replace(OcpSettings(), n_throw=10, n_brake=8)
+    problem = CondensedThrow(model, settings)
+    rng = np.random.default_rng(SEED + 1)
+    a = rng.normal(scale=30.0, size=(problem.N, model.nq))
+    x0 = np.concatenate([[2.0, 0.1, -0.1, 2.3], rng.normal(size=model.nq)])
+    v_target = np.array([5.0, 1.0, 2.0])
+    ev = problem.evaluate(a, x0, v_target)
+    nb = problem.basis.shape[1]
+    eps = 1e-4
+    for col in rng.choice(problem.n_unknowns, 8, replace=False):
+        theta = np.zeros(problem.n_unknowns)
+        theta[col] = 1.0
+        da = problem.basis @ theta.reshape(nb, model.nq)
+        plus = problem.evaluate(a + eps * da, x0, v_target, jacobians=False)
+        minus = problem.evaluate(a - eps * da, x0, v_target, jacobians=False)
+        np.testing.assert_allclose(
+            ev["C"][:, col], (plus["c"] - minus["c"]) / (2 * eps), rtol=1e-5, atol=1e-7
+        )
+        np.testing.assert_allclose(
+            ev["Jr"][:, col], (plus["r"] - minus["r"]) / (2 * eps), rtol=1e-5, atol=1e-7
+        )
+    # the release rows mean what they say: ball velocity minus the target, from the roll-out
+    R = problem.R
+    X = ev["X"]
+    _, v_ball, _ = model.ball_state(X[R, : model.nq], X[R, model.nq :])
+    rows = 3 * problem.N * model.nq + (R - 1) + 1
+    np.testing.assert_allclose(ev["c"][rows : rows + 3], v_ball - v_target, atol=1e-9)
+    # and the hold row at the start is the pocket's pull in g
+    q, dq = X[0, : model.nq], X[0, model.nq :]
+    data = model.create_data()
+    pin.forwardKinematics(model.pin_model, data, q, dq, a[0])
+    pin.updateFramePlacements(model.pin_model, data)
+    world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    acc = pin.getFrameClassicalAcceleration(model.pin_model, data, model.ball_frame_id, world)
+    n = data.oMf[model.ball_frame_id].rotation @ np.asarray(model.arm.pocket_normal_local)
+    hold = (acc.linear - np.array([0, 0, -GRAVITY_MPS2])) @ n / GRAVITY_MPS2
+    assert ev["c"][3 * problem.N * model.nq] == pytest.approx(hold, abs=1e-9)
+
+
+def _unseen(seed: int) -> list[PlanRequest]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(3):
+        az, el = float(rng.uniform(-40, 40)), float(rng.uniform(0, 28))
+        speed = float(rng.uniform(4.0, 6.0))
+        if i == 2:
+            q = (2.0 + rng.uniform(-0.08, 0.08), rng.uniform(-0.08, 0.08), 0.05, 2.35)
+            out.append(PlanRequest(az, el, speed, q, tuple(rng.uniform(-0.8, 0.8, 4))))
+        else:
+            out.append(PlanRequest(az, el, speed))
+    return out
+
+
+def _cost(planner, request: PlanRequest, plan) -> float:
+    disc = planner._discretisation(planner._n_throw(request.agility))
+    steps = int(round(disc.settings.period_s / 1e-3))
+    a = plan.ddq_rad_s2[: disc.sqp.N * steps : steps]
+    x0 = np.concatenate([plan.q_rad[0], plan.dq_rad_s[0]])
+    ev = disc.sqp.evaluate(a, x0, request.target_velocity_mps(), jacobians=False)
+    assert disc.sqp.violation(ev) < 1e-5
+    return ev["cost"]
+
+
+@pytest.mark.parametrize("index", range(3))
+def test_fast_path_is_near_the_full_space_optimum(model, planner, index: int) -> None:
+    request = _unseen(SEED + 2)[index]
+    fast = planner.solve(request)
+    assert fast.solver == "sqp", fast.message
+    reference = default_planner(model, use_sqp=False, use_fatrop=False).solve(request)
+    assert reference.solver == "ipopt" and reference.status.is_usable, reference.message
+    c_fast, c_ref = _cost(planner, request, fast), _cost(planner, request, reference)
+    # the reduced space and the stop on a small predicted gain cost at most a few per cent
+    assert c_ref * 0.98 <= c_fast <= c_ref * 1.05, (c_fast, c_ref)
+    target = request.target_velocity_mps()
+    for plan in (fast, reference):
+        assert plan.release is not None
+        np.testing.assert_allclose(plan.release.ball_velocity_mps, target, atol=1e-4)
+
+
+def test_a_passed_deadline_stops_the_sqp(model, planner) -> None:
+    disc = planner._discretisation(planner._n_throw(0.5))
+    request = _unseen(SEED + 3)[0]
+    x0 = np.concatenate([np.asarray(planner.config.ready_pose_rad), np.zeros(model.nq)])
+    a = planner._warm_start("sqp", disc, request, x0)
+    assert a is not None
+    result = disc.sqp.solve(a, x0, request.target_velocity_mps(), deadline_s=time.perf_counter())
+    assert not result.success and result.message == "deadline"

@@ -1,0 +1,115 @@
+"""The warm-start table: interpolation, files, and bending a trajectory onto another start."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from throwopt.planner.warmstart import (
+    WarmStartTable,
+    adapt_to_start,
+    load_default_warmstart,
+    merge_azimuths,
+)
+
+
+def _table(seed: int = 0, azimuths=(-30.0, 0.0, 30.0)) -> WarmStartTable:
+    rng = np.random.default_rng(seed)
+    az = np.asarray(azimuths)
+    el = np.array([0.0, 20.0])
+    frac = np.array([0.5, 1.0])
+    acc = rng.normal(size=(len(az), 2, 2, 6, 4))
+    reach = 6.0 + rng.uniform(size=(len(az), 2))
+    return WarmStartTable(
+        az, el, frac, reach, acc, np.array([2.0, 0.0, 0.0, 2.4]), 3, 3, "urdf", "settings"
+    )
+
+
+def test_lookup_reproduces_the_grid_and_interpolates_between() -> None:
+    table = _table()
+    for i, az in enumerate(table.azimuth_deg):
+        for j, el in enumerate(table.elevation_deg):
+            for k, frac in enumerate(table.speed_fraction):
+                speed = frac * table.reach_mps[i, j]
+                got = table.lookup(az, el, speed)
+                np.testing.assert_allclose(got, table.accelerations[i, j, k], atol=1e-12)
+    # halfway in azimuth at a grid elevation and fraction: the mean of the two neighbours
+    reach = table.reach(-15.0, 0.0)
+    np.testing.assert_allclose(reach, table.reach_mps[:2, 0].mean())
+    got = table.lookup(-15.0, 0.0, 0.5 * reach)
+    np.testing.assert_allclose(got, table.accelerations[:2, 0, 0].mean(axis=0), atol=1e-12)
+    # clamped outside the grid
+    np.testing.assert_allclose(
+        table.lookup(-90.0, -40.0, 0.1), table.accelerations[0, 0, 0], atol=1e-12
+    )
+
+
+def test_a_missing_corner_gives_no_warm_start() -> None:
+    table = _table()
+    table.accelerations[1, 0, 0] = np.nan
+    assert table.lookup(-15.0, 0.0, 0.5 * table.reach(-15.0, 0.0)) is None
+    # a grid point whose neighbours are fine still works
+    assert table.lookup(30.0, 20.0, table.reach_mps[2, 1]) is not None
+
+
+def test_files_round_trip_and_mismatches_are_ignored(tmp_path) -> None:
+    table = _table()
+    path = tmp_path / "ws.npz"
+    table.save(path)
+    loaded = load_default_warmstart("urdf", "settings", path)
+    assert loaded is not None
+    np.testing.assert_allclose(loaded.accelerations, table.accelerations, rtol=1e-6)  # float32
+    assert (loaded.n_throw, loaded.n_brake) == (3, 3)
+    assert load_default_warmstart("other urdf", "settings", path) is None
+    assert load_default_warmstart("urdf", "other settings", path) is None
+    assert load_default_warmstart("urdf", "settings", tmp_path / "missing.npz") is None
+    (tmp_path / "bad.npz").write_bytes(b"not a table")
+    assert load_default_warmstart("urdf", "settings", tmp_path / "bad.npz") is None
+
+
+def test_parts_merge_along_azimuth() -> None:
+    a, b = _table(1, (-30.0, 0.0)), _table(2, (30.0,))
+    merged = merge_azimuths([a, b])
+    assert merged.azimuth_deg.tolist() == [-30.0, 0.0, 30.0]
+    np.testing.assert_allclose(merged.accelerations[2], b.accelerations[0])
+    other = _table(3, (60.0,))
+    other = WarmStartTable(
+        other.azimuth_deg,
+        other.elevation_deg,
+        other.speed_fraction,
+        other.reach_mps,
+        other.accelerations,
+        other.start_q_rad,
+        other.n_throw,
+        other.n_brake,
+        other.urdf_sha256,
+        "other settings",
+    )
+    with pytest.raises(ValueError, match="differ"):
+        merge_azimuths([a, other])
+
+
+def _rollout(a: np.ndarray, x0: np.ndarray, h: float) -> np.ndarray:
+    nq = a.shape[1]
+    q, dq = x0[:nq].copy(), x0[nq:].copy()
+    states = [np.concatenate([q, dq])]
+    for ak in a:
+        q = q + h * dq + 0.5 * h * h * ak
+        dq = dq + h * ak
+        states.append(np.concatenate([q, dq]))
+    return np.array(states)
+
+
+def test_adapting_to_another_start_rejoins_the_original() -> None:
+    rng = np.random.default_rng(7)
+    h, frames = 0.01, 8
+    a = rng.normal(scale=50.0, size=(20, 4))
+    original_start = np.array([2.0, 0.0, 0.0, 2.4, 0.0, 0.0, 0.0, 0.0])
+    new_start = original_start + np.concatenate([rng.normal(scale=0.1, size=4), rng.normal(size=4)])
+    bent = adapt_to_start(a, original_start, new_start, h, frames)
+    original = _rollout(a, original_start, h)
+    adapted = _rollout(bent, new_start, h)
+    np.testing.assert_allclose(adapted[0], new_start)
+    np.testing.assert_allclose(adapted[frames:], original[frames:], atol=1e-9)
+    np.testing.assert_allclose(bent[frames:], a[frames:])
+    assert not np.allclose(bent[:frames], a[:frames])

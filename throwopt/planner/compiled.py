@@ -1,0 +1,121 @@
+"""CasADi functions compiled to machine code once, and cached on disk.
+
+The fast planner evaluates a handful of small functions (the arm's inverse dynamics and the ball's
+kinematics, with their Jacobians) at about 160 points per iteration. CasADi's virtual machine does
+that in a few milliseconds; the same function generated as C and compiled with the machine's
+``gcc`` does it in tens of microseconds.
+
+**What it costs.** The first use of a function on a machine writes its C source (a few hundred
+kB), compiles it with ``gcc -O2`` (a few seconds on this 2-core machine; measured by
+``throwopt bench plan`` as ``compile_s``) and keeps the shared library in the cache directory,
+keyed by the SHA-256 of the generated source: a changed model or formulation gets a new entry, an
+unchanged one is loaded in milliseconds. Nothing is compiled per plan.
+
+**Where.** ``$THROWOPT_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/throwopt`` or
+``~/.cache/throwopt``, subdirectory ``codegen/``. Processes racing to compile the same function
+write to a private temporary name and rename atomically, so a half-written library is never
+loaded.
+
+**Without a compiler** (no ``gcc`` on the path, or it fails) the function is used in CasADi's
+virtual machine, with a warning: correct, only slower.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["CompiledFunction", "cache_dir", "compile_function"]
+
+
+def cache_dir() -> Path:
+    """The directory compiled functions are kept in (see the module's documentation)."""
+    explicit = os.environ.get("THROWOPT_CACHE_DIR")
+    if explicit:
+        return Path(explicit) / "codegen"
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "throwopt" / "codegen"
+
+
+@dataclass(frozen=True, slots=True)
+class CompiledFunction:
+    """A function ready to call, and how it came to be.
+
+    Attributes:
+        function: The callable CasADi function (compiled external, or the original).
+        compiled: Whether it runs as machine code.
+        library: The shared library's path when compiled.
+        compile_s: Seconds spent compiling in this process (0 when loaded from the cache).
+    """
+
+    function: ca.Function
+    compiled: bool
+    library: Path | None
+    compile_s: float
+
+
+def compile_function(
+    function: ca.Function,
+    *,
+    directory: Path | None = None,
+    compiler: str = "gcc",
+    flags: tuple[str, ...] = ("-O2", "-fPIC", "-shared"),
+) -> CompiledFunction:
+    """Compile ``function`` to a shared library (or reuse the cached one) and load it.
+
+    Falls back to ``function`` itself, with a warning, when no compiler is available.
+    """
+    directory = directory or cache_dir()
+    name = function.name()
+    with tempfile.TemporaryDirectory(prefix="throwopt-cg-") as tmp:
+        generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        generator.add(function)
+        generator.generate(tmp + os.sep)
+        source = Path(tmp) / f"{name}.c"
+        text = source.read_bytes()
+        digest = hashlib.sha256(text + " ".join(flags).encode()).hexdigest()[:16]
+        library = directory / f"{name}_{digest}.so"
+        if library.exists():
+            return CompiledFunction(_load(name, library), True, library, 0.0)
+        if shutil.which(compiler) is None:
+            logger.warning("no %s on the path: %s runs in CasADi's virtual machine", compiler, name)
+            return CompiledFunction(function, False, None, 0.0)
+        directory.mkdir(parents=True, exist_ok=True)
+        partial = directory / f".{name}_{digest}.{os.getpid()}.so"
+        started = time.perf_counter()
+        try:
+            subprocess.run(
+                [compiler, *flags, str(source), "-o", str(partial)],
+                check=True,
+                capture_output=True,
+                timeout=600,
+            )
+        except (OSError, subprocess.SubprocessError) as exc:
+            detail = getattr(exc, "stderr", b"") or b""
+            logger.warning(
+                "compiling %s failed (%s%s): it runs in CasADi's virtual machine",
+                name,
+                exc,
+                (": " + detail.decode(errors="replace")[-500:]) if detail else "",
+            )
+            partial.unlink(missing_ok=True)
+            return CompiledFunction(function, False, None, 0.0)
+        os.replace(partial, library)
+        compile_s = time.perf_counter() - started
+        logger.info("compiled %s in %.1f s: %s", name, compile_s, library)
+    return CompiledFunction(_load(name, library), True, library, compile_s)
+
+
+def _load(name: str, library: Path) -> ca.Function:
+    return ca.external(name, str(library))

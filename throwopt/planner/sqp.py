@@ -1,0 +1,618 @@
+"""The fast path: the throw OCP condensed onto the frame accelerations, solved by Gauss-Newton SQP
+in a reduced space around a warm start.
+
+The problem is the one of :mod:`throwopt.planner.ocp` (same constraints, same cost, same
+discretisation, same margins); only the way it is solved differs.
+
+**Condensed.** With a constant joint acceleration ``a_k`` per 10 ms frame the motion is exact
+quadratics, so every node state is *linear* in the accelerations::
+
+    dq_k = dq_0 + h sum_{j<k} a_j
+    q_k  = q_0 + k h dq_0 + h^2 sum_{j<k} (k - j - 1/2) a_j
+
+and so is the state at any point ``s`` inside a frame. The dynamics constraints disappear; joint
+position/velocity bounds and the rest at the end are linear; the nonlinear constraints (torques
+by RNEA at the start, middle and end of every frame, the pocket's hold, the release conditions)
+are functions of the state at those ``3 N`` points. One *point function*
+(``[tau_loaded, tau_free, v_ball, n_pocket, a_ball]`` and its Jacobian wrt ``(q, dq, ddq)``,
+generated C: :mod:`throwopt.planner.compiled`) evaluates them all in one call.
+
+**Reduced space.** The step is sought as ``a = a_warm + B theta``: ``B`` holds piecewise-linear
+"hat" functions of the frame index, per joint (knots every ``throw_knot_frames`` frames before the
+release and every ``brake_knot_frames`` after it, with the release itself a break, so the push
+and the brake stay independent). Around a good warm start (the precomputed table of optimal throws
+of :mod:`throwopt.planner.warmstart`, or the last plan) the correction is smooth, so about 60
+unknowns instead of ``N nq`` = 200 suffice, and each QP is small and dense.
+
+**Gauss-Newton SQP.** The cost is a sum of squares (mid-frame torques over their limits,
+velocities over theirs), so its Gauss-Newton Hessian ``2 J^T J`` is positive semi-definite with no
+second derivatives. Each iteration linearises the constraints, keeps the rows that can become
+active (within ``working_margin`` of a bound, plus every equality; rows a step violates are added
+and the QP solved again), solves one dense convex QP (qpOASES, in the CasADi wheel) and takes a
+backtracking line search on an l1 merit function.
+
+It stops when every constraint holds within ``feasibility_tol`` (each row in its own scale:
+torques as fractions of their limit, ball velocity in m/s, the normal's components, pocket
+accelerations in g, positions over their half-range, velocities over their limit) and the QP step
+would improve the cost by less than ``optimality_tol`` of it. The result is then checked sample by
+sample like every other plan; the planner falls back to IPOPT when this path fails.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from throwopt.config import GRAVITY_MPS2
+from throwopt.model import RobotModel
+from throwopt.planner.compiled import CompiledFunction, compile_function
+from throwopt.planner.ocp import OcpSettings
+from throwopt.symbolic import SymbolicModel
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["CondensedThrow", "SqpOptions", "SqpResult", "hat_basis", "point_function"]
+
+
+def point_function(model: RobotModel, name: str = "throwopt_point") -> ca.Function:
+    """``f(z) -> (y, dy/dz)`` with ``z = [q; dq; ddq]`` and
+    ``y = [tau_loaded; tau_free; v_ball; n_pocket; a_ball]`` (base frame; the classical
+    acceleration of the ball's centre; ``tau_loaded`` with the ball's mass)."""
+    nq = model.nq
+    z = ca.SX.sym("z", 3 * nq)
+    q, dq, ddq = z[:nq], z[nq : 2 * nq], z[2 * nq :]
+    loaded = SymbolicModel(model.loaded_model())
+    free = SymbolicModel(model.pin_model)
+    R, _ = free.frame_placement(q, model.ball_frame_id)
+    v, _ = free.frame_velocity(q, dq, model.ball_frame_id)
+    acc = free.frame_classical_acceleration(q, dq, ddq, model.ball_frame_id)
+    n = R @ ca.DM(model.arm.pocket_normal_local)
+    y = ca.vertcat(loaded.rnea(q, dq, ddq), free.rnea(q, dq, ddq), v, n, acc)
+    return ca.Function(
+        name, [z], [ca.densify(y), ca.densify(ca.jacobian(y, z))], ["z"], ["y", "dy_dz"]
+    )
+
+
+def hat_basis(
+    n_frames: int, release: int, throw_knot_frames: int, brake_knot_frames: int
+) -> np.ndarray:
+    """``(n_frames, n_basis)`` piecewise-linear hat functions of the frame index, one family on
+    frames ``[0, release)`` and one on ``[release, n_frames)`` (zero outside their segment)."""
+    columns = []
+    for first, last, spacing in (
+        (0, release - 1, throw_knot_frames),
+        (release, n_frames - 1, brake_knot_frames),
+    ):
+        if last < first:
+            continue
+        count = max(2, int(math.ceil((last - first) / spacing)) + 1) if last > first else 1
+        knots = np.linspace(first, last, count)
+        frames = np.arange(n_frames, dtype=float)
+        inside = (frames >= first) & (frames <= last)
+        for i, knot in enumerate(knots):
+            left = knots[i - 1] if i > 0 else None
+            right = knots[i + 1] if i + 1 < len(knots) else None
+            col = np.zeros(n_frames)
+            for j in np.nonzero(inside)[0]:
+                f = frames[j]
+                if f <= knot:
+                    col[j] = 1.0 if left is None else max(0.0, (f - left) / (knot - left))
+                else:
+                    col[j] = 1.0 if right is None else max(0.0, (right - f) / (right - knot))
+            columns.append(col)
+    return np.stack(columns, axis=1)
+
+
+@dataclass(frozen=True, slots=True)
+class SqpOptions:
+    """Iteration control of the reduced Gauss-Newton SQP.
+
+    Attributes:
+        max_iterations: SQP iterations before giving up.
+        feasibility_tol: Largest constraint violation accepted, in each row's own scale.
+        optimality_tol: Stop when the QP step would improve the cost by less than this fraction.
+        working_margin: Inequality rows within this (scaled) distance of a bound enter the QP.
+        regularisation: Added to the Gauss-Newton Hessian's diagonal (scaled unknowns).
+        accel_scale_rad_s2: Scale of the unknowns (hat amplitudes) in the QP.
+        throw_knot_frames, brake_knot_frames: Knot spacing of the hat basis [frames].
+    """
+
+    max_iterations: int = 10
+    feasibility_tol: float = 1e-5
+    optimality_tol: float = 2e-2
+    working_margin: float = 0.35
+    regularisation: float = 1e-6
+    accel_scale_rad_s2: float = 100.0
+    throw_knot_frames: int = 3
+    brake_knot_frames: int = 5
+
+
+@dataclass(frozen=True, slots=True)
+class SqpResult:
+    """What one solve produced.
+
+    Attributes:
+        accelerations: ``(N, nq)`` frame accelerations [rad/s^2].
+        states: ``(N + 1, 2 nq)`` node states ``(q, dq)``.
+        success: Converged within tolerances.
+        iterations: SQP iterations taken.
+        violation: Largest scaled constraint violation at the end.
+        cost: Cost at the end.
+        message: Why it stopped.
+    """
+
+    accelerations: np.ndarray
+    states: np.ndarray
+    success: bool
+    iterations: int
+    violation: float
+    cost: float
+    message: str
+
+
+class CondensedThrow:
+    """The condensed throw problem for one discretisation, and its SQP solver.
+
+    Built once per ``(model, settings)``; :meth:`solve` is then called per request. Not
+    thread-safe (it keeps QP solvers; the planner is one per worker).
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        settings: OcpSettings,
+        point: CompiledFunction | None = None,
+        options: SqpOptions | None = None,
+    ):
+        self.model = model
+        self.settings = settings
+        self.options = opts = options or SqpOptions()
+        nq = self.nq = model.nq
+        N, R = self.N, self.R = settings.n_frames, settings.n_throw
+        h = self.h = settings.period_s
+        if not (1 <= R < N):
+            raise ValueError(f"n_throw={R} must be in [1, {N - 1}]")
+        point = point or compile_function(point_function(model))
+        self.compiled = point.compiled
+        self._point = _Buffered(point.function.map(3 * N))
+        P = 3 * N
+        self.point_frame = np.repeat(np.arange(N), 3)
+        self.point_offset = np.tile(np.array([0.0, h / 2, h]), N)
+        self.point_time = self.point_frame * h + self.point_offset
+        Cq, Cv = np.zeros((P, N)), np.zeros((P, N))
+        for p in range(P):
+            k, s = self.point_frame[p], self.point_offset[p]
+            j = np.arange(k)
+            Cq[p, :k] = h * h * (k - j - 0.5) + s * h
+            Cv[p, :k] = h
+            Cq[p, k] = s * s / 2
+            Cv[p, k] = s
+        E = np.zeros((P, N))
+        E[np.arange(P), self.point_frame] = 1.0
+        self.Cq, self.Cv, self.E = Cq, Cv, E
+        Nq, Nv = np.zeros((N + 1, N)), np.zeros((N + 1, N))
+        for k in range(N + 1):
+            j = np.arange(k)
+            Nq[k, :k] = h * h * (k - j - 0.5)
+            Nv[k, :k] = h
+        self.Nq, self.Nv = Nq, Nv
+        self.basis = hat_basis(N, R, opts.throw_knot_frames, opts.brake_knot_frames)
+        nb = self.basis.shape[1]
+        self.n_unknowns = nb * nq
+        # point states and node states as linear functions of theta (nb, nq), per joint
+        self._Gq, self._Gv, self._Ga = Cq @ self.basis, Cv @ self.basis, E @ self.basis
+        self._Lq, self._Lv = Nq @ self.basis, Nv @ self.basis
+        self._tau_rows = np.where(
+            (self.point_frame < R)[:, None], np.arange(nq), nq + np.arange(nq)
+        )
+        self.tau_limit = np.asarray(model.max_tau_nm) * settings.tau_margin
+        self.dq_limit = np.asarray(model.max_dq_rad_s) * settings.dq_margin
+        self.q_lo = np.asarray(model.min_q_rad) + settings.q_margin_rad
+        self.q_hi = np.asarray(model.max_q_rad) - settings.q_margin_rad
+        self._q_mid = (self.q_hi + self.q_lo) / 2
+        self._q_half = (self.q_hi - self.q_lo) / 2
+        self._gravity = np.array([0.0, 0.0, -GRAVITY_MPS2])
+        w = settings.weights
+        self._effort_scale = math.sqrt(w.effort * h) / np.asarray(model.max_tau_nm)
+        vel_w = np.where(np.arange(N + 1) < R, w.throw_velocity, w.brake_velocity)
+        self._vel_scale = np.sqrt(vel_w * h)[:, None] / np.asarray(model.max_dq_rad_s)[None, :]
+        self._vel_scale[0] = 0.0  # fixed start
+        self._vel_scale[N] = 0.0  # at rest by constraint
+        self._qps: dict[int, _DenseQp] = {}
+        self.last_qp_rows: int = 0
+        # constant parts of the Jacobians
+        self._G = np.stack([self._Gq, self._Gv, self._Ga], axis=1)  # (P, 3, nb)
+        eye = np.eye(nq)
+        J_q = (self._Lq[1:, None, :, None] * eye[None, :, None, :]).reshape(N * nq, nb * nq)
+        J_q = J_q / np.tile(self._q_half, N)[:, None]
+        Jv_all = self._Lv[:, None, :, None] * eye[None, :, None, :]  # (N+1, nq, nb, nq)
+        J_dq = Jv_all[1:N].reshape((N - 1) * nq, nb * nq) / np.tile(self.dq_limit, N - 1)[:, None]
+        J_rest = Jv_all[N].reshape(nq, nb * nq) / self.dq_limit[:, None]
+        self._C_linear = np.vstack([J_q, J_dq, J_rest])
+        self._Jr_vel = (Jv_all * self._vel_scale[:, :, None, None]).reshape((N + 1) * nq, nb * nq)
+        self._tau_lim_rows = np.tile(self.tau_limit, P)[:, None]
+        self._mid_rows = (np.arange(N)[:, None] * 3 * nq + nq + np.arange(nq)[None, :]).reshape(-1)
+        self._effort_rows = np.tile(self._effort_scale, N)[:, None]
+        # the velocity residuals are linear: their part of the Gauss-Newton Hessian is constant
+        Jv_s = self._Jr_vel * opts.accel_scale_rad_s2
+        self._H_constant = 2.0 * Jv_s.T @ Jv_s + opts.regularisation * np.eye(nb * nq)
+        self._n_tau_residuals = N * nq
+
+    # ------------------------------------------------------------------ evaluation
+    def rollout(self, a: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """Node states ``(N + 1, 2 nq)`` from the start state and the frame accelerations."""
+        nq, h = self.nq, self.h
+        dq = np.vstack([x0[nq:], x0[nq:] + h * np.cumsum(a, axis=0)])
+        q = np.empty_like(dq)
+        q[0] = x0[:nq]
+        q[1:] = x0[:nq] + np.cumsum(h * dq[:-1] + h * h / 2 * a, axis=0)
+        return np.hstack([q, dq])
+
+    def evaluate(
+        self, a: np.ndarray, x0: np.ndarray, v_target: np.ndarray, *, jacobians: bool = True
+    ) -> dict:
+        """Cost residuals and every constraint row (value, scaled bounds), and optionally their
+        Jacobians wrt the unknowns ``theta`` (flattened ``(nb, nq)``)."""
+        nq, N, R = self.nq, self.N, self.R
+        X = self.rollout(a, x0)
+        q, dq = X[:-1, :nq], X[:-1, nq:]
+        s = self.point_offset[:, None]
+        Pq, Pv, Pa = (np.repeat(v, 3, axis=0) for v in (q, dq, a))
+        z = np.hstack([Pq + s * Pv + s * s / 2 * Pa, Pv + s * Pa, Pa])
+        y_out, jac_out = self._point(z)  # z as (P, 3nq): column-major (3nq, P)
+        y = y_out.T
+        P, ny = y.shape
+        tau = np.concatenate([y[: 3 * R, :nq], y[3 * R :, nq : 2 * nq]])
+        iv, in_, ia = 2 * nq, 2 * nq + 3, 2 * nq + 6
+        d = v_target / np.linalg.norm(v_target)
+        e1 = np.array([-d[1], d[0], 0.0])
+        if np.linalg.norm(e1) < 1e-9:
+            e1 = np.array([0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(d, e1)
+        acc_rel = y[:, ia : ia + 3] - self._gravity
+        normal = y[:, in_ : in_ + 3]
+        st = self.settings
+        g0 = GRAVITY_MPS2
+        hold_pts = 3 * np.arange(R - 1)
+        push_pt, rel_pt = 3 * (R - 1) + 2, 3 * R
+        inf = np.inf
+        values = [
+            (tau / self.tau_limit).reshape(-1),
+            np.einsum("pi,pi->p", acc_rel[hold_pts], normal[hold_pts]) / g0,
+            np.array([acc_rel[push_pt] @ d / g0]),
+            y[rel_pt, iv : iv + 3] - v_target,
+            np.array([normal[rel_pt] @ e1, normal[rel_pt] @ e2, normal[rel_pt] @ d]),
+            np.array([acc_rel[rel_pt] @ d / g0]),
+            ((X[1:, :nq] - self._q_mid) / self._q_half).reshape(-1),
+            (X[1:N, nq:] / self.dq_limit).reshape(-1),
+            X[N, nq:] / self.dq_limit,
+        ]
+        lows = [
+            np.full(P * nq, -1.0),
+            np.full(R - 1, -st.hold_max_mps2 / g0),
+            np.array([st.push_min_mps2 / g0]),
+            np.zeros(3),
+            np.array([0.0, 0.0, 0.5]),
+            np.array([-inf]),
+            np.full(N * nq, -1.0),
+            np.full((N - 1) * nq, -1.0),
+            np.zeros(nq),
+        ]
+        highs = [
+            np.full(P * nq, 1.0),
+            np.full(R - 1, inf),
+            np.array([inf]),
+            np.zeros(3),
+            np.array([0.0, 0.0, inf]),
+            np.array([-st.separation_min_mps2 / g0]),
+            np.full(N * nq, 1.0),
+            np.full((N - 1) * nq, 1.0),
+            np.zeros(nq),
+        ]
+        r_tau = (tau[1::3] * self._effort_scale).reshape(-1)
+        r_vel = (X[:, nq:] * self._vel_scale).reshape(-1)
+        r = np.concatenate([r_tau, r_vel])
+        out = {
+            "X": X,
+            "c": np.concatenate(values),
+            "lo": np.concatenate(lows),
+            "hi": np.concatenate(highs),
+            "r": r,
+            "cost": float(r @ r),
+            "tau": tau,
+        }
+        if not jacobians:
+            return out
+        nb = self.basis.shape[1]
+        # dense (ny, P*3nq) column-major: column 3nq p + j holds d y / d z_j at point p
+        jac = jac_out.reshape(ny, P, 3 * nq).transpose(1, 0, 2)  # (P, ny, 3nq)
+        G = self._G
+
+        def chain(pts: np.ndarray, jz: np.ndarray) -> np.ndarray:
+            # d(rows)/d(theta[b, j]) = sum_m jz[p, i, m, j] G[p, m, b], m over (q, dq, ddq)
+            m_rows = jz.shape[1]
+            J = jz.reshape(len(pts), m_rows, 3, nq).transpose(0, 1, 3, 2)  # (p, i, j, m)
+            out_ = J.reshape(len(pts), m_rows * nq, 3) @ G[pts]  # (p, i*j, nb)
+            out_ = out_.reshape(len(pts), m_rows, nq, nb).transpose(0, 1, 3, 2)
+            return out_.reshape(len(pts) * m_rows, nb * nq)
+
+        split = 3 * R  # points before it carry the ball
+        jtau = np.concatenate([jac[:split, :nq], jac[split:, nq : 2 * nq]])
+        J_tau = chain(np.arange(P), jtau)  # (P nq, nb nq) in N m
+        jn = jac[:, in_ : in_ + 3]
+        jacc = jac[:, ia : ia + 3]
+        jhold = np.einsum("pi,pij->pj", normal[hold_pts], jacc[hold_pts]) + np.einsum(
+            "pi,pij->pj", acc_rel[hold_pts], jn[hold_pts]
+        )
+        J_hold = chain(hold_pts, jhold[:, None, :]) / g0
+        J_push = chain(np.array([push_pt]), (d @ jacc[push_pt])[None, None, :]) / g0
+        rel = np.array([rel_pt])
+        J_v = chain(rel, jac[rel_pt, iv : iv + 3][None])
+        J_n = chain(rel, np.stack([e @ jn[rel_pt] for e in (e1, e2, d)])[None])
+        J_sep = chain(rel, (d @ jacc[rel_pt])[None, None, :]) / g0
+        out["C"] = np.vstack(
+            [J_tau / self._tau_lim_rows, J_hold, J_push, J_v, J_n, J_sep, self._C_linear]
+        )
+        Jr_tau = J_tau[self._mid_rows] * self._effort_rows
+        out["Jr"] = np.vstack([Jr_tau, self._Jr_vel])
+        return out
+
+    # ------------------------------------------------------------------ solving
+    def prepare(self) -> None:
+        """Create the QP solvers of every working-set size now (the first solve of each size
+        would otherwise pay for it)."""
+        total = self.N * self.nq * 4 + self.R + 8 + (2 * self.N - 1) * self.nq + self.nq
+        cap = 64
+        while True:
+            self._qp_solver(cap)
+            if cap >= total:
+                break
+            cap *= 2
+
+    def _qp_solver(self, rows: int) -> _DenseQp:
+        cap = 64
+        while cap < rows:
+            cap *= 2
+        if cap not in self._qps:
+            self._qps[cap] = _DenseQp(self.n_unknowns, cap)
+        return self._qps[cap]
+
+    def _solve_qp(
+        self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lba: np.ndarray, uba: np.ndarray
+    ) -> tuple[np.ndarray, float] | None:
+        return self._qp_solver(C.shape[0]).solve(H, g, C, lba, uba)
+
+    @staticmethod
+    def violation(ev: dict) -> float:
+        """Largest scaled violation of any constraint row."""
+        c, lo, hi = ev["c"], ev["lo"], ev["hi"]
+        return float(max(np.max(lo - c, initial=0.0), np.max(c - hi, initial=0.0)))
+
+    @staticmethod
+    def _l1(ev: dict) -> float:
+        c, lo, hi = ev["c"], ev["lo"], ev["hi"]
+        return float(np.sum(np.maximum(lo - c, 0.0)) + np.sum(np.maximum(c - hi, 0.0)))
+
+    def solve(
+        self,
+        a_init: np.ndarray,
+        x0: np.ndarray,
+        v_target: np.ndarray,
+        *,
+        deadline_s: float | None = None,
+    ) -> SqpResult:
+        """Solve from the accelerations ``a_init`` ``(N, nq)`` for the start state ``x0``.
+
+        Two phases: Gauss-Newton SQP steps (cost and linearised constraints, l1-merit line
+        search) while a step still promises to improve the cost by more than
+        ``optimality_tol``; then projection steps (the smallest step, in the Gauss-Newton
+        metric, onto the linearised constraints: Newton's method on the constraints, which
+        converges quadratically) until every row holds within ``feasibility_tol``. Finally
+        the rest at the end, a linear equation, is made exact on the last frame.
+
+        ``deadline_s`` is a ``time.perf_counter()`` instant after which it gives up.
+        """
+        opts = self.options
+        nq, nb = self.nq, self.basis.shape[1]
+        scale = opts.accel_scale_rad_s2
+        a = np.array(a_init, dtype=float).reshape(self.N, nq)
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        v_target = np.asarray(v_target, dtype=float).reshape(-1)
+        ev = self.evaluate(a, x0, v_target)
+        equality = ev["lo"] == ev["hi"]
+        mu = 1.0
+        optimising = True
+        message = "iteration limit"
+        iteration = 0
+        for iteration in range(1, opts.max_iterations + 1):
+            if deadline_s is not None and time.perf_counter() > deadline_s:
+                message = "deadline"
+                break
+            C = ev["C"] * scale
+            Jr = ev["Jr"] * scale
+            Jt = Jr[: self._n_tau_residuals]
+            H = 2.0 * Jt.T @ Jt + self._H_constant
+            grad = 2.0 * Jr.T @ ev["r"] if optimising else np.zeros(self.n_unknowns)
+            c, lo, hi = ev["c"], ev["lo"], ev["hi"]
+            keep = equality | (np.minimum(c - lo, hi - c) < opts.working_margin)
+            solved = self._working_set_qp(H, grad, C, c, lo, hi, keep)
+            if solved is None:
+                message = "QP failed"
+                break
+            step, lam = solved
+            da = self.basis @ (step.reshape(nb, nq) * scale)
+            viol = self._l1(ev)
+            use_merit = optimising  # else: a projection step, judged by the violation alone
+            merit = slope = 0.0
+            if optimising:
+                mu = max(mu, 1.1 * lam)
+                predicted = float(grad @ step + 0.5 * step @ H @ step)
+                merit = ev["cost"] + mu * viol
+                slope = min(predicted - mu * viol, 0.0)
+                if -predicted <= opts.optimality_tol * max(ev["cost"], 1e-12):
+                    optimising = False
+            t = 1.0
+            trial = None
+            while t > 1e-3:
+                candidate = self.evaluate(a + t * da, x0, v_target, jacobians=t == 1.0)
+                l1 = self._l1(candidate)
+                if use_merit:
+                    accepted = candidate["cost"] + mu * l1 <= merit + 1e-4 * t * slope
+                else:
+                    accepted = l1 <= (1.0 - 1e-4 * t) * viol or l1 == 0.0
+                if accepted:
+                    trial = candidate
+                    break
+                t *= 0.5
+            if trial is None:
+                if use_merit:
+                    optimising = False  # the cost is as good as this metric gets: restore
+                    continue
+                message = "line search failed"
+                break
+            a = a + t * da
+            if "C" not in trial:
+                trial = self.evaluate(a, x0, v_target)
+            ev = trial
+            if not optimising and self.violation(ev) <= opts.feasibility_tol:
+                a, ev = self._exact_rest(a, x0, v_target)
+                return SqpResult(
+                    a, ev["X"], True, iteration, self.violation(ev), ev["cost"], "converged"
+                )
+        return SqpResult(a, ev["X"], False, iteration, self.violation(ev), ev["cost"], message)
+
+    def _working_set_qp(
+        self,
+        H: np.ndarray,
+        grad: np.ndarray,
+        C: np.ndarray,
+        c: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        keep: np.ndarray,
+    ) -> tuple[np.ndarray, float] | None:
+        """The QP on the rows in ``keep``; rows left out that the step would violate join and
+        it is solved again (at most twice)."""
+        keep = keep.copy()
+        tol = self.options.feasibility_tol
+        for _ in range(3):
+            solved = self._solve_qp(H, grad, C[keep], (lo - c)[keep], (hi - c)[keep])
+            if solved is None:
+                return None
+            lin = c + C @ solved[0]
+            missed = ~keep & ((lin < lo - tol) | (lin > hi + tol))
+            self.last_qp_rows = int(keep.sum())
+            if not missed.any():
+                return solved
+            keep |= missed
+        return solved
+
+    def _exact_rest(
+        self, a: np.ndarray, x0: np.ndarray, v_target: np.ndarray
+    ) -> tuple[np.ndarray, dict]:
+        """Remove the last frame's residual velocity (``<= feasibility_tol`` of the limit) so the
+        plan ends exactly at rest."""
+        X = self.rollout(a, x0)
+        a = a.copy()
+        a[-1] -= X[-1, self.nq :] / self.h
+        return a, self.evaluate(a, x0, v_target, jacobians=False)
+
+
+class _Buffered:
+    """A CasADi function called through its zero-copy buffer API on numpy arrays (the plain
+    call converts every argument to a ``DM`` and back, which costs more than the evaluation)."""
+
+    def __init__(self, function: ca.Function):
+        self.function = function
+        self._buf, self._eval = function.buffer()
+        self._args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self._res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        self._dense: list[tuple[tuple[int, int], np.ndarray | None, np.ndarray | None]] = []
+        for i, res in enumerate(self._res):
+            self._buf.set_res(i, memoryview(res))  # type: ignore[call-arg, arg-type]
+            sp = function.sparsity_out(i)
+            if sp.is_dense():
+                self._dense.append((sp.shape, None, None))
+            else:
+                rows, cols = sp.get_triplet()
+                self._dense.append((sp.shape, np.asarray(rows), np.asarray(cols)))
+        for i, arg in enumerate(self._args):
+            self._buf.set_arg(i, memoryview(arg))  # type: ignore[call-arg, arg-type]
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        """Arguments as dense arrays in the function's shapes' *transposes* (row-major of the
+        column-major data); results as dense ``(rows, cols)`` arrays."""
+        for target, value in zip(self._args, args, strict=True):
+            target[:] = np.ravel(value)
+        self._eval()
+        out = []
+        for res, (shape, rows, cols) in zip(self._res, self._dense, strict=True):
+            if rows is None:
+                out.append(res.reshape(shape[1], shape[0]).T.copy())  # column-major data
+            else:
+                full = np.zeros(shape)
+                full[rows, cols] = res
+                out.append(full)
+        return out
+
+
+class _DenseQp:
+    """A dense QP solver (DAQP, a dual active-set method, by default; qpOASES prints a licence
+    banner per instance) on a dense QP of a fixed size (``n`` unknowns, ``rows`` constraint rows; fewer
+    rows are padded with free ones), called through the buffer API."""
+
+    _BIG = 1e20
+
+    def __init__(self, n: int, rows: int, solver: str = "daqp"):
+        self.n, self.rows = n, rows
+        self.function = ca.conic(
+            f"throw_qp_{rows}",
+            solver,
+            {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(rows, n)},
+            {"error_on_fail": False}
+            | ({"printLevel": "none"} if solver == "qpoases" else {"daqp": {"primal_tol": 1e-9}}),
+        )
+        f = self.function
+        self._buf, self._eval = f.buffer()
+        self._in = {f.name_in(i): np.zeros(f.nnz_in(i)) for i in range(f.n_in())}
+        self._out = {f.name_out(i): np.zeros(f.nnz_out(i)) for i in range(f.n_out())}
+        self._in["lbx"][:] = -self._BIG
+        self._in["ubx"][:] = self._BIG
+        for i in range(f.n_in()):
+            self._buf.set_arg(i, memoryview(self._in[f.name_in(i)]))  # type: ignore[call-arg, arg-type]
+        for i in range(f.n_out()):
+            self._buf.set_res(i, memoryview(self._out[f.name_out(i)]))  # type: ignore[call-arg, arg-type]
+
+    def solve(
+        self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lba: np.ndarray, uba: np.ndarray
+    ) -> tuple[np.ndarray, float] | None:
+        m = C.shape[0]
+        big = self._BIG
+        self._in["h"][:] = H.T.reshape(-1)
+        self._in["g"][:] = g
+        a = self._in["a"].reshape(self.n, self.rows)  # column-major (rows, n), as a view
+        a[:, :m] = C.T
+        a[:, m:] = 0.0
+        lo = self._in["lba"]
+        hi = self._in["uba"]
+        lo[:] = -big
+        hi[:] = big
+        lo[:m] = np.where(np.isinf(lba), -big, lba)
+        hi[:m] = np.where(np.isinf(uba), big, uba)
+        self._eval()
+        x = self._out["x"].copy()
+        if not np.all(np.isfinite(x)):
+            return None
+        # the buffer call keeps no statistics: judge the answer by its feasibility instead
+        lin = C @ x
+        tol = 1e-6 * (1.0 + float(np.max(np.abs(lin), initial=0.0)))
+        if np.any(lin < lba - tol) or np.any(lin > uba + tol):
+            return None
+        lam = float(np.max(np.abs(self._out["lam_a"][:m]), initial=0.0))
+        return x, lam
