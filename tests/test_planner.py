@@ -175,3 +175,20 @@ def test_another_arm_with_its_own_limits() -> None:
         abs(np.linalg.norm(v) / 2.0 - 1) < 0.01
         and _angle_deg(v, request.target_velocity_mps()) < 0.5
     )
+
+
+def test_a_mid_throw_start_gets_the_shorter_horizon_within_every_limit(model, planner) -> None:
+    # the arm already follows the operator's throw: shoulder and elbow moving fast
+    rng = np.random.default_rng(RNG_SEED + 5)
+    q = np.asarray(READY_POSE_RAD) + np.array([0.45, 0.3, 0.0, -0.6]) + rng.uniform(-0.05, 0.05, 4)
+    dq = np.array([-1.5, 0.8, -2.5, -6.0]) + rng.uniform(-0.5, 0.5, 4)
+    request = PlanRequest(5.0, -5.0, 5.0, tuple(q), tuple(dq))
+    plan = planner.solve(request)
+    _check_plan(model, request, plan)
+    assert plan.release is not None
+    n = planner.config.n_throw_moving
+    assert plan.release.t_s == pytest.approx(n * planner.config.settings.period_s)
+    assert plan.solver == "sqp", plan.message
+    # a start at rest keeps the agility's horizon
+    rest = planner.solve(PlanRequest(5.0, -5.0, 5.0))
+    assert rest.release is not None and rest.release.t_s > plan.release.t_s

@@ -83,6 +83,14 @@ class PlannerConfig:
         warmstart: Optional table of optimal throws to start the SQP from.
         adapt_frames: Frames over which a warm start is bent onto a different start state.
         sqp: Iteration control of the SQP.
+        moving_start_rad_s: A start whose fastest joint moves faster than this [rad/s] is
+            *mid-throw* (the arm follows the operator's throw when the plan starts): it gets the
+            shorter horizon ``n_throw_moving``.
+        n_throw_moving: Frames to the release from a mid-throw start. The arm continues its
+            throw instead of braking and cocking again: measured from the detection states of
+            synthetic operators, a 240 ms horizon made the plan reverse the elbow and the pocket
+            lost the ball 60-80 ms after the plan's start, while 120-160 ms kept it to the
+            release (``docs/planner.md``). Its warm start is the tail of the table's throw.
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -100,8 +108,10 @@ class PlannerConfig:
     use_sqp: bool = True
     use_fatrop: bool = True
     warmstart: WarmStartTable | None = None
-    adapt_frames: int = 12
+    adapt_frames: int = 22
     sqp: SqpOptions = field(default_factory=SqpOptions)
+    moving_start_rad_s: float = 2.0
+    n_throw_moving: int = 16
 
 
 def validate_request(
@@ -244,6 +254,7 @@ class Planner:
         the fast path (so the first real request finds everything loaded)."""
         disc = self._discretisation(self._n_throw(agility))
         disc.sqp.prepare()
+        self._discretisation(self.config.n_throw_moving).sqp.prepare()
         table = self.config.warmstart
         if table is not None and table.n_throw == disc.settings.n_throw:
             az = float(np.median(table.azimuth_deg))
@@ -286,7 +297,7 @@ class Planner:
                 **base,
             )
         timeout_ms = request.timeout_ms or self.config.timeout_ms
-        n_pref = self._n_throw(request.agility)
+        n_pref = self._horizon(request.agility, dq0)
         x0 = np.concatenate([q0, dq0])
         v_target = request.target_velocity_mps()
         attempts: list[str] = []
@@ -339,6 +350,14 @@ class Planner:
         slow, fast = self.config.n_throw_by_agility
         return int(round(slow + (fast - slow) * min(max(agility, 0.0), 1.0)))
 
+    def _horizon(self, agility: float, dq0: np.ndarray) -> int:
+        """Frames to the release: the agility's from a start at rest or slow, the shorter
+        ``n_throw_moving`` from a mid-throw start."""
+        n = self._n_throw(agility)
+        if float(np.max(np.abs(dq0), initial=0.0)) > self.config.moving_start_rad_s:
+            return min(n, self.config.n_throw_moving)
+        return n
+
     def _attempts(self, n_pref: int) -> list[tuple[str, int]]:
         out: list[tuple[str, int]] = []
         if self.config.use_sqp:
@@ -366,13 +385,17 @@ class Planner:
         frames = min(self.config.adapt_frames, disc.settings.n_throw - 2)
         if method == "sqp":
             table = self.config.warmstart
-            if table is None or table.n_throw != disc.settings.n_throw:
+            skip = -1 if table is None else table.n_throw - disc.settings.n_throw
+            if table is None or skip < 0 or table.n_brake != disc.settings.n_brake:
                 return None
             a = table.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
-            if a is None or a.shape != (disc.sqp.N, self.model.nq):
+            if a is None or a[skip:].shape != (disc.sqp.N, self.model.nq):
                 return None
+            # a shorter horizon starts from the table throw's tail: the state `skip` frames in
             table_start = np.concatenate([table.start_q_rad, np.zeros(self.model.nq)])
-            return adapt_to_start(a, table_start, x0, h, frames)
+            if skip:
+                table_start = disc.sqp.rollout(a[:skip], table_start)[-1]
+            return adapt_to_start(a[skip:], table_start, x0, h, frames)
         if disc.last is None:
             return None
         X, A = disc.last

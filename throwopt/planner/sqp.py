@@ -114,6 +114,9 @@ class SqpOptions:
 
     Attributes:
         max_iterations: SQP iterations before giving up.
+        max_optimising_iterations: Iterations that may still trade cost for feasibility; from
+            then on only projection steps (the cost of the warm start's neighbourhood is kept:
+            measured within a few per cent of the full-space optimum, ``tests/test_sqp.py``).
         feasibility_tol: Largest constraint violation accepted, in each row's own scale.
         optimality_tol: Stop when the QP step would improve the cost by less than this fraction.
         working_margin: Inequality rows within this (scaled) distance of a bound enter the QP.
@@ -123,6 +126,7 @@ class SqpOptions:
     """
 
     max_iterations: int = 10
+    max_optimising_iterations: int = 2
     feasibility_tol: float = 1e-5
     optimality_tol: float = 2e-2
     working_margin: float = 0.35
@@ -266,7 +270,7 @@ class CondensedThrow:
         z = np.hstack([Pq + s * Pv + s * s / 2 * Pa, Pv + s * Pa, Pa])
         y_out, jac_out = self._point(z)  # z as (P, 3nq): column-major (3nq, P)
         y = y_out.T
-        P, ny = y.shape
+        P = y.shape[0]
         tau = np.concatenate([y[: 3 * R, :nq], y[3 * R :, nq : 2 * nq]])
         iv, in_, ia = 2 * nq, 2 * nq + 3, 2 * nq + 6
         d = v_target / np.linalg.norm(v_target)
@@ -327,8 +331,24 @@ class CondensedThrow:
             "cost": float(r @ r),
             "tau": tau,
         }
-        if not jacobians:
+        out["_point"] = (jac_out, acc_rel, normal, d, e1, e2)
+        if jacobians:
+            self.add_jacobians(out)
+        return out
+
+    def add_jacobians(self, out: dict) -> dict:
+        """Add the Jacobians ``C`` (constraint rows) and ``Jr`` (residuals) wrt the unknowns to
+        an evaluation (from the point function's Jacobians it already holds)."""
+        if "C" in out:
             return out
+        jac_out, acc_rel, normal, d, e1, e2 = out["_point"]
+        nq, N, R = self.nq, self.N, self.R
+        P = 3 * N
+        ny = jac_out.shape[0]
+        iv, in_, ia = 2 * nq, 2 * nq + 3, 2 * nq + 6
+        g0 = GRAVITY_MPS2
+        hold_pts = 3 * np.arange(R - 1)
+        push_pt, rel_pt = 3 * (R - 1) + 2, 3 * R
         nb = self.basis.shape[1]
         # dense (ny, P*3nq) column-major: column 3nq p + j holds d y / d z_j at point p
         jac = jac_out.reshape(ny, P, 3 * nq).transpose(1, 0, 2)  # (P, ny, 3nq)
@@ -361,6 +381,7 @@ class CondensedThrow:
         )
         Jr_tau = J_tau[self._mid_rows] * self._effort_rows
         out["Jr"] = np.vstack([Jr_tau, self._Jr_vel])
+        return out
         return out
 
     # ------------------------------------------------------------------ solving
@@ -455,12 +476,13 @@ class CondensedThrow:
                 predicted = float(grad @ step + 0.5 * step @ H @ step)
                 merit = ev["cost"] + mu * viol
                 slope = min(predicted - mu * viol, 0.0)
-                if -predicted <= opts.optimality_tol * max(ev["cost"], 1e-12):
+                small = -predicted <= opts.optimality_tol * max(ev["cost"], 1e-12)
+                if small or iteration >= opts.max_optimising_iterations:
                     optimising = False
             t = 1.0
             trial = None
             while t > 1e-3:
-                candidate = self.evaluate(a + t * da, x0, v_target, jacobians=t == 1.0)
+                candidate = self.evaluate(a + t * da, x0, v_target, jacobians=False)
                 l1 = self._l1(candidate)
                 if use_merit:
                     accepted = candidate["cost"] + mu * l1 <= merit + 1e-4 * t * slope
@@ -477,14 +499,11 @@ class CondensedThrow:
                 message = "line search failed"
                 break
             a = a + t * da
-            if "C" not in trial:
-                trial = self.evaluate(a, x0, v_target)
             ev = trial
             if not optimising and self.violation(ev) <= opts.feasibility_tol:
-                a, ev = self._exact_rest(a, x0, v_target)
-                return SqpResult(
-                    a, ev["X"], True, iteration, self.violation(ev), ev["cost"], "converged"
-                )
+                a, X = self._exact_rest(a, x0)
+                return SqpResult(a, X, True, iteration, self.violation(ev), ev["cost"], "converged")
+            self.add_jacobians(ev)
         return SqpResult(a, ev["X"], False, iteration, self.violation(ev), ev["cost"], message)
 
     def _working_set_qp(
@@ -513,15 +532,13 @@ class CondensedThrow:
             keep |= missed
         return solved
 
-    def _exact_rest(
-        self, a: np.ndarray, x0: np.ndarray, v_target: np.ndarray
-    ) -> tuple[np.ndarray, dict]:
-        """Remove the last frame's residual velocity (``<= feasibility_tol`` of the limit) so the
-        plan ends exactly at rest."""
-        X = self.rollout(a, x0)
+    def _exact_rest(self, a: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Remove the last frame's residual velocity (``<= feasibility_tol`` of the limit, a
+        change of the last acceleration by at most ``feasibility_tol dq_max / h``) so the plan
+        ends exactly at rest; the accelerations and their roll-out."""
         a = a.copy()
-        a[-1] -= X[-1, self.nq :] / self.h
-        return a, self.evaluate(a, x0, v_target, jacobians=False)
+        a[-1] -= self.rollout(a, x0)[-1, self.nq :] / self.h
+        return a, self.rollout(a, x0)
 
 
 class _Buffered:
