@@ -292,6 +292,9 @@ class PlannerService:
             planner = self._factory()
             if self.warm_up:
                 start_s = time.perf_counter()
+                prepare = getattr(planner, "warm_up", None)
+                if callable(prepare):
+                    prepare()  # the planner's own: every solver of its fast path built
                 plan = planner.solve(WARM_UP_REQUEST)
                 logger.info(
                     "worker %d warm in %.0f ms (%s)",

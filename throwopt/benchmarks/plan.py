@@ -124,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         "release_direction_error_deg": _stats(angle_err),
         "startup_s": startup_s,
         "compiled": planner.compiled,
+        "compile_s": planner.compile_s,
         "warmstart_table": planner.config.warmstart is not None,
         "toppra": _toppra_comparison(planner, requests, plans, args.toppra),
     }

@@ -30,13 +30,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         default=10.0,
         help="in the lock-step experiment, count this planning latency [ms] (default: the 10 ms "
-        "budget, which the planner does not meet yet: see `throwopt bench plan`); "
+        "budget; the planner honours it as its own deadline either way); "
         "--measured-latency counts the real round trip",
     )
     parser.add_argument(
         "--measured-latency",
         action="store_true",
-        help="count the planner's measured latency (plans are then late: the arm stays manual)",
+        help="count the planner's measured latency (a plan later than the deadline leaves the arm manual)",
     )
     parser.set_defaults(func=run)
 

@@ -28,7 +28,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--measured-latency",
         action="store_true",
-        help="count the planner's measured latency (plans are then late: the arm stays manual)",
+        help="count the planner's measured latency (a plan later than the deadline leaves the arm manual)",
     )
     parser.set_defaults(func=run)
 
@@ -63,8 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--planner-latency-ms",
         type=float,
         default=10.0,
-        help="count this planning latency [ms] (default: the 10 ms budget, which the planner "
-        "does not meet yet: see `throwopt bench plan`); --measured-latency counts the real one",
+        help="count this planning latency [ms] (default: the 10 ms budget; the planner honours "
+        "it as its own deadline either way); --measured-latency counts the measured solve time",
     )
 
 

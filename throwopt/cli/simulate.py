@@ -107,6 +107,7 @@ def real_planner(model: RobotModel) -> PlannerFunction:
     from throwopt.planner.factory import default_planner
 
     planner = default_planner(model)
+    planner.warm_up()
 
     def solve(request: PlanRequest, deadline_s: float) -> Plan:
         return planner.solve(dataclasses.replace(request, timeout_ms=deadline_s * 1e3))

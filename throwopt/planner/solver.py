@@ -265,6 +265,11 @@ class Planner:
             disc.last = saved
 
     @property
+    def compile_s(self) -> float:
+        """Seconds this process spent compiling generated C (0 when the cache had it)."""
+        return self._point.compile_s + self._rnea2.compile_s
+
+    @property
     def compiled(self) -> bool:
         """Whether the fast path runs as compiled C (see :mod:`throwopt.planner.compiled`)."""
         return self._point.compiled
