@@ -7,6 +7,8 @@ numerical ones the exact per-frame quadratics allow.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -192,3 +194,22 @@ def test_a_mid_throw_start_gets_the_shorter_horizon_within_every_limit(model, pl
     # a start at rest keeps the agility's horizon
     rest = planner.solve(PlanRequest(5.0, -5.0, 5.0))
     assert rest.release is not None and rest.release.t_s > plan.release.t_s
+
+
+def test_a_short_deadline_skips_the_solvers_that_cannot_stop_early(planner) -> None:
+    # a start no throw can come from in time: the arm spinning the wrong way near its limits
+    request = PlanRequest(
+        0.0,
+        -30.0,
+        4.5,
+        (0.45, 2.7, 1.6, 0.1),
+        (-5.6, 3.3, 21.0, 4.4),
+        timeout_ms=10.0,
+    )
+    plan = planner.solve(request)
+    assert plan.status in (PlanStatus.FAILED, PlanStatus.TIMEOUT)
+    assert "fatrop" in plan.message and "skipped" in plan.message
+    assert plan.t_s.size == 0 and plan.frames is None
+    # with time to spare the slow solvers do run (and the request is judged on its merits)
+    slow = planner.solve(dataclasses.replace(request, timeout_ms=60_000.0))
+    assert "skipped" not in slow.message

@@ -91,6 +91,9 @@ class PlannerConfig:
             synthetic operators, a 240 ms horizon made the plan reverse the elbow and the pocket
             lost the ball 60-80 ms after the plan's start, while 120-160 ms kept it to the
             release (``docs/planner.md``). Its warm start is the tail of the table's throw.
+        min_budget_ms: Time a solver needs at least [ms] (fatrop and IPOPT cannot be stopped
+            early); with less of the request's deadline left it is skipped, so a 10 ms request
+            is answered ``timeout``/``failed`` in about 10 ms instead of blocking its worker.
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -112,6 +115,9 @@ class PlannerConfig:
     sqp: SqpOptions = field(default_factory=SqpOptions)
     moving_start_rad_s: float = 2.0
     n_throw_moving: int = 16
+    min_budget_ms: dict[str, float] = field(
+        default_factory=lambda: {"fatrop": 150.0, "ipopt": 300.0}
+    )
 
 
 def validate_request(
@@ -315,6 +321,11 @@ class Planner:
                     max_speed_mps=reachable,
                     **base,
                 )
+            budget = self.config.min_budget_ms.get(method.split("-")[0], 0.0)
+            if timeout_ms - _ms(started) < budget:
+                # these solvers cannot be stopped early: do not start one that cannot finish
+                attempts.append(f"{method} n_throw={n_throw}: skipped (needs ~{budget:.0f} ms)")
+                continue
             disc = self._discretisation(n_throw)
             outcome = self._run(method, disc, request, x0, v_target, started, timeout_ms)
             if outcome is None:
