@@ -59,6 +59,7 @@ def run_client(
     silent_at_s=None,
     policy=FaultPolicy.HOLD,
     silent_ticks=None,
+    **config,
 ):
     t0 = float(recording.t_s[0])
     calibration = Calibration.from_still(recording)
@@ -83,7 +84,7 @@ def run_client(
             detector=ThrowDetector(),
             speed_map=SpeedMap(lambda az, el: 7.0),
             planner=port,
-            config=ClientConfig(mode=mode, fault_policy=policy),
+            config=ClientConfig(mode=mode, fault_policy=policy, **config),
             initial_q_rad=q0,
         )
         reports, states = [], []
@@ -160,6 +161,24 @@ def test_a_bad_or_late_plan_leaves_the_arm_manual(model, port_options, counter) 
     assert getattr(client.counters, counter) == 1, client.counters
     assert client.counters.plans_accepted == 0
     assert all(r.output.alpha == 0.0 for r in reports)
+
+
+@pytest.mark.parametrize("lead", [0.15, None])
+def test_the_manual_target_never_leads_the_arm_by_more_than_the_limit(model, lead) -> None:
+    client, reports, _, _ = run_client(
+        model, recording_for(UNTUNED_SEEDS[1]), mode="manual", manual_lead_max_rad=lead
+    )
+    step = client.config.manual_velocity_share * model.max_dq_rad_s * client.config.period_s
+    leads = [
+        np.abs(now.output.q_manual_rad - before.measured_q_rad)
+        for before, now in zip(reports, reports[1:], strict=False)
+        if before.measured_q_rad is not None and now.output is not None
+    ]
+    worst = np.max(leads, axis=0)
+    if lead is None:
+        assert np.any(worst > 0.3), "an operator's throw leads an unlimited target far"
+    else:
+        assert np.all(worst <= lead + step + 1e-9), worst
 
 
 def test_a_few_missed_replies_are_ridden_out_and_counted(model) -> None:

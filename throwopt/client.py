@@ -359,6 +359,13 @@ class ClientConfig:
         limit_margin_rad: The manual target stays this far inside the joint limits [rad]: soft
             limits inside the hard stops, so that tracking overshoot or noise at a limit (an arm
             hanging straight has its elbow at 0) does not bang the stop.
+        manual_lead_max_rad: The manual target never leads the measured arm by more than this
+            [rad] (``None``: no limit). An operator's fast throw otherwise puts the target
+            0.3-0.5 rad ahead, the PD saturates every motor at its peak torque and slams the arm;
+            at a hand-over the saturated arm leaves the plan's path and the correction pulls the
+            pocket away from the ball. Measured with ``throwopt evaluate --trials 8 --recorded 0``:
+            no limit: assisted vs plan 12.8 deg / 33 % (medians), manual vs hand 84 deg;
+            0.25 rad: 2.4 deg / 31 %, manual 4.7 deg; 0.15 rad: 1.9 deg / 3.2 %, manual 11.5 deg.
         blend: The blender's tuning.
     """
 
@@ -375,6 +382,7 @@ class ClientConfig:
     hold_kp_nm_rad: float = 10.0
     hold_kd_nm_s_rad: float = 1.0
     limit_margin_rad: float = 0.03
+    manual_lead_max_rad: float | None = 0.15
     blend: BlendConfig = field(default_factory=BlendConfig)
 
     def __post_init__(self) -> None:
@@ -386,6 +394,9 @@ class ClientConfig:
                 raise ConfigError(f"{name}={value} must be a finite number > 0 s")
         if not (isinstance(self.max_missed_replies, int) and self.max_missed_replies >= 1):
             raise ConfigError(f"max_missed_replies={self.max_missed_replies} must be an int >= 1")
+        lead = self.manual_lead_max_rad
+        if lead is not None and not (math.isfinite(lead) and lead > 0.0):
+            raise ConfigError(f"manual_lead_max_rad={lead} must be > 0 rad (or None)")
         if not (math.isfinite(self.limit_margin_rad) and 0.0 <= self.limit_margin_rad < 0.5):
             raise ConfigError(f"limit_margin_rad={self.limit_margin_rad} must be in [0, 0.5) rad")
         if not (0.0 < self.manual_velocity_share <= 1.0):
@@ -642,6 +653,10 @@ class TeleopClient:
             self._q_target = target
         margin = self.config.limit_margin_rad
         target = np.clip(target, model.min_q_rad + margin, model.max_q_rad - margin)
+        lead = self.config.manual_lead_max_rad
+        if lead is not None and self._measured is not None:
+            measured = self._measured[0]
+            target = np.clip(target, measured - lead, measured + lead)
         if previous is None:
             q = target
             dq = np.zeros(n)

@@ -464,6 +464,20 @@ class CondensedThrow:
             keep = equality | (np.minimum(c - lo, hi - c) < opts.working_margin)
             solved = self._working_set_qp(H, grad, C, c, lo, hi, keep)
             if solved is None:
+                # the linearisation has no feasible step: leave the violated inequality rows out
+                # of this QP (they stay in the merit function) and let the others lead
+                violated = ~equality & ((c < lo) | (c > hi))
+                if violated.any():
+                    solved = self._working_set_qp(
+                        H,
+                        grad,
+                        C,
+                        c,
+                        np.where(violated, -np.inf, lo),
+                        np.where(violated, np.inf, hi),
+                        keep & ~violated,
+                    )
+            if solved is None:
                 message = "QP failed"
                 break
             step, lam = solved
