@@ -44,9 +44,13 @@ def test_lookup_reproduces_the_grid_and_interpolates_between() -> None:
     )
 
 
-def test_a_missing_corner_gives_no_warm_start() -> None:
+def test_missing_corners_are_left_out_and_none_only_when_all_are() -> None:
     table = _table()
     table.accelerations[1, 0, 0] = np.nan
+    # halfway between azimuth -30 and 0: only the -30 corner is left
+    got = table.lookup(-15.0, 0.0, 0.5 * table.reach(-15.0, 0.0))
+    np.testing.assert_allclose(got, table.accelerations[0, 0, 0], atol=1e-12)
+    table.accelerations[0, 0, 0] = np.nan
     assert table.lookup(-15.0, 0.0, 0.5 * table.reach(-15.0, 0.0)) is None
     # a grid point whose neighbours are fine still works
     assert table.lookup(30.0, 20.0, table.reach_mps[2, 1]) is not None
@@ -113,3 +117,41 @@ def test_adapting_to_another_start_rejoins_the_original() -> None:
     np.testing.assert_allclose(adapted[frames:], original[frames:], atol=1e-9)
     np.testing.assert_allclose(bent[frames:], a[frames:])
     assert not np.allclose(bent[:frames], a[:frames])
+
+
+def test_a_moving_start_is_kept_in_the_file(tmp_path) -> None:
+    table = _table()
+    moving = WarmStartTable(
+        table.azimuth_deg,
+        table.elevation_deg,
+        table.speed_fraction,
+        table.reach_mps,
+        table.accelerations,
+        table.start_q_rad,
+        table.n_throw,
+        table.n_brake,
+        table.urdf_sha256,
+        table.settings,
+        start_dq_rad_s=np.array([-3.0, 0.2, -2.4, -4.3]),
+    )
+    np.testing.assert_allclose(table.start_state[4:], 0.0)  # no velocity given: from rest
+    path = tmp_path / "moving.npz"
+    moving.save(path)
+    loaded = WarmStartTable.load(path)
+    np.testing.assert_allclose(loaded.start_state, moving.start_state)
+
+
+def test_the_shipped_tables_match_the_arm_and_the_planner() -> None:
+    # fails when the URDF or the OCP settings change without `throwopt envelope --write-warmstart`
+    from throwopt.planner.factory import default_planner
+
+    config = default_planner().config
+    rest, moving = config.warmstart, config.warmstart_moving
+    assert rest is not None, "throwopt/data/warmstart.npz is missing or stale"
+    assert moving is not None, "throwopt/data/warmstart_moving.npz is missing or stale"
+    assert rest.n_throw == 24 and np.all(rest.start_state[4:] == 0.0)
+    assert moving.n_throw == config.n_throw_moving
+    assert np.max(np.abs(moving.start_state[4:])) > config.moving_start_rad_s
+    assert not np.isnan(rest.accelerations).any(), "a grid point from rest has no solution"
+    # from the mid-throw start some far corners have no throw: a few, not most
+    assert np.isnan(moving.accelerations[..., 0, 0]).mean() < 0.3

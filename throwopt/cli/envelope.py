@@ -17,7 +17,13 @@ from throwopt.planner.envelope import (
     urdf_digest,
 )
 from throwopt.planner.solver import Planner, PlannerConfig
-from throwopt.planner.warmstart import DEFAULT_WARMSTART_PATH, build_table, merge_azimuths
+from throwopt.planner.warmstart import (
+    DEFAULT_MOVING_WARMSTART_PATH,
+    DEFAULT_WARMSTART_PATH,
+    MOVING_START,
+    build_table,
+    merge_azimuths,
+)
 from throwopt.speedmap import envelope_from_table
 
 
@@ -39,6 +45,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--speed-fraction", default="0.3,0.45,0.6,0.72,0.84,0.97", help="warm-start speed fractions"
     )
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (warm-start table)")
+    parser.add_argument(
+        "--moving",
+        action="store_true",
+        help=f"the warm-start table from the mid-throw start {MOVING_START} instead, written to "
+        f"{DEFAULT_MOVING_WARMSTART_PATH}",
+    )
     parser.set_defaults(func=run)
 
 
@@ -63,7 +75,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _table_part(azimuths: list[float], elevations: list[float], fractions: list[float]) -> Any:
+def _table_part(
+    azimuths: list[float], elevations: list[float], fractions: list[float], moving: bool = False
+) -> Any:
     planner = Planner(config=PlannerConfig(use_sqp=False))
     envelope = load_default_envelope(planner.model.urdf_path)
     if envelope is None:
@@ -76,6 +90,8 @@ def _table_part(azimuths: list[float], elevations: list[float], fractions: list[
         fractions,
         reach,
         urdf_sha256=urdf_digest(planner.model.urdf_path),
+        start_q_rad=MOVING_START[0] if moving else None,
+        start_dq_rad_s=MOVING_START[1] if moving else None,
     )
 
 
@@ -85,8 +101,9 @@ def _write_warmstart(args: argparse.Namespace) -> int:
     elevations = parse_floats(args.elevation_deg, what="--elevation-deg")
     fractions = parse_floats(args.speed_fraction, what="--speed-fraction")
     jobs = max(1, min(int(args.jobs), len(azimuths)))
+    moving = bool(args.moving)
     if jobs == 1:
-        table = _table_part(azimuths, elevations, fractions)
+        table = _table_part(azimuths, elevations, fractions, moving)
     else:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
@@ -94,10 +111,15 @@ def _write_warmstart(args: argparse.Namespace) -> int:
         chunks = [list(c) for c in np.array_split(np.asarray(azimuths), jobs)]
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(jobs, mp_context=context) as pool:
-            parts = list(pool.map(_table_part, chunks, [elevations] * jobs, [fractions] * jobs))
+            parts = list(
+                pool.map(
+                    _table_part, chunks, [elevations] * jobs, [fractions] * jobs, [moving] * jobs
+                )
+            )
         table = merge_azimuths(parts)
     missing = int(np.isnan(table.accelerations[..., 0, 0]).sum())
     print(f"warm-start table: {table.accelerations.shape[:3]} grid, {missing} entries failed")
-    table.save(DEFAULT_WARMSTART_PATH)
-    print(f"wrote {DEFAULT_WARMSTART_PATH}")
+    path = DEFAULT_MOVING_WARMSTART_PATH if moving else DEFAULT_WARMSTART_PATH
+    table.save(path)
+    print(f"wrote {path}")
     return 0

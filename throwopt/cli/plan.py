@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         from throwopt.planner.factory import default_planner
 
         planner = default_planner()
+        planner.warm_up()  # a warm process: solve_time_ms is then the per-request cost
         plans = [planner.solve(request) for request in requests]
     for request, plan in zip(requests, plans, strict=True):
         speed = "" if plan.release is None else f", release at {plan.release.t_s:.3f} s"

@@ -8,7 +8,11 @@ import logging
 from throwopt.model import RobotModel, load_model
 from throwopt.planner.envelope import load_default_envelope, urdf_digest
 from throwopt.planner.solver import Planner, PlannerConfig
-from throwopt.planner.warmstart import load_default_warmstart, settings_digest
+from throwopt.planner.warmstart import (
+    DEFAULT_MOVING_WARMSTART_PATH,
+    load_default_warmstart,
+    settings_digest,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -39,4 +43,15 @@ def default_planner(model: RobotModel | None = None, **config: object) -> Planne
         if table is None:
             logger.warning("no warm-start table for this arm: the first plans take the slow path")
         settings = dataclasses.replace(settings, warmstart=table)
+    if settings.warmstart_moving is None and settings.use_sqp:
+        moving = load_default_warmstart(
+            urdf_digest(model.urdf_path),
+            settings_digest(
+                dataclasses.replace(
+                    settings.settings, n_throw=settings.n_throw_moving, n_brake=settings.n_brake
+                )
+            ),
+            DEFAULT_MOVING_WARMSTART_PATH,
+        )
+        settings = dataclasses.replace(settings, warmstart_moving=moving)
     return Planner(model, settings)

@@ -81,6 +81,8 @@ class PlannerConfig:
         use_sqp: Try the warm-started SQP first (:mod:`throwopt.planner.sqp`).
         use_fatrop: Try fatrop before IPOPT.
         warmstart: Optional table of optimal throws to start the SQP from.
+        warmstart_moving: Optional table of optimal throws from a typical mid-throw start, for
+            mid-throw starts (else they start from the tail of ``warmstart``'s throws).
         adapt_frames: Frames over which a warm start is bent onto a different start state.
         sqp: Iteration control of the SQP.
         moving_start_rad_s: A start whose fastest joint moves faster than this [rad/s] is
@@ -111,6 +113,7 @@ class PlannerConfig:
     use_sqp: bool = True
     use_fatrop: bool = True
     warmstart: WarmStartTable | None = None
+    warmstart_moving: WarmStartTable | None = None
     adapt_frames: int = 22
     sqp: SqpOptions = field(default_factory=SqpOptions)
     moving_start_rad_s: float = 2.0
@@ -400,6 +403,17 @@ class Planner:
         h = disc.settings.period_s
         frames = min(self.config.adapt_frames, disc.settings.n_throw - 2)
         if method == "sqp":
+            moving = self.config.warmstart_moving
+            if (
+                moving is not None
+                and moving.n_throw == disc.settings.n_throw
+                and moving.n_brake == disc.settings.n_brake
+                and float(np.max(np.abs(x0[self.model.nq :]), initial=0.0))
+                > self.config.moving_start_rad_s
+            ):
+                a = moving.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
+                if a is not None and a.shape == (disc.sqp.N, self.model.nq):
+                    return adapt_to_start(a, moving.start_state, x0, h, frames)
             table = self.config.warmstart
             skip = -1 if table is None else table.n_throw - disc.settings.n_throw
             if table is None or skip < 0 or table.n_brake != disc.settings.n_brake:
@@ -408,7 +422,7 @@ class Planner:
             if a is None or a[skip:].shape != (disc.sqp.N, self.model.nq):
                 return None
             # a shorter horizon starts from the table throw's tail: the state `skip` frames in
-            table_start = np.concatenate([table.start_q_rad, np.zeros(self.model.nq)])
+            table_start = table.start_state
             if skip:
                 table_start = disc.sqp.rollout(a[:skip], table_start)[-1]
             return adapt_to_start(a[skip:], table_start, x0, h, frames)

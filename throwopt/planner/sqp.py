@@ -117,6 +117,8 @@ class SqpOptions:
         max_optimising_iterations: Iterations that may still trade cost for feasibility; from
             then on only projection steps (the cost of the warm start's neighbourhood is kept:
             measured within a few per cent of the full-space optimum, ``tests/test_sqp.py``).
+        project_first_above: A warm start violating some row by more than this (scaled) gets
+            projection steps only: it is made feasible first, its cost left as it is.
         feasibility_tol: Largest constraint violation accepted, in each row's own scale.
         optimality_tol: Stop when the QP step would improve the cost by less than this fraction.
         working_margin: Inequality rows within this (scaled) distance of a bound enter the QP.
@@ -127,6 +129,7 @@ class SqpOptions:
 
     max_iterations: int = 10
     max_optimising_iterations: int = 2
+    project_first_above: float = float("inf")
     feasibility_tol: float = 1e-5
     optimality_tol: float = 2e-2
     working_margin: float = 0.35
@@ -211,9 +214,6 @@ class CondensedThrow:
         # point states and node states as linear functions of theta (nb, nq), per joint
         self._Gq, self._Gv, self._Ga = Cq @ self.basis, Cv @ self.basis, E @ self.basis
         self._Lq, self._Lv = Nq @ self.basis, Nv @ self.basis
-        self._tau_rows = np.where(
-            (self.point_frame < R)[:, None], np.arange(nq), nq + np.arange(nq)
-        )
         self.tau_limit = np.asarray(model.max_tau_nm) * settings.tau_margin
         self.dq_limit = np.asarray(model.max_dq_rad_s) * settings.dq_margin
         self.q_lo = np.asarray(model.min_q_rad) + settings.q_margin_rad
@@ -448,7 +448,8 @@ class CondensedThrow:
         ev = self.evaluate(a, x0, v_target)
         equality = ev["lo"] == ev["hi"]
         mu = 1.0
-        optimising = True
+        # far from feasible (a warm start bent onto a very different start): restore first
+        optimising = self.violation(ev) <= opts.project_first_above
         message = "iteration limit"
         iteration = 0
         for iteration in range(1, opts.max_iterations + 1):

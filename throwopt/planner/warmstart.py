@@ -26,7 +26,9 @@ import numpy as np
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "DEFAULT_MOVING_WARMSTART_PATH",
     "DEFAULT_WARMSTART_PATH",
+    "MOVING_START",
     "WarmStartTable",
     "adapt_to_start",
     "build_table",
@@ -36,6 +38,11 @@ __all__ = [
 ]
 
 DEFAULT_WARMSTART_PATH = Path(__file__).resolve().parents[1] / "data" / "warmstart.npz"
+#: Throws from a typical *mid-throw* start (the median state at detection of synthetic operators,
+#: see ``docs/planner.md``), for the shorter horizon of mid-throw starts.
+DEFAULT_MOVING_WARMSTART_PATH = DEFAULT_WARMSTART_PATH.with_name("warmstart_moving.npz")
+#: That start: (q, dq) [rad, rad/s].
+MOVING_START = ((2.87, 0.26, 0.38, 1.80), (-3.0, -0.23, -2.39, -4.32))
 
 
 def settings_digest(settings: object) -> str:
@@ -62,9 +69,10 @@ class WarmStartTable:
         azimuth_deg, elevation_deg, speed_fraction: The grid axes (increasing).
         reach_mps: ``(n_az, n_el)`` reachable speed the fractions refer to [m/s].
         accelerations: ``(n_az, n_el, n_frac, N, nq)`` [rad/s^2]; NaN where no solution was found.
-        start_q_rad: The start pose the table was solved from (at rest).
+        start_q_rad: The start pose the table was solved from.
         n_throw, n_brake: The discretisation.
         urdf_sha256, settings: What the table was made for.
+        start_dq_rad_s: The start velocity (zero: from rest).
     """
 
     azimuth_deg: np.ndarray
@@ -77,6 +85,13 @@ class WarmStartTable:
     n_brake: int
     urdf_sha256: str
     settings: str
+    start_dq_rad_s: np.ndarray | None = None
+
+    @property
+    def start_state(self) -> np.ndarray:
+        """``(q, dq)`` the table's throws start from."""
+        dq = np.zeros_like(self.start_q_rad) if self.start_dq_rad_s is None else self.start_dq_rad_s
+        return np.concatenate([self.start_q_rad, dq])
 
     def __post_init__(self) -> None:
         n_az, n_el, n_frac = (
@@ -105,24 +120,27 @@ class WarmStartTable:
     def lookup(
         self, azimuth_deg: float, elevation_deg: float, speed_mps: float
     ) -> np.ndarray | None:
-        """Trilinear interpolation of the accelerations ``(N, nq)`` (clamped at the edges), or
-        ``None`` if a surrounding grid point has no solution."""
+        """Trilinear interpolation of the accelerations ``(N, nq)`` (clamped at the edges).
+
+        Corners without a solution (NaN: the build found none there) are left out and the
+        others' weights renormalised; ``None`` if no surrounding corner has one.
+        """
         i0, i1, wa = _bracket(self.azimuth_deg, azimuth_deg)
         j0, j1, we = _bracket(self.elevation_deg, elevation_deg)
         reach = self.reach(azimuth_deg, elevation_deg)
         k0, k1, ws = _bracket(self.speed_fraction, speed_mps / reach if reach > 0 else 0.0)
         total = np.zeros(self.accelerations.shape[3:])
+        weights = 0.0
         for i, wi in ((i0, 1 - wa), (i1, wa)):
             for j, wj in ((j0, 1 - we), (j1, we)):
                 for k, wk in ((k0, 1 - ws), (k1, ws)):
                     weight = wi * wj * wk
-                    if weight == 0.0:
-                        continue
                     corner = self.accelerations[i, j, k]
-                    if not np.all(np.isfinite(corner)):
-                        return None
+                    if weight == 0.0 or not np.all(np.isfinite(corner)):
+                        continue
                     total += weight * corner
-        return total
+                    weights += weight
+        return total / weights if weights > 1e-9 else None
 
     # ------------------------------------------------------------------ files
     def save(self, path: Path) -> None:
@@ -140,6 +158,7 @@ class WarmStartTable:
             reach_mps=self.reach_mps,
             accelerations=self.accelerations.astype(np.float32),
             start_q_rad=self.start_q_rad,
+            start_dq_rad_s=self.start_state[len(self.start_q_rad) :],
             meta=np.array(json.dumps(meta)),
         )
 
@@ -158,6 +177,9 @@ class WarmStartTable:
                 n_brake=int(meta["n_brake"]),
                 urdf_sha256=str(meta["urdf_sha256"]),
                 settings=str(meta["settings"]),
+                start_dq_rad_s=np.asarray(data["start_dq_rad_s"], dtype=float)
+                if "start_dq_rad_s" in data.files
+                else None,
             )
 
 
@@ -216,9 +238,12 @@ def build_table(
     *,
     agility: float = 0.5,
     urdf_sha256: str = "",
+    start_q_rad: tuple[float, ...] | None = None,
+    start_dq_rad_s: tuple[float, ...] | None = None,
 ) -> WarmStartTable:
     """Solve the grid with ``planner`` (a :class:`~throwopt.planner.solver.Planner` configured
-    without the SQP, so every entry is a full-space optimum) from its ready pose at rest.
+    without the SQP, so every entry is a full-space optimum) from ``start_q_rad``,
+    ``start_dq_rad_s`` (default: its ready pose at rest).
 
     ``reach(az, el)`` gives the speed the fractions refer to. Entries that fail are NaN (and a
     request near them falls back to the other solvers).
@@ -227,8 +252,10 @@ def build_table(
 
     solve = planner.solve  # type: ignore[attr-defined]
     config = planner.config  # type: ignore[attr-defined]
-    n_throw = planner._n_throw(agility)  # type: ignore[attr-defined]
     nq = planner.model.nq  # type: ignore[attr-defined]
+    q_start = tuple(config.ready_pose_rad if start_q_rad is None else start_q_rad)
+    dq_start = tuple(0.0 for _ in range(nq)) if start_dq_rad_s is None else tuple(start_dq_rad_s)
+    n_throw = planner._horizon(agility, np.asarray(dq_start))  # type: ignore[attr-defined]
     n_frames = n_throw + config.n_brake
     h = config.settings.period_s
     steps = int(round(h / 1e-3))
@@ -240,7 +267,10 @@ def build_table(
             top = float(reach(az, el))  # type: ignore[operator]
             reach_grid[i, j] = top
             for k, frac in enumerate(speed_fraction):
-                plan = solve(PlanRequest(az, el, frac * top, agility=agility, timeout_ms=60e3))
+                request = PlanRequest(
+                    az, el, frac * top, q_start, dq_start, agility=agility, timeout_ms=60e3
+                )
+                plan = solve(request)
                 if not plan.status.is_usable or plan.frames is None:
                     logger.warning("warm start az=%g el=%g frac=%g: %s", az, el, frac, plan.message)
                     continue
@@ -262,7 +292,8 @@ def build_table(
         speed_fraction=np.asarray(speed_fraction, dtype=float),
         reach_mps=reach_grid,
         accelerations=acc,
-        start_q_rad=np.asarray(config.ready_pose_rad, dtype=float),
+        start_q_rad=np.asarray(q_start, dtype=float),
+        start_dq_rad_s=np.asarray(dq_start, dtype=float),
         n_throw=n_throw,
         n_brake=config.n_brake,
         urdf_sha256=urdf_sha256,
@@ -299,6 +330,7 @@ def merge_azimuths(parts: list[WarmStartTable]) -> WarmStartTable:
         reach_mps=np.concatenate([p.reach_mps for p in parts]),
         accelerations=np.concatenate([p.accelerations for p in parts]),
         start_q_rad=first.start_q_rad,
+        start_dq_rad_s=first.start_dq_rad_s,
         n_throw=first.n_throw,
         n_brake=first.n_brake,
         urdf_sha256=first.urdf_sha256,
