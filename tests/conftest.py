@@ -10,7 +10,27 @@ import can
 import can.interfaces.virtual
 import pytest
 
+from throwopt.model import RobotModel, load_model
+from throwopt.planner import Planner
+
 OpenBus = Callable[[], can.BusABC]
+
+
+@pytest.fixture(scope="module")
+def model() -> RobotModel:
+    """The agile arm, loaded once per test module."""
+    return load_model()
+
+
+@pytest.fixture(scope="module")
+def planner(model: RobotModel) -> Planner:
+    """The planner users get (``default_planner``: envelope and warm-start tables), warmed up,
+    one per test module (its last plans are warm starts: modules do not share it)."""
+    from throwopt.planner.factory import default_planner
+
+    planner = default_planner(model)
+    planner.warm_up()
+    return planner
 
 
 @pytest.fixture

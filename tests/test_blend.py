@@ -8,16 +8,10 @@ from plan_double import make_double_plan
 
 from throwopt.blend import BlendConfig, Blender, BlendPhase, ManualTarget
 from throwopt.errors import ConfigError, StateError
-from throwopt.model import load_model
 from throwopt.planner.result import PlanRequest
 
 PERIOD_S = 0.01
 START = (1.5, 0.3, 1.0, 1.2)
-
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model()
 
 
 @pytest.fixture(scope="module")

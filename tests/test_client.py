@@ -27,7 +27,6 @@ from throwopt.client import (
 from throwopt.clock import FakeClock, MonotonicClock
 from throwopt.driver import AK80Driver
 from throwopt.intent import ThrowDetector
-from throwopt.model import load_model
 from throwopt.physics import ArmSimulator
 from throwopt.planner.result import PlanRequest, PlanStatus
 from throwopt.recording import ArmFrame
@@ -38,11 +37,6 @@ from throwopt.synthetic import random_operator, random_throw, synthesize_throw
 
 #: Seeds of operators no one tuned on (the detector was tuned on others).
 UNTUNED_SEEDS = (7101, 7202)
-
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model()
 
 
 def recording_for(seed: int):

@@ -14,11 +14,6 @@ from throwopt.errors import ModelError, StateError
 from throwopt.model import example_robot_urdf, load_model
 
 
-@pytest.fixture(scope="module")
-def model():
-    return load_model()
-
-
 def test_urdf_figures_read_with_pinocchio() -> None:
     pm = pin.buildModelFromUrdf(str(DEFAULT_URDF))
     data = pm.createData()

@@ -19,7 +19,7 @@ from scipy.integrate import solve_ivp
 
 from throwopt.ball import fly
 from throwopt.command import MotorCommand
-from throwopt.model import RobotModel, load_model
+from throwopt.model import RobotModel
 from throwopt.physics import ArmSimulator, PocketContact, SimulationError
 
 #: A raised pose with the pocket facing forward and up (normal ~ (0.57, 0, 0.82)).
@@ -53,11 +53,6 @@ UPRIGHT_Q = np.array([1.57, 0.0, 0.0, 1.75])
 ELBOW_LEVER_M = math.hypot(0.034, 0.26)
 #: A cocked elbow for the throw test (pocket facing up and slightly back).
 COCKED_Q = np.array([2.6, 0.0, 0.0, 2.3])
-
-
-@pytest.fixture(scope="module")
-def model() -> RobotModel:
-    return load_model()
 
 
 def _hold(

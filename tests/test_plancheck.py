@@ -15,11 +15,6 @@ from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus
 
 
 @pytest.fixture(scope="module")
-def model():
-    return load_model()
-
-
-@pytest.fixture(scope="module")
 def checker(model):
     return PlanChecker(model)
 
@@ -136,7 +131,6 @@ def test_a_real_plan_sent_as_float32_passes_the_check() -> None:
     """The wire sends the 1 ms samples as float32: the sample at the release instant must still
     count as after the release (the arm no longer carries the ball), or its braking torque is
     recomputed on the loaded arm and the plan is wrongly rejected."""
-    from throwopt.model import load_model
     from throwopt.planner import PlanRequest
     from throwopt.planner.factory import default_planner
     from throwopt.wire import decode_plan, encode_plan

@@ -15,22 +15,9 @@ import pytest
 
 from throwopt.model import example_robot_urdf, load_model
 from throwopt.planner import READY_POSE_RAD, Plan, Planner, PlannerConfig, PlanRequest, PlanStatus
-from throwopt.planner.factory import default_planner
 from throwopt.planner.ocp import OcpSettings, build_ocp
 
 RNG_SEED = 20261212
-
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model()
-
-
-@pytest.fixture(scope="module")
-def planner(model):
-    planner = default_planner(model)
-    planner.warm_up()
-    return planner
 
 
 def _unseen_requests() -> list[PlanRequest]:

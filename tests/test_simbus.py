@@ -14,7 +14,7 @@ import pytest
 from throwopt.ak80 import SpecialFrame, decode_command, encode_command
 from throwopt.command import MotorCommand
 from throwopt.driver import DEFAULT_MODELS, AK80Driver, MotorTimeoutError
-from throwopt.model import RobotModel, load_model
+from throwopt.model import RobotModel
 from throwopt.physics import ArmSimulator
 from throwopt.simbus import SimulatedMotors, SimulatedMotorsError
 
@@ -24,11 +24,6 @@ V_LSB = {"AK80-9": 100.0 / 4095, "AK80-6": 152.0 / 4095}
 T_LSB = {"AK80-9": 36.0 / 4095, "AK80-6": 24.0 / 4095}
 Q0 = [0.2, 0.1, -0.1, 0.6]
 TARGET = [0.6, 0.3, 0.2, 1.2]
-
-
-@pytest.fixture(scope="module")
-def model() -> RobotModel:
-    return load_model()
 
 
 def hold(target: list[float], kp: float = 60.0, kd: float = 2.0) -> list[MotorCommand]:

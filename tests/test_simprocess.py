@@ -14,7 +14,7 @@ import pytest
 
 from throwopt.command import MotorCommand
 from throwopt.driver import AK80Driver, MotorTimeoutError
-from throwopt.model import RobotModel, load_model
+from throwopt.model import RobotModel
 from throwopt.simprocess import (
     LoopbackBus,
     LoopbackBusError,
@@ -25,11 +25,6 @@ from throwopt.simprocess import (
 
 Q0 = [0.2, 0.1, -0.1, 0.6]
 TARGET = [0.6, 0.3, 0.2, 1.2]
-
-
-@pytest.fixture(scope="module")
-def model() -> RobotModel:
-    return load_model()
 
 
 def _recv_within(bus: can.BusABC, deadline_s: float = 2.0) -> can.Message:

@@ -11,25 +11,12 @@ import pinocchio as pin
 import pytest
 
 from throwopt.config import GRAVITY_MPS2
-from throwopt.model import load_model
 from throwopt.planner import PlanRequest
 from throwopt.planner.factory import default_planner
 from throwopt.planner.ocp import OcpSettings
 from throwopt.planner.sqp import CondensedThrow, hat_basis, point_function
 
 SEED = 4242
-
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model()
-
-
-@pytest.fixture(scope="module")
-def planner(model):
-    planner = default_planner(model)
-    planner.warm_up()
-    return planner
 
 
 def test_point_function_matches_pinocchio(model) -> None:

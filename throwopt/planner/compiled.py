@@ -33,10 +33,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["CompiledFunction", "cache_dir", "compile_function"]
+__all__ = ["BufferedFunction", "CompiledFunction", "cache_dir", "compile_function"]
 
 
 def cache_dir() -> Path:
@@ -119,3 +120,41 @@ def compile_function(
 
 def _load(name: str, library: Path) -> ca.Function:
     return ca.external(name, str(library))
+
+
+class BufferedFunction:
+    """A CasADi function called through its zero-copy buffer API on numpy arrays (the plain
+    call converts every argument to a ``DM`` and back, which costs more than the evaluation)."""
+
+    def __init__(self, function: ca.Function):
+        self.function = function
+        self._buf, self._eval = function.buffer()
+        self._args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self._res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        self._dense: list[tuple[tuple[int, int], np.ndarray | None, np.ndarray | None]] = []
+        for i, res in enumerate(self._res):
+            self._buf.set_res(i, memoryview(res))  # type: ignore[call-arg, arg-type]
+            sp = function.sparsity_out(i)
+            if sp.is_dense():
+                self._dense.append((sp.shape, None, None))
+            else:
+                rows, cols = sp.get_triplet()
+                self._dense.append((sp.shape, np.asarray(rows), np.asarray(cols)))
+        for i, arg in enumerate(self._args):
+            self._buf.set_arg(i, memoryview(arg))  # type: ignore[call-arg, arg-type]
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        """Arguments as dense arrays in the function's shapes' *transposes* (row-major of the
+        column-major data); results as dense ``(rows, cols)`` arrays."""
+        for target, value in zip(self._args, args, strict=True):
+            target[:] = np.ravel(value)
+        self._eval()
+        out = []
+        for res, (shape, rows, cols) in zip(self._res, self._dense, strict=True):
+            if rows is None:
+                out.append(res.reshape(shape[1], shape[0]).T.copy())  # column-major data
+            else:
+                full = np.zeros(shape)
+                full[rows, cols] = res
+                out.append(full)
+        return out

@@ -37,10 +37,10 @@ import pinocchio as pin
 
 from throwopt.errors import StateError
 from throwopt.model import RobotModel, load_model
-from throwopt.planner.compiled import CompiledFunction, compile_function
+from throwopt.planner.compiled import BufferedFunction, CompiledFunction, compile_function
 from throwopt.planner.ocp import OcpSettings, ThrowOcp, build_ocp, direction_basis, model_functions
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
-from throwopt.planner.sqp import CondensedThrow, SqpOptions, point_function
+from throwopt.planner.sqp import CondensedThrow, SqpOptions, point_function, rnea_pair_function
 from throwopt.planner.warmstart import WarmStartTable, adapt_to_start
 from throwopt.speedmap import envelope_from_table
 
@@ -249,7 +249,7 @@ class Planner:
         with _BUILD_LOCK:
             self._functions = model_functions(self.model)
             self._point = compile_function(point_function(self.model))
-            self._rnea2 = compile_function(_rnea_pair(self.model))
+            self._rnea2 = compile_function(rnea_pair_function(self.model))
         self._discretisations: dict[int, _Discretisation] = {}
         self._loaded = self.model.loaded_model()
         self._envelope = (
@@ -444,8 +444,6 @@ class Planner:
         """One attempt: ``(X, A, iterations, converged, detail)``, or ``None`` when the method
         has nothing to start from."""
         if method in ("sqp", "sqp-last"):
-            if method == "sqp-last" and self.config.warmstart is not None and disc.last is None:
-                return None
             a_init = self._warm_start("sqp" if method == "sqp" else "last", disc, request, x0)
             if a_init is None:
                 return None
@@ -509,9 +507,7 @@ class Planner:
 
     def _sample_function(self, count: int) -> Any:
         if count not in self._sample_functions:
-            from throwopt.planner.sqp import _Buffered
-
-            self._sample_functions[count] = _Buffered(self._rnea2.function.map(count))
+            self._sample_functions[count] = BufferedFunction(self._rnea2.function.map(count))
         return self._sample_functions[count]
 
     def _torques(
@@ -618,18 +614,6 @@ class Planner:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(tau))):
             return "non-finite samples"
         return None
-
-
-def _rnea_pair(model: RobotModel) -> ca.Function:
-    """``z = [q; dq; ddq] -> [tau with the ball; tau without]`` (for the 1 ms samples)."""
-    from throwopt.symbolic import SymbolicModel
-
-    nq = model.nq
-    z = ca.SX.sym("z", 3 * nq)
-    q, dq, ddq = z[:nq], z[nq : 2 * nq], z[2 * nq :]
-    loaded = SymbolicModel(model.loaded_model()).rnea(q, dq, ddq)
-    free = SymbolicModel(model.pin_model).rnea(q, dq, ddq)
-    return ca.Function("throwopt_rnea_pair", [z], [ca.vertcat(loaded, free)], ["z"], ["tau"])
 
 
 def _ms(started: float) -> float:

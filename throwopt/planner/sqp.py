@@ -50,13 +50,20 @@ import numpy as np
 
 from throwopt.config import GRAVITY_MPS2
 from throwopt.model import RobotModel
-from throwopt.planner.compiled import CompiledFunction, compile_function
+from throwopt.planner.compiled import BufferedFunction, CompiledFunction, compile_function
 from throwopt.planner.ocp import OcpSettings
 from throwopt.symbolic import SymbolicModel
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["CondensedThrow", "SqpOptions", "SqpResult", "hat_basis", "point_function"]
+__all__ = [
+    "CondensedThrow",
+    "SqpOptions",
+    "SqpResult",
+    "hat_basis",
+    "point_function",
+    "rnea_pair_function",
+]
 
 
 def point_function(model: RobotModel, name: str = "throwopt_point") -> ca.Function:
@@ -76,6 +83,16 @@ def point_function(model: RobotModel, name: str = "throwopt_point") -> ca.Functi
     return ca.Function(
         name, [z], [ca.densify(y), ca.densify(ca.jacobian(y, z))], ["z"], ["y", "dy_dz"]
     )
+
+
+def rnea_pair_function(model: RobotModel, name: str = "throwopt_rnea_pair") -> ca.Function:
+    """``z = [q; dq; ddq] -> [tau with the ball; tau without]`` (the 1 ms samples' torques)."""
+    nq = model.nq
+    z = ca.SX.sym("z", 3 * nq)
+    q, dq, ddq = z[:nq], z[nq : 2 * nq], z[2 * nq :]
+    loaded = SymbolicModel(model.loaded_model()).rnea(q, dq, ddq)
+    free = SymbolicModel(model.pin_model).rnea(q, dq, ddq)
+    return ca.Function(name, [z], [ca.vertcat(loaded, free)], ["z"], ["tau"])
 
 
 def hat_basis(
@@ -186,11 +203,10 @@ class CondensedThrow:
             raise ValueError(f"n_throw={R} must be in [1, {N - 1}]")
         point = point or compile_function(point_function(model))
         self.compiled = point.compiled
-        self._point = _Buffered(point.function.map(3 * N))
+        self._point = BufferedFunction(point.function.map(3 * N))
         P = 3 * N
         self.point_frame = np.repeat(np.arange(N), 3)
         self.point_offset = np.tile(np.array([0.0, h / 2, h]), N)
-        self.point_time = self.point_frame * h + self.point_offset
         Cq, Cv = np.zeros((P, N)), np.zeros((P, N))
         for p in range(P):
             k, s = self.point_frame[p], self.point_offset[p]
@@ -201,13 +217,11 @@ class CondensedThrow:
             Cv[p, k] = s
         E = np.zeros((P, N))
         E[np.arange(P), self.point_frame] = 1.0
-        self.Cq, self.Cv, self.E = Cq, Cv, E
         Nq, Nv = np.zeros((N + 1, N)), np.zeros((N + 1, N))
         for k in range(N + 1):
             j = np.arange(k)
             Nq[k, :k] = h * h * (k - j - 0.5)
             Nv[k, :k] = h
-        self.Nq, self.Nv = Nq, Nv
         self.basis = hat_basis(N, R, opts.throw_knot_frames, opts.brake_knot_frames)
         nb = self.basis.shape[1]
         self.n_unknowns = nb * nq
@@ -228,7 +242,6 @@ class CondensedThrow:
         self._vel_scale[0] = 0.0  # fixed start
         self._vel_scale[N] = 0.0  # at rest by constraint
         self._qps: dict[int, _DenseQp] = {}
-        self.last_qp_rows: int = 0
         # constant parts of the Jacobians
         self._G = np.stack([self._Gq, self._Gv, self._Ga], axis=1)  # (P, 3, nb)
         eye = np.eye(nq)
@@ -541,7 +554,6 @@ class CondensedThrow:
                 return None
             lin = c + C @ solved[0]
             missed = ~keep & ((lin < lo - tol) | (lin > hi + tol))
-            self.last_qp_rows = int(keep.sum())
             if not missed.any():
                 return solved
             keep |= missed
@@ -554,44 +566,6 @@ class CondensedThrow:
         a = a.copy()
         a[-1] -= self.rollout(a, x0)[-1, self.nq :] / self.h
         return a, self.rollout(a, x0)
-
-
-class _Buffered:
-    """A CasADi function called through its zero-copy buffer API on numpy arrays (the plain
-    call converts every argument to a ``DM`` and back, which costs more than the evaluation)."""
-
-    def __init__(self, function: ca.Function):
-        self.function = function
-        self._buf, self._eval = function.buffer()
-        self._args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
-        self._res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
-        self._dense: list[tuple[tuple[int, int], np.ndarray | None, np.ndarray | None]] = []
-        for i, res in enumerate(self._res):
-            self._buf.set_res(i, memoryview(res))  # type: ignore[call-arg, arg-type]
-            sp = function.sparsity_out(i)
-            if sp.is_dense():
-                self._dense.append((sp.shape, None, None))
-            else:
-                rows, cols = sp.get_triplet()
-                self._dense.append((sp.shape, np.asarray(rows), np.asarray(cols)))
-        for i, arg in enumerate(self._args):
-            self._buf.set_arg(i, memoryview(arg))  # type: ignore[call-arg, arg-type]
-
-    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
-        """Arguments as dense arrays in the function's shapes' *transposes* (row-major of the
-        column-major data); results as dense ``(rows, cols)`` arrays."""
-        for target, value in zip(self._args, args, strict=True):
-            target[:] = np.ravel(value)
-        self._eval()
-        out = []
-        for res, (shape, rows, cols) in zip(self._res, self._dense, strict=True):
-            if rows is None:
-                out.append(res.reshape(shape[1], shape[0]).T.copy())  # column-major data
-            else:
-                full = np.zeros(shape)
-                full[rows, cols] = res
-                out.append(full)
-        return out
 
 
 class _DenseQp:
