@@ -960,17 +960,10 @@ class ThrowDetector:
         data = self._arm_samples(t_now - cfg.arm_search_s)
         if data.shape[0] < 6:
             return None
-        t = data[:, 0]
-        shoulder, elbow, hand = data[:, 1:4], data[:, 4:7], data[:, 7:10]
-        upper = elbow - shoulder
-        fore = hand - elbow
-        upper_len = np.linalg.norm(upper, axis=1)
-        fore_len = np.linalg.norm(fore, axis=1)
-        if np.any(upper_len < 1e-6) or np.any(fore_len < 1e-6):
+        segments = _arm_segments(data)
+        if segments is None:
             return None
-        u = upper / upper_len[:, None]
-        f = fore / fore_len[:, None]
-        flexion = np.arccos(np.clip(np.sum(u * f, axis=1), -1.0, 1.0))
+        t, shoulder, hand, upper_len, fore_len, u, f, flexion = segments
         k_anchor = int(np.argmax(flexion))
         keep = t >= t[k_anchor] - cfg.arm_pre_s
         hinge = _cross3(u, f)
@@ -1081,17 +1074,10 @@ class ThrowDetector:
         if len(rows) < 6:
             return None
         data = np.array([[column[i] for column in cols] for i in rows])
-        t = data[:, 0]
-        shoulder, elbow, hand = data[:, 1:4], data[:, 4:7], data[:, 7:10]
-        upper = elbow - shoulder
-        fore = hand - elbow
-        upper_len = np.linalg.norm(upper, axis=1)
-        fore_len = np.linalg.norm(fore, axis=1)
-        if np.any(upper_len < 1e-6) or np.any(fore_len < 1e-6):
+        segments = _arm_segments(data)
+        if segments is None:
             return None
-        u = upper / upper_len[:, None]
-        f = fore / fore_len[:, None]
-        theta = np.arccos(np.clip(np.sum(u * f, axis=1), -1.0, 1.0))
+        t, shoulder, hand, upper_len, fore_len, u, f, theta = segments
         # current state: quadratic fit over the last 25 ms (at least 3 samples)
         recent = t >= t_now - 0.025
         if int(recent.sum()) < 3:
@@ -1194,6 +1180,25 @@ class ThrowDetector:
             observed,
             self.config,
         )
+
+
+def _arm_segments(
+    data: np.ndarray,
+) -> tuple[np.ndarray, ...] | None:
+    """From rows ``[t, shoulder xyz, elbow xyz, hand xyz]``: ``(t, shoulder, hand, upper_len,
+    fore_len, upper_dir, fore_dir, flexion_rad)``; ``None`` if a segment has no length."""
+    t = data[:, 0]
+    shoulder, elbow, hand = data[:, 1:4], data[:, 4:7], data[:, 7:10]
+    upper = elbow - shoulder
+    fore = hand - elbow
+    upper_len = np.linalg.norm(upper, axis=1)
+    fore_len = np.linalg.norm(fore, axis=1)
+    if np.any(upper_len < 1e-6) or np.any(fore_len < 1e-6):
+        return None
+    u = upper / upper_len[:, None]
+    f = fore / fore_len[:, None]
+    flexion = np.arccos(np.clip(np.sum(u * f, axis=1), -1.0, 1.0))
+    return t, shoulder, hand, upper_len, fore_len, u, f, flexion
 
 
 def _arc_path(
