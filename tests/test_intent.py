@@ -227,7 +227,7 @@ def test_arm_forecast_converges_on_clean_throws() -> None:
         sample = synthesize_throw(random_throw(rng), OperatorSpec(rate_hz=360.0), rng)
         truth = sample.truth
         assert truth is not None
-        detector = ThrowDetector()
+        detector = ThrowDetector(DetectorConfig(forecast_method="arm"))
         first = None
         for frame in sample.recording.frames():
             if frame.t_s > truth.t_peak_s - 0.005:
@@ -248,7 +248,7 @@ def test_arm_forecast_turns_with_the_operator() -> None:
     angle_deg = 53.0
     plain = synthesize_throw(ThrowSpec(azimuth_deg=0.0), operator, np.random.default_rng(5))
     turned = synthesize_throw(ThrowSpec(azimuth_deg=angle_deg), operator, np.random.default_rng(5))
-    config = DetectorConfig()
+    config = DetectorConfig(forecast_method="arm")
     f0 = _first_forecast(plain, config)
     f1 = _first_forecast(turned, dataclasses.replace(config, forward_azimuth_deg=angle_deg))
     assert f0.method == f1.method == "arm_min_jerk"
@@ -299,7 +299,7 @@ def test_arm_forecast_peak_is_not_below_what_was_seen_and_falls_back_without_the
     sample = synthesize_throw(
         ThrowSpec(peak_speed_mps=15.0), OperatorSpec(rate_hz=240.0), np.random.default_rng(4)
     )
-    detector = ThrowDetector()
+    detector = ThrowDetector(DetectorConfig(forecast_method="arm"))
     seen = 0.0
     forecasts = []
     for frame in sample.recording.frames():
@@ -315,11 +315,12 @@ def test_arm_forecast_peak_is_not_below_what_was_seen_and_falls_back_without_the
     for forecast, fastest in forecasts:
         assert forecast.method == "arm_min_jerk"
         assert forecast.peak_speed_mps >= fastest - 1e-9
-    bare = ThrowDetector()
-    for k in range(40):
-        t = 0.01 * k
-        bare.update(ArmFrame(t, hand_m=(t, 0.0, 0.3)))
-    assert bare.forecast(0.39).method == "min_jerk_grid"
+    for method in ("arm", "chain"):
+        bare = ThrowDetector(DetectorConfig(forecast_method=method))
+        for k in range(40):
+            t = 0.01 * k
+            bare.update(ArmFrame(t, hand_m=(t, 0.0, 0.3)))
+        assert bare.forecast(0.39).method == "min_jerk_grid", method
 
 
 def test_arm_config_is_checked() -> None:
@@ -331,3 +332,254 @@ def test_arm_config_is_checked() -> None:
         DetectorConfig(arm_angle_sigma_rad=0.0)
     with pytest.raises(ConfigError, match="first_forecast_max_delay_s"):
         DetectorConfig(first_forecast_max_delay_s=-0.1)
+
+
+# ------------------------------------------------------------------ the chain forecast (default)
+def test_chain_angles_invert_the_generators_joint_chain() -> None:
+    # the synthetic operator's own forward kinematics (throwopt.synthetic._arm, an independent
+    # implementation with rotation matrices) turned by phi: the angles come back exactly, and
+    # _chain_directions maps them back onto the same unit directions
+    from throwopt.intent import _chain_angles, _chain_directions
+    from throwopt.synthetic import _arm
+
+    rng = np.random.default_rng(31)
+    n = 200
+    q = np.column_stack(
+        [
+            rng.uniform(-1.0, 3.2, n),
+            rng.uniform(-0.6, 1.2, n),
+            rng.uniform(-1.4, 2.0, n),
+            rng.uniform(0.05, 2.6, n),
+        ]
+    )
+    for phi_deg in (0.0, 37.0, -140.0):
+        phi = math.radians(phi_deg)
+        elbow, hand, _, _ = _arm(q, OperatorSpec(upper_arm_m=0.31, forearm_m=0.26), phi)
+        u = elbow / np.linalg.norm(elbow, axis=1)[:, None]
+        fore = hand - elbow
+        f = fore / np.linalg.norm(fore, axis=1)[:, None]
+        for k in range(n):  # row by row: no unwrapping across unrelated poses
+            back = _chain_angles(u[k : k + 1], f[k : k + 1], phi)[0]
+            np.testing.assert_allclose(back, q[k], atol=1e-9, err_msg=f"phi {phi_deg}, row {k}")
+        u2, f2 = _chain_directions(q, phi)
+        np.testing.assert_allclose(u2, u, atol=1e-12)
+        np.testing.assert_allclose(f2, f, atol=1e-12)
+
+
+def test_swing_azimuth_is_the_pitch_plane_of_the_upper_arm() -> None:
+    from throwopt.intent import _chain_directions, _swing_azimuth_rad
+
+    config = DetectorConfig(forward_azimuth_deg=12.0)
+    for phi_deg in (0.0, 25.0, -70.0, 160.0):
+        phi = math.radians(phi_deg)
+        q = np.array([[2.5, 0.0, 0.3, 1.9], [1.9, 0.0, 0.1, 1.2]])  # a falling pitch only
+        u, _ = _chain_directions(q, phi)
+        assert _wrap(math.degrees(_swing_azimuth_rad(u[0], u[1], config)) - phi_deg) == (
+            pytest.approx(0.0, abs=1e-9)
+        )
+    # a swing smaller than chain_min_swing_deg: the forward azimuth
+    u, _ = _chain_directions(np.array([[2.5, 0.0, 0.0, 1.0], [2.49, 0.0, 0.0, 1.0]]), 0.7)
+    assert _swing_azimuth_rad(u[0], u[1], config) == pytest.approx(math.radians(12.0), abs=1e-12)
+
+
+def _lstsq_clock_cost(
+    tt: np.ndarray, q: np.ndarray, duration: float, onset: float, sigma: float
+) -> tuple[float, np.ndarray]:
+    """Squared residual over sigma^2 and the (start, move) rows of the plain lstsq fit."""
+    x = np.clip((tt - onset) / duration, 0.0, 1.0)
+    basis = np.column_stack([np.ones_like(x), x**3 * (10 - 15 * x + 6 * x * x)])
+    coef, *_ = np.linalg.lstsq(basis, q, rcond=None)
+    return float(np.sum((basis @ coef - q) ** 2)) / sigma**2, coef
+
+
+def test_chain_clock_fit_is_least_squares_and_no_worse_than_its_grid() -> None:
+    # for the clock it returns, (start, move) are the linear least-squares solution (checked
+    # with lstsq); its cost is no higher than that of any coarse grid point (computed here
+    # independently); and on noise-free data well into the movement (phase 0.6-0.8), priors off,
+    # it finds the duration within 15 % and the onset within 6 ms. Earlier in the movement the
+    # duration/amplitude valley is long and flat: there the priors carry the fit (see
+    # docs/forecast.md; the synthetic benchmark measures the result)
+    config = DetectorConfig(arm_elbow_end_sigma_deg=1e6, arm_log_duration_sigma=1e6)
+    detector = ThrowDetector(config)
+    sigma = config.arm_angle_sigma_rad
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        duration = float(rng.uniform(0.08, 0.25))
+        onset = -float(rng.uniform(0.6, 0.8)) * duration
+        start = rng.uniform(-1.0, 2.0, 4)
+        move = rng.uniform(-1.5, 1.5, 4)
+        tt = np.arange(onset - 0.02, 1e-9, 1.0 / 360.0)
+        x = np.clip((tt - onset) / duration, 0.0, 1.0)
+        q = start + move * (x**3 * (10 - 15 * x + 6 * x * x))[:, None]
+        q += rng.normal(0.0, 1e-4, q.shape)
+
+        fitted_t, fitted_onset, fitted_start, fitted_move = detector._fit_clock(tt, q)
+        cost, coef = _lstsq_clock_cost(tt, q, fitted_t, fitted_onset, sigma)
+        np.testing.assert_allclose(fitted_start, coef[0], atol=1e-9)
+        np.testing.assert_allclose(fitted_move, coef[1], atol=1e-9)
+        for log_t in np.linspace(math.log(0.04), math.log(0.4), config.chain_grid_size):
+            for phase in np.linspace(0.02, 0.95, config.chain_grid_size):
+                duration_k = math.exp(log_t)
+                grid_cost, _ = _lstsq_clock_cost(tt, q, duration_k, -phase * duration_k, sigma)
+                assert cost <= grid_cost + 1e-6 * max(grid_cost, 1.0) + 1e-9
+        assert fitted_t == pytest.approx(duration, rel=0.15)
+        assert fitted_onset == pytest.approx(onset, abs=0.006)
+
+
+def test_chain_forecast_meets_the_targets_on_clean_throws() -> None:
+    # noise-free operators (arm lengths and rates drawn at random), six throws: the first
+    # forecast, made when the rules hold, is within 15 % and 5 deg and made before the peak
+    rng = np.random.default_rng(41)
+    for k in range(6):
+        operator = OperatorSpec(
+            upper_arm_m=float(rng.uniform(0.26, 0.36)),
+            forearm_m=float(rng.uniform(0.23, 0.31)),
+            rate_hz=float(rng.choice([120.0, 240.0, 360.0])),
+        )
+        sample = synthesize_throw(random_throw(rng), operator, rng)
+        truth = sample.truth
+        assert truth is not None
+        starts = [e for e in _events(sample) if isinstance(e, ThrowStarted)]
+        assert len(starts) == 1, k
+        first = starts[0].forecast
+        assert first.method == "chain_min_jerk", k
+        assert starts[0].t_s == starts[0].t_rules_s, k  # no wait on these throws
+        assert first.t_s < truth.t_peak_s - 0.01, k
+        assert abs(first.peak_speed_mps / truth.peak_speed_mps - 1.0) < 0.15, (k, first, truth)
+        assert abs(_wrap(first.azimuth_deg - truth.azimuth_deg)) < 5.0, (k, first, truth)
+
+
+def test_chain_forecast_turns_with_the_operator() -> None:
+    operator = OperatorSpec(rate_hz=240.0, upper_arm_m=0.33, forearm_m=0.28)
+    angle_deg = 53.0
+    plain = synthesize_throw(ThrowSpec(azimuth_deg=0.0), operator, np.random.default_rng(5))
+    turned = synthesize_throw(ThrowSpec(azimuth_deg=angle_deg), operator, np.random.default_rng(5))
+    config = DetectorConfig()
+    f0 = _first_forecast(plain, config)
+    f1 = _first_forecast(turned, dataclasses.replace(config, forward_azimuth_deg=angle_deg))
+    assert f0.method == f1.method == "chain_min_jerk"
+    assert abs(_wrap(f1.azimuth_deg - f0.azimuth_deg) - angle_deg) < 1e-6
+    assert f1.peak_speed_mps == pytest.approx(f0.peak_speed_mps, rel=1e-9)
+    assert f1.elevation_deg == pytest.approx(f0.elevation_deg, abs=1e-9)
+
+
+def test_chain_forecast_falls_back_to_the_arm_when_the_arm_is_not_one_chain() -> None:
+    # the reliability criterion: an RMS residual above chain_max_rms_deg hands over to the
+    # swing-twist arm forecast; on a clean throw the chain fits to a fraction of a degree
+    sample = synthesize_throw(ThrowSpec(), OperatorSpec(rate_hz=240.0), np.random.default_rng(6))
+    clean = ThrowDetector()
+    strict = ThrowDetector(DetectorConfig(chain_max_rms_deg=1e-6))
+    assert math.isnan(clean.chain_fit_rms_deg)
+    methods = []
+    for detector in (clean, strict):
+        for frame in sample.recording.frames():
+            for event in detector.update(frame):
+                if isinstance(event, ThrowStarted):
+                    methods.append(event.forecast.method)
+                    if detector is clean:
+                        assert detector.chain_fit_rms_deg < 0.2
+    assert methods == ["chain_min_jerk", "arm_min_jerk"]
+
+
+def test_arm_rows_match_the_ring() -> None:
+    rng = np.random.default_rng(2)
+    detector = ThrowDetector()
+    t = 0.0
+    for k in range(400):  # more than the ring holds, with occlusions
+        t += float(rng.uniform(0.002, 0.005))
+        hidden = k % 5 == 2
+        hand = (math.nan, math.nan, math.nan) if hidden else tuple(rng.normal(size=3))
+        detector.update(
+            ArmFrame(t, shoulder_m=(0.0, 0.0, 0.0), elbow_m=tuple(rng.normal(size=3)), hand_m=hand)
+        )
+    since = t - 0.3
+    ring = detector._arm
+    rows = [
+        [column[ring.index(age)] for column in ring.columns]
+        for age in range(ring.count)
+        if ring.columns[0][ring.index(age)] >= since
+    ][::-1]
+    np.testing.assert_array_equal(detector._arm_samples(since), np.array(rows))
+
+
+def test_vectorised_baseline_matches_the_sampled_loop() -> None:
+    # the constant-acceleration baseline against an obvious per-sample loop (the definition)
+    from throwopt.intent import constant_acceleration_forecast
+
+    rng = np.random.default_rng(12)
+    config = DetectorConfig()
+    for _ in range(20):
+        n = int(rng.integers(1, 40))
+        observed: list[list[float]] = [[] for _ in range(11)]
+        observed[0] = list(np.sort(rng.uniform(-0.3, 0.0, n)))
+        observed[1] = list(rng.uniform(0.0, 8.0, n))
+        for k in (8, 9, 10):
+            observed[k] = list(rng.normal(size=n))
+        p, v, a = rng.normal(size=3), rng.normal(0, 5, 3), rng.normal(0, 40, 3)
+        got = constant_acceleration_forecast(0.0, tuple(p), tuple(v), tuple(a), observed, config)
+        times, speed = list(observed[0]), list(observed[1])
+        pos = [np.array(x) for x in zip(observed[8], observed[9], observed[10], strict=True)]
+        for k in range(1, round(config.horizon_s / 0.0025) + 1):
+            h = k * 0.0025
+            times.append(h)
+            speed.append(float(np.linalg.norm(v + h * a)))
+            pos.append(p + h * v + 0.5 * h * h * a)
+        k = max(range(len(speed)), key=speed.__getitem__)
+        lo = hi = k
+        while lo > 0 and speed[lo - 1] >= 0.5 * speed[k]:
+            lo -= 1
+        while hi < len(speed) - 1 and speed[hi + 1] >= 0.5 * speed[k]:
+            hi += 1
+        if hi == lo:
+            lo, hi = max(lo - 1, 0), min(hi + 1, len(speed) - 1)
+        d = pos[hi] - pos[lo]
+        assert got.peak_speed_mps == pytest.approx(speed[k], rel=1e-12)
+        assert got.t_peak_s == pytest.approx(times[k], abs=1e-12)
+        assert got.azimuth_deg == pytest.approx(math.degrees(math.atan2(d[1], d[0])), abs=1e-9)
+        assert got.elevation_deg == pytest.approx(
+            math.degrees(math.atan2(d[2], math.hypot(d[0], d[1]))), abs=1e-9
+        )
+
+
+def test_chain_config_is_checked() -> None:
+    with pytest.raises(ConfigError, match="chain_grid_size"):
+        DetectorConfig(chain_grid_size=3)
+    with pytest.raises(ConfigError, match="chain_zoom_steps"):
+        DetectorConfig(chain_zoom_steps=-1)
+    with pytest.raises(ConfigError, match="chain_min_swing_deg"):
+        DetectorConfig(chain_min_swing_deg=0.0)
+    with pytest.raises(ConfigError, match="chain_max_rms_deg"):
+        DetectorConfig(chain_max_rms_deg=0.0)
+    assert DetectorConfig().forecast_method == "chain"
+
+
+@pytest.mark.parametrize(("lag_s", "ratio", "speed_mps"), [(0.01, 1.0, 14.0), (0.02, 0.8, 18.0)])
+def test_two_clock_chain_follows_an_elbow_that_starts_late(
+    lag_s: float, ratio: float, speed_mps: float
+) -> None:
+    # a noise-free throw whose yaw and elbow start after the shoulder (not one clock): the
+    # one-clock chain misses the direction by more than 10 deg; with chain_clocks=0 the
+    # two-clock fit is chosen (its RMS residual is far lower) and gets within 5 deg and 20 %
+    spec = ThrowSpec(
+        azimuth_deg=10.0, peak_speed_mps=speed_mps, distal_lag_s=lag_s, distal_duration_ratio=ratio
+    )
+    sample = synthesize_throw(spec, OperatorSpec(rate_hz=360.0), np.random.default_rng(0))
+    truth = sample.truth
+    assert truth is not None
+    one = _first_forecast(sample, DetectorConfig())
+    best = _first_forecast(sample, DetectorConfig(chain_clocks=0))
+    assert one.method == "chain_min_jerk"
+    assert abs(_wrap(one.azimuth_deg - truth.azimuth_deg)) > 10.0
+    assert best.method == "chain_two_clock_min_jerk"
+    assert abs(_wrap(best.azimuth_deg - truth.azimuth_deg)) < 5.0, best
+    assert abs(best.peak_speed_mps / truth.peak_speed_mps - 1.0) < 0.2, best
+    # and on a one-clock throw the choice stays with one clock
+    plain = synthesize_throw(ThrowSpec(), OperatorSpec(rate_hz=360.0), np.random.default_rng(0))
+    assert _first_forecast(plain, DetectorConfig(chain_clocks=0)).method == "chain_min_jerk"
+
+
+def test_chain_clock_options_are_checked() -> None:
+    with pytest.raises(ConfigError, match="chain_clocks"):
+        DetectorConfig(chain_clocks=3)
+    with pytest.raises(ConfigError, match="chain_two_clock_ratio"):
+        DetectorConfig(chain_two_clock_ratio=0.9)

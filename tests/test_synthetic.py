@@ -64,3 +64,36 @@ def test_degradations_and_seeds() -> None:
     assert kinds == {"throw", *NON_THROW_KINDS}
     with pytest.raises(ValueError, match="unknown non-throw"):
         synthesize_non_throw("juggle", operator, np.random.default_rng(0))
+
+
+def test_distal_lag_delays_the_elbow_and_yaw_only() -> None:
+    # with distal_lag_s the elbow flexion (read from the markers) stays at the cocked 1.9 rad
+    # until the shoulder's fast phase is distal_lag_s old, while the upper arm already swings;
+    # without it both start together
+    import math
+
+    from throwopt.synthetic import OperatorSpec, ThrowSpec, synthesize_throw
+
+    operator = OperatorSpec(rate_hz=360.0)
+    t_fast = operator.still_s + 0.2 + 0.7 + 0.05
+    for lag_s in (0.0, 0.02):
+        spec = ThrowSpec(distal_lag_s=lag_s, distal_duration_ratio=0.8)
+        rec = synthesize_throw(spec, operator, np.random.default_rng(0)).recording
+        upper = rec.elbow_m - rec.shoulder_m
+        fore = rec.hand_m - rec.elbow_m
+        cos_flex = np.sum(upper * fore, axis=1) / (
+            np.linalg.norm(upper, axis=1) * np.linalg.norm(fore, axis=1)
+        )
+        flexion = np.arccos(np.clip(cos_flex, -1.0, 1.0))
+        u = upper / np.linalg.norm(upper, axis=1)[:, None]
+        cocked = int(np.argmin(np.abs(rec.t_s - (t_fast - 0.01))))
+        before = (rec.t_s > t_fast + 0.002) & (rec.t_s < t_fast + lag_s - 0.001)
+        after = (rec.t_s > t_fast + lag_s + 0.01) & (rec.t_s < t_fast + lag_s + 0.02)
+        swing = np.degrees(np.arccos(np.clip(u @ u[cocked], -1.0, 1.0)))
+        if lag_s > 0.0:
+            np.testing.assert_allclose(flexion[before], 1.9, atol=1e-9)
+            assert swing[before].max() > 0.5  # the upper arm moved meanwhile (deg)
+        assert np.all(flexion[after] < 1.9 - 1e-3)
+    with pytest.raises(ValueError, match="distal_lag_s"):
+        synthesize_throw(ThrowSpec(distal_lag_s=-0.01), operator, np.random.default_rng(0))
+    assert math.isclose(ThrowSpec().distal_duration_ratio, 1.0)

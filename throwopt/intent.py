@@ -23,48 +23,76 @@ timestamps work; occluded frames are simply absent from the fit). The window str
 rule that needs one holds.
 
 The forecast (:class:`Forecast`). The first one is made when the start rules hold, or -- with
-the default ``forecast_method="arm"`` -- as soon after as the elbow has begun to extend
-(``first_forecast_min_extension_deg`` below its largest flexion of the last
+the ``"chain"`` (default) and ``"arm"`` forecasts -- as soon after as the elbow has begun to
+extend (``first_forecast_min_extension_deg`` below its largest flexion of the last
 ``first_forecast_extension_window_s``; at most ``first_forecast_max_delay_s`` later): before
-that the fast phase's clock cannot be fitted. :class:`ThrowStarted` carries it, with the time the
-rules held (``t_rules_s``). Then it is refined every ``refit_interval_s`` (at most
+that the fast phase's clock cannot be fitted (on the synthetic operator the elbow is already
+extending when the rules hold, so there is no wait). :class:`ThrowStarted` carries it, with the
+time the rules held (``t_rules_s``). Then it is refined every ``refit_interval_s`` (at most
 ``max_refits`` times, and not after the predicted peak) as :class:`ForecastUpdated`; each refit
 fits more of the movement, so the errors fall (``throwopt bench detect`` lists them per refit).
 
-The default forecast, ``"arm"`` (:meth:`ThrowDetector._forecast_arm`): a minimum-jerk movement
-of the whole arm on one clock, mapped to the hand through the operator's own arm.
+The default forecast, ``"chain"`` (:meth:`ThrowDetector._forecast_chain`; ``docs/forecast.md``
+has the measurements): the operator's arm as the robot's joint chain, every joint on one
+minimum-jerk clock.
 
 * **Samples fitted:** the shoulder, elbow and hand markers (recording frame, rows with all
   three visible) from ``arm_pre_s`` before the elbow's largest flexion in the last
   ``arm_search_s`` (the cocked pose, the anchor) up to the forecast time.
+* **Frame:** the vertical plane the upper arm swings in: its azimuth ``phi`` is that of the
+  swing axis ``u_anchor x u_now`` (a forward swing turns about the frame's +y, as a falling
+  shoulder pitch does); below ``chain_min_swing_deg`` of swing, the forward axis. Gravity fixes
+  z; nothing else depends on the recording frame's axes (the rotation check in the benchmark).
+* **Coordinates:** per sample the four joint angles of the robot's chain in that frame (pitch
+  about -y, roll about -x, yaw about -z along the upper arm, elbow about -y; zero = hanging;
+  :func:`_chain_angles`), from the upper-arm and forearm directions.
+* **Model:** each angle ``q_k(t) = start_k + move_k * m((t - onset) / T)``, ``m`` the
+  minimum-jerk progress ``10 x^3 - 15 x^4 + 6 x^5`` (0 before the onset, 1 after ``T``).
+* **Parameters fitted:** ``T`` and the phase ``-onset / T`` on a ``chain_grid_size`` squared
+  grid (``T`` geometric in [``arm_min_duration_s``, ``arm_max_duration_s``], the phase in
+  [0.02, 0.95]), then ``chain_zoom_steps`` 7 x 7 grids of a third of the spacing around the
+  best point; for each point the four ``start_k`` and ``move_k`` by linear least squares (closed
+  form). The cost: squared residuals over ``arm_angle_sigma_rad`` squared plus two priors, the
+  elbow's end flexion near ``arm_elbow_end_deg`` (+- ``arm_elbow_end_sigma_deg``) and ``ln T``
+  near ``ln arm_prior_duration_s`` (+- ``arm_log_duration_sigma``). Early in the movement the
+  duration/amplitude trade-off is a long flat valley: the priors carry it, and they bias the
+  synthetic speed by about -9 % (the generator's elbow ends at 8.6 deg, the prior says 20).
+* **Reliability:** the fit's RMS residual must stay below ``chain_max_rms_deg`` (the synthetic
+  operators fit to 0.3-0.6 deg; the real pitches, whose trunk, shoulder and elbow peak in
+  turn, 1.6-50 deg). Above it the arm is not moving as one chain on one clock and the forecast
+  is the swing-twist ``"arm"`` one (``Forecast.method`` says which).
+* **Two clocks** (``chain_clocks`` 2, or 0 for the better of one and two): the shoulder's pitch
+  and roll on one clock, the yaw and elbow on another (each fitted as above; the elbow prior on
+  the second). The default generator moves on one clock; real throws are sequenced proximal to
+  distal, and a 10 ms later elbow already turns the one-clock forecast by ~26 deg (the
+  benchmark's model-mismatch check; ``chain_clocks=0`` recovers part of it at ~1.6x the cost).
+* **Prediction:** the hand every 2.5 ms from the first fitted sample to the end of the movement
+  (at most ``horizon_s`` ahead): the chain's forward kinematics with the operator's mean
+  segment lengths, the shoulder moving at its velocity of the last 30 ms, offset to the observed
+  current hand. The peak speed (at least the fastest causal speed already seen), its time, and
+  the direction of the displacement over the predicted fast phase (speed >= ``fast_fraction``
+  of the peak) are read off it: the truth's definition.
+* **Cost:** numpy, about 0.4-0.6 ms per forecast on the development VM (about 130 numpy calls
+  at 3-5 us each); the rule path is ~7-12 us. The forecast frames (the first forecast and up
+  to ``max_refits`` refits per throw, 0.4 % of the frames) exceed the 50 us per-frame budget;
+  see the benchmark and ``docs/forecast.md``.
+
+The previous default, ``"arm"`` (:meth:`ThrowDetector._forecast_arm`): a minimum-jerk movement
+of the whole arm on one clock, mapped to the hand through the operator's own arm.
+
+* **Samples fitted:** as for ``"chain"``.
 * **Coordinates:** per sample the upper arm's direction ``u`` and hinge axis ``y = u x f``
   (from the markers), written relative to the anchor as a *swing* (log map of ``u``: angle
   times unit tangent, 3 numbers) and a *twist* (the hinge's turn about ``u``, i.e. humeral
   rotation), and the elbow flexion ``theta``: 5 numbers, no use of the frame's axes.
-* **Model:** each coordinate ``c_k(t) = a_k + b_k * m((t - t0) / T)``, ``m`` the minimum-jerk
-  progress ``10 x^3 - 15 x^4 + 6 x^5`` (0 before ``t0``, 1 after ``t0 + T``): every joint moves
-  from where it was to a free end point on one shared clock.
-* **Parameters fitted:** ``t0`` and ``T`` on an ``arm_grid_size`` x ``arm_grid_size`` grid
-  (``T`` geometric in [``arm_min_duration_s``, ``arm_max_duration_s``], the current phase in
-  [0.02, 0.95]); for each, the five start points ``a_k`` and displacements ``b_k`` (the free end
-  point) by linear least squares. The grid point minimises the squared residuals over
-  ``arm_angle_sigma_rad`` squared plus two priors: the elbow's end flexion ``a + b`` near
-  ``arm_elbow_end_deg`` (+- ``arm_elbow_end_sigma_deg``; it settles the amplitude/duration
-  trade-off of an early fit, whose error then reaches the duration only through a cube root)
-  and a weak log-normal prior on ``T`` (``arm_prior_duration_s``, ``arm_log_duration_sigma``).
-* **Prediction:** the arm every 2.5 ms up to ``horizon_s`` ahead: the shoulder moving at its
-  velocity of the last 30 ms, segments of the median observed lengths, the hand offset to the
-  observed current hand. The peak speed (at least the fastest causal speed already seen), its
-  time, and the direction of the displacement over the predicted fast phase (speed >=
-  ``fast_fraction`` of the peak) are read off it: the truth's definition.
-* **Cost:** numpy, about 1 ms per forecast on the development VM (the rule path is ~7 us): the
-  forecast frames (a few per throw) exceed the 50 us per-frame budget; see the benchmark.
-* **Limits (measured by ``throwopt bench detect``):** on the synthetic operator the first
-  forecast (median lead ~32 ms) keeps a systematic bias (speed ~ -10 %, azimuth ~ +4 deg: a
-  swing-twist path is not the generator's joint chain) and meets 15 % / 5 deg on 30-60 % of the
-  throws; the refits 10-20 ms later on 70-80 %. Real pitches are not one movement on one clock
-  (trunk, shoulder and elbow peak in turn): 30 ms before the peak their elbow is a few degrees
-  into its extension and the forecasts miss (the benchmark says why, per recording).
+* **Model, parameters, prediction:** as for ``"chain"`` on these five coordinates, on an
+  ``arm_grid_size`` x ``arm_grid_size`` grid without zoom; the prediction maps swing, twist and
+  flexion back to the hand.
+* **Cost:** about 1 ms per forecast.
+* **Limits (measured by ``throwopt bench detect``):** a swing-twist path is not a joint chain's:
+  on the synthetic operator the first forecast keeps a bias (speed ~ -10 %, azimuth ~ +4 deg)
+  and meets 15 % / 5 deg on 30-60 % of the throws. On the real pitches its errors are smaller
+  than the chain's, hence the fallback.
 
 The previous default, ``forecast_method="grid"`` (:meth:`ThrowDetector._forecast_grid`):
 
@@ -93,12 +121,13 @@ fails the synthetic set (whose elbow ends near 9 deg, not 30): see ``throwopt be
 It is not the default.
 
 The baseline (:func:`constant_acceleration_forecast`) extrapolates the current causal position,
-velocity and acceleration at constant acceleration over the same horizon and reads the same
-figures off that path.
+velocity and acceleration at constant acceleration over the same horizon (2.5 ms samples,
+vectorised) and reads the same figures off that path.
 
-Per-frame cost: the rule path uses plain floats and preallocated ring buffers (no numpy; while
-the first forecast waits, a few elbow angles of the last 30 ms); numpy is only used by the
-forecast, i.e. on the first-forecast and refit frames. ``throwopt bench detect`` measures both.
+Per-frame cost: the rule path uses plain floats and preallocated ring buffers (one numpy row
+write per frame for the forecasts' copy of the arm samples; while the first forecast waits, a
+few elbow angles of the last 30 ms); numpy is otherwise only used by the forecasts, i.e. on the
+first-forecast and refit frames. ``throwopt bench detect`` measures both.
 """
 
 from __future__ import annotations
@@ -132,7 +161,7 @@ __all__ = [
 
 
 #: The forecast variants (``DetectorConfig.forecast_method``).
-FORECAST_METHODS = ("arm", "grid", "closed_form", "joint")
+FORECAST_METHODS = ("chain", "arm", "grid", "closed_form", "joint")
 
 
 # ---------------------------------------------------------------------------------------- config
@@ -140,7 +169,8 @@ FORECAST_METHODS = ("arm", "grid", "closed_form", "joint")
 class DetectorConfig:
     """Thresholds and parameters of :class:`ThrowDetector` (SI units; the rule thresholds were
     tuned on synthetic seed 1 and the real pitches, the ``arm_*`` forecast on synthetic seeds 5
-    and 6; ``throwopt bench detect`` evaluates seeds 2 and 11-13).
+    and 6, the ``chain_*`` settings on seeds 1 and 5 (``chain_max_rms_deg``: twice the p90
+    residual of seed 5); ``throwopt bench detect`` evaluates seeds 2 and 11-13).
 
     Attributes:
         min_forward_speed_mps: Start rule 1: the hand's forward velocity must exceed this [m/s].
@@ -170,8 +200,9 @@ class DetectorConfig:
             residual (relative to the squared current speed).
         max_turn_deg: Cap on the predicted path's turn over the horizon [deg].
         fast_fraction: The fast phase is where speed >= this fraction of the peak.
-        forecast_method: ``"arm"`` (default: the whole arm on one minimum-jerk clock, ~1 ms
-            per forecast, see the module docstring), ``"grid"`` (the hand's speed bell by a
+        forecast_method: ``"chain"`` (default: the robot's joint chain on one minimum-jerk
+            clock, ~0.5 ms per forecast, see the module docstring), ``"arm"`` (the previous
+            default: swing-twist coordinates on one clock, ~1 ms), ``"grid"`` (the hand's speed bell by a
             numpy grid search, ~350 us), ``"closed_form"`` (the same in one pass of plain
             floats, ~30 us; the onset is pinned at the last speed minimum, which biases it low)
             or ``"joint"`` (elbow and upper arm in joint space, separate clocks).
@@ -196,11 +227,23 @@ class DetectorConfig:
         arm_elbow_end_deg, arm_elbow_end_sigma_deg: ``"arm"``: prior on the elbow flexion the
             extension ends at [deg] (mean, standard deviation).
         arm_angle_sigma_rad: ``"arm"``: residual scale of the swing, twist and flexion [rad].
-        first_forecast_min_extension_deg: ``"arm"``: the first forecast waits until the elbow
-            has extended this much [deg] (0: forecast when the rules hold) ...
+        first_forecast_min_extension_deg: ``"chain"``, ``"arm"``: the first forecast waits
+            until the elbow has extended this much [deg] (0: forecast when the rules hold) ...
         first_forecast_extension_window_s: ... from its largest flexion of this last stretch
             [s] (a fast extension, not the wind-up's drift) ...
         first_forecast_max_delay_s: ... but at most this long after the rules held [s].
+        chain_grid_size: ``"chain"``: coarse grid points per axis (duration, phase).
+        chain_zoom_steps: ``"chain"``: 7 x 7 zoom grids after the coarse one, each of a third
+            of the previous spacing.
+        chain_min_swing_deg: ``"chain"``: below this upper-arm swing since the anchor [deg]
+            the swing plane is undefined and the forward axis is used.
+        chain_max_rms_deg: ``"chain"``: the reliability criterion: a fit whose RMS residual
+            exceeds this [deg] falls back to the ``"arm"`` forecast.
+        chain_clocks: ``"chain"``: 1 (default): all four joints on one clock; 2: the shoulder's
+            pitch and roll on one clock, the yaw and elbow on another (proximal-to-distal
+            sequencing); 0: both fits, the two-clock one when the one-clock RMS residual
+            exceeds ``chain_two_clock_ratio`` times the two-clock one (about 1.6x the cost).
+        chain_two_clock_ratio: See ``chain_clocks`` (0).
     """
 
     min_forward_speed_mps: float = 0.0
@@ -225,7 +268,7 @@ class DetectorConfig:
     prior_weight: float = 0.002
     max_turn_deg: float = 150.0
     fast_fraction: float = 0.5
-    forecast_method: str = "arm"
+    forecast_method: str = "chain"
     grid_prior_weight: float = 0.002
     joint_elbow_end_deg: float = 30.0
     joint_elbow_prior_duration_s: float = 0.07
@@ -244,6 +287,12 @@ class DetectorConfig:
     first_forecast_min_extension_deg: float = 5.0
     first_forecast_extension_window_s: float = 0.03
     first_forecast_max_delay_s: float = 0.1
+    chain_grid_size: int = 12
+    chain_zoom_steps: int = 2
+    chain_min_swing_deg: float = 2.0
+    chain_max_rms_deg: float = 1.0
+    chain_clocks: int = 1
+    chain_two_clock_ratio: float = 1.15
 
     def __post_init__(self) -> None:
         positive = (
@@ -303,6 +352,29 @@ class DetectorConfig:
             )
         if self.arm_grid_size < 4:
             raise ConfigError(f"DetectorConfig.arm_grid_size={self.arm_grid_size} must be >= 4")
+        if self.chain_grid_size < 4:
+            raise ConfigError(f"DetectorConfig.chain_grid_size={self.chain_grid_size} must be >= 4")
+        if self.chain_zoom_steps < 0:
+            raise ConfigError(
+                f"DetectorConfig.chain_zoom_steps={self.chain_zoom_steps} must be >= 0"
+            )
+        if self.chain_clocks not in (0, 1, 2):
+            raise ConfigError(
+                f"DetectorConfig.chain_clocks={self.chain_clocks}: expected 1 (one clock), "
+                "2 (shoulder and yaw/elbow clocks) or 0 (the better of the two)"
+            )
+        if not self.chain_two_clock_ratio >= 1.0:
+            raise ConfigError(
+                f"DetectorConfig.chain_two_clock_ratio={self.chain_two_clock_ratio} must be >= 1"
+            )
+        if not self.chain_max_rms_deg > 0.0:
+            raise ConfigError(
+                f"DetectorConfig.chain_max_rms_deg={self.chain_max_rms_deg} must be > 0 deg"
+            )
+        if not 0.0 < self.chain_min_swing_deg < 90.0:
+            raise ConfigError(
+                f"DetectorConfig.chain_min_swing_deg={self.chain_min_swing_deg} not in (0, 90) deg"
+            )
         if self.arm_pre_s < 0.0 or self.first_forecast_min_extension_deg < 0.0:
             raise ConfigError(
                 "DetectorConfig.arm_pre_s and first_forecast_min_extension_deg must be >= 0"
@@ -330,7 +402,10 @@ class Forecast:
         azimuth_deg: Direction of the hand's fast-phase displacement in the recording frame's
             xy-plane [deg] (0 = +x, +90 = +y).
         elevation_deg: Its elevation above the horizontal [deg].
-        method: ``"min_jerk"`` or ``"constant_acceleration"``.
+        method: Which forecast made it: ``"chain_min_jerk"`` (default),
+            ``"chain_two_clock_min_jerk"``, ``"arm_min_jerk"``,
+            ``"min_jerk_grid"``, ``"min_jerk"`` (closed form), ``"joint_min_jerk"`` or
+            ``"constant_acceleration"`` (the baseline).
         duration_s: Fitted minimum-jerk duration ``T`` [s] (NaN for the baseline).
         n_samples: Number of speed samples fitted.
     """
@@ -495,10 +570,22 @@ class ThrowDetector:
         self._history = _Ring(512, 11)
         # (t, shoulder xyz, elbow xyz, hand xyz) in the recording frame, for the "joint" forecast
         self._arm = _Ring(256, 10)
+        # the same rows as one numpy array (row k = ring slot k), for the forecasts
+        self._arm_rows = np.zeros((256, 10))
         # the "arm" forecast's grid: durations (n, 1) and onsets relative to now (n, n)
         n = cfg.arm_grid_size
         durations = np.geomspace(cfg.arm_min_duration_s, cfg.arm_max_duration_s, n)[:, None]
         self._arm_grid = (durations, -np.linspace(0.02, 0.95, n)[None, :] * durations)
+        # the "chain" forecast's coarse grid: log-durations (n,) and phases (n,)
+        m = cfg.chain_grid_size
+        log_t = np.linspace(math.log(cfg.arm_min_duration_s), math.log(cfg.arm_max_duration_s), m)
+        phases = np.linspace(0.02, 0.95, m)
+        self._chain_grid = (
+            np.repeat(log_t, m),
+            np.tile(phases, m),
+            float(log_t[1] - log_t[0]),
+            float(phases[1] - phases[0]),
+        )
         self._elbow: tuple[float, float, float, float] | None = None  # (t, x, y, z)
         self._shoulder: tuple[float, float, float, float] | None = None
         self._last_t = -math.inf
@@ -507,6 +594,7 @@ class ThrowDetector:
         self._t_last_end = -math.inf
         self._t_last_fit = -math.inf
         self._pending = False  # rules held, first forecast not yet issued
+        self._chain_rms_rad = math.nan  # RMS residual of the last chain fit [rad]
         #: The latest causal hand velocity [m/s] and acceleration [m/s^2] in the recording frame
         #: (NaN when unknown).
         self.velocity_mps: tuple[float, float, float] = (math.nan, math.nan, math.nan)
@@ -518,6 +606,12 @@ class ThrowDetector:
     def is_throwing(self) -> bool:
         """True between a ThrowStarted and its ThrowEnded."""
         return self._in_throw
+
+    @property
+    def chain_fit_rms_deg(self) -> float:
+        """RMS residual [deg] of the latest ``"chain"`` fit (the reliability criterion compares
+        it with ``chain_max_rms_deg``); NaN before the first."""
+        return math.degrees(self._chain_rms_rad)
 
     def reset(self) -> None:
         """Forget all samples and any throw in progress."""
@@ -629,6 +723,7 @@ class ThrowDetector:
         if sx == sx:
             self._shoulder = (t, sx, sy, sz)
         if hx == hx and ex == ex and sx == sx:
+            self._arm_rows[self._arm.head] = (t, sx, sy, sz, ex, ey, ez, hx, hy, hz)
             self._arm.push(t, sx, sy, sz, ex, ey, ez, hx, hy, hz)
 
         fit = self._fit(t) if hx == hx else None
@@ -666,7 +761,10 @@ class ThrowDetector:
                 self._in_throw = True
                 self._t_start = t
                 self.forecasts = []
-                if cfg.forecast_method == "arm" and cfg.first_forecast_min_extension_deg > 0.0:
+                if (
+                    cfg.forecast_method in ("arm", "chain")
+                    and cfg.first_forecast_min_extension_deg > 0.0
+                ):
                     # wait (briefly) for the elbow to start extending: before that the
                     # fast phase's clock cannot be fitted
                     self._pending = True
@@ -774,6 +872,15 @@ class ThrowDetector:
         refit frames; public for tests and tuning.
         """
         cfg = self.config
+        if cfg.forecast_method == "chain":
+            chain = self._forecast_chain(t_now)
+            if chain is not None and self._chain_rms_rad <= math.radians(cfg.chain_max_rms_deg):
+                return chain
+            # the arm does not move as one chain on one clock: the swing-twist arm forecast
+            arm = self._forecast_arm(t_now)
+            if arm is not None:
+                return arm
+            return chain if chain is not None else self._forecast_grid(t_now)
         if cfg.forecast_method == "arm":
             arm = self._forecast_arm(t_now)
             return arm if arm is not None else self._forecast_grid(t_now)
@@ -938,24 +1045,190 @@ class ThrowDetector:
             n_samples=int(tf.size),
         )
 
-    # ------------------------------------------------------------------ forecast (arm, default)
+    # ------------------------------------------------------------------ forecast (chain, default)
+    def _forecast_chain(self, t_now: float) -> Forecast | None:
+        """The default forecast: the operator's four joint angles (the robot's chain, in the
+        frame of the upper arm's swing plane) on one minimum-jerk clock (see the module
+        docstring), or None when the arm samples cannot support it (the caller then uses the
+        grid variant)."""
+        cfg = self.config
+        data = self._arm_samples(t_now - cfg.arm_search_s)
+        if data.shape[0] < 6:
+            return None
+        t = data[:, 0]
+        shoulder, hand = data[:, 1:4], data[:, 7:10]
+        upper = data[:, 4:7] - shoulder
+        fore = hand - data[:, 4:7]
+        upper_len = np.sqrt(np.einsum("ij,ij->i", upper, upper))
+        fore_len = np.sqrt(np.einsum("ij,ij->i", fore, fore))
+        if upper_len.min() < 1e-6 or fore_len.min() < 1e-6:
+            return None
+        u = upper / upper_len[:, None]
+        f = fore / fore_len[:, None]
+        k_anchor = int(np.argmin(np.einsum("ij,ij->i", u, f)))  # the largest flexion
+        first = int(np.searchsorted(t, t[k_anchor] - cfg.arm_pre_s))
+        if t.size - first < 4:
+            return None
+        phi = _swing_azimuth_rad(u[k_anchor], u[-1], cfg)
+        q = _chain_angles(u[first:], f[first:], phi)
+        tt = t[first:] - t_now
+        duration, onset, start, move = self._fit_clock(tt, q)
+        durations = np.full(4, duration)
+        onsets = np.full(4, onset)
+        method = "chain_min_jerk"
+        if cfg.chain_clocks != 1:
+            # the shoulder's pitch/roll and the yaw/elbow on clocks of their own
+            rms_one = self._chain_rms_rad
+            d1, o1, s1, m1 = self._fit_clock(tt, q[:, :2], None)
+            r1 = self._chain_rms_rad
+            d2, o2, s2, m2 = self._fit_clock(tt, q[:, 2:], 1)
+            r2 = self._chain_rms_rad
+            rms_two = math.sqrt(0.5 * (r1 * r1 + r2 * r2))
+            if cfg.chain_clocks == 2 or rms_one > cfg.chain_two_clock_ratio * rms_two:
+                durations = np.array([d1, d1, d2, d2])
+                onsets = np.array([o1, o1, o2, o2])
+                start, move = np.concatenate((s1, s2)), np.concatenate((m1, m2))
+                duration, onset = max(d1, d2), min(o1, o2)
+                self._chain_rms_rad = rms_two
+                method = "chain_two_clock_min_jerk"
+            else:
+                self._chain_rms_rad = rms_one
+        end_s = float(np.max(onsets + durations))
+        # the prediction, every 2.5 ms from the first fitted sample to the end of the movement
+        dt = 0.0025
+        k_end = min(round(cfg.horizon_s / dt), math.ceil(end_s / dt) + 2)
+        k_first = math.floor(tt[0] / dt)
+        if k_end <= max(k_first, 0) + 2:
+            k_end = max(k_first, 0) + 3
+        tg = np.arange(k_first, k_end + 1) * dt
+        progress = _min_jerk((tg[:, None] - onsets[None, :]) / durations[None, :])
+        q_pred = start[None, :] + move[None, :] * progress
+        u_p, f_p = _chain_directions(q_pred, phi)
+        recent = tt >= -0.03
+        drift = np.zeros(3)
+        if int(np.count_nonzero(recent)) >= 2:
+            x = tt[recent] - tt[recent].mean()
+            xx = float(x @ x)
+            if xx > 0.0:
+                drift = x @ (shoulder[first:][recent] - shoulder[first:][recent].mean(axis=0)) / xx
+        hand_p = (
+            shoulder[-1][None, :]
+            + tg[:, None] * drift[None, :]
+            + float(upper_len.sum()) / upper_len.size * u_p
+            + float(fore_len.sum()) / fore_len.size * f_p
+        )
+        k_now = -k_first
+        hand_p += (hand[-1] - hand_p[k_now])[None, :]
+        step = np.diff(hand_p, axis=0)
+        speed_p = np.sqrt(np.einsum("ij,ij->i", step, step)) / dt
+        peak, t_peak, az, el = _fast_phase_direction(
+            tg[:-1] + 0.5 * dt + t_now, hand_p[1:] - 0.5 * step, speed_p, cfg.fast_fraction
+        )
+        # the peak cannot be below a speed already seen (the causal estimates since the anchor)
+        seen = self._history.columns[1]
+        for row in self._window(float(t[k_anchor])):
+            if seen[row] > peak:
+                peak = seen[row]
+        return Forecast(
+            t_s=t_now,
+            peak_speed_mps=peak,
+            t_peak_s=t_peak,
+            azimuth_deg=az,
+            elevation_deg=el,
+            method=method,
+            duration_s=duration,
+            n_samples=int(tt.size),
+        )
+
+    def _fit_clock(
+        self, tt: np.ndarray, q: np.ndarray, elbow_column: int | None = 3
+    ) -> tuple[float, float, np.ndarray, np.ndarray]:
+        """One minimum-jerk clock for the joint angles ``q`` (n, k) [rad] sampled at ``tt`` [s]
+        (relative to now): ``q_k(t) = start_k + move_k * m((t - onset) / duration)``;
+        ``elbow_column`` is the column the elbow-end prior applies to (None: no such prior).
+
+        ``duration`` and the phase ``-onset / duration`` on a ``chain_grid_size`` grid (the
+        duration geometric in [``arm_min_duration_s``, ``arm_max_duration_s``], the phase in
+        [0.02, 0.95]), then ``chain_zoom_steps`` times on a 7 x 7 grid of a third of the previous
+        spacing around the best point; per grid point ``start`` and ``move`` by linear least
+        squares (closed form); the cost is the squared residuals over ``arm_angle_sigma_rad``
+        squared plus the priors on the elbow's end flexion and on ``ln duration``.
+        Returns ``(duration, onset, start, move)``; the fit's RMS residual (priors excluded) is
+        left in ``self._chain_rms_rad``."""
+        cfg = self.config
+        sigma = cfg.arm_angle_sigma_rad
+        y = q / sigma
+        inv_n = 1.0 / tt.size
+        y_mean = y.sum(axis=0) * inv_n
+        y_c = y - y_mean
+        sst = float(np.einsum("ij,ij->", y_c, y_c))
+        coarse_lt, coarse_ph, log_step, phase_step = self._chain_grid
+        elbow_end = math.radians(cfg.arm_elbow_end_deg) / sigma
+        elbow_sigma = math.radians(cfg.arm_elbow_end_sigma_deg) / sigma
+        log_prior = math.log(cfg.arm_prior_duration_s)
+        log_sigma = cfg.arm_log_duration_sigma
+
+        def costs(
+            lt: np.ndarray, ph: np.ndarray
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            x = np.exp(-lt)[:, None] * tt[None, :] + ph[:, None]
+            np.clip(x, 0.0, 1.0, out=x)
+            g = x * x * x * (10.0 + x * (6.0 * x - 15.0))
+            g_mean = g.sum(axis=1) * inv_n
+            g -= g_mean[:, None]
+            var = np.einsum("ij,ij->i", g, g)
+            cov = g @ y_c
+            ok = var > 1e-9
+            amp = cov / np.where(ok, var, 1.0)[:, None]
+            ssr = sst - np.einsum("ij,ij->i", cov, amp)
+            cost = ssr + ((lt - log_prior) / log_sigma) ** 2
+            if elbow_column is not None:
+                end = y_mean[elbow_column] + amp[:, elbow_column] * (1.0 - g_mean)
+                cost += ((end - elbow_end) / elbow_sigma) ** 2
+            cost[~ok | (ph < 0.0) | (ph > 1.0)] = np.inf
+            return cost, ssr, amp, g_mean
+
+        best = (math.inf, 0.0, 0.0, y_mean, np.zeros(q.shape[1]), sst)
+        spread = np.linspace(-1.0, 1.0, 7)
+        for level in range(cfg.chain_zoom_steps + 1):
+            if level == 0:
+                lt, ph = coarse_lt, coarse_ph
+            else:
+                lt = (best[1] + log_step * spread)[:, None].repeat(7, axis=1).ravel()
+                ph = np.clip(best[2] + phase_step * spread, 0.0, 1.0)[None, :].repeat(7, axis=0)
+                ph = ph.ravel()
+                log_step /= 3.0
+                phase_step /= 3.0
+            cost, ssr, amp, g_mean = costs(lt, ph)
+            k = int(np.argmin(cost))
+            if cost[k] < best[0]:
+                best = (
+                    float(cost[k]),
+                    float(lt[k]),
+                    float(ph[k]),
+                    y_mean - amp[k] * g_mean[k],
+                    amp[k],
+                    float(ssr[k]),
+                )
+        _, log_duration, phase, start, move, best_ssr = best
+        self._chain_rms_rad = sigma * math.sqrt(max(best_ssr, 0.0) / q.size)
+        duration = math.exp(log_duration)
+        return duration, -phase * duration, start * sigma, move * sigma
+
+    # ------------------------------------------------------------------ forecast (arm)
     def _arm_samples(self, since_s: float) -> np.ndarray:
         """The (t, shoulder, elbow, hand) rows of the arm ring since ``since_s``, oldest first."""
         ring = self._arm
-        times = ring.columns[0]
-        idx = []
-        for age in range(ring.count):
-            i = ring.index(age)
-            if times[i] < since_s:
-                break
-            idx.append(i)
-        idx.reverse()
-        return np.array([[column[i] for i in idx] for column in ring.columns], dtype=float).T
+        if ring.count == 0:
+            return np.zeros((0, 10))
+        order = (np.arange(ring.head - ring.count, ring.head)) % ring.capacity
+        rows = self._arm_rows[order]
+        return rows[int(np.searchsorted(rows[:, 0], since_s)) :]
 
     def _forecast_arm(self, t_now: float) -> Forecast | None:
-        """The default forecast: a minimum-jerk movement of the whole arm with one clock (see
-        the module docstring), or None when the arm samples cannot support it (the caller then
-        uses the grid variant)."""
+        """The swing-twist forecast (the previous default, and the chain's fallback): a
+        minimum-jerk movement of the whole arm with one clock (see the module docstring), or
+        None when the arm samples cannot support it (the caller then uses the grid variant)."""
         cfg = self.config
         data = self._arm_samples(t_now - cfg.arm_search_s)
         if data.shape[0] < 6:
@@ -1168,10 +1441,8 @@ class ThrowDetector:
         ring = self._history
         cols = ring.columns
         last = ring.index(0)
-        observed = [
-            [cols[k][i] for i in self._window(t_now - self.config.horizon_s)]
-            for k in range(len(cols))
-        ]
+        rows = self._window(t_now - self.config.horizon_s)
+        observed = [[cols[k][i] for i in rows] if k in (0, 1, 8, 9, 10) else [] for k in range(11)]
         return constant_acceleration_forecast(
             t_now,
             (cols[8][last], cols[9][last], cols[10][last]),
@@ -1180,6 +1451,68 @@ class ThrowDetector:
             observed,
             self.config,
         )
+
+
+def _swing_azimuth_rad(u_from: np.ndarray, u_to: np.ndarray, config: DetectorConfig) -> float:
+    """Azimuth [rad] of the frame whose y axis is the upper arm's swing axis from ``u_from`` to
+    ``u_to`` (unit directions; a forward swing turns about that frame's +y, like a falling
+    shoulder pitch); the forward azimuth when the swing is below ``chain_min_swing_deg`` or
+    about a near-vertical axis."""
+    nx = float(u_from[1] * u_to[2] - u_from[2] * u_to[1])
+    ny = float(u_from[2] * u_to[0] - u_from[0] * u_to[2])
+    if math.hypot(nx, ny) < math.sin(math.radians(config.chain_min_swing_deg)):
+        return math.radians(config.forward_azimuth_deg)
+    return math.atan2(-nx, ny)
+
+
+def _chain_angles(u: np.ndarray, f: np.ndarray, phi_rad: float) -> np.ndarray:
+    """The robot chain's joint angles (pitch about -y, roll about -x, yaw about -z along the
+    upper arm, elbow about -y; zero = hanging) [rad], (n, 4), of the unit upper-arm and forearm
+    directions ``u``, ``f`` (n, 3), in the frame turned about z by ``phi_rad``. Pitch is read in
+    (-pi/2, 3pi/2] (the joint range is [-1.0, 3.2] rad), yaw in (-pi, pi] and unwrapped along the
+    rows if it spans more than pi; yaw is undefined for a straight elbow (it then reads 0)."""
+    c, s = math.cos(phi_rad), math.sin(phi_rad)
+    ux = c * u[:, 0] + s * u[:, 1]
+    uy = -s * u[:, 0] + c * u[:, 1]
+    uz = u[:, 2]
+    fx = c * f[:, 0] + s * f[:, 1]
+    fy = -s * f[:, 0] + c * f[:, 1]
+    fz = f[:, 2]
+    roll = -np.arcsin(np.clip(uy, -1.0, 1.0))
+    pitch = np.arctan2(ux, -uz)
+    pitch[pitch < -0.5 * math.pi] += 2.0 * math.pi  # (-pi/2, 3pi/2]: the arm overhead is pi
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cr, sr = np.cos(roll), np.sin(roll)
+    x1 = cp * fx + sp * fz  # the forearm in the upper arm's frame before yaw: Rx(r) Ry(p) f
+    z1 = -sp * fx + cp * fz
+    y2 = cr * fy - sr * z1
+    z2 = sr * fy + cr * z1
+    elbow = np.arccos(np.clip(-z2, -1.0, 1.0))
+    yaw = np.arctan2(-y2, x1)
+    if yaw.size and float(yaw.max() - yaw.min()) > math.pi:
+        yaw = np.unwrap(yaw)
+    return np.column_stack((pitch, roll, yaw, elbow))
+
+
+def _chain_directions(q: np.ndarray, phi_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit upper-arm and forearm directions (n, 3) of the joint angles ``q`` (n, 4) [rad] of
+    :func:`_chain_angles` (its inverse)."""
+    pitch, roll, yaw, elbow = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cr, sr = np.cos(roll), np.sin(roll)
+    se = np.sin(elbow)
+    lx = se * np.cos(yaw)  # the forearm in the upper arm's frame: Rz(-yaw) Ry(-elbow) (0, 0, -1)
+    ly = -se * np.sin(yaw)
+    lz = -np.cos(elbow)
+    y1 = cr * ly + sr * lz  # Rx(-roll)
+    z1 = -sr * ly + cr * lz
+    fx = cp * lx - sp * z1  # Ry(-pitch)
+    fz = sp * lx + cp * z1
+    ux, uy, uz = cr * sp, -sr, -cr * cp
+    c, s = math.cos(phi_rad), math.sin(phi_rad)
+    u = np.column_stack((c * ux - s * uy, s * ux + c * uy, uz))
+    f = np.column_stack((c * fx - s * y1, s * fx + c * y1, fz))
+    return u, f
 
 
 def _arm_segments(
@@ -1359,31 +1692,26 @@ def constant_acceleration_forecast(
     accelerating hand, the speed at the horizon), the direction is that of the displacement over
     the predicted fast phase (observed and extrapolated samples, 2.5 ms apart).
     """
-    px, py, pz = position_m
-    vx, vy, vz = velocity_mps
-    ax, ay, az_ = acceleration_mps2
-    times = list(observed[0])
-    speed = list(observed[1])
-    pos = list(zip(observed[8], observed[9], observed[10], strict=True))
     dt = 0.0025
-    for k in range(1, round(config.horizon_s / dt) + 1):
-        h = k * dt
-        times.append(t_now + h)
-        speed.append(math.sqrt((vx + h * ax) ** 2 + (vy + h * ay) ** 2 + (vz + h * az_) ** 2))
-        hh = 0.5 * h * h
-        pos.append((px + h * vx + hh * ax, py + h * vy + hh * ay, pz + h * vz + hh * az_))
-    k = max(range(len(speed)), key=speed.__getitem__)
-    peak = speed[k]
-    lo = hi = k
-    while lo > 0 and speed[lo - 1] >= config.fast_fraction * peak:
-        lo -= 1
-    while hi < len(speed) - 1 and speed[hi + 1] >= config.fast_fraction * peak:
-        hi += 1
-    if hi == lo:
-        lo, hi = max(lo - 1, 0), min(hi + 1, len(speed) - 1)
-    d = [pos[hi][j] - pos[lo][j] for j in range(3)]
-    azimuth, elevation = _direction_deg(d[0], d[1], d[2])
-    return Forecast(t_now, peak, times[k], azimuth, elevation, method="constant_acceleration")
+    h = np.arange(1, round(config.horizon_s / dt) + 1) * dt
+    p0 = np.asarray(position_m, dtype=float)
+    v0 = np.asarray(velocity_mps, dtype=float)
+    a0 = np.asarray(acceleration_mps2, dtype=float)
+    vel = v0[None, :] + h[:, None] * a0[None, :]
+    times = np.concatenate((np.asarray(observed[0], dtype=float), t_now + h))
+    speed = np.concatenate(
+        (np.asarray(observed[1], dtype=float), np.sqrt(np.einsum("ij,ij->i", vel, vel)))
+    )
+    pos = np.concatenate(
+        (
+            np.column_stack([np.asarray(observed[k], dtype=float) for k in (8, 9, 10)]),
+            p0[None, :] + h[:, None] * v0[None, :] + (0.5 * h * h)[:, None] * a0[None, :],
+        )
+    )
+    peak, t_peak, azimuth, elevation = _fast_phase_direction(
+        times, pos, speed, config.fast_fraction
+    )
+    return Forecast(t_now, peak, t_peak, azimuth, elevation, method="constant_acceleration")
 
 
 # ---------------------------------------------------------------------------------------- truth

@@ -10,7 +10,11 @@ Every recording starts with ``still_s`` of the arm hanging still (calibration). 
 then has: a wind-up to the cocked pose (upper arm raised, elbow flexed, hand behind the elbow and
 above the shoulder), a short pause, the fast phase (all joints along a minimum-jerk profile of
 duration ``T``: the forearm whips over the top and the hand moves forward), and a follow-through
-back towards hanging. ``T`` is chosen so that the hand's peak speed is the requested one.
+back towards hanging. ``T`` is chosen so that the hand's peak speed is the requested one. By
+default all four joints share that one clock; ``ThrowSpec.distal_lag_s`` and
+``distal_duration_ratio`` start the yaw and elbow later and make them faster (the
+proximal-to-distal sequencing of real throws), for checking a forecast against motion that is
+not one clock (``random_throw`` leaves them at one clock).
 
 Truth (:class:`ThrowTruth`) is what the hand actually did, computed from the noise-free hand path
 sampled at 2 kHz: peak speed and its time, and the azimuth/elevation of the hand's displacement
@@ -88,6 +92,10 @@ class ThrowSpec:
             ends lower: more negative elevation).
         cocked_yaw_rad: External rotation in the cocked pose [rad] (curves the path sideways).
         pause_s: Pause in the cocked pose before the fast phase [s].
+        distal_lag_s: The yaw and elbow start their fast phase this much after the shoulder's
+            pitch and roll [s] (proximal-to-distal sequencing; 0: one clock for all joints, the
+            default, as :func:`random_throw` draws).
+        distal_duration_ratio: Their fast phase lasts this times the shoulder's (1: the same).
     """
 
     azimuth_deg: float = 0.0
@@ -95,6 +103,8 @@ class ThrowSpec:
     release_pitch_rad: float = 1.3
     cocked_yaw_rad: float = 0.3
     pause_s: float = 0.05
+    distal_lag_s: float = 0.0
+    distal_duration_ratio: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -260,7 +270,16 @@ def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def synthesize_throw(
     throw: ThrowSpec, operator: OperatorSpec, rng: np.random.Generator
 ) -> SyntheticRecording:
-    """One overhand throw with its truth (see the module docstring)."""
+    """One overhand throw with its truth (see the module docstring).
+
+    Raises:
+        ValueError: ``throw.distal_lag_s`` < 0 or ``throw.distal_duration_ratio`` <= 0.
+    """
+    if not (throw.distal_lag_s >= 0.0 and throw.distal_duration_ratio > 0.0):
+        raise ValueError(
+            f"ThrowSpec.distal_lag_s={throw.distal_lag_s} s must be >= 0 and "
+            f"distal_duration_ratio={throw.distal_duration_ratio} > 0"
+        )
     hanging = np.zeros(4)
     cocked = np.array([2.5, 0.25, throw.cocked_yaw_rad, 1.9])
     release = np.array([throw.release_pitch_rad, 0.1, -0.1, 0.15])
@@ -270,14 +289,27 @@ def synthesize_throw(
     t_fast = t_wind + wind_s + throw.pause_s
     azimuth = math.radians(throw.azimuth_deg)
 
-    def build(duration_s: float) -> Callable[[np.ndarray], np.ndarray]:
+    def one_clock(start_s: float, duration_s: float) -> Callable[[np.ndarray], np.ndarray]:
         return _joint_path(
             [
                 (t_wind, wind_s, hanging, cocked),
-                (t_fast, duration_s, cocked, release),
-                (t_fast + duration_s, 0.9, release, rest),
+                (start_s, duration_s, cocked, release),
+                (start_s + duration_s, 0.9, release, rest),
             ]
         )
+
+    def build(duration_s: float) -> Callable[[np.ndarray], np.ndarray]:
+        proximal = one_clock(t_fast, duration_s)
+        if throw.distal_lag_s == 0.0 and throw.distal_duration_ratio == 1.0:
+            return proximal
+        distal = one_clock(t_fast + throw.distal_lag_s, duration_s * throw.distal_duration_ratio)
+
+        def q_of_t(t: np.ndarray) -> np.ndarray:
+            q = proximal(t)
+            q[:, 2:] = distal(t)[:, 2:]
+            return q
+
+        return q_of_t
 
     # the hand speed scales with 1/T for a fixed path: pick T for the requested peak
     probe_t = np.linspace(t_fast, t_fast + 1.0, 4001)
@@ -285,8 +317,9 @@ def synthesize_throw(
     unit_peak = float(np.max(_speed_profile(probe_t, probe_hand)))
     duration = float(np.clip(unit_peak / throw.peak_speed_mps, 0.08, 0.45))
     q_of_t = build(duration)
-    end_s = t_fast + duration + 1.3
-    dense_t = np.arange(t_fast - 0.2, t_fast + duration + 0.2, 1.0 / _TRUTH_RATE_HZ)
+    late_s = max(throw.distal_lag_s + duration * throw.distal_duration_ratio - duration, 0.0)
+    end_s = t_fast + duration + late_s + 1.3
+    dense_t = np.arange(t_fast - 0.2, t_fast + duration + late_s + 0.2, 1.0 / _TRUTH_RATE_HZ)
     _, dense_hand, _, _ = _arm(q_of_t(dense_t), operator, azimuth)
     truth = _truth(dense_t, dense_hand, duration)
     recording = _sample(q_of_t, end_s, operator, azimuth, rng, "synthetic throw")

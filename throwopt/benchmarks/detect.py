@@ -18,10 +18,14 @@
   (skipped, saying why, when absent). Pass: detected once, lead >= 30 ms, speed within 10 %,
   azimuth within 5 deg. Each failing recording says why, with what the hand and elbow were
   doing 30 ms before the peak (read from the whole recording: the latest admissible moment).
-* The previous default (``forecast_method="grid"``), the closed form and the joint-space
-  forecast side by side (cost, synthetic, real), and a rotation check: each real pitch turned
+* The other forecasts (``"arm"``, the previous default; ``"grid"``, the one before; the
+  closed form and the joint-space forecast) side by side (cost, synthetic, real), and a rotation check: each real pitch turned
   40 deg about z with the forward axis turned to match; the first forecast's azimuth must turn
   by 40 deg (a method leaning on the frame fails).
+* Model mismatch: the default generator moves all four joints on one clock, the model of the
+  default forecast. ``model_mismatch`` repeats the seed's operators with the yaw and elbow
+  starting 10 or 20 ms after the shoulder (``ThrowSpec.distal_lag_s``), for the one-clock
+  chain, the chain that picks one or two clocks, and the swing-twist arm forecast.
 * ``--also-body-frame`` also runs ``csv/`` (throws go sideways, +77..+144 deg) with the default
   +x forward axis and with the forward axis learned at calibration
   (:func:`throwopt.intent.learn_forward_azimuth_deg`, the first still second).
@@ -52,7 +56,14 @@ from throwopt.intent import (
     learn_forward_azimuth_deg,
 )
 from throwopt.recording import Recording, read_recording
-from throwopt.synthetic import OperatorSpec, ThrowSpec, synthesize_throw, synthetic_set
+from throwopt.synthetic import (
+    OperatorSpec,
+    ThrowSpec,
+    random_operator,
+    random_throw,
+    synthesize_throw,
+    synthetic_set,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -89,6 +100,7 @@ class _Detection:
 
     start: ThrowStarted
     refits: list[Forecast]
+    chain_fit_rms_deg: float = math.nan  # of the first forecast's chain fit (NaN: none)
 
 
 def _run(recording: Recording, config: DetectorConfig) -> list[_Detection]:
@@ -97,7 +109,8 @@ def _run(recording: Recording, config: DetectorConfig) -> list[_Detection]:
     for frame in recording.frames():
         for event in detector.update(frame):
             if isinstance(event, ThrowStarted):
-                found.append(_Detection(event, []))
+                rms = detector.chain_fit_rms_deg if config.forecast_method == "chain" else math.nan
+                found.append(_Detection(event, [], rms))
             elif isinstance(event, ForecastUpdated) and found:
                 found[-1].refits.append(event.forecast)
     return found
@@ -139,6 +152,8 @@ def _judge(
         return out
     first = found[0].start
     out["rules_lead_s"] = t_peak_s - first.t_detected_s
+    out["forecast_method"] = first.forecast.method
+    out["chain_fit_rms_deg"] = found[0].chain_fit_rms_deg
     out["forecast"] = _errors(first.forecast, peak_mps, t_peak_s, azimuth_deg)
     out["baseline"] = _errors(first.baseline, peak_mps, t_peak_s, azimuth_deg)
     out["forecast"]["elevation_error_deg"] = first.forecast.elevation_deg - elevation_deg
@@ -169,6 +184,13 @@ def _judge(
         why.append(f"azimuth error {f['azimuth_error_deg']:+.1f} deg (> 5)")
     out["passed"] = not why
     out["passed_without_lead"] = len(found) == 1 and speed_ok and azimuth_ok
+    rms = found[0].chain_fit_rms_deg
+    if why and first.forecast.method == "arm_min_jerk" and math.isfinite(rms):
+        why.append(
+            f"the joint-chain fit left an RMS residual of {rms:.1f} deg (synthetic one-clock "
+            "throws: 0.3-0.6 deg): the arm was not one minimum-jerk movement on one clock, so "
+            "the swing-twist arm forecast was used"
+        )
     if why and context:
         why.append(context)
     out["why"] = "; ".join(why) if why else "meets the targets"
@@ -226,8 +248,8 @@ def _context_text(c: dict) -> str:
         f"come), its velocity {c['velocity_azimuth_off_fast_phase_deg']:+.0f} deg off the "
         f"fast-phase direction (the path still had to turn that far), the elbow "
         f"{c['elbow_extension_deg']:.0f} deg into its extension, the fast phase "
-        f"{1000 * c['fast_phase_before_peak_s']:.0f} ms old; the one-clock arm model must "
-        "extrapolate the rest, and a pitch's trunk, shoulder and elbow peak in turn"
+        f"{1000 * c['fast_phase_before_peak_s']:.0f} ms old; a one-clock minimum-jerk model of "
+        "the arm must extrapolate the rest, and a pitch's trunk, shoulder and elbow peak in turn"
     )
 
 
@@ -241,6 +263,21 @@ def _stats(values: list[float]) -> dict[str, float]:
         "p90_abs": float(np.percentile(array, 90)),
         "max_abs": float(np.max(array)),
     }
+
+
+def _lead_stats(leads: list[float]) -> dict[str, float]:
+    """Median/min of the first forecast's lead [s] and the share with lead >= 30 ms (leads are
+    signed: ``median_abs`` is kept for older readers of the JSON and equals the median when all
+    leads are positive)."""
+    out = _stats(leads)
+    if leads:
+        array = np.asarray(leads, dtype=float)
+        out.update(
+            median=float(np.median(array)),
+            min=float(np.min(array)),
+            share_at_least_30ms=float(np.mean(array >= 0.03)),
+        )
+    return out
 
 
 def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
@@ -277,6 +314,7 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
         "forecast_frames": len(forecast_ns),
         "forecast_frame_share": len(forecast_ns) / max(int(us.size), 1),
         "forecast_frame_p50_us": float(np.percentile(fus, 50)),
+        "forecast_frame_p99_us": float(np.percentile(fus, 99)),
         "forecast_frame_max_us": float(np.max(fus)),
         "budget_us": 50.0,
         "meets_budget_p99": bool(np.percentile(us, 99) <= 50.0),
@@ -377,7 +415,7 @@ def evaluate_synthetic(config: DetectorConfig, seed: int, n_throws: int, n_non: 
         },
         "n_non_throws": n_non_total,
         "false_detections": false_detections,
-        "lead_s": _stats([r["forecast"]["lead_s"] for r in detected]),
+        "lead_s": _lead_stats([r["forecast"]["lead_s"] for r in detected]),
         "speed_error": {
             "min_jerk": _stats([r["forecast"]["speed_error"] for r in detected]),
             "baseline": _stats([r["baseline"]["speed_error"] for r in detected]),
@@ -388,6 +426,53 @@ def evaluate_synthetic(config: DetectorConfig, seed: int, n_throws: int, n_non: 
         },
         "refinement": _refinement_summary(detected),
         "throws": throws,
+    }
+
+
+def evaluate_sequenced(
+    config: DetectorConfig, seed: int, n_throws: int, lag_s: float, duration_ratio: float
+) -> dict[str, Any]:
+    """The model-mismatch check: throws by random operators whose yaw and elbow start
+    ``lag_s`` after the shoulder and last ``duration_ratio`` times as long (proximal-to-distal
+    sequencing, which the default generator does not have): pass rate (15 % / 5 deg), lead
+    and errors of the first forecast, and which forecast made it."""
+    rng = np.random.default_rng(seed)
+    throws = []
+    methods: dict[str, int] = {}
+    for _ in range(n_throws):
+        operator = random_operator(rng)
+        spec = dataclasses.replace(
+            random_throw(rng), distal_lag_s=lag_s, distal_duration_ratio=duration_ratio
+        )
+        sample = synthesize_throw(spec, operator, rng)
+        truth = sample.truth
+        assert truth is not None  # synthesize_throw always gives one
+        found = _run(sample.recording, config)
+        result = _judge(
+            found,
+            truth.peak_speed_mps,
+            truth.t_peak_s,
+            truth.azimuth_deg,
+            truth.elevation_deg,
+            max_speed_error=0.15,
+        )
+        if found:
+            method = found[0].start.forecast.method
+            methods[method] = methods.get(method, 0) + 1
+        throws.append(result)
+    detected = [r for r in throws if "forecast" in r]
+    n = max(len(throws), 1)
+    return {
+        "seed": seed,
+        "distal_lag_s": lag_s,
+        "distal_duration_ratio": duration_ratio,
+        "n_throws": len(throws),
+        "pass_rate_issue": sum(r["passed_without_lead"] for r in throws) / n,
+        "pass_rate": sum(r["passed"] for r in throws) / n,
+        "lead_s": _lead_stats([r["forecast"]["lead_s"] for r in detected]),
+        "speed_error": _stats([r["forecast"]["speed_error"] for r in detected]),
+        "azimuth_error_deg": _stats([r["forecast"]["azimuth_error_deg"] for r in detected]),
+        "methods": methods,
     }
 
 
@@ -557,7 +642,9 @@ def run(args: argparse.Namespace) -> int:
     mocap_dir = Path(args.mocap_dir)
     payload["real_throwaligned"] = evaluate_real(config, mocap_dir, "csv_throwaligned")
     others = {}
-    for method in ("grid", "closed_form", "joint"):
+    for method in [
+        m for m in ("chain", "arm", "grid", "closed_form", "joint") if m != config.forecast_method
+    ]:
         other = dataclasses.replace(config, forecast_method=method)
         others[method] = {
             "cost": measure_cost(other),
@@ -567,9 +654,23 @@ def run(args: argparse.Namespace) -> int:
             "real_throwaligned": evaluate_real(other, mocap_dir, "csv_throwaligned"),
         }
     payload["other_methods"] = others
+    variants = {
+        "chain, one clock": dataclasses.replace(config, forecast_method="chain", chain_clocks=1),
+        "chain, better of one/two clocks": dataclasses.replace(
+            config, forecast_method="chain", chain_clocks=0
+        ),
+        "arm": dataclasses.replace(config, forecast_method="arm"),
+    }
+    payload["model_mismatch"] = {
+        name: [
+            evaluate_sequenced(variant, args.seed, args.n_throws, lag_s, ratio)
+            for lag_s, ratio in ((0.0, 1.0), (0.01, 1.0), (0.02, 0.8))
+        ]
+        for name, variant in variants.items()
+    }
     payload["rotation_check"] = {
-        "arm": rotation_check(config, mocap_dir),
-        "grid": rotation_check(dataclasses.replace(config, forecast_method="grid"), mocap_dir),
+        method: rotation_check(dataclasses.replace(config, forecast_method=method), mocap_dir)
+        for method in dict.fromkeys((config.forecast_method, "arm", "grid"))
     }
     if args.also_body_frame:
         payload["real_body_frame_default_axis"] = evaluate_real(config, mocap_dir, "csv")
@@ -581,7 +682,10 @@ def run(args: argparse.Namespace) -> int:
         f"cost at 240 Hz ({config.forecast_method}): p50 {cost['p50_us']:.1f} us, p99 "
         f"{cost['p99_us']:.1f} us, max {cost['max_us']:.0f} us; frames without a forecast p99 "
         f"{cost['rules_only_p99_us']:.1f} us; forecast frames ({100 * cost['forecast_frame_share']:.1f}"
-        f" % of frames) p50 {cost['forecast_frame_p50_us']:.0f} us"
+        f" % of frames) p50 {cost['forecast_frame_p50_us']:.0f} us, max "
+        f"{cost['forecast_frame_max_us']:.0f} us (budget 50 us: "
+        f"{'met' if cost['meets_budget_every_frame'] else 'NOT met'} on every frame, "
+        f"{'met' if cost['meets_budget_p99'] else 'NOT met'} at p99)"
     )
     for syn in [payload["synthetic"], *payload["synthetic_validation"]]:
         s, a = syn["speed_error"]["min_jerk"], syn["azimuth_error_deg"]["min_jerk"]
@@ -595,7 +699,9 @@ def run(args: argparse.Namespace) -> int:
         )
         if s.get("n"):
             print(
-                f"  lead median {1000 * syn['lead_s']['median_abs']:.0f} ms; |speed error| median "
+                f"  lead median {1000 * syn['lead_s']['median']:.0f} ms, min "
+                f"{1000 * syn['lead_s']['min']:.0f} ms, >= 30 ms on "
+                f"{100 * syn['lead_s']['share_at_least_30ms']:.0f} %; |speed error| median "
                 f"{100 * s['median_abs']:.0f} % p90 {100 * s['p90_abs']:.0f} % (baseline "
                 f"{100 * sb['median_abs']:.0f} %); |azimuth error| median {a['median_abs']:.1f} "
                 f"p90 {a['p90_abs']:.1f} deg (baseline {ab['median_abs']:.1f})"
@@ -618,6 +724,17 @@ def run(args: argparse.Namespace) -> int:
             f"{100 * osyn['speed_error']['min_jerk'].get('median_abs', math.nan):.0f} %"
             + ("" if real["skipped"] else f"; real {real['n_passed']}/{real['n']}")
         )
+    print(
+        "model mismatch (yaw and elbow start later than the shoulder; seed "
+        f"{args.seed} operators): first forecast within 15 % / 5 deg"
+    )
+    for name, rows in payload["model_mismatch"].items():
+        cells = ", ".join(
+            f"lag {1000 * r['distal_lag_s']:.0f} ms x{r['distal_duration_ratio']:g}: "
+            f"{100 * r['pass_rate_issue']:.0f} %"
+            for r in rows
+        )
+        print(f"  {name}: {cells}")
     for method, check in payload["rotation_check"].items():
         if not check["skipped"]:
             print(
