@@ -112,12 +112,19 @@ def test_position_and_velocity_are_continuous_at_both_handovers(model, plan, see
     phases = [o.phase for o in out]
     entry = phases.index(BlendPhase.AUTO)
     back = max(k for k, p in enumerate(phases) if p is not BlendPhase.MANUAL) + 1
-    # at the first plan tick and at the first manual tick again, alpha = d alpha/dt = 0:
-    for k in (entry, back):
+    # alpha's rise starts from rest at the last manual tick before the plan (by default; with
+    # first_tick_manual at the plan's first tick), and the hand-back ends at rest: there the
+    # command is exactly the manual one
+    for k in (entry - 1, back):
         o = out[k]
         target = manual(o.t_s)
+        assert o.alpha == 0.0
         np.testing.assert_allclose(o.q_cmd_rad, target.q_rad, atol=1e-12, err_msg=f"tick {k}")
         np.testing.assert_allclose(o.dq_cmd_rad_s, target.dq_rad_s, atol=1e-12, err_msg=f"tick {k}")
+    assert 0.0 < out[entry].alpha < 1.0, "the plan's first tick is already blended"
+    delayed = run(Blender(model.max_dq_rad_s, BlendConfig(first_tick_manual=True)), manual, plan)
+    assert delayed[entry].phase is BlendPhase.AUTO and delayed[entry].alpha == 0.0
+    np.testing.assert_allclose(delayed[entry].q_cmd_rad, manual(delayed[entry].t_s).q_rad)
     # commanded velocity vs. the finite difference of the commanded position: consistent
     q = np.array([o.q_cmd_rad for o in out])
     v = np.array([o.dq_cmd_rad_s for o in out])
@@ -179,3 +186,56 @@ def test_bad_use_raises(model, plan) -> None:
         BlendConfig(alpha_max=1.5)
     with pytest.raises(StateError):
         ManualTarget(np.full(4, np.nan), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4))
+
+
+@pytest.mark.parametrize("seed", [41, 42])
+def test_applied_torque_is_the_blend_of_the_two_laws(model, plan, seed) -> None:
+    """At any arm state, the firmware law on the blended command gives (1 - a) manual law +
+    a plan law, through the whole rise (the laws evaluated separately, from the inputs)."""
+    rng = np.random.default_rng(seed)
+    manual = manual_path(seed, model)
+    blender = Blender(model.max_dq_rad_s)
+    out = run(blender, manual, plan, ticks=40)
+    frames = plan.frames
+    rising = [o for o in out if o.phase is BlendPhase.AUTO and 0.0 < o.alpha < 1.0]
+    assert rising, "the rise must take at least one tick with 0 < alpha < 1"
+    assert any(abs(o.alpha_rate_per_s) > 1.0 for o in rising)
+    for o in rising:
+        m = manual(o.t_s)
+        k = o.plan_index
+        for _ in range(5):
+            q = o.q_auto_rad + rng.normal(0.0, 0.2, 4)
+            dq = frames.dq_rad_s[k] + rng.normal(0.0, 3.0, 4)
+
+            def law(p, v, kp, kd, ff, q=q, dq=dq):
+                return kp * (p - q) + kd * (v - dq) + ff
+
+            applied = law(o.q_cmd_rad, o.dq_cmd_rad_s, o.kp_nm_rad, o.kd_nm_s_rad, o.tau_ff_nm)
+            manual_law = law(m.q_rad, m.dq_rad_s, m.kp_nm_rad, m.kd_nm_s_rad, m.tau_ff_nm)
+            plan_law = law(
+                frames.q_rad[k],
+                frames.dq_rad_s[k],
+                frames.kp_nm_rad,
+                frames.kd_nm_s_rad,
+                frames.tau_ff_nm[k],
+            )
+            expected = (1 - o.alpha) * manual_law + o.alpha * plan_law
+            np.testing.assert_allclose(applied, expected, atol=1e-9)
+
+
+def test_without_torque_blending_the_applied_torque_is_not_the_blend(model, plan) -> None:
+    """The check above can fail: with plain command blending it does (different gains)."""
+    manual = manual_path(41, model)
+    blender = Blender(model.max_dq_rad_s, BlendConfig(blend_torques=False))
+    out = run(blender, manual, plan, ticks=40)
+    o = next(o for o in out if o.phase is BlendPhase.AUTO and 0.0 < o.alpha < 1.0)
+    m = manual(o.t_s)
+    frames = plan.frames
+    k = o.plan_index
+    q, dq = o.q_auto_rad, frames.dq_rad_s[k]
+    applied = o.kp_nm_rad * (o.q_cmd_rad - q) + o.kd_nm_s_rad * (o.dq_cmd_rad_s - dq) + o.tau_ff_nm
+    manual_law = m.kp_nm_rad * (m.q_rad - q) + m.kd_nm_s_rad * (m.dq_rad_s - dq) + m.tau_ff_nm
+    plan_law = frames.kp_nm_rad * (frames.q_rad[k] - q) + frames.tau_ff_nm[k]
+    plan_law = plan_law + frames.kd_nm_s_rad * (frames.dq_rad_s[k] - dq)
+    expected = (1 - o.alpha) * manual_law + o.alpha * plan_law
+    assert np.max(np.abs(applied - expected)) > 0.1

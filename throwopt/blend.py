@@ -7,17 +7,22 @@ A pure state machine (STYLE 4), fed with values and ``now_s`` once per control p
 ``AUTO``
     An accepted plan runs from ``start_s``: ``q_auto`` is its MIT frame for the current tick.
     alpha rises from 0 towards ``alpha_max`` (1 = fully automatic) along a jerk-limited Ruckig
-    trajectory that starts at rest, so the command leaves the manual one with continuous
-    position and velocity.
+    trajectory that starts at rest at the last manual tick (or, with
+    ``BlendConfig.first_tick_manual``, at the plan's first tick), so the command leaves the
+    manual one without a jump beyond the velocity limit.
 ``HANDBACK``
     After the plan's last frame (the throw is over, the arm at rest) ``q_auto`` follows an online
     Ruckig trajectory from the plan's last commanded state to the *live* manual target, while
     alpha falls to 0 along another, gentler Ruckig trajectory that ends at rest. When it reaches
     0 the blender is back in ``MANUAL`` and the command is exactly the manual one.
 
-Velocity and feed-forward torque are those of the blended position:
-``v = (1 - alpha) v_manual + alpha v_auto + alpha_dot (q_auto - q_manual)`` and
-``tau_ff = (1 - alpha) tau_manual + alpha tau_auto`` (gains are blended the same way).
+Velocities and gains are blended like positions, ``v = (1 - alpha) v_manual + alpha v_auto``.
+The feed-forward torque is chosen so that the torque the firmware applies,
+``kp (p* - q) + kd (v* - dq) + tau_ff``, is at any arm state the blend of the two control laws'
+torques (``BlendConfig.blend_torques``, default):
+``tau_ff = (1 - a) tau_m + a tau_a + a (1 - a) [(kp_m - kp_a)(q_m - q_a) + (kd_m - kd_a)(v_m - v_a)]``.
+(With ``blend_torques=False``: plain blends, and ``v`` the derivative of the blended position,
+``+ alpha_dot (q_auto - q_manual)``.)
 
 **The velocity limit holds per tick by construction.** One tick's step of the blend is
 ``(1 - a1) dq_m + a1 dq_a + (a1 - a0)(q_a0 - q_m0)``; with both the manual and the automatic
@@ -78,7 +83,11 @@ class BlendConfig:
         alpha_max: alpha while a plan runs (0..1; 1 = fully automatic).
         period_s: Control period [s]; :meth:`Blender.step` is called once per period.
         rise_max_rate_per_s, rise_max_accel_per_s2, rise_max_jerk_per_s3: Ruckig limits of
-            alpha's rise [1/s, 1/s^2, 1/s^3]. The default reaches 1 in about 50 ms.
+            alpha's rise [1/s, 1/s^2, 1/s^3]. The default reaches 1 in 20 ms (alpha 0, 0.5, 1
+            on three ticks). Until alpha is 1 the arm gets the manual law's torque in part,
+            which the plan did not count on; measured on 8 synthetic operators (assisted vs
+            plan, median/worst direction, with ``first_tick_manual``): a 50 ms rise 3.0/11 deg,
+            20 ms 2.5/3.5 deg, a jump in one tick 1.3/2.3 deg.
         fall_max_rate_per_s, fall_max_accel_per_s2, fall_max_jerk_per_s3: Ruckig limits of
             alpha's fall back to 0. The default takes about 0.9 s from 1.
         handback_velocity_share: Velocity limit of the hand-back trajectory, as a share of the
@@ -87,13 +96,24 @@ class BlendConfig:
             and jerk [rad/s^3] limits (every joint).
         velocity_margin: Share of the joint velocity limit one tick of the blended command may
             use (<= 1).
+        first_tick_manual: Keep alpha at 0 on the plan's first tick (its first frame then runs
+            on the manual command, and the command equals the manual one there). Off by default:
+            alpha's rise starts at the tick before the plan (the last manual one), so the plan's
+            frame 0 already runs at alpha 0.5 with the default rise. Measured
+            (``throwopt evaluate``, 8 synthetic operators, assisted vs plan, median/worst):
+            on, 2.3/3.5 deg and 1.7/4.0 %; off, 0.6/1.3 deg and 0.8/1.6 %.
+        blend_torques: Make the applied torque the blend of the two control laws' torques,
+            ``(1 - alpha) tau_manual_law + alpha tau_auto_law``, with a feed-forward term (see
+            the module docstring). Without it the firmware multiplies blended errors by blended
+            gains, and ``alpha_dot (q_auto - q_manual)`` in ``v*`` acts through the manual
+            ``kd``: 7 N m against the throw during a 50 ms rise, -35 deg in a 20 ms one.
     """
 
     alpha_max: float = 1.0
     period_s: float = 0.01
-    rise_max_rate_per_s: float = 40.0
-    rise_max_accel_per_s2: float = 2500.0
-    rise_max_jerk_per_s3: float = 2.5e5
+    rise_max_rate_per_s: float = 100.0
+    rise_max_accel_per_s2: float = 2.0e4
+    rise_max_jerk_per_s3: float = 4.0e6
     fall_max_rate_per_s: float = 1.5
     fall_max_accel_per_s2: float = 15.0
     fall_max_jerk_per_s3: float = 150.0
@@ -101,6 +121,8 @@ class BlendConfig:
     handback_max_accel_rad_s2: float = 60.0
     handback_max_jerk_rad_s3: float = 1500.0
     velocity_margin: float = 1.0
+    blend_torques: bool = True
+    first_tick_manual: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.alpha_max) and 0.0 <= self.alpha_max <= 1.0):
@@ -359,6 +381,11 @@ class Blender:
         return self._plan
 
     @property
+    def start_s(self) -> float:
+        """When the running plan's frame 0 was (or will be) sent [s]."""
+        return self._start_s
+
+    @property
     def last_output(self) -> BlendOutput | None:
         return self._last
 
@@ -394,7 +421,7 @@ class Blender:
             c.rise_max_accel_per_s2,
             c.rise_max_jerk_per_s3,
         )
-        self._engage_pending = True
+        self._engage_pending = c.first_tick_manual
         self._window = "entry"
         logger.info(
             "plan engaged at %.3f s: %d frames, alpha_max %.2f", start_s, frames.count, c.alpha_max
@@ -592,7 +619,25 @@ class Blender:
         offset = q_auto - manual.q_rad
         one_minus = 1.0 - alpha
         q_cmd = manual.q_rad + alpha * offset
-        dq_cmd = one_minus * manual.dq_rad_s + alpha * dq_auto + rate * offset
+        dq_cmd = one_minus * manual.dq_rad_s + alpha * dq_auto
+        if not self.config.blend_torques:
+            dq_cmd = dq_cmd + rate * offset  # the derivative of the blended position
+        kp_cmd = one_minus * manual.kp_nm_rad + alpha * kp_auto
+        kd_cmd = one_minus * manual.kd_nm_s_rad + alpha * kd_auto
+        tau_cmd = one_minus * manual.tau_ff_nm + alpha * tau_auto
+        if self.config.blend_torques:
+            # The firmware applies kp (p* - q) + kd (v* - dq) + tau_ff. With blended p*, v* and
+            # gains that is not the blend of the two laws' torques: the gains multiply the
+            # blended errors. This term makes the applied torque exactly
+            # (1 - alpha) tau_manual_law + alpha tau_auto_law at any arm state. v* is the blend
+            # of the velocities, without alpha_dot (q_auto - q_manual): through kd that term
+            # braked the throw (7 N m in a 50 ms rise), and in a 20 ms rise it is a 20 rad/s
+            # spike of the setpoint.
+            tau_cmd = (
+                tau_cmd
+                + alpha * one_minus * (manual.kp_nm_rad - kp_auto) * (manual.q_rad - q_auto)
+                + alpha * one_minus * (manual.kd_nm_s_rad - kd_auto) * (manual.dq_rad_s - dq_auto)
+            )
         return BlendOutput(
             t_s=float(now_s),
             phase=phase,
@@ -602,9 +647,9 @@ class Blender:
             q_auto_rad=_readonly(q_auto),
             q_cmd_rad=_readonly(q_cmd),
             dq_cmd_rad_s=_readonly(dq_cmd),
-            tau_ff_nm=_readonly(one_minus * manual.tau_ff_nm + alpha * tau_auto),
-            kp_nm_rad=_readonly(one_minus * manual.kp_nm_rad + alpha * kp_auto),
-            kd_nm_s_rad=_readonly(one_minus * manual.kd_nm_s_rad + alpha * kd_auto),
+            tau_ff_nm=_readonly(tau_cmd),
+            kp_nm_rad=_readonly(kp_cmd),
+            kd_nm_s_rad=_readonly(kd_cmd),
             plan_index=plan_index,
             is_alpha_limited=is_limited,
         )
