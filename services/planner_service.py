@@ -21,6 +21,7 @@ table): a plan reply or an error reply, never silence and never a crash.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import json
 import logging
@@ -39,7 +40,7 @@ from typing import Any, Protocol
 import zenoh
 
 from throwopt.errors import ConfigError
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.result import Plan, PlanRequest, PlanStatus
 from throwopt.transport import (
     PLAN_KEY,
     add_zenoh_arguments,
@@ -138,6 +139,12 @@ class PlannerService:
         test_delay_s: Testing only: extra latency before each solve [s], to make a slow planner.
         samples_dtype: dtype of the 1 ms samples on the wire (``"<f4"`` or ``"<f8"``).
         warm_up: Solve :data:`WARM_UP_REQUEST` in each worker before serving.
+        reply_margin_ms: Of a request's ``timeout_ms`` (the querier's whole budget, counted from
+            the query's arrival here), this much is kept for what follows the solve: checking
+            the plan, encoding and sending the reply, the querier decoding it [ms]. The planner
+            gets ``timeout_ms`` less the time the request waited in the queue and this margin;
+            a request with nothing left is answered ``planner_timeout`` at once. Measured for a
+            mid-throw plan: encode 0.16 ms, decode 0.26 ms, 45 kB on loopback.
     """
 
     def __init__(
@@ -152,6 +159,7 @@ class PlannerService:
         test_delay_s: float = 0.0,
         samples_dtype: str = "<f4",
         warm_up: bool = True,
+        reply_margin_ms: float = 2.0,
     ) -> None:
         if workers < 1:
             raise ConfigError(f"workers={workers} must be >= 1")
@@ -166,8 +174,11 @@ class PlannerService:
         self.name = name or process_name("planner")
         self.test_delay_s = float(test_delay_s)
         self.samples_dtype = samples_dtype
+        if not (math.isfinite(reply_margin_ms) and reply_margin_ms >= 0.0):
+            raise ConfigError(f"reply_margin_ms={reply_margin_ms} must be finite and >= 0 ms")
         self.warm_up = warm_up
-        self._queue: queue.Queue[tuple[zenoh.Query, PlanRequest]] = queue.Queue(max_queue)
+        self.reply_margin_ms = float(reply_margin_ms)
+        self._queue: queue.Queue[tuple[zenoh.Query, PlanRequest, float]] = queue.Queue(max_queue)
         self._stopping = threading.Event()
         self._threads: list[threading.Thread] = []
         self._ready = threading.Barrier(workers + 1)
@@ -211,7 +222,7 @@ class PlannerService:
             self._queryable = None
         while True:
             try:
-                query, _ = self._queue.get_nowait()
+                query, _, _ = self._queue.get_nowait()
             except queue.Empty:
                 break
             self._reply_error(query, ErrorReply(ErrorCode.SHUTTING_DOWN, "the service is stopping"))
@@ -250,6 +261,7 @@ class PlannerService:
                 self._by_code[code] += 1
 
     def _on_query(self, query: zenoh.Query) -> None:
+        received_s = time.perf_counter()
         self._count("received")
         try:
             if self._stopping.is_set():
@@ -272,7 +284,7 @@ class PlannerService:
                 self._reply_error(query, ErrorReply.from_wire_error(exc))
                 return
             try:
-                self._queue.put_nowait((query, request))
+                self._queue.put_nowait((query, request, received_s))
             except queue.Full:
                 self._reply_error(
                     query,
@@ -313,16 +325,50 @@ class PlannerService:
             return
         while not self._stopping.is_set():
             try:
-                query, request = self._queue.get(timeout=0.05)
+                query, request, received_s = self._queue.get(timeout=0.05)
             except queue.Empty:
                 continue
-            self._serve(planner, query, request)
+            self._serve(planner, query, request, received_s)
 
-    def _serve(self, planner: PlannerLike, query: zenoh.Query, request: PlanRequest) -> None:
+    def _budgeted(self, request: PlanRequest, received_s: float) -> PlanRequest | None:
+        """``request`` with the solver's share of its deadline; ``None`` if none is left."""
+        if request.timeout_ms is None:
+            return request
+        waited_ms = 1e3 * (time.perf_counter() - received_s)
+        left_ms = request.timeout_ms - waited_ms - self.reply_margin_ms
+        if left_ms <= 0.0:
+            return None
+        return dataclasses.replace(request, timeout_ms=left_ms)
+
+    def _serve(
+        self, planner: PlannerLike, query: zenoh.Query, request: PlanRequest, received_s: float
+    ) -> None:
         try:
             if self.test_delay_s > 0.0:
                 time.sleep(self.test_delay_s)  # testing only: simulate a slow planner
-            plan = planner.solve(request)
+            budgeted = self._budgeted(request, received_s)
+            if budgeted is None:
+                waited_ms = 1e3 * (time.perf_counter() - received_s)
+                self._reply_error(
+                    query,
+                    ErrorReply(
+                        ErrorCode.PLANNER_TIMEOUT,
+                        f"the request waited {waited_ms:.1f} ms here; its timeout_ms="
+                        f"{request.timeout_ms:g} less the {self.reply_margin_ms:g} ms reply "
+                        "margin leaves no time to solve",
+                        PlanStatus.TIMEOUT,
+                    ),
+                )
+                return
+            plan = planner.solve(budgeted)
+            logger.debug(
+                "%s %.1f ms after arrival (solve %.1f ms of a %s ms budget): %s",
+                plan.status.value,
+                1e3 * (time.perf_counter() - received_s),
+                plan.solve_time_ms,
+                "default" if budgeted.timeout_ms is None else f"{budgeted.timeout_ms:.1f}",
+                plan.message,
+            )
         except Exception as exc:
             logger.exception("planner raised on %s", request)
             self._reply_error(query, ErrorReply(ErrorCode.INTERNAL, f"the planner raised: {exc}"))

@@ -184,11 +184,13 @@ class DoublePlannerPort:
         self.corrupt = corrupt
         self.plan_options = plan_options
         self.requests: list[PlanRequest] = []
+        self.submissions: list[tuple[float, float]] = []  # (now_s, deadline_s) of each request
 
     def submit(self, request: PlanRequest, *, now_s: float, deadline_s: float):
         from throwopt.client import PlanReply
 
         self.requests.append(request)
+        self.submissions.append((now_s, deadline_s))
         if self.status.is_usable:
             plan = make_double_plan(self.model, request, **self.plan_options)
             if self.corrupt is not None:

@@ -53,6 +53,7 @@ def run_client(
     silent_at_s=None,
     policy=FaultPolicy.HOLD,
     silent_ticks=None,
+    late_s=0.0,
     **config,
 ):
     t0 = float(recording.t_s[0])
@@ -84,7 +85,7 @@ def run_client(
         reports, states = [], []
         for k in range(round((recording.duration_s + 0.6) / 0.01)):
             now = t0 + k * 0.01
-            clock.set(max(now, clock.now_s()))
+            clock.set(max(now + late_s, clock.now_s()))  # late_s: the tick starts late
             if silent_at_s is not None and now >= silent_at_s:
                 silent = silent_ticks is None or now < silent_at_s + (silent_ticks - 0.5) * 0.01
                 motors.set_silent(model.arm.can_ids[2], silent)
@@ -226,6 +227,55 @@ def test_start_state_predictor_matches_the_simulator(model) -> None:
     np.testing.assert_allclose(q, simulator.q_rad, atol=1e-3)
     # the ball rides in a compliant pocket in the simulator, rigidly in the predictor
     np.testing.assert_allclose(dq, simulator.dq_rad_s, atol=0.1)
+
+
+@pytest.mark.parametrize("late_s", [0.0, 0.004])
+def test_a_late_tick_moves_the_plan_start_instead_of_eating_the_planner_budget(
+    model, late_s
+) -> None:
+    port = DoublePlannerPort(model)
+    client, reports, _, _ = run_client(
+        model, recording_for(UNTUNED_SEEDS[0]), port=port, late_s=late_s
+    )
+    assert len(port.requests) == 1 and client.counters.plans_late == 0
+    (now_s, wait_s), request = port.submissions[0], port.requests[0]
+    # the planner always gets the whole deadline; the reply is awaited until the plan is due
+    assert request.timeout_ms == pytest.approx(10.0)
+    ticks = 1 if late_s == 0.0 else 2
+    assert wait_s == pytest.approx(ticks * 0.01 - late_s)
+    # the plan was taken (checked, then engaged or rejected) at the tick it was due
+    taken = next(r.t_s for r in reports if r.plan_outcome is not None)
+    assert taken == pytest.approx(now_s + ticks * 0.01)
+
+
+def test_predictor_extrapolates_the_next_ticks_commands(model) -> None:
+    from throwopt.command import MotorCommand
+
+    q0 = np.array([1.0, 0.2, 0.5, 1.0])
+    dq0 = np.array([2.0, -0.5, 1.0, 0.0])
+    v = np.array([10.0, -4.0, 8.0, 6.0])
+    simulator = ArmSimulator(model, q0, dq0, with_ball=False)
+    first = None
+    for k in range(2):  # a manual target moving on at its velocity, one command per tick
+        commands = [
+            MotorCommand(p_rad=q + 0.05 + k * 0.01 * vj, v_rad_s=vj, kp=40.0, kd=1.5, tau_ff_nm=0.0)
+            for q, vj in zip(q0, v, strict=True)
+        ]
+        first = first or commands
+        simulator.set_commands(commands)
+        simulator.advance(0.01)
+    predictor = StartStatePredictor(model, with_ball=False)
+    q, dq = predictor.predict(q0, dq0, first, 0.02, period_s=0.01)
+    held_q, held_dq = predictor.predict(q0, dq0, first, 0.02)
+    q_err = np.max(np.abs(q - simulator.q_rad))
+    err = np.max(np.abs(dq - simulator.dq_rad_s))
+    print(
+        f"velocity error after 2 ticks: extrapolated {err:.3f}, held "
+        f"{np.max(np.abs(held_dq - simulator.dq_rad_s)):.3f} rad/s"
+    )
+    assert q_err < 5e-3 and err < 0.2
+    assert np.max(np.abs(held_q - simulator.q_rad)) > 1.5 * q_err
+    assert np.max(np.abs(held_dq - simulator.dq_rad_s)) > 3 * err
 
 
 def test_threaded_port_and_queue_source(model) -> None:

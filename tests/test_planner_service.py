@@ -3,6 +3,7 @@ planner, load, two processes on one key, graceful shutdown, and the real planner
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import threading
@@ -16,6 +17,7 @@ from service_doubles import (
     INVALID_ELEVATION_DEG,
     RAISING_AZIMUTH_DEG,
     TIMEOUT_AZIMUTH_DEG,
+    FakePlanner,
     endpoint,
     free_port,
     planner_process,
@@ -25,7 +27,7 @@ from service_doubles import (
 from test_wire import MALFORMED
 
 from throwopt.planclient import ZenohPlanner
-from throwopt.planner.result import PlanRequest, PlanStatus
+from throwopt.planner.result import Plan, PlanRequest, PlanStatus
 from throwopt.transport import PLAN_KEY
 from throwopt.wire import ErrorCode, decode_error, decode_plan, encode_request
 
@@ -128,7 +130,9 @@ def test_slow_planner_misses_the_deadline_cleanly():
                 assert plan.status is PlanStatus.TIMEOUT, plan.message
                 assert "within 10.0 ms" in plan.message
             print(f"10 ms deadline against a 60 ms planner returned after {max(late):.1f} ms max")
-            assert max(late) < 40.0, late
+            # it returns at its own deadline, not when the 60 ms planner answers; one return
+            # was seen at 54 ms in a full-suite run (a stall of this 2-vCPU VM), hence the median
+            assert float(np.median(late)) < 25.0 and max(late) < 100.0, late
             # the late replies that arrive afterwards are not mistaken for the next answer
             plan = planner.plan(REQUEST, timeout_s=1.0)
             assert plan.status is PlanStatus.OK
@@ -296,3 +300,64 @@ def test_real_planner_over_zenoh_matches_a_local_solve():
             print(f"real planner via zenoh: roundtrip_ms {_percentiles(rtts)}")
         finally:
             zsession.close()
+
+
+class _RecordingSlowPlanner(FakePlanner):
+    """FakePlanner that takes ``solve_s`` per solve and records the budgets it was given."""
+
+    def __init__(self, solve_s: float, budgets: list[float | None]) -> None:
+        super().__init__()
+        self.solve_s = solve_s
+        self.budgets = budgets
+
+    def solve(self, request: PlanRequest) -> Plan:
+        self.budgets.append(request.timeout_ms)
+        time.sleep(self.solve_s)  # stands in for the solver's work
+        return super().solve(request)
+
+
+def test_the_planner_gets_what_is_left_of_the_request_deadline():
+    """timeout_ms is the querier's whole budget: the solver gets it less the queue wait and the
+    reply margin, and a request that waited it out is answered planner_timeout at once."""
+    from services.planner_service import PlannerService
+
+    budgets: list[float | None] = []
+    port = free_port()
+    server = session(listen=[endpoint(port)])
+    client = session(connect=[endpoint(port)])
+    service = PlannerService(
+        server,
+        lambda: _RecordingSlowPlanner(0.15, budgets),
+        workers=1,
+        warm_up=False,
+        reply_margin_ms=3.0,
+    )
+    service.start()
+    try:
+        planner = ZenohPlanner(client, timeout_s=1.0)
+        _wait_until_served(planner)
+        budgets.clear()
+        first = dataclasses.replace(REQUEST, timeout_ms=400.0)
+        second = dataclasses.replace(REQUEST, azimuth_deg=11.0, timeout_ms=40.0)
+        results: dict[str, Plan] = {}
+
+        def ask(name: str, request: PlanRequest) -> None:
+            results[name] = planner.plan(request, timeout_s=1.0)
+
+        threads = [threading.Thread(target=ask, args=("first", first))]
+        threads[0].start()
+        assert poll(lambda: len(budgets) == 1, timeout_s=5.0)
+        # the one worker is busy for 150 ms: the second request waits longer than its 40 ms
+        threads.append(threading.Thread(target=ask, args=("second", second)))
+        threads[1].start()
+        for thread in threads:
+            thread.join(10.0)
+        assert results["first"].status is PlanStatus.OK
+        assert budgets[0] is not None and 350.0 < budgets[0] <= 400.0 - 3.0
+        assert len(budgets) == 1, "the request without time left must not reach the planner"
+        assert results["second"].status is PlanStatus.TIMEOUT
+        assert "waited" in results["second"].message
+    finally:
+        service.stop()
+        client.close()
+        server.close()

@@ -298,8 +298,15 @@ class StartStatePredictor:
         dq_rad_s: np.ndarray,
         commands: Sequence[MotorCommand],
         duration_s: float,
+        *,
+        period_s: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """State after ``duration_s`` [s] from ``(q, dq)`` with ``commands`` held."""
+        """State after ``duration_s`` [s] from ``(q, dq)`` with ``commands`` held.
+
+        With ``period_s``, a horizon of several periods extrapolates the later ticks'
+        commands: each period's ``p*`` is the previous one moved on at its ``v*`` (a manual
+        target following the operator), instead of holding the first ``p*`` for all of them.
+        """
         q = np.array(q_rad, dtype=float)
         dq = np.array(dq_rad_s, dtype=float)
         p = np.array([c.p_rad for c in commands])
@@ -309,7 +316,10 @@ class StartStatePredictor:
         ff = np.array([c.tau_ff_nm for c in commands])
         peak = self.model.max_tau_nm
         steps = max(round(duration_s / self.step_s), 0)
-        for _ in range(steps):
+        per_tick = None if period_s is None else max(round(period_s / self.step_s), 1)
+        for i in range(steps):
+            if per_tick is not None and i > 0 and i % per_tick == 0:
+                p = p + v * (per_tick * self.step_s)
             tau = np.clip(kp * (p - q) + kd * (v - dq) + ff, -peak, peak)
             ddq = pin.aba(self._pin, self._data, q, dq, tau)
             dq = dq + self.step_s * ddq
@@ -344,8 +354,9 @@ class ClientConfig:
     Attributes:
         mode: ``"manual"`` (alpha = 0 always) or ``"assist"``.
         period_s: Control period [s] (100 Hz).
-        deadline_s: Planning deadline [s]: the plan starts this long (rounded up to whole ticks)
-            after the request, and must have arrived by then.
+        deadline_s: Planning deadline [s]: the plan starts at the first tick at least this long
+            after the request is sent (a tick that runs late moves the start to a later tick),
+            and must have arrived by then; the request's ``timeout_ms`` is this.
         manual_kp_nm_rad, manual_kd_nm_s_rad: Gains of manual control, per joint.
         manual_velocity_share: Share of the velocity limit the manual target may move at.
         agility: Passed to the planner (0 faithful .. 1 aggressive).
@@ -727,16 +738,25 @@ class TeleopClient:
         request = None
         if self.config.mode == "assist" and self.blender.is_idle and self._pending is None:
             cfg = self.config
-            ticks = max(1, math.ceil(cfg.deadline_s / cfg.period_s - 1e-9))
+            # the plan starts at the first tick at least deadline_s from *now*: a tick that runs
+            # late (motor I/O, a stalled machine) must not eat the planner's budget
+            behind_s = max(0.0, self.clock.now_s() - now_s)
+            ticks = max(1, math.ceil((cfg.deadline_s + behind_s) / cfg.period_s - 1e-9))
             horizon_s = ticks * cfg.period_s
             if self._measured is not None:
                 q_now, dq_now = self._measured
             else:
                 q_now = np.array([c.p_rad for c in commands])
                 dq_now = np.array([c.v_rad_s for c in commands])
-            q_start, dq_start = self.predictor.predict(q_now, dq_now, commands, horizon_s)
+            q_start, dq_start = self.predictor.predict(
+                q_now, dq_now, commands, horizon_s, period_s=cfg.period_s
+            )
             q_start = np.clip(q_start, self.model.min_q_rad, self.model.max_q_rad)
             dq_start = np.clip(dq_start, -self.model.max_dq_rad_s, self.model.max_dq_rad_s)
+            # due at now_s + horizon_s, at least deadline_s from now: the planner gets deadline_s
+            # to solve, and its reply is awaited until the plan is due
+            until_due_s = now_s + horizon_s - self.clock.now_s()
+            budget_s = min(cfg.deadline_s, until_due_s)
             request = PlanRequest(
                 azimuth_deg=float(forecast.azimuth_deg),
                 elevation_deg=float(forecast.elevation_deg),
@@ -744,7 +764,7 @@ class TeleopClient:
                 start_q_rad=tuple(float(x) for x in q_start),
                 start_dq_rad_s=tuple(float(x) for x in dq_start),
                 agility=cfg.agility,
-                timeout_ms=cfg.deadline_s * 1e3,
+                timeout_ms=budget_s * 1e3,
             )
             if self.planner is None:
                 raise ConfigError("assist mode needs a planner port")
@@ -752,7 +772,7 @@ class TeleopClient:
             self._pending_start_s = now_s + horizon_s
             self._pending_request = request
             try:
-                self._pending = self.planner.submit(request, now_s=now_s, deadline_s=cfg.deadline_s)
+                self._pending = self.planner.submit(request, now_s=now_s, deadline_s=until_due_s)
             except ThrowoptError as exc:
                 self._pending = None
                 self.counters.plans_failed += 1

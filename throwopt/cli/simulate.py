@@ -110,7 +110,10 @@ def real_planner(model: RobotModel) -> PlannerFunction:
     planner.warm_up()
 
     def solve(request: PlanRequest, deadline_s: float) -> Plan:
-        return planner.solve(dataclasses.replace(request, timeout_ms=deadline_s * 1e3))
+        budget_ms = deadline_s * 1e3
+        if request.timeout_ms is not None:
+            budget_ms = min(budget_ms, request.timeout_ms)
+        return planner.solve(dataclasses.replace(request, timeout_ms=budget_ms))
 
     return solve
 

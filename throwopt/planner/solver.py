@@ -263,15 +263,38 @@ class Planner:
         the fast path (so the first real request finds everything loaded)."""
         disc = self._discretisation(self._n_throw(agility))
         disc.sqp.prepare()
-        self._discretisation(self.config.n_throw_moving).sqp.prepare()
-        table = self.config.warmstart
-        if table is not None and table.n_throw == disc.settings.n_throw:
-            az = float(np.median(table.azimuth_deg))
-            el = float(np.median(table.elevation_deg))
-            speed = 0.6 * table.reach(az, el)
-            saved = disc.last
-            self.solve(PlanRequest(az, el, speed, agility=agility))
-            disc.last = saved
+        moving = self._discretisation(self.config.n_throw_moving)
+        moving.sqp.prepare()
+        # one plan through each discretisation: the first call of every mapped function and QP
+        # size is paid here (measured in the planner service: the first mid-throw plan of a
+        # worker took 25-55 ms instead of 5 ms without the second one)
+        for table, target, start in (
+            (self.config.warmstart, disc, None),
+            (self.config.warmstart_moving, moving, self.config.warmstart_moving),
+        ):
+            if table is None or table.n_throw != target.settings.n_throw:
+                continue
+            finite = np.isfinite(table.reach_mps)
+            if not finite.any():
+                continue
+            i, j = np.unravel_index(
+                int(np.argmax(np.where(finite, table.reach_mps, -1.0))), finite.shape
+            )
+            az, el = float(table.azimuth_deg[i]), float(table.elevation_deg[j])
+            speed = 0.6 * float(table.reach_mps[i, j])
+            q_start = None if start is None else tuple(float(x) for x in start.start_q_rad)
+            dq_start = (
+                None
+                if start is None or start.start_dq_rad_s is None
+                else tuple(float(x) for x in start.start_dq_rad_s)
+            )
+            saved = target.last
+            self.solve(
+                PlanRequest(
+                    az, el, speed, start_q_rad=q_start, start_dq_rad_s=dq_start, agility=agility
+                )
+            )
+            target.last = saved
 
     @property
     def compile_s(self) -> float:
