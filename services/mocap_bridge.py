@@ -1,26 +1,35 @@
 """The mocap bridge: ArmFrames from a recording (real-time replay), the synthetic operator or
 NatNet, published on ``throwopt/v1/mocap/<operator>`` (schema ``throwopt.arm_frame``, see
 :mod:`throwopt.wire`). ``throwopt teleop --source zenoh --operator NAME`` consumes them.
-NatNet needs the ``natnet`` package and is not tested here (no OptiTrack server)."""
+
+NatNet (``--natnet-server HOST``) goes through :class:`services.natnet_source.NatNetSource`
+(the ``natnet`` package, unicast). Tested: the bridge process against a fake Motive server
+speaking NatNet 4.0 on 127.0.0.1 (``tests/test_natnet.py``); not tested: a real Motive server."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import math
 import signal
 import threading
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import zenoh
 
+from services.natnet_source import DEFAULT_COMMAND_PORT, NatNetSource
 from throwopt.clock import Clock, MonotonicClock
 from throwopt.errors import ConfigError
 from throwopt.recording import ArmFrame, Recording, read_recording
 from throwopt.transport import add_zenoh_arguments, mocap_key, open_session, settings_from_args
 from throwopt.wire import encode_arm_frame
 
-__all__ = ["MocapBridge", "add_arguments", "run"]
+if TYPE_CHECKING:
+    from throwopt.client import MocapSource
+
+__all__ = ["MocapBridge", "add_arguments", "publish_source", "run"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -83,6 +92,49 @@ class MocapBridge:
         self._publisher.undeclare()
 
 
+def publish_source(
+    bridge: MocapBridge,
+    source: MocapSource,
+    clock: Clock,
+    *,
+    stop: threading.Event,
+    duration_s: float | None = None,
+    poll_s: float = 0.005,
+) -> int:
+    """Publish every frame ``source`` delivers (a live source: NatNet) until ``stop`` is set or
+    ``duration_s`` [s] passes, polling every ``poll_s`` [s]; returns the frames published."""
+    start_s = clock.now_s()
+    count = 0
+    while not stop.wait(poll_s):
+        for received in source.poll(clock.now_s()):
+            bridge.publish(received.frame)
+            count += 1
+        if duration_s is not None and clock.now_s() - start_s >= duration_s:
+            break
+    return count
+
+
+#: ``--natnet-up-axis``: the rotation from Motive's world axes to the recording frame (w, x, y,
+#: z). ``y`` is Motive's default Y-up world turned +90 deg about x (its y becomes z).
+NATNET_UP_AXIS_ROTATIONS = {
+    "z": (1.0, 0.0, 0.0, 0.0),
+    "y": (math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0),
+}
+
+
+def parse_body_ids(text: str) -> tuple[int, int, int]:
+    """``"UA,FA,HAND"`` -> the three NatNet rigid body ids (upper arm, forearm, hand)."""
+    try:
+        ids = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise ConfigError(
+            f"--natnet-bodies {text!r} must be three integers UPPER_ARM,FOREARM,HAND"
+        ) from None
+    if len(ids) != 3:
+        raise ConfigError(f"--natnet-bodies {text!r} must be three integers UPPER_ARM,FOREARM,HAND")
+    return ids[0], ids[1], ids[2]
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``throwopt bridge``."""
     add_zenoh_arguments(parser, default_connect=("tcp/127.0.0.1:7447",))
@@ -90,8 +142,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--recording", metavar="CSV", help="replay this recording in real time")
     source.add_argument("--synthetic", type=int, metavar="SEED", help="synthetic throws")
-    source.add_argument("--natnet-server", metavar="HOST", help="OptiTrack NatNet (untested)")
+    source.add_argument(
+        "--natnet-server", metavar="HOST", help="OptiTrack Motive's address (NatNet, unicast)"
+    )
     parser.add_argument("--loop", action="store_true", help="replay the recording forever")
+    natnet = parser.add_argument_group("NatNet (with --natnet-server)")
+    natnet.add_argument(
+        "--natnet-port", type=int, default=DEFAULT_COMMAND_PORT, help="Motive's command port"
+    )
+    natnet.add_argument(
+        "--natnet-local",
+        default="127.0.0.1",
+        metavar="ADDRESS",
+        help="this machine's address on Motive's network (default 127.0.0.1)",
+    )
+    natnet.add_argument(
+        "--natnet-bodies",
+        default="1,2,3",
+        metavar="UA,FA,HAND",
+        help="rigid body ids of the upper arm, forearm and hand (default 1,2,3)",
+    )
+    natnet.add_argument(
+        "--natnet-up-axis",
+        choices=sorted(NATNET_UP_AXIS_ROTATIONS),
+        default="z",
+        help="Motive's up axis (z: its world is the recording frame; y: turned +90 deg about x)",
+    )
+    natnet.add_argument(
+        "--natnet-timeout", type=float, default=5.0, metavar="S", help="connect timeout [s]"
+    )
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after")
 
 
@@ -110,12 +189,25 @@ def run(args: argparse.Namespace) -> int:
         try:
             print(json.dumps({"event": "ready", "key": bridge.key}), flush=True)
             if args.natnet_server:
-                from services.teleop_service import NatNetSource
-
-                source = NatNetSource(clock, server=args.natnet_server)
-                while not stop.wait(0.005):
-                    for received in source.poll(clock.now_s()):
-                        bridge.publish(received.frame)
+                upper_arm_id, forearm_id, hand_id = parse_body_ids(args.natnet_bodies)
+                source = NatNetSource(
+                    clock,
+                    server=args.natnet_server,
+                    local_address=args.natnet_local,
+                    command_port=args.natnet_port,
+                    upper_arm_id=upper_arm_id,
+                    forearm_id=forearm_id,
+                    hand_id=hand_id,
+                    rotation_motive_to_recording_wxyz=NATNET_UP_AXIS_ROTATIONS[args.natnet_up_axis],
+                    connect_timeout_s=args.natnet_timeout,
+                )
+                try:
+                    print(
+                        json.dumps({"event": "natnet_connected", **source.describe()}), flush=True
+                    )
+                    publish_source(bridge, source, clock, stop=stop, duration_s=args.duration)
+                finally:
+                    source.close()
             else:
                 if args.recording:
                     recording = read_recording(args.recording)

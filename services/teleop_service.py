@@ -4,9 +4,10 @@ Parts (each injected into :class:`throwopt.client.TeleopClient`):
 
 * **mocap source** (``--source``): ``recording`` (a CSV replayed in real time),
   ``synthetic`` (the synthetic operator: seeded throws back to back), ``zenoh`` (ArmFrames from
-  ``throwopt/v1/mocap/<operator>``, e.g. from ``throwopt bridge``) or ``natnet`` (OptiTrack live;
-  needs the ``natnet`` package, imported lazily; **not tested here**: no NatNet server is
-  available on this machine);
+  ``throwopt/v1/mocap/<operator>``, e.g. from ``throwopt bridge``) or ``natnet`` (OptiTrack live:
+  :class:`services.natnet_source.NatNetSource`, re-exported here; needs the ``natnet`` package,
+  imported lazily; its protocol path through natnet 0.3.0 is tested against a fake Motive server
+  on 127.0.0.1, a real Motive server is not);
 * **planner port**: :class:`throwopt.planclient.ZenohPlanner` on a worker thread
   (:class:`throwopt.client.ThreadedPlannerPort`), deadline 10 ms by default; a late, failed or
   rejected plan leaves the arm in manual control (the client core decides);
@@ -45,6 +46,7 @@ import can
 import numpy as np
 import zenoh
 
+from services.natnet_source import NatNetSource
 from throwopt.client import (
     ClientConfig,
     FaultPolicy,
@@ -143,68 +145,6 @@ class ZenohMocapSource:
 
     def close(self) -> None:
         self._subscriber.undeclare()
-
-
-class NatNetSource:
-    """OptiTrack rigid bodies through NatNet (the ``natnet`` package, imported lazily).
-
-    Rigid bodies ``upper_arm_id`` and ``forearm_id`` give the segment orientations and the
-    shoulder and elbow positions; ``hand_id`` gives the hand. Positions are taken relative to
-    the shoulder body (the recording format's origin). Untested here: no NatNet server.
-    """
-
-    def __init__(
-        self,
-        clock: Clock,
-        *,
-        server: str,
-        upper_arm_id: int = 1,
-        forearm_id: int = 2,
-        hand_id: int = 3,
-    ) -> None:
-        try:
-            import natnet  # type: ignore[import-not-found]
-        except ImportError as exc:
-            raise ConfigError(
-                "--source natnet needs the 'natnet' package: pip install 'throwopt[natnet]' "
-                f"({exc})"
-            ) from exc
-        self._queue = QueueSource(clock)
-        self._clock = clock
-        self._ids = (upper_arm_id, forearm_id, hand_id)
-        self._client = natnet.Client.connect(server)
-        self._client.set_callback(self._on_frame)
-        self._thread = threading.Thread(target=self._client.spin, name="natnet", daemon=True)
-        self._thread.start()
-
-    def _on_frame(self, rigid_bodies: Any, markers: Any, timing: Any) -> None:
-        bodies = {body.id_: body for body in rigid_bodies}
-        if not all(i in bodies for i in self._ids):
-            return
-        upper, fore, hand = (bodies[i] for i in self._ids)
-        origin = np.asarray(upper.position, dtype=float)
-
-        def rel(body: Any) -> tuple[float, float, float]:
-            x, y, z = np.asarray(body.position, dtype=float) - origin
-            return (float(x), float(y), float(z))
-
-        def wxyz(body: Any) -> tuple[float, float, float, float]:
-            x, y, z, w = body.orientation
-            return (float(w), float(x), float(y), float(z))
-
-        self._queue.push(
-            ArmFrame(
-                t_s=self._clock.now_s(),
-                shoulder_m=(0.0, 0.0, 0.0),
-                elbow_m=rel(fore),
-                hand_m=rel(hand),
-                ua_quat_wxyz=wxyz(upper),
-                fa_quat_wxyz=wxyz(fore),
-            )
-        )
-
-    def poll(self, now_s: float) -> Sequence[ReceivedFrame]:
-        return self._queue.poll(now_s)
 
 
 # --------------------------------------------------------------------------------------------
@@ -442,6 +382,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="for --source synthetic")
     parser.add_argument("--operator", default="operator", help="for --source zenoh: key segment")
     parser.add_argument("--natnet-server", default="127.0.0.1", help="for --source natnet")
+    parser.add_argument(
+        "--natnet-port", type=int, default=1510, help="for --source natnet: Motive's command port"
+    )
+    parser.add_argument(
+        "--natnet-local",
+        default="127.0.0.1",
+        metavar="ADDRESS",
+        help="for --source natnet: this machine's address on Motive's network",
+    )
+    parser.add_argument(
+        "--natnet-bodies",
+        default="1,2,3",
+        metavar="UA,FA,HAND",
+        help="for --source natnet: rigid body ids of the upper arm, forearm and hand",
+    )
+    parser.add_argument(
+        "--natnet-up-axis",
+        choices=("z", "y"),
+        default="z",
+        help="for --source natnet: Motive's up axis (y: converted to the recording frame's z-up)",
+    )
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="run time [s]")
     parser.add_argument(
         "--mode",
@@ -512,7 +473,21 @@ def run(args: argparse.Namespace) -> int:
             closers.append(zsource)
             source = zsource
         else:
-            source = NatNetSource(clock, server=args.natnet_server)
+            from services.mocap_bridge import NATNET_UP_AXIS_ROTATIONS, parse_body_ids
+
+            upper_arm_id, forearm_id, hand_id = parse_body_ids(args.natnet_bodies)
+            natnet_source = NatNetSource(
+                clock,
+                server=args.natnet_server,
+                local_address=args.natnet_local,
+                command_port=args.natnet_port,
+                upper_arm_id=upper_arm_id,
+                forearm_id=forearm_id,
+                hand_id=hand_id,
+                rotation_motive_to_recording_wxyz=NATNET_UP_AXIS_ROTATIONS[args.natnet_up_axis],
+            )
+            closers.append(natnet_source)
+            source = natnet_source
         calibration = None
         if recording is not None:
             try:
