@@ -72,10 +72,13 @@ minimum-jerk clock.
   current hand. The peak speed (at least the fastest causal speed already seen), its time, and
   the direction of the displacement over the predicted fast phase (speed >= ``fast_fraction``
   of the peak) are read off it: the truth's definition.
-* **Cost:** numpy, about 0.4-0.6 ms per forecast on the development VM (about 130 numpy calls
-  at 3-5 us each); the rule path is ~7-12 us. The forecast frames (the first forecast and up
-  to ``max_refits`` refits per throw, 0.4 % of the frames) exceed the 50 us per-frame budget;
-  see the benchmark and ``docs/forecast.md``.
+* **Cost:** by default (``compiled_forecast``) one C call of the compiled kernel
+  (:mod:`throwopt.forecast_kernel`: the same algorithm, operation for operation, on the ring
+  buffers in place; equal to the numpy reference to ~1e-13), about 20 us per forecast on the
+  development VM, and the forecast frames cost 35-45 us in all (the first forecast frame, with
+  its baseline and the elbow check in the same call, more when the caches are cold: see
+  ``docs/forecast.md``). The numpy reference (``compiled_forecast=False``, or no C compiler)
+  costs 0.4-0.6 ms (about 130 numpy calls at 3-5 us each); the rule path is ~7-12 us.
 
 The previous default, ``"arm"`` (:meth:`ThrowDetector._forecast_arm`): a minimum-jerk movement
 of the whole arm on one clock, mapped to the hand through the operator's own arm.
@@ -124,21 +127,25 @@ The baseline (:func:`constant_acceleration_forecast`) extrapolates the current c
 velocity and acceleration at constant acceleration over the same horizon (2.5 ms samples,
 vectorised) and reads the same figures off that path.
 
-Per-frame cost: the rule path uses plain floats and preallocated ring buffers (one numpy row
-write per frame for the forecasts' copy of the arm samples; while the first forecast waits, a
-few elbow angles of the last 30 ms); numpy is otherwise only used by the forecasts, i.e. on the
-first-forecast and refit frames. ``throwopt bench detect`` measures both.
+Per-frame cost: the rule path uses plain floats and preallocated ring buffers (the arm and
+history rings are numpy arrays seen through memoryviews, which the compiled kernel reads in
+place; while the first forecast waits, the elbow check is one kernel call); numpy is otherwise
+only used by the reference forecasts and the other methods, on the first-forecast and refit
+frames. ``throwopt bench detect`` measures both paths.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import MutableSequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
 from throwopt.errors import ConfigError
+from throwopt.forecast_kernel import BoundKernel, load_kernel
 from throwopt.recording import ArmFrame, Recording
 
 logger = logging.getLogger(__name__)
@@ -201,7 +208,8 @@ class DetectorConfig:
         max_turn_deg: Cap on the predicted path's turn over the horizon [deg].
         fast_fraction: The fast phase is where speed >= this fraction of the peak.
         forecast_method: ``"chain"`` (default: the robot's joint chain on one minimum-jerk
-            clock, ~0.5 ms per forecast, see the module docstring), ``"arm"`` (the previous
+            clock, ~20 us per forecast compiled, ~0.5 ms in numpy, see the module docstring),
+            ``"arm"`` (the previous
             default: swing-twist coordinates on one clock, ~1 ms), ``"grid"`` (the hand's speed bell by a
             numpy grid search, ~350 us), ``"closed_form"`` (the same in one pass of plain
             floats, ~30 us; the onset is pinned at the last speed minimum, which biases it low)
@@ -244,6 +252,11 @@ class DetectorConfig:
             sequencing); 0: both fits, the two-clock one when the one-clock RMS residual
             exceeds ``chain_two_clock_ratio`` times the two-clock one (about 1.6x the cost).
         chain_two_clock_ratio: See ``chain_clocks`` (0).
+        compiled_forecast: Run the one-clock ``"chain"`` forecast and the baseline in the
+            compiled kernel (:mod:`throwopt.forecast_kernel`: one C call each, tens of us
+            instead of ~0.5 ms; equal to the numpy reference to rounding). False, or no C
+            compiler on the machine: the numpy reference. Other methods and ``chain_clocks``
+            other than 1 always run in numpy.
     """
 
     min_forward_speed_mps: float = 0.0
@@ -293,6 +306,7 @@ class DetectorConfig:
     chain_max_rms_deg: float = 1.0
     chain_clocks: int = 1
     chain_two_clock_ratio: float = 1.15
+    compiled_forecast: bool = True
 
     def __post_init__(self) -> None:
         positive = (
@@ -466,13 +480,20 @@ ThrowEvent = ThrowStarted | ForecastUpdated | ThrowEnded
 
 # ---------------------------------------------------------------------------------------- helpers
 class _Ring:
-    """Preallocated ring buffer of rows of floats (plain lists: fast for scalars)."""
+    """Preallocated ring buffer of rows of floats: plain lists (fast for scalars), or with
+    ``backed`` the rows of one ``(width, capacity)`` numpy array (``data``) seen through
+    memoryviews (about 10 ns more per scalar access) that the compiled forecast reads in place."""
 
-    __slots__ = ("capacity", "columns", "count", "head")
+    __slots__ = ("capacity", "columns", "count", "data", "head")
 
-    def __init__(self, capacity: int, width: int) -> None:
+    def __init__(self, capacity: int, width: int, *, backed: bool = False) -> None:
         self.capacity = capacity
-        self.columns = [[0.0] * capacity for _ in range(width)]
+        self.data = np.zeros((width, capacity)) if backed else None
+        self.columns: list[MutableSequence[float]]
+        if self.data is not None:
+            self.columns = [cast(MutableSequence[float], row.data) for row in self.data]
+        else:
+            self.columns = [[0.0] * capacity for _ in range(width)]
         self.head = 0  # index of the next write
         self.count = 0
 
@@ -567,11 +588,9 @@ class ThrowDetector:
         # hand samples (t, x, y, z) in the forward frame, relative times kept as absolute floats
         self._hand = _Ring(256, 4)
         # per-frame estimates (t, speed, vx, vy, vz, ax, ay, az, px, py, pz) for the forecast
-        self._history = _Ring(512, 11)
-        # (t, shoulder xyz, elbow xyz, hand xyz) in the recording frame, for the "joint" forecast
-        self._arm = _Ring(256, 10)
-        # the same rows as one numpy array (row k = ring slot k), for the forecasts
-        self._arm_rows = np.zeros((256, 10))
+        self._history = _Ring(512, 11, backed=True)
+        # (t, shoulder xyz, elbow xyz, hand xyz) in the recording frame, for the forecasts
+        self._arm = _Ring(256, 10, backed=True)
         # the "arm" forecast's grid: durations (n, 1) and onsets relative to now (n, n)
         n = cfg.arm_grid_size
         durations = np.geomspace(cfg.arm_min_duration_s, cfg.arm_max_duration_s, n)[:, None]
@@ -586,6 +605,20 @@ class ThrowDetector:
             float(log_t[1] - log_t[0]),
             float(phases[1] - phases[0]),
         )
+        # the compiled chain forecast and baseline (None: the numpy reference)
+        self._kernel: BoundKernel | None = None
+        kernel = load_kernel() if cfg.compiled_forecast else None
+        arm_data, history_data = self._arm.data, self._history.data
+        if kernel is not None and arm_data is not None and history_data is not None:
+            parameters = _chain_kernel_parameters(cfg, log_t, phases)
+            self._kernel = kernel.bind(arm_data, history_data, parameters)
+        self._chain_in_kernel = (
+            self._kernel is not None and cfg.forecast_method == "chain" and cfg.chain_clocks == 1
+        )
+        # the first forecast frame's kernel results (time, chain status, baseline status),
+        # computed in one call and consumed by _issue_first on the same frame
+        self._prefetched: tuple[float, int, int] | None = None
+        self._max_chain_rms_rad = math.radians(cfg.chain_max_rms_deg)
         self._elbow: tuple[float, float, float, float] | None = None  # (t, x, y, z)
         self._shoulder: tuple[float, float, float, float] | None = None
         self._last_t = -math.inf
@@ -606,6 +639,12 @@ class ThrowDetector:
     def is_throwing(self) -> bool:
         """True between a ThrowStarted and its ThrowEnded."""
         return self._in_throw
+
+    @property
+    def is_forecast_compiled(self) -> bool:
+        """True when the forecasts run in the compiled kernel (``compiled_forecast`` and a C
+        compiler on the machine; :mod:`throwopt.forecast_kernel`)."""
+        return self._kernel is not None
 
     @property
     def chain_fit_rms_deg(self) -> float:
@@ -723,7 +762,6 @@ class ThrowDetector:
         if sx == sx:
             self._shoulder = (t, sx, sy, sz)
         if hx == hx and ex == ex and sx == sx:
-            self._arm_rows[self._arm.head] = (t, sx, sy, sz, ex, ey, ez, hx, hy, hz)
             self._arm.push(t, sx, sy, sz, ex, ey, ez, hx, hy, hz)
 
         fit = self._fit(t) if hx == hx else None
@@ -805,8 +843,17 @@ class ThrowDetector:
         """The first forecast (and the ThrowStarted carrying it) at ``t``."""
         self._pending = False
         self._t_last_fit = t
+        kernel = self._kernel
+        if kernel is not None and (self._prefetched is None or self._prefetched[0] != t):
+            # the chain forecast and the baseline in one call
+            arm, history = self._arm, self._history
+            _, chain_status, baseline_status = kernel.first(
+                t, arm.head, arm.count, history.head, history.count, chain=self._chain_in_kernel
+            )
+            self._prefetched = (t, chain_status, baseline_status)
         first = self.forecast(t)
         baseline = self.baseline(t)
+        self._prefetched = None
         self.forecasts = [first]
         logger.debug("throw started at %.4f s (rules at %.4f s): %s", t, self._t_start, first)
         return [ThrowStarted(t, first, baseline, t_rules_s=self._t_start)]
@@ -837,10 +884,30 @@ class ThrowDetector:
         cfg = self.config
         if t - self._t_start >= cfg.first_forecast_max_delay_s - 1e-9:
             return True
+        since = t - cfg.first_forecast_extension_window_s
+        kernel = self._kernel
+        if kernel is not None:
+            # the same check in the kernel (the frame's flexion is the newest arm row's when
+            # the frame has all three markers), and if it passes, in the same call, the first
+            # forecast's chain fit and baseline (consumed by _issue_first on this frame)
+            arm, history = self._arm, self._history
+            is_due, chain_status, baseline_status = kernel.first(
+                t,
+                arm.head,
+                arm.count,
+                history.head,
+                history.count,
+                since_s=since,
+                min_extension_deg=cfg.first_forecast_min_extension_deg,
+                chain=self._chain_in_kernel,
+            )
+            if is_due:
+                self._prefetched = (t, chain_status, baseline_status)
+            return is_due
         flexion = _flexion_deg(frame.shoulder_m, frame.elbow_m, frame.hand_m)
         if flexion != flexion:  # a marker is occluded
             return False
-        recent_max = self._recent_max_flexion_deg(t - cfg.first_forecast_extension_window_s)
+        recent_max = self._recent_max_flexion_deg(since)
         return recent_max - flexion >= cfg.first_forecast_min_extension_deg
 
     def _end(self, t: float, reason: str) -> list[ThrowEvent]:
@@ -873,8 +940,11 @@ class ThrowDetector:
         """
         cfg = self.config
         if cfg.forecast_method == "chain":
-            chain = self._forecast_chain(t_now)
-            if chain is not None and self._chain_rms_rad <= math.radians(cfg.chain_max_rms_deg):
+            if self._kernel is not None and self._chain_in_kernel:
+                chain = self._forecast_chain_compiled(self._kernel, t_now)
+            else:
+                chain = self._forecast_chain(t_now)
+            if chain is not None and self._chain_rms_rad <= self._max_chain_rms_rad:
                 return chain
             # the arm does not move as one chain on one clock: the swing-twist arm forecast
             arm = self._forecast_arm(t_now)
@@ -1140,6 +1210,24 @@ class ThrowDetector:
             n_samples=int(tt.size),
         )
 
+    def _forecast_chain_compiled(self, kernel: BoundKernel, t_now: float) -> Forecast | None:
+        """:meth:`_forecast_chain` (one clock) in the compiled kernel (:mod:`throwopt.forecast_kernel`,
+        the same algorithm on the ring buffers in place; equal to the numpy reference to
+        rounding, ``tests/test_forecast_kernel.py``)."""
+        prefetched = self._prefetched
+        if prefetched is not None and prefetched[0] == t_now:
+            result = kernel.last_chain(prefetched[1])
+        else:
+            arm, history = self._arm, self._history
+            result = kernel.chain(t_now, arm.head, arm.count, history.head, history.count)
+        if result is None:
+            return None
+        rms_rad, duration, peak, t_peak, azimuth, elevation, n_samples = result
+        self._chain_rms_rad = rms_rad
+        return Forecast(
+            t_now, peak, t_peak, azimuth, elevation, "chain_min_jerk", duration, int(n_samples)
+        )
+
     def _fit_clock(
         self, tt: np.ndarray, q: np.ndarray, elbow_column: int | None = 3
     ) -> tuple[float, float, np.ndarray, np.ndarray]:
@@ -1219,10 +1307,10 @@ class ThrowDetector:
     def _arm_samples(self, since_s: float) -> np.ndarray:
         """The (t, shoulder, elbow, hand) rows of the arm ring since ``since_s``, oldest first."""
         ring = self._arm
-        if ring.count == 0:
+        if ring.count == 0 or ring.data is None:
             return np.zeros((0, 10))
         order = (np.arange(ring.head - ring.count, ring.head)) % ring.capacity
-        rows = self._arm_rows[order]
+        rows = np.ascontiguousarray(ring.data[:, order].T)
         return rows[int(np.searchsorted(rows[:, 0], since_s)) :]
 
     def _forecast_arm(self, t_now: float) -> Forecast | None:
@@ -1437,8 +1525,20 @@ class ThrowDetector:
 
     def baseline(self, t_now: float) -> Forecast:
         """The constant-acceleration baseline from the latest causal state (see
-        :func:`constant_acceleration_forecast`)."""
+        :func:`constant_acceleration_forecast`; in the compiled kernel when it is loaded)."""
         ring = self._history
+        kernel = self._kernel
+        if kernel is not None:
+            prefetched = self._prefetched
+            if prefetched is not None and prefetched[0] == t_now:
+                result = kernel.last_baseline(prefetched[2])
+            else:
+                result = kernel.baseline(t_now, ring.head, ring.count)
+            if result is not None:
+                peak, t_peak, azimuth, elevation = result
+                return Forecast(
+                    t_now, peak, t_peak, azimuth, elevation, method="constant_acceleration"
+                )
         cols = ring.columns
         last = ring.index(0)
         rows = self._window(t_now - self.config.horizon_s)
@@ -1451,6 +1551,34 @@ class ThrowDetector:
             observed,
             self.config,
         )
+
+
+def _chain_kernel_parameters(
+    config: DetectorConfig, log_t: np.ndarray, phases: np.ndarray
+) -> np.ndarray:
+    """The compiled chain forecast's settings (:data:`throwopt.forecast_kernel.PARAMETERS`
+    order, then the coarse grid's log-durations and phases and the zoom offsets), derived from
+    ``config`` exactly as the numpy reference derives them."""
+    sigma = config.arm_angle_sigma_rad
+    head = [
+        config.arm_search_s,
+        config.arm_pre_s,
+        math.sin(math.radians(config.chain_min_swing_deg)),
+        math.radians(config.forward_azimuth_deg),
+        sigma,
+        math.radians(config.arm_elbow_end_deg) / sigma,
+        math.radians(config.arm_elbow_end_sigma_deg) / sigma,
+        math.log(config.arm_prior_duration_s),
+        config.arm_log_duration_sigma,
+        float(log_t[1] - log_t[0]),
+        float(phases[1] - phases[0]),
+        float(config.chain_zoom_steps),
+        float(round(config.horizon_s / 0.0025)),
+        config.fast_fraction,
+        float(config.chain_grid_size),
+        config.horizon_s,
+    ]
+    return np.concatenate((np.asarray(head), log_t, phases, np.linspace(-1.0, 1.0, 7)))
 
 
 def _swing_azimuth_rad(u_from: np.ndarray, u_to: np.ndarray, config: DetectorConfig) -> float:

@@ -3,7 +3,9 @@
 * Cost: ``ThrowDetector.update`` timed per frame with ``time.perf_counter_ns`` on a synthetic
   240 Hz recording (p50/p99/max over all frames, over the frames without a forecast, and the
   cost of the frames that ran a forecast, which are few: the first forecast and
-  ``max_refits`` refits per throw).
+  ``max_refits`` refits per throw, also split into first-forecast and refit frames), with the
+  compiled forecast kernel (``cost``, the default) and with the numpy reference
+  (``cost_reference``, ``compiled_forecast=False``).
 * Synthetic accuracy: a seeded set (``--seed``, default 2) of throws by random operators (arm
   lengths, 120/240/360 Hz, noise, dropouts, jitter) and non-throws, plus the same figures on
   ``--validation-seeds`` (default 11,12,13; the defaults were tuned on seeds 1, 5 and 6 only).
@@ -287,9 +289,12 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
     frames = list(sample.recording.frames())
     all_ns: list[int] = []
     forecast_ns: list[int] = []
+    first_ns: list[int] = []
     other_ns: list[int] = []
+    is_compiled = False
     for _ in range(repeats):
         detector = ThrowDetector(config)
+        is_compiled = detector.is_forecast_compiled
         for frame in frames:
             start = time.perf_counter_ns()
             events = detector.update(frame)
@@ -297,13 +302,18 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
             all_ns.append(elapsed)
             if any(isinstance(e, (ThrowStarted, ForecastUpdated)) for e in events):
                 forecast_ns.append(elapsed)
+                if any(isinstance(e, ThrowStarted) for e in events):
+                    first_ns.append(elapsed)
             else:
                 other_ns.append(elapsed)
     us = np.asarray(all_ns) / 1000.0
     fus = np.asarray(forecast_ns) / 1000.0 if forecast_ns else np.zeros(1)
+    first_us = np.asarray(first_ns) / 1000.0 if first_ns else np.zeros(1)
     rule_us = np.asarray(other_ns) / 1000.0
     return {
         "rate_hz": 240.0,
+        "forecast_method": config.forecast_method,
+        "compiled_forecast": is_compiled,
         "n_frames": int(us.size),
         "p50_us": float(np.percentile(us, 50)),
         "p99_us": float(np.percentile(us, 99)),
@@ -311,11 +321,14 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
         "mean_us": float(np.mean(us)),
         "rules_only_p50_us": float(np.percentile(rule_us, 50)) if rule_us.size else math.nan,
         "rules_only_p99_us": float(np.percentile(rule_us, 99)) if rule_us.size else math.nan,
+        "rules_only_max_us": float(np.max(rule_us)) if rule_us.size else math.nan,
         "forecast_frames": len(forecast_ns),
         "forecast_frame_share": len(forecast_ns) / max(int(us.size), 1),
         "forecast_frame_p50_us": float(np.percentile(fus, 50)),
         "forecast_frame_p99_us": float(np.percentile(fus, 99)),
         "forecast_frame_max_us": float(np.max(fus)),
+        "first_forecast_frame_p50_us": float(np.percentile(first_us, 50)),
+        "first_forecast_frame_max_us": float(np.max(first_us)),
         "budget_us": 50.0,
         "meets_budget_p99": bool(np.percentile(us, 99) <= 50.0),
         "meets_budget_every_frame": bool(np.max(us) <= 50.0),
@@ -634,6 +647,7 @@ def run(args: argparse.Namespace) -> int:
     seeds = _parse_seeds(args.validation_seeds)
     payload: dict[str, Any] = {"config": {k: getattr(config, k) for k in config.__slots__}}
     payload["cost"] = measure_cost(config)
+    payload["cost_reference"] = measure_cost(dataclasses.replace(config, compiled_forecast=False))
     payload["synthetic"] = evaluate_synthetic(config, args.seed, args.n_throws, args.n_non_throws)
     payload["synthetic_validation"] = [
         _summary(evaluate_synthetic(config, seed, args.n_throws, args.n_non_throws))
@@ -677,16 +691,22 @@ def run(args: argparse.Namespace) -> int:
         payload["real_body_frame_learned_axis"] = evaluate_real(
             config, mocap_dir, "csv", learn_forward=True
         )
-    cost = payload["cost"]
-    print(
-        f"cost at 240 Hz ({config.forecast_method}): p50 {cost['p50_us']:.1f} us, p99 "
-        f"{cost['p99_us']:.1f} us, max {cost['max_us']:.0f} us; frames without a forecast p99 "
-        f"{cost['rules_only_p99_us']:.1f} us; forecast frames ({100 * cost['forecast_frame_share']:.1f}"
-        f" % of frames) p50 {cost['forecast_frame_p50_us']:.0f} us, max "
-        f"{cost['forecast_frame_max_us']:.0f} us (budget 50 us: "
-        f"{'met' if cost['meets_budget_every_frame'] else 'NOT met'} on every frame, "
-        f"{'met' if cost['meets_budget_p99'] else 'NOT met'} at p99)"
-    )
+    for key in ("cost", "cost_reference"):
+        cost = payload[key]
+        kind = "compiled kernel" if cost["compiled_forecast"] else "numpy reference"
+        print(
+            f"cost at 240 Hz ({config.forecast_method}, {kind}): p50 {cost['p50_us']:.1f} us, "
+            f"p99 {cost['p99_us']:.1f} us, max {cost['max_us']:.0f} us; frames without a "
+            f"forecast p99 {cost['rules_only_p99_us']:.1f} us, max "
+            f"{cost['rules_only_max_us']:.0f} us; forecast frames "
+            f"({100 * cost['forecast_frame_share']:.1f} % of frames) p50 "
+            f"{cost['forecast_frame_p50_us']:.0f} us, p99 {cost['forecast_frame_p99_us']:.0f} us, "
+            f"max {cost['forecast_frame_max_us']:.0f} us (first forecasts p50 "
+            f"{cost['first_forecast_frame_p50_us']:.0f} us, max "
+            f"{cost['first_forecast_frame_max_us']:.0f} us) (budget 50 us: "
+            f"{'met' if cost['meets_budget_every_frame'] else 'NOT met'} on every frame, "
+            f"{'met' if cost['meets_budget_p99'] else 'NOT met'} at p99)"
+        )
     for syn in [payload["synthetic"], *payload["synthetic_validation"]]:
         s, a = syn["speed_error"]["min_jerk"], syn["azimuth_error_deg"]["min_jerk"]
         sb, ab = syn["speed_error"]["baseline"], syn["azimuth_error_deg"]["baseline"]
