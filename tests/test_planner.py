@@ -72,6 +72,22 @@ def _check_plan(model, request: PlanRequest, plan: Plan) -> None:
         expected = pin.rnea(pm, data, q[i], dq[i], ddq[i])
         np.testing.assert_allclose(tau[i], expected, atol=1e-8)
         assert np.all(np.abs(expected) <= model.max_tau_nm + 1e-9), f"torque limit at t={t[i]:.3f}"
+    # the net keeps the ball until the release: on every 1 ms sample before it the pocket pulls
+    # away from the ball by at most hold_max (bounded at 3 points per frame; between them the
+    # quadratic motion may dip a little further, but nowhere near the net's 2 g)
+    hold = OcpSettings().hold_max_mps2
+    pulls = []
+    world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    gravity = np.array([0.0, 0.0, -9.81])
+    for i in range(int(round(plan.release.t_s / 1e-3))):
+        pin.forwardKinematics(model.pin_model, data_free, q[i], dq[i], ddq[i])
+        pin.updateFramePlacements(model.pin_model, data_free)
+        acc = pin.getFrameClassicalAcceleration(
+            model.pin_model, data_free, model.ball_frame_id, world
+        ).linear
+        n = data_free.oMf[model.ball_frame_id].rotation @ np.asarray(model.arm.pocket_normal_local)
+        pulls.append(float((acc - gravity) @ n))
+    assert min(pulls) >= -1.15 * hold, f"the pocket pulls away at {min(pulls):.1f} m/s^2"
     # the ball at release: forward kinematics of the sample at the release time
     i_rel = int(round(plan.release.t_s / 1e-3))
     data = model.create_data()

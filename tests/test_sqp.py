@@ -91,7 +91,8 @@ def test_condensed_jacobians_match_finite_differences(model) -> None:
     R = problem.R
     X = ev["X"]
     _, v_ball, _ = model.ball_state(X[R, : model.nq], X[R, model.nq :])
-    rows = 3 * problem.N * model.nq + (R - 1) + 1
+    assert problem.hold_points.tolist() == list(range(3 * R - 1)), "every carried point"
+    rows = 3 * problem.N * model.nq + len(problem.hold_points) + 1
     np.testing.assert_allclose(ev["c"][rows : rows + 3], v_ball - v_target, atol=1e-9)
     # and the hold row at the start is the pocket's pull in g
     q, dq = X[0, : model.nq], X[0, model.nq :]
@@ -103,6 +104,15 @@ def test_condensed_jacobians_match_finite_differences(model) -> None:
     n = data.oMf[model.ball_frame_id].rotation @ np.asarray(model.arm.pocket_normal_local)
     hold = (acc.linear - np.array([0, 0, -GRAVITY_MPS2])) @ n / GRAVITY_MPS2
     assert ev["c"][3 * problem.N * model.nq] == pytest.approx(hold, abs=1e-9)
+    # ... and the third is the pull at the end of the first frame (the roll-out's next node,
+    # still with the first frame's acceleration)
+    q, dq = X[1, : model.nq], X[1, model.nq :]
+    pin.forwardKinematics(model.pin_model, data, q, dq, a[0])
+    pin.updateFramePlacements(model.pin_model, data)
+    acc = pin.getFrameClassicalAcceleration(model.pin_model, data, model.ball_frame_id, world)
+    n = data.oMf[model.ball_frame_id].rotation @ np.asarray(model.arm.pocket_normal_local)
+    hold_end = (acc.linear - np.array([0, 0, -GRAVITY_MPS2])) @ n / GRAVITY_MPS2
+    assert ev["c"][3 * problem.N * model.nq + 2] == pytest.approx(hold_end, abs=1e-9)
 
 
 def _unseen(seed: int) -> list[PlanRequest]:

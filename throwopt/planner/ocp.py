@@ -85,8 +85,12 @@ class OcpSettings:
         dq_margin: Fraction of the velocity limit the nodes may use.
         q_margin_rad: Distance kept from the joint limits [rad].
         push_min_mps2: Minimum push of the pocket on the ball just before the release [m/s^2].
-        hold_max_mps2: Largest pull-away of the pocket from the ball at the start of every frame
-            before the release [m/s^2] (the net holds up to 2 g; the ball must not leave early).
+        hold_max_mps2: Largest pull-away of the pocket from the ball while it carries it
+            [m/s^2] (the net holds up to 2 g; the ball must not leave early).
+        hold_every_point: Bound the pull-away at the start, middle and end of every carried
+            frame (up to the middle of the last one; its end is the push before the release),
+            not only at the frames' starts. With starts only, a plan from a mid-throw start
+            pulled away at 3.2 g at a frame's end, and the ball left the head 90 ms early.
         separation_min_mps2: Minimum pull-away of the pocket just after the release [m/s^2]
             (above the net's hold, ``F_hold / m_ball`` = 2 g by default).
     """
@@ -100,6 +104,7 @@ class OcpSettings:
     push_min_mps2: float = 5.0
     hold_max_mps2: float = 10.0
     separation_min_mps2: float = 40.0
+    hold_every_point: bool = True
     weights: OcpWeights = field(default_factory=OcpWeights)
 
     @property
@@ -277,11 +282,15 @@ def build_ocp(
             cost += w.effort * h * ca.sumsqr(tau_mid * inv_tau)
             weight = w.throw_velocity if k < R else w.brake_velocity
             cost += weight * h * ca.sumsqr(dqk * inv_dq)
-        if k < R - 1:
+        if k < R:
             # while the ball is carried the net keeps it: the pocket never pulls away from it
             # harder than ``hold_max_mps2`` (below the net's retention, 2 g)
-            _, _, acc, n = ball(qk, dqk, ak)
-            add(ca.dot(acc - gravity, n), -settings.hold_max_mps2, ca.inf)
+            points = [(qk, dqk)] if k < R - 1 else []
+            if settings.hold_every_point:
+                points = [(qk, dqk), (q_mid, dq_mid)] + ([(q_end, dq_end)] if k < R - 1 else [])
+            for q_p, dq_p in points:
+                _, _, acc, n = ball(q_p, dq_p, ak)
+                add(ca.dot(acc - gravity, n), -settings.hold_max_mps2, ca.inf)
         if k == R - 1:
             _, _, acc, _ = ball(q_end, dq_end, ak)
             add(ca.dot(acc - gravity, d), settings.push_min_mps2, ca.inf)

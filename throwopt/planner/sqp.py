@@ -222,6 +222,12 @@ class CondensedThrow:
             j = np.arange(k)
             Nq[k, :k] = h * h * (k - j - 0.5)
             Nv[k, :k] = h
+        # the carried frames' points where the pull-away is bounded (OcpSettings.hold_every_point):
+        # every point up to the last carried frame's middle, or each carried frame's start but
+        # the last's
+        self.hold_points = (
+            np.arange(3 * R - 1) if settings.hold_every_point else 3 * np.arange(R - 1)
+        )
         self.basis = hat_basis(N, R, opts.throw_knot_frames, opts.brake_knot_frames)
         nb = self.basis.shape[1]
         self.n_unknowns = nb * nq
@@ -296,7 +302,7 @@ class CondensedThrow:
         normal = y[:, in_ : in_ + 3]
         st = self.settings
         g0 = GRAVITY_MPS2
-        hold_pts = 3 * np.arange(R - 1)
+        hold_pts = self.hold_points
         push_pt, rel_pt = 3 * (R - 1) + 2, 3 * R
         inf = np.inf
         values = [
@@ -312,7 +318,7 @@ class CondensedThrow:
         ]
         lows = [
             np.full(P * nq, -1.0),
-            np.full(R - 1, -st.hold_max_mps2 / g0),
+            np.full(len(hold_pts), -st.hold_max_mps2 / g0),
             np.array([st.push_min_mps2 / g0]),
             np.zeros(3),
             np.array([0.0, 0.0, 0.5]),
@@ -323,7 +329,7 @@ class CondensedThrow:
         ]
         highs = [
             np.full(P * nq, 1.0),
-            np.full(R - 1, inf),
+            np.full(len(hold_pts), inf),
             np.array([inf]),
             np.zeros(3),
             np.array([0.0, 0.0, inf]),
@@ -360,7 +366,7 @@ class CondensedThrow:
         ny = jac_out.shape[0]
         iv, in_, ia = 2 * nq, 2 * nq + 3, 2 * nq + 6
         g0 = GRAVITY_MPS2
-        hold_pts = 3 * np.arange(R - 1)
+        hold_pts = self.hold_points
         push_pt, rel_pt = 3 * (R - 1) + 2, 3 * R
         nb = self.basis.shape[1]
         # dense (ny, P*3nq) column-major: column 3nq p + j holds d y / d z_j at point p
