@@ -159,7 +159,7 @@ class PlannerService:
         test_delay_s: float = 0.0,
         samples_dtype: str = "<f4",
         warm_up: bool = True,
-        reply_margin_ms: float = 2.0,
+        reply_margin_ms: float = 1.0,
     ) -> None:
         if workers < 1:
             raise ConfigError(f"workers={workers} must be >= 1")
