@@ -135,6 +135,22 @@ def parse_body_ids(text: str) -> tuple[int, int, int]:
     return ids[0], ids[1], ids[2]
 
 
+def natnet_source_from_args(clock: Clock, args: argparse.Namespace) -> NatNetSource:
+    """The NatNet source the ``--natnet-*`` flags describe (``bridge`` and ``teleop``)."""
+    upper_arm_id, forearm_id, hand_id = parse_body_ids(args.natnet_bodies)
+    return NatNetSource(
+        clock,
+        server=args.natnet_server,
+        local_address=args.natnet_local,
+        command_port=args.natnet_port,
+        upper_arm_id=upper_arm_id,
+        forearm_id=forearm_id,
+        hand_id=hand_id,
+        rotation_motive_to_recording_wxyz=NATNET_UP_AXIS_ROTATIONS[args.natnet_up_axis],
+        connect_timeout_s=getattr(args, "natnet_timeout", 5.0),
+    )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``throwopt bridge``."""
     add_zenoh_arguments(parser, default_connect=("tcp/127.0.0.1:7447",))
@@ -189,18 +205,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             print(json.dumps({"event": "ready", "key": bridge.key}), flush=True)
             if args.natnet_server:
-                upper_arm_id, forearm_id, hand_id = parse_body_ids(args.natnet_bodies)
-                source = NatNetSource(
-                    clock,
-                    server=args.natnet_server,
-                    local_address=args.natnet_local,
-                    command_port=args.natnet_port,
-                    upper_arm_id=upper_arm_id,
-                    forearm_id=forearm_id,
-                    hand_id=hand_id,
-                    rotation_motive_to_recording_wxyz=NATNET_UP_AXIS_ROTATIONS[args.natnet_up_axis],
-                    connect_timeout_s=args.natnet_timeout,
-                )
+                source = natnet_source_from_args(clock, args)
                 try:
                     print(
                         json.dumps({"event": "natnet_connected", **source.describe()}), flush=True

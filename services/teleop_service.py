@@ -473,19 +473,9 @@ def run(args: argparse.Namespace) -> int:
             closers.append(zsource)
             source = zsource
         else:
-            from services.mocap_bridge import NATNET_UP_AXIS_ROTATIONS, parse_body_ids
+            from services.mocap_bridge import natnet_source_from_args
 
-            upper_arm_id, forearm_id, hand_id = parse_body_ids(args.natnet_bodies)
-            natnet_source = NatNetSource(
-                clock,
-                server=args.natnet_server,
-                local_address=args.natnet_local,
-                command_port=args.natnet_port,
-                upper_arm_id=upper_arm_id,
-                forearm_id=forearm_id,
-                hand_id=hand_id,
-                rotation_motive_to_recording_wxyz=NATNET_UP_AXIS_ROTATIONS[args.natnet_up_axis],
-            )
+            natnet_source = natnet_source_from_args(clock, args)
             closers.append(natnet_source)
             source = natnet_source
         calibration = None

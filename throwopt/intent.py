@@ -918,6 +918,15 @@ class ThrowDetector:
         return [*events, ThrowEnded(t, self._t_start, reason)]
 
     # ------------------------------------------------------------------ forecast (plain floats)
+    def _at_least_seen(self, peak_mps: float, since_s: float) -> float:
+        """``peak_mps``, raised to the fastest causal speed estimate since ``since_s``: the
+        forecast peak cannot be below a speed already seen."""
+        seen = self._history.columns[1]
+        for row in self._window(since_s):
+            if seen[row] > peak_mps:
+                peak_mps = seen[row]
+        return peak_mps
+
     def _window(self, since_s: float) -> list[int]:
         """History ring indices with t >= since_s, oldest first."""
         ring = self._history
@@ -1194,11 +1203,7 @@ class ThrowDetector:
         peak, t_peak, az, el = _fast_phase_direction(
             tg[:-1] + 0.5 * dt + t_now, hand_p[1:] - 0.5 * step, speed_p, cfg.fast_fraction
         )
-        # the peak cannot be below a speed already seen (the causal estimates since the anchor)
-        seen = self._history.columns[1]
-        for row in self._window(float(t[k_anchor])):
-            if seen[row] > peak:
-                peak = seen[row]
+        peak = self._at_least_seen(peak, float(t[k_anchor]))
         return Forecast(
             t_s=t_now,
             peak_speed_mps=peak,
@@ -1391,11 +1396,7 @@ class ThrowDetector:
         hand_p = hand_p + (hand[-1] - hand_p[k_now])[None, :]
         speed_p = np.linalg.norm(np.gradient(hand_p, tg, axis=0), axis=1)
         peak, t_peak, az, el = _fast_phase_direction(tg + t_now, hand_p, speed_p, cfg.fast_fraction)
-        # the peak cannot be below a speed already seen (the causal estimates since the anchor)
-        seen = self._history.columns[1]
-        for row in self._window(float(t[k_anchor])):
-            if seen[row] > peak:
-                peak = seen[row]
+        peak = self._at_least_seen(peak, float(t[k_anchor]))
         return Forecast(
             t_s=t_now,
             peak_speed_mps=peak,
