@@ -22,6 +22,7 @@ error):
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -383,7 +384,13 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
         zenoh_planner = ZenohPlanner(session)
 
         def solve(request: PlanRequest, deadline_s: float) -> Plan:
-            # lock-step: the wall clock is not the robot's; wait for the service's answer
+            # lock-step: the wall clock is not the robot's; wait for the service's answer, and
+            # give the solver the whole deadline as in `throwopt evaluate` (in-process): the
+            # service would keep its reply margin and the queue's time out of `timeout_ms`, but
+            # here the transport runs outside the simulated robot's clock (the live run above
+            # is the real-time test)
+            if request.timeout_ms is not None:
+                request = dataclasses.replace(request, timeout_ms=request.timeout_ms + 2.0)
             return zenoh_planner.plan(request, timeout_s=max(deadline_s, 5.0))
 
         trials = synthetic_trials(settings.synthetic_trials, settings.seed + 1)
