@@ -330,11 +330,11 @@ class PlannerService:
                 continue
             self._serve(planner, query, request, received_s)
 
-    def _budgeted(self, request: PlanRequest, received_s: float) -> PlanRequest | None:
-        """``request`` with the solver's share of its deadline; ``None`` if none is left."""
+    def _budgeted(self, request: PlanRequest, waited_ms: float) -> PlanRequest | None:
+        """``request`` with the solver's share of its deadline, after ``waited_ms`` here;
+        ``None`` if none is left."""
         if request.timeout_ms is None:
             return request
-        waited_ms = 1e3 * (time.perf_counter() - received_s)
         left_ms = request.timeout_ms - waited_ms - self.reply_margin_ms
         if left_ms <= 0.0:
             return None
@@ -346,9 +346,9 @@ class PlannerService:
         try:
             if self.test_delay_s > 0.0:
                 time.sleep(self.test_delay_s)  # testing only: simulate a slow planner
-            budgeted = self._budgeted(request, received_s)
+            waited_ms = 1e3 * (time.perf_counter() - received_s)
+            budgeted = self._budgeted(request, waited_ms)
             if budgeted is None:
-                waited_ms = 1e3 * (time.perf_counter() - received_s)
                 self._reply_error(
                     query,
                     ErrorReply(

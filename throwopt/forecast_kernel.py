@@ -44,15 +44,9 @@ offsets (7 values).
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import logging
 import math
-import os
-import shutil
-import subprocess
-import tempfile
 import threading
-import time
 from collections.abc import MutableSequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,7 +54,7 @@ from typing import cast
 
 import numpy as np
 
-from throwopt.planner.compiled import cache_dir
+from throwopt.planner.compiled import cache_dir, compile_library
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -791,39 +785,18 @@ def load_kernel(*, directory: Path | None = None, compiler: str = "gcc") -> Fore
 
 
 def _build(directory: Path, compiler: str) -> ForecastKernel | None:
-    text = _SOURCE.encode()
-    digest = hashlib.sha256(text + " ".join(_FLAGS).encode()).hexdigest()[:16]
-    library = directory / f"throwopt_forecast_{digest}.so"
-    compile_s = 0.0
-    if not library.exists():
-        if shutil.which(compiler) is None:
-            logger.warning("no %s on the path: the forecast runs in numpy (slower)", compiler)
-            return None
-        directory.mkdir(parents=True, exist_ok=True)
-        started = time.perf_counter()
-        with tempfile.TemporaryDirectory(prefix="throwopt-fk-") as tmp:
-            source = Path(tmp) / "throwopt_forecast.c"
-            source.write_bytes(text)
-            partial = directory / f".throwopt_forecast_{digest}.{os.getpid()}.so"
-            try:
-                subprocess.run(
-                    [compiler, *_FLAGS, str(source), "-o", str(partial), "-lm"],
-                    check=True,
-                    capture_output=True,
-                    timeout=120,
-                )
-            except (OSError, subprocess.SubprocessError) as exc:
-                detail = getattr(exc, "stderr", b"") or b""
-                logger.warning(
-                    "compiling the forecast kernel failed (%s%s): the forecast runs in numpy",
-                    exc,
-                    (": " + detail.decode(errors="replace")[-500:]) if detail else "",
-                )
-                partial.unlink(missing_ok=True)
-                return None
-            os.replace(partial, library)
-        compile_s = time.perf_counter() - started
-        logger.info("compiled the forecast kernel in %.2f s: %s", compile_s, library)
+    library, compile_s = compile_library(
+        "throwopt_forecast",
+        _SOURCE.encode(),
+        directory=directory,
+        compiler=compiler,
+        flags=_FLAGS,
+        libraries=("-lm",),
+        timeout_s=120.0,
+        fallback="the forecast runs in numpy (slower)",
+    )
+    if library is None:
+        return None
     try:
         dll = ctypes.CDLL(str(library))
     except OSError as exc:

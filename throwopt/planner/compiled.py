@@ -37,7 +37,13 @@ import numpy as np
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["BufferedFunction", "CompiledFunction", "cache_dir", "compile_function"]
+__all__ = [
+    "BufferedFunction",
+    "CompiledFunction",
+    "cache_dir",
+    "compile_function",
+    "compile_library",
+]
 
 
 def cache_dir() -> Path:
@@ -66,6 +72,62 @@ class CompiledFunction:
     compile_s: float
 
 
+def compile_library(
+    name: str,
+    source: bytes,
+    *,
+    directory: Path | None = None,
+    compiler: str = "gcc",
+    flags: tuple[str, ...] = ("-O2", "-fPIC", "-shared"),
+    libraries: tuple[str, ...] = (),
+    timeout_s: float = 600.0,
+    fallback: str = "it runs uncompiled",
+) -> tuple[Path | None, float]:
+    """C ``source`` as a shared library in the cache: ``(path, seconds spent compiling)``.
+
+    The library is keyed by the SHA-256 of the source and the flags; an unchanged one is reused
+    (0 s). Without the compiler, or when it fails, ``(None, 0.0)`` with a warning that ends in
+    ``fallback`` (what the caller does instead). Processes racing to compile the same source write
+    to a private name and rename atomically.
+    """
+    directory = directory or cache_dir()
+    digest = hashlib.sha256(source + " ".join(flags).encode()).hexdigest()[:16]
+    library = directory / f"{name}_{digest}.so"
+    if library.exists():
+        return library, 0.0
+    if shutil.which(compiler) is None:
+        logger.warning("no %s on the path: %s", compiler, fallback)
+        return None, 0.0
+    directory.mkdir(parents=True, exist_ok=True)
+    partial = directory / f".{name}_{digest}.{os.getpid()}.so"
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="throwopt-cc-") as tmp:
+        path = Path(tmp) / f"{name}.c"
+        path.write_bytes(source)
+        try:
+            subprocess.run(
+                [compiler, *flags, str(path), "-o", str(partial), *libraries],
+                check=True,
+                capture_output=True,
+                timeout=timeout_s,
+            )
+        except (OSError, subprocess.SubprocessError) as exc:
+            detail = getattr(exc, "stderr", b"") or b""
+            logger.warning(
+                "compiling %s failed (%s%s): %s",
+                name,
+                exc,
+                (": " + detail.decode(errors="replace")[-500:]) if detail else "",
+                fallback,
+            )
+            partial.unlink(missing_ok=True)
+            return None, 0.0
+    os.replace(partial, library)
+    compile_s = time.perf_counter() - started
+    logger.info("compiled %s in %.2f s: %s", name, compile_s, library)
+    return library, compile_s
+
+
 def compile_function(
     function: ca.Function,
     *,
@@ -77,44 +139,22 @@ def compile_function(
 
     Falls back to ``function`` itself, with a warning, when no compiler is available.
     """
-    directory = directory or cache_dir()
     name = function.name()
     with tempfile.TemporaryDirectory(prefix="throwopt-cg-") as tmp:
         generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         generator.add(function)
         generator.generate(tmp + os.sep)
-        source = Path(tmp) / f"{name}.c"
-        text = source.read_bytes()
-        digest = hashlib.sha256(text + " ".join(flags).encode()).hexdigest()[:16]
-        library = directory / f"{name}_{digest}.so"
-        if library.exists():
-            return CompiledFunction(_load(name, library), True, library, 0.0)
-        if shutil.which(compiler) is None:
-            logger.warning("no %s on the path: %s runs in CasADi's virtual machine", compiler, name)
-            return CompiledFunction(function, False, None, 0.0)
-        directory.mkdir(parents=True, exist_ok=True)
-        partial = directory / f".{name}_{digest}.{os.getpid()}.so"
-        started = time.perf_counter()
-        try:
-            subprocess.run(
-                [compiler, *flags, str(source), "-o", str(partial)],
-                check=True,
-                capture_output=True,
-                timeout=600,
-            )
-        except (OSError, subprocess.SubprocessError) as exc:
-            detail = getattr(exc, "stderr", b"") or b""
-            logger.warning(
-                "compiling %s failed (%s%s): it runs in CasADi's virtual machine",
-                name,
-                exc,
-                (": " + detail.decode(errors="replace")[-500:]) if detail else "",
-            )
-            partial.unlink(missing_ok=True)
-            return CompiledFunction(function, False, None, 0.0)
-        os.replace(partial, library)
-        compile_s = time.perf_counter() - started
-        logger.info("compiled %s in %.1f s: %s", name, compile_s, library)
+        text = (Path(tmp) / f"{name}.c").read_bytes()
+    library, compile_s = compile_library(
+        name,
+        text,
+        directory=directory,
+        compiler=compiler,
+        flags=flags,
+        fallback=f"{name} runs in CasADi's virtual machine",
+    )
+    if library is None:
+        return CompiledFunction(function, False, None, 0.0)
     return CompiledFunction(_load(name, library), True, library, compile_s)
 
 
