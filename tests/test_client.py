@@ -150,12 +150,47 @@ def test_manual_mode_keeps_alpha_zero_and_asks_for_nothing(model) -> None:
     ],
 )
 def test_a_bad_or_late_plan_leaves_the_arm_manual(model, port_options, counter) -> None:
+    # asked twice (ClientConfig.plan_attempts), bad or late both times: manual throughout
     port = DoublePlannerPort(model, **port_options)
     client, reports, _, _ = run_client(model, recording_for(UNTUNED_SEEDS[1]), port=port)
-    assert len(port.requests) == 1
-    assert getattr(client.counters, counter) == 1, client.counters
+    assert len(port.requests) == 2 and client.counters.plans_retried == 1
+    assert getattr(client.counters, counter) == 2, client.counters
     assert client.counters.plans_accepted == 0
     assert all(r.output.alpha == 0.0 for r in reports)
+    # with one attempt, one request
+    port = DoublePlannerPort(model, **port_options)
+    client, reports, _, _ = run_client(
+        model, recording_for(UNTUNED_SEEDS[1]), port=port, plan_attempts=1
+    )
+    assert len(port.requests) == 1 and getattr(client.counters, counter) == 1
+    assert all(r.output.alpha == 0.0 for r in reports)
+
+
+class _FailsFirst(DoublePlannerPort):
+    """Answers ``failed`` to the first request, then plans."""
+
+    def submit(self, request: PlanRequest, *, now_s: float, deadline_s: float):
+        self.status = PlanStatus.FAILED if not self.requests else PlanStatus.OK
+        return super().submit(request, now_s=now_s, deadline_s=deadline_s)
+
+
+def test_a_failed_plan_is_asked_again_from_the_arms_state_then(model) -> None:
+    port = _FailsFirst(model)
+    client, reports, states, _ = run_client(model, recording_for(UNTUNED_SEEDS[0]), port=port)
+    c = client.counters
+    assert (c.plans_requested, c.plans_failed, c.plans_retried, c.plans_accepted) == (2, 1, 1, 1)
+    (first_s, _), (second_s, _) = port.submissions
+    # the second request is made at the tick the first plan was due (and failed)
+    failed = next(r for r in reports if r.plan_outcome is PlanOutcome.FAILED)
+    assert second_s == pytest.approx(failed.t_s) and second_s > first_s
+    # from the state the arm will have when the second plan starts, not the first's
+    accepted = next(r for r in reports if r.plan_outcome is PlanOutcome.ACCEPTED)
+    state = next(s for s in states if abs(s[0] - accepted.t_s) < 1e-9)
+    second = port.requests[1]
+    np.testing.assert_allclose(second.start_q_rad, state[1], atol=2e-3)
+    assert not np.allclose(second.start_q_rad, port.requests[0].start_q_rad, atol=1e-2)
+    assert max(r.output.alpha for r in reports) > 0.99
+    assert len(client.intents) == 2 and client.intents[1].request == second
 
 
 @pytest.mark.parametrize("lead", [0.15, None])
@@ -235,7 +270,7 @@ def test_a_late_tick_moves_the_plan_start_instead_of_eating_the_planner_budget(
 ) -> None:
     port = DoublePlannerPort(model)
     client, reports, _, _ = run_client(
-        model, recording_for(UNTUNED_SEEDS[0]), port=port, late_s=late_s
+        model, recording_for(UNTUNED_SEEDS[0]), port=port, late_s=late_s, plan_attempts=1
     )
     assert len(port.requests) == 1 and client.counters.plans_late == 0
     (now_s, wait_s), request = port.submissions[0], port.requests[0]

@@ -10,6 +10,7 @@ difference means a changed algorithm (a different grid point, sample or fast pha
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -233,3 +234,98 @@ def test_bound_kernel_checks_its_buffers() -> None:
         kernel.bind(np.zeros((10, 256)), np.zeros((11, 512)), np.zeros(10))
     assert ThrowDetector().is_forecast_compiled
     assert not ThrowDetector(DetectorConfig(compiled_forecast=False)).is_forecast_compiled
+
+
+def _event_log(recording: Recording, config: DetectorConfig) -> list[str]:
+    """Every event and the chain residual after it, as text (exact floats, NaN-safe)."""
+    detector = ThrowDetector(config)
+    out = []
+    for frame in recording.frames():
+        for event in detector.update(frame):
+            out.append(f"{event!r} rms={detector.chain_fit_rms_deg!r}")
+    return out
+
+
+def test_warming_the_kernel_changes_no_event(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the warm frames before a throw (ThrowDetector._warm) run the kernel and read its
+    # results, which the detector then discards: every event is the same with and without
+    # them, on throws (120-360 Hz, noise, dropouts) and on the non-throws
+    rng = np.random.default_rng(21)
+    recordings = [
+        synthesize_throw(random_throw(rng), random_operator(rng), rng).recording for _ in range(8)
+    ]
+    recordings += [
+        synthesize_non_throw(kind, OperatorSpec(rate_hz=240.0), rng).recording
+        for kind in NON_THROW_KINDS
+    ]
+    warm_frames: list[float] = []
+    original = ThrowDetector._warm
+
+    def counting(self: ThrowDetector, t: float) -> None:
+        warm_frames.append(t)
+        original(self, t)
+
+    monkeypatch.setattr(ThrowDetector, "_warm", counting)
+    warmed = [_event_log(recording, DetectorConfig()) for recording in recordings]
+    skipped: list[float] = []
+    monkeypatch.setattr(ThrowDetector, "_warm", lambda self, t: skipped.append(t))
+    cold = [_event_log(recording, DetectorConfig()) for recording in recordings]
+    assert len(warm_frames) >= 8, warm_frames  # at least one per throw
+    # the same frames would have warmed (and more: a skipped warm does not reset the interval)
+    assert set(warm_frames) <= set(skipped)
+    assert warmed == cold
+    assert sum(len(events) for events in warmed) >= 8 * 3
+
+
+def test_a_warm_frame_comes_just_before_the_first_forecast() -> None:
+    # at 240 Hz the detector warms the kernel on a frame at most 20 ms before each first
+    # forecast (so that the first forecast's frame runs at the kernel's warm cost)
+    rng = np.random.default_rng(22)
+    for k in range(10):
+        operator = dataclasses.replace(random_operator(rng), rate_hz=240.0)
+        sample = synthesize_throw(random_throw(rng), operator, rng)
+        detector = ThrowDetector()
+        starts = []
+        for frame in sample.recording.frames():
+            if any(isinstance(e, ThrowStarted) for e in detector.update(frame)):
+                starts.append(frame.t_s - detector.last_warm_s)
+        assert len(starts) == 1 and 0.0 < starts[0] <= 0.02, (k, starts)
+
+
+def test_the_kernels_cpu_variants_agree_exactly(tmp_path: Path) -> None:
+    # the grid evaluation has an AVX2 clone chosen at load time; without the clones (the
+    # portable code only) every chain forecast and baseline is bitwise the same
+    from throwopt import forecast_kernel
+
+    clones = "#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)"
+    assert clones in forecast_kernel._SOURCE
+    source = forecast_kernel._SOURCE.replace(clones, "#if 0")
+    original = forecast_kernel._SOURCE
+    try:
+        forecast_kernel._SOURCE = source
+        portable = forecast_kernel._build(tmp_path, "gcc")
+    finally:
+        forecast_kernel._SOURCE = original
+    assert portable is not None
+    config = DetectorConfig(min_start_speed_mps=1e9)  # never starts: forecasts on demand
+    rng = np.random.default_rng(23)
+    compared = 0
+    for rate_hz in (120.0, 240.0, 360.0):
+        operator = OperatorSpec(rate_hz=rate_hz, noise_m=0.002, dropout_probability=0.05)
+        sample = synthesize_throw(random_throw(rng), operator, rng)
+        detector = ThrowDetector(config)
+        default = detector._kernel
+        assert default is not None
+        arm, history = detector._arm, detector._history
+        assert arm.data is not None and history.data is not None
+        other = portable.bind(arm.data, history.data, default._par)
+        for frame in sample.recording.frames():
+            detector.update(frame)
+            rings = (frame.t_s, arm.head, arm.count, history.head, history.count)
+            chain = default.chain(*rings)
+            assert other.chain(*rings) == chain, frame.t_s
+            assert other.baseline(frame.t_s, history.head, history.count) == default.baseline(
+                frame.t_s, history.head, history.count
+            )
+            compared += chain is not None
+    assert compared > 100

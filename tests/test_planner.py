@@ -218,3 +218,35 @@ def test_a_short_deadline_skips_the_solvers_that_cannot_stop_early(planner) -> N
     # with time to spare the slow solvers do run (and the request is judged on its merits)
     slow = planner.solve(dataclasses.replace(request, timeout_ms=60_000.0))
     assert "skipped" not in slow.message
+
+
+def test_an_early_mid_throw_start_frees_the_first_frames(model, planner) -> None:
+    """From a synthetic operator's detection state (elbow at -4.6 rad/s, the shoulder already
+    turning) the warm start breaks the torque and pocket-hold rows of the first frames, and
+    the linearised rows have no step that repairs them all at once. With a knot on each of the
+    first frames (``SqpOptions.start_knot_frames``) and partial recovery of the violated rows
+    (``recover_shares``) the fast path converges; without them it fails here."""
+    request = PlanRequest(
+        0.697,
+        -29.31,
+        4.293,
+        (2.9562, 0.4348, 0.1115, 1.7495),
+        (-1.6955, 1.1291, -3.6797, -4.5774),
+        timeout_ms=1000.0,
+    )
+    plan = planner.solve(request)
+    _check_plan(model, request, plan)
+    assert plan.solver == "sqp", plan.message
+    assert plan.status is PlanStatus.OK
+    from throwopt.planner.sqp import SqpOptions
+
+    plain = Planner(
+        model,
+        dataclasses.replace(
+            planner.config,
+            sqp=dataclasses.replace(SqpOptions(), start_knot_frames=0, recover_shares=()),
+            use_fatrop=False,
+            use_fallback=False,
+        ),
+    )
+    assert not plain.solve(request).status.is_usable

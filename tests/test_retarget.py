@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from throwopt.errors import RecordingError
 from throwopt.model import load_model
 from throwopt.recording import ArmFrame, Recording
 from throwopt.retarget import (
@@ -138,3 +139,25 @@ def test_a_clamp_is_logged_once_per_episode_and_counted(caplog: pytest.LogCaptur
     assert 10 < retargeter.clamp_counts[3] < 40
     retargeter.reset()
     assert retargeter.clamp_counts == [0, 0, 0, 0]
+
+
+def test_calibration_refuses_a_still_arm_that_does_not_hang() -> None:
+    """A pitcher's set position (forearm across the chest) is still but not the gravity-down
+    pose; calibrating on it would turn every later angle. The hanging arm passes."""
+    n = 120
+    t = np.arange(n) / 120.0
+    ua0, fa0 = _segments_from_urdf(np.zeros(4))
+    quat_ua = np.array([matrix_to_quat(ua0)] * n)
+    quat_fa = np.array([matrix_to_quat(fa0)] * n)
+    shoulder = np.tile([0.0, -0.2, 1.45], (n, 1))
+    hanging_elbow = shoulder + np.array([0.02, 0.0, -0.30])
+    hanging_hand = hanging_elbow + np.array([0.03, 0.0, -0.26])
+    hanging = Recording(t, shoulder, hanging_elbow, hanging_hand, quat_ua, quat_fa)
+    Calibration.from_still(hanging)  # no error
+    set_elbow = shoulder + np.array([0.05, 0.02, -0.28])  # upper arm down, forearm across
+    set_hand = set_elbow + np.array([0.20, 0.15, 0.05])
+    set_position = Recording(t, shoulder, set_elbow, set_hand, quat_ua, quat_fa)
+    with pytest.raises(RecordingError, match=r"forearm points 10[0-9] deg"):
+        Calibration.from_still(set_position)
+    # the bound is a parameter, with units
+    Calibration.from_still(set_position, max_tilt_deg=120.0)

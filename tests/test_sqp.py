@@ -65,6 +65,19 @@ def test_hat_basis_spans_each_phase_separately() -> None:
     assert np.linalg.matrix_rank(B) == B.shape[1]
 
 
+def test_hat_basis_can_free_the_first_frames() -> None:
+    plain = hat_basis(20, 8, 3, 5)
+    free = hat_basis(20, 8, 3, 5, start_knot_frames=2)
+    np.testing.assert_allclose(free.sum(axis=1), 1.0)
+    assert free.shape[1] == plain.shape[1] + 1
+    # frames 0..2 lie on one linear piece of the plain basis, so only 2 of their 3
+    # accelerations are free; with a knot on frames 0 and 1 all 3 are
+    assert np.linalg.matrix_rank(plain[:3]) == 2
+    assert np.linalg.matrix_rank(free[:3]) == 3
+    # after the first frames the knots keep their spacing, and the brake family is unchanged
+    np.testing.assert_array_equal(free[8:, -3:], plain[8:, -3:])
+
+
 def test_condensed_jacobians_match_finite_differences(model) -> None:
     settings = dataclasses.replace(OcpSettings(), n_throw=10, n_brake=8)
     problem = CondensedThrow(model, settings)

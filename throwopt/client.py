@@ -13,7 +13,10 @@ Per tick (:meth:`TeleopClient.tick`):
 5. on ``ThrowStarted`` (assist mode, blender idle): the intent's speed is mapped to robot scale
    (:class:`~throwopt.speedmap.SpeedMap`), the robot's state at the plan's start (one deadline
    ahead, rounded up to whole ticks) is predicted from the motors' replies with the command just
-   sent held (:class:`StartStatePredictor`), and the plan is requested through the planner port.
+   sent held (:class:`StartStatePredictor`), and the plan is requested through the planner port;
+6. when that plan fails, comes late or is rejected while the throw lasts, it is requested once
+   more (``ClientConfig.plan_attempts``) from the arm's state then, with the detector's latest
+   (refined) forecast.
 
 A motor fault (no reply in time, an error code, a refused frame) puts the client in a defined
 safe state (:class:`FaultPolicy`): hold the last measured position with damping, or exit motor
@@ -46,7 +49,14 @@ from throwopt.clock import Clock, RateLimiter
 from throwopt.command import MotorCommand
 from throwopt.driver import MotorTimeoutError
 from throwopt.errors import ConfigError, MotorError, ThrowoptError
-from throwopt.intent import ThrowDetector, ThrowEnded, ThrowEvent, ThrowStarted
+from throwopt.intent import (
+    Forecast,
+    ForecastUpdated,
+    ThrowDetector,
+    ThrowEnded,
+    ThrowEvent,
+    ThrowStarted,
+)
 from throwopt.model import RobotModel
 from throwopt.plancheck import PlanCheck, PlanChecker
 from throwopt.planner.result import Plan, PlanRequest, PlanStatus
@@ -377,6 +387,11 @@ class ClientConfig:
             pocket away from the ball. Measured with ``throwopt evaluate --trials 8 --recorded 0``:
             no limit: assisted vs plan 12.8 deg / 33 % (medians), manual vs hand 84 deg;
             0.25 rad: 2.4 deg / 31 %, manual 4.7 deg; 0.15 rad: 1.9 deg / 3.2 %, manual 11.5 deg.
+        plan_attempts: Plan requests per throw. A plan that fails, comes late or is rejected is
+            asked for again at once, from the arm's state then and with the detector's latest
+            forecast, while the throw lasts (1: no second request). Each request has the whole
+            ``deadline_s``. Measured with ``run_experiment`` on 8 seeds of 8 synthetic
+            operators: see ``docs/handover.md``.
         blend: The blender's tuning.
     """
 
@@ -394,6 +409,7 @@ class ClientConfig:
     hold_kd_nm_s_rad: float = 1.0
     limit_margin_rad: float = 0.03
     manual_lead_max_rad: float | None = 0.15
+    plan_attempts: int = 2
     blend: BlendConfig = field(default_factory=BlendConfig)
 
     def __post_init__(self) -> None:
@@ -403,6 +419,8 @@ class ClientConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"{name}={value} must be a finite number > 0 s")
+        if not (isinstance(self.plan_attempts, int) and self.plan_attempts >= 1):
+            raise ConfigError(f"plan_attempts={self.plan_attempts} must be an int >= 1")
         if not (isinstance(self.max_missed_replies, int) and self.max_missed_replies >= 1):
             raise ConfigError(f"max_missed_replies={self.max_missed_replies} must be an int >= 1")
         lead = self.manual_lead_max_rad
@@ -448,6 +466,7 @@ class ClientCounters:
     frames: int = 0
     throws_detected: int = 0
     plans_requested: int = 0
+    plans_retried: int = 0
     plans_accepted: int = 0
     plans_late: int = 0
     plans_failed: int = 0
@@ -563,6 +582,9 @@ class TeleopClient:
         )
         self._q_manual: np.ndarray | None = None
         self._has_ball = True
+        #: the throw under way: its latest forecast, and the plan requests it may still make
+        self._throw_forecast: Forecast | None = None
+        self._attempts_left = 0
         self._pending: PendingPlan | None = None
         self._pending_start_s = math.nan
         self._pending_request: PlanRequest | None = None
@@ -602,6 +624,9 @@ class TeleopClient:
         for event in events:
             if isinstance(event, ThrowEnded):
                 self._has_ball = False
+                self._throw_forecast = None
+            elif isinstance(event, ForecastUpdated) and self._throw_forecast is not None:
+                self._throw_forecast = event.forecast
         manual = self._manual_target()
         outcome, check = self._take_due_plan(now_s)
         output = self.blender.step(now_s, manual)
@@ -636,6 +661,18 @@ class TeleopClient:
         for event in events:
             if isinstance(event, ThrowStarted):
                 intent = self._on_throw_started(now_s, event, commands)
+        if (
+            intent is None
+            and outcome in (PlanOutcome.LATE, PlanOutcome.FAILED, PlanOutcome.REJECTED)
+            and self._throw_forecast is not None
+            and self._attempts_left > 0
+            and self.blender.is_idle
+            and self.config.mode == "assist"
+        ):
+            # ask again: the arm has moved on, and the forecast has been refined since
+            self.counters.plans_retried += 1
+            logger.info("throw at %.3f s: asking for the plan again", now_s)
+            intent = self._intent_and_request(now_s, self._throw_forecast, commands)
         return TickReport(
             t_s=float(now_s),
             output=output,
@@ -721,7 +758,15 @@ class TeleopClient:
         self, now_s: float, event: ThrowStarted, commands: Sequence[MotorCommand]
     ) -> Intent:
         self.counters.throws_detected += 1
-        forecast = event.forecast
+        self._throw_forecast = event.forecast
+        self._attempts_left = self.config.plan_attempts
+        return self._intent_and_request(now_s, event.forecast, commands)
+
+    def _intent_and_request(
+        self, now_s: float, forecast: Forecast, commands: Sequence[MotorCommand]
+    ) -> Intent:
+        """The intent of ``forecast`` and, in assist mode with the blender idle, its plan
+        request (one of the throw's ``plan_attempts``)."""
         try:
             speed = self.speed_map.robot_speed_mps(
                 forecast.peak_speed_mps, forecast.azimuth_deg, forecast.elevation_deg
@@ -736,7 +781,13 @@ class TeleopClient:
                 math.nan,
             )
         request = None
-        if self.config.mode == "assist" and self.blender.is_idle and self._pending is None:
+        if (
+            self.config.mode == "assist"
+            and self.blender.is_idle
+            and self._pending is None
+            and self._attempts_left > 0
+        ):
+            self._attempts_left -= 1
             cfg = self.config
             # the plan starts at the first tick at least deadline_s from *now*: a tick that runs
             # late (motor I/O, a stalled machine) must not eat the planner's budget

@@ -496,7 +496,9 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     Keys: ``assist_vs_plan`` (direction [deg] and speed [%] errors, median and worst, of the
     assisted throws against where their plan aimed), ``assist_vs_hand`` and ``manual_vs_hand``
     (direction errors against the hand's direction [deg]; speed errors against the intended robot
-    speed [%]), ``speed_rank_correlation`` (Spearman, hand peak speeds vs assisted ball speeds),
+    speed [%]), ``speed_rank_correlation`` (Spearman, hand peak speeds vs assisted ball speeds;
+    ``speed_rank_correlation_stages`` splits it: hand vs the intended robot speed, and that vs
+    the assisted ball's speed),
     ``target_distance_m`` (median and worst per mode), ``counts`` and ``checks`` (each issue bar
     with its value and whether it holds).
     """
@@ -505,7 +507,7 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     hand_speed: dict[str, list[float]] = {"manual": [], "assist": []}
     target: dict[str, list[float]] = {"manual": [], "assist": []}
     thrown = {"manual": 0, "assist": 0}
-    operator_speeds, assisted_speeds = [], []
+    operator_speeds, intended_speeds, assisted_speeds = [], [], []
     accepted = 0
     for result in results:
         hand = result.trial.hand
@@ -528,8 +530,15 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
             plan_launch.append(100.0 * (assist.launch_speed_mps / result.plan_launch_speed_mps - 1))
         if assist is not None and assist.is_thrown:
             operator_speeds.append(hand.peak_speed_mps)
+            intended_speeds.append(result.intended_speed_mps)
             assisted_speeds.append(assist.speed_mps)
     rank = spearman(operator_speeds, assisted_speeds)
+    # where the order is lost: the forecast and the speed mapping (hand -> the robot speed the
+    # plan was asked for), or the throw and its measure (that speed -> the ball's mean speed)
+    rank_stages = {
+        "hand_to_intended": spearman(operator_speeds, intended_speeds),
+        "intended_to_assisted": spearman(intended_speeds, assisted_speeds),
+    }
     summary: dict[str, Any] = {
         "counts": {
             "trials": len(results),
@@ -552,6 +561,7 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
             "speed_pct": _stats(hand_speed["manual"]),
         },
         "speed_rank_correlation": rank,
+        "speed_rank_correlation_stages": rank_stages,
         "target_distance_m": {
             "manual": _stats(target["manual"]),
             "assist": _stats(target["assist"]),

@@ -5,7 +5,7 @@ three on the first forecast's frame).
 :class:`throwopt.intent.ThrowDetector` runs the default forecast (``forecast_method="chain"``,
 one clock) on the frame a throw is detected and on a few refit frames. In numpy it costs about
 0.4-0.6 ms (about 130 numpy calls of 3-5 us each), far above the 50 us per-frame budget at
-240 Hz; here it costs about 20 us. This module holds the same algorithm written as C loops over
+240 Hz; here it costs about 10 us. This module holds the same algorithm written as C loops over
 the detector's ring buffers (read in place, no copy): the selection of the samples and of the
 anchor, the swing plane, the chain's joint angles, the clock fit (coarse grid and zooms,
 closed-form least-squares end points, priors), the prediction by forward kinematics, the
@@ -23,7 +23,16 @@ is not available.
 **Calls.** Each entry point takes one argument, a context of pointers resolved once per detector
 (:class:`BoundKernel`): the rings, the settings, a small input/output array written and read
 through a memoryview, and a preallocated scratch block (the kernel allocates nothing). A
-``ctypes`` call with one ready argument costs about 0.6 us.
+``ctypes`` call with one ready argument costs about 0.6 us. :meth:`BoundKernel.warm` runs the
+same code with one grid row per level (a few us) on a frame before a first forecast, so that
+the forecast finds its code and data in the caches.
+
+**Speed.** The clock fit's grid points are evaluated four at a time, as the lanes of one
+vector (GCC vector extensions), each lane performing the scalar operations in order: the
+results are bitwise those of one point at a time. On x86-64 the grid's function also has an
+AVX2 clone (``target_clones``, chosen at load time by the CPU; no FMA, so the same roundings).
+The prediction computes the chain's directions once for the steps before the onset and after
+the end (where the angles do not move).
 
 **Building.** The first use on a machine compiles the source with ``gcc -O3`` (about 0.4 s)
 into the cache directory of :func:`throwopt.planner.compiled.cache_dir`, keyed by the SHA-256 of
@@ -222,13 +231,83 @@ static void flexions(const double *arm, int cap, int head, int count, double sin
     out[1] = best;
 }
 
+/* LANES grid points (log-duration lt, rate = exp(-lt), dl2 the squared prior term on lt,
+   phase ph; per lane): per point the minimum-jerk progress g of the fitted samples and its
+   mean, var = sum (g - mean)^2 and cov_k = sum (g - mean) y_k over the samples in their
+   order, the closed-form amplitudes amp_k = cov_k / var, the residual
+   ssr = sst - sum_k cov_k amp_k and the cost (ssr plus the priors: dl2, the elbow's end;
+   infinite when var <= 1e-9 or the phase is outside [0, 1]). Each lane performs the scalar
+   operations in the reference's order (the same values as one point at a time; the lanes
+   only run side by side). On x86-64 a clone for AVX2 is chosen at load time when the CPU has
+   it (no FMA: the same roundings as the default clone). */
+#define LANES 4
+typedef double vd __attribute__((vector_size(8 * LANES)));
+typedef long long vl __attribute__((vector_size(8 * LANES)));
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void grid_block(int nf, const double *tt, const double *rate_p, const double *ph_p,
+                       const double *dl2_p, double *const *yq, double inv_n, vd *g, double sst,
+                       double y_mean3, double elbow_end, double elbow_sigma, double *g_mean,
+                       double *cost, double *ssr, double (*amp)[LANES]) {
+    vd rate, ph, dl2;
+    for (int b = 0; b < LANES; b++) { rate[b] = rate_p[b]; ph[b] = ph_p[b]; dl2[b] = dl2_p[b]; }
+    const vd zero = rate * 0.0, one = zero + 1.0;
+    vd g_sum = zero;
+    for (int j = 0; j < nf; j++) {
+        vd x = rate * tt[j] + ph;
+        vl above = x > zero, below = x < one;  /* x clipped to [0, 1] */
+        x = (vd)((vl)x & above);
+        x = (vd)(((vl)x & below) | ((vl)one & ~below));
+        vd gj = x * x * x * (10.0 + x * (6.0 * x - 15.0));
+        g[j] = gj;
+        g_sum += gj;
+    }
+    const vd mean = g_sum * inv_n;
+    vd v = zero, c0 = zero, c1 = zero, c2 = zero, c3 = zero;
+    const double *y0 = yq[0], *y1 = yq[1], *y2 = yq[2], *y3 = yq[3];
+    for (int j = 0; j < nf; j++) {
+        const vd gc = g[j] - mean;
+        v += gc * gc;
+        c0 += gc * y0[j];
+        c1 += gc * y1[j];
+        c2 += gc * y2[j];
+        c3 += gc * y3[j];
+    }
+    const vl ok = v > 1e-9;
+    const vd safe = (vd)(((vl)v & ok) | ((vl)one & ~ok));
+    const vd a0 = c0 / safe, a1 = c1 / safe, a2 = c2 / safe, a3 = c3 / safe;
+    vd explained = zero + c0 * a0;
+    explained += c1 * a1;
+    explained += c2 * a2;
+    explained += c3 * a3;
+    const vd r = sst - explained;
+    vd c = r + dl2;
+    const vd end = y_mean3 + a3 * (one - mean);
+    const vd de = (end - elbow_end) / elbow_sigma;
+    c += de * de;
+    const vl valid = ok & (ph >= zero) & (ph <= one);
+    const vd inf = zero + INFINITY;
+    c = (vd)(((vl)c & valid) | ((vl)inf & ~valid));
+    for (int b = 0; b < LANES; b++) {
+        g_mean[b] = mean[b];
+        cost[b] = c[b];
+        ssr[b] = r[b];
+        amp[0][b] = a0[b];
+        amp[1][b] = a1[b];
+        amp[2][b] = a2[b];
+        amp[3][b] = a3[b];
+    }
+}
+
 /* the chain forecast (intent.ThrowDetector._forecast_chain with one clock).
    Returns 0 when the samples cannot support it (out untouched), 1 with
    out = rms_rad, duration_s, peak_mps, t_peak_s, azimuth_deg, elevation_deg, n_samples;
-   -1 when the scratch is too small. */
+   -1 when the scratch is too small. With warm, one row per grid level (the same code, a
+   fraction of the work: call_warm). */
 static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_count,
                    const double *hist, int hist_cap, int hist_head, int hist_count,
-                   double t_now, const double *par, double *out, arena_t *arena) {
+                   double t_now, const double *par, double *out, arena_t *arena, int warm) {
     const double arm_search_s = par[0], arm_pre_s = par[1], sin_min_swing = par[2];
     const double forward_az = par[3], sigma = par[4], elbow_end = par[5];
     const double elbow_sigma = par[6], log_prior = par[7], log_sigma = par[8];
@@ -247,16 +326,22 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
         n++;
     }
     if (n < 6) return 0;
-    /* scratch: slots, t, shoulder xyz, u xyz, f xyz, lengths 2, q 4 (y_c), tt, g */
-    double *buf = take(arena, 24 * (size_t)n);
+    /* scratch: slots, t, shoulder xyz, u xyz, f xyz, lengths 2, q 4 (y_c), tt, g (LANES n,
+       aligned), the grid points' lt, rate, dl2 and phase */
+    const int max_points = (m > 7 ? m * m : 49) + LANES;
+    double *buf = take(arena, (17 + LANES) * (size_t)n + LANES);
     int *slot = (int *)take(arena, (size_t)n);  /* n doubles hold n ints */
-    if (!buf || !slot) return -1;
+    double *pt_lt = take(arena, 4 * (size_t)max_points);
+    if (!buf || !slot || !pt_lt) return -1;
+    double *pt_rate = pt_lt + max_points, *pt_dl2 = pt_lt + 2 * max_points;
+    double *pt_ph = pt_lt + 3 * max_points;
     double *t = buf, *sx = buf + n, *sy = buf + 2 * n, *sz = buf + 3 * n;
     double *ux = buf + 4 * n, *uy = buf + 5 * n, *uz = buf + 6 * n;
     double *fx = buf + 7 * n, *fy = buf + 8 * n, *fz = buf + 9 * n;
     double *ulen = buf + 10 * n, *flen = buf + 11 * n;
     double *yq[4] = {buf + 12 * n, buf + 13 * n, buf + 14 * n, buf + 15 * n};
-    double *tt = buf + 16 * n, *g = buf + 17 * n;
+    double *tt = buf + 16 * n;
+    vd *g = (vd *)(((uintptr_t)(buf + 17 * n) + 8 * LANES - 1) & ~(uintptr_t)(8 * LANES - 1));
     int status = 0;
     double upper_min = INFINITY, fore_min = INFINITY;
     for (int j = 0; j < n; j++) {
@@ -354,9 +439,9 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     double best_amp[4] = {0.0, 0.0, 0.0, 0.0}, best_gmean = 0.0;
     for (int level = 0; level <= zoom_steps; level++) {
         /* the level's grid: rows of one log-duration, columns of phases; the points are
-           visited in the reference's order (row-major), four phases at a time (independent
-           sums, each in the reference's order: the same values, more parallelism) */
-        const int rows = level == 0 ? m : 7, cols = level == 0 ? m : 7;
+           evaluated LANES at a time and visited in the reference's order (row-major) */
+        const int rows = warm ? 1 : (level == 0 ? m : 7), cols = level == 0 ? m : 7;
+        const int points = rows * cols;
         double lvl_cost = INFINITY, lvl_lt = 0.0, lvl_ph = 0.0, lvl_ssr = 0.0, lvl_gmean = 0.0;
         double lvl_amp[4] = {0.0, 0.0, 0.0, 0.0};
         int found = 0;
@@ -365,58 +450,33 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
             const double lt = level == 0 ? coarse_lt[row] : centre_lt + log_step * spread[row];
             const double rate = exp(-lt);
             const double dl = (lt - log_prior) / log_sigma;
-            for (int col0 = 0; col0 < cols; col0 += 4) {
-                double ph[4], g_sum[4] = {0.0, 0.0, 0.0, 0.0};
-                for (int b = 0; b < 4; b++) {
-                    int col = col0 + b < cols ? col0 + b : cols - 1;
-                    ph[b] = level == 0 ? coarse_ph[col]
-                                       : clip(centre_ph + phase_step * spread[col], 0.0, 1.0);
-                }
-                for (int j = 0; j < nf; j++) {
-                    const double tj = rate * tt[j];
-                    for (int b = 0; b < 4; b++) {
-                        double x = tj + ph[b];
-                        x = x > 0.0 ? x : 0.0;  /* clip, in the form of SIMD max/min */
-                        x = x < 1.0 ? x : 1.0;
-                        g[4 * j + b] = x * x * x * (10.0 + x * (6.0 * x - 15.0));
-                    }
-                }
-                for (int j = 0; j < nf; j++)
-                    for (int b = 0; b < 4; b++) g_sum[b] += g[4 * j + b];
-                double g_mean[4], var[4] = {0.0, 0.0, 0.0, 0.0};
-                double cov[4][4] = {{0.0}};
-                for (int b = 0; b < 4; b++) g_mean[b] = g_sum[b] * inv_n;
-                for (int j = 0; j < nf; j++) {
-                    const double y0 = yq[0][j], y1 = yq[1][j], y2 = yq[2][j], y3 = yq[3][j];
-                    for (int b = 0; b < 4; b++) {
-                        double gc = g[4 * j + b] - g_mean[b];
-                        var[b] += gc * gc;
-                        cov[0][b] += gc * y0;
-                        cov[1][b] += gc * y1;
-                        cov[2][b] += gc * y2;
-                        cov[3][b] += gc * y3;
-                    }
-                }
-                const int valid = cols - col0 < 4 ? cols - col0 : 4;
-                for (int b = 0; b < valid; b++) {
-                    int ok = var[b] > 1e-9;
-                    double safe = ok ? var[b] : 1.0, amp[4], explained = 0.0;
-                    for (int k = 0; k < 4; k++) {
-                        amp[k] = cov[k][b] / safe;
-                        explained += cov[k][b] * amp[k];
-                    }
-                    double ssr = sst - explained;
-                    double cost = ssr + dl * dl;
-                    double end = y_mean[3] + amp[3] * (1.0 - g_mean[b]);
-                    double de = (end - elbow_end) / elbow_sigma;
-                    cost += de * de;
-                    if (!ok || ph[b] < 0.0 || ph[b] > 1.0) cost = INFINITY;
-                    if (!found || cost < lvl_cost) {
-                        found = 1;
-                        lvl_cost = cost; lvl_lt = lt; lvl_ph = ph[b]; lvl_ssr = ssr;
-                        lvl_gmean = g_mean[b];
-                        for (int k = 0; k < 4; k++) lvl_amp[k] = amp[k];
-                    }
+            for (int col = 0; col < cols; col++) {
+                const int i = row * cols + col;
+                pt_lt[i] = lt;
+                pt_rate[i] = rate;
+                pt_dl2[i] = dl * dl;
+                pt_ph[i] = level == 0 ? coarse_ph[col]
+                                      : clip(centre_ph + phase_step * spread[col], 0.0, 1.0);
+            }
+        }
+        for (int i = points; i < points + LANES; i++) {  /* the last block's spare lanes */
+            pt_lt[i] = pt_lt[points - 1];
+            pt_rate[i] = pt_rate[points - 1];
+            pt_dl2[i] = pt_dl2[points - 1];
+            pt_ph[i] = pt_ph[points - 1];
+        }
+        for (int i0 = 0; i0 < points; i0 += LANES) {
+            double g_mean[LANES], cost_b[LANES], ssr_b[LANES], amp_b[4][LANES];
+            grid_block(nf, tt, pt_rate + i0, pt_ph + i0, pt_dl2 + i0, yq, inv_n, g, sst,
+                       y_mean[3], elbow_end, elbow_sigma, g_mean, cost_b, ssr_b, amp_b);
+            const int valid = points - i0 < LANES ? points - i0 : LANES;
+            for (int b = 0; b < valid; b++) {
+                const double cost = cost_b[b];
+                if (!found || cost < lvl_cost) {
+                    found = 1;
+                    lvl_cost = cost; lvl_lt = pt_lt[i0 + b]; lvl_ph = pt_ph[i0 + b];
+                    lvl_ssr = ssr_b[b]; lvl_gmean = g_mean[b];
+                    for (int k = 0; k < 4; k++) lvl_amp[k] = amp_b[k][b];
                 }
             }
         }
@@ -479,21 +539,26 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     lu = lu / n;
     lf = lf / n;
     const double s_last[3] = {sx[n - 1], sy[n - 1], sz[n - 1]};
+    /* before the onset and after the end the angles stay put: their directions are reused */
+    double x_prev = NAN, ux_ = 0.0, uy_ = 0.0, uz_ = 0.0, fx_ = 0.0, fy_ = 0.0, fz_ = 0.0;
     for (int j = 0; j < np_; j++) {
         double tg = (double)(k_first + j) * DT;
         double x = clip((tg - onset) / duration, 0.0, 1.0);
-        double progress = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
-        double pitch = start[0] + move[0] * progress, roll = start[1] + move[1] * progress;
-        double yaw = start[2] + move[2] * progress, elbow = start[3] + move[3] * progress;
-        double cp = cos(pitch), sp = sin(pitch), cr = cos(roll), sr = sin(roll);
-        double se = sin(elbow);
-        double lx = se * cos(yaw), ly = -se * sin(yaw), lz = -cos(elbow);
-        double y1 = cr * ly + sr * lz;
-        double z1 = (-sr) * ly + cr * lz;
-        double bx = cp * lx - sp * z1, bz = sp * lx + cp * z1;
-        double ax = cr * sp, ay = -sr, az = (-cr) * cp;
-        double ux_ = c * ax - s * ay, uy_ = s * ax + c * ay, uz_ = az;
-        double fx_ = c * bx - s * y1, fy_ = s * bx + c * y1, fz_ = bz;
+        if (x != x_prev) {
+            x_prev = x;
+            double progress = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
+            double pitch = start[0] + move[0] * progress, roll = start[1] + move[1] * progress;
+            double yaw = start[2] + move[2] * progress, elbow = start[3] + move[3] * progress;
+            double cp = cos(pitch), sp = sin(pitch), cr = cos(roll), sr = sin(roll);
+            double se = sin(elbow);
+            double lx = se * cos(yaw), ly = -se * sin(yaw), lz = -cos(elbow);
+            double y1 = cr * ly + sr * lz;
+            double z1 = (-sr) * ly + cr * lz;
+            double bx = cp * lx - sp * z1, bz = sp * lx + cp * z1;
+            double ax = cr * sp, ay = -sr, az = (-cr) * cp;
+            ux_ = c * ax - s * ay; uy_ = s * ax + c * ay; uz_ = az;
+            fx_ = c * bx - s * y1; fy_ = s * bx + c * y1; fz_ = bz;
+        }
         hx_[j] = s_last[0] + tg * drift[0] + lu * ux_ + lf * fx_;
         hy_[j] = s_last[1] + tg * drift[1] + lu * uy_ + lf * fy_;
         hz_[j] = s_last[2] + tg * drift[2] + lu * uz_ + lf * fz_;
@@ -553,7 +618,7 @@ int call_chain(const uint64_t *ctx) {
     arena_t arena = ctx_arena(ctx);
     return chain_forecast(CTX_PTR(0), (int)ctx[1], (int)io[1], (int)io[2], CTX_PTR(2),
                           (int)ctx[3], (int)io[3], (int)io[4], io[0], CTX_PTR(4), io + 10,
-                          &arena);
+                          &arena, 0);
 }
 
 int call_baseline(const uint64_t *ctx) {
@@ -597,6 +662,31 @@ int call_first(const uint64_t *ctx) {
     }
     return 1;
 }
+
+/* keep the forecast's code and data in the caches (ThrowDetector calls it on a frame where a
+   throw may be about to start): the elbow check, the chain forecast with one row per grid
+   level (the same samples, scratch and code as a forecast, a tenth of the grid's work) and
+   the baseline, on the detector's data. Reads io[0..5] like call_first and writes its
+   results where call_first does (io[10..16], io[20..23], io[24..25], statuses io[27..28]):
+   results of no use, but read by the caller through the same code as a first forecast's.
+   Returns 1, or -1 when the scratch is too small. */
+int call_warm(const uint64_t *ctx) {
+    double *io = CTX_PTR(5);
+    const double *arm = CTX_PTR(0), *par = CTX_PTR(4);
+    const int cap = (int)ctx[1], head = (int)io[1], count = (int)io[2];
+    flexions(arm, cap, head, count, io[5], io + 24);
+    arena_t arena = ctx_arena(ctx);
+    int status = chain_forecast(arm, cap, head, count, CTX_PTR(2), (int)ctx[3], (int)io[3],
+                                (int)io[4], io[0], par, io + 10, &arena, 1);
+    if (status < 0) return -1;
+    io[27] = status;
+    arena = ctx_arena(ctx);
+    status = baseline_forecast(CTX_PTR(2), (int)ctx[3], (int)io[3], (int)io[4], io[0], par[15],
+                               (int)par[12], par[13], io + 20, &arena);
+    if (status < 0) return -1;
+    io[28] = status;
+    return 1;
+}
 """
 
 _FLAGS = ("-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
@@ -638,6 +728,7 @@ class BoundKernel:
         "_io_view",
         "_par",
         "_scratch",
+        "_warm",
     )
 
     def __init__(
@@ -665,12 +756,14 @@ class BoundKernel:
                 f"parameters: expected {expected} values (PARAMETERS, 2 x grid_size={grid_size}"
                 f" grid values, 7 zoom offsets), got {self._par.size}"
             )
-        # scratch for the kernel (see the C source): the chain's 25 values per arm sample and
-        # 8 per prediction step, or the baseline's 5 per observed and predicted sample
+        # scratch for the kernel (see the C source): the chain's 26 values per arm sample, 4 per
+        # grid point and 8 per prediction step, or the baseline's 5 per observed and predicted
+        # sample
         horizon_steps = int(self._par[12])
         search_steps = math.ceil(self._par[0] / 0.0025)
+        max_points = max(grid_size * grid_size, 49) + 8
         size = max(
-            25 * arm.shape[1] + 8 * (horizon_steps + search_steps + 8),
+            26 * arm.shape[1] + 8 + 4 * max_points + 8 * (horizon_steps + search_steps + 8),
             5 * (history.shape[1] + horizon_steps + 1),
         )
         self._scratch = np.full(size, 0.0)  # written now: no page faults on the first call
@@ -693,6 +786,7 @@ class BoundKernel:
         self._chain = kernel._dll.call_chain
         self._baseline = kernel._dll.call_baseline
         self._first = kernel._dll.call_first
+        self._warm = kernel._dll.call_warm
 
     def chain(
         self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
@@ -768,6 +862,25 @@ class BoundKernel:
             raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
         return bool(status), int(io[27]), int(io[28])
 
+    def warm(
+        self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
+    ) -> tuple[int, int]:
+        """Bring the forecast's code and data into the caches (a few us): the elbow check,
+        the chain forecast (one row per grid level) and the baseline on the rings' samples. Returns ``(chain status, baseline status)`` like :meth:`first`; the results
+        (of no use: read them with :meth:`last_chain` and :meth:`last_baseline` to warm the
+        caller's code too) replace those of the previous call. A forecast made on a later
+        frame then runs at its warm cost instead of paying for cache misses."""
+        io = self._io_view
+        io[0] = t_now
+        io[1] = arm_head
+        io[2] = arm_count
+        io[3] = hist_head
+        io[4] = hist_count
+        io[5] = t_now - 0.05
+        if self._warm(self._ctx_arg) < 0:
+            raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
+        return int(io[27]), int(io[28])
+
 
 _LOCK = threading.Lock()
 _LOADED: dict[tuple[str, str], ForecastKernel | None] = {}
@@ -802,7 +915,7 @@ def _build(directory: Path, compiler: str) -> ForecastKernel | None:
     except OSError as exc:
         logger.warning("loading %s failed (%s): the forecast runs in numpy", library, exc)
         return None
-    for name in ("call_chain", "call_baseline", "call_first"):
+    for name in ("call_chain", "call_baseline", "call_first", "call_warm"):
         # no argtypes: the one argument is a ready c_void_p (the cheapest ctypes call)
         getattr(dll, name).restype = ctypes.c_int
     return ForecastKernel(library, compile_s, dll)

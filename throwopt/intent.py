@@ -74,11 +74,16 @@ minimum-jerk clock.
   of the peak) are read off it: the truth's definition.
 * **Cost:** by default (``compiled_forecast``) one C call of the compiled kernel
   (:mod:`throwopt.forecast_kernel`: the same algorithm, operation for operation, on the ring
-  buffers in place; equal to the numpy reference to ~1e-13), about 20 us per forecast on the
-  development VM, and the forecast frames cost 35-45 us in all (the first forecast frame, with
-  its baseline and the elbow check in the same call, more when the caches are cold: see
-  ``docs/forecast.md``). The numpy reference (``compiled_forecast=False``, or no C compiler)
-  costs 0.4-0.6 ms (about 130 numpy calls at 3-5 us each); the rule path is ~7-12 us.
+  buffers in place; equal to the numpy reference to ~1e-13), about 10 us per forecast on the
+  development VM (warm caches), and the forecast frames cost 25-40 us in all. A first
+  forecast comes once per throw, after a thousand frames that did not run its code: on a frame
+  or two before it, when the hand moves forward faster than 0.3 ``min_start_speed_mps`` and
+  would pass ``min_start_speed_mps`` within 20 ms at its current acceleration, the detector
+  runs the kernel once with one grid row per level and discards the result (a "warm" frame,
+  about 35 us on the development VM, changing no event), so that the first forecast does not
+  pay for cold caches (see ``docs/forecast.md``). The numpy reference
+  (``compiled_forecast=False``, or no C compiler) costs 0.4-0.6 ms (about 130 numpy calls at
+  3-5 us each); the rule path is ~7-12 us.
 
 The previous default, ``"arm"`` (:meth:`ThrowDetector._forecast_arm`): a minimum-jerk movement
 of the whole arm on one clock, mapped to the hand through the operator's own arm.
@@ -253,7 +258,7 @@ class DetectorConfig:
             exceeds ``chain_two_clock_ratio`` times the two-clock one (about 1.6x the cost).
         chain_two_clock_ratio: See ``chain_clocks`` (0).
         compiled_forecast: Run the one-clock ``"chain"`` forecast and the baseline in the
-            compiled kernel (:mod:`throwopt.forecast_kernel`: one C call each, tens of us
+            compiled kernel (:mod:`throwopt.forecast_kernel`: one C call each, about 10 us
             instead of ~0.5 ms; equal to the numpy reference to rounding). False, or no C
             compiler on the machine: the numpy reference. Other methods and ``chain_clocks``
             other than 1 always run in numpy.
@@ -402,6 +407,16 @@ class DetectorConfig:
             raise ConfigError(f"DetectorConfig.fast_fraction={self.fast_fraction} not in (0, 1)")
         if self.min_rest_s < 0.0 or self.prior_weight < 0.0:
             raise ConfigError("DetectorConfig.min_rest_s and prior_weight must be >= 0")
+
+
+#: The detector warms the compiled forecast (:meth:`ThrowDetector._warm`) on the frames where
+#: the hand moves forward faster than ``_WARM_SPEED_FRACTION`` of ``min_start_speed_mps`` and,
+#: at its current acceleration, would pass ``min_start_speed_mps`` within ``_WARM_AHEAD_S``
+#: [s] (and on those where the speed rules hold but the hand's position rules do not), at
+#: most once per ``_WARM_INTERVAL_S`` [s].
+_WARM_SPEED_FRACTION = 0.3
+_WARM_AHEAD_S = 0.02
+_WARM_INTERVAL_S = 0.008
 
 
 # ---------------------------------------------------------------------------------------- values
@@ -626,6 +641,7 @@ class ThrowDetector:
         self._t_start = math.nan
         self._t_last_end = -math.inf
         self._t_last_fit = -math.inf
+        self._t_last_warm = -math.inf  # the last frame _warm ran on
         self._pending = False  # rules held, first forecast not yet issued
         self._chain_rms_rad = math.nan  # RMS residual of the last chain fit [rad]
         #: The latest causal hand velocity [m/s] and acceleration [m/s^2] in the recording frame
@@ -634,6 +650,9 @@ class ThrowDetector:
         self.acceleration_mps2: tuple[float, float, float] = (math.nan, math.nan, math.nan)
         #: The forecasts of the current (or last) throw, first one first.
         self.forecasts: list[Forecast] = []
+        if self._chain_in_kernel and kernel is not None and id(kernel) not in _WARMED_UP:
+            _WARMED_UP.add(id(kernel))
+            _warm_up(cfg)
 
     @property
     def is_throwing(self) -> bool:
@@ -645,6 +664,12 @@ class ThrowDetector:
         """True when the forecasts run in the compiled kernel (``compiled_forecast`` and a C
         compiler on the machine; :mod:`throwopt.forecast_kernel`)."""
         return self._kernel is not None
+
+    @property
+    def last_warm_s(self) -> float:
+        """Time [s] of the last frame that warmed the compiled forecast before a possible
+        throw (-inf: none; see ``_WARM_SPEED_FRACTION``). For cost measurements."""
+        return self._t_last_warm
 
     @property
     def chain_fit_rms_deg(self) -> float:
@@ -784,6 +809,18 @@ class ThrowDetector:
             if t - self._t_last_end < cfg.min_rest_s:
                 return events
             if not (vx > cfg.min_forward_speed_mps and speed > cfg.min_start_speed_mps):
+                if (
+                    self._chain_in_kernel
+                    and vx > cfg.min_forward_speed_mps
+                    and speed > _WARM_SPEED_FRACTION * cfg.min_start_speed_mps
+                    and t - self._t_last_warm >= _WARM_INTERVAL_S
+                ):
+                    # the speed _WARM_AHEAD_S from now at the current acceleration
+                    wx = vx + _WARM_AHEAD_S * ax
+                    wy = vy + _WARM_AHEAD_S * ay
+                    wz = vz + _WARM_AHEAD_S * az
+                    if wx * wx + wy * wy + wz * wz > cfg.min_start_speed_mps**2:
+                        self._warm(t)
                 return events
             if not has_elbow or elbow is None:
                 return events
@@ -809,6 +846,8 @@ class ThrowDetector:
                     if not self._extension_started(frame, t):
                         return events
                 events += self._issue_first(t)
+            elif self._chain_in_kernel and t - self._t_last_warm >= _WARM_INTERVAL_S:
+                self._warm(t)
             return events
         # in a throw
         if self._pending and self._extension_started(frame, t):
@@ -833,6 +872,36 @@ class ThrowDetector:
             self.forecasts.append(refined)
             events.append(ForecastUpdated(t, refined))
         return events
+
+    def _warm(self, t: float) -> None:
+        """On a frame where a throw may be about to start (see ``_WARM_SPEED_FRACTION``): run
+        the first forecast's code, the kernel's with one grid row per level and the Python
+        that builds the events from its results, and discard them, so that the first forecast,
+        a frame or two later, finds its code and data in the caches (see "Per-frame cost" in
+        docs/forecast.md). It changes no state of the detector but the time of the last warm
+        frame."""
+        kernel = self._kernel
+        if kernel is None:
+            return
+        self._t_last_warm = t
+        arm, history = self._arm, self._history
+        chain_status, baseline_status = kernel.warm(
+            t, arm.head, arm.count, history.head, history.count
+        )
+        chain = kernel.last_chain(chain_status)
+        baseline = kernel.last_baseline(baseline_status)
+        if chain is not None and baseline is not None:
+            _, duration, peak, t_peak, azimuth, elevation, n_samples = chain
+            forecast = Forecast(
+                t, peak, t_peak, azimuth, elevation, "chain_min_jerk", duration, int(n_samples)
+            )
+            peak, t_peak, azimuth, elevation = baseline
+            ThrowStarted(
+                t,
+                forecast,
+                Forecast(t, peak, t_peak, azimuth, elevation, method="constant_acceleration"),
+                t_rules_s=t,
+            )
 
     def _check_timeout(self, t: float) -> list[ThrowEvent]:
         if self._in_throw and t - self._t_start > self.config.max_throw_duration_s:
@@ -1580,6 +1649,53 @@ def _chain_kernel_parameters(
         config.horizon_s,
     ]
     return np.concatenate((np.asarray(head), log_t, phases, np.linspace(-1.0, 1.0, 7)))
+
+
+_WARMED_UP: set[int] = set()  # id() of the kernels whose path has run once in this process
+
+
+def _warm_up(config: DetectorConfig) -> None:
+    """Run the first forecast's path once in this process (about 0.2 ms, when the first
+    detector is made): a throwaway detector on a synthetic swing of the arm issues a first
+    forecast, a refit and a warm frame, so that the first throw of a session does not pay for
+    the first execution of that code (the library's pages, the libm functions, the Python
+    methods)."""
+    detector = ThrowDetector(config)
+    n = 96
+    t = np.arange(n) / 240.0
+    angle = np.linspace(0.0, 2.0, n)  # the upper arm swings forward, the elbow extends
+    arm, history = detector._arm, detector._history
+    if arm.data is None or history.data is None:
+        return
+    arm.data[0, :n] = t
+    arm.data[4, :n], arm.data[6, :n] = 0.3 * np.sin(angle), -0.3 * np.cos(angle)
+    arm.data[7, :n] = arm.data[4, :n] + 0.28 * np.sin(2.0 * angle)
+    arm.data[9, :n] = arm.data[6, :n] - 0.28 * np.cos(2.0 * angle)
+    history.data[0, :n] = t
+    history.data[8, :n], history.data[10, :n] = arm.data[7, :n], arm.data[9, :n]
+    history.data[2:5, :n] = np.gradient(history.data[8:11, :n], t, axis=1)
+    history.data[1, :n] = np.sqrt(np.sum(history.data[2:5, :n] ** 2, axis=0))
+    arm.head = arm.count = history.head = history.count = n
+    t_now = float(t[-1])
+    last = arm.index(0)
+    frame = ArmFrame(
+        t_now,
+        shoulder_m=(0.0, 0.0, 0.0),
+        elbow_m=(float(arm.data[4, last]), 0.0, float(arm.data[6, last])),
+        hand_m=(float(arm.data[7, last]), 0.0, float(arm.data[9, last])),
+    )
+    is_disabled = logger.disabled
+    logger.disabled = True  # its "throw started" is not a throw
+    try:
+        detector._warm(t_now)
+        detector._t_start = t_now - 0.5 * config.first_forecast_max_delay_s
+        if detector._extension_started(frame, t_now):  # the elbow check, as on a real frame
+            detector._issue_first(t_now)
+        detector._issue_first(t_now)
+        detector.forecast(t_now)
+    finally:
+        logger.disabled = is_disabled
+    logger.isEnabledFor(logging.DEBUG)  # the logger's level cache, as the first forecast asks
 
 
 def _swing_azimuth_rad(u_from: np.ndarray, u_to: np.ndarray, config: DetectorConfig) -> float:

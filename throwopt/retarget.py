@@ -150,12 +150,18 @@ class Calibration:
         *,
         duration_s: float = 1.0,
         max_motion_m: float = 0.03,
+        max_tilt_deg: float = 35.0,
     ) -> Calibration:
         """Average the orientations over the first ``duration_s`` of ``recording`` [s].
 
+        The still arm must also *hang*: a pitcher's set position, hands at the chest, is still
+        but is not the gravity-down pose, and calibrating on it turns every later angle.
+
         Raises:
-            RecordingError: no orientations there, or the hand moved more than ``max_motion_m``
-                [m] from its mean (the arm was not still).
+            RecordingError: no orientations there, the hand moved more than ``max_motion_m``
+                [m] from its mean (the arm was not still), or the upper arm or the forearm
+                (shoulder -> elbow, elbow -> hand) points more than ``max_tilt_deg`` from straight
+                down (the arm was not hanging; skipped when those positions are missing).
         """
         if len(recording) == 0:
             raise RecordingError("cannot calibrate from an empty recording", path=recording.source)
@@ -175,6 +181,25 @@ class Calibration:
                 raise RecordingError(
                     f"the arm is not still in the first {duration_s} s: the hand moves "
                     f"{motion:.3f} m > max_motion_m={max_motion_m} m",
+                    path=recording.source,
+                )
+        for name, top, bottom in (
+            ("upper arm", recording.shoulder_m, recording.elbow_m),
+            ("forearm", recording.elbow_m, recording.hand_m),
+        ):
+            segment = bottom[keep] - top[keep]
+            segment = segment[np.all(np.isfinite(segment), axis=1)]
+            if not len(segment):
+                continue
+            mean = segment.mean(axis=0)
+            length = float(np.linalg.norm(mean))
+            if length < 0.05:
+                continue  # no joint centres recorded (or a degenerate segment): nothing to check
+            tilt = math.degrees(math.acos(min(1.0, max(-1.0, -mean[2] / length))))
+            if tilt > max_tilt_deg:
+                raise RecordingError(
+                    f"the arm is not hanging in the first {duration_s} s: the {name} points "
+                    f"{tilt:.0f} deg from straight down > max_tilt_deg={max_tilt_deg} deg",
                     path=recording.source,
                 )
         return cls(

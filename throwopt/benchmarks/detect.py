@@ -3,7 +3,8 @@
 * Cost: ``ThrowDetector.update`` timed per frame with ``time.perf_counter_ns`` on a synthetic
   240 Hz recording (p50/p99/max over all frames, over the frames without a forecast, and the
   cost of the frames that ran a forecast, which are few: the first forecast and
-  ``max_refits`` refits per throw, also split into first-forecast and refit frames), with the
+  ``max_refits`` refits per throw, also split into first-forecast and refit frames, and the
+  frames that warmed the kernel just before a first forecast), with the
   compiled forecast kernel (``cost``, the default) and with the numpy reference
   (``cost_reference``, ``compiled_forecast=False``).
 * Synthetic accuracy: a seeded set (``--seed``, default 2) of throws by random operators (arm
@@ -291,11 +292,13 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
     forecast_ns: list[int] = []
     first_ns: list[int] = []
     other_ns: list[int] = []
+    warm_ns: list[int] = []
     is_compiled = False
     for _ in range(repeats):
         detector = ThrowDetector(config)
         is_compiled = detector.is_forecast_compiled
         for frame in frames:
+            last_warm_s = detector.last_warm_s
             start = time.perf_counter_ns()
             events = detector.update(frame)
             elapsed = time.perf_counter_ns() - start
@@ -306,6 +309,8 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
                     first_ns.append(elapsed)
             else:
                 other_ns.append(elapsed)
+                if detector.last_warm_s != last_warm_s:
+                    warm_ns.append(elapsed)
     us = np.asarray(all_ns) / 1000.0
     fus = np.asarray(forecast_ns) / 1000.0 if forecast_ns else np.zeros(1)
     first_us = np.asarray(first_ns) / 1000.0 if first_ns else np.zeros(1)
@@ -329,6 +334,11 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
         "forecast_frame_max_us": float(np.max(fus)),
         "first_forecast_frame_p50_us": float(np.percentile(first_us, 50)),
         "first_forecast_frame_max_us": float(np.max(first_us)),
+        # frames without a forecast that warmed the kernel before a first forecast (among
+        # the rules-only frames above)
+        "warm_frames": len(warm_ns),
+        "warm_frame_p50_us": float(np.percentile(warm_ns, 50)) / 1000.0 if warm_ns else math.nan,
+        "warm_frame_max_us": float(np.max(warm_ns)) / 1000.0 if warm_ns else math.nan,
         "budget_us": 50.0,
         "meets_budget_p99": bool(np.percentile(us, 99) <= 50.0),
         "meets_budget_every_frame": bool(np.max(us) <= 50.0),
@@ -703,7 +713,9 @@ def run(args: argparse.Namespace) -> int:
             f"{cost['forecast_frame_p50_us']:.0f} us, p99 {cost['forecast_frame_p99_us']:.0f} us, "
             f"max {cost['forecast_frame_max_us']:.0f} us (first forecasts p50 "
             f"{cost['first_forecast_frame_p50_us']:.0f} us, max "
-            f"{cost['first_forecast_frame_max_us']:.0f} us) (budget 50 us: "
+            f"{cost['first_forecast_frame_max_us']:.0f} us; {cost['warm_frames']} warm frames p50 "
+            f"{cost['warm_frame_p50_us']:.0f} us, max {cost['warm_frame_max_us']:.0f} us) "
+            f"(budget 50 us: "
             f"{'met' if cost['meets_budget_every_frame'] else 'NOT met'} on every frame, "
             f"{'met' if cost['meets_budget_p99'] else 'NOT met'} at p99)"
         )

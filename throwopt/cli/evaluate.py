@@ -101,7 +101,12 @@ def print_summary(summary: dict) -> None:
     line("manual vs hand, direction", summary["manual_vs_hand"]["direction_deg"], "deg")
     line("assisted, distance to target", summary["target_distance_m"]["assist"], "m  ")
     line("manual, distance to target", summary["target_distance_m"]["manual"], "m  ")
-    print(f"  speed rank correlation (Spearman)  {summary['speed_rank_correlation']:.3f}")
+    stages = summary["speed_rank_correlation_stages"]
+    print(
+        f"  speed rank correlation (Spearman)  {summary['speed_rank_correlation']:.3f}"
+        f"  (hand -> intended {stages['hand_to_intended']:.3f},"
+        f" intended -> assisted {stages['intended_to_assisted']:.3f})"
+    )
     failed = [k for k, c in summary["checks"].items() if not c["holds"]]
     print("  checks: all hold" if not failed else f"  checks not holding: {', '.join(failed)}")
 

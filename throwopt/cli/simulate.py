@@ -47,6 +47,7 @@ from throwopt.cli._common import write_json
 from throwopt.client import (
     ClientConfig,
     InProcessPlannerPort,
+    Intent,
     PlannerFunction,
     PlanOutcome,
     RecordingSource,
@@ -286,7 +287,7 @@ def _payload(
     camera_rate_hz: float,
 ) -> dict[str, Any]:
     period = client.config.period_s
-    intent = client.intents[0] if client.intents else None
+    intent = _planned_intent(client)
     intent_json = None
     if intent is not None:
         intent_json = {
@@ -298,9 +299,11 @@ def _payload(
         }
     plan_json: dict[str, Any] | None = None
     start_t_s = math.nan
-    for report in reports:
-        if report.plan_outcome is None:
-            continue
+    # the accepted plan's outcome, else the first (a throw may ask twice: plan_attempts)
+    outcomes = [r for r in reports if r.plan_outcome is not None]
+    outcomes.sort(key=lambda r: r.plan_outcome is not PlanOutcome.ACCEPTED)
+    for report in outcomes[:1]:
+        assert report.plan_outcome is not None
         accepted = report.plan_outcome is PlanOutcome.ACCEPTED
         start_t_s = report.t_s if accepted else math.nan
         check = report.plan_check
@@ -315,8 +318,8 @@ def _payload(
                 "max_torque_ratio": check.max_torque_ratio,
                 "max_step_ratio": check.max_step_ratio,
             },
+            "attempts": len(outcomes),
         }
-        break
     accepted_plan = _accepted_plan(reports, client)
     if plan_json is not None and accepted_plan is not None:
         plan_json["status"] = accepted_plan.status.value
@@ -393,6 +396,24 @@ def _payload(
             "hard_stop_contacts": list(simulator.stop_contacts),
         },
     }
+
+
+def _planned_intent(client: TeleopClient) -> Intent | None:
+    """The intent the accepted plan was requested for (a throw may ask twice, see
+    ``ClientConfig.plan_attempts``); without an accepted plan, the throw's first intent."""
+    if client.accepted_plans:
+        planned = client.accepted_plans[0].request
+        for intent in client.intents:
+            request = intent.request
+            if (
+                request is not None
+                and planned is not None
+                and request.start_q_rad == planned.start_q_rad
+                and request.start_dq_rad_s == planned.start_dq_rad_s
+                and request.speed_mps == planned.speed_mps
+            ):
+                return intent
+    return client.intents[0] if client.intents else None
 
 
 def _accepted_plan(reports: list[TickReport], client: TeleopClient) -> Plan | None:

@@ -96,10 +96,17 @@ def rnea_pair_function(model: RobotModel, name: str = "throwopt_rnea_pair") -> c
 
 
 def hat_basis(
-    n_frames: int, release: int, throw_knot_frames: int, brake_knot_frames: int
+    n_frames: int,
+    release: int,
+    throw_knot_frames: int,
+    brake_knot_frames: int,
+    start_knot_frames: int = 0,
 ) -> np.ndarray:
     """``(n_frames, n_basis)`` piecewise-linear hat functions of the frame index, one family on
-    frames ``[0, release)`` and one on ``[release, n_frames)`` (zero outside their segment)."""
+    frames ``[0, release)`` and one on ``[release, n_frames)`` (zero outside their segment).
+
+    The first ``start_knot_frames`` frames get a knot each (then every ``throw_knot_frames``):
+    from a fast start the first frames' accelerations must be free on their own."""
     columns = []
     for first, last, spacing in (
         (0, release - 1, throw_knot_frames),
@@ -107,8 +114,14 @@ def hat_basis(
     ):
         if last < first:
             continue
-        count = max(2, int(math.ceil((last - first) / spacing)) + 1) if last > first else 1
-        knots = np.linspace(first, last, count)
+        lead = min(start_knot_frames, last - first) if first == 0 else 0
+        rest_first = first + lead
+        count = (
+            max(2, int(math.ceil((last - rest_first) / spacing)) + 1) if last > rest_first else 1
+        )
+        knots = np.concatenate(
+            [np.arange(first, rest_first, dtype=float), np.linspace(rest_first, last, count)]
+        )
         frames = np.arange(n_frames, dtype=float)
         inside = (frames >= first) & (frames <= last)
         for i, knot in enumerate(knots):
@@ -142,6 +155,10 @@ class SqpOptions:
         regularisation: Added to the Gauss-Newton Hessian's diagonal (scaled unknowns).
         accel_scale_rad_s2: Scale of the unknowns (hat amplitudes) in the QP.
         throw_knot_frames, brake_knot_frames: Knot spacing of the hat basis [frames].
+        start_knot_frames: The first frames that get a knot each (``hat_basis``).
+        recover_shares: When the linearised constraints have no step that removes every
+            violation, the QP is solved again asking each violated row to recover only this
+            share of its violation, tried in order (largest first).
     """
 
     max_iterations: int = 10
@@ -154,6 +171,8 @@ class SqpOptions:
     accel_scale_rad_s2: float = 100.0
     throw_knot_frames: int = 3
     brake_knot_frames: int = 5
+    start_knot_frames: int = 2
+    recover_shares: tuple[float, ...] = (0.5, 0.2, 0.05)
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,7 +247,9 @@ class CondensedThrow:
         self.hold_points = (
             np.arange(3 * R - 1) if settings.hold_every_point else 3 * np.arange(R - 1)
         )
-        self.basis = hat_basis(N, R, opts.throw_knot_frames, opts.brake_knot_frames)
+        self.basis = hat_basis(
+            N, R, opts.throw_knot_frames, opts.brake_knot_frames, opts.start_knot_frames
+        )
         nb = self.basis.shape[1]
         self.n_unknowns = nb * nq
         # point states and node states as linear functions of theta (nb, nq), per joint
@@ -483,9 +504,16 @@ class CondensedThrow:
             c, lo, hi = ev["c"], ev["lo"], ev["hi"]
             keep = equality | (np.minimum(c - lo, hi - c) < opts.working_margin)
             solved = self._working_set_qp(H, grad, C, c, lo, hi, keep)
+            relaxed = False
             if solved is None:
-                # the linearisation has no feasible step: leave the violated inequality rows out
-                # of this QP (they stay in the merit function) and let the others lead
+                # the linearisation cannot remove every violation in one step: ask it to remove
+                # a share of each instead (the zero step keeps them all, so a small share is
+                # always feasible), a step that is then judged by the violation alone
+                solved = self._relaxed_qp(H, grad, C, c, lo, hi, keep)
+                relaxed = solved is not None
+            if solved is None:
+                # not even that: leave the violated inequality rows out of this QP (they stay in
+                # the merit function) and let the others lead
                 violated = ~equality & ((c < lo) | (c > hi))
                 if violated.any():
                     solved = self._working_set_qp(
@@ -503,9 +531,10 @@ class CondensedThrow:
             step, lam = solved
             da = self.basis @ (step.reshape(nb, nq) * scale)
             viol = self._l1(ev)
-            use_merit = optimising  # else: a projection step, judged by the violation alone
+            # else: a projection step, judged by the violation alone
+            use_merit = optimising and not relaxed
             merit = slope = 0.0
-            if optimising:
+            if use_merit:
                 mu = max(mu, 1.1 * lam)
                 predicted = float(grad @ step + 0.5 * step @ H @ step)
                 merit = ev["cost"] + mu * viol
@@ -564,6 +593,29 @@ class CondensedThrow:
                 return solved
             keep |= missed
         return solved
+
+    def _relaxed_qp(
+        self,
+        H: np.ndarray,
+        grad: np.ndarray,
+        C: np.ndarray,
+        c: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        keep: np.ndarray,
+    ) -> tuple[np.ndarray, float] | None:
+        """The QP with each violated row asked to recover only a share of its violation (the
+        largest of :attr:`SqpOptions.recover_shares` that is feasible); the rows that hold
+        stay within their bounds. ``None`` when no share is feasible."""
+        below, above = c < lo, c > hi
+        rows = keep | below | above
+        for share in self.options.recover_shares:
+            lo_r = np.where(below, c + share * (lo - c), lo)
+            hi_r = np.where(above, c - share * (c - hi), hi)
+            solved = self._working_set_qp(H, grad, C, c, lo_r, hi_r, rows)
+            if solved is not None:
+                return solved
+        return None
 
     def _exact_rest(self, a: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Remove the last frame's residual velocity (``<= feasibility_tol`` of the limit, a
