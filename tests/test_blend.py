@@ -158,7 +158,7 @@ def test_seamless_figure_is_the_third_difference_in_the_windows(model, plan) -> 
     report = blender.seamless_report()
     expected = jerk[entry - 3 : full + 2 - 2].max(axis=0)
     np.testing.assert_allclose(report.entry_max_jerk_rad_s3, expected, rtol=1e-9)
-    assert report.max_jerk_rad_s3 >= expected.max()
+    assert report.max_jerk_rad_s3 >= expected.max() * (1.0 - 1e-12)  # to rounding
 
 
 def test_alpha_max_below_one_leaves_the_operator_a_share(model, plan) -> None:

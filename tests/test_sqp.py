@@ -176,3 +176,26 @@ def test_a_passed_deadline_stops_the_sqp(model, planner) -> None:
     assert a is not None
     result = disc.sqp.solve(a, x0, request.target_velocity_mps(), deadline_s=time.perf_counter())
     assert not result.success and result.message == "deadline"
+
+
+def test_stopping_short_within_acceptable_tol_counts_as_converged(model, planner) -> None:
+    """Iterations stopped before ``feasibility_tol`` (here never reachable) return a plan whose
+    violation is within ``acceptable_tol``, ending exactly at rest; with ``acceptable_tol=0``
+    the same run fails."""
+    disc = planner._discretisation(planner._n_throw(0.5))
+    request = _unseen(SEED + 3)[0]
+    x0 = np.concatenate([np.asarray(planner.config.ready_pose_rad), np.zeros(model.nq)])
+    a = planner._warm_start("sqp", disc, request, x0)
+    target = request.target_velocity_mps()
+    runs = {}
+    for tol in (0.0, 1e-3):
+        options = dataclasses.replace(disc.sqp.options, feasibility_tol=-1.0, acceptable_tol=tol)
+        problem = CondensedThrow(model, disc.settings, planner._point, options)
+        runs[tol] = problem.solve(a, x0, target)
+    assert not runs[0.0].success
+    loose = runs[1e-3]
+    assert loose.success and "acceptable_tol" in loose.message, loose.message
+    assert loose.violation <= 1e-3
+    np.testing.assert_allclose(loose.states[-1, model.nq :], 0.0, atol=1e-9)
+    ev = disc.sqp.evaluate(loose.accelerations, x0, target, jacobians=False)
+    assert disc.sqp.violation(ev) <= 1e-3

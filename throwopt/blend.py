@@ -83,11 +83,16 @@ class BlendConfig:
         alpha_max: alpha while a plan runs (0..1; 1 = fully automatic).
         period_s: Control period [s]; :meth:`Blender.step` is called once per period.
         rise_max_rate_per_s, rise_max_accel_per_s2, rise_max_jerk_per_s3: Ruckig limits of
-            alpha's rise [1/s, 1/s^2, 1/s^3]. The default reaches 1 in 20 ms (alpha 0, 0.5, 1
-            on three ticks). Until alpha is 1 the arm gets the manual law's torque in part,
-            which the plan did not count on; measured on 8 synthetic operators (assisted vs
-            plan, median/worst direction, with ``first_tick_manual``): a 50 ms rise 3.0/11 deg,
-            20 ms 2.5/3.5 deg, a jump in one tick 1.3/2.3 deg.
+            alpha's rise [1/s, 1/s^2, 1/s^3]. The default is a 12 ms S-curve: alpha 0 on the
+            last manual tick, 0.976 on the plan's first tick, 1 from the second. Until alpha is 1
+            the arm gets the manual law's torque in part, which the plan did not count on.
+            Measured on 8 synthetic operators (assisted vs plan, median/worst direction, with
+            ``first_tick_manual``): a 50 ms rise 3.0/11 deg, 20 ms 2.5/3.5 deg, a jump in one
+            tick 1.3/2.3 deg. Without it (the rise from the last manual tick), over 11 seeds of
+            8 operators (``docs/handover.md``): the 20 ms rise (alpha 0.5 on the plan's first
+            tick) worst 1.9-4.3 deg, the 12 ms one 0.8-1.4 deg; the price is the seamless
+            figure (peak entry jerk on the fast joint about 4x, 0.2 against 0.055 Mrad/s^3, on
+            the case looked at).
         fall_max_rate_per_s, fall_max_accel_per_s2, fall_max_jerk_per_s3: Ruckig limits of
             alpha's fall back to 0. The default takes about 0.9 s from 1.
         handback_velocity_share: Velocity limit of the hand-back trajectory, as a share of the
@@ -99,7 +104,7 @@ class BlendConfig:
         first_tick_manual: Keep alpha at 0 on the plan's first tick (its first frame then runs
             on the manual command, and the command equals the manual one there). Off by default:
             alpha's rise starts at the tick before the plan (the last manual one), so the plan's
-            frame 0 already runs at alpha 0.5 with the default rise. Measured
+            frame 0 already runs at alpha 0.976 with the default rise. Measured
             (``throwopt evaluate``, 8 synthetic operators, assisted vs plan, median/worst):
             on, 2.3/3.5 deg and 1.7/4.0 %; off, 0.6/1.3 deg and 0.8/1.6 %.
         blend_torques: Make the applied torque the blend of the two control laws' torques,
@@ -111,9 +116,9 @@ class BlendConfig:
 
     alpha_max: float = 1.0
     period_s: float = 0.01
-    rise_max_rate_per_s: float = 100.0
-    rise_max_accel_per_s2: float = 2.0e4
-    rise_max_jerk_per_s3: float = 4.0e6
+    rise_max_rate_per_s: float = 167.0
+    rise_max_accel_per_s2: float = 5.6e4
+    rise_max_jerk_per_s3: float = 1.86e7
     fall_max_rate_per_s: float = 1.5
     fall_max_accel_per_s2: float = 15.0
     fall_max_jerk_per_s3: float = 150.0

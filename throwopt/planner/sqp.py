@@ -150,6 +150,11 @@ class SqpOptions:
         project_first_above: A warm start violating some row by more than this (scaled) gets
             projection steps only: it is made feasible first, its cost left as it is.
         feasibility_tol: Largest constraint violation accepted, in each row's own scale.
+        acceptable_tol: When the iterations stop before ``feasibility_tol`` (the deadline, the
+            iteration limit, a failed line search), a violation up to this still counts as
+            converged: 1e-3 is 0.1 % of a torque limit (the plan keeps ``tau_margin`` = 3 %),
+            1 mm/s of release velocity, 0.001 g of pull-away. The planner's check of every 1 ms
+            sample against the real limits follows either way.
         optimality_tol: Stop when the QP step would improve the cost by less than this fraction.
         working_margin: Inequality rows within this (scaled) distance of a bound enter the QP.
         regularisation: Added to the Gauss-Newton Hessian's diagonal (scaled unknowns).
@@ -165,6 +170,7 @@ class SqpOptions:
     max_optimising_iterations: int = 2
     project_first_above: float = float("inf")
     feasibility_tol: float = 1e-5
+    acceptable_tol: float = 1e-3
     optimality_tol: float = 2e-2
     working_margin: float = 0.35
     regularisation: float = 1e-6
@@ -567,7 +573,15 @@ class CondensedThrow:
                 a, X = self._exact_rest(a, x0)
                 return SqpResult(a, X, True, iteration, self.violation(ev), ev["cost"], "converged")
             self.add_jacobians(ev)
-        return SqpResult(a, ev["X"], False, iteration, self.violation(ev), ev["cost"], message)
+        violation = self.violation(ev)
+        if violation <= opts.acceptable_tol:
+            # stopped short of feasibility_tol but within the margins the limits keep (the
+            # plan is then checked sample by sample against the real limits, as every plan)
+            a, X = self._exact_rest(a, x0)
+            return SqpResult(
+                a, X, True, iteration, violation, ev["cost"], f"{message}, within acceptable_tol"
+            )
+        return SqpResult(a, ev["X"], False, iteration, violation, ev["cost"], message)
 
     def _working_set_qp(
         self,
