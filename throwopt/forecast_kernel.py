@@ -788,18 +788,25 @@ class BoundKernel:
         self._first = kernel._dll.call_first
         self._warm = kernel._dll.call_warm
 
-    def chain(
+    def _rings(
         self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
-    ) -> tuple[float, ...] | None:
-        """The chain forecast at ``t_now`` [s]: ``(rms_rad, duration_s, peak_speed_mps,
-        t_peak_s, azimuth_deg, elevation_deg, n_samples)``, or None when the samples cannot
-        support it (too few, a segment without length)."""
+    ) -> MutableSequence[float]:
+        """The call's time and the rings' heads and counts in the io block; the block."""
         io = self._io_view
         io[0] = t_now
         io[1] = arm_head
         io[2] = arm_count
         io[3] = hist_head
         io[4] = hist_count
+        return io
+
+    def chain(
+        self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
+    ) -> tuple[float, ...] | None:
+        """The chain forecast at ``t_now`` [s]: ``(rms_rad, duration_s, peak_speed_mps,
+        t_peak_s, azimuth_deg, elevation_deg, n_samples)``, or None when the samples cannot
+        support it (too few, a segment without length)."""
+        self._rings(t_now, arm_head, arm_count, hist_head, hist_count)
         status = self._chain(self._ctx_arg)
         if status < 0:
             raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
@@ -847,12 +854,7 @@ class BoundKernel:
         forecast is due, the chain forecast (unless ``chain`` is False) and the baseline.
         Returns ``(due, chain status, baseline status)``; read the results with
         :meth:`last_chain` and :meth:`last_baseline`."""
-        io = self._io_view
-        io[0] = t_now
-        io[1] = arm_head
-        io[2] = arm_count
-        io[3] = hist_head
-        io[4] = hist_count
+        io = self._rings(t_now, arm_head, arm_count, hist_head, hist_count)
         io[5] = since_s
         check = min_extension_deg == min_extension_deg
         io[6] = (1 if check else 0) + (2 if chain else 0) + 4
@@ -866,16 +868,12 @@ class BoundKernel:
         self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
     ) -> tuple[int, int]:
         """Bring the forecast's code and data into the caches (a few us): the elbow check,
-        the chain forecast (one row per grid level) and the baseline on the rings' samples. Returns ``(chain status, baseline status)`` like :meth:`first`; the results
+        the chain forecast (one row per grid level) and the baseline on the rings' samples.
+        Returns ``(chain status, baseline status)`` like :meth:`first`; the results
         (of no use: read them with :meth:`last_chain` and :meth:`last_baseline` to warm the
         caller's code too) replace those of the previous call. A forecast made on a later
         frame then runs at its warm cost instead of paying for cache misses."""
-        io = self._io_view
-        io[0] = t_now
-        io[1] = arm_head
-        io[2] = arm_count
-        io[3] = hist_head
-        io[4] = hist_count
+        io = self._rings(t_now, arm_head, arm_count, hist_head, hist_count)
         io[5] = t_now - 0.05
         if self._warm(self._ctx_arg) < 0:
             raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
