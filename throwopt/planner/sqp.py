@@ -494,6 +494,7 @@ class CondensedThrow:
         ev = self.evaluate(a, x0, v_target)
         equality = ev["lo"] == ev["hi"]
         mu = 1.0
+        level = 0  # the last share level that gave a step (see _share_ladder)
         # far from feasible (a warm start bent onto a very different start): restore first
         optimising = self.violation(ev) <= opts.project_first_above
         message = "iteration limit"
@@ -509,14 +510,18 @@ class CondensedThrow:
             grad = 2.0 * Jr.T @ ev["r"] if optimising else np.zeros(self.n_unknowns)
             c, lo, hi = ev["c"], ev["lo"], ev["hi"]
             keep = equality | (np.minimum(c - lo, hi - c) < opts.working_margin)
-            solved = self._working_set_qp(H, grad, C, c, lo, hi, keep)
-            relaxed = False
-            if solved is None:
-                # the linearisation cannot remove every violation in one step: ask it to remove
-                # a share of each instead (the zero step keeps them all, so a small share is
-                # always feasible), a step that is then judged by the violation alone
-                solved = self._relaxed_qp(H, grad, C, c, lo, hi, keep)
-                relaxed = solved is not None
+            # the share of every violation the step must remove: all of it (level 0) unless the
+            # linearisation cannot, then the largest of recover_shares it can (the zero step
+            # keeps every row where it is, so a small share is always feasible), a step then
+            # judged by the violation alone. An infeasible QP costs as much as a solved one, so
+            # each iteration starts one level above the last one that worked.
+            solved, level = self._share_ladder(
+                H, grad, C, c, lo, hi, keep, max(level - 1, 0), deadline_s
+            )
+            relaxed = solved is not None and level > 0
+            if solved is None and deadline_s is not None and time.perf_counter() > deadline_s:
+                message = "deadline"
+                break
             if solved is None:
                 # not even that: leave the violated inequality rows out of this QP (they stay in
                 # the merit function) and let the others lead
@@ -561,6 +566,11 @@ class CondensedThrow:
                     trial = candidate
                     break
                 t *= 0.5
+                if deadline_s is not None and time.perf_counter() > deadline_s:
+                    break  # no time for more trials: the loop below stops at "deadline"
+            if trial is None and deadline_s is not None and time.perf_counter() > deadline_s:
+                message = "deadline"
+                break
             if trial is None:
                 if use_merit:
                     optimising = False  # the cost is as good as this metric gets: restore
@@ -608,7 +618,7 @@ class CondensedThrow:
             keep |= missed
         return solved
 
-    def _relaxed_qp(
+    def _share_ladder(
         self,
         H: np.ndarray,
         grad: np.ndarray,
@@ -617,19 +627,30 @@ class CondensedThrow:
         lo: np.ndarray,
         hi: np.ndarray,
         keep: np.ndarray,
-    ) -> tuple[np.ndarray, float] | None:
-        """The QP with each violated row asked to recover only a share of its violation (the
-        largest of :attr:`SqpOptions.recover_shares` that is feasible); the rows that hold
-        stay within their bounds. ``None`` when no share is feasible."""
+        first: int,
+        deadline_s: float | None = None,
+    ) -> tuple[tuple[np.ndarray, float] | None, int]:
+        """The QP with each violated row asked to recover a share of its violation: level 0
+        all of it (the plain working-set QP), level ``k`` ``recover_shares[k - 1]``; the rows
+        that hold stay within their bounds. Tries the levels from ``first`` down; returns the
+        first solution and its level (``None`` and ``first`` when none is feasible, or when
+        ``deadline_s``, a ``time.perf_counter()`` instant, passes between two levels)."""
         below, above = c < lo, c > hi
         rows = keep | below | above
-        for share in self.options.recover_shares:
-            lo_r = np.where(below, c + share * (lo - c), lo)
-            hi_r = np.where(above, c - share * (c - hi), hi)
-            solved = self._working_set_qp(H, grad, C, c, lo_r, hi_r, rows)
+        shares = (1.0, *self.options.recover_shares)
+        for level in range(min(first, len(shares) - 1), len(shares)):
+            if level == 0:
+                solved = self._working_set_qp(H, grad, C, c, lo, hi, keep)
+            else:
+                share = shares[level]
+                lo_r = np.where(below, c + share * (lo - c), lo)
+                hi_r = np.where(above, c - share * (c - hi), hi)
+                solved = self._working_set_qp(H, grad, C, c, lo_r, hi_r, rows)
             if solved is not None:
-                return solved
-        return None
+                return solved, level
+            if deadline_s is not None and time.perf_counter() > deadline_s:
+                break
+        return None, first
 
     def _exact_rest(self, a: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Remove the last frame's residual velocity (``<= feasibility_tol`` of the limit, a
