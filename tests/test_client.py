@@ -157,6 +157,14 @@ def test_a_bad_or_late_plan_leaves_the_arm_manual(model, port_options, counter) 
     assert getattr(client.counters, counter) == 2, client.counters
     assert client.counters.plans_accepted == 0
     assert all(r.output.alpha == 0.0 for r in reports)
+    # each says why, in its tick's report
+    why = {
+        "plans_rejected": "rejected by the client's check: ",
+        "plans_late": "late: due at ",
+        "plans_failed": "infeasible: test double answers infeasible",
+    }[counter]
+    taken = [r for r in reports if r.plan_outcome is not None]
+    assert len(taken) == 2 and all(r.plan_message.startswith(why) for r in taken), taken
     # with one attempt, one request
     port = DoublePlannerPort(model, **port_options)
     client, reports, _, _ = run_client(

@@ -489,6 +489,8 @@ class TickReport:
         intent: A throw detected in this tick, if any.
         plan_outcome: What became of a plan this tick (accepted / late / failed / rejected).
         plan_check: The check of the plan taken this tick, if one was checked.
+        plan_message: Why, for the plan taken this tick (the planner's message, the check's
+            reason, or when it arrived); ``""`` without one.
         measured_q_rad, measured_dq_rad_s: The motors' replies (``None`` if none) [rad, rad/s].
         latest_frame_arrival_s: Arrival time of the newest mocap frame used [s].
         commands_sent_s: When this tick's CAN frames were sent [s].
@@ -502,6 +504,7 @@ class TickReport:
     intent: Intent | None = None
     plan_outcome: PlanOutcome | None = None
     plan_check: PlanCheck | None = None
+    plan_message: str = ""
     measured_q_rad: np.ndarray | None = None
     measured_dq_rad_s: np.ndarray | None = None
     latest_frame_arrival_s: float | None = None
@@ -628,7 +631,7 @@ class TeleopClient:
             elif isinstance(event, ForecastUpdated) and self._throw_forecast is not None:
                 self._throw_forecast = event.forecast
         manual = self._manual_target()
-        outcome, check = self._take_due_plan(now_s)
+        outcome, check, plan_message = self._take_due_plan(now_s)
         output = self.blender.step(now_s, manual)
         commands = output.motor_commands()
         sent_s: float | None = None
@@ -680,6 +683,7 @@ class TeleopClient:
             intent=intent,
             plan_outcome=outcome,
             plan_check=check,
+            plan_message=plan_message,
             measured_q_rad=None if self._measured is None else self._measured[0],
             measured_dq_rad_s=None if self._measured is None else self._measured[1],
             latest_frame_arrival_s=self._latest_arrival_s,
@@ -719,40 +723,41 @@ class TeleopClient:
             tau = pin.computeGeneralizedGravity(model.pin_model, self._unloaded_data, q)
         return ManualTarget(q, dq, np.array(tau), self._kp, self._kd)
 
-    def _take_due_plan(self, now_s: float) -> tuple[PlanOutcome | None, PlanCheck | None]:
+    def _take_due_plan(self, now_s: float) -> tuple[PlanOutcome | None, PlanCheck | None, str]:
+        """The plan due at this tick, if any: what became of it, its check and why."""
         if self._pending is None or now_s < self._pending_start_s - 1e-9:
-            return None, None
+            return None, None, ""
         pending, self._pending = self._pending, None
         reply = pending.poll(now_s)
         if reply is None or reply.arrived_s > self._pending_start_s + 1e-9:
             pending.cancel()
             self.counters.plans_late += 1
-            logger.warning(
-                "plan late (due at %.3f s, %s); staying manual",
-                self._pending_start_s,
-                "not arrived" if reply is None else f"arrived at {reply.arrived_s:.4f} s",
+            message = f"late: due at {self._pending_start_s:.3f} s, " + (
+                "not arrived" if reply is None else f"arrived at {reply.arrived_s:.4f} s"
             )
-            return PlanOutcome.LATE, None
+            logger.warning("plan %s; staying manual", message)
+            return PlanOutcome.LATE, None, message
         plan = reply.plan
         if not plan.status.is_usable:
             self.counters.plans_failed += 1
-            logger.warning("plan %s: %s; staying manual", plan.status.value, plan.message)
-            return PlanOutcome.FAILED, None
+            message = f"{plan.status.value}: {plan.message}"
+            logger.warning("plan %s; staying manual", message)
+            return PlanOutcome.FAILED, None, message
         check = self.checker.check(plan)
         if not check.is_ok:
             self.counters.plans_rejected += 1
-            logger.warning("plan rejected by the client's check: %s; staying manual", check.reason)
-            return PlanOutcome.REJECTED, check
+            message = f"rejected by the client's check: {check.reason}"
+            logger.warning("plan %s; staying manual", message)
+            return PlanOutcome.REJECTED, check, message
         if not self.blender.is_idle:
             self.counters.plans_rejected += 1
-            logger.warning(
-                "plan arrived while the blender is %s; dropped", self.blender.phase.value
-            )
-            return PlanOutcome.REJECTED, check
+            message = f"arrived while the blender is {self.blender.phase.value}; dropped"
+            logger.warning("plan %s", message)
+            return PlanOutcome.REJECTED, check, message
         self.blender.engage(plan, start_s=now_s)
         self.accepted_plans.append(plan)
         self.counters.plans_accepted += 1
-        return PlanOutcome.ACCEPTED, check
+        return PlanOutcome.ACCEPTED, check, plan.message
 
     def _on_throw_started(
         self, now_s: float, event: ThrowStarted, commands: Sequence[MotorCommand]

@@ -122,6 +122,8 @@ class ThrowOutcome:
             the manual target and measured by the motor [rad].
         plan_outcome: The client's verdict on the plan (``accepted``, ``late``...) or ``""``.
         run_time_s: Wall time of the run [s].
+        plan_message: Why (the planner's message, the client check's reason, or when the plan
+            arrived), or ``""``.
     """
 
     mode: str
@@ -140,6 +142,7 @@ class ThrowOutcome:
     pitch_measured_rad: np.ndarray = field(repr=False)
     plan_outcome: str
     run_time_s: float
+    plan_message: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -199,6 +202,7 @@ class TrialResult:
                 "landing_position_m": outcome.landing_position_m.tolist(),
                 "release_t_s": outcome.release_t_s,
                 "plan_outcome": outcome.plan_outcome,
+                "plan_message": outcome.plan_message,
                 "direction_error_deg": angle_difference_deg(outcome.azimuth_deg, hand.azimuth_deg),
                 "target_distance_m": self.target_distance_m(outcome.mode),
                 "run_time_s": outcome.run_time_s,
@@ -369,6 +373,7 @@ def _outcome(payload: dict[str, Any], run_time_s: float) -> ThrowOutcome:
         pitch_measured_rad=q_measured[:, 0].copy(),
         plan_outcome=str(plan.get("outcome", "")),
         run_time_s=run_time_s,
+        plan_message=str(plan.get("message", "")),
     )
 
 

@@ -75,6 +75,9 @@ def _progress(index: int, count: int, result: object) -> None:
         return
     a, m = result.assist, result.manual
     fate = a.plan_outcome if a is not None and a.plan_outcome else "no plan"
+    if a is not None and a.plan_outcome and a.plan_outcome != "accepted" and a.plan_message:
+        why = a.plan_message
+        fate += f": {why if len(why) <= 70 else why[:67] + '...'}"
     print(
         f"  [{index + 1}/{count}] {result.trial.name:12s} "
         f"hand {result.trial.hand.azimuth_deg:+6.1f}"

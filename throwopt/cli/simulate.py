@@ -21,7 +21,7 @@ The JSON holds::
      "measured": {"azimuth_deg", "speed_mps", "launch_speed_mps", "launch_elevation_deg",
                   "landing_position_m"} | null,
      "plan": {"outcome", "status", "solve_time_ms", "check", "release_t_s",
-              "ball_velocity_mps", "start_t_s"} | null,
+              "ball_velocity_mps", "start_t_s", "attempts", "message"} | null,
      "seamless": {"max_jerk_rad_s3", "entry_max_jerk_rad_s3", "handback_max_jerk_rad_s3",
                   "manual_max_jerk_rad_s3", ...},
      "counters": {...}}
@@ -319,6 +319,7 @@ def _payload(
                 "max_step_ratio": check.max_step_ratio,
             },
             "attempts": len(outcomes),
+            "message": report.plan_message,
         }
     accepted_plan = _accepted_plan(reports, client)
     if plan_json is not None and accepted_plan is not None:
