@@ -435,17 +435,17 @@ class CondensedThrow:
         """Create the QP solvers of every working-set size now (the first solve of each size
         would otherwise pay for it)."""
         total = self.N * self.nq * 4 + self.R + 8 + (2 * self.N - 1) * self.nq + self.nq
-        cap = 64
+        cap = _QP_CAPS[0]
         while True:
             self._qp_solver(cap)
             if cap >= total:
                 break
-            cap *= 2
+            cap = _next_cap(cap)
 
     def _qp_solver(self, rows: int) -> _DenseQp:
-        cap = 64
+        cap = _QP_CAPS[0]
         while cap < rows:
-            cap *= 2
+            cap = _next_cap(cap)
         if cap not in self._qps:
             self._qps[cap] = _DenseQp(self.n_unknowns, cap)
         return self._qps[cap]
@@ -659,6 +659,18 @@ class CondensedThrow:
         a = a.copy()
         a[-1] -= self.rollout(a, x0)[-1, self.nq :] / self.h
         return a, self.rollout(a, x0)
+
+
+#: The row counts the dense QPs are made for (a working set is padded to the next one): a
+#: DAQP solve costs about in proportion to its rows, padded ones included, so the steps are
+#: 25 % (powers of two padded a third on average; on the mid-throw requests that fail, the QPs
+#: took 12 % longer that way).
+_QP_CAPS = (64,)
+
+
+def _next_cap(cap: int) -> int:
+    """The QP size after ``cap``: 25 % more, rounded up to a multiple of 16."""
+    return int(math.ceil(cap * 1.25 / 16.0)) * 16
 
 
 class _DenseQp:
