@@ -59,7 +59,7 @@ import threading
 from collections.abc import MutableSequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 
@@ -788,6 +788,13 @@ class BoundKernel:
         self._first = kernel._dll.call_first
         self._warm = kernel._dll.call_warm
 
+    def _run(self, function: Any) -> int:
+        """Call one of the kernel's entry points on this context; its status (>= 0)."""
+        status = int(function(self._ctx_arg))
+        if status < 0:
+            raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
+        return status
+
     def _rings(
         self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
     ) -> MutableSequence[float]:
@@ -807,9 +814,7 @@ class BoundKernel:
         t_peak_s, azimuth_deg, elevation_deg, n_samples)``, or None when the samples cannot
         support it (too few, a segment without length)."""
         self._rings(t_now, arm_head, arm_count, hist_head, hist_count)
-        status = self._chain(self._ctx_arg)
-        if status < 0:
-            raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
+        status = self._run(self._chain)
         return self.last_chain(status)
 
     def last_chain(self, status: int = 1) -> tuple[float, ...] | None:
@@ -826,9 +831,7 @@ class BoundKernel:
         io[0] = t_now
         io[3] = hist_head
         io[4] = hist_count
-        status = self._baseline(self._ctx_arg)
-        if status < 0:
-            raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
+        status = self._run(self._baseline)
         return self.last_baseline(status)
 
     def last_baseline(self, status: int = 1) -> tuple[float, float, float, float] | None:
@@ -859,9 +862,7 @@ class BoundKernel:
         check = min_extension_deg == min_extension_deg
         io[6] = (1 if check else 0) + (2 if chain else 0) + 4
         io[7] = min_extension_deg if check else 0.0
-        status = self._first(self._ctx_arg)
-        if status < 0:
-            raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
+        status = self._run(self._first)
         return bool(status), int(io[27]), int(io[28])
 
     def warm(
@@ -875,8 +876,7 @@ class BoundKernel:
         frame then runs at its warm cost instead of paying for cache misses."""
         io = self._rings(t_now, arm_head, arm_count, hist_head, hist_count)
         io[5] = t_now - 0.05
-        if self._warm(self._ctx_arg) < 0:
-            raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
+        self._run(self._warm)
         return int(io[27]), int(io[28])
 
 

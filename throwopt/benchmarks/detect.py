@@ -62,6 +62,7 @@ from throwopt.recording import Recording, read_recording
 from throwopt.synthetic import (
     OperatorSpec,
     ThrowSpec,
+    ThrowTruth,
     random_operator,
     random_throw,
     synthesize_throw,
@@ -128,6 +129,22 @@ def _errors(forecast: Forecast, peak_mps: float, t_peak_s: float, azimuth_deg: f
         "forecast_azimuth_deg": forecast.azimuth_deg,
         "forecast_elevation_deg": forecast.elevation_deg,
     }
+
+
+#: The speed error a synthetic operator's first forecast may have (issue #4: 15 %, and 5 deg).
+SYNTHETIC_MAX_SPEED_ERROR = 0.15
+
+
+def _judge_synthetic(found: list[_Detection], truth: ThrowTruth) -> dict[str, Any]:
+    """:func:`_judge` against a synthetic throw's truth, with the synthetic bar."""
+    return _judge(
+        found,
+        truth.peak_speed_mps,
+        truth.t_peak_s,
+        truth.azimuth_deg,
+        truth.elevation_deg,
+        max_speed_error=SYNTHETIC_MAX_SPEED_ERROR,
+    )
 
 
 def _judge(
@@ -379,7 +396,9 @@ def _refinement_summary(throws: list[dict]) -> list[dict[str, Any]]:
                 "lead_median_s": float(np.median([i["lead_s"] for i in items])),
                 "speed_error_median_abs": float(np.median(speed)),
                 "azimuth_error_median_abs_deg": float(np.median(azimuth)),
-                "within_targets": float(np.mean((speed <= 0.15) & (azimuth <= 5.0))),
+                "within_targets": float(
+                    np.mean((speed <= SYNTHETIC_MAX_SPEED_ERROR) & (azimuth <= 5.0))
+                ),
             }
         )
     return rows
@@ -399,14 +418,7 @@ def evaluate_synthetic(config: DetectorConfig, seed: int, n_throws: int, n_non: 
                 false_detections[sample.kind] = false_detections.get(sample.kind, 0) + len(found)
             continue
         truth = sample.truth
-        result = _judge(
-            found,
-            truth.peak_speed_mps,
-            truth.t_peak_s,
-            truth.azimuth_deg,
-            truth.elevation_deg,
-            max_speed_error=0.15,
-        )
+        result = _judge_synthetic(found, truth)
         early = _speed_at(sample.recording, truth.t_peak_s - 0.03)
         result["speed_30ms_before_peak_mps"] = early
         if early < config.min_start_speed_mps:
@@ -471,14 +483,7 @@ def evaluate_sequenced(
         truth = sample.truth
         assert truth is not None  # synthesize_throw always gives one
         found = _run(sample.recording, config)
-        result = _judge(
-            found,
-            truth.peak_speed_mps,
-            truth.t_peak_s,
-            truth.azimuth_deg,
-            truth.elevation_deg,
-            max_speed_error=0.15,
-        )
+        result = _judge_synthetic(found, truth)
         if found:
             method = found[0].start.forecast.method
             methods[method] = methods.get(method, 0) + 1

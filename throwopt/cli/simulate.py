@@ -301,15 +301,18 @@ def _payload(
     start_t_s = math.nan
     # the accepted plan's outcome, else the first (a throw may ask twice: plan_attempts)
     outcomes = [r for r in reports if r.plan_outcome is not None]
-    outcomes.sort(key=lambda r: r.plan_outcome is not PlanOutcome.ACCEPTED)
-    for report in outcomes[:1]:
-        assert report.plan_outcome is not None
-        accepted = report.plan_outcome is PlanOutcome.ACCEPTED
-        start_t_s = report.t_s if accepted else math.nan
-        check = report.plan_check
+    taken = next(
+        (r for r in outcomes if r.plan_outcome is PlanOutcome.ACCEPTED),
+        outcomes[0] if outcomes else None,
+    )
+    outcome = None if taken is None else taken.plan_outcome
+    if taken is not None and outcome is not None:
+        accepted = outcome is PlanOutcome.ACCEPTED
+        start_t_s = taken.t_s if accepted else math.nan
+        check = taken.plan_check
         plan_json = {
-            "outcome": report.plan_outcome.value,
-            "start_t_s": report.t_s if accepted else None,
+            "outcome": outcome.value,
+            "start_t_s": taken.t_s if accepted else None,
             "check": None
             if check is None
             else {
@@ -319,7 +322,7 @@ def _payload(
                 "max_step_ratio": check.max_step_ratio,
             },
             "attempts": len(outcomes),
-            "message": report.plan_message,
+            "message": taken.plan_message,
         }
     accepted_plan = _accepted_plan(reports, client)
     if plan_json is not None and accepted_plan is not None:

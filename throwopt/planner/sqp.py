@@ -435,7 +435,7 @@ class CondensedThrow:
         """Create the QP solvers of every working-set size now (the first solve of each size
         would otherwise pay for it)."""
         total = self.N * self.nq * 4 + self.R + 8 + (2 * self.N - 1) * self.nq + self.nq
-        cap = _QP_CAPS[0]
+        cap = _QP_MIN_ROWS
         while True:
             self._qp_solver(cap)
             if cap >= total:
@@ -443,7 +443,7 @@ class CondensedThrow:
             cap = _next_cap(cap)
 
     def _qp_solver(self, rows: int) -> _DenseQp:
-        cap = _QP_CAPS[0]
+        cap = _QP_MIN_ROWS
         while cap < rows:
             cap = _next_cap(cap)
         if cap not in self._qps:
@@ -500,7 +500,7 @@ class CondensedThrow:
         message = "iteration limit"
         iteration = 0
         for iteration in range(1, opts.max_iterations + 1):
-            if deadline_s is not None and time.perf_counter() > deadline_s:
+            if _is_past(deadline_s):
                 message = "deadline"
                 break
             C = ev["C"] * scale
@@ -519,7 +519,7 @@ class CondensedThrow:
                 H, grad, C, c, lo, hi, keep, max(level - 1, 0), deadline_s
             )
             relaxed = solved is not None and level > 0
-            if solved is None and deadline_s is not None and time.perf_counter() > deadline_s:
+            if solved is None and _is_past(deadline_s):
                 message = "deadline"
                 break
             if solved is None:
@@ -566,9 +566,9 @@ class CondensedThrow:
                     trial = candidate
                     break
                 t *= 0.5
-                if deadline_s is not None and time.perf_counter() > deadline_s:
+                if _is_past(deadline_s):
                     break  # no time for more trials: the loop below stops at "deadline"
-            if trial is None and deadline_s is not None and time.perf_counter() > deadline_s:
+            if trial is None and _is_past(deadline_s):
                 message = "deadline"
                 break
             if trial is None:
@@ -648,29 +648,34 @@ class CondensedThrow:
                 solved = self._working_set_qp(H, grad, C, c, lo_r, hi_r, rows)
             if solved is not None:
                 return solved, level
-            if deadline_s is not None and time.perf_counter() > deadline_s:
+            if _is_past(deadline_s):
                 break
         return None, first
 
     def _exact_rest(self, a: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Remove the last frame's residual velocity (``<= feasibility_tol`` of the limit, a
-        change of the last acceleration by at most ``feasibility_tol dq_max / h``) so the plan
+        """Remove the last frame's residual velocity (``<= acceptable_tol`` of the limit, a
+        change of the last acceleration by at most ``acceptable_tol dq_max / h``) so the plan
         ends exactly at rest; the accelerations and their roll-out."""
         a = a.copy()
         a[-1] -= self.rollout(a, x0)[-1, self.nq :] / self.h
         return a, self.rollout(a, x0)
 
 
-#: The row counts the dense QPs are made for (a working set is padded to the next one): a
-#: DAQP solve costs about in proportion to its rows, padded ones included, so the steps are
-#: 25 % (powers of two padded a third on average; on the mid-throw requests that fail, the QPs
-#: took 12 % longer that way).
-_QP_CAPS = (64,)
+#: The smallest dense QP (rows). The sizes above it are 25 % apart (:func:`_next_cap`): a working
+#: set is padded to the next size, and a DAQP solve costs about in proportion to its rows, padded
+#: ones included (powers of two padded a third on average; on the mid-throw requests that fail,
+#: the QPs took 12 % longer that way).
+_QP_MIN_ROWS = 64
 
 
 def _next_cap(cap: int) -> int:
     """The QP size after ``cap``: 25 % more, rounded up to a multiple of 16."""
     return int(math.ceil(cap * 1.25 / 16.0)) * 16
+
+
+def _is_past(deadline_s: float | None) -> bool:
+    """Whether the ``time.perf_counter()`` instant ``deadline_s`` has passed (never for None)."""
+    return deadline_s is not None and time.perf_counter() > deadline_s
 
 
 class _DenseQp:
