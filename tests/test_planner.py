@@ -182,21 +182,47 @@ def test_another_arm_with_its_own_limits() -> None:
     )
 
 
-def test_a_mid_throw_start_gets_the_shorter_horizon_within_every_limit(model, planner) -> None:
-    # the arm already follows the operator's throw: shoulder and elbow moving fast
-    rng = np.random.default_rng(RNG_SEED + 5)
-    q = np.asarray(READY_POSE_RAD) + np.array([0.45, 0.3, 0.0, -0.6]) + rng.uniform(-0.05, 0.05, 4)
-    dq = np.array([-1.5, 0.8, -2.5, -6.0]) + rng.uniform(-0.5, 0.5, 4)
-    request = PlanRequest(5.0, -5.0, 5.0, tuple(q), tuple(dq))
+#: Two detection states of synthetic operators (`synthetic_trials(8, 31)`, logged from
+#: `run_experiment`): the shoulder pitch already fast (late in the throw), and still slow with the
+#: arm cocked back (early) -- that one has no throw in 16 frames.
+LATE_START = PlanRequest(
+    37.544, -34.919, 4.527, (2.4759, -0.0315, 1.097, 1.5831), (-5.4651, -0.2967, -5.2413, -4.6131)
+)
+EARLY_START = PlanRequest(
+    -1.9, -35.656, 5.782, (3.0215, 0.3092, -0.0136, 1.8477), (-1.2325, -0.5215, 0.11, -4.311)
+)
+
+
+@pytest.mark.parametrize(
+    ("request_", "horizon"), [(EARLY_START, "n_throw_early"), (LATE_START, "n_throw_moving")]
+)
+def test_a_mid_throw_start_gets_the_shorter_horizon_within_every_limit(
+    model, planner, request_, horizon
+) -> None:
+    request = request_
     plan = planner.solve(request)
     _check_plan(model, request, plan)
     assert plan.release is not None
-    n = planner.config.n_throw_moving
+    n = getattr(planner.config, horizon)
     assert plan.release.t_s == pytest.approx(n * planner.config.settings.period_s)
     assert plan.solver == "sqp", plan.message
     # a start at rest keeps the agility's horizon
     rest = planner.solve(PlanRequest(5.0, -5.0, 5.0))
     assert rest.release is not None and rest.release.t_s > plan.release.t_s
+
+
+def test_an_early_mid_throw_start_has_no_throw_in_the_late_starts_horizon(model, planner) -> None:
+    """Why ``n_throw_early`` exists: from the cocked-back start the fast path, fatrop and IPOPT
+    find no throw in 16 frames (the pocket-hold rows stay broken), the 20 frames have one."""
+    sixteen = Planner(
+        model,
+        dataclasses.replace(
+            planner.config, early_pitch_rad_s=0.0, use_fallback=False, use_fatrop=False
+        ),
+    )
+    request = dataclasses.replace(EARLY_START, timeout_ms=2000.0)
+    assert not sixteen.solve(request).status.is_usable
+    assert planner.solve(request).status is PlanStatus.OK
 
 
 def test_a_short_deadline_skips_the_solvers_that_cannot_stop_early(planner) -> None:
@@ -234,7 +260,10 @@ def test_an_early_mid_throw_start_frees_the_first_frames(model, planner) -> None
         (-1.6955, 1.1291, -3.6797, -4.5774),
         timeout_ms=1000.0,
     )
-    plan = planner.solve(request)
+    # in the late starts' 16 frames (this start is early: by default it gets 20, which need
+    # neither option)
+    sixteen = dataclasses.replace(planner.config, early_pitch_rad_s=0.0)
+    plan = Planner(model, sixteen).solve(request)
     _check_plan(model, request, plan)
     assert plan.solver == "sqp", plan.message
     assert plan.status is PlanStatus.OK
@@ -243,7 +272,7 @@ def test_an_early_mid_throw_start_frees_the_first_frames(model, planner) -> None
     plain = Planner(
         model,
         dataclasses.replace(
-            planner.config,
+            sixteen,
             sqp=dataclasses.replace(SqpOptions(), start_knot_frames=0, recover_shares=()),
             use_fatrop=False,
             use_fallback=False,

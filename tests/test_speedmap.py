@@ -81,5 +81,51 @@ def test_bad_values_raise() -> None:
         speed_map.robot_speed_mps(-1.0, 0.0, 0.0)
     with pytest.raises(RequestError):
         speed_map.robot_speed_mps(float("nan"), 0.0, 0.0)
+    with pytest.raises(ConfigError, match="every direction"):
+        SpeedMap(constant(float("nan")))  # the uniform ceiling searches it at once
     with pytest.raises(RequestError):
-        SpeedMap(constant(float("nan"))).robot_speed_mps(10.0, 0.0, 0.0)
+        SpeedMap(constant(float("nan")), SpeedMapping(ceiling="direction")).robot_speed_mps(
+            10.0, 0.0, 0.0
+        )
+    with pytest.raises(ConfigError):
+        SpeedMapping(ceiling="lowest")
+
+
+def _uneven_table():
+    """Strong straight ahead (9 m/s), weak to the right (6 m/s, at one node only)."""
+    az = np.array([-60.0, 0.0, 30.0, 60.0])
+    el = np.array([-10.0, 20.0])
+    table = np.array([[8.0, 8.5], [9.0, 9.0], [7.0, 6.0], [7.5, 7.5]])
+    return envelope_from_table(az, el, table)
+
+
+def test_uniform_ceiling_keeps_the_order_of_hands_aimed_anywhere() -> None:
+    envelope = _uneven_table()
+    rng = np.random.default_rng(4)
+    hands = rng.uniform(8.0, 25.0, 200)
+    directions = np.column_stack([rng.uniform(-90.0, 90.0, 200), rng.uniform(-60.0, 60.0, 200)])
+    speeds = {}
+    for ceiling in ("uniform", "direction"):
+        speed_map = SpeedMap(envelope, SpeedMapping(ratio=0.4, ceiling=ceiling))
+        speeds[ceiling] = np.array(
+            [
+                speed_map.robot_speed_mps(h, az, el)
+                for h, (az, el) in zip(hands, directions, strict=True)
+            ]
+        )
+        # never above what the arm reaches in the throw's own direction
+        reach = np.array([envelope(az, el) for az, el in directions])
+        assert np.all(speeds[ceiling] < 0.95 * reach)
+    order = np.argsort(hands)
+    assert np.all(np.diff(speeds["uniform"][order]) > 0.0)
+    # a ceiling per direction breaks the order (the case the uniform ceiling exists for)
+    assert np.any(np.diff(speeds["direction"][order]) < 0.0)
+    assert SpeedMap(envelope).ceiling_mps(0.0, 0.0) == pytest.approx(0.95 * 6.0, abs=1e-12)
+
+
+def test_uniform_ceiling_reads_a_table_as_the_search_of_its_directions_does() -> None:
+    envelope = _uneven_table()
+    fast = SpeedMap(envelope).lowest_mps  # the table's nodes
+    searched = SpeedMap(lambda az, el: envelope(az, el)).lowest_mps  # a plain callable: searched
+    assert fast == searched == 6.0
+    assert SpeedMap(envelope, SpeedMapping(ceiling="direction")).lowest_mps is None

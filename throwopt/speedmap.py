@@ -13,11 +13,19 @@ modes, then limits it to what the envelope says is reachable in that direction:
     ``[enhanced_min_share, 1] * reachable``: the operator's fastest throws use the arm's full
     reach in that direction, the slowest still a useful share of it. Linear in hand speed.
 
-Then the **clip**: ``margin * envelope(azimuth, elevation)`` is the ceiling (the envelope is
-injected: a callable or :func:`envelope_from_table`). With ``clip="soft"`` (the default) speeds
-above ``knee * ceiling`` bend smoothly (value and slope continuous) towards the ceiling and never
-reach it, so the order of the operators' speeds survives the clip; ``clip="hard"`` is
-``min(speed, ceiling)``. Finally the speed is at least ``min_speed_mps``.
+Then the **clip** against a ceiling (the envelope is injected: a callable or
+:func:`envelope_from_table`). With ``clip="soft"`` (the default) speeds above ``knee * ceiling``
+bend smoothly (value and slope continuous) towards the ceiling and never reach it;
+``clip="hard"`` is ``min(speed, ceiling)``. Finally the speed is at least ``min_speed_mps``.
+
+The ceiling is ``margin`` times the envelope's **lowest** speed over all directions
+(``ceiling="uniform"``, the default) or in the intent's own direction (``ceiling="direction"``).
+Uniform keeps the order of the operators' speeds whatever they aim at: the robot's ball speed is
+then one increasing function of the hand's speed. With a ceiling per direction a fast hand aimed
+where the arm is weak (the envelope table spans 7.0-8.5 m/s) is planned slower than a slower hand
+aimed where it is strong; on the synthetic operators that alone turned the rank correlation of
+hand and planned speeds down to 0.83 (seed 23) before any forecast error. The uniform ceiling
+gives up the last 10-20 % of speed in the arm's strong directions for that.
 """
 
 from __future__ import annotations
@@ -43,6 +51,12 @@ Envelope = Callable[[float, float], float]
 
 _MODES = ("faithful", "enhanced")
 _CLIPS = ("soft", "hard")
+_CEILINGS = ("uniform", "direction")
+
+#: The directions (azimuth, elevation) [deg] the envelope's lowest speed is searched over; a table
+#: envelope holds its edge values beyond its grid, and every grid node of the shipped table
+#: (azimuth step 30, elevation step 15) lies on this 5-degree grid.
+_DIRECTION_GRID_DEG = (np.arange(-90.0, 90.1, 5.0), np.arange(-90.0, 90.1, 5.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,6 +70,8 @@ class SpeedMapping:
         enhanced_min_share: Enhanced mode's share of the reachable speed at ``human_min_mps``.
         margin: Share of the envelope used as the ceiling (<= 1; the planner needs headroom).
         clip: ``"soft"`` or ``"hard"``.
+        ceiling: ``"uniform"`` (the envelope's lowest speed, for every direction: keeps the order
+            of the operators' speeds) or ``"direction"`` (the envelope in the intent's direction).
         knee: Soft clip: share of the ceiling where the bend starts (0 < knee < 1).
         min_speed_mps: The slowest throw planned [m/s].
     """
@@ -67,6 +83,7 @@ class SpeedMapping:
     enhanced_min_share: float = 0.4
     margin: float = 0.95
     clip: str = "soft"
+    ceiling: str = "uniform"
     knee: float = 0.8
     min_speed_mps: float = 1.0
 
@@ -75,6 +92,8 @@ class SpeedMapping:
             raise ConfigError(f"mode={self.mode!r} must be one of {_MODES}")
         if self.clip not in _CLIPS:
             raise ConfigError(f"clip={self.clip!r} must be one of {_CLIPS}")
+        if self.ceiling not in _CEILINGS:
+            raise ConfigError(f"ceiling={self.ceiling!r} must be one of {_CEILINGS}")
         for name in ("ratio", "human_min_mps", "human_max_mps", "min_speed_mps"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -101,11 +120,30 @@ class SpeedMap:
     Args:
         envelope: Reachable ball speed [m/s] per direction ``(azimuth_deg, elevation_deg)``.
         mapping: The conversion.
+
+    Raises:
+        ConfigError: with ``ceiling="uniform"``, an envelope that gives a non-finite or negative
+            speed somewhere on the direction grid.
     """
 
     def __init__(self, envelope: Envelope, mapping: SpeedMapping | None = None) -> None:
         self.envelope = envelope
         self.mapping = mapping if mapping is not None else SpeedMapping()
+        #: The envelope's lowest speed over the direction grid [m/s] (``ceiling="uniform"``;
+        #: searched once here, not in the control loop), else None.
+        self.lowest_mps: float | None = None
+        if self.mapping.ceiling == "uniform":
+            # a table's lowest value is its lowest node; any other callable is searched
+            speeds = getattr(envelope, "node_speeds_mps", None) or [
+                float(envelope(float(az), float(el)))
+                for az in _DIRECTION_GRID_DEG[0]
+                for el in _DIRECTION_GRID_DEG[1]
+            ]
+            if not all(math.isfinite(v) and v >= 0.0 for v in speeds):
+                raise ConfigError(
+                    "the envelope must give a finite speed >= 0 m/s in every direction"
+                )
+            self.lowest_mps = min(speeds)
 
     def raw_speed_mps(self, hand_speed_mps: float, reachable_mps: float) -> float:
         """The mode's speed before the clip [m/s]."""
@@ -116,13 +154,16 @@ class SpeedMap:
         return reachable_mps * (m.enhanced_min_share + (1.0 - m.enhanced_min_share) * share)
 
     def ceiling_mps(self, azimuth_deg: float, elevation_deg: float) -> float:
-        """``margin * envelope`` for a direction [m/s]."""
+        """The clip's ceiling for a direction [m/s]: ``margin`` times the envelope's lowest
+        speed (``ceiling="uniform"``, never above the direction's own) or the direction's."""
         reachable = float(self.envelope(azimuth_deg, elevation_deg))
         if not (math.isfinite(reachable) and reachable >= 0.0):
             raise RequestError(
                 f"the envelope gives {reachable} m/s for azimuth {azimuth_deg} deg, elevation "
                 f"{elevation_deg} deg; a reachable speed must be finite and >= 0"
             )
+        if self.lowest_mps is not None:
+            reachable = min(reachable, self.lowest_mps)
         return self.mapping.margin * reachable
 
     def robot_speed_mps(
@@ -203,4 +244,7 @@ def envelope_from_table(
         )
         return float(np.asarray(interpolator([point])).reshape(-1)[0])
 
+    # bilinear and clamped: no direction is slower than the slowest node (SpeedMap's uniform
+    # ceiling reads this instead of searching the directions)
+    envelope.node_speeds_mps = tuple(float(v) for v in table.reshape(-1))  # type: ignore[attr-defined]
     return envelope
