@@ -414,6 +414,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--deadline-ms", type=float, default=10.0, help="plan deadline [ms] (default 10)"
     )
+    parser.add_argument(
+        "--plan-target",
+        choices=("best", "all"),
+        default="best",
+        help="ask one planner (best) or every planner on the key and take the first usable plan "
+        "(all: hedged, for two or more planner services)",
+    )
     parser.add_argument("--fault-policy", choices=[p.value for p in FaultPolicy], default="hold")
     parser.add_argument(
         "--max-speed-mps",
@@ -506,7 +513,9 @@ def run(args: argparse.Namespace) -> int:
         motors.enter_motor_mode()
         planner = None
         if args.client_mode == "assist":
-            planner = ZenohPlanner(session, timeout_s=args.deadline_ms / 1e3)
+            planner = ZenohPlanner(
+                session, timeout_s=args.deadline_ms / 1e3, target=args.plan_target
+            )
         client = build_client(
             model,
             source=source,

@@ -131,6 +131,14 @@ class FakePlanner:
         return fake_plan(request)
 
 
+class BrokenPlanner(FakePlanner):
+    """Test double of a planner that answers at once and never has a plan (FAILED)."""
+
+    def solve(self, request: PlanRequest) -> Plan:
+        self.calls += 1
+        return _empty(PlanStatus.FAILED, "fake: broken on purpose", request)
+
+
 # --------------------------------------------------------------------------------------------
 # processes and sessions
 

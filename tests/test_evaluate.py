@@ -117,3 +117,82 @@ def _request_of(result):
 def test_cli_rejects_a_negative_trial_count(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["evaluate", "--trials", "-1", "--recorded", "0"]) == 2
     assert "--trials" in capsys.readouterr().err
+
+
+def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
+    """Seed 19's fifth operator, its first plan failed and the second asked from the faster
+    state 10 ms on (the real planner; what ``run_experiment`` met once in 64 throws). At the
+    simulator's 0.5 ms step this ball crossed the net's 12 um preload 20 ms into the plan, flew
+    off and went 77 deg wide; at ``SIMULATE_DT_S`` it goes where the plan aimed."""
+    import dataclasses
+
+    from throwopt.cli.simulate import SIMULATE_DT_S, real_planner
+    from throwopt.evaluate import run_trial
+    from throwopt.planner.envelope import reachable_speed
+    from throwopt.planner.result import Plan, PlanStatus
+
+    assert SIMULATE_DT_S <= 1e-4
+    model = load_model()
+    planner = real_planner(model)
+    requests = []
+
+    def solve(request, deadline_s: float) -> Plan:
+        requests.append(request)
+        if len(requests) == 1:  # the first attempt fails, as it did on the loaded machine
+            return Plan(PlanStatus.TIMEOUT, "failed on purpose", 10.0, request, (), "", "")
+        # a generous budget: the test is about the throw, not the solver's time
+        return planner(dataclasses.replace(request, timeout_ms=200.0), 0.2)
+
+    trial = synthetic_trials(8, 19)[4]
+    result = run_trial(
+        trial,
+        model=model,
+        solve=solve,
+        envelope=reachable_speed(model.urdf_path),
+        planner_latency_s=0.01,
+    )
+    assert len(requests) == 2
+    assert result.assist is not None and result.assist.plan_outcome == "accepted"
+    assert abs(angle_difference_deg(result.assist.azimuth_deg, result.plan_azimuth_deg)) < 2.0
+    assert abs(result.assist.speed_mps / result.plan_speed_mps - 1.0) < 0.05
+
+
+def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted() -> None:
+    """The default seed's seventh operator winds up so hard that the copied motion throws the
+    ball backwards 0.2 s before the detector fires (at the converged physics step), in both
+    modes: that trial says nothing about the assistance."""
+    from throwopt.evaluate import DEFAULT_SEED, run_trial, summarize
+    from throwopt.planner.envelope import reachable_speed
+
+    model = load_model()
+    envelope = reachable_speed(model.urdf_path)
+    trials = synthetic_trials(8, DEFAULT_SEED)
+    results = [
+        run_trial(
+            trials[i],
+            model=model,
+            solve=lambda request, deadline_s: make_double_plan(model, request),
+            envelope=envelope,
+            planner_latency_s=0.002,
+        )
+        for i in (6, 0)
+    ]
+    flung, normal = results
+    assert flung.manual is not None and flung.assist is not None
+    assert flung.assist.release_t_s < flung.detected_t_s  # gone before any throw was seen
+    assert abs(angle_difference_deg(flung.manual.azimuth_deg, flung.trial.hand.azimuth_deg)) > 90
+    assert flung.ball_lost_before_assist
+    assert normal.assist is not None and normal.assist.plan_outcome == "accepted"
+    assert normal.assist.release_t_s > normal.assist.plan_start_t_s
+    assert not normal.ball_lost_before_assist
+    summary = summarize(results)
+    assert summary["ball_lost_before_assist"] == [flung.trial.name]
+    assert summary["counts"]["ball_lost_before_assist"] == 1
+    # only the other trial's throws are in the figures
+    assert summary["assist_vs_plan"]["direction_deg"]["count"] == 1
+    assert summary["manual_vs_hand"]["direction_deg"]["count"] == 1
+    assert payload_row(flung)["ball_lost_before_assist"] is True
+
+
+def payload_row(result) -> dict:
+    return json.loads(json.dumps(to_jsonable(result.to_json())))

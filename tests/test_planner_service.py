@@ -253,6 +253,57 @@ def test_two_planner_processes_serve_one_key():
         second.kill()
 
 
+def test_a_hedged_query_takes_the_first_usable_plan_of_two_planners():
+    # one planner answers at once and never has a plan, the other takes 20 ms per plan
+    ports = [free_port(), free_port()]
+    broken = planner_process(
+        ports[0], "--name", "planner-broken", factory="service_doubles:BrokenPlanner"
+    )
+    slow = planner_process(ports[1], "--name", "planner-slow", "--test-delay-ms", "20")
+    try:
+        broken.wait_event("ready", READY_TIMEOUT_S)
+        slow.wait_event("ready", READY_TIMEOUT_S)
+        zsession = session(connect=[endpoint(p) for p in ports])
+        try:
+
+            def servers() -> set[str]:
+                replies = zsession.get(
+                    PLAN_KEY,
+                    payload=encode_request(REQUEST),
+                    target=zenoh.QueryTarget.ALL,
+                    consolidation=zenoh.ConsolidationMode.NONE,
+                    timeout=1.0,
+                )
+                return {
+                    decode_error(r.err.payload.to_bytes()).server
+                    if r.err
+                    else json.loads(r.ok.payload.to_bytes())["server"]
+                    for r in replies
+                }
+
+            # both reachable (each answers a query sent to all)
+            assert poll(lambda: servers() == {"planner-broken", "planner-slow"}, timeout_s=20.0)
+            hedged = ZenohPlanner(zsession, timeout_s=0.5, target="all")
+            # the broken planner's error reply comes first every time: it is passed over
+            results = [hedged.plan_with_info(REQUEST) for _ in range(20)]
+            assert [plan.status for plan, _ in results] == [PlanStatus.OK] * 20
+            assert {info.server for _, info in results} == {"planner-slow"}
+            # nothing usable from either: the first error says why
+            plan, info = hedged.plan_with_info(PlanRequest(FAILED_AZIMUTH_DEG, 20.0, 5.0))
+            assert plan.status is PlanStatus.FAILED and info.is_error_reply
+            assert plan.message.startswith("planner_failed: fake"), plan.message
+            # and within the deadline nothing usable: the broken planner's answer, not silence
+            plan = hedged.plan(REQUEST, timeout_s=0.010)
+            assert plan.status is PlanStatus.FAILED and "broken on purpose" in plan.message
+        finally:
+            zsession.close()
+    finally:
+        broken.kill()
+        slow.kill()
+    with pytest.raises(ValueError, match="target"):
+        ZenohPlanner(zsession, target="first")
+
+
 def test_sigterm_stops_gracefully():
     port = free_port()
     process = planner_process(port)

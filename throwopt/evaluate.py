@@ -124,6 +124,7 @@ class ThrowOutcome:
         run_time_s: Wall time of the run [s].
         plan_message: Why (the planner's message, the client check's reason, or when the plan
             arrived), or ``""``.
+        plan_start_t_s: When the accepted plan's first frame ran [s] (NaN: none).
     """
 
     mode: str
@@ -143,6 +144,7 @@ class ThrowOutcome:
     plan_outcome: str
     run_time_s: float
     plan_message: str = ""
+    plan_start_t_s: float = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,6 +181,19 @@ class TrialResult:
     manual: ThrowOutcome | None = None
     assist: ThrowOutcome | None = None
 
+    @property
+    def ball_lost_before_assist(self) -> bool:
+        """Whether the assist run's ball left the head before any assistance could act: before
+        its accepted plan started or, without one, before the throw was detected (the operator's
+        wind-up, copied under manual control, flung it out). Such a trial says nothing about
+        the assistance and is left out of the comparisons (and counted)."""
+        assist = self.assist
+        if assist is None or not assist.is_thrown:
+            return False
+        start = assist.plan_start_t_s
+        reference = start if math.isfinite(start) else self.detected_t_s
+        return math.isfinite(reference) and assist.release_t_s < reference
+
     def target_distance_m(self, mode: str) -> float:
         """Distance on the floor from the target to where ``mode``'s ball landed [m]."""
         outcome = self.manual if mode == "manual" else self.assist
@@ -203,6 +218,7 @@ class TrialResult:
                 "release_t_s": outcome.release_t_s,
                 "plan_outcome": outcome.plan_outcome,
                 "plan_message": outcome.plan_message,
+                "plan_start_t_s": outcome.plan_start_t_s,
                 "direction_error_deg": angle_difference_deg(outcome.azimuth_deg, hand.azimuth_deg),
                 "target_distance_m": self.target_distance_m(outcome.mode),
                 "run_time_s": outcome.run_time_s,
@@ -233,6 +249,7 @@ class TrialResult:
                 "landing_position_m": self.plan_landing_m.tolist(),
             },
             "target_m": self.target_m.tolist(),
+            "ball_lost_before_assist": self.ball_lost_before_assist,
             "manual": throw(self.manual),
             "assist": throw(self.assist),
         }
@@ -374,7 +391,12 @@ def _outcome(payload: dict[str, Any], run_time_s: float) -> ThrowOutcome:
         plan_outcome=str(plan.get("outcome", "")),
         run_time_s=run_time_s,
         plan_message=str(plan.get("message", "")),
+        plan_start_t_s=_finite_or_nan(plan.get("start_t_s")),
     )
+
+
+def _finite_or_nan(value: object) -> float:
+    return float(value) if isinstance(value, int | float) and math.isfinite(value) else math.nan
 
 
 def _plan_aim(plan: Plan | None, floor_z_m: float) -> ThrowMeasurement | None:
@@ -505,7 +527,9 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     ``speed_rank_correlation_stages`` splits it: hand vs the intended robot speed, and that vs
     the assisted ball's speed),
     ``target_distance_m`` (median and worst per mode), ``counts`` and ``checks`` (each issue bar
-    with its value and whether it holds).
+    with its value and whether it holds), ``ball_lost_before_assist`` (the trials whose ball
+    left the head before the assistance could act, in both modes: left out of every figure and
+    counted, see :attr:`TrialResult.ball_lost_before_assist`).
     """
     plan_dir, plan_speed, plan_launch = [], [], []
     hand_dir: dict[str, list[float]] = {"manual": [], "assist": []}
@@ -514,7 +538,10 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     thrown = {"manual": 0, "assist": 0}
     operator_speeds, intended_speeds, assisted_speeds = [], [], []
     accepted = 0
+    lost = [r.trial.name for r in results if r.ball_lost_before_assist]
     for result in results:
+        if result.ball_lost_before_assist:
+            continue  # both modes threw the wind-up's ball: nothing to compare (counted)
         hand = result.trial.hand
         for mode, outcome in (("manual", result.manual), ("assist", result.assist)):
             if outcome is None or not outcome.is_thrown:
@@ -551,7 +578,9 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
             "assist_thrown": thrown["assist"],
             "plans_accepted": accepted,
             "assist_compared_with_plan": len(plan_dir),
+            "ball_lost_before_assist": len(lost),
         },
+        "ball_lost_before_assist": lost,
         "assist_vs_plan": {
             "direction_deg": _stats(plan_dir),
             "speed_pct": _stats(plan_speed),

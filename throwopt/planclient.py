@@ -12,6 +12,12 @@ did:
 
 Only a plan whose ``status.is_usable`` carries a trajectory; the caller stays in manual control
 otherwise.
+
+**Hedged queries** (``target="all"``): with two or more planner services on the key, each query
+goes to all of them and the first usable plan wins (a service that stalls or fails is covered by
+the others; Dean and Barroso, "The Tail at Scale"). The others' replies are dropped. When none
+is usable by the deadline, the first plan reply that came (else the first error reply) says
+why. Every service then solves every query: it costs their CPU, not the querier's time.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ logger.addHandler(logging.NullHandler())
 DEFAULT_TIMEOUT_S = 0.010
 #: The payload of the error reply Zenoh itself delivers when a query's timeout expires.
 ZENOH_TIMEOUT_PAYLOAD = b"Timeout"
+#: Query targets: one service (Zenoh's best match) or all of them (hedged, first usable wins).
+TARGETS = {"best": zenoh.QueryTarget.BEST_MATCHING, "all": zenoh.QueryTarget.ALL}
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +88,8 @@ class ZenohPlanner:
         key: The planner's key.
         timeout_s: Default deadline of a query [s] (10 ms, one control period).
         clock: Monotonic time source for the round-trip figures [s].
+        target: ``"best"`` (one service, Zenoh's best match) or ``"all"`` (hedged: every
+            service on the key, the first usable plan wins; see the module docstring).
     """
 
     def __init__(
@@ -89,9 +99,13 @@ class ZenohPlanner:
         key: str = PLAN_KEY,
         timeout_s: float = DEFAULT_TIMEOUT_S,
         clock: object | None = None,
+        target: str = "best",
     ) -> None:
         if not (math.isfinite(timeout_s) and timeout_s > 0.0):
             raise ValueError(f"timeout_s={timeout_s} must be a finite number > 0 s")
+        if target not in TARGETS:
+            raise ValueError(f"target={target!r} must be one of {sorted(TARGETS)}")
+        self.target = target
         self._session = session
         self.key = key
         self.timeout_s = float(timeout_s)
@@ -146,11 +160,15 @@ class ZenohPlanner:
                 self.key,
                 payload=payload,
                 encoding=zenoh.Encoding.APPLICATION_JSON,
-                target=zenoh.QueryTarget.BEST_MATCHING,
+                target=TARGETS[self.target],
                 consolidation=zenoh.ConsolidationMode.NONE,
                 timeout=budget_s,
             )
-            reply = next(iter(replies), None)
+            decoded: Plan | None = None  # the hedged path decodes the plans as they come
+            if self.target == "best":
+                reply = next(iter(replies), None)
+            else:
+                reply, decoded = _first_usable(replies)
         except Exception as exc:  # a closed session or a zenoh ZError: report, never raise
             logger.warning("plan query on %s failed: %s", self.key, exc)
             elapsed_ms = 1e3 * (self._now_s() - start_s)
@@ -180,7 +198,7 @@ class ZenohPlanner:
         if ok is not None:
             raw = ok.payload.to_bytes()
             try:
-                plan = decode_plan(raw)
+                plan = decoded if decoded is not None else decode_plan(raw)
             except WireError as exc:
                 logger.warning("unreadable plan reply: %s", exc)
                 plan = _plan_without_trajectory(
@@ -205,3 +223,31 @@ class ZenohPlanner:
         if not plan.status.is_usable:
             logger.info("plan %s: %s", plan.status.value, plan.message)
         return plan, info
+
+
+def _first_usable(replies: object) -> tuple[zenoh.Reply | None, Plan | None]:
+    """Of a hedged query's replies, as they come: the first usable plan (and its decoding).
+    When none came before the query ended (every service answered, or its timeout): the first
+    plan reply, else the first error reply, Zenoh's own timeout reply only if nothing else came
+    (with the plan decoded when it was readable)."""
+    first_plan: tuple[zenoh.Reply, Plan | None] | None = None
+    first_error: zenoh.Reply | None = None
+    for reply in replies:  # type: ignore[attr-defined]
+        ok = reply.ok
+        if ok is not None:
+            try:
+                plan: Plan | None = decode_plan(ok.payload.to_bytes())
+            except WireError:
+                plan = None  # unreadable: decoded (and reported) again by the caller
+            if plan is not None and plan.status.is_usable:
+                return reply, plan
+            first_plan = first_plan or (reply, plan)
+        elif first_error is None or _is_zenoh_timeout(first_error):
+            first_error = reply
+    if first_plan is not None:
+        return first_plan
+    return first_error, None
+
+
+def _is_zenoh_timeout(reply: zenoh.Reply) -> bool:
+    return reply.err is not None and reply.err.payload.to_bytes().strip() == ZENOH_TIMEOUT_PAYLOAD

@@ -35,6 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
     parser.add_argument("--timeout-ms", type=float, default=5000.0)
     parser.add_argument(
+        "--target",
+        choices=("best", "all"),
+        default="best",
+        help="--via zenoh: one planner (best) or every planner on the key, first usable (all)",
+    )
+    parser.add_argument(
         "--toppra", type=int, default=3, help="plans from rest compared with TOPP-RA (0: none)"
     )
 
@@ -73,7 +79,12 @@ def run(args: argparse.Namespace) -> int:
         from throwopt.benchmarks.plan_zenoh import run_zenoh_bench
 
         result = run_zenoh_bench(
-            args.connect, args.n, args.seed, args.json, timeout_s=args.timeout_ms / 1e3
+            args.connect,
+            args.n,
+            args.seed,
+            args.json,
+            timeout_s=args.timeout_ms / 1e3,
+            target=args.target,
         )
         print(f"zenoh: {result['ok']}/{result['n']} ok, roundtrip_ms {result['roundtrip_ms']}")
         return 0

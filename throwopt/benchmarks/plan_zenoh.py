@@ -5,10 +5,12 @@ envelope's, from the ready pose) one after the other to the planner service and 
 
     {"via": "zenoh", "connect": [str], "n": int, "ok": int, "statuses": {status: count},
      "roundtrip_ms": {"p50", "p90", "p99", "max"}, "solve_time_ms": {"p50", "p90", "p99", "max"},
-     "timeout_s": float}
+     "timeout_s": float, "target": "best" | "all", "servers": {server: replies}}
 
 ``ok`` counts usable plans. The round trip is measured at the client, from encoding the request
-to a decoded plan; ``solve_time_ms`` is what the service's planner reported.
+to a decoded plan; ``solve_time_ms`` is what the service's planner reported. ``target="all"``
+sends every query to every planner on the key and takes the first usable plan
+(:class:`~throwopt.planclient.ZenohPlanner`'s hedged queries); ``servers`` counts who answered.
 """
 
 from __future__ import annotations
@@ -98,6 +100,7 @@ def run_zenoh_bench(
     *,
     timeout_s: float = 1.0,
     config_path: str | None = None,
+    target: str = "best",
 ) -> dict[str, Any]:
     """Benchmark ``n`` plan queries; writes the figures to ``json_path`` (None or ``-``: not)."""
     if n < 1:
@@ -105,15 +108,17 @@ def run_zenoh_bench(
     requests = bench_requests(n, seed)
     session = open_session(SessionSettings(connect=_endpoints(connect), config_path=config_path))
     try:
-        planner = ZenohPlanner(session, timeout_s=timeout_s)
+        planner = ZenohPlanner(session, timeout_s=timeout_s, target=target)
         _wait_for_planner(planner, requests[0], 10.0)
         statuses: Counter[str] = Counter()
+        servers: Counter[str] = Counter()
         roundtrips: list[float] = []
         solves: list[float] = []
         ok = 0
         for request in requests:
             plan, info = planner.plan_with_info(request, timeout_s=timeout_s)
             statuses[plan.status.value] += 1
+            servers[info.server.split("/")[0] or "(none)"] += 1
             roundtrips.append(info.roundtrip_ms)
             if info.got_reply and not info.is_error_reply:
                 solves.append(plan.solve_time_ms)
@@ -129,6 +134,8 @@ def run_zenoh_bench(
         "roundtrip_ms": _percentiles(roundtrips),
         "solve_time_ms": _percentiles(solves),
         "timeout_s": timeout_s,
+        "target": target,
+        "servers": dict(servers),
     }
     if json_path is not None and str(json_path) != "-":
         path = Path(json_path)

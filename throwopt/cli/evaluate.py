@@ -78,6 +78,8 @@ def _progress(index: int, count: int, result: object) -> None:
     if a is not None and a.plan_outcome and a.plan_outcome != "accepted" and a.plan_message:
         why = a.plan_message
         fate += f": {why if len(why) <= 70 else why[:67] + '...'}"
+    if result.ball_lost_before_assist:
+        fate += "; the ball left the head in the wind-up, before the assistance: left out"
     print(
         f"  [{index + 1}/{count}] {result.trial.name:12s} "
         f"hand {result.trial.hand.azimuth_deg:+6.1f}"
@@ -110,6 +112,12 @@ def print_summary(summary: dict) -> None:
         f"  (hand -> intended {stages['hand_to_intended']:.3f},"
         f" intended -> assisted {stages['intended_to_assisted']:.3f})"
     )
+    lost = summary.get("ball_lost_before_assist") or []
+    if lost:
+        print(
+            f"  left out: {len(lost)} trial(s) whose ball left the head in the wind-up, before"
+            f" any assistance, in both modes ({', '.join(lost)})"
+        )
     failed = [k for k, c in summary["checks"].items() if not c["holds"]]
     print("  checks: all hold" if not failed else f"  checks not holding: {', '.join(failed)}")
 

@@ -67,7 +67,7 @@ from throwopt.retarget import Calibration, Retargeter
 from throwopt.simbus import SimulatedMotors
 from throwopt.speedmap import Envelope, SpeedMap, SpeedMapping
 
-__all__ = ["LockstepMotors", "add_parser", "real_planner", "run", "simulate"]
+__all__ = ["SIMULATE_DT_S", "LockstepMotors", "add_parser", "real_planner", "run", "simulate"]
 
 
 class LockstepMotors:
@@ -118,6 +118,14 @@ def real_planner(model: RobotModel) -> PlannerFunction:
 
     return solve
 
+
+#: The physics step of :func:`simulate` [s]: 0.1 ms, not the simulator's 0.5 ms. The net holds
+#: the ball with a preload only ``F_hold / k`` ~ 12 um deep, and in a fast throw semi-implicit
+#: Euler moves the ball and the head apart by O(a dt^2) ~ 25 um per 0.5 ms step (10 g): a ball
+#: held at half the net's retention then crossed the net's surface and was lost or shaken loose
+#: (the "loose ball" outliers of docs/handover.md: one throw of seed 19 went 77 deg wide at
+#: 0.5 ms and 2.5e-4 s, 0.4 deg at 1e-4 s). It costs about three times the run time.
+SIMULATE_DT_S = 1e-4
 
 #: The pocket normal's upward component at which the ball is put into the head.
 LOAD_POCKET_UP = 0.7
@@ -191,6 +199,7 @@ def simulate(
     tail_s: float = 0.6,
     camera_rate_hz: float = 140.0,
     ball_load_s: float = 0.5,
+    physics_dt_s: float | None = None,
 ) -> dict[str, Any]:
     """Run ``recording`` through the client and the simulated robot; the JSON payload.
 
@@ -210,6 +219,8 @@ def simulate(
             motors hold the arm. It goes in at the first tick after that at which the pocket
             faces up (normal at least ``LOAD_POCKET_UP`` upwards), as a person would place it: a
             pocket facing sideways or down (the hanging arm's faces backwards) loses it at once.
+        physics_dt_s: The arm and ball's integration step [s] (default
+            :data:`SIMULATE_DT_S`, finer than the simulator's own default: see there).
     """
     if len(recording) < 2:
         raise RecordingError("the recording needs at least 2 frames", path=recording.source)
@@ -232,7 +243,8 @@ def simulate(
             q0 = Retargeter(model, calibration).retarget(frame)
             break
     clock = FakeClock(t0)
-    simulator = ArmSimulator(model, q0, t0_s=t0, with_ball=False)
+    dt_s = SIMULATE_DT_S if physics_dt_s is None else physics_dt_s
+    simulator = ArmSimulator(model, q0, t0_s=t0, with_ball=False, dt_s=dt_s)
     channel = f"throwopt-simulate-{uuid.uuid4().hex}"
     motor_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     client_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
