@@ -184,7 +184,7 @@ def test_another_arm_with_its_own_limits() -> None:
 
 #: Two detection states of synthetic operators (`synthetic_trials(8, 31)`, logged from
 #: `run_experiment`): the shoulder pitch already fast (late in the throw), and still slow with the
-#: arm cocked back (early) -- that one has no throw in 16 frames.
+#: arm cocked back (early) -- that one has no throw in 16 frames, the horizon before 20.
 LATE_START = PlanRequest(
     37.544, -34.919, 4.527, (2.4759, -0.0315, 1.097, 1.5831), (-5.4651, -0.2967, -5.2413, -4.6131)
 )
@@ -193,17 +193,15 @@ EARLY_START = PlanRequest(
 )
 
 
-@pytest.mark.parametrize(
-    ("request_", "horizon"), [(EARLY_START, "n_throw_early"), (LATE_START, "n_throw_moving")]
-)
+@pytest.mark.parametrize("request_", [EARLY_START, LATE_START], ids=["early", "late"])
 def test_a_mid_throw_start_gets_the_shorter_horizon_within_every_limit(
-    model, planner, request_, horizon
+    model, planner, request_
 ) -> None:
     request = request_
     plan = planner.solve(request)
     _check_plan(model, request, plan)
     assert plan.release is not None
-    n = getattr(planner.config, horizon)
+    n = planner.config.n_throw_moving
     assert plan.release.t_s == pytest.approx(n * planner.config.settings.period_s)
     assert plan.solver == "sqp", plan.message
     # a start at rest keeps the agility's horizon
@@ -211,13 +209,14 @@ def test_a_mid_throw_start_gets_the_shorter_horizon_within_every_limit(
     assert rest.release is not None and rest.release.t_s > plan.release.t_s
 
 
-def test_an_early_mid_throw_start_has_no_throw_in_the_late_starts_horizon(model, planner) -> None:
-    """Why ``n_throw_early`` exists: from the cocked-back start the fast path, fatrop and IPOPT
-    find no throw in 16 frames (the pocket-hold rows stay broken), the 20 frames have one."""
+def test_an_early_mid_throw_start_has_no_throw_in_16_frames(model, planner) -> None:
+    """Why ``n_throw_moving`` is 20: from the cocked-back start the fast path finds no throw in
+    16 frames (the pocket-hold rows stay broken; fatrop and IPOPT found none either), in 20 it
+    has one."""
     sixteen = Planner(
         model,
         dataclasses.replace(
-            planner.config, early_pitch_rad_s=0.0, use_fallback=False, use_fatrop=False
+            planner.config, n_throw_moving=16, use_fallback=False, use_fatrop=False
         ),
     )
     request = dataclasses.replace(EARLY_START, timeout_ms=2000.0)
@@ -247,22 +246,23 @@ def test_a_short_deadline_skips_the_solvers_that_cannot_stop_early(planner) -> N
 
 
 def test_an_early_mid_throw_start_frees_the_first_frames(model, planner) -> None:
-    """From a synthetic operator's detection state (elbow at -4.6 rad/s, the shoulder already
-    turning) the warm start breaks the torque and pocket-hold rows of the first frames, and
-    the linearised rows have no step that repairs them all at once. With a knot on each of the
-    first frames (``SqpOptions.start_knot_frames``) and partial recovery of the violated rows
-    (``recover_shares``) the fast path converges; without them it fails here."""
+    """From a synthetic operator's detection state (seed 23's first; elbow at -4.4 rad/s, the
+    shoulder already turning) in 16 frames, warm-started from the rest table's tail, the warm
+    start breaks the torque and pocket-hold rows of the first frames, and the linearised rows
+    have no step that repairs them all at once. With a knot on each of the first frames
+    (``SqpOptions.start_knot_frames``) and partial recovery of the violated rows
+    (``recover_shares``) the fast path converges; without them it fails here. (With the default
+    20 frames and their mid-throw table, none of 161 logged detection-state requests needs
+    either option; they stay for shorter horizons and other arms.)"""
     request = PlanRequest(
-        0.697,
-        -29.31,
-        4.293,
-        (2.9562, 0.4348, 0.1115, 1.7495),
-        (-1.6955, 1.1291, -3.6797, -4.5774),
+        -9.2917,
+        -33.2295,
+        5.9202,
+        (2.9484, 0.4516, -0.2771, 1.7315),
+        (-2.3483, 0.014, -0.6434, -4.353),
         timeout_ms=1000.0,
     )
-    # in the late starts' 16 frames (this start is early: by default it gets 20, which need
-    # neither option)
-    sixteen = dataclasses.replace(planner.config, early_pitch_rad_s=0.0)
+    sixteen = dataclasses.replace(planner.config, n_throw_moving=16)
     plan = Planner(model, sixteen).solve(request)
     _check_plan(model, request, plan)
     assert plan.solver == "sqp", plan.message

@@ -304,6 +304,31 @@ def test_a_hedged_query_takes_the_first_usable_plan_of_two_planners():
         ZenohPlanner(zsession, target="first")
 
 
+def test_bench_plan_via_zenoh_hedged_over_two_planners(tmp_path):
+    from throwopt.cli import main
+
+    ports = [free_port(), free_port()]
+    processes = [planner_process(p, "--name", f"planner-{i}") for i, p in enumerate(ports)]
+    try:
+        for process in processes:
+            process.wait_event("ready", READY_TIMEOUT_S)
+        out = tmp_path / "bench.json"
+        args = ["bench", "plan", "--via", "zenoh", "--n", "12", "--json", str(out)]
+        for port in ports:
+            args += ["--connect", endpoint(port)]
+        assert main([*args, "--target", "all"]) == 0
+        result = json.loads(out.read_text())
+        assert result["n"] == 12 and result["ok"] == 12 and result["target"] == "all"
+        assert set(result["servers"]) <= {"planner-0", "planner-1"}
+        assert sum(result["servers"].values()) == 12
+        assert result["connect"] == [endpoint(p) for p in ports]
+        assert set(result["roundtrip_ms"]) == {"p50", "p90", "p99", "max"}
+        assert result["roundtrip_ms"]["p50"] <= result["roundtrip_ms"]["max"]
+    finally:
+        for process in processes:
+            process.kill()
+
+
 def test_sigterm_stops_gracefully():
     port = free_port()
     process = planner_process(port)

@@ -182,9 +182,8 @@ class ZenohPlanner:
                 False,
             )
         elapsed_ms = 1e3 * (self._now_s() - start_s)
-        if reply is not None and reply.err is not None:
-            if reply.err.payload.to_bytes().strip() == ZENOH_TIMEOUT_PAYLOAD:
-                reply = None  # Zenoh's own error reply when the query's timeout expires
+        if reply is not None and _is_zenoh_timeout(reply):
+            reply = None  # Zenoh's own error reply when the query's timeout expires
         if reply is None:
             message = f"no reply on {self.key} within {1e3 * budget_s:.1f} ms"
             return self._finish(
@@ -250,4 +249,5 @@ def _first_usable(replies: object) -> tuple[zenoh.Reply | None, Plan | None]:
 
 
 def _is_zenoh_timeout(reply: zenoh.Reply) -> bool:
+    """Whether ``reply`` is the error reply Zenoh itself delivers when a query times out."""
     return reply.err is not None and reply.err.payload.to_bytes().strip() == ZENOH_TIMEOUT_PAYLOAD

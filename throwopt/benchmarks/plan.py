@@ -32,7 +32,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=12345)
     parser.add_argument("--json", default=None, metavar="OUT")
     parser.add_argument("--via", choices=("direct", "zenoh"), default="direct")
-    parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="--via zenoh: the planner service's endpoint (repeat for several; default "
+        "tcp/127.0.0.1:7447)",
+    )
     parser.add_argument("--timeout-ms", type=float, default=5000.0)
     parser.add_argument(
         "--target",
@@ -79,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         from throwopt.benchmarks.plan_zenoh import run_zenoh_bench
 
         result = run_zenoh_bench(
-            args.connect,
+            args.connect or ["tcp/127.0.0.1:7447"],
             args.n,
             args.seed,
             args.json,

@@ -91,15 +91,12 @@ class PlannerConfig:
         n_throw_moving: Frames to the release from a mid-throw start. The arm continues its
             throw instead of braking and cocking again: measured from the detection states of
             synthetic operators, a 240 ms horizon made the plan reverse the elbow and the pocket
-            lost the ball 60-80 ms after the plan's start, while 120-160 ms kept it to the
-            release (``docs/planner.md``). Its warm start is the tail of the table's throw.
-        n_throw_early, early_pitch_rad_s: Frames to the release from a mid-throw start whose
-            shoulder pitch (the first joint, which carries the throw) still turns slower than
-            ``early_pitch_rad_s`` [rad/s]: the arm is early in the throw, still cocked back,
-            and 16 frames are too few to swing it through with the ball held. From the
-            detection states of 8 synthetic seeds, 59 of 86 requests had a plan within 10 ms
-            with 16 frames for every mid-throw start, 74 with 20 frames for these
-            (``docs/planner.md``, "Early mid-throw starts get 20 frames").
+            lost the ball 60-80 ms after the plan's start. 16 frames (the default until the
+            fifth session) have no throw at all from the earliest starts (shoulder pitch still
+            cocked back, turning slowly); with 20 frames and ``warmstart_moving`` made for them,
+            86 of 86 logged detection-state requests had a plan within 10 ms against 59 of 86
+            (``docs/planner.md``, "Mid-throw starts get 20 frames"). Its warm start is
+            ``warmstart_moving``, else the tail of the table's throw.
         min_budget_ms: Time a solver needs at least [ms] (fatrop and IPOPT cannot be stopped
             early); with less of the request's deadline left it is skipped, so a 10 ms request
             is answered ``timeout``/``failed`` in about 10 ms instead of blocking its worker.
@@ -124,9 +121,7 @@ class PlannerConfig:
     adapt_frames: int = 22
     sqp: SqpOptions = field(default_factory=SqpOptions)
     moving_start_rad_s: float = 2.0
-    n_throw_moving: int = 16
-    n_throw_early: int = 20
-    early_pitch_rad_s: float = 3.5
+    n_throw_moving: int = 20
     min_budget_ms: dict[str, float] = field(
         default_factory=lambda: {"fatrop": 150.0, "ipopt": 300.0}
     )
@@ -274,26 +269,14 @@ class Planner:
         disc.sqp.prepare()
         moving = self._discretisation(self.config.n_throw_moving)
         moving.sqp.prepare()
-        early = self._discretisation(self.config.n_throw_early)
-        early.sqp.prepare()
         # one plan through each discretisation: the first call of every mapped function and QP
         # size is paid here (measured in the planner service: the first mid-throw plan of a
         # worker took 25-55 ms instead of 5 ms without the second one)
-        moving_table = self.config.warmstart_moving
-        Start = tuple[float, ...] | None
-        runs: list[tuple[WarmStartTable | None, _Discretisation, Start, Start]] = [
-            (self.config.warmstart, disc, None, None)
-        ]
-        if moving_table is not None and moving_table.start_dq_rad_s is not None:
-            table_q = tuple(float(x) for x in moving_table.start_q_rad)
-            # the table's start, its shoulder pitch once faster and once slower than
-            # early_pitch_rad_s: one plan through each mid-throw horizon
-            for pitch, target in ((1.2, moving), (0.8, early)):
-                dq = np.array(moving_table.start_dq_rad_s, dtype=float)
-                dq[0] = -pitch * self.config.early_pitch_rad_s
-                runs.append((moving_table, target, table_q, tuple(float(x) for x in dq)))
-        for table, target, q_start, dq_start in runs:
-            if table is None:
+        for table, target, start in (
+            (self.config.warmstart, disc, None),
+            (self.config.warmstart_moving, moving, self.config.warmstart_moving),
+        ):
+            if table is None or table.n_throw != target.settings.n_throw:
                 continue
             finite = np.isfinite(table.reach_mps)
             if not finite.any():
@@ -303,6 +286,12 @@ class Planner:
             )
             az, el = float(table.azimuth_deg[i]), float(table.elevation_deg[j])
             speed = 0.6 * float(table.reach_mps[i, j])
+            q_start = None if start is None else tuple(float(x) for x in start.start_q_rad)
+            dq_start = (
+                None
+                if start is None or start.start_dq_rad_s is None
+                else tuple(float(x) for x in start.start_dq_rad_s)
+            )
             saved = target.last
             self.solve(
                 PlanRequest(
@@ -409,14 +398,11 @@ class Planner:
 
     def _horizon(self, agility: float, dq0: np.ndarray) -> int:
         """Frames to the release: the agility's from a start at rest or slow, the shorter
-        ``n_throw_moving`` from a mid-throw start, ``n_throw_early`` from one whose shoulder
-        pitch is still slow (both at most the agility's)."""
+        ``n_throw_moving`` from a mid-throw start."""
         n = self._n_throw(agility)
-        cfg = self.config
-        if float(np.max(np.abs(dq0), initial=0.0)) <= cfg.moving_start_rad_s:
-            return n
-        early = abs(float(dq0[0])) < cfg.early_pitch_rad_s
-        return min(n, cfg.n_throw_early if early else cfg.n_throw_moving)
+        if float(np.max(np.abs(dq0), initial=0.0)) > self.config.moving_start_rad_s:
+            return min(n, self.config.n_throw_moving)
+        return n
 
     def _attempts(self, n_pref: int) -> list[tuple[str, int]]:
         out: list[tuple[str, int]] = []
