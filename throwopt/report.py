@@ -301,6 +301,15 @@ def _markdown(experiment: Experiment, figures: Sequence[str], extra: str, title:
         "",
         "Counts: " + ", ".join(f"{k} {v}" for k, v in s["counts"].items()) + ".",
         "",
+    ]
+    lost = s.get("ball_lost_before_assist") or []
+    if lost:
+        lines += [
+            f"Left out of every figure: {', '.join(lost)}. The copied wind-up flung the ball out "
+            "of the head before the throw was detected (or its plan started), in both modes.",
+            "",
+        ]
+    lines += [
         "## Checks (issue 7)",
         "",
         "| check | value | bound | holds |",
