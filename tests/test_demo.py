@@ -54,7 +54,15 @@ def _demo(out: Path, *extra: str) -> subprocess.Popen[str]:
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        preexec_fn=_as_in_a_terminal,
     )
+
+
+def _as_in_a_terminal() -> None:
+    """Ctrl-C reaches the demo as in a terminal: a shell starts background jobs (``nohup pytest
+    &``) with SIGINT ignored, the children inherit that, and Python then raises no
+    KeyboardInterrupt (the test failed so, the demo ran to its end)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _pids(text: str) -> list[int]:
