@@ -123,7 +123,8 @@ def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
     """Seed 19's fifth operator, its first plan failed and the second asked from the faster
     state 10 ms on (the real planner; what ``run_experiment`` met once in 64 throws). At the
     simulator's 0.5 ms step this ball crossed the net's 12 um preload 20 ms into the plan, flew
-    off and went 77 deg wide; at ``SIMULATE_DT_S`` it goes where the plan aimed."""
+    off and went 77 deg wide (41 deg with today's 20-frame plan); at ``SIMULATE_DT_S`` it goes
+    where the plan aimed."""
     import dataclasses
 
     from throwopt.cli.simulate import SIMULATE_DT_S, real_planner
