@@ -155,7 +155,9 @@ def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
     assert len(requests) == 2
     assert result.assist is not None and result.assist.plan_outcome == "accepted"
     assert abs(angle_difference_deg(result.assist.azimuth_deg, result.plan_azimuth_deg)) < 2.0
-    assert abs(result.assist.speed_mps / result.plan_speed_mps - 1.0) < 0.05
+    # within 1 %: the plan's aim is filmed from where the ball leaves the head, as the ball is
+    # (0.45 %; from the lift-off instead it was 1.4 %)
+    assert abs(result.assist.speed_mps / result.plan_speed_mps - 1.0) < 0.01
 
 
 def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted() -> None:
@@ -197,3 +199,48 @@ def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted() -> None:
 
 def payload_row(result) -> dict:
     return json.loads(json.dumps(to_jsonable(result.to_json())))
+
+
+def test_plan_aim_films_the_ideal_flight_from_where_the_ball_leaves_the_head() -> None:
+    import pinocchio as pin
+
+    from throwopt.ball import DEFAULT_DRAG, Flight, camera_samples, fly, measure_throw
+    from throwopt.evaluate import plan_aim
+    from throwopt.planner.factory import default_planner
+    from throwopt.planner.result import PlanRequest
+
+    model = load_model()
+    plan = default_planner(model).solve(PlanRequest(10.0, -20.0, 5.0))
+    assert plan.status.is_usable and plan.release is not None
+    floor = -model.arm.shoulder_height_m
+    aim = plan_aim(plan, model, floor)
+    # independently: the same flight, the head placed by Pinocchio from the plan's samples
+    release = plan.release
+    flight = fly(
+        release.ball_position_m,
+        release.ball_velocity_mps,
+        floor_z_m=floor,
+        drag=DEFAULT_DRAG,
+        t0_s=release.t_s,
+    )
+    data = model.pin_model.createData()
+    normal_local = np.asarray(model.arm.pocket_normal_local)
+    out = None
+    for k, t in enumerate(flight.t_s):
+        j = int(np.argmin(np.abs(plan.t_s - t)))
+        pin.framesForwardKinematics(model.pin_model, data, plan.q_rad[j])
+        frame = data.oMf[model.ball_frame_id]
+        if (flight.position_m[k] - frame.translation) @ (frame.rotation @ normal_local) >= 0.03:
+            out = k
+            break
+    assert out is not None and 0.010 < flight.t_s[out] - release.t_s < 0.060
+    filmed = Flight(
+        flight.t_s[out:], flight.position_m[out:], flight.velocity_mps[out:], floor, True
+    )
+    samples = camera_samples(filmed)
+    expected = measure_throw(samples.t_s, samples.position_m, floor_z_m=floor)
+    assert aim.speed_mps == pytest.approx(expected.speed_mps, rel=1e-9)
+    assert aim.azimuth_deg == pytest.approx(expected.azimuth_deg, abs=1e-9)
+    # not the measurement from the lift-off (the flight's first 30 mm are not filmed)
+    lift_off = predict_measurement(release.ball_position_m, release.ball_velocity_mps, floor)
+    assert abs(aim.speed_mps / lift_off.speed_mps - 1.0) > 1e-3

@@ -14,9 +14,12 @@ What each throw is compared with:
   (:func:`throwopt.intent.hand_motion`): the direction of its fast-phase movement and its peak
   speed; the peak speed maps to a robot ball speed by the same :class:`~throwopt.speedmap.SpeedMap`
   the client uses (:attr:`TrialResult.intended_speed_mps`);
-* **the plan** — where the accepted plan aimed: its release state flown ideally
-  (:func:`throwopt.ball.predict_measurement`) and measured the same way, so that like is compared
-  with like (an average speed over the flight is not a release speed);
+* **the plan** — where the accepted plan aimed: its release state flown ideally and measured the
+  same way, from where the simulated ball is measured: where it is out of the head, 30 mm from
+  the pocket along the pocket's normal with the pocket moving as the plan brakes it
+  (:func:`plan_aim`), so that like is compared with like (an average speed over the flight is not
+  a release speed, and the flight's first 30 ms are not filmed; measured from the lift-off
+  instead, every assisted ball came out 1.1-1.5 % "fast");
 * **the target** — a point on the floor the intent is aimed at: the floor point that a ball
   launched from the plan's release point, in the hand's direction at the forecast elevation and the
   intended robot speed, reaches. Both throws of a trial are scored by their distance from it.
@@ -38,7 +41,16 @@ from typing import Any
 
 import numpy as np
 
-from throwopt.ball import MeasurementError, ThrowMeasurement, predict_measurement
+from throwopt.ball import (
+    DEFAULT_DRAG,
+    Flight,
+    MeasurementError,
+    ThrowMeasurement,
+    camera_samples,
+    fly,
+    measure_throw,
+    predict_measurement,
+)
 from throwopt.client import ClientConfig, PlannerFunction
 from throwopt.errors import ThrowoptError
 from throwopt.intent import HandMotion, hand_motion
@@ -57,6 +69,7 @@ __all__ = [
     "TrialResult",
     "angle_difference_deg",
     "constant_envelope",
+    "plan_aim",
     "recorded_trials",
     "run_experiment",
     "run_trial",
@@ -159,8 +172,8 @@ class TrialResult:
             forecast at that moment [deg], [m/s] (NaN: never).
         forecast_robot_speed_mps: Its mapped robot speed [m/s] (what the plan was asked for).
         plan_azimuth_deg, plan_speed_mps, plan_launch_speed_mps: Where the accepted plan aimed,
-            measured as the cameras would measure the ideal flight from its release [deg], [m/s]
-            (NaN without an accepted plan).
+            measured as the cameras would measure the ideal flight from where it leaves the
+            head (:func:`plan_aim`) [deg], [m/s] (NaN without an accepted plan).
         plan_landing_m: That ideal flight's landing point [m].
         target_m: The target on the floor (see the module docstring) [m] (NaN without a plan).
         manual, assist: The two throws.
@@ -399,13 +412,56 @@ def _finite_or_nan(value: object) -> float:
     return float(value) if isinstance(value, int | float) and math.isfinite(value) else math.nan
 
 
-def _plan_aim(plan: Plan | None, floor_z_m: float) -> ThrowMeasurement | None:
+def plan_aim(
+    plan: Plan, model: RobotModel, floor_z_m: float, *, rim_depth_m: float | None = None
+) -> ThrowMeasurement:
+    """Where ``plan`` aims, measured as the simulated ball is: the ideal flight from the plan's
+    release (gravity and drag), filmed from where the ball is out of the head -- its offset from
+    the pocket point along the pocket normal reaches ``rim_depth_m`` (default: the simulator's
+    :class:`~throwopt.physics.PocketContact`), the pocket moving as the plan's samples brake it
+    -- to the floor, at the cameras' 140 Hz.
+
+    Raises:
+        MeasurementError: the plan has no release, or its flight cannot be measured.
+    """
+    from throwopt.physics import PocketContact
+
+    release = plan.release
+    if release is None:
+        raise MeasurementError("the plan has no release")
+    rim = PocketContact().rim_depth_m if rim_depth_m is None else float(rim_depth_m)
+    flight = fly(
+        release.ball_position_m,
+        release.ball_velocity_mps,
+        floor_z_m=floor_z_m,
+        drag=DEFAULT_DRAG,
+        t0_s=release.t_s,
+    )
+    start = 0
+    in_plan = np.flatnonzero(flight.t_s <= plan.t_s[-1])
+    for k in in_plan:
+        t = float(flight.t_s[k])
+        q = np.array([np.interp(t, plan.t_s, plan.q_rad[:, j]) for j in range(model.nq)])
+        pocket, _, normal = model.ball_state(q, np.zeros(model.nv))
+        if float((flight.position_m[k] - pocket) @ normal) >= rim:
+            start = int(k)
+            break
+    out = Flight(
+        flight.t_s[start:],
+        flight.position_m[start:],
+        flight.velocity_mps[start:],
+        flight.floor_z_m,
+        flight.has_landed,
+    )
+    samples = camera_samples(out)
+    return measure_throw(samples.t_s, samples.position_m, floor_z_m=floor_z_m)
+
+
+def _plan_aim(plan: Plan | None, model: RobotModel, floor_z_m: float) -> ThrowMeasurement | None:
     if plan is None or plan.release is None:
         return None
     try:
-        return predict_measurement(
-            plan.release.ball_position_m, plan.release.ball_velocity_mps, floor_z_m
-        )
+        return plan_aim(plan, model, floor_z_m)
     except MeasurementError as exc:
         logger.warning("the plan's ideal flight cannot be measured: %s", exc)
         return None
@@ -481,7 +537,7 @@ def run_trial(
     intent = assist["intent"]
     accepted = assist["plan"] is not None and assist["plan"].get("outcome") == "accepted"
     plan = next((p for p in reversed(plans) if p.status.is_usable), None) if accepted else None
-    aim = _plan_aim(plan, floor_z_m)
+    aim = _plan_aim(plan, model, floor_z_m)
     speed_map = SpeedMap(envelope, mapping)
     hand = trial.hand
     intended = math.nan
