@@ -64,7 +64,7 @@ from throwopt.driver import AK80Driver
 from throwopt.errors import ConfigError, ThrowoptError
 from throwopt.intent import ThrowDetector
 from throwopt.model import RobotModel, load_model
-from throwopt.planclient import ZenohPlanner
+from throwopt.planclient import TARGETS, ZenohPlanner
 from throwopt.planner.result import Plan, PlanRequest
 from throwopt.recording import ArmFrame, Recording, read_recording
 from throwopt.retarget import Calibration, Retargeter
@@ -416,7 +416,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--plan-target",
-        choices=("best", "all"),
+        choices=tuple(TARGETS),
         default="best",
         help="ask one planner (best) or every planner on the key and take the first usable plan "
         "(all: hedged, for two or more planner services)",

@@ -668,9 +668,7 @@ class TeleopClient:
             intent is None
             and outcome in (PlanOutcome.LATE, PlanOutcome.FAILED, PlanOutcome.REJECTED)
             and self._throw_forecast is not None
-            and self._attempts_left > 0
-            and self.blender.is_idle
-            and self.config.mode == "assist"
+            and self._may_request_plan()
         ):
             # ask again: the arm has moved on, and the forecast has been refined since
             self.counters.plans_retried += 1
@@ -767,6 +765,16 @@ class TeleopClient:
         self._attempts_left = self.config.plan_attempts
         return self._intent_and_request(now_s, event.forecast, commands)
 
+    def _may_request_plan(self) -> bool:
+        """Whether a plan may be requested now: assist mode, the blender idle, no request
+        pending, and one of the throw's ``plan_attempts`` left."""
+        return (
+            self.config.mode == "assist"
+            and self.blender.is_idle
+            and self._pending is None
+            and self._attempts_left > 0
+        )
+
     def _intent_and_request(
         self, now_s: float, forecast: Forecast, commands: Sequence[MotorCommand]
     ) -> Intent:
@@ -786,12 +794,7 @@ class TeleopClient:
                 math.nan,
             )
         request = None
-        if (
-            self.config.mode == "assist"
-            and self.blender.is_idle
-            and self._pending is None
-            and self._attempts_left > 0
-        ):
+        if self._may_request_plan():
             self._attempts_left -= 1
             cfg = self.config
             # the plan starts at the first tick at least deadline_s from *now*: a tick that runs

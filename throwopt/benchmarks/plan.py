@@ -26,8 +26,13 @@ from throwopt.cli._common import write_json
 from throwopt.planner.result import PlanRequest
 from throwopt.planner.solver import READY_POSE_RAD
 
+#: Where ``--via zenoh`` looks for the planner service without ``--connect``.
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from throwopt.planclient import TARGETS
+
     parser.add_argument("--n", type=int, default=50, help="number of plans")
     parser.add_argument("--seed", type=int, default=12345)
     parser.add_argument("--json", default=None, metavar="OUT")
@@ -37,13 +42,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=None,
         metavar="ENDPOINT",
-        help="--via zenoh: the planner service's endpoint (repeat for several; default "
-        "tcp/127.0.0.1:7447)",
+        help=f"--via zenoh: the planner service's endpoint (repeat for several; default "
+        f"{DEFAULT_CONNECT})",
     )
     parser.add_argument("--timeout-ms", type=float, default=5000.0)
     parser.add_argument(
         "--target",
-        choices=("best", "all"),
+        choices=tuple(TARGETS),
         default="best",
         help="--via zenoh: one planner (best) or every planner on the key, first usable (all)",
     )
@@ -86,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         from throwopt.benchmarks.plan_zenoh import run_zenoh_bench
 
         result = run_zenoh_bench(
-            args.connect or ["tcp/127.0.0.1:7447"],
+            args.connect or [DEFAULT_CONNECT],
             args.n,
             args.seed,
             args.json,
