@@ -8,6 +8,7 @@ numerical ones the exact per-frame quadratics allow.
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pinocchio as pin
@@ -279,3 +280,41 @@ def test_an_early_mid_throw_start_frees_the_first_frames(model, planner) -> None
         ),
     )
     assert not plain.solve(request).status.is_usable
+
+
+def test_a_thread_clock_budget_ignores_a_stall_of_the_solving_thread(
+    model, planner, monkeypatch
+) -> None:
+    """``budget_clock="thread"`` (the simulated experiments) counts the solver's own CPU time: a
+    stall of the solving thread (a 30 ms sleep inside the SQP, as another process taking the
+    core would be) leaves a 10 ms budget unspent, where the wall clock's deadline passes. It is
+    still a budget: 0.2 ms of CPU is not enough for any plan."""
+    from throwopt.planner.sqp import CondensedThrow
+
+    fast_only = dataclasses.replace(planner.config, use_fatrop=False, use_fallback=False)
+    wall = Planner(model, fast_only)
+    thread = Planner(model, dataclasses.replace(fast_only, budget_clock="thread"))
+    request = dataclasses.replace(LATE_START, timeout_ms=10.0)
+    for each in (wall, thread):  # build and warm up before any stall
+        assert each.solve(dataclasses.replace(request, timeout_ms=2000.0)).status.is_usable
+    evaluate = CondensedThrow.evaluate
+    stalls: list[int] = []
+
+    def stalled(self, *args, **kwargs):
+        if not stalls:
+            stalls.append(1)
+            time.sleep(0.030)
+        return evaluate(self, *args, **kwargs)
+
+    monkeypatch.setattr(CondensedThrow, "evaluate", stalled)
+    late = wall.solve(request)
+    assert stalls and not late.status.is_usable and "deadline" in late.message, late.message
+    stalls.clear()
+    plan = thread.solve(request)
+    assert stalls and plan.status is PlanStatus.OK, plan.message
+    assert plan.solve_time_ms > 30.0  # the plan reports the wall time it took
+    _check_plan(model, request, plan)
+    short = thread.solve(dataclasses.replace(request, timeout_ms=0.2))
+    assert not short.status.is_usable, short.message
+    with pytest.raises(ValueError, match="budget_clock"):
+        PlannerConfig(budget_clock="cpu")

@@ -712,7 +712,8 @@ def run_experiment(
     Args:
         trials: The operator inputs.
         model: The robot (default: the agile arm).
-        solve: The planner function (default: ``throwopt.planner.Planner`` in-process).
+        solve: The planner function (default: ``throwopt.planner.Planner`` in-process,
+            :func:`throwopt.cli.simulate.planner_for_latency`).
         max_speed_mps: Reachable speed used as a constant envelope when ``envelope`` is None;
             ``None`` (default) uses the planner's shipped envelope table (7 m/s without one).
         envelope: Reachable speed per direction [m/s].
@@ -729,9 +730,9 @@ def run_experiment(
         raise EvaluationError("the experiment needs at least one trial")
     model = model if model is not None else load_model()
     if solve is None:
-        from throwopt.cli.simulate import real_planner
+        from throwopt.cli.simulate import planner_for_latency
 
-        solve = real_planner(model)
+        solve = planner_for_latency(model, planner_latency_s)
     if envelope is None:
         from throwopt.planner.envelope import reachable_speed
 

@@ -67,7 +67,15 @@ from throwopt.retarget import Calibration, Retargeter
 from throwopt.simbus import SimulatedMotors
 from throwopt.speedmap import Envelope, SpeedMap, SpeedMapping
 
-__all__ = ["SIMULATE_DT_S", "LockstepMotors", "add_parser", "real_planner", "run", "simulate"]
+__all__ = [
+    "SIMULATE_DT_S",
+    "LockstepMotors",
+    "add_parser",
+    "planner_for_latency",
+    "real_planner",
+    "run",
+    "simulate",
+]
 
 
 class LockstepMotors:
@@ -97,8 +105,14 @@ class LockstepMotors:
         return self.driver.collect_replies(timeout_s=0.05)
 
 
-def real_planner(model: RobotModel) -> PlannerFunction:
+def real_planner(model: RobotModel, *, budget_clock: str = "wall") -> PlannerFunction:
     """``throwopt.planner.Planner(model)`` as a planner function.
+
+    Args:
+        model: The robot.
+        budget_clock: What the solve deadline counts (``PlannerConfig.budget_clock``):
+            ``"wall"``, or ``"thread"`` (the solver's CPU time) for a simulated planner that
+            has the budget to itself (:func:`planner_for_latency`).
 
     Raises:
         ThrowoptError: the planner is not available in this checkout.
@@ -107,7 +121,7 @@ def real_planner(model: RobotModel) -> PlannerFunction:
 
     from throwopt.planner.factory import default_planner
 
-    planner = default_planner(model)
+    planner = default_planner(model, budget_clock=budget_clock)
     planner.warm_up()
 
     def solve(request: PlanRequest, deadline_s: float) -> Plan:
@@ -117,6 +131,15 @@ def real_planner(model: RobotModel) -> PlannerFunction:
         return planner.solve(dataclasses.replace(request, timeout_ms=budget_ms))
 
     return solve
+
+
+def planner_for_latency(model: RobotModel, planner_latency_s: float | None) -> PlannerFunction:
+    """The in-process planner of a simulated run: with a fixed ``planner_latency_s`` the run
+    models a planner with its budget to itself, so the deadline counts the solver's CPU time
+    (on a shared machine another process's stall would otherwise decide which throws get a
+    plan: 59-64 of 64 on the same seeds from run to run); with the measured latency
+    (``None``) a plan is late by the wall clock, and so is the deadline."""
+    return real_planner(model, budget_clock="wall" if planner_latency_s is None else "thread")
 
 
 #: The physics step of :func:`simulate` [s]: 0.1 ms, not the simulator's 0.5 ms. The net holds
@@ -207,7 +230,7 @@ def simulate(
         recording: The operator.
         mode: ``"manual"`` or ``"assist"``.
         model: The robot (default: the agile arm).
-        solve: The planner function (default in assist mode: :func:`real_planner`).
+        solve: The planner function (default in assist mode: :func:`planner_for_latency`).
         envelope: Reachable speed per direction (default: a constant 7 m/s).
         mapping: Speed mapping.
         config: Client settings (``mode`` is overridden by ``mode``).
@@ -230,7 +253,7 @@ def simulate(
 
     config = dataclasses.replace(base, mode=mode)
     if mode == "assist" and solve is None:
-        solve = real_planner(model)
+        solve = planner_for_latency(model, planner_latency_s)
     try:
         calibration = Calibration.from_still(recording)
     except RecordingError:

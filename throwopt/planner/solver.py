@@ -28,6 +28,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,6 +62,13 @@ MAX_SPEED_MPS = 50.0
 #: planner threads crashed the planner service): every planner builds under this lock. Solving
 #: with solvers already built runs in parallel.
 _BUILD_LOCK = threading.Lock()
+
+
+#: The clocks a solve's deadline may count (``PlannerConfig.budget_clock``) [s].
+BUDGET_CLOCKS: dict[str, Callable[[], float]] = {
+    "wall": time.perf_counter,
+    "thread": time.thread_time,
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,6 +108,12 @@ class PlannerConfig:
         min_budget_ms: Time a solver needs at least [ms] (fatrop and IPOPT cannot be stopped
             early); with less of the request's deadline left it is skipped, so a 10 ms request
             is answered ``timeout``/``failed`` in about 10 ms instead of blocking its worker.
+        budget_clock: What the deadline counts (:data:`BUDGET_CLOCKS`): ``"wall"`` (the
+            default, and the only right one beside a robot: a plan is late by the wall clock)
+            or ``"thread"``, the solving thread's CPU time. ``"thread"`` is for offline runs on
+            a shared machine (``throwopt evaluate``, the demo's experiment), which model a
+            planner with the budget to itself: there another process's stall must not decide
+            which throws get a plan. ``Plan.solve_time_ms`` is wall time either way.
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -125,6 +139,14 @@ class PlannerConfig:
     min_budget_ms: dict[str, float] = field(
         default_factory=lambda: {"fatrop": 150.0, "ipopt": 300.0}
     )
+    budget_clock: str = "wall"
+
+    def __post_init__(self) -> None:
+        if self.budget_clock not in BUDGET_CLOCKS:
+            raise ValueError(
+                f"PlannerConfig.budget_clock={self.budget_clock!r} must be one of "
+                f"{sorted(BUDGET_CLOCKS)}"
+            )
 
 
 def validate_request(
@@ -338,12 +360,18 @@ class Planner:
                 **base,
             )
         timeout_ms = request.timeout_ms or self.config.timeout_ms
+        clock = BUDGET_CLOCKS[self.config.budget_clock]
+        budget_started = clock()
+
+        def spent_ms() -> float:
+            return (clock() - budget_started) * 1e3
+
         n_pref = self._horizon(request.agility, dq0)
         x0 = np.concatenate([q0, dq0])
         v_target = request.target_velocity_mps()
         attempts: list[str] = []
         for method, n_throw in self._attempts(n_pref):
-            if _ms(started) > timeout_ms:
+            if spent_ms() > timeout_ms:
                 return Plan(
                     status=PlanStatus.TIMEOUT,
                     message=f"no plan within {timeout_ms:.0f} ms ({'; '.join(attempts)})",
@@ -352,12 +380,13 @@ class Planner:
                     **base,
                 )
             budget = self.config.min_budget_ms.get(method.split("-")[0], 0.0)
-            if timeout_ms - _ms(started) < budget:
+            if timeout_ms - spent_ms() < budget:
                 # these solvers cannot be stopped early: do not start one that cannot finish
                 attempts.append(f"{method} n_throw={n_throw}: skipped (needs ~{budget:.0f} ms)")
                 continue
             disc = self._discretisation(n_throw)
-            outcome = self._run(method, disc, request, x0, v_target, started, timeout_ms)
+            deadline = (budget_started + timeout_ms / 1e3, clock)
+            outcome = self._run(method, disc, request, x0, v_target, deadline)
             if outcome is None:
                 continue  # nothing to start from
             X, A, iterations, ok, detail = outcome
@@ -465,16 +494,17 @@ class Planner:
         request: PlanRequest,
         x0: np.ndarray,
         v_target: np.ndarray,
-        started: float,
-        timeout_ms: float,
+        deadline: tuple[float, Callable[[], float]],
     ) -> tuple[np.ndarray, np.ndarray, int, bool, str] | None:
         """One attempt: ``(X, A, iterations, converged, detail)``, or ``None`` when the method
-        has nothing to start from."""
+        has nothing to start from. ``deadline`` is ``(instant, clock)``: the SQP stops once
+        ``clock()`` passes the instant."""
         if method in ("sqp", "sqp-last"):
             a_init = self._warm_start("sqp" if method == "sqp" else "last", disc, request, x0)
             if a_init is None:
                 return None
-            result = disc.sqp.solve(a_init, x0, v_target, deadline_s=started + timeout_ms / 1e3)
+            deadline_s, clock = deadline
+            result = disc.sqp.solve(a_init, x0, v_target, deadline_s=deadline_s, clock=clock)
             detail = (
                 "" if result.success else f" ({result.message}, violation {result.violation:.1e})"
             )

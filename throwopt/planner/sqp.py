@@ -43,6 +43,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -473,6 +474,7 @@ class CondensedThrow:
         v_target: np.ndarray,
         *,
         deadline_s: float | None = None,
+        clock: Callable[[], float] = time.perf_counter,
     ) -> SqpResult:
         """Solve from the accelerations ``a_init`` ``(N, nq)`` for the start state ``x0``.
 
@@ -483,7 +485,8 @@ class CondensedThrow:
         converges quadratically) until every row holds within ``feasibility_tol``. Finally
         the rest at the end, a linear equation, is made exact on the last frame.
 
-        ``deadline_s`` is a ``time.perf_counter()`` instant after which it gives up.
+        ``deadline_s`` is an instant of ``clock`` (default ``time.perf_counter``, the wall
+        clock) after which it gives up.
         """
         opts = self.options
         nq, nb = self.nq, self.basis.shape[1]
@@ -500,7 +503,7 @@ class CondensedThrow:
         message = "iteration limit"
         iteration = 0
         for iteration in range(1, opts.max_iterations + 1):
-            if _is_past(deadline_s):
+            if _is_past(deadline_s, clock):
                 message = "deadline"
                 break
             C = ev["C"] * scale
@@ -516,10 +519,10 @@ class CondensedThrow:
             # judged by the violation alone. An infeasible QP costs as much as a solved one, so
             # each iteration starts one level above the last one that worked.
             solved, level = self._share_ladder(
-                H, grad, C, c, lo, hi, keep, max(level - 1, 0), deadline_s
+                H, grad, C, c, lo, hi, keep, max(level - 1, 0), deadline_s, clock
             )
             relaxed = solved is not None and level > 0
-            if solved is None and _is_past(deadline_s):
+            if solved is None and _is_past(deadline_s, clock):
                 message = "deadline"
                 break
             if solved is None:
@@ -566,9 +569,9 @@ class CondensedThrow:
                     trial = candidate
                     break
                 t *= 0.5
-                if _is_past(deadline_s):
+                if _is_past(deadline_s, clock):
                     break  # no time for more trials: the loop below stops at "deadline"
-            if trial is None and _is_past(deadline_s):
+            if trial is None and _is_past(deadline_s, clock):
                 message = "deadline"
                 break
             if trial is None:
@@ -629,12 +632,13 @@ class CondensedThrow:
         keep: np.ndarray,
         first: int,
         deadline_s: float | None = None,
+        clock: Callable[[], float] = time.perf_counter,
     ) -> tuple[tuple[np.ndarray, float] | None, int]:
         """The QP with each violated row asked to recover a share of its violation: level 0
         all of it (the plain working-set QP), level ``k`` ``recover_shares[k - 1]``; the rows
         that hold stay within their bounds. Tries the levels from ``first`` down; returns the
         first solution and its level (``None`` and ``first`` when none is feasible, or when
-        ``deadline_s``, a ``time.perf_counter()`` instant, passes between two levels)."""
+        ``deadline_s``, an instant of ``clock``, passes between two levels)."""
         below, above = c < lo, c > hi
         rows = keep | below | above
         shares = (1.0, *self.options.recover_shares)
@@ -648,7 +652,7 @@ class CondensedThrow:
                 solved = self._working_set_qp(H, grad, C, c, lo_r, hi_r, rows)
             if solved is not None:
                 return solved, level
-            if _is_past(deadline_s):
+            if _is_past(deadline_s, clock):
                 break
         return None, first
 
@@ -673,9 +677,9 @@ def _next_cap(cap: int) -> int:
     return int(math.ceil(cap * 1.25 / 16.0)) * 16
 
 
-def _is_past(deadline_s: float | None) -> bool:
-    """Whether the ``time.perf_counter()`` instant ``deadline_s`` has passed (never for None)."""
-    return deadline_s is not None and time.perf_counter() > deadline_s
+def _is_past(deadline_s: float | None, clock: Callable[[], float] = time.perf_counter) -> bool:
+    """Whether the ``clock`` instant ``deadline_s`` has passed (never for None)."""
+    return deadline_s is not None and clock() > deadline_s
 
 
 class _DenseQp:
