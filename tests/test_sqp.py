@@ -199,3 +199,35 @@ def test_stopping_short_within_acceptable_tol_counts_as_converged(model, planner
     np.testing.assert_allclose(loose.states[-1, model.nq :], 0.0, atol=1e-9)
     ev = disc.sqp.evaluate(loose.accelerations, x0, target, jacobians=False)
     assert disc.sqp.violation(ev) <= 1e-3
+
+
+def test_a_qp_stopped_short_is_no_answer() -> None:
+    """The SQP's dense QP: a QP with many active rows is solved (the same point as CasADi's own
+    qrqp, an independent solver); stopped at an iteration limit, DAQP leaves ``x = 0``, which here
+    keeps every row and passed the feasibility check alone as a "solution" (with ``lam_a``
+    unset): it must be no answer."""
+    import casadi as ca
+
+    from throwopt.planner.sqp import _DenseQp
+
+    rng = np.random.default_rng(3)
+    n, rows = 12, 64
+    C = rng.normal(size=(rows, n))
+    H = np.eye(n)
+    g = -40.0 * rng.normal(size=n)  # the unconstrained optimum lies far outside the rows
+    lo, hi = np.full(rows, -1.0), np.full(rows, 1.0)
+    solved = _DenseQp(n, rows).solve(H, g, C, lo, hi)
+    assert solved is not None
+    reference = ca.conic(
+        "reference",
+        "qrqp",
+        {"h": ca.DM(H).sparsity(), "a": ca.DM(C).sparsity()},
+        {"print_iter": False, "print_header": False},
+    )
+    x_ref = np.array(reference(h=H, g=g, a=C, lba=lo, uba=hi)["x"]).reshape(-1)
+    active = int(np.sum(np.isclose(np.abs(C @ x_ref), 1.0, atol=1e-6)))
+    assert active >= 4  # a QP that needs several active-set changes
+    np.testing.assert_allclose(solved[0], x_ref, atol=1e-6)
+    stopped = _DenseQp(n, rows, iter_limit=2)
+    assert stopped.solve(H, g, C, lo, hi) is None
+    assert np.all(stopped._out["x"] == 0.0)  # what the old check alone let through

@@ -689,14 +689,19 @@ class _DenseQp:
 
     _BIG = 1e20
 
-    def __init__(self, n: int, rows: int, solver: str = "daqp"):
+    def __init__(
+        self, n: int, rows: int, solver: str = "daqp", *, iter_limit: int | None = None
+    ) -> None:
         self.n, self.rows = n, rows
+        daqp: dict[str, float | int] = {"primal_tol": 1e-9}
+        if iter_limit is not None:
+            daqp["iter_limit"] = int(iter_limit)
         self.function = ca.conic(
             f"throw_qp_{rows}",
             solver,
             {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(rows, n)},
             {"error_on_fail": False}
-            | ({"printLevel": "none"} if solver == "qpoases" else {"daqp": {"primal_tol": 1e-9}}),
+            | ({"printLevel": "none"} if solver == "qpoases" else {"daqp": daqp}),
         )
         f = self.function
         self._buf, self._eval = f.buffer()
@@ -726,10 +731,14 @@ class _DenseQp:
         lo[:m] = np.where(np.isinf(lba), -big, lba)
         hi[:m] = np.where(np.isinf(uba), big, uba)
         self._eval()
+        if not self._buf.stats()["success"]:
+            # infeasible, or stopped at the iteration limit: then DAQP leaves x = 0 and lam_a
+            # unset, and a zero step that happens to keep every row would pass the check below
+            return None
         x = self._out["x"].copy()
         if not np.all(np.isfinite(x)):
             return None
-        # the buffer call keeps no statistics: judge the answer by its feasibility instead
+        # and judge the answer by its feasibility too (DAQP's own tolerance is relative)
         lin = C @ x
         tol = 1e-6 * (1.0 + float(np.max(np.abs(lin), initial=0.0)))
         if np.any(lin < lba - tol) or np.any(lin > uba + tol):
