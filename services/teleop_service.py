@@ -432,6 +432,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--can-interface", default="virtual", help="python-can interface (virtual: simulated arm)"
     )
     parser.add_argument("--can-channel", default=None, help="python-can channel")
+    parser.add_argument(
+        "--warm-up-s",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="assist mode: wait up to S seconds at start for one throwaway plan, so that the "
+        "first throw's query is not the first (0: none)",
+    )
     parser.add_argument("--name", default=None, help="client name in the telemetry keys")
     parser.add_argument("--summary-json", default=None, metavar="PATH", help="write the counters")
 
@@ -443,6 +451,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.deadline_ms <= 0 or not math.isfinite(args.deadline_ms):
         raise ConfigError(f"--deadline-ms {args.deadline_ms} must be > 0 ms")
+    if not (math.isfinite(args.warm_up_s) and args.warm_up_s >= 0):
+        raise ConfigError(f"--warm-up-s {args.warm_up_s} must be >= 0 s")
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration} must be > 0 s")
     # the client loop, the simulated motors' thread and Zenoh share the GIL: hand it over
@@ -465,6 +475,13 @@ def run(args: argparse.Namespace) -> int:
     try:
         publisher = TelemetryPublisher(session, name)
         closers.append(publisher)
+        planner = None
+        if args.client_mode == "assist":
+            planner = ZenohPlanner(
+                session, timeout_s=args.deadline_ms / 1e3, target=args.plan_target
+            )
+            if args.warm_up_s > 0:  # before the operator's clock starts
+                planner.warm_up(timeout_s=args.warm_up_s)
         recording: Recording | None = None
         source: MocapSource
         if args.source == "recording":
@@ -511,11 +528,6 @@ def run(args: argparse.Namespace) -> int:
             )
             motors = SimulatedArm(driver, motors_sim, simulator, clock)
         motors.enter_motor_mode()
-        planner = None
-        if args.client_mode == "assist":
-            planner = ZenohPlanner(
-                session, timeout_s=args.deadline_ms / 1e3, target=args.plan_target
-            )
         client = build_client(
             model,
             source=source,

@@ -437,3 +437,30 @@ def test_the_planner_gets_what_is_left_of_the_request_deadline():
         service.stop()
         client.close()
         server.close()
+
+
+def test_the_warm_up_query_checks_that_a_planner_answers(caplog):
+    """``ZenohPlanner.warm_up`` (the teleop client's start): with a planner on the key it gets
+    that planner's answer; with none it says so in the log and returns (at once: Zenoh knows
+    that no queryable matches), so that the client starts without it."""
+    port = free_port()
+    zsession = session(connect=[endpoint(port)])
+    try:
+        planner = ZenohPlanner(zsession)
+        with caplog.at_level("WARNING", logger="throwopt.planclient"):
+            started = time.perf_counter()
+            alone = planner.warm_up(timeout_s=0.3)
+            waited_s = time.perf_counter() - started
+        assert not alone.got_reply and alone.server == ""
+        assert waited_s < 1.0
+        assert "no planner on throwopt/v1/plan answered the warm-up" in caplog.text
+        with planner_process(port, "--name", "planner-warm") as service:
+            service.wait_event("ready", READY_TIMEOUT_S)
+            answered = poll(
+                lambda: (info := planner.warm_up(timeout_s=1.0)).got_reply and info,
+                timeout_s=20.0,
+            )
+            assert answered and answered.server == "planner-warm", answered
+            assert not answered.is_error_reply
+    finally:
+        zsession.close()

@@ -34,7 +34,7 @@ from throwopt.planner.result import Plan, PlanRequest, PlanStatus
 from throwopt.transport import PLAN_KEY
 from throwopt.wire import WireError, decode_error, decode_plan, encode_request, plan_server
 
-__all__ = ["PlanReplyInfo", "ZenohPlanner"]
+__all__ = ["WARM_UP_REQUEST", "PlanReplyInfo", "ZenohPlanner"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -43,6 +43,8 @@ logger.addHandler(logging.NullHandler())
 DEFAULT_TIMEOUT_S = 0.010
 #: The payload of the error reply Zenoh itself delivers when a query's timeout expires.
 ZENOH_TIMEOUT_PAYLOAD = b"Timeout"
+#: What :meth:`ZenohPlanner.warm_up` asks for: a throw from rest, cheap to plan.
+WARM_UP_REQUEST = PlanRequest(azimuth_deg=0.0, elevation_deg=20.0, speed_mps=3.0)
 #: Query targets: one service (Zenoh's best match) or all of them (hedged, first usable wins).
 TARGETS = {"best": zenoh.QueryTarget.BEST_MATCHING, "all": zenoh.QueryTarget.ALL}
 
@@ -118,6 +120,27 @@ class ZenohPlanner:
         """What the most recent query (of any thread) saw."""
         with self._lock:
             return self._last
+
+    def warm_up(self, *, timeout_s: float = 2.0) -> PlanReplyInfo:
+        """Ask for one throwaway plan (:data:`WARM_UP_REQUEST`) and wait up to ``timeout_s``
+        [s] for it: at a client's start, before the operator moves. It says in the log whether
+        a planner answers (a client without one still starts, stays manual and asks again at
+        each throw), and the first throw's query is then not the querier's first: measured on
+        loopback, a client's first query took 4.5-11 ms more than its solve, later ones
+        1.5-2.5 ms more (``docs/handover.md``). Returns what it saw; never raises."""
+        _, info = self.plan_with_info(WARM_UP_REQUEST, timeout_s=timeout_s)
+        if info.got_reply:
+            logger.info(
+                "planner %s answered the warm-up in %.1f ms", info.server, info.roundtrip_ms
+            )
+        else:
+            logger.warning(
+                "no planner on %s answered the warm-up (waited up to %.1f s): throws stay "
+                "manual until one answers",
+                self.key,
+                timeout_s,
+            )
+        return info
 
     def __call__(self, request: PlanRequest, deadline_s: float | None = None) -> Plan:
         """The planner port: ``deadline_s`` is the time the caller can wait [s] from now."""
