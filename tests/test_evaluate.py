@@ -244,3 +244,45 @@ def test_plan_aim_films_the_ideal_flight_from_where_the_ball_leaves_the_head() -
     # not the measurement from the lift-off (the flight's first 30 mm are not filmed)
     lift_off = predict_measurement(release.ball_position_m, release.ball_velocity_mps, floor)
     assert abs(aim.speed_mps / lift_off.speed_mps - 1.0) > 1e-3
+
+
+def test_a_ball_that_never_went_into_the_head_is_left_out_and_counted() -> None:
+    """An operator whose copied posture never turns the pocket up (a slow reach forward: the
+    pocket faces down all along, as a pitcher's turned-in forearm keeps it sideways) never gets
+    the ball into the head: nothing is thrown in either mode, the trial says so (how far up the
+    pocket came) and is left out of the figures, counted."""
+    from throwopt.cli.simulate import LOAD_POCKET_UP
+    from throwopt.evaluate import Trial, hand_motion, run_trial, summarize
+    from throwopt.planner.envelope import reachable_speed
+    from throwopt.synthetic import random_operator, synthesize_non_throw
+
+    model = load_model()
+    envelope = reachable_speed(model.urdf_path)
+    rng = np.random.default_rng(5)
+    reach = synthesize_non_throw("slow_reach", random_operator(rng), rng).recording
+    trial = Trial("reach", "synthetic", reach, hand_motion(reach))
+    thrower = synthetic_trials(1)[0]
+    results = [
+        run_trial(
+            each,
+            model=model,
+            solve=lambda request, deadline_s: make_double_plan(model, request),
+            envelope=envelope,
+            planner_latency_s=0.002,
+        )
+        for each in (trial, thrower)
+    ]
+    empty, thrown = results
+    for outcome in (empty.manual, empty.assist):
+        assert outcome is not None and not outcome.is_ball_loaded and not outcome.is_thrown
+        assert outcome.pocket_up_max < LOAD_POCKET_UP
+    assert empty.ball_never_loaded and not empty.ball_lost_before_assist
+    assert thrown.manual is not None and thrown.manual.is_ball_loaded and thrown.manual.is_thrown
+    assert thrown.manual.pocket_up_max >= LOAD_POCKET_UP
+    assert not thrown.ball_never_loaded
+    summary = summarize(results)
+    assert summary["ball_never_loaded"] == ["reach"]
+    assert summary["counts"]["ball_never_loaded"] == 1
+    assert summary["manual_vs_hand"]["direction_deg"]["count"] == 1
+    row = payload_row(empty)
+    assert row["ball_never_loaded"] is True and row["manual"]["ball_loaded_t_s"] is None

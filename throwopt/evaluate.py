@@ -138,6 +138,10 @@ class ThrowOutcome:
         plan_message: Why (the planner's message, the client check's reason, or when the plan
             arrived), or ``""``.
         plan_start_t_s: When the accepted plan's first frame ran [s] (NaN: none).
+        ball_loaded_t_s: When the ball went into the head [s] (NaN: never: the pocket did not
+            face up enough while the ball waited, see ``throwopt.cli.simulate.LOAD_POCKET_UP``).
+        pocket_up_max: The most the pocket faced up while the ball waited (the normal's upward
+            component; NaN when the run ended before the ball could go in).
     """
 
     mode: str
@@ -158,6 +162,13 @@ class ThrowOutcome:
     run_time_s: float
     plan_message: str = ""
     plan_start_t_s: float = math.nan
+    ball_loaded_t_s: float = math.nan
+    pocket_up_max: float = math.nan
+
+    @property
+    def is_ball_loaded(self) -> bool:
+        """Whether the ball went into the head at all."""
+        return math.isfinite(self.ball_loaded_t_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -193,6 +204,15 @@ class TrialResult:
     target_m: np.ndarray = field(repr=False)
     manual: ThrowOutcome | None = None
     assist: ThrowOutcome | None = None
+
+    @property
+    def ball_never_loaded(self) -> bool:
+        """Whether the ball never went into the head, in either mode: the operator's posture,
+        copied, never turned the pocket up (each real pitch: a pitcher's forearm turned in
+        towards the body, the pocket at most 0.23-0.56 of the 0.7 upwards the loading needs).
+        Nothing was thrown; such a trial is left out of the comparisons (and counted)."""
+        outcomes = [o for o in (self.manual, self.assist) if o is not None]
+        return bool(outcomes) and not any(o.is_ball_loaded for o in outcomes)
 
     @property
     def ball_lost_before_assist(self) -> bool:
@@ -232,6 +252,8 @@ class TrialResult:
                 "plan_outcome": outcome.plan_outcome,
                 "plan_message": outcome.plan_message,
                 "plan_start_t_s": outcome.plan_start_t_s,
+                "ball_loaded_t_s": outcome.ball_loaded_t_s,
+                "pocket_up_max": outcome.pocket_up_max,
                 "direction_error_deg": angle_difference_deg(outcome.azimuth_deg, hand.azimuth_deg),
                 "target_distance_m": self.target_distance_m(outcome.mode),
                 "run_time_s": outcome.run_time_s,
@@ -263,6 +285,7 @@ class TrialResult:
             },
             "target_m": self.target_m.tolist(),
             "ball_lost_before_assist": self.ball_lost_before_assist,
+            "ball_never_loaded": self.ball_never_loaded,
             "manual": throw(self.manual),
             "assist": throw(self.assist),
         }
@@ -405,6 +428,8 @@ def _outcome(payload: dict[str, Any], run_time_s: float) -> ThrowOutcome:
         run_time_s=run_time_s,
         plan_message=str(plan.get("message", "")),
         plan_start_t_s=_finite_or_nan(plan.get("start_t_s")),
+        ball_loaded_t_s=_finite_or_nan(ball.get("loaded_t_s")),
+        pocket_up_max=_finite_or_nan(ball.get("pocket_up_max")),
     )
 
 
@@ -585,7 +610,9 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     ``target_distance_m`` (median and worst per mode), ``counts`` and ``checks`` (each issue bar
     with its value and whether it holds), ``ball_lost_before_assist`` (the trials whose ball
     left the head before the assistance could act, in both modes: left out of every figure and
-    counted, see :attr:`TrialResult.ball_lost_before_assist`).
+    counted, see :attr:`TrialResult.ball_lost_before_assist`), ``ball_never_loaded`` (the trials
+    whose ball never went into the head: left out and counted, see
+    :attr:`TrialResult.ball_never_loaded`).
     """
     plan_dir, plan_speed, plan_launch = [], [], []
     hand_dir: dict[str, list[float]] = {"manual": [], "assist": []}
@@ -595,9 +622,10 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     operator_speeds, intended_speeds, assisted_speeds = [], [], []
     accepted = 0
     lost = [r.trial.name for r in results if r.ball_lost_before_assist]
+    not_loaded = [r.trial.name for r in results if r.ball_never_loaded]
     for result in results:
-        if result.ball_lost_before_assist:
-            continue  # both modes threw the wind-up's ball: nothing to compare (counted)
+        if result.ball_lost_before_assist or result.ball_never_loaded:
+            continue  # the wind-up's ball, or no ball at all: nothing to compare (counted)
         hand = result.trial.hand
         for mode, outcome in (("manual", result.manual), ("assist", result.assist)):
             if outcome is None or not outcome.is_thrown:
@@ -635,8 +663,10 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
             "plans_accepted": accepted,
             "assist_compared_with_plan": len(plan_dir),
             "ball_lost_before_assist": len(lost),
+            "ball_never_loaded": len(not_loaded),
         },
         "ball_lost_before_assist": lost,
+        "ball_never_loaded": not_loaded,
         "assist_vs_plan": {
             "direction_deg": _stats(plan_dir),
             "speed_pct": _stats(plan_speed),

@@ -309,6 +309,14 @@ def _markdown(experiment: Experiment, figures: Sequence[str], extra: str, title:
             "of the head before the throw was detected (or its plan started), in both modes.",
             "",
         ]
+    empty = s.get("ball_never_loaded") or []
+    if empty:
+        lines += [
+            f"Left out of every figure: {', '.join(empty)}. The ball never went into the head: "
+            "the operator's posture, copied, never turned the pocket up far enough to place it "
+            "(nothing was thrown in either mode).",
+            "",
+        ]
     lines += [
         "## Checks (issue 7)",
         "",

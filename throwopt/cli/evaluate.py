@@ -69,6 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _progress(index: int, count: int, result: object) -> None:
+    from throwopt.cli.simulate import LOAD_POCKET_UP
     from throwopt.evaluate import TrialResult
 
     if not isinstance(result, TrialResult):
@@ -80,6 +81,12 @@ def _progress(index: int, count: int, result: object) -> None:
         fate += f": {why if len(why) <= 70 else why[:67] + '...'}"
     if result.ball_lost_before_assist:
         fate += "; the ball left the head in the wind-up, before the assistance: left out"
+    if result.ball_never_loaded:
+        up = m.pocket_up_max if m is not None else float("nan")
+        fate += (
+            f"; the ball never went into the head: the pocket faced up at most {up:.2f}"
+            f" (it goes in at {LOAD_POCKET_UP:.2f}): left out"
+        )
     print(
         f"  [{index + 1}/{count}] {result.trial.name:12s} "
         f"hand {result.trial.hand.azimuth_deg:+6.1f}"
@@ -117,6 +124,12 @@ def print_summary(summary: dict) -> None:
         print(
             f"  left out: {len(lost)} trial(s) whose ball left the head in the wind-up, before"
             f" any assistance, in both modes ({', '.join(lost)})"
+        )
+    empty = summary.get("ball_never_loaded") or []
+    if empty:
+        print(
+            f"  left out: {len(empty)} trial(s) whose ball never went into the head (the copied"
+            f" posture never turned the pocket up) ({', '.join(empty)})"
         )
     failed = [k for k, c in summary["checks"].items() if not c["holds"]]
     print("  checks: all hold" if not failed else f"  checks not holding: {', '.join(failed)}")

@@ -17,7 +17,8 @@ The JSON holds::
                   "dq_cmd_rad_s": [K][n], "measured_q_rad": [K][n]},
      "velocity_limit_rad_s": [n], "period_s",
      "ball": {"release_t_s", "release_speed_mps", "samples": {"t_s": [M], "position_m": [M][3]},
-              "landing_position_m"} ,
+              "landing_position_m", "loaded_t_s" (null: never went in),
+              "pocket_up_max" (the most the pocket faced up while the ball waited)},
      "measured": {"azimuth_deg", "speed_mps", "launch_speed_mps", "launch_elevation_deg",
                   "landing_position_m"} | null,
      "plan": {"outcome", "status", "solve_time_ms", "check", "release_t_s",
@@ -36,6 +37,7 @@ import argparse
 import math
 import uuid
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import can
@@ -69,6 +71,7 @@ from throwopt.speedmap import Envelope, SpeedMap, SpeedMapping
 
 __all__ = [
     "SIMULATE_DT_S",
+    "BallLoading",
     "LockstepMotors",
     "add_parser",
     "planner_for_latency",
@@ -154,10 +157,37 @@ SIMULATE_DT_S = 1e-4
 LOAD_POCKET_UP = 0.7
 
 
+def pocket_up(model: RobotModel, simulator: ArmSimulator) -> float:
+    """The upward component of the lacrosse head's pocket normal (1: facing straight up)."""
+    _, _, normal = model.ball_state(simulator.q_rad, simulator.dq_rad_s)
+    return float(normal[2])
+
+
 def pocket_faces_up(model: RobotModel, simulator: ArmSimulator) -> bool:
     """Whether the lacrosse head's pocket faces up enough to put the ball in."""
-    _, _, normal = model.ball_state(simulator.q_rad, simulator.dq_rad_s)
-    return bool(normal[2] >= LOAD_POCKET_UP)
+    return pocket_up(model, simulator) >= LOAD_POCKET_UP
+
+
+@dataclass(slots=True)
+class BallLoading:
+    """When the ball went into the head, or how close the pocket came to facing up.
+
+    Attributes:
+        loaded_t_s: The tick the ball went in [s] (``None``: not yet, or never).
+        pocket_up_max: The most the pocket faced up while the ball waited (the normal's upward
+            component; -inf before the first offer).
+    """
+
+    loaded_t_s: float | None = None
+    pocket_up_max: float = -math.inf
+
+    def offer(self, t_s: float, up: float, simulator: ArmSimulator) -> None:
+        """A tick at which the ball may go in: it does if the pocket faces up by
+        :data:`LOAD_POCKET_UP` (``up`` is the normal's upward component)."""
+        self.pocket_up_max = max(self.pocket_up_max, up)
+        if up >= LOAD_POCKET_UP:
+            simulator.load_ball()
+            self.loaded_t_s = t_s
 
 
 def _table_envelope() -> Envelope:
@@ -297,19 +327,22 @@ def simulate(
         )
         period = config.period_s
         ticks = math.ceil((recording.duration_s + tail_s) / period) + 1
-        is_loaded = False
+        loading = BallLoading()
         for k in range(ticks):
             now = t0 + k * period
             clock.set(max(now, clock.now_s()))
-            if not is_loaded and now - t0 >= ball_load_s and pocket_faces_up(model, simulator):
-                simulator.load_ball()
-                is_loaded = True
+            if loading.loaded_t_s is None and now - t0 >= ball_load_s:
+                loading.offer(now, pocket_up(model, simulator), simulator)
             reports.append(client.tick(now))
             simulator.advance(period)
     finally:
         client_bus.shutdown()
         motor_bus.shutdown()
-    return _payload(recording, mode, model, client, simulator, reports, camera_rate_hz)
+    payload = _payload(recording, mode, model, client, simulator, reports, camera_rate_hz)
+    payload["ball"]["loaded_t_s"] = loading.loaded_t_s
+    up = loading.pocket_up_max
+    payload["ball"]["pocket_up_max"] = up if math.isfinite(up) else None
+    return payload
 
 
 def _payload(
