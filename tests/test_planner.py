@@ -282,39 +282,77 @@ def test_an_early_mid_throw_start_frees_the_first_frames(model, planner) -> None
     assert not plain.solve(request).status.is_usable
 
 
-def test_a_thread_clock_budget_ignores_a_stall_of_the_solving_thread(
-    model, planner, monkeypatch
+def _stall(kind: str, seconds: float) -> None:
+    """Lose ``seconds`` [s] as another process would make the solver lose them: descheduled
+    (``"sleep"``) or running slower (``"burn"``, CPU spent outside the solver's own work)."""
+    if kind == "sleep":
+        time.sleep(seconds)
+        return
+    end = time.thread_time() + seconds
+    while time.thread_time() < end:
+        pass
+
+
+@pytest.mark.parametrize(
+    ("clock", "stall", "counts"),
+    [
+        ("wall", "sleep", True),
+        ("thread", "sleep", False),
+        ("thread", "burn", True),
+        ("work", "burn", False),
+    ],
+)
+def test_the_budget_clock_decides_what_a_stall_costs(
+    model, planner, monkeypatch, clock: str, stall: str, counts: bool
 ) -> None:
-    """``budget_clock="thread"`` (the simulated experiments) counts the solver's own CPU time: a
-    stall of the solving thread (a 30 ms sleep inside the SQP, as another process taking the
-    core would be) leaves a 10 ms budget unspent, where the wall clock's deadline passes. It is
-    still a budget: 0.2 ms of CPU is not enough for any plan."""
+    """``budget_clock``: a 30 ms stall inside the SQP (descheduled, or slowed by CPU spent
+    elsewhere) times a 10 ms solve out on a clock that counts it; ``"thread"`` (the solver's CPU
+    time) ignores a descheduled thread, ``"work"`` (the SQP's own work, priced) ignores both:
+    with it the same requests get the same plans on every machine. Every clock is still a
+    budget: 0.2 ms is not enough for any plan. ``Plan.solve_time_ms`` is wall time."""
     from throwopt.planner.sqp import CondensedThrow
 
-    fast_only = dataclasses.replace(planner.config, use_fatrop=False, use_fallback=False)
-    wall = Planner(model, fast_only)
-    thread = Planner(model, dataclasses.replace(fast_only, budget_clock="thread"))
+    fast_only = dataclasses.replace(
+        planner.config, use_fatrop=False, use_fallback=False, budget_clock=clock
+    )
+    solver = Planner(model, fast_only)
     request = dataclasses.replace(LATE_START, timeout_ms=10.0)
-    for each in (wall, thread):  # build and warm up before any stall
-        assert each.solve(dataclasses.replace(request, timeout_ms=2000.0)).status.is_usable
+    assert solver.solve(dataclasses.replace(request, timeout_ms=2000.0)).status.is_usable
     evaluate = CondensedThrow.evaluate
     stalls: list[int] = []
 
     def stalled(self, *args, **kwargs):
         if not stalls:
             stalls.append(1)
-            time.sleep(0.030)
+            _stall(stall, 0.030)
         return evaluate(self, *args, **kwargs)
 
     monkeypatch.setattr(CondensedThrow, "evaluate", stalled)
-    late = wall.solve(request)
-    assert stalls and not late.status.is_usable and "deadline" in late.message, late.message
-    stalls.clear()
-    plan = thread.solve(request)
-    assert stalls and plan.status is PlanStatus.OK, plan.message
-    assert plan.solve_time_ms > 30.0  # the plan reports the wall time it took
-    _check_plan(model, request, plan)
-    short = thread.solve(dataclasses.replace(request, timeout_ms=0.2))
+    plan = solver.solve(request)
+    assert stalls and plan.solve_time_ms > 30.0
+    if counts:
+        assert not plan.status.is_usable and "deadline" in plan.message, plan.message
+    else:
+        assert plan.status is PlanStatus.OK, plan.message
+        _check_plan(model, request, plan)
+    monkeypatch.setattr(CondensedThrow, "evaluate", evaluate)
+    short = solver.solve(dataclasses.replace(request, timeout_ms=0.2))
     assert not short.status.is_usable, short.message
+
+
+def test_the_work_clock_gives_the_same_plan_every_time(model, planner) -> None:
+    """Two planners with ``budget_clock="work"``: on a budget that cuts the SQP short (4 ms of
+    work for the early start) both stop at the same iterate, on one that lets it finish (6 ms)
+    both give the same trajectory, whatever else the machine was doing."""
+    work = dataclasses.replace(
+        planner.config, use_fatrop=False, use_fallback=False, budget_clock="work"
+    )
+    cut, enough = (
+        [Planner(model, work).solve(dataclasses.replace(EARLY_START, timeout_ms=ms)) for _ in "ab"]
+        for ms in (4.0, 6.0)
+    )
+    assert "deadline, violation" in cut[0].message and cut[0].message == cut[1].message
+    assert enough[0].status is PlanStatus.OK and enough[1].status is PlanStatus.OK
+    np.testing.assert_array_equal(enough[0].q_rad, enough[1].q_rad)
     with pytest.raises(ValueError, match="budget_clock"):
         PlannerConfig(budget_clock="cpu")

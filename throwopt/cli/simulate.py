@@ -114,8 +114,8 @@ def real_planner(model: RobotModel, *, budget_clock: str = "wall") -> PlannerFun
     Args:
         model: The robot.
         budget_clock: What the solve deadline counts (``PlannerConfig.budget_clock``):
-            ``"wall"``, or ``"thread"`` (the solver's CPU time) for a simulated planner that
-            has the budget to itself (:func:`planner_for_latency`).
+            ``"wall"``, ``"thread"`` (the solver's CPU time) or ``"work"`` (the solver's work,
+            priced: :func:`planner_for_latency`).
 
     Raises:
         ThrowoptError: the planner is not available in this checkout.
@@ -137,12 +137,13 @@ def real_planner(model: RobotModel, *, budget_clock: str = "wall") -> PlannerFun
 
 
 def planner_for_latency(model: RobotModel, planner_latency_s: float | None) -> PlannerFunction:
-    """The in-process planner of a simulated run: with a fixed ``planner_latency_s`` the run
-    models a planner with its budget to itself, so the deadline counts the solver's CPU time
-    (on a shared machine another process's stall would otherwise decide which throws get a
-    plan: 59-64 of 64 on the same seeds from run to run); with the measured latency
-    (``None``) a plan is late by the wall clock, and so is the deadline."""
-    return real_planner(model, budget_clock="wall" if planner_latency_s is None else "thread")
+    """The in-process planner of a simulated run. With a fixed ``planner_latency_s`` the run
+    models a planner that has its budget to itself, and the deadline counts the work the fast
+    path does (``PlannerConfig.budget_clock="work"``): the same plans on every machine and run
+    (with the wall clock this shared VM's stalls and its speed of the day decided which throws
+    got one: 59-64 of the same 64 from run to run). With the measured latency (``None``) a plan
+    is late by the wall clock, and so is the deadline."""
+    return real_planner(model, budget_clock="wall" if planner_latency_s is None else "work")
 
 
 #: The physics step of :func:`simulate` [s]: 0.1 ms, not the simulator's 0.5 ms. The net holds

@@ -41,7 +41,14 @@ from throwopt.model import RobotModel, load_model
 from throwopt.planner.compiled import BufferedFunction, CompiledFunction, compile_function
 from throwopt.planner.ocp import OcpSettings, ThrowOcp, build_ocp, direction_basis, model_functions
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
-from throwopt.planner.sqp import CondensedThrow, SqpOptions, point_function, rnea_pair_function
+from throwopt.planner.sqp import (
+    CondensedThrow,
+    SqpOptions,
+    WorkClock,
+    WorkCosts,
+    point_function,
+    rnea_pair_function,
+)
 from throwopt.planner.warmstart import WarmStartTable, adapt_to_start
 from throwopt.speedmap import envelope_from_table
 
@@ -64,10 +71,12 @@ MAX_SPEED_MPS = 50.0
 _BUILD_LOCK = threading.Lock()
 
 
-#: The clocks a solve's deadline may count (``PlannerConfig.budget_clock``) [s].
-BUDGET_CLOCKS: dict[str, Callable[[], float]] = {
+#: The clocks a solve's deadline may count (``PlannerConfig.budget_clock``) [s]; ``"work"``
+#: is a fresh :class:`~throwopt.planner.sqp.WorkClock` per solve.
+BUDGET_CLOCKS: dict[str, Callable[[], float] | None] = {
     "wall": time.perf_counter,
     "thread": time.thread_time,
+    "work": None,
 }
 
 
@@ -109,11 +118,13 @@ class PlannerConfig:
             early); with less of the request's deadline left it is skipped, so a 10 ms request
             is answered ``timeout``/``failed`` in about 10 ms instead of blocking its worker.
         budget_clock: What the deadline counts (:data:`BUDGET_CLOCKS`): ``"wall"`` (the
-            default, and the only right one beside a robot: a plan is late by the wall clock)
-            or ``"thread"``, the solving thread's CPU time. ``"thread"`` is for offline runs on
-            a shared machine (``throwopt evaluate``, the demo's experiment), which model a
-            planner with the budget to itself: there another process's stall must not decide
-            which throws get a plan. ``Plan.solve_time_ms`` is wall time either way.
+            default, and the only right one beside a robot: a plan is late by the wall clock),
+            ``"thread"`` (the solving thread's CPU time) or ``"work"`` (the work the fast path
+            did, priced by ``work_costs``: the same on every machine and run). The last two are
+            for offline runs that model a planner with its budget to itself (``throwopt
+            evaluate``): there a shared machine's stalls and its speed of the day must not
+            decide which throws get a plan. ``Plan.solve_time_ms`` is wall time either way.
+        work_costs: The prices of the ``"work"`` clock.
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -140,6 +151,7 @@ class PlannerConfig:
         default_factory=lambda: {"fatrop": 150.0, "ipopt": 300.0}
     )
     budget_clock: str = "wall"
+    work_costs: WorkCosts = field(default_factory=WorkCosts)
 
     def __post_init__(self) -> None:
         if self.budget_clock not in BUDGET_CLOCKS:
@@ -360,8 +372,11 @@ class Planner:
                 **base,
             )
         timeout_ms = request.timeout_ms or self.config.timeout_ms
-        clock = BUDGET_CLOCKS[self.config.budget_clock]
+        clock = BUDGET_CLOCKS[self.config.budget_clock] or WorkClock(self.config.work_costs)
         budget_started = clock()
+        work = clock if isinstance(clock, WorkClock) else None
+        if work is not None:
+            work.charge(work.costs.solve_s)
 
         def spent_ms() -> float:
             return (clock() - budget_started) * 1e3
@@ -401,6 +416,8 @@ class Planner:
             plan, problem = self._plan_from_trajectory(
                 disc, X, A, request, started, base, iterations, method, status
             )
+            if work is not None:
+                work.charge(work.costs.check_s)
             if problem is None:
                 disc.last = (X, A)
                 return plan

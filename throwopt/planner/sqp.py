@@ -205,6 +205,49 @@ class SqpResult:
     message: str
 
 
+@dataclass(frozen=True, slots=True)
+class WorkCosts:
+    """What each step of a solve costs on a :class:`WorkClock` [s].
+
+    The defaults are a least-squares fit of the solving thread's CPU time on this project's
+    2-core VM (``docs/planner.md``, "Whose clock the deadline counts"): 270 solves of 90 logged
+    mid-throw requests, median 6.3 ms, the fit within 0.4 ms at the median and 1.1 ms at the
+    p90.
+
+    Attributes:
+        evaluate_s: One evaluation of the cost and every constraint row.
+        jacobians_s: Their Jacobians.
+        qp_s, qp_row_s: One dense QP: a fixed part and a part per (padded) row.
+        check_s: The planner's check of a trajectory on its 1 ms samples.
+        solve_s: The rest of one request (validation, warm start, the plan's assembly).
+    """
+
+    evaluate_s: float = 0.42e-3
+    jacobians_s: float = 0.27e-3
+    qp_s: float = 0.30e-3
+    qp_row_s: float = 1.7e-6
+    check_s: float = 0.44e-3
+    solve_s: float = 0.44e-3
+
+
+class WorkClock:
+    """A clock that only advances by the work charged to it (``WorkCosts``), for a solve
+    budget that is the same on every machine and run (``PlannerConfig.budget_clock="work"``):
+    the SQP charges each evaluation, Jacobian and QP as it does them. Call it for the time [s].
+    """
+
+    def __init__(self, costs: WorkCosts | None = None) -> None:
+        self.costs = costs if costs is not None else WorkCosts()
+        self._t_s = 0.0
+
+    def __call__(self) -> float:
+        return self._t_s
+
+    def charge(self, seconds: float) -> None:
+        """Advance by ``seconds`` [s] of work."""
+        self._t_s += seconds
+
+
 class CondensedThrow:
     """The condensed throw problem for one discretisation, and its SQP solver.
 
@@ -276,6 +319,7 @@ class CondensedThrow:
         self._vel_scale[0] = 0.0  # fixed start
         self._vel_scale[N] = 0.0  # at rest by constraint
         self._qps: dict[int, _DenseQp] = {}
+        self._work: WorkClock | None = None  # the solve's work clock, while it runs
         # constant parts of the Jacobians
         self._G = np.stack([self._Gq, self._Gv, self._Ga], axis=1)  # (P, 3, nb)
         eye = np.eye(nq)
@@ -309,6 +353,8 @@ class CondensedThrow:
     ) -> dict:
         """Cost residuals and every constraint row (value, scaled bounds), and optionally their
         Jacobians wrt the unknowns ``theta`` (flattened ``(nb, nq)``)."""
+        if self._work is not None:
+            self._work.charge(self._work.costs.evaluate_s)
         nq, N, R = self.nq, self.N, self.R
         X = self.rollout(a, x0)
         q, dq = X[:-1, :nq], X[:-1, nq:]
@@ -388,6 +434,8 @@ class CondensedThrow:
         an evaluation (from the point function's Jacobians it already holds)."""
         if "C" in out:
             return out
+        if self._work is not None:
+            self._work.charge(self._work.costs.jacobians_s)
         jac_out, acc_rel, normal, d, e1, e2 = out["_point"]
         nq, N, R = self.nq, self.N, self.R
         P = 3 * N
@@ -454,7 +502,11 @@ class CondensedThrow:
     def _solve_qp(
         self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lba: np.ndarray, uba: np.ndarray
     ) -> tuple[np.ndarray, float] | None:
-        return self._qp_solver(C.shape[0]).solve(H, g, C, lba, uba)
+        qp = self._qp_solver(C.shape[0])
+        if self._work is not None:
+            costs = self._work.costs
+            self._work.charge(costs.qp_s + costs.qp_row_s * qp.rows)
+        return qp.solve(H, g, C, lba, uba)
 
     @staticmethod
     def violation(ev: dict) -> float:
@@ -486,8 +538,22 @@ class CondensedThrow:
         the rest at the end, a linear equation, is made exact on the last frame.
 
         ``deadline_s`` is an instant of ``clock`` (default ``time.perf_counter``, the wall
-        clock) after which it gives up.
+        clock) after which it gives up; a :class:`WorkClock` is charged the solve's work.
         """
+        self._work = clock if isinstance(clock, WorkClock) else None
+        try:
+            return self._solve(a_init, x0, v_target, deadline_s, clock)
+        finally:
+            self._work = None
+
+    def _solve(
+        self,
+        a_init: np.ndarray,
+        x0: np.ndarray,
+        v_target: np.ndarray,
+        deadline_s: float | None,
+        clock: Callable[[], float],
+    ) -> SqpResult:
         opts = self.options
         nq, nb = self.nq, self.basis.shape[1]
         scale = opts.accel_scale_rad_s2
