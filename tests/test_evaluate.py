@@ -161,26 +161,35 @@ def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
 
 
 def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted() -> None:
-    """The default seed's seventh operator winds up so hard that the copied motion throws the
-    ball backwards 0.2 s before the detector fires (at the converged physics step), in both
-    modes: that trial says nothing about the assistance."""
+    """The default seed's seventh operator, with the manual command unfiltered
+    (``ClientConfig.manual_filter=None``): the mocap noise on its hard wind-up, copied, shakes
+    the head until the ball flies out backwards 0.2 s before the detector fires, in both modes:
+    that trial says nothing about the assistance. With the default 1 Euro filter the same
+    operator's ball stays in the head until the plan throws it."""
+    from throwopt.client import ClientConfig
     from throwopt.evaluate import DEFAULT_SEED, run_trial, summarize
     from throwopt.planner.envelope import reachable_speed
 
     model = load_model()
     envelope = reachable_speed(model.urdf_path)
     trials = synthetic_trials(8, DEFAULT_SEED)
-    results = [
-        run_trial(
-            trials[i],
+
+    def run(index: int, config: ClientConfig | None = None):
+        return run_trial(
+            trials[index],
             model=model,
             solve=lambda request, deadline_s: make_double_plan(model, request),
             envelope=envelope,
+            config=config,
             planner_latency_s=0.002,
         )
-        for i in (6, 0)
-    ]
+
+    results = [run(6, ClientConfig(manual_filter=None)), run(0)]
     flung, normal = results
+    kept = run(6)
+    assert kept.assist is not None and kept.assist.plan_outcome == "accepted"
+    assert kept.assist.release_t_s > kept.assist.plan_start_t_s
+    assert not kept.ball_lost_before_assist
     assert flung.manual is not None and flung.assist is not None
     assert flung.assist.release_t_s < flung.detected_t_s  # gone before any throw was seen
     assert abs(angle_difference_deg(flung.manual.azimuth_deg, flung.trial.hand.azimuth_deg)) > 90
@@ -286,3 +295,33 @@ def test_a_ball_that_never_went_into_the_head_is_left_out_and_counted() -> None:
     assert summary["manual_vs_hand"]["direction_deg"]["count"] == 1
     row = payload_row(empty)
     assert row["ball_never_loaded"] is True and row["manual"]["ball_loaded_t_s"] is None
+
+
+def test_the_manual_filter_keeps_the_ball_on_the_net_until_the_plan_throws_it() -> None:
+    """Seed 23's fifth operator: unfiltered, the mocap noise on its retargeted angles shook the
+    head at +-5-9 g from tick to tick under manual control, the ball floated off the net before
+    the plan started and the plan's throw let it go half as fast as planned. Through the 1 Euro
+    filter (``ClientConfig.manual_filter``, the default) the same throw leaves at the plan's
+    speed. The real planner, on its work clock: the same plan on every machine."""
+    from throwopt.cli.simulate import simulate
+    from throwopt.client import ClientConfig
+    from throwopt.planner.envelope import reachable_speed
+
+    model = load_model()
+    envelope = reachable_speed(model.urdf_path)
+    recording = synthetic_trials(8, 23)[4].recording
+    ratio = {}
+    for name, config in (("raw", ClientConfig(manual_filter=None)), ("filtered", None)):
+        payload = simulate(
+            recording,
+            mode="assist",
+            model=model,
+            envelope=envelope,
+            config=config,
+            planner_latency_s=0.01,
+        )
+        assert payload["plan"]["outcome"] == "accepted", payload["plan"]
+        launched = payload["measured"]["launch_speed_mps"]
+        ratio[name] = launched / payload["plan"]["ball_speed_mps"]
+    assert abs(ratio["filtered"] - 1.0) < 0.05, ratio
+    assert abs(ratio["raw"] - 1.0) > 0.2, ratio

@@ -49,6 +49,7 @@ from throwopt.clock import Clock, RateLimiter
 from throwopt.command import MotorCommand
 from throwopt.driver import MotorTimeoutError
 from throwopt.errors import ConfigError, MotorError, ThrowoptError
+from throwopt.filters import OneEuroConfig, OneEuroFilter
 from throwopt.intent import (
     Forecast,
     ForecastUpdated,
@@ -387,6 +388,10 @@ class ClientConfig:
             pocket away from the ball. Measured with ``throwopt evaluate --trials 8 --recorded 0``:
             no limit: assisted vs plan 12.8 deg / 33 % (medians), manual vs hand 84 deg;
             0.25 rad: 2.4 deg / 31 %, manual 4.7 deg; 0.15 rad: 1.9 deg / 3.2 %, manual 11.5 deg.
+        manual_filter: The 1 Euro filter the retargeted angles pass before they become the
+            manual target (:mod:`throwopt.filters`; ``None``: none). Unfiltered, the mocap's
+            noise shook the head at +-5-9 g from tick to tick and lifted the ball off the net
+            before throws; measured in ``docs/handover.md``.
         plan_attempts: Plan requests per throw. A plan that fails, comes late or is rejected is
             asked for again at once, from the arm's state then and with the detector's latest
             forecast, while the throw lasts (1: no second request). Each request has the whole
@@ -409,6 +414,7 @@ class ClientConfig:
     hold_kd_nm_s_rad: float = 1.0
     limit_margin_rad: float = 0.03
     manual_lead_max_rad: float | None = 0.15
+    manual_filter: OneEuroConfig | None = field(default_factory=OneEuroConfig)
     plan_attempts: int = 2
     blend: BlendConfig = field(default_factory=BlendConfig)
 
@@ -584,6 +590,9 @@ class TeleopClient:
             else np.clip(initial_q_rad, model.min_q_rad, model.max_q_rad)
         )
         self._q_manual: np.ndarray | None = None
+        self._filter = (
+            None if self.config.manual_filter is None else OneEuroFilter(self.config.manual_filter)
+        )
         self._has_ball = True
         #: the throw under way: its latest forecast, and the plan requests it may still make
         self._throw_forecast: Forecast | None = None
@@ -622,7 +631,7 @@ class TeleopClient:
         for received in self.source.poll(now_s):
             self.counters.frames += 1
             events.extend(self.detector.update(received.frame))
-            self._q_target = self.retargeter.retarget(received.frame)
+            self._q_target = self._smoothed(received)
             self._latest_arrival_s = received.arrival_s
         for event in events:
             if isinstance(event, ThrowEnded):
@@ -689,6 +698,13 @@ class TeleopClient:
         )
 
     # ------------------------------------------------------------------ internals
+    def _smoothed(self, received: ReceivedFrame) -> np.ndarray:
+        """The frame's retargeted angles, through ``ClientConfig.manual_filter`` if any."""
+        q = self.retargeter.retarget(received.frame)
+        if self._filter is None:
+            return q
+        return self._filter(q, received.arrival_s)
+
     def _manual_target(self) -> ManualTarget:
         model = self.model
         n = model.nv
@@ -919,7 +935,7 @@ class TeleopClient:
         for received in self.source.poll(now_s):
             self.counters.frames += 1
             self.detector.update(received.frame)
-            self._q_target = self.retargeter.retarget(received.frame)
+            self._q_target = self._smoothed(received)
         if self.config.fault_policy is FaultPolicy.HOLD:
             self._send_hold()
         return TickReport(t_s=float(now_s), output=None, is_safe_state=True)
