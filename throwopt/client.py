@@ -699,11 +699,12 @@ class TeleopClient:
 
     # ------------------------------------------------------------------ internals
     def _smoothed(self, received: ReceivedFrame) -> np.ndarray:
-        """The frame's retargeted angles, through ``ClientConfig.manual_filter`` if any."""
+        """The frame's retargeted angles, through ``ClientConfig.manual_filter`` if any (at the
+        frame's own sample time: the spacing the source sampled at, not the network's)."""
         q = self.retargeter.retarget(received.frame)
         if self._filter is None:
             return q
-        return self._filter(q, received.arrival_s)
+        return self._filter(q, received.frame.t_s)
 
     def _manual_target(self) -> ManualTarget:
         model = self.model

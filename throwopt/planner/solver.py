@@ -124,7 +124,8 @@ class PlannerConfig:
             for offline runs that model a planner with its budget to itself (``throwopt
             evaluate``): there a shared machine's stalls and its speed of the day must not
             decide which throws get a plan. ``Plan.solve_time_ms`` is wall time either way.
-        work_costs: The prices of the ``"work"`` clock.
+        work_costs: The prices of the ``"work"`` clock (fatrop and IPOPT, which are not
+            metered step by step, are charged at their wall time).
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -401,7 +402,11 @@ class Planner:
                 continue
             disc = self._discretisation(n_throw)
             deadline = (budget_started + timeout_ms / 1e3, clock)
+            run_started = time.perf_counter()
             outcome = self._run(method, disc, request, x0, v_target, deadline)
+            if work is not None and not method.startswith("sqp"):
+                # fatrop and IPOPT are not metered step by step: charged at their wall time
+                work.charge(time.perf_counter() - run_started)
             if outcome is None:
                 continue  # nothing to start from
             X, A, iterations, ok, detail = outcome
