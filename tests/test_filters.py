@@ -75,12 +75,16 @@ def test_noise_at_rest_is_smoothed() -> None:
     assert np.std(out[t > 0.5] - 1.0) < 0.35 * 0.01
 
 
-def test_a_gap_restarts_it_and_bad_settings_are_refused() -> None:
+def test_a_gap_or_a_nan_restarts_it_and_bad_settings_are_refused() -> None:
     f = OneEuroFilter()
     f(np.zeros(4), 0.0)
     f(np.zeros(4), 0.004)
     after_gap = f(np.full(4, 0.7), 0.2)  # 196 ms later: no smoothing across the gap
     np.testing.assert_array_equal(after_gap, np.full(4, 0.7))
+    f(np.full(4, 0.7), 0.204)
+    nan = f(np.full(4, math.nan), 0.208)  # passed through, and not kept
+    assert np.all(np.isnan(nan))
+    np.testing.assert_array_equal(f(np.full(4, 0.5), 0.212), np.full(4, 0.5))
     for bad in ({"min_cutoff_hz": 0.0}, {"beta_hz_per_rad_s": -1.0}, {"max_gap_s": math.nan}):
         with pytest.raises(ConfigError):
             OneEuroConfig(**bad)

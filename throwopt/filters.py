@@ -12,7 +12,9 @@ joint, at the frame rate: a first-order low-pass whose cutoff rises with the fil
 ``f_c = min_cutoff + beta |dx|``, so a still or slow arm is smoothed hard (2 Hz: 80 ms time
 constant) and a throw is passed almost as it is (5 rad/s: 22 Hz, 7 ms). The speed itself is
 low-passed at ``d_cutoff``. Frames further apart than ``max_gap_s`` (occlusion, a stalled
-source) restart it at the new frame: no smoothing across a gap.
+source) restart it at the new frame: no smoothing across a gap; a non-finite sample passes
+through unchanged and restarts it too (the retargeter holds the last angles for a frame without
+a pose, so none should come).
 """
 
 from __future__ import annotations
@@ -71,6 +73,9 @@ class OneEuroFilter:
     def __call__(self, x: np.ndarray, t_s: float) -> np.ndarray:
         """The filtered value of the sample ``x`` taken at ``t_s`` [s] (a new array)."""
         x = np.asarray(x, dtype=float)
+        if not (np.all(np.isfinite(x)) and math.isfinite(t_s)):
+            self.reset()  # never carry a NaN in the state: start again at the next good sample
+            return x.copy()
         dt = t_s - self._t_s
         if self._x is None or self._dx is None or not (0.0 < dt <= self.config.max_gap_s):
             self._x = x.copy()
