@@ -241,6 +241,11 @@ def test_a_short_deadline_skips_the_solvers_that_cannot_stop_early(planner) -> N
     for slow in ("fatrop", "ipopt"):
         assert f"{slow} n_throw=16: failed" not in plan.message, plan.message
     assert plan.t_s.size == 0 and plan.frames is None
+    # nor with 300 ms: started, fatrop ran 1.7-3.9 s on such starts (min_budget_ms)
+    started = time.perf_counter()
+    mid = planner.solve(dataclasses.replace(request, timeout_ms=300.0))
+    assert time.perf_counter() - started < 1.0, mid.message
+    assert "fatrop n_throw=20: skipped" in mid.message, mid.message
     # with time to spare the slow solvers do run (and the request is judged on its merits)
     slow = planner.solve(dataclasses.replace(request, timeout_ms=60_000.0))
     assert "skipped" not in slow.message

@@ -136,7 +136,7 @@ def test_slow_planner_misses_the_deadline_cleanly():
             # the late replies that arrive afterwards are not mistaken for the next answer
             plan = planner.plan(REQUEST, timeout_s=1.0)
             assert plan.status is PlanStatus.OK
-            assert plan.request == REQUEST
+            assert dataclasses.replace(plan.request, timeout_ms=None) == REQUEST  # (its budget)
         finally:
             zsession.close()
 
@@ -181,7 +181,11 @@ def _load(planners: list[ZenohPlanner], threads_per_client: int, per_thread: int
     assert len(results) == len(threads) * per_thread
     bad = [r for r in results if r[0] is not PlanStatus.OK]
     assert not bad, f"{len(bad)} lost or failed replies, e.g. {bad[:3]}"
-    assert all(sent == got for _, _, sent, got in results), "a reply answered another request"
+    # the echo carries the solver's budget (the query's, less the queue and the reply margin)
+    assert all(
+        got is not None and dataclasses.replace(got, timeout_ms=None) == sent
+        for _, _, sent, got in results
+    ), "a reply answered another request"
     return _percentiles([r[1] for r in results])
 
 
@@ -433,6 +437,12 @@ def test_the_planner_gets_what_is_left_of_the_request_deadline():
         assert len(budgets) == 1, "the request without time left must not reach the planner"
         assert results["second"].status is PlanStatus.TIMEOUT
         assert "waited" in results["second"].message
+        # a request without a deadline of its own gets the query's: the service solves no
+        # longer than the querier waits
+        budgets.clear()
+        assert planner.plan(REQUEST, timeout_s=0.5).status is PlanStatus.OK
+        assert REQUEST.timeout_ms is None and budgets[0] is not None
+        assert 400.0 < budgets[0] <= 500.0 - 3.0
     finally:
         service.stop()
         client.close()

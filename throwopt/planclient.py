@@ -22,6 +22,7 @@ why. Every service then solves every query: it costs their CPU, not the querier'
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -166,6 +167,10 @@ class ZenohPlanner:
                 False,
                 False,
             )
+        if request.timeout_ms is None:
+            # the query's budget is the request's deadline: the service solves no longer than
+            # this querier waits (the planner's own default is 10 s)
+            request = dataclasses.replace(request, timeout_ms=1e3 * budget_s)
         try:
             payload = encode_request(request)
         except WireError as exc:

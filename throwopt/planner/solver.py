@@ -90,7 +90,8 @@ class PlannerConfig:
             interpolated and rounded.
         n_brake: Frames from release to rest.
         kp_nm_rad, kd_nm_s_rad: Firmware PD gains the frames carry (tracking of the plan).
-        timeout_ms: Default solve deadline [ms].
+        timeout_ms: Default solve deadline [ms], for a request without one: long enough for
+            every solver (``min_budget_ms``).
         max_iterations: Iteration cap of the fast path.
         use_fallback: Try IPOPT from a cold start when the fast path fails.
         envelope: Optional reachable-speed table ``(azimuth_deg, elevation_deg, max_speed_mps)``
@@ -114,9 +115,12 @@ class PlannerConfig:
             86 of 86 logged detection-state requests had a plan within 10 ms against 59 of 86
             (``docs/planner.md``, "Mid-throw starts get 20 frames"). Its warm start is
             ``warmstart_moving``, else the tail of the table's throw.
-        min_budget_ms: Time a solver needs at least [ms] (fatrop and IPOPT cannot be stopped
-            early); with less of the request's deadline left it is skipped, so a 10 ms request
-            is answered ``timeout``/``failed`` in about 10 ms instead of blocking its worker.
+        min_budget_ms: The longest a solver that cannot be stopped early may take [ms]: with
+            less of the request's deadline left it is skipped, so the deadline holds (a 10 ms
+            request is answered ``timeout``/``failed`` in about 10 ms instead of blocking its
+            worker). fatrop runs to ``max_iterations`` (failing runs from hard mid-throw starts
+            took 1.7-3.9 s here), IPOPT to its 5 s ``max_wall_time``. With 150 / 300 ms (until
+            the sixth session) a 300 ms request ran fatrop for 3.9 s.
         budget_clock: What the deadline counts (:data:`BUDGET_CLOCKS`): ``"wall"`` (the
             default, and the only right one beside a robot: a plan is late by the wall clock),
             ``"thread"`` (the solving thread's CPU time) or ``"work"`` (the work the fast path
@@ -133,7 +137,7 @@ class PlannerConfig:
     n_brake: int = 25
     kp_nm_rad: tuple[float, ...] = (20.0, 20.0, 20.0, 12.0)
     kd_nm_s_rad: tuple[float, ...] = (0.3, 0.3, 0.3, 0.18)
-    timeout_ms: float = 2000.0
+    timeout_ms: float = 10_000.0
     max_iterations: int = 200
     use_fallback: bool = True
     envelope: tuple[tuple[float, ...], tuple[float, ...], tuple[tuple[float, ...], ...]] | None = (
@@ -149,7 +153,7 @@ class PlannerConfig:
     moving_start_rad_s: float = 2.0
     n_throw_moving: int = 20
     min_budget_ms: dict[str, float] = field(
-        default_factory=lambda: {"fatrop": 150.0, "ipopt": 300.0}
+        default_factory=lambda: {"fatrop": 4000.0, "ipopt": 5500.0}
     )
     budget_clock: str = "wall"
     work_costs: WorkCosts = field(default_factory=WorkCosts)
