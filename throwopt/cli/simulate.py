@@ -164,11 +164,6 @@ def pocket_up(model: RobotModel, simulator: ArmSimulator) -> float:
     return float(normal[2])
 
 
-def pocket_faces_up(model: RobotModel, simulator: ArmSimulator) -> bool:
-    """Whether the lacrosse head's pocket faces up enough to put the ball in."""
-    return pocket_up(model, simulator) >= LOAD_POCKET_UP
-
-
 @dataclass(slots=True)
 class BallLoading:
     """When the ball went into the head, or how close the pocket came to facing up.
