@@ -19,6 +19,7 @@ from throwopt.client import (
     FaultPolicy,
     PlanOutcome,
     QueueSource,
+    ReceivedFrame,
     RecordingSource,
     StartStatePredictor,
     TeleopClient,
@@ -54,6 +55,8 @@ def run_client(
     policy=FaultPolicy.HOLD,
     silent_ticks=None,
     late_s=0.0,
+    source=None,
+    duration_s=None,
     **config,
 ):
     t0 = float(recording.t_s[0])
@@ -72,7 +75,7 @@ def run_client(
         sink.enter_motor_mode()
         client = TeleopClient(
             model,
-            source=RecordingSource(recording, start_s=t0),
+            source=RecordingSource(recording, start_s=t0) if source is None else source(t0),
             motors=sink,
             clock=clock,
             retargeter=Retargeter(model, calibration),
@@ -83,7 +86,7 @@ def run_client(
             initial_q_rad=q0,
         )
         reports, states = [], []
-        for k in range(round((recording.duration_s + 0.6) / 0.01)):
+        for k in range(round(((duration_s or recording.duration_s) + 0.6) / 0.01)):
             now = t0 + k * 0.01
             clock.set(max(now + late_s, clock.now_s()))  # late_s: the tick starts late
             if silent_at_s is not None and now >= silent_at_s:
@@ -289,6 +292,57 @@ def test_a_late_tick_moves_the_plan_start_instead_of_eating_the_planner_budget(
     # the plan was taken (checked, then engaged or rejected) at the tick it was due
     taken = next(r.t_s for r in reports if r.plan_outcome is not None)
     assert taken == pytest.approx(now_s + ticks * 0.01)
+
+
+class _RestartingStream:
+    """A mocap stream that sends a recording twice, its clock starting again for the second
+    time (a mocap bridge restarted), with a duplicated and a stale frame in the first."""
+
+    def __init__(self, recording, start_s: float, *, gap_s: float = 0.5) -> None:
+        frames = list(recording.frames())
+        t0, duration = frames[0].t_s, frames[-1].t_s - frames[0].t_s
+        first = [(start_s + f.t_s - t0, f) for f in frames]
+        second = [(start_s + duration + gap_s + f.t_s - t0, f) for f in frames]
+        k = 60  # the operator still stands still there
+        first.insert(k + 1, (first[k][0], frames[k]))  # the same frame twice
+        first.insert(k + 4, (first[k + 3][0], frames[k - 20]))  # one from 20 frames ago
+        self.schedule = first + second
+        self.restart_index = len(first)
+        self._index = 0
+
+    def poll(self, now_s: float):
+        out = []
+        while self._index < len(self.schedule) and self.schedule[self._index][0] <= now_s:
+            arrival_s, frame = self.schedule[self._index]
+            out.append(ReceivedFrame(frame, arrival_s))
+            self._index += 1
+        return out
+
+
+def test_frames_out_of_time_order_are_dropped_and_a_restarted_stream_is_taken_up(model) -> None:
+    recording = recording_for(UNTUNED_SEEDS[1])
+    streams: list[_RestartingStream] = []
+
+    def source(t0: float) -> _RestartingStream:
+        streams.append(_RestartingStream(recording, t0))
+        return streams[0]
+
+    port = DoublePlannerPort(model)
+    client, reports, _, _ = run_client(
+        model, recording, port=port, source=source, duration_s=2 * recording.duration_s + 0.5
+    )
+    counters, restart = client.counters, client.config.stream_restart_frames
+    # the duplicate and the stale frame, then the restarted stream's first frames until the
+    # count says it restarted: dropped, and the rest used
+    assert counters.stream_restarts == 1
+    assert counters.frames_dropped == 2 + restart - 1
+    assert counters.frames == len(streams[0].schedule) - counters.frames_dropped
+    # both throws were seen and thrown: the detector started afresh on the new stream
+    assert counters.throws_detected == 2 and counters.plans_accepted == 2, counters
+    q = np.array([r.output.q_cmd_rad for r in reports])
+    assert np.all(np.isfinite(q))
+    ratio = np.abs(np.diff(q, axis=0)) / (model.max_dq_rad_s * 0.01)
+    assert ratio.max() <= 1.0 + 1e-9, "the restart made the arm jump"
 
 
 def test_predictor_extrapolates_the_next_ticks_commands(model) -> None:

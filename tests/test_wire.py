@@ -108,6 +108,18 @@ def malformed_payloads() -> list[tuple[str, bytes]]:
         obj = good_request_obj()
         obj[name] = bad
         cases.append((f"{name}={bad!r}", json.dumps(obj).encode()))
+    # integers JSON allows and a float cannot hold (float(10**400) raises OverflowError)
+    huge = "1" + "0" * 400
+    for name in ("azimuth_deg", "speed_mps", "agility", "timeout_ms"):
+        text = json.dumps(good_request_obj()).replace(
+            f'"{name}": {json.dumps(good_request_obj()[name])}', f'"{name}": {huge}'
+        )
+        cases.append((f"{name}=1e400 as an integer", text.encode()))
+    text = json.dumps(good_request_obj()).replace('"start_q_rad": [0.1', f'"start_q_rad": [{huge}')
+    cases.append(("start_q_rad[0]=1e400 as an integer", text.encode()))
+    # a repeated key (json.loads would silently keep the last one)
+    text = json.dumps(good_request_obj())[:-1] + ', "speed_mps": 1.0}'
+    cases.append(("speed_mps twice", text.encode()))
     # non-finite numbers (JSON extensions Python accepts)
     for name in ("azimuth_deg", "elevation_deg", "speed_mps", "agility", "timeout_ms"):
         for literal in ("NaN", "Infinity", "-Infinity"):
@@ -193,6 +205,30 @@ def test_error_codes_name_the_problem() -> None:
     with pytest.raises(WireError) as info:
         decode_request(b'{"schema": "other", "version": 1}')
     assert info.value.code is ErrorCode.WRONG_SCHEMA
+
+
+def test_a_number_too_large_or_a_repeated_key_is_named_in_the_error() -> None:
+    text = json.dumps(good_request_obj()).replace('"speed_mps": 4.25', '"speed_mps": 1' + "0" * 400)
+    with pytest.raises(WireError) as info:
+        decode_request(text.encode())
+    assert info.value.code is ErrorCode.OUT_OF_RANGE
+    assert "speed_mps is an integer too large" in str(info.value)
+    text = json.dumps(good_request_obj())[:-1] + ', "azimuth_deg": 0.0}'
+    with pytest.raises(WireError) as info:
+        decode_request(text.encode())
+    assert info.value.code is ErrorCode.MALFORMED
+    assert "'azimuth_deg' appears more than once" in str(info.value)
+    # the other decoders take the same numbers: an arm frame, and a plan reply's arrays
+    frame = json.loads(encode_arm_frame(ArmFrame(0.5, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)))
+    frame["hand_m"] = [0.0, 0.0, 10**400]
+    with pytest.raises(WireError) as info:
+        decode_arm_frame(json.dumps(frame).encode())
+    assert "hand_m[2] is an integer too large" in str(info.value)
+    reply = json.loads(encode_plan(fake_plan(REQUEST)))
+    reply["frames"]["q_rad"]["shape"] = [2**62, 2**62]  # wraps to 0 in int64 arithmetic
+    reply["frames"]["q_rad"]["data"] = ""
+    with pytest.raises(WireError, match="needs"):
+        decode_plan(json.dumps(reply).encode())
 
 
 def test_encode_request_rejects_bad_values_before_sending() -> None:

@@ -397,6 +397,14 @@ class ClientConfig:
             forecast, while the throw lasts (1: no second request). Each request has the whole
             ``deadline_s``. Measured with ``run_experiment`` on 8 seeds of 8 synthetic
             operators: see ``docs/handover.md``.
+        stream_restart_frames: Mocap frames must come in time order; one whose ``t_s`` is
+            not after the last frame used (a duplicate, a stale or reordered network sample, a
+            non-finite time) is dropped and counted (``ClientCounters.frames_dropped``). After
+            this many such frames in a row, the source is taken to have restarted its clock (a
+            mocap bridge restarted, a recording replayed again): the detector and the manual
+            filter start afresh and the frame that made the count is the new stream's first
+            (``ClientCounters.stream_restarts``). 24 is 0.1 s at 240 Hz, in which the manual
+            target holds.
         blend: The blender's tuning.
     """
 
@@ -416,6 +424,7 @@ class ClientConfig:
     manual_lead_max_rad: float | None = 0.15
     manual_filter: OneEuroConfig | None = field(default_factory=OneEuroConfig)
     plan_attempts: int = 2
+    stream_restart_frames: int = 24
     blend: BlendConfig = field(default_factory=BlendConfig)
 
     def __post_init__(self) -> None:
@@ -427,6 +436,10 @@ class ClientConfig:
                 raise ConfigError(f"{name}={value} must be a finite number > 0 s")
         if not (isinstance(self.plan_attempts, int) and self.plan_attempts >= 1):
             raise ConfigError(f"plan_attempts={self.plan_attempts} must be an int >= 1")
+        if not (isinstance(self.stream_restart_frames, int) and self.stream_restart_frames >= 1):
+            raise ConfigError(
+                f"stream_restart_frames={self.stream_restart_frames} must be an int >= 1"
+            )
         if not (isinstance(self.max_missed_replies, int) and self.max_missed_replies >= 1):
             raise ConfigError(f"max_missed_replies={self.max_missed_replies} must be an int >= 1")
         lead = self.manual_lead_max_rad
@@ -479,6 +492,8 @@ class ClientCounters:
     plans_rejected: int = 0
     motor_faults: int = 0
     missed_replies: int = 0
+    frames_dropped: int = 0
+    stream_restarts: int = 0
 
     def copy(self) -> ClientCounters:
         return dataclasses.replace(self)
@@ -602,6 +617,8 @@ class TeleopClient:
         self._pending_request: PlanRequest | None = None
         self._measured: tuple[np.ndarray, np.ndarray] | None = None
         self._latest_arrival_s: float | None = None
+        self._last_frame_t_s = -math.inf
+        self._out_of_order = 0  # frames in a row not after the last one used
         self._is_safe_state = False
         self._missed_in_a_row = 0
         self._hold_q: np.ndarray | None = None
@@ -629,6 +646,8 @@ class TeleopClient:
             return self._safe_tick(now_s)
         events: list[ThrowEvent] = []
         for received in self.source.poll(now_s):
+            if not self._in_time_order(received.frame.t_s):
+                continue
             self.counters.frames += 1
             events.extend(self.detector.update(received.frame))
             self._q_target = self._smoothed(received)
@@ -698,6 +717,41 @@ class TeleopClient:
         )
 
     # ------------------------------------------------------------------ internals
+    def _in_time_order(self, t_s: float) -> bool:
+        """Whether a frame at ``t_s`` may be used: after the last one used, or the first of a
+        restarted stream (``ClientConfig.stream_restart_frames``). The others are counted."""
+        if t_s > self._last_frame_t_s and math.isfinite(t_s):
+            self._last_frame_t_s = t_s
+            self._out_of_order = 0
+            return True
+        self._out_of_order += 1
+        if math.isfinite(t_s) and self._out_of_order >= self.config.stream_restart_frames:
+            logger.warning(
+                "mocap stream restarted: %d frames in a row before the last one used (%.4f s), "
+                "now at %.4f s; the detector and the manual filter start afresh",
+                self._out_of_order,
+                self._last_frame_t_s,
+                t_s,
+            )
+            self.counters.stream_restarts += 1
+            self.detector.reset()
+            if self._filter is not None:
+                self._filter.reset()
+            self._throw_forecast = None  # that throw's frames are gone with its stream
+            self._last_frame_t_s = t_s
+            self._out_of_order = 0
+            return True
+        self.counters.frames_dropped += 1
+        if self._out_of_order == 1:
+            logger.warning(
+                "mocap frame at t=%r s is not after the last one used (%.4f s): dropped "
+                "(ClientCounters.frames_dropped; %d in a row restart the stream)",
+                t_s,
+                self._last_frame_t_s,
+                self.config.stream_restart_frames,
+            )
+        return False
+
     def _smoothed(self, received: ReceivedFrame) -> np.ndarray:
         """The frame's retargeted angles, through ``ClientConfig.manual_filter`` if any (at the
         frame's own sample time: the spacing the source sampled at, not the network's)."""
@@ -934,6 +988,8 @@ class TeleopClient:
     def _safe_tick(self, now_s: float) -> TickReport:
         # keep reading frames so the detector and retargeter stay current
         for received in self.source.poll(now_s):
+            if not self._in_time_order(received.frame.t_s):
+                continue
             self.counters.frames += 1
             self.detector.update(received.frame)
             self._q_target = self._smoothed(received)

@@ -235,6 +235,36 @@ class ErrorReply:
 # helpers
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys are all different (a repeated key is ambiguous: JSON leaves it
+    undefined which one counts, and ``json.loads`` silently takes the last)."""
+    obj: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in obj:
+            raise ValueError(f"the key {key!r:.40} appears more than once in one object")
+        obj[key] = value
+    return obj
+
+
+def _as_float(value: Any, name: str, what: str) -> float:
+    """``value`` as a finite float: a JSON number that is not a bool (``True`` is an ``int`` in
+    Python); an integer too large for a float is out of range, not a crash."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise WireError(
+            ErrorCode.MALFORMED,
+            f"{what}: {name} is {type(value).__name__} {value!r:.40}; expected a number",
+        )
+    try:
+        number = float(value)
+    except OverflowError:
+        raise WireError(
+            ErrorCode.OUT_OF_RANGE, f"{what}: {name} is an integer too large for a float"
+        ) from None
+    if not math.isfinite(number):
+        raise WireError(ErrorCode.OUT_OF_RANGE, f"{what}: {name}={number} is not finite")
+    return number
+
+
 def _load_object(payload: bytes | bytearray | memoryview, limit: int, what: str) -> dict[str, Any]:
     data = bytes(payload)
     if len(data) > limit:
@@ -250,7 +280,7 @@ def _load_object(payload: bytes | bytearray | memoryview, limit: int, what: str)
             ErrorCode.MALFORMED, f"{what} is not UTF-8 (byte {exc.start}): expected JSON"
         ) from exc
     try:
-        value = json.loads(text)
+        value = json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
         raise WireError(
             ErrorCode.MALFORMED, f"{what} is not valid JSON: {exc.msg} at char {exc.pos}"
@@ -282,16 +312,7 @@ def _check_envelope(obj: Mapping[str, Any], schema: str, what: str) -> None:
 
 
 def _number(obj: Mapping[str, Any], name: str, what: str) -> float:
-    value = obj.get(name)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise WireError(
-            ErrorCode.MALFORMED,
-            f"{what}: {name} is {type(value).__name__} {value!r:.40}; expected a number",
-        )
-    number = float(value)
-    if not math.isfinite(number):
-        raise WireError(ErrorCode.OUT_OF_RANGE, f"{what}: {name}={number} is not finite")
-    return number
+    return _as_float(obj.get(name), name, what)
 
 
 def _bounded(value: float, name: str, low: float, high: float, unit: str, what: str) -> float:
@@ -316,16 +337,7 @@ def _joint_vector(value: Any, name: str, bound: float, unit: str, what: str) -> 
         )
     result = []
     for index, item in enumerate(value):
-        if isinstance(item, bool) or not isinstance(item, (int, float)):
-            raise WireError(
-                ErrorCode.MALFORMED,
-                f"{what}: {name}[{index}] is {type(item).__name__} {item!r:.40}; expected a number",
-            )
-        number = float(item)
-        if not math.isfinite(number):
-            raise WireError(
-                ErrorCode.OUT_OF_RANGE, f"{what}: {name}[{index}]={number} is not finite"
-            )
+        number = _as_float(item, f"{name}[{index}]", what)
         if abs(number) > bound:
             raise WireError(
                 ErrorCode.OUT_OF_RANGE,
@@ -381,7 +393,7 @@ def _decode_array(obj: Any, name: str, what: str, ndim: int) -> np.ndarray:
         raw = base64.b64decode(data, validate=True)
     except (binascii.Error, ValueError) as exc:
         raise WireError(ErrorCode.MALFORMED, f"{what}: {name}.data is not base64: {exc}") from exc
-    expected = int(np.prod(shape)) * dtype.itemsize
+    expected = math.prod(shape) * dtype.itemsize  # Python ints: a huge shape cannot wrap
     if len(raw) != expected:
         raise WireError(
             ErrorCode.MALFORMED,
@@ -396,7 +408,12 @@ def _float_list(obj: Mapping[str, Any], name: str, what: str) -> np.ndarray:
         isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
     ):
         raise WireError(ErrorCode.MALFORMED, f"{what}: {name} is not a list of numbers")
-    return np.asarray(value, dtype=float)
+    try:
+        return np.asarray(value, dtype=float)
+    except OverflowError:
+        raise WireError(
+            ErrorCode.OUT_OF_RANGE, f"{what}: {name} holds an integer too large for a float"
+        ) from None
 
 
 def _string(obj: Mapping[str, Any], name: str, what: str, default: str | None = None) -> str:
@@ -770,7 +787,13 @@ def _nullable_vector(obj: Mapping[str, Any], name: str, size: int, what: str) ->
         if item is None:
             result.append(math.nan)
         elif isinstance(item, (int, float)) and not isinstance(item, bool):
-            result.append(float(item))
+            try:
+                result.append(float(item))
+            except OverflowError:
+                raise WireError(
+                    ErrorCode.OUT_OF_RANGE,
+                    f"{what}: {name}[{index}] is an integer too large for a float",
+                ) from None
         else:
             raise WireError(ErrorCode.MALFORMED, f"{what}: {name}[{index}] is not a number")
     return tuple(result)
