@@ -148,6 +148,15 @@ def test_manual_mode_keeps_alpha_zero_and_asks_for_nothing(model) -> None:
             {"corrupt": lambda p: dataclasses.replace(p, q_rad=np.full_like(p.q_rad, np.nan))},
             "plans_rejected",
         ),
+        (  # a reply that answers another request (a crossed or buggy reply): its own echo
+            # is self-consistent, so only the request the client sent can tell
+            {
+                "corrupt": lambda p: dataclasses.replace(
+                    p, request=dataclasses.replace(p.request, azimuth_deg=p.request.azimuth_deg + 5)
+                )
+            },
+            "plans_rejected",
+        ),
         ({"latency_s": 0.015}, "plans_late"),
         ({"status": PlanStatus.INFEASIBLE}, "plans_failed"),
     ],

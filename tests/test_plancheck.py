@@ -117,6 +117,37 @@ def test_defects_are_rejected_with_the_reason(checker, plan, name, corrupt, word
     assert words in result.reason, f"{name}: reason {result.reason!r} does not say {words!r}"
 
 
+def test_a_plan_for_another_request_is_rejected(checker, plan) -> None:
+    sent = plan.request
+    # the deadline may differ (a service fills in the budget it gave the solver)
+    assert checker.check(plan, dataclasses.replace(sent, timeout_ms=3.0)).is_ok
+    for name, value in (
+        ("azimuth_deg", sent.azimuth_deg + 1e-6),
+        ("speed_mps", sent.speed_mps * 1.01),
+        ("start_dq_rad_s", None),
+        ("start_q_rad", (1.5, 0.3, 1.0, 1.2 + 1e-4)),  # within the start tolerance, still another
+    ):
+        result = checker.check(plan, dataclasses.replace(sent, **{name: value}))
+        assert not result.is_ok and "answers another request" in result.reason, name
+        assert name in result.reason
+    result = checker.check(dataclasses.replace(plan, request=None), sent)
+    assert not result.is_ok and "which request" in result.reason
+
+
+def test_frames_that_begin_away_from_the_start_are_rejected(model, checker, plan) -> None:
+    # every frame moved 0.4 rad on the roll (which the swing leaves alone): each step between
+    # frames is unchanged and within the limits, the samples still start at the start, but the
+    # hand-over would jump to the first setpoint
+    assert plan.frames is not None
+    moved = with_frames(plan, q_rad=plan.frames.q_rad + np.array([0.0, 0.4, 0.0, 0.0]))
+    assert 0.4 > model.max_dq_rad_s[1] * 0.01
+    result = checker.check(moved)
+    assert not result.is_ok
+    assert "from the requested start to frame 0 of" in result.reason, result.reason
+    # from a start that says nothing about where the arm is, only the steps between frames
+    assert checker.check(dataclasses.replace(moved, request=None)).is_ok
+
+
 def test_tolerances_are_configurable(model, plan) -> None:
     moved = dataclasses.replace(
         plan, request=dataclasses.replace(plan.request, start_q_rad=(1.5, 0.3, 1.0, 1.2005))

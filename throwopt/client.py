@@ -812,7 +812,7 @@ class TeleopClient:
             message = f"{plan.status.value}: {plan.message}"
             logger.warning("plan %s; staying manual", message)
             return PlanOutcome.FAILED, None, message
-        check = self.checker.check(plan)
+        check = self.checker.check(plan, self._pending_request)
         if not check.is_ok:
             self.counters.plans_rejected += 1
             message = f"rejected by the client's check: {check.reason}"

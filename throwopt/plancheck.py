@@ -17,8 +17,12 @@ What is checked, in order (the first failure is the reason):
    release (:meth:`RobotModel.loaded_model`) and without it after, within the torque limits (and
    the plan's own ``tau_nm`` too);
 7. frames within the AK80 codec ranges of each joint's motor (p, v, t, kp, kd);
-8. the start state (samples at t = 0) matches the requested start within tolerance;
-9. per tick, the setpoints step no further than the velocity limit allows in one period.
+8. the plan answers the request the client sent (when given to :meth:`PlanChecker.check`:
+   the plan's echo of it has the same target and start; the deadline may differ), and its
+   start state (samples at t = 0) matches that request's start within tolerance;
+9. per tick, the setpoints step no further than the velocity limit allows in one period, the
+   first frame's from the requested start: a plan whose frames begin away from where the arm
+   is would make the hand-over jump.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import pinocchio as pin
 from throwopt.ak80 import ParameterTable, parameter_table
 from throwopt.errors import ConfigError
 from throwopt.model import RobotModel
-from throwopt.planner.result import Plan
+from throwopt.planner.result import Plan, PlanRequest
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -154,11 +158,19 @@ class PlanChecker:
             raise ConfigError(f"{len(tables)} codec tables for {model.nv} joints")
         self.tables = tables
 
-    def check(self, plan: Plan) -> PlanCheck:
-        """The verdict on ``plan`` (never raises for a bad plan: a bad plan is a verdict)."""
+    def check(self, plan: Plan, request: PlanRequest | None = None) -> PlanCheck:
+        """The verdict on ``plan`` (never raises for a bad plan: a bad plan is a verdict).
+
+        Args:
+            plan: The plan as it arrived.
+            request: The request the client sent for it (``None``: the plan's own echo of its
+                request is trusted). A plan whose echo differs from it in the target or the
+                start answers another request (a planner service's bug, a reply crossed with
+                another query's) and is rejected.
+        """
         details: dict[str, float] = {}
         try:
-            self._check(plan, details)
+            self._check(plan, details, request)
         except _Reject as reject:
             logger.warning("plan rejected: %s", reject.reason)
             return PlanCheck(
@@ -178,7 +190,7 @@ class PlanChecker:
         )
 
     # ------------------------------------------------------------------ the checks
-    def _check(self, plan: Plan, details: dict[str, float]) -> None:
+    def _check(self, plan: Plan, details: dict[str, float], sent: PlanRequest | None) -> None:
         model, cfg = self.model, self.config
         n = model.nv
         names = model.joint_names
@@ -293,8 +305,10 @@ class PlanChecker:
                         f"frame {k} {field_name} of {names[j]} = {values[k]:.4f} {unit} is outside "
                         f"the {table.name} codec range [{lo}, {hi}] {unit}"
                     )
-        # start state
-        request = plan.request
+        # the request it answers, and its start state
+        if sent is not None:
+            _check_echo(plan.request, sent)
+        request = sent if sent is not None else plan.request
         if request is not None and request.start_q_rad is not None:
             start = np.asarray(request.start_q_rad, dtype=float)
             if start.shape != (n,):
@@ -321,16 +335,25 @@ class PlanChecker:
                     f"from the requested {start_dq[j]:.4f} rad/s by more than "
                     f"{cfg.start_velocity_tolerance_rad_s} rad/s"
                 )
-        # per-tick steps of the setpoints
+        # per-tick steps of the setpoints, the first from where the arm starts
         step_limit = cfg.step_margin * model.max_dq_rad_s * frames.period_s
-        if count >= 2:
-            steps = np.abs(np.diff(frames.q_rad, axis=0))
+        setpoints = frames.q_rad
+        if request is not None and request.start_q_rad is not None:
+            setpoints = np.vstack([np.asarray(request.start_q_rad, dtype=float), setpoints])
+        if len(setpoints) >= 2:
+            steps = np.abs(np.diff(setpoints, axis=0))
             details["max_step_ratio"] = float(np.max(steps / step_limit[np.newaxis, :]))
             hit = _first_excess(steps, step_limit, 1e-12)
             if hit is not None:
                 row, j = hit
+                offset = len(setpoints) - count  # 1 with the start in front
+                where = (
+                    "from the requested start to frame 0"
+                    if row < offset
+                    else f"frames step {row - offset}->{row - offset + 1}"
+                )
                 raise _Reject(
-                    f"frames step {row}->{row + 1} of {names[j]} is {steps[row, j]:.4f} rad, more "
+                    f"{where} of {names[j]} is {steps[row, j]:.4f} rad, more "
                     f"than {step_limit[j]:.4f} rad (the velocity limit "
                     f"{model.max_dq_rad_s[j]:.2f} rad/s over {frames.period_s} s)"
                 )
@@ -354,6 +377,34 @@ class PlanChecker:
         return tau
 
 
-def check_plan(plan: Plan, model: RobotModel, config: PlanCheckConfig | None = None) -> PlanCheck:
-    """Check ``plan`` against ``model``'s limits (see the module docstring)."""
-    return PlanChecker(model, config).check(plan)
+def _check_echo(echo: PlanRequest | None, sent: PlanRequest) -> None:
+    """Raise :class:`_Reject` unless ``echo`` is ``sent`` (the deadline aside: a planner
+    service may fill in the budget it gave the solver)."""
+    if echo is None:
+        raise _Reject("the plan does not say which request it answers")
+    for name in ("azimuth_deg", "elevation_deg", "speed_mps", "agility"):
+        if getattr(echo, name) != getattr(sent, name):
+            raise _Reject(
+                f"the plan answers another request: its {name} is {getattr(echo, name)!r}, "
+                f"the request sent had {getattr(sent, name)!r}"
+            )
+    for name in ("start_q_rad", "start_dq_rad_s"):
+        a, b = getattr(echo, name), getattr(sent, name)
+        if (a is None) != (b is None) or (
+            a is not None and not np.array_equal(np.asarray(a, float), np.asarray(b, float))
+        ):
+            raise _Reject(
+                f"the plan answers another request: its {name} is {a!r}, the request sent "
+                f"had {b!r}"
+            )
+
+
+def check_plan(
+    plan: Plan,
+    model: RobotModel,
+    config: PlanCheckConfig | None = None,
+    request: PlanRequest | None = None,
+) -> PlanCheck:
+    """Check ``plan`` against ``model``'s limits (see the module docstring); ``request``: the
+    request sent for it, if known."""
+    return PlanChecker(model, config).check(plan, request)
