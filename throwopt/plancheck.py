@@ -394,8 +394,7 @@ def _check_echo(echo: PlanRequest | None, sent: PlanRequest) -> None:
             a is not None and not np.array_equal(np.asarray(a, float), np.asarray(b, float))
         ):
             raise _Reject(
-                f"the plan answers another request: its {name} is {a!r}, the request sent "
-                f"had {b!r}"
+                f"the plan answers another request: its {name} is {a!r}, the request sent had {b!r}"
             )
 
 
