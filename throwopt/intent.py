@@ -1965,7 +1965,7 @@ class HandMotion:
     """What the hand actually did around one throw, read from the whole recording.
 
     Attributes:
-        peak_speed_mps: Peak hand speed [m/s] (centred local quadratic fit).
+        peak_speed_mps: Peak hand speed [m/s] (centred local cubic fit, see :func:`hand_motion`).
         t_peak_s: Its time [s].
         azimuth_deg, elevation_deg: Direction of the hand's displacement over the fast phase
             (the contiguous interval around the peak with speed >= half the peak) [deg].
@@ -1979,18 +1979,29 @@ class HandMotion:
     fast_phase_s: tuple[float, float] = field(default=(math.nan, math.nan))
 
 
-def _centred_speed(t: np.ndarray, pos: np.ndarray, half_window_s: float) -> np.ndarray:
+#: The hand-speed estimator of :func:`hand_motion` (what an operator's peak speed is measured by).
+HAND_SPEED_HALF_WINDOW_S = 0.025
+HAND_SPEED_DEGREE = 3
+
+
+def _centred_speed(
+    t: np.ndarray, pos: np.ndarray, half_window_s: float, degree: int = 2
+) -> np.ndarray:
+    """Speed at each sample from a least-squares polynomial of ``degree`` in time fitted to
+    the positions within ``half_window_s`` of it (where the window holds too few, the
+    ``degree + 1`` or so nearest samples); NaN where even those are too few."""
     n = len(t)
     speed = np.full(n, np.nan)
+    half = (degree + 1) // 2
     for k in range(n):
         m = np.abs(t - t[k]) <= half_window_s + 1e-9
-        if m.sum() < 3:
+        if m.sum() < degree + 1:
             m = np.zeros(n, dtype=bool)
-            m[max(k - 1, 0) : k + 2] = True
+            m[max(k - half, 0) : k + half + 1] = True
         d = t[m] - t[k]
-        if d.size < 3:
+        if d.size < degree + 1:
             continue
-        A = np.vander(d, 3, increasing=True)
+        A = np.vander(d, degree + 1, increasing=True)
         coef = np.linalg.lstsq(A, pos[m], rcond=None)[0]
         speed[k] = float(np.linalg.norm(coef[1]))
     return speed
@@ -2001,12 +2012,19 @@ def hand_motion(
     start_s: float = -math.inf,
     stop_s: float = math.inf,
     *,
-    half_window_s: float = 0.0125,
+    half_window_s: float = HAND_SPEED_HALF_WINDOW_S,
+    degree: int = HAND_SPEED_DEGREE,
     fast_fraction: float = 0.5,
 ) -> HandMotion:
     """The hand's peak speed and fast-phase direction between ``start_s`` and ``stop_s`` [s].
 
-    Occluded frames are bridged by linear interpolation of the hand positions.
+    The speed is that of a centred least-squares polynomial of ``degree`` in time over
+    ``half_window_s`` either side of each sample (default: a cubic over +-25 ms, a
+    Savitzky-Golay differentiator). Against the generator's noise-free truth on 80 seeds of 8
+    synthetic operators (120-360 Hz, marker noise, jitter) its peak is off by -1.7 % (mean)
+    +- 1.9 % (sd); the quadratic over +-12.5 ms used before, -4.0 +- 3.0 % (at 120 Hz that
+    window holds three samples: +-4.4 %). Occluded frames are bridged by linear interpolation
+    of the hand positions.
     """
     seen = ~np.isnan(recording.hand_m[:, 0])
     t_all = recording.t_s
@@ -2016,7 +2034,7 @@ def hand_motion(
     if t.size < 3:
         nan = math.nan
         return HandMotion(nan, nan, nan, nan)
-    speed = _centred_speed(t, pos, half_window_s)
+    speed = _centred_speed(t, pos, half_window_s, degree)
     inside = (t >= start_s) & (t <= stop_s)
     speed_in = np.where(inside, speed, -np.inf)
     k = int(np.nanargmax(speed_in))

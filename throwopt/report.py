@@ -174,7 +174,7 @@ def plot_alpha_pitch(results: Sequence[TrialResult], path: Path) -> Path:
 
 def plot_detection(results: Sequence[TrialResult], path: Path, *, panels: int = 4) -> Path:
     """Hand speed over time; detection (dashed), the forecast peak (triangle), the true peak."""
-    from throwopt.intent import _centred_speed
+    from throwopt.intent import HAND_SPEED_DEGREE, HAND_SPEED_HALF_WINDOW_S, _centred_speed
 
     chosen = list(results[:panels])
     fig, axes = plt.subplots(
@@ -184,7 +184,11 @@ def plot_detection(results: Sequence[TrialResult], path: Path, *, panels: int = 
         rec = result.trial.recording
         seen = ~np.isnan(rec.hand_m[:, 0])
         t = rec.t_s[seen]
-        speed = _centred_speed(t, rec.hand_m[seen], 0.0125) if t.size >= 3 else np.zeros(0)
+        speed = (  # as the hand's peak is measured (evaluate's hand_motion)
+            _centred_speed(t, rec.hand_m[seen], HAND_SPEED_HALF_WINDOW_S, HAND_SPEED_DEGREE)
+            if t.size >= 3
+            else np.zeros(0)
+        )
         ax.plot(t[: speed.size], speed, color="k", lw=1, label="hand speed")
         hand = result.trial.hand
         if math.isfinite(hand.peak_speed_mps):

@@ -595,8 +595,8 @@ def evaluate_real(
             context=_context_text(context),
         )
         results[path.stem]["rate_hz"] = truth["frame_rate_hz"]
-        # the same truth as ``throwopt detect`` reads it (centred +-12.5 ms quadratic speed,
-        # hand_motion) beside the sidecar's (Savitzky-Golay): the estimators differ by a few %
+        # the same truth as ``throwopt detect`` reads it (hand_motion: a centred +-25 ms cubic)
+        # beside the sidecar's (Savitzky-Golay): the estimators differ by a few %
         cli_truth = hand_motion(recording)
         results[path.stem]["truth_as_detect_reads_it"] = {
             "peak_speed_mps": cli_truth.peak_speed_mps,
