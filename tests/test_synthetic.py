@@ -11,6 +11,8 @@ from throwopt.synthetic import (
     NON_THROW_KINDS,
     OperatorSpec,
     ThrowSpec,
+    random_operator,
+    random_throw,
     synthesize_non_throw,
     synthesize_throw,
     synthetic_set,
@@ -49,6 +51,32 @@ def test_still_start_and_truth_matches_the_recorded_hand() -> None:
     assert seen.azimuth_deg == pytest.approx(truth.azimuth_deg, abs=1.0)
     assert seen.elevation_deg == pytest.approx(truth.elevation_deg, abs=1.5)
     assert abs(truth.azimuth_deg - (-15.0)) < 2.0  # no sideways curve without yaw
+
+
+def test_the_hand_speed_measure_is_close_to_the_noise_free_truth() -> None:
+    """``hand_motion``'s peak speed (the experiment's yardstick for the operators' speeds) on
+    operators no one tuned on, at 120-360 Hz with noise and jitter, against the generator's truth
+    read from the noise-free path: the centred cubic over +-25 ms, and the +-12.5 ms quadratic it
+    replaced (biased by the sampling: its peak falls between samples)."""
+    cubic, quadratic = [], []
+    for seed in (4101, 4102, 4103, 4104):
+        rng = np.random.default_rng(seed)
+        for _ in range(8):
+            made = synthesize_throw(random_throw(rng), random_operator(rng), rng)
+            assert made.truth is not None
+            truth = made.truth.peak_speed_mps
+            cubic.append(hand_motion(made.recording).peak_speed_mps / truth - 1.0)
+            old = hand_motion(made.recording, half_window_s=0.0125, degree=2)
+            quadratic.append(old.peak_speed_mps / truth - 1.0)
+    cubic_error, quadratic_error = 100 * np.array(cubic), 100 * np.array(quadratic)
+    print(
+        f"peak speed vs truth: cubic {cubic_error.mean():+.2f} +- {cubic_error.std():.2f} %, "
+        f"quadratic {quadratic_error.mean():+.2f} +- {quadratic_error.std():.2f} %"
+    )
+    assert abs(cubic_error.mean()) < 2.5 and cubic_error.std() < 2.0
+    # the worst is a 30 ms occlusion over the peak (-8.9 %; the quadratic -10.4 %)
+    assert np.max(np.abs(cubic_error)) <= np.max(np.abs(quadratic_error)) < 12.0
+    assert abs(quadratic_error.mean()) > abs(cubic_error.mean()) + 1.0
 
 
 def test_degradations_and_seeds() -> None:

@@ -2021,10 +2021,10 @@ def hand_motion(
     The speed is that of a centred least-squares polynomial of ``degree`` in time over
     ``half_window_s`` either side of each sample (default: a cubic over +-25 ms, a
     Savitzky-Golay differentiator). Against the generator's noise-free truth on 80 seeds of 8
-    synthetic operators (120-360 Hz, marker noise, jitter) its peak is off by -1.7 % (mean)
-    +- 1.9 % (sd); the quadratic over +-12.5 ms used before, -4.0 +- 3.0 % (at 120 Hz that
-    window holds three samples: +-4.4 %). Occluded frames are bridged by linear interpolation
-    of the hand positions.
+    synthetic operators (seeds 1000-1079; 120-360 Hz, marker noise, jitter) its peak is off by
+    -1.6 % (mean) +- 1.4 % (sd); the quadratic over +-12.5 ms used before (three samples at
+    120 Hz), -3.7 +- 2.1 %. Occluded frames are bridged by linear interpolation of the hand
+    positions.
     """
     seen = ~np.isnan(recording.hand_m[:, 0])
     t_all = recording.t_s
