@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import zenoh
 
 from services.natnet_source import DEFAULT_COMMAND_PORT, NatNetSource
+from throwopt.cli._common import non_negative_int
 from throwopt.clock import Clock, MonotonicClock
 from throwopt.errors import ConfigError
 from throwopt.recording import ArmFrame, Recording, read_recording
@@ -157,7 +158,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--operator", default="operator", help="key segment of the operator")
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--recording", metavar="CSV", help="replay this recording in real time")
-    source.add_argument("--synthetic", type=int, metavar="SEED", help="synthetic throws")
+    source.add_argument(
+        "--synthetic", type=non_negative_int, metavar="SEED", help="synthetic throws"
+    )
     source.add_argument(
         "--natnet-server", metavar="HOST", help="OptiTrack Motive's address (NatNet, unicast)"
     )

@@ -47,6 +47,7 @@ import numpy as np
 import zenoh
 
 from services.natnet_source import NatNetSource
+from throwopt.cli._common import check_output_path, non_negative_int
 from throwopt.client import (
     ClientConfig,
     FaultPolicy,
@@ -98,6 +99,12 @@ SOURCES = ("recording", "synthetic", "zenoh", "natnet")
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
 
+#: The longest synthetic recording made at once [s] (about 300 throws).
+MAX_SYNTHETIC_S = 1800.0
+#: The longest plan deadline the client accepts [ms]: a throw is over long before.
+MAX_DEADLINE_MS = 1000.0
+
+
 def _snake(name: str) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
 
@@ -106,15 +113,60 @@ def _snake(name: str) -> str:
 # sources
 
 
-def synthetic_recording(seed: int, duration_s: float) -> Recording:
-    """Seeded synthetic throws back to back, at least ``duration_s`` [s] long."""
+def _synthetic_throw(rng: np.random.Generator) -> Recording:
     from throwopt.synthetic import OperatorSpec, random_throw, synthesize_throw
 
+    return synthesize_throw(random_throw(rng), OperatorSpec(), rng).recording
+
+
+class SyntheticSource:
+    """Seeded synthetic throws back to back, on the client's clock, for as long as it runs:
+    each throw (its still second, wind-up and throw) is made when the clock reaches it, so a
+    long run costs no more memory or start-up time than a short one (``synthetic_recording``
+    with the same seed gives the same frames).
+
+    Attributes:
+        first: The first throw's recording (its still start calibrates the retargeting).
+    """
+
+    def __init__(self, seed: int, *, start_s: float) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._start_s = float(start_s)
+        self._offset_s = 0.0
+        self._frames: deque[ArmFrame] = deque()
+        self.first = self._next_throw()
+
+    def _next_throw(self) -> Recording:
+        throw = _synthetic_throw(self._rng)
+        t0 = float(throw.t_s[0])
+        for frame in throw.frames():
+            self._frames.append(dataclasses.replace(frame, t_s=self._offset_s + frame.t_s - t0))
+        self._offset_s = self._frames[-1].t_s + 1.0 / 240.0
+        return throw
+
+    def poll(self, now_s: float) -> Sequence[ReceivedFrame]:
+        out: list[ReceivedFrame] = []
+        while True:
+            if not self._frames:
+                self._next_throw()
+            arrival_s = self._start_s + self._frames[0].t_s
+            if arrival_s > now_s + 1e-12:
+                return out
+            out.append(ReceivedFrame(self._frames.popleft(), arrival_s))
+
+
+def synthetic_recording(seed: int, duration_s: float) -> Recording:
+    """Seeded synthetic throws back to back, at least ``duration_s`` [s] long (at most
+    ``MAX_SYNTHETIC_S``: a longer run uses :class:`SyntheticSource`)."""
+    if not (math.isfinite(duration_s) and 0.0 <= duration_s <= MAX_SYNTHETIC_S):
+        raise ConfigError(
+            f"a synthetic recording of {duration_s} s: expected 0-{MAX_SYNTHETIC_S:g} s"
+        )
     rng = np.random.default_rng(seed)
     frames: list[ArmFrame] = []
     offset_s = 0.0
     while offset_s < duration_s or not frames:
-        throw = synthesize_throw(random_throw(rng), OperatorSpec(), rng).recording
+        throw = _synthetic_throw(rng)
         start_s = float(throw.t_s[0])
         for frame in throw.frames():
             frames.append(dataclasses.replace(frame, t_s=offset_s + frame.t_s - start_s))
@@ -374,12 +426,24 @@ def build_client(
 # program
 
 
+def open_can_bus(interface: str, channel: str | None) -> can.BusABC:
+    """A python-can bus; a missing interface or adapter is a :class:`ConfigError` that says
+    which."""
+    try:
+        return can.Bus(interface=interface, channel=channel)
+    except (can.CanError, OSError, ImportError, NotImplementedError, ValueError) as exc:
+        raise ConfigError(
+            f"cannot open the CAN bus (--can-interface {interface}, --can-channel {channel}): "
+            f"{type(exc).__name__}: {exc}"
+        ) from exc
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``throwopt teleop``."""
     add_zenoh_arguments(parser, default_connect=(DEFAULT_CONNECT,))
     parser.add_argument("--source", choices=SOURCES, default="synthetic", help="mocap source")
     parser.add_argument("--recording", default=None, metavar="CSV", help="for --source recording")
-    parser.add_argument("--seed", type=int, default=0, help="for --source synthetic")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="for --source synthetic")
     parser.add_argument("--operator", default="operator", help="for --source zenoh: key segment")
     parser.add_argument("--natnet-server", default="127.0.0.1", help="for --source natnet")
     parser.add_argument(
@@ -449,12 +513,22 @@ def run(args: argparse.Namespace) -> int:
     from throwopt.physics import ArmSimulator
     from throwopt.simbus import SimulatedMotors
 
-    if args.deadline_ms <= 0 or not math.isfinite(args.deadline_ms):
-        raise ConfigError(f"--deadline-ms {args.deadline_ms} must be > 0 ms")
+    if not (0.0 < args.deadline_ms <= MAX_DEADLINE_MS):  # also NaN
+        raise ConfigError(
+            f"--deadline-ms {args.deadline_ms} must be in (0, {MAX_DEADLINE_MS:g}] ms"
+        )
     if not (math.isfinite(args.warm_up_s) and args.warm_up_s >= 0):
         raise ConfigError(f"--warm-up-s {args.warm_up_s} must be >= 0 s")
-    if args.duration is not None and not args.duration > 0:
-        raise ConfigError(f"--duration {args.duration} must be > 0 s")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration {args.duration} must be a finite number > 0 s")
+    if args.seed < 0:
+        raise ConfigError(f"--seed {args.seed} must be >= 0")
+    if args.max_speed_mps is not None and not (
+        math.isfinite(args.max_speed_mps) and args.max_speed_mps > 0
+    ):
+        raise ConfigError(f"--max-speed-mps {args.max_speed_mps} must be a finite number > 0")
+    if args.summary_json:
+        check_output_path(args.summary_json, what="--summary-json")
     # the client loop, the simulated motors' thread and Zenoh share the GIL: hand it over
     # within 0.5 ms instead of Python's 5 ms so that motor replies are read in time
     sys.setswitchinterval(0.0005)
@@ -470,6 +544,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     session = open_session(settings_from_args(args))
     buses: list[can.BusABC] = []
+    in_motor_mode: Any = None  # the motors, while they are in motor mode
     motors_sim: SimulatedMotors | None = None
     closers: list[Any] = []
     try:
@@ -488,10 +563,12 @@ def run(args: argparse.Namespace) -> int:
             if not args.recording:
                 raise ConfigError("--source recording needs --recording CSV")
             recording = read_recording(args.recording)
-        elif args.source == "synthetic":
-            recording = synthetic_recording(args.seed, args.duration or 60.0)
         if recording is not None:
             source = RecordingSource(recording, start_s=clock.now_s())
+        elif args.source == "synthetic":
+            synthetic = SyntheticSource(args.seed, start_s=clock.now_s())
+            recording = synthetic.first  # for the calibration
+            source = synthetic
         elif args.source == "zenoh":
             zsource = ZenohMocapSource(session, args.operator, clock)
             closers.append(zsource)
@@ -512,7 +589,7 @@ def run(args: argparse.Namespace) -> int:
         channel = args.can_channel or (
             f"throwopt-teleop-{uuid.uuid4().hex}" if args.can_interface == "virtual" else None
         )
-        client_bus = can.Bus(interface=args.can_interface, channel=channel)
+        client_bus = open_can_bus(args.can_interface, channel)
         buses.append(client_bus)
         driver = AK80Driver.for_robot(client_bus, model)
         motors: Any = driver
@@ -528,6 +605,7 @@ def run(args: argparse.Namespace) -> int:
             )
             motors = SimulatedArm(driver, motors_sim, simulator, clock)
         motors.enter_motor_mode()
+        in_motor_mode = motors
         client = build_client(
             model,
             source=source,
@@ -557,12 +635,17 @@ def run(args: argparse.Namespace) -> int:
         }
         if motors_sim is not None:
             summary["motors"] = dataclasses.asdict(motors_sim.stats)
-        if args.summary_json:
-            Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
         if not client.is_safe_state:
             motors.safe_stop()
+        in_motor_mode = None
         print(json.dumps(summary), flush=True)
+        if args.summary_json:
+            Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
     finally:
+        if in_motor_mode is not None:  # left on an exception: the motors must not keep the
+            # last command; safe_stop never raises (it logs what it could not send)
+            logger.error("teleop stopped on an error: taking the motors out of motor mode")
+            in_motor_mode.safe_stop()
         for closer in reversed(closers):
             try:
                 closer.close()

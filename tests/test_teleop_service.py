@@ -197,3 +197,92 @@ def test_motor_fault_brings_the_client_to_its_safe_state(fault, policy, caplog):
         motor_bus.shutdown()
         observer.close()
         service_session.close()
+
+
+def _teleop_args(*extra: str) -> list[str]:
+    port = free_port()
+    return [
+        "teleop",
+        "--mode",
+        "manual",
+        "--listen",
+        endpoint(port),
+        "--connect",
+        endpoint(free_port()),
+        "--name",
+        f"t-{uuid.uuid4().hex[:8]}",
+        *extra,
+    ]
+
+
+def test_an_error_in_the_loop_still_takes_the_motors_out_of_motor_mode(monkeypatch) -> None:
+    """Whatever stops the client after the motors went into motor mode, they do not keep the
+    last command: the program's way out sends "exit motor mode" (before it, only a normal end
+    did)."""
+    import throwopt.simbus
+    from services import teleop_service
+    from throwopt.cli import build_parser
+
+    made: list[SimulatedMotors] = []
+
+    class Recorded(SimulatedMotors):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    original = teleop_service.TeleopService.run
+
+    def fails_later(self, *, duration_s, stop=None):
+        original(self, duration_s=0.3, stop=stop)
+        assert all(made[0].is_in_motor_mode(i) for i in (1, 2, 3, 4))
+        raise RuntimeError("a bug in the loop")
+
+    monkeypatch.setattr(throwopt.simbus, "SimulatedMotors", Recorded)
+    monkeypatch.setattr(teleop_service.TeleopService, "run", fails_later)
+    args = build_parser().parse_args(_teleop_args("--duration", "5"))
+    with pytest.raises(RuntimeError, match="a bug in the loop"):
+        teleop_service.run(args)
+    assert len(made) == 1
+    assert not any(made[0].is_in_motor_mode(i) for i in (1, 2, 3, 4))
+
+
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        (("--deadline-ms", "1e9"), "--deadline-ms"),  # its start-state prediction would spin
+        (("--deadline-ms", "nan"), "--deadline-ms"),
+        (("--duration", "inf"), "--duration"),
+        (("--seed", "-1"), "--seed"),
+        (("--max-speed-mps", "0"), "--max-speed-mps"),
+        (("--summary-json", "/"), "--summary-json"),
+        (("--can-interface", "no_such_interface"), "cannot open the CAN bus"),
+    ],
+)
+def test_bad_options_are_refused_with_what_is_wrong(extra, words, capsys) -> None:
+    from throwopt.cli import main
+
+    try:
+        code = main(_teleop_args("--duration", "0.5", *extra))
+    except SystemExit as exc:  # argparse's own refusal
+        code = exc.code
+    assert code == 2
+    assert words in capsys.readouterr().err
+
+
+def test_the_synthetic_source_makes_its_throws_as_the_clock_reaches_them() -> None:
+    from services.teleop_service import SyntheticSource
+
+    source = SyntheticSource(5, start_s=100.0)
+    reference = synthetic_recording(5, 12.0)
+    frames = list(source.poll(100.0 + 12.0))
+    times = np.array([f.frame.t_s for f in frames])
+    np.testing.assert_array_equal(times, reference.t_s[: times.size])
+    np.testing.assert_array_equal(
+        np.array([f.frame.hand_m for f in frames]), reference.hand_m[: times.size]
+    )
+    assert [f.arrival_s for f in frames] == pytest.approx(100.0 + times)
+    # and on without end, in order, holding only the throw under way
+    later = source.poll(100.0 + 600.0)
+    assert later and later[0].frame.t_s > times[-1]
+    assert np.all(np.diff([f.frame.t_s for f in later]) > 0)
+    assert len(source._frames) < 2000

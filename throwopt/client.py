@@ -287,6 +287,11 @@ class QueueSource:
 
 
 # ---------------------------------------------------------------------------------- prediction
+#: The longest period, plan deadline or reply timeout the client takes [s]: a throw is over
+#: long before, and the start-state prediction integrates the whole deadline.
+MAX_CLIENT_TIME_S = 1.0
+
+
 class StartStatePredictor:
     """Predicts the arm's state a few ticks ahead under held MIT commands.
 
@@ -318,6 +323,8 @@ class StartStatePredictor:
         commands: each period's ``p*`` is the previous one moved on at its ``v*`` (a manual
         target following the operator), instead of holding the first ``p*`` for all of them.
         """
+        if not (math.isfinite(duration_s) and 0.0 <= duration_s <= MAX_CLIENT_TIME_S):
+            raise ConfigError(f"duration_s={duration_s} must be in [0, {MAX_CLIENT_TIME_S:g}] s")
         q = np.array(q_rad, dtype=float)
         dq = np.array(dq_rad_s, dtype=float)
         p = np.array([c.p_rad for c in commands])
@@ -432,8 +439,8 @@ class ClientConfig:
             raise ConfigError(f"mode={self.mode!r} must be 'manual' or 'assist'")
         for name in ("period_s", "deadline_s", "reply_timeout_s"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ConfigError(f"{name}={value} must be a finite number > 0 s")
+            if not (math.isfinite(value) and 0.0 < value <= MAX_CLIENT_TIME_S):
+                raise ConfigError(f"{name}={value} must be in (0, {MAX_CLIENT_TIME_S:g}] s")
         if not (isinstance(self.plan_attempts, int) and self.plan_attempts >= 1):
             raise ConfigError(f"plan_attempts={self.plan_attempts} must be an int >= 1")
         if not (isinstance(self.stream_restart_frames, int) and self.stream_restart_frames >= 1):

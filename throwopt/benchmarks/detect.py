@@ -47,8 +47,9 @@ from typing import Any
 
 import numpy as np
 
-from throwopt.cli._common import write_json
+from throwopt.cli._common import non_negative_int, positive_int, write_json
 from throwopt.config import REPO_ROOT
+from throwopt.errors import ThrowoptError
 from throwopt.intent import (
     DetectorConfig,
     Forecast,
@@ -76,13 +77,15 @@ DEFAULT_MOCAP_DIR = REPO_ROOT.parent / "shared" / "data" / "mocap"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", default=None, metavar="PATH", help="write the figures as JSON")
-    parser.add_argument("--seed", type=int, default=2, help="seed of the evaluation set")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=2, help="seed of the evaluation set"
+    )
     parser.add_argument(
         "--validation-seeds",
         default="11,12,13",
         help="further evaluation seeds, comma-separated ('' for none)",
     )
-    parser.add_argument("--n-throws", type=int, default=40, help="synthetic throws")
+    parser.add_argument("--n-throws", type=positive_int, default=40, help="synthetic throws")
     parser.add_argument("--n-non-throws", type=int, default=3, help="non-throws of each kind")
     parser.add_argument(
         "--mocap-dir",
@@ -622,9 +625,14 @@ def _summary(result: dict) -> dict:
 
 def _parse_seeds(text: str) -> list[int]:
     try:
-        return [int(x) for x in text.split(",") if x.strip()]
+        seeds = [int(x) for x in text.split(",") if x.strip()]
     except ValueError as exc:
-        raise ValueError(f"--validation-seeds {text!r}: expected comma-separated integers") from exc
+        raise ThrowoptError(
+            f"--validation-seeds {text!r}: expected comma-separated integers"
+        ) from exc
+    if any(seed < 0 for seed in seeds):
+        raise ThrowoptError(f"--validation-seeds {text!r}: seeds must be >= 0")
+    return seeds
 
 
 def _print_real(key: str, real: dict) -> None:

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from throwopt.cli._common import write_json
+from throwopt.cli._common import non_negative_int, positive_int, write_json
 from throwopt.planner.result import PlanRequest
 from throwopt.planner.solver import READY_POSE_RAD
 
@@ -33,8 +33,8 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from throwopt.planclient import TARGETS
 
-    parser.add_argument("--n", type=int, default=50, help="number of plans")
-    parser.add_argument("--seed", type=int, default=12345)
+    parser.add_argument("--n", type=positive_int, default=50, help="number of plans")
+    parser.add_argument("--seed", type=non_negative_int, default=12345)
     parser.add_argument("--json", default=None, metavar="OUT")
     parser.add_argument("--via", choices=("direct", "zenoh"), default="direct")
     parser.add_argument(

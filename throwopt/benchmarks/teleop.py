@@ -66,7 +66,7 @@ import numpy as np
 
 from throwopt.ak80 import MotorReply
 from throwopt.blend import BlendConfig
-from throwopt.cli._common import write_json
+from throwopt.cli._common import non_negative_int, positive_float, write_json
 from throwopt.client import (
     ClientConfig,
     QueueSource,
@@ -122,8 +122,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--repeats", type=int, default=3, help="empty + teleop runs; figures are medians"
     )
-    parser.add_argument("--rate-hz", type=float, default=100.0, help="control rate [Hz]")
-    parser.add_argument("--seed", type=int, default=5, help="synthetic operator seed")
+    parser.add_argument("--rate-hz", type=positive_float, default=100.0, help="control rate [Hz]")
+    parser.add_argument("--seed", type=non_negative_int, default=5, help="synthetic operator seed")
     parser.add_argument(
         "--reply-timeout-ms", type=float, default=4.0, help="motor reply deadline per tick [ms]"
     )

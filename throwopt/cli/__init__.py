@@ -14,6 +14,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
+from throwopt.cli._common import check_output_path
 from throwopt.errors import ThrowoptError
 
 #: Sub-command modules, in the order ``--help`` lists them.
@@ -61,6 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0 if args.command is None else 2
     try:
+        # an output that cannot be written is said before the work, not after it
+        check_output_path(getattr(args, "json", None), what="--json")
         return int(args.func(args) or 0)
     except ThrowoptError as exc:
         print(f"throwopt {args.command}: error: {exc}", file=sys.stderr)

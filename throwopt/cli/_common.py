@@ -1,9 +1,11 @@
-"""Helpers shared by the sub-commands: JSON output and number lists."""
+"""Helpers shared by the sub-commands: JSON output, number lists and option types."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -30,14 +32,36 @@ def to_jsonable(value: Any) -> Any:
     return value
 
 
-def write_json(path: str | Path | None, payload: Any) -> None:
-    """Write ``payload`` as JSON to ``path`` (``-`` or None: nothing is written)."""
+def check_output_path(path: str | Path | None, *, what: str = "--json") -> None:
+    """Raise :class:`ThrowoptError` unless a file can be written at ``path`` (``-`` or None:
+    nothing is written): checked before a command does its work, so that its results are not
+    lost to a mistyped path at the end. A missing parent folder is made."""
     if path is None or str(path) == "-":
         return
     target = Path(path)
-    if target.parent and not target.parent.exists():
-        target.parent.mkdir(parents=True, exist_ok=True)
-    target.write_text(json.dumps(to_jsonable(payload), indent=1) + "\n")
+    if str(path) == "" or target.is_dir():
+        raise ThrowoptError(f"{what} {str(path)!r} is a folder, not a file")
+    parent = target.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ThrowoptError(f"{what} {path}: cannot make its folder ({exc.strerror})") from exc
+    if not parent.is_dir():
+        raise ThrowoptError(f"{what} {path}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        raise ThrowoptError(f"{what} {path}: not writable")
+
+
+def write_json(path: str | Path | None, payload: Any, *, what: str = "--json") -> None:
+    """Write ``payload`` as JSON to ``path`` (``-`` or None: nothing is written); a path
+    that cannot be written is a :class:`ThrowoptError` naming it."""
+    if path is None or str(path) == "-":
+        return
+    check_output_path(path, what=what)
+    try:
+        Path(path).write_text(json.dumps(to_jsonable(payload), indent=1) + "\n")
+    except OSError as exc:
+        raise ThrowoptError(f"{what} {path}: cannot write it ({exc.strerror})") from exc
 
 
 def parse_floats(text: str, *, what: str) -> list[float]:
@@ -49,3 +73,36 @@ def parse_floats(text: str, *, what: str) -> list[float]:
         except ValueError as exc:
             raise ThrowoptError(f"{what}: field {i} ({field!r}) is not a number") from exc
     return values
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse type: an integer >= 0 (a seed, a count that may be 0)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 0")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"{value} must be a finite number > 0")
+    return value

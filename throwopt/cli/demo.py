@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 from types import FrameType
 
+from throwopt.cli._common import non_negative_int
+
 __all__ = ["add_parser", "run"]
 
 
@@ -19,9 +21,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--out", default="demo-out", metavar="DIR", help="report folder")
     parser.add_argument("--live-s", type=float, default=8.0, help="live teleop run time [s]")
-    parser.add_argument("--trials", type=int, default=6, help="synthetic operators")
-    parser.add_argument("--recorded", type=int, default=4, help="real recordings at most")
-    parser.add_argument("--seed", type=int, default=20240607, help="synthetic operators' seed")
+    parser.add_argument("--trials", type=non_negative_int, default=6, help="synthetic operators")
+    parser.add_argument(
+        "--recorded", type=non_negative_int, default=4, help="real recordings at most"
+    )
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=20240607, help="synthetic operators' seed"
+    )
     parser.add_argument(
         "--planner-factory", default=None, help="module:callable for the planner service"
     )

@@ -14,7 +14,7 @@ import logging
 import sys
 import time
 
-from throwopt.cli._common import write_json
+from throwopt.cli._common import non_negative_int, write_json
 from throwopt.errors import ThrowoptError
 
 __all__ = ["add_parser", "run"]
@@ -38,11 +38,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON")
     parser.add_argument("--out", default=None, metavar="DIR", help="write report.md and figures")
-    parser.add_argument("--trials", type=int, default=8, help="synthetic operators (default 8)")
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="synthetic operators' seed")
+    parser.add_argument(
+        "--trials", type=non_negative_int, default=8, help="synthetic operators (default 8)"
+    )
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=DEFAULT_SEED, help="synthetic operators' seed"
+    )
     parser.add_argument(
         "--recorded",
-        type=int,
+        type=non_negative_int,
         default=None,
         metavar="N",
         help="use at most N real recordings (default: all found; 0: none)",

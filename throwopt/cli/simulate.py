@@ -45,7 +45,7 @@ import numpy as np
 
 from throwopt.ak80 import MotorReply
 from throwopt.ball import MeasurementError, camera_samples, measure_throw
-from throwopt.cli._common import write_json
+from throwopt.cli._common import non_negative_int, write_json
 from throwopt.client import (
     ClientConfig,
     InProcessPlannerPort,
@@ -496,7 +496,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--mode", choices=("manual", "assist"), default="assist")
     parser.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
     parser.add_argument(
-        "--synthetic", type=int, default=None, metavar="SEED", help="a synthetic operator's throw"
+        "--synthetic",
+        type=non_negative_int,
+        default=None,
+        metavar="SEED",
+        help="a synthetic operator's throw",
     )
     parser.add_argument(
         "--agility", choices=("faithful", "enhanced"), default="faithful", help="speed mapping"
