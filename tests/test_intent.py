@@ -583,3 +583,61 @@ def test_chain_clock_options_are_checked() -> None:
         DetectorConfig(chain_clocks=3)
     with pytest.raises(ConfigError, match="chain_two_clock_ratio"):
         DetectorConfig(chain_two_clock_ratio=0.9)
+
+
+def _starts(recording, config=None) -> tuple[list[ThrowStarted], ThrowDetector]:
+    detector = ThrowDetector(config)
+    starts = []
+    for frame in recording.frames():
+        starts += [e for e in detector.update(frame) if isinstance(e, ThrowStarted)]
+    return starts, detector
+
+
+@pytest.mark.parametrize("glitch", [(5.0, 5.0, 5.0), (1e200, 0.0, 0.0), (math.inf, 0.0, 0.0)])
+def test_a_glitched_marker_sample_is_left_out_not_thrown(glitch) -> None:
+    """One corrupt hand sample in the wind-up (a mislabelled marker, a bad packet) made a
+    phantom throw; it is taken as occluded, and the real throw is unchanged."""
+    sample = synthesize_throw(
+        ThrowSpec(peak_speed_mps=16.0), OperatorSpec(rate_hz=240.0), np.random.default_rng(1)
+    )
+    clean, _ = _starts(sample.recording)
+    frames = list(sample.recording.frames())
+    k = 400  # the wind-up, 0.35 s before the peak
+    frames[k] = dataclasses.replace(frames[k], hand_m=glitch)
+    from throwopt.recording import Recording
+
+    glitched = Recording.from_frames(frames)
+    starts, detector = _starts(glitched)
+    assert len(clean) == 1 and len(starts) == 1, [s.forecast.azimuth_deg for s in starts]
+    assert starts[0].forecast == clean[0].forecast
+    assert detector.glitches == 1
+    # without the gate, the phantom (the test's own check that the glitch matters)
+    if math.isfinite(glitch[0]) and glitch[0] < 10:
+        ungated, _ = _starts(glitched, DetectorConfig(max_marker_speed_mps=1e9))
+        assert len(ungated) == 2
+
+
+def test_a_marker_that_really_moved_is_taken_up_after_a_few_frames() -> None:
+    """A whole arm that jumps 10 m and stays there (a rigid body re-labelled, the origin moved)
+    is followed after ``marker_jump_frames`` frames, not left out for ever."""
+    sample = synthesize_throw(
+        ThrowSpec(peak_speed_mps=16.0), OperatorSpec(rate_hz=240.0), np.random.default_rng(1)
+    )
+    offset = np.array([0.0, 10.0, 0.0])  # further than 60 m/s for marker_jump_frames frames
+    frames = [
+        dataclasses.replace(
+            f,
+            hand_m=tuple(np.add(f.hand_m, offset)),
+            elbow_m=tuple(np.add(f.elbow_m, offset)),
+            shoulder_m=tuple(np.add(f.shoulder_m, offset)),
+        )
+        if i >= 100
+        else f
+        for i, f in enumerate(sample.recording.frames())
+    ]
+    from throwopt.recording import Recording
+
+    starts, detector = _starts(Recording.from_frames(frames))
+    jump = DetectorConfig().marker_jump_frames
+    assert detector.glitches == 3 * (jump - 1)
+    assert len(starts) == 1 and starts[0].t_s > frames[100 + jump].t_s

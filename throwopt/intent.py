@@ -141,6 +141,7 @@ frames. ``throwopt bench detect`` measures both paths.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import MutableSequence
@@ -198,6 +199,14 @@ class DetectorConfig:
         min_fit_samples: Fewest samples in that window for an estimate (>= 4 for a quadratic).
         max_marker_hold_s: An occluded elbow/shoulder is replaced by its last position for at
             most this long [s].
+        max_marker_speed_mps: A marker that moved faster than this since its last sample [m/s]
+            (plus ``marker_noise_m``) is a glitch (a swapped or mislabelled marker, a corrupt
+            packet) and taken as occluded in that frame; a hand at 60 m/s is twice the fastest
+            pitch. Non-finite positions are occluded too.
+        marker_noise_m: The distance a marker may jump on top of that, for noise [m].
+        marker_jump_frames: After this many glitches of one marker in a row its position is
+            taken as it is (the marker really moved: a rigid body re-labelled, a new origin).
+            ``ThrowDetector.glitches`` counts the samples left out.
         forward_azimuth_deg: Azimuth of the operator's forward direction in the recording frame
             [deg] (0: the operator faces +x). See :func:`learn_forward_azimuth_deg`.
         fit_window_s: The forecast fits the speed estimates of this last stretch of time [s].
@@ -275,6 +284,9 @@ class DetectorConfig:
     velocity_window_s: float = 0.03
     min_fit_samples: int = 4
     max_marker_hold_s: float = 0.1
+    max_marker_speed_mps: float = 60.0
+    marker_noise_m: float = 0.02
+    marker_jump_frames: int = 12
     forward_azimuth_deg: float = 0.0
     fit_window_s: float = 0.1
     horizon_s: float = 0.3
@@ -321,6 +333,8 @@ class DetectorConfig:
             "max_throw_duration_s",
             "velocity_window_s",
             "max_marker_hold_s",
+            "max_marker_speed_mps",
+            "marker_noise_m",
             "fit_window_s",
             "horizon_s",
             "refit_interval_s",
@@ -331,6 +345,10 @@ class DetectorConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"DetectorConfig.{name}={value!r} must be a finite value > 0")
+        if not (isinstance(self.marker_jump_frames, int) and self.marker_jump_frames >= 1):
+            raise ConfigError(
+                f"DetectorConfig.marker_jump_frames={self.marker_jump_frames} must be an int >= 1"
+            )
         if self.min_fit_samples < 4:
             raise ConfigError(
                 f"DetectorConfig.min_fit_samples={self.min_fit_samples} must be >= 4 "
@@ -636,6 +654,12 @@ class ThrowDetector:
         self._max_chain_rms_rad = math.radians(cfg.chain_max_rms_deg)
         self._elbow: tuple[float, float, float, float] | None = None  # (t, x, y, z)
         self._shoulder: tuple[float, float, float, float] | None = None
+        #: per marker (hand, elbow, shoulder): its last plausible sample (t, x, y, z) and the
+        #: glitches since
+        self._marker_last: list[tuple[float, float, float, float] | None] = [None, None, None]
+        self._marker_glitches = [0, 0, 0]
+        #: marker samples left out as glitches (non-finite, or faster than max_marker_speed_mps)
+        self.glitches = 0
         self._last_t = -math.inf
         self._in_throw = False
         self._t_start = math.nan
@@ -676,6 +700,34 @@ class ThrowDetector:
         """RMS residual [deg] of the latest ``"chain"`` fit (the reliability criterion compares
         it with ``chain_max_rms_deg``); NaN before the first."""
         return math.degrees(self._chain_rms_rad)
+
+    def _plausible(
+        self, marker: int, t: float, position: tuple[float, float, float]
+    ) -> tuple[float, float, float]:
+        """``position`` of ``marker`` (0 hand, 1 elbow, 2 shoulder) at ``t``, or NaNs when it
+        is occluded or a glitch (see ``DetectorConfig.max_marker_speed_mps``)."""
+        x, y, z = position
+        if x != x:  # occluded
+            return position
+        last = self._marker_last[marker]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            ok = False
+        elif last is None:
+            ok = True
+        else:
+            cfg = self.config
+            reach = cfg.max_marker_speed_mps * (t - last[0]) + cfg.marker_noise_m
+            dx, dy, dz = x - last[1], y - last[2], z - last[3]
+            ok = dx * dx + dy * dy + dz * dz <= reach * reach
+            if not ok and self._marker_glitches[marker] + 1 >= cfg.marker_jump_frames:
+                ok = True  # it stays there: the marker really moved
+        if ok:
+            self._marker_last[marker] = (t, x, y, z)
+            self._marker_glitches[marker] = 0
+            return position
+        self._marker_glitches[marker] += 1
+        self.glitches += 1
+        return (math.nan, math.nan, math.nan)
 
     def reset(self) -> None:
         """Forget all samples and any throw in progress."""
@@ -775,15 +827,20 @@ class ThrowDetector:
         self._last_t = t
         cos_a = self._cos
         sin_a = self._sin
-        hx, hy, hz = frame.hand_m
+        glitches = self.glitches
+        hx, hy, hz = self._plausible(0, t, frame.hand_m)
+        ex, ey, ez = self._plausible(1, t, frame.elbow_m)
+        sx, sy, sz = self._plausible(2, t, frame.shoulder_m)
+        if self.glitches != glitches:  # the rest of the frame's use sees them occluded
+            frame = dataclasses.replace(
+                frame, hand_m=(hx, hy, hz), elbow_m=(ex, ey, ez), shoulder_m=(sx, sy, sz)
+            )
         if hx == hx:  # not NaN
             fx, fy = _rotate_z(hx, hy, cos_a, sin_a)
             self._hand.push(t, fx, fy, hz)
-        ex, ey, ez = frame.elbow_m
         if ex == ex:
             fex, fey = _rotate_z(ex, ey, cos_a, sin_a)
             self._elbow = (t, fex, fey, ez)
-        sx, sy, sz = frame.shoulder_m
         if sx == sx:
             self._shoulder = (t, sx, sy, sz)
         if hx == hx and ex == ex and sx == sx:
