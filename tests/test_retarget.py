@@ -161,3 +161,48 @@ def test_calibration_refuses_a_still_arm_that_does_not_hang() -> None:
         Calibration.from_still(set_position)
     # the bound is a parameter, with units
     Calibration.from_still(set_position, max_tilt_deg=120.0)
+
+
+def test_a_quaternion_at_any_scale_is_its_rotation_and_a_degenerate_one_is_refused() -> None:
+    quat = np.array([0.96, 0.1, -0.2, 0.15])
+    rotation = quat_to_matrix(quat)
+    np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
+    for scale in (1e300, 1e-6, -3.0):  # squaring 1e300 overflowed: the identity came back
+        np.testing.assert_allclose(quat_to_matrix(quat * scale), rotation, atol=1e-12)
+    for bad in (
+        [0.0, 0.0, 0.0, 0.0],
+        [np.inf, 0.0, 0.0, 0.0],
+        [np.nan, 1.0, 0.0, 0.0],
+        [1e-12] * 4,
+    ):
+        with pytest.raises(ValueError, match="not a rotation"):
+            quat_to_matrix(bad)
+
+
+def test_calibration_leaves_out_quaternions_that_are_not_rotations() -> None:
+    """Zero quaternions in the still second (a tracker that lost a rigid body may send them)
+    raised a ValueError from deep inside; they are left out like occluded samples."""
+    from throwopt.intent import learn_forward_azimuth_deg
+
+    n = 120
+    ua0, fa0 = _segments_from_urdf(np.zeros(4))
+    quat_ua = np.array([matrix_to_quat(ua0)] * n)
+    quat_fa = np.array([matrix_to_quat(fa0)] * n)
+    t = np.arange(n) / 120.0
+    zeros = np.zeros((n, 3))
+    clean = Recording(t, zeros, zeros, zeros, quat_ua, quat_fa)
+    damaged_ua, damaged_fa = quat_ua.copy(), quat_fa.copy()
+    damaged_ua[::3] = 0.0
+    damaged_fa[1::3] = 0.0
+    damaged_ua[5] *= 1e300
+    damaged = Recording(t, zeros, zeros, zeros, damaged_ua, damaged_fa)
+    expected = Calibration.from_still(clean)
+    got = Calibration.from_still(damaged)
+    np.testing.assert_allclose(got.ua_rotation, expected.ua_rotation, atol=1e-12)
+    np.testing.assert_allclose(got.fa_rotation, expected.fa_rotation, atol=1e-12)
+    assert learn_forward_azimuth_deg(damaged) == pytest.approx(learn_forward_azimuth_deg(clean))
+    nothing = Recording(t, zeros, zeros, zeros, np.zeros((n, 4)), quat_fa)
+    with pytest.raises(RecordingError, match="not rotations"):
+        Calibration.from_still(nothing)
+    with pytest.raises(RecordingError, match="no upper-arm orientation"):
+        learn_forward_azimuth_deg(nothing)

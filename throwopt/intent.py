@@ -150,7 +150,7 @@ from typing import cast
 
 import numpy as np
 
-from throwopt.errors import ConfigError
+from throwopt.errors import ConfigError, RecordingError
 from throwopt.forecast_kernel import BoundKernel, load_kernel
 from throwopt.recording import ArmFrame, Recording
 
@@ -2113,14 +2113,17 @@ def learn_forward_azimuth_deg(recording: Recording, *, still_s: float = 1.0) -> 
     points backwards (the forearm flexes forwards about +y): forward is its horizontal opposite.
     Pass the result as ``DetectorConfig.forward_azimuth_deg``.
     """
-    from throwopt.retarget import quat_to_matrix  # local: retarget imports model/pinocchio
+    from throwopt.retarget import is_rotation, quat_to_matrix  # local: retarget imports pinocchio
 
     t = recording.t_s
     if len(recording) == 0:
-        raise ValueError("an empty recording has no still segment")
-    keep = (t <= t[0] + still_s) & ~np.isnan(recording.ua_quat_wxyz[:, 0])
+        raise RecordingError("an empty recording has no still segment", path=recording.source)
+    keep = (t <= t[0] + still_s) & is_rotation(recording.ua_quat_wxyz)
     if not np.any(keep):
-        raise ValueError(f"no upper-arm orientation in the first {still_s} s")
+        raise RecordingError(
+            f"no upper-arm orientation in the first {still_s} s to learn the forward direction",
+            path=recording.source,
+        )
     backward = np.zeros(3)
     for quat in recording.ua_quat_wxyz[keep]:
         backward += quat_to_matrix(quat)[:, 2]

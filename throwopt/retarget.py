@@ -41,6 +41,7 @@ __all__ = [
     "Calibration",
     "RetargetResult",
     "Retargeter",
+    "is_rotation",
     "joint_angles_to_segments",
     "matrix_to_quat",
     "quat_to_matrix",
@@ -52,11 +53,21 @@ SEGMENT_IN_LINK.setflags(write=False)
 
 
 def quat_to_matrix(quat_wxyz: object) -> np.ndarray:
-    """Rotation matrix of a quaternion (w, x, y, z); normalised first."""
+    """Rotation matrix of a quaternion (w, x, y, z); normalised first.
+
+    Raises:
+        ValueError: a non-finite entry, or a norm too small for a direction (1e-9).
+    """
     w, x, y, z = (float(v) for v in np.asarray(quat_wxyz, dtype=float))
+    # scaled by its largest entry first: squaring 1e300 overflows to a norm of inf (and the
+    # identity rotation), squaring 1e-200 underflows to 0
+    scale = max(abs(w), abs(x), abs(y), abs(z))
+    if not (math.isfinite(scale) and scale > 0.0):
+        raise ValueError(f"quaternion {quat_wxyz} is not a rotation")
+    w, x, y, z = w / scale, x / scale, y / scale, z / scale
     norm = math.sqrt(w * w + x * x + y * y + z * z)
-    if not norm > 1e-9:
-        raise ValueError(f"quaternion {quat_wxyz} has norm {norm}, not a rotation")
+    if not norm * scale > 1e-9:
+        raise ValueError(f"quaternion {quat_wxyz} has norm {norm * scale}, not a rotation")
     w, x, y, z = w / norm, x / norm, y / norm, z / norm
     return np.array(
         [
@@ -166,11 +177,12 @@ class Calibration:
         if len(recording) == 0:
             raise RecordingError("cannot calibrate from an empty recording", path=recording.source)
         t = recording.t_s
-        keep = (t <= t[0] + duration_s) & ~np.isnan(recording.ua_quat_wxyz[:, 0])
-        keep &= ~np.isnan(recording.fa_quat_wxyz[:, 0])
+        keep = t <= t[0] + duration_s
+        keep &= is_rotation(recording.ua_quat_wxyz) & is_rotation(recording.fa_quat_wxyz)
         if not np.any(keep):
             raise RecordingError(
-                f"no segment orientations in the first {duration_s} s to calibrate from",
+                f"no segment orientations in the first {duration_s} s to calibrate from "
+                "(occluded, or not rotations: a zero or non-finite quaternion)",
                 path=recording.source,
             )
         hand = recording.hand_m[keep]
@@ -208,8 +220,27 @@ class Calibration:
         )
 
 
+def is_rotation(quats_wxyz: np.ndarray) -> np.ndarray:
+    """Per row of ``(N, 4)`` quaternions, whether it is one :func:`quat_to_matrix` takes
+    (finite, norm above 1e-9 after scaling by its largest entry)."""
+    quats = np.asarray(quats_wxyz, dtype=float)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        scale = np.max(np.abs(quats), axis=1)
+        finite = np.all(np.isfinite(quats), axis=1) & (scale > 0.0)
+        safe = np.where(finite, scale, 1.0)
+        norm = np.linalg.norm(np.where(finite[:, None], quats, 0.0) / safe[:, None], axis=1)
+    return finite & (norm * safe > 1e-9)
+
+
+def _unit_rows(quats: np.ndarray) -> np.ndarray:
+    scale = np.max(np.abs(quats), axis=1, keepdims=True)
+    scaled = quats / scale
+    return scaled / np.linalg.norm(scaled, axis=1, keepdims=True)
+
+
 def _mean_rotation(quats: np.ndarray) -> np.ndarray:
-    """Rotation of the sign-aligned mean quaternion (fine for a still segment)."""
+    """Rotation of the sign-aligned mean of the unit quaternions (fine for a still segment)."""
+    quats = _unit_rows(np.asarray(quats, dtype=float))
     ref = quats[0]
     aligned = np.where((quats @ ref)[:, None] < 0.0, -quats, quats)
     return quat_to_matrix(aligned.mean(axis=0))
