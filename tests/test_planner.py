@@ -128,6 +128,10 @@ def test_unseen_intents_are_planned_within_every_limit(model, planner, index: in
         ),
         (PlanRequest(0, 10, 5, start_q_rad=(0, 0, 0)), "must have 4 entries"),
         (PlanRequest(0, 10, 5, start_dq_rad_s=(0, 0, float("inf"), 0)), "dq_rad_s[2] is inf"),
+        # 0 was read as "no deadline" (the 10 s default), NaN as none at all, -1 as "timeout"
+        (PlanRequest(0, 10, 5, timeout_ms=0.0), "timeout_ms=0.0 must be"),
+        (PlanRequest(0, 10, 5, timeout_ms=float("nan")), "timeout_ms=nan must be"),
+        (PlanRequest(0, 10, 5, timeout_ms=-1.0), "timeout_ms=-1.0 must be"),
     ],
 )
 def test_bad_requests_are_invalid_with_a_message(

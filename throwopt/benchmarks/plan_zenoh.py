@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from throwopt.planclient import ZenohPlanner
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.result import Plan, PlanRequest, PlanStatus
 from throwopt.transport import SessionSettings, open_session
 
 __all__ = ["plan_via_zenoh", "run_zenoh_bench"]
@@ -52,9 +52,9 @@ def _wait_for_planner(planner: ZenohPlanner, request: PlanRequest, timeout_s: fl
 
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        _, info = planner.plan_with_info(request, timeout_s=min(2.0, timeout_s))
-        if info.got_reply:
-            return
+        plan, info = planner.plan_with_info(request, timeout_s=min(2.0, timeout_s))
+        if info.got_reply or plan.status is PlanStatus.INVALID:
+            return  # a service answered, or the request cannot be sent at all
         time.sleep(0.05)
 
 

@@ -10,6 +10,7 @@ from throwopt.cli._common import parse_floats, write_json
 from throwopt.errors import RequestError
 from throwopt.planner.io import plan_to_json, request_from_json
 from throwopt.planner.result import Plan, PlanRequest
+from throwopt.wire import MAX_TIMEOUT_MS
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -33,9 +34,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--connect", default="tcp/127.0.0.1:7447", help="planner service endpoint (--via zenoh)"
     )
     parser.add_argument(
-        "--timeout-ms", type=float, default=None, help="solve / query deadline [ms]"
+        "--timeout-ms",
+        type=timeout_ms,
+        default=None,
+        help=f"solve / query deadline [ms], at most {MAX_TIMEOUT_MS:g}",
     )
     parser.set_defaults(func=run)
+
+
+def timeout_ms(text: str) -> float:
+    """An argparse type: a deadline in (0, ``MAX_TIMEOUT_MS``] ms (what the service takes)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < value <= MAX_TIMEOUT_MS:  # also NaN
+        raise argparse.ArgumentTypeError(f"{value} must be in (0, {MAX_TIMEOUT_MS:g}] ms")
+    return value
 
 
 def _requests(args: argparse.Namespace) -> tuple[list[PlanRequest], bool]:
@@ -44,8 +59,12 @@ def _requests(args: argparse.Namespace) -> tuple[list[PlanRequest], bool]:
         if not path.is_file():
             raise RequestError(f"--batch {path}: no such file")
         try:
-            items = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
+            items = json.loads(path.read_text(encoding="utf-8"))
+        except UnicodeDecodeError as exc:
+            raise RequestError(f"--batch {path}: not UTF-8 text (byte {exc.start})") from exc
+        except RecursionError as exc:
+            raise RequestError(f"--batch {path}: nested too deeply") from exc
+        except ValueError as exc:  # JSONDecodeError, or an integer of over 4300 digits
             raise RequestError(f"--batch {path}: not JSON ({exc})") from exc
         if not isinstance(items, list):
             raise RequestError(f"--batch {path}: expected a JSON list of requests")
@@ -62,9 +81,9 @@ def _requests(args: argparse.Namespace) -> tuple[list[PlanRequest], bool]:
         "agility": args.agility,
         "timeout_ms": args.timeout_ms,
     }
-    if args.start_q:
+    if args.start_q is not None:  # "" is a mistake, not "the ready pose"
         item["start_q_rad"] = parse_floats(args.start_q, what="--start-q")
-    if args.start_dq:
+    if args.start_dq is not None:
         item["start_dq_rad_s"] = parse_floats(args.start_dq, what="--start-dq")
     return [request_from_json(item)], False
 

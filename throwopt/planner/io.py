@@ -40,8 +40,11 @@ def request_from_json(item: Any, index: int | None = None) -> PlanRequest:
 
 def _number(value: Any, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise RequestError(f"{what} must be a number, got {value!r}")
-    return float(value)
+        raise RequestError(f"{what} must be a number, got {value!r:.40}")
+    try:
+        return float(value)
+    except OverflowError:
+        raise RequestError(f"{what} is an integer too large for a float") from None
 
 
 def plan_to_json(plan: Plan) -> dict[str, Any]:

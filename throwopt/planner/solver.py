@@ -185,6 +185,10 @@ def validate_request(
         raise StateError(f"speed_mps={speed} is absurd (above {MAX_SPEED_MPS} m/s)")
     if not (math.isfinite(request.agility) and 0.0 <= request.agility <= 1.0):
         raise StateError(f"agility={request.agility} must be in [0, 1]")
+    timeout = request.timeout_ms
+    if timeout is not None and not (math.isfinite(timeout) and timeout > 0.0):
+        # 0 read as "no deadline" (the default 10 s) and NaN as none at all
+        raise StateError(f"timeout_ms={timeout} must be a finite number > 0 ms (or None)")
     q = ready_pose if request.start_q_rad is None else request.start_q_rad
     return model.check_state(q, request.start_dq_rad_s, what="start state")
 
@@ -376,7 +380,7 @@ class Planner:
                 max_speed_mps=reachable,
                 **base,
             )
-        timeout_ms = request.timeout_ms or self.config.timeout_ms
+        timeout_ms = self.config.timeout_ms if request.timeout_ms is None else request.timeout_ms
         clock = BUDGET_CLOCKS[self.config.budget_clock] or WorkClock(self.config.work_costs)
         budget_started = clock()
         work = clock if isinstance(clock, WorkClock) else None

@@ -1,0 +1,102 @@
+"""Bad command-line input gets one line saying what is wrong and exit code 2, never a traceback
+(cases found by an input audit of every command; each failed before its fix)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from throwopt.cli import main
+from throwopt.recording import Recording, write_recording
+
+PLAN = ["plan", "--azimuth-deg", "0", "--elevation-deg", "20", "--speed-mps", "5"]
+
+
+def _batch(tmp_path: Path, name: str, content: bytes) -> str:
+    path = tmp_path / name
+    path.write_bytes(content)
+    return str(path)
+
+
+def _zero_quaternion_recording(tmp_path: Path) -> str:
+    n = 240
+    t = np.arange(n) / 240.0
+    zeros = np.zeros((n, 3))
+    quats = np.zeros((n, 4))  # a tracker that lost its rigid bodies
+    path = tmp_path / "zero_quaternions.csv"
+    write_recording(path, Recording(t, zeros, zeros, zeros + [0.0, 0.0, -0.57], quats, quats))
+    return str(path)
+
+
+CASES = {
+    "timeout 0 (read as no deadline)": (lambda d: [*PLAN, "--timeout-ms", "0"], "--timeout-ms"),
+    "timeout nan": (lambda d: [*PLAN, "--timeout-ms", "nan"], "--timeout-ms"),
+    "timeout 1e308 (hung over zenoh)": (
+        lambda d: [*PLAN, "--via", "zenoh", "--timeout-ms", "1e308"],
+        "--timeout-ms",
+    ),
+    "empty start (read as the ready pose)": (lambda d: [*PLAN, "--start-q", ""], "--start-q"),
+    "json to a folder": (lambda d: [*PLAN, "--json", str(d)], "is a folder"),
+    "batch with an integer of 400 digits": (
+        lambda d: [
+            "plan",
+            "--batch",
+            _batch(
+                d,
+                "big.json",
+                b'[{"azimuth_deg": 1' + b"0" * 400 + b', "elevation_deg": 0, "speed_mps": 3}]',
+            ),
+        ],
+        "too large for a float",
+    ),
+    "batch not UTF-8": (
+        lambda d: ["plan", "--batch", _batch(d, "bin.json", b"\xff\xfe[")],
+        "UTF-8",
+    ),
+    "batch nested deeply": (
+        lambda d: ["plan", "--batch", _batch(d, "deep.json", b"[" * 100_000 + b"]" * 100_000)],
+        "--batch",
+    ),
+    "negative seed": (
+        lambda d: ["simulate", "--synthetic", "-1", "--mode", "manual"],
+        "--synthetic",
+    ),
+    "no plans to bench": (lambda d: ["bench", "plan", "--n", "0"], "--n"),
+    "recorded -1 (dropped the last one)": (
+        lambda d: ["evaluate", "--recorded", "-1"],
+        "--recorded",
+    ),
+    "zero quaternions to learn the forward axis from": (
+        lambda d: ["detect", _zero_quaternion_recording(d), "--learn-forward"],
+        "no upper-arm orientation",
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_bad_input_is_one_line_and_exit_code_2(name, tmp_path, capsys) -> None:
+    make_argv, words = CASES[name]
+    try:
+        code = main(make_argv(tmp_path))
+    except SystemExit as exc:  # argparse's own refusal
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert words in err, err
+    assert "Traceback" not in err
+
+
+def test_the_json_output_is_checked_before_the_work(tmp_path, capsys) -> None:
+    """A --json that cannot be written is said before planning, so no result is lost."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    code = main([*PLAN, "--json", str(blocker / "out.json")])
+    out, err = capsys.readouterr()
+    assert code == 2 and "cannot make its folder" in err
+    assert "ok in" not in out  # nothing was planned
+    good = tmp_path / "new" / "out.json"
+    assert main([*PLAN, "--json", str(good)]) == 0
+    assert json.loads(good.read_text())["status"] == "ok"
