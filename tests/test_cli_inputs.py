@@ -27,7 +27,8 @@ def _zero_quaternion_recording(tmp_path: Path) -> str:
     zeros = np.zeros((n, 3))
     quats = np.zeros((n, 4))  # a tracker that lost its rigid bodies
     path = tmp_path / "zero_quaternions.csv"
-    write_recording(path, Recording(t, zeros, zeros, zeros + [0.0, 0.0, -0.57], quats, quats))
+    hand = zeros + np.array([0.0, 0.0, -0.57])
+    write_recording(path, Recording(t, zeros, zeros, hand, quats, quats))
     return str(path)
 
 
