@@ -563,6 +563,8 @@ def run(args: argparse.Namespace) -> int:
             if not args.recording:
                 raise ConfigError("--source recording needs --recording CSV")
             recording = read_recording(args.recording)
+            if len(recording) < 2:
+                raise ConfigError(f"--recording {args.recording}: {len(recording)} frame(s)")
         if recording is not None:
             source = RecordingSource(recording, start_s=clock.now_s())
         elif args.source == "synthetic":

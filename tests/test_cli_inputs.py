@@ -32,6 +32,15 @@ def _zero_quaternion_recording(tmp_path: Path) -> str:
     return str(path)
 
 
+def _long_recording(tmp_path: Path) -> str:
+    t = np.array([0.0, 1e6])  # a time stamp from another clock: 11 days of simulation
+    zeros = np.zeros((2, 3))
+    quats = np.tile([1.0, 0.0, 0.0, 0.0], (2, 1))
+    path = tmp_path / "long.csv"
+    write_recording(path, Recording(t, zeros, zeros, zeros, quats, quats))
+    return str(path)
+
+
 CASES = {
     "timeout 0 (read as no deadline)": (lambda d: [*PLAN, "--timeout-ms", "0"], "--timeout-ms"),
     "timeout nan": (lambda d: [*PLAN, "--timeout-ms", "nan"], "--timeout-ms"),
@@ -69,6 +78,14 @@ CASES = {
     "recorded -1 (dropped the last one)": (
         lambda d: ["evaluate", "--recorded", "-1"],
         "--recorded",
+    ),
+    "a recording of 1e6 s (simulate hung)": (
+        lambda d: ["simulate", _long_recording(d), "--mode", "manual"],
+        "at most 600 s",
+    ),
+    "max speed 0 (read as none)": (
+        lambda d: ["simulate", "--synthetic", "3", "--mode", "manual", "--max-speed-mps", "0"],
+        "--max-speed-mps",
     ),
     "zero quaternions to learn the forward axis from": (
         lambda d: ["detect", _zero_quaternion_recording(d), "--learn-forward"],

@@ -62,6 +62,14 @@ def test_empty_and_nan_fields_are_occlusions_and_uneven_time_is_fine(tmp_path: P
         ([",".join(HEADER), ROW, ROW], 3, "repeats"),
         ([",".join(HEADER), ROW.replace("0.0,", ",", 1)], 2, "time field"),
         ([",".join(HEADER), ROW.replace("0.01", "inf")], 2, "infinite"),
+        # Python's float() reads "1_0" as 10
+        (
+            [",".join(HEADER), ROW, ROW.replace("0.0,", "0.05,", 1).replace("0.02", "0_02")],
+            3,
+            "not a number",
+        ),
+        # millimetres, or a tracker's own origin
+        ([",".join(HEADER), ROW.replace("-0.5", "-500.0")], 2, "in metres"),
     ],
 )
 def test_corrupt_files_name_the_line(

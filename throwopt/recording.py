@@ -244,11 +244,18 @@ class Recording:
         )
 
 
+#: The farthest a joint centre may be from the recording's origin, the throwing shoulder [m]
+#: (a larger value is a unit mistake: millimetres, or a tracker's own origin).
+MAX_ABS_POSITION_M = 100.0
+
+
 def _parse_field(text: str, column: str, line: int, path: str) -> float:
     stripped = text.strip()
     if stripped == "":
         return math.nan
     try:
+        if "_" in stripped:  # Python's float() reads "1_0" as 10: not a CSV number
+            raise ValueError(stripped)
         value = float(stripped)
     except ValueError:
         raise RecordingError(
@@ -257,6 +264,13 @@ def _parse_field(text: str, column: str, line: int, path: str) -> float:
     if math.isinf(value):
         raise RecordingError(
             f"column {column!r} holds {stripped!r}: infinite, not a measurement",
+            line=line,
+            path=path,
+        )
+    if column.endswith(("_x", "_y", "_z")) and abs(value) > MAX_ABS_POSITION_M:
+        raise RecordingError(
+            f"column {column!r} holds {stripped!r} m, more than {MAX_ABS_POSITION_M:g} m from "
+            "the shoulder: positions are in metres (millimetres?)",
             line=line,
             path=path,
         )

@@ -25,7 +25,7 @@ import dataclasses
 import math
 from typing import Any
 
-from throwopt.cli._common import write_json
+from throwopt.cli._common import finite_float, write_json
 from throwopt.intent import (
     FORECAST_METHODS,
     DetectorConfig,
@@ -45,7 +45,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
     parser.add_argument(
         "--forward-azimuth-deg",
-        type=float,
+        type=finite_float,
         default=None,
         help="the operator's forward direction in the recording frame [deg] (default 0 = +x)",
     )

@@ -45,7 +45,7 @@ import numpy as np
 
 from throwopt.ak80 import MotorReply
 from throwopt.ball import MeasurementError, camera_samples, measure_throw
-from throwopt.cli._common import non_negative_int, write_json
+from throwopt.cli._common import non_negative_float, non_negative_int, positive_float, write_json
 from throwopt.client import (
     ClientConfig,
     InProcessPlannerPort,
@@ -508,21 +508,28 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--alpha-max", type=float, default=1.0, help="alpha while a plan runs")
     parser.add_argument(
         "--max-speed-mps",
-        type=float,
+        type=positive_float,
         default=None,
         help="reachable ball speed used as the envelope in every direction [m/s] "
         "(default: the planner's envelope table)",
     )
     parser.add_argument(
-        "--deadline-ms", type=float, default=10.0, help="planning deadline [ms] (one period)"
+        "--deadline-ms",
+        type=positive_float,
+        default=10.0,
+        help="planning deadline [ms] (one period)",
     )
     parser.add_argument(
         "--planner-latency-ms",
-        type=float,
+        type=non_negative_float,
         default=None,
         help="count this planning latency instead of the measured solve time [ms]",
     )
     parser.set_defaults(func=run)
+
+
+#: The longest recording ``throwopt simulate`` runs [s] (about 10 minutes of computing here).
+MAX_SIMULATED_S = 600.0
 
 
 def _synthetic_recording(seed: int) -> Recording:
@@ -538,6 +545,11 @@ def run(args: argparse.Namespace) -> int:
         recording = _synthetic_recording(int(args.synthetic))
     elif args.recording:
         recording = read_recording(args.recording)
+        if recording.duration_s > MAX_SIMULATED_S:
+            raise ThrowoptError(
+                f"{args.recording}: {recording.duration_s:.4g} s long; simulate takes at most "
+                f"{MAX_SIMULATED_S:g} s (the arm is integrated at 0.1 ms: cut the recording)"
+            )
     else:
         raise ThrowoptError("give a RECORDING.csv or --synthetic SEED")
     from throwopt.blend import BlendConfig
@@ -550,7 +562,7 @@ def run(args: argparse.Namespace) -> int:
         recording,
         mode=args.mode,
         envelope=_constant_envelope(args.max_speed_mps)
-        if args.max_speed_mps
+        if args.max_speed_mps is not None
         else _table_envelope(),
         mapping=SpeedMapping(mode=args.agility),
         config=config,
