@@ -115,7 +115,9 @@ def _request_of(result):
 
 
 def test_cli_rejects_a_negative_trial_count(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["evaluate", "--trials", "-1", "--recorded", "0"]) == 2
+    with pytest.raises(SystemExit) as exit_info:  # argparse refuses it
+        main(["evaluate", "--trials", "-1", "--recorded", "0"])
+    assert exit_info.value.code == 2
     assert "--trials" in capsys.readouterr().err
 
 
