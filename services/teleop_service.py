@@ -606,8 +606,8 @@ def run(args: argparse.Namespace) -> int:
                 models=[a or "AK80-9" for a in model.actuators],
             )
             motors = SimulatedArm(driver, motors_sim, simulator, clock)
+        in_motor_mode = motors  # before: a motor that fails to answer leaves the others in it
         motors.enter_motor_mode()
-        in_motor_mode = motors
         client = build_client(
             model,
             source=source,
@@ -637,17 +637,21 @@ def run(args: argparse.Namespace) -> int:
         }
         if motors_sim is not None:
             summary["motors"] = dataclasses.asdict(motors_sim.stats)
-        if not client.is_safe_state:
-            motors.safe_stop()
+        # nobody commands the motors once the program ends: out of motor mode, whether the
+        # client ran to its end or holds after a fault (HOLD holds while the client runs)
+        motors.safe_stop()
         in_motor_mode = None
         print(json.dumps(summary), flush=True)
         if args.summary_json:
             Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
     finally:
         if in_motor_mode is not None:  # left on an exception: the motors must not keep the
-            # last command; safe_stop never raises (it logs what it could not send)
+            # last command
             logger.error("teleop stopped on an error: taking the motors out of motor mode")
-            in_motor_mode.safe_stop()
+            try:
+                in_motor_mode.safe_stop()
+            except Exception:  # the original error is the one to see; this one is logged
+                logger.exception("could not take the motors out of motor mode")
         for closer in reversed(closers):
             try:
                 closer.close()

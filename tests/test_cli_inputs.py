@@ -118,3 +118,28 @@ def test_the_json_output_is_checked_before_the_work(tmp_path, capsys) -> None:
     good = tmp_path / "new" / "out.json"
     assert main([*PLAN, "--json", str(good)]) == 0
     assert json.loads(good.read_text())["status"] == "ok"
+
+
+def test_an_existing_writable_file_in_a_folder_one_cannot_add_to_is_fine(
+    monkeypatch, tmp_path
+) -> None:
+    """``--json /dev/null`` as a user: /dev is not writable, /dev/null is (the check refused
+    it). Permissions as a user sees them (root may write anywhere)."""
+    import os
+
+    from throwopt.cli import _common
+    from throwopt.errors import ThrowoptError
+
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    (locked / "existing.json").write_text("{}")
+
+    def access(path, mode) -> bool:
+        return os.path.realpath(path) != str(locked)  # the folder only is read-only
+
+    monkeypatch.setattr(_common.os, "access", access)
+    _common.check_output_path(locked / "existing.json")
+    with pytest.raises(ThrowoptError, match="cannot make a file in"):
+        _common.check_output_path(locked / "new.json")
+    _common.check_output_path("-")
+    _common.check_output_path(None)

@@ -403,3 +403,14 @@ def test_threaded_port_and_queue_source(model) -> None:
     assert [r.frame.t_s for r in received] == [0.0, 0.01, 0.02]
     assert all(r.arrival_s <= clock.now_s() for r in received)
     assert source.poll(clock.now_s()) == []
+
+
+def test_a_late_tick_at_the_longest_deadline_asks_without_raising(model) -> None:
+    """A 1 s deadline (the most ClientConfig takes) and a tick 2 ms late made a 1.01 s
+    start-state prediction, which the predictor refused from inside the tick."""
+    port = DoublePlannerPort(model)
+    client, reports, _, _ = run_client(
+        model, recording_for(UNTUNED_SEEDS[0]), port=port, deadline_s=1.0, late_s=0.002
+    )
+    assert client.counters.plans_requested >= 1
+    assert all(np.all(np.isfinite(r.output.q_cmd_rad)) for r in reports)

@@ -641,3 +641,34 @@ def test_a_marker_that_really_moved_is_taken_up_after_a_few_frames() -> None:
     jump = DetectorConfig().marker_jump_frames
     assert detector.glitches == 3 * (jump - 1)
     assert len(starts) == 1 and starts[0].t_s > frames[100 + jump].t_s
+
+
+def test_corrupt_samples_in_a_row_do_not_make_a_single_wild_one_the_marker() -> None:
+    """Eleven non-finite samples and then one far off (a corrupt burst) were counted as a
+    marker that "really moved": the wild one became its position and the next eleven real
+    samples were thrown away. A jump is taken only from samples that agree with each other."""
+    sample = synthesize_throw(
+        ThrowSpec(peak_speed_mps=16.0), OperatorSpec(rate_hz=240.0), np.random.default_rng(1)
+    )
+    frames = list(sample.recording.frames())
+    k = 200  # the still start
+    for i in range(k, k + 11):
+        frames[i] = dataclasses.replace(frames[i], hand_m=(math.inf, 0.0, -0.6))
+    frames[k + 11] = dataclasses.replace(frames[k + 11], hand_m=(5.0, 5.0, 5.0))
+    detector = ThrowDetector()
+    for frame in frames[: k + 24]:
+        detector.update(frame)
+    assert detector.glitches == 12  # the burst, and nothing after it
+    assert detector._marker_last[0][1:] == pytest.approx(frames[k + 23].hand_m)
+
+
+def test_the_hand_measure_on_too_few_samples_is_nan_not_an_error() -> None:
+    from throwopt.intent import hand_motion
+    from throwopt.recording import Recording
+
+    n = 3  # a cubic needs four
+    t = np.arange(n) / 120.0
+    rows = np.zeros((n, 3))
+    quats = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    motion = hand_motion(Recording(t, rows, rows, rows + t[:, None], quats, quats))
+    assert math.isnan(motion.peak_speed_mps)

@@ -286,3 +286,58 @@ def test_the_synthetic_source_makes_its_throws_as_the_clock_reaches_them() -> No
     assert later and later[0].frame.t_s > times[-1]
     assert np.all(np.diff([f.frame.t_s for f in later]) > 0)
     assert len(source._frames) < 2000
+
+
+def _run_teleop(monkeypatch, argv, made, during=None) -> None:
+    """``teleop`` in this process, its simulated motors appended to ``made``; ``during(motors)``
+    runs while the loop is paused half-way, ``"silent-at-start"`` silences motor 3 at once."""
+    import throwopt.simbus
+    from services import teleop_service
+    from throwopt.cli import build_parser
+
+    class Recorded(SimulatedMotors):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            made.append(self)
+            if during == "silent-at-start":
+                self.set_silent(3)
+
+    original = teleop_service.TeleopService.run
+
+    def in_two_halves(self, *, duration_s, stop=None):
+        ticks = original(self, duration_s=0.3, stop=stop)
+        if callable(during):
+            during(made[0])
+        return ticks + original(self, duration_s=0.3, stop=stop)
+
+    monkeypatch.setattr(throwopt.simbus, "SimulatedMotors", Recorded)
+    monkeypatch.setattr(teleop_service.TeleopService, "run", in_two_halves)
+    teleop_service.run(build_parser().parse_args(argv))
+
+
+def test_the_motors_leave_motor_mode_at_the_end_also_after_a_fault_they_held_through(
+    monkeypatch,
+) -> None:
+    """HOLD keeps the healthy motors holding while the client runs; once the program ends
+    nobody commands them, so they go out of motor mode too (they stayed in it)."""
+    made: list[SimulatedMotors] = []
+    _run_teleop(
+        monkeypatch,
+        _teleop_args("--duration", "5", "--fault-policy", "hold"),
+        made,
+        during=lambda motors: motors.set_error(2, 1),
+    )
+    assert not any(made[0].is_in_motor_mode(i) for i in (1, 3, 4))
+
+
+def test_a_motor_that_does_not_answer_the_start_leaves_the_others_out_of_motor_mode(
+    monkeypatch,
+) -> None:
+    """Entering motor mode sends to every motor, then waits for the replies: one silent motor
+    raised there, after the others had gone into motor mode, and nothing took them out."""
+    from throwopt.driver import MotorTimeoutError
+
+    made: list[SimulatedMotors] = []
+    with pytest.raises(MotorTimeoutError):
+        _run_teleop(monkeypatch, _teleop_args("--duration", "5"), made, "silent-at-start")
+    assert not any(made[0].is_in_motor_mode(i) for i in (1, 2, 4))

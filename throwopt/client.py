@@ -290,6 +290,8 @@ class QueueSource:
 #: The longest period, plan deadline or reply timeout the client takes [s]: a throw is over
 #: long before, and the start-state prediction integrates the whole deadline.
 MAX_CLIENT_TIME_S = 1.0
+#: The longest start-state prediction [s]: the deadline, a late tick and a period on top.
+MAX_PREDICTION_S = 2.0
 
 
 class StartStatePredictor:
@@ -323,8 +325,8 @@ class StartStatePredictor:
         commands: each period's ``p*`` is the previous one moved on at its ``v*`` (a manual
         target following the operator), instead of holding the first ``p*`` for all of them.
         """
-        if not (math.isfinite(duration_s) and 0.0 <= duration_s <= MAX_CLIENT_TIME_S):
-            raise ConfigError(f"duration_s={duration_s} must be in [0, {MAX_CLIENT_TIME_S:g}] s")
+        if not (math.isfinite(duration_s) and 0.0 <= duration_s <= MAX_PREDICTION_S):
+            raise ConfigError(f"duration_s={duration_s} must be in [0, {MAX_PREDICTION_S:g}] s")
         q = np.array(q_rad, dtype=float)
         dq = np.array(dq_rad_s, dtype=float)
         p = np.array([c.p_rad for c in commands])
@@ -744,7 +746,12 @@ class TeleopClient:
             self.detector.reset()
             if self._filter is not None:
                 self._filter.reset()
-            self._throw_forecast = None  # that throw's frames are gone with its stream
+            # that throw's frames are gone with its stream: no plan for it, and no retry
+            self._throw_forecast = None
+            self._attempts_left = 0
+            if self._pending is not None:
+                self._pending.cancel()
+                self._pending = None
             self._last_frame_t_s = t_s
             self._out_of_order = 0
             return True
@@ -880,6 +887,18 @@ class TeleopClient:
             behind_s = max(0.0, self.clock.now_s() - now_s)
             ticks = max(1, math.ceil((cfg.deadline_s + behind_s) / cfg.period_s - 1e-9))
             horizon_s = ticks * cfg.period_s
+            if horizon_s > MAX_PREDICTION_S:  # a tick a second late: that throw is over
+                logger.warning(
+                    "throw at %.3f s: the tick ran %.3f s late; no plan asked for", now_s, behind_s
+                )
+                self._attempts_left = 0
+                return Intent(
+                    now_s,
+                    forecast.azimuth_deg,
+                    forecast.elevation_deg,
+                    forecast.peak_speed_mps,
+                    speed,
+                )
             if self._measured is not None:
                 q_now, dq_now = self._measured
             else:

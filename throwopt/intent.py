@@ -657,7 +657,8 @@ class ThrowDetector:
         #: per marker (hand, elbow, shoulder): its last plausible sample (t, x, y, z) and the
         #: glitches since
         self._marker_last: list[tuple[float, float, float, float] | None] = [None, None, None]
-        self._marker_glitches = [0, 0, 0]
+        self._marker_glitches = [0, 0, 0]  # in a row, agreeing with each other
+        self._marker_candidate: list[tuple[float, float, float, float] | None] = [None, None, None]
         #: marker samples left out as glitches (non-finite, or faster than max_marker_speed_mps)
         self.glitches = 0
         self._last_t = -math.inf
@@ -709,29 +710,46 @@ class ThrowDetector:
         x, y, z = position
         if x != x:  # occluded
             return position
-        last = self._marker_last[marker]
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            ok = False
-        elif last is None:
-            ok = True
-        else:
-            cfg = self.config
-            reach = cfg.max_marker_speed_mps * (t - last[0]) + cfg.marker_noise_m
-            dx, dy, dz = x - last[1], y - last[2], z - last[3]
-            ok = dx * dx + dy * dy + dz * dz <= reach * reach
-            if not ok and self._marker_glitches[marker] + 1 >= cfg.marker_jump_frames:
-                ok = True  # it stays there: the marker really moved
-        if ok:
-            self._marker_last[marker] = (t, x, y, z)
+            self.glitches += 1  # never a position, and no evidence that the marker moved
+            return (math.nan, math.nan, math.nan)
+        sample = (t, x, y, z)
+        last = self._marker_last[marker]
+        if last is None or self._within_reach(last, sample):
+            self._marker_last[marker] = sample
             self._marker_glitches[marker] = 0
+            self._marker_candidate[marker] = None
             return position
-        self._marker_glitches[marker] += 1
+        # away from the last plausible sample: a glitch, unless the samples away from it agree
+        # with each other for marker_jump_frames in a row (the marker really moved)
+        candidate = self._marker_candidate[marker]
+        if candidate is not None and self._within_reach(candidate, sample):
+            self._marker_glitches[marker] += 1
+        else:
+            self._marker_glitches[marker] = 1
+        self._marker_candidate[marker] = sample
+        if self._marker_glitches[marker] >= self.config.marker_jump_frames:
+            self._marker_last[marker] = sample
+            self._marker_glitches[marker] = 0
+            self._marker_candidate[marker] = None
+            return position
         self.glitches += 1
         return (math.nan, math.nan, math.nan)
 
+    def _within_reach(
+        self, a: tuple[float, float, float, float], b: tuple[float, float, float, float]
+    ) -> bool:
+        """Whether a marker at ``a`` (t, x, y, z) can have got to ``b``."""
+        cfg = self.config
+        reach = cfg.max_marker_speed_mps * (b[0] - a[0]) + cfg.marker_noise_m
+        dx, dy, dz = b[1] - a[1], b[2] - a[2], b[3] - a[3]
+        return dx * dx + dy * dy + dz * dz <= reach * reach
+
     def reset(self) -> None:
-        """Forget all samples and any throw in progress."""
+        """Forget all samples and any throw in progress (``glitches`` keeps counting)."""
+        glitches = self.glitches
         self.__init__(self.config)  # type: ignore[misc]
+        self.glitches = glitches
 
     # ------------------------------------------------------------------ estimation (hot path)
     def _fit(self, t_now: float) -> tuple[float, ...] | None:
@@ -2088,11 +2106,13 @@ def hand_motion(
     keep = seen & (t_all >= start_s - 0.05) & (t_all <= stop_s + 0.05)
     t = t_all[keep]
     pos = recording.hand_m[keep]
-    if t.size < 3:
-        nan = math.nan
+    nan = math.nan
+    if t.size < degree + 1:
         return HandMotion(nan, nan, nan, nan)
     speed = _centred_speed(t, pos, half_window_s, degree)
-    inside = (t >= start_s) & (t <= stop_s)
+    inside = (t >= start_s) & (t <= stop_s) & np.isfinite(speed)
+    if not np.any(inside):
+        return HandMotion(nan, nan, nan, nan)
     speed_in = np.where(inside, speed, -np.inf)
     k = int(np.nanargmax(speed_in))
     peak = float(speed[k])

@@ -186,7 +186,7 @@ def plot_detection(results: Sequence[TrialResult], path: Path, *, panels: int = 
         t = rec.t_s[seen]
         speed = (  # as the hand's peak is measured (evaluate's hand_motion)
             _centred_speed(t, rec.hand_m[seen], HAND_SPEED_HALF_WINDOW_S, HAND_SPEED_DEGREE)
-            if t.size >= 3
+            if t.size >= HAND_SPEED_DEGREE + 1
             else np.zeros(0)
         )
         ax.plot(t[: speed.size], speed, color="k", lw=1, label="hand speed")

@@ -48,8 +48,11 @@ def check_output_path(path: str | Path | None, *, what: str = "--json") -> None:
         raise ThrowoptError(f"{what} {path}: cannot make its folder ({exc.strerror})") from exc
     if not parent.is_dir():
         raise ThrowoptError(f"{what} {path}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
-        raise ThrowoptError(f"{what} {path}: not writable")
+    if target.exists():  # /dev/null, or a file in a folder one may not add to
+        if not os.access(target, os.W_OK):
+            raise ThrowoptError(f"{what} {path}: not writable")
+    elif not os.access(parent, os.W_OK):
+        raise ThrowoptError(f"{what} {path}: cannot make a file in {parent}")
 
 
 def write_json(path: str | Path | None, payload: Any, *, what: str = "--json") -> None:
