@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -327,3 +328,60 @@ def test_the_manual_filter_keeps_the_ball_on_the_net_until_the_plan_throws_it() 
         ratio[name] = launched / payload["plan"]["ball_speed_mps"]
     assert abs(ratio["filtered"] - 1.0) < 0.05, ratio
     assert abs(ratio["raw"] - 1.0) > 0.2, ratio
+
+
+def test_the_rank_by_launch_speed_is_reported_beside_the_studys() -> None:
+    """Three operators in speed order whose balls leave in that order, but the fastest is
+    thrown up and arrives slower on average than the others (the study's mean speed from
+    release to landing): the rank the checks use sees the flight, ``hand_to_launch`` not."""
+    from throwopt.evaluate import ThrowOutcome, TrialResult, summarize
+    from throwopt.intent import HandMotion
+
+    trial = synthetic_trials(1, 5)[0]
+    empty = np.zeros(0)
+
+    def outcome(mean: float, launch: float) -> ThrowOutcome:
+        return ThrowOutcome(
+            mode="assist",
+            is_thrown=True,
+            azimuth_deg=0.0,
+            speed_mps=mean,
+            launch_speed_mps=launch,
+            launch_elevation_deg=-20.0,
+            landing_position_m=np.zeros(3),
+            release_t_s=2.2,
+            samples_xy_m=np.zeros((0, 2)),
+            t_s=empty,
+            alpha=empty,
+            pitch_cmd_rad=empty,
+            pitch_manual_rad=empty,
+            pitch_measured_rad=empty,
+            plan_outcome="accepted",
+            run_time_s=0.0,
+            ball_loaded_t_s=0.5,
+            pocket_up_max=1.0,
+        )
+
+    results = []
+    for hand_mps, mean, launch in ((12.0, 5.0, 4.5), (15.0, 5.6, 5.0), (18.0, 5.2, 5.5)):
+        results.append(
+            TrialResult(
+                trial=dataclasses.replace(trial, hand=HandMotion(hand_mps, 2.0, 0.0, -20.0)),
+                intended_speed_mps=0.35 * hand_mps,
+                detected_t_s=1.9,
+                forecast_azimuth_deg=0.0,
+                forecast_elevation_deg=-20.0,
+                forecast_hand_speed_mps=hand_mps,
+                forecast_robot_speed_mps=0.35 * hand_mps,
+                plan_azimuth_deg=0.0,
+                plan_speed_mps=mean,
+                plan_launch_speed_mps=launch,
+                plan_landing_m=np.zeros(3),
+                target_m=np.zeros(3),
+                manual=outcome(mean, launch),
+                assist=outcome(mean, launch),
+            )
+        )
+    summary = summarize(results)
+    assert summary["speed_rank_correlation"] == pytest.approx(0.5)
+    assert summary["speed_rank_correlation_stages"]["hand_to_launch"] == pytest.approx(1.0)

@@ -606,7 +606,7 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     (direction errors against the hand's direction [deg]; speed errors against the intended robot
     speed [%]), ``speed_rank_correlation`` (Spearman, hand peak speeds vs assisted ball speeds;
     ``speed_rank_correlation_stages`` splits it: hand vs the intended robot speed, and that vs
-    the assisted ball's speed),
+    the assisted ball's speed; ``hand_to_launch`` is the rank against the launch speeds),
     ``target_distance_m`` (median and worst per mode), ``counts`` and ``checks`` (each issue bar
     with its value and whether it holds), ``ball_lost_before_assist`` (the trials whose ball
     left the head before the assistance could act, in both modes: left out of every figure and
@@ -619,7 +619,7 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     hand_speed: dict[str, list[float]] = {"manual": [], "assist": []}
     target: dict[str, list[float]] = {"manual": [], "assist": []}
     thrown = {"manual": 0, "assist": 0}
-    operator_speeds, intended_speeds, assisted_speeds = [], [], []
+    operator_speeds, intended_speeds, assisted_speeds, launch_speeds = [], [], [], []
     accepted = 0
     lost = [r.trial.name for r in results if r.ball_lost_before_assist]
     not_loaded = [r.trial.name for r in results if r.ball_never_loaded]
@@ -648,12 +648,17 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
             operator_speeds.append(hand.peak_speed_mps)
             intended_speeds.append(result.intended_speed_mps)
             assisted_speeds.append(assist.speed_mps)
+            launch_speeds.append(assist.launch_speed_mps)
     rank = spearman(operator_speeds, assisted_speeds)
     # where the order is lost: the forecast and the speed mapping (hand -> the robot speed the
     # plan was asked for), or the throw and its measure (that speed -> the ball's mean speed)
     rank_stages = {
         "hand_to_intended": spearman(operator_speeds, intended_speeds),
         "intended_to_assisted": spearman(intended_speeds, assisted_speeds),
+        # not a check: the same with the launch speed instead of the study's mean speed from
+        # release to landing, which also depends on the direction (a ball thrown down gains
+        # 11-32 % on its way): what the flight adds to the rank's noise
+        "hand_to_launch": spearman(operator_speeds, launch_speeds),
     }
     summary: dict[str, Any] = {
         "counts": {

@@ -121,7 +121,8 @@ def print_summary(summary: dict) -> None:
     print(
         f"  speed rank correlation (Spearman)  {summary['speed_rank_correlation']:.3f}"
         f"  (hand -> intended {stages['hand_to_intended']:.3f},"
-        f" intended -> assisted {stages['intended_to_assisted']:.3f})"
+        f" intended -> assisted {stages['intended_to_assisted']:.3f};"
+        f" by launch speed {stages['hand_to_launch']:.3f})"
     )
     lost = summary.get("ball_lost_before_assist") or []
     if lost:
