@@ -6,12 +6,15 @@ import argparse
 import json
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from throwopt.errors import ThrowoptError
+
+T = TypeVar("T", int, float)
 
 
 def to_jsonable(value: Any) -> Any:
@@ -78,56 +81,35 @@ def parse_floats(text: str, *, what: str) -> list[float]:
     return values
 
 
-def non_negative_int(text: str) -> int:
-    """An argparse type: an integer >= 0 (a seed, a count that may be 0)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 0")
-    return value
+def option_type(
+    convert: Callable[[str], T], accept: Callable[[T], bool], bound: str, kind: str
+) -> Callable[[str], T]:
+    """An argparse ``type``: ``convert`` the text, and refuse it unless ``accept`` (the message
+    says what was expected: ``bound``)."""
+
+    def parse(text: str) -> T:
+        try:
+            value = convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
+        if not accept(value):  # NaN fails every comparison
+            raise argparse.ArgumentTypeError(f"{value} must be {bound}")
+        return value
+
+    return parse
 
 
-def positive_int(text: str) -> int:
-    """An argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
-    return value
-
-
-def positive_float(text: str) -> float:
-    """An argparse type: a finite number > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number > 0")
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    """An argparse type: a finite number >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value >= 0.0):
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number >= 0")
-    return value
-
-
-def finite_float(text: str) -> float:
-    """An argparse type: a finite number."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number")
-    return value
+#: An integer >= 0 (a seed, a count that may be 0).
+non_negative_int = option_type(int, lambda v: v >= 0, ">= 0", "an integer")
+#: An integer >= 1.
+positive_int = option_type(int, lambda v: v >= 1, ">= 1", "an integer")
+#: A finite number > 0.
+positive_float = option_type(
+    float, lambda v: math.isfinite(v) and v > 0.0, "a finite number > 0", "a number"
+)
+#: A finite number >= 0.
+non_negative_float = option_type(
+    float, lambda v: math.isfinite(v) and v >= 0.0, "a finite number >= 0", "a number"
+)
+#: A finite number.
+finite_float = option_type(float, math.isfinite, "a finite number", "a number")

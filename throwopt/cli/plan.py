@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from throwopt.cli._common import parse_floats, write_json
+from throwopt.cli._common import option_type, parse_floats, write_json
 from throwopt.errors import RequestError
 from throwopt.planner.io import plan_to_json, request_from_json
 from throwopt.planner.result import Plan, PlanRequest
@@ -42,15 +42,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def timeout_ms(text: str) -> float:
-    """An argparse type: a deadline in (0, ``MAX_TIMEOUT_MS``] ms (what the service takes)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0.0 < value <= MAX_TIMEOUT_MS:  # also NaN
-        raise argparse.ArgumentTypeError(f"{value} must be in (0, {MAX_TIMEOUT_MS:g}] ms")
-    return value
+#: A deadline in (0, ``MAX_TIMEOUT_MS``] ms (what the planner service takes).
+timeout_ms = option_type(
+    float, lambda v: 0.0 < v <= MAX_TIMEOUT_MS, f"in (0, {MAX_TIMEOUT_MS:g}] ms", "a number"
+)
 
 
 def _requests(args: argparse.Namespace) -> tuple[list[PlanRequest], bool]:
