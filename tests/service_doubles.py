@@ -242,15 +242,28 @@ class ServiceProcess:
             f"(exit code {self.process.poll()}); stderr:\n{''.join(self.stderr[-40:])}"
         )
 
-    def terminate(self, timeout_s: float = 10.0) -> int:
-        """SIGTERM, wait; SIGKILL if it does not exit. Returns the exit code."""
+    def terminate(self, timeout_s: float = 20.0) -> int:
+        """SIGTERM, wait; SIGKILL if it does not exit. Returns the exit code.
+
+        A process still there after ``timeout_s`` is first asked for its threads' stacks
+        (SIGUSR1: ``throwopt.cli.main`` registers faulthandler for it); they are printed with
+        its stderr, so the test's failure says where it hung.
+        """
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGTERM)
             try:
                 self.process.wait(timeout_s)
             except subprocess.TimeoutExpired:
+                self.process.send_signal(signal.SIGUSR1)
+                time.sleep(1.0)
                 self.process.kill()
                 self.process.wait(timeout_s)
+                for thread in self._threads:
+                    thread.join(2.0)
+                print(
+                    f"throwopt {' '.join(self.args)} did not exit within {timeout_s} s of "
+                    f"SIGTERM; its stderr:\n{''.join(self.stderr[-120:])}"
+                )
         for thread in self._threads:
             thread.join(2.0)
         return int(self.process.returncode)
