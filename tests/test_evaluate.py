@@ -385,3 +385,24 @@ def test_the_rank_by_launch_speed_is_reported_beside_the_studys() -> None:
     summary = summarize(results)
     assert summary["speed_rank_correlation"] == pytest.approx(0.5)
     assert summary["speed_rank_correlation_stages"]["hand_to_launch"] == pytest.approx(1.0)
+
+
+def test_an_unreadable_recording_is_left_out_and_named_not_fatal(tmp_path) -> None:
+    """One corrupt CSV among the real recordings stopped the whole experiment before its first
+    trial; it is left out with its error, and the others are used."""
+    from throwopt.recording import write_recording
+
+    folder = tmp_path / "csv_throwaligned"
+    folder.mkdir()
+    good = synthetic_trials(1, 7)[0].recording
+    write_recording(folder / "a_good.csv", good)
+    (folder / "b_bad.csv").write_text("t,x\n0,1\n")
+    trials, message = recorded_trials(tmp_path)
+    assert [t.name for t in trials] == ["a_good"]
+    assert message is not None and "left out 1 unreadable" in message
+    assert "b_bad.csv:1" in message and "wrong header" in message
+    only_bad = tmp_path / "bad_only"
+    (only_bad / "csv_throwaligned").mkdir(parents=True)
+    (only_bad / "csv_throwaligned" / "x.csv").write_text("")
+    trials, message = recorded_trials(only_bad)
+    assert trials == [] and "holds no readable CSV" in message

@@ -52,7 +52,7 @@ from throwopt.ball import (
     predict_measurement,
 )
 from throwopt.client import ClientConfig, PlannerFunction
-from throwopt.errors import ThrowoptError
+from throwopt.errors import RecordingError, ThrowoptError
 from throwopt.intent import HandMotion, hand_motion
 from throwopt.model import RobotModel, load_model
 from throwopt.planner.result import Plan, PlanRequest
@@ -379,7 +379,8 @@ def recorded_trials(
 ) -> tuple[list[Trial], str | None]:
     """The real pitches of ``mocap_dir/csv_throwaligned`` (read in place).
 
-    Returns the trials and, when there are none, a message saying why (the folder is absent).
+    Returns the trials and a message when there are none (the folder is absent) or some files
+    were left out because they cannot be read (each named with its error); else ``None``.
     """
     root = Path(mocap_dir) if mocap_dir is not None else DEFAULT_MOCAP_DIR
     folder = root / "csv_throwaligned"
@@ -388,13 +389,23 @@ def recorded_trials(
     paths = sorted(folder.glob("*.csv"))
     if limit is not None:
         paths = paths[:limit]
-    trials = []
+    trials, unreadable = [], []
     for path in paths:
-        recording = read_recording(path)
+        try:
+            recording = read_recording(path)
+        except RecordingError as exc:  # one corrupt file does not cost the others
+            logger.warning("left out %s", exc)
+            unreadable.append(str(exc))
+            continue
         trials.append(Trial(path.stem, "recorded", recording, hand_motion(recording)))
+    notes = []
+    if unreadable:
+        notes.append(
+            f"left out {len(unreadable)} unreadable recording(s): " + "; ".join(unreadable)
+        )
     if not trials:
-        return [], f"no real recordings: {folder} holds no CSV (skipped)"
-    return trials, None
+        notes.append(f"no real recordings: {folder} holds no readable CSV (skipped)")
+    return trials, "; ".join(notes) or None
 
 
 # --------------------------------------------------------------------------------- runs
