@@ -642,8 +642,11 @@ def run(args: argparse.Namespace) -> int:
         motors.safe_stop()
         in_motor_mode = None
         print(json.dumps(summary), flush=True)
-        if args.summary_json:
-            Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
+        if args.summary_json:  # checked before the run; a disk that filled since is one line
+            try:
+                Path(args.summary_json).write_text(json.dumps(summary, indent=1) + "\n")
+            except OSError as exc:
+                raise ConfigError(f"--summary-json {args.summary_json}: {exc.strerror}") from exc
     finally:
         if in_motor_mode is not None:  # left on an exception: the motors must not keep the
             # last command
