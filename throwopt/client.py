@@ -653,14 +653,7 @@ class TeleopClient:
         self.counters.ticks += 1
         if self._is_safe_state:
             return self._safe_tick(now_s)
-        events: list[ThrowEvent] = []
-        for received in self.source.poll(now_s):
-            if not self._in_time_order(received.frame.t_s):
-                continue
-            self.counters.frames += 1
-            events.extend(self.detector.update(received.frame))
-            self._q_target = self._smoothed(received)
-            self._latest_arrival_s = received.arrival_s
+        events = self._read_frames(now_s)
         for event in events:
             if isinstance(event, ThrowEnded):
                 self._has_ball = False
@@ -726,6 +719,19 @@ class TeleopClient:
         )
 
     # ------------------------------------------------------------------ internals
+    def _read_frames(self, now_s: float) -> list[ThrowEvent]:
+        """Take the frames that have arrived, in time order: the detector's events, and the
+        newest manual target."""
+        events: list[ThrowEvent] = []
+        for received in self.source.poll(now_s):
+            if not self._in_time_order(received.frame.t_s):
+                continue
+            self.counters.frames += 1
+            events.extend(self.detector.update(received.frame))
+            self._q_target = self._smoothed(received)
+            self._latest_arrival_s = received.arrival_s
+        return events
+
     def _in_time_order(self, t_s: float) -> bool:
         """Whether a frame at ``t_s`` may be used: after the last one used, or the first of a
         restarted stream (``ClientConfig.stream_restart_frames``). The others are counted."""
@@ -860,6 +866,60 @@ class TeleopClient:
             and self._attempts_left > 0
         )
 
+    def _request_plan(
+        self, now_s: float, forecast: Forecast, speed: float, commands: Sequence[MotorCommand]
+    ) -> PlanRequest | None:
+        """Ask for the plan of ``forecast`` at ``speed`` (one of the throw's ``plan_attempts``):
+        the request sent, or ``None`` when the tick ran too late to ask."""
+        self._attempts_left -= 1
+        cfg = self.config
+        # the plan starts at the first tick at least deadline_s from *now*: a tick that runs
+        # late (motor I/O, a stalled machine) must not eat the planner's budget
+        behind_s = max(0.0, self.clock.now_s() - now_s)
+        ticks = max(1, math.ceil((cfg.deadline_s + behind_s) / cfg.period_s - 1e-9))
+        horizon_s = ticks * cfg.period_s
+        if horizon_s > MAX_PREDICTION_S:  # a tick a second late: that throw is over
+            logger.warning(
+                "throw at %.3f s: the tick ran %.3f s late; no plan asked for", now_s, behind_s
+            )
+            self._attempts_left = 0
+            return None
+        if self._measured is not None:
+            q_now, dq_now = self._measured
+        else:
+            q_now = np.array([c.p_rad for c in commands])
+            dq_now = np.array([c.v_rad_s for c in commands])
+        q_start, dq_start = self.predictor.predict(
+            q_now, dq_now, commands, horizon_s, period_s=cfg.period_s
+        )
+        q_start = np.clip(q_start, self.model.min_q_rad, self.model.max_q_rad)
+        dq_start = np.clip(dq_start, -self.model.max_dq_rad_s, self.model.max_dq_rad_s)
+        # due at now_s + horizon_s, at least deadline_s from now: the planner gets deadline_s
+        # to solve, and its reply is awaited until the plan is due
+        until_due_s = now_s + horizon_s - self.clock.now_s()
+        budget_s = min(cfg.deadline_s, until_due_s)
+        request = PlanRequest(
+            azimuth_deg=float(forecast.azimuth_deg),
+            elevation_deg=float(forecast.elevation_deg),
+            speed_mps=float(speed),
+            start_q_rad=tuple(float(x) for x in q_start),
+            start_dq_rad_s=tuple(float(x) for x in dq_start),
+            agility=cfg.agility,
+            timeout_ms=budget_s * 1e3,
+        )
+        if self.planner is None:
+            raise ConfigError("assist mode needs a planner port")
+        self.counters.plans_requested += 1
+        self._pending_start_s = now_s + horizon_s
+        self._pending_request = request
+        try:
+            self._pending = self.planner.submit(request, now_s=now_s, deadline_s=until_due_s)
+        except ThrowoptError as exc:
+            self._pending = None
+            self.counters.plans_failed += 1
+            logger.warning("plan request failed: %s; staying manual", exc)
+        return request
+
     def _intent_and_request(
         self, now_s: float, forecast: Forecast, commands: Sequence[MotorCommand]
     ) -> Intent:
@@ -878,61 +938,11 @@ class TeleopClient:
                 forecast.peak_speed_mps,
                 math.nan,
             )
-        request = None
-        if self._may_request_plan():
-            self._attempts_left -= 1
-            cfg = self.config
-            # the plan starts at the first tick at least deadline_s from *now*: a tick that runs
-            # late (motor I/O, a stalled machine) must not eat the planner's budget
-            behind_s = max(0.0, self.clock.now_s() - now_s)
-            ticks = max(1, math.ceil((cfg.deadline_s + behind_s) / cfg.period_s - 1e-9))
-            horizon_s = ticks * cfg.period_s
-            if horizon_s > MAX_PREDICTION_S:  # a tick a second late: that throw is over
-                logger.warning(
-                    "throw at %.3f s: the tick ran %.3f s late; no plan asked for", now_s, behind_s
-                )
-                self._attempts_left = 0
-                return Intent(
-                    now_s,
-                    forecast.azimuth_deg,
-                    forecast.elevation_deg,
-                    forecast.peak_speed_mps,
-                    speed,
-                )
-            if self._measured is not None:
-                q_now, dq_now = self._measured
-            else:
-                q_now = np.array([c.p_rad for c in commands])
-                dq_now = np.array([c.v_rad_s for c in commands])
-            q_start, dq_start = self.predictor.predict(
-                q_now, dq_now, commands, horizon_s, period_s=cfg.period_s
-            )
-            q_start = np.clip(q_start, self.model.min_q_rad, self.model.max_q_rad)
-            dq_start = np.clip(dq_start, -self.model.max_dq_rad_s, self.model.max_dq_rad_s)
-            # due at now_s + horizon_s, at least deadline_s from now: the planner gets deadline_s
-            # to solve, and its reply is awaited until the plan is due
-            until_due_s = now_s + horizon_s - self.clock.now_s()
-            budget_s = min(cfg.deadline_s, until_due_s)
-            request = PlanRequest(
-                azimuth_deg=float(forecast.azimuth_deg),
-                elevation_deg=float(forecast.elevation_deg),
-                speed_mps=float(speed),
-                start_q_rad=tuple(float(x) for x in q_start),
-                start_dq_rad_s=tuple(float(x) for x in dq_start),
-                agility=cfg.agility,
-                timeout_ms=budget_s * 1e3,
-            )
-            if self.planner is None:
-                raise ConfigError("assist mode needs a planner port")
-            self.counters.plans_requested += 1
-            self._pending_start_s = now_s + horizon_s
-            self._pending_request = request
-            try:
-                self._pending = self.planner.submit(request, now_s=now_s, deadline_s=until_due_s)
-            except ThrowoptError as exc:
-                self._pending = None
-                self.counters.plans_failed += 1
-                logger.warning("plan request failed: %s; staying manual", exc)
+        request = (
+            self._request_plan(now_s, forecast, speed, commands)
+            if self._may_request_plan()
+            else None
+        )
         intent = Intent(
             t_s=float(now_s),
             azimuth_deg=float(forecast.azimuth_deg),
@@ -1012,13 +1022,7 @@ class TeleopClient:
             logger.error("safe state: hold command not acknowledged (%s)", exc)
 
     def _safe_tick(self, now_s: float) -> TickReport:
-        # keep reading frames so the detector and retargeter stay current
-        for received in self.source.poll(now_s):
-            if not self._in_time_order(received.frame.t_s):
-                continue
-            self.counters.frames += 1
-            self.detector.update(received.frame)
-            self._q_target = self._smoothed(received)
+        self._read_frames(now_s)  # so the detector and retargeter stay current
         if self.config.fault_policy is FaultPolicy.HOLD:
             self._send_hold()
         return TickReport(t_s=float(now_s), output=None, is_safe_state=True)
