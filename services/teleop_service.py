@@ -47,7 +47,13 @@ import numpy as np
 import zenoh
 
 from services.natnet_source import NatNetSource
-from throwopt.cli._common import check_output_path, non_negative_int
+from throwopt.cli._common import (
+    check_output_path,
+    non_negative_float,
+    non_negative_int,
+    option_type,
+    positive_float,
+)
 from throwopt.client import (
     ClientConfig,
     FaultPolicy,
@@ -467,7 +473,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="z",
         help="for --source natnet: Motive's up axis (y: converted to the recording frame's z-up)",
     )
-    parser.add_argument("--duration", type=float, default=None, metavar="S", help="run time [s]")
+    parser.add_argument(
+        "--duration", type=positive_float, default=None, metavar="S", help="run time [s]"
+    )
     parser.add_argument(
         "--mode",
         dest="client_mode",
@@ -476,7 +484,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="manual: copy the operator only; assist: plan and blend throws (default)",
     )
     parser.add_argument(
-        "--deadline-ms", type=float, default=10.0, help="plan deadline [ms] (default 10)"
+        "--deadline-ms",
+        type=option_type(
+            float,
+            lambda v: 0.0 < v <= MAX_DEADLINE_MS,
+            f"in (0, {MAX_DEADLINE_MS:g}] ms",
+            "a number",
+        ),
+        default=10.0,
+        help=f"plan deadline [ms] (default 10, at most {MAX_DEADLINE_MS:g})",
     )
     parser.add_argument(
         "--plan-target",
@@ -488,7 +504,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fault-policy", choices=[p.value for p in FaultPolicy], default="hold")
     parser.add_argument(
         "--max-speed-mps",
-        type=float,
+        type=positive_float,
         default=None,
         help="robot speed ceiling of the speed map [m/s] (default: the planner's envelope table)",
     )
@@ -498,7 +514,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--can-channel", default=None, help="python-can channel")
     parser.add_argument(
         "--warm-up-s",
-        type=float,
+        type=non_negative_float,
         default=1.0,
         metavar="S",
         help="assist mode: wait up to S seconds at start for one throwaway plan, so that the "
@@ -513,20 +529,7 @@ def run(args: argparse.Namespace) -> int:
     from throwopt.physics import ArmSimulator
     from throwopt.simbus import SimulatedMotors
 
-    if not (0.0 < args.deadline_ms <= MAX_DEADLINE_MS):  # also NaN
-        raise ConfigError(
-            f"--deadline-ms {args.deadline_ms} must be in (0, {MAX_DEADLINE_MS:g}] ms"
-        )
-    if not (math.isfinite(args.warm_up_s) and args.warm_up_s >= 0):
-        raise ConfigError(f"--warm-up-s {args.warm_up_s} must be >= 0 s")
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise ConfigError(f"--duration {args.duration} must be a finite number > 0 s")
-    if args.seed < 0:
-        raise ConfigError(f"--seed {args.seed} must be >= 0")
-    if args.max_speed_mps is not None and not (
-        math.isfinite(args.max_speed_mps) and args.max_speed_mps > 0
-    ):
-        raise ConfigError(f"--max-speed-mps {args.max_speed_mps} must be a finite number > 0")
+    # the numbers are checked by their argparse types
     if args.summary_json:
         check_output_path(args.summary_json, what="--summary-json")
     # the client loop, the simulated motors' thread and Zenoh share the GIL: hand it over

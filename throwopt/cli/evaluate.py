@@ -15,7 +15,6 @@ import sys
 import time
 
 from throwopt.cli._common import non_negative_int, write_json
-from throwopt.errors import ThrowoptError
 
 __all__ = ["add_parser", "run"]
 
@@ -146,8 +145,6 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.verbose:  # per-frame clamp and plan-rejection warnings drown the progress
         logging.getLogger("throwopt").setLevel(logging.ERROR)
-    if args.trials < 0:
-        raise ThrowoptError(f"--trials {args.trials} must be >= 0")
     start = time.perf_counter()
     trials = synthetic_trials(args.trials, args.seed)
     skipped: list[str] = []
