@@ -119,12 +119,6 @@ def _snake(name: str) -> str:
 # sources
 
 
-def _synthetic_throw(rng: np.random.Generator) -> Recording:
-    from throwopt.synthetic import OperatorSpec, random_throw, synthesize_throw
-
-    return synthesize_throw(random_throw(rng), OperatorSpec(), rng).recording
-
-
 class SyntheticSource:
     """Seeded synthetic throws back to back, on the client's clock, for as long as it runs:
     each throw (its still second, wind-up and throw) is made when the clock reaches it, so a
@@ -143,7 +137,10 @@ class SyntheticSource:
         self.first = self._next_throw()
 
     def _next_throw(self) -> Recording:
-        throw = _synthetic_throw(self._rng)
+        """Make the next throw (the default operator), its frames after the last one."""
+        from throwopt.synthetic import OperatorSpec, random_throw, synthesize_throw
+
+        throw = synthesize_throw(random_throw(self._rng), OperatorSpec(), self._rng).recording
         t0 = float(throw.t_s[0])
         for frame in throw.frames():
             self._frames.append(dataclasses.replace(frame, t_s=self._offset_s + frame.t_s - t0))
@@ -168,16 +165,10 @@ def synthetic_recording(seed: int, duration_s: float) -> Recording:
         raise ConfigError(
             f"a synthetic recording of {duration_s} s: expected 0-{MAX_SYNTHETIC_S:g} s"
         )
-    rng = np.random.default_rng(seed)
-    frames: list[ArmFrame] = []
-    offset_s = 0.0
-    while offset_s < duration_s or not frames:
-        throw = _synthetic_throw(rng)
-        start_s = float(throw.t_s[0])
-        for frame in throw.frames():
-            frames.append(dataclasses.replace(frame, t_s=offset_s + frame.t_s - start_s))
-        offset_s = frames[-1].t_s + 1.0 / 240.0
-    return Recording.from_frames(frames, source=f"synthetic seed {seed}")
+    source = SyntheticSource(seed, start_s=0.0)  # holds its first throw
+    while source._offset_s < duration_s:
+        source._next_throw()
+    return Recording.from_frames(list(source._frames), source=f"synthetic seed {seed}")
 
 
 class ZenohMocapSource:
