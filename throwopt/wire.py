@@ -246,20 +246,25 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return obj
 
 
+def _to_float(value: int | float, name: str, what: str) -> float:
+    """A JSON number as a float; an integer too large for one is out of range, not a crash."""
+    try:
+        return float(value)
+    except OverflowError:
+        raise WireError(
+            ErrorCode.OUT_OF_RANGE, f"{what}: {name} is an integer too large for a float"
+        ) from None
+
+
 def _as_float(value: Any, name: str, what: str) -> float:
     """``value`` as a finite float: a JSON number that is not a bool (``True`` is an ``int`` in
-    Python); an integer too large for a float is out of range, not a crash."""
+    Python)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise WireError(
             ErrorCode.MALFORMED,
             f"{what}: {name} is {type(value).__name__} {value!r:.40}; expected a number",
         )
-    try:
-        number = float(value)
-    except OverflowError:
-        raise WireError(
-            ErrorCode.OUT_OF_RANGE, f"{what}: {name} is an integer too large for a float"
-        ) from None
+    number = _to_float(value, name, what)
     if not math.isfinite(number):
         raise WireError(ErrorCode.OUT_OF_RANGE, f"{what}: {name}={number} is not finite")
     return number
@@ -787,13 +792,7 @@ def _nullable_vector(obj: Mapping[str, Any], name: str, size: int, what: str) ->
         if item is None:
             result.append(math.nan)
         elif isinstance(item, (int, float)) and not isinstance(item, bool):
-            try:
-                result.append(float(item))
-            except OverflowError:
-                raise WireError(
-                    ErrorCode.OUT_OF_RANGE,
-                    f"{what}: {name}[{index}] is an integer too large for a float",
-                ) from None
+            result.append(_to_float(item, f"{name}[{index}]", what))
         else:
             raise WireError(ErrorCode.MALFORMED, f"{what}: {name}[{index}] is not a number")
     return tuple(result)
