@@ -27,6 +27,7 @@ from throwopt.client import (
 )
 from throwopt.clock import FakeClock, MonotonicClock
 from throwopt.driver import AK80Driver
+from throwopt.errors import ConfigError
 from throwopt.intent import ThrowDetector
 from throwopt.physics import ArmSimulator
 from throwopt.planner.result import PlanRequest, PlanStatus
@@ -282,6 +283,19 @@ def test_start_state_predictor_matches_the_simulator(model) -> None:
     np.testing.assert_allclose(q, simulator.q_rad, atol=1e-3)
     # the ball rides in a compliant pocket in the simulator, rigidly in the predictor
     np.testing.assert_allclose(dq, simulator.dq_rad_s, atol=0.1)
+
+
+@pytest.mark.parametrize(
+    ("options", "name"),
+    [
+        ({"deadline_s": 0.0}, "deadline_s"),
+        ({"plan_attempts": 0}, "plan_attempts"),
+        ({"stream_restart_frames": 0}, "stream_restart_frames"),
+    ],
+)
+def test_bad_client_settings_are_refused_by_name(options, name) -> None:
+    with pytest.raises(ConfigError, match=name):
+        ClientConfig(**options)
 
 
 @pytest.mark.parametrize("late_s", [0.0, 0.004])

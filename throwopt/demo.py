@@ -184,7 +184,7 @@ class DemoSettings:
 
     out_dir: Path = Path("demo-out")
     live_s: float = 8.0
-    synthetic_trials: int = 6
+    synthetic_trials: int = 8
     recorded_trials: int | None = 4
     seed: int = 20240607
     planner_factory: str | None = None

@@ -62,6 +62,7 @@ from throwopt.speedmap import Envelope, SpeedMap, SpeedMapping
 __all__ = [
     "DEFAULT_MOCAP_DIR",
     "DEFAULT_SEED",
+    "DEFAULT_TRIALS",
     "EvaluationError",
     "Experiment",
     "ThrowOutcome",
@@ -85,6 +86,11 @@ logger.addHandler(logging.NullHandler())
 DEFAULT_MOCAP_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap"
 #: Seed of the synthetic operators: no detector, speed map or planner setting was tuned on it.
 DEFAULT_SEED = 20240607
+#: Synthetic operators in ``throwopt evaluate``. The speed-rank check is a Spearman correlation,
+#: and over 8 operators it is mostly luck of the draw: with the forecast's speed error (about
+#: 3.4 % sd against the truth) it fell below 0.9 on 10 % of 120 seeds at 8 operators, 3 % at 16
+#: (the forecast alone, against the measured hands; docs/handover.md, "Eighth session").
+DEFAULT_TRIALS = 16
 #: The issue's bars (issue 7, "Must show").
 THRESHOLDS: dict[str, float] = {
     "plan_direction_median_deg": 1.0,

@@ -21,7 +21,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--out", default="demo-out", metavar="DIR", help="report folder")
     parser.add_argument("--live-s", type=float, default=8.0, help="live teleop run time [s]")
-    parser.add_argument("--trials", type=non_negative_int, default=6, help="synthetic operators")
+    parser.add_argument("--trials", type=non_negative_int, default=8, help="synthetic operators")
     parser.add_argument(
         "--recorded", type=non_negative_int, default=4, help="real recordings at most"
     )

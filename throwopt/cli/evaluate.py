@@ -33,12 +33,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from throwopt.evaluate import DEFAULT_SEED
+    from throwopt.evaluate import DEFAULT_SEED, DEFAULT_TRIALS
 
     parser.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON")
     parser.add_argument("--out", default=None, metavar="DIR", help="write report.md and figures")
     parser.add_argument(
-        "--trials", type=non_negative_int, default=8, help="synthetic operators (default 8)"
+        "--trials",
+        type=non_negative_int,
+        default=DEFAULT_TRIALS,
+        help=f"synthetic operators (default {DEFAULT_TRIALS})",
     )
     parser.add_argument(
         "--seed", type=non_negative_int, default=DEFAULT_SEED, help="synthetic operators' seed"
