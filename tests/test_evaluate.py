@@ -385,6 +385,17 @@ def test_the_rank_by_launch_speed_is_reported_beside_the_studys() -> None:
     summary = summarize(results)
     assert summary["speed_rank_correlation"] == pytest.approx(0.5)
     assert summary["speed_rank_correlation_stages"]["hand_to_launch"] == pytest.approx(1.0)
+    # against the intent (a release speed) the throw is judged by its launch speed; the mean
+    # speed's error is the flight's as much as the throw's
+    launch_errors = [
+        abs(launch / (0.35 * hand) - 1.0) * 100.0
+        for hand, launch in ((12.0, 4.5), (15.0, 5.0), (18.0, 5.5))
+    ]
+    for mode in ("assist_vs_hand", "manual_vs_hand"):
+        stats = summary[mode]["launch_speed_pct"]
+        assert stats["median"] == pytest.approx(float(np.median(launch_errors)))
+        assert stats["worst"] == pytest.approx(max(launch_errors))
+        assert stats["count"] == 3
 
 
 def test_an_unreadable_recording_is_left_out_and_named_not_fatal(tmp_path) -> None:

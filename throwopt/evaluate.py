@@ -620,8 +620,11 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
 
     Keys: ``assist_vs_plan`` (direction [deg] and speed [%] errors, median and worst, of the
     assisted throws against where their plan aimed), ``assist_vs_hand`` and ``manual_vs_hand``
-    (direction errors against the hand's direction [deg]; speed errors against the intended robot
-    speed [%]), ``speed_rank_correlation`` (Spearman, hand peak speeds vs assisted ball speeds;
+    (direction errors against the hand's direction [deg]; ``launch_speed_pct``: the ball's
+    launch speed against the intended robot speed [%], both speeds at the release;
+    ``speed_pct``: the study's mean speed from release to landing against that same intended
+    release speed [%], which the flight raises by 11-32 % whoever threw: not a measure of the
+    throw, kept for comparison with earlier runs), ``speed_rank_correlation`` (Spearman, hand peak speeds vs assisted ball speeds;
     ``speed_rank_correlation_stages`` splits it: hand vs the intended robot speed, and that vs
     the assisted ball's speed; ``hand_to_launch`` is the rank against the launch speeds),
     ``target_distance_m`` (median and worst per mode), ``counts`` and ``checks`` (each issue bar
@@ -634,6 +637,7 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     plan_dir, plan_speed, plan_launch = [], [], []
     hand_dir: dict[str, list[float]] = {"manual": [], "assist": []}
     hand_speed: dict[str, list[float]] = {"manual": [], "assist": []}
+    hand_launch: dict[str, list[float]] = {"manual": [], "assist": []}
     target: dict[str, list[float]] = {"manual": [], "assist": []}
     thrown = {"manual": 0, "assist": 0}
     operator_speeds, intended_speeds, assisted_speeds, launch_speeds = [], [], [], []
@@ -649,10 +653,11 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
                 continue
             thrown[mode] += 1
             hand_dir[mode].append(angle_difference_deg(outcome.azimuth_deg, hand.azimuth_deg))
-            if math.isfinite(result.intended_speed_mps) and result.intended_speed_mps > 0:
-                hand_speed[mode].append(
-                    100.0 * (outcome.speed_mps / result.intended_speed_mps - 1.0)
-                )
+            intended = result.intended_speed_mps
+            if math.isfinite(intended) and intended > 0:
+                hand_speed[mode].append(100.0 * (outcome.speed_mps / intended - 1.0))
+                if math.isfinite(outcome.launch_speed_mps):
+                    hand_launch[mode].append(100.0 * (outcome.launch_speed_mps / intended - 1.0))
             target[mode].append(result.target_distance_m(mode))
         assist = result.assist
         if assist is not None and assist.plan_outcome == "accepted":
@@ -696,10 +701,12 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
         },
         "assist_vs_hand": {
             "direction_deg": _stats(hand_dir["assist"]),
+            "launch_speed_pct": _stats(hand_launch["assist"]),
             "speed_pct": _stats(hand_speed["assist"]),
         },
         "manual_vs_hand": {
             "direction_deg": _stats(hand_dir["manual"]),
+            "launch_speed_pct": _stats(hand_launch["manual"]),
             "speed_pct": _stats(hand_speed["manual"]),
         },
         "speed_rank_correlation": rank,

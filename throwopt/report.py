@@ -289,8 +289,8 @@ def _markdown(experiment: Experiment, figures: Sequence[str], extra: str, title:
         ("assisted vs plan: launch speed [%]", s["assist_vs_plan"]["launch_speed_pct"]),
         ("assisted vs hand: direction [deg]", s["assist_vs_hand"]["direction_deg"]),
         ("manual vs hand: direction [deg]", s["manual_vs_hand"]["direction_deg"]),
-        ("assisted vs intended speed [%]", s["assist_vs_hand"]["speed_pct"]),
-        ("manual vs intended speed [%]", s["manual_vs_hand"]["speed_pct"]),
+        ("assisted vs intended: launch speed [%]", s["assist_vs_hand"]["launch_speed_pct"]),
+        ("manual vs intended: launch speed [%]", s["manual_vs_hand"]["launch_speed_pct"]),
         ("assisted: distance to target [m]", s["target_distance_m"]["assist"]),
         ("manual: distance to target [m]", s["target_distance_m"]["manual"]),
     ]
