@@ -107,8 +107,17 @@ def plot_fan(results: Sequence[TrialResult], path: Path) -> Path:
 
 
 def plot_speeds(results: Sequence[TrialResult], path: Path) -> Path:
-    """Bars of the ball speed (study's average velocity) per trial, manual and assist."""
-    names = [r.trial.name for r in results]
+    """Bars of the ball speed (study's average velocity) per trial, manual and assist, the
+    trials in the order of their operators' hand speeds (the order the assisted balls should
+    keep; hands without a measured peak last)."""
+    results = sorted(
+        results,
+        key=lambda r: (
+            not math.isfinite(r.trial.hand.peak_speed_mps),
+            r.trial.hand.peak_speed_mps if math.isfinite(r.trial.hand.peak_speed_mps) else 0.0,
+        ),
+    )
+    names = [f"{r.trial.name}\nhand {r.trial.hand.peak_speed_mps:.1f}" for r in results]
     manual = [r.manual.speed_mps if r.manual else math.nan for r in results]
     assist = [r.assist.speed_mps if r.assist else math.nan for r in results]
     x = np.arange(len(results))
@@ -119,7 +128,10 @@ def plot_speeds(results: Sequence[TrialResult], path: Path) -> Path:
     ax.plot(x + 0.2, plan, "k_", ms=14, mew=2, label="plan aimed")
     ax.set_xticks(x, names, rotation=45, ha="right", fontsize=8)
     ax.set_ylabel("ball speed [m/s] (release to landing)")
-    ax.set_title("Ball speed per trial: the same operator input, manual vs assist")
+    ax.set_title(
+        "Ball speed per trial, manual vs assist\n(the operators from the slowest hand to the fastest)",
+        fontsize=10,
+    )
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     return _save(fig, path)
@@ -366,7 +378,10 @@ def _markdown(experiment: Experiment, figures: Sequence[str], extra: str, title:
     lines += ["", "## Figures", ""]
     captions = {
         "fan.png": "Flights from above; dashed: the hand's direction; circle: the target.",
-        "speeds.png": "Ball speed per trial, manual vs assist; bar marks: where the plan aimed.",
+        "speeds.png": (
+            "Ball speed per trial, manual vs assist, from the slowest operator's hand [m/s] to "
+            "the fastest; bar marks: where the plan aimed."
+        ),
         "alpha_pitch.png": "alpha and shoulder pitch over time in one assisted trial.",
         "detection.png": "Hand speed, detection and forecast.",
         "errors.png": "Direction error against the hand, per trial.",
