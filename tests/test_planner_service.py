@@ -328,6 +328,9 @@ def test_bench_plan_via_zenoh_hedged_over_two_planners(tmp_path):
         assert result["connect"] == [endpoint(p) for p in ports]
         assert set(result["roundtrip_ms"]) == {"p50", "p90", "p99", "max"}
         assert result["roundtrip_ms"]["p50"] <= result["roundtrip_ms"]["max"]
+        # the time outside the solve: positive, and within the whole round trip
+        outside = result["outside_solve_ms"]
+        assert 0.0 < outside["p50"] <= outside["max"] <= result["roundtrip_ms"]["max"]
     finally:
         for process in processes:
             process.kill()

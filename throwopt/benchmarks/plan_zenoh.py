@@ -5,10 +5,13 @@ envelope's, from the ready pose) one after the other to the planner service and 
 
     {"via": "zenoh", "connect": [str], "n": int, "ok": int, "statuses": {status: count},
      "roundtrip_ms": {"p50", "p90", "p99", "max"}, "solve_time_ms": {"p50", "p90", "p99", "max"},
+     "outside_solve_ms": {"p50", "p90", "p99", "max"},
      "timeout_s": float, "target": "best" | "all", "servers": {server: replies}}
 
 ``ok`` counts usable plans. The round trip is measured at the client, from encoding the request
-to a decoded plan; ``solve_time_ms`` is what the service's planner reported. ``target="all"``
+to a decoded plan; ``solve_time_ms`` is what the service's planner reported; ``outside_solve_ms``
+is, per answered query, its round trip less its solve (encoding, Zenoh both ways, the service's
+queue, decoding, and whatever the machine stalled in between): where a tail comes from. ``target="all"``
 sends every query to every planner on the key and takes the first usable plan
 (:class:`~throwopt.planclient.ZenohPlanner`'s hedged queries); ``servers`` counts who answered.
 """
@@ -114,6 +117,7 @@ def run_zenoh_bench(
         servers: Counter[str] = Counter()
         roundtrips: list[float] = []
         solves: list[float] = []
+        outside: list[float] = []
         ok = 0
         for request in requests:
             plan, info = planner.plan_with_info(request, timeout_s=timeout_s)
@@ -122,6 +126,7 @@ def run_zenoh_bench(
             roundtrips.append(info.roundtrip_ms)
             if info.got_reply and not info.is_error_reply:
                 solves.append(plan.solve_time_ms)
+                outside.append(info.roundtrip_ms - plan.solve_time_ms)
             ok += int(plan.status.is_usable)
     finally:
         session.close()
@@ -133,6 +138,7 @@ def run_zenoh_bench(
         "statuses": dict(statuses),
         "roundtrip_ms": _percentiles(roundtrips),
         "solve_time_ms": _percentiles(solves),
+        "outside_solve_ms": _percentiles(outside),
         "timeout_s": timeout_s,
         "target": target,
         "servers": dict(servers),
