@@ -624,7 +624,8 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
     launch speed against the intended robot speed [%], both speeds at the release;
     ``speed_pct``: the study's mean speed from release to landing against that same intended
     release speed [%], which the flight raises by 11-32 % whoever threw: not a measure of the
-    throw, kept for comparison with earlier runs), ``speed_rank_correlation`` (Spearman, hand peak speeds vs assisted ball speeds;
+    throw, kept for comparison with earlier runs), ``speed_rank_correlation`` (Spearman, hand
+    peak speeds vs assisted ball speeds;
     ``speed_rank_correlation_stages`` splits it: hand vs the intended robot speed, and that vs
     the assisted ball's speed; ``hand_to_launch`` is the rank against the launch speeds),
     ``target_distance_m`` (median and worst per mode), ``counts`` and ``checks`` (each issue bar

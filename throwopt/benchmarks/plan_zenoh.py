@@ -11,8 +11,8 @@ envelope's, from the ready pose) one after the other to the planner service and 
 ``ok`` counts usable plans. The round trip is measured at the client, from encoding the request
 to a decoded plan; ``solve_time_ms`` is what the service's planner reported; ``outside_solve_ms``
 is, per answered query, its round trip less its solve (encoding, Zenoh both ways, the service's
-queue, decoding, and whatever the machine stalled in between): where a tail comes from. ``target="all"``
-sends every query to every planner on the key and takes the first usable plan
+queue, decoding, and whatever the machine stalled in between): where a tail comes from.
+``target="all"`` sends every query to every planner on the key and takes the first usable plan
 (:class:`~throwopt.planclient.ZenohPlanner`'s hedged queries); ``servers`` counts who answered.
 """
 
