@@ -4,7 +4,8 @@ Figures, in the study's style (:func:`write_report` writes them all):
 
 * ``fan.png`` — each trial's flight seen from above, manual and assisted, the intended direction
   dashed and the target marked (the study's Fig. 8);
-* ``speeds.png`` — ball speed per trial, manual against assist, with the intended speed (Fig. 9);
+* ``speeds.png`` — ball speed per trial, manual against assist, from the slowest operator's hand
+  to the fastest, with where the plan aimed (Fig. 9);
 * ``alpha_pitch.png`` — the blend weight alpha and the shoulder pitch over time, one assisted trial;
 * ``detection.png`` — the hand speed over time with the detection and the forecast marked;
 * ``errors.png`` — direction error against the hand per trial, manual against assist.
@@ -129,7 +130,8 @@ def plot_speeds(results: Sequence[TrialResult], path: Path) -> Path:
     ax.set_xticks(x, names, rotation=45, ha="right", fontsize=8)
     ax.set_ylabel("ball speed [m/s] (release to landing)")
     ax.set_title(
-        "Ball speed per trial, manual vs assist\n(the operators from the slowest hand to the fastest)",
+        "Ball speed per trial, manual vs assist\n"
+        "(the operators from the slowest hand to the fastest)",
         fontsize=10,
     )
     ax.legend(fontsize=8)
