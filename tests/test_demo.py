@@ -3,6 +3,7 @@ Zenoh on 127.0.0.1, the experiment planned over Zenoh, the report; and Ctrl-C st
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -92,6 +93,12 @@ def test_demo_short_mode_leaves_a_report_and_no_process(tmp_path) -> None:
         assert png.stat().st_size > 10_000, png
         assert f"]({png.name})" in report
     assert "## The live run" in report
+    # what became of the live throws, in the numbers the client counted
+    live = json.loads((out / "demo.json").read_text())["live"]["counters"]
+    assert (
+        f"{live['throws_detected']} throw(s) detected, {live['plans_accepted']} plan(s) "
+        f"accepted. Of the plan requests, {live['plans_late']} were not back" in report
+    )
     print(f"short demo in {elapsed:.1f} s")
 
 

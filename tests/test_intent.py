@@ -672,3 +672,44 @@ def test_the_hand_measure_on_too_few_samples_is_nan_not_an_error() -> None:
     quats = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
     motion = hand_motion(Recording(t, rows, rows, rows + t[:, None], quats, quats))
     assert math.isnan(motion.peak_speed_mps)
+
+
+def test_a_hand_that_passes_the_elbow_while_occluded_still_starts_a_throw() -> None:
+    """Rule 2 (fast) and rule 3 (behind the elbow) only hold together for a moment; an
+    occlusion burst over it (here 30 ms, from just before the hand passes 7 m/s to just after
+    it passes the elbow) left the four rules never holding on one frame, and the throw unseen.
+    Rule 3 now also holds when the hand was behind the elbow at its previous sample
+    (``max_crossing_gap_s``); with that off the throw is missed, as before."""
+    from throwopt.recording import Recording
+
+    operator = OperatorSpec(rate_hz=240.0, upper_arm_m=0.3, forearm_m=0.27)
+    sample = synthesize_throw(ThrowSpec(peak_speed_mps=11.0), operator, np.random.default_rng(3))
+    rec, truth = sample.recording, sample.truth
+    assert truth is not None
+    t = rec.t_s
+    # the hand's speed from the noise-free samples, and where it passes the elbow
+    speed = np.linalg.norm(np.gradient(rec.hand_m, t, axis=0), axis=1)
+    fast = np.flatnonzero((speed > DetectorConfig().min_start_speed_mps) & (t < truth.t_peak_s))
+    ahead = np.flatnonzero((rec.hand_m[:, 0] > rec.elbow_m[:, 0]) & (t > t[fast[0]] - 0.1))
+    first_fast, crossing = int(fast[0]), int(ahead[0])
+    assert 0 < crossing - first_fast, "the hand is fast before it passes the elbow"
+    hidden = slice(first_fast - 1, crossing + 1)
+    assert t[hidden.stop] - t[hidden.start - 1] <= DetectorConfig().max_crossing_gap_s
+    arrays = [
+        np.array(a)
+        for a in (rec.shoulder_m, rec.elbow_m, rec.hand_m, rec.ua_quat_wxyz, rec.fa_quat_wxyz)
+    ]
+    for a in arrays[1:3]:
+        a[hidden] = np.nan  # the hand and the elbow
+    occluded = dataclasses.replace(sample, recording=Recording(t, *arrays, source="occluded"))
+
+    starts = [e for e in _events(occluded) if isinstance(e, ThrowStarted)]
+    assert len(starts) == 1
+    assert t[hidden.stop] <= starts[0].t_rules_s < truth.t_peak_s
+    assert abs(starts[0].forecast.peak_speed_mps / truth.peak_speed_mps - 1.0) < 0.15
+    off = DetectorConfig(max_crossing_gap_s=0.0)
+    assert not [e for e in _events(occluded, off) if isinstance(e, ThrowStarted)]
+    # and nothing changes where the rules held on one frame
+    plain = [e for e in _events(sample) if isinstance(e, ThrowStarted)]
+    plain_off = [e for e in _events(sample, off) if isinstance(e, ThrowStarted)]
+    assert [e.t_s for e in plain] == [e.t_s for e in plain_off] and len(plain) == 1

@@ -241,6 +241,28 @@ class _TelemetryLog:
         }
 
 
+def _live_outcome(counters: dict[str, Any]) -> str:
+    """One sentence on what became of the live run's plan requests."""
+    throws = int(counters.get("throws_detected", 0))
+    accepted = int(counters.get("plans_accepted", 0))
+    late = int(counters.get("plans_late", 0))
+    failed = int(counters.get("plans_failed", 0))
+    rejected = int(counters.get("plans_rejected", 0))
+    text = (
+        f"{throws} throw(s) detected, {accepted} plan(s) accepted. Of the plan requests, "
+        f"{late} were not back by the tick the plan was due, {failed} found no plan and "
+        f"{rejected} failed the client's check; each of those left the arm in manual control, "
+        "as it must."
+    )
+    if throws > accepted:
+        text += (
+            " Here the planner, the teleop client and its simulated arm share the machine's "
+            "cores, and a live plan starts from the arm's state a tick later than in the "
+            "lock-step experiment above (docs/handover.md measures both)."
+        )
+    return text
+
+
 def _plot_live(log: _TelemetryLog, path: Path) -> Path:
     import matplotlib
 
@@ -427,7 +449,8 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
             "## The live run\n\n"
             f"Planner service pid {pids['planner']} and teleop client pid {pids['teleop']} as "
             f"separate processes over Zenoh on 127.0.0.1; {settings.live_s:g} s of a synthetic "
-            f"operator. Telemetry: {live['telemetry']}; client counters: {live['counters']}."
+            f"operator. Telemetry: {live['telemetry']}; client counters: {live['counters']}.\n\n"
+            + _live_outcome(live["counters"])
         )
         report = write_report(
             experiment,

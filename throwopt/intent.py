@@ -7,7 +7,9 @@ faces +x as the recording format says):
 Start, when all four hold at once (``idle`` -> ``throwing``):
   1. the hand moves forward: ``vx > min_forward_speed_mps`` (default 0);
   2. the hand is fast: ``|v| > min_start_speed_mps``;
-  3. the hand is behind the elbow: ``hand_x - elbow_x < max_hand_ahead_of_elbow_m`` (default 0);
+  3. the hand is behind the elbow: ``hand_x - elbow_x < max_hand_ahead_of_elbow_m`` (default 0),
+     at this hand sample or at the previous one (at most ``max_crossing_gap_s`` old: the hand
+     may pass the elbow while it is occluded, or between two samples at 120 Hz);
   4. the hand is raised: ``hand_z - shoulder_z > min_hand_height_m``.
 End, when all three hold (``throwing`` -> ``idle``):
   1. a throw is in progress;
@@ -191,6 +193,11 @@ class DetectorConfig:
         max_hand_ahead_of_elbow_m: Start rule 3: ``hand_x - elbow_x`` (forward frame) must be
             below this [m]; 0 is the original rule "hand x < elbow x".
         min_hand_height_m: Start rule 4: ``hand_z - shoulder_z`` must exceed this [m].
+        max_crossing_gap_s: Start rule 3 also holds when the hand was behind the elbow (and
+            raised) at its previous sample, at most this long ago [s]: the hand can pass the
+            elbow between two samples while its speed passes the threshold (an occlusion burst
+            at that moment, or 120 Hz), and then the four rules never hold on one frame and the
+            throw goes unseen. 0: the original rule only.
         min_extension_xy_m: End rule 2: hand-elbow distance in the xy-plane above this [m].
         max_end_speed_mps: End rule 3: hand speed below this [m/s].
         max_throw_duration_s: A throw that has not ended after this long ends (``"timeout"``) [s].
@@ -284,6 +291,7 @@ class DetectorConfig:
     velocity_window_s: float = 0.03
     min_fit_samples: int = 4
     max_marker_hold_s: float = 0.1
+    max_crossing_gap_s: float = 0.05
     max_marker_speed_mps: float = 60.0
     marker_noise_m: float = 0.02
     marker_jump_frames: int = 12
@@ -425,6 +433,10 @@ class DetectorConfig:
             raise ConfigError(f"DetectorConfig.fast_fraction={self.fast_fraction} not in (0, 1)")
         if self.min_rest_s < 0.0 or self.prior_weight < 0.0:
             raise ConfigError("DetectorConfig.min_rest_s and prior_weight must be >= 0")
+        if not (math.isfinite(self.max_crossing_gap_s) and self.max_crossing_gap_s >= 0.0):
+            raise ConfigError(
+                f"DetectorConfig.max_crossing_gap_s={self.max_crossing_gap_s} must be >= 0 s"
+            )
 
 
 #: The detector warms the compiled forecast (:meth:`ThrowDetector._warm`) on the frames where
@@ -654,6 +666,8 @@ class ThrowDetector:
         self._max_chain_rms_rad = math.radians(cfg.chain_max_rms_deg)
         self._elbow: tuple[float, float, float, float] | None = None  # (t, x, y, z)
         self._shoulder: tuple[float, float, float, float] | None = None
+        #: (t, whether start rules 3 and 4 held) at the last hand sample with an elbow
+        self._position_before: tuple[float, bool] | None = None
         #: per marker (hand, elbow, shoulder): its last plausible sample (t, x, y, z) and the
         #: glitches since
         self._marker_last: list[tuple[float, float, float, float] | None] = [None, None, None]
@@ -881,6 +895,19 @@ class ThrowDetector:
         has_elbow = elbow is not None and t - elbow[0] <= cfg.max_marker_hold_s
         events: list[ThrowEvent] = []
         if not self._in_throw:
+            # start rules 3 and 4 (the hand behind the elbow, raised) on every hand sample,
+            # so that a crossing between two samples is seen (max_crossing_gap_s)
+            behind = raised = False
+            before = self._position_before
+            if has_elbow and elbow is not None:
+                shoulder = self._shoulder
+                shoulder_z = 0.0
+                if shoulder is not None and t - shoulder[0] <= cfg.max_marker_hold_s:
+                    shoulder_z = shoulder[3]
+                hand_fx = self._hand.columns[1][self._hand.index(0)]
+                behind = hand_fx - elbow[1] < cfg.max_hand_ahead_of_elbow_m
+                raised = hz - shoulder_z > cfg.min_hand_height_m
+                self._position_before = (t, behind and raised)
             if t - self._t_last_end < cfg.min_rest_s:
                 return events
             if not (vx > cfg.min_forward_speed_mps and speed > cfg.min_start_speed_mps):
@@ -899,15 +926,20 @@ class ThrowDetector:
                 return events
             if not has_elbow or elbow is None:
                 return events
-            _, fex, _, _ = elbow
-            shoulder = self._shoulder
-            shoulder_z = 0.0
-            if shoulder is not None and t - shoulder[0] <= cfg.max_marker_hold_s:
-                shoulder_z = shoulder[3]
-            hand_fx = self._hand.columns[1][self._hand.index(0)]
-            if hand_fx - fex < cfg.max_hand_ahead_of_elbow_m and hz - shoulder_z > (
-                cfg.min_hand_height_m
-            ):
+            crossed = (
+                not behind
+                and before is not None
+                and before[1]
+                and t - before[0] <= cfg.max_crossing_gap_s
+            )
+            if crossed:
+                logger.debug(
+                    "the hand passed the elbow between %.4f s and %.4f s: start rule 3 held at "
+                    "its previous sample",
+                    before[0] if before is not None else math.nan,
+                    t,
+                )
+            if (behind or crossed) and raised:
                 self._in_throw = True
                 self._t_start = t
                 self.forecasts = []

@@ -387,6 +387,10 @@ def _markdown(experiment: Experiment, figures: Sequence[str], extra: str, title:
         "alpha_pitch.png": "alpha and shoulder pitch over time in one assisted trial.",
         "detection.png": "Hand speed, detection and forecast.",
         "errors.png": "Direction error against the hand, per trial.",
+        "live.png": (
+            "The live run: alpha and the commanded shoulder pitch over time; dashed: a throw "
+            "detected, green: a plan accepted."
+        ),
     }
     for name in figures:
         lines += [f"### {captions.get(name, name)}", "", f"![{name}]({name})", ""]
