@@ -926,19 +926,16 @@ class ThrowDetector:
                 return events
             if not has_elbow or elbow is None:
                 return events
-            crossed = (
-                not behind
-                and before is not None
-                and before[1]
-                and t - before[0] <= cfg.max_crossing_gap_s
-            )
-            if crossed:
-                logger.debug(
-                    "the hand passed the elbow between %.4f s and %.4f s: start rule 3 held at "
-                    "its previous sample",
-                    before[0] if before is not None else math.nan,
-                    t,
-                )
+            crossed = False
+            if not behind and before is not None and before[1]:
+                crossed = t - before[0] <= cfg.max_crossing_gap_s
+                if crossed:
+                    logger.debug(
+                        "the hand passed the elbow between %.4f s and %.4f s: start rule 3 "
+                        "held at its previous sample",
+                        before[0],
+                        t,
+                    )
             if (behind or crossed) and raised:
                 self._in_throw = True
                 self._t_start = t

@@ -111,13 +111,12 @@ def plot_speeds(results: Sequence[TrialResult], path: Path) -> Path:
     """Bars of the ball speed (study's average velocity) per trial, manual and assist, the
     trials in the order of their operators' hand speeds (the order the assisted balls should
     keep; hands without a measured peak last)."""
-    results = sorted(
-        results,
-        key=lambda r: (
-            not math.isfinite(r.trial.hand.peak_speed_mps),
-            r.trial.hand.peak_speed_mps if math.isfinite(r.trial.hand.peak_speed_mps) else 0.0,
-        ),
-    )
+
+    def hand_speed(result: TrialResult) -> float:
+        speed = result.trial.hand.peak_speed_mps
+        return speed if math.isfinite(speed) else math.inf
+
+    results = sorted(results, key=hand_speed)
     names = [f"{r.trial.name}\nhand {r.trial.hand.peak_speed_mps:.1f}" for r in results]
     manual = [r.manual.speed_mps if r.manual else math.nan for r in results]
     assist = [r.assist.speed_mps if r.assist else math.nan for r in results]
