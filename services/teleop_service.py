@@ -20,8 +20,9 @@ Parts (each injected into :class:`throwopt.client.TeleopClient`):
   (``running``, ``safe`` with the fault, ``stopped`` with the counters).
 
 Telemetry events: the detector's (``throw_started``, ``forecast_updated``, ``throw_ended``), the
-plan's fate in the client (``plan_accepted``, ``plan_late``, ``plan_failed``, ``plan_rejected``),
-what the wire saw (``plan_reply:<status>``, ``plan_no_reply``) and ``fault``.
+peak meter's (``peak_measured``), the plan's fate in the client (``plan_accepted``,
+``plan_late``, ``plan_failed``, ``plan_rejected``), the re-plan's (``replan_requested``, then
+``replan_accepted``, ``replan_late``, ``replan_failed`` or ``replan_rejected``), what the wire saw (``plan_reply:<status>``, ``plan_no_reply``) and ``fault``.
 """
 
 from __future__ import annotations
@@ -218,6 +219,10 @@ class TelemetryPublisher:
         events = [_snake(type(e).__name__) for e in report.events]
         if report.plan_outcome is not None:
             events.append(f"plan_{report.plan_outcome.value}")
+        if report.replan is not None:
+            events.append("replan_requested")
+        if report.replan_outcome is not None:
+            events.append(f"replan_{report.replan_outcome.value}")
         while self._extra:
             events.append(self._extra.popleft())
         if report.fault is not None:

@@ -50,6 +50,17 @@ def make_double_plan(
     """A plan swinging from the request's start by ``swing_rad`` in ``swing_s``, then at rest."""
     if request is None:
         request = PlanRequest(azimuth_deg=0.0, elevation_deg=10.0, speed_mps=5.0)
+    if request.release_frames is not None:
+        # a swing of its own cannot continue another plan: a re-plan fails, as a planner's may
+        return Plan(
+            status=PlanStatus.FAILED,
+            message="the plan double does not re-plan",
+            solve_time_ms=0.1,
+            request=request,
+            joint_names=model.joint_names,
+            urdf=str(model.urdf_path),
+            ball_frame=model.arm.ball_frame,
+        )
     n = model.nv
     q0 = np.array(request.start_q_rad if request.start_q_rad is not None else READY_Q_RAD, float)
     dq0 = np.array(

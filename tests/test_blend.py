@@ -239,3 +239,30 @@ def test_without_torque_blending_the_applied_torque_is_not_the_blend(model, plan
     plan_law = plan_law + frames.kd_nm_s_rad * (frames.dq_rad_s[k] - dq)
     expected = (1 - o.alpha) * manual_law + o.alpha * plan_law
     assert np.max(np.abs(applied - expected)) > 0.1
+
+
+def test_a_switch_continues_alpha_and_runs_the_new_plan_from_its_first_frame(model, plan) -> None:
+    """``Blender.switch`` (a re-plan): only while a plan runs; alpha goes on rising where it
+    was, and the frames come from the new plan, its frame 0 at the switch."""
+    manual = manual_path(31, model)
+    blender = Blender(model.max_dq_rad_s)
+    with pytest.raises(StateError, match="cannot switch plans while the blender is manual"):
+        blender.switch(plan, start_s=0.0)
+    other = make_double_plan(
+        model,
+        PlanRequest(0.0, 10.0, 5.0, start_q_rad=START, start_dq_rad_s=(0.0,) * 4),
+        swing_rad=(1.0, 0.1, -1.0, -0.8),
+    )
+    blender.engage(plan, start_s=0.0)
+    first = blender.step(0.0, manual(0.0))
+    assert 0.0 < first.alpha < 1.0  # still rising
+    blender.switch(other, start_s=PERIOD_S)
+    out = [blender.step(k * PERIOD_S, manual(k * PERIOD_S)) for k in range(1, 6)]
+    assert out[0].plan_index == 0 and [o.plan_index for o in out] == list(range(5))
+    np.testing.assert_array_equal(out[0].q_auto_rad, other.frames.q_rad[0])
+    assert out[0].alpha > first.alpha and out[-1].alpha == pytest.approx(1.0)
+    with pytest.raises(StateError, match="frame period"):
+        blender.switch(
+            make_double_plan(model, PlanRequest(0.0, 10.0, 5.0), period_s=0.02), start_s=0.1
+        )
+    assert blender.plan is other  # a refused switch changes nothing

@@ -60,6 +60,9 @@ def run_client(
     duration_s=None,
     **config,
 ):
+    # the double's plans are not optimal throws and it cannot continue one: re-plans (tested
+    # with the real planner in test_replan.py) only where a test asks for them
+    config.setdefault("replan", False)
     t0 = float(recording.t_s[0])
     calibration = Calibration.from_still(recording)
     q0 = Retargeter(model, calibration).retarget(recording.frame(0))

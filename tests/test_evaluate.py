@@ -155,7 +155,8 @@ def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
         envelope=reachable_speed(model.urdf_path),
         planner_latency_s=0.01,
     )
-    assert len(requests) == 2
+    # two plan requests (and a re-plan once the hand's peak is measured, if it asks for one)
+    assert len([r for r in requests if r.release_frames is None]) == 2
     assert result.assist is not None and result.assist.plan_outcome == "accepted"
     assert abs(angle_difference_deg(result.assist.azimuth_deg, result.plan_azimuth_deg)) < 2.0
     # within 1 %: the plan's aim is filmed from where the ball leaves the head, as the ball is
@@ -314,7 +315,11 @@ def test_the_manual_filter_keeps_the_ball_on_the_net_until_the_plan_throws_it() 
     envelope = reachable_speed(model.urdf_path)
     recording = synthetic_trials(8, 23)[4].recording
     ratio = {}
-    for name, config in (("raw", ClientConfig(manual_filter=None)), ("filtered", None)):
+    # without re-plans (ClientConfig.replan): this is the filter's effect on the plan it throws
+    for name, config in (
+        ("raw", ClientConfig(manual_filter=None, replan=False)),
+        ("filtered", ClientConfig(replan=False)),
+    ):
         payload = simulate(
             recording,
             mode="assist",

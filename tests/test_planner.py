@@ -132,6 +132,14 @@ def test_unseen_intents_are_planned_within_every_limit(model, planner, index: in
         (PlanRequest(0, 10, 5, timeout_ms=0.0), "timeout_ms=0.0 must be"),
         (PlanRequest(0, 10, 5, timeout_ms=float("nan")), "timeout_ms=nan must be"),
         (PlanRequest(0, 10, 5, timeout_ms=-1.0), "timeout_ms=-1.0 must be"),
+        (PlanRequest(0, 10, 5, release_frames=0), "release_frames=0 must be an integer"),
+        (PlanRequest(0, 10, 5, release_frames=61), "release_frames=61 must be an integer"),
+        (PlanRequest(0, 10, 5, release_frames=True), "release_frames=True must be an integer"),
+        (PlanRequest(0, 10, 5, warm_start_ddq_rad_s2=((1.0, 2.0),)), "has shape (1, 2)"),
+        (
+            PlanRequest(0, 10, 5, warm_start_ddq_rad_s2=((0.0, float("nan"), 0.0, 0.0),)),
+            "must be finite",
+        ),
     ],
 )
 def test_bad_requests_are_invalid_with_a_message(
@@ -366,3 +374,72 @@ def test_the_work_clock_gives_the_same_plan_every_time(model, planner) -> None:
     np.testing.assert_array_equal(enough[0].q_rad, enough[1].q_rad)
     with pytest.raises(ValueError, match="budget_clock"):
         PlannerConfig(budget_clock="cpu")
+
+
+@pytest.mark.parametrize("request_", [EARLY_START, LATE_START], ids=["early", "late"])
+@pytest.mark.parametrize(("frame", "factor"), [(4, 1.04), (8, 0.95)])
+def test_a_replan_continues_the_plan_to_another_speed_within_every_limit(
+    model, planner, request_, frame: int, factor: float
+) -> None:
+    """A re-plan (``Plan.continuation``): from the running plan's own state at a later frame,
+    the release at the same instant, another speed; checked like any plan."""
+    first = planner.solve(request_)
+    assert first.release is not None and first.frames is not None
+    request = first.continuation(frame, speed_mps=factor * request_.speed_mps, timeout_ms=50.0)
+    plan = planner.solve(request)
+    assert plan.status is PlanStatus.OK and plan.solver == "sqp", plan.message
+    _check_plan(model, request, plan)
+    h = first.frames.period_s
+    assert plan.release is not None and plan.frames is not None
+    assert plan.frames.release_index == first.frames.release_index - frame
+    assert frame * h + plan.release.t_s == pytest.approx(first.release.t_s, abs=1e-9)
+    # it starts exactly where the running plan is at that frame's start
+    i = round(frame * h / 1e-3)
+    np.testing.assert_array_equal(plan.q_rad[0], first.q_rad[i])
+    np.testing.assert_array_equal(plan.dq_rad_s[0], first.dq_rad_s[i])
+    # and the switch is a step like any other between the running plan's frames
+    step = np.abs(plan.frames.q_rad[0] - first.frames.q_rad[frame - 1])
+    assert np.all(step <= model.max_dq_rad_s * h), step
+    # the warm start is the running plan's own tail
+    tail = np.array(request.warm_start_ddq_rad_s2)
+    assert tail.shape == (first.frames.count - 1 - frame, model.nq)
+    np.testing.assert_array_equal(tail[0], first.ddq_rad_s2[i])
+
+
+def test_a_replan_at_the_same_speed_is_the_running_plan_again(model, planner) -> None:
+    """Started from the running plan's own tail, the solver has little left to do: a
+    continuation at the plan's own speed comes back in a few iterations and close to the
+    plan (the cost weighs the shorter horizon a little differently, so not exactly)."""
+    first = planner.solve(LATE_START)
+    assert first.frames is not None
+    plan = planner.solve(first.continuation(5, timeout_ms=50.0))
+    assert plan.status is PlanStatus.OK and plan.iterations <= 3, plan.message
+    assert plan.release is not None and first.release is not None
+    # measured on both detection states and frames 3-8: the releases within 0.009 rad, the
+    # paths within 0.036 rad
+    np.testing.assert_allclose(plan.release.q_rad, first.release.q_rad, atol=0.01)
+    i = round(5 * first.frames.period_s / 1e-3)
+    deviation = np.abs(plan.q_rad - first.q_rad[i : i + plan.q_rad.shape[0]])
+    assert deviation.max() < 0.05, deviation.max()
+
+
+def test_only_a_usable_plan_before_its_release_can_be_continued(planner) -> None:
+    first = planner.solve(LATE_START)
+    assert first.frames is not None
+    with pytest.raises(ValueError, match="before the release"):
+        first.continuation(first.frames.release_index)
+    with pytest.raises(ValueError, match="before the release"):
+        first.continuation(-1)
+    failed = planner.solve(PlanRequest(0, 10, -1.0))
+    with pytest.raises(ValueError, match="invalid plan cannot be continued"):
+        failed.continuation(0)
+
+
+def test_a_warm_start_that_does_not_fit_is_not_used(planner) -> None:
+    first = planner.solve(LATE_START)
+    request = dataclasses.replace(
+        first.continuation(6, timeout_ms=50.0),
+        warm_start_ddq_rad_s2=((0.0, 0.0, 0.0, 0.0),) * 3,
+    )
+    plan = planner.solve(request)
+    assert plan.status.is_usable, plan.message

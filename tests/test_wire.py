@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
 import math
 
@@ -43,6 +44,12 @@ REQUEST = PlanRequest(
     agility=0.75,
     timeout_ms=8.0,
 )
+
+
+def _warm_array(values: np.ndarray) -> dict:
+    """A warm-start table as the wire carries it (base64 float32)."""
+    data = np.ascontiguousarray(values, dtype="<f4")
+    return {"dtype": "<f4", "shape": list(data.shape), "data": base64.b64encode(data).decode()}
 
 
 def good_request_obj() -> dict:
@@ -93,6 +100,17 @@ def malformed_payloads() -> list[tuple[str, bytes]]:
         ("timeout_ms", 0.0),
         ("timeout_ms", -5.0),
         ("timeout_ms", 1e9),
+        ("release_frames", 0),
+        ("release_frames", 61),
+        ("release_frames", 12.0),
+        ("release_frames", True),
+        ("release_frames", "12"),
+        ("warm_start_ddq_rad_s2", [[0.0] * 4]),
+        ("warm_start_ddq_rad_s2", _warm_array(np.zeros((3, 3)))),
+        ("warm_start_ddq_rad_s2", _warm_array(np.zeros((121, 4)))),
+        ("warm_start_ddq_rad_s2", _warm_array(np.full((2, 4), np.nan))),
+        ("warm_start_ddq_rad_s2", _warm_array(np.full((2, 4), 2e4))),
+        ("warm_start_ddq_rad_s2", {**_warm_array(np.zeros((2, 4))), "shape": [3, 4]}),
         ("start_q_rad", [0.0, 0.0, 0.0]),
         ("start_q_rad", [0.0] * 5),
         ("start_q_rad", []),
@@ -238,6 +256,30 @@ def test_encode_request_rejects_bad_values_before_sending() -> None:
         encode_request(PlanRequest(0.0, 0.0, -2.0))
     with pytest.raises(WireError):
         encode_request(PlanRequest(0.0, 0.0, 2.0, start_q_rad=(0.0, 0.0)))
+
+
+def test_a_replan_request_round_trips_with_its_warm_start_as_float32() -> None:
+    rng = np.random.default_rng(7)
+    warm = rng.uniform(-300.0, 300.0, (85, 4))  # the longest a re-plan sends: 60 + 25 frames
+    request = dataclasses.replace(
+        REQUEST,
+        release_frames=13,
+        warm_start_ddq_rad_s2=tuple(tuple(float(x) for x in row) for row in warm),
+    )
+    payload = encode_request(request)
+    assert len(payload) < MAX_REQUEST_BYTES
+    back = decode_request(payload)
+    assert back.release_frames == 13
+    assert dataclasses.replace(back, warm_start_ddq_rad_s2=None) == dataclasses.replace(
+        request, warm_start_ddq_rad_s2=None
+    )
+    table = np.array(back.warm_start_ddq_rad_s2)
+    np.testing.assert_array_equal(table, warm.astype("<f4").astype(float))
+    # a request without them is the request of before: no new keys sent but nulls
+    plain = json.loads(encode_request(REQUEST))
+    assert plain["release_frames"] is None and plain["warm_start_ddq_rad_s2"] is None
+    del plain["release_frames"], plain["warm_start_ddq_rad_s2"]
+    assert decode_request(json.dumps(plain).encode()) == REQUEST
 
 
 def test_request_round_trip_is_exact() -> None:

@@ -402,18 +402,7 @@ class Blender:
         """
         if not self.is_idle:
             raise StateError(f"cannot engage a plan while the blender is {self._phase.value}")
-        frames = plan.frames
-        if frames is None or frames.count == 0:
-            raise StateError("the plan carries no frames to execute")
-        if frames.q_rad.shape[1] != self.dof:
-            raise StateError(
-                f"the plan's frames have {frames.q_rad.shape[1]} joints, not {self.dof}"
-            )
-        if abs(frames.period_s - self.config.period_s) > 1e-9:
-            raise StateError(
-                f"the plan's frame period {frames.period_s} s is not the control period "
-                f"{self.config.period_s} s"
-            )
+        frames = self._checked_frames(plan)
         self._plan = plan
         self._start_s = float(start_s)
         self._phase = BlendPhase.AUTO
@@ -431,6 +420,38 @@ class Blender:
         logger.info(
             "plan engaged at %.3f s: %d frames, alpha_max %.2f", start_s, frames.count, c.alpha_max
         )
+
+    def switch(self, plan: Plan, start_s: float) -> None:
+        """Continue with ``plan`` instead of the running one, its frame 0 at ``start_s`` [s]
+        (the next step's time): a re-plan (:meth:`~throwopt.planner.result.Plan.continuation`)
+        that starts from the running plan's state at that instant. Alpha goes on as it was.
+
+        Raises:
+            StateError: no plan is running (the blender is not auto), or ``plan`` carries no
+                frames that fit.
+        """
+        if self._phase is not BlendPhase.AUTO:
+            raise StateError(f"cannot switch plans while the blender is {self._phase.value}")
+        frames = self._checked_frames(plan)
+        self._plan = plan
+        self._start_s = float(start_s)
+        logger.info("switched to a re-plan at %.3f s: %d frames", start_s, frames.count)
+
+    def _checked_frames(self, plan: Plan) -> Frames:
+        """``plan``'s frames, if this blender can execute them; else :class:`StateError`."""
+        frames = plan.frames
+        if frames is None or frames.count == 0:
+            raise StateError("the plan carries no frames to execute")
+        if frames.q_rad.shape[1] != self.dof:
+            raise StateError(
+                f"the plan's frames have {frames.q_rad.shape[1]} joints, not {self.dof}"
+            )
+        if abs(frames.period_s - self.config.period_s) > 1e-9:
+            raise StateError(
+                f"the plan's frame period {frames.period_s} s is not the control period "
+                f"{self.config.period_s} s"
+            )
+        return frames
 
     def abort(self) -> None:
         """Stop following the plan now and hand back to manual from the current auto command."""

@@ -16,7 +16,15 @@ Per tick (:meth:`TeleopClient.tick`):
    sent held (:class:`StartStatePredictor`), and the plan is requested through the planner port;
 6. when that plan fails, comes late or is rejected while the throw lasts, it is requested once
    more (``ClientConfig.plan_attempts``) from the arm's state then, with the detector's latest
-   (refined) forecast.
+   (refined) forecast;
+7. once the hand's peak speed has been *measured* (:class:`~throwopt.handpeak.PeakMeter`, about
+   30 ms after the peak) while the plan runs, and it asks for a robot speed that differs from the
+   plan's by ``ClientConfig.replan_min_change`` or more, the running plan is re-planned to that
+   speed: from its own state a deadline ahead, releasing at the same instant, warm-started from
+   its own tail (:meth:`~throwopt.planner.result.Plan.continuation`). The re-plan goes through
+   the same check, and the blender switches to it at its first frame
+   (:meth:`~throwopt.blend.Blender.switch`); a re-plan that is late, fails or is rejected
+   leaves the running plan in charge.
 
 A motor fault (no reply in time, an error code, a refused frame) puts the client in a defined
 safe state (:class:`FaultPolicy`): hold the last measured position with damping, or exit motor
@@ -44,12 +52,13 @@ import numpy as np
 import pinocchio as pin
 
 from throwopt.ak80 import MotorReply
-from throwopt.blend import BlendConfig, Blender, BlendOutput, ManualTarget
+from throwopt.blend import BlendConfig, Blender, BlendOutput, BlendPhase, ManualTarget
 from throwopt.clock import Clock, RateLimiter
 from throwopt.command import MotorCommand
 from throwopt.driver import MotorTimeoutError
 from throwopt.errors import ConfigError, MotorError, ThrowoptError
 from throwopt.filters import OneEuroConfig, OneEuroFilter
+from throwopt.handpeak import PeakMeasured, PeakMeter, PeakMeterConfig
 from throwopt.intent import (
     Forecast,
     ForecastUpdated,
@@ -71,6 +80,7 @@ logger.addHandler(logging.NullHandler())
 __all__ = [
     "ClientConfig",
     "ClientCounters",
+    "ClientEvent",
     "FaultPolicy",
     "InProcessPlannerPort",
     "Intent",
@@ -84,12 +94,16 @@ __all__ = [
     "QueueSource",
     "ReceivedFrame",
     "RecordingSource",
+    "Replan",
     "StartStatePredictor",
     "TeleopClient",
     "ThreadedPlannerPort",
     "TickReport",
     "run",
 ]
+
+#: What a tick reports as happened: the detector's events, and the peak meter's.
+ClientEvent = ThrowEvent | PeakMeasured
 
 #: A planner as a function: ``(request, deadline_s) -> Plan`` (e.g. ``ZenohPlanner``).
 PlannerFunction = Callable[[PlanRequest, float], Plan]
@@ -415,6 +429,15 @@ class ClientConfig:
             (``ClientCounters.stream_restarts``). 24 is 0.1 s at 240 Hz, in which the manual
             target holds.
         blend: The blender's tuning.
+        replan: Re-plan the running plan once the hand's peak has been measured (step 7 of the
+            module docstring).
+        replan_min_change: Re-plan only when the measured peak asks for a robot speed this
+            fraction or more away from the running plan's (a re-plan that changes nothing is a
+            risk for nothing).
+        replan_min_frames: Re-plan only when the re-plan would still have this many frames
+            before the release (a re-plan close to the release must change the arm's motion
+            faster, and is more often infeasible within the deadline).
+        peak_meter: How the hand's peak is measured.
     """
 
     mode: str = "assist"
@@ -435,6 +458,10 @@ class ClientConfig:
     plan_attempts: int = 2
     stream_restart_frames: int = 24
     blend: BlendConfig = field(default_factory=BlendConfig)
+    replan: bool = True
+    replan_min_change: float = 0.01
+    replan_min_frames: int = 5
+    peak_meter: PeakMeterConfig = field(default_factory=PeakMeterConfig)
 
     def __post_init__(self) -> None:
         if self.mode not in ("manual", "assist"):
@@ -460,6 +487,10 @@ class ClientConfig:
             raise ConfigError(
                 f"manual_velocity_share={self.manual_velocity_share} must be in (0, 1]"
             )
+        if not (math.isfinite(self.replan_min_change) and 0.0 <= self.replan_min_change < 1.0):
+            raise ConfigError(f"replan_min_change={self.replan_min_change} must be in [0, 1)")
+        if not (isinstance(self.replan_min_frames, int) and self.replan_min_frames >= 1):
+            raise ConfigError(f"replan_min_frames={self.replan_min_frames} must be an int >= 1")
         if abs(self.blend.period_s - self.period_s) > 1e-12:
             raise ConfigError(
                 f"blend.period_s={self.blend.period_s} must equal period_s={self.period_s}"
@@ -486,6 +517,29 @@ class Intent:
     request: PlanRequest | None = None
 
 
+@dataclass(frozen=True, slots=True)
+class Replan:
+    """A re-plan asked for: the hand's measured peak against the running plan's speed.
+
+    Attributes:
+        t_s: When it was asked for (client clock) [s].
+        t_peak_s: When the hand's peak was (mocap clock) [s].
+        hand_speed_mps: The measured peak hand speed [m/s].
+        from_speed_mps: The running plan's robot ball speed [m/s].
+        speed_mps: The re-plan's robot ball speed [m/s].
+        frame: The running plan's frame the re-plan starts at.
+        request: The request.
+    """
+
+    t_s: float
+    t_peak_s: float
+    hand_speed_mps: float
+    from_speed_mps: float
+    speed_mps: float
+    frame: int
+    request: PlanRequest
+
+
 @dataclass(slots=True)
 class ClientCounters:
     """What happened so far (mutable counters, read them as a snapshot with ``copy``)."""
@@ -499,6 +553,11 @@ class ClientCounters:
     plans_late: int = 0
     plans_failed: int = 0
     plans_rejected: int = 0
+    replans_requested: int = 0
+    replans_accepted: int = 0
+    replans_late: int = 0
+    replans_failed: int = 0
+    replans_rejected: int = 0
     motor_faults: int = 0
     missed_replies: int = 0
     frames_dropped: int = 0
@@ -521,6 +580,10 @@ class TickReport:
         plan_check: The check of the plan taken this tick, if one was checked.
         plan_message: Why, for the plan taken this tick (the planner's message, the check's
             reason, or when it arrived); ``""`` without one.
+        replan: A re-plan asked for this tick, if any.
+        replan_outcome: What became of a re-plan due this tick (accepted: the blender switched
+            to it; late / failed / rejected: the running plan goes on).
+        replan_message: Why, for that re-plan.
         measured_q_rad, measured_dq_rad_s: The motors' replies (``None`` if none) [rad, rad/s].
         latest_frame_arrival_s: Arrival time of the newest mocap frame used [s].
         commands_sent_s: When this tick's CAN frames were sent [s].
@@ -530,11 +593,14 @@ class TickReport:
 
     t_s: float
     output: BlendOutput | None
-    events: tuple[ThrowEvent, ...] = ()
+    events: tuple[ClientEvent, ...] = ()
     intent: Intent | None = None
     plan_outcome: PlanOutcome | None = None
     plan_check: PlanCheck | None = None
     plan_message: str = ""
+    replan: Replan | None = None
+    replan_outcome: PlanOutcome | None = None
+    replan_message: str = ""
     measured_q_rad: np.ndarray | None = None
     measured_dq_rad_s: np.ndarray | None = None
     latest_frame_arrival_s: float | None = None
@@ -624,6 +690,10 @@ class TeleopClient:
         self._pending: PendingPlan | None = None
         self._pending_start_s = math.nan
         self._pending_request: PlanRequest | None = None
+        #: the pending request is a re-plan of this plan, from this frame
+        self._replan_of: tuple[Plan, int] | None = None
+        self._replanned = False  # one re-plan per throw
+        self.peak_meter = PeakMeter(self.config.peak_meter)
         self._measured: tuple[np.ndarray, np.ndarray] | None = None
         self._latest_arrival_s: float | None = None
         self._last_frame_t_s = -math.inf
@@ -633,6 +703,8 @@ class TeleopClient:
         self._hold_q: np.ndarray | None = None
         self.counters = ClientCounters()
         self.intents: list[Intent] = []
+        self.replans: list[Replan] = []
+        #: every plan the blender ran, in order: a throw's plan, then its re-plan if it switched
         self.accepted_plans: list[Plan] = []
 
     # ------------------------------------------------------------------ state
@@ -661,7 +733,12 @@ class TeleopClient:
             elif isinstance(event, ForecastUpdated) and self._throw_forecast is not None:
                 self._throw_forecast = event.forecast
         manual = self._manual_target()
-        outcome, check, plan_message = self._take_due_plan(now_s)
+        outcome, check, plan_message = None, None, ""
+        replan_outcome, replan_message = None, ""
+        if self._replan_of is not None:
+            replan_outcome, replan_message = self._take_due_replan(now_s)
+        else:
+            outcome, check, plan_message = self._take_due_plan(now_s)
         output = self.blender.step(now_s, manual)
         commands = output.motor_commands()
         sent_s: float | None = None
@@ -691,9 +768,12 @@ class TeleopClient:
                 np.array([r.velocity_rad_s for r in replies]),
             )
         intent = None
+        replan = None
         for event in events:
             if isinstance(event, ThrowStarted):
                 intent = self._on_throw_started(now_s, event, commands)
+            elif isinstance(event, PeakMeasured):
+                replan = self._maybe_replan(now_s, event)
         if (
             intent is None
             and outcome in (PlanOutcome.LATE, PlanOutcome.FAILED, PlanOutcome.REJECTED)
@@ -712,6 +792,9 @@ class TeleopClient:
             plan_outcome=outcome,
             plan_check=check,
             plan_message=plan_message,
+            replan=replan,
+            replan_outcome=replan_outcome,
+            replan_message=replan_message,
             measured_q_rad=None if self._measured is None else self._measured[0],
             measured_dq_rad_s=None if self._measured is None else self._measured[1],
             latest_frame_arrival_s=self._latest_arrival_s,
@@ -719,15 +802,23 @@ class TeleopClient:
         )
 
     # ------------------------------------------------------------------ internals
-    def _read_frames(self, now_s: float) -> list[ThrowEvent]:
-        """Take the frames that have arrived, in time order: the detector's events, and the
-        newest manual target."""
-        events: list[ThrowEvent] = []
+    def _read_frames(self, now_s: float) -> list[ClientEvent]:
+        """Take the frames that have arrived, in time order: the detector's and the peak
+        meter's events, and the newest manual target."""
+        events: list[ClientEvent] = []
         for received in self.source.poll(now_s):
             if not self._in_time_order(received.frame.t_s):
                 continue
             self.counters.frames += 1
-            events.extend(self.detector.update(received.frame))
+            for event in self.detector.update(received.frame):
+                events.append(event)
+                if isinstance(event, ThrowStarted):
+                    # not stopped at ThrowEnded: the detector ends a throw as the hand slows,
+                    # which can be before the peak's window is complete
+                    self.peak_meter.start(event.t_detected_s)
+            peak = self.peak_meter.update(received.frame.t_s, received.frame.hand_m)
+            if peak is not None:
+                events.append(peak)
             self._q_target = self._smoothed(received)
             self._latest_arrival_s = received.arrival_s
         return events
@@ -750,6 +841,7 @@ class TeleopClient:
             )
             self.counters.stream_restarts += 1
             self.detector.reset()
+            self.peak_meter.reset()
             if self._filter is not None:
                 self._filter.reset()
             # that throw's frames are gone with its stream: no plan for it, and no retry
@@ -758,6 +850,7 @@ class TeleopClient:
             if self._pending is not None:
                 self._pending.cancel()
                 self._pending = None
+                self._replan_of = None
             self._last_frame_t_s = t_s
             self._out_of_order = 0
             return True
@@ -848,12 +941,165 @@ class TeleopClient:
         self.counters.plans_accepted += 1
         return PlanOutcome.ACCEPTED, check, plan.message
 
+    def _start_horizon_s(self, now_s: float) -> float | None:
+        """How long after ``now_s`` a plan asked for now starts [s]: at the first tick at least
+        ``deadline_s`` from *now* (a tick that runs late, from motor I/O or a stalled machine,
+        must not eat the planner's budget); ``None`` when the tick ran so late that the
+        throw is over."""
+        cfg = self.config
+        behind_s = max(0.0, self.clock.now_s() - now_s)
+        ticks = max(1, math.ceil((cfg.deadline_s + behind_s) / cfg.period_s - 1e-9))
+        horizon_s = ticks * cfg.period_s
+        if horizon_s > MAX_PREDICTION_S:  # a tick a second late: that throw is over
+            logger.warning(
+                "throw at %.3f s: the tick ran %.3f s late; no plan asked for", now_s, behind_s
+            )
+            return None
+        return horizon_s
+
+    def _maybe_replan(self, now_s: float, peak: PeakMeasured) -> Replan | None:
+        """Ask for the re-plan of the running plan to the measured peak's speed (step 7 of the
+        module docstring), if it may and should be: the re-plan asked for, else ``None``."""
+        cfg = self.config
+        if not cfg.replan or cfg.mode != "assist" or self.planner is None:
+            return None
+        plan = self.blender.plan
+        last = self.blender.last_output
+        if (
+            self._replanned
+            or self._pending is not None
+            or self.blender.phase is not BlendPhase.AUTO
+            or plan is None
+            or plan.request is None
+            or plan.frames is None
+            or last is None
+            or last.plan_index < 0
+        ):
+            return None
+        running = plan.request
+        try:
+            speed = self.speed_map.robot_speed_mps(
+                peak.peak_speed_mps, running.azimuth_deg, running.elevation_deg
+            )
+        except ThrowoptError as exc:
+            logger.info("peak measured at %.3f s: no re-plan (%s)", now_s, exc)
+            return None
+        change = speed / running.speed_mps - 1.0
+        if abs(change) < cfg.replan_min_change:
+            logger.info(
+                "peak measured at %.3f s: %.2f m/s for the plan's %.2f m/s (%+.1f %%); no re-plan",
+                now_s,
+                speed,
+                running.speed_mps,
+                100.0 * change,
+            )
+            return None
+        horizon_s = self._start_horizon_s(now_s)
+        if horizon_s is None:
+            return None
+        frame = last.plan_index + round(horizon_s / cfg.period_s)
+        if plan.frames.release_index - frame < cfg.replan_min_frames:
+            logger.info(
+                "peak measured at %.3f s: the re-plan would start %d frame(s) before the "
+                "release (fewer than %d); no re-plan",
+                now_s,
+                plan.frames.release_index - frame,
+                cfg.replan_min_frames,
+            )
+            return None
+        until_due_s = now_s + horizon_s - self.clock.now_s()
+        request = plan.continuation(
+            frame, speed_mps=speed, timeout_ms=min(cfg.deadline_s, until_due_s) * 1e3
+        )
+        self._replanned = True
+        self.counters.replans_requested += 1
+        replan = Replan(
+            t_s=float(now_s),
+            t_peak_s=peak.t_peak_s,
+            hand_speed_mps=peak.peak_speed_mps,
+            from_speed_mps=running.speed_mps,
+            speed_mps=speed,
+            frame=frame,
+            request=request,
+        )
+        self.replans.append(replan)
+        logger.info(
+            "peak measured at %.3f s: hand %.2f m/s -> robot %.2f m/s (the plan's %.2f, %+.1f %%); "
+            "re-plan from frame %d",
+            now_s,
+            peak.peak_speed_mps,
+            speed,
+            running.speed_mps,
+            100.0 * change,
+            frame,
+        )
+        self._pending_start_s = now_s + horizon_s
+        self._pending_request = request
+        self._replan_of = (plan, frame)
+        try:
+            self._pending = self.planner.submit(request, now_s=now_s, deadline_s=until_due_s)
+        except ThrowoptError as exc:
+            self._pending = None
+            self._replan_of = None
+            self.counters.replans_failed += 1
+            logger.warning("re-plan request failed: %s; the running plan goes on", exc)
+        return replan
+
+    def _take_due_replan(self, now_s: float) -> tuple[PlanOutcome | None, str]:
+        """The re-plan due at this tick, if any: what became of it and why. Whatever it is, the
+        arm is never without a plan: a re-plan not taken leaves the running one in charge."""
+        if self._pending is None or self._replan_of is None:
+            self._replan_of = None
+            return None, ""
+        if now_s < self._pending_start_s - 1e-9:
+            return None, ""
+        pending, self._pending = self._pending, None
+        base, frame = self._replan_of
+        self._replan_of = None
+        reply = pending.poll(now_s)
+        outcome, message = PlanOutcome.ACCEPTED, ""
+        if reply is None or reply.arrived_s > self._pending_start_s + 1e-9:
+            pending.cancel()
+            self.counters.replans_late += 1
+            outcome = PlanOutcome.LATE
+            message = f"late: due at {self._pending_start_s:.3f} s, " + (
+                "not arrived" if reply is None else f"arrived at {reply.arrived_s:.4f} s"
+            )
+        elif not reply.plan.status.is_usable:
+            self.counters.replans_failed += 1
+            outcome = PlanOutcome.FAILED
+            message = f"{reply.plan.status.value}: {reply.plan.message}"
+        else:
+            index = round((now_s - self.blender.start_s) / self.config.period_s)
+            if self.blender.phase is not BlendPhase.AUTO or self.blender.plan is not base:
+                outcome = PlanOutcome.REJECTED
+                message = f"the plan it continues is no longer running ({self.blender.phase.value})"
+            elif index != frame:
+                outcome = PlanOutcome.REJECTED
+                message = f"due at the running plan's frame {index}, made for frame {frame}"
+            else:
+                check = self.checker.check(reply.plan, self._pending_request)
+                if not check.is_ok:
+                    outcome = PlanOutcome.REJECTED
+                    message = f"rejected by the client's check: {check.reason}"
+            if outcome is PlanOutcome.REJECTED:
+                self.counters.replans_rejected += 1
+        if outcome is not PlanOutcome.ACCEPTED or reply is None:
+            logger.warning("re-plan %s; the running plan goes on", message)
+            return outcome, message
+        plan = reply.plan
+        self.blender.switch(plan, start_s=now_s)
+        self.accepted_plans.append(plan)
+        self.counters.replans_accepted += 1
+        return PlanOutcome.ACCEPTED, plan.message
+
     def _on_throw_started(
         self, now_s: float, event: ThrowStarted, commands: Sequence[MotorCommand]
     ) -> Intent:
         self.counters.throws_detected += 1
         self._throw_forecast = event.forecast
         self._attempts_left = self.config.plan_attempts
+        self._replanned = False
         return self._intent_and_request(now_s, event.forecast, commands)
 
     def _may_request_plan(self) -> bool:
@@ -873,15 +1119,8 @@ class TeleopClient:
         the request sent, or ``None`` when the tick ran too late to ask."""
         self._attempts_left -= 1
         cfg = self.config
-        # the plan starts at the first tick at least deadline_s from *now*: a tick that runs
-        # late (motor I/O, a stalled machine) must not eat the planner's budget
-        behind_s = max(0.0, self.clock.now_s() - now_s)
-        ticks = max(1, math.ceil((cfg.deadline_s + behind_s) / cfg.period_s - 1e-9))
-        horizon_s = ticks * cfg.period_s
-        if horizon_s > MAX_PREDICTION_S:  # a tick a second late: that throw is over
-            logger.warning(
-                "throw at %.3f s: the tick ran %.3f s late; no plan asked for", now_s, behind_s
-            )
+        horizon_s = self._start_horizon_s(now_s)
+        if horizon_s is None:
             self._attempts_left = 0
             return None
         if self._measured is not None:
@@ -981,7 +1220,7 @@ class TeleopClient:
         now_s: float,
         exc: MotorError,
         output: BlendOutput,
-        events: tuple[ThrowEvent, ...],
+        events: tuple[ClientEvent, ...],
         sent_s: float | None,
     ) -> TickReport:
         self.counters.motor_faults += 1
@@ -990,6 +1229,7 @@ class TeleopClient:
         if self._pending is not None:
             self._pending.cancel()
             self._pending = None
+            self._replan_of = None
         message = f"{type(exc).__name__}: {exc}"
         logger.error(
             "motor fault at %.3f s (%s); safe state %s",

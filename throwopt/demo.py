@@ -254,6 +254,13 @@ def _live_outcome(counters: dict[str, Any]) -> str:
         f"{rejected} failed the client's check; each of those left the arm in manual control, "
         "as it must."
     )
+    replans = int(counters.get("replans_requested", 0))
+    if replans:
+        taken = int(counters.get("replans_accepted", 0))
+        text += (
+            f" {replans} running plan(s) were re-planned to the hand's measured peak speed, "
+            f"{taken} in time (a re-plan not taken leaves the running plan in charge)."
+        )
     if throws > accepted:
         text += (
             " Here the planner, the teleop client and its simulated arm share the machine's "

@@ -552,13 +552,7 @@ def run_trial(
     from throwopt.cli.simulate import simulate
 
     floor_z_m = -model.arm.shoulder_height_m
-    plans: list[Plan] = []
-
-    def recording_solve(request: PlanRequest, deadline_s: float) -> Plan:
-        plan = solve(request, deadline_s)
-        plans.append(plan)
-        return plan
-
+    executed: list[Plan] = []
     outcomes: dict[str, ThrowOutcome] = {}
     payloads: dict[str, dict[str, Any]] = {}
     for mode in ("manual", "assist"):
@@ -567,18 +561,19 @@ def run_trial(
             trial.recording,
             mode=mode,
             model=model,
-            solve=recording_solve if mode == "assist" else None,
+            solve=solve if mode == "assist" else None,
             envelope=envelope,
             mapping=mapping,
             config=config,
             planner_latency_s=planner_latency_s,
+            executed=executed if mode == "assist" else None,
         )
         payloads[mode] = payload
         outcomes[mode] = _outcome(payload, time.perf_counter() - start)
     assist = payloads["assist"]
     intent = assist["intent"]
-    accepted = assist["plan"] is not None and assist["plan"].get("outcome") == "accepted"
-    plan = next((p for p in reversed(plans) if p.status.is_usable), None) if accepted else None
+    # the plan the arm threw with: the throw's, or its re-plan when the client switched to it
+    plan = executed[-1] if executed else None
     aim = _plan_aim(plan, model, floor_z_m)
     speed_map = SpeedMap(envelope, mapping)
     hand = trial.hand

@@ -169,6 +169,7 @@ __all__ = [
     "ThrowEnded",
     "ThrowEvent",
     "ThrowStarted",
+    "centred_speed_at",
     "constant_acceleration_forecast",
     "hand_motion",
     "learn_forward_azimuth_deg",
@@ -2094,21 +2095,25 @@ def _centred_speed(
     """Speed at each sample from a least-squares polynomial of ``degree`` in time fitted to
     the positions within ``half_window_s`` of it (where the window holds too few, the
     ``degree + 1`` or so nearest samples); NaN where even those are too few."""
+    return np.array([centred_speed_at(t, pos, k, half_window_s, degree) for k in range(len(t))])
+
+
+def centred_speed_at(
+    t: np.ndarray, pos: np.ndarray, k: int, half_window_s: float, degree: int = 2
+) -> float:
+    """The speed at sample ``k`` of :func:`_centred_speed` (NaN where too few samples)."""
     n = len(t)
-    speed = np.full(n, np.nan)
-    half = (degree + 1) // 2
-    for k in range(n):
-        m = np.abs(t - t[k]) <= half_window_s + 1e-9
-        if m.sum() < degree + 1:
-            m = np.zeros(n, dtype=bool)
-            m[max(k - half, 0) : k + half + 1] = True
-        d = t[m] - t[k]
-        if d.size < degree + 1:
-            continue
-        A = np.vander(d, degree + 1, increasing=True)
-        coef = np.linalg.lstsq(A, pos[m], rcond=None)[0]
-        speed[k] = float(np.linalg.norm(coef[1]))
-    return speed
+    m = np.abs(t - t[k]) <= half_window_s + 1e-9
+    if m.sum() < degree + 1:
+        half = (degree + 1) // 2
+        m = np.zeros(n, dtype=bool)
+        m[max(k - half, 0) : k + half + 1] = True
+    d = t[m] - t[k]
+    if d.size < degree + 1:
+        return math.nan
+    A = np.vander(d, degree + 1, increasing=True)
+    coef = np.linalg.lstsq(A, pos[m], rcond=None)[0]
+    return float(np.linalg.norm(coef[1]))
 
 
 def hand_motion(

@@ -18,8 +18,9 @@ What is checked, in order (the first failure is the reason):
    the plan's own ``tau_nm`` too);
 7. frames within the AK80 codec ranges of each joint's motor (p, v, t, kp, kd);
 8. the plan answers the request the client sent (when given to :meth:`PlanChecker.check`:
-   the plan's echo of it has the same target and start; the deadline may differ), and its
-   start state (samples at t = 0) matches that request's start within tolerance;
+   the plan's echo of it has the same target, start and release frame; the deadline and the
+   warm start may differ), its start state (samples at t = 0) matches that request's start
+   within tolerance, and it releases at the requested frame (a re-plan's ``release_frames``);
 9. per tick, the setpoints step no further than the velocity limit allows in one period, the
    first frame's from the requested start: a plan whose frames begin away from where the arm
    is would make the hand-over jump.
@@ -309,6 +310,15 @@ class PlanChecker:
         if sent is not None:
             _check_echo(plan.request, sent)
         request = sent if sent is not None else plan.request
+        if (
+            request is not None
+            and request.release_frames is not None
+            and frames.release_index != request.release_frames
+        ):
+            raise _Reject(
+                f"the plan releases at frame {frames.release_index}; the request asked for "
+                f"frame {request.release_frames}"
+            )
         if request is not None and request.start_q_rad is not None:
             start = np.asarray(request.start_q_rad, dtype=float)
             if start.shape != (n,):
@@ -382,7 +392,7 @@ def _check_echo(echo: PlanRequest | None, sent: PlanRequest) -> None:
     service may fill in the budget it gave the solver)."""
     if echo is None:
         raise _Reject("the plan does not say which request it answers")
-    for name in ("azimuth_deg", "elevation_deg", "speed_mps", "agility"):
+    for name in ("azimuth_deg", "elevation_deg", "speed_mps", "agility", "release_frames"):
         if getattr(echo, name) != getattr(sent, name):
             raise _Reject(
                 f"the plan answers another request: its {name} is {getattr(echo, name)!r}, "

@@ -26,7 +26,14 @@ Schemas (version 1)
     {"schema": "throwopt.plan_request", "version": 1,
      "azimuth_deg": float, "elevation_deg": float, "speed_mps": float,
      "start_q_rad": [4 floats] | null, "start_dq_rad_s": [4 floats] | null,
-     "agility": float (0..1, default 0.5), "timeout_ms": float | null}
+     "agility": float (0..1, default 0.5), "timeout_ms": float | null,
+     "release_frames": int | null, "warm_start_ddq_rad_s2": ARRAY (frames, 4) | null}
+
+The last two are optional (absent = null) and make a *re-plan*: a plan that continues a running
+one from its state at a later frame (:meth:`~throwopt.planner.result.Plan.continuation`), with
+the release at the same instant (``release_frames``, 1..60) and the running plan's own
+accelerations as the solver's start (sent as float32: a starting guess, not a setpoint). A
+request without them is the same request as before they existed.
 
 ``throwopt.plan`` (a reply; statuses ``ok``, ``ok_fallback``, ``infeasible``)::
 
@@ -137,6 +144,9 @@ MAX_SPEED_MPS = 100.0
 MAX_ABS_Q_RAD = 2.0 * math.pi
 MAX_ABS_DQ_RAD_S = 100.0
 MAX_TIMEOUT_MS = 60_000.0
+MAX_RELEASE_FRAMES = 60
+MAX_WARM_START_FRAMES = 120
+MAX_ABS_DDQ_RAD_S2 = 10_000.0
 
 REQUEST_FIELDS = (
     "azimuth_deg",
@@ -146,6 +156,8 @@ REQUEST_FIELDS = (
     "start_dq_rad_s",
     "agility",
     "timeout_ms",
+    "release_frames",
+    "warm_start_ddq_rad_s2",
 )
 REQUIRED_REQUEST_FIELDS = ("azimuth_deg", "elevation_deg", "speed_mps")
 _DTYPES: dict[str, np.dtype[Any]] = {"<f4": np.dtype("<f4"), "<f8": np.dtype("<f8")}
@@ -445,6 +457,10 @@ def _request_fields(request: PlanRequest) -> dict[str, Any]:
         else [float(v) for v in request.start_dq_rad_s],
         "agility": float(request.agility),
         "timeout_ms": None if request.timeout_ms is None else float(request.timeout_ms),
+        "release_frames": request.release_frames,
+        "warm_start_ddq_rad_s2": None
+        if request.warm_start_ddq_rad_s2 is None
+        else _encode_array(np.asarray(request.warm_start_ddq_rad_s2, dtype=float), "<f4"),
     }
 
 
@@ -486,6 +502,31 @@ def _parse_request_fields(obj: Mapping[str, Any], what: str) -> PlanRequest:
             ErrorCode.OUT_OF_RANGE,
             f"{what}: timeout_ms={timeout_ms:g} ms is outside (0, {MAX_TIMEOUT_MS:g}] ms",
         )
+    release_frames = obj.get("release_frames")
+    if release_frames is not None:
+        if not isinstance(release_frames, int) or isinstance(release_frames, bool):
+            raise WireError(
+                ErrorCode.MALFORMED,
+                f"{what}: release_frames is {release_frames!r:.40}; expected an integer",
+            )
+        _bounded(release_frames, "release_frames", 1, MAX_RELEASE_FRAMES, "frames", what)
+    warm = obj.get("warm_start_ddq_rad_s2")
+    warm_rows = None
+    if warm is not None:
+        table = _decode_array(warm, "warm_start_ddq_rad_s2", what, 2)
+        if not 1 <= table.shape[0] <= MAX_WARM_START_FRAMES or table.shape[1] != JOINT_COUNT:
+            raise WireError(
+                ErrorCode.OUT_OF_RANGE,
+                f"{what}: warm_start_ddq_rad_s2 has shape {list(table.shape)}; expected "
+                f"[1..{MAX_WARM_START_FRAMES}, {JOINT_COUNT}]",
+            )
+        if not np.all(np.isfinite(table)) or np.max(np.abs(table)) > MAX_ABS_DDQ_RAD_S2:
+            raise WireError(
+                ErrorCode.OUT_OF_RANGE,
+                f"{what}: warm_start_ddq_rad_s2 must be finite and within "
+                f"+-{MAX_ABS_DDQ_RAD_S2:g} rad/s^2",
+            )
+        warm_rows = tuple(tuple(float(x) for x in row) for row in table)
     return PlanRequest(
         azimuth_deg=azimuth,
         elevation_deg=elevation,
@@ -498,6 +539,8 @@ def _parse_request_fields(obj: Mapping[str, Any], what: str) -> PlanRequest:
         else _joint_vector(start_dq, "start_dq_rad_s", MAX_ABS_DQ_RAD_S, "rad/s", what),
         agility=agility,
         timeout_ms=timeout_ms,
+        release_frames=release_frames,
+        warm_start_ddq_rad_s2=warm_rows,
     )
 
 

@@ -249,6 +249,7 @@ def simulate(
     camera_rate_hz: float = 140.0,
     ball_load_s: float = 0.5,
     physics_dt_s: float | None = None,
+    executed: list[Plan] | None = None,
 ) -> dict[str, Any]:
     """Run ``recording`` through the client and the simulated robot; the JSON payload.
 
@@ -270,6 +271,8 @@ def simulate(
             pocket facing sideways or down (the hanging arm's faces backwards) loses it at once.
         physics_dt_s: The arm and ball's integration step [s] (default
             :data:`SIMULATE_DT_S`, finer than the simulator's own default: see there).
+        executed: A list that gets the plans the arm ran, in order (a throw's plan, then its
+            re-plan if the client switched to it: ``TeleopClient.accepted_plans``).
     """
     if len(recording) < 2:
         raise RecordingError("the recording needs at least 2 frames", path=recording.source)
@@ -335,6 +338,8 @@ def simulate(
         client_bus.shutdown()
         motor_bus.shutdown()
     payload = _payload(recording, mode, model, client, simulator, reports, camera_rate_hz)
+    if executed is not None:
+        executed.extend(client.accepted_plans)
     payload["ball"]["loaded_t_s"] = loading.loaded_t_s
     up = loading.pocket_up_max
     payload["ball"]["pocket_up_max"] = up if math.isfinite(up) else None
@@ -390,14 +395,18 @@ def _payload(
         }
     accepted_plan = _accepted_plan(reports, client)
     if plan_json is not None and accepted_plan is not None:
+        first = client.accepted_plans[0]
         plan_json["status"] = accepted_plan.status.value
-        plan_json["solve_time_ms"] = accepted_plan.solve_time_ms
-        if accepted_plan.release is not None:
-            plan_json["release_t_s"] = start_t_s + accepted_plan.release.t_s
+        plan_json["solve_time_ms"] = first.solve_time_ms
+        if accepted_plan.release is not None and first.release is not None:
+            # a re-plan releases at its plan's instant: the first plan's release time
+            plan_json["release_t_s"] = start_t_s + first.release.t_s
             plan_json["ball_velocity_mps"] = accepted_plan.release.ball_velocity_mps.tolist()
             plan_json["ball_speed_mps"] = float(
                 np.linalg.norm(accepted_plan.release.ball_velocity_mps)
             )
+    if plan_json is not None:
+        plan_json["replan"] = _replan_json(reports, client)
     ball = simulator.ball
     release = ball.release if ball is not None else None
     ball_json: dict[str, Any] = {
@@ -460,6 +469,11 @@ def _payload(
             "plans_late": counters.plans_late,
             "plans_failed": counters.plans_failed,
             "plans_rejected": counters.plans_rejected,
+            "replans_requested": counters.replans_requested,
+            "replans_accepted": counters.replans_accepted,
+            "replans_late": counters.replans_late,
+            "replans_failed": counters.replans_failed,
+            "replans_rejected": counters.replans_rejected,
             "motor_faults": counters.motor_faults,
             "hard_stop_contacts": list(simulator.stop_contacts),
         },
@@ -485,7 +499,28 @@ def _planned_intent(client: TeleopClient) -> Intent | None:
 
 
 def _accepted_plan(reports: list[TickReport], client: TeleopClient) -> Plan | None:
-    return client.accepted_plans[0] if client.accepted_plans else None
+    """The plan the arm threw with: the throw's plan, or its re-plan if the client switched."""
+    return client.accepted_plans[-1] if client.accepted_plans else None
+
+
+def _replan_json(reports: list[TickReport], client: TeleopClient) -> dict[str, Any] | None:
+    """The throw's re-plan (``ClientConfig.replan``), if one was asked for."""
+    if not client.replans:
+        return None
+    replan = client.replans[-1]
+    taken = next((r for r in reports if r.replan_outcome is not None), None)
+    return {
+        "t_s": replan.t_s,
+        "t_peak_s": replan.t_peak_s,
+        "hand_speed_mps": replan.hand_speed_mps,
+        "from_speed_mps": replan.from_speed_mps,
+        "speed_mps": replan.speed_mps,
+        "frame": replan.frame,
+        "outcome": None
+        if taken is None or taken.replan_outcome is None
+        else taken.replan_outcome.value,
+        "message": "" if taken is None else taken.replan_message,
+    }
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -63,6 +63,16 @@ class PlanRequest:
         start_dq_rad_s: Joint velocities when the plan starts [rad/s]; ``None`` is rest.
         agility: 0 = faithful (smooth, least effort), 1 = fast and aggressive (short throw).
         timeout_ms: Solve deadline [ms]; ``None`` uses the planner's default.
+        release_frames: Control periods from the plan's start to the release; ``None`` lets the
+            planner choose (by the agility, shorter from a mid-throw start). A *re-plan* sets
+            it: it continues a running plan from that plan's state at a later frame, with the
+            release where the running plan has it.
+        warm_start_ddq_rad_s2: Where the solver may start from: one row per frame of the plan
+            (``release_frames`` plus the planner's braking frames), the joint accelerations
+            [rad/s^2] held over that frame, from ``start_q_rad`` / ``start_dq_rad_s``. A
+            re-plan sends the running plan's own tail (:meth:`Plan.continuation`). ``None``:
+            the planner's tables. Rows that do not fit the planner's discretisation are not
+            used (logged).
     """
 
     azimuth_deg: float
@@ -72,6 +82,8 @@ class PlanRequest:
     start_dq_rad_s: tuple[float, ...] | None = None
     agility: float = 0.5
     timeout_ms: float | None = None
+    release_frames: int | None = None
+    warm_start_ddq_rad_s2: tuple[tuple[float, ...], ...] | None = None
 
     def target_velocity_mps(self) -> np.ndarray:
         """The target ball velocity vector in the base frame [m/s]."""
@@ -174,6 +186,52 @@ class Plan:
     @property
     def duration_s(self) -> float:
         return float(self.t_s[-1]) if self.t_s.size else 0.0
+
+    def continuation(
+        self, frame: int, *, speed_mps: float | None = None, timeout_ms: float | None = None
+    ) -> PlanRequest:
+        """The request that re-plans this plan from its own state at frame ``frame``.
+
+        The new plan starts where this one is at ``frames.t_s[frame]`` (its 1 ms sample there:
+        the planned state at the frame's start), releases at the same instant (``release_frames``
+        is the frames left to this plan's release), aims the same direction, at ``speed_mps``
+        (default: this plan's), and the solver starts from this plan's own accelerations from
+        that frame on (``warm_start_ddq_rad_s2``).
+
+        Raises:
+            ValueError: the plan is not usable, has no request or samples, or ``frame`` is not
+                before its release.
+        """
+        frames = self.frames
+        if not self.status.is_usable or frames is None or self.request is None:
+            raise ValueError(f"a {self.status.value} plan cannot be continued")
+        if not 0 <= frame < frames.release_index:
+            raise ValueError(
+                f"frame={frame} must be in [0, {frames.release_index}) (before the release)"
+            )
+        if self.t_s.size < 2:
+            raise ValueError("the plan carries no samples to continue from")
+        step = float(self.t_s[1] - self.t_s[0])
+        starts = np.rint(frames.t_s[:-1] / step).astype(int)  # the sample at each frame's start
+        if starts[-1] >= self.t_s.size or np.any(
+            np.abs(self.t_s[starts] - frames.t_s[:-1]) > 0.25 * step
+        ):
+            raise ValueError("the plan's samples do not start every frame")
+        i = starts[frame]
+        request = self.request
+        return PlanRequest(
+            azimuth_deg=request.azimuth_deg,
+            elevation_deg=request.elevation_deg,
+            speed_mps=request.speed_mps if speed_mps is None else float(speed_mps),
+            start_q_rad=tuple(float(x) for x in self.q_rad[i]),
+            start_dq_rad_s=tuple(float(x) for x in self.dq_rad_s[i]),
+            agility=request.agility,
+            timeout_ms=timeout_ms,
+            release_frames=frames.release_index - frame,
+            warm_start_ddq_rad_s2=tuple(
+                tuple(float(x) for x in self.ddq_rad_s2[k]) for k in starts[frame:]
+            ),
+        )
 
     def ball_carried(self) -> np.ndarray:
         """For each 1 ms sample, whether the arm still carries the ball (before the release).

@@ -64,6 +64,11 @@ READY_POSE_RAD = (2.0, 0.0, 0.0, 2.4)
 MAX_ABS_AZIMUTH_DEG = 180.0
 MAX_ABS_ELEVATION_DEG = 80.0
 MAX_SPEED_MPS = 50.0
+#: The longest ``PlanRequest.release_frames`` accepted (0.6 s at 100 Hz).
+MAX_RELEASE_FRAMES = 60
+#: The largest warm-start acceleration accepted [rad/s^2] (the arm's fastest throws peak near
+#: 400 rad/s^2; this only rejects the absurd).
+MAX_ABS_WARM_DDQ_RAD_S2 = 10_000.0
 
 #: Building CasADi expressions and solvers is not thread-safe (concurrent construction in two
 #: planner threads crashed the planner service): every planner builds under this lock. Solving
@@ -130,6 +135,11 @@ class PlannerConfig:
             decide which throws get a plan. ``Plan.solve_time_ms`` is wall time either way.
         work_costs: The prices of the ``"work"`` clock (fatrop and IPOPT, which are not
             metered step by step, are charged at their wall time).
+        replan_release_frames: The ``release_frames`` (lowest, highest) that re-plans
+            (:meth:`~throwopt.planner.result.Plan.continuation`) are expected to ask for:
+            :meth:`Planner.warm_up` builds those discretisations and runs one re-plan through
+            each, so that a client's first re-plan does not pay for them (the first solve of a
+            discretisation costs 25-55 ms). Others are built on first use.
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -157,12 +167,19 @@ class PlannerConfig:
     )
     budget_clock: str = "wall"
     work_costs: WorkCosts = field(default_factory=WorkCosts)
+    replan_release_frames: tuple[int, int] = (4, 19)
 
     def __post_init__(self) -> None:
         if self.budget_clock not in BUDGET_CLOCKS:
             raise ValueError(
                 f"PlannerConfig.budget_clock={self.budget_clock!r} must be one of "
                 f"{sorted(BUDGET_CLOCKS)}"
+            )
+        low, high = self.replan_release_frames
+        if not 1 <= low <= high <= MAX_RELEASE_FRAMES:
+            raise ValueError(
+                f"PlannerConfig.replan_release_frames={self.replan_release_frames} must be "
+                f"(low, high) with 1 <= low <= high <= {MAX_RELEASE_FRAMES}"
             )
 
 
@@ -189,6 +206,29 @@ def validate_request(
     if timeout is not None and not (math.isfinite(timeout) and timeout > 0.0):
         # 0 read as "no deadline" (the default 10 s) and NaN as none at all
         raise StateError(f"timeout_ms={timeout} must be a finite number > 0 ms (or None)")
+    frames = request.release_frames
+    if frames is not None and not (
+        isinstance(frames, int)
+        and not isinstance(frames, bool)
+        and 1 <= frames <= MAX_RELEASE_FRAMES
+    ):
+        raise StateError(
+            f"release_frames={frames!r} must be an integer in [1, {MAX_RELEASE_FRAMES}] (or None)"
+        )
+    if request.warm_start_ddq_rad_s2 is not None:
+        try:
+            warm = np.array(request.warm_start_ddq_rad_s2, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise StateError(f"warm_start_ddq_rad_s2 is not a table of numbers: {exc}") from None
+        if warm.ndim != 2 or warm.shape[0] < 1 or warm.shape[1] != model.nq:
+            raise StateError(
+                f"warm_start_ddq_rad_s2 has shape {warm.shape}; expected (frames, {model.nq})"
+            )
+        if not np.all(np.isfinite(warm)) or np.max(np.abs(warm)) > MAX_ABS_WARM_DDQ_RAD_S2:
+            raise StateError(
+                "warm_start_ddq_rad_s2 must be finite and within "
+                f"+-{MAX_ABS_WARM_DDQ_RAD_S2:g} rad/s^2"
+            )
     q = ready_pose if request.start_q_rad is None else request.start_q_rad
     return model.check_state(q, request.start_dq_rad_s, what="start state")
 
@@ -336,12 +376,29 @@ class Planner:
                 else tuple(float(x) for x in start.start_dq_rad_s)
             )
             saved = target.last
-            self.solve(
+            plan = self.solve(
                 PlanRequest(
                     az, el, speed, start_q_rad=q_start, start_dq_rad_s=dq_start, agility=agility
                 )
             )
             target.last = saved
+            if start is not None and plan.status.is_usable and plan.frames is not None:
+                self._warm_replans(plan)
+
+    def _warm_replans(self, plan: Plan) -> None:
+        """One re-plan (:meth:`Plan.continuation`) through each discretisation of
+        ``PlannerConfig.replan_release_frames``, from ``plan``'s own states."""
+        assert plan.frames is not None
+        low, high = self.config.replan_release_frames
+        for n in range(low, high + 1):
+            frame = plan.frames.release_index - n
+            if frame < 0:
+                continue
+            disc = self._discretisation(n)
+            disc.sqp.prepare()
+            saved = disc.last
+            self.solve(plan.continuation(frame))
+            disc.last = saved
 
     @property
     def compile_s(self) -> float:
@@ -390,11 +447,17 @@ class Planner:
         def spent_ms() -> float:
             return (clock() - budget_started) * 1e3
 
-        n_pref = self._horizon(request.agility, dq0)
+        n_pref = (
+            self._horizon(request.agility, dq0)
+            if request.release_frames is None
+            else request.release_frames
+        )
         x0 = np.concatenate([q0, dq0])
         v_target = request.target_velocity_mps()
         attempts: list[str] = []
-        for method, n_throw in self._attempts(n_pref):
+        for method, n_throw in self._attempts(
+            n_pref, keep_release=request.release_frames is not None
+        ):
             if spent_ms() > timeout_ms:
                 return Plan(
                     status=PlanStatus.TIMEOUT,
@@ -463,14 +526,18 @@ class Planner:
             return min(n, self.config.n_throw_moving)
         return n
 
-    def _attempts(self, n_pref: int) -> list[tuple[str, int]]:
+    def _attempts(self, n_pref: int, *, keep_release: bool = False) -> list[tuple[str, int]]:
+        """The solvers to try, with their ``n_throw``: the requested release frame only when
+        the request set it (``keep_release``), else also its neighbours (``n_pref`` +- 4)."""
         out: list[tuple[str, int]] = []
         if self.config.use_sqp:
             out += [("sqp", n_pref), ("sqp-last", n_pref)]
         if self.config.use_fatrop:
             out.append(("fatrop", n_pref))
         if self.config.use_fallback:
-            out += [("ipopt", n_pref), ("ipopt", n_pref + 4), ("ipopt", n_pref - 4)]
+            out.append(("ipopt", n_pref))
+            if not keep_release:
+                out += [("ipopt", n) for n in (n_pref + 4, n_pref - 4) if n >= 1]
         return out
 
     def _discretisation(self, n_throw: int) -> _Discretisation:
@@ -488,6 +555,16 @@ class Planner:
     ) -> np.ndarray | None:
         h = disc.settings.period_s
         frames = min(self.config.adapt_frames, disc.settings.n_throw - 2)
+        if method == "sqp" and request.warm_start_ddq_rad_s2 is not None:
+            given = np.array(request.warm_start_ddq_rad_s2, dtype=float)
+            if given.shape == (disc.sqp.N, self.model.nq):
+                return given  # made from the request's own start state: nothing to bend
+            logger.info(
+                "warm start of %d frames does not fit the %d of n_throw=%d; using the tables",
+                given.shape[0],
+                disc.sqp.N,
+                disc.settings.n_throw,
+            )
         if method == "sqp":
             moving = self.config.warmstart_moving
             if (
