@@ -381,6 +381,25 @@ def test_real_planner_over_zenoh_matches_a_local_solve():
                 remote.plan_with_info(request, timeout_s=1.0)[1].roundtrip_ms for _ in range(20)
             ]
             print(f"real planner via zenoh: roundtrip_ms {_percentiles(rtts)}")
+            # a re-plan (its warm start travels as float32) continues a mid-throw plan
+            moving = PlanRequest(
+                37.544,
+                -34.919,
+                4.527,
+                (2.4759, -0.0315, 1.097, 1.5831),
+                (-5.4651, -0.2967, -5.2413, -4.6131),
+            )
+            running = poll(lambda: remote.plan(moving), timeout_s=30.0)
+            assert running.status.is_usable and running.frames is not None, running.message
+            replan = running.continuation(6, speed_mps=1.03 * moving.speed_mps, timeout_ms=1000.0)
+            continued = remote.plan(replan)
+            assert continued.status.is_usable, continued.message
+            assert continued.frames is not None and continued.release is not None
+            assert continued.frames.release_index == running.frames.release_index - 6
+            assert continued.request is not None and continued.request.release_frames == 14
+            speed = float(np.linalg.norm(continued.release.ball_velocity_mps))
+            assert speed == pytest.approx(replan.speed_mps, rel=1e-4)
+            np.testing.assert_allclose(continued.q_rad[0], running.q_rad[60], atol=1e-6)
         finally:
             zsession.close()
 

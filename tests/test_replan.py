@@ -135,3 +135,20 @@ def test_no_replan_without_the_setting_or_in_manual_mode(model) -> None:
     client, reports, *_ = run_client(model, recording, mode="manual")
     assert client.counters.replans_requested == 0
     assert any(type(e).__name__ == "PeakMeasured" for r in reports for e in r.events)
+
+
+def test_a_peak_measured_before_the_plan_runs_is_used_once_it_runs(model) -> None:
+    """With a 50 ms deadline the plan starts after the hand's peak has been measured: the
+    re-plan is asked for at the plan's first tick, not lost."""
+    port = ReplanPort(model)
+    client, reports, _, _ = run_client(
+        model, recording_for(SEED), port=port, replan=True, deadline_s=0.05
+    )
+    measured = next(
+        r.t_s for r in reports if any(type(e).__name__ == "PeakMeasured" for e in r.events)
+    )
+    engaged = next(r.t_s for r in reports if r.plan_outcome is PlanOutcome.ACCEPTED)
+    assert measured < engaged
+    (replan,) = client.replans
+    assert replan.t_s == pytest.approx(engaged)
+    assert client.counters.replans_accepted == 1, client.counters

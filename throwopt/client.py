@@ -693,6 +693,7 @@ class TeleopClient:
         #: the pending request is a re-plan of this plan, from this frame
         self._replan_of: tuple[Plan, int] | None = None
         self._replanned = False  # one re-plan per throw
+        self._peak: PeakMeasured | None = None  # the throw's measured peak, not yet used
         self.peak_meter = PeakMeter(self.config.peak_meter)
         self._measured: tuple[np.ndarray, np.ndarray] | None = None
         self._latest_arrival_s: float | None = None
@@ -773,7 +774,10 @@ class TeleopClient:
             if isinstance(event, ThrowStarted):
                 intent = self._on_throw_started(now_s, event, commands)
             elif isinstance(event, PeakMeasured):
-                replan = self._maybe_replan(now_s, event)
+                self._peak = event
+        if self._peak is not None:
+            # at once, or once the throw's plan runs (the peak may come before it is due)
+            replan = self._maybe_replan(now_s, self._peak)
         if (
             intent is None
             and outcome in (PlanOutcome.LATE, PlanOutcome.FAILED, PlanOutcome.REJECTED)
@@ -961,13 +965,13 @@ class TeleopClient:
         """Ask for the re-plan of the running plan to the measured peak's speed (step 7 of the
         module docstring), if it may and should be: the re-plan asked for, else ``None``."""
         cfg = self.config
-        if not cfg.replan or cfg.mode != "assist" or self.planner is None:
+        if not cfg.replan or cfg.mode != "assist" or self.planner is None or self._replanned:
+            self._peak = None
             return None
         plan = self.blender.plan
         last = self.blender.last_output
         if (
-            self._replanned
-            or self._pending is not None
+            self._pending is not None
             or self.blender.phase is not BlendPhase.AUTO
             or plan is None
             or plan.request is None
@@ -975,7 +979,10 @@ class TeleopClient:
             or last is None
             or last.plan_index < 0
         ):
-            return None
+            if self.blender.phase is BlendPhase.HANDBACK:
+                self._peak = None  # that throw's plan is over
+            return None  # kept for a plan still to come
+        self._peak = None
         running = plan.request
         try:
             speed = self.speed_map.robot_speed_mps(
@@ -1008,9 +1015,15 @@ class TeleopClient:
             )
             return None
         until_due_s = now_s + horizon_s - self.clock.now_s()
-        request = plan.continuation(
-            frame, speed_mps=speed, timeout_ms=min(cfg.deadline_s, until_due_s) * 1e3
-        )
+        try:
+            request = plan.continuation(
+                frame, speed_mps=speed, timeout_ms=min(cfg.deadline_s, until_due_s) * 1e3
+            )
+        except ValueError as exc:
+            logger.warning(
+                "peak measured at %.3f s: the plan cannot be re-planned (%s)", now_s, exc
+            )
+            return None
         self._replanned = True
         self.counters.replans_requested += 1
         replan = Replan(
@@ -1100,6 +1113,7 @@ class TeleopClient:
         self._throw_forecast = event.forecast
         self._attempts_left = self.config.plan_attempts
         self._replanned = False
+        self._peak = None
         return self._intent_and_request(now_s, event.forecast, commands)
 
     def _may_request_plan(self) -> bool:

@@ -148,6 +148,10 @@ class ThrowOutcome:
             face up enough while the ball waited, see ``throwopt.cli.simulate.LOAD_POCKET_UP``).
         pocket_up_max: The most the pocket faced up while the ball waited (the normal's upward
             component; NaN when the run ended before the ball could go in).
+        replan_outcome: What became of the throw's re-plan to the hand's measured peak
+            (``ClientConfig.replan``: ``accepted``, ``late``...), ``""`` without one.
+        replan_change_pct: The re-plan's robot speed against the running plan's [%] (NaN
+            without one).
     """
 
     mode: str
@@ -170,6 +174,8 @@ class ThrowOutcome:
     plan_start_t_s: float = math.nan
     ball_loaded_t_s: float = math.nan
     pocket_up_max: float = math.nan
+    replan_outcome: str = ""
+    replan_change_pct: float = math.nan
 
     @property
     def is_ball_loaded(self) -> bool:
@@ -260,6 +266,8 @@ class TrialResult:
                 "plan_start_t_s": outcome.plan_start_t_s,
                 "ball_loaded_t_s": outcome.ball_loaded_t_s,
                 "pocket_up_max": outcome.pocket_up_max,
+                "replan_outcome": outcome.replan_outcome,
+                "replan_change_pct": outcome.replan_change_pct,
                 "direction_error_deg": angle_difference_deg(outcome.azimuth_deg, hand.azimuth_deg),
                 "target_distance_m": self.target_distance_m(outcome.mode),
                 "run_time_s": outcome.run_time_s,
@@ -426,6 +434,10 @@ def _outcome(payload: dict[str, Any], run_time_s: float) -> ThrowOutcome:
     nan3 = np.full(3, math.nan)
     is_thrown = measured is not None
     plan = payload.get("plan") or {}
+    replan = plan.get("replan") or {}
+    change = math.nan
+    if replan:
+        change = 100.0 * (float(replan["speed_mps"]) / float(replan["from_speed_mps"]) - 1.0)
     return ThrowOutcome(
         mode=payload["mode"],
         is_thrown=is_thrown,
@@ -447,6 +459,8 @@ def _outcome(payload: dict[str, Any], run_time_s: float) -> ThrowOutcome:
         plan_start_t_s=_finite_or_nan(plan.get("start_t_s")),
         ball_loaded_t_s=_finite_or_nan(ball.get("loaded_t_s")),
         pocket_up_max=_finite_or_nan(ball.get("pocket_up_max")),
+        replan_outcome=str(replan.get("outcome") or ""),
+        replan_change_pct=change,
     )
 
 
@@ -684,6 +698,9 @@ def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
             "manual_thrown": thrown["manual"],
             "assist_thrown": thrown["assist"],
             "plans_accepted": accepted,
+            "replans_accepted": sum(
+                r.assist is not None and r.assist.replan_outcome == "accepted" for r in results
+            ),
             "assist_compared_with_plan": len(plan_dir),
             "ball_lost_before_assist": len(lost),
             "ball_never_loaded": len(not_loaded),

@@ -85,6 +85,10 @@ def _progress(index: int, count: int, result: object) -> None:
     if a is not None and a.plan_outcome and a.plan_outcome != "accepted" and a.plan_message:
         why = a.plan_message
         fate += f": {why if len(why) <= 70 else why[:67] + '...'}"
+    if a is not None and a.replan_outcome:
+        fate += f", re-planned {a.replan_change_pct:+.1f} %"
+        if a.replan_outcome != "accepted":
+            fate += f" ({a.replan_outcome}: the first plan threw)"
     if result.ball_lost_before_assist:
         fate += "; the ball left the head in the wind-up, before the assistance: left out"
     if result.ball_never_loaded:
