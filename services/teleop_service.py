@@ -394,6 +394,7 @@ def build_client(
     max_speed_mps: float | None = None,
     calibration: Calibration | None = None,
     initial_q_rad: np.ndarray | None = None,
+    replan: bool = True,
 ) -> TeleopClient:
     """The client core with the Zenoh planner port on a worker thread."""
     port = None
@@ -409,7 +410,9 @@ def build_client(
             return shipped(azimuth_deg, elevation_deg)
         return 7.0 if max_speed_mps is None else max_speed_mps
 
-    config = ClientConfig(mode=mode, deadline_s=deadline_s, fault_policy=fault_policy)
+    config = ClientConfig(
+        mode=mode, deadline_s=deadline_s, fault_policy=fault_policy, replan=replan
+    )
     return TeleopClient(
         model,
         source=source,
@@ -498,6 +501,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(all: hedged, for two or more planner services)",
     )
     parser.add_argument("--fault-policy", choices=[p.value for p in FaultPolicy], default="hold")
+    parser.add_argument(
+        "--no-replan",
+        action="store_true",
+        help="do not re-plan the running plan to the hand's measured peak speed "
+        "(ClientConfig.replan)",
+    )
     parser.add_argument(
         "--max-speed-mps",
         type=positive_float,
@@ -620,6 +629,7 @@ def run(args: argparse.Namespace) -> int:
             max_speed_mps=args.max_speed_mps,
             calibration=calibration,
             initial_q_rad=q0,
+            replan=not args.no_replan,
         )
         service = TeleopService(client, publisher, clock)
         print(json.dumps({"event": "ready", "name": name, "mode": args.client_mode}), flush=True)

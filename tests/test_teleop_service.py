@@ -82,6 +82,9 @@ def test_planner_killed_mid_run_client_stays_manual_and_uses_it_again_when_back(
             endpoint(teleop_port),
             "--name",
             name,
+            # every plan reply here is a throw's first plan: a re-plan's reply would mean a
+            # plan still running when the planner is killed (it would run on, as it should)
+            "--no-replan",
         ]
     )
     zsession = session(connect=[endpoint(teleop_port)])
@@ -107,6 +110,7 @@ def test_planner_killed_mid_run_client_stays_manual_and_uses_it_again_when_back(
         stopped = teleop.wait_event("stopped", 10.0)
         counters = stopped["counters"]
         assert counters["motor_faults"] == 0 and counters["plans_requested"] >= 3
+        assert counters["replans_requested"] == 0  # --no-replan
         print(
             f"teleop counters {counters}, late ticks {stopped['late_ticks']} of {stopped['ticks']}"
         )
