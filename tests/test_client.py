@@ -58,6 +58,7 @@ def run_client(
     late_s=0.0,
     source=None,
     duration_s=None,
+    skip_ticks=(),
     **config,
 ):
     # the double's plans are not optimal throws and it cannot continue one: re-plans (tested
@@ -96,8 +97,9 @@ def run_client(
             if silent_at_s is not None and now >= silent_at_s:
                 silent = silent_ticks is None or now < silent_at_s + (silent_ticks - 0.5) * 0.01
                 motors.set_silent(model.arm.can_ids[2], silent)
-            reports.append(client.tick(now))
-            states.append((now, simulator.q_rad.copy(), simulator.dq_rad_s.copy()))
+            if k not in skip_ticks:  # a skipped tick: the loop ran late by a whole period
+                reports.append(client.tick(now))
+                states.append((now, simulator.q_rad.copy(), simulator.dq_rad_s.copy()))
             simulator.advance(0.01)
         held = [motors.held_command(i) for i in model.arm.can_ids]
     finally:

@@ -152,3 +152,28 @@ def test_a_peak_measured_before_the_plan_runs_is_used_once_it_runs(model) -> Non
     (replan,) = client.replans
     assert replan.t_s == pytest.approx(engaged)
     assert client.counters.replans_accepted == 1, client.counters
+
+
+def test_a_replan_due_at_a_skipped_tick_joins_at_its_frame_for_the_next(model) -> None:
+    """A real-time loop that misses the tick a re-plan was due at: at the next tick the
+    re-plan takes over at its frame for that instant (the setpoints go on, the release keeps
+    its instant), not at its frame 0 (which would step the arm back by a frame of motion)."""
+    recording = recording_for(SEED)
+    client, reports, _, _ = run_client(model, recording, port=ReplanPort(model), replan=True)
+    due = next(r.t_s for r in reports if r.replan_outcome is PlanOutcome.ACCEPTED)
+    t0 = float(recording.t_s[0])
+    skipped = round((due - t0) / 0.01)
+    client, reports, _, _ = run_client(
+        model, recording, port=ReplanPort(model), replan=True, skip_ticks={skipped}
+    )
+    (taken,) = [r for r in reports if r.replan_outcome is not None]
+    assert taken.replan_outcome is PlanOutcome.ACCEPTED, taken.replan_message
+    assert taken.t_s == pytest.approx(due + 0.01)
+    first, second = client.accepted_plans
+    assert second.frames is not None and first.frames is not None
+    assert taken.output is not None and taken.output.plan_index == 1
+    np.testing.assert_array_equal(taken.output.q_auto_rad, second.frames.q_rad[1])
+    (replan,) = client.replans
+    ratio = np.abs(np.diff([r.output.q_cmd_rad for r in reports if r.output is not None], axis=0))
+    assert np.all(ratio <= model.max_dq_rad_s * 0.01 * 2 + 1e-9)  # two periods across the skip
+    assert replan.frame + second.frames.release_index == first.frames.release_index

@@ -1067,6 +1067,7 @@ class TeleopClient:
         if now_s < self._pending_start_s - 1e-9:
             return None, ""
         pending, self._pending = self._pending, None
+        late = 0
         base, frame = self._replan_of
         self._replan_of = None
         reply = pending.poll(now_s)
@@ -1083,25 +1084,42 @@ class TeleopClient:
             outcome = PlanOutcome.FAILED
             message = f"{reply.plan.status.value}: {reply.plan.message}"
         else:
+            # the running plan's frame this tick sends: ``frame`` on time; a tick that ran
+            # late (a real-time loop) is further on, and the re-plan then joins at its own
+            # frame for this instant, so that the setpoints go on instead of stepping back
             index = round((now_s - self.blender.start_s) / self.config.period_s)
+            late = index - frame
+            frames = reply.plan.frames
+            last = self.blender.last_output
             if self.blender.phase is not BlendPhase.AUTO or self.blender.plan is not base:
                 outcome = PlanOutcome.REJECTED
                 message = f"the plan it continues is no longer running ({self.blender.phase.value})"
-            elif index != frame:
+            elif frames is None or not 0 <= late < frames.release_index or last is None:
                 outcome = PlanOutcome.REJECTED
                 message = f"due at the running plan's frame {index}, made for frame {frame}"
             else:
                 check = self.checker.check(reply.plan, self._pending_request)
+                step = np.abs(frames.q_rad[late] - last.q_auto_rad)
+                limit = self.model.max_dq_rad_s * self.config.period_s
                 if not check.is_ok:
                     outcome = PlanOutcome.REJECTED
                     message = f"rejected by the client's check: {check.reason}"
+                elif np.any(step > limit):
+                    j = int(np.argmax(step / limit))
+                    outcome = PlanOutcome.REJECTED
+                    message = (
+                        f"joining {late} frame(s) late, {self.model.joint_names[j]} would step "
+                        f"{step[j]:.4f} rad, more than {limit[j]:.4f} rad in one tick"
+                    )
             if outcome is PlanOutcome.REJECTED:
                 self.counters.replans_rejected += 1
         if outcome is not PlanOutcome.ACCEPTED or reply is None:
             logger.warning("re-plan %s; the running plan goes on", message)
             return outcome, message
         plan = reply.plan
-        self.blender.switch(plan, start_s=now_s)
+        if late:
+            logger.info("re-plan due at frame %d joins %d frame(s) late", frame, late)
+        self.blender.switch(plan, start_s=self.blender.start_s + frame * self.config.period_s)
         self.accepted_plans.append(plan)
         self.counters.replans_accepted += 1
         return PlanOutcome.ACCEPTED, plan.message
