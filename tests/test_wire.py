@@ -256,6 +256,10 @@ def test_encode_request_rejects_bad_values_before_sending() -> None:
         encode_request(PlanRequest(0.0, 0.0, -2.0))
     with pytest.raises(WireError):
         encode_request(PlanRequest(0.0, 0.0, 2.0, start_q_rad=(0.0, 0.0)))
+    with pytest.raises(WireError):
+        encode_request(PlanRequest(0.0, 0.0, 2.0, warm_start_ddq_rad_s2=((0.0,) * 4, (0.0,))))
+    with pytest.raises(WireError):
+        encode_request(PlanRequest(0.0, 0.0, 2.0, release_frames=0))
 
 
 def test_a_replan_request_round_trips_with_its_warm_start_as_float32() -> None:

@@ -550,7 +550,10 @@ def encode_request(request: PlanRequest) -> bytes:
     The request is checked against the same sanity bounds as on the service side, so a bad
     request fails here (:class:`WireError`) without a round trip.
     """
-    fields = _request_fields(request)
+    try:
+        fields = _request_fields(request)
+    except (TypeError, ValueError) as exc:  # e.g. a ragged warm-start table
+        raise WireError(ErrorCode.MALFORMED, f"plan request: {exc}") from None
     for name in ("azimuth_deg", "elevation_deg", "speed_mps", "agility", "timeout_ms"):
         value = fields[name]
         if value is not None and not math.isfinite(value):
