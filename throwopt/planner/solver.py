@@ -383,15 +383,14 @@ class Planner:
             )
             target.last = saved
             if start is not None and plan.status.is_usable and plan.frames is not None:
-                self._warm_replans(plan)
+                self._warm_replans(plan, plan.frames.release_index)
 
-    def _warm_replans(self, plan: Plan) -> None:
+    def _warm_replans(self, plan: Plan, release_index: int) -> None:
         """One re-plan (:meth:`Plan.continuation`) through each discretisation of
         ``PlannerConfig.replan_release_frames``, from ``plan``'s own states."""
-        assert plan.frames is not None
         low, high = self.config.replan_release_frames
         for n in range(low, high + 1):
-            frame = plan.frames.release_index - n
+            frame = release_index - n
             if frame < 0:
                 continue
             disc = self._discretisation(n)
