@@ -439,6 +439,11 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
                 f"{result.trial.hand.azimuth_deg:+6.1f} deg  manual {m.azimuth_deg:+7.1f} deg "
                 f"{m.speed_mps:5.2f} m/s  assist {a.azimuth_deg:+7.1f} deg {a.speed_mps:5.2f} "
                 f"m/s  plan {a.plan_outcome or '-'}"
+                + (
+                    f", re-plan {a.replan_outcome} ({a.replan_change_pct:+.1f} %)"
+                    if a.replan_outcome
+                    else ""
+                )
             )
 
         experiment = run_experiment(
