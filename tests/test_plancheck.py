@@ -132,6 +132,21 @@ def test_a_plan_for_another_request_is_rejected(checker, plan) -> None:
         assert name in result.reason
     result = checker.check(dataclasses.replace(plan, request=None), sent)
     assert not result.is_ok and "which request" in result.reason
+    # a re-plan's release frame: the echo must say it, and the frames must release there
+    result = checker.check(plan, dataclasses.replace(sent, release_frames=7))
+    assert not result.is_ok and "release_frames" in result.reason
+    assert plan.frames is not None
+    frames = plan.frames.release_index
+    for asked, ok in ((frames, True), (frames + 1, False)):
+        request = dataclasses.replace(sent, release_frames=asked)
+        echoed = dataclasses.replace(plan, request=request)
+        result = checker.check(echoed, request)
+        assert result.is_ok is ok, result.reason
+        if not ok:
+            assert f"releases at frame {frames}" in result.reason
+    # the warm start is a hint: it may differ
+    hinted = dataclasses.replace(sent, warm_start_ddq_rad_s2=((0.0,) * 4,))
+    assert checker.check(plan, hinted).is_ok
 
 
 def test_frames_that_begin_away_from_the_start_are_rejected(model, checker, plan) -> None:
