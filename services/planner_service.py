@@ -99,14 +99,15 @@ class ServiceStats:
     reply_failures: int
 
 
-def default_planner_factory() -> Callable[[], PlannerLike]:
+def default_planner_factory(budget_clock: str = "wall") -> Callable[[], PlannerLike]:
     """``throwopt.planner.Planner`` on one shared, loaded model, with the shipped envelope table
-    (requests beyond reach are answered ``infeasible`` at once)."""
+    (requests beyond reach are answered ``infeasible`` at once), its deadlines counted by
+    ``budget_clock`` (``PlannerConfig.budget_clock``: ``"wall"`` beside a robot)."""
     from throwopt.model import load_model
     from throwopt.planner.factory import default_planner
 
     model = load_model()
-    return lambda: default_planner(model)
+    return lambda: default_planner(model, budget_clock=budget_clock)
 
 
 def load_factory(spec: str) -> Callable[[], PlannerLike]:
@@ -439,6 +440,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="build planners with this callable instead of throwopt.planner.Planner",
     )
     parser.add_argument(
+        "--budget-clock",
+        choices=("wall", "thread", "work"),
+        default="wall",
+        help="what a request's deadline counts (default wall: beside a robot a plan is late by "
+        "the wall clock); work or thread for an offline, lock-step experiment that models a "
+        "planner with its budget to itself (throwopt demo's experiment)",
+    )
+    parser.add_argument(
         TEST_DELAY_OPTION,
         type=float,
         default=0.0,
@@ -452,8 +461,12 @@ def run(args: argparse.Namespace) -> int:
     serving and ``{"event": "stopped", ...}`` at the end."""
     settings = settings_from_args(args)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    if args.planner_factory and args.budget_clock != "wall":
+        raise ConfigError("--budget-clock is for the default planner, not --planner-factory")
     factory = (
-        load_factory(args.planner_factory) if args.planner_factory else default_planner_factory()
+        load_factory(args.planner_factory)
+        if args.planner_factory
+        else default_planner_factory(args.budget_clock)
     )
     stop = threading.Event()
 

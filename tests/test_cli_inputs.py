@@ -75,6 +75,17 @@ CASES = {
         "--synthetic",
     ),
     "no plans to bench": (lambda d: ["bench", "plan", "--n", "0"], "--n"),
+    "a budget clock for a planner of one's own": (
+        lambda d: [
+            "serve",
+            "planner",
+            "--budget-clock",
+            "work",
+            "--planner-factory",
+            "service_doubles:FakePlanner",
+        ],
+        "--budget-clock",
+    ),
     "recorded -1 (dropped the last one)": (
         lambda d: ["evaluate", "--recorded", "-1"],
         "--recorded",

@@ -84,7 +84,8 @@ def test_demo_short_mode_leaves_a_report_and_no_process(tmp_path) -> None:
     assert "[1/4] planner service" in stdout and "[4/4] report" in stdout
     assert "summary" in stdout and "report:" in stdout
     pids = _pids(stdout)
-    assert len(pids) == 2, stdout
+    assert len(pids) == 3, stdout  # the live run's planner service, the teleop client, the
+    # experiment's planner service
     assert not any(_alive(p) for p in pids), "a child outlived the demo"
     report = (out / "report.md").read_text()
     pngs = sorted(out.glob("*.png"))

@@ -496,3 +496,41 @@ def test_the_warm_up_query_checks_that_a_planner_answers(caplog):
             assert not answered.is_error_reply
     finally:
         zsession.close()
+
+
+def test_a_service_on_the_work_clock_plans_as_the_in_process_work_planner():
+    """``serve planner --budget-clock work`` (the demo's experiment): the same plan as
+    ``throwopt evaluate``'s in-process planner on its work clock, for a hard mid-throw start
+    with a 10 ms budget, whatever the machine's stalls."""
+    from throwopt.cli.simulate import planner_for_latency
+    from throwopt.model import load_model
+
+    request = PlanRequest(
+        -1.9, -35.656, 5.782, (3.0215, 0.3092, -0.0136, 1.8477), (-1.2325, -0.5215, 0.11, -4.311)
+    )
+    local = planner_for_latency(load_model(), 0.01)(
+        dataclasses.replace(request, timeout_ms=10.0), 0.01
+    )
+    port = free_port()
+    with planner_process(
+        port, "--samples-dtype", "f8", "--budget-clock", "work", factory=None
+    ) as process:
+        process.wait_event("ready", 120.0)
+        zsession = session(connect=[endpoint(port)])
+        try:
+            remote = ZenohPlanner(zsession, timeout_s=5.0)
+            # a generous query budget: the service keeps its queue and reply margin out of it
+            plans = [
+                poll(
+                    lambda: remote.plan(dataclasses.replace(request, timeout_ms=20.0)),
+                    timeout_s=30.0,
+                )
+                for _ in range(2)
+            ]
+        finally:
+            zsession.close()
+    assert local.status.is_usable, local.message
+    for plan in plans:
+        assert plan.status is local.status and plan.iterations == local.iterations, plan.message
+        assert plan.frames is not None and local.frames is not None
+        np.testing.assert_allclose(plan.frames.q_rad, local.frames.q_rad, atol=1e-9)

@@ -11,8 +11,12 @@ error):
    with Pinocchio, telemetry published; this process subscribes to it and shows progress;
 3. **the experiment** — recorded (``../shared/data/mocap``, when present) and synthetic throws
    replayed through the client and the simulated robot in lock-step, in manual and in assist mode,
-   planned by the same planner service over Zenoh; the ball filmed at 140 Hz and measured as the
-   study did (:mod:`throwopt.evaluate`);
+   planned over Zenoh by a second planner service (started when the live run's has stopped) whose
+   deadlines count a budget of priced work, as ``throwopt evaluate``'s planner does
+   (``serve planner --budget-clock work``): the same plans on every run and machine, where the
+   wall clock let this VM's stalls decide which throws got one (one run of the same code lost a
+   plan and a re-plan, and its rank fell from 0.976 to 0.905); the ball filmed at 140 Hz and
+   measured as the study did (:mod:`throwopt.evaluate`). The live run is the real-time test;
 4. **the report** — ``DIR/report.md`` with the experiment's figures (:mod:`throwopt.report`) and
    the live run's telemetry (``live.png``).
 
@@ -178,6 +182,9 @@ class DemoSettings:
             ``None``: the planner's envelope table.
         planner_latency_s: In the lock-step experiment, count this planning latency instead of
             the measured round trip [s].
+        experiment_budget_clock: What the experiment's planner service counts its deadlines by
+            (``serve planner --budget-clock``): ``"work"`` (the default, as ``throwopt
+            evaluate``) or ``"wall"`` (with the measured latency: the wall clock throughout).
         start_timeout_s: How long a child may take to get ready [s].
         extra_pythonpath: Prepended to the children's PYTHONPATH (tests: their doubles).
     """
@@ -191,6 +198,7 @@ class DemoSettings:
     mocap_dir: Path | None = None
     max_speed_mps: float | None = None
     planner_latency_s: float | None = None
+    experiment_budget_clock: str = "work"
     start_timeout_s: float = 120.0
     extra_pythonpath: tuple[str, ...] = ()
 
@@ -335,6 +343,7 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
     children: list[ChildProcess] = []
     pids: dict[str, int] = {}
     session = None
+    experiment_session = None
     subscriber = None
     log = _TelemetryLog()
     try:
@@ -410,7 +419,24 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
         timings["live"] = time.perf_counter() - start
         tell(f"      teleop stopped: {live['telemetry']}, late ticks {live['late_ticks']}")
 
-        zenoh_planner = ZenohPlanner(session)
+        planner.stop()
+        logger.info("live planner service pid %d stopped", planner.pid)
+        experiment_ep = _endpoint(free_port())
+        args = ["serve", "planner", "--listen", experiment_ep]
+        if settings.planner_factory:
+            args += ["--planner-factory", settings.planner_factory]
+        else:
+            args += ["--budget-clock", settings.experiment_budget_clock]
+        experiment_planner = ChildProcess(args, name="experiment planner service", env=env)
+        children.append(experiment_planner)
+        pids["experiment_planner"] = experiment_planner.pid
+        tell(
+            f"[3/4] planner service for the experiment: pid {experiment_planner.pid}, "
+            f"{experiment_ep} (its deadlines count {settings.experiment_budget_clock} time)"
+        )
+        experiment_planner.wait_event("ready", settings.start_timeout_s)
+        experiment_session = open_session(SessionSettings(connect=(experiment_ep,)))
+        zenoh_planner = ZenohPlanner(experiment_session)
 
         def solve(request: PlanRequest, deadline_s: float) -> Plan:
             # lock-step: the wall clock is not the robot's; wait for the service's answer, and
@@ -430,7 +456,7 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
             if message:
                 skipped.append(message)
                 tell(f"      {message}")
-        tell(f"[3/4] experiment: {len(trials)} trials x (manual, assist), planned over Zenoh")
+        tell(f"      experiment: {len(trials)} trials x (manual, assist), planned over Zenoh")
 
         def progress(index: int, count: int, result: Any) -> None:
             a, m = result.assist, result.manual
@@ -484,6 +510,8 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
                 subscriber.undeclare()
         if session is not None:
             session.close()
+        if experiment_session is not None:
+            experiment_session.close()
         for child in reversed(children):
             code = child.stop()
             logger.info("%s pid %d exited with %s", child.name, child.pid, code)

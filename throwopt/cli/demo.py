@@ -42,7 +42,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--measured-latency",
         action="store_true",
-        help="count the planner's measured latency (a plan later than the deadline leaves the arm manual)",
+        help="count the planner's measured latency (a plan later than the deadline leaves the arm "
+        "manual), and let the experiment's planner service count its deadlines by the wall clock",
     )
     parser.set_defaults(func=run)
 
@@ -70,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
                 planner_latency_s=None
                 if args.planner_latency_ms is None or args.measured_latency
                 else args.planner_latency_ms * 1e-3,
+                experiment_budget_clock="wall" if args.measured_latency else "work",
             ),
             say=lambda line: print(line, flush=True),
         )
