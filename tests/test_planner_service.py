@@ -297,7 +297,9 @@ def test_a_hedged_query_takes_the_first_usable_plan_of_two_planners():
             assert plan.status is PlanStatus.FAILED and info.is_error_reply
             assert plan.message.startswith("planner_failed: fake"), plan.message
             # and within the deadline nothing usable: the broken planner's answer, not silence
-            plan = hedged.plan(REQUEST, timeout_s=0.010)
+            # (18 ms: the slow one sleeps 20 ms; this test failed once in a full run of the
+            # suite with 10 ms here, and passed alone three times after)
+            plan = hedged.plan(REQUEST, timeout_s=0.018)
             assert plan.status is PlanStatus.FAILED and "broken on purpose" in plan.message
         finally:
             zsession.close()
