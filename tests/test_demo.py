@@ -100,6 +100,7 @@ def test_demo_short_mode_leaves_a_report_and_no_process(tmp_path) -> None:
         f"{live['throws_detected']} throw(s) detected, {live['plans_accepted']} plan(s) "
         f"accepted. Of the plan requests, {live['plans_late']} were not back" in report
     )
+    assert "planned over Zenoh by a second planner service (pid" in report
     print(f"short demo in {elapsed:.1f} s")
 
 

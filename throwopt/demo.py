@@ -489,6 +489,20 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
             f"separate processes over Zenoh on 127.0.0.1; {settings.live_s:g} s of a synthetic "
             f"operator. Telemetry: {live['telemetry']}; client counters: {live['counters']}.\n\n"
             + _live_outcome(live["counters"])
+            + f"\n\nThe experiment above was planned over Zenoh by a second planner service (pid "
+            f"{pids['experiment_planner']}) whose deadlines count "
+            + (
+                "the planner factory's own time"
+                if settings.planner_factory
+                else f"{settings.experiment_budget_clock} time"
+                + (
+                    " (a 10 ms budget of priced work, as `throwopt evaluate`'s planner: the same "
+                    "plans on every run and machine)"
+                    if settings.experiment_budget_clock == "work"
+                    else ""
+                )
+            )
+            + "; the live run's service counts the wall clock, as beside a robot."
         )
         report = write_report(
             experiment,
