@@ -13,7 +13,9 @@ error):
    replayed through the client and the simulated robot in lock-step, in manual and in assist mode,
    planned over Zenoh by a second planner service (started when the live run's has stopped) whose
    deadlines count a budget of priced work, as ``throwopt evaluate``'s planner does
-   (``serve planner --budget-clock work``): the same plans on every run and machine, where the
+   (``serve planner --budget-clock work``): the same plans on every run and machine (but for
+   the queue's wall time the service takes out of each budget: one throw of 8 differed by
+   0.01 deg between two fresh clones), where the
    wall clock let this VM's stalls decide which throws got one (one run of the same code lost a
    plan and a re-plan, and its rank fell from 0.976 to 0.905); the ball filmed at 140 Hz and
    measured as the study did (:mod:`throwopt.evaluate`). The live run is the real-time test;
@@ -497,7 +499,8 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
                 else f"{settings.experiment_budget_clock} time"
                 + (
                     " (a 10 ms budget of priced work, as `throwopt evaluate`'s planner: the same "
-                    "plans on every run and machine)"
+                    "plans on every run and machine, but for the queue's wall time the service "
+                    "takes out of each budget)"
                     if settings.experiment_budget_clock == "work"
                     else ""
                 )
