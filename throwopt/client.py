@@ -914,21 +914,11 @@ class TeleopClient:
         if self._pending is None or now_s < self._pending_start_s - 1e-9:
             return None, None, ""
         pending, self._pending = self._pending, None
-        reply = pending.poll(now_s)
-        if reply is None or reply.arrived_s > self._pending_start_s + 1e-9:
-            pending.cancel()
-            self.counters.plans_late += 1
-            message = f"late: due at {self._pending_start_s:.3f} s, " + (
-                "not arrived" if reply is None else f"arrived at {reply.arrived_s:.4f} s"
-            )
+        plan, outcome, message = self._arrived_plan(pending, now_s)
+        if plan is None:
+            self._count("plans", outcome)
             logger.warning("plan %s; staying manual", message)
-            return PlanOutcome.LATE, None, message
-        plan = reply.plan
-        if not plan.status.is_usable:
-            self.counters.plans_failed += 1
-            message = f"{plan.status.value}: {plan.message}"
-            logger.warning("plan %s; staying manual", message)
-            return PlanOutcome.FAILED, None, message
+            return outcome, None, message
         check = self.checker.check(plan, self._pending_request)
         if not check.is_ok:
             self.counters.plans_rejected += 1
@@ -944,6 +934,27 @@ class TeleopClient:
         self.accepted_plans.append(plan)
         self.counters.plans_accepted += 1
         return PlanOutcome.ACCEPTED, check, plan.message
+
+    def _arrived_plan(
+        self, pending: PendingPlan, now_s: float
+    ) -> tuple[Plan | None, PlanOutcome, str]:
+        """The usable plan that ``pending`` brought by its due time; else ``None``, with
+        :attr:`PlanOutcome.LATE` (not back by then: cancelled) or ``FAILED`` and why."""
+        reply = pending.poll(now_s)
+        if reply is None or reply.arrived_s > self._pending_start_s + 1e-9:
+            pending.cancel()
+            message = f"late: due at {self._pending_start_s:.3f} s, " + (
+                "not arrived" if reply is None else f"arrived at {reply.arrived_s:.4f} s"
+            )
+            return None, PlanOutcome.LATE, message
+        if not reply.plan.status.is_usable:
+            return None, PlanOutcome.FAILED, f"{reply.plan.status.value}: {reply.plan.message}"
+        return reply.plan, PlanOutcome.ACCEPTED, ""
+
+    def _count(self, kind: str, outcome: PlanOutcome) -> None:
+        """One more in ``ClientCounters.<kind>_<outcome>`` (``kind``: plans or replans)."""
+        name = f"{kind}_{outcome.value}"
+        setattr(self.counters, name, getattr(self.counters, name) + 1)
 
     def _start_horizon_s(self, now_s: float) -> float | None:
         """How long after ``now_s`` a plan asked for now starts [s]: at the first tick at least
@@ -1067,62 +1078,55 @@ class TeleopClient:
         if now_s < self._pending_start_s - 1e-9:
             return None, ""
         pending, self._pending = self._pending, None
-        late = 0
         base, frame = self._replan_of
         self._replan_of = None
-        reply = pending.poll(now_s)
-        outcome, message = PlanOutcome.ACCEPTED, ""
-        if reply is None or reply.arrived_s > self._pending_start_s + 1e-9:
-            pending.cancel()
-            self.counters.replans_late += 1
-            outcome = PlanOutcome.LATE
-            message = f"late: due at {self._pending_start_s:.3f} s, " + (
-                "not arrived" if reply is None else f"arrived at {reply.arrived_s:.4f} s"
+        plan, outcome, message = self._arrived_plan(pending, now_s)
+        if plan is None:
+            return self._replan_not_taken(outcome, message)
+        blender = self.blender
+        if blender.phase is not BlendPhase.AUTO or blender.plan is not base:
+            return self._replan_not_taken(
+                PlanOutcome.REJECTED,
+                f"the plan it continues is no longer running ({blender.phase.value})",
             )
-        elif not reply.plan.status.is_usable:
-            self.counters.replans_failed += 1
-            outcome = PlanOutcome.FAILED
-            message = f"{reply.plan.status.value}: {reply.plan.message}"
-        else:
-            # the running plan's frame this tick sends: ``frame`` on time; a tick that ran
-            # late (a real-time loop) is further on, and the re-plan then joins at its own
-            # frame for this instant, so that the setpoints go on instead of stepping back
-            index = round((now_s - self.blender.start_s) / self.config.period_s)
-            late = index - frame
-            frames = reply.plan.frames
-            last = self.blender.last_output
-            if self.blender.phase is not BlendPhase.AUTO or self.blender.plan is not base:
-                outcome = PlanOutcome.REJECTED
-                message = f"the plan it continues is no longer running ({self.blender.phase.value})"
-            elif frames is None or not 0 <= late < frames.release_index or last is None:
-                outcome = PlanOutcome.REJECTED
-                message = f"due at the running plan's frame {index}, made for frame {frame}"
-            else:
-                check = self.checker.check(reply.plan, self._pending_request)
-                step = np.abs(frames.q_rad[late] - last.q_auto_rad)
-                limit = self.model.max_dq_rad_s * self.config.period_s
-                if not check.is_ok:
-                    outcome = PlanOutcome.REJECTED
-                    message = f"rejected by the client's check: {check.reason}"
-                elif np.any(step > limit):
-                    j = int(np.argmax(step / limit))
-                    outcome = PlanOutcome.REJECTED
-                    message = (
-                        f"joining {late} frame(s) late, {self.model.joint_names[j]} would step "
-                        f"{step[j]:.4f} rad, more than {limit[j]:.4f} rad in one tick"
-                    )
-            if outcome is PlanOutcome.REJECTED:
-                self.counters.replans_rejected += 1
-        if outcome is not PlanOutcome.ACCEPTED or reply is None:
-            logger.warning("re-plan %s; the running plan goes on", message)
-            return outcome, message
-        plan = reply.plan
+        # the running plan's frame this tick sends: ``frame`` on time; a tick that ran late (a
+        # real-time loop) is further on, and the re-plan then joins at its own frame for this
+        # instant, so that the setpoints go on instead of stepping back
+        index = round((now_s - blender.start_s) / self.config.period_s)
+        late = index - frame
+        frames = plan.frames
+        last = blender.last_output
+        if frames is None or not 0 <= late < frames.release_index or last is None:
+            return self._replan_not_taken(
+                PlanOutcome.REJECTED,
+                f"due at the running plan's frame {index}, made for frame {frame}",
+            )
+        check = self.checker.check(plan, self._pending_request)
+        if not check.is_ok:
+            return self._replan_not_taken(
+                PlanOutcome.REJECTED, f"rejected by the client's check: {check.reason}"
+            )
+        step = np.abs(frames.q_rad[late] - last.q_auto_rad)
+        limit = self.model.max_dq_rad_s * self.config.period_s
+        if np.any(step > limit):
+            j = int(np.argmax(step / limit))
+            return self._replan_not_taken(
+                PlanOutcome.REJECTED,
+                f"joining {late} frame(s) late, {self.model.joint_names[j]} would step "
+                f"{step[j]:.4f} rad, more than {limit[j]:.4f} rad in one tick",
+            )
         if late:
             logger.info("re-plan due at frame %d joins %d frame(s) late", frame, late)
-        self.blender.switch(plan, start_s=self.blender.start_s + frame * self.config.period_s)
+        blender.switch(plan, start_s=blender.start_s + frame * self.config.period_s)
         self.accepted_plans.append(plan)
         self.counters.replans_accepted += 1
         return PlanOutcome.ACCEPTED, plan.message
+
+    def _replan_not_taken(self, outcome: PlanOutcome, message: str) -> tuple[PlanOutcome, str]:
+        """Count and log a re-plan that is not taken; the running plan goes on."""
+        self._count("replans", outcome)
+        logger.warning("re-plan %s; the running plan goes on", message)
+        return outcome, message
 
     def _on_throw_started(
         self, now_s: float, event: ThrowStarted, commands: Sequence[MotorCommand]

@@ -348,13 +348,22 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
     experiment_session = None
     subscriber = None
     log = _TelemetryLog()
-    try:
-        args = ["serve", "planner", "--listen", planner_ep]
+
+    def start_planner(endpoint: str, key: str, name: str, budget_clock: str) -> ChildProcess:
+        """``throwopt serve planner`` on ``endpoint``, its deadlines counted by
+        ``budget_clock`` (a planner factory of the settings' counts its own)."""
+        args = ["serve", "planner", "--listen", endpoint]
         if settings.planner_factory:
             args += ["--planner-factory", settings.planner_factory]
-        planner = ChildProcess(args, name="planner service", env=env)
-        children.append(planner)
-        pids["planner"] = planner.pid
+        else:
+            args += ["--budget-clock", budget_clock]
+        child = ChildProcess(args, name=name, env=env)
+        children.append(child)
+        pids[key] = child.pid
+        return child
+
+    try:
+        planner = start_planner(planner_ep, "planner", "planner service", "wall")
         tell(f"[1/4] planner service: pid {planner.pid}, {planner_ep} (warming up)")
         planner.wait_event("ready", settings.start_timeout_s)
         timings["planner_ready"] = time.perf_counter() - start
@@ -424,14 +433,12 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
         planner.stop()
         logger.info("live planner service pid %d stopped", planner.pid)
         experiment_ep = _endpoint(free_port())
-        args = ["serve", "planner", "--listen", experiment_ep]
-        if settings.planner_factory:
-            args += ["--planner-factory", settings.planner_factory]
-        else:
-            args += ["--budget-clock", settings.experiment_budget_clock]
-        experiment_planner = ChildProcess(args, name="experiment planner service", env=env)
-        children.append(experiment_planner)
-        pids["experiment_planner"] = experiment_planner.pid
+        experiment_planner = start_planner(
+            experiment_ep,
+            "experiment_planner",
+            "experiment planner service",
+            settings.experiment_budget_clock,
+        )
         tell(
             f"[3/4] planner service for the experiment: pid {experiment_planner.pid}, "
             f"{experiment_ep} (its deadlines count {settings.experiment_budget_clock} time)"

@@ -91,7 +91,6 @@ class PeakMeter:
         self._keep_s = keep_s
         self._t: deque[float] = deque()
         self._p: deque[np.ndarray] = deque()
-        self._armed_from_s = math.nan
         self._started_s = math.nan
         self._next_s = -math.inf  # the first sample time not yet evaluated
         self._best = -math.inf
@@ -105,8 +104,7 @@ class PeakMeter:
         """Measure the throw that started at ``t_s`` [s] (its samples from ``lookback_s``
         before it)."""
         self._started_s = float(t_s)
-        self._armed_from_s = float(t_s) - self.config.lookback_s
-        self._next_s = self._armed_from_s
+        self._next_s = float(t_s) - self.config.lookback_s
         self._best = -math.inf
         self._best_t = math.nan
 
