@@ -249,10 +249,14 @@ class FakeMotive:
             message_id, _size = struct.unpack_from("<HH", data)
             with self._lock:
                 self.requests[message_id] += 1
-                if message_id in (NAT_CONNECT, NAT_KEEPALIVE):
-                    self._clients[address] = time.monotonic()
             if message_id == NAT_CONNECT:
+                # the reply before the client gets frames: natnet 0.3.0 reads a frame that comes
+                # before it knows the server's version as a TypeError in connect() (one run of
+                # the suite had the streamer send a frame between the two)
                 self._send(encode_server_info(self.application_name), address)
+            if message_id in (NAT_CONNECT, NAT_KEEPALIVE):
+                with self._lock:
+                    self._clients[address] = time.monotonic()
 
     @property
     def clients(self) -> list[tuple[str, int]]:
