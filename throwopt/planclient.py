@@ -33,7 +33,7 @@ import zenoh
 
 from throwopt.planner.result import Plan, PlanRequest, PlanStatus
 from throwopt.transport import PLAN_KEY
-from throwopt.wire import WireError, decode_error, decode_plan, encode_request, plan_server
+from throwopt.wire import WireError, decode_error, decode_plan_reply, encode_request, plan_server
 
 __all__ = ["WARM_UP_REQUEST", "PlanReplyInfo", "ZenohPlanner"]
 
@@ -192,7 +192,8 @@ class ZenohPlanner:
                 consolidation=zenoh.ConsolidationMode.NONE,
                 timeout=budget_s,
             )
-            decoded: Plan | None = None  # the hedged path decodes the plans as they come
+            # the hedged path decodes the plans as they come
+            decoded: tuple[Plan, str] | None = None
             if self.target == "best":
                 reply = next(iter(replies), None)
             else:
@@ -214,6 +215,13 @@ class ZenohPlanner:
             reply = None  # Zenoh's own error reply when the query's timeout expires
         if reply is None:
             message = f"no reply on {self.key} within {1e3 * budget_s:.1f} ms"
+            if elapsed_ms < 0.5 * 1e3 * budget_s:
+                # Zenoh ends a query at once when no queryable matches its key
+                message = (
+                    f"no planner answered on {self.key}: the query ended after "
+                    f"{elapsed_ms:.1f} ms of its {1e3 * budget_s:.1f} ms (no planner service "
+                    "reachable?)"
+                )
             return self._finish(
                 _plan_without_trajectory(PlanStatus.TIMEOUT, message, request, elapsed_ms),
                 start_s,
@@ -225,13 +233,14 @@ class ZenohPlanner:
         if ok is not None:
             raw = ok.payload.to_bytes()
             try:
-                plan = decoded if decoded is not None else decode_plan(raw)
+                plan, server = decoded if decoded is not None else decode_plan_reply(raw)
             except WireError as exc:
                 logger.warning("unreadable plan reply: %s", exc)
                 plan = _plan_without_trajectory(
                     PlanStatus.FAILED, f"unreadable plan reply: {exc}", request, elapsed_ms
                 )
-            return self._finish(plan, start_s, plan_server(raw), False, True)
+                server = plan_server(raw)
+            return self._finish(plan, start_s, server, False, True)
         err = reply.err
         raw_err = b"" if err is None else err.payload.to_bytes()
         error = decode_error(raw_err)
@@ -252,23 +261,25 @@ class ZenohPlanner:
         return plan, info
 
 
-def _first_usable(replies: object) -> tuple[zenoh.Reply | None, Plan | None]:
+def _first_usable(
+    replies: object,
+) -> tuple[zenoh.Reply | None, tuple[Plan, str] | None]:
     """Of a hedged query's replies, as they come: the first usable plan (and its decoding).
     When none came before the query ended (every service answered, or its timeout): the first
     plan reply, else the first error reply, Zenoh's own timeout reply only if nothing else came
-    (with the plan decoded when it was readable)."""
-    first_plan: tuple[zenoh.Reply, Plan | None] | None = None
+    (with the plan and its server decoded when it was readable)."""
+    first_plan: tuple[zenoh.Reply, tuple[Plan, str] | None] | None = None
     first_error: zenoh.Reply | None = None
     for reply in replies:  # type: ignore[attr-defined]
         ok = reply.ok
         if ok is not None:
             try:
-                plan: Plan | None = decode_plan(ok.payload.to_bytes())
+                decoded: tuple[Plan, str] | None = decode_plan_reply(ok.payload.to_bytes())
             except WireError:
-                plan = None  # unreadable: decoded (and reported) again by the caller
-            if plan is not None and plan.status.is_usable:
-                return reply, plan
-            first_plan = first_plan or (reply, plan)
+                decoded = None  # unreadable: decoded (and reported) again by the caller
+            if decoded is not None and decoded[0].status.is_usable:
+                return reply, decoded
+            first_plan = first_plan or (reply, decoded)
         elif first_error is None or _is_zenoh_timeout(first_error):
             first_error = reply
     if first_plan is not None:

@@ -105,6 +105,7 @@ __all__ = [
     "decode_arm_frame",
     "decode_error",
     "decode_plan",
+    "decode_plan_reply",
     "decode_request",
     "decode_telemetry",
     "encode_arm_frame",
@@ -650,8 +651,19 @@ def encode_plan(plan: Plan, *, server: str = "", samples_dtype: str = "<f4") -> 
 
 def decode_plan(payload: bytes | bytearray | memoryview) -> Plan:
     """A ``throwopt.plan`` payload as a :class:`Plan`; raises :class:`WireError`."""
+    return decode_plan_reply(payload)[0]
+
+
+def decode_plan_reply(payload: bytes | bytearray | memoryview) -> tuple[Plan, str]:
+    """A ``throwopt.plan`` payload as a :class:`Plan` and who sent it (its ``server``, ''
+    if absent or not a string), parsed once; raises :class:`WireError`."""
     what = "plan reply"
     obj = _load_object(payload, MAX_PLAN_BYTES, what)
+    server = obj.get("server", "")
+    return _plan_from_object(obj, what), server if isinstance(server, str) else ""
+
+
+def _plan_from_object(obj: Mapping[str, Any], what: str) -> Plan:
     _check_envelope(obj, PLAN_SCHEMA, what)
     try:
         status = PlanStatus(obj.get("status"))

@@ -183,6 +183,14 @@ class BufferedFunction:
         for i, arg in enumerate(self._args):
             self._buf.set_arg(i, memoryview(arg))  # type: ignore[call-arg, arg-type]
 
+    def raw(self, *args: np.ndarray) -> list[np.ndarray]:
+        """Like :meth:`__call__`, but each result as a copy of its flat column-major data
+        (``res.reshape(cols, rows)`` is its transpose), without reordering it."""
+        for target, value in zip(self._args, args, strict=True):
+            target[:] = np.ravel(value)
+        self._eval()
+        return [res.copy() for res in self._res]
+
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
         """Arguments as dense arrays in the function's shapes' *transposes* (row-major of the
         column-major data); results as dense ``(rows, cols)`` arrays."""

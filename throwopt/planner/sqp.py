@@ -337,6 +337,73 @@ class CondensedThrow:
         Jv_s = self._Jr_vel * opts.accel_scale_rad_s2
         self._H_constant = 2.0 * Jv_s.T @ Jv_s + opts.regularisation * np.eye(nb * nq)
         self._n_tau_residuals = N * nq
+        self._lo, self._hi = self._bounds()
+        self._s2 = self.point_offset * self.point_offset / 2
+        self._directions: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        self._frame: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The scaled bounds of every constraint row, in the order of :meth:`evaluate`'s ``c``
+        (they depend on the discretisation only); read-only."""
+        nq, N, P, st, g0 = self.nq, self.N, 3 * self.N, self.settings, GRAVITY_MPS2
+        n_hold, inf = len(self.hold_points), np.inf
+        lows = [
+            np.full(P * nq, -1.0),
+            np.full(n_hold, -st.hold_max_mps2 / g0),
+            np.array([st.push_min_mps2 / g0]),
+            np.zeros(3),
+            np.array([0.0, 0.0, 0.5]),
+            np.array([-inf]),
+            np.full(N * nq, -1.0),
+            np.full((N - 1) * nq, -1.0),
+            np.zeros(nq),
+        ]
+        highs = [
+            np.full(P * nq, 1.0),
+            np.full(n_hold, inf),
+            np.array([inf]),
+            np.zeros(3),
+            np.array([0.0, 0.0, inf]),
+            np.array([-st.separation_min_mps2 / g0]),
+            np.full(N * nq, 1.0),
+            np.full((N - 1) * nq, 1.0),
+            np.zeros(nq),
+        ]
+        lo, hi = np.concatenate(lows), np.concatenate(highs)
+        lo.flags.writeable = hi.flags.writeable = False
+        return lo, hi
+
+    def _new_jacobian(self) -> np.ndarray:
+        """A new constraint Jacobian, its constant rows (the node positions and velocities)
+        already in place."""
+        C = np.empty((self._lo.size, self.n_unknowns))
+        C[-self._C_linear.shape[0] :] = self._C_linear
+        return C
+
+    def _release_frame(self, e1: np.ndarray, e2: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """``[e1; e2; d]`` as rows (kept with the directions of :meth:`_release_directions`)."""
+        if self._frame is None or self._frame[0] is not d:
+            self._frame = (d, np.stack([e1, e2, d]))
+        return self._frame[1]
+
+    def _release_directions(
+        self, v_target: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``d`` along ``v_target`` and two unit vectors ``e1``, ``e2`` across it (``e1``
+        horizontal), kept for the last ``v_target``."""
+        key = v_target.tobytes()
+        if self._directions is not None and self._directions[0] == key:
+            return self._directions[1]
+        d = v_target / np.linalg.norm(v_target)
+        e1 = np.array([-d[1], d[0], 0.0])
+        if np.linalg.norm(e1) < 1e-9:
+            e1 = np.array([0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.array(
+            [d[1] * e1[2] - d[2] * e1[1], d[2] * e1[0] - d[0] * e1[2], d[0] * e1[1] - d[1] * e1[0]]
+        )
+        self._directions = (key, (d, e1, e2))
+        return d, e1, e2
 
     # ------------------------------------------------------------------ evaluation
     def rollout(self, a: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -357,74 +424,53 @@ class CondensedThrow:
             self._work.charge(self._work.costs.evaluate_s)
         nq, N, R = self.nq, self.N, self.R
         X = self.rollout(a, x0)
-        q, dq = X[:-1, :nq], X[:-1, nq:]
+        P = 3 * N
         s = self.point_offset[:, None]
-        Pq, Pv, Pa = (np.repeat(v, 3, axis=0) for v in (q, dq, a))
-        z = np.hstack([Pq + s * Pv + s * s / 2 * Pa, Pv + s * Pa, Pa])
-        y_out, jac_out = self._point(z)  # z as (P, 3nq): column-major (3nq, P)
-        y = y_out.T
-        P = y.shape[0]
+        Px = np.repeat(X[:-1], 3, axis=0)  # each frame's start state at its three points
+        Pq, Pv = Px[:, :nq], Px[:, nq:]
+        Pa = np.repeat(a, 3, axis=0)
+        z = np.empty((P, 3 * nq))
+        z[:, :nq] = Pq + s * Pv + self._s2[:, None] * Pa
+        z[:, nq : 2 * nq] = Pv + s * Pa
+        z[:, 2 * nq :] = Pa
+        y_raw, jac_raw = self._point.raw(z)  # column-major: y_raw.reshape(P, ny) is y
+        y = y_raw.reshape(P, -1)
         tau = np.concatenate([y[: 3 * R, :nq], y[3 * R :, nq : 2 * nq]])
         iv, in_, ia = 2 * nq, 2 * nq + 3, 2 * nq + 6
-        d = v_target / np.linalg.norm(v_target)
-        e1 = np.array([-d[1], d[0], 0.0])
-        if np.linalg.norm(e1) < 1e-9:
-            e1 = np.array([0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(d, e1)
+        d, e1, e2 = self._release_directions(v_target)
         acc_rel = y[:, ia : ia + 3] - self._gravity
         normal = y[:, in_ : in_ + 3]
-        st = self.settings
         g0 = GRAVITY_MPS2
         hold_pts = self.hold_points
         push_pt, rel_pt = 3 * (R - 1) + 2, 3 * R
-        inf = np.inf
-        values = [
-            (tau / self.tau_limit).reshape(-1),
-            np.einsum("pi,pi->p", acc_rel[hold_pts], normal[hold_pts]) / g0,
-            np.array([acc_rel[push_pt] @ d / g0]),
-            y[rel_pt, iv : iv + 3] - v_target,
-            np.array([normal[rel_pt] @ e1, normal[rel_pt] @ e2, normal[rel_pt] @ d]),
-            np.array([acc_rel[rel_pt] @ d / g0]),
-            ((X[1:, :nq] - self._q_mid) / self._q_half).reshape(-1),
-            (X[1:N, nq:] / self.dq_limit).reshape(-1),
-            X[N, nq:] / self.dq_limit,
-        ]
-        lows = [
-            np.full(P * nq, -1.0),
-            np.full(len(hold_pts), -st.hold_max_mps2 / g0),
-            np.array([st.push_min_mps2 / g0]),
-            np.zeros(3),
-            np.array([0.0, 0.0, 0.5]),
-            np.array([-inf]),
-            np.full(N * nq, -1.0),
-            np.full((N - 1) * nq, -1.0),
-            np.zeros(nq),
-        ]
-        highs = [
-            np.full(P * nq, 1.0),
-            np.full(len(hold_pts), inf),
-            np.array([inf]),
-            np.zeros(3),
-            np.array([0.0, 0.0, inf]),
-            np.array([-st.separation_min_mps2 / g0]),
-            np.full(N * nq, 1.0),
-            np.full((N - 1) * nq, 1.0),
-            np.zeros(nq),
-        ]
-        r_tau = (tau[1::3] * self._effort_scale).reshape(-1)
-        r_vel = (X[:, nq:] * self._vel_scale).reshape(-1)
-        r = np.concatenate([r_tau, r_vel])
+        c = np.empty(self._lo.size)
+        n_tau, n_hold = P * nq, len(hold_pts)
+        c[:n_tau] = (tau / self.tau_limit).reshape(-1)
+        i = n_tau + n_hold
+        c[n_tau:i] = np.einsum("pi,pi->p", acc_rel[hold_pts], normal[hold_pts]) / g0
+        c[i] = acc_rel[push_pt] @ d / g0
+        c[i + 1 : i + 4] = y[rel_pt, iv : iv + 3] - v_target
+        n_rel = normal[rel_pt]
+        c[i + 4], c[i + 5], c[i + 6] = n_rel @ e1, n_rel @ e2, n_rel @ d
+        c[i + 7] = acc_rel[rel_pt] @ d / g0
+        i += 8
+        c[i : i + N * nq] = ((X[1:, :nq] - self._q_mid) / self._q_half).reshape(-1)
+        i += N * nq
+        c[i : i + (N - 1) * nq] = (X[1:N, nq:] / self.dq_limit).reshape(-1)
+        c[i + (N - 1) * nq :] = X[N, nq:] / self.dq_limit
+        r = np.empty(self._n_tau_residuals + (N + 1) * nq)
+        r[: self._n_tau_residuals] = (tau[1::3] * self._effort_scale).reshape(-1)
+        r[self._n_tau_residuals :] = (X[:, nq:] * self._vel_scale).reshape(-1)
         out = {
             "X": X,
-            "c": np.concatenate(values),
-            "lo": np.concatenate(lows),
-            "hi": np.concatenate(highs),
+            "c": c,
+            "lo": self._lo,
+            "hi": self._hi,
             "r": r,
             "cost": float(r @ r),
             "tau": tau,
         }
-        out["_point"] = (jac_out, acc_rel, normal, d, e1, e2)
+        out["_point"] = (jac_raw, acc_rel, normal, d, e1, e2)
         if jacobians:
             self.add_jacobians(out)
         return out
@@ -436,17 +482,18 @@ class CondensedThrow:
             return out
         if self._work is not None:
             self._work.charge(self._work.costs.jacobians_s)
-        jac_out, acc_rel, normal, d, e1, e2 = out["_point"]
+        jac_raw, acc_rel, normal, d, e1, e2 = out["_point"]
         nq, N, R = self.nq, self.N, self.R
         P = 3 * N
-        ny = jac_out.shape[0]
+        ny = jac_raw.size // (P * 3 * nq)
         iv, in_, ia = 2 * nq, 2 * nq + 3, 2 * nq + 6
         g0 = GRAVITY_MPS2
         hold_pts = self.hold_points
         push_pt, rel_pt = 3 * (R - 1) + 2, 3 * R
         nb = self.basis.shape[1]
-        # dense (ny, P*3nq) column-major: column 3nq p + j holds d y / d z_j at point p
-        jac = jac_out.reshape(ny, P, 3 * nq).transpose(1, 0, 2)  # (P, ny, 3nq)
+        # the (ny, P 3nq) Jacobian's column-major data: column 3nq p + j holds d y / d z_j at
+        # point p
+        jac = jac_raw.reshape(P, 3 * nq, ny).transpose(0, 2, 1)  # (P, ny, 3nq)
         G = self._G
 
         def chain(pts: np.ndarray, jz: np.ndarray) -> np.ndarray:
@@ -465,18 +512,24 @@ class CondensedThrow:
         jhold = np.einsum("pi,pij->pj", normal[hold_pts], jacc[hold_pts]) + np.einsum(
             "pi,pij->pj", acc_rel[hold_pts], jn[hold_pts]
         )
-        J_hold = chain(hold_pts, jhold[:, None, :]) / g0
-        J_push = chain(np.array([push_pt]), (d @ jacc[push_pt])[None, None, :]) / g0
-        rel = np.array([rel_pt])
-        J_v = chain(rel, jac[rel_pt, iv : iv + 3][None])
-        J_n = chain(rel, np.stack([e @ jn[rel_pt] for e in (e1, e2, d)])[None])
-        J_sep = chain(rel, (d @ jacc[rel_pt])[None, None, :]) / g0
-        out["C"] = np.vstack(
-            [J_tau / self._tau_lim_rows, J_hold, J_push, J_v, J_n, J_sep, self._C_linear]
-        )
+        # the release point's rows: ball velocity (3), the normal across and along the target
+        # direction (3), the separation (1); the push point's one row
+        j_rel = np.empty((7, 3 * nq))
+        j_rel[:3] = jac[rel_pt, iv : iv + 3]
+        j_rel[3:6] = self._release_frame(e1, e2, d) @ jn[rel_pt]
+        j_rel[6] = d @ jacc[rel_pt] / g0
+        C = self._new_jacobian()
+        n_tau, n_hold = P * nq, len(hold_pts)
+        np.divide(J_tau, self._tau_lim_rows, out=C[:n_tau])
+        i = n_tau + n_hold
+        C[n_tau:i] = chain(hold_pts, jhold[:, None, :])
+        C[n_tau:i] /= g0
+        C[i] = chain(np.array([push_pt]), (d @ jacc[push_pt])[None, None, :])
+        C[i] /= g0
+        C[i + 1 : i + 8] = chain(np.array([rel_pt]), j_rel[None])
+        out["C"] = C
         Jr_tau = J_tau[self._mid_rows] * self._effort_rows
         out["Jr"] = np.vstack([Jr_tau, self._Jr_vel])
-        return out
         return out
 
     # ------------------------------------------------------------------ solving
