@@ -129,6 +129,9 @@ def test_unseen_intents_are_planned_within_every_limit(model, planner, index: in
         (PlanRequest(0, 10, 5, start_q_rad=(0, 0, 0)), "must have 4 entries"),
         (PlanRequest(0, 10, 5, start_dq_rad_s=(0, 0, float("inf"), 0)), "dq_rad_s[2] is inf"),
         # 0 was read as "no deadline" (the 10 s default), NaN as none at all, -1 as "timeout"
+        # a speed this small underflowed in the direction's norm: NaN bounds, an internal error
+        (PlanRequest(0, 10, 1e-200), "speed_mps=1e-200 is below 0.1 m/s"),
+        (PlanRequest(0, 10, 0.09), "speed_mps=0.09 is below 0.1 m/s"),
         (PlanRequest(0, 10, 5, timeout_ms=0.0), "timeout_ms=0.0 must be"),
         (PlanRequest(0, 10, 5, timeout_ms=float("nan")), "timeout_ms=nan must be"),
         (PlanRequest(0, 10, 5, timeout_ms=-1.0), "timeout_ms=-1.0 must be"),
@@ -149,6 +152,38 @@ def test_bad_requests_are_invalid_with_a_message(
     assert plan.status is PlanStatus.INVALID
     assert fragment in plan.message
     assert plan.t_s.size == 0 and plan.frames is None
+
+
+def test_fatrop_and_ipopt_are_kept_for_a_bounded_number_of_discretisations(model) -> None:
+    """Each built fatrop/IPOPT pair holds ~500 MB: a service asked for many release frames
+    without a short deadline grew without bound. Beyond ``max_nlp_discretisations`` the least
+    recently used are released (rebuilt on their next use); their SQP stays."""
+    planner = Planner(model, PlannerConfig(max_nlp_discretisations=2))
+    discs = {n: planner._discretisation(n) for n in (30, 31, 32)}
+    for disc in discs.values():
+        disc._fast = disc._fallback = object()  # stand-ins for built solvers (building: ~6 s)
+        planner._use_nlp(disc)
+    assert [discs[n].has_nlp for n in (30, 31, 32)] == [False, True, True]
+    planner._use_nlp(discs[31])  # used again: now 32 is the least recent
+    planner._use_nlp(discs[30])
+    discs[30]._fast = object()  # rebuilt on this use
+    assert [discs[n].has_nlp for n in (30, 31, 32)] == [True, True, False]
+    assert all(d.sqp is planner._discretisation(n).sqp for n, d in discs.items())
+    with pytest.raises(ValueError, match="max_nlp_discretisations"):
+        PlannerConfig(max_nlp_discretisations=0)
+
+
+@pytest.mark.parametrize("agility", [0.0, 0.25])
+def test_a_slow_agility_gets_a_plan_from_the_fast_path(model, planner, agility: float) -> None:
+    """The warm-start table holds 24-frame throws: a longer horizon (agility below 0.5) had
+    no warm start, so only fatrop and IPOPT could plan it, and under a deadline below their
+    4-5.5 s they were skipped: ``failed``. The table's throw now waits at rest first."""
+    request = PlanRequest(10.0, 20.0, 3.5, agility=agility, timeout_ms=1000.0)
+    plan = planner.solve(request)
+    assert plan.status is PlanStatus.OK, plan.message
+    assert plan.solver == "sqp" and plan.frames is not None
+    assert plan.frames.release_index == planner._n_throw(agility) > 24
+    _check_plan(model, request, plan)
 
 
 def test_beyond_the_envelope_is_infeasible_with_the_reachable_speed(planner) -> None:

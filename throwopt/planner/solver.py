@@ -28,6 +28,7 @@ import logging
 import math
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,6 +65,9 @@ READY_POSE_RAD = (2.0, 0.0, 0.0, 2.4)
 MAX_ABS_AZIMUTH_DEG = 180.0
 MAX_ABS_ELEVATION_DEG = 80.0
 MAX_SPEED_MPS = 50.0
+#: Slower than this is no throw [m/s]: refused as invalid (a speed of 1e-200 m/s underflowed in
+#: the release direction's norm and reached the QP as NaN bounds, an internal error).
+MIN_SPEED_MPS = 0.1
 #: The longest ``PlanRequest.release_frames`` accepted (0.6 s at 100 Hz).
 MAX_RELEASE_FRAMES = 60
 #: The largest warm-start acceleration accepted [rad/s^2] (the arm's fastest throws peak near
@@ -140,6 +144,10 @@ class PlannerConfig:
             :meth:`Planner.warm_up` builds those discretisations and runs one re-plan through
             each, so that a client's first re-plan does not pay for them (the first solve of a
             discretisation costs 25-55 ms). Others are built on first use.
+        max_nlp_discretisations: fatrop and IPOPT (each ~250 MB once built, 2.5-4 s to build)
+            are kept for at most this many discretisations (``n_throw``), the least recently
+            used released beyond it: a service asked for many different ``release_frames``
+            without a short deadline grew by ~300 MB per new value and never shrank.
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -168,8 +176,13 @@ class PlannerConfig:
     budget_clock: str = "wall"
     work_costs: WorkCosts = field(default_factory=WorkCosts)
     replan_release_frames: tuple[int, int] = (4, 19)
+    max_nlp_discretisations: int = 3
 
     def __post_init__(self) -> None:
+        if self.max_nlp_discretisations < 1:
+            raise ValueError(
+                f"PlannerConfig.max_nlp_discretisations={self.max_nlp_discretisations} must be >= 1"
+            )
         if self.budget_clock not in BUDGET_CLOCKS:
             raise ValueError(
                 f"PlannerConfig.budget_clock={self.budget_clock!r} must be one of "
@@ -200,6 +213,8 @@ def validate_request(
         raise StateError(f"speed_mps={speed} must be a positive finite number")
     if speed > MAX_SPEED_MPS:
         raise StateError(f"speed_mps={speed} is absurd (above {MAX_SPEED_MPS} m/s)")
+    if speed < MIN_SPEED_MPS:
+        raise StateError(f"speed_mps={speed} is below {MIN_SPEED_MPS} m/s: too slow for a throw")
     if not (math.isfinite(request.agility) and 0.0 <= request.agility <= 1.0):
         raise StateError(f"agility={request.agility} must be in [0, 1]")
     timeout = request.timeout_ms
@@ -321,6 +336,15 @@ class _Discretisation:
                 )
         return self._fallback
 
+    @property
+    def has_nlp(self) -> bool:
+        """Whether fatrop, IPOPT or the NLP they solve is built."""
+        return not (self._ocp is None and self._fast is None and self._fallback is None)
+
+    def release_nlp(self) -> None:
+        """Drop fatrop, IPOPT and their NLP (rebuilt on the next use); the SQP stays."""
+        self._ocp = self._fast = self._fallback = None
+
 
 class Planner:
     """Plans torque-limited throws for one robot model. Not thread-safe: one per worker.
@@ -338,6 +362,8 @@ class Planner:
             self._point = compile_function(point_function(self.model))
             self._rnea2 = compile_function(rnea_pair_function(self.model))
         self._discretisations: dict[int, _Discretisation] = {}
+        #: the discretisations whose NLP solvers are built, least recently used first
+        self._nlp_used: OrderedDict[int, _Discretisation] = OrderedDict()
         self._loaded = self.model.loaded_model()
         self._envelope = (
             None if self.config.envelope is None else envelope_from_table(*self.config.envelope)
@@ -489,7 +515,7 @@ class Planner:
                 else PlanStatus.OK_FALLBACK
             )
             plan, problem = self._plan_from_trajectory(
-                disc, X, A, request, started, base, iterations, method, status
+                disc, X, A, request, started, base, iterations, method, status, reachable
             )
             if work is not None:
                 work.charge(work.costs.check_s)
@@ -577,17 +603,25 @@ class Planner:
                 if a is not None and a.shape == (disc.sqp.N, self.model.nq):
                     return adapt_to_start(a, moving.start_state, x0, h, frames)
             table = self.config.warmstart
-            skip = -1 if table is None else table.n_throw - disc.settings.n_throw
-            if table is None or skip < 0 or table.n_brake != disc.settings.n_brake:
+            if table is None or table.n_brake != disc.settings.n_brake:
                 return None
+            skip = table.n_throw - disc.settings.n_throw
             a = table.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
-            if a is None or a[skip:].shape != (disc.sqp.N, self.model.nq):
+            if a is None:
                 return None
-            # a shorter horizon starts from the table throw's tail: the state `skip` frames in
             table_start = table.start_state
-            if skip:
+            if skip > 0:
+                # a shorter horizon starts from the table throw's tail: the state `skip`
+                # frames in
                 table_start = disc.sqp.rollout(a[:skip], table_start)[-1]
-            return adapt_to_start(a[skip:], table_start, x0, h, frames)
+                a = a[skip:]
+            elif skip < 0 and not np.any(table_start[self.model.nq :]):
+                # a longer one (agility below the table's) waits at the table's resting start
+                # first: the same throw, released -skip frames later
+                a = np.vstack([np.zeros((-skip, self.model.nq)), a])
+            if a.shape != (disc.sqp.N, self.model.nq):
+                return None
+            return adapt_to_start(a, table_start, x0, h, frames)
         if disc.last is None:
             return None
         X, A = disc.last
@@ -615,6 +649,7 @@ class Planner:
                 "" if result.success else f" ({result.message}, violation {result.violation:.1e})"
             )
             return result.states, result.accelerations, result.iterations, result.success, detail
+        self._use_nlp(disc)
         ocp = disc.ocp
         params = self._params(x0[: self.model.nq], x0[self.model.nq :], v_target)
         if method == "ipopt":
@@ -649,6 +684,18 @@ class Planner:
         A[-1] -= disc.sqp.rollout(A, x0)[-1, self.model.nq :] / disc.settings.period_s
         X = disc.sqp.rollout(A, x0)
         return X, A, iterations, ok, ""
+
+    def _use_nlp(self, disc: _Discretisation) -> None:
+        """Mark ``disc``'s NLP solvers as the most recently used; release those of the least
+        recently used beyond ``max_nlp_discretisations``."""
+        n = disc.settings.n_throw
+        self._nlp_used[n] = disc
+        self._nlp_used.move_to_end(n)
+        while len(self._nlp_used) > self.config.max_nlp_discretisations:
+            released, old = self._nlp_used.popitem(last=False)
+            if old.has_nlp:
+                logger.info("NLP solvers of n_throw=%d released (least recently used)", released)
+            old.release_nlp()
 
     def _params(self, q0: np.ndarray, dq0: np.ndarray, v_target: np.ndarray) -> np.ndarray:
         e1, e2 = direction_basis(v_target)
@@ -693,8 +740,10 @@ class Planner:
         iterations: int,
         solver_name: str,
         status: PlanStatus,
+        reachable: float | None,
     ) -> tuple[Plan, str | None]:
-        """The plan of a trajectory, and ``None`` or why its samples break a limit."""
+        """The plan of a trajectory, and ``None`` or why its samples break a limit
+        (``reachable``: the envelope's speed for the request's direction)."""
         settings = disc.settings
         nq = self.model.nq
         h = settings.period_s
@@ -753,7 +802,7 @@ class Planner:
             tau_nm=tau_s,
             release=release,
             frames=frames,
-            max_speed_mps=self.max_speed_mps(request.azimuth_deg, request.elevation_deg),
+            max_speed_mps=reachable,
             solver=solver_name,
             iterations=iterations,
             **base,
