@@ -9,13 +9,19 @@ table): a plan reply or an error reply, never silence and never a crash.
 * A valid request goes to a bounded queue served by ``workers`` threads, each with its own warm
   planner (CasADi function objects and Pinocchio data are per-thread scratch; the model is shared).
   A full queue answers ``busy`` at once instead of letting the query expire.
+* Two lanes (:class:`_Lanes`): a request with a deadline longer than ``long_request_ms`` (or
+  none: the planner's 10 s default) is *long*, and at most ``workers - 1`` workers solve long
+  requests at a time, short ones first. Two requests without a deadline held both workers for
+  6 s each while a teleop client's 10 ms requests waited and expired unanswered.
 * Concurrency and the GIL: CasADi/IPOPT solves mostly hold the GIL (measured: two threads
   solving at once gain about 1.2x over one), so extra threads give concurrency (a long solve
   does not block the replies of the others) but not CPU parallelism. For parallel throughput run
   several service processes on the same key (Zenoh's ``BEST_MATCHING`` target sends each query to
   one of them; the queryables are declared *complete*); ``tests/test_planner_service.py`` does.
 * ``stop()`` (SIGTERM/SIGINT in :func:`run`): the queryable is undeclared, queued queries are
-  answered ``shutting_down``, running solves finish and reply, then the session is closed.
+  answered ``shutting_down``, running solves finish and reply; a solve still running when the
+  join times out is answered ``shutting_down`` there and its later result dropped, then the
+  session is closed.
 """
 
 from __future__ import annotations
@@ -26,12 +32,11 @@ import importlib
 import json
 import logging
 import math
-import queue
 import signal
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import FrameType
@@ -39,11 +44,13 @@ from typing import Any, Protocol
 
 import zenoh
 
+from throwopt.cli._common import positive_float
 from throwopt.errors import ConfigError
 from throwopt.planner.result import Plan, PlanRequest, PlanStatus
 from throwopt.transport import (
     PLAN_KEY,
     add_zenoh_arguments,
+    listen_endpoints,
     open_session,
     process_name,
     settings_from_args,
@@ -89,7 +96,10 @@ class ServiceStats:
         plan_replies: Answered with a plan reply.
         error_replies: Answered with an error reply.
         by_code: Error replies per :class:`~throwopt.wire.ErrorCode` value.
-        reply_failures: Replies Zenoh refused to send (the querier was gone).
+        reply_failures: Replies Zenoh refused to send.
+        late_replies: Replies (counted above too) sent after the request's ``timeout_ms`` had
+            passed since it arrived: its querier had most likely stopped waiting (Zenoh sends
+            such a reply without an error).
     """
 
     received: int
@@ -97,6 +107,7 @@ class ServiceStats:
     error_replies: int
     by_code: dict[str, int]
     reply_failures: int
+    late_replies: int = 0
 
 
 def default_planner_factory(budget_clock: str = "wall") -> Callable[[], PlannerLike]:
@@ -127,6 +138,68 @@ def load_factory(spec: str) -> Callable[[], PlannerLike]:
     return factory  # type: ignore[no-any-return]
 
 
+_Item = tuple[zenoh.Query, PlanRequest, float]
+
+
+class _Lanes:
+    """The waiting requests, in a short lane and a long one (see the module's docstring).
+
+    Any worker takes the oldest short request first; a long one only while fewer than
+    ``long_workers`` workers are solving long requests. ``capacity`` bounds both lanes together.
+    """
+
+    def __init__(self, capacity: int, long_workers: int, long_request_ms: float) -> None:
+        self.capacity = capacity
+        self.long_workers = long_workers
+        self.long_request_ms = long_request_ms
+        self._short: deque[_Item] = deque()
+        self._long: deque[_Item] = deque()
+        self._long_running = 0
+        self._cond = threading.Condition()
+
+    def is_long(self, request: PlanRequest) -> bool:
+        return request.timeout_ms is None or request.timeout_ms > self.long_request_ms
+
+    def put(self, item: _Item) -> bool:
+        """Queue ``item``; ``False`` if both lanes together are full."""
+        with self._cond:
+            if len(self._short) + len(self._long) >= self.capacity:
+                return False
+            (self._long if self.is_long(item[1]) else self._short).append(item)
+            self._cond.notify_all()
+            return True
+
+    def get(self, timeout_s: float) -> tuple[_Item, bool] | None:
+        """The next request a worker may take and whether it is long (call :meth:`done` when
+        a long one is solved); ``None`` if there is none within ``timeout_s``."""
+        with self._cond:
+            deadline_s = time.monotonic() + timeout_s
+            while True:
+                if self._short:
+                    return self._short.popleft(), False
+                if self._long and self._long_running < self.long_workers:
+                    self._long_running += 1
+                    return self._long.popleft(), True
+                left_s = deadline_s - time.monotonic()
+                if left_s <= 0.0:
+                    return None
+                self._cond.wait(left_s)
+
+    def done(self) -> None:
+        """A long request's solve has ended."""
+        with self._cond:
+            self._long_running -= 1
+            self._cond.notify_all()
+
+    def drain(self) -> list[_Item]:
+        """Take every waiting request."""
+        with self._cond:
+            items = [*self._short, *self._long]
+            self._short.clear()
+            self._long.clear()
+            return items
+
+
 class PlannerService:
     """The queryable and its worker threads, on a session owned by the caller.
 
@@ -146,6 +219,8 @@ class PlannerService:
             gets ``timeout_ms`` less the time the request waited in the queue and this margin;
             a request with nothing left is answered ``planner_timeout`` at once. Measured for a
             mid-throw plan: encode 0.16 ms, decode 0.26 ms, 45 kB on loopback.
+        long_request_ms: A request with a longer ``timeout_ms`` than this (or none) is long:
+            at most ``workers - 1`` workers (1 with one worker) solve long requests at once.
     """
 
     def __init__(
@@ -161,6 +236,7 @@ class PlannerService:
         samples_dtype: str = "<f4",
         warm_up: bool = True,
         reply_margin_ms: float = 1.0,
+        long_request_ms: float = 1000.0,
     ) -> None:
         if workers < 1:
             raise ConfigError(f"workers={workers} must be >= 1")
@@ -179,7 +255,12 @@ class PlannerService:
             raise ConfigError(f"reply_margin_ms={reply_margin_ms} must be finite and >= 0 ms")
         self.warm_up = warm_up
         self.reply_margin_ms = float(reply_margin_ms)
-        self._queue: queue.Queue[tuple[zenoh.Query, PlanRequest, float]] = queue.Queue(max_queue)
+        if not (math.isfinite(long_request_ms) and long_request_ms > 0.0):
+            raise ConfigError(f"long_request_ms={long_request_ms} must be finite and > 0 ms")
+        self._lanes = _Lanes(max_queue, max(1, workers - 1), float(long_request_ms))
+        #: worker index -> the query it is solving; taken by whoever answers it first (the
+        #: worker, or stop() once the join has timed out)
+        self._in_flight: dict[int, zenoh.Query] = {}
         self._stopping = threading.Event()
         self._threads: list[threading.Thread] = []
         self._ready = threading.Barrier(workers + 1)
@@ -221,11 +302,7 @@ class PlannerService:
             except Exception as exc:  # a closed session: nothing left to undeclare
                 logger.debug("undeclare: %s", exc)
             self._queryable = None
-        while True:
-            try:
-                query, _, _ = self._queue.get_nowait()
-            except queue.Empty:
-                break
+        for query, _, _ in self._lanes.drain():
             self._reply_error(query, ErrorReply(ErrorCode.SHUTTING_DOWN, "the service is stopping"))
         deadline_s = time.monotonic() + timeout_s
         for thread in self._threads:
@@ -233,6 +310,17 @@ class PlannerService:
         alive = [t.name for t in self._threads if t.is_alive()]
         if alive:
             logger.warning("workers still running after %.1f s: %s", timeout_s, alive)
+        with self._lock:
+            unanswered = list(self._in_flight.values())
+            self._in_flight.clear()
+        for query in unanswered:
+            self._reply_error(
+                query,
+                ErrorReply(
+                    ErrorCode.SHUTTING_DOWN,
+                    f"the service stopped before this solve finished ({timeout_s:g} s)",
+                ),
+            )
         logger.info("planner service %s stopped: %s", self.name, self.stats)
 
     def __enter__(self) -> PlannerService:
@@ -251,6 +339,7 @@ class PlannerService:
                 error_replies=self._counts["error"],
                 by_code=dict(self._by_code),
                 reply_failures=self._counts["reply_failure"],
+                late_replies=self._counts["late"],
             )
 
     # -- serving -----------------------------------------------------------------------------
@@ -284,14 +373,12 @@ class PlannerService:
             except WireError as exc:
                 self._reply_error(query, ErrorReply.from_wire_error(exc))
                 return
-            try:
-                self._queue.put_nowait((query, request, received_s))
-            except queue.Full:
+            if not self._lanes.put((query, request, received_s)):
                 self._reply_error(
                     query,
                     ErrorReply(
                         ErrorCode.BUSY,
-                        f"{self._queue.maxsize} requests are already waiting; try again",
+                        f"{self._lanes.capacity} requests are already waiting; try again",
                     ),
                 )
         except Exception as exc:  # never let the Zenoh callback die silently
@@ -325,11 +412,30 @@ class PlannerService:
         except threading.BrokenBarrierError:
             return
         while not self._stopping.is_set():
-            try:
-                query, request, received_s = self._queue.get(timeout=0.05)
-            except queue.Empty:
+            taken = self._lanes.get(0.05)
+            if taken is None:
                 continue
-            self._serve(planner, query, request, received_s)
+            (query, request, received_s), is_long = taken
+            with self._lock:
+                self._in_flight[index] = query
+            try:
+                outcome = self._serve(planner, request, received_s)
+            finally:
+                if is_long:
+                    self._lanes.done()
+            with self._lock:
+                mine = self._in_flight.pop(index, None) is query
+            if not mine:
+                what = outcome.code.value if isinstance(outcome, ErrorReply) else "plan"
+                logger.info("%s reply dropped: answered shutting_down while it was solved", what)
+                continue
+            if request.timeout_ms is not None:
+                if 1e3 * (time.perf_counter() - received_s) > request.timeout_ms:
+                    self._count("late")
+            if isinstance(outcome, ErrorReply):
+                self._reply_error(query, outcome)
+            else:
+                self._reply_plan(query, outcome)
 
     def _budgeted(self, request: PlanRequest, waited_ms: float) -> PlanRequest | None:
         """``request`` with the solver's share of its deadline, after ``waited_ms`` here;
@@ -342,25 +448,22 @@ class PlannerService:
         return dataclasses.replace(request, timeout_ms=left_ms)
 
     def _serve(
-        self, planner: PlannerLike, query: zenoh.Query, request: PlanRequest, received_s: float
-    ) -> None:
+        self, planner: PlannerLike, request: PlanRequest, received_s: float
+    ) -> bytes | ErrorReply:
+        """Solve ``request``: the plan reply's payload, or the error reply to send."""
         try:
             if self.test_delay_s > 0.0:
                 time.sleep(self.test_delay_s)  # testing only: simulate a slow planner
             waited_ms = 1e3 * (time.perf_counter() - received_s)
             budgeted = self._budgeted(request, waited_ms)
             if budgeted is None:
-                self._reply_error(
-                    query,
-                    ErrorReply(
-                        ErrorCode.PLANNER_TIMEOUT,
-                        f"the request waited {waited_ms:.1f} ms here; its timeout_ms="
-                        f"{request.timeout_ms:g} less the {self.reply_margin_ms:g} ms reply "
-                        "margin leaves no time to solve",
-                        PlanStatus.TIMEOUT,
-                    ),
+                return ErrorReply(
+                    ErrorCode.PLANNER_TIMEOUT,
+                    f"the request waited {waited_ms:.1f} ms here; its timeout_ms="
+                    f"{request.timeout_ms:g} less the {self.reply_margin_ms:g} ms reply "
+                    "margin leaves no time to solve",
+                    PlanStatus.TIMEOUT,
                 )
-                return
             plan = planner.solve(budgeted)
             logger.debug(
                 "%s %.1f ms after arrival (solve %.1f ms of a %s ms budget): %s",
@@ -372,20 +475,16 @@ class PlannerService:
             )
         except Exception as exc:
             logger.exception("planner raised on %s", request)
-            self._reply_error(query, ErrorReply(ErrorCode.INTERNAL, f"the planner raised: {exc}"))
-            return
+            return ErrorReply(ErrorCode.INTERNAL, f"the planner raised: {exc}")
+        if not is_reply_status(plan.status):
+            return error_for_status(plan)
         try:
-            if is_reply_status(plan.status):
-                payload = encode_plan(plan, server=self.name, samples_dtype=self.samples_dtype)
-            else:
-                self._reply_error(query, error_for_status(plan))
-                return
+            return encode_plan(plan, server=self.name, samples_dtype=self.samples_dtype)
         except Exception as exc:
             logger.exception("cannot encode the plan (%s)", plan.status.value)
-            self._reply_error(
-                query, ErrorReply(ErrorCode.INTERNAL, f"cannot encode the plan: {exc}")
-            )
-            return
+            return ErrorReply(ErrorCode.INTERNAL, f"cannot encode the plan: {exc}")
+
+    def _reply_plan(self, query: zenoh.Query, payload: bytes) -> None:
         try:
             query.reply(self.key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
             self._count("plan")
@@ -425,6 +524,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=2, help="worker threads (default 2)")
     parser.add_argument(
         "--queue", type=int, default=64, help="waiting requests before 'busy' (default 64)"
+    )
+    parser.add_argument(
+        "--long-request-ms",
+        type=positive_float,
+        default=1000.0,
+        metavar="MS",
+        help="a request with a longer deadline (or none) is long: at most workers-1 workers "
+        "solve long requests at once, so they cannot hold every worker (default 1000)",
     )
     parser.add_argument("--name", default=None, help="server name in replies")
     parser.add_argument(
@@ -485,15 +592,16 @@ def run(args: argparse.Namespace) -> int:
             name=args.name,
             test_delay_s=args.test_delay_ms / 1e3,
             samples_dtype="<" + args.samples_dtype,
+            long_request_ms=args.long_request_ms,
         )
         service.start()
         try:
-            _announce("ready", service, settings.listen, settings.connect)
+            _announce("ready", service, tuple(listen_endpoints(settings)), settings.connect)
             while not stop.wait(0.2):
                 pass
         finally:
             service.stop()
-        _announce("stopped", service, settings.listen, settings.connect)
+        _announce("stopped", service, tuple(listen_endpoints(settings)), settings.connect)
     finally:
         session.close()
         for sig, handler in previous.items():

@@ -75,6 +75,18 @@ CASES = {
         "--synthetic",
     ),
     "no plans to bench": (lambda d: ["bench", "plan", "--n", "0"], "--n"),
+    "bench timeout nan (a traceback)": (
+        lambda d: ["bench", "plan", "--via", "zenoh", "--n", "2", "--timeout-ms", "nan"],
+        "--timeout-ms",
+    ),
+    "bench timeout -1 (a traceback)": (
+        lambda d: ["bench", "plan", "--via", "zenoh", "--n", "2", "--timeout-ms", "-1"],
+        "--timeout-ms",
+    ),
+    "a long-request threshold of 0": (
+        lambda d: ["serve", "planner", "--long-request-ms", "0"],
+        "--long-request-ms",
+    ),
     "a budget clock for a planner of one's own": (
         lambda d: [
             "serve",

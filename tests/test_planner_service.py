@@ -333,6 +333,15 @@ def test_bench_plan_via_zenoh_hedged_over_two_planners(tmp_path):
         # the time outside the solve: positive, and within the whole round trip
         outside = result["outside_solve_ms"]
         assert 0.0 < outside["p50"] <= outside["max"] <= result["roundtrip_ms"]["max"]
+        # the machine's stalls beside the queries, and the queries none of them touched
+        stalls = result["stalls"]
+        assert stalls["count"] >= 0 and 0.0 <= stalls["share"] < 1.0
+        assert stalls["touched"] + result["n_untouched"] == 12
+        if result["n_untouched"]:
+            assert result["roundtrip_untouched_ms"]["max"] <= result["roundtrip_ms"]["max"]
+        assert main([*args[:5], "2", *args[6:], "--no-stall-probe"]) == 0
+        result = json.loads(out.read_text())
+        assert result["n"] == 2 and result["stalls"] is None and result["n_untouched"] is None
     finally:
         for process in processes:
             process.kill()
@@ -536,3 +545,163 @@ def test_a_service_on_the_work_clock_plans_as_the_in_process_work_planner():
         assert plan.status is local.status and plan.iterations == local.iterations, plan.message
         assert plan.frames is not None and local.frames is not None
         np.testing.assert_allclose(plan.frames.q_rad, local.frames.q_rad, atol=1e-9)
+
+
+class _LongWithoutDeadlinePlanner(FakePlanner):
+    """FakePlanner that takes ``long_s`` for a request without a deadline (the planner's 10 s
+    default: fatrop and IPOPT may run), and answers others at once; records what it started."""
+
+    def __init__(self, long_s: float, started: list[PlanRequest]) -> None:
+        super().__init__()
+        self.long_s = long_s
+        self.started = started
+
+    def solve(self, request: PlanRequest) -> Plan:
+        self.started.append(request)
+        if request.timeout_ms is None:
+            time.sleep(self.long_s)  # stands in for a long solve
+        return super().solve(request)
+
+
+def _ask_without_deadline(zsession: zenoh.Session, request: PlanRequest, into: list) -> None:
+    """A raw query of ``request`` as it is (no deadline), its replies appended to ``into``."""
+    replies = zsession.get(PLAN_KEY, payload=encode_request(request), timeout=10.0)
+    into.extend((time.perf_counter(), reply) for reply in replies)
+
+
+def test_long_requests_cannot_hold_every_worker():
+    """Two requests without a deadline (each may run fatrop/IPOPT for seconds) held both
+    workers while a teleop client's 10 ms requests waited and expired unanswered. At most
+    workers - 1 workers now solve long requests; the short ones go first."""
+    from services.planner_service import PlannerService
+
+    started: list[PlanRequest] = []
+    port = free_port()
+    server = session(listen=[endpoint(port)])
+    client = session(connect=[endpoint(port)])
+    service = PlannerService(
+        server, lambda: _LongWithoutDeadlinePlanner(1.0, started), workers=2, warm_up=False
+    )
+    service.start()
+    try:
+        planner = ZenohPlanner(client, timeout_s=1.0)
+        _wait_until_served(planner)
+        started.clear()
+        long_replies: list = []
+        longs = [
+            threading.Thread(
+                target=_ask_without_deadline,
+                args=(client, dataclasses.replace(REQUEST, azimuth_deg=az), long_replies),
+            )
+            for az in (1.0, 2.0)
+        ]
+        for thread in longs:
+            thread.start()
+        assert poll(lambda: len(started) == 1, timeout_s=5.0)
+        time.sleep(0.05)  # the second long request is queued by now, not started
+        assert len(started) == 1
+        # the short lane is free: plans within a throw's deadline, one after the other
+        for az in (5.0, 6.0, 7.0):
+            plan = planner.plan(dataclasses.replace(REQUEST, azimuth_deg=az), timeout_s=0.2)
+            assert plan.status is PlanStatus.OK, plan.message
+        for thread in longs:
+            thread.join(10.0)
+        # both long requests were answered, one after the other on the one long worker
+        assert len(long_replies) == 2 and all(r.ok is not None for _, r in long_replies)
+        assert abs(long_replies[1][0] - long_replies[0][0]) >= 0.9
+        assert sorted(r.azimuth_deg for r in started if r.timeout_ms is None) == [1.0, 2.0]
+    finally:
+        service.stop()
+        client.close()
+        server.close()
+
+
+def test_lanes_take_short_requests_first_and_bound_the_long_ones():
+    from services.planner_service import _Lanes
+
+    lanes = _Lanes(capacity=3, long_workers=1, long_request_ms=1000.0)
+    long_a = (None, dataclasses.replace(REQUEST, azimuth_deg=1.0), 0.0)
+    long_b = (None, dataclasses.replace(REQUEST, azimuth_deg=2.0, timeout_ms=1000.1), 0.0)
+    short = (None, dataclasses.replace(REQUEST, azimuth_deg=3.0, timeout_ms=1000.0), 0.0)
+    assert lanes.put(long_a) and lanes.put(long_b) and lanes.put(short)  # type: ignore[arg-type]
+    assert not lanes.put(short)  # type: ignore[arg-type]  # full: both lanes count
+    assert lanes.get(0.0) == (short, False)
+    assert lanes.get(0.0) == (long_a, True)
+    assert lanes.get(0.01) is None  # the one long worker is busy
+    lanes.done()
+    assert lanes.get(0.0) == (long_b, True)
+    lanes.done()
+    assert lanes.get(0.0) is None and lanes.drain() == []
+
+
+def test_a_solve_still_running_at_stop_is_answered_shutting_down():
+    """stop() joins the workers for ``timeout_s``; a query still being solved then got
+    silence (the service exited with it unanswered). It is now answered shutting_down, and the
+    solve's late result is dropped."""
+    from services.planner_service import PlannerService
+
+    started: list[PlanRequest] = []
+    port = free_port()
+    server = session(listen=[endpoint(port)])
+    client = session(connect=[endpoint(port)])
+    service = PlannerService(
+        server, lambda: _LongWithoutDeadlinePlanner(1.5, started), workers=1, warm_up=False
+    )
+    service.start()
+    replies: list = []
+    try:
+        _wait_until_served(ZenohPlanner(client, timeout_s=1.0))
+        started.clear()
+        asking = threading.Thread(target=_ask_without_deadline, args=(client, REQUEST, replies))
+        asking.start()
+        assert poll(lambda: started, timeout_s=5.0)
+        stop_s = time.perf_counter()
+        service.stop(timeout_s=0.2)
+        asking.join(5.0)
+        assert len(replies) == 1, replies
+        at_s, reply = replies[0]
+        assert reply.err is not None and at_s - stop_s < 1.0
+        error = decode_error(reply.err.payload.to_bytes())
+        assert (
+            error.code is ErrorCode.SHUTTING_DOWN and "before this solve finished" in error.message
+        )
+        time.sleep(1.6)  # the solve ends: its result must not be sent as a second reply
+        assert service.stats.plan_replies == 1  # the warm-up query's only
+    finally:
+        client.close()
+        server.close()
+
+
+def test_without_a_planner_the_bench_and_the_query_say_so(tmp_path):
+    """``bench plan --via zenoh`` with nobody on the key reported 0 of n ok and exit 0, and a
+    query that Zenoh ended at once said "no reply within 15.7 ms" after 0.9 ms."""
+    from throwopt.benchmarks.plan_zenoh import run_zenoh_bench
+    from throwopt.errors import ConfigError
+
+    port = free_port()
+    with pytest.raises(ConfigError, match="no planner answered on throwopt/v1/plan"):
+        run_zenoh_bench(endpoint(port), 2, 1, tmp_path / "b.json", wait_s=0.3)
+    assert not (tmp_path / "b.json").exists()
+    zsession = session(connect=[endpoint(port)])
+    try:
+        plan = ZenohPlanner(zsession).plan(REQUEST, timeout_s=0.5)
+    finally:
+        zsession.close()
+    assert plan.status is PlanStatus.TIMEOUT
+    assert "no planner answered on throwopt/v1/plan" in plan.message
+    assert "no planner service reachable" in plan.message
+
+
+def test_plan_via_zenoh_uses_every_connect_endpoint(tmp_path):
+    """``plan --via zenoh --connect A --connect B`` used B only: with the planner at A, the
+    query found nobody."""
+    from throwopt.cli import main
+
+    live, dead = free_port(), free_port()
+    with planner_process(live, "--name", "planner-a") as process:
+        process.wait_event("ready", READY_TIMEOUT_S)
+        out = tmp_path / "plan.json"
+        argv = ["plan", "--azimuth-deg", "0", "--elevation-deg", "20", "--speed-mps", "4"]
+        argv += ["--via", "zenoh", "--connect", endpoint(live), "--connect", endpoint(dead)]
+        assert main([*argv, "--timeout-ms", "3000", "--json", str(out)]) == 0
+        assert json.loads(out.read_text())["status"] == "ok"

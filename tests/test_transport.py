@@ -16,6 +16,7 @@ from throwopt.transport import (
     SessionSettings,
     add_zenoh_arguments,
     build_config,
+    listen_endpoints,
     mocap_key,
     settings_from_args,
     status_key,
@@ -72,6 +73,41 @@ def test_config_file_is_applied_and_flags_override_it(tmp_path) -> None:
     bad.write_text("{ mode: ")
     with pytest.raises(ConfigError):
         build_config(SessionSettings(config_path=str(bad)))
+
+
+def test_a_config_file_without_listen_endpoints_listens_on_none(tmp_path) -> None:
+    """Zenoh's own default is every interface (``tcp/[::]:0`` for a peer): a file of only
+    ``{mode: "peer"}`` had the planner service listen on ``*:<random port>`` while its ready
+    line said it listened nowhere."""
+    path = tmp_path / "peer.json5"
+    path.write_text('{ mode: "peer" }')
+    settings = SessionSettings(config_path=str(path))
+    assert _get(build_config(settings), "listen/endpoints") == []
+    assert listen_endpoints(settings) == []
+    # endpoints the file sets, per mode or as a list, are kept and announced
+    per_mode = tmp_path / "per_mode.json5"
+    per_mode.write_text(
+        '/* a block comment */ { mode: "router", listen: { endpoints: { router: '
+        '["tcp/127.0.0.1:7012"], peer: ["tcp/127.0.0.1:7013"] } } }'
+    )
+    assert listen_endpoints(SessionSettings(config_path=str(per_mode))) == ["tcp/127.0.0.1:7012"]
+    assert listen_endpoints(SessionSettings(config_path=str(per_mode), mode="peer")) == [
+        "tcp/127.0.0.1:7013"
+    ]
+    listed = tmp_path / "listed.json5"
+    listed.write_text('{ listen: { endpoints: ["tcp/127.0.0.1:7014"] } }')
+    assert listen_endpoints(SessionSettings(config_path=str(listed))) == ["tcp/127.0.0.1:7014"]
+    assert listen_endpoints(
+        SessionSettings(config_path=str(listed), listen=("tcp/127.0.0.1:7015",))
+    ) == ["tcp/127.0.0.1:7015"]
+
+
+@pytest.mark.parametrize("text", ["[]", "// only a comment\n", "", '"peer"'])
+def test_a_config_file_that_is_not_an_object_is_refused(tmp_path, text: str) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match="must hold a JSON5 object"):
+        build_config(SessionSettings(config_path=str(path)))
 
 
 def test_bad_settings_raise() -> None:

@@ -10,7 +10,10 @@ it again within about a second.
 ``transport/link/tls``), access control (``access_control``) and everything else are then
 configuration. Command-line ``--zenoh-mode``, ``--listen`` and ``--connect`` override the file;
 the file overrides the defaults above, except that multicast scouting stays off unless the file
-turns it on.
+turns it on, and that a file which sets no ``listen/endpoints`` listens on none (Zenoh's own
+default, every interface, is never taken silently: a file of only ``{mode: "peer"}`` had the
+planner service listen on ``*:<random port>`` while it announced no endpoint). The file must
+hold a JSON5 object.
 
 A router-mode session (``--zenoh-mode router``) relays between peers and clients that only know the
 router's endpoint: start one, point ``--connect`` of every program at it
@@ -38,6 +41,7 @@ __all__ = [
     "SessionSettings",
     "add_zenoh_arguments",
     "build_config",
+    "listen_endpoints",
     "mocap_key",
     "open_session",
     "settings_from_args",
@@ -121,6 +125,7 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
         path = Path(settings.config_path)
         if not path.is_file():
             raise ConfigError(f"zenoh config file {path} does not exist")
+        _check_object(path)
         try:
             config = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own ZError for a bad file
@@ -128,6 +133,8 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
         from_file = json.loads(config.get_json("scouting/multicast/enabled") or "null")
         if from_file is None:
             config.insert_json5("scouting/multicast/enabled", "false")
+        if config.get_json("listen/endpoints") == zenoh.Config().get_json("listen/endpoints"):
+            config.insert_json5("listen/endpoints", "[]")
     else:
         config = zenoh.Config()
         config.insert_json5("mode", json.dumps("peer"))
@@ -153,6 +160,38 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
     except Exception as exc:  # zenoh's ZError on an unparsable endpoint
         raise ConfigError(f"zenoh settings {settings}: {exc}") from exc
     return config
+
+
+def _check_object(path: Path) -> None:
+    """Refuse a config file whose top level is not a JSON5 object (Zenoh reads ``[]`` as an
+    empty configuration)."""
+    text = path.read_text(encoding="utf-8", errors="replace")
+    i = 0
+    while i < len(text):
+        if text[i].isspace():
+            i += 1
+        elif text.startswith("//", i):
+            end = text.find("\n", i)
+            i = len(text) if end < 0 else end + 1
+        elif text.startswith("/*", i):
+            end = text.find("*/", i + 2)
+            i = len(text) if end < 0 else end + 2
+        else:
+            break
+    if not text.startswith("{", i):
+        found = repr(text[i : i + 10]) if i < len(text) else "nothing"
+        raise ConfigError(f"zenoh config file {path} must hold a JSON5 object; it starts {found}")
+
+
+def listen_endpoints(settings: SessionSettings) -> list[str]:
+    """The endpoints a session of ``settings`` listens on (from the file or the options), for
+    the programs' announcements."""
+    config = build_config(settings)
+    value = json.loads(config.get_json("listen/endpoints") or "[]")
+    if isinstance(value, dict):  # per mode
+        mode = json.loads(config.get_json("mode") or "null") or "peer"
+        value = value.get(mode, [])
+    return [str(v) for v in value] if isinstance(value, list) else []
 
 
 def open_session(settings: SessionSettings) -> zenoh.Session:

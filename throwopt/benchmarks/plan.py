@@ -31,6 +31,7 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from throwopt.cli.plan import timeout_ms
     from throwopt.planclient import TARGETS
 
     parser.add_argument("--n", type=positive_int, default=50, help="number of plans")
@@ -45,12 +46,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"--via zenoh: the planner service's endpoint (repeat for several; default "
         f"{DEFAULT_CONNECT})",
     )
-    parser.add_argument("--timeout-ms", type=float, default=5000.0)
+    parser.add_argument(
+        "--timeout-ms",
+        type=timeout_ms,
+        default=5000.0,
+        help="--via zenoh: each query's deadline [ms] (default 5000)",
+    )
     parser.add_argument(
         "--target",
         choices=tuple(TARGETS),
         default="best",
         help="--via zenoh: one planner (best) or every planner on the key, first usable (all)",
+    )
+    parser.add_argument(
+        "--no-stall-probe",
+        dest="stall_probe",
+        action="store_false",
+        help="--via zenoh: no probe process measuring the machine's stalls beside the queries",
     )
     parser.add_argument(
         "--toppra", type=int, default=3, help="plans from rest compared with TOPP-RA (0: none)"
@@ -77,6 +89,10 @@ def random_requests(n: int, seed: int, max_speed: object) -> list[PlanRequest]:
     return requests
 
 
+def _rounded(figures: dict[str, float | None]) -> dict[str, float | None]:
+    return {k: None if v is None else round(v, 2) for k, v in figures.items()}
+
+
 def _stats(values: list[float]) -> dict[str, Any]:
     if not values:
         return {"p50": None, "p90": None, "p99": None, "max": None}
@@ -97,8 +113,19 @@ def run(args: argparse.Namespace) -> int:
             args.json,
             timeout_s=args.timeout_ms / 1e3,
             target=args.target,
+            stall_probe=args.stall_probe,
         )
-        print(f"zenoh: {result['ok']}/{result['n']} ok, roundtrip_ms {result['roundtrip_ms']}")
+        print(
+            f"zenoh: {result['ok']}/{result['n']} ok, roundtrip_ms {_rounded(result['roundtrip_ms'])}"
+        )
+        if result["stalls"] is not None:
+            stalls = result["stalls"]
+            print(
+                f"machine stalls: {stalls['count']} (max {stalls['max_ms']:.1f} ms, "
+                f"{100 * stalls['share']:.1f} % of the run) touched {stalls['touched']} queries; "
+                f"the other {result['n_untouched']}: roundtrip_ms "
+                f"{_rounded(result['roundtrip_untouched_ms'])}"
+            )
         return 0
     import time
 

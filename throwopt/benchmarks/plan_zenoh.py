@@ -6,7 +6,9 @@ envelope's, from the ready pose) one after the other to the planner service and 
     {"via": "zenoh", "connect": [str], "n": int, "ok": int, "statuses": {status: count},
      "roundtrip_ms": {"p50", "p90", "p99", "max"}, "solve_time_ms": {"p50", "p90", "p99", "max"},
      "outside_solve_ms": {"p50", "p90", "p99", "max"},
-     "timeout_s": float, "target": "best" | "all", "servers": {server: replies}}
+     "timeout_s": float, "target": "best" | "all", "servers": {server: replies},
+     "stalls": {"count", "total_ms", "max_ms", "share", "threshold_ms", "touched"},
+     "roundtrip_untouched_ms": {"p50", "p90", "p99", "max"}, "n_untouched": int}
 
 ``ok`` counts usable plans. The round trip is measured at the client, from encoding the request
 to a decoded plan; ``solve_time_ms`` is what the service's planner reported; ``outside_solve_ms``
@@ -14,12 +16,19 @@ is, per answered query, its round trip less its solve (encoding, Zenoh both ways
 queue, decoding, and whatever the machine stalled in between): where a tail comes from.
 ``target="all"`` sends every query to every planner on the key and takes the first usable plan
 (:class:`~throwopt.planclient.ZenohPlanner`'s hedged queries); ``servers`` counts who answered.
+
+``stalls`` is what a sleeping probe process saw while the queries ran
+(:mod:`throwopt.benchmarks.stalls`): intervals in which the machine ran no process, ``touched``
+the queries one of them overlapped; ``roundtrip_untouched_ms`` are the figures of the other
+``n_untouched`` queries. On a shared VM that is the part of the tail the machine adds
+(``stall_probe=False``, ``--no-stall-probe``: not measured, both ``null``).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import time
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,11 +36,16 @@ from typing import Any
 
 import numpy as np
 
+from throwopt.benchmarks.stalls import StallProbe, stall_summary, touched
+from throwopt.errors import ConfigError
 from throwopt.planclient import ZenohPlanner
 from throwopt.planner.result import Plan, PlanRequest, PlanStatus
-from throwopt.transport import SessionSettings, open_session
+from throwopt.transport import PLAN_KEY, SessionSettings, open_session
 
 __all__ = ["plan_via_zenoh", "run_zenoh_bench"]
+
+#: How long the benchmark waits for a first answer before it gives up [s].
+NO_PLANNER_WAIT_S = 10.0
 
 
 def _endpoints(connect: str | Sequence[str]) -> tuple[str, ...]:
@@ -50,15 +64,15 @@ def _percentiles(values: Sequence[float]) -> dict[str, float | None]:
     }
 
 
-def _wait_for_planner(planner: ZenohPlanner, request: PlanRequest, timeout_s: float) -> None:
-    import time
-
+def _wait_for_planner(planner: ZenohPlanner, request: PlanRequest, timeout_s: float) -> bool:
+    """Whether a planner answered ``request`` (or it cannot be sent) within ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         plan, info = planner.plan_with_info(request, timeout_s=min(2.0, timeout_s))
         if info.got_reply or plan.status is PlanStatus.INVALID:
-            return  # a service answered, or the request cannot be sent at all
+            return True  # a service answered, or the request cannot be sent at all
         time.sleep(0.05)
+    return False
 
 
 def plan_via_zenoh(
@@ -104,23 +118,39 @@ def run_zenoh_bench(
     timeout_s: float = 1.0,
     config_path: str | None = None,
     target: str = "best",
+    stall_probe: bool = True,
+    wait_s: float = NO_PLANNER_WAIT_S,
 ) -> dict[str, Any]:
-    """Benchmark ``n`` plan queries; writes the figures to ``json_path`` (None or ``-``: not)."""
+    """Benchmark ``n`` plan queries; writes the figures to ``json_path`` (None or ``-``: not).
+
+    Raises:
+        ConfigError: no planner answered within ``wait_s`` [s].
+    """
     if n < 1:
         raise ValueError(f"n={n} must be >= 1")
     requests = bench_requests(n, seed)
+    probe = StallProbe() if stall_probe else None
     session = open_session(SessionSettings(connect=_endpoints(connect), config_path=config_path))
     try:
         planner = ZenohPlanner(session, timeout_s=timeout_s, target=target)
-        _wait_for_planner(planner, requests[0], 10.0)
+        if not _wait_for_planner(planner, requests[0], wait_s):
+            raise ConfigError(
+                f"no planner answered on {PLAN_KEY} via {', '.join(_endpoints(connect))} "
+                f"within {wait_s:g} s: is `throwopt serve planner` running there?"
+            )
         statuses: Counter[str] = Counter()
         servers: Counter[str] = Counter()
         roundtrips: list[float] = []
+        intervals: list[tuple[float, float]] = []
         solves: list[float] = []
         outside: list[float] = []
         ok = 0
+        if probe is not None:
+            probe.start()
         for request in requests:
+            started_s = time.monotonic()
             plan, info = planner.plan_with_info(request, timeout_s=timeout_s)
+            intervals.append((started_s, time.monotonic()))
             statuses[plan.status.value] += 1
             servers[info.server.split("/")[0] or "(none)"] += 1
             roundtrips.append(info.roundtrip_ms)
@@ -129,7 +159,16 @@ def run_zenoh_bench(
                 outside.append(info.roundtrip_ms - plan.solve_time_ms)
             ok += int(plan.status.is_usable)
     finally:
+        if probe is not None:
+            probe.stop()
         session.close()
+    stalls: dict[str, Any] | None = None
+    untouched: list[float] | None = None
+    if probe is not None:
+        hit = touched(intervals, probe.stalls)
+        stalls = stall_summary(probe.stalls, probe.stopped_s - probe.started_s)
+        stalls |= {"threshold_ms": 1e3 * probe.threshold_s, "touched": sum(hit)}
+        untouched = [r for r, h in zip(roundtrips, hit, strict=True) if not h]
     result: dict[str, Any] = {
         "via": "zenoh",
         "connect": list(_endpoints(connect)),
@@ -142,6 +181,9 @@ def run_zenoh_bench(
         "timeout_s": timeout_s,
         "target": target,
         "servers": dict(servers),
+        "stalls": stalls,
+        "roundtrip_untouched_ms": None if untouched is None else _percentiles(untouched),
+        "n_untouched": None if untouched is None else len(untouched),
     }
     if json_path is not None and str(json_path) != "-":
         path = Path(json_path)

@@ -31,7 +31,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", default=None, metavar="OUT", help="write the result(s) as JSON")
     parser.add_argument("--via", choices=("direct", "zenoh"), default="direct")
     parser.add_argument(
-        "--connect", default="tcp/127.0.0.1:7447", help="planner service endpoint (--via zenoh)"
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="planner service endpoint (--via zenoh; repeatable; default tcp/127.0.0.1:7447)",
     )
     parser.add_argument(
         "--timeout-ms",
@@ -90,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
         from throwopt.benchmarks.plan_zenoh import plan_via_zenoh
 
         timeout_s = (args.timeout_ms or 2000.0) / 1e3
-        plans = [plan_via_zenoh(args.connect, request, timeout_s) for request in requests]
+        connect = args.connect or ["tcp/127.0.0.1:7447"]
+        plans = [plan_via_zenoh(connect, request, timeout_s) for request in requests]
     else:
         from throwopt.planner.factory import default_planner
 
