@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import zenoh
 
 from services.natnet_source import DEFAULT_COMMAND_PORT, NatNetSource
-from throwopt.cli._common import non_negative_int
+from throwopt.cli._common import non_negative_int, positive_float
 from throwopt.clock import Clock, MonotonicClock
 from throwopt.errors import ConfigError
 from throwopt.recording import ArmFrame, Recording, read_recording
@@ -34,6 +34,25 @@ __all__ = ["MocapBridge", "add_arguments", "publish_source", "run"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
+
+#: The longest single wait of a replay [s]: a stop request (SIGTERM/SIGINT) set during a long
+#: gap between two frames is seen within this. Gaps up to it are one wait, as before.
+MAX_WAIT_SLICE_S = 0.05
+
+
+def _wait_until(clock: Clock, t_s: float, stop: threading.Event | None) -> bool:
+    """Wait on ``clock`` until ``t_s`` [s], in waits of at most :data:`MAX_WAIT_SLICE_S` while
+    more is left, checking ``stop`` between them; the last wait is ``clock.sleep_until(t_s)``
+    itself (its timing). Returns False, early, if ``stop`` was set."""
+    if stop is None:
+        clock.sleep_until(t_s)
+        return True
+    while not stop.is_set():
+        if t_s - clock.now_s() <= MAX_WAIT_SLICE_S:
+            clock.sleep_until(t_s)
+            return True
+        clock.sleep_until(clock.now_s() + MAX_WAIT_SLICE_S)
+    return False
 
 
 class MocapBridge:
@@ -59,9 +78,13 @@ class MocapBridge:
         duration_s: float | None = None,
     ) -> int:
         """Publish ``recording`` in real time on ``clock`` (frame ``k`` at ``t_k - t_0`` after
-        the start, stamped with the bridge's clock); returns the frames published."""
-        if len(recording) == 0:
-            raise ConfigError("the recording has no frames")
+        the start, stamped with the bridge's clock) until it ends, ``duration_s`` [s] passes
+        or ``stop`` is set (seen within :data:`MAX_WAIT_SLICE_S` during a wait); returns the
+        frames published. A recording needs at least 2 frames (one has no rate to replay)."""
+        if len(recording) < 2:
+            raise ConfigError(
+                f"the recording has {len(recording)} frame(s): a replay needs at least 2 frames"
+            )
         start_s = clock.now_s()
         t0 = float(recording.t_s[0])
         span_s = recording.duration_s + 1.0 / max(recording.rate_hz, 1.0)
@@ -72,9 +95,8 @@ class MocapBridge:
                 at_s = start_s + lap * span_s + (frame.t_s - t0)
                 if duration_s is not None and at_s - start_s > duration_s:
                     return count
-                if stop is not None and stop.is_set():
+                if not _wait_until(clock, at_s, stop):
                     return count
-                clock.sleep_until(at_s)
                 stamped = ArmFrame(
                     t_s=at_s,
                     shoulder_m=frame.shoulder_m,
@@ -190,11 +212,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     natnet.add_argument(
         "--natnet-timeout", type=float, default=5.0, metavar="S", help="connect timeout [s]"
     )
-    parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after")
+    parser.add_argument(
+        "--duration", type=positive_float, default=None, metavar="S", help="stop after [s]"
+    )
+
+
+def recording_from_args(args: argparse.Namespace) -> Recording | None:
+    """The recording ``--recording`` or ``--synthetic`` asks for (None for NatNet); a
+    recording of fewer than 2 frames is a :class:`ConfigError` naming the file."""
+    if args.natnet_server:
+        return None
+    if args.recording:
+        recording = read_recording(args.recording)
+        if len(recording) < 2:  # the wording of `throwopt teleop`
+            raise ConfigError(f"--recording {args.recording}: {len(recording)} frame(s)")
+        return recording
+    from services.teleop_service import synthetic_recording
+
+    seed = args.synthetic if args.synthetic is not None else 0
+    return synthetic_recording(seed, args.duration or 10.0)
 
 
 def run(args: argparse.Namespace) -> int:
     """Publish until the recording ends, ``--duration`` or SIGTERM/SIGINT."""
+    recording = recording_from_args(args)  # a bad one is refused before the session opens
     stop = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
@@ -207,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
         bridge = MocapBridge(session, args.operator)
         try:
             print(json.dumps({"event": "ready", "key": bridge.key}), flush=True)
-            if args.natnet_server:
+            if recording is None:
                 source = natnet_source_from_args(clock, args)
                 try:
                     print(
@@ -217,13 +258,6 @@ def run(args: argparse.Namespace) -> int:
                 finally:
                     source.close()
             else:
-                if args.recording:
-                    recording = read_recording(args.recording)
-                else:
-                    from services.teleop_service import synthetic_recording
-
-                    seed = args.synthetic if args.synthetic is not None else 0
-                    recording = synthetic_recording(seed, args.duration or 10.0)
                 bridge.replay(recording, clock, stop=stop, loop=args.loop, duration_s=args.duration)
             print(json.dumps({"event": "stopped", "published": bridge.published}), flush=True)
         finally:

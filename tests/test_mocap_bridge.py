@@ -4,7 +4,10 @@ client's Zenoh source; the bridge as a process."""
 from __future__ import annotations
 
 import math
+import signal
+import subprocess
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -12,8 +15,9 @@ from service_doubles import ServiceProcess, endpoint, free_port, poll, session
 
 from services.mocap_bridge import MocapBridge
 from services.teleop_service import ZenohMocapSource, synthetic_recording
-from throwopt.clock import MonotonicClock
-from throwopt.recording import ArmFrame, Recording, write_recording
+from throwopt.clock import FakeClock, MonotonicClock
+from throwopt.errors import ConfigError
+from throwopt.recording import HEADER, ArmFrame, Recording, read_recording, write_recording
 from throwopt.transport import mocap_key
 from throwopt.wire import decode_arm_frame
 
@@ -119,3 +123,154 @@ def test_bridge_process_publishes_a_recording(tmp_path):
     finally:
         subscriber.undeclare()
         listener.close()
+
+
+# ------------------------------------------------------------------------------ audit r10
+# Each of these failed before its fix.
+
+
+def _gap_recording(path, times_s=(0.0, 3600.0)) -> None:
+    """Frames at ``times_s`` [s]: the bridge waits the gap between them (an hour by default)."""
+    frames = [
+        ArmFrame(
+            t_s=t,
+            shoulder_m=(0.0, 0.0, 0.0),
+            elbow_m=(0.0, 0.0, -0.3),
+            hand_m=(0.3, 0.0, -0.3),
+            ua_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+            fa_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+        )
+        for t in times_s
+    ]
+    write_recording(path, Recording.from_frames(frames, source="test"))
+
+
+@pytest.mark.parametrize("n_frames", [0, 1])
+def test_bridge_refuses_a_recording_of_fewer_than_two_frames(n_frames, tmp_path, capsys):
+    """A one-frame recording crashed the bridge (a NaN time stamp is not JSON); a header-only
+    one was refused without naming the file. Both: one line naming it, exit code 2, before
+    anything is published, as ``throwopt teleop`` does."""
+    from throwopt.cli import main
+
+    path = tmp_path / f"frames{n_frames}.csv"
+    if n_frames:
+        _gap_recording(path, times_s=(0.0,))
+    else:
+        path.write_text(",".join(HEADER) + "\n")
+    code = main(["bridge", "--recording", str(path), "--connect", endpoint(free_port())])
+    out, err = capsys.readouterr()
+    assert code == 2, err
+    assert f"--recording {path}: {n_frames} frame(s)" in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert '"ready"' not in out, "the bridge opened its session for a recording it refuses"
+
+
+def test_replay_refuses_a_recording_of_one_frame(tmp_path):
+    """One frame has no rate: its replay stamped the frame NaN and the encoder raised."""
+    path = tmp_path / "one.csv"
+    _gap_recording(path, times_s=(0.0,))
+    publisher_session = session(listen=[endpoint(free_port())])
+    try:
+        bridge = MocapBridge(publisher_session, "alice")
+        try:
+            with pytest.raises(ConfigError, match="at least 2 frames"):
+                bridge.replay(read_recording(path), FakeClock())
+            assert bridge.published == 0
+        finally:
+            bridge.close()
+    finally:
+        publisher_session.close()
+
+
+class _StoppingClock(FakeClock):
+    """A fake clock that sets ``stop`` once its time reaches ``stop_at_s`` [s] (a signal
+    arriving while the bridge waits)."""
+
+    def __init__(self, stop: threading.Event, stop_at_s: float) -> None:
+        super().__init__()
+        self._stop = stop
+        self._stop_at_s = stop_at_s
+
+    def sleep_until(self, t_s: float) -> None:
+        super().sleep_until(t_s)
+        if self.now_s() >= self._stop_at_s:
+            self._stop.set()
+
+
+def test_replay_sees_a_stop_while_it_waits_for_a_distant_frame(tmp_path):
+    """The wait for a frame an hour away was one sleep: a stop set during it went unseen until
+    the frame was due (and then the frame was published anyway)."""
+    path = tmp_path / "gap.csv"
+    _gap_recording(path)
+    stop = threading.Event()
+    clock = _StoppingClock(stop, stop_at_s=10.0)
+    publisher_session = session(listen=[endpoint(free_port())])
+    try:
+        bridge = MocapBridge(publisher_session, "alice")
+        try:
+            assert bridge.replay(read_recording(path), clock, stop=stop) == 1
+            assert clock.now_s() < 10.0 + 0.2, f"stopped at {clock.now_s()} s, not ~10 s"
+        finally:
+            bridge.close()
+    finally:
+        publisher_session.close()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_bridge_process_stops_on_a_signal_while_it_waits_for_a_distant_frame(signum, tmp_path):
+    """Frames at 0 s and 3600 s: a signal during the hour's wait stops the bridge at once, as a
+    normal stop (``stopped`` event, session closed, exit code 0)."""
+    path = tmp_path / "long_gap.csv"
+    _gap_recording(path)
+    port = free_port()
+    listener = session(listen=[endpoint(port)])
+    frames: list[ArmFrame] = []
+    lock = threading.Lock()
+
+    def on_sample(sample) -> None:
+        _operator, frame = decode_arm_frame(sample.payload.to_bytes())
+        with lock:
+            frames.append(frame)
+
+    subscriber = listener.declare_subscriber(mocap_key("dave"), on_sample)
+    try:
+        with ServiceProcess(
+            ["bridge", "--recording", str(path), "--operator", "dave", "--connect", endpoint(port)]
+        ) as bridge:
+            bridge.wait_event("ready", 30.0)
+            # the frame at 0 s arrived: the bridge is in the hour's wait
+            assert poll(lambda: len(frames) >= 1, timeout_s=10.0), "no frame from the bridge"
+            assert bridge.process.poll() is None, "the bridge exited before the signal"
+            sent_s = time.monotonic()
+            bridge.process.send_signal(signum)
+            try:
+                code = bridge.process.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                pytest.fail(f"the bridge still ran 10 s after signal {signum.name}")
+            exit_s = time.monotonic() - sent_s
+            stopped = bridge.wait_event("stopped", 5.0)
+            err = "".join(bridge.stderr)
+        assert code == 0, err
+        assert stopped["published"] == 1
+        assert "Traceback" not in err, err
+        # ~0.2 s on an idle machine; the bound leaves room for a loaded 2-core VM
+        assert exit_s < 5.0, f"exited {exit_s:.2f} s after the signal"
+    finally:
+        subscriber.undeclare()
+        listener.close()
+
+
+@pytest.mark.parametrize("duration", ["-1", "0", "nan", "inf"])
+def test_bridge_refuses_a_bad_duration(duration, tmp_path, capsys):
+    """``--duration -1`` published nothing and exited 0; ``nan`` was ignored (forever with
+    ``--loop``). A bad value is refused by the argument parser: one line, exit code 2."""
+    from throwopt.cli import main
+
+    path = tmp_path / "short.csv"
+    _gap_recording(path, times_s=(0.0, 0.01))
+    argv = ["bridge", "--recording", str(path), "--duration", duration]
+    with pytest.raises(SystemExit) as refused:
+        main([*argv, "--connect", endpoint(free_port())])
+    err = capsys.readouterr().err
+    assert refused.value.code == 2, err
+    assert "argument --duration" in err and "must be a finite number > 0" in err, err
