@@ -16,13 +16,27 @@ Parts (each injected into :class:`throwopt.client.TeleopClient`):
   :class:`throwopt.physics.ArmSimulator` on the same channel; any other interface
   (``socketcan``, ``pcan``...) talks to real motors;
 * **telemetry**: every tick on ``throwopt/v1/telemetry/<name>`` (:class:`throwopt.wire.Telemetry`:
-  t, alpha, q_cmd, mode, events) and state changes on ``throwopt/v1/status/<name>``
-  (``running``, ``safe`` with the fault, ``stopped`` with the counters).
+  t, alpha, q_cmd, mode, events; in the HOLD safe state mode ``safe``, alpha 0 and q_cmd the
+  position held; under EXIT, nothing commanded, alpha and q_cmd null) and the state on
+  ``throwopt/v1/status/<name>``: ``running`` (with ``mode`` and ``mocap``: ``ok`` or
+  ``lost``), ``safe`` (with the ``fault``, its ``fault_t_s``, the ``policy`` and ``mocap``),
+  each published at every change and again every ``status_interval_s`` (1 s) so that a monitor
+  that joins later learns it, and ``stopped`` with the counters at the end. Every status
+  carries ``t_s``, the client clock when it was published.
 
 Telemetry events: the detector's (``throw_started``, ``forecast_updated``, ``throw_ended``), the
-peak meter's (``peak_measured``), the plan's fate in the client (``plan_accepted``,
-``plan_late``, ``plan_failed``, ``plan_rejected``), the re-plan's (``replan_requested``, then
-``replan_accepted``, ``replan_late``, ``replan_failed`` or ``replan_rejected``), what the wire saw (``plan_reply:<status>``, ``plan_no_reply``) and ``fault``.
+peak meter's (``peak_measured``), the mocap stream's (``mocap_lost`` after
+``--mocap-timeout-ms`` without a frame, ``mocap_restored``; :class:`throwopt.client.MocapLost`),
+the plan's fate in the client (``plan_accepted``, ``plan_late``, ``plan_failed``,
+``plan_rejected``), the re-plan's (``replan_requested``, then ``replan_accepted``,
+``replan_late``, ``replan_failed`` or ``replan_rejected``), what the wire saw
+(``plan_reply:<status>``, ``plan_no_reply``) and ``fault``.
+
+Exit status of ``throwopt teleop``: 0 when it ran to its end (``--duration``, SIGTERM, SIGINT)
+without a motor fault; 3 (:data:`EXIT_SAFE_STATE`) when a motor fault brought it to its safe
+state (it held or let go of the arm until the end; a supervisor must not take that run for a
+good one); 2 for bad options or input, as every ``throwopt`` command. Either way the motors are
+taken out of motor mode at the end.
 """
 
 from __future__ import annotations
@@ -89,6 +103,7 @@ from throwopt.transport import (
 from throwopt.wire import Telemetry, WireError, decode_arm_frame, encode_status, encode_telemetry
 
 __all__ = [
+    "EXIT_SAFE_STATE",
     "NatNetSource",
     "SimulatedArm",
     "TelemetryPublisher",
@@ -104,6 +119,8 @@ logger.addHandler(logging.NullHandler())
 
 SOURCES = ("recording", "synthetic", "zenoh", "natnet")
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+#: The exit status of a run that a motor fault brought to the client's safe state.
+EXIT_SAFE_STATE = 3
 
 
 #: The longest synthetic recording made at once [s] (about 300 throws).
@@ -230,6 +247,8 @@ class TelemetryPublisher:
         output = report.output
         if output is None:
             mode, alpha, q_cmd = "safe", math.nan, (math.nan,) * 4
+            if report.hold_q_rad is not None:  # HOLD: nothing of a plan, the position held
+                alpha, q_cmd = 0.0, tuple(report.hold_q_rad)
         else:
             mode, alpha, q_cmd = output.phase.value, output.alpha, tuple(output.q_cmd_rad)
         sample = Telemetry(
@@ -333,11 +352,15 @@ class SimulatedArm:
 class TeleopService:
     """The client core, paced in real time, publishing telemetry.
 
+    The status (``running`` or ``safe``, see the module docstring) is published at every
+    change and again every ``status_interval_s`` of the ticks' time.
+
     Args:
         client: The assembled client core.
         publisher: Telemetry and status.
         clock: The loop's clock.
         rate_hz: Control rate [Hz].
+        status_interval_s: The longest time between two status messages [s].
     """
 
     def __init__(
@@ -347,31 +370,60 @@ class TeleopService:
         clock: Clock,
         *,
         rate_hz: float = 100.0,
+        status_interval_s: float = 1.0,
     ) -> None:
+        if not (math.isfinite(status_interval_s) and status_interval_s > 0.0):
+            raise ConfigError(f"status_interval_s={status_interval_s} must be > 0 s")
         self.client = client
         self.publisher = publisher
+        self.clock = clock
         self.limiter = RateLimiter(rate_hz, clock, name="teleop")
-        self._was_safe = False
+        self.status_interval_s = float(status_interval_s)
+        self._status_key: tuple[str, str] | None = None
+        self._status_s = -math.inf
+        self._fault: tuple[str | None, float] | None = None  # the fault and its tick time
 
     def _on_tick(self, report: TickReport) -> None:
         self.publisher.tick(report)
-        if report.is_safe_state and not self._was_safe:
-            self.publisher.status(
-                "safe",
-                fault=report.fault,
-                policy=self.client.config.fault_policy.value,
-                t_s=report.t_s,
-            )
-        self._was_safe = report.is_safe_state
+        if not report.is_safe_state:
+            self._fault = None
+        elif self._fault is None:
+            self._fault = (report.fault, report.t_s)
+        self.publish_status(report.t_s)
+
+    def publish_status(self, t_s: float, *, force: bool = False) -> bool:
+        """Publish the client's status at ``t_s`` [s] if it changed, if the last one is
+        ``status_interval_s`` old, or if ``force``; returns whether it was published."""
+        client = self.client
+        mocap = "lost" if client.is_mocap_lost else "ok"
+        details: dict[str, Any]
+        if client.is_safe_state:
+            fault, fault_t_s = self._fault if self._fault is not None else (None, t_s)
+            state = "safe"
+            details = {
+                "fault": fault,
+                "fault_t_s": fault_t_s,
+                "policy": client.config.fault_policy.value,
+            }
+        else:
+            state, details = "running", {"mode": client.config.mode}
+        key = (state, mocap)
+        if not force and key == self._status_key and t_s - self._status_s < self.status_interval_s:
+            return False
+        self.publisher.status(state, mocap=mocap, t_s=float(t_s), **details)
+        self._status_key = key
+        self._status_s = float(t_s)
+        return True
 
     def run(self, *, duration_s: float | None, stop: threading.Event | None = None) -> int:
         """Run until ``duration_s`` [s] or ``stop``; returns the ticks run."""
-        self.publisher.status("running", mode=self.client.config.mode)
+        self.publish_status(self.clock.now_s(), force=True)
         ticks = run_client(
             self.client, self.limiter, duration_s=duration_s, stop=stop, on_tick=self._on_tick
         )
         self.publisher.status(
             "stopped",
+            t_s=self.clock.now_s(),
             ticks=ticks,
             late_ticks=self.limiter.late_count,
             is_safe_state=self.client.is_safe_state,
@@ -395,6 +447,7 @@ def build_client(
     calibration: Calibration | None = None,
     initial_q_rad: np.ndarray | None = None,
     replan: bool = True,
+    mocap_timeout_s: float | None = 0.1,
 ) -> TeleopClient:
     """The client core with the Zenoh planner port on a worker thread."""
     port = None
@@ -411,7 +464,11 @@ def build_client(
         return 7.0 if max_speed_mps is None else max_speed_mps
 
     config = ClientConfig(
-        mode=mode, deadline_s=deadline_s, fault_policy=fault_policy, replan=replan
+        mode=mode,
+        deadline_s=deadline_s,
+        fault_policy=fault_policy,
+        replan=replan,
+        mocap_timeout_s=mocap_timeout_s,
     )
     return TeleopClient(
         model,
@@ -502,6 +559,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--fault-policy", choices=[p.value for p in FaultPolicy], default="hold")
     parser.add_argument(
+        "--mocap-timeout-ms",
+        type=option_type(
+            float,
+            lambda v: 10.0 < v <= 1000.0,
+            "in (10, 1000] ms (longer than the 10 ms control period)",
+            "a number",
+        ),
+        default=100.0,
+        help="the mocap stream counts as lost after this long without a frame: the arm holds, "
+        "no new plan starts, telemetry says mocap_lost (default 100; ClientConfig.mocap_timeout_s)",
+    )
+    parser.add_argument(
         "--no-replan",
         action="store_true",
         help="do not re-plan the running plan to the hand's measured peak speed "
@@ -530,7 +599,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the teleop client until ``--duration`` or SIGTERM/SIGINT."""
+    """Run the teleop client until ``--duration`` or SIGTERM/SIGINT; returns the exit status:
+    0, or :data:`EXIT_SAFE_STATE` when a motor fault brought the client to its safe state (see
+    the module docstring)."""
     from throwopt.physics import ArmSimulator
     from throwopt.simbus import SimulatedMotors
 
@@ -615,7 +686,8 @@ def run(args: argparse.Namespace) -> int:
             )
             motors = SimulatedArm(driver, motors_sim, simulator, clock)
         in_motor_mode = motors  # before: a motor that fails to answer leaves the others in it
-        motors.enter_motor_mode()
+        # the manual command starts where the arm is and moves to the operator from there
+        q_start = _measured_position(model, motors.enter_motor_mode(), q0)
         client = build_client(
             model,
             source=source,
@@ -628,8 +700,9 @@ def run(args: argparse.Namespace) -> int:
             fault_policy=FaultPolicy(args.fault_policy),
             max_speed_mps=args.max_speed_mps,
             calibration=calibration,
-            initial_q_rad=q0,
+            initial_q_rad=q_start,
             replan=not args.no_replan,
+            mocap_timeout_s=args.mocap_timeout_ms / 1e3,
         )
         service = TeleopService(client, publisher, clock)
         print(json.dumps({"event": "ready", "name": name, "mode": args.client_mode}), flush=True)
@@ -674,4 +747,23 @@ def run(args: argparse.Namespace) -> int:
         session.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    if client.is_safe_state:
+        logger.error(
+            "teleop ends in its safe state after a motor fault: exit status %d", EXIT_SAFE_STATE
+        )
+        return EXIT_SAFE_STATE
     return 0
+
+
+def _measured_position(
+    model: RobotModel, replies: Sequence[Any], fallback: np.ndarray
+) -> np.ndarray:
+    """The arm's position from the motors' replies to "enter motor mode" [rad] (inside the
+    joint limits); ``fallback`` when they do not give one position per joint."""
+    q = np.array([float(getattr(r, "position_rad", math.nan)) for r in replies])
+    if q.shape != (model.nv,) or not np.all(np.isfinite(q)):
+        logger.warning(
+            "no position per joint from the motors at the start: starting at %s", fallback
+        )
+        return np.array(fallback, dtype=float)
+    return np.clip(q, model.min_q_rad, model.max_q_rad)

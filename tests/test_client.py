@@ -4,6 +4,8 @@ python-can virtual bus, simulated AK80s and arm, a test-double planner port."""
 from __future__ import annotations
 
 import dataclasses
+import logging
+import math
 import threading
 import time
 import uuid
@@ -59,14 +61,23 @@ def run_client(
     source=None,
     duration_s=None,
     skip_ticks=(),
+    arm_offset_rad=None,
+    clear_fault_at_s=None,
+    setup=None,
     **config,
 ):
+    """The client on ``recording`` in lock-step; returns it, its reports, the arm's states and
+    the commands the motors held at the end. ``arm_offset_rad``: the arm starts that far from
+    the operator's first pose (and the client is told where it is); ``clear_fault_at_s``:
+    ``clear_fault()`` before that tick; ``setup(client)``: called once the client is made."""
     # the double's plans are not optimal throws and it cannot continue one: re-plans (tested
     # with the real planner in test_replan.py) only where a test asks for them
     config.setdefault("replan", False)
     t0 = float(recording.t_s[0])
     calibration = Calibration.from_still(recording)
     q0 = Retargeter(model, calibration).retarget(recording.frame(0))
+    if arm_offset_rad is not None:
+        q0 = np.clip(q0 + arm_offset_rad, model.min_q_rad, model.max_q_rad)
     clock = FakeClock(t0)
     simulator = ArmSimulator(model, q0, t0_s=t0)
     channel = f"test-client-{uuid.uuid4().hex}"
@@ -90,6 +101,8 @@ def run_client(
             config=ClientConfig(mode=mode, fault_policy=policy, **config),
             initial_q_rad=q0,
         )
+        if setup is not None:
+            setup(client)
         reports, states = [], []
         for k in range(round(((duration_s or recording.duration_s) + 0.6) / 0.01)):
             now = t0 + k * 0.01
@@ -97,6 +110,8 @@ def run_client(
             if silent_at_s is not None and now >= silent_at_s:
                 silent = silent_ticks is None or now < silent_at_s + (silent_ticks - 0.5) * 0.01
                 motors.set_silent(model.arm.can_ids[2], silent)
+            if clear_fault_at_s is not None and abs(now - clear_fault_at_s) < 0.005:
+                client.clear_fault()
             if k not in skip_ticks:  # a skipped tick: the loop ran late by a whole period
                 reports.append(client.tick(now))
                 states.append((now, simulator.q_rad.copy(), simulator.dq_rad_s.copy()))
@@ -296,6 +311,9 @@ def test_start_state_predictor_matches_the_simulator(model) -> None:
         ({"deadline_s": 0.0}, "deadline_s"),
         ({"plan_attempts": 0}, "plan_attempts"),
         ({"stream_restart_frames": 0}, "stream_restart_frames"),
+        ({"mocap_timeout_s": 0.005}, "mocap_timeout_s"),  # not longer than a period
+        ({"mocap_timeout_s": float("nan")}, "mocap_timeout_s"),
+        ({"fault_log_interval_s": 0.0}, "fault_log_interval_s"),
     ],
 )
 def test_bad_client_settings_are_refused_by_name(options, name) -> None:
@@ -433,3 +451,112 @@ def test_a_late_tick_at_the_longest_deadline_asks_without_raising(model) -> None
     )
     assert client.counters.plans_requested >= 1
     assert all(np.all(np.isfinite(r.output.q_cmd_rad)) for r in reports)
+
+
+def test_a_hold_the_motors_do_not_acknowledge_is_logged_once_then_counted(model, caplog) -> None:
+    """A motor that stays silent under the HOLD safe state: every tick's hold command goes
+    unacknowledged. That logged two lines a tick (the client's and the driver's), for as long
+    as it lasted; now the first, then a count every ``fault_log_interval_s``, and the total at
+    the end. The telemetry's hold position is the one the healthy motors were sent."""
+    caplog.set_level(logging.WARNING)
+    recording = recording_for(UNTUNED_SEEDS[0])
+    fault_s = float(recording.t_s[0]) + 0.5
+    client, reports, _, held = run_client(
+        model, recording, mode="manual", silent_at_s=fault_s, fault_log_interval_s=1.0
+    )
+    safe = [r for r in reports if r.is_safe_state]
+    safe_s = safe[-1].t_s - safe[0].t_s
+    assert safe_s > 3.0 and client.counters.holds_unacknowledged == len(safe)
+    lines = [r for r in caplog.records if "not acknowledged" in r.getMessage()]
+    assert 1 + 2 <= len(lines) <= 1 + math.ceil(safe_s / 1.0), [r.getMessage() for r in lines]
+    assert "repeats are counted" in lines[0].getMessage()
+    assert not [r for r in caplog.records if r.name == "throwopt.driver"], "the driver logged"
+    caplog.clear()
+    client.log_summary()
+    (total,) = [r.getMessage() for r in caplog.records]
+    assert f"{len(safe)} time(s) in all" in total, total
+    # the position held, as the motors that listen were sent it, is in every safe report
+    for report in safe:
+        assert report.output is None and report.hold_q_rad is not None
+        np.testing.assert_array_equal(report.hold_q_rad, safe[0].hold_q_rad)
+    for index in (0, 1, 3):
+        assert held[index].p_rad == pytest.approx(safe[0].hold_q_rad[index], abs=1e-3)
+
+
+def _manual_steps(model, client, q_before, reports) -> np.ndarray:
+    """Each tick's command step as a share of the manual rate limit, from ``q_before``."""
+    step = client.config.manual_velocity_share * model.max_dq_rad_s * client.config.period_s
+    q = np.array([q_before] + [r.output.q_cmd_rad for r in reports])
+    return np.abs(np.diff(q, axis=0)) / step
+
+
+def test_the_manual_command_starts_where_the_arm_is(model) -> None:
+    """The arm is away from the operator's pose at the start: the first command was the
+    operator's pose, a jump of the whole distance in one frame (there is no measured position
+    to limit the lead before the first reply); now it moves there at the manual rate limit."""
+    recording = recording_for(UNTUNED_SEEDS[1])
+    offset = np.array([0.8, 0.4, -0.6, 0.5])
+    client, reports, states, _ = run_client(model, recording, mode="manual", arm_offset_rad=offset)
+    q_arm = states[0][1]  # where the arm was at the first tick (it starts at rest there)
+    ratio = _manual_steps(model, client, q_arm, reports)
+    assert ratio.max() <= 1.0 + 1e-9, f"a tick steps {ratio.max():.2f} of the manual limit"
+    _, unoffset, _, _ = run_client(model, recording, mode="manual")
+    np.testing.assert_allclose(
+        reports[-1].output.q_cmd_rad, unoffset[-1].output.q_cmd_rad, atol=1e-3
+    )
+
+
+def test_after_clear_fault_manual_control_resumes_from_the_held_position(model) -> None:
+    """A fault before the throw, cleared after it: the command went from the held position to
+    the operator's pose of then in one tick; now it resumes from the held position at the
+    manual rate limit."""
+    recording = recording_for(UNTUNED_SEEDS[0])
+    t0 = float(recording.t_s[0])
+    allowed = ClientConfig().max_missed_replies
+    client, reports, _, _ = run_client(
+        model,
+        recording,
+        mode="manual",
+        silent_at_s=t0 + 1.0,
+        silent_ticks=allowed,
+        clear_fault_at_s=t0 + 2.6,
+        manual_lead_max_rad=None,
+    )
+    assert client.counters.motor_faults == 1 and not client.is_safe_state
+    resumed = next(k for k, r in enumerate(reports) if r.t_s > t0 + 2.6 - 0.005)
+    hold = reports[resumed - 1].hold_q_rad
+    assert hold is not None and reports[resumed].output is not None
+    ratio = _manual_steps(model, client, hold, reports[resumed:])
+    assert ratio.max() <= 1.0 + 1e-9, f"a tick steps {ratio.max():.2f} of the manual limit"
+    assert np.max(np.abs(reports[-1].output.q_cmd_rad - hold)) > 0.2, "it follows again"
+
+
+def test_a_command_stepping_beyond_the_velocity_limit_is_held_back(model, caplog) -> None:
+    """Whatever the blend computes, the command sent never steps further than the velocity
+    limit in one tick: a blend output that jumps (injected here) is held back to the limit,
+    counted and logged."""
+    from throwopt.blend import Blender
+
+    recording = recording_for(UNTUNED_SEEDS[0])
+    jump_at_s = float(recording.t_s[0]) + 1.5
+
+    def setup(client) -> None:
+        step = client.blender.step
+
+        def jumping(now_s, manual):
+            out = step(now_s, manual)
+            if abs(now_s - jump_at_s) < 0.005:
+                return dataclasses.replace(out, q_cmd_rad=out.q_cmd_rad + 0.5)
+            return out
+
+        client.blender.step = jumping
+
+    assert "__slots__" not in vars(Blender)  # the injection needs an instance attribute
+    caplog.set_level(logging.WARNING, logger="throwopt.client")
+    client, reports, _, _ = run_client(model, recording, mode="manual", setup=setup)
+    q = np.array([r.output.q_cmd_rad for r in reports])
+    ratio = np.abs(np.diff(q, axis=0)) / (model.max_dq_rad_s * 0.01)
+    assert ratio.max() <= 1.0 + 1e-9, f"a tick steps {ratio.max():.2f} of the velocity limit"
+    # the jump, and the way back from where it was held to the blend's command
+    assert 1 <= client.counters.commands_bounded <= 2
+    assert sum("held back" in r.getMessage() for r in caplog.records) == 1

@@ -7,6 +7,7 @@ so nothing waits on a sleep; the timeout outcome waits on a short real deadline 
 from __future__ import annotations
 
 import itertools
+import logging
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -164,6 +165,35 @@ def test_timeout_names_the_silent_motor(rig) -> None:
     # The motor comes back: the next request works and nothing stale is mistaken for it.
     motors.set_silent(3, False)
     assert [r.motor_id for r in exchange(driver, motors)] == [1, 2, 3, 4]
+
+
+def test_failed_requests_are_raised_and_counted_not_logged_above_debug(
+    rig, open_bus: OpenBus, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A motor that stays silent or faulted is asked every tick: the driver raised *and*
+    logged an ERROR for each request, so that a client holding through a fault (which logs
+    the failure itself, once) still filled the log with a line per tick."""
+    driver, motors, _ = rig
+    driver.send_special(SpecialFrame.ENTER_MOTOR_MODE)
+    motors.poll()
+    driver.collect_replies()
+    with open_bus() as host:
+        ticks = itertools.count(0.0, 10.0)  # a fake clock: every deadline has passed
+        quick = AK80Driver(host, timeout_s=1.0, clock=lambda: next(ticks))
+        with caplog.at_level(logging.DEBUG, logger="throwopt.driver"):
+            motors.set_silent(2)
+            for _ in range(5):
+                with pytest.raises(MotorTimeoutError):
+                    exchange(quick, motors)
+            motors.set_silent(2, False)
+            motors.set_error(4, 1)
+            for _ in range(5):
+                with pytest.raises(MotorFaultError):
+                    exchange(quick, motors, timeout_s=0.05)
+    assert (quick.stats.timeouts, quick.stats.faults) == (5, 5)
+    loud = [r for r in caplog.records if r.name == "throwopt.driver" and r.levelno > logging.DEBUG]
+    assert loud == [], [r.getMessage() for r in loud]
+    assert sum("no reply from motor id(s) [2]" in m for m in caplog.messages) == 5  # at DEBUG
 
 
 def test_timeout_with_a_fake_clock_does_not_wait(rig, open_bus: OpenBus) -> None:

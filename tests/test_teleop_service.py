@@ -18,7 +18,7 @@ from services.teleop_service import (
     build_client,
     synthetic_recording,
 )
-from throwopt.client import FaultPolicy, RecordingSource
+from throwopt.client import ClientConfig, FaultPolicy, RecordingSource
 from throwopt.clock import MonotonicClock
 from throwopt.driver import AK80Driver
 from throwopt.model import load_model
@@ -179,16 +179,31 @@ def test_motor_fault_brings_the_client_to_its_safe_state(fault, policy, caplog):
             assert client.is_safe_state
             after = poll(lambda: [s for s in telemetry.samples if s.mode == "safe"], timeout_s=2.0)
             assert after and any("fault" in s.events for s in after)
+            # the status is said again (a monitor that joins later learns it), not only once
+            again = poll(
+                lambda: [s for s in telemetry.statuses if s["state"] == "safe"][1:], timeout_s=5.0
+            )
+            assert again and again[0]["fault"] == safe[0]["fault"]
+            assert again[0]["fault_t_s"] == safe[0]["fault_t_s"] and again[0]["mocap"] == "ok"
+            assert again[0]["t_s"] >= safe[0]["t_s"] + 0.9  # every second (status_interval_s)
         finally:
             stop.set()
             thread.join(10.0)
         assert not thread.is_alive()
         assert any("motor fault" in r.getMessage() for r in caplog.records)
+        with telemetry.lock:
+            safe_ticks = [s for s in telemetry.samples if s.mode == "safe"]
         if policy is FaultPolicy.EXIT:
             assert not motors.is_in_motor_mode(1), "EXIT policy must take the motors out"
+            # nothing is commanded: no position, no alpha
+            assert all(np.all(np.isnan(s.q_cmd_rad)) and np.isnan(s.alpha) for s in safe_ticks)
         else:
             held = motors.held_command(1)
             assert held.kp > 0.0, "HOLD policy must keep holding the healthy motors"
+            # the telemetry shows the position held (it showed null), and no plan's share
+            assert all(s.alpha == 0.0 for s in safe_ticks)
+            assert all(s.q_cmd_rad == safe_ticks[0].q_cmd_rad for s in safe_ticks)
+            assert safe_ticks[0].q_cmd_rad[0] == pytest.approx(held.p_rad, abs=1e-3)
         stopped = poll(
             lambda: [s for s in telemetry.statuses if s["state"] == "stopped"], timeout_s=5.0
         )
@@ -292,9 +307,10 @@ def test_the_synthetic_source_makes_its_throws_as_the_clock_reaches_them() -> No
     assert len(source._frames) < 2000
 
 
-def _run_teleop(monkeypatch, argv, made, during=None) -> None:
+def _run_teleop(monkeypatch, argv, made, during=None) -> int:
     """``teleop`` in this process, its simulated motors appended to ``made``; ``during(motors)``
-    runs while the loop is paused half-way, ``"silent-at-start"`` silences motor 3 at once."""
+    runs while the loop is paused half-way, ``"silent-at-start"`` silences motor 3 at once.
+    Returns the program's exit status."""
     import throwopt.simbus
     from services import teleop_service
     from throwopt.cli import build_parser
@@ -316,22 +332,26 @@ def _run_teleop(monkeypatch, argv, made, during=None) -> None:
 
     monkeypatch.setattr(throwopt.simbus, "SimulatedMotors", Recorded)
     monkeypatch.setattr(teleop_service.TeleopService, "run", in_two_halves)
-    teleop_service.run(build_parser().parse_args(argv))
+    return teleop_service.run(build_parser().parse_args(argv))
 
 
 def test_the_motors_leave_motor_mode_at_the_end_also_after_a_fault_they_held_through(
     monkeypatch,
 ) -> None:
     """HOLD keeps the healthy motors holding while the client runs; once the program ends
-    nobody commands them, so they go out of motor mode too (they stayed in it)."""
+    nobody commands them, so they go out of motor mode too (they stayed in it). The program
+    says so to whoever supervises it: exit status 3 (it was 0, as after a good run)."""
+    from services.teleop_service import EXIT_SAFE_STATE
+
     made: list[SimulatedMotors] = []
-    _run_teleop(
+    code = _run_teleop(
         monkeypatch,
         _teleop_args("--duration", "5", "--fault-policy", "hold"),
         made,
         during=lambda motors: motors.set_error(2, 1),
     )
     assert not any(made[0].is_in_motor_mode(i) for i in (1, 3, 4))
+    assert code == EXIT_SAFE_STATE == 3
 
 
 def test_a_motor_that_does_not_answer_the_start_leaves_the_others_out_of_motor_mode(
@@ -345,3 +365,114 @@ def test_a_motor_that_does_not_answer_the_start_leaves_the_others_out_of_motor_m
     with pytest.raises(MotorTimeoutError):
         _run_teleop(monkeypatch, _teleop_args("--duration", "5"), made, "silent-at-start")
     assert not any(made[0].is_in_motor_mode(i) for i in (1, 2, 4))
+
+
+class _GatedSource:
+    """The frames of ``inner`` while ``is_open`` is set; those that come while it is not are
+    lost (a mocap bridge that stopped, then started again)."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.is_open = threading.Event()
+        self.is_open.set()
+
+    def poll(self, now_s: float):
+        frames = self.inner.poll(now_s)
+        return frames if self.is_open.is_set() else []
+
+
+def test_a_lost_mocap_stream_is_reported_and_a_late_monitor_learns_the_state():
+    """The mocap stream stops while the client runs and comes back: telemetry says
+    ``mocap_lost`` then ``mocap_restored``, the status says ``mocap: lost`` then ``ok``, the
+    command holds meanwhile and steps within the manual rate limit when the operator is back.
+    A monitor that subscribes after the start learns the state (it was published once)."""
+    model = load_model()
+    port = free_port()
+    service_session = session(listen=[endpoint(port)])
+    observer = session(connect=[endpoint(port)])
+    channel = f"test-teleop-{uuid.uuid4().hex}"
+    client_bus = can.Bus(interface="virtual", channel=channel)
+    motor_bus = can.Bus(interface="virtual", channel=channel)
+    name = f"mocap-{uuid.uuid4().hex[:6]}"
+    telemetry = Telemetry(observer, name)
+    publisher = TelemetryPublisher(service_session, name)
+    late = None
+    try:
+        clock = MonotonicClock()
+        q0 = np.clip(np.zeros(4), model.min_q_rad, model.max_q_rad)
+        simulator = ArmSimulator(model, q0, with_ball=True)
+        motors = SimulatedMotors(
+            motor_bus,
+            simulator,
+            can_ids=model.arm.can_ids,
+            models=[a or "AK80-9" for a in model.actuators],
+        )
+        arm = SimulatedArm(AK80Driver.for_robot(client_bus, model), motors, simulator, clock)
+        arm.enter_motor_mode()
+        source = _GatedSource(RecordingSource(synthetic_recording(1, 60.0), start_s=clock.now_s()))
+        client = build_client(
+            model,
+            source=source,
+            motors=arm,
+            clock=clock,
+            planner=None,
+            publisher=publisher,
+            mode="manual",
+            initial_q_rad=q0,
+            mocap_timeout_s=0.3,  # well above this VM's stalls: only the stopped stream counts
+        )
+        service = TeleopService(client, publisher, clock)
+        stop = threading.Event()
+        thread = threading.Thread(target=service.run, kwargs={"duration_s": 60.0, "stop": stop})
+        thread.start()
+        try:
+            assert poll(lambda: len(telemetry.samples) > 30, timeout_s=10.0), "no telemetry"
+            late = Telemetry(observer, name)  # joins after the start
+            running = poll(
+                lambda: [s for s in late.statuses if s["state"] == "running"], timeout_s=10.0
+            )
+            assert running, "a monitor that joined later never learnt the state"
+            assert running[0]["mocap"] == "ok" and running[0]["mode"] == "manual"
+            source.is_open.clear()
+            lost = poll(lambda: telemetry.index_of("mocap_lost"), timeout_s=10.0)
+            assert lost is not None, "no mocap_lost in the telemetry"
+            assert poll(
+                lambda: [s for s in late.statuses if s.get("mocap") == "lost"], timeout_s=5.0
+            )
+            assert client.is_mocap_lost
+            assert poll(lambda: len(telemetry.samples) > lost + 60, timeout_s=10.0)
+            source.is_open.set()
+            back = poll(lambda: telemetry.index_of("mocap_restored", lost), timeout_s=10.0)
+            assert back is not None, "no mocap_restored in the telemetry"
+
+            def ok_again() -> list[dict]:
+                with late.lock:
+                    said = [s.get("mocap") for s in late.statuses]
+                return [m for m in said[said.index("lost") :] if m == "ok"]
+
+            statuses = poll(ok_again, timeout_s=5.0)
+            assert statuses, "the status never said mocap ok again"
+            assert poll(lambda: len(telemetry.samples) > back + 60, timeout_s=10.0)
+        finally:
+            stop.set()
+            thread.join(10.0)
+        assert not thread.is_alive()
+        with telemetry.lock:
+            samples = list(telemetry.samples)
+        q = np.array([s.q_cmd_rad for s in samples])
+        held = q[lost + 40 : back]  # settled: the command stays where it was
+        np.testing.assert_array_equal(held, np.broadcast_to(held[0], held.shape))
+        assert all(s.alpha == 0.0 and s.mode == "manual" for s in samples)
+        step = ClientConfig().manual_velocity_share * model.max_dq_rad_s * 0.01
+        steps = np.abs(np.diff(q[lost - 10 : back + 60], axis=0))
+        assert np.all(steps <= step + 1e-9), f"a tick stepped {np.max(steps / step):.2f} of it"
+        assert client.counters.mocap_losses >= 1
+    finally:
+        for monitor in (telemetry, late):
+            if monitor is not None:
+                monitor.close()
+        publisher.close()
+        client_bus.shutdown()
+        motor_bus.shutdown()
+        observer.close()
+        service_session.close()

@@ -28,7 +28,35 @@ Per tick (:meth:`TeleopClient.tick`):
 
 A motor fault (no reply in time, an error code, a refused frame) puts the client in a defined
 safe state (:class:`FaultPolicy`): hold the last measured position with damping, or exit motor
-mode. It stays there until :meth:`TeleopClient.clear_fault`.
+mode. It stays there until :meth:`TeleopClient.clear_fault`. A HOLD command the motors do not
+acknowledge is counted (``ClientCounters.holds_unacknowledged``); the first is logged, then a
+count at most every ``ClientConfig.fault_log_interval_s`` and once more at the end of
+:func:`run` (:meth:`TeleopClient.log_summary`), not a line per tick.
+
+**Mocap loss.** When no frame has been used for longer than ``ClientConfig.mocap_timeout_s``
+(default 100 ms; counted from the first tick until the first frame), the mocap stream counts as
+lost: the tick reports :class:`MocapLost` (once; logged once as a warning, counted in
+``ClientCounters.mocap_losses``) and, once frames are used again, :class:`MocapRestored`. While
+it is lost:
+
+* the manual command holds the position it was last commanded to (its target is frozen there;
+  the joint limits and the lead limit still apply). When frames come back, the new target is
+  reached through the same filter and per-tick rate limit as always: no jump;
+* a plan already running goes on to its end and hands back to the held manual command (it does
+  not need mocap), and a re-plan of it already asked for may still be taken;
+* no new plan is started: none is asked for, a plan that falls due is dropped (counted in
+  ``ClientCounters.plans_rejected``, "mocap lost"), and the throw under way is forgotten (the
+  detector and the peak meter start afresh: its frames are gone, so it is not asked for again
+  once frames return).
+
+The command never steps further in one tick than the velocity limit allows: the manual target
+moves by at most ``manual_velocity_share`` of it per tick (a fixed step, whatever the time since
+the last tick: a tick that runs late does not move further), the blend by at most
+``BlendConfig.velocity_margin`` of it, and the command sent is bounded once more against the one
+sent before (:meth:`TeleopClient.tick`). The manual command starts at ``initial_q_rad`` (the
+arm's measured position, in the teleop service), after :meth:`TeleopClient.clear_fault` at the
+position held, and moves from there to the operator's pose at that rate. The one exception is
+the HOLD safe state: it commands the arm's last measured position, with soft gains.
 
 Everything is injected: the mocap source, the planner port, the motors and the clock, so the
 same core runs lock-step in ``throwopt simulate`` and in real time in the teleop service
@@ -84,6 +112,8 @@ __all__ = [
     "FaultPolicy",
     "InProcessPlannerPort",
     "Intent",
+    "MocapLost",
+    "MocapRestored",
     "MocapSource",
     "MotorSink",
     "PendingPlan",
@@ -102,8 +132,40 @@ __all__ = [
     "run",
 ]
 
-#: What a tick reports as happened: the detector's events, and the peak meter's.
-ClientEvent = ThrowEvent | PeakMeasured
+
+@dataclass(frozen=True, slots=True)
+class MocapLost:
+    """No mocap frame used for longer than ``ClientConfig.mocap_timeout_s`` (see the module
+    docstring: the manual command holds, no new plan starts).
+
+    Attributes:
+        t_s: The tick that noticed (client clock) [s].
+        last_arrival_s: When the newest frame used arrived (client clock) [s]; ``None``: no
+            frame since the client's first tick.
+        is_stream_over: The source says it has no more frames (a replayed recording ended).
+    """
+
+    t_s: float
+    last_arrival_s: float | None
+    is_stream_over: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class MocapRestored:
+    """Mocap frames used again after a :class:`MocapLost`.
+
+    Attributes:
+        t_s: The tick that used them (client clock) [s].
+        lost_for_s: From the tick that noticed the loss to this one [s].
+    """
+
+    t_s: float
+    lost_for_s: float
+
+
+#: What a tick reports as happened: the detector's events, the peak meter's, and the mocap
+#: stream's loss and return.
+ClientEvent = ThrowEvent | PeakMeasured | MocapLost | MocapRestored
 
 #: A planner as a function: ``(request, deadline_s) -> Plan`` (e.g. ``ZenohPlanner``).
 PlannerFunction = Callable[[PlanRequest, float], Plan]
@@ -438,6 +500,14 @@ class ClientConfig:
             before the release (a re-plan close to the release must change the arm's motion
             faster, and is more often infeasible within the deadline).
         peak_meter: How the hand's peak is measured.
+        mocap_timeout_s: The mocap stream counts as lost when no frame has been used for
+            longer than this [s] (from the first tick until the first frame); ``None``: never.
+            What the client does then is in the module docstring ("Mocap loss"). 100 ms is 12
+            frames at 120 Hz and 10 ticks; the stalls of this shared VM reach 60 ms (rarely
+            130 ms, ``throwopt.clock``).
+        fault_log_interval_s: A fault that repeats every tick (a HOLD command the motors do
+            not acknowledge, a command the final step bound had to hold back) is logged the
+            first time, then as a count at most this often [s].
     """
 
     mode: str = "assist"
@@ -462,6 +532,8 @@ class ClientConfig:
     replan_min_change: float = 0.01
     replan_min_frames: int = 5
     peak_meter: PeakMeterConfig = field(default_factory=PeakMeterConfig)
+    mocap_timeout_s: float | None = 0.1
+    fault_log_interval_s: float = 5.0
 
     def __post_init__(self) -> None:
         if self.mode not in ("manual", "assist"):
@@ -495,6 +567,17 @@ class ClientConfig:
             raise ConfigError(
                 f"blend.period_s={self.blend.period_s} must equal period_s={self.period_s}"
             )
+        timeout = self.mocap_timeout_s
+        if timeout is not None and not (
+            math.isfinite(timeout) and self.period_s < timeout <= MAX_CLIENT_TIME_S
+        ):
+            raise ConfigError(
+                f"mocap_timeout_s={timeout} must be longer than period_s={self.period_s} s and "
+                f"at most {MAX_CLIENT_TIME_S:g} s (or None)"
+            )
+        interval = self.fault_log_interval_s
+        if not (math.isfinite(interval) and interval > 0.0):
+            raise ConfigError(f"fault_log_interval_s={interval} must be > 0 s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -542,7 +625,14 @@ class Replan:
 
 @dataclass(slots=True)
 class ClientCounters:
-    """What happened so far (mutable counters, read them as a snapshot with ``copy``)."""
+    """What happened so far (mutable counters, read them as a snapshot with ``copy``).
+
+    Among them: ``mocap_losses``, the times the mocap stream was lost
+    (``ClientConfig.mocap_timeout_s``); ``holds_unacknowledged``, HOLD commands of the safe
+    state the motors did not acknowledge; ``commands_bounded``, ticks whose command the final
+    step bound held back (the blend stepped further than the velocity limit allows: see
+    :meth:`TeleopClient.tick`).
+    """
 
     ticks: int = 0
     frames: int = 0
@@ -562,6 +652,9 @@ class ClientCounters:
     missed_replies: int = 0
     frames_dropped: int = 0
     stream_restarts: int = 0
+    mocap_losses: int = 0
+    holds_unacknowledged: int = 0
+    commands_bounded: int = 0
 
     def copy(self) -> ClientCounters:
         return dataclasses.replace(self)
@@ -589,6 +682,10 @@ class TickReport:
         commands_sent_s: When this tick's CAN frames were sent [s].
         fault: A motor fault message, if one happened this tick.
         is_safe_state: Whether the client is in its safe state.
+        hold_q_rad: In the HOLD safe state, the position commanded (sent whether or not the
+            motors acknowledged it) [rad]; ``None`` otherwise.
+        is_mocap_lost: Whether the mocap stream counts as lost after this tick
+            (``ClientConfig.mocap_timeout_s``).
     """
 
     t_s: float
@@ -607,6 +704,64 @@ class TickReport:
     commands_sent_s: float | None = None
     fault: str | None = None
     is_safe_state: bool = False
+    hold_q_rad: np.ndarray | None = None
+    is_mocap_lost: bool = False
+
+
+class _RepeatLog:
+    """A condition that may repeat every tick: the first time is logged, the later times are
+    counted and logged as a count at most every ``interval_s`` [s] (tick time), and
+    :meth:`flush` logs the count in all."""
+
+    def __init__(self, what: str, interval_s: float, level: int) -> None:
+        self.what = what
+        self.interval_s = float(interval_s)
+        self.level = level
+        self.total = 0
+        self._unlogged = 0
+        self._logged_s = -math.inf
+        self._detail = ""
+
+    def hit(self, now_s: float, detail: str) -> None:
+        """One more time at ``now_s`` [s]; ``detail`` says what it was."""
+        self.total += 1
+        self._detail = detail
+        if self.total == 1:
+            logger.log(
+                self.level,
+                "%s (%s); repeats are counted and logged at most every %g s",
+                self.what,
+                detail,
+                self.interval_s,
+            )
+            self._logged_s = now_s
+            return
+        self._unlogged += 1
+        if now_s - self._logged_s >= self.interval_s:
+            logger.log(
+                self.level,
+                "%s: %d more time(s) in the last %.1f s, %d in all (the last: %s)",
+                self.what,
+                self._unlogged,
+                now_s - self._logged_s,
+                self.total,
+                detail,
+            )
+            self._unlogged = 0
+            self._logged_s = now_s
+
+    def flush(self) -> None:
+        """Log the count in all, if there was more than the first time."""
+        if self.total > 1:
+            logger.log(
+                self.level,
+                "%s: %d time(s) in all, %d since the last count (the last: %s)",
+                self.what,
+                self.total,
+                self._unlogged,
+                self._detail,
+            )
+            self._unlogged = 0
 
 
 # ---------------------------------------------------------------------------------- the client
@@ -623,8 +778,10 @@ class TeleopClient:
         speed_map: Intent speed -> robot speed (with the envelope).
         planner: The planner port (may be ``None`` in manual mode).
         config: Settings.
-        initial_q_rad: The manual target before the first frame (default: the first reply's
-            position, else the zero pose).
+        initial_q_rad: The manual target before the first frame, and where the manual
+            command starts: it moves from there to the operator's pose at the manual rate
+            limit (give the arm's measured position). Default: the first target is commanded
+            as it is (the first reply's position, else the zero pose, or the first frame's).
     """
 
     def __init__(
@@ -679,7 +836,9 @@ class TeleopClient:
             if initial_q_rad is None
             else np.clip(initial_q_rad, model.min_q_rad, model.max_q_rad)
         )
-        self._q_manual: np.ndarray | None = None
+        self._q_manual: np.ndarray | None = (
+            None if self._q_target is None else self._q_target.copy()
+        )
         self._filter = (
             None if self.config.manual_filter is None else OneEuroFilter(self.config.manual_filter)
         )
@@ -702,6 +861,22 @@ class TeleopClient:
         self._is_safe_state = False
         self._missed_in_a_row = 0
         self._hold_q: np.ndarray | None = None
+        #: the mocap watch (ClientConfig.mocap_timeout_s)
+        self._first_tick_s: float | None = None
+        self._is_mocap_lost = False
+        self._mocap_lost_s = math.nan
+        #: the final step bound: the position last sent, and the most one tick may move it
+        self._last_sent_q: np.ndarray | None = None
+        self._max_step_rad = (
+            self.config.blend.velocity_margin * model.max_dq_rad_s * self.config.period_s
+        )
+        interval = self.config.fault_log_interval_s
+        self._hold_log = _RepeatLog(
+            "safe state: hold command not acknowledged", interval, logging.ERROR
+        )
+        self._bound_log = _RepeatLog(
+            "command held back to the velocity limit", interval, logging.WARNING
+        )
         self.counters = ClientCounters()
         self.intents: list[Intent] = []
         self.replans: list[Replan] = []
@@ -713,20 +888,42 @@ class TeleopClient:
     def is_safe_state(self) -> bool:
         return self._is_safe_state
 
+    @property
+    def is_mocap_lost(self) -> bool:
+        """Whether the mocap stream counts as lost (``ClientConfig.mocap_timeout_s``)."""
+        return self._is_mocap_lost
+
     def clear_fault(self) -> None:
-        """Leave the safe state: manual control resumes from the next tick."""
+        """Leave the safe state: manual control resumes from the next tick, from the position
+        the safe state held (the arm's measured position at the fault), at the manual rate
+        limit. After the EXIT policy the motors are out of motor mode: enter it again first."""
         self._is_safe_state = False
+        self._q_manual = None if self._hold_q is None else self._hold_q.copy()
+        if self._is_mocap_lost and self._q_manual is not None:
+            self._q_target = self._q_manual.copy()  # no operator to follow: hold there
         self._hold_q = None
-        self._q_manual = None
         self._missed_in_a_row = 0
+
+    def log_summary(self) -> None:
+        """Log the counts of the faults logged only now and then (:func:`run` calls it at its
+        end): HOLD commands not acknowledged, commands held back to the velocity limit."""
+        self._hold_log.flush()
+        self._bound_log.flush()
 
     # ------------------------------------------------------------------ the tick
     def tick(self, now_s: float) -> TickReport:
-        """Run one control tick at ``now_s`` [s] (call once per period)."""
+        """Run one control tick at ``now_s`` [s] (call once per period).
+
+        The command sent is the blender's, bounded once more against the one sent last tick:
+        no joint moves further than ``BlendConfig.velocity_margin`` of its velocity limit
+        times ``period_s`` (the blend keeps to that by itself; should its inputs ever leave it
+        no way to, the step is held back there, counted in ``ClientCounters.commands_bounded``
+        and logged, and the report's ``output`` carries the command as sent).
+        """
         self.counters.ticks += 1
         if self._is_safe_state:
             return self._safe_tick(now_s)
-        events = self._read_frames(now_s)
+        events = self._read_frames_and_watch(now_s)
         for event in events:
             if isinstance(event, ThrowEnded):
                 self._has_ball = False
@@ -740,9 +937,10 @@ class TeleopClient:
             replan_outcome, replan_message = self._take_due_replan(now_s)
         else:
             outcome, check, plan_message = self._take_due_plan(now_s)
-        output = self.blender.step(now_s, manual)
+        output = self._bounded(now_s, self.blender.step(now_s, manual))
         commands = output.motor_commands()
         sent_s: float | None = None
+        self._last_sent_q = np.array(output.q_cmd_rad)
         try:
             self.motors.send_commands(commands)
             sent_s = self.clock.now_s()
@@ -803,9 +1001,91 @@ class TeleopClient:
             measured_dq_rad_s=None if self._measured is None else self._measured[1],
             latest_frame_arrival_s=self._latest_arrival_s,
             commands_sent_s=sent_s,
+            is_mocap_lost=self._is_mocap_lost,
         )
 
     # ------------------------------------------------------------------ internals
+    def _read_frames_and_watch(self, now_s: float) -> list[ClientEvent]:
+        """:meth:`_read_frames`, then the mocap watch: its :class:`MocapLost` or
+        :class:`MocapRestored` joins the tick's events."""
+        before = self.counters.frames
+        events = self._read_frames(now_s)
+        change = self._watch_mocap(now_s, has_new_frames=self.counters.frames > before)
+        if change is not None:
+            events.append(change)
+        return events
+
+    def _watch_mocap(
+        self, now_s: float, *, has_new_frames: bool
+    ) -> MocapLost | MocapRestored | None:
+        """Whether the mocap stream was lost or came back at this tick (module docstring,
+        "Mocap loss")."""
+        timeout_s = self.config.mocap_timeout_s
+        if self._first_tick_s is None:
+            self._first_tick_s = float(now_s)
+        if timeout_s is None:
+            return None
+        if self._is_mocap_lost:
+            if not has_new_frames:
+                return None
+            self._is_mocap_lost = False
+            lost_for_s = float(now_s) - self._mocap_lost_s
+            logger.warning(
+                "mocap restored at %.3f s after %.3f s lost; manual control follows the "
+                "operator again",
+                now_s,
+                lost_for_s,
+            )
+            return MocapRestored(float(now_s), lost_for_s)
+        last_s = self._latest_arrival_s
+        since_s = self._first_tick_s if last_s is None else last_s
+        if now_s - since_s <= timeout_s + 1e-9:
+            return None
+        self._is_mocap_lost = True
+        self._mocap_lost_s = float(now_s)
+        self.counters.mocap_losses += 1
+        is_over = bool(getattr(self.source, "is_exhausted", False))
+        logger.log(
+            logging.INFO if is_over else logging.WARNING,
+            "mocap lost at %.3f s: %s for %.0f ms (mocap_timeout_s %.0f ms)%s; the manual "
+            "command holds its position, a running plan goes on, no new plan starts",
+            now_s,
+            "no frame since the start" if last_s is None else "no new frame",
+            1e3 * (now_s - since_s),
+            1e3 * timeout_s,
+            ": the recording is over" if is_over else "",
+        )
+        if self._q_manual is not None:  # hold: the target is where the command is
+            self._q_target = self._q_manual.copy()
+        # the throw under way cannot be followed across the gap: no plan for it, no retry
+        self._throw_forecast = None
+        self._attempts_left = 0
+        self._peak = None
+        self.detector.reset()
+        self.peak_meter.reset()
+        return MocapLost(float(now_s), last_s, is_over)
+
+    def _bounded(self, now_s: float, output: BlendOutput) -> BlendOutput:
+        """``output`` with its position held to one step of the velocity limit from the one
+        sent last (see :meth:`tick`)."""
+        last = self._last_sent_q
+        if last is None:
+            return output
+        step = np.asarray(output.q_cmd_rad) - last
+        limit = self._max_step_rad
+        if np.all(np.abs(step) <= limit * (1.0 + 1e-9)):
+            return output
+        j = int(np.argmax(np.abs(step) / limit))
+        self.counters.commands_bounded += 1
+        self._bound_log.hit(
+            now_s,
+            f"{output.phase.value} at {now_s:.3f} s: {self.model.joint_names[j]} would step "
+            f"{step[j]:+.4f} rad, more than {limit[j]:.4f} rad in one tick",
+        )
+        q = last + np.clip(step, -limit, limit)
+        q.setflags(write=False)
+        return dataclasses.replace(output, q_cmd_rad=q)
+
     def _read_frames(self, now_s: float) -> list[ClientEvent]:
         """Take the frames that have arrived, in time order: the detector's and the peak
         meter's events, and the newest manual target."""
@@ -914,6 +1194,12 @@ class TeleopClient:
         if self._pending is None or now_s < self._pending_start_s - 1e-9:
             return None, None, ""
         pending, self._pending = self._pending, None
+        if self._is_mocap_lost:
+            pending.cancel()
+            self.counters.plans_rejected += 1
+            message = "mocap lost: no new plan starts without the operator"
+            logger.warning("plan dropped (%s); staying manual", message)
+            return PlanOutcome.REJECTED, None, message
         plan, outcome, message = self._arrived_plan(pending, now_s)
         if plan is None:
             self._count("plans", outcome)
@@ -1140,12 +1426,13 @@ class TeleopClient:
 
     def _may_request_plan(self) -> bool:
         """Whether a plan may be requested now: assist mode, the blender idle, no request
-        pending, and one of the throw's ``plan_attempts`` left."""
+        pending, one of the throw's ``plan_attempts`` left, and the mocap stream not lost."""
         return (
             self.config.mode == "assist"
             and self.blender.is_idle
             and self._pending is None
             and self._attempts_left > 0
+            and not self._is_mocap_lost
         )
 
     def _request_plan(
@@ -1278,9 +1565,10 @@ class TeleopClient:
         else:
             self._hold_q = np.array(output.q_cmd_rad)
         if self.config.fault_policy is FaultPolicy.EXIT:
+            self._last_sent_q = None  # nothing is commanded any more
             self.motors.safe_stop()
         else:
-            self._send_hold()
+            self._send_hold(now_s)
         return TickReport(
             t_s=float(now_s),
             output=None,
@@ -1288,20 +1576,44 @@ class TeleopClient:
             commands_sent_s=sent_s,
             fault=message,
             is_safe_state=True,
+            hold_q_rad=self._held_q(),
+            is_mocap_lost=self._is_mocap_lost,
         )
 
-    def _send_hold(self) -> None:
+    def _held_q(self) -> np.ndarray | None:
+        """The HOLD position commanded (read-only copy), ``None`` under EXIT."""
+        if self.config.fault_policy is not FaultPolicy.HOLD or self._hold_q is None:
+            return None
+        q = self._hold_q.copy()
+        q.setflags(write=False)
+        return q
+
+    def _send_hold(self, now_s: float) -> None:
+        """Send the HOLD command; one the motors do not acknowledge is counted and logged
+        now and then (``ClientConfig.fault_log_interval_s``), not every tick."""
+        commands = self._hold_commands()
+        self._last_sent_q = np.array([c.p_rad for c in commands])
         try:
-            self.motors.send_commands(self._hold_commands())
+            self.motors.send_commands(commands)
             self.motors.collect_replies(timeout_s=self.config.reply_timeout_s)
         except MotorError as exc:
-            logger.error("safe state: hold command not acknowledged (%s)", exc)
+            self.counters.holds_unacknowledged += 1
+            self._hold_log.hit(now_s, f"{type(exc).__name__}: {exc}")
 
     def _safe_tick(self, now_s: float) -> TickReport:
-        self._read_frames(now_s)  # so the detector and retargeter stay current
+        # the frames are read so that the detector and retargeter stay current; of their
+        # events only the mocap watch's are reported (no throw is served in the safe state)
+        events = self._read_frames_and_watch(now_s)
         if self.config.fault_policy is FaultPolicy.HOLD:
-            self._send_hold()
-        return TickReport(t_s=float(now_s), output=None, is_safe_state=True)
+            self._send_hold(now_s)
+        return TickReport(
+            t_s=float(now_s),
+            output=None,
+            events=tuple(e for e in events if isinstance(e, MocapLost | MocapRestored)),
+            is_safe_state=True,
+            hold_q_rad=self._held_q(),
+            is_mocap_lost=self._is_mocap_lost,
+        )
 
 
 def run(
@@ -1314,7 +1626,9 @@ def run(
 ) -> int:
     """Run ``client`` paced by ``limiter`` until ``duration_s`` [s] passed or ``stop`` is set.
 
-    Returns the number of ticks run. Late ticks are counted (and logged) by the limiter.
+    Returns the number of ticks run. Late ticks are counted (and logged) by the limiter; at
+    the end the client logs the counts of the faults it logs only now and then
+    (:meth:`TeleopClient.log_summary`).
     """
     clock = limiter.clock
     start = clock.now_s()
@@ -1331,4 +1645,5 @@ def run(
         if on_tick is not None:
             on_tick(report)
         limiter.sleep()
+    client.log_summary()
     return ticks

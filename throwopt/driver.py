@@ -13,6 +13,11 @@ Each outcome is defined:
 - frames that were already waiting before a request (late replies of an earlier one) are
   drained and counted as stale, so that they are never taken for the new replies.
 
+A request that ends in an error raises it and is counted in :attr:`AK80Driver.stats`; the driver
+logs it only at DEBUG. The caller knows what the failure means and says so once: a motor that
+stays silent or faulted is asked every tick, and a log line per request from the driver (the
+teleop client's HOLD safe state sent 100 a second) buried everything else.
+
 The bus and the clock are injected; the driver never opens or closes the bus.
 """
 
@@ -336,7 +341,7 @@ class AK80Driver:
             for reply in ordered:
                 if reply.has_error:
                     self._count(faults=1)
-                    logger.error(
+                    logger.debug(  # raised: the caller logs it (module docstring)
                         "motor %d fault: error code %s (%s)",
                         reply.motor_id,
                         reply.error_code,
@@ -346,7 +351,7 @@ class AK80Driver:
         missing = [i for i in self._can_ids if i in expected and i not in replies]
         if missing:
             self._count(timeouts=1)
-            logger.error("no reply from motor id(s) %s within %g s", missing, wait_s)
+            logger.debug("no reply from motor id(s) %s within %g s", missing, wait_s)
             raise MotorTimeoutError(missing, replies=replies, timeout_s=wait_s)
         return tuple(ordered)
 
