@@ -475,6 +475,8 @@ def _payload(
             "replans_failed": counters.replans_failed,
             "replans_rejected": counters.replans_rejected,
             "motor_faults": counters.motor_faults,
+            "mocap_losses": counters.mocap_losses,
+            "commands_bounded": counters.commands_bounded,
             "hard_stop_contacts": list(simulator.stop_contacts),
         },
     }
