@@ -145,7 +145,8 @@ class _Lanes:
     """The waiting requests, in a short lane and a long one (see the module's docstring).
 
     Any worker takes the oldest short request first; a long one only while fewer than
-    ``long_workers`` workers are solving long requests. ``capacity`` bounds both lanes together.
+    ``long_workers`` workers are solving long requests. Each lane holds at most ``capacity``
+    (long requests piling up must not fill the short lane's room), and none once closed.
     """
 
     def __init__(self, capacity: int, long_workers: int, long_request_ms: float) -> None:
@@ -155,19 +156,24 @@ class _Lanes:
         self._short: deque[_Item] = deque()
         self._long: deque[_Item] = deque()
         self._long_running = 0
+        self._is_closed = False
         self._cond = threading.Condition()
 
     def is_long(self, request: PlanRequest) -> bool:
         return request.timeout_ms is None or request.timeout_ms > self.long_request_ms
 
-    def put(self, item: _Item) -> bool:
-        """Queue ``item``; ``False`` if both lanes together are full."""
+    def put(self, item: _Item) -> str | None:
+        """Queue ``item``; ``None``, or why not: ``"full"`` (its lane holds ``capacity``) or
+        ``"closed"`` (:meth:`drain` was called)."""
         with self._cond:
-            if len(self._short) + len(self._long) >= self.capacity:
-                return False
-            (self._long if self.is_long(item[1]) else self._short).append(item)
+            if self._is_closed:
+                return "closed"
+            lane = self._long if self.is_long(item[1]) else self._short
+            if len(lane) >= self.capacity:
+                return "full"
+            lane.append(item)
             self._cond.notify_all()
-            return True
+            return None
 
     def get(self, timeout_s: float) -> tuple[_Item, bool] | None:
         """The next request a worker may take and whether it is long (call :meth:`done` when
@@ -192,8 +198,9 @@ class _Lanes:
             self._cond.notify_all()
 
     def drain(self) -> list[_Item]:
-        """Take every waiting request."""
+        """Close the lanes and take every waiting request."""
         with self._cond:
+            self._is_closed = True
             items = [*self._short, *self._long]
             self._short.clear()
             self._long.clear()
@@ -288,6 +295,12 @@ class PlannerService:
             raise ConfigError(f"planner workers did not start within {timeout_s} s: {cause}") from (
                 cause or exc
             )
+        if self.workers == 1:
+            logger.warning(
+                "one worker: a long request (a deadline over %g ms, or none) holds it, and "
+                "short ones wait behind it; run 2 or more beside a robot",
+                self._lanes.long_request_ms,
+            )
         self._queryable = self._session.declare_queryable(self.key, self._on_query, complete=True)
         logger.info(
             "planner service %s serving %s with %d workers", self.name, self.key, self.workers
@@ -373,12 +386,18 @@ class PlannerService:
             except WireError as exc:
                 self._reply_error(query, ErrorReply.from_wire_error(exc))
                 return
-            if not self._lanes.put((query, request, received_s)):
+            refused = self._lanes.put((query, request, received_s))
+            if refused == "closed":
+                self._reply_error(
+                    query, ErrorReply(ErrorCode.SHUTTING_DOWN, "the service is stopping")
+                )
+            elif refused is not None:
+                lane = "long" if self._lanes.is_long(request) else "short"
                 self._reply_error(
                     query,
                     ErrorReply(
                         ErrorCode.BUSY,
-                        f"{self._lanes.capacity} requests are already waiting; try again",
+                        f"{self._lanes.capacity} {lane} requests are already waiting; try again",
                     ),
                 )
         except Exception as exc:  # never let the Zenoh callback die silently
@@ -420,6 +439,9 @@ class PlannerService:
                 self._in_flight[index] = query
             try:
                 outcome = self._serve(planner, request, received_s)
+            except Exception as exc:  # never let a worker die: its query would go unanswered
+                logger.exception("serving %s failed", request)
+                outcome = ErrorReply(ErrorCode.INTERNAL, f"serving the request failed: {exc}")
             finally:
                 if is_long:
                     self._lanes.done()
@@ -476,12 +498,12 @@ class PlannerService:
         except Exception as exc:
             logger.exception("planner raised on %s", request)
             return ErrorReply(ErrorCode.INTERNAL, f"the planner raised: {exc}")
-        if not is_reply_status(plan.status):
-            return error_for_status(plan)
         try:
+            if not is_reply_status(plan.status):
+                return error_for_status(plan)
             return encode_plan(plan, server=self.name, samples_dtype=self.samples_dtype)
         except Exception as exc:
-            logger.exception("cannot encode the plan (%s)", plan.status.value)
+            logger.exception("cannot encode the plan (%r)", getattr(plan, "status", None))
             return ErrorReply(ErrorCode.INTERNAL, f"cannot encode the plan: {exc}")
 
     def _reply_plan(self, query: zenoh.Query, payload: bytes) -> None:
@@ -581,6 +603,7 @@ def run(args: argparse.Namespace) -> int:
         logger.info("signal %d: stopping", signum)
         stop.set()
 
+    listening = tuple(listen_endpoints(settings))  # what the session will listen on
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     session = open_session(settings)
     try:
@@ -596,12 +619,12 @@ def run(args: argparse.Namespace) -> int:
         )
         service.start()
         try:
-            _announce("ready", service, tuple(listen_endpoints(settings)), settings.connect)
+            _announce("ready", service, listening, settings.connect)
             while not stop.wait(0.2):
                 pass
         finally:
             service.stop()
-        _announce("stopped", service, tuple(listen_endpoints(settings)), settings.connect)
+        _announce("stopped", service, listening, settings.connect)
     finally:
         session.close()
         for sig, handler in previous.items():

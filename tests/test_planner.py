@@ -155,7 +155,7 @@ def test_bad_requests_are_invalid_with_a_message(
 
 
 def test_fatrop_and_ipopt_are_kept_for_a_bounded_number_of_discretisations(model) -> None:
-    """Each built fatrop/IPOPT pair holds ~500 MB: a service asked for many release frames
+    """A built fatrop/IPOPT pair holds ~480 MB: a service asked for many release frames
     without a short deadline grew without bound. Beyond ``max_nlp_discretisations`` the least
     recently used are released (rebuilt on their next use); their SQP stays."""
     planner = Planner(model, PlannerConfig(max_nlp_discretisations=2))

@@ -619,19 +619,27 @@ def test_long_requests_cannot_hold_every_worker():
 def test_lanes_take_short_requests_first_and_bound_the_long_ones():
     from services.planner_service import _Lanes
 
-    lanes = _Lanes(capacity=3, long_workers=1, long_request_ms=1000.0)
+    lanes = _Lanes(capacity=2, long_workers=1, long_request_ms=1000.0)
     long_a = (None, dataclasses.replace(REQUEST, azimuth_deg=1.0), 0.0)
     long_b = (None, dataclasses.replace(REQUEST, azimuth_deg=2.0, timeout_ms=1000.1), 0.0)
+    long_c = (None, dataclasses.replace(REQUEST, azimuth_deg=4.0), 0.0)
     short = (None, dataclasses.replace(REQUEST, azimuth_deg=3.0, timeout_ms=1000.0), 0.0)
-    assert lanes.put(long_a) and lanes.put(long_b) and lanes.put(short)  # type: ignore[arg-type]
-    assert not lanes.put(short)  # type: ignore[arg-type]  # full: both lanes count
+    assert lanes.put(long_a) is None and lanes.put(long_b) is None  # type: ignore[arg-type]
+    assert lanes.put(long_c) == "full"  # type: ignore[arg-type]
+    # the long lane is full, the short one has its own room (long requests piling up made
+    # the short ones "busy" while a worker was free)
+    assert lanes.put(short) is None  # type: ignore[arg-type]
     assert lanes.get(0.0) == (short, False)
     assert lanes.get(0.0) == (long_a, True)
     assert lanes.get(0.01) is None  # the one long worker is busy
     lanes.done()
     assert lanes.get(0.0) == (long_b, True)
     lanes.done()
-    assert lanes.get(0.0) is None and lanes.drain() == []
+    assert lanes.get(0.0) is None
+    assert lanes.put(short) is None  # type: ignore[arg-type]
+    assert lanes.drain() == [short]
+    # closed: a query that arrives while the service stops is refused, not left waiting
+    assert lanes.put(short) == "closed"  # type: ignore[arg-type]
 
 
 def test_a_solve_still_running_at_stop_is_answered_shutting_down():
@@ -705,3 +713,35 @@ def test_plan_via_zenoh_uses_every_connect_endpoint(tmp_path):
         argv += ["--via", "zenoh", "--connect", endpoint(live), "--connect", endpoint(dead)]
         assert main([*argv, "--timeout-ms", "3000", "--json", str(out)]) == 0
         assert json.loads(out.read_text())["status"] == "ok"
+
+
+class _NotAPlanPlanner(FakePlanner):
+    """A planner (say, from --planner-factory) that returns something other than a Plan for
+    azimuth 99: the reply mapping itself raised, outside any handler, and the worker died."""
+
+    def solve(self, request: PlanRequest) -> Plan:
+        if request.azimuth_deg == 99.0:
+            return object()  # type: ignore[return-value]
+        return super().solve(request)
+
+
+def test_a_planner_answer_that_is_not_a_plan_is_internal_and_the_worker_lives():
+    from services.planner_service import PlannerService
+
+    port = free_port()
+    server = session(listen=[endpoint(port)])
+    client = session(connect=[endpoint(port)])
+    service = PlannerService(server, _NotAPlanPlanner, workers=1, warm_up=False)
+    service.start()
+    try:
+        planner = ZenohPlanner(client, timeout_s=1.0)
+        _wait_until_served(planner)
+        odd = planner.plan(dataclasses.replace(REQUEST, azimuth_deg=99.0), timeout_s=1.0)
+        assert odd.status is PlanStatus.FAILED and "internal" in odd.message, odd.message
+        # the one worker still serves
+        assert planner.plan(REQUEST, timeout_s=1.0).status is PlanStatus.OK
+        assert service.stats.by_code.get("internal") == 1
+    finally:
+        service.stop()
+        client.close()
+        server.close()

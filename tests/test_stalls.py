@@ -76,3 +76,16 @@ def test_probe_arguments_and_restart():
     finally:
         probe.stop()
     assert probe.pid is None
+
+
+def test_the_probe_keeps_measuring_past_a_full_pipe():
+    """The probe's lines were read only at stop: after 64 KiB (~1600 stalls) it blocked on
+    its pipe and measured nothing more. Every wake-up counts as a stall here (a threshold of
+    1 ns), ~40 bytes a line, some 2000 a second."""
+    with StallProbe(period_s=0.0005, threshold_s=1e-9) as probe:
+        time.sleep(2.5)
+    assert len(probe.stalls) > 3000, len(probe.stalls)
+    # in time order and inside the run
+    starts = [s.start_s for s in probe.stalls]
+    assert starts == sorted(starts)
+    assert probe.started_s - 1.0 < starts[0] and starts[-1] < probe.stopped_s

@@ -102,6 +102,25 @@ def test_a_config_file_without_listen_endpoints_listens_on_none(tmp_path) -> Non
     ) == ["tcp/127.0.0.1:7015"]
 
 
+def test_a_config_file_that_names_zenohs_default_listen_endpoints_keeps_them(tmp_path) -> None:
+    """Which endpoints a file sets is read from its keys, not from whether their value is
+    Zenoh's default: written out, the default is the file's choice."""
+    path = tmp_path / "everywhere.json5"
+    path.write_text(
+        '\ufeff{ "mode": "peer", /* listen: nowhere */ "listen": { "endpoints": '
+        '{ "router": ["tcp/[::]:7447"], "peer": ["tcp/[::]:0"] } }, '
+        'metadata: { note: "listen: in a string" } }'
+    )
+    settings = SessionSettings(config_path=str(path))
+    assert listen_endpoints(settings) == ["tcp/[::]:0"]
+    # a key "listen" only in a comment or a string does not count
+    quiet = tmp_path / "quiet.json5"
+    quiet.write_text(
+        '{ mode: "peer", // listen: { endpoints: [...] }\n metadata: { n: "listen: no" } }'
+    )
+    assert listen_endpoints(SessionSettings(config_path=str(quiet))) == []
+
+
 @pytest.mark.parametrize("text", ["[]", "// only a comment\n", "", '"peer"'])
 def test_a_config_file_that_is_not_an_object_is_refused(tmp_path, text: str) -> None:
     path = tmp_path / "zenoh.json5"

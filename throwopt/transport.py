@@ -26,6 +26,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import socket
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -133,7 +134,7 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
         from_file = json.loads(config.get_json("scouting/multicast/enabled") or "null")
         if from_file is None:
             config.insert_json5("scouting/multicast/enabled", "false")
-        if config.get_json("listen/endpoints") == zenoh.Config().get_json("listen/endpoints"):
+        if not _sets_listen(path):
             config.insert_json5("listen/endpoints", "[]")
     else:
         config = zenoh.Config()
@@ -162,25 +163,46 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
     return config
 
 
+def _code(path: Path) -> str:
+    """The file's text without its comments (JSON5 ``//`` and ``/* */``) and a UTF-8 BOM,
+    every string literal emptied (``""``) but a key ``"listen"``."""
+    text = path.read_text(encoding="utf-8", errors="replace").removeprefix("\ufeff")
+    out: list[str] = []
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c in "\"'":
+            j = i + 1
+            while j < n and text[j] != c:
+                j += 2 if text[j] == "\\" else 1
+            out.append('"listen"' if text[i + 1 : j] == "listen" else '""')
+            i = j + 1
+        elif text.startswith("//", i):
+            end = text.find("\n", i)
+            i = n if end < 0 else end
+        elif text.startswith("/*", i):
+            end = text.find("*/", i + 2)
+            i = n if end < 0 else end + 2
+            out.append(" ")
+        else:
+            out.append(c)
+            i += 1
+    return "".join(out)
+
+
 def _check_object(path: Path) -> None:
     """Refuse a config file whose top level is not a JSON5 object (Zenoh reads ``[]`` as an
     empty configuration)."""
-    text = path.read_text(encoding="utf-8", errors="replace")
-    i = 0
-    while i < len(text):
-        if text[i].isspace():
-            i += 1
-        elif text.startswith("//", i):
-            end = text.find("\n", i)
-            i = len(text) if end < 0 else end + 1
-        elif text.startswith("/*", i):
-            end = text.find("*/", i + 2)
-            i = len(text) if end < 0 else end + 2
-        else:
-            break
-    if not text.startswith("{", i):
-        found = repr(text[i : i + 10]) if i < len(text) else "nothing"
+    code = _code(path).lstrip()
+    if not code.startswith("{"):
+        found = repr(code[:10]) if code else "nothing"
         raise ConfigError(f"zenoh config file {path} must hold a JSON5 object; it starts {found}")
+
+
+def _sets_listen(path: Path) -> bool:
+    """Whether the file has a ``listen`` key (then its endpoints are the file's to say, even
+    when they are Zenoh's defaults)."""
+    return re.search(r"""(^|[{,\s])["']?listen["']?\s*:""", _code(path)) is not None
 
 
 def listen_endpoints(settings: SessionSettings) -> list[str]:

@@ -159,9 +159,11 @@ def run_zenoh_bench(
                 outside.append(info.roundtrip_ms - plan.solve_time_ms)
             ok += int(plan.status.is_usable)
     finally:
-        if probe is not None:
-            probe.stop()
-        session.close()
+        try:
+            if probe is not None:
+                probe.stop()
+        finally:
+            session.close()
     stalls: dict[str, Any] | None = None
     untouched: list[float] | None = None
     if probe is not None:

@@ -23,9 +23,11 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import IO
 
 __all__ = ["Stall", "StallProbe", "stall_summary", "touched"]
 
@@ -60,6 +62,8 @@ class StallProbe:
         self.stalls: list[Stall] = []
         self.started_s = self.stopped_s = math.nan
         self._process: subprocess.Popen[str] | None = None
+        self._reader: threading.Thread | None = None
+        self._lines: list[str] = []
 
     @property
     def pid(self) -> int | None:
@@ -70,31 +74,51 @@ class StallProbe:
         """Start the probe and wait until it runs."""
         if self._process is not None:
             raise RuntimeError("the probe is already running")
-        self._process = subprocess.Popen(
+        process = subprocess.Popen(
             [sys.executable, "-m", __name__, repr(self.period_s), repr(self.threshold_s)],
             stdout=subprocess.PIPE,
             text=True,
         )
-        assert self._process.stdout is not None  # Popen with stdout=PIPE
-        line = self._process.stdout.readline()
+        assert process.stdout is not None  # Popen with stdout=PIPE
+        line = process.stdout.readline()
         if line.strip() != "ready":
-            self._process.kill()
-            self._process.wait()
-            self._process = None
+            process.kill()
+            process.communicate()
             raise RuntimeError(f"the stall probe did not start (it printed {line!r})")
+        self._process = process
+        self._lines = []
+        # read as it writes: a pipe nobody reads fills up (64 KiB) and blocks the probe
+        self._reader = threading.Thread(
+            target=self._read, args=(process.stdout,), name="stall-probe-reader", daemon=True
+        )
+        self._reader.start()
         self.started_s = time.monotonic()
 
+    def _read(self, stream: IO[str]) -> None:
+        for line in stream:
+            self._lines.append(line)
+
     def stop(self) -> list[Stall]:
-        """Stop the probe (by its pid) and collect what it saw."""
+        """Stop the probe (by its pid) and collect what it saw; lines it left unfinished are
+        skipped."""
         process, self._process = self._process, None
         if process is None:
             return self.stalls
         self.stopped_s = time.monotonic()
         process.terminate()
-        out, _ = process.communicate(timeout=10.0)
+        try:
+            process.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        if self._reader is not None:
+            self._reader.join(timeout=5.0)
         stalls = []
-        for line in out.splitlines():
-            start, duration = (float(v) for v in line.split())
+        for line in self._lines:
+            try:
+                start, duration = (float(v) for v in line.split())
+            except ValueError:
+                continue  # cut off by the stop
             stalls.append(Stall(start, duration))
         self.stalls = stalls
         return stalls

@@ -370,6 +370,8 @@ def measure(
                 period_s=period,
                 blend=_blend_config(period),
                 reply_timeout_s=reply_timeout_s,
+                # the client is not ticked between repeats: no loss of mocap to watch for
+                mocap_timeout_s=None,
             ),
             initial_q_rad=q0,
         )

@@ -144,10 +144,11 @@ class PlannerConfig:
             :meth:`Planner.warm_up` builds those discretisations and runs one re-plan through
             each, so that a client's first re-plan does not pay for them (the first solve of a
             discretisation costs 25-55 ms). Others are built on first use.
-        max_nlp_discretisations: fatrop and IPOPT (each ~250 MB once built, 2.5-4 s to build)
-            are kept for at most this many discretisations (``n_throw``), the least recently
-            used released beyond it: a service asked for many different ``release_frames``
-            without a short deadline grew by ~300 MB per new value and never shrank.
+        max_nlp_discretisations: fatrop and IPOPT (measured: ~230 MB and ~250 MB once built,
+            2.5 s and 4 s to build) are kept for at most this many discretisations
+            (``n_throw``), the least recently used released beyond it: a service asked for many
+            different ``release_frames`` without a short deadline grew by 250-320 MB per new
+            value and never shrank.
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
