@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from plan_double import DoublePlannerPort, make_double_plan
 
+from throwopt.blend import BlendConfig
 from throwopt.cli.simulate import LockstepMotors
 from throwopt.client import (
     ClientConfig,
@@ -29,7 +30,7 @@ from throwopt.client import (
 )
 from throwopt.clock import FakeClock, MonotonicClock
 from throwopt.driver import AK80Driver
-from throwopt.errors import ConfigError
+from throwopt.errors import ConfigError, StateError
 from throwopt.intent import ThrowDetector
 from throwopt.physics import ArmSimulator
 from throwopt.planner.result import PlanRequest, PlanStatus
@@ -64,12 +65,16 @@ def run_client(
     arm_offset_rad=None,
     clear_fault_at_s=None,
     setup=None,
+    tick_times_s=None,
     **config,
 ):
     """The client on ``recording`` in lock-step; returns it, its reports, the arm's states and
     the commands the motors held at the end. ``arm_offset_rad``: the arm starts that far from
     the operator's first pose (and the client is told where it is); ``clear_fault_at_s``:
-    ``clear_fault()`` before that tick; ``setup(client)``: called once the client is made."""
+    ``clear_fault()`` before that tick (under EXIT: motor mode entered again first, and the
+    positions of its replies given); ``setup(client)``: called once the client is made;
+    ``tick_times_s``: the ticks' times from the recording's start [s] (default: every 10 ms),
+    the arm simulated from one to the next."""
     # the double's plans are not optimal throws and it cannot continue one: re-plans (tested
     # with the real planner in test_replan.py) only where a test asks for them
     config.setdefault("replan", False)
@@ -104,18 +109,25 @@ def run_client(
         if setup is not None:
             setup(client)
         reports, states = [], []
-        for k in range(round(((duration_s or recording.duration_s) + 0.6) / 0.01)):
-            now = t0 + k * 0.01
+        count = round(((duration_s or recording.duration_s) + 0.6) / 0.01)
+        offsets = [k * 0.01 for k in range(count)] if tick_times_s is None else list(tick_times_s)
+        for k, offset in enumerate(offsets):
+            now = t0 + offset
             clock.set(max(now + late_s, clock.now_s()))  # late_s: the tick starts late
             if silent_at_s is not None and now >= silent_at_s:
                 silent = silent_ticks is None or now < silent_at_s + (silent_ticks - 0.5) * 0.01
                 motors.set_silent(model.arm.can_ids[2], silent)
             if clear_fault_at_s is not None and abs(now - clear_fault_at_s) < 0.005:
-                client.clear_fault()
+                if policy is FaultPolicy.EXIT:  # limp: back into motor mode, from where it is
+                    replies = sink.enter_motor_mode()
+                    client.clear_fault(np.array([r.position_rad for r in replies]))
+                else:
+                    client.clear_fault()
             if k not in skip_ticks:  # a skipped tick: the loop ran late by a whole period
                 reports.append(client.tick(now))
                 states.append((now, simulator.q_rad.copy(), simulator.dq_rad_s.copy()))
-            simulator.advance(0.01)
+            is_grid = tick_times_s is None or k + 1 == len(offsets)
+            simulator.advance(0.01 if is_grid else offsets[k + 1] - offset)
         held = [motors.held_command(i) for i in model.arm.can_ids]
     finally:
         client_bus.shutdown()
@@ -314,6 +326,10 @@ def test_start_state_predictor_matches_the_simulator(model) -> None:
         ({"mocap_timeout_s": 0.005}, "mocap_timeout_s"),  # not longer than a period
         ({"mocap_timeout_s": float("nan")}, "mocap_timeout_s"),
         ({"fault_log_interval_s": 0.0}, "fault_log_interval_s"),
+        (  # manual control faster than the command sent may step
+            {"manual_velocity_share": 0.95, "blend": BlendConfig(velocity_margin=0.9)},
+            "manual_velocity_share=0.95 must be at most blend.velocity_margin=0.9",
+        ),
     ],
 )
 def test_bad_client_settings_are_refused_by_name(options, name) -> None:
@@ -560,3 +576,167 @@ def test_a_command_stepping_beyond_the_velocity_limit_is_held_back(model, caplog
     # the jump, and the way back from where it was held to the blend's command
     assert 1 <= client.counters.commands_bounded <= 2
     assert sum("held back" in r.getMessage() for r in caplog.records) == 1
+
+
+def test_after_exit_clear_fault_resumes_from_the_arms_position_given(model) -> None:
+    """Under EXIT the arm falls limp; clear_fault resumed from the position measured at the
+    fault, with no step bound (nothing had been sent since) and a stale measured state: the
+    first command was 2.8 manual steps from the arm. Now the caller gives the arm's position
+    from the replies of its re-entry into motor mode, and the command starts there."""
+    recording = recording_for(UNTUNED_SEEDS[0])
+    t0 = float(recording.t_s[0])
+    client, reports, states, _ = run_client(
+        model,
+        recording,
+        mode="manual",
+        policy=FaultPolicy.EXIT,
+        silent_at_s=t0 + 1.7,
+        silent_ticks=60,
+        clear_fault_at_s=t0 + 2.3,
+    )
+    assert client.counters.motor_faults == 1 and not client.is_safe_state
+    fault = next(k for k, r in enumerate(reports) if r.fault is not None)
+    resumed = next(k for k, r in enumerate(reports) if r.t_s > t0 + 2.3 - 0.005)
+    assert reports[resumed - 1].is_safe_state and reports[resumed].output is not None
+    # the arm's position at the re-entry: the simulated arm does not move within a tick, so
+    # the first tick's replies measure it as the re-entry's did
+    q_arm = reports[resumed].measured_q_rad
+    np.testing.assert_allclose(q_arm, states[resumed][1], atol=1e-3)
+    step = client.config.manual_velocity_share * model.max_dq_rad_s * client.config.period_s
+    fell = np.abs(q_arm - states[fault][1]) / step
+    assert fell.max() > 3.0, f"the limp arm fell {fell.max():.2f} manual steps"
+    ratio = _manual_steps(model, client, q_arm, reports[resumed:])
+    assert ratio.max() <= 1.0 + 1e-9, f"a tick steps {ratio.max():.2f} of the manual limit"
+    assert client.counters.commands_bounded == 0
+    assert np.max(np.abs(reports[-1].output.q_cmd_rad - q_arm)) > 0.2, "it follows again"
+
+
+def test_after_exit_clear_fault_refuses_to_resume_without_a_good_position(model) -> None:
+    recording = recording_for(UNTUNED_SEEDS[0])
+    t0 = float(recording.t_s[0])
+    client, _, _, _ = run_client(
+        model,
+        recording,
+        mode="manual",
+        policy=FaultPolicy.EXIT,
+        silent_at_s=t0 + 0.5,
+        duration_s=0.5,
+    )
+    assert client.is_safe_state
+    with pytest.raises(ConfigError, match="EXIT fault policy needs measured_q_rad"):
+        client.clear_fault()
+    with pytest.raises(StateError, match=r"measured_q_rad has 3 entries, expected 4"):
+        client.clear_fault([0.1, 0.2, 0.3])
+    with pytest.raises(StateError, match=r"measured_q_rad\[2\] .* = nan rad is not finite"):
+        client.clear_fault([0.1, 0.2, math.nan, 0.4])
+    assert client.is_safe_state, "a refused clear_fault leaves the safe state as it was"
+
+
+def test_after_hold_clear_fault_resumes_from_the_position_the_hold_measured(model) -> None:
+    """A fault in the middle of the throw: the soft HOLD catches the arm and pulls it back
+    slowly. clear_fault resumed from the position measured at the fault, several manual steps
+    from where the arm was by then; now from the position the last hold's replies measured."""
+    recording = recording_for(UNTUNED_SEEDS[0])
+    t0 = float(recording.t_s[0])
+    allowed = ClientConfig().max_missed_replies
+    client, reports, states, _ = run_client(
+        model,
+        recording,
+        mode="manual",
+        silent_at_s=t0 + 2.05,
+        silent_ticks=allowed,
+        clear_fault_at_s=t0 + 2.3,
+        manual_lead_max_rad=None,
+    )
+    assert client.counters.motor_faults == 1 and not client.is_safe_state
+    resumed = next(k for k, r in enumerate(reports) if r.t_s > t0 + 2.3 - 0.005)
+    last_hold = reports[resumed - 1]
+    assert last_hold.is_safe_state and reports[resumed].output is not None
+    q_arm = states[resumed - 1][1]  # the arm at the last hold tick (simulated)
+    step = client.config.manual_velocity_share * model.max_dq_rad_s * client.config.period_s
+    away = np.abs(q_arm - last_hold.hold_q_rad) / step
+    assert away.max() > 2.0, f"the arm is {away.max():.2f} manual steps from the hold"
+    ratio = _manual_steps(model, client, q_arm, reports[resumed:])
+    # within the codec's resolution of the position (0.4 mrad of a 0.23 rad step)
+    assert ratio.max() <= 1.0 + 5e-3, f"a tick steps {ratio.max():.2f} of the manual limit"
+    # exactly, from the position as the hold's replies measured it (reported in the safe state)
+    assert last_hold.measured_q_rad is not None
+    np.testing.assert_allclose(last_hold.measured_q_rad, q_arm, atol=1e-3)
+    ratio = _manual_steps(model, client, last_hold.measured_q_rad, reports[resumed:])
+    assert ratio.max() <= 1.0 + 1e-9, f"a tick steps {ratio.max():.2f} of the manual limit"
+    assert client.counters.commands_bounded == 0
+
+
+def test_a_tick_soon_after_a_late_one_moves_the_manual_target_by_its_time_only(model) -> None:
+    """The tick due at 20 ms wakes at 29.9 ms, the next one on its grid at 30.0 ms: both moved
+    a whole manual step, 90x the velocity limit over the last 0.1 ms. Now the step is scaled to
+    the time since the last tick (and its velocity stays the rate it moves at)."""
+    recording = recording_for(UNTUNED_SEEDS[1])
+    times_s = (0.0, 0.010, 0.0299, 0.0300, 0.040)
+    client, reports, _, _ = run_client(
+        model,
+        recording,
+        mode="manual",
+        arm_offset_rad=np.array([0.8, 0.4, -0.6, 0.5]),
+        manual_lead_max_rad=None,
+        tick_times_s=times_s,
+    )
+    assert len(reports) == len(times_s) and client.counters.commands_bounded == 0
+    for report in reports:
+        np.testing.assert_array_equal(report.output.q_cmd_rad, report.output.q_manual_rad)
+    ratio = _manual_steps(model, client, reports[0].output.q_cmd_rad, reports[1:]).max(axis=1)
+    assert ratio[0] == pytest.approx(1.0), "the operator is far: whole steps on time"
+    assert ratio[1] <= 1.0 + 1e-9, "a late tick moves no further than a period's step"
+    share = (times_s[3] - times_s[2]) / 0.01
+    assert 0.5 * share < ratio[2] <= share * (1.0 + 1e-9), (
+        f"0.1 ms after the last tick it stepped {ratio[2]:.4f} of a manual step"
+    )
+    assert ratio[3] <= 1.0 + 1e-9
+    # the velocity sent is the rate the command moves at, not its step over a whole period
+    limit = client.config.manual_velocity_share * model.max_dq_rad_s
+    bunched = reports[3].output
+    moving = np.abs(bunched.q_cmd_rad - reports[2].output.q_cmd_rad) >= share * limit * 0.01 * 0.999
+    assert moving.any()
+    np.testing.assert_allclose(np.abs(bunched.dq_cmd_rad_s[moving]), limit[moving], rtol=1e-6)
+
+
+def test_a_blend_output_that_is_not_finite_is_never_sent(model, caplog) -> None:
+    """A blend output with NaN (injected here) went to the motors as it was; now the last
+    command sent is held, counted and logged."""
+    from throwopt.blend import Blender
+
+    recording = recording_for(UNTUNED_SEEDS[0])
+    bad_at_s = float(recording.t_s[0]) + 1.5
+
+    def setup(client) -> None:
+        step = client.blender.step
+
+        def broken(now_s, manual):
+            out = step(now_s, manual)
+            if -0.005 < now_s - bad_at_s < 0.015:  # two ticks
+                q = out.q_cmd_rad.copy()
+                q[1] = math.nan
+                return dataclasses.replace(out, q_cmd_rad=q, tau_ff_nm=out.tau_ff_nm * math.inf)
+            return out
+
+        client.blender.step = broken
+
+    assert "__slots__" not in vars(Blender)  # the injection needs an instance attribute
+    caplog.set_level(logging.WARNING, logger="throwopt.client")
+    client, reports, _, held = run_client(model, recording, mode="manual", setup=setup)
+    assert client.counters.commands_not_finite == 2
+    q = np.array([r.output.q_cmd_rad for r in reports])
+    bad = [k for k, r in enumerate(reports) if -0.005 < r.t_s - bad_at_s < 0.015]
+    assert len(bad) == 2
+    for k in bad:
+        out = reports[k].output
+        np.testing.assert_array_equal(out.q_cmd_rad, q[bad[0] - 1])  # the last one sent, held
+        np.testing.assert_array_equal(out.dq_cmd_rad_s, np.zeros(model.nv))
+        assert np.all(np.isfinite(out.tau_ff_nm))
+    for name in ("q_cmd_rad", "dq_cmd_rad_s", "tau_ff_nm", "kp_nm_rad", "kd_nm_s_rad"):
+        assert all(np.all(np.isfinite(getattr(r.output, name))) for r in reports), name
+    ratio = np.abs(np.diff(q, axis=0)) / (model.max_dq_rad_s * 0.01)
+    assert ratio.max() <= 1.0 + 1e-9, f"a tick steps {ratio.max():.2f} of the velocity limit"
+    assert all(math.isfinite(c.p_rad) and math.isfinite(c.tau_ff_nm) for c in held)
+    lines = [r.getMessage() for r in caplog.records if "not finite" in r.getMessage()]
+    assert len(lines) == 1 and "q_cmd_rad, tau_ff_nm not finite" in lines[0], lines

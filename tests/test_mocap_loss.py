@@ -10,8 +10,11 @@ import numpy as np
 import pytest
 from plan_double import DoublePlannerPort
 from test_client import UNTUNED_SEEDS, recording_for, run_client
+from test_replan import SEED as REPLAN_SEED
+from test_replan import ReplanPort
 
 from throwopt.client import ClientConfig, MocapLost, MocapRestored, PlanOutcome, ReceivedFrame
+from throwopt.handpeak import PeakMeasured
 from throwopt.intent import ThrowStarted
 
 
@@ -39,9 +42,31 @@ class _PausedStream:
         return out
 
 
+class _HeldStream(_PausedStream):
+    """A recording on the client's clock whose frames are held up while the client polls in
+    ``[pause_from_s, pause_until_s)`` and then come all at once (a stalled machine or network
+    delivering late): none is lost."""
+
+    def poll(self, now_s: float):
+        if self.pause[0] <= now_s < self.pause[1]:
+            return []
+        out = []
+        while self._index < len(self.schedule) and self.schedule[self._index][0] <= now_s:
+            arrival_s, frame = self.schedule[self._index]
+            self._index += 1
+            out.append(ReceivedFrame(frame, arrival_s))
+        return out
+
+
 def _paused(recording, pause_from_s: float, pause_until_s: float):
     """A ``run_client`` source: the pause is given from the recording's start [s]."""
     return lambda t0: _PausedStream(recording, t0, t0 + pause_from_s, t0 + pause_until_s)
+
+
+def _held(recording, pause_from_s: float, pause_until_s: float):
+    """A ``run_client`` source whose frames are held up in the pause (from the recording's
+    start [s]) and then delivered in a burst."""
+    return lambda t0: _HeldStream(recording, t0, t0 + pause_from_s, t0 + pause_until_s)
 
 
 def _mocap_events(reports):
@@ -143,3 +168,110 @@ def test_a_running_plan_finishes_while_mocap_is_lost(model) -> None:
     ratio = np.abs(np.diff(q, axis=0)) / (model.max_dq_rad_s * 0.01)
     assert ratio.max() <= 1.0 + 1e-9
     np.testing.assert_array_equal(q[-1], q[-2])  # and then holds
+
+
+#: Frames held up from just after the throw was detected (1.97 s from the start, its plan
+#: engaged at 1.98 s) until after its peak (measured at 2.04 s without the hold), long enough
+#: for the stream to count as lost before they come (1.975-2.09 s: the re-detected throw;
+#: 1.995-2.11 s: the peak's frames before the loss)
+HOLDS_S = ((1.975, 2.09), (1.995, 2.11))
+
+
+def _replan_run(model, caplog, source=None):
+    caplog.clear()
+    port = ReplanPort(model)
+    options = {} if source is None else {"source": source}
+    client, reports, _, _ = run_client(
+        model, recording_for(REPLAN_SEED), port=port, replan=True, **options
+    )
+    return client, reports
+
+
+@pytest.mark.parametrize("hold_s", HOLDS_S)
+def test_frames_only_held_up_keep_the_throw_and_its_replan(model, caplog, hold_s) -> None:
+    """Frames held up past mocap_timeout_s and delivered in a burst: nothing is missing. The
+    loss reset the detector and the peak meter, and the burst then fed a fresh detector: the
+    throw was detected a second time while its plan ran (resetting the throw's state), or its
+    peak was gone and the re-plan with it. Now the throw is kept: one throw, and the re-plan
+    of the undelayed run, asked for as soon as the burst brings the peak."""
+    caplog.set_level(logging.INFO, logger="throwopt.client")
+    recording = recording_for(REPLAN_SEED)
+    t0 = float(recording.t_s[0])
+    reference, _ = _replan_run(model, caplog)
+    (ref_replan,) = reference.replans
+    client, reports = _replan_run(model, caplog, source=_held(recording, *hold_s))
+    c = client.counters
+    (lost_k, lost), (back_k, back), (_, end) = _mocap_events(reports)
+    assert isinstance(lost, MocapLost) and not lost.is_stream_over
+    assert isinstance(back, MocapRestored) and back.t_s == pytest.approx(t0 + hold_s[1])
+    assert end.is_stream_over and c.mocap_losses == 2
+    # one throw, its one plan, and the re-plan of the undelayed run from the peak's frames
+    assert c.throws_detected == 1 and len(client.intents) == 1, c
+    assert c.plans_requested == 1 and c.plans_accepted == 1, c
+    assert (c.replans_requested, c.replans_accepted) == (1, 1), c
+    (replan,) = client.replans
+    assert replan.t_peak_s == ref_replan.t_peak_s
+    assert replan.hand_speed_mps == pytest.approx(ref_replan.hand_speed_mps, rel=1e-12)
+    assert replan.speed_mps == pytest.approx(ref_replan.speed_mps, rel=1e-12)
+    # as soon as the delay allows: at the tick the burst came, from a later frame
+    assert replan.t_s == pytest.approx(back.t_s)
+    assert replan.frame > ref_replan.frame
+    assert any(isinstance(e, PeakMeasured) for e in reports[back_k].events)
+    assert not any(isinstance(e, ThrowStarted) for r in reports[lost_k:] for e in r.events)
+    q = np.array([r.output.q_cmd_rad for r in reports])
+    assert np.all(np.isfinite(q))
+    ratio = np.abs(np.diff(q, axis=0)) / (model.max_dq_rad_s * 0.01)
+    assert ratio.max() <= 1.0 + 1e-9, f"a tick steps {ratio.max():.3f} of the velocity limit"
+    # the frames were late, not missing: the spacing of two frames in a row, the throw kept
+    spacing_s = np.diff(recording.t_s)
+    assert back.frame_gap_s < 0.01 and np.any(np.abs(spacing_s - back.frame_gap_s) < 1e-12)
+    assert back.is_throw_kept
+    (line,) = [r.getMessage() for r in caplog.records if "mocap restored" in r.getMessage()]
+    assert "only late" in line and "the throw under way is kept" in line, line
+
+
+def test_frames_missing_for_longer_than_the_timeout_forget_the_throw(model, caplog) -> None:
+    """The same pause, its frames dropped (a bridge that stopped): frame time jumps by more
+    than mocap_timeout_s, the throw under way is forgotten (no re-plan from half its frames),
+    and the return says so."""
+    caplog.set_level(logging.INFO, logger="throwopt.client")
+    recording = recording_for(REPLAN_SEED)
+    hold_s = HOLDS_S[0]
+    client, reports = _replan_run(model, caplog, source=_paused(recording, *hold_s))
+    c = client.counters
+    (_, lost), (back_k, back), (_, end) = _mocap_events(reports)
+    assert isinstance(lost, MocapLost) and not lost.is_stream_over and end.is_stream_over
+    assert isinstance(back, MocapRestored) and not back.is_throw_kept
+    assert back.frame_gap_s > client.config.mocap_timeout_s
+    assert back.frame_gap_s == pytest.approx(hold_s[1] - hold_s[0], abs=0.01)
+    (line,) = [r.getMessage() for r in caplog.records if "mocap restored" in r.getMessage()]
+    assert "missing" in line and "the throw under way is forgotten" in line, line
+    assert c.throws_detected == 1 and c.plans_accepted == 1, c
+    assert c.replans_requested == 0 and client.replans == [], "no peak from half a throw"
+    assert not any(isinstance(e, PeakMeasured) for r in reports[back_k:] for e in r.events)
+    q = np.array([r.output.q_cmd_rad for r in reports])
+    ratio = np.abs(np.diff(q, axis=0)) / (model.max_dq_rad_s * 0.01)
+    assert np.all(np.isfinite(q)) and ratio.max() <= 1.0 + 1e-9
+
+
+def test_mocap_back_in_the_safe_state_does_not_say_manual_control_follows(model, caplog) -> None:
+    """A motor fault, then the stream stops and comes back while the client is in its safe
+    state: the return said "manual control follows the operator again"; it does not."""
+    caplog.set_level(logging.INFO, logger="throwopt.client")
+    recording = recording_for(UNTUNED_SEEDS[0])
+    t0 = float(recording.t_s[0])
+    client, reports, _, _ = run_client(
+        model,
+        recording,
+        mode="manual",
+        silent_at_s=t0 + 0.5,
+        source=_paused(recording, 1.2, 2.4),
+    )
+    assert client.is_safe_state and client.counters.mocap_losses == 2
+    (_, back) = _mocap_events(reports)[1]
+    assert isinstance(back, MocapRestored) and reports[-1].is_safe_state
+    lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("mocap ")]
+    assert len(lines) == 3, lines
+    for line in lines:
+        assert "manual" not in line, line
+        assert "safe state" in line, line

@@ -357,9 +357,11 @@ def _stall(kind: str, seconds: float) -> None:
 def test_the_budget_clock_decides_what_a_stall_costs(
     model, planner, monkeypatch, clock: str, stall: str, counts: bool
 ) -> None:
-    """``budget_clock``: a 60 ms stall inside the SQP (descheduled, or slowed by CPU spent
-    elsewhere) times a 25 ms solve out on a clock that counts it (the request needs about 5 ms:
-    the budget leaves room for a slow machine); ``"thread"`` (the solver's CPU time) ignores a
+    """``budget_clock``: an 80 ms stall inside the SQP (descheduled, or slowed by CPU spent
+    elsewhere) times a 45 ms solve out on a clock that counts it (the request needs about 5 ms:
+    the budget leaves room for a slow machine, and for this VM's own stalls, which its guest
+    books as the running thread's CPU time: with 25 ms one full run of the suite failed the
+    "thread" case, the test alone passing); ``"thread"`` (the solver's CPU time) ignores a
     descheduled thread, ``"work"`` (the SQP's own work, priced) ignores both: with it the same
     requests get the same plans on every machine. Every clock is still a budget: 0.2 ms is not
     enough for any plan. ``Plan.solve_time_ms`` is wall time."""
@@ -369,7 +371,7 @@ def test_the_budget_clock_decides_what_a_stall_costs(
         planner.config, use_fatrop=False, use_fallback=False, budget_clock=clock
     )
     solver = Planner(model, fast_only)
-    request = dataclasses.replace(LATE_START, timeout_ms=25.0)
+    request = dataclasses.replace(LATE_START, timeout_ms=45.0)
     assert solver.solve(dataclasses.replace(request, timeout_ms=2000.0)).status.is_usable
     evaluate = CondensedThrow.evaluate
     stalls: list[int] = []
@@ -377,12 +379,12 @@ def test_the_budget_clock_decides_what_a_stall_costs(
     def stalled(self, *args, **kwargs):
         if not stalls:
             stalls.append(1)
-            _stall(stall, 0.060)
+            _stall(stall, 0.080)
         return evaluate(self, *args, **kwargs)
 
     monkeypatch.setattr(CondensedThrow, "evaluate", stalled)
     plan = solver.solve(request)
-    assert stalls and plan.solve_time_ms > 60.0
+    assert stalls and plan.solve_time_ms > 80.0
     if counts:
         assert not plan.status.is_usable and "deadline" in plan.message, plan.message
     else:

@@ -28,7 +28,8 @@ Per tick (:meth:`TeleopClient.tick`):
 
 A motor fault (no reply in time, an error code, a refused frame) puts the client in a defined
 safe state (:class:`FaultPolicy`): hold the last measured position with damping, or exit motor
-mode. It stays there until :meth:`TeleopClient.clear_fault`. A HOLD command the motors do not
+mode. It stays there until :meth:`TeleopClient.clear_fault` (given the arm's position measured
+then: required after EXIT, where the arm fell limp). A HOLD command the motors do not
 acknowledge is counted (``ClientCounters.holds_unacknowledged``); the first is logged, then a
 count at most every ``ClientConfig.fault_log_interval_s`` and once more at the end of
 :func:`run` (:meth:`TeleopClient.log_summary`), not a line per tick.
@@ -44,19 +45,37 @@ it is lost:
   reached through the same filter and per-tick rate limit as always: no jump;
 * a plan already running goes on to its end and hands back to the held manual command (it does
   not need mocap), and a re-plan of it already asked for may still be taken;
-* no new plan is started: none is asked for, a plan that falls due is dropped (counted in
-  ``ClientCounters.plans_rejected``, "mocap lost"), and the throw under way is forgotten (the
-  detector and the peak meter start afresh: its frames are gone, so it is not asked for again
-  once frames return).
+* no new plan starts: none is asked for (nor a re-plan of the running one), and a plan that
+  falls due is dropped (counted in ``ClientCounters.plans_rejected``, "mocap lost");
+* the throw under way (the detector, the peak meter, the throw's forecast, its measured peak
+  and its plan attempts left) is kept as it was: whether its frames are gone or were only held
+  up cannot be known until frames come back.
+
+When frames come back, the first frame used is compared with the last one used before the loss,
+by *frame time* (the mocap's own clock ``t_s``), before the detector sees it:
+
+* no more than ``mocap_timeout_s`` apart: nothing is missing, the frames were only late (a
+  stalled machine or network delivering them in a burst). The throw under way goes on: the
+  burst feeds the same detector and peak meter, so the throw is not detected a second time and
+  its measured peak still re-plans the running plan (from the frame the delay allows);
+* further apart (or no frame before, or a restarted stream): the frames of the gap are gone,
+  the throw under way is forgotten (the detector and the peak meter start afresh, its forecast,
+  peak and remaining plan attempts are dropped: it is not asked for again).
+
+:class:`MocapRestored` says which (``frame_gap_s``, ``is_throw_kept``), and so does its log line.
 
 The command never steps further in one tick than the velocity limit allows: the manual target
-moves by at most ``manual_velocity_share`` of it per tick (a fixed step, whatever the time since
-the last tick: a tick that runs late does not move further), the blend by at most
-``BlendConfig.velocity_margin`` of it, and the command sent is bounded once more against the one
-sent before (:meth:`TeleopClient.tick`). The manual command starts at ``initial_q_rad`` (the
-arm's measured position, in the teleop service), after :meth:`TeleopClient.clear_fault` at the
-position held, and moves from there to the operator's pose at that rate. The one exception is
-the HOLD safe state: it commands the arm's last measured position, with soft gains.
+moves by at most ``manual_velocity_share`` of it per period, scaled down for a tick that comes
+sooner than a period after the one before (two ticks close together after a stall of the loop
+each move only by the time between them: the manual command then lags a little more, which is
+safe; a tick that runs late does not move further than a period's step), the blend by at most
+``BlendConfig.velocity_margin`` of it per tick, and the command sent is bounded once more
+against the one sent before (:meth:`TeleopClient.tick`); a blend output that is not finite is
+never sent (the last command sent is held instead). The manual command starts at
+``initial_q_rad`` (the arm's measured position, in the teleop service), after
+:meth:`TeleopClient.clear_fault` at the arm's position measured then, and moves from there to
+the operator's pose at that rate. The one exception is the HOLD safe state: it commands the
+arm's last measured position, with soft gains.
 
 Everything is injected: the mocap source, the planner port, the motors and the clock, so the
 same core runs lock-step in ``throwopt simulate`` and in real time in the teleop service
@@ -84,7 +103,7 @@ from throwopt.blend import BlendConfig, Blender, BlendOutput, BlendPhase, Manual
 from throwopt.clock import Clock, RateLimiter
 from throwopt.command import MotorCommand
 from throwopt.driver import MotorTimeoutError
-from throwopt.errors import ConfigError, MotorError, ThrowoptError
+from throwopt.errors import ConfigError, MotorError, StateError, ThrowoptError
 from throwopt.filters import OneEuroConfig, OneEuroFilter
 from throwopt.handpeak import PeakMeasured, PeakMeter, PeakMeterConfig
 from throwopt.intent import (
@@ -136,7 +155,8 @@ __all__ = [
 @dataclass(frozen=True, slots=True)
 class MocapLost:
     """No mocap frame used for longer than ``ClientConfig.mocap_timeout_s`` (see the module
-    docstring: the manual command holds, no new plan starts).
+    docstring: the manual command holds, no new plan starts, the throw under way is kept until
+    frames come back and show whether any are missing).
 
     Attributes:
         t_s: The tick that noticed (client clock) [s].
@@ -157,10 +177,18 @@ class MocapRestored:
     Attributes:
         t_s: The tick that used them (client clock) [s].
         lost_for_s: From the tick that noticed the loss to this one [s].
+        frame_gap_s: Frame time (mocap clock) from the last frame used before the loss to the
+            first one used after it [s]; ``inf`` when no frame was used before, negative when
+            the stream restarted its clock.
+        is_throw_kept: Whether the throw under way was kept: the frames were only late
+            (``0 < frame_gap_s <= mocap_timeout_s``). Otherwise it was forgotten (module
+            docstring, "Mocap loss").
     """
 
     t_s: float
     lost_for_s: float
+    frame_gap_s: float = math.inf
+    is_throw_kept: bool = False
 
 
 #: What a tick reports as happened: the detector's events, the peak meter's, and the mocap
@@ -454,7 +482,9 @@ class ClientConfig:
             after the request is sent (a tick that runs late moves the start to a later tick),
             and must have arrived by then; the request's ``timeout_ms`` is this.
         manual_kp_nm_rad, manual_kd_nm_s_rad: Gains of manual control, per joint.
-        manual_velocity_share: Share of the velocity limit the manual target may move at.
+        manual_velocity_share: Share of the velocity limit the manual target may move at (at
+            most ``blend.velocity_margin``). Its step is that share of the limit times the time
+            since the last tick, at most ``period_s``.
         agility: Passed to the planner (0 faithful .. 1 aggressive).
         reply_timeout_s: Deadline for the motors' replies to one tick's frames [s].
         max_missed_replies: Consecutive ticks whose replies may be missing (timed out) before
@@ -559,6 +589,13 @@ class ClientConfig:
             raise ConfigError(
                 f"manual_velocity_share={self.manual_velocity_share} must be in (0, 1]"
             )
+        if self.manual_velocity_share > self.blend.velocity_margin:
+            raise ConfigError(
+                f"manual_velocity_share={self.manual_velocity_share} must be at most "
+                f"blend.velocity_margin={self.blend.velocity_margin}: the command sent may step "
+                "only that share of the velocity limit per tick, and manual control would be "
+                "held back to it every tick it moves at its own rate"
+            )
         if not (math.isfinite(self.replan_min_change) and 0.0 <= self.replan_min_change < 1.0):
             raise ConfigError(f"replan_min_change={self.replan_min_change} must be in [0, 1)")
         if not (isinstance(self.replan_min_frames, int) and self.replan_min_frames >= 1):
@@ -631,7 +668,8 @@ class ClientCounters:
     (``ClientConfig.mocap_timeout_s``); ``holds_unacknowledged``, HOLD commands of the safe
     state the motors did not acknowledge; ``commands_bounded``, ticks whose command the final
     step bound held back (the blend stepped further than the velocity limit allows: see
-    :meth:`TeleopClient.tick`).
+    :meth:`TeleopClient.tick`); ``commands_not_finite``, ticks whose blend output was not
+    finite, for which the last command sent was held instead.
     """
 
     ticks: int = 0
@@ -655,6 +693,7 @@ class ClientCounters:
     mocap_losses: int = 0
     holds_unacknowledged: int = 0
     commands_bounded: int = 0
+    commands_not_finite: int = 0
 
     def copy(self) -> ClientCounters:
         return dataclasses.replace(self)
@@ -678,6 +717,8 @@ class TickReport:
             to it; late / failed / rejected: the running plan goes on).
         replan_message: Why, for that re-plan.
         measured_q_rad, measured_dq_rad_s: The motors' replies (``None`` if none) [rad, rad/s].
+            In the HOLD safe state, the replies to this tick's hold command (``None`` when the
+            motors did not acknowledge it).
         latest_frame_arrival_s: Arrival time of the newest mocap frame used [s].
         commands_sent_s: When this tick's CAN frames were sent [s].
         fault: A motor fault message, if one happened this tick.
@@ -764,6 +805,21 @@ class _RepeatLog:
             self._unlogged = 0
 
 
+def _is_only_late(frame_gap_s: float, timeout_s: float) -> bool:
+    """Whether frames back after a loss were only late: the first one used after it follows
+    the last one used before it by ``frame_gap_s`` [s] of frame time, more than 0 and at
+    most ``timeout_s`` [s] (``ClientConfig.mocap_timeout_s``)."""
+    return 0.0 < frame_gap_s <= timeout_s + 1e-9
+
+
+def _is_finite_output(output: BlendOutput) -> bool:
+    """Whether every value ``output`` would send to the motors is finite."""
+    return all(
+        np.all(np.isfinite(getattr(output, name)))
+        for name in ("q_cmd_rad", "dq_cmd_rad_s", "tau_ff_nm", "kp_nm_rad", "kd_nm_s_rad")
+    )
+
+
 # ---------------------------------------------------------------------------------- the client
 class TeleopClient:
     """The teleop client core (see the module docstring).
@@ -839,6 +895,9 @@ class TeleopClient:
         self._q_manual: np.ndarray | None = (
             None if self._q_target is None else self._q_target.copy()
         )
+        #: the manual command's velocity, and the time of the tick that made it [s]
+        self._dq_manual = np.zeros(n)
+        self._manual_s: float | None = None
         self._filter = (
             None if self.config.manual_filter is None else OneEuroFilter(self.config.manual_filter)
         )
@@ -861,10 +920,13 @@ class TeleopClient:
         self._is_safe_state = False
         self._missed_in_a_row = 0
         self._hold_q: np.ndarray | None = None
+        self._is_hold_measured = False  # a reply acknowledged a hold since the fault
         #: the mocap watch (ClientConfig.mocap_timeout_s)
         self._first_tick_s: float | None = None
         self._is_mocap_lost = False
         self._mocap_lost_s = math.nan
+        #: frames back after a loss: the frame-time gap, judged at the first frame used
+        self._return_gap_s: float | None = None
         #: the final step bound: the position last sent, and the most one tick may move it
         self._last_sent_q: np.ndarray | None = None
         self._max_step_rad = (
@@ -876,6 +938,9 @@ class TeleopClient:
         )
         self._bound_log = _RepeatLog(
             "command held back to the velocity limit", interval, logging.WARNING
+        )
+        self._not_finite_log = _RepeatLog(
+            "blend output not finite: the last command sent is held", interval, logging.ERROR
         )
         self.counters = ClientCounters()
         self.intents: list[Intent] = []
@@ -893,16 +958,74 @@ class TeleopClient:
         """Whether the mocap stream counts as lost (``ClientConfig.mocap_timeout_s``)."""
         return self._is_mocap_lost
 
-    def clear_fault(self) -> None:
-        """Leave the safe state: manual control resumes from the next tick, from the position
-        the safe state held (the arm's measured position at the fault), at the manual rate
-        limit. After the EXIT policy the motors are out of motor mode: enter it again first."""
+    def clear_fault(self, measured_q_rad: np.ndarray | Sequence[float] | None = None) -> None:
+        """Leave the safe state: manual control resumes from the next tick, from the arm's
+        position now, at the manual rate limit (the manual command, the final step bound and
+        the measured state all start there: no jump).
+
+        Args:
+            measured_q_rad: The arm's measured position now [rad], joint order of the model.
+                After the EXIT policy it is required: the motors are out of motor mode and the
+                arm fell limp, so enter motor mode again first and give the positions of its
+                replies. Under HOLD it may be left out: the replies to the last acknowledged
+                hold command are used (the position at the fault if none was acknowledged).
+                Outside the safe state nothing is done (it is checked all the same).
+
+        Raises:
+            ConfigError: ``measured_q_rad`` is missing after the EXIT policy.
+            StateError: ``measured_q_rad`` has the wrong length or is not finite.
+        """
+        given = None if measured_q_rad is None else self._checked_position(measured_q_rad)
+        if not self._is_safe_state:
+            return
+        n = self.model.nv
+        q: np.ndarray | None
+        if given is not None:
+            q, dq = given, np.zeros(n)  # its velocity: the first tick's replies tell
+        elif self.config.fault_policy is FaultPolicy.EXIT:
+            raise ConfigError(
+                "clear_fault after the EXIT fault policy needs measured_q_rad: the arm fell limp "
+                "and is no longer where it was at the fault; enter motor mode again and give "
+                "the positions of its replies [rad]"
+            )
+        elif self._measured is not None:
+            if not self._is_hold_measured:
+                logger.warning(
+                    "clear_fault: no reply acknowledged the hold since the fault; manual "
+                    "control resumes from the position measured at the fault (give "
+                    "measured_q_rad to resume from the arm's position now)"
+                )
+            q, dq = self._measured[0].copy(), self._measured[1].copy()
+        else:
+            q, dq = (None if self._hold_q is None else self._hold_q.copy()), np.zeros(n)
         self._is_safe_state = False
-        self._q_manual = None if self._hold_q is None else self._hold_q.copy()
+        self._q_manual = q
+        self._dq_manual = np.zeros(n)
+        if q is not None:
+            self._last_sent_q = q.copy()
+            self._measured = (q.copy(), dq)
         if self._is_mocap_lost and self._q_manual is not None:
             self._q_target = self._q_manual.copy()  # no operator to follow: hold there
         self._hold_q = None
         self._missed_in_a_row = 0
+
+    def _checked_position(self, q_rad: np.ndarray | Sequence[float]) -> np.ndarray:
+        """``q_rad`` [rad] as a float array of the model's joints; a wrong length or a value
+        that is not finite raises :class:`~throwopt.errors.StateError`."""
+        n = self.model.nv
+        q = np.array(q_rad, dtype=float).reshape(-1)
+        if q.size != n:
+            raise StateError(
+                f"measured_q_rad has {q.size} entries, expected {n} "
+                f"({', '.join(self.model.joint_names)})"
+            )
+        bad = np.flatnonzero(~np.isfinite(q))
+        if bad.size:
+            j = int(bad[0])
+            raise StateError(
+                f"measured_q_rad[{j}] ({self.model.joint_names[j]}) = {q[j]} rad is not finite"
+            )
+        return q
 
     def log_summary(self) -> None:
         """Log the counts of the faults logged only now and then (:func:`run` calls it at its
@@ -918,7 +1041,20 @@ class TeleopClient:
         no joint moves further than ``BlendConfig.velocity_margin`` of its velocity limit
         times ``period_s`` (the blend keeps to that by itself; should its inputs ever leave it
         no way to, the step is held back there, counted in ``ClientCounters.commands_bounded``
-        and logged, and the report's ``output`` carries the command as sent).
+        and logged, and the report's ``output`` carries the command as sent). A blend output
+        that is not finite is not sent: the last command sent is held (zero velocity, gravity
+        feed-forward, manual gains), counted in ``ClientCounters.commands_not_finite`` and
+        logged.
+
+        Time between ticks: the manual target's step is scaled to the time since the last tick
+        (``min(1, (now_s - last tick's now_s) / period_s)`` of a period's step), so two ticks
+        close together after a stall of the loop move it only as far as the time between
+        them allows. A plan's frames follow the plan's own time grid instead: each tick takes
+        the frame for its time, ``round((now_s - start_s) / period_s)``, whatever the time
+        since the last tick, so a tick that runs late skips ahead to its frame (held to one
+        step by the bound above) and two ticks close together after a stall each take the
+        plan's frame for their time (the next one, or the same): the plan keeps its timing,
+        the release instant above all.
         """
         self.counters.ticks += 1
         if self._is_safe_state:
@@ -930,7 +1066,7 @@ class TeleopClient:
                 self._throw_forecast = None
             elif isinstance(event, ForecastUpdated) and self._throw_forecast is not None:
                 self._throw_forecast = event.forecast
-        manual = self._manual_target()
+        manual = self._manual_target(now_s)
         outcome, check, plan_message = None, None, ""
         replan_outcome, replan_message = None, ""
         if self._replan_of is not None:
@@ -973,8 +1109,9 @@ class TeleopClient:
                 intent = self._on_throw_started(now_s, event, commands)
             elif isinstance(event, PeakMeasured):
                 self._peak = event
-        if self._peak is not None:
-            # at once, or once the throw's plan runs (the peak may come before it is due)
+        if self._peak is not None and not self._is_mocap_lost:
+            # at once, or once the throw's plan runs (the peak may come before it is due);
+            # while mocap is lost the peak is kept until frames come back (module docstring)
             replan = self._maybe_replan(now_s, self._peak)
         if (
             intent is None
@@ -1030,13 +1167,37 @@ class TeleopClient:
                 return None
             self._is_mocap_lost = False
             lost_for_s = float(now_s) - self._mocap_lost_s
+            gap_s = math.inf if self._return_gap_s is None else self._return_gap_s
+            self._return_gap_s = None
+            is_kept = _is_only_late(gap_s, timeout_s)
+            if is_kept:
+                how = (
+                    f"the frames were only late ({1e3 * gap_s:.1f} ms of frame time from the "
+                    f"last one before, at most mocap_timeout_s {1e3 * timeout_s:.0f} ms): the "
+                    "throw under way is kept"
+                )
+            elif math.isinf(gap_s):
+                how = "the first frames since the start"
+            elif gap_s <= 0.0:
+                how = "the stream restarted: the throw under way is forgotten"
+            else:
+                how = (
+                    f"{1e3 * gap_s:.0f} ms of frame time missing (more than mocap_timeout_s "
+                    f"{1e3 * timeout_s:.0f} ms): the throw under way is forgotten"
+                )
+            then = (
+                "the client stays in its safe state until clear_fault"
+                if self._is_safe_state
+                else "manual control follows the operator again"
+            )
             logger.warning(
-                "mocap restored at %.3f s after %.3f s lost; manual control follows the "
-                "operator again",
+                "mocap restored at %.3f s after %.3f s lost; %s; %s",
                 now_s,
                 lost_for_s,
+                how,
+                then,
             )
-            return MocapRestored(float(now_s), lost_for_s)
+            return MocapRestored(float(now_s), lost_for_s, float(gap_s), is_kept)
         last_s = self._latest_arrival_s
         since_s = self._first_tick_s if last_s is None else last_s
         if now_s - since_s <= timeout_s + 1e-9:
@@ -1047,27 +1208,47 @@ class TeleopClient:
         is_over = bool(getattr(self.source, "is_exhausted", False))
         logger.log(
             logging.INFO if is_over else logging.WARNING,
-            "mocap lost at %.3f s: %s for %.0f ms (mocap_timeout_s %.0f ms)%s; the manual "
-            "command holds its position, a running plan goes on, no new plan starts",
+            "mocap lost at %.3f s: %s for %.0f ms (mocap_timeout_s %.0f ms)%s; %s, no new "
+            "plan starts, the throw under way is kept until frames show whether any are missing",
             now_s,
             "no frame since the start" if last_s is None else "no new frame",
             1e3 * (now_s - since_s),
             1e3 * timeout_s,
             ": the recording is over" if is_over else "",
+            "the safe state holds"
+            if self._is_safe_state
+            else "the manual command holds its position, a running plan goes on",
         )
         if self._q_manual is not None:  # hold: the target is where the command is
             self._q_target = self._q_manual.copy()
+        # the throw under way is kept: whether its frames are gone or only late is known when
+        # they come back (_read_frames), by frame time
+        self._return_gap_s = None
+        return MocapLost(float(now_s), last_s, is_over)
+
+    def _judge_return(self, last_t_s: float, first_t_s: float) -> None:
+        """The first frame used after a loss, at ``first_t_s`` (mocap clock) [s], against the
+        last one used before it, at ``last_t_s`` [s]: only late, the throw under way goes on;
+        a real gap of frame time (or a restarted stream), it is forgotten. Called before the
+        detector sees the frame."""
+        gap_s = first_t_s - last_t_s  # inf: no frame before
+        self._return_gap_s = gap_s
+        timeout_s = self.config.mocap_timeout_s
+        if timeout_s is not None and _is_only_late(gap_s, timeout_s):
+            return
         # the throw under way cannot be followed across the gap: no plan for it, no retry
         self._throw_forecast = None
         self._attempts_left = 0
         self._peak = None
         self.detector.reset()
         self.peak_meter.reset()
-        return MocapLost(float(now_s), last_s, is_over)
 
     def _bounded(self, now_s: float, output: BlendOutput) -> BlendOutput:
         """``output`` with its position held to one step of the velocity limit from the one
-        sent last (see :meth:`tick`)."""
+        sent last (see :meth:`tick`); an output that is not finite is replaced by the hold of
+        the last command sent."""
+        if not _is_finite_output(output):
+            return self._held_output(now_s, output)
         last = self._last_sent_q
         if last is None:
             return output
@@ -1086,13 +1267,44 @@ class TeleopClient:
         q.setflags(write=False)
         return dataclasses.replace(output, q_cmd_rad=q)
 
+    def _held_output(self, now_s: float, output: BlendOutput) -> BlendOutput:
+        """``output`` (not finite) replaced by a hold: the last position sent (else the measured
+        one, else the manual target), zero velocity, gravity feed-forward, manual gains."""
+        bad = [
+            name
+            for name in ("q_cmd_rad", "dq_cmd_rad_s", "tau_ff_nm", "kp_nm_rad", "kd_nm_s_rad")
+            if not np.all(np.isfinite(getattr(output, name)))
+        ]
+        candidates = [self._last_sent_q, None if self._measured is None else self._measured[0]]
+        candidates.append(self._q_manual)
+        q = next((c.copy() for c in candidates if c is not None and np.all(np.isfinite(c))), None)
+        if q is None:
+            raise StateError(
+                f"tick at {now_s:.3f} s: the blend output is not finite ({', '.join(bad)}) and "
+                "no finite position is known to hold"
+            )
+        self.counters.commands_not_finite += 1
+        self._not_finite_log.hit(
+            now_s, f"{output.phase.value} at {now_s:.3f} s: {', '.join(bad)} not finite"
+        )
+        dq, tau, kp, kd = np.zeros_like(q), self._gravity_nm(q), self._kp.copy(), self._kd.copy()
+        for array in (q, dq, tau, kp, kd):
+            array.setflags(write=False)
+        return dataclasses.replace(
+            output, q_cmd_rad=q, dq_cmd_rad_s=dq, tau_ff_nm=tau, kp_nm_rad=kp, kd_nm_s_rad=kd
+        )
+
     def _read_frames(self, now_s: float) -> list[ClientEvent]:
         """Take the frames that have arrived, in time order: the detector's and the peak
         meter's events, and the newest manual target."""
         events: list[ClientEvent] = []
         for received in self.source.poll(now_s):
+            last_t_s = self._last_frame_t_s
             if not self._in_time_order(received.frame.t_s):
                 continue
+            if self._is_mocap_lost and self._return_gap_s is None:
+                # the first frame back after a loss: were frames missing, or only late?
+                self._judge_return(last_t_s, received.frame.t_s)
             self.counters.frames += 1
             for event in self.detector.update(received.frame):
                 events.append(event)
@@ -1157,7 +1369,10 @@ class TeleopClient:
             return q
         return self._filter(q, received.frame.t_s)
 
-    def _manual_target(self) -> ManualTarget:
+    def _manual_target(self, now_s: float) -> ManualTarget:
+        """This tick's manual command: the target within the soft joint limits and the lead
+        limit, reached from the last command at ``manual_velocity_share`` of the velocity
+        limit for the time since the last tick (at most ``period_s``)."""
         model = self.model
         n = model.nv
         previous = self._q_manual
@@ -1175,19 +1390,32 @@ class TeleopClient:
         if lead is not None and self._measured is not None:
             measured = self._measured[0]
             target = np.clip(target, measured - lead, measured + lead)
+        period_s = self.config.period_s
+        elapsed_s = period_s if self._manual_s is None else float(now_s) - self._manual_s
+        self._manual_s = float(now_s)
         if previous is None:
             q = target
             dq = np.zeros(n)
         else:
-            step = np.clip(target - previous, -self._step_limit, self._step_limit)
+            # a period's step per period, less for a tick sooner than that after the last one
+            # (two ticks close together after a stall); snapped to 1 against rounding of now_s
+            scale = 1.0 if elapsed_s >= period_s * (1.0 - 1e-6) else max(elapsed_s, 0.0) / period_s
+            limit = self._step_limit * scale
+            step = np.clip(target - previous, -limit, limit)
             q = previous + step
-            dq = step / self.config.period_s
+            # its velocity over the time it took; a tick at the same instant keeps the last one
+            dq = step / (scale * period_s) if scale > 1e-6 else self._dq_manual.copy()
         self._q_manual = q
+        self._dq_manual = dq
+        return ManualTarget(q, dq, self._gravity_nm(q), self._kp, self._kd)
+
+    def _gravity_nm(self, q_rad: np.ndarray) -> np.ndarray:
+        """Gravity compensation at ``q_rad`` [N m], with the ball while the arm holds it."""
         if self._has_ball:
-            tau = pin.computeGeneralizedGravity(self._loaded, self._loaded_data, q)
+            tau = pin.computeGeneralizedGravity(self._loaded, self._loaded_data, q_rad)
         else:
-            tau = pin.computeGeneralizedGravity(model.pin_model, self._unloaded_data, q)
-        return ManualTarget(q, dq, np.array(tau), self._kp, self._kd)
+            tau = pin.computeGeneralizedGravity(self.model.pin_model, self._unloaded_data, q_rad)
+        return np.array(tau)
 
     def _take_due_plan(self, now_s: float) -> tuple[PlanOutcome | None, PlanCheck | None, str]:
         """The plan due at this tick, if any: what became of it, its check and why."""
@@ -1564,6 +1792,7 @@ class TeleopClient:
             self._hold_q = self._measured[0].copy()
         else:
             self._hold_q = np.array(output.q_cmd_rad)
+        self._is_hold_measured = False
         if self.config.fault_policy is FaultPolicy.EXIT:
             self._last_sent_q = None  # nothing is commanded any more
             self.motors.safe_stop()
@@ -1588,28 +1817,40 @@ class TeleopClient:
         q.setflags(write=False)
         return q
 
-    def _send_hold(self, now_s: float) -> None:
-        """Send the HOLD command; one the motors do not acknowledge is counted and logged
-        now and then (``ClientConfig.fault_log_interval_s``), not every tick."""
+    def _send_hold(self, now_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """Send the HOLD command: the arm's state its replies measured [rad, rad/s] (kept as
+        the measured state, from which :meth:`clear_fault` resumes), or ``None`` when the
+        motors did not acknowledge it: counted, and logged now and then
+        (``ClientConfig.fault_log_interval_s``), not every tick."""
         commands = self._hold_commands()
         self._last_sent_q = np.array([c.p_rad for c in commands])
         try:
             self.motors.send_commands(commands)
-            self.motors.collect_replies(timeout_s=self.config.reply_timeout_s)
+            replies = self.motors.collect_replies(timeout_s=self.config.reply_timeout_s)
         except MotorError as exc:
             self.counters.holds_unacknowledged += 1
             self._hold_log.hit(now_s, f"{type(exc).__name__}: {exc}")
+            return None
+        self._measured = (
+            np.array([r.position_rad for r in replies]),
+            np.array([r.velocity_rad_s for r in replies]),
+        )
+        self._is_hold_measured = True
+        return self._measured
 
     def _safe_tick(self, now_s: float) -> TickReport:
         # the frames are read so that the detector and retargeter stay current; of their
         # events only the mocap watch's are reported (no throw is served in the safe state)
         events = self._read_frames_and_watch(now_s)
+        measured = None
         if self.config.fault_policy is FaultPolicy.HOLD:
-            self._send_hold(now_s)
+            measured = self._send_hold(now_s)
         return TickReport(
             t_s=float(now_s),
             output=None,
             events=tuple(e for e in events if isinstance(e, MocapLost | MocapRestored)),
+            measured_q_rad=None if measured is None else measured[0],
+            measured_dq_rad_s=None if measured is None else measured[1],
             is_safe_state=True,
             hold_q_rad=self._held_q(),
             is_mocap_lost=self._is_mocap_lost,
