@@ -8,6 +8,7 @@ numerical ones the exact per-frame quadratics allow.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import time
 
 import numpy as np
@@ -383,7 +384,15 @@ def test_the_budget_clock_decides_what_a_stall_costs(
         return evaluate(self, *args, **kwargs)
 
     monkeypatch.setattr(CondensedThrow, "evaluate", stalled)
-    plan = solver.solve(request)
+    # the collector's pauses are the solving thread's CPU time too: after most of the suite a
+    # full collection took tens of ms inside this solve and the "thread" case timed out (it
+    # passed alone); the stall, not the collector, is what this test is about
+    gc.collect()
+    gc.disable()
+    try:
+        plan = solver.solve(request)
+    finally:
+        gc.enable()
     assert stalls and plan.solve_time_ms > 80.0
     if counts:
         assert not plan.status.is_usable and "deadline" in plan.message, plan.message

@@ -88,4 +88,5 @@ def test_the_probe_keeps_measuring_past_a_full_pipe():
     # in time order and inside the run
     starts = [s.start_s for s in probe.stalls]
     assert starts == sorted(starts)
-    assert probe.started_s - 1.0 < starts[0] and starts[-1] < probe.stopped_s
+    # (the probe runs on for a moment after stop() has noted the time and signalled it)
+    assert probe.started_s - 1.0 < starts[0] and starts[-1] < probe.stopped_s + 0.5
