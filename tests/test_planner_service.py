@@ -3,11 +3,15 @@ planner, load, two processes on one key, graceful shutdown, and the real planner
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import importlib.util
 import json
 import threading
 import time
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -415,6 +419,32 @@ def test_real_planner_over_zenoh_matches_a_local_solve():
             zsession.close()
 
 
+@contextlib.contextmanager
+def _in_process_service(
+    factory: Callable[[], object], **options: object
+) -> Iterator[tuple[Any, zenoh.Session]]:
+    """A ``PlannerService`` of ``factory``'s planners (no warm-up) in this process, on a
+    loopback session of its own, and a client session connected to it; stopped and closed
+    after (``stop`` may have been called already)."""
+    from services.planner_service import PlannerService
+
+    port = free_port()
+    server = session(listen=[endpoint(port)])
+    try:
+        client = session(connect=[endpoint(port)])
+        try:
+            service = PlannerService(server, factory, warm_up=False, **options)  # type: ignore[arg-type]
+            service.start()
+            try:
+                yield service, client
+            finally:
+                service.stop()
+        finally:
+            client.close()
+    finally:
+        server.close()
+
+
 class _RecordingSlowPlanner(FakePlanner):
     """FakePlanner that takes ``solve_s`` per solve and records the budgets it was given."""
 
@@ -432,21 +462,10 @@ class _RecordingSlowPlanner(FakePlanner):
 def test_the_planner_gets_what_is_left_of_the_request_deadline():
     """timeout_ms is the querier's whole budget: the solver gets it less the queue wait and the
     reply margin, and a request that waited it out is answered planner_timeout at once."""
-    from services.planner_service import PlannerService
-
     budgets: list[float | None] = []
-    port = free_port()
-    server = session(listen=[endpoint(port)])
-    client = session(connect=[endpoint(port)])
-    service = PlannerService(
-        server,
-        lambda: _RecordingSlowPlanner(0.15, budgets),
-        workers=1,
-        warm_up=False,
-        reply_margin_ms=3.0,
-    )
-    service.start()
-    try:
+    with _in_process_service(
+        lambda: _RecordingSlowPlanner(0.15, budgets), workers=1, reply_margin_ms=3.0
+    ) as (_, client):
         planner = ZenohPlanner(client, timeout_s=1.0)
         _wait_until_served(planner)
         budgets.clear()
@@ -476,10 +495,6 @@ def test_the_planner_gets_what_is_left_of_the_request_deadline():
         assert planner.plan(REQUEST, timeout_s=0.5).status is PlanStatus.OK
         assert REQUEST.timeout_ms is None and budgets[0] is not None
         assert 400.0 < budgets[0] <= 500.0 - 3.0
-    finally:
-        service.stop()
-        client.close()
-        server.close()
 
 
 def test_the_warm_up_query_checks_that_a_planner_answers(caplog):
@@ -573,17 +588,9 @@ def test_long_requests_cannot_hold_every_worker():
     """Two requests without a deadline (each may run fatrop/IPOPT for seconds) held both
     workers while a teleop client's 10 ms requests waited and expired unanswered. At most
     workers - 1 workers now solve long requests; the short ones go first."""
-    from services.planner_service import PlannerService
-
     started: list[PlanRequest] = []
-    port = free_port()
-    server = session(listen=[endpoint(port)])
-    client = session(connect=[endpoint(port)])
-    service = PlannerService(
-        server, lambda: _LongWithoutDeadlinePlanner(1.0, started), workers=2, warm_up=False
-    )
-    service.start()
-    try:
+    factory = functools.partial(_LongWithoutDeadlinePlanner, 1.0, started)
+    with _in_process_service(factory, workers=2) as (_, client):
         planner = ZenohPlanner(client, timeout_s=1.0)
         _wait_until_served(planner)
         started.clear()
@@ -610,10 +617,6 @@ def test_long_requests_cannot_hold_every_worker():
         assert len(long_replies) == 2 and all(r.ok is not None for _, r in long_replies)
         assert abs(long_replies[1][0] - long_replies[0][0]) >= 0.9
         assert sorted(r.azimuth_deg for r in started if r.timeout_ms is None) == [1.0, 2.0]
-    finally:
-        service.stop()
-        client.close()
-        server.close()
 
 
 def test_lanes_take_short_requests_first_and_bound_the_long_ones():
@@ -646,18 +649,10 @@ def test_a_solve_still_running_at_stop_is_answered_shutting_down():
     """stop() joins the workers for ``timeout_s``; a query still being solved then got
     silence (the service exited with it unanswered). It is now answered shutting_down, and the
     solve's late result is dropped."""
-    from services.planner_service import PlannerService
-
     started: list[PlanRequest] = []
-    port = free_port()
-    server = session(listen=[endpoint(port)])
-    client = session(connect=[endpoint(port)])
-    service = PlannerService(
-        server, lambda: _LongWithoutDeadlinePlanner(1.5, started), workers=1, warm_up=False
-    )
-    service.start()
     replies: list = []
-    try:
+    factory = functools.partial(_LongWithoutDeadlinePlanner, 1.5, started)
+    with _in_process_service(factory, workers=1) as (service, client):
         _wait_until_served(ZenohPlanner(client, timeout_s=1.0))
         started.clear()
         asking = threading.Thread(target=_ask_without_deadline, args=(client, REQUEST, replies))
@@ -675,9 +670,6 @@ def test_a_solve_still_running_at_stop_is_answered_shutting_down():
         )
         time.sleep(1.6)  # the solve ends: its result must not be sent as a second reply
         assert service.stats.plan_replies == 1  # the warm-up query's only
-    finally:
-        client.close()
-        server.close()
 
 
 def test_without_a_planner_the_bench_and_the_query_say_so(tmp_path):
@@ -726,14 +718,7 @@ class _NotAPlanPlanner(FakePlanner):
 
 
 def test_a_planner_answer_that_is_not_a_plan_is_internal_and_the_worker_lives():
-    from services.planner_service import PlannerService
-
-    port = free_port()
-    server = session(listen=[endpoint(port)])
-    client = session(connect=[endpoint(port)])
-    service = PlannerService(server, _NotAPlanPlanner, workers=1, warm_up=False)
-    service.start()
-    try:
+    with _in_process_service(_NotAPlanPlanner, workers=1) as (service, client):
         planner = ZenohPlanner(client, timeout_s=1.0)
         _wait_until_served(planner)
         odd = planner.plan(dataclasses.replace(REQUEST, azimuth_deg=99.0), timeout_s=1.0)
@@ -741,7 +726,3 @@ def test_a_planner_answer_that_is_not_a_plan_is_internal_and_the_worker_lives():
         # the one worker still serves
         assert planner.plan(REQUEST, timeout_s=1.0).status is PlanStatus.OK
         assert service.stats.by_code.get("internal") == 1
-    finally:
-        service.stop()
-        client.close()
-        server.close()

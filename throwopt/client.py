@@ -812,12 +812,13 @@ def _is_only_late(frame_gap_s: float, timeout_s: float) -> bool:
     return 0.0 < frame_gap_s <= timeout_s + 1e-9
 
 
-def _is_finite_output(output: BlendOutput) -> bool:
-    """Whether every value ``output`` would send to the motors is finite."""
-    return all(
-        np.all(np.isfinite(getattr(output, name)))
-        for name in ("q_cmd_rad", "dq_cmd_rad_s", "tau_ff_nm", "kp_nm_rad", "kd_nm_s_rad")
-    )
+#: The fields of a :class:`BlendOutput` that go to the motors.
+_SENT_FIELDS = ("q_cmd_rad", "dq_cmd_rad_s", "tau_ff_nm", "kp_nm_rad", "kd_nm_s_rad")
+
+
+def _not_finite_fields(output: BlendOutput) -> list[str]:
+    """The fields of ``output`` that would send the motors a value that is not finite."""
+    return [name for name in _SENT_FIELDS if not np.all(np.isfinite(getattr(output, name)))]
 
 
 # ---------------------------------------------------------------------------------- the client
@@ -1029,9 +1030,10 @@ class TeleopClient:
 
     def log_summary(self) -> None:
         """Log the counts of the faults logged only now and then (:func:`run` calls it at its
-        end): HOLD commands not acknowledged, commands held back to the velocity limit."""
-        self._hold_log.flush()
-        self._bound_log.flush()
+        end): HOLD commands not acknowledged, commands held back to the velocity limit, blend
+        outputs not finite."""
+        for log in (self._hold_log, self._bound_log, self._not_finite_log):
+            log.flush()
 
     # ------------------------------------------------------------------ the tick
     def tick(self, now_s: float) -> TickReport:
@@ -1236,19 +1238,26 @@ class TeleopClient:
         timeout_s = self.config.mocap_timeout_s
         if timeout_s is not None and _is_only_late(gap_s, timeout_s):
             return
-        # the throw under way cannot be followed across the gap: no plan for it, no retry
-        self._throw_forecast = None
-        self._attempts_left = 0
+        # the throw under way cannot be followed across the gap: no plan for it, no retry,
+        # and no re-plan from its peak
+        self._forget_throw()
         self._peak = None
+
+    def _forget_throw(self) -> None:
+        """Drop the throw under way: the detector and the peak meter start afresh, its
+        forecast and its remaining plan attempts go."""
         self.detector.reset()
         self.peak_meter.reset()
+        self._throw_forecast = None
+        self._attempts_left = 0
 
     def _bounded(self, now_s: float, output: BlendOutput) -> BlendOutput:
         """``output`` with its position held to one step of the velocity limit from the one
         sent last (see :meth:`tick`); an output that is not finite is replaced by the hold of
         the last command sent."""
-        if not _is_finite_output(output):
-            return self._held_output(now_s, output)
+        bad = _not_finite_fields(output)
+        if bad:
+            return self._held_output(now_s, output, bad)
         last = self._last_sent_q
         if last is None:
             return output
@@ -1267,14 +1276,10 @@ class TeleopClient:
         q.setflags(write=False)
         return dataclasses.replace(output, q_cmd_rad=q)
 
-    def _held_output(self, now_s: float, output: BlendOutput) -> BlendOutput:
-        """``output`` (not finite) replaced by a hold: the last position sent (else the measured
-        one, else the manual target), zero velocity, gravity feed-forward, manual gains."""
-        bad = [
-            name
-            for name in ("q_cmd_rad", "dq_cmd_rad_s", "tau_ff_nm", "kp_nm_rad", "kd_nm_s_rad")
-            if not np.all(np.isfinite(getattr(output, name)))
-        ]
+    def _held_output(self, now_s: float, output: BlendOutput, bad: list[str]) -> BlendOutput:
+        """``output`` (its fields ``bad`` not finite) replaced by a hold: the last position sent
+        (else the measured one, else the manual target), zero velocity, gravity feed-forward,
+        manual gains."""
         candidates = [self._last_sent_q, None if self._measured is None else self._measured[0]]
         candidates.append(self._q_manual)
         q = next((c.copy() for c in candidates if c is not None and np.all(np.isfinite(c))), None)
@@ -1336,13 +1341,10 @@ class TeleopClient:
                 t_s,
             )
             self.counters.stream_restarts += 1
-            self.detector.reset()
-            self.peak_meter.reset()
+            # that throw's frames are gone with its stream: no plan for it, and no retry
+            self._forget_throw()
             if self._filter is not None:
                 self._filter.reset()
-            # that throw's frames are gone with its stream: no plan for it, and no retry
-            self._throw_forecast = None
-            self._attempts_left = 0
             if self._pending is not None:
                 self._pending.cancel()
                 self._pending = None

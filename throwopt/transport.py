@@ -126,7 +126,8 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
         path = Path(settings.config_path)
         if not path.is_file():
             raise ConfigError(f"zenoh config file {path} does not exist")
-        _check_object(path)
+        code = _code(path)
+        _check_object(path, code)
         try:
             config = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own ZError for a bad file
@@ -134,7 +135,7 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
         from_file = json.loads(config.get_json("scouting/multicast/enabled") or "null")
         if from_file is None:
             config.insert_json5("scouting/multicast/enabled", "false")
-        if not _sets_listen(path):
+        if not _sets_listen(code):
             config.insert_json5("listen/endpoints", "[]")
     else:
         config = zenoh.Config()
@@ -190,19 +191,19 @@ def _code(path: Path) -> str:
     return "".join(out)
 
 
-def _check_object(path: Path) -> None:
+def _check_object(path: Path, code: str) -> None:
     """Refuse a config file whose top level is not a JSON5 object (Zenoh reads ``[]`` as an
-    empty configuration)."""
-    code = _code(path).lstrip()
+    empty configuration); ``code`` is its :func:`_code`."""
+    code = code.lstrip()
     if not code.startswith("{"):
         found = repr(code[:10]) if code else "nothing"
         raise ConfigError(f"zenoh config file {path} must hold a JSON5 object; it starts {found}")
 
 
-def _sets_listen(path: Path) -> bool:
-    """Whether the file has a ``listen`` key (then its endpoints are the file's to say, even
-    when they are Zenoh's defaults)."""
-    return re.search(r"""(^|[{,\s])["']?listen["']?\s*:""", _code(path)) is not None
+def _sets_listen(code: str) -> bool:
+    """Whether a config file's :func:`_code` has a ``listen`` key (then its endpoints are the
+    file's to say, even when they are Zenoh's defaults)."""
+    return re.search(r"""(^|[{,\s])["']?listen["']?\s*:""", code) is not None
 
 
 def listen_endpoints(settings: SessionSettings) -> list[str]:

@@ -199,7 +199,10 @@ def direction_basis(v_target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if np.linalg.norm(horizontal) < 1e-9:
         horizontal = np.array([0.0, 1.0, 0.0])
     e1 = horizontal / np.linalg.norm(horizontal)
-    e2 = np.cross(d, e1)
+    # d x e1, written out: np.cross costs ~15 us, and the SQP asks once per solve
+    e2 = np.array(
+        [d[1] * e1[2] - d[2] * e1[1], d[2] * e1[0] - d[0] * e1[2], d[0] * e1[1] - d[1] * e1[0]]
+    )
     return e1, e2
 
 

@@ -52,7 +52,7 @@ import numpy as np
 from throwopt.config import GRAVITY_MPS2
 from throwopt.model import RobotModel
 from throwopt.planner.compiled import BufferedFunction, CompiledFunction, compile_function
-from throwopt.planner.ocp import OcpSettings
+from throwopt.planner.ocp import OcpSettings, direction_basis
 from throwopt.symbolic import SymbolicModel
 
 logger = logging.getLogger(__name__)
@@ -339,8 +339,7 @@ class CondensedThrow:
         self._n_tau_residuals = N * nq
         self._lo, self._hi = self._bounds()
         self._s2 = self.point_offset * self.point_offset / 2
-        self._directions: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
-        self._frame: tuple[np.ndarray, np.ndarray] | None = None
+        self._frame: tuple[bytes, np.ndarray] | None = None
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The scaled bounds of every constraint row, in the order of :meth:`evaluate`'s ``c``
@@ -380,30 +379,17 @@ class CondensedThrow:
         C[-self._C_linear.shape[0] :] = self._C_linear
         return C
 
-    def _release_frame(self, e1: np.ndarray, e2: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """``[e1; e2; d]`` as rows (kept with the directions of :meth:`_release_directions`)."""
-        if self._frame is None or self._frame[0] is not d:
-            self._frame = (d, np.stack([e1, e2, d]))
-        return self._frame[1]
-
-    def _release_directions(
-        self, v_target: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``d`` along ``v_target`` and two unit vectors ``e1``, ``e2`` across it (``e1``
-        horizontal), kept for the last ``v_target``."""
+    def _release_frame(self, v_target: np.ndarray) -> np.ndarray:
+        """``[e1; e2; d]`` as rows: two unit vectors across ``v_target``
+        (:func:`~throwopt.planner.ocp.direction_basis`, ``e1`` horizontal) and ``d`` along it;
+        kept for the last ``v_target`` (read-only)."""
         key = v_target.tobytes()
-        if self._directions is not None and self._directions[0] == key:
-            return self._directions[1]
-        d = v_target / np.linalg.norm(v_target)
-        e1 = np.array([-d[1], d[0], 0.0])
-        if np.linalg.norm(e1) < 1e-9:
-            e1 = np.array([0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.array(
-            [d[1] * e1[2] - d[2] * e1[1], d[2] * e1[0] - d[0] * e1[2], d[0] * e1[1] - d[1] * e1[0]]
-        )
-        self._directions = (key, (d, e1, e2))
-        return d, e1, e2
+        if self._frame is None or self._frame[0] != key:
+            d = v_target / np.linalg.norm(v_target)
+            frame = np.stack([*direction_basis(v_target), d])
+            frame.flags.writeable = False
+            self._frame = (key, frame)
+        return self._frame[1]
 
     # ------------------------------------------------------------------ evaluation
     def rollout(self, a: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -437,7 +423,8 @@ class CondensedThrow:
         y = y_raw.reshape(P, -1)
         tau = np.concatenate([y[: 3 * R, :nq], y[3 * R :, nq : 2 * nq]])
         iv, in_, ia = 2 * nq, 2 * nq + 3, 2 * nq + 6
-        d, e1, e2 = self._release_directions(v_target)
+        frame = self._release_frame(v_target)
+        e1, e2, d = frame
         acc_rel = y[:, ia : ia + 3] - self._gravity
         normal = y[:, in_ : in_ + 3]
         g0 = GRAVITY_MPS2
@@ -470,7 +457,7 @@ class CondensedThrow:
             "cost": float(r @ r),
             "tau": tau,
         }
-        out["_point"] = (jac_raw, acc_rel, normal, d, e1, e2)
+        out["_point"] = (jac_raw, acc_rel, normal, frame)
         if jacobians:
             self.add_jacobians(out)
         return out
@@ -482,7 +469,8 @@ class CondensedThrow:
             return out
         if self._work is not None:
             self._work.charge(self._work.costs.jacobians_s)
-        jac_raw, acc_rel, normal, d, e1, e2 = out["_point"]
+        jac_raw, acc_rel, normal, frame = out["_point"]
+        d = frame[2]
         nq, N, R = self.nq, self.N, self.R
         P = 3 * N
         ny = jac_raw.size // (P * 3 * nq)
@@ -516,7 +504,7 @@ class CondensedThrow:
         # direction (3), the separation (1); the push point's one row
         j_rel = np.empty((7, 3 * nq))
         j_rel[:3] = jac[rel_pt, iv : iv + 3]
-        j_rel[3:6] = self._release_frame(e1, e2, d) @ jn[rel_pt]
+        j_rel[3:6] = frame @ jn[rel_pt]
         j_rel[6] = d @ jacc[rel_pt] / g0
         C = self._new_jacobian()
         n_tau, n_hold = P * nq, len(hold_pts)
