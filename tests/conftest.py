@@ -10,8 +10,8 @@ import can
 import can.interfaces.virtual
 import pytest
 
-from throwopt.model import RobotModel, load_model
 from throwopt.planner import Planner
+from throwopt.robot.model import RobotModel, load_model
 
 OpenBus = Callable[[], can.BusABC]
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from plan_double import make_double_plan
 
-from throwopt.model import load_model
 from throwopt.planner.result import Plan, PlanRequest
+from throwopt.robot.model import load_model
 
 
 class DoublePlanner:

@@ -3,7 +3,7 @@
 A mock is for what cannot run here: Motive (Windows, cameras, a licence) cannot run on this
 machine, so this fake plays Motive's part of the protocol. Everything on our side runs for real:
 the natnet 0.3.0 package's ``NatNetClient`` (its sockets, threads and parsers) and
-:mod:`services.natnet_source`.
+:mod:`throwopt.services.natnet`.
 
 It speaks **NatNet 4.0** (the version Motive 3.0 streams) in unicast over UDP, laid out as
 NatNet's packets are (little-endian, packed), each after a 4-byte header ``uint16 message id,

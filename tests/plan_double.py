@@ -4,7 +4,7 @@
 contract describes it: MIT frames every 10 ms (setpoints half a period ahead on a quintic swing,
 feed-forward torque from inverse dynamics), and 1 ms samples that are those frames executed on the
 nominal model with Pinocchio's forward dynamics (the ball carried until the release). Plans built
-here pass :mod:`throwopt.plancheck`; tests corrupt copies of them to exercise the rejections.
+here pass :mod:`throwopt.teleop.plancheck`; tests corrupt copies of them to exercise the rejections.
 
 ``DoublePlannerPort`` answers plan requests with such plans (or with a chosen status / latency),
 standing in for ``throwopt.planner.Planner`` behind the client's planner port.
@@ -17,8 +17,8 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from throwopt.model import RobotModel
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
+from throwopt.robot.model import RobotModel
 
 #: A throw-like swing: shoulder pitch up, external-to-internal yaw, elbow extension [rad].
 DEFAULT_SWING_RAD = (1.2, 0.0, -1.2, -0.9)
@@ -171,7 +171,7 @@ def make_double_plan(
 
 
 class DoublePlannerPort:
-    """A planner port (``throwopt.client.PlannerPort``) answering with :func:`make_double_plan`.
+    """A planner port (``throwopt.teleop.client.PlannerPort``) answering with :func:`make_double_plan`.
 
     Args:
         model: The model plans are built on.
@@ -198,7 +198,7 @@ class DoublePlannerPort:
         self.submissions: list[tuple[float, float]] = []  # (now_s, deadline_s) of each request
 
     def submit(self, request: PlanRequest, *, now_s: float, deadline_s: float):
-        from throwopt.client import PlanReply
+        from throwopt.teleop.client import PlanReply
 
         self.requests.append(request)
         self.submissions.append((now_s, deadline_s))

@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from throwopt.net.transport import SessionSettings, open_session
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
-from throwopt.transport import SessionSettings, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent

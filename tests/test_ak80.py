@@ -15,8 +15,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from throwopt import ak80
-from throwopt.ak80 import (
+from throwopt.errors import CodecError
+from throwopt.motors import ak80
+from throwopt.motors.ak80 import (
     ERROR_CODE_NAMES,
     MOTOR_MODELS,
     MotorReply,
@@ -27,8 +28,7 @@ from throwopt.ak80 import (
     encode_reply,
     parameter_table,
 )
-from throwopt.command import MotorCommand
-from throwopt.errors import CodecError
+from throwopt.motors.command import MotorCommand
 
 FIELDS_BITS = (16, 12, 12, 12, 12)  # p, v, kp, kd, t
 MODELS = st.sampled_from(MOTOR_MODELS)

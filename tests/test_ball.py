@@ -1,4 +1,4 @@
-"""Tests of throwopt.ball: the flight against closed forms and a fine ODE solve, the camera, and
+"""Tests of throwopt.sim.ball: the flight against closed forms and a fine ODE solve, the camera, and
 the study's measurement recovering known directions and speeds."""
 
 from __future__ import annotations
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from throwopt.ball import (
+from throwopt.robot.config import GRAVITY_MPS2
+from throwopt.sim.ball import (
     DEFAULT_DRAG,
     BallDrag,
     MeasurementError,
@@ -18,7 +19,6 @@ from throwopt.ball import (
     measure_throw,
     predict_measurement,
 )
-from throwopt.config import GRAVITY_MPS2
 
 FLOOR_Z_M = -1.2
 START_M = np.array([0.3, -0.1, 0.4])

@@ -16,8 +16,8 @@ from throwopt.benchmarks.teleop import (
     summarize_ms,
     verdict,
 )
-from throwopt.clock import DEFAULT_SPIN_S, RealtimeSettings
 from throwopt.errors import ConfigError
+from throwopt.teleop.clock import DEFAULT_SPIN_S, RealtimeSettings
 
 
 def test_period_errors_of_an_exact_grid_are_zero_and_a_late_tick_shows_twice() -> None:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from plan_double import make_double_plan
 
-from throwopt.blend import BlendConfig, Blender, BlendPhase, ManualTarget
 from throwopt.errors import ConfigError, StateError
 from throwopt.planner.result import PlanRequest
+from throwopt.teleop.blend import BlendConfig, Blender, BlendPhase, ManualTarget
 
 PERIOD_S = 0.01
 START = (1.5, 0.3, 1.0, 1.2)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from throwopt.cli import main
-from throwopt.config import REPO_ROOT
-from throwopt.recording import write_recording
-from throwopt.synthetic import OperatorSpec, ThrowSpec, synthesize_throw
+from throwopt.operator.recording import write_recording
+from throwopt.operator.synthetic import OperatorSpec, ThrowSpec, synthesize_throw
+from throwopt.robot.config import REPO_ROOT
 
 MOCAP = REPO_ROOT.parent / "shared" / "data" / "mocap" / "csv_throwaligned"
 

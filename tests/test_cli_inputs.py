@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from throwopt.cli import main
-from throwopt.recording import Recording, write_recording
+from throwopt.operator.recording import Recording, write_recording
 
 PLAN = ["plan", "--azimuth-deg", "0", "--elevation-deg", "20", "--speed-mps", "5"]
 

@@ -10,7 +10,7 @@ from plan_double import make_double_plan
 
 from throwopt.cli import main
 from throwopt.cli.simulate import _synthetic_recording, simulate
-from throwopt.model import load_model
+from throwopt.robot.model import load_model
 
 KEYS = {"intent", "commands", "velocity_limit_rad_s", "ball", "measured"}
 COMMAND_KEYS = {"t_s", "alpha", "q_manual_rad", "q_auto_rad", "q_cmd_rad"}

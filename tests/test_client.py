@@ -15,9 +15,18 @@ import numpy as np
 import pytest
 from plan_double import DoublePlannerPort, make_double_plan
 
-from throwopt.blend import BlendConfig
 from throwopt.cli.simulate import LockstepMotors
-from throwopt.client import (
+from throwopt.errors import ConfigError, StateError
+from throwopt.motors.driver import AK80Driver
+from throwopt.operator.intent import ThrowDetector
+from throwopt.operator.recording import ArmFrame
+from throwopt.operator.retarget import Calibration, Retargeter
+from throwopt.operator.synthetic import random_operator, random_throw, synthesize_throw
+from throwopt.planner.result import PlanRequest, PlanStatus
+from throwopt.sim.motors import SimulatedMotors
+from throwopt.sim.physics import ArmSimulator
+from throwopt.teleop.blend import BlendConfig
+from throwopt.teleop.client import (
     ClientConfig,
     FaultPolicy,
     PlanOutcome,
@@ -28,17 +37,8 @@ from throwopt.client import (
     TeleopClient,
     ThreadedPlannerPort,
 )
-from throwopt.clock import FakeClock, MonotonicClock
-from throwopt.driver import AK80Driver
-from throwopt.errors import ConfigError, StateError
-from throwopt.intent import ThrowDetector
-from throwopt.physics import ArmSimulator
-from throwopt.planner.result import PlanRequest, PlanStatus
-from throwopt.recording import ArmFrame
-from throwopt.retarget import Calibration, Retargeter
-from throwopt.simbus import SimulatedMotors
-from throwopt.speedmap import SpeedMap
-from throwopt.synthetic import random_operator, random_throw, synthesize_throw
+from throwopt.teleop.clock import FakeClock, MonotonicClock
+from throwopt.teleop.speedmap import SpeedMap
 
 #: Seeds of operators no one tuned on (the detector was tuned on others).
 UNTUNED_SEEDS = (7101, 7202)
@@ -301,7 +301,7 @@ def test_a_silent_motor_puts_the_client_in_the_hold_state(model) -> None:
 
 
 def test_start_state_predictor_matches_the_simulator(model) -> None:
-    from throwopt.command import MotorCommand
+    from throwopt.motors.command import MotorCommand
 
     q0 = np.array([1.0, 0.2, 0.5, 1.0])
     dq0 = np.array([2.0, -0.5, 1.0, 0.0])
@@ -408,7 +408,7 @@ def test_frames_out_of_time_order_are_dropped_and_a_restarted_stream_is_taken_up
 
 
 def test_predictor_extrapolates_the_next_ticks_commands(model) -> None:
-    from throwopt.command import MotorCommand
+    from throwopt.motors.command import MotorCommand
 
     q0 = np.array([1.0, 0.2, 0.5, 1.0])
     dq0 = np.array([2.0, -0.5, 1.0, 0.0])
@@ -486,7 +486,9 @@ def test_a_hold_the_motors_do_not_acknowledge_is_logged_once_then_counted(model,
     lines = [r for r in caplog.records if "not acknowledged" in r.getMessage()]
     assert 1 + 2 <= len(lines) <= 1 + math.ceil(safe_s / 1.0), [r.getMessage() for r in lines]
     assert "repeats are counted" in lines[0].getMessage()
-    assert not [r for r in caplog.records if r.name == "throwopt.driver"], "the driver logged"
+    assert not [r for r in caplog.records if r.name == "throwopt.motors.driver"], (
+        "the driver logged"
+    )
     caplog.clear()
     client.log_summary()
     (total,) = [r.getMessage() for r in caplog.records]
@@ -551,7 +553,7 @@ def test_a_command_stepping_beyond_the_velocity_limit_is_held_back(model, caplog
     """Whatever the blend computes, the command sent never steps further than the velocity
     limit in one tick: a blend output that jumps (injected here) is held back to the limit,
     counted and logged."""
-    from throwopt.blend import Blender
+    from throwopt.teleop.blend import Blender
 
     recording = recording_for(UNTUNED_SEEDS[0])
     jump_at_s = float(recording.t_s[0]) + 1.5
@@ -568,7 +570,7 @@ def test_a_command_stepping_beyond_the_velocity_limit_is_held_back(model, caplog
         client.blender.step = jumping
 
     assert "__slots__" not in vars(Blender)  # the injection needs an instance attribute
-    caplog.set_level(logging.WARNING, logger="throwopt.client")
+    caplog.set_level(logging.WARNING, logger="throwopt.teleop.client")
     client, reports, _, _ = run_client(model, recording, mode="manual", setup=setup)
     q = np.array([r.output.q_cmd_rad for r in reports])
     ratio = np.abs(np.diff(q, axis=0)) / (model.max_dq_rad_s * 0.01)
@@ -703,7 +705,7 @@ def test_a_tick_soon_after_a_late_one_moves_the_manual_target_by_its_time_only(m
 def test_a_blend_output_that_is_not_finite_is_never_sent(model, caplog) -> None:
     """A blend output with NaN (injected here) went to the motors as it was; now the last
     command sent is held, counted and logged."""
-    from throwopt.blend import Blender
+    from throwopt.teleop.blend import Blender
 
     recording = recording_for(UNTUNED_SEEDS[0])
     bad_at_s = float(recording.t_s[0]) + 1.5
@@ -722,7 +724,7 @@ def test_a_blend_output_that_is_not_finite_is_never_sent(model, caplog) -> None:
         client.blender.step = broken
 
     assert "__slots__" not in vars(Blender)  # the injection needs an instance attribute
-    caplog.set_level(logging.WARNING, logger="throwopt.client")
+    caplog.set_level(logging.WARNING, logger="throwopt.teleop.client")
     client, reports, _, held = run_client(model, recording, mode="manual", setup=setup)
     assert client.counters.commands_not_finite == 2
     q = np.array([r.output.q_cmd_rad for r in reports])

@@ -16,8 +16,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from throwopt import clock as clock_module
-from throwopt.clock import (
+from throwopt.errors import ConfigError
+from throwopt.teleop import clock as clock_module
+from throwopt.teleop.clock import (
     DEFAULT_SPIN_S,
     Clock,
     FakeClock,
@@ -26,7 +27,6 @@ from throwopt.clock import (
     RealtimeSettings,
     realtime_section,
 )
-from throwopt.errors import ConfigError
 
 
 class SimulatedOS:
@@ -187,7 +187,7 @@ def test_rate_limiter_counts_and_logs_late_iterations(caplog: pytest.LogCaptureF
     clock.advance(0.004)
     limiter.sleep()  # on time, now at 0.01
     clock.advance(0.012)  # this iteration ends 2 ms after its tick at 0.02
-    with caplog.at_level(logging.WARNING, logger="throwopt.clock"):
+    with caplog.at_level(logging.WARNING, logger="throwopt.teleop.clock"):
         lateness = limiter.sleep()
     assert lateness == pytest.approx(0.002, abs=1e-12)
     assert limiter.late_count == 1
@@ -212,7 +212,7 @@ def test_lateness_within_tolerance_is_not_counted_and_warnings_are_rate_limited(
     clock.advance(0.0109)  # 0.9 ms late: tolerated
     limiter.sleep()
     assert limiter.late_count == 0 and limiter.last_lateness_s == pytest.approx(9e-4, abs=1e-12)
-    with caplog.at_level(logging.WARNING, logger="throwopt.clock"):
+    with caplog.at_level(logging.WARNING, logger="throwopt.teleop.clock"):
         for _ in range(20):  # 20 late iterations within 0.4 s: one warning
             clock.advance(0.015)
             limiter.sleep()
@@ -287,7 +287,7 @@ def test_refused_fifo_and_affinity_are_logged_and_the_section_still_runs(
     monkeypatch.setattr(clock_module.os, "sched_setscheduler", refuse)
     monkeypatch.setattr(clock_module.os, "sched_setaffinity", refuse)
     ran = False
-    with caplog.at_level(logging.WARNING, logger="throwopt.clock"):
+    with caplog.at_level(logging.WARNING, logger="throwopt.teleop.clock"):
         with realtime_section(
             RealtimeSettings(cpus=(0,), fifo_priority=50, freeze_gc=False)
         ) as status:

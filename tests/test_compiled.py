@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from throwopt.planner.compiled import compile_function
+from throwopt.compiled import compile_function
 
 
 def _function(name: str = "throwopt_test_fn") -> ca.Function:

@@ -17,15 +17,16 @@ import can.interfaces.virtual
 import numpy as np
 import pytest
 
-from throwopt.ak80 import (
+from throwopt.errors import CodecError, MotorError
+from throwopt.motors.ak80 import (
     MotorReply,
     SpecialFrame,
     decode_command,
     encode_command,
     encode_reply,
 )
-from throwopt.command import MotorCommand
-from throwopt.driver import (
+from throwopt.motors.command import MotorCommand
+from throwopt.motors.driver import (
     DEFAULT_MODELS,
     AK80Driver,
     DriverUsageError,
@@ -34,8 +35,7 @@ from throwopt.driver import (
     MotorSendError,
     MotorTimeoutError,
 )
-from throwopt.errors import CodecError, MotorError
-from throwopt.simbus import SimulatedMotors
+from throwopt.sim.motors import SimulatedMotors
 
 OpenBus = Callable[[], can.BusABC]  # the `open_bus` fixture (tests/conftest.py)
 
@@ -180,7 +180,7 @@ def test_failed_requests_are_raised_and_counted_not_logged_above_debug(
     with open_bus() as host:
         ticks = itertools.count(0.0, 10.0)  # a fake clock: every deadline has passed
         quick = AK80Driver(host, timeout_s=1.0, clock=lambda: next(ticks))
-        with caplog.at_level(logging.DEBUG, logger="throwopt.driver"):
+        with caplog.at_level(logging.DEBUG, logger="throwopt.motors.driver"):
             motors.set_silent(2)
             for _ in range(5):
                 with pytest.raises(MotorTimeoutError):
@@ -191,7 +191,11 @@ def test_failed_requests_are_raised_and_counted_not_logged_above_debug(
                 with pytest.raises(MotorFaultError):
                     exchange(quick, motors, timeout_s=0.05)
     assert (quick.stats.timeouts, quick.stats.faults) == (5, 5)
-    loud = [r for r in caplog.records if r.name == "throwopt.driver" and r.levelno > logging.DEBUG]
+    loud = [
+        r
+        for r in caplog.records
+        if r.name == "throwopt.motors.driver" and r.levelno > logging.DEBUG
+    ]
     assert loud == [], [r.getMessage() for r in loud]
     assert sum("no reply from motor id(s) [2]" in m for m in caplog.messages) == 5  # at DEBUG
 
@@ -409,7 +413,7 @@ def test_usage_errors(open_bus: OpenBus) -> None:
 
 
 def test_for_robot_uses_the_models_actuators(open_bus: OpenBus) -> None:
-    from throwopt.model import load_model
+    from throwopt.robot.model import load_model
 
     with open_bus() as bus:
         driver = AK80Driver.for_robot(bus, load_model())

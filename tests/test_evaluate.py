@@ -1,4 +1,4 @@
-"""throwopt.evaluate: the maths checked independently, and the experiment on a planner double."""
+"""throwopt.experiment.evaluate: the maths checked independently, and the experiment on a planner double."""
 
 from __future__ import annotations
 
@@ -11,10 +11,8 @@ import pytest
 from plan_double import make_double_plan
 from scipy.stats import spearmanr
 
-from throwopt.ball import predict_measurement
 from throwopt.cli import main
-from throwopt.cli._common import to_jsonable
-from throwopt.evaluate import (
+from throwopt.experiment.evaluate import (
     EvaluationError,
     angle_difference_deg,
     recorded_trials,
@@ -22,7 +20,9 @@ from throwopt.evaluate import (
     spearman,
     synthetic_trials,
 )
-from throwopt.model import load_model
+from throwopt.jsonio import to_jsonable
+from throwopt.robot.model import load_model
+from throwopt.sim.ball import predict_measurement
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -131,7 +131,7 @@ def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
     import dataclasses
 
     from throwopt.cli.simulate import SIMULATE_DT_S, real_planner
-    from throwopt.evaluate import run_trial
+    from throwopt.experiment.evaluate import run_trial
     from throwopt.planner.envelope import reachable_speed
     from throwopt.planner.result import Plan, PlanStatus
 
@@ -170,9 +170,9 @@ def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted() -> None:
     the head until the ball flies out backwards 0.2 s before the detector fires, in both modes:
     that trial says nothing about the assistance. With the default 1 Euro filter the same
     operator's ball stays in the head until the plan throws it."""
-    from throwopt.client import ClientConfig
-    from throwopt.evaluate import DEFAULT_SEED, run_trial, summarize
+    from throwopt.experiment.evaluate import DEFAULT_SEED, run_trial, summarize
     from throwopt.planner.envelope import reachable_speed
+    from throwopt.teleop.client import ClientConfig
 
     model = load_model()
     envelope = reachable_speed(model.urdf_path)
@@ -217,10 +217,10 @@ def payload_row(result) -> dict:
 def test_plan_aim_films_the_ideal_flight_from_where_the_ball_leaves_the_head() -> None:
     import pinocchio as pin
 
-    from throwopt.ball import DEFAULT_DRAG, Flight, camera_samples, fly, measure_throw
-    from throwopt.evaluate import plan_aim
+    from throwopt.experiment.evaluate import plan_aim
     from throwopt.planner.factory import default_planner
     from throwopt.planner.result import PlanRequest
+    from throwopt.sim.ball import DEFAULT_DRAG, Flight, camera_samples, fly, measure_throw
 
     model = load_model()
     plan = default_planner(model).solve(PlanRequest(10.0, -20.0, 5.0))
@@ -265,9 +265,9 @@ def test_a_ball_that_never_went_into_the_head_is_left_out_and_counted() -> None:
     the ball into the head: nothing is thrown in either mode, the trial says so (how far up the
     pocket came) and is left out of the figures, counted."""
     from throwopt.cli.simulate import LOAD_POCKET_UP
-    from throwopt.evaluate import Trial, hand_motion, run_trial, summarize
+    from throwopt.experiment.evaluate import Trial, hand_motion, run_trial, summarize
+    from throwopt.operator.synthetic import random_operator, synthesize_non_throw
     from throwopt.planner.envelope import reachable_speed
-    from throwopt.synthetic import random_operator, synthesize_non_throw
 
     model = load_model()
     envelope = reachable_speed(model.urdf_path)
@@ -308,8 +308,8 @@ def test_the_manual_filter_keeps_the_ball_on_the_net_until_the_plan_throws_it() 
     filter (``ClientConfig.manual_filter``, the default) the same throw leaves at the plan's
     speed. The real planner, on its work clock: the same plan on every machine."""
     from throwopt.cli.simulate import simulate
-    from throwopt.client import ClientConfig
     from throwopt.planner.envelope import reachable_speed
+    from throwopt.teleop.client import ClientConfig
 
     model = load_model()
     envelope = reachable_speed(model.urdf_path)
@@ -339,8 +339,8 @@ def test_the_rank_by_launch_speed_is_reported_beside_the_studys() -> None:
     """Three operators in speed order whose balls leave in that order, but the fastest is
     thrown up and arrives slower on average than the others (the study's mean speed from
     release to landing): the rank the checks use sees the flight, ``hand_to_launch`` not."""
-    from throwopt.evaluate import ThrowOutcome, TrialResult, summarize
-    from throwopt.intent import HandMotion
+    from throwopt.experiment.evaluate import ThrowOutcome, TrialResult, summarize
+    from throwopt.operator.intent import HandMotion
 
     trial = synthetic_trials(1, 5)[0]
     empty = np.zeros(0)
@@ -406,7 +406,7 @@ def test_the_rank_by_launch_speed_is_reported_beside_the_studys() -> None:
 def test_an_unreadable_recording_is_left_out_and_named_not_fatal(tmp_path) -> None:
     """One corrupt CSV among the real recordings stopped the whole experiment before its first
     trial; it is left out with its error, and the others are used."""
-    from throwopt.recording import write_recording
+    from throwopt.operator.recording import write_recording
 
     folder = tmp_path / "csv_throwaligned"
     folder.mkdir()

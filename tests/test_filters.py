@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from throwopt.errors import ConfigError
-from throwopt.filters import OneEuroConfig, OneEuroFilter
+from throwopt.operator.filters import OneEuroConfig, OneEuroFilter
 
 
 def _reference(xs: list[float], ts: list[float], c: OneEuroConfig) -> list[float]:

@@ -17,17 +17,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import throwopt.intent as intent
-from throwopt.forecast_kernel import load_kernel
-from throwopt.intent import (
+import throwopt.operator.intent as intent
+from throwopt.operator.forecast_kernel import load_kernel
+from throwopt.operator.intent import (
     DetectorConfig,
     Forecast,
     ForecastUpdated,
     ThrowDetector,
     ThrowStarted,
 )
-from throwopt.recording import ArmFrame, Recording
-from throwopt.synthetic import (
+from throwopt.operator.recording import ArmFrame, Recording
+from throwopt.operator.synthetic import (
     NON_THROW_KINDS,
     OperatorSpec,
     ThrowSpec,
@@ -215,7 +215,7 @@ def test_the_kernel_is_built_once_and_reloaded_from_the_cache(tmp_path: Path) ->
     assert first is not None and first.library.parent == tmp_path
     assert first.compile_s > 0.0
     assert load_kernel(directory=tmp_path) is first  # once per process
-    from throwopt import forecast_kernel
+    from throwopt.operator import forecast_kernel
 
     forecast_kernel._LOADED.clear()  # a new process: loaded from the cache, not compiled
     again = load_kernel(directory=tmp_path)
@@ -295,7 +295,7 @@ def test_a_warm_frame_comes_just_before_the_first_forecast() -> None:
 def test_the_kernels_cpu_variants_agree_exactly(tmp_path: Path) -> None:
     # the grid evaluation has an AVX2 clone chosen at load time; without the clones (the
     # portable code only) every chain forecast and baseline is bitwise the same
-    from throwopt import forecast_kernel
+    from throwopt.operator import forecast_kernel
 
     clones = "#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)"
     assert clones in forecast_kernel._SOURCE

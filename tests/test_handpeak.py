@@ -1,4 +1,4 @@
-"""throwopt.handpeak: the causal peak meter against the judged estimator on whole recordings."""
+"""throwopt.operator.handpeak: the causal peak meter against the judged estimator on whole recordings."""
 
 from __future__ import annotations
 
@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from throwopt.errors import ConfigError
-from throwopt.handpeak import PeakMeter, PeakMeterConfig
-from throwopt.intent import (
+from throwopt.operator.handpeak import PeakMeter, PeakMeterConfig
+from throwopt.operator.intent import (
     HAND_SPEED_HALF_WINDOW_S,
     ThrowDetector,
     ThrowStarted,
     centred_speed_at,
     hand_motion,
 )
-from throwopt.synthetic import random_operator, random_throw, synthesize_throw
+from throwopt.operator.synthetic import random_operator, random_throw, synthesize_throw
 
 #: Operators no one tuned the meter on.
 SEEDS = tuple(range(8401, 8409))

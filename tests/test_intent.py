@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from throwopt.errors import ConfigError
-from throwopt.intent import (
+from throwopt.operator.intent import (
     DetectorConfig,
     ForecastUpdated,
     ThrowDetector,
@@ -17,8 +17,8 @@ from throwopt.intent import (
     ThrowStarted,
     learn_forward_azimuth_deg,
 )
-from throwopt.recording import ArmFrame
-from throwopt.synthetic import (
+from throwopt.operator.recording import ArmFrame
+from throwopt.operator.synthetic import (
     OperatorSpec,
     ThrowSpec,
     random_throw,
@@ -192,7 +192,7 @@ def _wrap(angle_deg: float) -> float:
 
 
 def test_swing_twist_round_trip_and_geometry() -> None:
-    from throwopt.intent import _swing_twist, _swing_twist_inverse
+    from throwopt.operator.intent import _swing_twist, _swing_twist_inverse
 
     rng = np.random.default_rng(7)
     u_a = rng.normal(size=3)
@@ -336,11 +336,11 @@ def test_arm_config_is_checked() -> None:
 
 # ------------------------------------------------------------------ the chain forecast (default)
 def test_chain_angles_invert_the_generators_joint_chain() -> None:
-    # the synthetic operator's own forward kinematics (throwopt.synthetic._arm, an independent
+    # the synthetic operator's own forward kinematics (throwopt.operator.synthetic._arm, an independent
     # implementation with rotation matrices) turned by phi: the angles come back exactly, and
     # _chain_directions maps them back onto the same unit directions
-    from throwopt.intent import _chain_angles, _chain_directions
-    from throwopt.synthetic import _arm
+    from throwopt.operator.intent import _chain_angles, _chain_directions
+    from throwopt.operator.synthetic import _arm
 
     rng = np.random.default_rng(31)
     n = 200
@@ -367,7 +367,7 @@ def test_chain_angles_invert_the_generators_joint_chain() -> None:
 
 
 def test_swing_azimuth_is_the_pitch_plane_of_the_upper_arm() -> None:
-    from throwopt.intent import _chain_directions, _swing_azimuth_rad
+    from throwopt.operator.intent import _chain_directions, _swing_azimuth_rad
 
     config = DetectorConfig(forward_azimuth_deg=12.0)
     for phi_deg in (0.0, 25.0, -70.0, 160.0):
@@ -504,7 +504,7 @@ def test_arm_rows_match_the_ring() -> None:
 
 def test_vectorised_baseline_matches_the_sampled_loop() -> None:
     # the constant-acceleration baseline against an obvious per-sample loop (the definition)
-    from throwopt.intent import constant_acceleration_forecast
+    from throwopt.operator.intent import constant_acceleration_forecast
 
     rng = np.random.default_rng(12)
     config = DetectorConfig()
@@ -604,7 +604,7 @@ def test_a_glitched_marker_sample_is_left_out_not_thrown(glitch) -> None:
     frames = list(sample.recording.frames())
     k = 400  # the wind-up, 0.35 s before the peak
     frames[k] = dataclasses.replace(frames[k], hand_m=glitch)
-    from throwopt.recording import Recording
+    from throwopt.operator.recording import Recording
 
     glitched = Recording.from_frames(frames)
     starts, detector = _starts(glitched)
@@ -635,7 +635,7 @@ def test_a_marker_that_really_moved_is_taken_up_after_a_few_frames() -> None:
         else f
         for i, f in enumerate(sample.recording.frames())
     ]
-    from throwopt.recording import Recording
+    from throwopt.operator.recording import Recording
 
     starts, detector = _starts(Recording.from_frames(frames))
     jump = DetectorConfig().marker_jump_frames
@@ -663,8 +663,8 @@ def test_corrupt_samples_in_a_row_do_not_make_a_single_wild_one_the_marker() -> 
 
 
 def test_the_hand_measure_on_too_few_samples_is_nan_not_an_error() -> None:
-    from throwopt.intent import hand_motion
-    from throwopt.recording import Recording
+    from throwopt.operator.intent import hand_motion
+    from throwopt.operator.recording import Recording
 
     n = 3  # a cubic needs four
     t = np.arange(n) / 120.0
@@ -680,7 +680,7 @@ def test_a_hand_that_passes_the_elbow_while_occluded_still_starts_a_throw() -> N
     it passes the elbow) left the four rules never holding on one frame, and the throw unseen.
     Rule 3 now also holds when the hand was behind the elbow at its previous sample
     (``max_crossing_gap_s``); with that off the throw is missed, as before."""
-    from throwopt.recording import Recording
+    from throwopt.operator.recording import Recording
 
     operator = OperatorSpec(rate_hz=240.0, upper_arm_m=0.3, forearm_m=0.27)
     sample = synthesize_throw(ThrowSpec(peak_speed_mps=11.0), operator, np.random.default_rng(3))

@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 from service_doubles import ServiceProcess, endpoint, free_port, poll, session
 
-from services.mocap_bridge import MocapBridge
-from services.teleop_service import ZenohMocapSource, synthetic_recording
-from throwopt.clock import FakeClock, MonotonicClock
 from throwopt.errors import ConfigError
-from throwopt.recording import HEADER, ArmFrame, Recording, read_recording, write_recording
-from throwopt.transport import mocap_key
-from throwopt.wire import decode_arm_frame
+from throwopt.net.transport import mocap_key
+from throwopt.net.wire import decode_arm_frame
+from throwopt.operator.recording import HEADER, ArmFrame, Recording, read_recording, write_recording
+from throwopt.services.bridge import MocapBridge
+from throwopt.services.teleop import ZenohMocapSource, synthetic_recording
+from throwopt.teleop.clock import FakeClock, MonotonicClock
 
 pytestmark = pytest.mark.timeout(90)
 

@@ -9,9 +9,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from throwopt.config import DEFAULT_URDF
 from throwopt.errors import ModelError, StateError
-from throwopt.model import example_robot_urdf, load_model
+from throwopt.robot.config import DEFAULT_URDF
+from throwopt.robot.model import example_robot_urdf, load_model
 
 
 def test_urdf_figures_read_with_pinocchio() -> None:

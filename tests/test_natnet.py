@@ -2,7 +2,7 @@
 
 The server side is :mod:`natnet_fake_server` (a test double: Motive cannot run here), speaking
 NatNet 4.0 over UDP on 127.0.0.1. Everything else runs for real: natnet's sockets, threads and
-parsers, :class:`services.natnet_source.NatNetSource`, and the bridge process publishing on
+parsers, :class:`throwopt.services.natnet.NatNetSource`, and the bridge process publishing on
 Zenoh. Expected values are computed independently with scipy's rotations from the poses the fake
 sent (rounded to float32, as on the wire).
 """
@@ -24,13 +24,13 @@ from natnet_fake_server import NAT_CONNECT, NAT_KEEPALIVE, NATNET_VERSION, FakeB
 from scipy.spatial.transform import Rotation
 from service_doubles import ServiceProcess, endpoint, free_port, poll, session
 
-from services.natnet_source import FrameClock, NatNetSource, RigidBodyIds
-from throwopt.client import ReceivedFrame
-from throwopt.clock import MonotonicClock
 from throwopt.errors import ConfigError
-from throwopt.recording import ArmFrame
-from throwopt.transport import mocap_key
-from throwopt.wire import decode_arm_frame
+from throwopt.net.transport import mocap_key
+from throwopt.net.wire import decode_arm_frame
+from throwopt.operator.recording import ArmFrame
+from throwopt.services.natnet import FrameClock, NatNetSource, RigidBodyIds
+from throwopt.teleop.client import ReceivedFrame
+from throwopt.teleop.clock import MonotonicClock
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -9,9 +9,9 @@ import pinocchio as pin
 import pytest
 from plan_double import make_double_plan
 
-from throwopt.model import load_model
-from throwopt.plancheck import PlanCheckConfig, PlanChecker
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus
+from throwopt.robot.model import load_model
+from throwopt.teleop.plancheck import PlanCheckConfig, PlanChecker
 
 
 @pytest.fixture(scope="module")
@@ -177,9 +177,9 @@ def test_a_real_plan_sent_as_float32_passes_the_check() -> None:
     """The wire sends the 1 ms samples as float32: the sample at the release instant must still
     count as after the release (the arm no longer carries the ball), or its braking torque is
     recomputed on the loaded arm and the plan is wrongly rejected."""
+    from throwopt.net.wire import decode_plan, encode_plan
     from throwopt.planner import PlanRequest
     from throwopt.planner.factory import default_planner
-    from throwopt.wire import decode_plan, encode_plan
 
     model = load_model()
     plan = default_planner(model).solve(PlanRequest(0.0, 15.0, 6.0))

@@ -15,9 +15,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from throwopt.model import example_robot_urdf, load_model
 from throwopt.planner import READY_POSE_RAD, Plan, Planner, PlannerConfig, PlanRequest, PlanStatus
 from throwopt.planner.ocp import OcpSettings, build_ocp
+from throwopt.robot.model import example_robot_urdf, load_model
 
 RNG_SEED = 20261212
 

@@ -30,10 +30,10 @@ from service_doubles import (
 )
 from test_wire import MALFORMED
 
-from throwopt.planclient import ZenohPlanner
+from throwopt.net.planclient import ZenohPlanner
+from throwopt.net.transport import PLAN_KEY
+from throwopt.net.wire import ErrorCode, decode_error, decode_plan, encode_request
 from throwopt.planner.result import Plan, PlanRequest, PlanStatus
-from throwopt.transport import PLAN_KEY
-from throwopt.wire import ErrorCode, decode_error, decode_plan, encode_request
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -426,7 +426,7 @@ def _in_process_service(
     """A ``PlannerService`` of ``factory``'s planners (no warm-up) in this process, on a
     loopback session of its own, and a client session connected to it; stopped and closed
     after (``stop`` may have been called already)."""
-    from services.planner_service import PlannerService
+    from throwopt.services.planner import PlannerService
 
     port = free_port()
     server = session(listen=[endpoint(port)])
@@ -505,7 +505,7 @@ def test_the_warm_up_query_checks_that_a_planner_answers(caplog):
     zsession = session(connect=[endpoint(port)])
     try:
         planner = ZenohPlanner(zsession)
-        with caplog.at_level("WARNING", logger="throwopt.planclient"):
+        with caplog.at_level("WARNING", logger="throwopt.net.planclient"):
             started = time.perf_counter()
             alone = planner.warm_up(timeout_s=0.3)
             waited_s = time.perf_counter() - started
@@ -529,7 +529,7 @@ def test_a_service_on_the_work_clock_plans_as_the_in_process_work_planner():
     ``throwopt evaluate``'s in-process planner on its work clock, for a hard mid-throw start
     with a 10 ms budget, whatever the machine's stalls."""
     from throwopt.cli.simulate import planner_for_latency
-    from throwopt.model import load_model
+    from throwopt.robot.model import load_model
 
     request = PlanRequest(
         -1.9, -35.656, 5.782, (3.0215, 0.3092, -0.0136, 1.8477), (-1.2325, -0.5215, 0.11, -4.311)
@@ -620,7 +620,7 @@ def test_long_requests_cannot_hold_every_worker():
 
 
 def test_lanes_take_short_requests_first_and_bound_the_long_ones():
-    from services.planner_service import _Lanes
+    from throwopt.services.planner import _Lanes
 
     lanes = _Lanes(capacity=2, long_workers=1, long_request_ms=1000.0)
     long_a = (None, dataclasses.replace(REQUEST, azimuth_deg=1.0), 0.0)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from throwopt.errors import RecordingError
-from throwopt.recording import HEADER, ArmFrame, Recording, read_recording, write_recording
+from throwopt.operator.recording import HEADER, ArmFrame, Recording, read_recording, write_recording
 
 ROW = "0.0,0,0,0,0.01,0.02,-0.3,0.1,0.0,-0.5,1,0,0,0,1,0,0,0"
 

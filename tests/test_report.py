@@ -1,4 +1,4 @@
-"""throwopt.report: every figure is written, is a real image, and report.md links it."""
+"""throwopt.experiment.report: every figure is written, is a real image, and report.md links it."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from plan_double import make_double_plan
 
-from throwopt.evaluate import run_experiment, synthetic_trials
-from throwopt.model import load_model
-from throwopt.report import FIGURES, write_report
+from throwopt.experiment.evaluate import run_experiment, synthetic_trials
+from throwopt.experiment.report import FIGURES, write_report
+from throwopt.robot.model import load_model
 
 pytestmark = pytest.mark.timeout(120)
 

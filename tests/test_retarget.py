@@ -9,9 +9,8 @@ import pinocchio as pin
 import pytest
 
 from throwopt.errors import RecordingError
-from throwopt.model import load_model
-from throwopt.recording import ArmFrame, Recording
-from throwopt.retarget import (
+from throwopt.operator.recording import ArmFrame, Recording
+from throwopt.operator.retarget import (
     SEGMENT_IN_LINK,
     Calibration,
     Retargeter,
@@ -19,6 +18,7 @@ from throwopt.retarget import (
     matrix_to_quat,
     quat_to_matrix,
 )
+from throwopt.robot.model import load_model
 
 MODEL = load_model()
 
@@ -129,7 +129,7 @@ def test_calibration_from_a_still_segment_cancels_marker_offsets() -> None:
 def test_a_clamp_is_logged_once_per_episode_and_counted(caplog: pytest.LogCaptureFixture) -> None:
     retargeter = Retargeter(MODEL)
     rng = np.random.default_rng(5)
-    with caplog.at_level("WARNING", logger="throwopt.retarget"):
+    with caplog.at_level("WARNING", logger="throwopt.operator.retarget"):
         for k in range(50):
             # the elbow straight, jittering just below and above 0 (clamps on about half)
             q = np.array([0.3, 0.1, 0.0, float(rng.normal(0.0, 0.01))])
@@ -182,7 +182,7 @@ def test_a_quaternion_at_any_scale_is_its_rotation_and_a_degenerate_one_is_refus
 def test_calibration_leaves_out_quaternions_that_are_not_rotations() -> None:
     """Zero quaternions in the still second (a tracker that lost a rigid body may send them)
     raised a ValueError from deep inside; they are left out like occluded samples."""
-    from throwopt.intent import learn_forward_azimuth_deg
+    from throwopt.operator.intent import learn_forward_azimuth_deg
 
     n = 120
     ua0, fa0 = _segments_from_urdf(np.zeros(4))

@@ -1,4 +1,4 @@
-"""Simulated AK80 motors driving the real arm physics (throwopt.physics.ArmSimulator) through
+"""Simulated AK80 motors driving the real arm physics (throwopt.sim.physics.ArmSimulator) through
 MIT frames on two python-can virtual buses on one channel."""
 
 from __future__ import annotations
@@ -11,12 +11,12 @@ import can.interfaces.virtual
 import numpy as np
 import pytest
 
-from throwopt.ak80 import SpecialFrame, decode_command, encode_command
-from throwopt.command import MotorCommand
-from throwopt.driver import DEFAULT_MODELS, AK80Driver, MotorTimeoutError
-from throwopt.model import RobotModel
-from throwopt.physics import ArmSimulator
-from throwopt.simbus import SimulatedMotors, SimulatedMotorsError
+from throwopt.motors.ak80 import SpecialFrame, decode_command, encode_command
+from throwopt.motors.command import MotorCommand
+from throwopt.motors.driver import DEFAULT_MODELS, AK80Driver, MotorTimeoutError
+from throwopt.robot.model import RobotModel
+from throwopt.sim.motors import SimulatedMotors, SimulatedMotorsError
+from throwopt.sim.physics import ArmSimulator
 
 OpenBus = Callable[[], can.BusABC]  # the `open_bus` fixture (tests/conftest.py)
 P_LSB = 25.0 / 65535

@@ -1,4 +1,4 @@
-"""throwopt.simprocess: the loopback TCP CAN bus (hub and peers on 127.0.0.1) and the simulated
+"""throwopt.sim.process: the loopback TCP CAN bus (hub and peers on 127.0.0.1) and the simulated
 robot in its own process, driven by the real AK80 driver."""
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import can
 import numpy as np
 import pytest
 
-from throwopt.command import MotorCommand
-from throwopt.driver import AK80Driver, MotorTimeoutError
-from throwopt.model import RobotModel
-from throwopt.simprocess import (
+from throwopt.motors.command import MotorCommand
+from throwopt.motors.driver import AK80Driver, MotorTimeoutError
+from throwopt.robot.model import RobotModel
+from throwopt.sim.process import (
     LoopbackBus,
     LoopbackBusError,
     SimulatedRobotError,

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from throwopt.errors import ConfigError, RequestError
-from throwopt.speedmap import SpeedMap, SpeedMapping, envelope_from_table
+from throwopt.planner.reach import envelope_from_table
+from throwopt.teleop.speedmap import SpeedMap, SpeedMapping
 
 
 def constant(speed_mps: float):

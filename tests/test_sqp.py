@@ -10,11 +10,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from throwopt.config import GRAVITY_MPS2
 from throwopt.planner import PlanRequest
 from throwopt.planner.factory import default_planner
 from throwopt.planner.ocp import OcpSettings
 from throwopt.planner.sqp import CondensedThrow, hat_basis, point_function
+from throwopt.robot.config import GRAVITY_MPS2
 
 SEED = 4242
 

@@ -1,4 +1,4 @@
-"""The CasADi expressions of throwopt.symbolic against Pinocchio's own algorithms.
+"""The CasADi expressions of throwopt.robot.symbolic against Pinocchio's own algorithms.
 
 Three robots (the agile arm, UR5, Panda), random states, tolerance 1e-9: any sign, axis or frame
 convention error shows up as an O(1) difference.
@@ -12,8 +12,8 @@ import pinocchio as pin
 import pytest
 
 from throwopt.errors import ModelError
-from throwopt.model import example_robot_urdf, load_model
-from throwopt.symbolic import Reference, SymbolicModel
+from throwopt.robot.model import example_robot_urdf, load_model
+from throwopt.robot.symbolic import Reference, SymbolicModel
 
 TOL = 1e-9
 N_STATES = 25

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from throwopt.intent import hand_motion
-from throwopt.retarget import quat_to_matrix
-from throwopt.synthetic import (
+from throwopt.operator.intent import hand_motion
+from throwopt.operator.retarget import quat_to_matrix
+from throwopt.operator.synthetic import (
     NON_THROW_KINDS,
     OperatorSpec,
     ThrowSpec,
@@ -100,7 +100,7 @@ def test_distal_lag_delays_the_elbow_and_yaw_only() -> None:
     # without it both start together
     import math
 
-    from throwopt.synthetic import OperatorSpec, ThrowSpec, synthesize_throw
+    from throwopt.operator.synthetic import OperatorSpec, ThrowSpec, synthesize_throw
 
     operator = OperatorSpec(rate_hz=360.0)
     t_fast = operator.still_s + 0.2 + 0.7 + 0.05

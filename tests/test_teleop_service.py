@@ -11,21 +11,21 @@ import numpy as np
 import pytest
 from service_doubles import ServiceProcess, endpoint, free_port, planner_process, poll, session
 
-from services.teleop_service import (
+from throwopt.motors.driver import AK80Driver
+from throwopt.net.transport import status_key, telemetry_key
+from throwopt.net.wire import decode_status, decode_telemetry
+from throwopt.robot.model import load_model
+from throwopt.services.teleop import (
     SimulatedArm,
     TelemetryPublisher,
     TeleopService,
     build_client,
     synthetic_recording,
 )
-from throwopt.client import ClientConfig, FaultPolicy, RecordingSource
-from throwopt.clock import MonotonicClock
-from throwopt.driver import AK80Driver
-from throwopt.model import load_model
-from throwopt.physics import ArmSimulator
-from throwopt.simbus import SimulatedMotors
-from throwopt.transport import status_key, telemetry_key
-from throwopt.wire import decode_status, decode_telemetry
+from throwopt.sim.motors import SimulatedMotors
+from throwopt.sim.physics import ArmSimulator
+from throwopt.teleop.client import ClientConfig, FaultPolicy, RecordingSource
+from throwopt.teleop.clock import MonotonicClock
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -124,7 +124,7 @@ def test_planner_killed_mid_run_client_stays_manual_and_uses_it_again_when_back(
 @pytest.mark.parametrize("fault", ["silent", "error"])
 @pytest.mark.parametrize("policy", [FaultPolicy.HOLD, FaultPolicy.EXIT])
 def test_motor_fault_brings_the_client_to_its_safe_state(fault, policy, caplog):
-    caplog.set_level(logging.ERROR, logger="throwopt.client")
+    caplog.set_level(logging.ERROR, logger="throwopt.teleop.client")
     model = load_model()
     port = free_port()
     service_session = session(listen=[endpoint(port)])
@@ -238,9 +238,9 @@ def test_an_error_in_the_loop_still_takes_the_motors_out_of_motor_mode(monkeypat
     """Whatever stops the client after the motors went into motor mode, they do not keep the
     last command: the program's way out sends "exit motor mode" (before it, only a normal end
     did)."""
-    import throwopt.simbus
-    from services import teleop_service
+    import throwopt.sim.motors
     from throwopt.cli import build_parser
+    from throwopt.services import teleop as teleop_service
 
     made: list[SimulatedMotors] = []
 
@@ -256,7 +256,7 @@ def test_an_error_in_the_loop_still_takes_the_motors_out_of_motor_mode(monkeypat
         assert all(made[0].is_in_motor_mode(i) for i in (1, 2, 3, 4))
         raise RuntimeError("a bug in the loop")
 
-    monkeypatch.setattr(throwopt.simbus, "SimulatedMotors", Recorded)
+    monkeypatch.setattr(throwopt.sim.motors, "SimulatedMotors", Recorded)
     monkeypatch.setattr(teleop_service.TeleopService, "run", fails_later)
     args = build_parser().parse_args(_teleop_args("--duration", "5"))
     with pytest.raises(RuntimeError, match="a bug in the loop"):
@@ -289,7 +289,7 @@ def test_bad_options_are_refused_with_what_is_wrong(extra, words, capsys) -> Non
 
 
 def test_the_synthetic_source_makes_its_throws_as_the_clock_reaches_them() -> None:
-    from services.teleop_service import SyntheticSource
+    from throwopt.services.teleop import SyntheticSource
 
     source = SyntheticSource(5, start_s=100.0)
     reference = synthetic_recording(5, 12.0)
@@ -311,9 +311,9 @@ def _run_teleop(monkeypatch, argv, made, during=None) -> int:
     """``teleop`` in this process, its simulated motors appended to ``made``; ``during(motors)``
     runs while the loop is paused half-way, ``"silent-at-start"`` silences motor 3 at once.
     Returns the program's exit status."""
-    import throwopt.simbus
-    from services import teleop_service
+    import throwopt.sim.motors
     from throwopt.cli import build_parser
+    from throwopt.services import teleop as teleop_service
 
     class Recorded(SimulatedMotors):
         def __init__(self, *args, **kwargs) -> None:
@@ -330,7 +330,7 @@ def _run_teleop(monkeypatch, argv, made, during=None) -> int:
             during(made[0])
         return ticks + original(self, duration_s=0.3, stop=stop)
 
-    monkeypatch.setattr(throwopt.simbus, "SimulatedMotors", Recorded)
+    monkeypatch.setattr(throwopt.sim.motors, "SimulatedMotors", Recorded)
     monkeypatch.setattr(teleop_service.TeleopService, "run", in_two_halves)
     return teleop_service.run(build_parser().parse_args(argv))
 
@@ -341,7 +341,7 @@ def test_the_motors_leave_motor_mode_at_the_end_also_after_a_fault_they_held_thr
     """HOLD keeps the healthy motors holding while the client runs; once the program ends
     nobody commands them, so they go out of motor mode too (they stayed in it). The program
     says so to whoever supervises it: exit status 3 (it was 0, as after a good run)."""
-    from services.teleop_service import EXIT_SAFE_STATE
+    from throwopt.services.teleop import EXIT_SAFE_STATE
 
     made: list[SimulatedMotors] = []
     code = _run_teleop(
@@ -359,7 +359,7 @@ def test_a_motor_that_does_not_answer_the_start_leaves_the_others_out_of_motor_m
 ) -> None:
     """Entering motor mode sends to every motor, then waits for the replies: one silent motor
     raised there, after the others had gone into motor mode, and nothing took them out."""
-    from throwopt.driver import MotorTimeoutError
+    from throwopt.motors.driver import MotorTimeoutError
 
     made: list[SimulatedMotors] = []
     with pytest.raises(MotorTimeoutError):

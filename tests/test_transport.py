@@ -9,9 +9,8 @@ import pytest
 from service_doubles import endpoint, free_port, planner_process, poll, session
 
 from throwopt.errors import ConfigError
-from throwopt.planclient import ZenohPlanner
-from throwopt.planner.result import PlanRequest, PlanStatus
-from throwopt.transport import (
+from throwopt.net.planclient import ZenohPlanner
+from throwopt.net.transport import (
     PLAN_KEY,
     SessionSettings,
     add_zenoh_arguments,
@@ -22,6 +21,7 @@ from throwopt.transport import (
     status_key,
     telemetry_key,
 )
+from throwopt.planner.result import PlanRequest, PlanStatus
 
 pytestmark = pytest.mark.timeout(90)
 

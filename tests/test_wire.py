@@ -13,9 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from service_doubles import fake_plan
 
-from throwopt.planner.result import Plan, PlanRequest, PlanStatus
-from throwopt.recording import ArmFrame
-from throwopt.wire import (
+from throwopt.net.wire import (
     MAX_REQUEST_BYTES,
     ErrorCode,
     ErrorReply,
@@ -34,6 +32,8 @@ from throwopt.wire import (
     error_for_status,
     is_reply_status,
 )
+from throwopt.operator.recording import ArmFrame
+from throwopt.planner.result import Plan, PlanRequest, PlanStatus
 
 REQUEST = PlanRequest(
     azimuth_deg=12.5,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 
 from throwopt.errors import ThrowoptError
-from throwopt.model import RobotModel, load_model
+from throwopt.robot.model import RobotModel, load_model
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 

@@ -31,7 +31,7 @@
   chain, the chain that picks one or two clocks, and the swing-twist arm forecast.
 * ``--also-body-frame`` also runs ``csv/`` (throws go sideways, +77..+144 deg) with the default
   +x forward axis and with the forward axis learned at calibration
-  (:func:`throwopt.intent.learn_forward_azimuth_deg`, the first still second).
+  (:func:`throwopt.operator.intent.learn_forward_azimuth_deg`, the first still second).
 """
 
 from __future__ import annotations
@@ -47,10 +47,9 @@ from typing import Any
 
 import numpy as np
 
-from throwopt.cli._common import non_negative_int, positive_int, write_json
-from throwopt.config import REPO_ROOT
 from throwopt.errors import ThrowoptError
-from throwopt.intent import (
+from throwopt.jsonio import write_json
+from throwopt.operator.intent import (
     DetectorConfig,
     Forecast,
     ForecastUpdated,
@@ -59,8 +58,8 @@ from throwopt.intent import (
     hand_motion,
     learn_forward_azimuth_deg,
 )
-from throwopt.recording import Recording, read_recording
-from throwopt.synthetic import (
+from throwopt.operator.recording import Recording, read_recording
+from throwopt.operator.synthetic import (
     OperatorSpec,
     ThrowSpec,
     ThrowTruth,
@@ -69,6 +68,8 @@ from throwopt.synthetic import (
     synthesize_throw,
     synthetic_set,
 )
+from throwopt.options import non_negative_int, positive_int
+from throwopt.robot.config import REPO_ROOT
 
 logger = logging.getLogger(__name__)
 
@@ -225,7 +226,7 @@ def motion_context(recording: Recording, t_peak_s: float, fast_phase_s: tuple) -
     may be made), read from the whole recording (centred estimates, not causal): the speed as a
     fraction of the peak, the velocity's azimuth relative to the fast-phase displacement, and
     the elbow extension since its largest flexion of the preceding 0.25 s."""
-    from throwopt.intent import _centred_speed  # the truth's own speed estimator
+    from throwopt.operator.intent import _centred_speed  # the truth's own speed estimator
 
     seen = ~np.isnan(recording.hand_m[:, 0]) & ~np.isnan(recording.elbow_m[:, 0])
     seen &= ~np.isnan(recording.shoulder_m[:, 0])
@@ -367,7 +368,7 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
 
 def _speed_at(recording: Recording, t_s: float) -> float:
     """The hand speed [m/s] at ``t_s`` (centred quadratic fit over +-12.5 ms, as the truth)."""
-    from throwopt.intent import _centred_speed
+    from throwopt.operator.intent import _centred_speed
 
     seen = ~np.isnan(recording.hand_m[:, 0]) & (np.abs(recording.t_s - t_s) <= 0.05)
     t = recording.t_s[seen]

@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from throwopt.cli._common import non_negative_int, positive_int, write_json
+from throwopt.jsonio import write_json
+from throwopt.options import non_negative_int, positive_int
 from throwopt.planner.result import PlanRequest
 from throwopt.planner.solver import READY_POSE_RAD
 
@@ -32,7 +33,7 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from throwopt.cli.plan import timeout_ms
-    from throwopt.planclient import TARGETS
+    from throwopt.net.planclient import TARGETS
 
     parser.add_argument("--n", type=positive_int, default=50, help="number of plans")
     parser.add_argument("--seed", type=non_negative_int, default=12345)
@@ -192,7 +193,7 @@ def _toppra_comparison(planner: Any, requests: list, plans: list, count: int) ->
     import toppra as ta
 
     from throwopt.errors import ConfigError
-    from throwopt.tuning import retime_throw
+    from throwopt.experiment.tuning import retime_throw
 
     model = planner.model
     rows: list[dict[str, Any]] = []

@@ -15,7 +15,7 @@ to a decoded plan; ``solve_time_ms`` is what the service's planner reported; ``o
 is, per answered query, its round trip less its solve (encoding, Zenoh both ways, the service's
 queue, decoding, and whatever the machine stalled in between): where a tail comes from.
 ``target="all"`` sends every query to every planner on the key and takes the first usable plan
-(:class:`~throwopt.planclient.ZenohPlanner`'s hedged queries); ``servers`` counts who answered.
+(:class:`~throwopt.net.planclient.ZenohPlanner`'s hedged queries); ``servers`` counts who answered.
 
 ``stalls`` is what a sleeping probe process saw while the queries ran
 (:mod:`throwopt.benchmarks.stalls`): intervals in which the machine ran no process, ``touched``
@@ -38,9 +38,9 @@ import numpy as np
 
 from throwopt.benchmarks.stalls import StallProbe, stall_summary, touched
 from throwopt.errors import ConfigError
-from throwopt.planclient import ZenohPlanner
+from throwopt.net.planclient import ZenohPlanner
+from throwopt.net.transport import PLAN_KEY, SessionSettings, open_session
 from throwopt.planner.result import Plan, PlanRequest, PlanStatus
-from throwopt.transport import PLAN_KEY, SessionSettings, open_session
 
 __all__ = ["plan_via_zenoh", "run_zenoh_bench"]
 

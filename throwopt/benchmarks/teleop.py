@@ -1,13 +1,13 @@
 """``throwopt bench teleop --json OUT``: the real-time client loop, next to an empty paced loop.
 
-Runs :class:`throwopt.client.TeleopClient` in real time at 100 Hz (:func:`throwopt.client.run`
-paced by :class:`throwopt.clock.RateLimiter` on :class:`throwopt.clock.MonotonicClock`), with a
+Runs :class:`throwopt.teleop.client.TeleopClient` in real time at 100 Hz (:func:`throwopt.teleop.client.run`
+paced by :class:`throwopt.teleop.clock.RateLimiter` on :class:`throwopt.teleop.clock.MonotonicClock`), with a
 mocap thread pushing a synthetic operator's frames at their own rate into a
-:class:`~throwopt.client.QueueSource`, the real AK80 driver and codec, and the simulated AK80s
+:class:`~throwopt.teleop.client.QueueSource`, the real AK80 driver and codec, and the simulated AK80s
 with their real-time physics:
 
-- ``--robot process`` (default): in their own process (:class:`throwopt.simprocess.
-  SimulatedRobotProcess`) on a :class:`throwopt.simprocess.LoopbackBus` (TCP on 127.0.0.1), so
+- ``--robot process`` (default): in their own process (:class:`throwopt.sim.process.
+  SimulatedRobotProcess`) on a :class:`throwopt.sim.process.LoopbackBus` (TCP on 127.0.0.1), so
   the physics does not compete with the loop for the GIL;
 - ``--robot thread``: a physics thread in this process on a python-can ``virtual`` bus (kept for
   comparison: its GIL contention is what the process removes).
@@ -64,18 +64,28 @@ from typing import Any
 import can
 import numpy as np
 
-from throwopt.ak80 import MotorReply
-from throwopt.blend import BlendConfig
-from throwopt.cli._common import non_negative_int, positive_float, write_json
-from throwopt.client import (
+from throwopt.errors import ConfigError
+from throwopt.jsonio import write_json
+from throwopt.motors.ak80 import MotorReply
+from throwopt.motors.command import MotorCommand
+from throwopt.motors.driver import AK80Driver
+from throwopt.operator.intent import DetectorConfig, ThrowDetector
+from throwopt.operator.retarget import Calibration, Retargeter
+from throwopt.options import non_negative_int, positive_float
+from throwopt.robot.model import load_model
+from throwopt.sim.motors import SimulatedMotors
+from throwopt.sim.physics import ArmSimulator
+from throwopt.sim.process import SimulatedRobotProcess
+from throwopt.teleop.blend import BlendConfig
+from throwopt.teleop.client import (
     ClientConfig,
     QueueSource,
     TeleopClient,
     ThreadedPlannerPort,
     TickReport,
 )
-from throwopt.client import run as run_loop
-from throwopt.clock import (
+from throwopt.teleop.client import run as run_loop
+from throwopt.teleop.clock import (
     DEFAULT_SPIN_S,
     Clock,
     MonotonicClock,
@@ -83,16 +93,7 @@ from throwopt.clock import (
     RealtimeSettings,
     realtime_section,
 )
-from throwopt.command import MotorCommand
-from throwopt.driver import AK80Driver
-from throwopt.errors import ConfigError
-from throwopt.intent import DetectorConfig, ThrowDetector
-from throwopt.model import load_model
-from throwopt.physics import ArmSimulator
-from throwopt.retarget import Calibration, Retargeter
-from throwopt.simbus import SimulatedMotors
-from throwopt.simprocess import SimulatedRobotProcess
-from throwopt.speedmap import SpeedMap
+from throwopt.teleop.speedmap import SpeedMap
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -292,7 +293,7 @@ def measure(
         realtime: What to ask the OS for the loop thread (default: GC frozen and off, no
             pinning, the normal scheduler).
     """
-    from throwopt.synthetic import random_operator, random_throw, synthesize_throw
+    from throwopt.operator.synthetic import random_operator, random_throw, synthesize_throw
 
     if robot not in ("process", "thread"):
         raise ConfigError(f"robot={robot!r} must be 'process' or 'thread'")

@@ -16,8 +16,8 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from throwopt.cli._common import check_output_path
 from throwopt.errors import ThrowoptError
+from throwopt.jsonio import check_output_path
 
 #: Sub-command modules, in the order ``--help`` lists them.
 COMMANDS = (

@@ -10,13 +10,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "bridge",
         help="the mocap bridge: ArmFrames from a recording or NatNet onto Zenoh",
     )
-    from services.mocap_bridge import add_arguments
+    from throwopt.services.bridge import add_arguments
 
     add_arguments(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.mocap_bridge import run as run_bridge
+    from throwopt.services.bridge import run as run_bridge
 
     return run_bridge(args)

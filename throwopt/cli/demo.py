@@ -1,5 +1,5 @@
 """``throwopt demo [--out DIR]``: the whole system on the embedded default (see
-:mod:`throwopt.demo`). Leaves ``DIR/report.md`` (default ``./demo-out``) with its figures."""
+:mod:`throwopt.experiment.demo`). Leaves ``DIR/report.md`` (default ``./demo-out``) with its figures."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from types import FrameType
 
-from throwopt.cli._common import non_negative_int
+from throwopt.options import non_negative_int
 
 __all__ = ["add_parser", "run"]
 
@@ -50,7 +50,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from throwopt.cli.evaluate import print_summary
-    from throwopt.demo import DemoSettings, run_demo
+    from throwopt.experiment.demo import DemoSettings, run_demo
 
     if not args.verbose:  # per-frame clamp and plan-rejection warnings drown the progress
         logging.getLogger("throwopt").setLevel(logging.ERROR)

@@ -13,7 +13,7 @@ plan would be made from), made at ``forecast.t_s`` (at or shortly after the star
 ``first_forecast_max_delay_s`` for the elbow to begin extending); ``refinements`` lists the
 later ones and ``baseline`` the constant-acceleration forecast made at the same moment as the
 first. ``actual`` is what the hand really did around the throw, read from the whole recording
-afterwards (:func:`throwopt.intent.hand_motion`): its peak speed between the start and the end,
+afterwards (:func:`throwopt.operator.intent.hand_motion`): its peak speed between the start and the end,
 and the direction of its displacement over the fast phase (the contiguous interval around the
 peak with speed >= half the peak).
 """
@@ -25,8 +25,8 @@ import dataclasses
 import math
 from typing import Any
 
-from throwopt.cli._common import finite_float, write_json
-from throwopt.intent import (
+from throwopt.jsonio import write_json
+from throwopt.operator.intent import (
     FORECAST_METHODS,
     DetectorConfig,
     Forecast,
@@ -36,7 +36,8 @@ from throwopt.intent import (
     hand_motion,
     learn_forward_azimuth_deg,
 )
-from throwopt.recording import Recording, read_recording
+from throwopt.operator.recording import Recording, read_recording
+from throwopt.options import finite_float
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -8,14 +8,16 @@ from typing import Any
 
 import numpy as np
 
-from throwopt.cli._common import parse_floats, write_json
 from throwopt.errors import ConfigError
+from throwopt.jsonio import write_json
+from throwopt.options import parse_floats
 from throwopt.planner.envelope import (
     DEFAULT_ENVELOPE_PATH,
     compute_envelope,
     load_default_envelope,
     urdf_digest,
 )
+from throwopt.planner.reach import envelope_from_table
 from throwopt.planner.solver import Planner, PlannerConfig
 from throwopt.planner.warmstart import (
     DEFAULT_MOVING_WARMSTART_PATH,
@@ -24,7 +26,6 @@ from throwopt.planner.warmstart import (
     build_table,
     merge_azimuths,
 )
-from throwopt.speedmap import envelope_from_table
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -1,5 +1,5 @@
 """``throwopt evaluate --json OUT [--out DIR] [--trials N] [--seed S]``: the manual-versus-assist
-experiment in simulation (see :mod:`throwopt.evaluate`).
+experiment in simulation (see :mod:`throwopt.experiment.evaluate`).
 
 The JSON holds ``{"settings", "summary", "skipped", "trials": [...]}`` (per trial: the hand's
 intent, the forecast, where the plan aimed, the target, and per mode the measured direction,
@@ -14,7 +14,8 @@ import logging
 import sys
 import time
 
-from throwopt.cli._common import non_negative_int, write_json
+from throwopt.jsonio import write_json
+from throwopt.options import non_negative_int
 
 __all__ = ["add_parser", "run"]
 
@@ -33,7 +34,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from throwopt.evaluate import DEFAULT_SEED, DEFAULT_TRIALS
+    from throwopt.experiment.evaluate import DEFAULT_SEED, DEFAULT_TRIALS
 
     parser.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON")
     parser.add_argument("--out", default=None, metavar="DIR", help="write report.md and figures")
@@ -76,7 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _progress(index: int, count: int, result: object) -> None:
     from throwopt.cli.simulate import LOAD_POCKET_UP
-    from throwopt.evaluate import TrialResult
+    from throwopt.experiment.evaluate import TrialResult
 
     if not isinstance(result, TrialResult):
         return
@@ -147,8 +148,8 @@ def print_summary(summary: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from throwopt.evaluate import recorded_trials, run_experiment, synthetic_trials
-    from throwopt.speedmap import SpeedMapping
+    from throwopt.experiment.evaluate import recorded_trials, run_experiment, synthetic_trials
+    from throwopt.teleop.speedmap import SpeedMapping
 
     if not args.verbose:  # per-frame clamp and plan-rejection warnings drown the progress
         logging.getLogger("throwopt").setLevel(logging.ERROR)
@@ -178,7 +179,7 @@ def run(args: argparse.Namespace) -> int:
     print_summary(experiment.summary)
     write_json(args.json, experiment.to_json())
     if args.out:
-        from throwopt.report import write_report
+        from throwopt.experiment.report import write_report
 
         report = write_report(experiment, args.out)
         print(f"  report: {report}")

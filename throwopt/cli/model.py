@@ -6,8 +6,8 @@ import argparse
 
 import numpy as np
 
-from throwopt.cli._common import write_json
-from throwopt.model import load_model
+from throwopt.jsonio import write_json
+from throwopt.robot.model import load_model
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -6,11 +6,12 @@ import argparse
 import json
 from pathlib import Path
 
-from throwopt.cli._common import option_type, parse_floats, write_json
 from throwopt.errors import RequestError
+from throwopt.jsonio import write_json
+from throwopt.net.wire import MAX_TIMEOUT_MS
+from throwopt.options import option_type, parse_floats
 from throwopt.planner.io import plan_to_json, request_from_json
 from throwopt.planner.result import Plan, PlanRequest
-from throwopt.wire import MAX_TIMEOUT_MS
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

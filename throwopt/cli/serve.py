@@ -14,13 +14,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Serve plan queries on throwopt/v1/plan until SIGTERM/SIGINT. Prints one "
         'JSON line {"event": "ready", ...} once serving.',
     )
-    from services.planner_service import add_arguments
+    from throwopt.services.planner import add_arguments
 
     add_arguments(planner)
     planner.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.planner_service import run as run_planner
+    from throwopt.services.planner import run as run_planner
 
     return run_planner(args)

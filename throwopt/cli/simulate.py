@@ -1,11 +1,11 @@
 """``throwopt simulate RECORDING.csv --mode manual|assist --json OUT``: one recording through the
 whole client and the simulated robot, in lock-step.
 
-The teleop client (:class:`throwopt.client.TeleopClient`) runs on a fake clock at 100 Hz; its
+The teleop client (:class:`throwopt.teleop.client.TeleopClient`) runs on a fake clock at 100 Hz; its
 MIT frames go through the real AK80 driver and codec on a python-can ``virtual`` bus to
-:class:`throwopt.simbus.SimulatedMotors`, which drive :class:`throwopt.physics.ArmSimulator`
+:class:`throwopt.sim.motors.SimulatedMotors`, which drive :class:`throwopt.sim.physics.ArmSimulator`
 (stepped 10 ms per tick). The planner runs in-process. The ball leaves the head by physics; its
-flight is filmed at 140 Hz and measured as the study did (:func:`throwopt.ball.measure_throw`).
+flight is filmed at 140 Hz and measured as the study did (:func:`throwopt.sim.ball.measure_throw`).
 ``--synthetic SEED`` replaces the recording with a synthetic operator's throw.
 
 The JSON holds::
@@ -43,10 +43,22 @@ from typing import Any
 import can
 import numpy as np
 
-from throwopt.ak80 import MotorReply
-from throwopt.ball import MeasurementError, camera_samples, measure_throw
-from throwopt.cli._common import non_negative_float, non_negative_int, positive_float, write_json
-from throwopt.client import (
+from throwopt.errors import RecordingError, ThrowoptError
+from throwopt.jsonio import write_json
+from throwopt.motors.ak80 import MotorReply
+from throwopt.motors.command import MotorCommand
+from throwopt.motors.driver import AK80Driver
+from throwopt.operator.intent import DetectorConfig, ThrowDetector
+from throwopt.operator.recording import Recording, read_recording
+from throwopt.operator.retarget import Calibration, Retargeter
+from throwopt.options import non_negative_float, non_negative_int, positive_float
+from throwopt.planner.reach import Envelope
+from throwopt.planner.result import Plan, PlanRequest
+from throwopt.robot.model import RobotModel, load_model
+from throwopt.sim.ball import MeasurementError, camera_samples, measure_throw
+from throwopt.sim.motors import SimulatedMotors
+from throwopt.sim.physics import ArmSimulator
+from throwopt.teleop.client import (
     ClientConfig,
     InProcessPlannerPort,
     Intent,
@@ -56,18 +68,8 @@ from throwopt.client import (
     TeleopClient,
     TickReport,
 )
-from throwopt.clock import FakeClock
-from throwopt.command import MotorCommand
-from throwopt.driver import AK80Driver
-from throwopt.errors import RecordingError, ThrowoptError
-from throwopt.intent import DetectorConfig, ThrowDetector
-from throwopt.model import RobotModel, load_model
-from throwopt.physics import ArmSimulator
-from throwopt.planner.result import Plan, PlanRequest
-from throwopt.recording import Recording, read_recording
-from throwopt.retarget import Calibration, Retargeter
-from throwopt.simbus import SimulatedMotors
-from throwopt.speedmap import Envelope, SpeedMap, SpeedMapping
+from throwopt.teleop.clock import FakeClock
+from throwopt.teleop.speedmap import SpeedMap, SpeedMapping
 
 __all__ = [
     "SIMULATE_DT_S",
@@ -101,7 +103,7 @@ class LockstepMotors:
         return sent
 
     def enter_motor_mode(self) -> tuple[MotorReply, ...]:
-        from throwopt.ak80 import SpecialFrame
+        from throwopt.motors.ak80 import SpecialFrame
 
         self.driver.send_special(SpecialFrame.ENTER_MOTOR_MODE)
         self.motors.poll(timeout_s=0.0)
@@ -188,8 +190,8 @@ class BallLoading:
 
 def _table_envelope() -> Envelope:
     """The planner's shipped envelope table (7 m/s everywhere if there is none)."""
-    from throwopt.model import load_model
     from throwopt.planner.envelope import reachable_speed
+    from throwopt.robot.model import load_model
 
     return reachable_speed(load_model().urdf_path) or _constant_envelope(7.0)
 
@@ -570,7 +572,7 @@ MAX_SIMULATED_S = 600.0
 
 
 def _synthetic_recording(seed: int) -> Recording:
-    from throwopt.synthetic import random_operator, random_throw, synthesize_throw
+    from throwopt.operator.synthetic import random_operator, random_throw, synthesize_throw
 
     rng = np.random.default_rng(seed)
     operator = random_operator(rng)
@@ -589,7 +591,7 @@ def run(args: argparse.Namespace) -> int:
             )
     else:
         raise ThrowoptError("give a RECORDING.csv or --synthetic SEED")
-    from throwopt.blend import BlendConfig
+    from throwopt.teleop.blend import BlendConfig
 
     config = ClientConfig(
         deadline_s=args.deadline_ms * 1e-3, blend=BlendConfig(alpha_max=args.alpha_max)

@@ -1,6 +1,6 @@
 """``throwopt teleop``: the headless teleop client (mocap -> core -> CAN, plans over Zenoh).
 
-Exit status: 0, or 3 (``services.teleop_service.EXIT_SAFE_STATE``) when a motor fault brought
+Exit status: 0, or 3 (``throwopt.services.teleop.EXIT_SAFE_STATE``) when a motor fault brought
 the client to its safe state; 2 for bad options (as every ``throwopt`` command)."""
 
 from __future__ import annotations
@@ -19,13 +19,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "to its safe state (HOLD or EXIT); 2 for bad options or input. The status on "
         "throwopt/v1/status/<name> is published at every change and every second.",
     )
-    from services.teleop_service import add_arguments
+    from throwopt.services.teleop import add_arguments
 
     add_arguments(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.teleop_service import run as run_teleop
+    from throwopt.services.teleop import run as run_teleop
 
     return run_teleop(args)

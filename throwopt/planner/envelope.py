@@ -15,10 +15,10 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+from throwopt.planner.reach import Envelope as SpeedEnvelope
+from throwopt.planner.reach import envelope_from_table
 from throwopt.planner.result import PlanRequest
 from throwopt.planner.solver import Planner
-from throwopt.speedmap import Envelope as SpeedEnvelope
-from throwopt.speedmap import envelope_from_table
 
 logger = logging.getLogger(__name__)
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 
-from throwopt.model import RobotModel, load_model
 from throwopt.planner.envelope import load_default_envelope, urdf_digest
 from throwopt.planner.solver import Planner, PlannerConfig
 from throwopt.planner.warmstart import (
@@ -13,6 +12,7 @@ from throwopt.planner.warmstart import (
     load_default_warmstart,
     settings_digest,
 )
+from throwopt.robot.model import RobotModel, load_model
 
 logger = logging.getLogger(__name__)
 

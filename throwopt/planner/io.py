@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 from throwopt.errors import RequestError
+from throwopt.net.wire import REQUEST_FIELDS, REQUIRED_REQUEST_FIELDS
 from throwopt.planner.result import Plan, PlanRequest
-from throwopt.wire import REQUEST_FIELDS, REQUIRED_REQUEST_FIELDS
 
 __all__ = ["plan_to_json", "request_from_json"]
 

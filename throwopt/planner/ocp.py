@@ -5,14 +5,14 @@ states ``x_k = (q_k, dq_k)`` at the frame boundaries ``t_k = k h`` and, per fram
 joint acceleration ``a_k``. The arm is fully actuated, so the joint motion is the decision and the
 torque follows from inverse dynamics: within frame ``k`` the motion is the exact quadratic
 ``q(t_k + s) = q_k + s dq_k + s^2/2 a_k`` and its torque ``tau(s) = RNEA(q(s), dq(s), a_k)``
-(Pinocchio's RNEA re-derived in CasADi, :mod:`throwopt.symbolic`). Dynamics are thus linear and
+(Pinocchio's RNEA re-derived in CasADi, :mod:`throwopt.robot.symbolic`). Dynamics are thus linear and
 exact, the expensive part is only RNEA, and the problem has the stage-wise structure that
 fatrop exploits.
 
 **Phases.** Stages ``0..R-1`` carry the ball (the model with the ball's mass, see
 ``RobotModel.loaded_model``); the release is at node ``R = n_throw``, a frame boundary: there the
 acceleration switches from pushing the ball to braking, so the pocket lets the ball go exactly
-then (the head model of :mod:`throwopt.physics` releases the ball the moment the head brakes along
+then (the head model of :mod:`throwopt.sim.physics` releases the ball the moment the head brakes along
 the pocket normal). Stages ``R..N-1`` brake the free arm to rest.
 
 **Constraints.**
@@ -43,9 +43,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from throwopt.config import GRAVITY_MPS2
-from throwopt.model import RobotModel
-from throwopt.symbolic import SymbolicModel
+from throwopt.robot.config import GRAVITY_MPS2
+from throwopt.robot.model import RobotModel
+from throwopt.robot.symbolic import SymbolicModel
 
 __all__ = [
     "OcpLayout",

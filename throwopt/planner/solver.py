@@ -37,10 +37,10 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from throwopt.compiled import BufferedFunction, CompiledFunction, compile_function
 from throwopt.errors import StateError
-from throwopt.model import RobotModel, load_model
-from throwopt.planner.compiled import BufferedFunction, CompiledFunction, compile_function
 from throwopt.planner.ocp import OcpSettings, ThrowOcp, build_ocp, direction_basis, model_functions
+from throwopt.planner.reach import envelope_from_table
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
 from throwopt.planner.sqp import (
     CondensedThrow,
@@ -51,7 +51,7 @@ from throwopt.planner.sqp import (
     rnea_pair_function,
 )
 from throwopt.planner.warmstart import WarmStartTable, adapt_to_start
-from throwopt.speedmap import envelope_from_table
+from throwopt.robot.model import RobotModel, load_model
 
 logger = logging.getLogger(__name__)
 
@@ -433,7 +433,7 @@ class Planner:
 
     @property
     def compiled(self) -> bool:
-        """Whether the fast path runs as compiled C (see :mod:`throwopt.planner.compiled`)."""
+        """Whether the fast path runs as compiled C (see :mod:`throwopt.compiled`)."""
         return self._point.compiled
 
     def solve(self, request: PlanRequest) -> Plan:

@@ -15,7 +15,7 @@ position/velocity bounds and the rest at the end are linear; the nonlinear const
 by RNEA at the start, middle and end of every frame, the pocket's hold, the release conditions)
 are functions of the state at those ``3 N`` points. One *point function*
 (``[tau_loaded, tau_free, v_ball, n_pocket, a_ball]`` and its Jacobian wrt ``(q, dq, ddq)``,
-generated C: :mod:`throwopt.planner.compiled`) evaluates them all in one call.
+generated C: :mod:`throwopt.compiled`) evaluates them all in one call.
 
 **Reduced space.** The step is sought as ``a = a_warm + B theta``: ``B`` holds piecewise-linear
 "hat" functions of the frame index, per joint (knots every ``throw_knot_frames`` frames before the
@@ -49,11 +49,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from throwopt.config import GRAVITY_MPS2
-from throwopt.model import RobotModel
-from throwopt.planner.compiled import BufferedFunction, CompiledFunction, compile_function
+from throwopt.compiled import BufferedFunction, CompiledFunction, compile_function
 from throwopt.planner.ocp import OcpSettings, direction_basis
-from throwopt.symbolic import SymbolicModel
+from throwopt.robot.config import GRAVITY_MPS2
+from throwopt.robot.model import RobotModel
+from throwopt.robot.symbolic import SymbolicModel
 
 logger = logging.getLogger(__name__)
 

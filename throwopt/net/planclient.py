@@ -1,0 +1,298 @@
+"""A plan query over Zenoh with a deadline: the teleop client's planner port.
+
+:class:`ZenohPlanner` sends a :class:`~throwopt.planner.PlanRequest` to ``throwopt/v1/plan`` and
+always returns a :class:`~throwopt.planner.Plan`, never raises for what the network or the service
+did:
+
+* a plan reply -> the plan as the service sent it (``ok``, ``ok_fallback``, ``infeasible``);
+* an error reply -> a plan with the reply's status (``invalid``, ``failed``, ``timeout``) and the
+  message ``"<code>: <what is wrong>"``;
+* no reply within the deadline (no planner, a slow planner, a lost link) -> ``timeout``;
+* an unreadable reply -> ``failed``.
+
+Only a plan whose ``status.is_usable`` carries a trajectory; the caller stays in manual control
+otherwise.
+
+**Hedged queries** (``target="all"``): with two or more planner services on the key, each query
+goes to all of them and the first usable plan wins (a service that stalls or fails is covered by
+the others; Dean and Barroso, "The Tail at Scale"). The others' replies are dropped. When none
+is usable by the deadline, the first plan reply that came (else the first error reply) says
+why. Every service then solves every query: it costs their CPU, not the querier's time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+from throwopt.net.transport import PLAN_KEY
+from throwopt.net.wire import (
+    WireError,
+    decode_error,
+    decode_plan_reply,
+    encode_request,
+    plan_server,
+)
+from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+
+__all__ = ["WARM_UP_REQUEST", "PlanReplyInfo", "ZenohPlanner"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+#: The control period, the default deadline of a plan query [s].
+DEFAULT_TIMEOUT_S = 0.010
+#: The payload of the error reply Zenoh itself delivers when a query's timeout expires.
+ZENOH_TIMEOUT_PAYLOAD = b"Timeout"
+#: What :meth:`ZenohPlanner.warm_up` asks for: a throw from rest, cheap to plan.
+WARM_UP_REQUEST = PlanRequest(azimuth_deg=0.0, elevation_deg=20.0, speed_mps=3.0)
+#: Query targets: one service (Zenoh's best match) or all of them (hedged, first usable wins).
+TARGETS = {"best": zenoh.QueryTarget.BEST_MATCHING, "all": zenoh.QueryTarget.ALL}
+
+
+@dataclass(frozen=True, slots=True)
+class PlanReplyInfo:
+    """What the last query saw on the wire.
+
+    Attributes:
+        roundtrip_ms: From sending the query to decoding its reply (or giving up) [ms].
+        server: The replying service's name ('' when nothing answered).
+        is_error_reply: Whether the service answered with an error reply.
+        got_reply: Whether anything answered before the deadline.
+    """
+
+    roundtrip_ms: float
+    server: str
+    is_error_reply: bool
+    got_reply: bool
+
+
+def _plan_without_trajectory(
+    status: PlanStatus, message: str, request: PlanRequest | None, elapsed_ms: float
+) -> Plan:
+    return Plan(
+        status=status,
+        message=message,
+        solve_time_ms=elapsed_ms,
+        request=request,
+        joint_names=(),
+        urdf="",
+        ball_frame="",
+    )
+
+
+class ZenohPlanner:
+    """Plans through the planner service on a Zenoh session (the session is passed in, not owned).
+
+    Thread-safe: several threads may query at once (each query is its own Zenoh ``get``).
+
+    Args:
+        session: An open Zenoh session that reaches the planner service.
+        key: The planner's key.
+        timeout_s: Default deadline of a query [s] (10 ms, one control period).
+        clock: Monotonic time source for the round-trip figures [s].
+        target: ``"best"`` (one service, Zenoh's best match) or ``"all"`` (hedged: every
+            service on the key, the first usable plan wins; see the module docstring).
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        *,
+        key: str = PLAN_KEY,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        clock: object | None = None,
+        target: str = "best",
+    ) -> None:
+        if not (math.isfinite(timeout_s) and timeout_s > 0.0):
+            raise ValueError(f"timeout_s={timeout_s} must be a finite number > 0 s")
+        if target not in TARGETS:
+            raise ValueError(f"target={target!r} must be one of {sorted(TARGETS)}")
+        self.target = target
+        self._session = session
+        self.key = key
+        self.timeout_s = float(timeout_s)
+        self._now_s = getattr(clock, "now_s", time.perf_counter)
+        self._lock = threading.Lock()
+        self._last = PlanReplyInfo(math.nan, "", False, False)
+
+    @property
+    def last_reply(self) -> PlanReplyInfo:
+        """What the most recent query (of any thread) saw."""
+        with self._lock:
+            return self._last
+
+    def warm_up(self, *, timeout_s: float = 2.0) -> PlanReplyInfo:
+        """Ask for one throwaway plan (:data:`WARM_UP_REQUEST`) and wait up to ``timeout_s``
+        [s] for it: at a client's start, before the operator moves. It says in the log whether
+        a planner answers (a client without one still starts, stays manual and asks again at
+        each throw), and the first throw's query is then not the querier's first: measured on
+        loopback, a client's first query took 4.5-11 ms more than its solve, later ones
+        1.5-2.5 ms more (``docs/handover.md``). Returns what it saw; never raises."""
+        _, info = self.plan_with_info(WARM_UP_REQUEST, timeout_s=timeout_s)
+        if info.got_reply:
+            logger.info(
+                "planner %s answered the warm-up in %.1f ms", info.server, info.roundtrip_ms
+            )
+        else:
+            logger.warning(
+                "no planner on %s answered the warm-up (waited up to %.1f s): throws stay "
+                "manual until one answers",
+                self.key,
+                timeout_s,
+            )
+        return info
+
+    def __call__(self, request: PlanRequest, deadline_s: float | None = None) -> Plan:
+        """The planner port: ``deadline_s`` is the time the caller can wait [s] from now."""
+        return self.plan(request, timeout_s=deadline_s)
+
+    def plan(self, request: PlanRequest, *, timeout_s: float | None = None) -> Plan:
+        """Query the planner; returns within about ``timeout_s`` [s] (default :attr:`timeout_s`)."""
+        return self.plan_with_info(request, timeout_s=timeout_s)[0]
+
+    def plan_with_info(
+        self, request: PlanRequest, *, timeout_s: float | None = None
+    ) -> tuple[Plan, PlanReplyInfo]:
+        """Like :meth:`plan`, with what this query saw on the wire (round trip, server)."""
+        budget_s = self.timeout_s if timeout_s is None else float(timeout_s)
+        start_s = self._now_s()
+        if not (math.isfinite(budget_s) and budget_s > 0.0):
+            return self._finish(
+                _plan_without_trajectory(
+                    PlanStatus.TIMEOUT, f"deadline {budget_s} s has already passed", request, 0.0
+                ),
+                start_s,
+                "",
+                False,
+                False,
+            )
+        if request.timeout_ms is None:
+            # the query's budget is the request's deadline: the service solves no longer than
+            # this querier waits (the planner's own default is 10 s)
+            request = dataclasses.replace(request, timeout_ms=1e3 * budget_s)
+        try:
+            payload = encode_request(request)
+        except WireError as exc:
+            return self._finish(
+                _plan_without_trajectory(
+                    PlanStatus.INVALID, f"{exc.code.value}: {exc}", request, 0.0
+                ),
+                start_s,
+                "",
+                False,
+                False,
+            )
+        try:
+            replies = self._session.get(
+                self.key,
+                payload=payload,
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                target=TARGETS[self.target],
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=budget_s,
+            )
+            # the hedged path decodes the plans as they come
+            decoded: tuple[Plan, str] | None = None
+            if self.target == "best":
+                reply = next(iter(replies), None)
+            else:
+                reply, decoded = _first_usable(replies)
+        except Exception as exc:  # a closed session or a zenoh ZError: report, never raise
+            logger.warning("plan query on %s failed: %s", self.key, exc)
+            elapsed_ms = 1e3 * (self._now_s() - start_s)
+            return self._finish(
+                _plan_without_trajectory(
+                    PlanStatus.FAILED, f"zenoh query failed: {exc}", request, elapsed_ms
+                ),
+                start_s,
+                "",
+                False,
+                False,
+            )
+        elapsed_ms = 1e3 * (self._now_s() - start_s)
+        if reply is not None and _is_zenoh_timeout(reply):
+            reply = None  # Zenoh's own error reply when the query's timeout expires
+        if reply is None:
+            message = f"no reply on {self.key} within {1e3 * budget_s:.1f} ms"
+            if elapsed_ms < 0.5 * 1e3 * budget_s:
+                # Zenoh ends a query at once when no queryable matches its key
+                message = (
+                    f"no planner answered on {self.key}: the query ended after "
+                    f"{elapsed_ms:.1f} ms of its {1e3 * budget_s:.1f} ms (no planner service "
+                    "reachable?)"
+                )
+            return self._finish(
+                _plan_without_trajectory(PlanStatus.TIMEOUT, message, request, elapsed_ms),
+                start_s,
+                "",
+                False,
+                False,
+            )
+        ok = reply.ok
+        if ok is not None:
+            raw = ok.payload.to_bytes()
+            try:
+                plan, server = decoded if decoded is not None else decode_plan_reply(raw)
+            except WireError as exc:
+                logger.warning("unreadable plan reply: %s", exc)
+                plan = _plan_without_trajectory(
+                    PlanStatus.FAILED, f"unreadable plan reply: {exc}", request, elapsed_ms
+                )
+                server = plan_server(raw)
+            return self._finish(plan, start_s, server, False, True)
+        err = reply.err
+        raw_err = b"" if err is None else err.payload.to_bytes()
+        error = decode_error(raw_err)
+        status = error.status if error.status is not None else PlanStatus.FAILED
+        plan = _plan_without_trajectory(
+            status, f"{error.code.value}: {error.message}", request, elapsed_ms
+        )
+        return self._finish(plan, start_s, error.server, True, True)
+
+    def _finish(
+        self, plan: Plan, start_s: float, server: str, is_error: bool, got_reply: bool
+    ) -> tuple[Plan, PlanReplyInfo]:
+        info = PlanReplyInfo(1e3 * (self._now_s() - start_s), server, is_error, got_reply)
+        with self._lock:
+            self._last = info
+        if not plan.status.is_usable:
+            logger.info("plan %s: %s", plan.status.value, plan.message)
+        return plan, info
+
+
+def _first_usable(
+    replies: object,
+) -> tuple[zenoh.Reply | None, tuple[Plan, str] | None]:
+    """Of a hedged query's replies, as they come: the first usable plan (and its decoding).
+    When none came before the query ended (every service answered, or its timeout): the first
+    plan reply, else the first error reply, Zenoh's own timeout reply only if nothing else came
+    (with the plan and its server decoded when it was readable)."""
+    first_plan: tuple[zenoh.Reply, tuple[Plan, str] | None] | None = None
+    first_error: zenoh.Reply | None = None
+    for reply in replies:  # type: ignore[attr-defined]
+        ok = reply.ok
+        if ok is not None:
+            try:
+                decoded: tuple[Plan, str] | None = decode_plan_reply(ok.payload.to_bytes())
+            except WireError:
+                decoded = None  # unreadable: decoded (and reported) again by the caller
+            if decoded is not None and decoded[0].status.is_usable:
+                return reply, decoded
+            first_plan = first_plan or (reply, decoded)
+        elif first_error is None or _is_zenoh_timeout(first_error):
+            first_error = reply
+    if first_plan is not None:
+        return first_plan
+    return first_error, None
+
+
+def _is_zenoh_timeout(reply: zenoh.Reply) -> bool:
+    """Whether ``reply`` is the error reply Zenoh itself delivers when a query times out."""
+    return reply.err is not None and reply.err.payload.to_bytes().strip() == ZENOH_TIMEOUT_PAYLOAD

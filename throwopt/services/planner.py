@@ -1,0 +1,651 @@
+"""The planner service: a Zenoh queryable on ``throwopt/v1/plan`` backed by warm planners.
+
+Every query gets exactly one answer (see :mod:`throwopt.net.wire` for the schema and the status
+table): a plan reply or an error reply, never silence and never a crash.
+
+* The Zenoh callback decodes the request (cheap, bounded by ``MAX_REQUEST_BYTES``); a payload
+  that cannot be accepted is answered there with an error reply, so garbage never occupies a
+  worker.
+* A valid request goes to a bounded queue served by ``workers`` threads, each with its own warm
+  planner (CasADi function objects and Pinocchio data are per-thread scratch; the model is shared).
+  A full queue answers ``busy`` at once instead of letting the query expire.
+* Two lanes (:class:`_Lanes`): a request with a deadline longer than ``long_request_ms`` (or
+  none: the planner's 10 s default) is *long*, and at most ``workers - 1`` workers solve long
+  requests at a time, short ones first. Two requests without a deadline held both workers for
+  6 s each while a teleop client's 10 ms requests waited and expired unanswered.
+* Concurrency and the GIL: CasADi/IPOPT solves mostly hold the GIL (measured: two threads
+  solving at once gain about 1.2x over one), so extra threads give concurrency (a long solve
+  does not block the replies of the others) but not CPU parallelism. For parallel throughput run
+  several service processes on the same key (Zenoh's ``BEST_MATCHING`` target sends each query to
+  one of them; the queryables are declared *complete*); ``tests/test_planner_service.py`` does.
+* ``stop()`` (SIGTERM/SIGINT in :func:`run`): the queryable is undeclared, queued queries are
+  answered ``shutting_down``, running solves finish and reply; a solve still running when the
+  join times out is answered ``shutting_down`` there and its later result dropped, then the
+  session is closed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import json
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import FrameType
+from typing import Any, Protocol
+
+import zenoh
+
+from throwopt.errors import ConfigError
+from throwopt.net.transport import (
+    PLAN_KEY,
+    add_zenoh_arguments,
+    listen_endpoints,
+    open_session,
+    process_name,
+    settings_from_args,
+)
+from throwopt.net.wire import (
+    ErrorCode,
+    ErrorReply,
+    WireError,
+    decode_request,
+    encode_error,
+    encode_plan,
+    error_for_status,
+    is_reply_status,
+)
+from throwopt.options import positive_float
+from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+
+__all__ = ["PlannerLike", "PlannerService", "ServiceStats", "add_arguments", "run"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+#: The request each worker solves once at start so that the first real query is warm.
+WARM_UP_REQUEST = PlanRequest(azimuth_deg=0.0, elevation_deg=20.0, speed_mps=3.0)
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+#: The GIL switch interval of the service process [s] (Python's default is 5 ms): a thread
+#: waiting to send a reply gets the GIL within this time instead of 5 ms.
+SWITCH_INTERVAL_S = 0.0005
+#: Environment-free, clearly named test hook: ``--test-delay-ms`` sleeps before each solve.
+TEST_DELAY_OPTION = "--test-delay-ms"
+
+
+class PlannerLike(Protocol):
+    """What the service needs of a planner (``throwopt.planner.Planner``)."""
+
+    def solve(self, request: PlanRequest) -> Plan: ...
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceStats:
+    """Counters of a running service.
+
+    Attributes:
+        received: Queries received.
+        plan_replies: Answered with a plan reply.
+        error_replies: Answered with an error reply.
+        by_code: Error replies per :class:`~throwopt.net.wire.ErrorCode` value.
+        reply_failures: Replies Zenoh refused to send.
+        late_replies: Replies (counted above too) sent after the request's ``timeout_ms`` had
+            passed since it arrived: its querier had most likely stopped waiting (Zenoh sends
+            such a reply without an error).
+    """
+
+    received: int
+    plan_replies: int
+    error_replies: int
+    by_code: dict[str, int]
+    reply_failures: int
+    late_replies: int = 0
+
+
+def default_planner_factory(budget_clock: str = "wall") -> Callable[[], PlannerLike]:
+    """``throwopt.planner.Planner`` on one shared, loaded model, with the shipped envelope table
+    (requests beyond reach are answered ``infeasible`` at once), its deadlines counted by
+    ``budget_clock`` (``PlannerConfig.budget_clock``: ``"wall"`` beside a robot)."""
+    from throwopt.planner.factory import default_planner
+    from throwopt.robot.model import load_model
+
+    model = load_model()
+    return lambda: default_planner(model, budget_clock=budget_clock)
+
+
+def load_factory(spec: str) -> Callable[[], PlannerLike]:
+    """``"package.module:callable"`` -> that callable (a planner factory)."""
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise ConfigError(f"--planner-factory {spec!r} must look like package.module:callable")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ConfigError(
+            f"--planner-factory {spec!r}: cannot import {module_name}: {exc}"
+        ) from exc
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ConfigError(f"--planner-factory {spec!r}: {attr} is not a callable of {module_name}")
+    return factory  # type: ignore[no-any-return]
+
+
+_Item = tuple[zenoh.Query, PlanRequest, float]
+
+
+class _Lanes:
+    """The waiting requests, in a short lane and a long one (see the module's docstring).
+
+    Any worker takes the oldest short request first; a long one only while fewer than
+    ``long_workers`` workers are solving long requests. Each lane holds at most ``capacity``
+    (long requests piling up must not fill the short lane's room), and none once closed.
+    """
+
+    def __init__(self, capacity: int, long_workers: int, long_request_ms: float) -> None:
+        self.capacity = capacity
+        self.long_workers = long_workers
+        self.long_request_ms = long_request_ms
+        self._short: deque[_Item] = deque()
+        self._long: deque[_Item] = deque()
+        self._long_running = 0
+        self._is_closed = False
+        self._cond = threading.Condition()
+
+    def is_long(self, request: PlanRequest) -> bool:
+        return request.timeout_ms is None or request.timeout_ms > self.long_request_ms
+
+    def put(self, item: _Item) -> str | None:
+        """Queue ``item``; ``None``, or why not: ``"full"`` (its lane holds ``capacity``) or
+        ``"closed"`` (:meth:`drain` was called)."""
+        with self._cond:
+            if self._is_closed:
+                return "closed"
+            lane = self._long if self.is_long(item[1]) else self._short
+            if len(lane) >= self.capacity:
+                return "full"
+            lane.append(item)
+            self._cond.notify_all()
+            return None
+
+    def get(self, timeout_s: float) -> tuple[_Item, bool] | None:
+        """The next request a worker may take and whether it is long (call :meth:`done` when
+        a long one is solved); ``None`` if there is none within ``timeout_s``."""
+        with self._cond:
+            deadline_s = time.monotonic() + timeout_s
+            while True:
+                if self._short:
+                    return self._short.popleft(), False
+                if self._long and self._long_running < self.long_workers:
+                    self._long_running += 1
+                    return self._long.popleft(), True
+                left_s = deadline_s - time.monotonic()
+                if left_s <= 0.0:
+                    return None
+                self._cond.wait(left_s)
+
+    def done(self) -> None:
+        """A long request's solve has ended."""
+        with self._cond:
+            self._long_running -= 1
+            self._cond.notify_all()
+
+    def drain(self) -> list[_Item]:
+        """Close the lanes and take every waiting request."""
+        with self._cond:
+            self._is_closed = True
+            items = [*self._short, *self._long]
+            self._short.clear()
+            self._long.clear()
+            return items
+
+
+class PlannerService:
+    """The queryable and its worker threads, on a session owned by the caller.
+
+    Args:
+        session: An open Zenoh session.
+        planner_factory: Builds one planner; called once in each worker thread.
+        workers: Worker threads (each with its own planner).
+        key: The key to serve.
+        max_queue: Requests waiting beyond the running ones before ``busy`` is answered.
+        name: This server's name in the replies (default ``planner-<host>-<pid>``).
+        test_delay_s: Testing only: extra latency before each solve [s], to make a slow planner.
+        samples_dtype: dtype of the 1 ms samples on the wire (``"<f4"`` or ``"<f8"``).
+        warm_up: Solve :data:`WARM_UP_REQUEST` in each worker before serving.
+        reply_margin_ms: Of a request's ``timeout_ms`` (the querier's whole budget, counted from
+            the query's arrival here), this much is kept for what follows the solve: checking
+            the plan, encoding and sending the reply, the querier decoding it [ms]. The planner
+            gets ``timeout_ms`` less the time the request waited in the queue and this margin;
+            a request with nothing left is answered ``planner_timeout`` at once. Measured for a
+            mid-throw plan: encode 0.16 ms, decode 0.26 ms, 45 kB on loopback.
+        long_request_ms: A request with a longer ``timeout_ms`` than this (or none) is long:
+            at most ``workers - 1`` workers (1 with one worker) solve long requests at once.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        planner_factory: Callable[[], PlannerLike],
+        *,
+        workers: int = 2,
+        key: str = PLAN_KEY,
+        max_queue: int = 64,
+        name: str | None = None,
+        test_delay_s: float = 0.0,
+        samples_dtype: str = "<f4",
+        warm_up: bool = True,
+        reply_margin_ms: float = 1.0,
+        long_request_ms: float = 1000.0,
+    ) -> None:
+        if workers < 1:
+            raise ConfigError(f"workers={workers} must be >= 1")
+        if max_queue < 1:
+            raise ConfigError(f"max_queue={max_queue} must be >= 1")
+        if not (math.isfinite(test_delay_s) and test_delay_s >= 0.0):
+            raise ConfigError(f"test_delay_s={test_delay_s} must be finite and >= 0 s")
+        self._session = session
+        self._factory = planner_factory
+        self.workers = workers
+        self.key = key
+        self.name = name or process_name("planner")
+        self.test_delay_s = float(test_delay_s)
+        self.samples_dtype = samples_dtype
+        if not (math.isfinite(reply_margin_ms) and reply_margin_ms >= 0.0):
+            raise ConfigError(f"reply_margin_ms={reply_margin_ms} must be finite and >= 0 ms")
+        self.warm_up = warm_up
+        self.reply_margin_ms = float(reply_margin_ms)
+        if not (math.isfinite(long_request_ms) and long_request_ms > 0.0):
+            raise ConfigError(f"long_request_ms={long_request_ms} must be finite and > 0 ms")
+        self._lanes = _Lanes(max_queue, max(1, workers - 1), float(long_request_ms))
+        #: worker index -> the query it is solving; taken by whoever answers it first (the
+        #: worker, or stop() once the join has timed out)
+        self._in_flight: dict[int, zenoh.Query] = {}
+        self._stopping = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._ready = threading.Barrier(workers + 1)
+        self._queryable: Any = None
+        self._lock = threading.Lock()
+        self._counts: Counter[str] = Counter()
+        self._by_code: Counter[str] = Counter()
+        self._start_errors: list[BaseException] = []
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def start(self, timeout_s: float = 120.0) -> None:
+        """Build and warm the planners, then declare the queryable."""
+        for index in range(self.workers):
+            thread = threading.Thread(
+                target=self._worker, args=(index,), name=f"planner-worker-{index}", daemon=True
+            )
+            thread.start()
+            self._threads.append(thread)
+        try:
+            self._ready.wait(timeout_s)
+        except threading.BrokenBarrierError as exc:
+            self._stopping.set()
+            cause = self._start_errors[0] if self._start_errors else None
+            raise ConfigError(f"planner workers did not start within {timeout_s} s: {cause}") from (
+                cause or exc
+            )
+        if self.workers == 1:
+            logger.warning(
+                "one worker: a long request (a deadline over %g ms, or none) holds it, and "
+                "short ones wait behind it; run 2 or more beside a robot",
+                self._lanes.long_request_ms,
+            )
+        self._queryable = self._session.declare_queryable(self.key, self._on_query, complete=True)
+        logger.info(
+            "planner service %s serving %s with %d workers", self.name, self.key, self.workers
+        )
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Stop serving: undeclare, answer queued queries ``shutting_down``, join the workers."""
+        self._stopping.set()
+        if self._queryable is not None:
+            try:
+                self._queryable.undeclare()
+            except Exception as exc:  # a closed session: nothing left to undeclare
+                logger.debug("undeclare: %s", exc)
+            self._queryable = None
+        for query, _, _ in self._lanes.drain():
+            self._reply_error(query, ErrorReply(ErrorCode.SHUTTING_DOWN, "the service is stopping"))
+        deadline_s = time.monotonic() + timeout_s
+        for thread in self._threads:
+            thread.join(max(0.0, deadline_s - time.monotonic()))
+        alive = [t.name for t in self._threads if t.is_alive()]
+        if alive:
+            logger.warning("workers still running after %.1f s: %s", timeout_s, alive)
+        with self._lock:
+            unanswered = list(self._in_flight.values())
+            self._in_flight.clear()
+        for query in unanswered:
+            self._reply_error(
+                query,
+                ErrorReply(
+                    ErrorCode.SHUTTING_DOWN,
+                    f"the service stopped before this solve finished ({timeout_s:g} s)",
+                ),
+            )
+        logger.info("planner service %s stopped: %s", self.name, self.stats)
+
+    def __enter__(self) -> PlannerService:
+        self.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()
+
+    @property
+    def stats(self) -> ServiceStats:
+        with self._lock:
+            return ServiceStats(
+                received=self._counts["received"],
+                plan_replies=self._counts["plan"],
+                error_replies=self._counts["error"],
+                by_code=dict(self._by_code),
+                reply_failures=self._counts["reply_failure"],
+                late_replies=self._counts["late"],
+            )
+
+    # -- serving -----------------------------------------------------------------------------
+
+    def _count(self, name: str, code: str | None = None) -> None:
+        with self._lock:
+            self._counts[name] += 1
+            if code is not None:
+                self._by_code[code] += 1
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        received_s = time.perf_counter()
+        self._count("received")
+        try:
+            if self._stopping.is_set():
+                self._reply_error(
+                    query, ErrorReply(ErrorCode.SHUTTING_DOWN, "the service is stopping")
+                )
+                return
+            payload = query.payload
+            if payload is None:
+                self._reply_error(
+                    query,
+                    ErrorReply(
+                        ErrorCode.MALFORMED, "the query has no payload; expected a plan request"
+                    ),
+                )
+                return
+            try:
+                request = decode_request(payload.to_bytes())
+            except WireError as exc:
+                self._reply_error(query, ErrorReply.from_wire_error(exc))
+                return
+            refused = self._lanes.put((query, request, received_s))
+            if refused == "closed":
+                self._reply_error(
+                    query, ErrorReply(ErrorCode.SHUTTING_DOWN, "the service is stopping")
+                )
+            elif refused is not None:
+                lane = "long" if self._lanes.is_long(request) else "short"
+                self._reply_error(
+                    query,
+                    ErrorReply(
+                        ErrorCode.BUSY,
+                        f"{self._lanes.capacity} {lane} requests are already waiting; try again",
+                    ),
+                )
+        except Exception as exc:  # never let the Zenoh callback die silently
+            logger.exception("query handling failed")
+            self._reply_error(
+                query, ErrorReply(ErrorCode.INTERNAL, f"query handling failed: {exc}")
+            )
+
+    def _worker(self, index: int) -> None:
+        try:
+            planner = self._factory()
+            if self.warm_up:
+                start_s = time.perf_counter()
+                prepare = getattr(planner, "warm_up", None)
+                if callable(prepare):
+                    prepare()  # the planner's own: every solver of its fast path built
+                plan = planner.solve(WARM_UP_REQUEST)
+                logger.info(
+                    "worker %d warm in %.0f ms (%s)",
+                    index,
+                    1e3 * (time.perf_counter() - start_s),
+                    plan.status.value,
+                )
+        except Exception as exc:
+            logger.exception("worker %d could not build its planner", index)
+            self._start_errors.append(exc)
+            self._ready.abort()
+            return
+        try:
+            self._ready.wait()
+        except threading.BrokenBarrierError:
+            return
+        while not self._stopping.is_set():
+            taken = self._lanes.get(0.05)
+            if taken is None:
+                continue
+            (query, request, received_s), is_long = taken
+            with self._lock:
+                self._in_flight[index] = query
+            try:
+                outcome = self._serve(planner, request, received_s)
+            except Exception as exc:  # never let a worker die: its query would go unanswered
+                logger.exception("serving %s failed", request)
+                outcome = ErrorReply(ErrorCode.INTERNAL, f"serving the request failed: {exc}")
+            finally:
+                if is_long:
+                    self._lanes.done()
+            with self._lock:
+                mine = self._in_flight.pop(index, None) is query
+            if not mine:
+                what = outcome.code.value if isinstance(outcome, ErrorReply) else "plan"
+                logger.info("%s reply dropped: answered shutting_down while it was solved", what)
+                continue
+            if request.timeout_ms is not None:
+                if 1e3 * (time.perf_counter() - received_s) > request.timeout_ms:
+                    self._count("late")
+            if isinstance(outcome, ErrorReply):
+                self._reply_error(query, outcome)
+            else:
+                self._reply_plan(query, outcome)
+
+    def _budgeted(self, request: PlanRequest, waited_ms: float) -> PlanRequest | None:
+        """``request`` with the solver's share of its deadline, after ``waited_ms`` here;
+        ``None`` if none is left."""
+        if request.timeout_ms is None:
+            return request
+        left_ms = request.timeout_ms - waited_ms - self.reply_margin_ms
+        if left_ms <= 0.0:
+            return None
+        return dataclasses.replace(request, timeout_ms=left_ms)
+
+    def _serve(
+        self, planner: PlannerLike, request: PlanRequest, received_s: float
+    ) -> bytes | ErrorReply:
+        """Solve ``request``: the plan reply's payload, or the error reply to send."""
+        try:
+            if self.test_delay_s > 0.0:
+                time.sleep(self.test_delay_s)  # testing only: simulate a slow planner
+            waited_ms = 1e3 * (time.perf_counter() - received_s)
+            budgeted = self._budgeted(request, waited_ms)
+            if budgeted is None:
+                return ErrorReply(
+                    ErrorCode.PLANNER_TIMEOUT,
+                    f"the request waited {waited_ms:.1f} ms here; its timeout_ms="
+                    f"{request.timeout_ms:g} less the {self.reply_margin_ms:g} ms reply "
+                    "margin leaves no time to solve",
+                    PlanStatus.TIMEOUT,
+                )
+            plan = planner.solve(budgeted)
+            logger.debug(
+                "%s %.1f ms after arrival (solve %.1f ms of a %s ms budget): %s",
+                plan.status.value,
+                1e3 * (time.perf_counter() - received_s),
+                plan.solve_time_ms,
+                "default" if budgeted.timeout_ms is None else f"{budgeted.timeout_ms:.1f}",
+                plan.message,
+            )
+        except Exception as exc:
+            logger.exception("planner raised on %s", request)
+            return ErrorReply(ErrorCode.INTERNAL, f"the planner raised: {exc}")
+        try:
+            if not is_reply_status(plan.status):
+                return error_for_status(plan)
+            return encode_plan(plan, server=self.name, samples_dtype=self.samples_dtype)
+        except Exception as exc:
+            logger.exception("cannot encode the plan (%r)", getattr(plan, "status", None))
+            return ErrorReply(ErrorCode.INTERNAL, f"cannot encode the plan: {exc}")
+
+    def _reply_plan(self, query: zenoh.Query, payload: bytes) -> None:
+        try:
+            query.reply(self.key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+            self._count("plan")
+        except Exception as exc:  # the querier has gone (deadline passed): nothing to answer
+            self._count("reply_failure")
+            logger.info("plan reply not sent: %s", exc)
+        finally:
+            _drop(query)
+
+    def _reply_error(self, query: zenoh.Query, error: ErrorReply) -> None:
+        error = ErrorReply(error.code, error.message, error.status, self.name)
+        try:
+            query.reply_err(encode_error(error), encoding=zenoh.Encoding.APPLICATION_JSON)
+            self._count("error", error.code.value)
+        except Exception as exc:  # the querier has gone
+            self._count("reply_failure")
+            logger.info("error reply not sent: %s", exc)
+        finally:
+            _drop(query)
+        logger.debug("error reply %s: %s", error.code.value, error.message)
+
+
+def _drop(query: zenoh.Query) -> None:
+    try:
+        query.drop()
+    except Exception as exc:  # already dropped
+        logger.debug("query drop: %s", exc)
+
+
+# --------------------------------------------------------------------------------------------
+# program
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``throwopt serve planner``."""
+    add_zenoh_arguments(parser, default_listen=(DEFAULT_LISTEN,))
+    parser.add_argument("--workers", type=int, default=2, help="worker threads (default 2)")
+    parser.add_argument(
+        "--queue", type=int, default=64, help="waiting requests before 'busy' (default 64)"
+    )
+    parser.add_argument(
+        "--long-request-ms",
+        type=positive_float,
+        default=1000.0,
+        metavar="MS",
+        help="a request with a longer deadline (or none) is long: at most workers-1 workers "
+        "solve long requests at once, so they cannot hold every worker (default 1000)",
+    )
+    parser.add_argument("--name", default=None, help="server name in replies")
+    parser.add_argument(
+        "--samples-dtype",
+        choices=("f4", "f8"),
+        default="f4",
+        help="precision of the 1 ms samples on the wire (frames are always f8)",
+    )
+    parser.add_argument(
+        "--planner-factory",
+        metavar="MODULE:CALLABLE",
+        default=None,
+        help="build planners with this callable instead of throwopt.planner.Planner",
+    )
+    parser.add_argument(
+        "--budget-clock",
+        choices=("wall", "thread", "work"),
+        default="wall",
+        help="what a request's deadline counts (default wall: beside a robot a plan is late by "
+        "the wall clock); work or thread for an offline, lock-step experiment that models a "
+        "planner with its budget to itself (throwopt demo's experiment)",
+    )
+    parser.add_argument(
+        TEST_DELAY_OPTION,
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="TESTING ONLY: sleep this long before every solve (a slow planner)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve until SIGTERM or SIGINT; prints one JSON line ``{"event": "ready", ...}`` when
+    serving and ``{"event": "stopped", ...}`` at the end."""
+    settings = settings_from_args(args)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    if args.planner_factory and args.budget_clock != "wall":
+        raise ConfigError("--budget-clock is for the default planner, not --planner-factory")
+    factory = (
+        load_factory(args.planner_factory)
+        if args.planner_factory
+        else default_planner_factory(args.budget_clock)
+    )
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        logger.info("signal %d: stopping", signum)
+        stop.set()
+
+    listening = tuple(listen_endpoints(settings))  # what the session will listen on
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    session = open_session(settings)
+    try:
+        service = PlannerService(
+            session,
+            factory,
+            workers=args.workers,
+            max_queue=args.queue,
+            name=args.name,
+            test_delay_s=args.test_delay_ms / 1e3,
+            samples_dtype="<" + args.samples_dtype,
+            long_request_ms=args.long_request_ms,
+        )
+        service.start()
+        try:
+            _announce("ready", service, listening, settings.connect)
+            while not stop.wait(0.2):
+                pass
+        finally:
+            service.stop()
+        _announce("stopped", service, listening, settings.connect)
+    finally:
+        session.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def _announce(
+    event: str, service: PlannerService, listen: tuple[str, ...], connect: tuple[str, ...]
+) -> None:
+    stats = service.stats
+    line = {
+        "event": event,
+        "name": service.name,
+        "key": service.key,
+        "workers": service.workers,
+        "listen": list(listen),
+        "connect": list(connect),
+        "received": stats.received,
+        "plan_replies": stats.plan_replies,
+        "error_replies": stats.error_replies,
+    }
+    print(json.dumps(line), flush=True)
+    sys.stdout.flush()
