@@ -150,7 +150,7 @@ def test_an_existing_writable_file_in_a_folder_one_cannot_add_to_is_fine(
     it). Permissions as a user sees them (root may write anywhere)."""
     import os
 
-    from throwopt.cli import _common
+    from throwopt import jsonio
     from throwopt.errors import ThrowoptError
 
     locked = tmp_path / "locked"
@@ -160,9 +160,9 @@ def test_an_existing_writable_file_in_a_folder_one_cannot_add_to_is_fine(
     def access(path, mode) -> bool:
         return os.path.realpath(path) != str(locked)  # the folder only is read-only
 
-    monkeypatch.setattr(_common.os, "access", access)
-    _common.check_output_path(locked / "existing.json")
+    monkeypatch.setattr(jsonio.os, "access", access)
+    jsonio.check_output_path(locked / "existing.json")
     with pytest.raises(ThrowoptError, match="cannot make a file in"):
-        _common.check_output_path(locked / "new.json")
-    _common.check_output_path("-")
-    _common.check_output_path(None)
+        jsonio.check_output_path(locked / "new.json")
+    jsonio.check_output_path("-")
+    jsonio.check_output_path(None)

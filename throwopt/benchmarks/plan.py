@@ -190,10 +190,10 @@ def _toppra_comparison(planner: Any, requests: list, plans: list, count: int) ->
     """TOPP-RA on the throw paths of the first ``count`` usable plans from rest."""
     import time
 
-    import toppra as ta
-
     from throwopt.errors import ConfigError
-    from throwopt.experiment.tuning import retime_throw
+    from throwopt.experiment.tuning import require_toppra, retime_throw
+
+    ta = require_toppra()
 
     model = planner.model
     rows: list[dict[str, Any]] = []

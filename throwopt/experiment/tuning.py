@@ -18,6 +18,7 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 import pinocchio as pin
@@ -87,12 +88,25 @@ class Retiming:
     tau_nm: np.ndarray
 
 
+def require_toppra() -> ModuleType:
+    """The ``toppra`` module, or a :class:`ConfigError` saying how to install it: TOPP-RA is an
+    optional extra (``pip install 'throwopt[tuning]'``), used only by offline tuning, the
+    notebooks and the planner benchmark's baseline."""
+    try:
+        import toppra
+    except ModuleNotFoundError as exc:
+        raise ConfigError(
+            "TOPP-RA is not installed: install the tuning extra (pip install 'throwopt[tuning]')"
+        ) from exc
+    return toppra
+
+
 def throw_path(
     cocked_q_rad: Sequence[float] = COCKED_Q_RAD,
     release_q_rad: Sequence[float] = RELEASE_Q_RAD,
 ) -> object:
     """The geometric path: a cubic spline from the cocked pose to the release pose, s in [0, 1]."""
-    import toppra as ta
+    ta = require_toppra()
 
     a = np.asarray(cocked_q_rad, dtype=float)
     b = np.asarray(release_q_rad, dtype=float)
@@ -140,6 +154,7 @@ def retime_throw(
     Raises:
         ConfigError: a limit that is not positive, or a path TOPP-RA cannot follow from rest.
     """
+    require_toppra()
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
