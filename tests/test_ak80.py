@@ -1,4 +1,5 @@
-"""The AK80 codec against the spec (../shared/specs/ak80.md) and an independent public driver.
+"""The AK80 codec against the spec (the shared folder's ``specs/ak80.md``) and an independent
+public driver.
 
 The independent reference is TMotorCANControl 1.2.6 ([TMCC] in the spec): its encoder is a
 different formula (its largest code is 2^n - 2 and 0.0 encodes as 2^(n-1)), so its codes must

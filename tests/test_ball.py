@@ -1,5 +1,5 @@
-"""Tests of throwopt.sim.ball: the flight against closed forms and a fine ODE solve, the camera, and
-the study's measurement recovering known directions and speeds."""
+"""Tests of throwopt.sim.ball: the flight against closed forms and a fine implicit ODE solve, the
+camera, and the study's measurement recovering known directions and speeds."""
 
 from __future__ import annotations
 
@@ -70,11 +70,12 @@ def test_drag_flight_matches_a_fine_ode_solve_and_slows_the_ball() -> None:
 
     floor.terminal = True  # type: ignore[attr-defined]
     floor.direction = -1  # type: ignore[attr-defined]
+    # An implicit method, independent of the flight's explicit DOP853.
     reference = solve_ivp(
         rhs,
         (0.0, 5.0),
         np.concatenate([START_M, v0]),
-        method="DOP853",
+        method="Radau",
         rtol=1e-12,
         atol=1e-12,
         events=floor,
@@ -85,6 +86,12 @@ def test_drag_flight_matches_a_fine_ode_solve_and_slows_the_ball() -> None:
     inner = flight.t_s[:-1]
     np.testing.assert_allclose(flight.position_m[:-1], reference.sol(inner)[:3].T, atol=1e-8)
     np.testing.assert_allclose(flight.landing_position_m, reference.y_events[0][0][:3], atol=1e-8)
+    # Filmed and measured, the throw is the reference's to 1e-9 deg and 1e-9 relative.
+    samples = camera_samples(flight)
+    measured = measure_throw(samples.t_s, samples.position_m)
+    exact = measure_throw(samples.t_s, reference.sol(samples.t_s)[:3].T)
+    assert abs(measured.azimuth_deg - exact.azimuth_deg) < 1e-9, (measured, exact)
+    assert measured.speed_mps == pytest.approx(exact.speed_mps, rel=1e-9)
     drag_free = fly(START_M, v0, floor_z_m=FLOOR_Z_M, drag=None)
     horizontal = np.linalg.norm(flight.landing_position_m[:2] - START_M[:2])
     horizontal_free = np.linalg.norm(drag_free.landing_position_m[:2] - START_M[:2])

@@ -1,5 +1,5 @@
-"""Tests of throwopt.sim.physics: the integrator against a fine reference and energy conservation,
-the firmware law and its saturation, consistency with inverse dynamics, hard stops, and the ball
+"""Tests of throwopt.sim.physics, with its joints and head: the integrator against a fine reference
+and energy conservation, the firmware law and its saturation, consistency with inverse dynamics, hard stops, and the ball
 in the lacrosse head v3 (held at rest wherever gravity pulls it out by less than F_hold -- facing
 down too with the default net of 2 ball weights -- lost facing down by a net weaker than the
 weight, never lifted by lateral loads, lifted a few mm by a short spike of pull and re-captured,
@@ -17,10 +17,12 @@ import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
+from throwopt.errors import SimulationError
 from throwopt.motors.command import MotorCommand
 from throwopt.robot.model import RobotModel
 from throwopt.sim.ball import fly
-from throwopt.sim.physics import ArmSimulator, PocketContact, SimulationError
+from throwopt.sim.head import PocketContact
+from throwopt.sim.physics import ArmSimulator
 
 #: A raised pose with the pocket facing forward and up (normal ~ (0.57, 0, 0.82)).
 RAISED_Q = np.array([2.6, 0.0, 0.0, 1.5])
@@ -517,7 +519,7 @@ def test_hard_stop_holds_and_is_counted(
     sim = ArmSimulator(model, q0, with_ball=False)
     sim.set_commands(_hold(model, q0, loaded=False))
     sim.set_command(3, MotorCommand(p_rad=3.5, kp=30.0, kd=1.0))  # beyond the 2.6 rad limit
-    with caplog.at_level("INFO", logger="throwopt.sim.physics"):
+    with caplog.at_level("INFO", logger="throwopt.sim.joints"):
         sim.advance(0.5)
     limit = float(model.max_q_rad[3])
     assert sim.stop_contacts[3] >= 1 and sum(sim.stop_contacts[:3]) == 0

@@ -53,3 +53,7 @@ class MotorError(ThrowoptError):
 
 class ConfigError(ThrowoptError, ValueError):
     """A configuration value is missing or out of range."""
+
+
+class SimulationError(ThrowoptError, ValueError):
+    """A simulator input is invalid (bad command, joint index, duration...)."""

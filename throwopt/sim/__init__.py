@@ -1,4 +1,5 @@
-"""The simulated robot: the arm's physics, the ball, the AK80 motors and the robot process."""
+"""The simulated robot: the arm's physics (its joints and lacrosse head), the ball's flight, the
+AK80 motors, the loopback CAN bus, the robot process and the lock-step simulator."""
 
 from __future__ import annotations
 

@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.integrate import solve_ivp
 
 from throwopt.errors import ThrowoptError
 from throwopt.robot.config import DEFAULT_ARM, GRAVITY_MPS2, ArmConfig
@@ -165,15 +166,18 @@ class Flight:
         return h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
 
 
-def _acceleration(velocity: np.ndarray, gravity: np.ndarray, factor: float) -> np.ndarray:
-    return gravity - factor * math.sqrt(float(velocity @ velocity)) * velocity
-
-
 def _vector3(values: object, what: str) -> np.ndarray:
     array = np.asarray(values, dtype=float).reshape(-1)
     if array.size != 3 or not np.all(np.isfinite(array)):
         raise ValueError(f"{what} must be 3 finite numbers [base frame], got {values!r}")
     return array
+
+
+#: Relative and absolute tolerances of the flight's integration [-], [m and m/s]: positions
+#: within 1e-9 m of a solve 100 times tighter, so that the measured direction and speed of a throw
+#: move by less than 1e-12 deg and 1e-10 relative.
+FLIGHT_RTOL = 1e-11
+FLIGHT_ATOL = 1e-13
 
 
 def fly(
@@ -189,8 +193,10 @@ def fly(
 ) -> Flight:
     """Fly a free ball under gravity and quadratic drag until its centre reaches the floor.
 
-    Integrated with classical RK4 at ``dt_s`` (exact for the drag-free parabola); the last sample
-    is the floor crossing itself, found on the cubic Hermite arc of the last step.
+    Integrated by DOP853 (``scipy.integrate.solve_ivp``, tolerances :data:`FLIGHT_RTOL`,
+    :data:`FLIGHT_ATOL`; exact for the drag-free parabola) and sampled on its dense output every
+    ``dt_s`` from ``t0_s``; the last sample is the floor crossing itself, a terminal event of the
+    integration.
 
     Args:
         position_m: Start position in the base frame [m].
@@ -198,7 +204,7 @@ def fly(
         floor_z_m: Floor height in the base frame [m] (``-shoulder_height_m`` for the arm).
         drag: The ball's drag, or ``None`` for a drag-free flight.
         gravity_mps2: Gravitational acceleration [m/s^2], along -z.
-        dt_s: Integration (and output) step [s].
+        dt_s: Output step [s].
         t0_s: Time of the start [s].
         max_duration_s: Give up after this long [s] (``Flight.has_landed`` is then ``False``).
 
@@ -216,80 +222,49 @@ def fly(
     factor = 0.0 if drag is None else drag.factor_per_m
     gravity = np.array([0.0, 0.0, -gravity_mps2])
     steps = max(1, math.ceil(max_duration_s / dt_s))
-    times = [t0_s]
-    positions = [position.copy()]
-    velocities = [velocity.copy()]
-    has_landed = False
-    for k in range(steps):
-        p, v = positions[-1], velocities[-1]
-        k1v = _acceleration(v, gravity, factor)
-        k2v = _acceleration(v + 0.5 * dt_s * k1v, gravity, factor)
-        k3v = _acceleration(v + 0.5 * dt_s * k2v, gravity, factor)
-        k4v = _acceleration(v + dt_s * k3v, gravity, factor)
-        k1p, k2p, k3p = v, v + 0.5 * dt_s * k1v, v + 0.5 * dt_s * k2v
-        k4p = v + dt_s * k3v
-        p_next = p + dt_s / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p)
-        v_next = v + dt_s / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        t_next = t0_s + (k + 1) * dt_s
-        if p_next[2] <= floor_z_m:
-            u = _hermite_root(p[2], v[2] * dt_s, p_next[2], v_next[2] * dt_s, floor_z_m)
-            p_land, v_land = _hermite_point(p, v, p_next, v_next, dt_s, u)
-            p_land[2] = floor_z_m
-            times.append(times[-1] + u * dt_s)
-            positions.append(p_land)
-            velocities.append(v_land)
-            has_landed = True
-            break
-        times.append(t_next)
-        positions.append(p_next)
-        velocities.append(v_next)
-    if not has_landed:
+    times = t0_s + dt_s * np.arange(steps + 1)
+
+    def rate(_t_s: float, state: np.ndarray) -> np.ndarray:
+        v = state[3:]
+        return np.concatenate((v, gravity - factor * math.sqrt(float(v @ v)) * v))
+
+    def height(_t_s: float, state: np.ndarray) -> float:
+        return float(state[2] - floor_z_m)
+
+    height.terminal = True  # type: ignore[attr-defined]
+    height.direction = -1  # type: ignore[attr-defined]
+    solution = solve_ivp(
+        rate,
+        (times[0], times[-1]),
+        np.concatenate((position, velocity)),
+        method="DOP853",
+        t_eval=times,
+        events=height,
+        rtol=FLIGHT_RTOL,
+        atol=FLIGHT_ATOL,
+    )
+    times, states = solution.t, solution.y.T.copy()
+    states[0] = np.concatenate((position, velocity))  # the start as given, not interpolated
+    has_landed = bool(solution.t_events[0].size)
+    if has_landed:
+        landing_t_s = float(solution.t_events[0][0])
+        landing = np.array(solution.y_events[0][0], dtype=float)
+        landing[2] = floor_z_m
+        before = times < landing_t_s
+        before[0] = True
+        times = np.append(times[before], landing_t_s)
+        states = np.vstack((states[before], landing))
+    else:
         logger.warning(
             "ball did not reach the floor z=%.3f m within %.1f s", floor_z_m, max_duration_s
         )
     return Flight(
-        t_s=np.array(times),
-        position_m=np.array(positions),
-        velocity_mps=np.array(velocities),
+        t_s=times,
+        position_m=states[:, :3],
+        velocity_mps=states[:, 3:],
         floor_z_m=float(floor_z_m),
         has_landed=has_landed,
     )
-
-
-def _hermite_root(z0: float, m0: float, z1: float, m1: float, target: float) -> float:
-    """Parameter u in [0, 1] where the cubic Hermite arc (z0, m0) -> (z1, m1) reaches ``target``."""
-    low, high = 0.0, 1.0
-    for _ in range(60):  # bisection: the arc is above at u=0 and at or below at u=1
-        u = 0.5 * (low + high)
-        z = (
-            (2 * u**3 - 3 * u**2 + 1) * z0
-            + (u**3 - 2 * u**2 + u) * m0
-            + (-2 * u**3 + 3 * u**2) * z1
-            + (u**3 - u**2) * m1
-        )
-        if z > target:
-            low = u
-        else:
-            high = u
-    return 0.5 * (low + high)
-
-
-def _hermite_point(
-    p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, h: float, u: float
-) -> tuple[np.ndarray, np.ndarray]:
-    position = (
-        (2 * u**3 - 3 * u**2 + 1) * p0
-        + (u**3 - 2 * u**2 + u) * h * v0
-        + (-2 * u**3 + 3 * u**2) * p1
-        + (u**3 - u**2) * h * v1
-    )
-    velocity = (
-        (6 * u**2 - 6 * u) * p0 / h
-        + (3 * u**2 - 4 * u + 1) * v0
-        + (-6 * u**2 + 6 * u) * p1 / h
-        + (3 * u**2 - 2 * u) * v1
-    )
-    return position, velocity
 
 
 @dataclass(frozen=True, slots=True)
