@@ -17,15 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import throwopt.operator.intent as intent
-from throwopt.operator.forecast_kernel import load_kernel
-from throwopt.operator.intent import (
-    DetectorConfig,
-    Forecast,
-    ForecastUpdated,
-    ThrowDetector,
-    ThrowStarted,
-)
+from throwopt.operator.config import DetectorConfig
+from throwopt.operator.events import ForecastUpdated, ThrowStarted
+from throwopt.operator.forecast import Forecast, forecaster, kernel
+from throwopt.operator.forecast.kernel import load_kernel
+from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.recording import ArmFrame, Recording
 from throwopt.operator.synthetic import (
     NON_THROW_KINDS,
@@ -200,7 +196,7 @@ def test_without_a_compiler_the_detector_runs_the_reference(
     # no compiler: load_kernel says so (None, a warning) and the detector's forecasts are the
     # numpy reference's
     assert load_kernel(directory=tmp_path, compiler="no-such-compiler-throwopt") is None
-    monkeypatch.setattr(intent, "load_kernel", lambda: None)
+    monkeypatch.setattr(forecaster, "load_kernel", lambda: None)
     sample = synthesize_throw(ThrowSpec(), OperatorSpec(rate_hz=240.0), np.random.default_rng(9))
     assert not ThrowDetector().is_forecast_compiled
     without = _forecasts(sample.recording, DetectorConfig())
@@ -215,23 +211,21 @@ def test_the_kernel_is_built_once_and_reloaded_from_the_cache(tmp_path: Path) ->
     assert first is not None and first.library.parent == tmp_path
     assert first.compile_s > 0.0
     assert load_kernel(directory=tmp_path) is first  # once per process
-    from throwopt.operator import forecast_kernel
-
-    forecast_kernel._LOADED.clear()  # a new process: loaded from the cache, not compiled
+    kernel._LOADED.clear()  # a new process: loaded from the cache, not compiled
     again = load_kernel(directory=tmp_path)
     assert again is not None and again.library == first.library and again.compile_s == 0.0
-    forecast_kernel._LOADED.clear()
+    kernel._LOADED.clear()
 
 
 def test_bound_kernel_checks_its_buffers() -> None:
-    kernel = load_kernel()
-    assert kernel is not None
+    loaded = load_kernel()
+    assert loaded is not None
     with pytest.raises(ValueError, match="arm ring"):
-        kernel.bind(np.zeros((9, 256)), np.zeros((11, 512)), np.zeros(46))
+        loaded.bind(np.zeros((9, 256)), np.zeros((11, 512)), np.zeros(46))
     with pytest.raises(ValueError, match="history ring"):
-        kernel.bind(np.zeros((10, 256)), np.zeros((11, 512)).T.copy().T, np.zeros(46))
+        loaded.bind(np.zeros((10, 256)), np.zeros((11, 512)).T.copy().T, np.zeros(46))
     with pytest.raises(ValueError, match="parameters"):
-        kernel.bind(np.zeros((10, 256)), np.zeros((11, 512)), np.zeros(10))
+        loaded.bind(np.zeros((10, 256)), np.zeros((11, 512)), np.zeros(10))
     assert ThrowDetector().is_forecast_compiled
     assert not ThrowDetector(DetectorConfig(compiled_forecast=False)).is_forecast_compiled
 
@@ -295,17 +289,15 @@ def test_a_warm_frame_comes_just_before_the_first_forecast() -> None:
 def test_the_kernels_cpu_variants_agree_exactly(tmp_path: Path) -> None:
     # the grid evaluation has an AVX2 clone chosen at load time; without the clones (the
     # portable code only) every chain forecast and baseline is bitwise the same
-    from throwopt.operator import forecast_kernel
-
     clones = "#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)"
-    assert clones in forecast_kernel._SOURCE
-    source = forecast_kernel._SOURCE.replace(clones, "#if 0")
-    original = forecast_kernel._SOURCE
+    assert clones in kernel._SOURCE
+    source = kernel._SOURCE.replace(clones, "#if 0")
+    original = kernel._SOURCE
     try:
-        forecast_kernel._SOURCE = source
-        portable = forecast_kernel._build(tmp_path, "gcc")
+        kernel._SOURCE = source
+        portable = kernel._build(tmp_path, "gcc")
     finally:
-        forecast_kernel._SOURCE = original
+        kernel._SOURCE = original
     assert portable is not None
     config = DetectorConfig(min_start_speed_mps=1e9)  # never starts: forecasts on demand
     rng = np.random.default_rng(23)
@@ -314,7 +306,7 @@ def test_the_kernels_cpu_variants_agree_exactly(tmp_path: Path) -> None:
         operator = OperatorSpec(rate_hz=rate_hz, noise_m=0.002, dropout_probability=0.05)
         sample = synthesize_throw(random_throw(rng), operator, rng)
         detector = ThrowDetector(config)
-        default = detector._kernel
+        default = detector._forecaster.bound_kernel
         assert default is not None
         arm, history = detector._arm, detector._history
         assert arm.data is not None and history.data is not None
@@ -329,3 +321,12 @@ def test_the_kernels_cpu_variants_agree_exactly(tmp_path: Path) -> None:
             )
             compared += chain is not None
     assert compared > 100
+
+
+def test_the_kernel_is_built_from_the_c_file_shipped_with_the_package() -> None:
+    # one source: kernel.c beside the module (pyproject ships throwopt/**/*.c as package data)
+    shipped = Path(kernel.__file__).with_name("kernel.c")
+    assert kernel._SOURCE == shipped.read_text(encoding="ascii")
+    assert "call_chain" in kernel._SOURCE and "call_warm" in kernel._SOURCE
+    pyproject = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+    assert '"**/*.c"' in pyproject

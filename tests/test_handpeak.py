@@ -1,4 +1,5 @@
-"""throwopt.operator.handpeak: the causal peak meter against the judged estimator on whole recordings."""
+"""throwopt.operator.handpeak: the causal peak meter against the judged estimator on whole
+recordings."""
 
 from __future__ import annotations
 
@@ -8,14 +9,15 @@ import numpy as np
 import pytest
 
 from throwopt.errors import ConfigError
-from throwopt.operator.handpeak import PeakMeter, PeakMeterConfig
-from throwopt.operator.intent import (
+from throwopt.operator.events import ThrowStarted
+from throwopt.operator.handpeak import (
     HAND_SPEED_HALF_WINDOW_S,
-    ThrowDetector,
-    ThrowStarted,
+    PeakMeter,
+    PeakMeterConfig,
     centred_speed_at,
     hand_motion,
 )
+from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.synthetic import random_operator, random_throw, synthesize_throw
 
 #: Operators no one tuned the meter on.

@@ -1,4 +1,5 @@
-"""The throw detector: velocity estimator, rules, events, config, forward axis."""
+"""The throw detector and its forecasts: velocity estimator, rules, events, config, forward
+axis, the chain, arm and baseline forecasts."""
 
 from __future__ import annotations
 
@@ -9,15 +10,11 @@ import numpy as np
 import pytest
 
 from throwopt.errors import ConfigError
-from throwopt.operator.intent import (
-    DetectorConfig,
-    ForecastUpdated,
-    ThrowDetector,
-    ThrowEnded,
-    ThrowStarted,
-    learn_forward_azimuth_deg,
-)
+from throwopt.operator.config import DetectorConfig
+from throwopt.operator.events import ForecastUpdated, ThrowEnded, ThrowStarted
+from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.recording import ArmFrame
+from throwopt.operator.retarget import learn_forward_azimuth_deg
 from throwopt.operator.synthetic import (
     OperatorSpec,
     ThrowSpec,
@@ -114,21 +111,10 @@ def test_wave_does_not_fire() -> None:
         assert not [e for e in _events(sample) if isinstance(e, ThrowStarted)], seed
 
 
-def test_closed_form_forecast_is_plain_and_reasonable() -> None:
-    sample = synthesize_throw(
-        ThrowSpec(peak_speed_mps=16.0), OperatorSpec(rate_hz=240.0), np.random.default_rng(1)
-    )
-    config = DetectorConfig(forecast_method="closed_form")
-    starts = [e for e in _events(sample, config) if isinstance(e, ThrowStarted)]
-    assert len(starts) == 1 and sample.truth is not None
-    forecast = starts[0].forecast
-    assert forecast.method == "min_jerk" and math.isfinite(forecast.azimuth_deg)
-    # the closed form is biased low (onset pinned at the speed minimum) but bounded
-    assert 0.4 * sample.truth.peak_speed_mps < forecast.peak_speed_mps
-    assert forecast.peak_speed_mps < 1.5 * sample.truth.peak_speed_mps
-    assert config.min_duration_s <= forecast.duration_s <= config.max_duration_s
-    with pytest.raises(ConfigError, match="forecast_method"):
-        DetectorConfig(forecast_method="neural")
+def test_an_unknown_forecast_method_is_refused() -> None:
+    for method in ("neural", "nope"):
+        with pytest.raises(ConfigError, match="forecast_method"):
+            DetectorConfig(forecast_method=method)
 
 
 def _first_forecast(sample, config: DetectorConfig):
@@ -137,62 +123,13 @@ def _first_forecast(sample, config: DetectorConfig):
     return starts[0].forecast
 
 
-def test_joint_forecast_turns_with_the_operator() -> None:
-    # a throw turned about the vertical (with the forward axis turned to match) must give the
-    # same forecast turned by the same angle: the joint-space method may not lean on the frame
-    operator = OperatorSpec(rate_hz=120.0, upper_arm_m=0.33, forearm_m=0.28)
-    angle_deg = 37.0
-    plain = synthesize_throw(ThrowSpec(azimuth_deg=0.0), operator, np.random.default_rng(3))
-    turned = synthesize_throw(ThrowSpec(azimuth_deg=angle_deg), operator, np.random.default_rng(3))
-    config = DetectorConfig(forecast_method="joint")
-    f0 = _first_forecast(plain, config)
-    f1 = _first_forecast(turned, dataclasses.replace(config, forward_azimuth_deg=angle_deg))
-    assert f0.method == "joint_min_jerk" and f1.method == "joint_min_jerk"
-    turn = (f1.azimuth_deg - f0.azimuth_deg + 180.0) % 360.0 - 180.0
-    assert abs(turn - angle_deg) < 1e-6, f"forecast azimuth turned {turn} deg, not {angle_deg}"
-    assert abs(f1.peak_speed_mps - f0.peak_speed_mps) < 1e-6 * f0.peak_speed_mps
-    assert abs(f1.elevation_deg - f0.elevation_deg) < 1e-6
-
-
-def test_joint_forecast_reads_a_rising_peak_and_falls_back_without_the_arm() -> None:
-    operator = OperatorSpec(rate_hz=240.0)
-    sample = synthesize_throw(ThrowSpec(peak_speed_mps=15.0), operator, np.random.default_rng(4))
-    config = DetectorConfig(forecast_method="joint")
-    detector = ThrowDetector(config)
-    first = None
-    for frame in sample.recording.frames():
-        for event in detector.update(frame):
-            if isinstance(event, ThrowStarted):
-                first = event.forecast
-                speed_now = math.sqrt(sum(v * v for v in detector.velocity_mps))
-    assert first is not None and first.method == "joint_min_jerk"
-    assert first.peak_speed_mps >= speed_now - 1e-9, "the forecast peak is below the current speed"
-    assert first.t_peak_s >= first.t_s
-    assert math.isfinite(first.azimuth_deg) and math.isfinite(first.elevation_deg)
-    # without shoulder/elbow history the joint variant cannot run: it says so by the method name
-    bare = ThrowDetector(config)
-    for k in range(40):
-        t = 0.01 * k
-        bare.update(ArmFrame(t, hand_m=(t, 0.0, 0.3)))
-    assert bare.forecast(0.39).method == "min_jerk_grid"
-
-
-def test_joint_config_is_checked() -> None:
-    with pytest.raises(ConfigError, match="joint_upper_arm_decay_s"):
-        DetectorConfig(joint_upper_arm_decay_s=0.0)
-    with pytest.raises(ConfigError, match="joint_elbow_end_deg"):
-        DetectorConfig(joint_elbow_end_deg=190.0)
-    with pytest.raises(ConfigError, match="forecast_method"):
-        DetectorConfig(forecast_method="nope")
-
-
-# ------------------------------------------------------------------ the arm forecast (default)
+# ------------------------------------------------------------------ the arm forecast (fallback)
 def _wrap(angle_deg: float) -> float:
     return (angle_deg + 180.0) % 360.0 - 180.0
 
 
 def test_swing_twist_round_trip_and_geometry() -> None:
-    from throwopt.operator.intent import _swing_twist, _swing_twist_inverse
+    from throwopt.operator.forecast.arm import swing_twist, swing_twist_inverse
 
     rng = np.random.default_rng(7)
     u_a = rng.normal(size=3)
@@ -203,7 +140,7 @@ def test_swing_twist_round_trip_and_geometry() -> None:
     swing -= (swing @ u_a)[:, None] * u_a[None, :]
     swing *= (rng.uniform(0.0, 2.5, 50) / np.linalg.norm(swing, axis=1))[:, None]
     twist = rng.uniform(-2.0, 2.0, 50)
-    u, y = _swing_twist_inverse(u_a, y_a, swing, twist)
+    u, y = swing_twist_inverse(u_a, y_a, swing, twist)
     # independent checks: unit directions at the swing angle from u_a, hinge perpendicular
     np.testing.assert_allclose(np.linalg.norm(u, axis=1), 1.0, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(y, axis=1), 1.0, atol=1e-12)
@@ -211,7 +148,7 @@ def test_swing_twist_round_trip_and_geometry() -> None:
     np.testing.assert_allclose(
         np.arccos(np.clip(u @ u_a, -1, 1)), np.linalg.norm(swing, axis=1), atol=1e-9
     )
-    swing_back, twist_back = _swing_twist(u_a, y_a, u, y)
+    swing_back, twist_back = swing_twist(u_a, y_a, u, y)
     np.testing.assert_allclose(swing_back, swing, atol=1e-9)
     np.testing.assert_allclose(
         (twist_back - twist + math.pi) % (2 * math.pi) - math.pi, 0.0, atol=1e-9
@@ -338,8 +275,8 @@ def test_arm_config_is_checked() -> None:
 def test_chain_angles_invert_the_generators_joint_chain() -> None:
     # the synthetic operator's own forward kinematics (throwopt.operator.synthetic._arm, an independent
     # implementation with rotation matrices) turned by phi: the angles come back exactly, and
-    # _chain_directions maps them back onto the same unit directions
-    from throwopt.operator.intent import _chain_angles, _chain_directions
+    # chain_directions maps them back onto the same unit directions
+    from throwopt.operator.forecast.chain import chain_angles, chain_directions
     from throwopt.operator.synthetic import _arm
 
     rng = np.random.default_rng(31)
@@ -359,27 +296,27 @@ def test_chain_angles_invert_the_generators_joint_chain() -> None:
         fore = hand - elbow
         f = fore / np.linalg.norm(fore, axis=1)[:, None]
         for k in range(n):  # row by row: no unwrapping across unrelated poses
-            back = _chain_angles(u[k : k + 1], f[k : k + 1], phi)[0]
+            back = chain_angles(u[k : k + 1], f[k : k + 1], phi)[0]
             np.testing.assert_allclose(back, q[k], atol=1e-9, err_msg=f"phi {phi_deg}, row {k}")
-        u2, f2 = _chain_directions(q, phi)
+        u2, f2 = chain_directions(q, phi)
         np.testing.assert_allclose(u2, u, atol=1e-12)
         np.testing.assert_allclose(f2, f, atol=1e-12)
 
 
 def test_swing_azimuth_is_the_pitch_plane_of_the_upper_arm() -> None:
-    from throwopt.operator.intent import _chain_directions, _swing_azimuth_rad
+    from throwopt.operator.forecast.chain import chain_directions, swing_azimuth_rad
 
     config = DetectorConfig(forward_azimuth_deg=12.0)
     for phi_deg in (0.0, 25.0, -70.0, 160.0):
         phi = math.radians(phi_deg)
         q = np.array([[2.5, 0.0, 0.3, 1.9], [1.9, 0.0, 0.1, 1.2]])  # a falling pitch only
-        u, _ = _chain_directions(q, phi)
-        assert _wrap(math.degrees(_swing_azimuth_rad(u[0], u[1], config)) - phi_deg) == (
+        u, _ = chain_directions(q, phi)
+        assert _wrap(math.degrees(swing_azimuth_rad(u[0], u[1], config)) - phi_deg) == (
             pytest.approx(0.0, abs=1e-9)
         )
     # a swing smaller than chain_min_swing_deg: the forward azimuth
-    u, _ = _chain_directions(np.array([[2.5, 0.0, 0.0, 1.0], [2.49, 0.0, 0.0, 1.0]]), 0.7)
-    assert _swing_azimuth_rad(u[0], u[1], config) == pytest.approx(math.radians(12.0), abs=1e-12)
+    u, _ = chain_directions(np.array([[2.5, 0.0, 0.0, 1.0], [2.49, 0.0, 0.0, 1.0]]), 0.7)
+    assert swing_azimuth_rad(u[0], u[1], config) == pytest.approx(math.radians(12.0), abs=1e-12)
 
 
 def _lstsq_clock_cost(
@@ -399,8 +336,10 @@ def test_chain_clock_fit_is_least_squares_and_no_worse_than_its_grid() -> None:
     # it finds the duration within 15 % and the onset within 6 ms. Earlier in the movement the
     # duration/amplitude valley is long and flat: there the priors carry the fit (see
     # docs/forecast.md; the synthetic benchmark measures the result)
+    from throwopt.operator.forecast.chain import ChainGrid, fit_clock
+
     config = DetectorConfig(arm_elbow_end_sigma_deg=1e6, arm_log_duration_sigma=1e6)
-    detector = ThrowDetector(config)
+    grid = ChainGrid.from_config(config)
     sigma = config.arm_angle_sigma_rad
     rng = np.random.default_rng(3)
     for _ in range(5):
@@ -413,7 +352,7 @@ def test_chain_clock_fit_is_least_squares_and_no_worse_than_its_grid() -> None:
         q = start + move * (x**3 * (10 - 15 * x + 6 * x * x))[:, None]
         q += rng.normal(0.0, 1e-4, q.shape)
 
-        fitted_t, fitted_onset, fitted_start, fitted_move = detector._fit_clock(tt, q)
+        fitted_t, fitted_onset, fitted_start, fitted_move, _ = fit_clock(config, grid, tt, q)
         cost, coef = _lstsq_clock_cost(tt, q, fitted_t, fitted_onset, sigma)
         np.testing.assert_allclose(fitted_start, coef[0], atol=1e-9)
         np.testing.assert_allclose(fitted_move, coef[1], atol=1e-9)
@@ -499,12 +438,12 @@ def test_arm_rows_match_the_ring() -> None:
         for age in range(ring.count)
         if ring.columns[0][ring.index(age)] >= since
     ][::-1]
-    np.testing.assert_array_equal(detector._arm_samples(since), np.array(rows))
+    np.testing.assert_array_equal(ring.rows_since(since), np.array(rows))
 
 
 def test_vectorised_baseline_matches_the_sampled_loop() -> None:
     # the constant-acceleration baseline against an obvious per-sample loop (the definition)
-    from throwopt.operator.intent import constant_acceleration_forecast
+    from throwopt.operator.forecast.baseline import constant_acceleration_forecast
 
     rng = np.random.default_rng(12)
     config = DetectorConfig()
@@ -659,11 +598,12 @@ def test_corrupt_samples_in_a_row_do_not_make_a_single_wild_one_the_marker() -> 
     for frame in frames[: k + 24]:
         detector.update(frame)
     assert detector.glitches == 12  # the burst, and nothing after it
-    assert detector._marker_last[0][1:] == pytest.approx(frames[k + 23].hand_m)
+    last = detector._gate.last[0]
+    assert last is not None and last[1:] == pytest.approx(frames[k + 23].hand_m)
 
 
 def test_the_hand_measure_on_too_few_samples_is_nan_not_an_error() -> None:
-    from throwopt.operator.intent import hand_motion
+    from throwopt.operator.handpeak import hand_motion
     from throwopt.operator.recording import Recording
 
     n = 3  # a cubic needs four

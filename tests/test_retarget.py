@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.spatial.transform import Rotation
 
 from throwopt.errors import RecordingError
 from throwopt.operator.recording import ArmFrame, Recording
@@ -15,7 +16,7 @@ from throwopt.operator.retarget import (
     Calibration,
     Retargeter,
     joint_angles_to_segments,
-    matrix_to_quat,
+    learn_forward_azimuth_deg,
     quat_to_matrix,
 )
 from throwopt.robot.model import load_model
@@ -30,6 +31,12 @@ def _segments_from_urdf(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     upper = data.oMi[3].rotation  # shoulder_yaw's frame = the upper arm
     fore = data.oMi[4].rotation  # elbow's frame = the forearm
     return upper @ SEGMENT_IN_LINK, fore @ SEGMENT_IN_LINK
+
+
+def matrix_to_quat(rotation: np.ndarray) -> np.ndarray:
+    """The unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (scipy's, independent of
+    retarget's maths)."""
+    return Rotation.from_matrix(rotation).as_quat(canonical=True)[[3, 0, 1, 2]]
 
 
 def _frame(q: np.ndarray, t: float = 0.0) -> ArmFrame:
@@ -182,8 +189,6 @@ def test_a_quaternion_at_any_scale_is_its_rotation_and_a_degenerate_one_is_refus
 def test_calibration_leaves_out_quaternions_that_are_not_rotations() -> None:
     """Zero quaternions in the still second (a tracker that lost a rigid body may send them)
     raised a ValueError from deep inside; they are left out like occluded samples."""
-    from throwopt.operator.intent import learn_forward_azimuth_deg
-
     n = 120
     ua0, fa0 = _segments_from_urdf(np.zeros(4))
     quat_ua = np.array([matrix_to_quat(ua0)] * n)
@@ -206,3 +211,21 @@ def test_calibration_leaves_out_quaternions_that_are_not_rotations() -> None:
         Calibration.from_still(nothing)
     with pytest.raises(RecordingError, match="no upper-arm orientation"):
         learn_forward_azimuth_deg(nothing)
+
+
+def test_the_forward_direction_is_the_per_row_sum_of_the_upper_arms_z_axes() -> None:
+    # the batch rotation (scipy) against the obvious per-row loop over quat_to_matrix, on still
+    # segments at random headings with noisy, unnormalised and huge-scaled quaternions
+    rng = np.random.default_rng(11)
+    n = 240
+    t = np.arange(n) / 240.0
+    zeros = np.zeros((n, 3))
+    for _ in range(10):
+        quats = Rotation.random(n, random_state=rng).as_quat()[:, [3, 0, 1, 2]]
+        quats *= rng.uniform(0.5, 2.0, (n, 1))
+        quats[7] *= 1e300
+        quats[9] = 0.0  # not a rotation: left out
+        recording = Recording(t, zeros, zeros, zeros, quats, quats)
+        backward = sum(quat_to_matrix(q)[:, 2] for k, q in enumerate(quats) if k != 9)
+        expected = math.degrees(math.atan2(-backward[1], -backward[0]))
+        assert learn_forward_azimuth_deg(recording) == pytest.approx(expected, abs=1e-12)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from throwopt.operator.intent import hand_motion
+from throwopt.operator.handpeak import hand_motion
 from throwopt.operator.retarget import quat_to_matrix
 from throwopt.operator.synthetic import (
     NON_THROW_KINDS,
@@ -32,6 +32,22 @@ def test_positions_and_quaternions_are_consistent() -> None:
         np.testing.assert_allclose(fa[:, 0] * 0.26, fore, atol=1e-9)
         # the hinge axis is shared by both segments
         np.testing.assert_allclose(ua[:, 1], fa[:, 1], atol=1e-9)
+
+
+def test_segment_quaternions_are_the_rotations_with_a_continuous_sign() -> None:
+    # the generator's batch conversion against quat_to_matrix row by row (noise off)
+    from throwopt.operator.synthetic import _arm, _quats
+
+    rng = np.random.default_rng(4)
+    q = rng.uniform([-1.0, -0.6, -1.4, 0.05], [3.2, 1.2, 2.0, 2.6], (500, 4))
+    _, _, upper, fore = _arm(q, OperatorSpec(), 0.4)
+    for rotations in (upper, fore):
+        quats = _quats(rotations)
+        assert quats[0, 0] >= 0.0
+        assert np.all(np.sum(quats[1:] * quats[:-1], axis=1) >= 0.0)
+        np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, atol=1e-15)
+        for rotation, quat in zip(rotations, quats, strict=True):
+            np.testing.assert_allclose(quat_to_matrix(quat), rotation, atol=1e-14)
 
 
 def test_still_start_and_truth_matches_the_recorded_hand() -> None:

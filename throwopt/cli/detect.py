@@ -13,9 +13,9 @@ plan would be made from), made at ``forecast.t_s`` (at or shortly after the star
 ``first_forecast_max_delay_s`` for the elbow to begin extending); ``refinements`` lists the
 later ones and ``baseline`` the constant-acceleration forecast made at the same moment as the
 first. ``actual`` is what the hand really did around the throw, read from the whole recording
-afterwards (:func:`throwopt.operator.intent.hand_motion`): its peak speed between the start and the end,
-and the direction of its displacement over the fast phase (the contiguous interval around the
-peak with speed >= half the peak).
+afterwards (:func:`throwopt.operator.handpeak.hand_motion`): its peak speed between the start and
+the end, and the direction of its displacement over the fast phase (the contiguous interval
+around the peak with speed >= half the peak).
 """
 
 from __future__ import annotations
@@ -26,23 +26,21 @@ import math
 from typing import Any
 
 from throwopt.jsonio import write_json
-from throwopt.operator.intent import (
-    FORECAST_METHODS,
-    DetectorConfig,
-    Forecast,
-    ThrowDetector,
-    ThrowEnded,
-    ThrowStarted,
-    hand_motion,
-    learn_forward_azimuth_deg,
-)
+from throwopt.operator.config import FORECAST_METHODS, DetectorConfig
+from throwopt.operator.events import ThrowEnded, ThrowStarted
+from throwopt.operator.forecast import Forecast
+from throwopt.operator.handpeak import hand_motion
+from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.recording import Recording, read_recording
+from throwopt.operator.retarget import learn_forward_azimuth_deg
 from throwopt.options import finite_float
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("detect", help="detect throws and forecast them in a recording")
-    parser.add_argument("recording", help="CSV recording (see DESIGN.md, recording format)")
+    parser.add_argument(
+        "recording", help="CSV recording (the recording format: the README's Contracts)"
+    )
     parser.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
     parser.add_argument(
         "--forward-azimuth-deg",

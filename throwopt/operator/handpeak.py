@@ -1,16 +1,17 @@
-"""The hand's peak speed, measured while the throw goes on.
+"""The hand's peak speed, measured: afterwards from a whole recording (:func:`hand_motion`, the
+truth a forecast is judged by), and while the throw goes on (:class:`PeakMeter`).
 
-The forecast (:mod:`throwopt.operator.intent`) says about 30 ms before the hand's peak how fast the
-operator is about to throw; on synthetic operators its speed is off by ~3.4 % (sd), which is
-most of what separates the assisted ball's speed from the intent. About 30 ms after the peak the
-peak itself can be *measured*, and the robot's release is still ~100 ms away: the teleop client
-then re-plans the running plan to that speed (``ClientConfig.replan``).
+The forecast (:mod:`throwopt.operator.forecast`) says about 30 ms before the hand's peak how
+fast the operator is about to throw; on synthetic operators its speed is off by ~3.4 % (sd),
+which is most of what separates the assisted ball's speed from the intent. About 30 ms after
+the peak the peak itself can be *measured*, and the robot's release is still ~100 ms away: the
+teleop client then re-plans the running plan to that speed (``ClientConfig.replan``).
 
 :class:`PeakMeter` measures it with the estimator an operator's peak speed is judged by
-(:func:`throwopt.operator.intent.hand_motion`: the speed of a centred least-squares cubic over +-25 ms of
-hand positions at each sample), causally: a sample's speed is computed once the samples 25 ms
-after it have arrived, and the peak is reported once a later sample's speed has fallen
-``drop_fraction`` below it. On the same samples it is the same number as ``hand_motion``'s
+(:func:`hand_motion`: the speed of a centred least-squares cubic over +-25 ms of hand positions
+at each sample), causally: a sample's speed is computed once the samples 25 ms after it have
+arrived, and the peak is reported once a later sample's speed has fallen ``drop_fraction``
+below it. On the same samples it is the same number as ``hand_motion``'s
 (``tests/test_handpeak.py`` checks it against that reference on synthetic throws).
 """
 
@@ -19,14 +20,119 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from throwopt.errors import ConfigError
-from throwopt.operator.intent import HAND_SPEED_DEGREE, HAND_SPEED_HALF_WINDOW_S, centred_speed_at
+from throwopt.operator.forecast.path import direction_deg
+from throwopt.operator.recording import Recording
 
-__all__ = ["PeakMeasured", "PeakMeter", "PeakMeterConfig"]
+__all__ = [
+    "HAND_SPEED_DEGREE",
+    "HAND_SPEED_HALF_WINDOW_S",
+    "HandMotion",
+    "PeakMeasured",
+    "PeakMeter",
+    "PeakMeterConfig",
+    "centred_speed_at",
+    "hand_motion",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class HandMotion:
+    """What the hand actually did around one throw, read from the whole recording.
+
+    Attributes:
+        peak_speed_mps: Peak hand speed [m/s] (centred local cubic fit, see :func:`hand_motion`).
+        t_peak_s: Its time [s].
+        azimuth_deg, elevation_deg: Direction of the hand's displacement over the fast phase
+            (the contiguous interval around the peak with speed >= half the peak) [deg].
+        fast_phase_s: That interval (start, end) [s].
+    """
+
+    peak_speed_mps: float
+    t_peak_s: float
+    azimuth_deg: float
+    elevation_deg: float
+    fast_phase_s: tuple[float, float] = field(default=(math.nan, math.nan))
+
+
+#: The hand-speed estimator of :func:`hand_motion` (what an operator's peak speed is measured by).
+HAND_SPEED_HALF_WINDOW_S = 0.025
+HAND_SPEED_DEGREE = 3
+
+
+def _centred_speed(
+    t: np.ndarray, pos: np.ndarray, half_window_s: float, degree: int = 2
+) -> np.ndarray:
+    """Speed at each sample from a least-squares polynomial of ``degree`` in time fitted to
+    the positions within ``half_window_s`` of it (where the window holds too few, the
+    ``degree + 1`` or so nearest samples); NaN where even those are too few."""
+    return np.array([centred_speed_at(t, pos, k, half_window_s, degree) for k in range(len(t))])
+
+
+def centred_speed_at(
+    t: np.ndarray, pos: np.ndarray, k: int, half_window_s: float, degree: int = 2
+) -> float:
+    """The speed at sample ``k`` of :func:`_centred_speed` (NaN where too few samples)."""
+    n = len(t)
+    m = np.abs(t - t[k]) <= half_window_s + 1e-9
+    if m.sum() < degree + 1:
+        half = (degree + 1) // 2
+        m = np.zeros(n, dtype=bool)
+        m[max(k - half, 0) : k + half + 1] = True
+    d = t[m] - t[k]
+    if d.size < degree + 1:
+        return math.nan
+    A = np.vander(d, degree + 1, increasing=True)
+    coef = np.linalg.lstsq(A, pos[m], rcond=None)[0]
+    return float(np.linalg.norm(coef[1]))
+
+
+def hand_motion(
+    recording: Recording,
+    start_s: float = -math.inf,
+    stop_s: float = math.inf,
+    *,
+    half_window_s: float = HAND_SPEED_HALF_WINDOW_S,
+    degree: int = HAND_SPEED_DEGREE,
+    fast_fraction: float = 0.5,
+) -> HandMotion:
+    """The hand's peak speed and fast-phase direction between ``start_s`` and ``stop_s`` [s].
+
+    The speed is that of a centred least-squares polynomial of ``degree`` in time over
+    ``half_window_s`` either side of each sample (default: a cubic over +-25 ms, a
+    Savitzky-Golay differentiator). Against the generator's noise-free truth on 80 seeds of 8
+    synthetic operators (seeds 1000-1079; 120-360 Hz, marker noise, jitter) its peak is off by
+    -1.6 % (mean) +- 1.4 % (sd); a quadratic over +-12.5 ms (three samples at 120 Hz) by
+    -3.7 +- 2.1 %. Occluded frames are bridged by linear interpolation of the hand
+    positions.
+    """
+    seen = ~np.isnan(recording.hand_m[:, 0])
+    t_all = recording.t_s
+    keep = seen & (t_all >= start_s - 0.05) & (t_all <= stop_s + 0.05)
+    t = t_all[keep]
+    pos = recording.hand_m[keep]
+    nan = math.nan
+    if t.size < degree + 1:
+        return HandMotion(nan, nan, nan, nan)
+    speed = _centred_speed(t, pos, half_window_s, degree)
+    inside = (t >= start_s) & (t <= stop_s) & np.isfinite(speed)
+    if not np.any(inside):
+        return HandMotion(nan, nan, nan, nan)
+    speed_in = np.where(inside, speed, -np.inf)
+    k = int(np.nanargmax(speed_in))
+    peak = float(speed[k])
+    lo = hi = k
+    while lo > 0 and speed[lo - 1] >= fast_fraction * peak:
+        lo -= 1
+    while hi < len(t) - 1 and speed[hi + 1] >= fast_fraction * peak:
+        hi += 1
+    d = pos[hi] - pos[lo]
+    az, el = direction_deg(float(d[0]), float(d[1]), float(d[2]))
+    return HandMotion(peak, float(t[k]), az, el, (float(t[lo]), float(t[hi])))
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,6 +1,6 @@
 """Mocap recordings: the CSV recording format and the per-frame value :class:`ArmFrame`.
 
-The format (``../shared/DESIGN.md``): one row per frame, header::
+The format (the README's Contracts, "Recording format"): one row per frame, header::
 
     t,shoulder_x,shoulder_y,shoulder_z,elbow_x,elbow_y,elbow_z,hand_x,hand_y,hand_z,
     ua_qw,ua_qx,ua_qy,ua_qz,fa_qw,fa_qx,fa_qy,fa_qz

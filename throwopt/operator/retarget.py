@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from throwopt.errors import RecordingError
 from throwopt.operator.recording import ArmFrame, Recording
@@ -43,7 +44,7 @@ __all__ = [
     "Retargeter",
     "is_rotation",
     "joint_angles_to_segments",
-    "matrix_to_quat",
+    "learn_forward_azimuth_deg",
     "quat_to_matrix",
 ]
 
@@ -53,7 +54,8 @@ SEGMENT_IN_LINK.setflags(write=False)
 
 
 def quat_to_matrix(quat_wxyz: object) -> np.ndarray:
-    """Rotation matrix of a quaternion (w, x, y, z); normalised first.
+    """Rotation matrix of a quaternion (w, x, y, z); normalised first (plain floats: the
+    retargeter calls it twice a frame, and scipy's ``Rotation`` takes ~9x as long for one).
 
     Raises:
         ValueError: a non-finite entry, or a norm too small for a direction (1e-9).
@@ -76,27 +78,6 @@ def quat_to_matrix(quat_wxyz: object) -> np.ndarray:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
     )
-
-
-def matrix_to_quat(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method)."""
-    m = np.asarray(rotation, dtype=float)
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    quat = np.array(q)
-    quat /= np.linalg.norm(quat)
-    return -quat if quat[0] < 0 else quat
 
 
 def _rx(a: float) -> np.ndarray:
@@ -244,6 +225,27 @@ def _mean_rotation(quats: np.ndarray) -> np.ndarray:
     ref = quats[0]
     aligned = np.where((quats @ ref)[:, None] < 0.0, -quats, quats)
     return quat_to_matrix(aligned.mean(axis=0))
+
+
+def learn_forward_azimuth_deg(recording: Recording, *, still_s: float = 1.0) -> float:
+    """The operator's forward direction [deg] from a still segment with the arm hanging.
+
+    With the arm hanging, the upper arm's segment z axis (x proximal->distal, y the elbow hinge)
+    points backwards (the forearm flexes forwards about +y): forward is its horizontal opposite.
+    Pass the result as ``DetectorConfig.forward_azimuth_deg``.
+    """
+    t = recording.t_s
+    if len(recording) == 0:
+        raise RecordingError("an empty recording has no still segment", path=recording.source)
+    keep = (t <= t[0] + still_s) & is_rotation(recording.ua_quat_wxyz)
+    if not np.any(keep):
+        raise RecordingError(
+            f"no upper-arm orientation in the first {still_s} s to learn the forward direction",
+            path=recording.source,
+        )
+    quats = _unit_rows(recording.ua_quat_wxyz[keep])[:, [1, 2, 3, 0]]  # scipy's x, y, z, w
+    backward = Rotation.from_quat(quats).as_matrix()[:, :, 2].sum(axis=0)
+    return math.degrees(math.atan2(-backward[1], -backward[0]))
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,8 +18,8 @@ not one clock (``random_throw`` leaves them at one clock).
 
 Truth (:class:`ThrowTruth`) is what the hand actually did, computed from the noise-free hand path
 sampled at 2 kHz: peak speed and its time, and the azimuth/elevation of the hand's displacement
-over the fast phase (speed >= half the peak), exactly as ``throwopt.operator.intent.hand_motion`` reads
-a recording.
+over the fast phase (speed >= half the peak), exactly as
+:func:`throwopt.operator.handpeak.hand_motion` reads a recording.
 
 Then the recording is degraded: timestamp jitter, Gaussian marker noise, a small random rotation
 on each quaternion, single-frame dropouts and occlusion bursts (NaN rows).
@@ -32,6 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from throwopt.operator.recording import Recording
 
@@ -159,6 +160,8 @@ def _joint_path(segments: list[Segment]) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def _rot(axis: int, angles: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) about the coordinate ``axis`` (0 x, 1 y, 2 z) by ``angles``
+    [rad] (scipy's ``Rotation.from_euler`` products take ~4x as long)."""
     c, s = np.cos(angles), np.sin(angles)
     out = np.zeros((len(angles), 3, 3))
     i, j = [(1, 2), (2, 0), (0, 1)][axis]
@@ -184,9 +187,9 @@ def _arm(q: np.ndarray, operator: OperatorSpec, azimuth_rad: float) -> tuple[np.
 
 
 def _quats(rotations: np.ndarray) -> np.ndarray:
-    from throwopt.operator.retarget import matrix_to_quat
-
-    quats = np.array([matrix_to_quat(m) for m in rotations])
+    """Unit quaternions (w, x, y, z) of the rotation matrices (n, 3, 3), w >= 0 at the first and
+    the sign continuous along the rows."""
+    quats = Rotation.from_matrix(rotations).as_quat(canonical=True)[:, [3, 0, 1, 2]]
     for k in range(1, len(quats)):  # keep the sign continuous, as the real files do
         if float(quats[k] @ quats[k - 1]) < 0.0:
             quats[k] = -quats[k]
@@ -254,6 +257,8 @@ def _sample(
 
 
 def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamilton product of (n, 4) quaternions (w, x, y, z), norms kept (scipy's
+    ``Rotation`` composition normalises and takes ~20x as long)."""
     w1, x1, y1, z1 = a.T
     w2, x2, y2, z2 = b.T
     return np.column_stack(

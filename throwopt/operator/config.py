@@ -1,0 +1,252 @@
+"""The throw detector's settings: the rules' thresholds, the marker gate, the velocity fit and
+the forecasts' parameters, in one frozen value (:class:`DetectorConfig`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from throwopt.errors import ConfigError
+
+__all__ = ["FORECAST_METHODS", "DetectorConfig"]
+
+#: The forecast variants (``DetectorConfig.forecast_method``).
+FORECAST_METHODS = ("chain", "arm", "grid")
+
+
+@dataclass(frozen=True, slots=True)
+class DetectorConfig:
+    """Thresholds and parameters of :class:`throwopt.operator.intent.ThrowDetector` (SI units;
+    the rule thresholds were tuned on synthetic seed 1 and the real pitches, the ``arm_*``
+    forecast on synthetic seeds 5 and 6, the ``chain_*`` settings on seeds 1 and 5
+    (``chain_max_rms_deg``: twice the p90 residual of seed 5); ``throwopt bench detect``
+    evaluates seeds 2 and 11-13).
+
+    Attributes:
+        min_forward_speed_mps: Start rule 1: the hand's forward velocity must exceed this [m/s].
+        min_start_speed_mps: Start rule 2: the hand speed must exceed this [m/s].
+        max_hand_ahead_of_elbow_m: Start rule 3: ``hand_x - elbow_x`` (forward frame) must be
+            below this [m]; 0 is the original rule "hand x < elbow x".
+        min_hand_height_m: Start rule 4: ``hand_z - shoulder_z`` must exceed this [m].
+        max_crossing_gap_s: Start rule 3 also holds when the hand was behind the elbow (and
+            raised) at its previous sample, at most this long ago [s]: the hand can pass the
+            elbow between two samples while its speed passes the threshold (an occlusion burst
+            at that moment, or 120 Hz), and then the four rules never hold on one frame and the
+            throw goes unseen. 0: the original rule only.
+        min_extension_xy_m: End rule 2: hand-elbow distance in the xy-plane above this [m].
+        max_end_speed_mps: End rule 3: hand speed below this [m/s].
+        max_throw_duration_s: A throw that has not ended after this long ends (``"timeout"``) [s].
+        min_rest_s: No new start within this time of the last end [s].
+        velocity_window_s: Length of the causal polynomial fit window for velocity [s].
+        min_fit_samples: Fewest samples in that window for an estimate (>= 4 for a quadratic).
+        max_marker_hold_s: An occluded elbow/shoulder is replaced by its last position for at
+            most this long [s].
+        max_marker_speed_mps: A marker that moved faster than this since its last sample [m/s]
+            (plus ``marker_noise_m``) is a glitch (a swapped or mislabelled marker, a corrupt
+            packet) and taken as occluded in that frame; a hand at 60 m/s is twice the fastest
+            pitch. Non-finite positions are occluded too.
+        marker_noise_m: The distance a marker may jump on top of that, for noise [m].
+        marker_jump_frames: After this many glitches of one marker in a row its position is
+            taken as it is (the marker really moved: a rigid body re-labelled, a new origin).
+            ``ThrowDetector.glitches`` counts the samples left out.
+        forward_azimuth_deg: Azimuth of the operator's forward direction in the recording frame
+            [deg] (0: the operator faces +x). See
+            :func:`throwopt.operator.retarget.learn_forward_azimuth_deg`.
+        fit_window_s: ``"grid"``: the speed estimates of this last stretch are fitted [s].
+        horizon_s: The forecast predicts this far ahead [s] (300 ms as in the original system).
+        refit_interval_s: Re-forecast at most this often while a throw lasts [s].
+        max_refits: At most this many refits per throw (they cover the time before the
+            predicted peak, when a plan can still use them; it also bounds the forecast frames'
+            share of the per-frame cost).
+        min_duration_s, max_duration_s, prior_duration_s: ``"grid"``: range and prior
+            (geometric centre) of the minimum-jerk duration ``T`` [s].
+        max_turn_deg: ``"grid"``: cap on the predicted path's turn over the horizon [deg].
+        fast_fraction: The fast phase is where speed >= this fraction of the peak.
+        forecast_method: ``"chain"`` (default: the robot's joint chain on one minimum-jerk
+            clock, ~20 us per forecast compiled, ~0.5 ms in numpy;
+            :mod:`throwopt.operator.forecast.chain`), ``"arm"`` (swing-twist coordinates on one
+            clock, ~1 ms; the chain's fallback, :mod:`throwopt.operator.forecast.arm`) or
+            ``"grid"`` (the hand's speed bell by a numpy grid search, ~350 us; the fallback of
+            both, :mod:`throwopt.operator.forecast.grid`).
+        grid_prior_weight: The grid variant's weight of the log-duration prior (relative to the
+            mean squared speed residual over the squared current speed).
+        arm_search_s: ``"arm"``: the anchor (largest elbow flexion) is sought this far back [s].
+        arm_pre_s: ``"arm"``: the fit starts this long before the anchor [s].
+        arm_min_duration_s, arm_max_duration_s: ``"arm"``: range of the clock's duration ``T``
+            [s].
+        arm_grid_size: ``"arm"``: grid points per axis (duration, phase).
+        arm_prior_duration_s, arm_log_duration_sigma: ``"arm"``: log-normal prior on ``T``
+            (geometric centre [s], standard deviation of ``ln T``).
+        arm_elbow_end_deg, arm_elbow_end_sigma_deg: ``"arm"``: prior on the elbow flexion the
+            extension ends at [deg] (mean, standard deviation).
+        arm_angle_sigma_rad: ``"arm"``: residual scale of the swing, twist and flexion [rad].
+        first_forecast_min_extension_deg: ``"chain"``, ``"arm"``: the first forecast waits
+            until the elbow has extended this much [deg] (0: forecast when the rules hold) ...
+        first_forecast_extension_window_s: ... from its largest flexion of this last stretch
+            [s] (a fast extension, not the wind-up's drift) ...
+        first_forecast_max_delay_s: ... but at most this long after the rules held [s].
+        chain_grid_size: ``"chain"``: coarse grid points per axis (duration, phase).
+        chain_zoom_steps: ``"chain"``: 7 x 7 zoom grids after the coarse one, each of a third
+            of the previous spacing.
+        chain_min_swing_deg: ``"chain"``: below this upper-arm swing since the anchor [deg]
+            the swing plane is undefined and the forward axis is used.
+        chain_max_rms_deg: ``"chain"``: the reliability criterion: a fit whose RMS residual
+            exceeds this [deg] falls back to the ``"arm"`` forecast.
+        chain_clocks: ``"chain"``: 1 (default): all four joints on one clock; 2: the shoulder's
+            pitch and roll on one clock, the yaw and elbow on another (proximal-to-distal
+            sequencing); 0: both fits, the two-clock one when the one-clock RMS residual
+            exceeds ``chain_two_clock_ratio`` times the two-clock one (about 1.6x the cost).
+        chain_two_clock_ratio: See ``chain_clocks`` (0).
+        compiled_forecast: Run the one-clock ``"chain"`` forecast and the baseline in the
+            compiled kernel (:mod:`throwopt.operator.forecast.kernel`: one C call each, about
+            10 us instead of ~0.5 ms; equal to the numpy reference to rounding). False, or no C
+            compiler on the machine: the numpy reference. Other methods and ``chain_clocks``
+            other than 1 always run in numpy.
+    """
+
+    min_forward_speed_mps: float = 0.0
+    min_start_speed_mps: float = 7.0
+    max_hand_ahead_of_elbow_m: float = 0.0
+    min_hand_height_m: float = 0.0
+    min_extension_xy_m: float = 0.12
+    max_end_speed_mps: float = 3.0
+    max_throw_duration_s: float = 1.5
+    min_rest_s: float = 0.3
+    velocity_window_s: float = 0.03
+    min_fit_samples: int = 4
+    max_marker_hold_s: float = 0.1
+    max_crossing_gap_s: float = 0.05
+    max_marker_speed_mps: float = 60.0
+    marker_noise_m: float = 0.02
+    marker_jump_frames: int = 12
+    forward_azimuth_deg: float = 0.0
+    fit_window_s: float = 0.1
+    horizon_s: float = 0.3
+    refit_interval_s: float = 0.01
+    max_refits: int = 3
+    min_duration_s: float = 0.08
+    max_duration_s: float = 0.5
+    prior_duration_s: float = 0.14
+    max_turn_deg: float = 150.0
+    fast_fraction: float = 0.5
+    forecast_method: str = "chain"
+    grid_prior_weight: float = 0.002
+    arm_search_s: float = 0.25
+    arm_pre_s: float = 0.02
+    arm_min_duration_s: float = 0.04
+    arm_max_duration_s: float = 0.4
+    arm_grid_size: int = 20
+    arm_prior_duration_s: float = 0.12
+    arm_log_duration_sigma: float = 1.0
+    arm_elbow_end_deg: float = 20.0
+    arm_elbow_end_sigma_deg: float = 15.0
+    arm_angle_sigma_rad: float = 0.02
+    first_forecast_min_extension_deg: float = 5.0
+    first_forecast_extension_window_s: float = 0.03
+    first_forecast_max_delay_s: float = 0.1
+    chain_grid_size: int = 12
+    chain_zoom_steps: int = 2
+    chain_min_swing_deg: float = 2.0
+    chain_max_rms_deg: float = 1.0
+    chain_clocks: int = 1
+    chain_two_clock_ratio: float = 1.15
+    compiled_forecast: bool = True
+
+    def __post_init__(self) -> None:
+        positive = (
+            "min_start_speed_mps",
+            "min_extension_xy_m",
+            "max_end_speed_mps",
+            "max_throw_duration_s",
+            "velocity_window_s",
+            "max_marker_hold_s",
+            "max_marker_speed_mps",
+            "marker_noise_m",
+            "fit_window_s",
+            "horizon_s",
+            "refit_interval_s",
+            "min_duration_s",
+            "prior_duration_s",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"DetectorConfig.{name}={value!r} must be a finite value > 0")
+        if not (isinstance(self.marker_jump_frames, int) and self.marker_jump_frames >= 1):
+            raise ConfigError(
+                f"DetectorConfig.marker_jump_frames={self.marker_jump_frames} must be an int >= 1"
+            )
+        if self.min_fit_samples < 4:
+            raise ConfigError(
+                f"DetectorConfig.min_fit_samples={self.min_fit_samples} must be >= 4 "
+                "(a quadratic fit needs 3 samples plus one for noise)"
+            )
+        if not self.max_duration_s > self.min_duration_s:
+            raise ConfigError(
+                f"DetectorConfig.max_duration_s={self.max_duration_s} must exceed "
+                f"min_duration_s={self.min_duration_s}"
+            )
+        if self.forecast_method not in FORECAST_METHODS:
+            raise ConfigError(
+                f"DetectorConfig.forecast_method={self.forecast_method!r}: expected one of "
+                f"{FORECAST_METHODS}"
+            )
+        for name in (
+            "arm_search_s",
+            "arm_min_duration_s",
+            "arm_prior_duration_s",
+            "arm_log_duration_sigma",
+            "arm_elbow_end_sigma_deg",
+            "arm_angle_sigma_rad",
+            "first_forecast_extension_window_s",
+        ):
+            value = getattr(self, name)
+            if not value > 0.0:
+                raise ConfigError(f"DetectorConfig.{name}={value!r} must be > 0")
+        if not self.arm_max_duration_s > self.arm_min_duration_s:
+            raise ConfigError(
+                f"DetectorConfig.arm_max_duration_s={self.arm_max_duration_s} must exceed "
+                f"arm_min_duration_s={self.arm_min_duration_s}"
+            )
+        if self.arm_grid_size < 4:
+            raise ConfigError(f"DetectorConfig.arm_grid_size={self.arm_grid_size} must be >= 4")
+        if self.chain_grid_size < 4:
+            raise ConfigError(f"DetectorConfig.chain_grid_size={self.chain_grid_size} must be >= 4")
+        if self.chain_zoom_steps < 0:
+            raise ConfigError(
+                f"DetectorConfig.chain_zoom_steps={self.chain_zoom_steps} must be >= 0"
+            )
+        if self.chain_clocks not in (0, 1, 2):
+            raise ConfigError(
+                f"DetectorConfig.chain_clocks={self.chain_clocks}: expected 1 (one clock), "
+                "2 (shoulder and yaw/elbow clocks) or 0 (the better of the two)"
+            )
+        if not self.chain_two_clock_ratio >= 1.0:
+            raise ConfigError(
+                f"DetectorConfig.chain_two_clock_ratio={self.chain_two_clock_ratio} must be >= 1"
+            )
+        if not self.chain_max_rms_deg > 0.0:
+            raise ConfigError(
+                f"DetectorConfig.chain_max_rms_deg={self.chain_max_rms_deg} must be > 0 deg"
+            )
+        if not 0.0 < self.chain_min_swing_deg < 90.0:
+            raise ConfigError(
+                f"DetectorConfig.chain_min_swing_deg={self.chain_min_swing_deg} not in (0, 90) deg"
+            )
+        if self.arm_pre_s < 0.0 or self.first_forecast_min_extension_deg < 0.0:
+            raise ConfigError(
+                "DetectorConfig.arm_pre_s and first_forecast_min_extension_deg must be >= 0"
+            )
+        if self.first_forecast_max_delay_s < 0.0:
+            raise ConfigError(
+                f"DetectorConfig.first_forecast_max_delay_s={self.first_forecast_max_delay_s} "
+                "must be >= 0"
+            )
+        if not 0.0 < self.fast_fraction < 1.0:
+            raise ConfigError(f"DetectorConfig.fast_fraction={self.fast_fraction} not in (0, 1)")
+        if self.min_rest_s < 0.0:
+            raise ConfigError(f"DetectorConfig.min_rest_s={self.min_rest_s} must be >= 0 s")
+        if not (math.isfinite(self.max_crossing_gap_s) and self.max_crossing_gap_s >= 0.0):
+            raise ConfigError(
+                f"DetectorConfig.max_crossing_gap_s={self.max_crossing_gap_s} must be >= 0 s"
+            )

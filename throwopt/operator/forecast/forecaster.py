@@ -1,0 +1,262 @@
+"""The forecasts of one detector: the method ``DetectorConfig.forecast_method`` names, with its
+fallbacks, the constant-acceleration baseline and the first forecast's wait for the elbow, on
+the detector's arm and history rings, in the compiled kernel where it can.
+
+The fallbacks: the ``"chain"`` forecast hands over to the ``"arm"`` forecast when its fit's RMS
+residual exceeds ``chain_max_rms_deg`` (the arm is not moving as one chain on one clock), and
+either hands over to the ``"grid"`` forecast when the arm samples cannot support it (too few,
+e.g. only the hand is seen); ``Forecast.method`` says which forecast was made.
+
+With the compiled kernel (``compiled_forecast``, and a C compiler on the machine) the one-clock
+chain forecast, the baseline and the elbow check run as one C call each; on the frame a first
+forecast may be due, the elbow check, the chain forecast and the baseline run in one call
+(:meth:`Forecaster.is_extension_started` keeps its results for :meth:`Forecaster.first` on the
+same frame). Otherwise the numpy reference runs (the same figures to ~1e-13).
+"""
+
+from __future__ import annotations
+
+import math
+
+from throwopt.operator.config import DetectorConfig
+from throwopt.operator.forecast.arm import ArmGrid, arm_forecast
+from throwopt.operator.forecast.baseline import baseline_forecast
+from throwopt.operator.forecast.chain import ChainGrid, chain_forecast
+from throwopt.operator.forecast.grid import grid_forecast
+from throwopt.operator.forecast.kernel import (
+    BoundKernel,
+    ForecastKernel,
+    kernel_parameters,
+    load_kernel,
+)
+from throwopt.operator.forecast.result import Forecast
+from throwopt.operator.recording import ArmFrame
+from throwopt.operator.ring import SampleRing
+
+__all__ = ["Forecaster"]
+
+
+class Forecaster:
+    """The forecasts on one detector's rings (see the module docstring).
+
+    Args:
+        config: The detector's settings.
+        arm: The arm ring, ``(t, shoulder xyz, elbow xyz, hand xyz)`` rows in the recording
+            frame (``backed``: the kernel reads it in place).
+        history: The history ring, ``(t, speed, v xyz, a xyz, p xyz)`` rows of the causal
+            estimates, recording frame (``backed``).
+    """
+
+    __slots__ = (
+        "_arm",
+        "_arm_grid",
+        "_bound",
+        "_chain_grid",
+        "_history",
+        "_max_chain_rms_rad",
+        "_prefetched",
+        "chain_rms_rad",
+        "config",
+        "is_chain_compiled",
+        "kernel",
+    )
+
+    def __init__(self, config: DetectorConfig, arm: SampleRing, history: SampleRing) -> None:
+        self.config = config
+        self._arm = arm
+        self._history = history
+        self._arm_grid = ArmGrid.from_config(config)
+        self._chain_grid = ChainGrid.from_config(config)
+        #: The loaded kernel (one per process), or None: the numpy reference.
+        self.kernel: ForecastKernel | None = load_kernel() if config.compiled_forecast else None
+        self._bound: BoundKernel | None = None
+        if self.kernel is not None and arm.data is not None and history.data is not None:
+            parameters = kernel_parameters(config, self._chain_grid)
+            self._bound = self.kernel.bind(arm.data, history.data, parameters)
+        #: Whether the chain forecast runs in the kernel (the default forecast, one clock).
+        self.is_chain_compiled = (
+            self._bound is not None
+            and config.forecast_method == "chain"
+            and config.chain_clocks == 1
+        )
+        # the first forecast frame's kernel results (time, chain status, baseline status),
+        # computed in one call and consumed by first() on the same frame
+        self._prefetched: tuple[float, int, int] | None = None
+        self._max_chain_rms_rad = math.radians(config.chain_max_rms_deg)
+        #: RMS residual of the last chain fit [rad] (NaN before the first).
+        self.chain_rms_rad = math.nan
+
+    @property
+    def bound_kernel(self) -> BoundKernel | None:
+        """The kernel's calls on these rings (None: the numpy reference runs)."""
+        return self._bound
+
+    def forecast(self, t_now: float) -> Forecast:
+        """The forecast of ``config.forecast_method`` (or its fallback) at ``t_now`` [s]."""
+        cfg = self.config
+        if cfg.forecast_method == "chain":
+            if self._bound is not None and self.is_chain_compiled:
+                chain = self._chain_compiled(self._bound, t_now)
+            else:
+                fit = chain_forecast(cfg, self._chain_grid, self._arm, self._history, t_now)
+                chain = None
+                if fit is not None:
+                    chain, self.chain_rms_rad = fit
+            if chain is not None and self.chain_rms_rad <= self._max_chain_rms_rad:
+                return chain
+            # the arm does not move as one chain on one clock: the swing-twist arm forecast
+            arm = arm_forecast(cfg, self._arm_grid, self._arm, self._history, t_now)
+            if arm is not None:
+                return arm
+            return chain if chain is not None else grid_forecast(cfg, self._history, t_now)
+        if cfg.forecast_method == "arm":
+            arm = arm_forecast(cfg, self._arm_grid, self._arm, self._history, t_now)
+            return arm if arm is not None else grid_forecast(cfg, self._history, t_now)
+        return grid_forecast(cfg, self._history, t_now)
+
+    def baseline(self, t_now: float) -> Forecast:
+        """The constant-acceleration baseline from the latest causal state at ``t_now`` [s]
+        (in the compiled kernel when it is loaded)."""
+        bound = self._bound
+        if bound is not None:
+            history = self._history
+            prefetched = self._prefetched
+            if prefetched is not None and prefetched[0] == t_now:
+                result = bound.last_baseline(prefetched[2])
+            else:
+                result = bound.baseline(t_now, history.head, history.count)
+            if result is not None:
+                return _baseline_of(t_now, result)
+        return baseline_forecast(self.config, self._history, t_now)
+
+    def first(self, t_now: float) -> tuple[Forecast, Forecast]:
+        """The first forecast of a throw and its baseline at ``t_now`` [s] (with the kernel:
+        both from one call, or from the elbow check's call on this frame)."""
+        bound = self._bound
+        if bound is not None and (self._prefetched is None or self._prefetched[0] != t_now):
+            # the chain forecast and the baseline in one call
+            arm, history = self._arm, self._history
+            _, chain_status, baseline_status = bound.first(
+                t_now,
+                arm.head,
+                arm.count,
+                history.head,
+                history.count,
+                chain=self.is_chain_compiled,
+            )
+            self._prefetched = (t_now, chain_status, baseline_status)
+        first = self.forecast(t_now)
+        baseline = self.baseline(t_now)
+        self._prefetched = None
+        return first, baseline
+
+    def is_extension_started(self, t_now: float, since_s: float, frame: ArmFrame) -> bool:
+        """Whether the elbow has extended by at least ``first_forecast_min_extension_deg``
+        from its largest flexion among the arm samples since ``since_s`` [s], at the frame of
+        ``t_now`` [s] (False when a marker of ``frame`` is occluded). With the kernel, the
+        same check in one call with the first forecast's chain fit and baseline, kept for
+        :meth:`first` on this frame when it passes."""
+        bound = self._bound
+        min_extension_deg = self.config.first_forecast_min_extension_deg
+        if bound is not None:
+            # the frame's flexion is the newest arm row's when the frame has all three markers
+            arm, history = self._arm, self._history
+            is_due, chain_status, baseline_status = bound.first(
+                t_now,
+                arm.head,
+                arm.count,
+                history.head,
+                history.count,
+                since_s=since_s,
+                min_extension_deg=min_extension_deg,
+                chain=self.is_chain_compiled,
+            )
+            if is_due:
+                self._prefetched = (t_now, chain_status, baseline_status)
+            return is_due
+        flexion = _flexion_deg(frame.shoulder_m, frame.elbow_m, frame.hand_m)
+        if flexion != flexion:  # a marker is occluded
+            return False
+        return _recent_max_flexion_deg(self._arm, since_s) - flexion >= min_extension_deg
+
+    def warm(self, t_now: float) -> tuple[Forecast, Forecast] | None:
+        """Run the first forecast's compiled code (one grid row per level) on the rings at
+        ``t_now`` [s] and build its forecasts (of no use: they bring the code and data of the
+        first forecast into the caches); None without the kernel or when the samples cannot
+        support a forecast. Changes no state."""
+        bound = self._bound
+        if bound is None:
+            return None
+        arm, history = self._arm, self._history
+        chain_status, baseline_status = bound.warm(
+            t_now, arm.head, arm.count, history.head, history.count
+        )
+        chain = bound.last_chain(chain_status)
+        baseline = bound.last_baseline(baseline_status)
+        if chain is None or baseline is None:
+            return None
+        return _chain_of(t_now, chain), _baseline_of(t_now, baseline)
+
+    def _chain_compiled(self, bound: BoundKernel, t_now: float) -> Forecast | None:
+        """:func:`throwopt.operator.forecast.chain.chain_forecast` (one clock) in the compiled
+        kernel (equal to the numpy reference to rounding, ``tests/test_forecast_kernel.py``)."""
+        prefetched = self._prefetched
+        if prefetched is not None and prefetched[0] == t_now:
+            result = bound.last_chain(prefetched[1])
+        else:
+            arm, history = self._arm, self._history
+            result = bound.chain(t_now, arm.head, arm.count, history.head, history.count)
+        if result is None:
+            return None
+        self.chain_rms_rad = result[0]
+        return _chain_of(t_now, result)
+
+
+def _chain_of(t_now: float, result: tuple[float, ...]) -> Forecast:
+    """The chain forecast of a kernel result ``(rms_rad, duration_s, peak_speed_mps, t_peak_s,
+    azimuth_deg, elevation_deg, n_samples)``."""
+    _, duration, peak, t_peak, azimuth, elevation, n_samples = result
+    return Forecast(
+        t_now, peak, t_peak, azimuth, elevation, "chain_min_jerk", duration, int(n_samples)
+    )
+
+
+def _baseline_of(t_now: float, result: tuple[float, float, float, float]) -> Forecast:
+    """The baseline of a kernel result ``(peak_speed_mps, t_peak_s, azimuth_deg,
+    elevation_deg)``."""
+    peak, t_peak, azimuth, elevation = result
+    return Forecast(t_now, peak, t_peak, azimuth, elevation, method="constant_acceleration")
+
+
+def _flexion_deg(
+    shoulder: tuple[float, float, float],
+    elbow: tuple[float, float, float],
+    hand: tuple[float, float, float],
+) -> float:
+    """Elbow flexion [deg]: the angle between the upper arm and the forearm (NaN if unknown)."""
+    ux, uy, uz = elbow[0] - shoulder[0], elbow[1] - shoulder[1], elbow[2] - shoulder[2]
+    fx, fy, fz = hand[0] - elbow[0], hand[1] - elbow[1], hand[2] - elbow[2]
+    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+    nf = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if not (nu > 1e-9 and nf > 1e-9):  # also False for NaN
+        return math.nan
+    c = (ux * fx + uy * fy + uz * fz) / (nu * nf)
+    return math.degrees(math.acos(min(max(c, -1.0), 1.0)))
+
+
+def _recent_max_flexion_deg(arm: SampleRing, since_s: float) -> float:
+    """The largest elbow flexion [deg] among the arm samples since ``since_s``."""
+    cols = arm.columns
+    best = -math.inf
+    for age in range(arm.count):
+        i = arm.index(age)
+        if cols[0][i] < since_s:
+            break
+        flexion = _flexion_deg(
+            (cols[1][i], cols[2][i], cols[3][i]),
+            (cols[4][i], cols[5][i], cols[6][i]),
+            (cols[7][i], cols[8][i], cols[9][i]),
+        )
+        if flexion > best:
+            best = flexion
+    return best
