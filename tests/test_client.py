@@ -8,14 +8,12 @@ import logging
 import math
 import threading
 import time
-import uuid
 
-import can
 import numpy as np
 import pytest
+from fixtures_bus import SimulatedMotorBus
 from plan_double import DoublePlannerPort, make_double_plan
 
-from throwopt.cli.simulate import LockstepMotors
 from throwopt.errors import ConfigError, StateError
 from throwopt.motors.driver import AK80Driver
 from throwopt.operator.intent import ThrowDetector
@@ -23,21 +21,16 @@ from throwopt.operator.recording import ArmFrame
 from throwopt.operator.retarget import Calibration, Retargeter
 from throwopt.operator.synthetic import random_operator, random_throw, synthesize_throw
 from throwopt.planner.result import PlanRequest, PlanStatus
-from throwopt.sim.motors import SimulatedMotors
+from throwopt.sim.lockstep import LockstepMotors
 from throwopt.sim.physics import ArmSimulator
 from throwopt.teleop.blend import BlendConfig
-from throwopt.teleop.client import (
-    ClientConfig,
-    FaultPolicy,
-    PlanOutcome,
-    QueueSource,
-    ReceivedFrame,
-    RecordingSource,
-    StartStatePredictor,
-    TeleopClient,
-    ThreadedPlannerPort,
-)
+from throwopt.teleop.client import TeleopClient
 from throwopt.teleop.clock import FakeClock, MonotonicClock
+from throwopt.teleop.config import ClientConfig, FaultPolicy
+from throwopt.teleop.inflight import PlanOutcome
+from throwopt.teleop.plannerport import ThreadedPlannerPort
+from throwopt.teleop.predictor import StartStatePredictor
+from throwopt.teleop.source import QueueSource, ReceivedFrame, RecordingSource
 from throwopt.teleop.speedmap import SpeedMap
 
 #: Seeds of operators no one tuned on (the detector was tuned on others).
@@ -85,14 +78,12 @@ def run_client(
         q0 = np.clip(q0 + arm_offset_rad, model.min_q_rad, model.max_q_rad)
     clock = FakeClock(t0)
     simulator = ArmSimulator(model, q0, t0_s=t0)
-    channel = f"test-client-{uuid.uuid4().hex}"
-    motor_bus = can.Bus(interface="virtual", channel=channel)
-    client_bus = can.Bus(interface="virtual", channel=channel)
+    rig = SimulatedMotorBus(
+        simulator, name="client", can_ids=model.arm.can_ids, models=model.actuators
+    )
     try:
-        motors = SimulatedMotors(
-            motor_bus, simulator, can_ids=model.arm.can_ids, models=model.actuators
-        )
-        sink = LockstepMotors(AK80Driver.for_robot(client_bus, model), motors)
+        motors = rig.motors
+        sink = LockstepMotors(AK80Driver.for_robot(rig.host_bus, model), motors)
         sink.enter_motor_mode()
         client = TeleopClient(
             model,
@@ -130,8 +121,7 @@ def run_client(
             simulator.advance(0.01 if is_grid else offsets[k + 1] - offset)
         held = [motors.held_command(i) for i in model.arm.can_ids]
     finally:
-        client_bus.shutdown()
-        motor_bus.shutdown()
+        rig.close()
     return client, reports, states, held
 
 
@@ -570,7 +560,7 @@ def test_a_command_stepping_beyond_the_velocity_limit_is_held_back(model, caplog
         client.blender.step = jumping
 
     assert "__slots__" not in vars(Blender)  # the injection needs an instance attribute
-    caplog.set_level(logging.WARNING, logger="throwopt.teleop.client")
+    caplog.set_level(logging.WARNING, logger="throwopt.teleop")
     client, reports, _, _ = run_client(model, recording, mode="manual", setup=setup)
     q = np.array([r.output.q_cmd_rad for r in reports])
     ratio = np.abs(np.diff(q, axis=0)) / (model.max_dq_rad_s * 0.01)
@@ -724,7 +714,7 @@ def test_a_blend_output_that_is_not_finite_is_never_sent(model, caplog) -> None:
         client.blender.step = broken
 
     assert "__slots__" not in vars(Blender)  # the injection needs an instance attribute
-    caplog.set_level(logging.WARNING, logger="throwopt.teleop.client")
+    caplog.set_level(logging.WARNING, logger="throwopt.teleop")
     client, reports, _, held = run_client(model, recording, mode="manual", setup=setup)
     assert client.counters.commands_not_finite == 2
     q = np.array([r.output.q_cmd_rad for r in reports])

@@ -13,15 +13,12 @@ from test_client import UNTUNED_SEEDS, recording_for, run_client
 from test_replan import SEED as REPLAN_SEED
 from test_replan import ReplanPort
 
+from throwopt.operator.events import ThrowStarted
 from throwopt.operator.handpeak import PeakMeasured
-from throwopt.operator.intent import ThrowStarted
-from throwopt.teleop.client import (
-    ClientConfig,
-    MocapLost,
-    MocapRestored,
-    PlanOutcome,
-    ReceivedFrame,
-)
+from throwopt.teleop.config import ClientConfig
+from throwopt.teleop.inflight import PlanOutcome
+from throwopt.teleop.intake import MocapLost, MocapRestored
+from throwopt.teleop.source import ReceivedFrame
 
 
 class _PausedStream:
@@ -91,7 +88,7 @@ def test_manual_control_holds_while_mocap_is_lost_and_follows_again_without_a_ju
     command holds where it was (it stayed frozen on the last target before, with nothing said),
     the loss is reported once, and when frames return the command goes to the operator's new
     pose at the manual rate limit."""
-    caplog.set_level(logging.INFO, logger="throwopt.teleop.client")
+    caplog.set_level(logging.INFO, logger="throwopt.teleop")
     recording = recording_for(UNTUNED_SEEDS[0])
     t0 = float(recording.t_s[0])
     client, reports, _, _ = run_client(
@@ -200,7 +197,7 @@ def test_frames_only_held_up_keep_the_throw_and_its_replan(model, caplog, hold_s
     throw was detected a second time while its plan ran (resetting the throw's state), or its
     peak was gone and the re-plan with it. Now the throw is kept: one throw, and the re-plan
     of the undelayed run, asked for as soon as the burst brings the peak."""
-    caplog.set_level(logging.INFO, logger="throwopt.teleop.client")
+    caplog.set_level(logging.INFO, logger="throwopt.teleop")
     recording = recording_for(REPLAN_SEED)
     t0 = float(recording.t_s[0])
     reference, _ = _replan_run(model, caplog)
@@ -240,7 +237,7 @@ def test_frames_missing_for_longer_than_the_timeout_forget_the_throw(model, capl
     """The same pause, its frames dropped (a bridge that stopped): frame time jumps by more
     than mocap_timeout_s, the throw under way is forgotten (no re-plan from half its frames),
     and the return says so."""
-    caplog.set_level(logging.INFO, logger="throwopt.teleop.client")
+    caplog.set_level(logging.INFO, logger="throwopt.teleop")
     recording = recording_for(REPLAN_SEED)
     hold_s = HOLDS_S[0]
     client, reports = _replan_run(model, caplog, source=_paused(recording, *hold_s))
@@ -263,7 +260,7 @@ def test_frames_missing_for_longer_than_the_timeout_forget_the_throw(model, capl
 def test_mocap_back_in_the_safe_state_does_not_say_manual_control_follows(model, caplog) -> None:
     """A motor fault, then the stream stops and comes back while the client is in its safe
     state: the return said "manual control follows the operator again"; it does not."""
-    caplog.set_level(logging.INFO, logger="throwopt.teleop.client")
+    caplog.set_level(logging.INFO, logger="throwopt.teleop")
     recording = recording_for(UNTUNED_SEEDS[0])
     t0 = float(recording.t_s[0])
     client, reports, _, _ = run_client(

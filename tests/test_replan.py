@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from test_client import recording_for, run_client
 
-from throwopt.cli.simulate import planner_for_latency
-from throwopt.operator.intent import hand_motion
+from throwopt.operator.handpeak import hand_motion
 from throwopt.planner.result import Plan, PlanRequest, PlanStatus
-from throwopt.teleop.client import PlanOutcome, PlanReply
+from throwopt.sim.lockstep import planner_for_latency
+from throwopt.teleop.inflight import PlanOutcome
+from throwopt.teleop.plannerport import PlanReply
 
 #: Operators no one tuned on, whose first forecast is off by more than replan_min_change.
 SEED = 7101

@@ -1,4 +1,5 @@
-"""The headless teleop client core: blending, the speed map, the plan check, the clock."""
+"""The headless teleop client core: the client and its parts (mocap intake, manual command,
+plan lifecycle, blending, step bound, safe state), the speed map, the plan check, the clock."""
 
 from __future__ import annotations
 

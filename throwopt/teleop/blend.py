@@ -31,25 +31,28 @@ command within the limit, keeping ``a1 = a0`` is always within it, and the set o
 (``BlendOutput.is_alpha_limited`` says when), so alpha may rise more slowly than its profile but
 the command never steps faster than ``velocity_margin * max_dq_rad_s``.
 
-The "seamless" figure is the peak commanded jerk during the two hand-overs, from the third
-difference of the commanded positions [rad/s^3] (:meth:`Blender.seamless_report`).
+Alpha's rise and its fall each follow an :class:`~throwopt.teleop.ramp.AlphaRamp`; the
+hand-back's ``q_auto`` is a :class:`~throwopt.teleop.handback.HandbackTrajectory`. The
+"seamless" figure is the peak commanded jerk during the two hand-overs, from the third difference
+of the commanded positions [rad/s^3] (:meth:`Blender.seamless_report`, kept by a
+:class:`~throwopt.teleop.seamless.SeamlessMeter`).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
-import ruckig
 
 from throwopt.errors import ConfigError, StateError
 from throwopt.motors.command import MotorCommand
 from throwopt.planner.result import Frames, Plan
+from throwopt.teleop.handback import Feedforward, HandbackTrajectory
+from throwopt.teleop.ramp import AlphaRamp
+from throwopt.teleop.seamless import SeamlessMeter, SeamlessReport
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -60,11 +63,7 @@ __all__ = [
     "BlendPhase",
     "Blender",
     "ManualTarget",
-    "SeamlessReport",
 ]
-
-#: A feed-forward model: (q [rad], dq [rad/s], ddq [rad/s^2]) -> joint torques [N m].
-Feedforward = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
 class BlendPhase(StrEnum):
@@ -230,98 +229,10 @@ class BlendOutput:
         )
 
 
-@dataclass(frozen=True, slots=True)
-class SeamlessReport:
-    """Peak commanded jerk during the hand-overs [rad/s^3] (third difference of ``q_cmd``).
-
-    Attributes:
-        entry_max_jerk_rad_s3: Into the plan: from engagement until alpha reached alpha_max
-            (plus the two ticks the third difference reaches over), per joint.
-        handback_max_jerk_rad_s3: Back to manual: from the plan's end until alpha is 0 again
-            (plus two ticks), per joint.
-        entry_ticks, handback_ticks: Ticks in each window.
-        handovers: Completed hand-backs.
-        alpha_limited_ticks: Ticks where alpha was held back by the velocity limit.
-    """
-
-    entry_max_jerk_rad_s3: np.ndarray
-    handback_max_jerk_rad_s3: np.ndarray
-    entry_ticks: int
-    handback_ticks: int
-    handovers: int
-    alpha_limited_ticks: int
-
-    @property
-    def max_jerk_rad_s3(self) -> float:
-        """The single "seamless" figure: the larger peak of the two windows [rad/s^3]."""
-        both = np.concatenate([self.entry_max_jerk_rad_s3, self.handback_max_jerk_rad_s3])
-        return float(both.max()) if both.size else 0.0
-
-
 def _readonly(values: np.ndarray) -> np.ndarray:
     array = np.array(values, dtype=float)
     array.setflags(write=False)
     return array
-
-
-class _ScalarProfile:
-    """alpha along an online 1-DoF Ruckig trajectory (state kept between ticks)."""
-
-    def __init__(self, period_s: float) -> None:
-        self._otg = ruckig.Ruckig(1, period_s)
-        self._inp = ruckig.InputParameter(1)
-        self._out = ruckig.OutputParameter(1)
-        self.period_s = period_s
-        self.value = 0.0
-        self.rate = 0.0
-        self.is_finished = True
-
-    def start(
-        self,
-        value: float,
-        rate: float,
-        target: float,
-        max_rate: float,
-        max_accel: float,
-        max_jerk: float,
-    ) -> None:
-        self._otg.reset()
-        self._inp.current_position = [value]
-        self._inp.current_velocity = [rate]
-        self._inp.current_acceleration = [0.0]
-        self._inp.target_position = [target]
-        self._inp.target_velocity = [0.0]
-        self._inp.target_acceleration = [0.0]
-        self._inp.max_velocity = [max_rate]
-        self._inp.max_acceleration = [max_accel]
-        self._inp.max_jerk = [max_jerk]
-        self.value = value
-        self.rate = rate
-        self.is_finished = False
-
-    def propose(self) -> tuple[float, float, bool]:
-        """The next tick's (value, rate, finished) without committing it."""
-        result = self._otg.update(self._inp, self._out)
-        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-            raise StateError(f"Ruckig failed on alpha ({result}) from {self.value} to target")
-        return (
-            float(self._out.new_position[0]),
-            float(self._out.new_velocity[0]),
-            result == ruckig.Result.Finished,
-        )
-
-    def commit(self, value: float, rate: float, finished: bool, *, is_exact: bool) -> None:
-        if is_exact:
-            self._out.pass_to_input(self._inp)
-        else:
-            # Held back by the velocity limit: restart Ruckig from where alpha really is.
-            self._otg.reset()
-            self._inp.current_position = [value]
-            self._inp.current_velocity = [rate]
-            self._inp.current_acceleration = [0.0]
-        self.value = value
-        self.rate = rate
-        self.is_finished = finished and is_exact
 
 
 class Blender:
@@ -346,30 +257,23 @@ class Blender:
         if not np.all(np.isfinite(self.max_dq_rad_s) & (self.max_dq_rad_s > 0)):
             raise ConfigError(f"max_dq_rad_s={self.max_dq_rad_s} must be finite and > 0 rad/s")
         self.dof = int(self.max_dq_rad_s.size)
-        self._feedforward = feedforward
         self._step_limit_rad = (
             self.config.velocity_margin * self.max_dq_rad_s * self.config.period_s
         )
         self._phase = BlendPhase.MANUAL
         self._plan: Plan | None = None
         self._start_s = 0.0
-        self._alpha = _ScalarProfile(self.config.period_s)
-        self._handback_otg = ruckig.Ruckig(self.dof, self.config.period_s)
-        self._handback_inp = ruckig.InputParameter(self.dof)
-        self._handback_out = ruckig.OutputParameter(self.dof)
-        self._handback_state: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._alpha = AlphaRamp(self.config.period_s)
+        self._handback = HandbackTrajectory(
+            self.config.handback_velocity_share * self.max_dq_rad_s,
+            max_accel_rad_s2=self.config.handback_max_accel_rad_s2,
+            max_jerk_rad_s3=self.config.handback_max_jerk_rad_s3,
+            period_s=self.config.period_s,
+            feedforward=feedforward,
+        )
         self._last: BlendOutput | None = None
         self._engage_pending = False
-        # seamless figures
-        self._history: deque[tuple[np.ndarray, str]] = deque(maxlen=4)
-        self._window_tail = 0
-        self._window = ""
-        self._entry_jerk = np.zeros(self.dof)
-        self._handback_jerk = np.zeros(self.dof)
-        self._entry_ticks = 0
-        self._handback_ticks = 0
-        self._handovers = 0
-        self._alpha_limited_ticks = 0
+        self._seamless = SeamlessMeter(self.dof, self.config.period_s)
 
     # ------------------------------------------------------------------ state
     @property
@@ -416,7 +320,7 @@ class Blender:
             c.rise_max_jerk_per_s3,
         )
         self._engage_pending = c.first_tick_manual
-        self._window = "entry"
+        self._seamless.begin_entry()
         logger.info(
             "plan engaged at %.3f s: %d frames, alpha_max %.2f", start_s, frames.count, c.alpha_max
         )
@@ -465,9 +369,9 @@ class Blender:
         self._plan = None
         self._alpha.value = 0.0
         self._alpha.rate = 0.0
-        self._handback_state = None
+        self._handback.reset()
         self._engage_pending = False
-        self._window = ""
+        self._seamless.close()
 
     # ------------------------------------------------------------------ the tick
     def step(self, now_s: float, manual: ManualTarget) -> BlendOutput:
@@ -528,15 +432,7 @@ class Blender:
             q0 = np.array(frames.q_rad[-1])
             dq0 = np.array(frames.dq_rad_s[-1])
         c = self.config
-        inp = self._handback_inp
-        self._handback_otg.reset()
-        inp.current_position = q0.tolist()
-        inp.current_velocity = dq0.tolist()
-        inp.current_acceleration = [0.0] * self.dof
-        inp.max_velocity = (c.handback_velocity_share * self.max_dq_rad_s).tolist()
-        inp.max_acceleration = [c.handback_max_accel_rad_s2] * self.dof
-        inp.max_jerk = [c.handback_max_jerk_rad_s3] * self.dof
-        self._handback_state = (q0, dq0, np.zeros(self.dof))
+        self._handback.start(q0, dq0)
         self._alpha.start(
             self._alpha.value,
             self._alpha.rate,
@@ -546,8 +442,7 @@ class Blender:
             c.fall_max_jerk_per_s3,
         )
         self._phase = BlendPhase.HANDBACK
-        self._window = "handback"
-        self._window_tail = 0
+        self._seamless.begin_handback()
         logger.info("plan finished; handing back to manual")
 
     def _auto_command(
@@ -563,28 +458,7 @@ class Blender:
                 np.array(frames.kd_nm_s_rad),
             )
         # hand-back: online Ruckig towards the live manual target
-        inp = self._handback_inp
-        max_v = np.asarray(inp.max_velocity)
-        inp.target_position = manual.q_rad.tolist()
-        inp.target_velocity = np.clip(manual.dq_rad_s, -0.9 * max_v, 0.9 * max_v).tolist()
-        inp.target_acceleration = [0.0] * self.dof
-        result = self._handback_otg.update(inp, self._handback_out)
-        if result in (ruckig.Result.Working, ruckig.Result.Finished):
-            q = np.array(self._handback_out.new_position)
-            dq = np.array(self._handback_out.new_velocity)
-            ddq = np.array(self._handback_out.new_acceleration)
-            self._handback_out.pass_to_input(inp)
-        else:  # keep the last state rather than jump; alpha still falls
-            logger.warning("Ruckig hand-back failed (%s); holding the auto command", result)
-            q = self._handback_state[0] if self._handback_state is not None else manual.q_rad
-            dq = np.zeros(self.dof)
-            ddq = np.zeros(self.dof)
-        self._handback_state = (q, dq, ddq)
-        tau = (
-            np.asarray(self._feedforward(q, dq, ddq), dtype=float)
-            if self._feedforward is not None
-            else np.zeros(self.dof)
-        )
+        q, dq, tau = self._handback.step(manual.q_rad, manual.dq_rad_s)
         return q, dq, tau, np.array(frames.kp_nm_rad), np.array(frames.kd_nm_s_rad)
 
     def _admissible_alpha(self, manual: ManualTarget, q_auto: np.ndarray) -> tuple[float, float]:
@@ -636,7 +510,7 @@ class Blender:
             rate = proposed_rate if not is_limited else (alpha - previous_alpha) / period
             self._alpha.commit(alpha, rate, finished, is_exact=not is_limited)
             if is_limited:
-                self._alpha_limited_ticks += 1
+                self._seamless.count_alpha_limited()
         phase = self._phase
         if phase is BlendPhase.HANDBACK and self._alpha.is_finished and alpha <= 1e-12:
             self._finish_handback()
@@ -685,50 +559,18 @@ class Blender:
         self._plan = None
         self._alpha.value = 0.0
         self._alpha.rate = 0.0
-        self._handback_state = None
-        self._handovers += 1
-        self._window_tail = 3  # the third difference still sees the hand-back for 2 more ticks
+        self._handback.reset()
+        self._seamless.end_handback()
         logger.info("handed back to manual")
 
     def _record(self, out: BlendOutput) -> None:
-        if self._window == "entry" and out.phase is BlendPhase.AUTO:
-            label = "entry"
-            if out.alpha >= self.config.alpha_max - 1e-9 and not self._engage_pending:
-                self._window = "entry_tail"
-                self._window_tail = 2
-        elif self._window == "entry_tail":
-            label = "entry"
-            self._window_tail -= 1
-            if self._window_tail <= 0:
-                self._window = ""
-        elif out.phase is BlendPhase.HANDBACK:
-            label = "handback"
-        elif self._window == "handback" and self._window_tail > 0:
-            label = "handback"
-            self._window_tail -= 1
-            if self._window_tail <= 1:
-                self._window = ""
-        else:
-            label = ""
-        self._history.append((out.q_cmd_rad, label))
-        if len(self._history) < 4 or not label:
-            return
-        q = [entry[0] for entry in self._history]
-        jerk = np.abs(q[3] - 3.0 * q[2] + 3.0 * q[1] - q[0]) / self.config.period_s**3
-        if label == "entry":
-            self._entry_jerk = np.maximum(self._entry_jerk, jerk)
-            self._entry_ticks += 1
-        else:
-            self._handback_jerk = np.maximum(self._handback_jerk, jerk)
-            self._handback_ticks += 1
+        self._seamless.record(
+            out.q_cmd_rad,
+            is_auto=out.phase is BlendPhase.AUTO,
+            is_handback=out.phase is BlendPhase.HANDBACK,
+            is_alpha_full=(out.alpha >= self.config.alpha_max - 1e-9 and not self._engage_pending),
+        )
 
     def seamless_report(self) -> SeamlessReport:
         """The peak commanded jerk during hand-overs so far (see :class:`SeamlessReport`)."""
-        return SeamlessReport(
-            entry_max_jerk_rad_s3=_readonly(self._entry_jerk),
-            handback_max_jerk_rad_s3=_readonly(self._handback_jerk),
-            entry_ticks=self._entry_ticks,
-            handback_ticks=self._handback_ticks,
-            handovers=self._handovers,
-            alpha_limited_ticks=self._alpha_limited_ticks,
-        )
+        return self._seamless.report()

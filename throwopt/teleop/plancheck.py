@@ -1,9 +1,10 @@
 """The client's own check of a plan before it runs.
 
 The teleop client does not trust the planner: every plan is verified against the client's own
-copy of the limits (its :class:`~throwopt.robot.model.RobotModel` and the AK80 codec tables) before a
-single frame reaches the motors. A plan that fails is rejected with the reason and the arm stays
-manual. The check is a pure function: :func:`check_plan` ``(plan, model, ...) -> PlanCheck``.
+copy of the limits (its :class:`~throwopt.robot.model.RobotModel` and the AK80 codec tables)
+before a single frame reaches the motors. A plan that fails is rejected with the reason and the
+arm stays manual. The check is a pure function:
+:func:`check_plan` ``(plan, model, ...) -> PlanCheck``.
 
 What is checked, in order (the first failure is the reason):
 

@@ -14,8 +14,9 @@ modes, then limits it to what the envelope says is reachable in that direction:
     reach in that direction, the slowest still a useful share of it. Linear in hand speed.
 
 Then the **clip** against a ceiling (the envelope is injected: a callable or
-:func:`throwopt.planner.reach.envelope_from_table`). With ``clip="soft"`` (the default) speeds above ``knee * ceiling``
-bend smoothly (value and slope continuous) towards the ceiling and never reach it;
+:func:`throwopt.planner.reach.envelope_from_table`). With ``clip="soft"`` (the default) speeds
+above ``knee * ceiling`` bend smoothly (value and slope continuous) towards the ceiling and never
+reach it;
 ``clip="hard"`` is ``min(speed, ceiling)``. Finally the speed is at least ``min_speed_mps``.
 
 The ceiling is ``margin`` times the envelope's **lowest** speed over all directions
