@@ -18,7 +18,7 @@ from throwopt.net.transport import mocap_key
 from throwopt.net.wire import decode_arm_frame
 from throwopt.operator.recording import HEADER, ArmFrame, Recording, read_recording, write_recording
 from throwopt.services.bridge import MocapBridge
-from throwopt.services.teleop import ZenohMocapSource, synthetic_recording
+from throwopt.services.mocap import ZenohMocapSource, synthetic_recording
 from throwopt.teleop.clock import FakeClock, MonotonicClock
 
 pytestmark = pytest.mark.timeout(90)
@@ -88,12 +88,13 @@ def test_bridge_process_publishes_a_recording(tmp_path):
     port = free_port()
     listener = session(listen=[endpoint(port)])
     frames: list[ArmFrame] = []
+    operators: set[str] = set()  # asserted by the test: an assert in the callback cannot fail it
     lock = threading.Lock()
 
     def on_sample(sample) -> None:
         operator, frame = decode_arm_frame(sample.payload.to_bytes())
-        assert operator == "bob"
         with lock:
+            operators.add(operator)
             frames.append(frame)
 
     subscriber = listener.declare_subscriber(mocap_key("bob"), on_sample)
@@ -119,6 +120,7 @@ def test_bridge_process_publishes_a_recording(tmp_path):
             assert stopped["published"] >= len(frames) > 100
         with lock:
             times = np.array([f.t_s for f in frames])
+            assert operators == {"bob"}, operators
         assert np.all(np.diff(times) > 0), "frames out of order"
     finally:
         subscriber.undeclare()

@@ -29,8 +29,8 @@ from throwopt.net.transport import mocap_key
 from throwopt.net.wire import decode_arm_frame
 from throwopt.operator.recording import ArmFrame
 from throwopt.services.natnet import FrameClock, NatNetSource, RigidBodyIds
-from throwopt.teleop.client import ReceivedFrame
 from throwopt.teleop.clock import MonotonicClock
+from throwopt.teleop.source import ReceivedFrame
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -137,13 +137,6 @@ def _collect(source: NatNetSource, clock: MonotonicClock, count: int) -> list[Re
     return received
 
 
-def _closed_udp_port() -> int:
-    """A UDP port on 127.0.0.1 with nothing listening (free now)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
 def _natnet_threads(before: set[threading.Thread]) -> list[threading.Thread]:
     return [
         t
@@ -247,7 +240,7 @@ def test_untracked_or_missing_bodies_give_nan_segments_and_the_source_keeps_goin
 
 
 def test_no_server_is_a_clear_error_within_the_timeout(no_leaks):
-    port = _closed_udp_port()
+    port = free_port(socket.SOCK_DGRAM)  # nothing listens on it
     clock = MonotonicClock()
     start = time.monotonic()
     with pytest.raises(ConfigError) as raised:
@@ -262,7 +255,7 @@ def test_no_server_is_a_clear_error_within_the_timeout(no_leaks):
 def test_a_local_address_not_on_this_machine_is_a_clear_error(no_leaks):
     # 192.0.2.1 (TEST-NET-1) is no address of this machine: natnet cannot bind its command
     # socket to it (nothing is sent anywhere); its data socket, already open, must be closed
-    port = _closed_udp_port()
+    port = free_port(socket.SOCK_DGRAM)  # nothing listens on it
     with pytest.raises(ConfigError, match=f"cannot connect to the NatNet server 127.0.0.1:{port}"):
         NatNetSource(MonotonicClock(), local_address="192.0.2.1", command_port=port)
 
@@ -407,7 +400,7 @@ def test_bridge_process_publishes_natnet_frames_on_zenoh(fake):
 def test_bridge_without_a_server_exits_with_a_clear_error(no_leaks, capsys):
     from throwopt.cli import main
 
-    port = _closed_udp_port()
+    port = free_port(socket.SOCK_DGRAM)  # nothing listens on it
     code = main(
         [
             "bridge",

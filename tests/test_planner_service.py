@@ -3,15 +3,12 @@ planner, load, two processes on one key, graceful shutdown, and the real planner
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import importlib.util
 import json
 import threading
 import time
-from collections.abc import Callable, Iterator
-from typing import Any
 
 import numpy as np
 import pytest
@@ -22,11 +19,15 @@ from service_doubles import (
     RAISING_AZIMUTH_DEG,
     TIMEOUT_AZIMUTH_DEG,
     FakePlanner,
+    ServedPlanner,
+    ServiceProcess,
     endpoint,
     free_port,
+    in_process_planner,
     planner_process,
     poll,
     session,
+    wait_until_served,
 )
 from test_wire import MALFORMED
 
@@ -41,26 +42,11 @@ REQUEST = PlanRequest(azimuth_deg=10.0, elevation_deg=25.0, speed_mps=4.0)
 READY_TIMEOUT_S = 60.0
 
 
-def _wait_until_served(planner: ZenohPlanner, timeout_s: float = 20.0) -> None:
-    ok = poll(lambda: planner.plan(REQUEST, timeout_s=0.5).status.is_usable, timeout_s=timeout_s)
-    assert ok, "the planner service never answered a valid request"
-
-
 @pytest.fixture
-def service():
-    port = free_port()
-    process = planner_process(port)
-    try:
-        process.wait_event("ready", READY_TIMEOUT_S)
-        zsession = session(connect=[endpoint(port)])
-        try:
-            planner = ZenohPlanner(zsession, timeout_s=0.5)
-            _wait_until_served(planner)
-            yield process, zsession, planner
-        finally:
-            zsession.close()
-    finally:
-        process.kill()
+def service(planner_service: ServedPlanner) -> tuple[ServiceProcess, zenoh.Session, ZenohPlanner]:
+    """The fake planner's service process, a session connected to it and a planner on that."""
+    zsession = planner_service.session
+    return planner_service.process, zsession, ZenohPlanner(zsession, timeout_s=0.5)
 
 
 def _raw_query(zsession: zenoh.Session, payload: bytes | None, timeout_s: float = 2.0):
@@ -125,7 +111,7 @@ def test_slow_planner_misses_the_deadline_cleanly():
         zsession = session(connect=[endpoint(port)])
         try:
             planner = ZenohPlanner(zsession)
-            _wait_until_served(planner)
+            wait_until_served(planner)
             late = []
             for _ in range(5):
                 start = time.perf_counter()
@@ -201,7 +187,7 @@ def test_several_clients_and_threads_lose_no_replies():
         try:
             planners = [ZenohPlanner(s, timeout_s=1.0) for s in sessions]
             for planner in planners:
-                _wait_until_served(planner)
+                wait_until_served(planner)
             # 3 clients x 2 threads, each a query every 20 ms (300 queries/s in all)
             paced = _load(planners, 2, 50, 0.020)
             print(f"load paced: 3 sessions x 2 threads x 50 queries at 50 Hz, roundtrip_ms {paced}")
@@ -226,7 +212,7 @@ def test_two_planner_processes_serve_one_key():
         zsession = session(connect=[endpoint(p) for p in ports])
         try:
             planner = ZenohPlanner(zsession, timeout_s=1.0)
-            _wait_until_served(planner)
+            wait_until_served(planner)
 
             def both_answer() -> set[str]:
                 replies = list(
@@ -359,7 +345,7 @@ def test_sigterm_stops_gracefully():
         zsession = session(connect=[endpoint(port)])
         try:
             planner = ZenohPlanner(zsession, timeout_s=0.5)
-            _wait_until_served(planner)
+            wait_until_served(planner)
         finally:
             zsession.close()
         assert process.terminate() == 0
@@ -419,32 +405,6 @@ def test_real_planner_over_zenoh_matches_a_local_solve():
             zsession.close()
 
 
-@contextlib.contextmanager
-def _in_process_service(
-    factory: Callable[[], object], **options: object
-) -> Iterator[tuple[Any, zenoh.Session]]:
-    """A ``PlannerService`` of ``factory``'s planners (no warm-up) in this process, on a
-    loopback session of its own, and a client session connected to it; stopped and closed
-    after (``stop`` may have been called already)."""
-    from throwopt.services.planner import PlannerService
-
-    port = free_port()
-    server = session(listen=[endpoint(port)])
-    try:
-        client = session(connect=[endpoint(port)])
-        try:
-            service = PlannerService(server, factory, warm_up=False, **options)  # type: ignore[arg-type]
-            service.start()
-            try:
-                yield service, client
-            finally:
-                service.stop()
-        finally:
-            client.close()
-    finally:
-        server.close()
-
-
 class _RecordingSlowPlanner(FakePlanner):
     """FakePlanner that takes ``solve_s`` per solve and records the budgets it was given."""
 
@@ -463,11 +423,11 @@ def test_the_planner_gets_what_is_left_of_the_request_deadline():
     """timeout_ms is the querier's whole budget: the solver gets it less the queue wait and the
     reply margin, and a request that waited it out is answered planner_timeout at once."""
     budgets: list[float | None] = []
-    with _in_process_service(
+    with in_process_planner(
         lambda: _RecordingSlowPlanner(0.15, budgets), workers=1, reply_margin_ms=3.0
     ) as (_, client):
         planner = ZenohPlanner(client, timeout_s=1.0)
-        _wait_until_served(planner)
+        wait_until_served(planner)
         budgets.clear()
         first = dataclasses.replace(REQUEST, timeout_ms=400.0)
         second = dataclasses.replace(REQUEST, azimuth_deg=11.0, timeout_ms=40.0)
@@ -528,8 +488,8 @@ def test_a_service_on_the_work_clock_plans_as_the_in_process_work_planner():
     """``serve planner --budget-clock work`` (the demo's experiment): the same plan as
     ``throwopt evaluate``'s in-process planner on its work clock, for a hard mid-throw start
     with a 10 ms budget, whatever the machine's stalls."""
-    from throwopt.cli.simulate import planner_for_latency
     from throwopt.robot.model import load_model
+    from throwopt.sim.lockstep import planner_for_latency
 
     request = PlanRequest(
         -1.9, -35.656, 5.782, (3.0215, 0.3092, -0.0136, 1.8477), (-1.2325, -0.5215, 0.11, -4.311)
@@ -590,9 +550,9 @@ def test_long_requests_cannot_hold_every_worker():
     workers - 1 workers now solve long requests; the short ones go first."""
     started: list[PlanRequest] = []
     factory = functools.partial(_LongWithoutDeadlinePlanner, 1.0, started)
-    with _in_process_service(factory, workers=2) as (_, client):
+    with in_process_planner(factory, workers=2) as (_, client):
         planner = ZenohPlanner(client, timeout_s=1.0)
-        _wait_until_served(planner)
+        wait_until_served(planner)
         started.clear()
         long_replies: list = []
         longs = [
@@ -620,9 +580,9 @@ def test_long_requests_cannot_hold_every_worker():
 
 
 def test_lanes_take_short_requests_first_and_bound_the_long_ones():
-    from throwopt.services.planner import _Lanes
+    from throwopt.services.lanes import RequestLanes
 
-    lanes = _Lanes(capacity=2, long_workers=1, long_request_ms=1000.0)
+    lanes = RequestLanes(capacity=2, long_workers=1, long_request_ms=1000.0)
     long_a = (None, dataclasses.replace(REQUEST, azimuth_deg=1.0), 0.0)
     long_b = (None, dataclasses.replace(REQUEST, azimuth_deg=2.0, timeout_ms=1000.1), 0.0)
     long_c = (None, dataclasses.replace(REQUEST, azimuth_deg=4.0), 0.0)
@@ -652,8 +612,8 @@ def test_a_solve_still_running_at_stop_is_answered_shutting_down():
     started: list[PlanRequest] = []
     replies: list = []
     factory = functools.partial(_LongWithoutDeadlinePlanner, 1.5, started)
-    with _in_process_service(factory, workers=1) as (service, client):
-        _wait_until_served(ZenohPlanner(client, timeout_s=1.0))
+    with in_process_planner(factory, workers=1) as (service, client):
+        wait_until_served(ZenohPlanner(client, timeout_s=1.0))
         started.clear()
         asking = threading.Thread(target=_ask_without_deadline, args=(client, REQUEST, replies))
         asking.start()
@@ -718,9 +678,9 @@ class _NotAPlanPlanner(FakePlanner):
 
 
 def test_a_planner_answer_that_is_not_a_plan_is_internal_and_the_worker_lives():
-    with _in_process_service(_NotAPlanPlanner, workers=1) as (service, client):
+    with in_process_planner(_NotAPlanPlanner, workers=1) as (service, client):
         planner = ZenohPlanner(client, timeout_s=1.0)
-        _wait_until_served(planner)
+        wait_until_served(planner)
         odd = planner.plan(dataclasses.replace(REQUEST, azimuth_deg=99.0), timeout_s=1.0)
         assert odd.status is PlanStatus.FAILED and "internal" in odd.message, odd.message
         # the one worker still serves

@@ -6,7 +6,6 @@ import logging
 import threading
 import uuid
 
-import can
 import numpy as np
 import pytest
 from service_doubles import ServiceProcess, endpoint, free_port, planner_process, poll, session
@@ -15,17 +14,15 @@ from throwopt.motors.driver import AK80Driver
 from throwopt.net.transport import status_key, telemetry_key
 from throwopt.net.wire import decode_status, decode_telemetry
 from throwopt.robot.model import load_model
-from throwopt.services.teleop import (
-    SimulatedArm,
-    TelemetryPublisher,
-    TeleopService,
-    build_client,
-    synthetic_recording,
-)
+from throwopt.services.arm import SimulatedArm
+from throwopt.services.mocap import synthetic_recording
+from throwopt.services.telemetry import TelemetryPublisher
+from throwopt.services.teleop import TeleopService, build_client
 from throwopt.sim.motors import SimulatedMotors
 from throwopt.sim.physics import ArmSimulator
-from throwopt.teleop.client import ClientConfig, FaultPolicy, RecordingSource
 from throwopt.teleop.clock import MonotonicClock
+from throwopt.teleop.config import ClientConfig, FaultPolicy
+from throwopt.teleop.source import RecordingSource
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -123,15 +120,14 @@ def test_planner_killed_mid_run_client_stays_manual_and_uses_it_again_when_back(
 
 @pytest.mark.parametrize("fault", ["silent", "error"])
 @pytest.mark.parametrize("policy", [FaultPolicy.HOLD, FaultPolicy.EXIT])
-def test_motor_fault_brings_the_client_to_its_safe_state(fault, policy, caplog):
+def test_motor_fault_brings_the_client_to_its_safe_state(
+    fault, policy, caplog, simulated_motor_bus
+):
     caplog.set_level(logging.ERROR, logger="throwopt.teleop.client")
     model = load_model()
     port = free_port()
     service_session = session(listen=[endpoint(port)])
     observer = session(connect=[endpoint(port)])
-    channel = f"test-teleop-{uuid.uuid4().hex}"
-    client_bus = can.Bus(interface="virtual", channel=channel)
-    motor_bus = can.Bus(interface="virtual", channel=channel)
     name = f"fault-{fault}-{policy.value}"
     telemetry = Telemetry(observer, name)
     publisher = TelemetryPublisher(service_session, name)
@@ -139,13 +135,14 @@ def test_motor_fault_brings_the_client_to_its_safe_state(fault, policy, caplog):
         clock = MonotonicClock()
         q0 = np.clip(np.zeros(4), model.min_q_rad, model.max_q_rad)
         simulator = ArmSimulator(model, q0, with_ball=True)
-        motors = SimulatedMotors(
-            motor_bus,
+        rig = simulated_motor_bus(
             simulator,
+            name="teleop",
             can_ids=model.arm.can_ids,
             models=[a or "AK80-9" for a in model.actuators],
         )
-        arm = SimulatedArm(AK80Driver.for_robot(client_bus, model), motors, simulator, clock)
+        motors = rig.motors
+        arm = SimulatedArm(AK80Driver.for_robot(rig.host_bus, model), motors, simulator, clock)
         arm.enter_motor_mode()
         recording = synthetic_recording(1, 3.0)
         client = build_client(
@@ -212,8 +209,6 @@ def test_motor_fault_brings_the_client_to_its_safe_state(fault, policy, caplog):
     finally:
         telemetry.close()
         publisher.close()
-        client_bus.shutdown()
-        motor_bus.shutdown()
         observer.close()
         service_session.close()
 
@@ -289,7 +284,7 @@ def test_bad_options_are_refused_with_what_is_wrong(extra, words, capsys) -> Non
 
 
 def test_the_synthetic_source_makes_its_throws_as_the_clock_reaches_them() -> None:
-    from throwopt.services.teleop import SyntheticSource
+    from throwopt.services.mocap import SyntheticSource
 
     source = SyntheticSource(5, start_s=100.0)
     reference = synthetic_recording(5, 12.0)
@@ -381,7 +376,9 @@ class _GatedSource:
         return frames if self.is_open.is_set() else []
 
 
-def test_a_lost_mocap_stream_is_reported_and_a_late_monitor_learns_the_state():
+def test_a_lost_mocap_stream_is_reported_and_a_late_monitor_learns_the_state(
+    simulated_motor_bus,
+):
     """The mocap stream stops while the client runs and comes back: telemetry says
     ``mocap_lost`` then ``mocap_restored``, the status says ``mocap: lost`` then ``ok``, the
     command holds meanwhile and steps within the manual rate limit when the operator is back.
@@ -390,9 +387,6 @@ def test_a_lost_mocap_stream_is_reported_and_a_late_monitor_learns_the_state():
     port = free_port()
     service_session = session(listen=[endpoint(port)])
     observer = session(connect=[endpoint(port)])
-    channel = f"test-teleop-{uuid.uuid4().hex}"
-    client_bus = can.Bus(interface="virtual", channel=channel)
-    motor_bus = can.Bus(interface="virtual", channel=channel)
     name = f"mocap-{uuid.uuid4().hex[:6]}"
     telemetry = Telemetry(observer, name)
     publisher = TelemetryPublisher(service_session, name)
@@ -401,13 +395,14 @@ def test_a_lost_mocap_stream_is_reported_and_a_late_monitor_learns_the_state():
         clock = MonotonicClock()
         q0 = np.clip(np.zeros(4), model.min_q_rad, model.max_q_rad)
         simulator = ArmSimulator(model, q0, with_ball=True)
-        motors = SimulatedMotors(
-            motor_bus,
+        rig = simulated_motor_bus(
             simulator,
+            name="teleop",
             can_ids=model.arm.can_ids,
             models=[a or "AK80-9" for a in model.actuators],
         )
-        arm = SimulatedArm(AK80Driver.for_robot(client_bus, model), motors, simulator, clock)
+        motors = rig.motors
+        arm = SimulatedArm(AK80Driver.for_robot(rig.host_bus, model), motors, simulator, clock)
         arm.enter_motor_mode()
         source = _GatedSource(RecordingSource(synthetic_recording(1, 60.0), start_s=clock.now_s()))
         client = build_client(
@@ -472,7 +467,5 @@ def test_a_lost_mocap_stream_is_reported_and_a_late_monitor_learns_the_state():
             if monitor is not None:
                 monitor.close()
         publisher.close()
-        client_bus.shutdown()
-        motor_bus.shutdown()
         observer.close()
         service_session.close()

@@ -6,6 +6,7 @@ import argparse
 import json
 
 import pytest
+import zenoh
 from service_doubles import endpoint, free_port, planner_process, poll, session
 
 from throwopt.errors import ConfigError
@@ -119,6 +120,47 @@ def test_a_config_file_that_names_zenohs_default_listen_endpoints_keeps_them(tmp
         '{ mode: "peer", // listen: { endpoints: [...] }\n metadata: { n: "listen: no" } }'
     )
     assert listen_endpoints(SessionSettings(config_path=str(quiet))) == []
+
+
+def test_a_listen_key_under_another_section_is_not_the_files_listen_endpoints(tmp_path) -> None:
+    """Only the top-level ``listen/endpoints`` are the file's listen endpoints: a ``listen``
+    key inside ``scouting`` (the multicast listener switch) sets none, so the session listens on
+    no interface, not on Zenoh's default of every one."""
+    path = tmp_path / "scouting.json5"
+    path.write_text('{ mode: "peer", scouting: { multicast: { listen: false } } }')
+    settings = SessionSettings(config_path=str(path))
+    config = build_config(settings)
+    assert _get(config, "listen/endpoints") == []
+    assert _get(config, "scouting/multicast/listen") is False
+    assert listen_endpoints(settings) == []
+    assert _listening_locators(config) == [], "the session listens on an interface"
+    # the reader of locators sees a listener where there is one
+    loopback = endpoint(free_port())
+    assert _listening_locators(build_config(SessionSettings(listen=(loopback,)))) == [loopback]
+
+
+def test_a_listen_section_without_endpoints_sets_none(tmp_path) -> None:
+    """``listen: {timeout_ms: ...}`` tunes the listener but names no endpoint: the session
+    listens on none (not on Zenoh's default of every interface)."""
+    path = tmp_path / "listen_timeout.json5"
+    path.write_text('{ mode: "peer", listen: { timeout_ms: 1000 } }')
+    settings = SessionSettings(config_path=str(path))
+    assert _get(build_config(settings), "listen/endpoints") == []
+    assert listen_endpoints(settings) == []
+
+
+def _listening_locators(config) -> list[str]:
+    """The locators a peer session opened with ``config`` listens on, read from its own admin
+    space (``@/<zid>/peer``), which is switched on for this read only."""
+    config.insert_json5("adminspace", "{ enabled: true, permissions: { read: true } }")
+    zsession = zenoh.open(config)
+    try:
+        replies = list(zsession.get(f"@/{zsession.info.zid()}/peer", timeout=5.0))
+    finally:
+        zsession.close()
+    found = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
+    assert len(found) == 1, f"the session's admin space answered {len(found)} times"
+    return [str(locator) for locator in found[0]["locators"]]
 
 
 @pytest.mark.parametrize("text", ["[]", "// only a comment\n", "", '"peer"'])

@@ -7,6 +7,17 @@ from __future__ import annotations
 
 import argparse
 
+from throwopt.net.planclient import TARGETS
+from throwopt.net.transport import add_zenoh_arguments
+from throwopt.options import non_negative_float, non_negative_int, option_type, positive_float
+from throwopt.services.mocap import SOURCES
+from throwopt.teleop.config import FaultPolicy
+
+#: Where the client looks for planners unless told otherwise.
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+#: The longest plan deadline the client accepts [ms]: a throw is over long before.
+MAX_DEADLINE_MS = 1000.0
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -19,10 +30,106 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "to its safe state (HOLD or EXIT); 2 for bad options or input. The status on "
         "throwopt/v1/status/<name> is published at every change and every second.",
     )
-    from throwopt.services.teleop import add_arguments
-
     add_arguments(parser)
     parser.set_defaults(func=run)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``throwopt teleop``."""
+    add_zenoh_arguments(parser, default_connect=(DEFAULT_CONNECT,))
+    parser.add_argument("--source", choices=SOURCES, default="synthetic", help="mocap source")
+    parser.add_argument("--recording", default=None, metavar="CSV", help="for --source recording")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="for --source synthetic")
+    parser.add_argument("--operator", default="operator", help="for --source zenoh: key segment")
+    parser.add_argument("--natnet-server", default="127.0.0.1", help="for --source natnet")
+    parser.add_argument(
+        "--natnet-port", type=int, default=1510, help="for --source natnet: Motive's command port"
+    )
+    parser.add_argument(
+        "--natnet-local",
+        default="127.0.0.1",
+        metavar="ADDRESS",
+        help="for --source natnet: this machine's address on Motive's network",
+    )
+    parser.add_argument(
+        "--natnet-bodies",
+        default="1,2,3",
+        metavar="UA,FA,HAND",
+        help="for --source natnet: rigid body ids of the upper arm, forearm and hand",
+    )
+    parser.add_argument(
+        "--natnet-up-axis",
+        choices=("z", "y"),
+        default="z",
+        help="for --source natnet: Motive's up axis (y: converted to the recording frame's z-up)",
+    )
+    parser.add_argument(
+        "--duration", type=positive_float, default=None, metavar="S", help="run time [s]"
+    )
+    parser.add_argument(
+        "--mode",
+        dest="client_mode",
+        choices=("manual", "assist"),
+        default="assist",
+        help="manual: copy the operator only; assist: plan and blend throws (default)",
+    )
+    parser.add_argument(
+        "--deadline-ms",
+        type=option_type(
+            float,
+            lambda v: 0.0 < v <= MAX_DEADLINE_MS,
+            f"in (0, {MAX_DEADLINE_MS:g}] ms",
+            "a number",
+        ),
+        default=10.0,
+        help=f"plan deadline [ms] (default 10, at most {MAX_DEADLINE_MS:g})",
+    )
+    parser.add_argument(
+        "--plan-target",
+        choices=tuple(TARGETS),
+        default="best",
+        help="ask one planner (best) or every planner on the key and take the first usable plan "
+        "(all: hedged, for two or more planner services)",
+    )
+    parser.add_argument("--fault-policy", choices=[p.value for p in FaultPolicy], default="hold")
+    parser.add_argument(
+        "--mocap-timeout-ms",
+        type=option_type(
+            float,
+            lambda v: 10.0 < v <= 1000.0,
+            "in (10, 1000] ms (longer than the 10 ms control period)",
+            "a number",
+        ),
+        default=100.0,
+        help="the mocap stream counts as lost after this long without a frame: the arm holds, "
+        "no new plan starts, telemetry says mocap_lost (default 100; ClientConfig.mocap_timeout_s)",
+    )
+    parser.add_argument(
+        "--no-replan",
+        action="store_true",
+        help="do not re-plan the running plan to the hand's measured peak speed "
+        "(ClientConfig.replan)",
+    )
+    parser.add_argument(
+        "--max-speed-mps",
+        type=positive_float,
+        default=None,
+        help="robot speed ceiling of the speed map [m/s] (default: the planner's envelope table)",
+    )
+    parser.add_argument(
+        "--can-interface", default="virtual", help="python-can interface (virtual: simulated arm)"
+    )
+    parser.add_argument("--can-channel", default=None, help="python-can channel")
+    parser.add_argument(
+        "--warm-up-s",
+        type=non_negative_float,
+        default=1.0,
+        metavar="S",
+        help="assist mode: wait up to S seconds at start for one throwaway plan, so that the "
+        "first throw's query is not the first (0: none)",
+    )
+    parser.add_argument("--name", default=None, help="client name in the telemetry keys")
+    parser.add_argument("--summary-json", default=None, metavar="PATH", help="write the counters")
 
 
 def run(args: argparse.Namespace) -> int:

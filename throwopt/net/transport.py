@@ -10,10 +10,12 @@ it again within about a second.
 ``transport/link/tls``), access control (``access_control``) and everything else are then
 configuration. Command-line ``--zenoh-mode``, ``--listen`` and ``--connect`` override the file;
 the file overrides the defaults above, except that multicast scouting stays off unless the file
-turns it on, and that a file which sets no ``listen/endpoints`` listens on none (Zenoh's own
-default, every interface, is never taken silently: a file of only ``{mode: "peer"}`` had the
-planner service listen on ``*:<random port>`` while it announced no endpoint). The file must
-hold a JSON5 object.
+turns it on, and that a file which sets no top-level ``listen/endpoints`` listens on none
+(Zenoh's own default, every interface, is never taken silently: with it, a file of only
+``{mode: "peer"}`` would have the planner service listen on ``*:<random port>`` while it
+announces no endpoint; a ``listen`` key elsewhere, such as ``scouting/multicast/listen``, sets no
+endpoint). The file must hold a JSON5 object; which keys it sets is read with the ``json5``
+package, the configuration itself by Zenoh.
 
 A router-mode session (``--zenoh-mode router``) relays between peers and clients that only know the
 router's endpoint: start one, point ``--connect`` of every program at it
@@ -26,12 +28,13 @@ import argparse
 import json
 import logging
 import os
-import re
 import socket
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+import json5
 import zenoh
 
 from throwopt.errors import ConfigError
@@ -126,8 +129,7 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
         path = Path(settings.config_path)
         if not path.is_file():
             raise ConfigError(f"zenoh config file {path} does not exist")
-        code = _code(path)
-        _check_object(path, code)
+        data = _read_object(path)
         try:
             config = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own ZError for a bad file
@@ -135,7 +137,7 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
         from_file = json.loads(config.get_json("scouting/multicast/enabled") or "null")
         if from_file is None:
             config.insert_json5("scouting/multicast/enabled", "false")
-        if not _sets_listen(code):
+        if not _sets_listen_endpoints(data):
             config.insert_json5("listen/endpoints", "[]")
     else:
         config = zenoh.Config()
@@ -164,46 +166,41 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
     return config
 
 
-def _code(path: Path) -> str:
-    """The file's text without its comments (JSON5 ``//`` and ``/* */``) and a UTF-8 BOM,
-    every string literal emptied (``""``) but a key ``"listen"``."""
+#: What a JSON5 value that is not an object is, for the refusal of a config file.
+_JSON5_KINDS: dict[type, str] = {
+    list: "an array",
+    str: "a string",
+    bool: "a boolean",
+    int: "a number",
+    float: "a number",
+    type(None): "null",
+}
+
+
+def _read_object(path: Path) -> dict[str, Any]:
+    """The JSON5 object a config file holds (comments, a UTF-8 BOM and the rest of JSON5
+    allowed); a file that holds none (``[]``, a string, nothing, a syntax error) is refused:
+    Zenoh reads ``[]`` as an empty configuration."""
     text = path.read_text(encoding="utf-8", errors="replace").removeprefix("\ufeff")
-    out: list[str] = []
-    i, n = 0, len(text)
-    while i < n:
-        c = text[i]
-        if c in "\"'":
-            j = i + 1
-            while j < n and text[j] != c:
-                j += 2 if text[j] == "\\" else 1
-            out.append('"listen"' if text[i + 1 : j] == "listen" else '""')
-            i = j + 1
-        elif text.startswith("//", i):
-            end = text.find("\n", i)
-            i = n if end < 0 else end
-        elif text.startswith("/*", i):
-            end = text.find("*/", i + 2)
-            i = n if end < 0 else end + 2
-            out.append(" ")
-        else:
-            out.append(c)
-            i += 1
-    return "".join(out)
+    try:
+        value = json5.loads(text)
+    except ValueError as exc:
+        where = str(exc).replace("<string>:", "line ")
+        raise ConfigError(f"zenoh config file {path} must hold a JSON5 object: {where}") from exc
+    if not isinstance(value, dict):
+        raise ConfigError(
+            f"zenoh config file {path} must hold a JSON5 object; it holds "
+            f"{_JSON5_KINDS.get(type(value), type(value).__name__)} {text.strip()[:20]!r}"
+        )
+    return value
 
 
-def _check_object(path: Path, code: str) -> None:
-    """Refuse a config file whose top level is not a JSON5 object (Zenoh reads ``[]`` as an
-    empty configuration); ``code`` is its :func:`_code`."""
-    code = code.lstrip()
-    if not code.startswith("{"):
-        found = repr(code[:10]) if code else "nothing"
-        raise ConfigError(f"zenoh config file {path} must hold a JSON5 object; it starts {found}")
-
-
-def _sets_listen(code: str) -> bool:
-    """Whether a config file's :func:`_code` has a ``listen`` key (then its endpoints are the
-    file's to say, even when they are Zenoh's defaults)."""
-    return re.search(r"""(^|[{,\s])["']?listen["']?\s*:""", code) is not None
+def _sets_listen_endpoints(data: dict[str, Any]) -> bool:
+    """Whether a config file's object sets the top-level ``listen/endpoints`` (then they are the
+    file's to say, even when they are Zenoh's defaults); a ``listen`` key elsewhere, such as
+    ``scouting/multicast/listen``, does not."""
+    section = data.get("listen")
+    return isinstance(section, dict) and "endpoints" in section
 
 
 def listen_endpoints(settings: SessionSettings) -> list[str]:

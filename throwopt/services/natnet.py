@@ -58,7 +58,7 @@ from throwopt.operator.retarget import quat_to_matrix
 from throwopt.teleop.clock import Clock
 
 if TYPE_CHECKING:
-    from throwopt.teleop.client import ReceivedFrame
+    from throwopt.teleop.source import ReceivedFrame
 
 __all__ = [
     "DEFAULT_COMMAND_PORT",
@@ -303,9 +303,7 @@ class NatNetSource:
             rotation[2],
             rotation[3],
         )
-        from throwopt.teleop.client import (
-            QueueSource,  # the client core is heavy: not for the bridge
-        )
+        from throwopt.teleop.source import QueueSource
 
         self._clock = clock
         self._queue = QueueSource(clock, max_frames=max_frames)

@@ -9,10 +9,11 @@ table): a plan reply or an error reply, never silence and never a crash.
 * A valid request goes to a bounded queue served by ``workers`` threads, each with its own warm
   planner (CasADi function objects and Pinocchio data are per-thread scratch; the model is shared).
   A full queue answers ``busy`` at once instead of letting the query expire.
-* Two lanes (:class:`_Lanes`): a request with a deadline longer than ``long_request_ms`` (or
-  none: the planner's 10 s default) is *long*, and at most ``workers - 1`` workers solve long
-  requests at a time, short ones first. Two requests without a deadline held both workers for
-  6 s each while a teleop client's 10 ms requests waited and expired unanswered.
+* Two lanes (:class:`~throwopt.services.lanes.RequestLanes`): a request with a deadline
+  longer than ``long_request_ms`` (or none: the planner's 10 s default) is *long*, and at most
+  ``workers - 1`` workers solve long requests at a time, short ones first (with one lane, two
+  requests without a deadline hold both workers for 6 s each while a teleop client's 10 ms
+  requests wait and expire unanswered).
 * Concurrency and the GIL: CasADi/IPOPT solves mostly hold the GIL (measured: two threads
   solving at once gain about 1.2x over one), so extra threads give concurrency (a long solve
   does not block the replies of the others) but not CPU parallelism. For parallel throughput run
@@ -32,22 +33,20 @@ import importlib
 import json
 import logging
 import math
-import signal
 import sys
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
-from types import FrameType
 from typing import Any, Protocol
 
 import zenoh
 
 from throwopt.errors import ConfigError
+from throwopt.net.planclient import WARM_UP_REQUEST
 from throwopt.net.transport import (
     PLAN_KEY,
-    add_zenoh_arguments,
     listen_endpoints,
     open_session,
     process_name,
@@ -63,22 +62,18 @@ from throwopt.net.wire import (
     error_for_status,
     is_reply_status,
 )
-from throwopt.options import positive_float
 from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.services.lanes import RequestLanes
+from throwopt.services.signals import stop_on_signals
 
-__all__ = ["PlannerLike", "PlannerService", "ServiceStats", "add_arguments", "run"]
+__all__ = ["PlannerLike", "PlannerService", "ServiceStats", "run"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-#: The request each worker solves once at start so that the first real query is warm.
-WARM_UP_REQUEST = PlanRequest(azimuth_deg=0.0, elevation_deg=20.0, speed_mps=3.0)
-DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 #: The GIL switch interval of the service process [s] (Python's default is 5 ms): a thread
 #: waiting to send a reply gets the GIL within this time instead of 5 ms.
 SWITCH_INTERVAL_S = 0.0005
-#: Environment-free, clearly named test hook: ``--test-delay-ms`` sleeps before each solve.
-TEST_DELAY_OPTION = "--test-delay-ms"
 
 
 class PlannerLike(Protocol):
@@ -138,75 +133,6 @@ def load_factory(spec: str) -> Callable[[], PlannerLike]:
     return factory  # type: ignore[no-any-return]
 
 
-_Item = tuple[zenoh.Query, PlanRequest, float]
-
-
-class _Lanes:
-    """The waiting requests, in a short lane and a long one (see the module's docstring).
-
-    Any worker takes the oldest short request first; a long one only while fewer than
-    ``long_workers`` workers are solving long requests. Each lane holds at most ``capacity``
-    (long requests piling up must not fill the short lane's room), and none once closed.
-    """
-
-    def __init__(self, capacity: int, long_workers: int, long_request_ms: float) -> None:
-        self.capacity = capacity
-        self.long_workers = long_workers
-        self.long_request_ms = long_request_ms
-        self._short: deque[_Item] = deque()
-        self._long: deque[_Item] = deque()
-        self._long_running = 0
-        self._is_closed = False
-        self._cond = threading.Condition()
-
-    def is_long(self, request: PlanRequest) -> bool:
-        return request.timeout_ms is None or request.timeout_ms > self.long_request_ms
-
-    def put(self, item: _Item) -> str | None:
-        """Queue ``item``; ``None``, or why not: ``"full"`` (its lane holds ``capacity``) or
-        ``"closed"`` (:meth:`drain` was called)."""
-        with self._cond:
-            if self._is_closed:
-                return "closed"
-            lane = self._long if self.is_long(item[1]) else self._short
-            if len(lane) >= self.capacity:
-                return "full"
-            lane.append(item)
-            self._cond.notify_all()
-            return None
-
-    def get(self, timeout_s: float) -> tuple[_Item, bool] | None:
-        """The next request a worker may take and whether it is long (call :meth:`done` when
-        a long one is solved); ``None`` if there is none within ``timeout_s``."""
-        with self._cond:
-            deadline_s = time.monotonic() + timeout_s
-            while True:
-                if self._short:
-                    return self._short.popleft(), False
-                if self._long and self._long_running < self.long_workers:
-                    self._long_running += 1
-                    return self._long.popleft(), True
-                left_s = deadline_s - time.monotonic()
-                if left_s <= 0.0:
-                    return None
-                self._cond.wait(left_s)
-
-    def done(self) -> None:
-        """A long request's solve has ended."""
-        with self._cond:
-            self._long_running -= 1
-            self._cond.notify_all()
-
-    def drain(self) -> list[_Item]:
-        """Close the lanes and take every waiting request."""
-        with self._cond:
-            self._is_closed = True
-            items = [*self._short, *self._long]
-            self._short.clear()
-            self._long.clear()
-            return items
-
-
 class PlannerService:
     """The queryable and its worker threads, on a session owned by the caller.
 
@@ -219,7 +145,8 @@ class PlannerService:
         name: This server's name in the replies (default ``planner-<host>-<pid>``).
         test_delay_s: Testing only: extra latency before each solve [s], to make a slow planner.
         samples_dtype: dtype of the 1 ms samples on the wire (``"<f4"`` or ``"<f8"``).
-        warm_up: Solve :data:`WARM_UP_REQUEST` in each worker before serving.
+        warm_up: Solve :data:`~throwopt.net.planclient.WARM_UP_REQUEST` (a throw from rest)
+            in each worker before serving, so that the first real query is warm.
         reply_margin_ms: Of a request's ``timeout_ms`` (the querier's whole budget, counted from
             the query's arrival here), this much is kept for what follows the solve: checking
             the plan, encoding and sending the reply, the querier decoding it [ms]. The planner
@@ -264,7 +191,7 @@ class PlannerService:
         self.reply_margin_ms = float(reply_margin_ms)
         if not (math.isfinite(long_request_ms) and long_request_ms > 0.0):
             raise ConfigError(f"long_request_ms={long_request_ms} must be finite and > 0 ms")
-        self._lanes = _Lanes(max_queue, max(1, workers - 1), float(long_request_ms))
+        self._lanes = RequestLanes(max_queue, max(1, workers - 1), float(long_request_ms))
         #: worker index -> the query it is solving; taken by whoever answers it first (the
         #: worker, or stop() once the join has timed out)
         self._in_flight: dict[int, zenoh.Query] = {}
@@ -540,51 +467,6 @@ def _drop(query: zenoh.Query) -> None:
 # program
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``throwopt serve planner``."""
-    add_zenoh_arguments(parser, default_listen=(DEFAULT_LISTEN,))
-    parser.add_argument("--workers", type=int, default=2, help="worker threads (default 2)")
-    parser.add_argument(
-        "--queue", type=int, default=64, help="waiting requests before 'busy' (default 64)"
-    )
-    parser.add_argument(
-        "--long-request-ms",
-        type=positive_float,
-        default=1000.0,
-        metavar="MS",
-        help="a request with a longer deadline (or none) is long: at most workers-1 workers "
-        "solve long requests at once, so they cannot hold every worker (default 1000)",
-    )
-    parser.add_argument("--name", default=None, help="server name in replies")
-    parser.add_argument(
-        "--samples-dtype",
-        choices=("f4", "f8"),
-        default="f4",
-        help="precision of the 1 ms samples on the wire (frames are always f8)",
-    )
-    parser.add_argument(
-        "--planner-factory",
-        metavar="MODULE:CALLABLE",
-        default=None,
-        help="build planners with this callable instead of throwopt.planner.Planner",
-    )
-    parser.add_argument(
-        "--budget-clock",
-        choices=("wall", "thread", "work"),
-        default="wall",
-        help="what a request's deadline counts (default wall: beside a robot a plan is late by "
-        "the wall clock); work or thread for an offline, lock-step experiment that models a "
-        "planner with its budget to itself (throwopt demo's experiment)",
-    )
-    parser.add_argument(
-        TEST_DELAY_OPTION,
-        type=float,
-        default=0.0,
-        metavar="MS",
-        help="TESTING ONLY: sleep this long before every solve (a slow planner)",
-    )
-
-
 def run(args: argparse.Namespace) -> int:
     """Serve until SIGTERM or SIGINT; prints one JSON line ``{"event": "ready", ...}`` when
     serving and ``{"event": "stopped", ...}`` at the end."""
@@ -597,38 +479,30 @@ def run(args: argparse.Namespace) -> int:
         if args.planner_factory
         else default_planner_factory(args.budget_clock)
     )
-    stop = threading.Event()
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        logger.info("signal %d: stopping", signum)
-        stop.set()
-
     listening = tuple(listen_endpoints(settings))  # what the session will listen on
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
-    session = open_session(settings)
-    try:
-        service = PlannerService(
-            session,
-            factory,
-            workers=args.workers,
-            max_queue=args.queue,
-            name=args.name,
-            test_delay_s=args.test_delay_ms / 1e3,
-            samples_dtype="<" + args.samples_dtype,
-            long_request_ms=args.long_request_ms,
-        )
-        service.start()
+    with stop_on_signals(threading.Event(), logger=logger) as stop:
+        session = open_session(settings)
         try:
-            _announce("ready", service, listening, settings.connect)
-            while not stop.wait(0.2):
-                pass
+            service = PlannerService(
+                session,
+                factory,
+                workers=args.workers,
+                max_queue=args.queue,
+                name=args.name,
+                test_delay_s=args.test_delay_ms / 1e3,
+                samples_dtype="<" + args.samples_dtype,
+                long_request_ms=args.long_request_ms,
+            )
+            service.start()
+            try:
+                _announce("ready", service, listening, settings.connect)
+                while not stop.wait(0.2):
+                    pass
+            finally:
+                service.stop()
+            _announce("stopped", service, listening, settings.connect)
         finally:
-            service.stop()
-        _announce("stopped", service, listening, settings.connect)
-    finally:
-        session.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            session.close()
     return 0
 
 

@@ -1,0 +1,197 @@
+"""The arm ``throwopt teleop`` commands: real AK80s on a CAN bus, or the simulated arm.
+
+:class:`ArmConnection` opens the python-can bus (:func:`open_can_bus`) and the driver on it. On
+the ``virtual`` interface it also opens a second bus on the same channel, where
+:class:`throwopt.sim.motors.SimulatedMotors` answer the frames and drive an
+:class:`throwopt.sim.physics.ArmSimulator`; :class:`SimulatedArm` keeps that physics at the
+loop's clock. Any other interface (``socketcan``, ``pcan``...) talks to real motors.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import uuid
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import can
+import numpy as np
+
+from throwopt.errors import ConfigError
+from throwopt.motors.driver import AK80Driver
+from throwopt.robot.model import RobotModel
+from throwopt.teleop.clock import Clock
+
+if TYPE_CHECKING:
+    from throwopt.sim.motors import SimulatedMotors
+
+__all__ = ["ArmConnection", "SimulatedArm", "open_can_bus"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+
+def open_can_bus(interface: str, channel: str | None) -> can.BusABC:
+    """A python-can bus; a missing interface or adapter is a :class:`ConfigError` that says
+    which."""
+    try:
+        return can.Bus(interface=interface, channel=channel)
+    except (can.CanError, OSError, ImportError, NotImplementedError, ValueError) as exc:
+        raise ConfigError(
+            f"cannot open the CAN bus (--can-interface {interface}, --can-channel {channel}): "
+            f"{type(exc).__name__}: {exc}"
+        ) from exc
+
+
+class SimulatedArm:
+    """The driver and the simulated motors, with the physics kept at the loop's clock.
+
+    Each call first advances the physics to ``clock.now_s()`` (in the simulator's own steps),
+    then lets the motors answer the frames waiting on the virtual bus: the robot runs in real
+    time without a second thread competing for the GIL with the control loop. The ball is put
+    into the head ``ball_load_s`` after the start, once the motors hold the arm (as in
+    ``throwopt simulate``).
+    """
+
+    def __init__(
+        self,
+        driver: AK80Driver,
+        motors: Any,
+        simulator: Any,
+        clock: Clock,
+        *,
+        ball_load_s: float = 0.5,
+    ) -> None:
+        self.driver = driver
+        self.motors = motors
+        self.simulator = simulator
+        self.clock = clock
+        self._last_s = clock.now_s()
+        self._load_ball_at_s: float | None = self._last_s + ball_load_s
+
+    def _catch_up(self) -> None:
+        now_s = self.clock.now_s()
+        elapsed_s = min(now_s - self._last_s, 0.05)  # a stalled loop does not explode physics
+        if elapsed_s > 0.0:
+            self.simulator.advance(elapsed_s)
+        self._last_s = now_s
+        if self._load_ball_at_s is not None and now_s >= self._load_ball_at_s:
+            self.simulator.load_ball()
+            self._load_ball_at_s = None
+
+    def send_commands(self, commands: Sequence[Any]) -> None:
+        self._catch_up()
+        self.driver.send_commands(commands)
+        self.motors.poll(timeout_s=0.0)
+
+    def collect_replies(self, *, timeout_s: float | None = None) -> tuple[Any, ...]:
+        return self.driver.collect_replies(timeout_s=timeout_s)
+
+    def safe_stop(self) -> tuple[int, ...]:
+        sent = self.driver.safe_stop()
+        self.motors.poll(timeout_s=0.0)
+        return sent
+
+    def enter_motor_mode(self) -> tuple[Any, ...]:
+        from throwopt.motors.ak80 import SpecialFrame
+
+        self.driver.send_special(SpecialFrame.ENTER_MOTOR_MODE)
+        self.motors.poll(timeout_s=0.0)
+        return self.driver.collect_replies(timeout_s=0.05)
+
+
+class ArmConnection:
+    """The motors the teleop program commands and the buses it opened for them.
+
+    Args:
+        model: The robot.
+        clock: The control loop's clock (the simulated arm's physics follows it).
+        interface: The python-can interface; ``virtual`` is the simulated arm (starting at
+            rest at q = 0, clipped to the joint limits), on a channel of its own unless
+            ``channel`` names one.
+        channel: The python-can channel.
+
+    Attributes:
+        motors: What the client commands: the driver, or the :class:`SimulatedArm`.
+        simulated: The simulated motors (None on a real bus).
+        rest_q_rad: Where the simulated arm starts, and the start position when the motors do
+            not report one [rad].
+    """
+
+    def __init__(
+        self, model: RobotModel, clock: Clock, *, interface: str, channel: str | None
+    ) -> None:
+        from throwopt.sim.motors import SimulatedMotors
+        from throwopt.sim.physics import ArmSimulator
+
+        self.model = model
+        self.rest_q_rad = np.clip(np.zeros(model.nv), model.min_q_rad, model.max_q_rad)
+        self.simulated: SimulatedMotors | None = None
+        self._buses: list[can.BusABC] = []
+        self._is_in_motor_mode = False
+        channel = channel or (
+            f"throwopt-teleop-{uuid.uuid4().hex}" if interface == "virtual" else None
+        )
+        try:
+            client_bus = open_can_bus(interface, channel)
+            self._buses.append(client_bus)
+            driver = AK80Driver.for_robot(client_bus, model)
+            self.motors: Any = driver
+            if interface == "virtual":
+                motor_bus = can.Bus(interface="virtual", channel=channel)
+                self._buses.append(motor_bus)
+                simulator = ArmSimulator(model, self.rest_q_rad, with_ball=False)
+                self.simulated = SimulatedMotors(
+                    motor_bus,
+                    simulator,
+                    can_ids=model.arm.can_ids,
+                    models=[a or "AK80-9" for a in model.actuators],
+                )
+                self.motors = SimulatedArm(driver, self.simulated, simulator, clock)
+        except BaseException:
+            self.close()
+            raise
+
+    def enter_motor_mode(self) -> np.ndarray:
+        """Put the motors into motor mode; returns the arm's position from their replies
+        [rad] (see :func:`measured_position`). From here on the motors count as in motor mode,
+        even when one of them does not answer."""
+        self._is_in_motor_mode = True
+        return measured_position(self.model, self.motors.enter_motor_mode(), self.rest_q_rad)
+
+    def safe_stop(self) -> None:
+        """Take the motors out of motor mode: nobody commands them once the program ends."""
+        self.motors.safe_stop()
+        self._is_in_motor_mode = False
+
+    def stop_if_in_motor_mode(self) -> None:
+        """On a way out by an error: take the motors out of motor mode if they are in it (they
+        must not keep the last command); a failure to is logged, never raised over the error."""
+        if not self._is_in_motor_mode:
+            return
+        logger.error("teleop stopped on an error: taking the motors out of motor mode")
+        try:
+            self.motors.safe_stop()
+        except Exception:  # the original error is the one to see; this one is logged
+            logger.exception("could not take the motors out of motor mode")
+
+    def close(self) -> None:
+        """Shut the buses down."""
+        for bus in self._buses:
+            bus.shutdown()
+        self._buses.clear()
+
+
+def measured_position(
+    model: RobotModel, replies: Sequence[Any], fallback: np.ndarray
+) -> np.ndarray:
+    """The arm's position from the motors' replies to "enter motor mode" [rad] (inside the
+    joint limits); ``fallback`` when they do not give one position per joint."""
+    q = np.array([float(getattr(r, "position_rad", math.nan)) for r in replies])
+    if q.shape != (model.nv,) or not np.all(np.isfinite(q)):
+        logger.warning(
+            "no position per joint from the motors at the start: starting at %s", fallback
+        )
+        return np.array(fallback, dtype=float)
+    return np.clip(q, model.min_q_rad, model.max_q_rad)

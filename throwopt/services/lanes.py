@@ -1,0 +1,92 @@
+"""The planner service's waiting requests: a short lane and a long one.
+
+A request with a deadline longer than ``long_request_ms`` (or none: the planner's 10 s default)
+is *long*. Any worker takes the oldest short request first; a long one only while fewer than
+``long_workers`` workers are solving long requests, so that long solves cannot hold every worker
+while a teleop client's 10 ms requests wait and expire unanswered. Each lane holds at most
+``capacity`` requests (long requests piling up must not fill the short lane's room), and none
+once closed.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+import zenoh
+
+from throwopt.planner.result import PlanRequest
+
+__all__ = ["QueuedRequest", "RequestLanes"]
+
+#: A request waiting for a worker: its query, the decoded request and its arrival
+#: (``time.perf_counter()`` [s]).
+QueuedRequest = tuple[zenoh.Query, PlanRequest, float]
+
+
+class RequestLanes:
+    """The waiting requests, in a short lane and a long one (see the module's docstring).
+
+    Args:
+        capacity: The most requests each lane holds.
+        long_workers: The most workers solving long requests at once.
+        long_request_ms: A request with a longer ``timeout_ms`` (or none) is long [ms].
+    """
+
+    def __init__(self, capacity: int, long_workers: int, long_request_ms: float) -> None:
+        self.capacity = capacity
+        self.long_workers = long_workers
+        self.long_request_ms = long_request_ms
+        self._short: deque[QueuedRequest] = deque()
+        self._long: deque[QueuedRequest] = deque()
+        self._long_running = 0
+        self._is_closed = False
+        self._cond = threading.Condition()
+
+    def is_long(self, request: PlanRequest) -> bool:
+        return request.timeout_ms is None or request.timeout_ms > self.long_request_ms
+
+    def put(self, item: QueuedRequest) -> str | None:
+        """Queue ``item``; ``None``, or why not: ``"full"`` (its lane holds ``capacity``) or
+        ``"closed"`` (:meth:`drain` was called)."""
+        with self._cond:
+            if self._is_closed:
+                return "closed"
+            lane = self._long if self.is_long(item[1]) else self._short
+            if len(lane) >= self.capacity:
+                return "full"
+            lane.append(item)
+            self._cond.notify_all()
+            return None
+
+    def get(self, timeout_s: float) -> tuple[QueuedRequest, bool] | None:
+        """The next request a worker may take and whether it is long (call :meth:`done` when
+        a long one is solved); ``None`` if there is none within ``timeout_s`` [s]."""
+        with self._cond:
+            deadline_s = time.monotonic() + timeout_s
+            while True:
+                if self._short:
+                    return self._short.popleft(), False
+                if self._long and self._long_running < self.long_workers:
+                    self._long_running += 1
+                    return self._long.popleft(), True
+                left_s = deadline_s - time.monotonic()
+                if left_s <= 0.0:
+                    return None
+                self._cond.wait(left_s)
+
+    def done(self) -> None:
+        """A long request's solve has ended."""
+        with self._cond:
+            self._long_running -= 1
+            self._cond.notify_all()
+
+    def drain(self) -> list[QueuedRequest]:
+        """Close the lanes and take every waiting request."""
+        with self._cond:
+            self._is_closed = True
+            items = [*self._short, *self._long]
+            self._short.clear()
+            self._long.clear()
+            return items

@@ -1,0 +1,99 @@
+"""What the teleop program tells the network: per-tick telemetry, its status, and the planner
+port's wire events.
+
+Telemetry goes on ``throwopt/v1/telemetry/<name>`` (:class:`throwopt.net.wire.Telemetry`), the
+status on ``throwopt/v1/status/<name>``; :mod:`throwopt.services.teleop` says what each carries
+and when.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+from collections import deque
+from typing import Any
+
+import zenoh
+
+from throwopt.net.planclient import ZenohPlanner
+from throwopt.net.transport import status_key, telemetry_key
+from throwopt.net.wire import Telemetry, encode_status, encode_telemetry
+from throwopt.planner.result import Plan, PlanRequest
+from throwopt.teleop.client import TickReport
+
+__all__ = ["ReportingPlanner", "TelemetryPublisher"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+
+def _snake(name: str) -> str:
+    return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
+
+
+class TelemetryPublisher:
+    """Publishes each tick and each state change of one client (session not owned)."""
+
+    def __init__(self, session: zenoh.Session, name: str) -> None:
+        self.name = name
+        self._telemetry = session.declare_publisher(telemetry_key(name))
+        self._status = session.declare_publisher(status_key(name))
+        self._extra: deque[str] = deque()
+        self.published = 0
+
+    def add_event(self, event: str) -> None:
+        """An event from another thread (the planner port), sent with the next tick."""
+        self._extra.append(event)
+
+    def tick(self, report: TickReport) -> None:
+        events = [_snake(type(e).__name__) for e in report.events]
+        if report.plan_outcome is not None:
+            events.append(f"plan_{report.plan_outcome.value}")
+        if report.replan is not None:
+            events.append("replan_requested")
+        if report.replan_outcome is not None:
+            events.append(f"replan_{report.replan_outcome.value}")
+        while self._extra:
+            events.append(self._extra.popleft())
+        if report.fault is not None:
+            events.append("fault")
+        output = report.output
+        if output is None:
+            mode, alpha, q_cmd = "safe", math.nan, (math.nan,) * 4
+            if report.hold_q_rad is not None:  # HOLD: nothing of a plan, the position held
+                alpha, q_cmd = 0.0, tuple(report.hold_q_rad)
+        else:
+            mode, alpha, q_cmd = output.phase.value, output.alpha, tuple(output.q_cmd_rad)
+        sample = Telemetry(
+            self.name, report.t_s, alpha, tuple(map(float, q_cmd)), mode, tuple(events)
+        )
+        self._telemetry.put(encode_telemetry(sample))
+        self.published += 1
+
+    def status(self, state: str, **details: Any) -> None:
+        self._status.put(encode_status(self.name, state, **details))
+
+    def close(self) -> None:
+        self._telemetry.undeclare()
+        self._status.undeclare()
+
+
+class ReportingPlanner:
+    """The Zenoh planner as a planner function, reporting what the wire saw
+    (``plan_reply:<status>`` or ``plan_no_reply``) as a telemetry event."""
+
+    def __init__(self, planner: ZenohPlanner, publisher: TelemetryPublisher) -> None:
+        self.planner = planner
+        self.publisher = publisher
+
+    def __call__(self, request: PlanRequest, deadline_s: float) -> Plan:
+        plan, info = self.planner.plan_with_info(request, timeout_s=deadline_s)
+        if info.got_reply:
+            self.publisher.add_event(f"plan_reply:{plan.status.value}")
+        else:
+            self.publisher.add_event("plan_no_reply")
+        logger.info(
+            "plan %s in %.1f ms from %s", plan.status.value, info.roundtrip_ms, info.server or "-"
+        )
+        return plan
