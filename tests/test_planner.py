@@ -1,7 +1,7 @@
 """The throw planner: plans for unseen intents re-checked independently on their 1 ms samples.
 
 Every check recomputes from the samples with Pinocchio (RNEA, forward kinematics), not from the
-planner's own numbers; tolerances are the issue's (1 % speed, 0.5 deg direction) or the
+planner's own numbers; tolerances are the contract's (1 % speed, 0.5 deg direction) or the
 numerical ones the exact per-frame quadratics allow.
 """
 
@@ -120,26 +120,30 @@ def test_unseen_intents_are_planned_within_every_limit(model, planner, index: in
     ("request_", "fragment"),
     [
         (PlanRequest(float("nan"), 10, 5), "azimuth_deg=nan"),
-        (PlanRequest(0, 10, -2.0), "speed_mps=-2.0 must be a positive"),
+        (PlanRequest(0, 10, -2.0), "speed_mps=-2 m/s is outside [0, 100] m/s"),
         (PlanRequest(400, 10, 5), "azimuth_deg=400"),
         (PlanRequest(0, 95, 5), "elevation_deg=95"),
+        (PlanRequest(0, 10, 150.0), "speed_mps=150 m/s is outside [0, 100] m/s"),
         (
             PlanRequest(0, 10, 5, start_q_rad=(0, 0, 0, 3.0)),
             "q_rad[3] (elbow) = 3.0000 rad is outside",
         ),
-        (PlanRequest(0, 10, 5, start_q_rad=(0, 0, 0)), "must have 4 entries"),
-        (PlanRequest(0, 10, 5, start_dq_rad_s=(0, 0, float("inf"), 0)), "dq_rad_s[2] is inf"),
+        (PlanRequest(0, 10, 5, start_q_rad=(0, 0, 0)), "start_q_rad has 3 values; expected 4"),
+        (
+            PlanRequest(0, 10, 5, start_dq_rad_s=(0, 0, float("inf"), 0)),
+            "start_dq_rad_s[2]=inf is not finite",
+        ),
         # 0 was read as "no deadline" (the 10 s default), NaN as none at all, -1 as "timeout"
         # a speed this small underflowed in the direction's norm: NaN bounds, an internal error
         (PlanRequest(0, 10, 1e-200), "speed_mps=1e-200 is below 0.1 m/s"),
         (PlanRequest(0, 10, 0.09), "speed_mps=0.09 is below 0.1 m/s"),
-        (PlanRequest(0, 10, 5, timeout_ms=0.0), "timeout_ms=0.0 must be"),
-        (PlanRequest(0, 10, 5, timeout_ms=float("nan")), "timeout_ms=nan must be"),
-        (PlanRequest(0, 10, 5, timeout_ms=-1.0), "timeout_ms=-1.0 must be"),
-        (PlanRequest(0, 10, 5, release_frames=0), "release_frames=0 must be an integer"),
-        (PlanRequest(0, 10, 5, release_frames=61), "release_frames=61 must be an integer"),
-        (PlanRequest(0, 10, 5, release_frames=True), "release_frames=True must be an integer"),
-        (PlanRequest(0, 10, 5, warm_start_ddq_rad_s2=((1.0, 2.0),)), "has shape (1, 2)"),
+        (PlanRequest(0, 10, 5, timeout_ms=0.0), "timeout_ms=0 ms is outside (0, 60000] ms"),
+        (PlanRequest(0, 10, 5, timeout_ms=float("nan")), "timeout_ms=nan is not finite"),
+        (PlanRequest(0, 10, 5, timeout_ms=-1.0), "timeout_ms=-1 ms is outside (0, 60000] ms"),
+        (PlanRequest(0, 10, 5, release_frames=0), "release_frames=0 frames is outside [1, 60]"),
+        (PlanRequest(0, 10, 5, release_frames=61), "release_frames=61 frames is outside [1, 60]"),
+        (PlanRequest(0, 10, 5, release_frames=True), "release_frames is True; expected an integer"),
+        (PlanRequest(0, 10, 5, warm_start_ddq_rad_s2=((1.0, 2.0),)), "has shape [1, 2]"),
         (
             PlanRequest(0, 10, 5, warm_start_ddq_rad_s2=((0.0, float("nan"), 0.0, 0.0),)),
             "must be finite",
@@ -153,6 +157,16 @@ def test_bad_requests_are_invalid_with_a_message(
     assert plan.status is PlanStatus.INVALID
     assert fragment in plan.message
     assert plan.t_s.size == 0 and plan.frames is None
+
+
+def test_the_planner_takes_what_the_request_schema_takes(planner) -> None:
+    """The schema's bounds are sanity bounds; within them the planner judges the throw: a speed
+    beyond reach is ``infeasible`` with the reachable speed, a steep throw is planned."""
+    fast = planner.solve(PlanRequest(0.0, 20.0, 60.0))
+    assert fast.status is PlanStatus.INFEASIBLE, fast.message
+    assert fast.max_speed_mps is not None and fast.max_speed_mps < 60.0
+    steep = planner.solve(PlanRequest(0.0, 85.0, 3.0, timeout_ms=2000.0))
+    assert steep.status is PlanStatus.OK, steep.message
 
 
 def test_fatrop_and_ipopt_are_kept_for_a_bounded_number_of_discretisations(model) -> None:

@@ -11,9 +11,10 @@ import pinocchio as pin
 import pytest
 
 from throwopt.planner import PlanRequest
+from throwopt.planner.condensed import hat_basis, point_function
 from throwopt.planner.factory import default_planner
 from throwopt.planner.ocp import OcpSettings
-from throwopt.planner.sqp import CondensedThrow, hat_basis, point_function
+from throwopt.planner.sqp import CondensedThrow
 from throwopt.robot.config import GRAVITY_MPS2
 
 SEED = 4242
@@ -208,7 +209,7 @@ def test_a_qp_stopped_short_is_no_answer() -> None:
     unset): it must be no answer."""
     import casadi as ca
 
-    from throwopt.planner.sqp import _DenseQp
+    from throwopt.planner.denseqp import DenseQp
 
     rng = np.random.default_rng(3)
     n, rows = 12, 64
@@ -216,7 +217,7 @@ def test_a_qp_stopped_short_is_no_answer() -> None:
     H = np.eye(n)
     g = -40.0 * rng.normal(size=n)  # the unconstrained optimum lies far outside the rows
     lo, hi = np.full(rows, -1.0), np.full(rows, 1.0)
-    solved = _DenseQp(n, rows).solve(H, g, C, lo, hi)
+    solved = DenseQp(n, rows).solve(H, g, C, lo, hi)
     assert solved is not None
     reference = ca.conic(
         "reference",
@@ -228,6 +229,6 @@ def test_a_qp_stopped_short_is_no_answer() -> None:
     active = int(np.sum(np.isclose(np.abs(C @ x_ref), 1.0, atol=1e-6)))
     assert active >= 4  # a QP that needs several active-set changes
     np.testing.assert_allclose(solved[0], x_ref, atol=1e-6)
-    stopped = _DenseQp(n, rows, iter_limit=2)
+    stopped = DenseQp(n, rows, iter_limit=2)
     assert stopped.solve(H, g, C, lo, hi) is None
     assert np.all(stopped._out["x"] == 0.0)  # what the old check alone let through

@@ -298,7 +298,7 @@ finite = st.floats(allow_nan=False, allow_infinity=False)
 
 @settings(max_examples=200, deadline=None)
 @given(
-    azimuth=st.floats(-360, 360),
+    azimuth=st.floats(-180, 180),
     elevation=st.floats(-90, 90),
     speed=st.floats(0, 100),
     q=st.none() | st.tuples(*[st.floats(-6.28, 6.28)] * 4),

@@ -24,15 +24,15 @@ import numpy as np
 
 from throwopt.jsonio import write_json
 from throwopt.options import non_negative_int, positive_int
+from throwopt.planner.config import READY_POSE_RAD
+from throwopt.planner.request import timeout_ms_option
 from throwopt.planner.result import PlanRequest
-from throwopt.planner.solver import READY_POSE_RAD
 
 #: Where ``--via zenoh`` looks for the planner service without ``--connect``.
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from throwopt.cli.plan import timeout_ms
     from throwopt.net.planclient import TARGETS
 
     parser.add_argument("--n", type=positive_int, default=50, help="number of plans")
@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--timeout-ms",
-        type=timeout_ms,
+        type=timeout_ms_option,
         default=5000.0,
         help="--via zenoh: each query's deadline [ms] (default 5000)",
     )

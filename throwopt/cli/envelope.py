@@ -11,6 +11,7 @@ import numpy as np
 from throwopt.errors import ConfigError
 from throwopt.jsonio import write_json
 from throwopt.options import parse_floats
+from throwopt.planner.config import PlannerConfig
 from throwopt.planner.envelope import (
     DEFAULT_ENVELOPE_PATH,
     compute_envelope,
@@ -18,7 +19,7 @@ from throwopt.planner.envelope import (
     urdf_digest,
 )
 from throwopt.planner.reach import envelope_from_table
-from throwopt.planner.solver import Planner, PlannerConfig
+from throwopt.planner.solver import Planner
 from throwopt.planner.warmstart import (
     DEFAULT_MOVING_WARMSTART_PATH,
     DEFAULT_WARMSTART_PATH,

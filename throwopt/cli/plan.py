@@ -8,9 +8,9 @@ from pathlib import Path
 
 from throwopt.errors import RequestError
 from throwopt.jsonio import write_json
-from throwopt.net.wire import MAX_TIMEOUT_MS
-from throwopt.options import option_type, parse_floats
+from throwopt.options import parse_floats
 from throwopt.planner.io import plan_to_json, request_from_json
+from throwopt.planner.request import MAX_TIMEOUT_MS, timeout_ms_option
 from throwopt.planner.result import Plan, PlanRequest
 
 
@@ -40,17 +40,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--timeout-ms",
-        type=timeout_ms,
+        type=timeout_ms_option,
         default=None,
         help=f"solve / query deadline [ms], at most {MAX_TIMEOUT_MS:g}",
     )
     parser.set_defaults(func=run)
-
-
-#: A deadline in (0, ``MAX_TIMEOUT_MS``] ms (what the planner service takes).
-timeout_ms = option_type(
-    float, lambda v: 0.0 < v <= MAX_TIMEOUT_MS, f"in (0, {MAX_TIMEOUT_MS:g}] ms", "a number"
-)
 
 
 def _requests(args: argparse.Namespace) -> tuple[list[PlanRequest], bool]:

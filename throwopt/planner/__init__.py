@@ -6,7 +6,7 @@ Problem -> solve -> solution: :class:`PlanRequest`, :meth:`Planner.solve`, :clas
 
 Why the release condition is "ball velocity along the pocket normal, head braking along it": the
 lacrosse head's net holds the ball against the pocket and can pull it back only weakly
-(:mod:`throwopt.sim.physics`). The ball therefore leaves at the first instant the head decelerates
+(:mod:`throwopt.sim.head`). The ball therefore leaves at the first instant the head decelerates
 along the pocket normal harder than the net's retention, with the velocity the pocket had then,
 and it leaves through the head's open face (its normal). A ball velocity not along the normal
 would need the head's side walls to push it, so the release direction would depend on the walls.
@@ -15,8 +15,10 @@ The original system's "fingertip pointing along the throw" is the same idea for 
 
 from __future__ import annotations
 
+from throwopt.planner.config import READY_POSE_RAD, PlannerConfig
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
-from throwopt.planner.solver import READY_POSE_RAD, Planner, PlannerConfig, check_samples
+from throwopt.planner.samples import check_samples
+from throwopt.planner.solver import Planner
 
 __all__ = [
     "READY_POSE_RAD",

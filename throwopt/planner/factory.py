@@ -5,8 +5,9 @@ from __future__ import annotations
 import dataclasses
 import logging
 
+from throwopt.planner.config import PlannerConfig
 from throwopt.planner.envelope import load_default_envelope, urdf_digest
-from throwopt.planner.solver import Planner, PlannerConfig
+from throwopt.planner.solver import Planner
 from throwopt.planner.warmstart import (
     DEFAULT_MOVING_WARMSTART_PATH,
     load_default_warmstart,

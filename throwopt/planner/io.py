@@ -4,47 +4,26 @@ from __future__ import annotations
 
 from typing import Any
 
-from throwopt.errors import RequestError
-from throwopt.net.wire import REQUEST_FIELDS, REQUIRED_REQUEST_FIELDS
+from throwopt.planner.request import MalformedRequestError, request_from_fields
 from throwopt.planner.result import Plan, PlanRequest
 
 __all__ = ["plan_to_json", "request_from_json"]
 
 
 def request_from_json(item: Any, index: int | None = None) -> PlanRequest:
-    """A request from ``{"azimuth_deg", "elevation_deg", "speed_mps", ["start_q_rad"],
-    ["start_dq_rad_s"], ["agility"]}``; :class:`RequestError` names the bad field."""
-    where = f"request {index}: " if index is not None else ""
+    """A request from one JSON object of a batch file (``index``: its place in the file), by
+    the request schema (:mod:`throwopt.planner.request`): ``{"azimuth_deg", "elevation_deg",
+    "speed_mps", ["start_q_rad"], ["start_dq_rad_s"], ["agility"], ["timeout_ms"],
+    ["release_frames"], ["warm_start_ddq_rad_s2"]}``, the warm start as a list of rows.
+
+    Raises:
+        RequestError: one line naming the request, the field, the value and the bound.
+    """
+    what = f"request {index}" if index is not None else ""
     if not isinstance(item, dict):
-        raise RequestError(f"{where}expected an object, got {type(item).__name__}")
-    unknown = set(item) - set(REQUEST_FIELDS)
-    if unknown:
-        raise RequestError(f"{where}unknown field(s) {sorted(unknown)}")
-    values: dict[str, Any] = {}
-    for name in REQUIRED_REQUEST_FIELDS:
-        if name not in item:
-            raise RequestError(f"{where}missing field {name!r}")
-        values[name] = _number(item[name], f"{where}{name}")
-    for name in ("start_q_rad", "start_dq_rad_s"):
-        if item.get(name) is not None:
-            if not isinstance(item[name], list):
-                raise RequestError(f"{where}{name} must be a list of numbers")
-            values[name] = tuple(
-                _number(v, f"{where}{name}[{i}]") for i, v in enumerate(item[name])
-            )
-    for name in ("agility", "timeout_ms"):
-        if item.get(name) is not None:
-            values[name] = _number(item[name], f"{where}{name}")
-    return PlanRequest(**values)
-
-
-def _number(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise RequestError(f"{what} must be a number, got {value!r:.40}")
-    try:
-        return float(value)
-    except OverflowError:
-        raise RequestError(f"{what} is an integer too large for a float") from None
+        where = f"{what}: " if what else ""
+        raise MalformedRequestError(f"{where}expected an object, got {type(item).__name__}")
+    return request_from_fields(item, what)
 
 
 def plan_to_json(plan: Plan) -> dict[str, Any]:

@@ -12,7 +12,7 @@ fatrop exploits.
 **Phases.** Stages ``0..R-1`` carry the ball (the model with the ball's mass, see
 ``RobotModel.loaded_model``); the release is at node ``R = n_throw``, a frame boundary: there the
 acceleration switches from pushing the ball to braking, so the pocket lets the ball go exactly
-then (the head model of :mod:`throwopt.sim.physics` releases the ball the moment the head brakes along
+then (the head model of :mod:`throwopt.sim.head` releases the ball the moment the head brakes along
 the pocket normal). Stages ``R..N-1`` brake the free arm to rest.
 
 **Constraints.**

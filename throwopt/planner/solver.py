@@ -11,10 +11,16 @@ Solvers, in the order they are tried (each on the same problem, :mod:`throwopt.p
 3. **The robust fallback**: IPOPT from a cold start, at the preferred discretisation and then at
    ``n_throw`` +- 4. Status ``ok_fallback``.
 
+A request is first checked against the request schema (:mod:`throwopt.planner.request`) and
+then by the planner itself (:func:`validate_request`: a speed too slow for a throw, a start
+outside the model's limits); a bad one is ``invalid``, one beyond the envelope's reach
+``infeasible``.
+
 A solution is accepted only when its 1 ms samples pass a check of every limit (positions,
 velocities, and torques recomputed on every sample by the compiled RNEA); otherwise the next
-solver is tried, and the status is ``failed`` when none succeeds. :func:`check_samples` is the
-same check with Pinocchio's own RNEA, for tests and users.
+solver is tried, and the status is ``failed`` when none succeeds
+(:mod:`throwopt.planner.samples`; its :func:`~throwopt.planner.samples.check_samples` is the same
+check with Pinocchio's own RNEA, for tests and users).
 
 The release time is free over the frame grid: ``n_throw`` is chosen by the agility setting
 (faithful: a longer, gentler throw; aggressive: a short one), and when the preferred
@@ -25,326 +31,56 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
-import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
-import casadi as ca
 import numpy as np
-import pinocchio as pin
 
-from throwopt.compiled import BufferedFunction, CompiledFunction, compile_function
-from throwopt.errors import StateError
-from throwopt.planner.ocp import OcpSettings, ThrowOcp, build_ocp, direction_basis, model_functions
+from throwopt.compiled import compile_function
+from throwopt.errors import RequestError, StateError
+from throwopt.planner.clock import BUDGET_CLOCKS, WorkClock, elapsed_ms
+from throwopt.planner.condensed import point_function, rnea_pair_function
+from throwopt.planner.config import PlannerConfig
+from throwopt.planner.discretisation import BUILD_LOCK, Discretisation
+from throwopt.planner.ocp import direction_basis, model_functions
 from throwopt.planner.reach import envelope_from_table
-from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
-from throwopt.planner.sqp import (
-    CondensedThrow,
-    SqpOptions,
-    WorkClock,
-    WorkCosts,
-    point_function,
-    rnea_pair_function,
-)
-from throwopt.planner.warmstart import WarmStartTable, adapt_to_start
+from throwopt.planner.request import check_request
+from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.planner.samples import PlanSampler
+from throwopt.planner.warmstart import adapt_to_start
 from throwopt.robot.model import RobotModel, load_model
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["READY_POSE_RAD", "Planner", "PlannerConfig", "check_samples", "validate_request"]
+__all__ = ["MIN_SPEED_MPS", "Planner", "validate_request"]
 
-#: The documented ready-to-throw pose [rad]: upper arm raised forward and up (pitch 2.0),
-#: elbow flexed (2.4) so that the hand is behind the elbow and above the shoulder, pocket facing
-#: forward. The default start of a request.
-READY_POSE_RAD = (2.0, 0.0, 0.0, 2.4)
-
-MAX_ABS_AZIMUTH_DEG = 180.0
-MAX_ABS_ELEVATION_DEG = 80.0
-MAX_SPEED_MPS = 50.0
 #: Slower than this is no throw [m/s]: refused as invalid (a speed of 1e-200 m/s underflowed in
 #: the release direction's norm and reached the QP as NaN bounds, an internal error).
 MIN_SPEED_MPS = 0.1
-#: The longest ``PlanRequest.release_frames`` accepted (0.6 s at 100 Hz).
-MAX_RELEASE_FRAMES = 60
-#: The largest warm-start acceleration accepted [rad/s^2] (the arm's fastest throws peak near
-#: 400 rad/s^2; this only rejects the absurd).
-MAX_ABS_WARM_DDQ_RAD_S2 = 10_000.0
-
-#: Building CasADi expressions and solvers is not thread-safe (concurrent construction in two
-#: planner threads crashed the planner service): every planner builds under this lock. Solving
-#: with solvers already built runs in parallel.
-_BUILD_LOCK = threading.Lock()
-
-
-#: The clocks a solve's deadline may count (``PlannerConfig.budget_clock``) [s]; ``"work"``
-#: is a fresh :class:`~throwopt.planner.sqp.WorkClock` per solve.
-BUDGET_CLOCKS: dict[str, Callable[[], float] | None] = {
-    "wall": time.perf_counter,
-    "thread": time.thread_time,
-    "work": None,
-}
-
-
-@dataclass(frozen=True, slots=True)
-class PlannerConfig:
-    """How the planner solves.
-
-    Attributes:
-        ready_pose_rad: Default start pose [rad].
-        n_throw_by_agility: Frames to the release for agility 0 (faithful) .. 1 (aggressive),
-            interpolated and rounded.
-        n_brake: Frames from release to rest.
-        kp_nm_rad, kd_nm_s_rad: Firmware PD gains the frames carry (tracking of the plan).
-        timeout_ms: Default solve deadline [ms], for a request without one: long enough for
-            every solver (``min_budget_ms``).
-        max_iterations: Iteration cap of the fast path.
-        use_fallback: Try IPOPT from a cold start when the fast path fails.
-        envelope: Optional reachable-speed table ``(azimuth_deg, elevation_deg, max_speed_mps)``
-            used to refuse requests beyond reach before solving.
-        use_sqp: Try the warm-started SQP first (:mod:`throwopt.planner.sqp`).
-        use_fatrop: Try fatrop before IPOPT.
-        warmstart: Optional table of optimal throws to start the SQP from.
-        warmstart_moving: Optional table of optimal throws from a typical mid-throw start, for
-            mid-throw starts (else they start from the tail of ``warmstart``'s throws).
-        adapt_frames: Frames over which a warm start is bent onto a different start state.
-        sqp: Iteration control of the SQP.
-        moving_start_rad_s: A start whose fastest joint moves faster than this [rad/s] is
-            *mid-throw* (the arm follows the operator's throw when the plan starts): it gets the
-            shorter horizon ``n_throw_moving``.
-        n_throw_moving: Frames to the release from a mid-throw start. The arm continues its
-            throw instead of braking and cocking again: measured from the detection states of
-            synthetic operators, a 240 ms horizon made the plan reverse the elbow and the pocket
-            lost the ball 60-80 ms after the plan's start. 16 frames (the default until the
-            fifth session) have no throw at all from the earliest starts (shoulder pitch still
-            cocked back, turning slowly); with 20 frames and ``warmstart_moving`` made for them,
-            86 of 86 logged detection-state requests had a plan within 10 ms against 59 of 86
-            (``docs/planner.md``, "Mid-throw starts get 20 frames"). Its warm start is
-            ``warmstart_moving``, else the tail of the table's throw.
-        min_budget_ms: The longest a solver that cannot be stopped early may take [ms]: with
-            less of the request's deadline left it is skipped, so the deadline holds (a 10 ms
-            request is answered ``timeout``/``failed`` in about 10 ms instead of blocking its
-            worker). fatrop runs to ``max_iterations`` (failing runs from hard mid-throw starts
-            took 1.7-3.9 s here), IPOPT to its 5 s ``max_wall_time``. With 150 / 300 ms (until
-            the sixth session) a 300 ms request ran fatrop for 3.9 s.
-        budget_clock: What the deadline counts (:data:`BUDGET_CLOCKS`): ``"wall"`` (the
-            default, and the only right one beside a robot: a plan is late by the wall clock),
-            ``"thread"`` (the solving thread's CPU time) or ``"work"`` (the work the fast path
-            did, priced by ``work_costs``: the same on every machine and run). The last two are
-            for offline runs that model a planner with its budget to itself (``throwopt
-            evaluate``): there a shared machine's stalls and its speed of the day must not
-            decide which throws get a plan. ``Plan.solve_time_ms`` is wall time either way.
-        work_costs: The prices of the ``"work"`` clock (fatrop and IPOPT, which are not
-            metered step by step, are charged at their wall time).
-        replan_release_frames: The ``release_frames`` (lowest, highest) that re-plans
-            (:meth:`~throwopt.planner.result.Plan.continuation`) are expected to ask for:
-            :meth:`Planner.warm_up` builds those discretisations and runs one re-plan through
-            each, so that a client's first re-plan does not pay for them (the first solve of a
-            discretisation costs 25-55 ms). Others are built on first use.
-        max_nlp_discretisations: fatrop and IPOPT (measured: ~230 MB and ~250 MB once built,
-            2.5 s and 4 s to build) are kept for at most this many discretisations
-            (``n_throw``), the least recently used released beyond it: a service asked for many
-            different ``release_frames`` without a short deadline grew by 250-320 MB per new
-            value and never shrank.
-    """
-
-    ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
-    n_throw_by_agility: tuple[int, int] = (28, 20)
-    n_brake: int = 25
-    kp_nm_rad: tuple[float, ...] = (20.0, 20.0, 20.0, 12.0)
-    kd_nm_s_rad: tuple[float, ...] = (0.3, 0.3, 0.3, 0.18)
-    timeout_ms: float = 10_000.0
-    max_iterations: int = 200
-    use_fallback: bool = True
-    envelope: tuple[tuple[float, ...], tuple[float, ...], tuple[tuple[float, ...], ...]] | None = (
-        None
-    )
-    settings: OcpSettings = field(default_factory=OcpSettings)
-    use_sqp: bool = True
-    use_fatrop: bool = True
-    warmstart: WarmStartTable | None = None
-    warmstart_moving: WarmStartTable | None = None
-    adapt_frames: int = 22
-    sqp: SqpOptions = field(default_factory=SqpOptions)
-    moving_start_rad_s: float = 2.0
-    n_throw_moving: int = 20
-    min_budget_ms: dict[str, float] = field(
-        default_factory=lambda: {"fatrop": 4000.0, "ipopt": 5500.0}
-    )
-    budget_clock: str = "wall"
-    work_costs: WorkCosts = field(default_factory=WorkCosts)
-    replan_release_frames: tuple[int, int] = (4, 19)
-    max_nlp_discretisations: int = 3
-
-    def __post_init__(self) -> None:
-        if self.max_nlp_discretisations < 1:
-            raise ValueError(
-                f"PlannerConfig.max_nlp_discretisations={self.max_nlp_discretisations} must be >= 1"
-            )
-        if self.budget_clock not in BUDGET_CLOCKS:
-            raise ValueError(
-                f"PlannerConfig.budget_clock={self.budget_clock!r} must be one of "
-                f"{sorted(BUDGET_CLOCKS)}"
-            )
-        low, high = self.replan_release_frames
-        if not 1 <= low <= high <= MAX_RELEASE_FRAMES:
-            raise ValueError(
-                f"PlannerConfig.replan_release_frames={self.replan_release_frames} must be "
-                f"(low, high) with 1 <= low <= high <= {MAX_RELEASE_FRAMES}"
-            )
 
 
 def validate_request(
     model: RobotModel, request: PlanRequest, ready_pose: tuple[float, ...]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Check a request; return its start state. Raises :class:`StateError` with the reason."""
-    for name, value, bound in (
-        ("azimuth_deg", request.azimuth_deg, MAX_ABS_AZIMUTH_DEG),
-        ("elevation_deg", request.elevation_deg, MAX_ABS_ELEVATION_DEG),
-    ):
-        if not math.isfinite(value):
-            raise StateError(f"{name}={value} is not a finite number")
-        if abs(value) > bound:
-            raise StateError(f"{name}={value} is outside [-{bound}, {bound}] deg")
-    speed = request.speed_mps
-    if not math.isfinite(speed) or speed <= 0.0:
-        raise StateError(f"speed_mps={speed} must be a positive finite number")
-    if speed > MAX_SPEED_MPS:
-        raise StateError(f"speed_mps={speed} is absurd (above {MAX_SPEED_MPS} m/s)")
-    if speed < MIN_SPEED_MPS:
-        raise StateError(f"speed_mps={speed} is below {MIN_SPEED_MPS} m/s: too slow for a throw")
-    if not (math.isfinite(request.agility) and 0.0 <= request.agility <= 1.0):
-        raise StateError(f"agility={request.agility} must be in [0, 1]")
-    timeout = request.timeout_ms
-    if timeout is not None and not (math.isfinite(timeout) and timeout > 0.0):
-        # 0 read as "no deadline" (the default 10 s) and NaN as none at all
-        raise StateError(f"timeout_ms={timeout} must be a finite number > 0 ms (or None)")
-    frames = request.release_frames
-    if frames is not None and not (
-        isinstance(frames, int)
-        and not isinstance(frames, bool)
-        and 1 <= frames <= MAX_RELEASE_FRAMES
-    ):
+    """Check a request; return its start state ``(q [rad], dq [rad/s])``.
+
+    First the request schema's bounds (:func:`~throwopt.planner.request.check_request`, for
+    ``model``'s joints), then what this planner judges: a speed too slow for a throw, a start
+    outside the model's joint or velocity limits.
+
+    Raises:
+        RequestError: a field outside the schema.
+        StateError: a speed below :data:`MIN_SPEED_MPS`, a start state outside the model's limits.
+    """
+    check_request(request, joint_count=model.nq)
+    if request.speed_mps < MIN_SPEED_MPS:
         raise StateError(
-            f"release_frames={frames!r} must be an integer in [1, {MAX_RELEASE_FRAMES}] (or None)"
+            f"speed_mps={request.speed_mps} is below {MIN_SPEED_MPS} m/s: too slow for a throw"
         )
-    if request.warm_start_ddq_rad_s2 is not None:
-        try:
-            warm = np.array(request.warm_start_ddq_rad_s2, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise StateError(f"warm_start_ddq_rad_s2 is not a table of numbers: {exc}") from None
-        if warm.ndim != 2 or warm.shape[0] < 1 or warm.shape[1] != model.nq:
-            raise StateError(
-                f"warm_start_ddq_rad_s2 has shape {warm.shape}; expected (frames, {model.nq})"
-            )
-        if not np.all(np.isfinite(warm)) or np.max(np.abs(warm)) > MAX_ABS_WARM_DDQ_RAD_S2:
-            raise StateError(
-                "warm_start_ddq_rad_s2 must be finite and within "
-                f"+-{MAX_ABS_WARM_DDQ_RAD_S2:g} rad/s^2"
-            )
     q = ready_pose if request.start_q_rad is None else request.start_q_rad
     return model.check_state(q, request.start_dq_rad_s, what="start state")
-
-
-def check_samples(model: RobotModel, plan: Plan, *, tol: float = 1e-6) -> str | None:
-    """An independent check of a plan's 1 ms samples; ``None`` if every limit holds, else why.
-
-    Torques are recomputed with Pinocchio's RNEA (with the ball before the release).
-    """
-    loaded = model.loaded_model()
-    data_loaded, data_free = loaded.createData(), model.create_data()
-    carried = plan.ball_carried()
-    for i, t in enumerate(plan.t_s):
-        q, dq, ddq = plan.q_rad[i], plan.dq_rad_s[i], plan.ddq_rad_s2[i]
-        if np.any(q < model.min_q_rad - tol) or np.any(q > model.max_q_rad + tol):
-            return f"q out of limits at t={t:.3f} s: {np.round(q, 4).tolist()}"
-        if np.any(np.abs(dq) > model.max_dq_rad_s + tol):
-            return f"|dq| above the limit at t={t:.3f} s: {np.round(dq, 3).tolist()}"
-        pm, data = (loaded, data_loaded) if carried[i] else (model.pin_model, data_free)
-        tau = pin.rnea(pm, data, q, dq, ddq)
-        if np.any(np.abs(tau) > model.max_tau_nm + tol):
-            return f"|tau| above the limit at t={t:.3f} s: {np.round(tau, 3).tolist()}"
-    return None
-
-
-class _Discretisation:
-    """One discretisation (one ``n_throw``): its SQP problem, its NLP solvers (built on first
-    use) and its last accepted solution (a warm start)."""
-
-    def __init__(
-        self,
-        model: RobotModel,
-        settings: OcpSettings,
-        functions: dict,
-        point: CompiledFunction,
-        config: PlannerConfig,
-    ):
-        self.model = model
-        self.settings = settings
-        self._functions = functions
-        self._max_iterations = config.max_iterations
-        with _BUILD_LOCK:
-            self.sqp = CondensedThrow(model, settings, point, config.sqp)
-        self._ocp: ThrowOcp | None = None
-        self._fast: ca.Function | None = None
-        self._fallback: ca.Function | None = None
-        #: last accepted solution: node states (N + 1, 2 nq), accelerations (N, nq)
-        self.last: tuple[np.ndarray, np.ndarray] | None = None
-        self.last_lam_g: np.ndarray | None = None
-
-    @property
-    def ocp(self) -> ThrowOcp:
-        if self._ocp is None:
-            with _BUILD_LOCK:
-                self._ocp = build_ocp(self.model, self.settings, self._functions)
-        return self._ocp
-
-    def fast(self) -> ca.Function:
-        if self._fast is None:
-            ocp = self.ocp
-            with _BUILD_LOCK:
-                opts: dict[str, Any] = {
-                    "structure_detection": "auto",
-                    "equality": ocp.equality,
-                    "expand": True,
-                    "print_time": False,
-                    "fatrop": {"print_level": 0, "max_iter": self._max_iterations, "tol": 1e-7},
-                }
-                self._fast = ca.nlpsol("throw_fatrop", "fatrop", ocp.nlp, opts)
-        return self._fast
-
-    def fallback(self) -> ca.Function:
-        if self._fallback is None:
-            ocp = self.ocp
-            with _BUILD_LOCK:
-                self._fallback = ca.nlpsol(
-                    "throw_ipopt",
-                    "ipopt",
-                    ocp.nlp,
-                    {
-                        "expand": True,
-                        "print_time": False,
-                        "ipopt": {
-                            "print_level": 0,
-                            "max_iter": 1000,
-                            "sb": "yes",
-                            "max_wall_time": 5.0,
-                        },
-                    },
-                )
-        return self._fallback
-
-    @property
-    def has_nlp(self) -> bool:
-        """Whether fatrop, IPOPT or the NLP they solve is built."""
-        return not (self._ocp is None and self._fast is None and self._fallback is None)
-
-    def release_nlp(self) -> None:
-        """Drop fatrop, IPOPT and their NLP (rebuilt on the next use); the SQP stays."""
-        self._ocp = self._fast = self._fallback = None
 
 
 class Planner:
@@ -358,18 +94,20 @@ class Planner:
     def __init__(self, model: RobotModel | None = None, config: PlannerConfig | None = None):
         self.model = model or load_model()
         self.config = config or PlannerConfig()
-        with _BUILD_LOCK:
+        with BUILD_LOCK:
             self._functions = model_functions(self.model)
             self._point = compile_function(point_function(self.model))
             self._rnea2 = compile_function(rnea_pair_function(self.model))
-        self._discretisations: dict[int, _Discretisation] = {}
+        self._discretisations: dict[int, Discretisation] = {}
         #: the discretisations whose NLP solvers are built, least recently used first
-        self._nlp_used: OrderedDict[int, _Discretisation] = OrderedDict()
+        self._nlp_used: OrderedDict[int, Discretisation] = OrderedDict()
         self._loaded = self.model.loaded_model()
         self._envelope = (
             None if self.config.envelope is None else envelope_from_table(*self.config.envelope)
         )
-        self._sample_functions: dict[int, Any] = {}
+        self._sampler = PlanSampler(
+            self.model, self._rnea2, self.config.kp_nm_rad, self.config.kd_nm_s_rad
+        )
 
     # ------------------------------------------------------------------ public
     def warm_up(self, agility: float = 0.5) -> None:
@@ -447,9 +185,12 @@ class Planner:
         }
         try:
             q0, dq0 = validate_request(self.model, request, self.config.ready_pose_rad)
-        except StateError as exc:
+        except (RequestError, StateError) as exc:
             return Plan(
-                status=PlanStatus.INVALID, message=str(exc), solve_time_ms=_ms(started), **base
+                status=PlanStatus.INVALID,
+                message=str(exc),
+                solve_time_ms=elapsed_ms(started),
+                **base,
             )
         reachable = self.max_speed_mps(request.azimuth_deg, request.elevation_deg)
         if reachable is not None and request.speed_mps > reachable:
@@ -459,7 +200,7 @@ class Planner:
                     f"speed_mps={request.speed_mps:.2f} exceeds the reachable {reachable:.2f} m/s for "
                     f"azimuth {request.azimuth_deg:.1f} deg, elevation {request.elevation_deg:.1f} deg"
                 ),
-                solve_time_ms=_ms(started),
+                solve_time_ms=elapsed_ms(started),
                 max_speed_mps=reachable,
                 **base,
             )
@@ -488,7 +229,7 @@ class Planner:
                 return Plan(
                     status=PlanStatus.TIMEOUT,
                     message=f"no plan within {timeout_ms:.0f} ms ({'; '.join(attempts)})",
-                    solve_time_ms=_ms(started),
+                    solve_time_ms=elapsed_ms(started),
                     max_speed_mps=reachable,
                     **base,
                 )
@@ -515,8 +256,8 @@ class Planner:
                 if method in ("sqp", "sqp-last", "fatrop") and n_throw == n_pref
                 else PlanStatus.OK_FALLBACK
             )
-            plan, problem = self._plan_from_trajectory(
-                disc, X, A, request, started, base, iterations, method, status, reachable
+            plan, problem = self._sampler.plan(
+                disc.settings, X, A, started, base, iterations, method, status, reachable
             )
             if work is not None:
                 work.charge(work.costs.check_s)
@@ -527,7 +268,7 @@ class Planner:
         return Plan(
             status=PlanStatus.FAILED,
             message="no solver converged: " + "; ".join(attempts),
-            solve_time_ms=_ms(started),
+            solve_time_ms=elapsed_ms(started),
             max_speed_mps=reachable,
             **base,
         )
@@ -566,18 +307,18 @@ class Planner:
                 out += [("ipopt", n) for n in (n_pref + 4, n_pref - 4) if n >= 1]
         return out
 
-    def _discretisation(self, n_throw: int) -> _Discretisation:
+    def _discretisation(self, n_throw: int) -> Discretisation:
         if n_throw not in self._discretisations:
             settings = dataclasses.replace(
                 self.config.settings, n_throw=n_throw, n_brake=self.config.n_brake
             )
-            self._discretisations[n_throw] = _Discretisation(
+            self._discretisations[n_throw] = Discretisation(
                 self.model, settings, self._functions, self._point, self.config
             )
         return self._discretisations[n_throw]
 
     def _warm_start(
-        self, method: str, disc: _Discretisation, request: PlanRequest, x0: np.ndarray
+        self, method: str, disc: Discretisation, request: PlanRequest, x0: np.ndarray
     ) -> np.ndarray | None:
         h = disc.settings.period_s
         frames = min(self.config.adapt_frames, disc.settings.n_throw - 2)
@@ -631,7 +372,7 @@ class Planner:
     def _run(
         self,
         method: str,
-        disc: _Discretisation,
+        disc: Discretisation,
         request: PlanRequest,
         x0: np.ndarray,
         v_target: np.ndarray,
@@ -686,7 +427,7 @@ class Planner:
         X = disc.sqp.rollout(A, x0)
         return X, A, iterations, ok, ""
 
-    def _use_nlp(self, disc: _Discretisation) -> None:
+    def _use_nlp(self, disc: Discretisation) -> None:
         """Mark ``disc``'s NLP solvers as the most recently used; release those of the least
         recently used beyond ``max_nlp_discretisations``."""
         n = disc.settings.n_throw
@@ -702,7 +443,7 @@ class Planner:
         e1, e2 = direction_basis(v_target)
         return np.concatenate([q0, dq0, v_target, e1, e2])
 
-    def _initial_guess(self, disc: _Discretisation, x0: np.ndarray) -> np.ndarray:
+    def _initial_guess(self, disc: Discretisation, x0: np.ndarray) -> np.ndarray:
         N = disc.settings.n_frames
         nq = self.model.nq
         h = disc.settings.period_s
@@ -715,119 +456,3 @@ class Planner:
             dq = dq + h * U[k]
         X = disc.sqp.rollout(U, x0)
         return disc.ocp.layout.pack(X, U)
-
-    def _sample_function(self, count: int) -> Any:
-        if count not in self._sample_functions:
-            self._sample_functions[count] = BufferedFunction(self._rnea2.function.map(count))
-        return self._sample_functions[count]
-
-    def _torques(
-        self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, loaded: np.ndarray
-    ) -> np.ndarray:
-        """RNEA torques ``(M, nq)`` at ``M`` states, with the ball where ``loaded``."""
-        nq = self.model.nq
-        (out,) = self._sample_function(len(q))(np.hstack([q, dq, ddq]))
-        out = out.T  # (M, 2 nq)
-        return np.where(loaded[:, None], out[:, :nq], out[:, nq:])
-
-    def _plan_from_trajectory(
-        self,
-        disc: _Discretisation,
-        X: np.ndarray,
-        A: np.ndarray,
-        request: PlanRequest,
-        started: float,
-        base: dict,
-        iterations: int,
-        solver_name: str,
-        status: PlanStatus,
-        reachable: float | None,
-    ) -> tuple[Plan, str | None]:
-        """The plan of a trajectory, and ``None`` or why its samples break a limit
-        (``reachable``: the envelope's speed for the request's direction)."""
-        settings = disc.settings
-        nq = self.model.nq
-        h = settings.period_s
-        R, N = settings.n_throw, settings.n_frames
-        steps = int(round(h / 1e-3))
-        # 1 ms samples of the planned motion (exact quadratics per frame), then the end at rest
-        frame = np.repeat(np.arange(N), steps)
-        s = np.tile(np.arange(steps) * 1e-3, N)[:, None]
-        q0, dq0, a = X[frame, :nq], X[frame, nq:], A[frame]
-        q_s = np.vstack([q0 + s * dq0 + 0.5 * s * s * a, X[N, :nq]])
-        dq_s = np.vstack([dq0 + s * a, np.zeros(nq)])
-        ddq_s = np.vstack([a, np.zeros(nq)])
-        t_s = np.concatenate([frame * h + s[:, 0], [N * h]])
-        loaded = np.concatenate([frame < R, [False]])
-        tau_s = self._torques(q_s, dq_s, ddq_s, loaded)
-        problem = self._limit_problem(t_s, q_s, dq_s, tau_s)
-        # frames: setpoints at mid-frame, feed-forward = the frame's mean torque (Simpson)
-        kp = np.resize(np.asarray(self.config.kp_nm_rad, dtype=float), nq)
-        kd = np.resize(np.asarray(self.config.kd_nm_s_rad, dtype=float), nq)
-        pf = np.repeat(np.arange(N), 3)
-        ps = np.tile(np.array([0.0, h / 2, h]), N)[:, None]
-        xq, xv, xa = X[pf, :nq], X[pf, nq:], A[pf]
-        tau_p = self._torques(xq + ps * xv + 0.5 * ps * ps * xa, xv + ps * xa, xa, pf < R).reshape(
-            N, 3, nq
-        )
-        f_tau = (tau_p[:, 0] + 4 * tau_p[:, 1] + tau_p[:, 2]) / 6
-        f_q = X[:N, :nq] + h / 2 * X[:N, nq:] + h * h / 8 * A
-        f_dq = X[:N, nq:] + h / 2 * A
-        q_end = X[N, :nq]
-        rest_tau = self._torques(
-            q_end[None], np.zeros((1, nq)), np.zeros((1, nq)), np.zeros(1, dtype=bool)
-        )[0]
-        frames = Frames(
-            period_s=h,
-            t_s=np.arange(N + 1) * h,
-            q_rad=np.vstack([f_q, q_end]),
-            dq_rad_s=np.vstack([f_dq, np.zeros(nq)]),
-            tau_ff_nm=np.vstack([f_tau, rest_tau]),
-            kp_nm_rad=kp,
-            kd_nm_s_rad=kd,
-            release_index=R,
-        )
-        q_r, dq_r = X[R, :nq], X[R, nq:]
-        p_ball, v_ball, _ = self.model.ball_state(q_r, dq_r)
-        release = Release(
-            t_s=R * h, q_rad=q_r, dq_rad_s=dq_r, ball_position_m=p_ball, ball_velocity_mps=v_ball
-        )
-        plan = Plan(
-            status=status,
-            message=f"{solver_name}: {iterations} iterations, release at {R * h:.2f} s",
-            solve_time_ms=_ms(started),
-            t_s=t_s,
-            q_rad=q_s,
-            dq_rad_s=dq_s,
-            ddq_rad_s2=ddq_s,
-            tau_nm=tau_s,
-            release=release,
-            frames=frames,
-            max_speed_mps=reachable,
-            solver=solver_name,
-            iterations=iterations,
-            **base,
-        )
-        return plan, problem
-
-    def _limit_problem(
-        self, t_s: np.ndarray, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, tol: float = 1e-6
-    ) -> str | None:
-        m = self.model
-        checks = (
-            ("q out of limits", (q < m.min_q_rad - tol) | (q > m.max_q_rad + tol), q),
-            ("|dq| above the limit", np.abs(dq) > m.max_dq_rad_s + tol, dq),
-            ("|tau| above the limit", np.abs(tau) > m.max_tau_nm + tol, tau),
-        )
-        for what, bad, values in checks:
-            rows = np.nonzero(bad.any(axis=1))[0]
-            if rows.size:
-                i = rows[0]
-                return f"{what} at t={t_s[i]:.3f} s: {np.round(values[i], 3).tolist()}"
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(tau))):
-            return "non-finite samples"
-        return None
-
-
-def _ms(started: float) -> float:
-    return (time.perf_counter() - started) * 1e3

@@ -1,0 +1,127 @@
+"""How the planner solves: :class:`PlannerConfig`, and the documented ready pose."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from throwopt.planner.clock import BUDGET_CLOCKS, WorkCosts
+from throwopt.planner.ocp import OcpSettings
+from throwopt.planner.request import MAX_RELEASE_FRAMES
+from throwopt.planner.sqp import SqpOptions
+from throwopt.planner.warmstart import WarmStartTable
+
+__all__ = ["READY_POSE_RAD", "PlannerConfig"]
+
+#: The documented ready-to-throw pose [rad]: upper arm raised forward and up (pitch 2.0),
+#: elbow flexed (2.4) so that the hand is behind the elbow and above the shoulder, pocket facing
+#: forward. The default start of a request.
+READY_POSE_RAD = (2.0, 0.0, 0.0, 2.4)
+
+
+@dataclass(frozen=True, slots=True)
+class PlannerConfig:
+    """How the planner solves.
+
+    Attributes:
+        ready_pose_rad: Default start pose [rad].
+        n_throw_by_agility: Frames to the release for agility 0 (faithful) .. 1 (aggressive),
+            interpolated and rounded.
+        n_brake: Frames from release to rest.
+        kp_nm_rad, kd_nm_s_rad: Firmware PD gains the frames carry (tracking of the plan).
+        timeout_ms: Default solve deadline [ms], for a request without one: long enough for
+            every solver (``min_budget_ms``).
+        max_iterations: Iteration cap of the fast path.
+        use_fallback: Try IPOPT from a cold start when the fast path fails.
+        envelope: Optional reachable-speed table ``(azimuth_deg, elevation_deg, max_speed_mps)``
+            used to refuse requests beyond reach before solving.
+        use_sqp: Try the warm-started SQP first (:mod:`throwopt.planner.sqp`).
+        use_fatrop: Try fatrop before IPOPT.
+        warmstart: Optional table of optimal throws to start the SQP from.
+        warmstart_moving: Optional table of optimal throws from a typical mid-throw start, for
+            mid-throw starts (else they start from the tail of ``warmstart``'s throws).
+        adapt_frames: Frames over which a warm start is bent onto a different start state.
+        sqp: Iteration control of the SQP.
+        moving_start_rad_s: A start whose fastest joint moves faster than this [rad/s] is
+            *mid-throw* (the arm follows the operator's throw when the plan starts): it gets the
+            shorter horizon ``n_throw_moving``.
+        n_throw_moving: Frames to the release from a mid-throw start. The arm continues its
+            throw instead of braking and cocking again: measured from the detection states of
+            synthetic operators, a 240 ms horizon made the plan reverse the elbow and the pocket
+            lost the ball 60-80 ms after the plan's start. 16 frames have no throw at all from the
+            earliest starts (shoulder pitch still cocked back, turning slowly); with 20 frames and ``warmstart_moving`` made for them,
+            86 of 86 logged detection-state requests had a plan within 10 ms against 59 of 86
+            (``docs/planner.md``, "Mid-throw starts get 20 frames"). Its warm start is
+            ``warmstart_moving``, else the tail of the table's throw.
+        min_budget_ms: The longest a solver that cannot be stopped early may take [ms]: with
+            less of the request's deadline left it is skipped, so the deadline holds (a 10 ms
+            request is answered ``timeout``/``failed`` in about 10 ms instead of blocking its
+            worker). fatrop runs to ``max_iterations`` (failing runs from hard mid-throw starts
+            took 1.7-3.9 s here), IPOPT to its 5 s ``max_wall_time`` (budgets of 150 / 300 ms let
+            a 300 ms request run fatrop for 3.9 s).
+        budget_clock: What the deadline counts (:data:`~throwopt.planner.clock.BUDGET_CLOCKS`):
+            ``"wall"`` (the default, and the only right one beside a robot: a plan is late by
+            the wall clock), ``"thread"`` (the solving thread's CPU time) or ``"work"`` (the
+            work the fast path did, priced by ``work_costs``: the same on every machine and
+            run). The last two are
+            for offline runs that model a planner with its budget to itself (``throwopt
+            evaluate``): there a shared machine's stalls and its speed of the day must not
+            decide which throws get a plan. ``Plan.solve_time_ms`` is wall time either way.
+        work_costs: The prices of the ``"work"`` clock (fatrop and IPOPT, which are not
+            metered step by step, are charged at their wall time).
+        replan_release_frames: The ``release_frames`` (lowest, highest) that re-plans
+            (:meth:`~throwopt.planner.result.Plan.continuation`) are expected to ask for:
+            :meth:`~throwopt.planner.solver.Planner.warm_up` builds those discretisations and
+            runs one re-plan through each, so that a client's first re-plan does not pay for
+            them (the first solve of a discretisation costs 25-55 ms). Others are built on
+            first use.
+        max_nlp_discretisations: fatrop and IPOPT (measured: ~230 MB and ~250 MB once built,
+            2.5 s and 4 s to build) are kept for at most this many discretisations
+            (``n_throw``), the least recently used released beyond it: a service asked for many
+            different ``release_frames`` without a short deadline grew by 250-320 MB per new
+            value and never shrank.
+    """
+
+    ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
+    n_throw_by_agility: tuple[int, int] = (28, 20)
+    n_brake: int = 25
+    kp_nm_rad: tuple[float, ...] = (20.0, 20.0, 20.0, 12.0)
+    kd_nm_s_rad: tuple[float, ...] = (0.3, 0.3, 0.3, 0.18)
+    timeout_ms: float = 10_000.0
+    max_iterations: int = 200
+    use_fallback: bool = True
+    envelope: tuple[tuple[float, ...], tuple[float, ...], tuple[tuple[float, ...], ...]] | None = (
+        None
+    )
+    settings: OcpSettings = field(default_factory=OcpSettings)
+    use_sqp: bool = True
+    use_fatrop: bool = True
+    warmstart: WarmStartTable | None = None
+    warmstart_moving: WarmStartTable | None = None
+    adapt_frames: int = 22
+    sqp: SqpOptions = field(default_factory=SqpOptions)
+    moving_start_rad_s: float = 2.0
+    n_throw_moving: int = 20
+    min_budget_ms: dict[str, float] = field(
+        default_factory=lambda: {"fatrop": 4000.0, "ipopt": 5500.0}
+    )
+    budget_clock: str = "wall"
+    work_costs: WorkCosts = field(default_factory=WorkCosts)
+    replan_release_frames: tuple[int, int] = (4, 19)
+    max_nlp_discretisations: int = 3
+
+    def __post_init__(self) -> None:
+        if self.max_nlp_discretisations < 1:
+            raise ValueError(
+                f"PlannerConfig.max_nlp_discretisations={self.max_nlp_discretisations} must be >= 1"
+            )
+        if self.budget_clock not in BUDGET_CLOCKS:
+            raise ValueError(
+                f"PlannerConfig.budget_clock={self.budget_clock!r} must be one of "
+                f"{sorted(BUDGET_CLOCKS)}"
+            )
+        low, high = self.replan_release_frames
+        if not 1 <= low <= high <= MAX_RELEASE_FRAMES:
+            raise ValueError(
+                f"PlannerConfig.replan_release_frames={self.replan_release_frames} must be "
+                f"(low, high) with 1 <= low <= high <= {MAX_RELEASE_FRAMES}"
+            )

@@ -1,0 +1,190 @@
+"""A trajectory as a plan: its 1 ms samples, its MIT frames and its release, and the check of
+every limit on the samples.
+
+The planner's own check (:class:`PlanSampler`) recomputes the torques of every sample with the
+compiled RNEA; :func:`check_samples` is the same check with Pinocchio's own RNEA, for tests and
+users.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from throwopt.compiled import BufferedFunction, CompiledFunction
+from throwopt.planner.clock import elapsed_ms
+from throwopt.planner.ocp import OcpSettings
+from throwopt.planner.result import Frames, Plan, PlanStatus, Release
+from throwopt.robot.model import RobotModel
+
+__all__ = ["PlanSampler", "check_samples"]
+
+
+def check_samples(model: RobotModel, plan: Plan, *, tol: float = 1e-6) -> str | None:
+    """An independent check of a plan's 1 ms samples; ``None`` if every limit holds, else why.
+
+    Torques are recomputed with Pinocchio's RNEA (with the ball before the release).
+    """
+    loaded = model.loaded_model()
+    data_loaded, data_free = loaded.createData(), model.create_data()
+    carried = plan.ball_carried()
+    for i, t in enumerate(plan.t_s):
+        q, dq, ddq = plan.q_rad[i], plan.dq_rad_s[i], plan.ddq_rad_s2[i]
+        if np.any(q < model.min_q_rad - tol) or np.any(q > model.max_q_rad + tol):
+            return f"q out of limits at t={t:.3f} s: {np.round(q, 4).tolist()}"
+        if np.any(np.abs(dq) > model.max_dq_rad_s + tol):
+            return f"|dq| above the limit at t={t:.3f} s: {np.round(dq, 3).tolist()}"
+        pm, data = (loaded, data_loaded) if carried[i] else (model.pin_model, data_free)
+        tau = pin.rnea(pm, data, q, dq, ddq)
+        if np.any(np.abs(tau) > model.max_tau_nm + tol):
+            return f"|tau| above the limit at t={t:.3f} s: {np.round(tau, 3).tolist()}"
+    return None
+
+
+class PlanSampler:
+    """Turns trajectories of one robot model into plans (:meth:`plan`), its torques on the
+    compiled RNEA with and without the ball (``rnea_pair``, from
+    :func:`~throwopt.planner.condensed.rnea_pair_function`).
+
+    Args:
+        model: The arm.
+        rnea_pair: ``[q; dq; ddq] -> [tau with the ball; tau without]``, compiled.
+        kp_nm_rad, kd_nm_s_rad: The firmware PD gains the frames carry (one per joint, or one
+            for all).
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        rnea_pair: CompiledFunction,
+        kp_nm_rad: Sequence[float],
+        kd_nm_s_rad: Sequence[float],
+    ):
+        self.model = model
+        self.kp_nm_rad = kp_nm_rad
+        self.kd_nm_s_rad = kd_nm_s_rad
+        self._rnea_pair = rnea_pair
+        self._sample_functions: dict[int, Any] = {}
+
+    def _sample_function(self, count: int) -> Any:
+        if count not in self._sample_functions:
+            self._sample_functions[count] = BufferedFunction(self._rnea_pair.function.map(count))
+        return self._sample_functions[count]
+
+    def torques(
+        self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, loaded: np.ndarray
+    ) -> np.ndarray:
+        """RNEA torques ``(M, nq)`` at ``M`` states, with the ball where ``loaded``."""
+        nq = self.model.nq
+        (out,) = self._sample_function(len(q))(np.hstack([q, dq, ddq]))
+        out = out.T  # (M, 2 nq)
+        return np.where(loaded[:, None], out[:, :nq], out[:, nq:])
+
+    def plan(
+        self,
+        settings: OcpSettings,
+        X: np.ndarray,
+        A: np.ndarray,
+        started: float,
+        base: dict,
+        iterations: int,
+        solver_name: str,
+        status: PlanStatus,
+        reachable: float | None,
+    ) -> tuple[Plan, str | None]:
+        """The plan of a trajectory, and ``None`` or why its samples break a limit.
+
+        Args:
+            settings: The trajectory's discretisation.
+            X, A: Node states ``(N + 1, 2 nq)`` and frame accelerations ``(N, nq)`` [rad/s^2].
+            started: When the solve started (``time.perf_counter()``), for ``solve_time_ms``.
+            base: The plan's fields that do not depend on the trajectory (request, model names).
+            iterations, solver_name, status: What solved it, how.
+            reachable: The envelope's speed for the request's direction [m/s], if known.
+        """
+        nq = self.model.nq
+        h = settings.period_s
+        R, N = settings.n_throw, settings.n_frames
+        steps = int(round(h / 1e-3))
+        # 1 ms samples of the planned motion (exact quadratics per frame), then the end at rest
+        frame = np.repeat(np.arange(N), steps)
+        s = np.tile(np.arange(steps) * 1e-3, N)[:, None]
+        q0, dq0, a = X[frame, :nq], X[frame, nq:], A[frame]
+        q_s = np.vstack([q0 + s * dq0 + 0.5 * s * s * a, X[N, :nq]])
+        dq_s = np.vstack([dq0 + s * a, np.zeros(nq)])
+        ddq_s = np.vstack([a, np.zeros(nq)])
+        t_s = np.concatenate([frame * h + s[:, 0], [N * h]])
+        loaded = np.concatenate([frame < R, [False]])
+        tau_s = self.torques(q_s, dq_s, ddq_s, loaded)
+        problem = self.limit_problem(t_s, q_s, dq_s, tau_s)
+        # frames: setpoints at mid-frame, feed-forward = the frame's mean torque (Simpson)
+        kp = np.resize(np.asarray(self.kp_nm_rad, dtype=float), nq)
+        kd = np.resize(np.asarray(self.kd_nm_s_rad, dtype=float), nq)
+        pf = np.repeat(np.arange(N), 3)
+        ps = np.tile(np.array([0.0, h / 2, h]), N)[:, None]
+        xq, xv, xa = X[pf, :nq], X[pf, nq:], A[pf]
+        tau_p = self.torques(xq + ps * xv + 0.5 * ps * ps * xa, xv + ps * xa, xa, pf < R).reshape(
+            N, 3, nq
+        )
+        f_tau = (tau_p[:, 0] + 4 * tau_p[:, 1] + tau_p[:, 2]) / 6
+        f_q = X[:N, :nq] + h / 2 * X[:N, nq:] + h * h / 8 * A
+        f_dq = X[:N, nq:] + h / 2 * A
+        q_end = X[N, :nq]
+        rest_tau = self.torques(
+            q_end[None], np.zeros((1, nq)), np.zeros((1, nq)), np.zeros(1, dtype=bool)
+        )[0]
+        frames = Frames(
+            period_s=h,
+            t_s=np.arange(N + 1) * h,
+            q_rad=np.vstack([f_q, q_end]),
+            dq_rad_s=np.vstack([f_dq, np.zeros(nq)]),
+            tau_ff_nm=np.vstack([f_tau, rest_tau]),
+            kp_nm_rad=kp,
+            kd_nm_s_rad=kd,
+            release_index=R,
+        )
+        q_r, dq_r = X[R, :nq], X[R, nq:]
+        p_ball, v_ball, _ = self.model.ball_state(q_r, dq_r)
+        release = Release(
+            t_s=R * h, q_rad=q_r, dq_rad_s=dq_r, ball_position_m=p_ball, ball_velocity_mps=v_ball
+        )
+        plan = Plan(
+            status=status,
+            message=f"{solver_name}: {iterations} iterations, release at {R * h:.2f} s",
+            solve_time_ms=elapsed_ms(started),
+            t_s=t_s,
+            q_rad=q_s,
+            dq_rad_s=dq_s,
+            ddq_rad_s2=ddq_s,
+            tau_nm=tau_s,
+            release=release,
+            frames=frames,
+            max_speed_mps=reachable,
+            solver=solver_name,
+            iterations=iterations,
+            **base,
+        )
+        return plan, problem
+
+    def limit_problem(
+        self, t_s: np.ndarray, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, tol: float = 1e-6
+    ) -> str | None:
+        """``None`` if every sample is within the model's limits (``tol`` of slack), else the
+        first limit broken, when, and the sample's values."""
+        m = self.model
+        checks = (
+            ("q out of limits", (q < m.min_q_rad - tol) | (q > m.max_q_rad + tol), q),
+            ("|dq| above the limit", np.abs(dq) > m.max_dq_rad_s + tol, dq),
+            ("|tau| above the limit", np.abs(tau) > m.max_tau_nm + tol, tau),
+        )
+        for what, bad, values in checks:
+            rows = np.nonzero(bad.any(axis=1))[0]
+            if rows.size:
+                i = rows[0]
+                return f"{what} at t={t_s[i]:.3f} s: {np.round(values[i], 3).tolist()}"
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(tau))):
+            return "non-finite samples"
+        return None
