@@ -171,7 +171,7 @@ def make_double_plan(
 
 
 class DoublePlannerPort:
-    """A planner port (``throwopt.teleop.client.PlannerPort``) answering with :func:`make_double_plan`.
+    """A planner port (``throwopt.teleop.plannerport.PlannerPort``) answering with :func:`make_double_plan`.
 
     Args:
         model: The model plans are built on.
@@ -198,7 +198,7 @@ class DoublePlannerPort:
         self.submissions: list[tuple[float, float]] = []  # (now_s, deadline_s) of each request
 
     def submit(self, request: PlanRequest, *, now_s: float, deadline_s: float):
-        from throwopt.teleop.client import PlanReply
+        from throwopt.teleop.plannerport import PlanReply
 
         self.requests.append(request)
         self.submissions.append((now_s, deadline_s))

@@ -86,6 +86,7 @@ def test_measure_refuses_bad_settings_before_starting_anything() -> None:
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow
 def test_a_short_run_reports_both_loops_per_repeat_and_their_medians() -> None:
     result = teleop.measure(
         duration_s=0.3,

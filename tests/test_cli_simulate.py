@@ -9,8 +9,9 @@ import pytest
 from plan_double import make_double_plan
 
 from throwopt.cli import main
-from throwopt.cli.simulate import _synthetic_recording, simulate
+from throwopt.cli.simulate import _synthetic_recording
 from throwopt.robot.model import load_model
+from throwopt.sim.lockstep import simulate
 
 KEYS = {"intent", "commands", "velocity_limit_rad_s", "ball", "measured"}
 COMMAND_KEYS = {"t_s", "alpha", "q_manual_rad", "q_auto_rad", "q_cmd_rad"}
@@ -37,6 +38,7 @@ def check_contract(payload: dict) -> None:
     assert set(payload["measured"]) >= {"azimuth_deg", "speed_mps"}
 
 
+@pytest.mark.slow
 def test_manual_mode_through_the_cli(tmp_path) -> None:
     out = tmp_path / "manual.json"
     assert main(["simulate", "--synthetic", "8301", "--mode", "manual", "--json", str(out)]) == 0
@@ -46,6 +48,7 @@ def test_manual_mode_through_the_cli(tmp_path) -> None:
     assert payload["commands"]["q_cmd_rad"] == payload["commands"]["q_manual_rad"]
 
 
+@pytest.mark.slow
 def test_assist_mode_with_a_planner_double() -> None:
     model = load_model()
     payload = simulate(

@@ -8,15 +8,13 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from service_doubles import cli_popen
 
-ROOT = Path(__file__).resolve().parents[1]
-TESTS = Path(__file__).resolve().parent
-pytestmark = pytest.mark.timeout(150)
+pytestmark = [pytest.mark.timeout(150), pytest.mark.slow]
 
 
 def _alive(pid: int) -> bool:
@@ -33,14 +31,8 @@ def _alive(pid: int) -> bool:
 
 
 def _demo(out: Path, *extra: str) -> subprocess.Popen[str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(TESTS), str(ROOT), env.get("PYTHONPATH", "")])
-    env["PYTHONUNBUFFERED"] = "1"
-    return subprocess.Popen(
+    return cli_popen(
         [
-            sys.executable,
-            "-c",
-            "import sys; from throwopt.cli import main; sys.exit(main())",
             "demo",
             "--out",
             str(out),
@@ -50,11 +42,7 @@ def _demo(out: Path, *extra: str) -> subprocess.Popen[str]:
             "2",
             *extra,
         ],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
+        merge_stderr=True,
         preexec_fn=_as_in_a_terminal,
     )
 
@@ -62,7 +50,7 @@ def _demo(out: Path, *extra: str) -> subprocess.Popen[str]:
 def _as_in_a_terminal() -> None:
     """Ctrl-C reaches the demo as in a terminal: a shell starts background jobs (``nohup pytest
     &``) with SIGINT ignored, the children inherit that, and Python then raises no
-    KeyboardInterrupt (the test failed so, the demo ran to its end)."""
+    KeyboardInterrupt (the demo would run to its end)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 

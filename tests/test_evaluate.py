@@ -1,28 +1,27 @@
-"""throwopt.experiment.evaluate: the maths checked independently, and the experiment on a planner double."""
+"""throwopt.experiment (evaluate, trials, throw, result, summary): the maths checked
+independently, and the experiment on a planner double."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
 from plan_double import make_double_plan
-from scipy.stats import spearmanr
 
 from throwopt.cli import main
-from throwopt.experiment.evaluate import (
-    EvaluationError,
-    angle_difference_deg,
-    recorded_trials,
-    run_experiment,
-    spearman,
-    synthetic_trials,
-)
+from throwopt.experiment.evaluate import run_experiment
+from throwopt.experiment.summary import spearman
+from throwopt.experiment.throw import angle_difference_deg, plan_aim
+from throwopt.experiment.trials import EvaluationError, recorded_trials, synthetic_trials
 from throwopt.jsonio import to_jsonable
+from throwopt.planner.result import Plan
 from throwopt.robot.model import load_model
 from throwopt.sim.ball import predict_measurement
+from throwopt.sim.lockstep import LOAD_POCKET_UP, SIMULATE_DT_S, real_planner, simulate
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -42,17 +41,35 @@ def test_angle_difference_wraps(a: float, b: float, expected: float) -> None:
     assert math.isnan(angle_difference_deg(math.nan, 1.0))
 
 
-def test_spearman_matches_scipy_with_ties_and_nans() -> None:
+def _average_ranks_by_counting(values: np.ndarray) -> np.ndarray:
+    """1-based ranks, ties sharing the mean of their ranks: below + (equal + 1) / 2."""
+    return np.array([np.sum(values < v) + (np.sum(values == v) + 1) / 2 for v in values])
+
+
+def _spearman_by_hand(x: np.ndarray, y: np.ndarray) -> float:
+    """Pearson's correlation of the average ranks, from its definition."""
+    rx, ry = _average_ranks_by_counting(x), _average_ranks_by_counting(y)
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    return float(rx @ ry / math.sqrt((rx @ rx) * (ry @ ry)))
+
+
+def test_spearman_uses_average_ranks_for_ties_and_drops_nans() -> None:
+    # by hand: ranks x (1, 2.5, 2.5, 4), y (1, 3, 2, 4): 4.5 / sqrt(4.5 * 5); ordinal ranks for
+    # the tie would give 0.8, the lowest rank (1, 2, 2, 4) 0.9435
+    assert spearman([1, 2, 2, 3], [1, 3, 2, 4]) == pytest.approx(4.5 / math.sqrt(22.5), abs=1e-15)
     rng = np.random.default_rng(4)
     for _ in range(20):
         x = rng.integers(0, 6, size=12).astype(float)
         y = x + rng.normal(0, 2, size=12)
         y[3] = math.nan
         keep = np.isfinite(y)
-        expected = spearmanr(x[keep], y[keep]).statistic
+        expected = _spearman_by_hand(x[keep], y[keep])
         assert spearman(x, y) == pytest.approx(expected, abs=1e-12)
     assert spearman([1, 2, 3, 4], [10, 20, 30, 40]) == pytest.approx(1.0, abs=1e-12)
-    assert math.isnan(spearman([1, 2], [1, 2]))
+    assert math.isnan(spearman([1, 2], [1, 2]))  # fewer than 3 pairs
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a constant side is NaN, not scipy's warning
+        assert math.isnan(spearman([1, 2, 3], [5, 5, 5]))
 
 
 def test_synthetic_trials_are_seeded_and_distinct() -> None:
@@ -69,50 +86,57 @@ def test_recorded_trials_skip_with_a_message_when_absent(tmp_path) -> None:
     assert trials == [] and message is not None and "absent" in message
 
 
+@pytest.mark.slow
 def test_experiment_on_a_planner_double() -> None:
+    """Two operators through both modes, planned by the double: the manual run keeps alpha at 0
+    and asks for nothing; the assist run takes each throw's plan, hands the arm over to it and
+    throws; each trial's plan figures are where the plan the arm ran aimed; the summary counts
+    every throw and plan."""
     model = load_model()
-    trials = synthetic_trials(2, seed=8302)
+    served: list[Plan] = []
+
+    def solve(request, deadline_s: float) -> Plan:
+        plan = make_double_plan(model, request)
+        served.append(plan)
+        return plan
+
     experiment = run_experiment(
-        trials,
-        model=model,
-        solve=lambda request, deadline_s: make_double_plan(model, request),
-        planner_latency_s=0.002,
+        synthetic_trials(2, seed=8302), model=model, solve=solve, planner_latency_s=0.002
     )
     payload = json.loads(json.dumps(to_jsonable(experiment.to_json())))
-    assert len(payload["trials"]) == 2
-    for result in experiment.results:
+    assert [row["name"] for row in payload["trials"]] == ["syn-00", "syn-01"]
+    thrown = [plan for plan in served if plan.status.is_usable]  # the double refuses re-plans
+    assert len(thrown) == 2, [plan.status for plan in served]
+    for result, plan in zip(experiment.results, thrown, strict=True):
         manual, assist = result.manual, result.assist
         assert manual is not None and assist is not None
         assert np.all(manual.alpha == 0.0), "manual mode must keep alpha at 0"
         assert manual.plan_outcome == ""
-        if assist.plan_outcome == "accepted":
-            assert assist.alpha.max() > 0.99
-            # where the plan aimed, recomputed independently from the double's plan
-            request_plan = make_double_plan(
-                model,
-                _request_of(result),
-            )
-            assert request_plan.release is not None
-            aim = predict_measurement(
-                request_plan.release.ball_position_m,
-                request_plan.release.ball_velocity_mps,
-                -model.arm.shoulder_height_m,
-            )
-            assert np.isfinite(result.plan_speed_mps)
-            assert aim.speed_mps > 0
+        assert assist.plan_outcome == "accepted", assist.plan_message
+        assert assist.alpha.max() > 0.99
+        assert manual.is_thrown and assist.is_thrown
+        aim = plan_aim(plan, model, -model.arm.shoulder_height_m)
+        assert (result.plan_azimuth_deg, result.plan_speed_mps) == (aim.azimuth_deg, aim.speed_mps)
     summary = experiment.summary
-    assert summary["counts"]["trials"] == 2
-    assert set(summary["checks"]) >= {"plan_direction_median_deg", "speed_rank_correlation"}
-    for check in summary["checks"].values():
-        assert isinstance(check["holds"], bool)
-
-
-def _request_of(result):
-    from throwopt.planner.result import PlanRequest
-
-    return PlanRequest(
-        result.forecast_azimuth_deg, result.forecast_elevation_deg, result.forecast_robot_speed_mps
-    )
+    counts = summary["counts"]
+    assert counts["trials"] == 2 and counts["plans_accepted"] == 2
+    assert counts["manual_thrown"] == 2 and counts["assist_thrown"] == 2
+    assert counts["assist_compared_with_plan"] == 2
+    plan_direction = summary["assist_vs_plan"]["direction_deg"]
+    assert summary["checks"]["plan_direction_worst_deg"] == {
+        "value": plan_direction["worst"],
+        "bound": 2.0,
+        "holds": plan_direction["worst"] <= 2.0,
+    }
+    assert set(summary["checks"]) == {
+        "plan_direction_median_deg",
+        "plan_direction_worst_deg",
+        "plan_speed_median_pct",
+        "plan_speed_worst_pct",
+        "hand_direction_median_deg",
+        "manual_clearly_worse",
+        "speed_rank_correlation",
+    }
 
 
 def test_cli_rejects_a_negative_trial_count(capsys: pytest.CaptureFixture[str]) -> None:
@@ -122,15 +146,15 @@ def test_cli_rejects_a_negative_trial_count(capsys: pytest.CaptureFixture[str]) 
     assert "--trials" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
-    """Seed 19's fifth operator, its first plan failed and the second asked from the faster
-    state 10 ms on (the real planner; what ``run_experiment`` met once in 64 throws). At the
-    simulator's 0.5 ms step this ball crossed the net's 12 um preload 20 ms into the plan, flew
-    off and went 77 deg wide (41 deg with today's 20-frame plan); at ``SIMULATE_DT_S`` it goes
-    where the plan aimed."""
+    """Seed 19's fifth operator, its first plan failing and the second asked from the faster
+    state 10 ms on (the real planner; ``run_experiment`` meets this about once in 64 throws).
+    At the simulator's 0.5 ms step this ball crosses the net's 12 um preload 20 ms into the
+    plan, flies off and goes tens of degrees wide; at ``SIMULATE_DT_S`` it goes where the plan
+    aimed."""
     import dataclasses
 
-    from throwopt.cli.simulate import SIMULATE_DT_S, real_planner
     from throwopt.experiment.evaluate import run_trial
     from throwopt.planner.envelope import reachable_speed
     from throwopt.planner.result import Plan, PlanStatus
@@ -142,7 +166,7 @@ def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
 
     def solve(request, deadline_s: float) -> Plan:
         requests.append(request)
-        if len(requests) == 1:  # the first attempt fails, as it did on the loaded machine
+        if len(requests) == 1:  # the first attempt fails, as it may on a loaded machine
             return Plan(PlanStatus.TIMEOUT, "failed on purpose", 10.0, request, (), "", "")
         # a generous budget: the test is about the throw, not the solver's time
         return planner(dataclasses.replace(request, timeout_ms=200.0), 0.2)
@@ -160,19 +184,22 @@ def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
     assert result.assist is not None and result.assist.plan_outcome == "accepted"
     assert abs(angle_difference_deg(result.assist.azimuth_deg, result.plan_azimuth_deg)) < 2.0
     # within 1 %: the plan's aim is filmed from where the ball leaves the head, as the ball is
-    # (0.45 %; from the lift-off instead it was 1.4 %)
+    # (0.45 %; measured from the lift-off instead, 1.4 %)
     assert abs(result.assist.speed_mps / result.plan_speed_mps - 1.0) < 0.01
 
 
+@pytest.mark.slow
 def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted() -> None:
     """The default seed's seventh operator, with the manual command unfiltered
     (``ClientConfig.manual_filter=None``): the mocap noise on its hard wind-up, copied, shakes
     the head until the ball flies out backwards 0.2 s before the detector fires, in both modes:
     that trial says nothing about the assistance. With the default 1 Euro filter the same
     operator's ball stays in the head until the plan throws it."""
-    from throwopt.experiment.evaluate import DEFAULT_SEED, run_trial, summarize
+    from throwopt.experiment.evaluate import run_trial
+    from throwopt.experiment.summary import summarize
+    from throwopt.experiment.trials import DEFAULT_SEED
     from throwopt.planner.envelope import reachable_speed
-    from throwopt.teleop.client import ClientConfig
+    from throwopt.teleop.config import ClientConfig
 
     model = load_model()
     envelope = reachable_speed(model.urdf_path)
@@ -217,7 +244,6 @@ def payload_row(result) -> dict:
 def test_plan_aim_films_the_ideal_flight_from_where_the_ball_leaves_the_head() -> None:
     import pinocchio as pin
 
-    from throwopt.experiment.evaluate import plan_aim
     from throwopt.planner.factory import default_planner
     from throwopt.planner.result import PlanRequest
     from throwopt.sim.ball import DEFAULT_DRAG, Flight, camera_samples, fly, measure_throw
@@ -259,13 +285,16 @@ def test_plan_aim_films_the_ideal_flight_from_where_the_ball_leaves_the_head() -
     assert abs(aim.speed_mps / lift_off.speed_mps - 1.0) > 1e-3
 
 
+@pytest.mark.slow
 def test_a_ball_that_never_went_into_the_head_is_left_out_and_counted() -> None:
     """An operator whose copied posture never turns the pocket up (a slow reach forward: the
     pocket faces down all along, as a pitcher's turned-in forearm keeps it sideways) never gets
     the ball into the head: nothing is thrown in either mode, the trial says so (how far up the
     pocket came) and is left out of the figures, counted."""
-    from throwopt.cli.simulate import LOAD_POCKET_UP
-    from throwopt.experiment.evaluate import Trial, hand_motion, run_trial, summarize
+    from throwopt.experiment.evaluate import run_trial
+    from throwopt.experiment.summary import summarize
+    from throwopt.experiment.trials import Trial
+    from throwopt.operator.handpeak import hand_motion
     from throwopt.operator.synthetic import random_operator, synthesize_non_throw
     from throwopt.planner.envelope import reachable_speed
 
@@ -301,15 +330,15 @@ def test_a_ball_that_never_went_into_the_head_is_left_out_and_counted() -> None:
     assert row["ball_never_loaded"] is True and row["manual"]["ball_loaded_t_s"] is None
 
 
+@pytest.mark.slow
 def test_the_manual_filter_keeps_the_ball_on_the_net_until_the_plan_throws_it() -> None:
     """Seed 23's fifth operator: unfiltered, the mocap noise on its retargeted angles shook the
     head at +-5-9 g from tick to tick under manual control, the ball floated off the net before
     the plan started and the plan's throw let it go half as fast as planned. Through the 1 Euro
     filter (``ClientConfig.manual_filter``, the default) the same throw leaves at the plan's
     speed. The real planner, on its work clock: the same plan on every machine."""
-    from throwopt.cli.simulate import simulate
     from throwopt.planner.envelope import reachable_speed
-    from throwopt.teleop.client import ClientConfig
+    from throwopt.teleop.config import ClientConfig
 
     model = load_model()
     envelope = reachable_speed(model.urdf_path)
@@ -339,8 +368,10 @@ def test_the_rank_by_launch_speed_is_reported_beside_the_studys() -> None:
     """Three operators in speed order whose balls leave in that order, but the fastest is
     thrown up and arrives slower on average than the others (the study's mean speed from
     release to landing): the rank the checks use sees the flight, ``hand_to_launch`` not."""
-    from throwopt.experiment.evaluate import ThrowOutcome, TrialResult, summarize
-    from throwopt.operator.intent import HandMotion
+    from throwopt.experiment.result import TrialResult
+    from throwopt.experiment.summary import summarize
+    from throwopt.experiment.throw import ThrowOutcome
+    from throwopt.operator.handpeak import HandMotion
 
     trial = synthetic_trials(1, 5)[0]
     empty = np.zeros(0)
@@ -404,8 +435,8 @@ def test_the_rank_by_launch_speed_is_reported_beside_the_studys() -> None:
 
 
 def test_an_unreadable_recording_is_left_out_and_named_not_fatal(tmp_path) -> None:
-    """One corrupt CSV among the real recordings stopped the whole experiment before its first
-    trial; it is left out with its error, and the others are used."""
+    """One corrupt CSV among the real recordings does not stop the experiment: it is left out
+    with its error, and the others are used."""
     from throwopt.operator.recording import write_recording
 
     folder = tmp_path / "csv_throwaligned"

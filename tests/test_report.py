@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 from plan_double import make_double_plan
 
-from throwopt.experiment.evaluate import run_experiment, synthetic_trials
+from throwopt.experiment.evaluate import run_experiment
 from throwopt.experiment.report import FIGURES, write_report
+from throwopt.experiment.trials import synthetic_trials
 from throwopt.robot.model import load_model
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
 
 
 def test_report_has_every_figure_and_the_tables(tmp_path) -> None:
@@ -34,6 +35,6 @@ def test_report_has_every_figure_and_the_tables(tmp_path) -> None:
         assert image.shape[0] > 200 and image.shape[1] > 300, (name, image.shape)
         assert float(np.std(image[..., :3])) > 0.01, f"{name} is blank"
         assert f"]({name})" in text
-    for heading in ("## Summary", "## Checks (issue 7)", "## Trials", "syn-00", "syn-01"):
+    for heading in ("## Summary", "## Checks", "## Trials", "syn-00", "syn-01"):
         assert heading in text
     assert "no real recordings" in text

@@ -3,11 +3,11 @@
 Runs :class:`throwopt.teleop.client.TeleopClient` in real time at 100 Hz (:func:`throwopt.teleop.client.run`
 paced by :class:`throwopt.teleop.clock.RateLimiter` on :class:`throwopt.teleop.clock.MonotonicClock`), with a
 mocap thread pushing a synthetic operator's frames at their own rate into a
-:class:`~throwopt.teleop.client.QueueSource`, the real AK80 driver and codec, and the simulated AK80s
+:class:`~throwopt.teleop.source.QueueSource`, the real AK80 driver and codec, and the simulated AK80s
 with their real-time physics:
 
 - ``--robot process`` (default): in their own process (:class:`throwopt.sim.process.
-  SimulatedRobotProcess`) on a :class:`throwopt.sim.process.LoopbackBus` (TCP on 127.0.0.1), so
+  SimulatedRobotProcess`) on a :class:`throwopt.sim.loopback.LoopbackBus` (TCP on 127.0.0.1), so
   the physics does not compete with the loop for the GIL;
 - ``--robot thread``: a physics thread in this process on a python-can ``virtual`` bus (kept for
   comparison: its GIL contention is what the process removes).
@@ -31,7 +31,7 @@ minus that floor is our own cost. Figures, per loop:
   next tick, up to a period), and **tick-to-CAN**: from the tick's start to the send [ms].
 
 Top-level figures are the medians over the repeats of each run's percentile; ``runs`` holds
-every run. ``target`` says whether the issue's p99 <= 1 ms holds and, if not, whether the empty
+every run. ``target`` says whether the target p99 <= 1 ms holds and, if not, whether the empty
 loop already misses it (then no change to the loop body can meet it on this machine).
 
 JSON::
@@ -69,7 +69,8 @@ from throwopt.jsonio import write_json
 from throwopt.motors.ak80 import MotorReply
 from throwopt.motors.command import MotorCommand
 from throwopt.motors.driver import AK80Driver
-from throwopt.operator.intent import DetectorConfig, ThrowDetector
+from throwopt.operator.config import DetectorConfig
+from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.retarget import Calibration, Retargeter
 from throwopt.options import non_negative_int, positive_float
 from throwopt.robot.model import load_model
@@ -77,13 +78,7 @@ from throwopt.sim.motors import SimulatedMotors
 from throwopt.sim.physics import ArmSimulator
 from throwopt.sim.process import SimulatedRobotProcess
 from throwopt.teleop.blend import BlendConfig
-from throwopt.teleop.client import (
-    ClientConfig,
-    QueueSource,
-    TeleopClient,
-    ThreadedPlannerPort,
-    TickReport,
-)
+from throwopt.teleop.client import TeleopClient, TickReport
 from throwopt.teleop.client import run as run_loop
 from throwopt.teleop.clock import (
     DEFAULT_SPIN_S,
@@ -93,6 +88,9 @@ from throwopt.teleop.clock import (
     RealtimeSettings,
     realtime_section,
 )
+from throwopt.teleop.config import ClientConfig
+from throwopt.teleop.plannerport import ThreadedPlannerPort
+from throwopt.teleop.source import QueueSource
 from throwopt.teleop.speedmap import SpeedMap
 
 logger = logging.getLogger(__name__)
@@ -110,7 +108,7 @@ __all__ = [
 ]
 
 TARGET_P99_MS = 1.0
-"""The issue's target: period jitter p99 <= 1 ms at 100 Hz."""
+"""The target: period jitter p99 <= 1 ms at 100 Hz."""
 
 _KEYS = {"p50": 50.0, "p90": 90.0, "p99": 99.0}
 
@@ -350,7 +348,7 @@ def measure(
         source = QueueSource(clock)
         planner = None
         if mode == "assist":
-            from throwopt.cli.simulate import real_planner
+            from throwopt.sim.lockstep import real_planner
 
             planner = ThreadedPlannerPort(real_planner(model), clock)
         period = 1.0 / rate_hz

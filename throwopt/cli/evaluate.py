@@ -28,13 +28,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--measured-latency",
         action="store_true",
-        help="count the planner's measured latency (a plan later than the deadline leaves the arm manual)",
+        help="count the planner's measured latency (a plan later than the deadline leaves the "
+        "arm manual)",
     )
     parser.set_defaults(func=run)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from throwopt.experiment.evaluate import DEFAULT_SEED, DEFAULT_TRIALS
+    from throwopt.experiment.trials import DEFAULT_SEED, DEFAULT_TRIALS
 
     parser.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON")
     parser.add_argument("--out", default=None, metavar="DIR", help="write report.md and figures")
@@ -55,7 +56,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="use at most N real recordings (default: all found; 0: none)",
     )
     parser.add_argument(
-        "--mocap-dir", default=None, help="folder holding csv_throwaligned/ (default ../shared/...)"
+        "--mocap-dir",
+        default=None,
+        help="folder holding csv_throwaligned/ (default: the project's shared data folder beside "
+        "the checkout, shared/data/mocap)",
     )
     parser.add_argument(
         "--max-speed-mps",
@@ -76,8 +80,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _progress(index: int, count: int, result: object) -> None:
-    from throwopt.cli.simulate import LOAD_POCKET_UP
-    from throwopt.experiment.evaluate import TrialResult
+    from throwopt.experiment.result import TrialResult
+    from throwopt.sim.lockstep import LOAD_POCKET_UP
 
     if not isinstance(result, TrialResult):
         return
@@ -148,7 +152,8 @@ def print_summary(summary: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from throwopt.experiment.evaluate import recorded_trials, run_experiment, synthetic_trials
+    from throwopt.experiment.evaluate import run_experiment
+    from throwopt.experiment.trials import recorded_trials, synthetic_trials
     from throwopt.teleop.speedmap import SpeedMapping
 
     if not args.verbose:  # per-frame clamp and plan-rejection warnings drown the progress

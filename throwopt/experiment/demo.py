@@ -9,18 +9,19 @@ error):
    synthetic operator's throws back to back, the client at 100 Hz in real time, planning over
    Zenoh, simulated AK80s answering MIT frames on a python-can virtual bus, the arm integrated
    with Pinocchio, telemetry published; this process subscribes to it and shows progress;
-3. **the experiment** — recorded (``../shared/data/mocap``, when present) and synthetic throws
+3. **the experiment** — recorded (the project's shared data folder beside the checkout,
+   ``shared/data/mocap``, or ``DemoSettings.mocap_dir``; when present) and synthetic throws
    replayed through the client and the simulated robot in lock-step, in manual and in assist mode,
    planned over Zenoh by a second planner service (started when the live run's has stopped) whose
    deadlines count a budget of priced work, as ``throwopt evaluate``'s planner does
    (``serve planner --budget-clock work``): the same plans on every run and machine (but for
-   the queue's wall time the service takes out of each budget: one throw of 8 differed by
-   0.01 deg between two fresh clones), where the
-   wall clock let this VM's stalls decide which throws got one (one run of the same code lost a
-   plan and a re-plan, and its rank fell from 0.976 to 0.905); the ball filmed at 140 Hz and
-   measured as the study did (:mod:`throwopt.experiment.evaluate`). The live run is the real-time test;
-4. **the report** — ``DIR/report.md`` with the experiment's figures (:mod:`throwopt.experiment.report`) and
-   the live run's telemetry (``live.png``).
+   the queue's wall time the service takes out of each budget, which can move a throw by
+   ~0.01 deg), where the wall clock lets a loaded machine's stalls decide which throws get one
+   (a lost plan and re-plan can drop the speed rank from 0.976 to 0.905); the ball filmed at
+   140 Hz and measured as the study did (:mod:`throwopt.experiment.evaluate`). The live run is
+   the real-time test;
+4. **the report** — ``DIR/report.md`` with the experiment's figures
+   (:mod:`throwopt.experiment.report`) and the live run's telemetry (``live.png``).
 
 :func:`run_demo` is the library entry; the CLI (:mod:`throwopt.cli.demo`) prints its progress.
 """
@@ -179,7 +180,9 @@ class DemoSettings:
         seed: Seed of the synthetic operators.
         planner_factory: ``module:callable`` building planners in the service (``None``: the
             real ``throwopt.planner.Planner``).
-        mocap_dir: Folder holding ``csv_throwaligned/`` (``None``: ``../shared/data/mocap``).
+        mocap_dir: Folder holding ``csv_throwaligned/`` (``None``:
+            :data:`throwopt.experiment.trials.DEFAULT_MOCAP_DIR`, the project's shared data
+            folder beside the checkout, ``shared/data/mocap``).
         max_speed_mps: Reachable ball speed used as the envelope in every direction [m/s];
             ``None``: the planner's envelope table.
         planner_latency_s: In the lock-step experiment, count this planning latency instead of
@@ -325,8 +328,9 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
     Raises:
         DemoError: a child did not start or the planner never answered.
     """
-    from throwopt.experiment.evaluate import recorded_trials, run_experiment, synthetic_trials
+    from throwopt.experiment.evaluate import run_experiment
     from throwopt.experiment.report import write_report
+    from throwopt.experiment.trials import recorded_trials, synthetic_trials
     from throwopt.net.planclient import ZenohPlanner
     from throwopt.net.transport import SessionSettings, open_session, telemetry_key
     from throwopt.planner.result import Plan, PlanRequest

@@ -26,7 +26,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from throwopt.experiment.evaluate import Experiment, TrialResult, angle_difference_deg
+from throwopt.experiment.result import Experiment, TrialResult
+from throwopt.experiment.throw import angle_difference_deg
 
 __all__ = [
     "FIGURES",
@@ -187,7 +188,11 @@ def plot_alpha_pitch(results: Sequence[TrialResult], path: Path) -> Path:
 
 def plot_detection(results: Sequence[TrialResult], path: Path, *, panels: int = 4) -> Path:
     """Hand speed over time; detection (dashed), the forecast peak (triangle), the true peak."""
-    from throwopt.operator.intent import HAND_SPEED_DEGREE, HAND_SPEED_HALF_WINDOW_S, _centred_speed
+    from throwopt.operator.handpeak import (
+        HAND_SPEED_DEGREE,
+        HAND_SPEED_HALF_WINDOW_S,
+        _centred_speed,
+    )
 
     chosen = list(results[:panels])
     fig, axes = plt.subplots(
@@ -335,7 +340,7 @@ def _markdown(experiment: Experiment, figures: Sequence[str], extra: str, title:
             "",
         ]
     lines += [
-        "## Checks (issue 7)",
+        "## Checks",
         "",
         "| check | value | bound | holds |",
         "|---|---|---|---|",
