@@ -1,4 +1,4 @@
-"""The AK80 codec against the spec (the shared folder's ``specs/ak80.md``) and an independent
+"""The AK80 codec against the spec (``docs/ak80.md``) and an independent
 public driver.
 
 The independent reference is TMotorCANControl 1.2.6 ([TMCC] in the spec): its encoder is a

@@ -1,4 +1,4 @@
-"""The agile arm's URDF, read with Pinocchio, has the figures of specs/arm.md."""
+"""The agile arm's URDF, read with Pinocchio, has the figures of robot/urdf/README.md."""
 
 from __future__ import annotations
 

@@ -74,7 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--mocap-dir",
         default=str(DEFAULT_MOCAP_DIR),
-        help="folder with csv_throwaligned/ and csv/ (default <repo>/../shared/data/mocap)",
+        help="folder with csv_throwaligned/ and csv/ (default: the shared data folder beside the checkout, shared/data/mocap)",
     )
     parser.add_argument(
         "--also-body-frame", action="store_true", help="also run the sideways csv/ pitches"

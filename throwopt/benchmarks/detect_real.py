@@ -144,9 +144,7 @@ def evaluate_real(
     axis learned from its first still second instead of ``config.forward_azimuth_deg``)."""
     folder = mocap_dir / subdir
     if not folder.is_dir():
-        why = (
-            f"{folder} is absent (real pitches live in ../shared/data/mocap; OBP may not be copied)"
-        )
+        why = f"{folder} is absent (the real pitches are read in place from the shared data folder, shared/data/mocap, or --mocap-dir; they are not copied into the repository)"
         logger.warning("skipping the real pitches: %s", why)
         return {"skipped": True, "why": why}
     results = {}

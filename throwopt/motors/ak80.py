@@ -1,7 +1,7 @@
 """The AK80-6 / AK80-9 MIT-mode CAN codec: pure functions between values and data bytes.
 
-Facts and pitfalls: the project's AK80 spec (``specs/ak80.md`` in the shared folder beside the
-checkout; section numbers below refer to it).
+Facts and pitfalls: ``docs/ak80.md``, the actuators' spec sheet and protocol with their sources
+(section numbers below refer to it).
 
 - Commands (host -> motor, 8 bytes, standard id = motor CAN id) and replies (motor -> host, 6, 7
   or 8 bytes, D0 = motor id) use the layouts of spec section 3.
