@@ -53,10 +53,8 @@ from throwopt.benchmarks.detect_report import print_report
 from throwopt.errors import ThrowoptError
 from throwopt.jsonio import write_json
 from throwopt.operator.config import FORECAST_METHODS, DetectorConfig
+from throwopt.operator.recording import DEFAULT_MOCAP_DIR
 from throwopt.options import non_negative_int, positive_int
-from throwopt.robot.config import REPO_ROOT
-
-DEFAULT_MOCAP_DIR = REPO_ROOT.parent / "shared" / "data" / "mocap"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

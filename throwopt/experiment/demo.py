@@ -181,7 +181,7 @@ class DemoSettings:
         planner_factory: ``module:callable`` building planners in the service (``None``: the
             real ``throwopt.planner.Planner``).
         mocap_dir: Folder holding ``csv_throwaligned/`` (``None``:
-            :data:`throwopt.experiment.trials.DEFAULT_MOCAP_DIR`, the project's shared data
+            :data:`throwopt.operator.recording.DEFAULT_MOCAP_DIR`, the project's shared data
             folder beside the checkout, ``shared/data/mocap``).
         max_speed_mps: Reachable ball speed used as the envelope in every direction [m/s];
             ``None``: the planner's envelope table.

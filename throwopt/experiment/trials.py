@@ -16,11 +16,9 @@ import numpy as np
 
 from throwopt.errors import RecordingError, ThrowoptError
 from throwopt.operator.handpeak import HandMotion, hand_motion
-from throwopt.operator.recording import Recording, read_recording
-from throwopt.robot.config import REPO_ROOT
+from throwopt.operator.recording import DEFAULT_MOCAP_DIR, Recording, read_recording
 
 __all__ = [
-    "DEFAULT_MOCAP_DIR",
     "DEFAULT_SEED",
     "DEFAULT_TRIALS",
     "EvaluationError",
@@ -34,7 +32,6 @@ logger.addHandler(logging.NullHandler())
 
 #: The real recordings: the project's shared data folder beside the checkout
 #: (``shared/data/mocap``), read in place, never copied.
-DEFAULT_MOCAP_DIR = REPO_ROOT.parent / "shared" / "data" / "mocap"
 #: Seed of the synthetic operators: no detector, speed map or planner setting was tuned on it.
 DEFAULT_SEED = 20240607
 #: Synthetic operators in ``throwopt evaluate``. The speed-rank check is a Spearman correlation,

@@ -28,17 +28,24 @@ from pathlib import Path
 import numpy as np
 
 from throwopt.errors import RecordingError
+from throwopt.robot.config import REPO_ROOT
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
 __all__ = [
+    "DEFAULT_MOCAP_DIR",
     "HEADER",
     "ArmFrame",
     "Recording",
     "read_recording",
     "write_recording",
 ]
+
+#: Where the real recorded pitches are read in place when present (they are not copied into the
+#: repository): the project's shared data folder beside the checkout, holding
+#: ``csv_throwaligned/`` and ``csv/``. Commands that read them take ``--mocap-dir``.
+DEFAULT_MOCAP_DIR = REPO_ROOT.parent / "shared" / "data" / "mocap"
 
 #: The column names of the recording format, in order.
 HEADER: tuple[str, ...] = (

@@ -1,7 +1,8 @@
 """The arm's assumed figures that are not in the URDF, in one table.
 
-Figures marked *paper* come from the system description; *assumed* ones are ours (see
-``../shared/specs/arm.md``). Replace them here when the robot is measured.
+Figures marked *paper* come from the original system's description; *assumed* ones are ours
+(``robot/urdf/README.md`` lists every figure of the arm with its source). Replace them here when
+the robot is measured.
 """
 
 from __future__ import annotations
