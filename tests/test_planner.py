@@ -159,14 +159,19 @@ def test_bad_requests_are_invalid_with_a_message(
     assert plan.t_s.size == 0 and plan.frames is None
 
 
-def test_the_planner_takes_what_the_request_schema_takes(planner) -> None:
-    """The schema's bounds are sanity bounds; within them the planner judges the throw: a speed
-    beyond reach is ``infeasible`` with the reachable speed, a steep throw is planned."""
-    fast = planner.solve(PlanRequest(0.0, 20.0, 60.0))
+def test_the_planner_judges_within_the_request_schema(planner) -> None:
+    """The schema's bounds are the wire's sanity bounds; the planner's own lie inside them. A speed
+    above 50 m/s or an elevation beyond 80 deg passes the schema and is ``invalid`` here, with the
+    planner's bound; within them a speed beyond reach is ``infeasible`` with the reachable speed."""
+    absurd = planner.solve(PlanRequest(0.0, 20.0, 60.0))
+    assert absurd.status is PlanStatus.INVALID
+    assert "speed_mps=60.0 is absurd (above 50.0 m/s)" in absurd.message
+    steep = planner.solve(PlanRequest(0.0, 85.0, 3.0))
+    assert steep.status is PlanStatus.INVALID
+    assert "elevation_deg=85.0 is outside [-80.0, 80.0] deg" in steep.message
+    fast = planner.solve(PlanRequest(0.0, 20.0, 40.0))
     assert fast.status is PlanStatus.INFEASIBLE, fast.message
-    assert fast.max_speed_mps is not None and fast.max_speed_mps < 60.0
-    steep = planner.solve(PlanRequest(0.0, 85.0, 3.0, timeout_ms=2000.0))
-    assert steep.status is PlanStatus.OK, steep.message
+    assert fast.max_speed_mps is not None and fast.max_speed_mps < 40.0
 
 
 def test_fatrop_and_ipopt_are_kept_for_a_bounded_number_of_discretisations(model) -> None:
@@ -218,6 +223,7 @@ def test_the_ocp_is_inspectable(model) -> None:
     assert sum(ocp.equality) > 0 and ocp.n_params == 17
 
 
+@pytest.mark.slow
 def test_another_arm_with_its_own_limits() -> None:
     ur5 = load_model(example_robot_urdf("ur5"), ball_frame="tool0", fingertip_frame="tool0")
     ready = (0.0, -2.0, 1.5, -1.0, -1.57, 0.0)

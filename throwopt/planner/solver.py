@@ -54,11 +54,17 @@ from throwopt.robot.model import RobotModel, load_model
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["MIN_SPEED_MPS", "Planner", "validate_request"]
+__all__ = ["MAX_ABS_ELEVATION_DEG", "MAX_SPEED_MPS", "MIN_SPEED_MPS", "Planner", "validate_request"]
 
 #: Slower than this is no throw [m/s]: refused as invalid (a speed of 1e-200 m/s underflowed in
 #: the release direction's norm and reached the QP as NaN bounds, an internal error).
 MIN_SPEED_MPS = 0.1
+#: Faster than this is no throw of this arm's class [m/s]: refused as invalid, before the
+#: envelope would call it infeasible (the wire's schema carries up to 100 m/s).
+MAX_SPEED_MPS = 50.0
+#: Steeper than this [deg] the planner does not aim: refused as invalid. The shipped envelope
+#: covers -10..35 deg and is clamped at its edges, so it cannot refuse a near-vertical throw itself.
+MAX_ABS_ELEVATION_DEG = 80.0
 
 
 def validate_request(
@@ -67,17 +73,26 @@ def validate_request(
     """Check a request; return its start state ``(q [rad], dq [rad/s])``.
 
     First the request schema's bounds (:func:`~throwopt.planner.request.check_request`, for
-    ``model``'s joints), then what this planner judges: a speed too slow for a throw, a start
-    outside the model's joint or velocity limits.
+    ``model``'s joints), then what this planner judges: a speed too slow or too fast for a throw,
+    a direction too steep, a start outside the model's joint or velocity limits.
 
     Raises:
         RequestError: a field outside the schema.
-        StateError: a speed below :data:`MIN_SPEED_MPS`, a start state outside the model's limits.
+        StateError: a speed below :data:`MIN_SPEED_MPS` or above :data:`MAX_SPEED_MPS`, an
+            elevation beyond :data:`MAX_ABS_ELEVATION_DEG`, a start state outside the model's
+            limits.
     """
     check_request(request, joint_count=model.nq)
     if request.speed_mps < MIN_SPEED_MPS:
         raise StateError(
             f"speed_mps={request.speed_mps} is below {MIN_SPEED_MPS} m/s: too slow for a throw"
+        )
+    if request.speed_mps > MAX_SPEED_MPS:
+        raise StateError(f"speed_mps={request.speed_mps} is absurd (above {MAX_SPEED_MPS} m/s)")
+    if abs(request.elevation_deg) > MAX_ABS_ELEVATION_DEG:
+        raise StateError(
+            f"elevation_deg={request.elevation_deg} is outside "
+            f"[-{MAX_ABS_ELEVATION_DEG}, {MAX_ABS_ELEVATION_DEG}] deg"
         )
     q = ready_pose if request.start_q_rad is None else request.start_q_rad
     return model.check_state(q, request.start_dq_rad_s, what="start state")
