@@ -1,19 +1,34 @@
-"""Fixtures shared by the test modules."""
+"""Fixtures shared by the test modules.
+
+Every test runs under ``leak_check`` (autouse, from ``fixtures_leaks``): a python-can bus,
+Zenoh session or subprocess it opened and did not close, a simulated motor thread or
+``multiprocessing`` child it left running, fails it at teardown, naming each with the line that
+opened it.
+
+Tiers: ``python -m pytest -q`` runs everything; ``python -m pytest -q -m "not slow"`` leaves out
+the tests marked ``slow`` (multi-process runs, long solver and closed-loop campaigns, notebooks,
+lint).
+"""
 
 from __future__ import annotations
 
-import threading
-import uuid
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import can
 import can.interfaces.virtual
 import pytest
+from fixtures_bus import SimulatedMotorBus, open_virtual_bus, virtual_channel
+from service_doubles import ServedPlanner, serve_planner
 
 from throwopt.planner import Planner
 from throwopt.robot.model import RobotModel, load_model
 
+#: ``fixtures_leaks`` brings the autouse ``leak_check`` fixture; ``pytester`` its own test.
+pytest_plugins = ["fixtures_leaks", "pytester"]
+
 OpenBus = Callable[[], can.BusABC]
+OpenSimulatedMotorBus = Callable[..., SimulatedMotorBus]
 
 
 @pytest.fixture(scope="module")
@@ -35,14 +50,14 @@ def planner(model: RobotModel) -> Planner:
 
 @pytest.fixture
 def open_bus(request: pytest.FixtureRequest) -> Iterator[OpenBus]:
-    """Opens python-can virtual buses on one fresh channel; at teardown checks that every one is
-    shut down, that the channel is gone from python-can's registry and that no motor thread is
-    left."""
-    channel = f"throwopt-{request.node.module.__name__}-{uuid.uuid4().hex}"
+    """Opens python-can virtual buses on one fresh channel; at teardown shuts them down and checks
+    that every one had been and that the channel is gone from python-can's registry (a motor
+    thread left running is ``leak_check``'s)."""
+    channel = virtual_channel(request.node.module.__name__)
     opened: list[can.BusABC] = []
 
     def factory() -> can.BusABC:
-        bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        bus = open_virtual_bus(channel)
         opened.append(bus)
         return bus
 
@@ -52,5 +67,29 @@ def open_bus(request: pytest.FixtureRequest) -> Iterator[OpenBus]:
         bus.shutdown()
     assert not leaked, f"{len(leaked)} bus(es) on {channel} were not shut down by the test"
     assert channel not in can.interfaces.virtual.channels, f"{channel} still has receivers"
-    threads = [t.name for t in threading.enumerate() if t.name.startswith("SimulatedMotors")]
-    assert not threads, f"motor threads left running: {threads}"
+
+
+@pytest.fixture
+def simulated_motor_bus() -> Iterator[OpenSimulatedMotorBus]:
+    """Opens :class:`fixtures_bus.SimulatedMotorBus` es: ``simulated_motor_bus(physics, **options)``
+    (``options`` as ``SimulatedMotors``'); each is closed at teardown (motors stopped, both buses
+    shut down)."""
+    opened: list[SimulatedMotorBus] = []
+
+    def factory(physics: Any, **options: Any) -> SimulatedMotorBus:
+        rig = SimulatedMotorBus(physics, **options)
+        opened.append(rig)
+        return rig
+
+    yield factory
+    for rig in opened:
+        rig.close()
+
+
+@pytest.fixture
+def planner_service() -> Iterator[ServedPlanner]:
+    """``throwopt serve planner`` with the fake planner (``service_doubles.FakePlanner``) as a
+    process on a free loopback port, answering, and a client session connected to it; the
+    session is closed and the process killed at teardown."""
+    with serve_planner() as served:
+        yield served

@@ -4,12 +4,18 @@
   deterministic plans of realistic size, and every status on request (see its docstring), so
   the service's mapping and its behaviour under faults and load are tested without depending on
   solver timing. The real planner is exercised end to end in ``test_planner_service.py`` too.
+* :func:`cli_popen`, :func:`run_cli` — ``throwopt <args>`` as a subprocess of this interpreter.
 * :class:`ServiceProcess` — a ``throwopt`` sub-command run as a subprocess, its stdout lines
-  collected by a thread, stopped by its own pid.
+  collected by a thread (JSON events parsed), stopped by its own pid. :func:`planner_process` is
+  the planner service so; :func:`serve_planner` (the ``planner_service`` fixture) also waits
+  until it answers and connects a client session; :func:`in_process_planner` is a
+  ``PlannerService`` in this process.
+* :func:`free_port`, :func:`endpoint`, :func:`session`, :func:`poll` — loopback Zenoh pieces.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -19,12 +25,15 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 
+from throwopt.net.planclient import ZenohPlanner
 from throwopt.net.transport import SessionSettings, open_session
 from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
 
@@ -143,11 +152,19 @@ class BrokenPlanner(FakePlanner):
 # processes and sessions
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+_ISSUED_PORTS: set[tuple[socket.SocketKind, int]] = set()
+
+
+def free_port(kind: socket.SocketKind = socket.SOCK_STREAM) -> int:
+    """A port on 127.0.0.1 that is free now (TCP, or UDP with ``socket.SOCK_DGRAM``), and not
+    one this function returned before in this test run (the kernel may hand one out twice)."""
+    while True:
+        with socket.socket(socket.AF_INET, kind) as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = int(sock.getsockname()[1])
+        if (kind, port) not in _ISSUED_PORTS:
+            _ISSUED_PORTS.add((kind, port))
+            return port
 
 
 def endpoint(port: int) -> str:
@@ -171,30 +188,64 @@ def poll(predicate: Callable[[], Any], *, timeout_s: float, interval_s: float = 
         time.sleep(interval_s)
 
 
+def cli_popen(
+    args: Sequence[str],
+    *,
+    env: dict[str, str] | None = None,
+    merge_stderr: bool = False,
+    preexec_fn: Callable[[], None] | None = None,
+) -> subprocess.Popen[str]:
+    """``throwopt <args>`` started as a subprocess of this interpreter, in the repository, with
+    ``tests/`` on its ``PYTHONPATH`` (for ``--planner-factory service_doubles:...``), unbuffered,
+    stdout and stderr piped as text (``merge_stderr``: stderr into stdout); ``env`` is added to
+    this process's environment. The caller waits for it or kills it."""
+    full_env = dict(os.environ)
+    full_env["PYTHONPATH"] = os.pathsep.join(
+        [str(TESTS), str(ROOT), full_env.get("PYTHONPATH", "")]
+    )
+    full_env["PYTHONUNBUFFERED"] = "1"
+    full_env.update(env or {})
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from throwopt.cli import main; sys.exit(main())",
+            *args,
+        ],
+        cwd=ROOT,
+        env=full_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT if merge_stderr else subprocess.PIPE,
+        text=True,
+        preexec_fn=preexec_fn,
+    )
+
+
+def run_cli(
+    args: Sequence[str], *, timeout_s: float, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    """``throwopt <args>`` run to its end (:func:`cli_popen`): its exit code, stdout and stderr.
+    Fails the test, with what the process wrote, if it is not done within ``timeout_s`` [s]
+    (it is killed then)."""
+    process = cli_popen(args, env=env)
+    try:
+        stdout, stderr = process.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        stdout, stderr = process.communicate()
+        raise AssertionError(
+            f"throwopt {' '.join(args)} did not end within {timeout_s} s; stdout:\n"
+            f"{stdout[-3000:]}\nstderr:\n{stderr[-3000:]}"
+        ) from None
+    return subprocess.CompletedProcess(process.args, process.returncode, stdout, stderr)
+
+
 class ServiceProcess:
     """``throwopt <args>`` as a subprocess; stdout lines are collected, JSON ones parsed."""
 
     def __init__(self, args: Sequence[str], *, env: dict[str, str] | None = None) -> None:
-        full_env = dict(os.environ)
-        full_env["PYTHONPATH"] = os.pathsep.join(
-            [str(TESTS), str(ROOT), full_env.get("PYTHONPATH", "")]
-        )
-        full_env["PYTHONUNBUFFERED"] = "1"
-        full_env.update(env or {})
         self.args = list(args)
-        self.process = subprocess.Popen(
-            [
-                sys.executable,
-                "-c",
-                "import sys; from throwopt.cli import main; sys.exit(main())",
-                *self.args,
-            ],
-            cwd=ROOT,
-            env=full_env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        self.process = cli_popen(self.args, env=env)
         self.lines: queue.Queue[str] = queue.Queue()
         self.stderr: list[str] = []
         self._threads = [
@@ -289,3 +340,78 @@ def planner_process(port: int, *extra: str, factory: str | None = FAKE_FACTORY) 
     if factory is not None:
         args += ["--planner-factory", factory]
     return ServiceProcess(args)
+
+
+#: A request the fake planner answers OK: a service answering it is serving.
+SERVED_REQUEST = PlanRequest(azimuth_deg=10.0, elevation_deg=25.0, speed_mps=4.0)
+
+
+def wait_until_served(planner: ZenohPlanner, timeout_s: float = 20.0) -> None:
+    """Poll ``planner`` with :data:`SERVED_REQUEST` until a usable plan comes back; fail after
+    ``timeout_s`` [s] (Zenoh may route the first queries nowhere)."""
+    ok = poll(
+        lambda: planner.plan(SERVED_REQUEST, timeout_s=0.5).status.is_usable, timeout_s=timeout_s
+    )
+    assert ok, "the planner service never answered a valid request"
+
+
+@dataclass(frozen=True, slots=True)
+class ServedPlanner:
+    """A planner service process that answers, and a client session connected to it.
+
+    Attributes:
+        process: ``throwopt serve planner ...``.
+        port: Its listen port on 127.0.0.1.
+        session: The client session (connected to :attr:`port`).
+    """
+
+    process: ServiceProcess
+    port: int
+    session: zenoh.Session
+
+
+@contextlib.contextmanager
+def serve_planner(
+    *extra: str, factory: str | None = FAKE_FACTORY, ready_timeout_s: float = 60.0
+) -> Iterator[ServedPlanner]:
+    """:func:`planner_process` on a free port, once it has said ``ready`` and answered
+    :data:`SERVED_REQUEST` through a client session; at exit the session is closed and the
+    process killed."""
+    port = free_port()
+    process = planner_process(port, *extra, factory=factory)
+    try:
+        process.wait_event("ready", ready_timeout_s)
+        zsession = session(connect=[endpoint(port)])
+        try:
+            wait_until_served(ZenohPlanner(zsession, timeout_s=0.5))
+            yield ServedPlanner(process, port, zsession)
+        finally:
+            zsession.close()
+    finally:
+        process.kill()
+
+
+@contextlib.contextmanager
+def in_process_planner(
+    factory: Callable[[], object], **options: object
+) -> Iterator[tuple[Any, zenoh.Session]]:
+    """A ``PlannerService`` of ``factory``'s planners (no warm-up) in this process, on a
+    loopback session of its own, and a client session connected to it; stopped and closed
+    after (``stop`` may have been called already)."""
+    from throwopt.services.planner import PlannerService
+
+    port = free_port()
+    server = session(listen=[endpoint(port)])
+    try:
+        client = session(connect=[endpoint(port)])
+        try:
+            service = PlannerService(server, factory, warm_up=False, **options)  # type: ignore[arg-type]
+            service.start()
+            try:
+                yield service, client
+            finally:
+                service.stop()
+        finally:
+            client.close()
+    finally:
+        server.close()

@@ -126,6 +126,7 @@ def run_client(
 
 
 @pytest.mark.parametrize("seed", UNTUNED_SEEDS)
+@pytest.mark.slow
 def test_assist_engages_returns_and_respects_the_velocity_limit(model, seed) -> None:
     port = DoublePlannerPort(model)
     client, reports, states, _ = run_client(model, recording_for(seed), port=port)
@@ -184,6 +185,7 @@ def test_manual_mode_keeps_alpha_zero_and_asks_for_nothing(model) -> None:
         ({"status": PlanStatus.INFEASIBLE}, "plans_failed"),
     ],
 )
+@pytest.mark.slow
 def test_a_bad_or_late_plan_leaves_the_arm_manual(model, port_options, counter) -> None:
     # asked twice (ClientConfig.plan_attempts), bad or late both times: manual throughout
     port = DoublePlannerPort(model, **port_options)
@@ -237,6 +239,7 @@ def test_a_failed_plan_is_asked_again_from_the_arms_state_then(model) -> None:
 
 
 @pytest.mark.parametrize("lead", [0.15, None])
+@pytest.mark.slow
 def test_the_manual_target_never_leads_the_arm_by_more_than_the_limit(model, lead) -> None:
     client, reports, _, _ = run_client(
         model, recording_for(UNTUNED_SEEDS[1]), mode="manual", manual_lead_max_rad=lead
@@ -254,6 +257,7 @@ def test_the_manual_target_never_leads_the_arm_by_more_than_the_limit(model, lea
         assert np.all(worst <= lead + step + 1e-9), worst
 
 
+@pytest.mark.slow
 def test_a_few_missed_replies_are_ridden_out_and_counted(model) -> None:
     recording = recording_for(UNTUNED_SEEDS[0])
     fault_s = float(recording.t_s[0]) + 0.5
@@ -272,6 +276,7 @@ def test_a_few_missed_replies_are_ridden_out_and_counted(model) -> None:
     assert client.counters.missed_replies == allowed
 
 
+@pytest.mark.slow
 def test_a_silent_motor_puts_the_client_in_the_hold_state(model) -> None:
     recording = recording_for(UNTUNED_SEEDS[0])
     fault_s = float(recording.t_s[0]) + 0.5
@@ -459,6 +464,7 @@ def test_a_late_tick_at_the_longest_deadline_asks_without_raising(model) -> None
     assert all(np.all(np.isfinite(r.output.q_cmd_rad)) for r in reports)
 
 
+@pytest.mark.slow
 def test_a_hold_the_motors_do_not_acknowledge_is_logged_once_then_counted(model, caplog) -> None:
     """A motor that stays silent under the HOLD safe state: every tick's hold command goes
     unacknowledged. That logged two lines a tick (the client's and the driver's), for as long

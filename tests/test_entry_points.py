@@ -26,6 +26,7 @@ pytestmark = pytest.mark.timeout(120)
         ("bridge.py", "usage: throwopt bridge"),
     ],
 )
+@pytest.mark.slow
 def test_a_script_is_its_sub_command(script: str, usage: str, tmp_path: Path) -> None:
     """``python services/<script> --help``, run from another directory, is the sub-command's
     help: the script finds the installed package, not a sibling module."""

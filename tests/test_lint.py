@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow  # ruff and mypy over the whole tree, as processes
 
 
 def _tool(name: str) -> str:

@@ -82,6 +82,7 @@ def test_replay_is_real_time_and_lossless_into_the_zenoh_source():
         publisher_session.close()
 
 
+@pytest.mark.slow
 def test_bridge_process_publishes_a_recording(tmp_path):
     path = tmp_path / "rec.csv"
     write_recording(path, synthetic_recording(2, 1.0).between(0.0, 1.5))
@@ -219,6 +220,7 @@ def test_replay_sees_a_stop_while_it_waits_for_a_distant_frame(tmp_path):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+@pytest.mark.slow
 def test_bridge_process_stops_on_a_signal_while_it_waits_for_a_distant_frame(signum, tmp_path):
     """Frames at 0 s and 3600 s: a signal during the hour's wait stops the bridge at once, as a
     normal stop (``stopped`` event, session closed, exit code 0)."""

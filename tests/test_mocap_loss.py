@@ -128,6 +128,7 @@ def test_manual_control_holds_while_mocap_is_lost_and_follows_again_without_a_ju
     assert np.all(np.isfinite(q))
 
 
+@pytest.mark.slow
 def test_no_new_plan_starts_while_mocap_is_lost(model) -> None:
     """The stream stops just after the throw is detected, and the plan (a 200 ms deadline)
     falls due once the loss is known: it is dropped, not run, and not asked for again."""
@@ -151,6 +152,7 @@ def test_no_new_plan_starts_while_mocap_is_lost(model) -> None:
     assert all(r.output.alpha == 0.0 for r in reports)
 
 
+@pytest.mark.slow
 def test_a_running_plan_finishes_while_mocap_is_lost(model) -> None:
     """A plan does not need the operator: the stream stops a tick after the plan engaged, the
     plan runs to its end and hands back to the held manual command within the velocity limit."""
@@ -191,6 +193,7 @@ def _replan_run(model, caplog, source=None):
 
 
 @pytest.mark.parametrize("hold_s", HOLDS_S)
+@pytest.mark.slow
 def test_frames_only_held_up_keep_the_throw_and_its_replan(model, caplog, hold_s) -> None:
     """Frames held up past mocap_timeout_s and delivered in a burst: nothing is missing. The
     loss reset the detector and the peak meter, and the burst then fed a fresh detector: the
@@ -257,6 +260,7 @@ def test_frames_missing_for_longer_than_the_timeout_forget_the_throw(model, capl
     assert np.all(np.isfinite(q)) and ratio.max() <= 1.0 + 1e-9
 
 
+@pytest.mark.slow
 def test_mocap_back_in_the_safe_state_does_not_say_manual_control_follows(model, caplog) -> None:
     """A motor fault, then the stream stops and comes back while the client is in its safe
     state: the return said "manual control follows the operator again"; it does not."""

@@ -330,6 +330,7 @@ def test_bad_configuration_raises_before_any_socket(no_leaks):
 
 
 # ------------------------------------------------------------------------------ the bridge
+@pytest.mark.slow
 def test_bridge_process_publishes_natnet_frames_on_zenoh(fake):
     rng = np.random.default_rng(9)
     upper, fore, hand = _random_arm(rng)
@@ -419,6 +420,7 @@ def test_bridge_without_a_server_exits_with_a_clear_error(no_leaks, capsys):
     assert f"NatNet server 127.0.0.1:{port}" in error, error
 
 
+@pytest.mark.slow
 def test_teleop_process_runs_manual_control_from_natnet(fake):
     """`throwopt teleop --source natnet`: the headless client follows the fake's stream in manual
     mode (simulated motors) and closes the NatNet source when it stops."""

@@ -289,6 +289,7 @@ def _retention_n(model: RobotModel) -> float:
     return PocketContact().retention_weights * model.arm.ball_mass_kg * 9.81
 
 
+@pytest.mark.slow
 def test_throw_lifts_off_at_the_braking_onset_with_the_pocket_velocity(
     model: RobotModel,
 ) -> None:

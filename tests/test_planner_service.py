@@ -55,6 +55,7 @@ def _raw_query(zsession: zenoh.Session, payload: bytes | None, timeout_s: float 
     return list(zsession.get(PLAN_KEY, payload=payload, timeout=timeout_s))
 
 
+@pytest.mark.slow
 def test_every_malformed_payload_gets_one_error_reply_and_the_service_keeps_serving(service):
     process, zsession, planner = service
     assert len(MALFORMED) > 100
@@ -77,6 +78,7 @@ def test_every_malformed_payload_gets_one_error_reply_and_the_service_keeps_serv
     assert process.process.poll() is None
 
 
+@pytest.mark.slow
 def test_each_status_maps_to_its_reply(service):
     _, zsession, planner = service
     cases = {
@@ -104,6 +106,7 @@ def test_each_status_maps_to_its_reply(service):
     assert ok_plan.frames is not None and ok_plan.frames.count == 60
 
 
+@pytest.mark.slow
 def test_slow_planner_misses_the_deadline_cleanly():
     port = free_port()
     with planner_process(port, "--test-delay-ms", "60") as process:
@@ -179,6 +182,7 @@ def _load(planners: list[ZenohPlanner], threads_per_client: int, per_thread: int
     return _percentiles([r[1] for r in results])
 
 
+@pytest.mark.slow
 def test_several_clients_and_threads_lose_no_replies():
     port = free_port()
     with planner_process(port, "--workers", "2") as process:
@@ -202,6 +206,7 @@ def test_several_clients_and_threads_lose_no_replies():
                 zsession.close()
 
 
+@pytest.mark.slow
 def test_two_planner_processes_serve_one_key():
     ports = [free_port(), free_port()]
     first = planner_process(ports[0], "--name", "planner-a")
@@ -247,6 +252,7 @@ def test_two_planner_processes_serve_one_key():
         second.kill()
 
 
+@pytest.mark.slow
 def test_a_hedged_query_takes_the_first_usable_plan_of_two_planners():
     # one planner answers at once and never has a plan, the other takes 20 ms per plan
     ports = [free_port(), free_port()]
@@ -300,6 +306,7 @@ def test_a_hedged_query_takes_the_first_usable_plan_of_two_planners():
         ZenohPlanner(zsession, target="first")
 
 
+@pytest.mark.slow
 def test_bench_plan_via_zenoh_hedged_over_two_planners(tmp_path):
     from throwopt.cli import main
 
@@ -337,6 +344,7 @@ def test_bench_plan_via_zenoh_hedged_over_two_planners(tmp_path):
             process.kill()
 
 
+@pytest.mark.slow
 def test_sigterm_stops_gracefully():
     port = free_port()
     process = planner_process(port)
@@ -361,6 +369,7 @@ HAS_PLANNER = importlib.util.find_spec("throwopt.planner") is not None and hasat
 
 
 @pytest.mark.skipif(not HAS_PLANNER, reason="throwopt.planner.Planner is not written yet")
+@pytest.mark.slow
 def test_real_planner_over_zenoh_matches_a_local_solve():
     from throwopt.planner.factory import default_planner
 
@@ -457,6 +466,7 @@ def test_the_planner_gets_what_is_left_of_the_request_deadline():
         assert 400.0 < budgets[0] <= 500.0 - 3.0
 
 
+@pytest.mark.slow
 def test_the_warm_up_query_checks_that_a_planner_answers(caplog):
     """``ZenohPlanner.warm_up`` (the teleop client's start): with a planner on the key it gets
     that planner's answer; with none it says so in the log and returns (at once: Zenoh knows
@@ -484,6 +494,7 @@ def test_the_warm_up_query_checks_that_a_planner_answers(caplog):
         zsession.close()
 
 
+@pytest.mark.slow
 def test_a_service_on_the_work_clock_plans_as_the_in_process_work_planner():
     """``serve planner --budget-clock work`` (the demo's experiment): the same plan as
     ``throwopt evaluate``'s in-process planner on its work clock, for a hard mid-throw start
@@ -652,6 +663,7 @@ def test_without_a_planner_the_bench_and_the_query_say_so(tmp_path):
     assert "no planner service reachable" in plan.message
 
 
+@pytest.mark.slow
 def test_plan_via_zenoh_uses_every_connect_endpoint(tmp_path):
     """``plan --via zenoh --connect A --connect B`` used B only: with the planner at A, the
     query found nobody."""

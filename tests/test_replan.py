@@ -127,6 +127,7 @@ def test_a_replan_not_taken_leaves_the_running_plan_in_charge(
         np.testing.assert_array_equal(r.output.q_auto_rad, plan.frames.q_rad[r.output.plan_index])
 
 
+@pytest.mark.slow
 def test_no_replan_without_the_setting_or_in_manual_mode(model) -> None:
     recording = recording_for(SEED)
     port = ReplanPort(model)
@@ -155,6 +156,7 @@ def test_a_peak_measured_before_the_plan_runs_is_used_once_it_runs(model) -> Non
     assert client.counters.replans_accepted == 1, client.counters
 
 
+@pytest.mark.slow
 def test_a_replan_due_at_a_skipped_tick_joins_at_its_frame_for_the_next(model) -> None:
     """A real-time loop that misses the tick a re-plan was due at: at the next tick the
     re-plan takes over at its frame for that instant (the setpoints go on, the release keeps

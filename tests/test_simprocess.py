@@ -15,6 +15,8 @@ from throwopt.motors.driver import AK80Driver, MotorTimeoutError
 from throwopt.robot.model import RobotModel
 from throwopt.sim.process import SimulatedRobotError, SimulatedRobotProcess
 
+pytestmark = pytest.mark.slow  # each test runs the robot in a process of its own
+
 Q0 = [0.2, 0.1, -0.1, 0.6]
 TARGET = [0.6, 0.3, 0.2, 1.2]
 

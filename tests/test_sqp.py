@@ -154,6 +154,7 @@ def _cost(planner, request: PlanRequest, plan) -> float:
 
 
 @pytest.mark.parametrize("index", range(3))
+@pytest.mark.slow
 def test_fast_path_is_near_the_full_space_optimum(model, planner, index: int) -> None:
     request = _unseen(SEED + 2)[index]
     fast = planner.solve(request)

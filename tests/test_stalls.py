@@ -35,6 +35,7 @@ def test_stall_summary():
     assert stall_summary([], 1.0) == {"count": 0, "total_ms": 0.0, "max_ms": 0.0, "share": 0.0}
 
 
+@pytest.mark.slow
 def test_the_probe_sees_a_process_that_is_not_run():
     """Stopping the probe process (SIGSTOP) for 150 ms is what a stalled machine does to it:
     it must report one stall at least that long, inside the stopped interval."""
@@ -62,6 +63,7 @@ def test_the_probe_sees_a_process_that_is_not_run():
     assert touched([(stopped_s, resumed_s)], probe.stalls) == [True]
 
 
+@pytest.mark.slow
 def test_probe_arguments_and_restart():
     with pytest.raises(ValueError, match="period_s"):
         StallProbe(period_s=0.0)
@@ -78,6 +80,7 @@ def test_probe_arguments_and_restart():
     assert probe.pid is None
 
 
+@pytest.mark.slow
 def test_the_probe_keeps_measuring_past_a_full_pipe():
     """The probe's lines were read only at stop: after 64 KiB (~1600 stalls) it blocked on
     its pipe and measured nothing more. Every wake-up counts as a stall here (a threshold of

@@ -69,6 +69,7 @@ def test_still_start_and_truth_matches_the_recorded_hand() -> None:
     assert abs(truth.azimuth_deg - (-15.0)) < 2.0  # no sideways curve without yaw
 
 
+@pytest.mark.slow
 def test_the_hand_speed_measure_is_close_to_the_noise_free_truth() -> None:
     """``hand_motion``'s peak speed (the experiment's yardstick for the operators' speeds) on
     operators no one tuned on, at 120-360 Hz with noise and jitter, against the generator's truth

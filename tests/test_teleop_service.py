@@ -59,6 +59,7 @@ class Telemetry:
             sub.undeclare()
 
 
+@pytest.mark.slow
 def test_planner_killed_mid_run_client_stays_manual_and_uses_it_again_when_back():
     planner_port, teleop_port = free_port(), free_port()
     name = f"teleop-test-{uuid.uuid4().hex[:6]}"
@@ -120,6 +121,7 @@ def test_planner_killed_mid_run_client_stays_manual_and_uses_it_again_when_back(
 
 @pytest.mark.parametrize("fault", ["silent", "error"])
 @pytest.mark.parametrize("policy", [FaultPolicy.HOLD, FaultPolicy.EXIT])
+@pytest.mark.slow
 def test_motor_fault_brings_the_client_to_its_safe_state(
     fault, policy, caplog, simulated_motor_bus
 ):
@@ -283,6 +285,7 @@ def test_bad_options_are_refused_with_what_is_wrong(extra, words, capsys) -> Non
     assert words in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_synthetic_source_makes_its_throws_as_the_clock_reaches_them() -> None:
     from throwopt.services.mocap import SyntheticSource
 
@@ -376,6 +379,7 @@ class _GatedSource:
         return frames if self.is_open.is_set() else []
 
 
+@pytest.mark.slow
 def test_a_lost_mocap_stream_is_reported_and_a_late_monitor_learns_the_state(
     simulated_motor_bus,
 ):

@@ -224,6 +224,7 @@ def test_two_peers_talk_on_loopback() -> None:
         listener.close()
 
 
+@pytest.mark.slow
 def test_a_router_joins_a_planner_and_clients_that_only_know_the_router() -> None:
     """Router on one port; the planner service (a peer) and a client-mode session and a
     peer-mode session connect only to the router: plans flow through it."""
