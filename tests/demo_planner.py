@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from plan_double import make_double_plan
 
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan
 from throwopt.robot.model import load_model
 
 

@@ -17,7 +17,8 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Frames, Plan, PlanStatus, Release
 from throwopt.robot.model import RobotModel
 
 #: A throw-like swing: shoulder pitch up, external-to-internal yaw, elbow extension [rad].

@@ -35,7 +35,8 @@ import zenoh
 
 from throwopt.net.planclient import ZenohPlanner
 from throwopt.net.transport import SessionSettings, open_session
-from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Frames, Plan, PlanStatus, Release
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent

@@ -7,7 +7,7 @@ import pytest
 from plan_double import make_double_plan
 
 from throwopt.errors import ConfigError, StateError
-from throwopt.planner.result import PlanRequest
+from throwopt.planner.request import PlanRequest
 from throwopt.teleop.blend import BlendConfig, Blender, BlendPhase, ManualTarget
 
 PERIOD_S = 0.01

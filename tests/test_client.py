@@ -20,7 +20,8 @@ from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.recording import ArmFrame
 from throwopt.operator.retarget import Calibration, Retargeter
 from throwopt.operator.synthetic import random_operator, random_throw, synthesize_throw
-from throwopt.planner.result import PlanRequest, PlanStatus
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import PlanStatus
 from throwopt.sim.lockstep import LockstepMotors
 from throwopt.sim.physics import ArmSimulator
 from throwopt.teleop.blend import BlendConfig

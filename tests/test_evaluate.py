@@ -245,7 +245,7 @@ def test_plan_aim_films_the_ideal_flight_from_where_the_ball_leaves_the_head() -
     import pinocchio as pin
 
     from throwopt.planner.factory import default_planner
-    from throwopt.planner.result import PlanRequest
+    from throwopt.planner.request import PlanRequest
     from throwopt.sim.ball import DEFAULT_DRAG, Flight, camera_samples, fly, measure_throw
 
     model = load_model()

@@ -3,7 +3,8 @@
 The layers, from the bottom (see the README's architecture section):
 
 0. ``errors``: the one exception hierarchy;
-1. ``compiled``, ``jsonio``, ``options``: generated C kernels, JSON output, option types;
+1. ``arrays``, ``compiled``, ``jsonio``, ``options``: read-only arrays, generated C kernels, JSON
+   output, option types;
 2. ``robot``: the URDF model and its symbolic dynamics;
 3. ``motors``, ``operator``, ``planner``: siblings, none imports another;
 4. ``net``: the wire schema carries the planner's and the operator's values;
@@ -27,6 +28,7 @@ PACKAGE = ROOT / "throwopt"
 
 LAYERS: dict[str, int] = {
     "throwopt.errors": 0,
+    "throwopt.arrays": 1,
     "throwopt.compiled": 1,
     "throwopt.jsonio": 1,
     "throwopt.options": 1,
@@ -71,11 +73,11 @@ def _imports(name: str, path: Path, source: str | None = None) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
-                source = ".".join(base + ([node.module] if node.module else []))
+                origin = ".".join(base + ([node.module] if node.module else []))
             else:
-                source = node.module or ""
+                origin = node.module or ""
             targets = [
-                f"{source}.{alias.name}" if f"{source}.{alias.name}" in modules else source
+                f"{origin}.{alias.name}" if f"{origin}.{alias.name}" in modules else origin
                 for alias in node.names
             ]
         else:

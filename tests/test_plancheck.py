@@ -9,7 +9,8 @@ import pinocchio as pin
 import pytest
 from plan_double import make_double_plan
 
-from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Frames, Plan, PlanStatus
 from throwopt.robot.model import load_model
 from throwopt.teleop.plancheck import PlanCheckConfig, PlanChecker
 

@@ -34,7 +34,8 @@ from test_wire import MALFORMED
 from throwopt.net.planclient import ZenohPlanner
 from throwopt.net.transport import PLAN_KEY
 from throwopt.net.wire import ErrorCode, decode_error, decode_plan, encode_request
-from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan, PlanStatus
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -9,7 +9,8 @@ import pytest
 from test_client import recording_for, run_client
 
 from throwopt.operator.handpeak import hand_motion
-from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan, PlanStatus
 from throwopt.sim.lockstep import planner_for_latency
 from throwopt.teleop.inflight import PlanOutcome
 from throwopt.teleop.plannerport import PlanReply

@@ -32,12 +32,12 @@ from throwopt.planner.request import (
     MAX_TIMEOUT_MS,
     MAX_WARM_START_FRAMES,
     MalformedRequestError,
+    PlanRequest,
     RequestRangeError,
     check_request,
     request_from_fields,
     timeout_ms_option,
 )
-from throwopt.planner.result import PlanRequest
 
 BASE = {"azimuth_deg": 10.0, "elevation_deg": 20.0, "speed_mps": 5.0}
 

@@ -22,7 +22,8 @@ from throwopt.net.transport import (
     status_key,
     telemetry_key,
 )
-from throwopt.planner.result import PlanRequest, PlanStatus
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import PlanStatus
 
 pytestmark = pytest.mark.timeout(90)
 

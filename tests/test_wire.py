@@ -33,7 +33,8 @@ from throwopt.net.wire import (
     is_reply_status,
 )
 from throwopt.operator.recording import ArmFrame
-from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan, PlanStatus
 
 REQUEST = PlanRequest(
     azimuth_deg=12.5,

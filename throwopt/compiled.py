@@ -6,7 +6,7 @@ that in a few milliseconds; the same function generated as C and compiled with t
 ``gcc`` does it in tens of microseconds.
 
 **What it costs.** The first use of a function on a machine writes its C source (a few hundred
-kB), compiles it with ``gcc -O2`` (a few seconds on this 2-core machine; measured by
+kB), compiles it with ``gcc -O2`` (a few seconds on a 2-core machine; measured by
 ``throwopt bench plan`` as ``compile_s``) and keeps the shared library in the cache directory,
 keyed by the SHA-256 of the generated source: a changed model or formulation gets a new entry, an
 unchanged one is loaded in milliseconds. Nothing is compiled per plan.

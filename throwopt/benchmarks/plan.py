@@ -25,8 +25,7 @@ import numpy as np
 from throwopt.jsonio import write_json
 from throwopt.options import non_negative_int, positive_int
 from throwopt.planner.config import READY_POSE_RAD
-from throwopt.planner.request import timeout_ms_option
-from throwopt.planner.result import PlanRequest
+from throwopt.planner.request import PlanRequest, timeout_ms_option
 
 #: Where ``--via zenoh`` looks for the planner service without ``--connect``.
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"

@@ -40,7 +40,8 @@ from throwopt.benchmarks.stalls import StallProbe, stall_summary, touched
 from throwopt.errors import ConfigError
 from throwopt.net.planclient import ZenohPlanner
 from throwopt.net.transport import PLAN_KEY, SessionSettings, open_session
-from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan, PlanStatus
 
 __all__ = ["plan_via_zenoh", "run_zenoh_bench"]
 

@@ -1,7 +1,7 @@
 """Machine stalls during a benchmark, seen by a sleeping probe process.
 
-On a shared virtual machine the whole guest is sometimes not run for tens of milliseconds (on
-this project's 2-core VM: a C loop reading the clock, pinned to one vCPU, lost 480-610 ms in
+On a shared virtual machine the whole guest is sometimes not run for tens of milliseconds (measured
+on a 2-core VM: a C loop reading the clock, pinned to one vCPU, lost 480-610 ms in
 10 s, with gaps up to 60-130 ms; two such loops on the two vCPUs see most of their long gaps at
 the same instants). A round trip that such a stall falls into is long whatever the code does.
 :class:`StallProbe` runs a separate process that sleeps ``period_s`` at a time and reports each

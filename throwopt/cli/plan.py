@@ -10,8 +10,8 @@ from throwopt.errors import RequestError
 from throwopt.jsonio import write_json
 from throwopt.options import parse_floats
 from throwopt.planner.io import plan_to_json, request_from_json
-from throwopt.planner.request import MAX_TIMEOUT_MS, timeout_ms_option
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.request import MAX_TIMEOUT_MS, PlanRequest, timeout_ms_option
+from throwopt.planner.result import Plan
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -15,7 +15,7 @@ from throwopt.errors import ThrowoptError
 from throwopt.jsonio import write_json
 from throwopt.operator.recording import Recording, read_recording
 from throwopt.options import non_negative_float, non_negative_int, positive_float
-from throwopt.planner.reach import Envelope
+from throwopt.planner.reach import ReachableSpeed
 from throwopt.sim.lockstep import constant_envelope, simulate
 from throwopt.teleop.config import ClientConfig
 from throwopt.teleop.speedmap import SpeedMapping
@@ -23,7 +23,7 @@ from throwopt.teleop.speedmap import SpeedMapping
 __all__ = ["MAX_SIMULATED_S", "add_parser", "run"]
 
 
-def _table_envelope() -> Envelope:
+def _table_envelope() -> ReachableSpeed:
     """The planner's shipped envelope table (7 m/s everywhere if there is none)."""
     from throwopt.planner.envelope import reachable_speed
     from throwopt.robot.model import load_model

@@ -333,7 +333,8 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
     from throwopt.experiment.trials import recorded_trials, synthetic_trials
     from throwopt.net.planclient import ZenohPlanner
     from throwopt.net.transport import SessionSettings, open_session, telemetry_key
-    from throwopt.planner.result import Plan, PlanRequest
+    from throwopt.planner.request import PlanRequest
+    from throwopt.planner.result import Plan
 
     tell = say or (lambda line: logger.info("%s", line))
     timings: dict[str, float] = {}

@@ -44,7 +44,7 @@ from throwopt.experiment.result import Experiment, TrialResult
 from throwopt.experiment.summary import summarize
 from throwopt.experiment.throw import ThrowOutcome, plan_aim, target_point
 from throwopt.experiment.trials import EvaluationError, Trial
-from throwopt.planner.reach import Envelope
+from throwopt.planner.reach import ReachableSpeed
 from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel, load_model
 from throwopt.sim.ball import MeasurementError, ThrowMeasurement
@@ -74,7 +74,7 @@ def run_trial(
     *,
     model: RobotModel,
     solve: PlannerFunction,
-    envelope: Envelope,
+    envelope: ReachableSpeed,
     mapping: SpeedMapping | None = None,
     config: ClientConfig | None = None,
     planner_latency_s: float | None = None,
@@ -147,7 +147,7 @@ def run_experiment(
     model: RobotModel | None = None,
     solve: PlannerFunction | None = None,
     max_speed_mps: float | None = None,
-    envelope: Envelope | None = None,
+    envelope: ReachableSpeed | None = None,
     mapping: SpeedMapping | None = None,
     config: ClientConfig | None = None,
     planner_latency_s: float | None = None,

@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from throwopt.operator.handpeak import HandMotion
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel
 from throwopt.sim.ball import (
     DEFAULT_DRAG,

@@ -39,9 +39,11 @@ from throwopt.net.wire import (
     encode_request,
     plan_server,
 )
-from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.planner.config import WARM_UP_REQUEST
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan, PlanStatus
 
-__all__ = ["WARM_UP_REQUEST", "PlanReplyInfo", "ZenohPlanner"]
+__all__ = ["PlanReplyInfo", "ZenohPlanner"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -50,8 +52,6 @@ logger.addHandler(logging.NullHandler())
 DEFAULT_TIMEOUT_S = 0.010
 #: The payload of the error reply Zenoh itself delivers when a query's timeout expires.
 ZENOH_TIMEOUT_PAYLOAD = b"Timeout"
-#: What :meth:`ZenohPlanner.warm_up` asks for: a throw from rest, cheap to plan.
-WARM_UP_REQUEST = PlanRequest(azimuth_deg=0.0, elevation_deg=20.0, speed_mps=3.0)
 #: Query targets: one service (Zenoh's best match) or all of them (hedged, first usable wins).
 TARGETS = {"best": zenoh.QueryTarget.BEST_MATCHING, "all": zenoh.QueryTarget.ALL}
 

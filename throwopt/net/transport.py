@@ -60,8 +60,6 @@ logger.addHandler(logging.NullHandler())
 KEY_PREFIX = "throwopt/v1"
 #: The planner service's queryable.
 PLAN_KEY = f"{KEY_PREFIX}/plan"
-#: Liveliness tokens of running planner services (``throwopt/v1/alive/planner/<server>``).
-PLANNER_ALIVE_PREFIX = f"{KEY_PREFIX}/alive/planner"
 MODES = ("peer", "client", "router")
 
 

@@ -16,7 +16,8 @@ The original system's "fingertip pointing along the throw" is the same idea for 
 from __future__ import annotations
 
 from throwopt.planner.config import READY_POSE_RAD, PlannerConfig
-from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Frames, Plan, PlanStatus, Release
 from throwopt.planner.samples import check_samples
 from throwopt.planner.solver import Planner
 

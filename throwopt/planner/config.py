@@ -6,16 +6,19 @@ from dataclasses import dataclass, field
 
 from throwopt.planner.clock import BUDGET_CLOCKS, WorkCosts
 from throwopt.planner.ocp import OcpSettings
-from throwopt.planner.request import MAX_RELEASE_FRAMES
+from throwopt.planner.request import MAX_RELEASE_FRAMES, PlanRequest
 from throwopt.planner.sqp import SqpOptions
 from throwopt.planner.warmstart import WarmStartTable
 
-__all__ = ["READY_POSE_RAD", "PlannerConfig"]
+__all__ = ["READY_POSE_RAD", "WARM_UP_REQUEST", "PlannerConfig"]
 
 #: The documented ready-to-throw pose [rad]: upper arm raised forward and up (pitch 2.0),
 #: elbow flexed (2.4) so that the hand is behind the elbow and above the shoulder, pocket facing
 #: forward. The default start of a request.
 READY_POSE_RAD = (2.0, 0.0, 0.0, 2.4)
+#: A throw from rest, cheap to plan: what a planner service solves before it serves, and what a
+#: client asks for once to find out whether a planner answers.
+WARM_UP_REQUEST = PlanRequest(azimuth_deg=0.0, elevation_deg=20.0, speed_mps=3.0)
 
 
 @dataclass(frozen=True, slots=True)

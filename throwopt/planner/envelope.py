@@ -15,9 +15,8 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-from throwopt.planner.reach import Envelope as SpeedEnvelope
-from throwopt.planner.reach import envelope_from_table
-from throwopt.planner.result import PlanRequest
+from throwopt.planner.reach import ReachableSpeed, envelope_from_table
+from throwopt.planner.request import PlanRequest
 from throwopt.planner.solver import Planner
 
 logger = logging.getLogger(__name__)
@@ -109,7 +108,7 @@ def load_default_envelope(urdf_path: Path, path: Path = DEFAULT_ENVELOPE_PATH) -
     )
 
 
-def reachable_speed(urdf_path: Path, path: Path = DEFAULT_ENVELOPE_PATH) -> SpeedEnvelope | None:
+def reachable_speed(urdf_path: Path, path: Path = DEFAULT_ENVELOPE_PATH) -> ReachableSpeed | None:
     """The shipped table as a function ``(azimuth_deg, elevation_deg) -> speed [m/s]`` (bilinear,
     clamped at the grid's edges), or ``None`` if there is no table for this URDF."""
     table = load_default_envelope(urdf_path, path)

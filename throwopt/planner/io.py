@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from throwopt.planner.request import MalformedRequestError, request_from_fields
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.request import MalformedRequestError, PlanRequest, request_from_fields
+from throwopt.planner.result import Plan
 
 __all__ = ["plan_to_json", "request_from_json"]
 

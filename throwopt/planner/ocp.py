@@ -1,4 +1,4 @@
-"""Building the throw's optimal-control problem (separate from solving it, STYLE 2).
+"""Building the throw's optimal-control problem (separate from solving it, so that tests can inspect it).
 
 **Decision variables.** One stage per control frame (``period_s`` = 10 ms, the CAN period):
 states ``x_k = (q_k, dq_k)`` at the frame boundaries ``t_k = k h`` and, per frame, a constant

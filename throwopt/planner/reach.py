@@ -16,15 +16,15 @@ from scipy.interpolate import RegularGridInterpolator
 
 from throwopt.errors import ConfigError
 
-__all__ = ["Envelope", "envelope_from_table"]
+__all__ = ["ReachableSpeed", "envelope_from_table"]
 
 #: Reachable ball speed [m/s] for a direction (azimuth_deg, elevation_deg).
-Envelope = Callable[[float, float], float]
+ReachableSpeed = Callable[[float, float], float]
 
 
 def envelope_from_table(
     azimuth_deg: ArrayLike, elevation_deg: ArrayLike, max_speed_mps: ArrayLike
-) -> Envelope:
+) -> ReachableSpeed:
     """A bilinear envelope from a grid: ``max_speed_mps[i, j]`` at ``(azimuth[i], elevation[j])``.
 
     Directions outside the grid take the nearest edge value.

@@ -3,7 +3,7 @@ constructor.
 
 Every request the planner gets passes here: a wire payload (:mod:`throwopt.net.wire`), an entry
 of a ``throwopt plan --batch`` file (:mod:`throwopt.planner.io`), both read by
-:func:`request_from_fields`, and a :class:`~throwopt.planner.result.PlanRequest` built in Python
+:func:`request_from_fields`, and a :class:`~throwopt.planner.request.PlanRequest` built in Python
 and handed to the planner, checked by :func:`check_request`. The bounds are sanity bounds: they
 reject the absurd. What the arm can do is the planner's to judge, with a status: a start outside
 the model's joint limits or a speed below
@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from itertools import chain
 from typing import Any
 
@@ -44,7 +45,6 @@ import numpy as np
 
 from throwopt.errors import RequestError
 from throwopt.options import option_type
-from throwopt.planner.result import PlanRequest
 from throwopt.robot.config import DEFAULT_ARM
 
 __all__ = [
@@ -61,6 +61,7 @@ __all__ = [
     "REQUEST_FIELDS",
     "REQUIRED_REQUEST_FIELDS",
     "MalformedRequestError",
+    "PlanRequest",
     "RequestRangeError",
     "check_request",
     "request_from_fields",
@@ -112,6 +113,49 @@ class MalformedRequestError(RequestError):
 class RequestRangeError(RequestError):
     """A request field that is not finite, outside its bound, or a vector or table of the wrong
     size."""
+
+
+@dataclass(frozen=True, slots=True)
+class PlanRequest:
+    """What to throw, and from which state.
+
+    Attributes:
+        azimuth_deg: Release direction in the xy-plane, from +x towards +y [deg].
+        elevation_deg: Release direction above the xy-plane [deg].
+        speed_mps: Ball speed at release [m/s], at robot scale.
+        start_q_rad: Joint positions when the plan starts [rad], URDF order; ``None`` is the
+            documented ready-to-throw pose.
+        start_dq_rad_s: Joint velocities when the plan starts [rad/s]; ``None`` is rest.
+        agility: 0 = faithful (smooth, least effort), 1 = fast and aggressive (short throw).
+        timeout_ms: Solve deadline [ms]; ``None`` uses the planner's default.
+        release_frames: Control periods from the plan's start to the release; ``None`` lets the
+            planner choose (by the agility, shorter from a mid-throw start). A *re-plan* sets
+            it: it continues a running plan from that plan's state at a later frame, with the
+            release where the running plan has it.
+        warm_start_ddq_rad_s2: Where the solver may start from: one row per frame of the plan
+            (``release_frames`` plus the planner's braking frames), the joint accelerations
+            [rad/s^2] held over that frame, from ``start_q_rad`` / ``start_dq_rad_s``. A
+            re-plan sends the running plan's own tail (:meth:`Plan.continuation`). ``None``:
+            the planner's tables. Rows that do not fit the planner's discretisation are not
+            used (logged).
+    """
+
+    azimuth_deg: float
+    elevation_deg: float
+    speed_mps: float
+    start_q_rad: tuple[float, ...] | None = None
+    start_dq_rad_s: tuple[float, ...] | None = None
+    agility: float = 0.5
+    timeout_ms: float | None = None
+    release_frames: int | None = None
+    warm_start_ddq_rad_s2: tuple[tuple[float, ...], ...] | None = None
+
+    def target_velocity_mps(self) -> np.ndarray:
+        """The target ball velocity vector in the base frame [m/s]."""
+        az = np.deg2rad(self.azimuth_deg)
+        el = np.deg2rad(self.elevation_deg)
+        direction = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        return self.speed_mps * direction
 
 
 def request_from_fields(

@@ -1,7 +1,8 @@
-"""The planner's request, its result and the result's status.
+"""The planner's result and its status.
 
-The three nouns of the planner (STYLE 2): a :class:`PlanRequest`, ``Planner.solve(request)`` and a
-:class:`Plan` carrying a :class:`PlanStatus`, the trajectory and the timing.
+The planner is three nouns and a status: a request
+(:class:`~throwopt.planner.request.PlanRequest`), ``Planner.solve(request)``, and a :class:`Plan`
+carrying a :class:`PlanStatus`, the trajectory and the timing.
 
 The executable part of a plan is :class:`Frames`: one MIT command per motor every control period
 (10 ms), held by the firmware until the next, the firmware law
@@ -17,15 +18,17 @@ from enum import Enum
 
 import numpy as np
 
-__all__ = ["Frames", "Plan", "PlanRequest", "PlanStatus", "Release"]
+from throwopt.arrays import readonly
+from throwopt.planner.request import PlanRequest
+
+__all__ = ["Frames", "Plan", "PlanStatus", "Release"]
 
 
 def _frozen(values: object, ndim: int | None = None) -> np.ndarray:
-    array = np.array(values, dtype=float)
+    array = np.asarray(values, dtype=float)
     if ndim is not None and array.ndim != ndim:
         array = array.reshape((-1,) if ndim == 1 else (array.shape[0], -1))
-    array.setflags(write=False)
-    return array
+    return readonly(array)
 
 
 class PlanStatus(str, Enum):
@@ -48,49 +51,6 @@ class PlanStatus(str, Enum):
     def is_usable(self) -> bool:
         """Whether a robot may execute a plan with this status."""
         return self in (PlanStatus.OK, PlanStatus.OK_FALLBACK)
-
-
-@dataclass(frozen=True, slots=True)
-class PlanRequest:
-    """What to throw, and from which state.
-
-    Attributes:
-        azimuth_deg: Release direction in the xy-plane, from +x towards +y [deg].
-        elevation_deg: Release direction above the xy-plane [deg].
-        speed_mps: Ball speed at release [m/s], at robot scale.
-        start_q_rad: Joint positions when the plan starts [rad], URDF order; ``None`` is the
-            documented ready-to-throw pose.
-        start_dq_rad_s: Joint velocities when the plan starts [rad/s]; ``None`` is rest.
-        agility: 0 = faithful (smooth, least effort), 1 = fast and aggressive (short throw).
-        timeout_ms: Solve deadline [ms]; ``None`` uses the planner's default.
-        release_frames: Control periods from the plan's start to the release; ``None`` lets the
-            planner choose (by the agility, shorter from a mid-throw start). A *re-plan* sets
-            it: it continues a running plan from that plan's state at a later frame, with the
-            release where the running plan has it.
-        warm_start_ddq_rad_s2: Where the solver may start from: one row per frame of the plan
-            (``release_frames`` plus the planner's braking frames), the joint accelerations
-            [rad/s^2] held over that frame, from ``start_q_rad`` / ``start_dq_rad_s``. A
-            re-plan sends the running plan's own tail (:meth:`Plan.continuation`). ``None``:
-            the planner's tables. Rows that do not fit the planner's discretisation are not
-            used (logged).
-    """
-
-    azimuth_deg: float
-    elevation_deg: float
-    speed_mps: float
-    start_q_rad: tuple[float, ...] | None = None
-    start_dq_rad_s: tuple[float, ...] | None = None
-    agility: float = 0.5
-    timeout_ms: float | None = None
-    release_frames: int | None = None
-    warm_start_ddq_rad_s2: tuple[tuple[float, ...], ...] | None = None
-
-    def target_velocity_mps(self) -> np.ndarray:
-        """The target ball velocity vector in the base frame [m/s]."""
-        az = np.deg2rad(self.azimuth_deg)
-        el = np.deg2rad(self.elevation_deg)
-        direction = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        return self.speed_mps * direction
 
 
 @dataclass(frozen=True, slots=True)

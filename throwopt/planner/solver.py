@@ -46,25 +46,31 @@ from throwopt.planner.config import PlannerConfig
 from throwopt.planner.discretisation import BUILD_LOCK, Discretisation
 from throwopt.planner.ocp import direction_basis, model_functions
 from throwopt.planner.reach import envelope_from_table
-from throwopt.planner.request import check_request
-from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.planner.request import PlanRequest, check_request
+from throwopt.planner.result import Plan, PlanStatus
 from throwopt.planner.samples import PlanSampler
 from throwopt.planner.warmstart import adapt_to_start
 from throwopt.robot.model import RobotModel, load_model
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["MAX_ABS_ELEVATION_DEG", "MAX_SPEED_MPS", "MIN_SPEED_MPS", "Planner", "validate_request"]
+__all__ = [
+    "MAX_PLANNED_ABS_ELEVATION_DEG",
+    "MAX_PLANNED_SPEED_MPS",
+    "MIN_SPEED_MPS",
+    "Planner",
+    "validate_request",
+]
 
 #: Slower than this is no throw [m/s]: refused as invalid (a speed of 1e-200 m/s underflowed in
 #: the release direction's norm and reached the QP as NaN bounds, an internal error).
 MIN_SPEED_MPS = 0.1
 #: Faster than this is no throw of this arm's class [m/s]: refused as invalid, before the
 #: envelope would call it infeasible (the wire's schema carries up to 100 m/s).
-MAX_SPEED_MPS = 50.0
+MAX_PLANNED_SPEED_MPS = 50.0
 #: Steeper than this [deg] the planner does not aim: refused as invalid. The shipped envelope
 #: covers -10..35 deg and is clamped at its edges, so it cannot refuse a near-vertical throw itself.
-MAX_ABS_ELEVATION_DEG = 80.0
+MAX_PLANNED_ABS_ELEVATION_DEG = 80.0
 
 
 def validate_request(
@@ -78,8 +84,8 @@ def validate_request(
 
     Raises:
         RequestError: a field outside the schema.
-        StateError: a speed below :data:`MIN_SPEED_MPS` or above :data:`MAX_SPEED_MPS`, an
-            elevation beyond :data:`MAX_ABS_ELEVATION_DEG`, a start state outside the model's
+        StateError: a speed below :data:`MIN_SPEED_MPS` or above :data:`MAX_PLANNED_SPEED_MPS`, an
+            elevation beyond :data:`MAX_PLANNED_ABS_ELEVATION_DEG`, a start state outside the model's
             limits.
     """
     check_request(request, joint_count=model.nq)
@@ -87,12 +93,14 @@ def validate_request(
         raise StateError(
             f"speed_mps={request.speed_mps} is below {MIN_SPEED_MPS} m/s: too slow for a throw"
         )
-    if request.speed_mps > MAX_SPEED_MPS:
-        raise StateError(f"speed_mps={request.speed_mps} is absurd (above {MAX_SPEED_MPS} m/s)")
-    if abs(request.elevation_deg) > MAX_ABS_ELEVATION_DEG:
+    if request.speed_mps > MAX_PLANNED_SPEED_MPS:
+        raise StateError(
+            f"speed_mps={request.speed_mps} is absurd (above {MAX_PLANNED_SPEED_MPS} m/s)"
+        )
+    if abs(request.elevation_deg) > MAX_PLANNED_ABS_ELEVATION_DEG:
         raise StateError(
             f"elevation_deg={request.elevation_deg} is outside "
-            f"[-{MAX_ABS_ELEVATION_DEG}, {MAX_ABS_ELEVATION_DEG}] deg"
+            f"[-{MAX_PLANNED_ABS_ELEVATION_DEG}, {MAX_PLANNED_ABS_ELEVATION_DEG}] deg"
         )
     q = ready_pose if request.start_q_rad is None else request.start_q_rad
     return model.check_state(q, request.start_dq_rad_s, what="start state")

@@ -248,7 +248,7 @@ def build_table(
     ``reach(az, el)`` gives the speed the fractions refer to. Entries that fail are NaN (and a
     request near them falls back to the other solvers).
     """
-    from throwopt.planner.result import PlanRequest
+    from throwopt.planner.request import PlanRequest
 
     solve = planner.solve  # type: ignore[attr-defined]
     config = planner.config  # type: ignore[attr-defined]

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from throwopt.arrays import readonly
 from throwopt.errors import ModelError, StateError
 from throwopt.robot.config import DEFAULT_ARM, DEFAULT_URDF, ArmConfig
 
@@ -28,12 +29,6 @@ __all__ = [
 
 #: Gear reduction named in a URDF <transmission> -> the AK80 model it means.
 _ACTUATOR_BY_REDUCTION = {9.0: "AK80-9", 6.0: "AK80-6"}
-
-
-def _readonly(values: np.ndarray) -> np.ndarray:
-    array = np.array(values, dtype=float)
-    array.setflags(write=False)
-    return array
 
 
 @dataclass(frozen=True, slots=True)
@@ -288,10 +283,10 @@ def load_model(
         urdf_path=path.resolve(),
         pin_model=pin_model,
         joint_names=joint_names,
-        min_q_rad=_readonly(pin_model.lowerPositionLimit),
-        max_q_rad=_readonly(pin_model.upperPositionLimit),
-        max_dq_rad_s=_readonly(velocity),
-        max_tau_nm=_readonly(effort),
+        min_q_rad=readonly(pin_model.lowerPositionLimit),
+        max_q_rad=readonly(pin_model.upperPositionLimit),
+        max_dq_rad_s=readonly(velocity),
+        max_tau_nm=readonly(effort),
         actuators=_actuators_from_urdf(path, joint_names),
         ball_frame_id=int(pin_model.getFrameId(ball_name)),
         fingertip_frame_id=int(pin_model.getFrameId(tip_name)),

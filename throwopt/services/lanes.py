@@ -16,7 +16,7 @@ from collections import deque
 
 import zenoh
 
-from throwopt.planner.result import PlanRequest
+from throwopt.planner.request import PlanRequest
 
 __all__ = ["QueuedRequest", "RequestLanes"]
 

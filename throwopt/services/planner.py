@@ -44,7 +44,6 @@ from typing import Any, Protocol
 import zenoh
 
 from throwopt.errors import ConfigError
-from throwopt.net.planclient import WARM_UP_REQUEST
 from throwopt.net.transport import (
     PLAN_KEY,
     listen_endpoints,
@@ -62,7 +61,9 @@ from throwopt.net.wire import (
     error_for_status,
     is_reply_status,
 )
-from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.planner.config import WARM_UP_REQUEST
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan, PlanStatus
 from throwopt.services.lanes import RequestLanes
 from throwopt.services.signals import stop_on_signals
 
@@ -145,7 +146,7 @@ class PlannerService:
         name: This server's name in the replies (default ``planner-<host>-<pid>``).
         test_delay_s: Testing only: extra latency before each solve [s], to make a slow planner.
         samples_dtype: dtype of the 1 ms samples on the wire (``"<f4"`` or ``"<f8"``).
-        warm_up: Solve :data:`~throwopt.net.planclient.WARM_UP_REQUEST` (a throw from rest)
+        warm_up: Solve :data:`~throwopt.planner.config.WARM_UP_REQUEST` (a throw from rest)
             in each worker before serving, so that the first real query is warm.
         reply_margin_ms: Of a request's ``timeout_ms`` (the querier's whole budget, counted from
             the query's arrival here), this much is kept for what follows the solve: checking

@@ -19,7 +19,8 @@ import zenoh
 from throwopt.net.planclient import ZenohPlanner
 from throwopt.net.transport import status_key, telemetry_key
 from throwopt.net.wire import Telemetry, encode_status, encode_telemetry
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan
 from throwopt.teleop.client import TickReport
 
 __all__ = ["ReportingPlanner", "TelemetryPublisher"]

@@ -1,6 +1,6 @@
 """The thrown ball: its flight, camera-like samples of it, and the throw measured as the study did.
 
-Everything here is a pure function of values (STYLE 4). Frames and units: the arm's base frame
+Everything here is a pure function of values. Frames and units: the arm's base frame
 (origin at the shoulder centre, x forward, y left, z up), metres, seconds.
 
 The measurement follows the original experiment (its section IV-A): the ball was filmed at 140 FPS,
@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from throwopt.arrays import readonly
 from throwopt.errors import ThrowoptError
 from throwopt.robot.config import DEFAULT_ARM, GRAVITY_MPS2, ArmConfig
 
@@ -56,11 +57,7 @@ class MeasurementError(ThrowoptError, ValueError):
 
 
 def _frozen(values: object, ndim: int) -> np.ndarray:
-    array = np.array(values, dtype=float)
-    if ndim == 2:
-        array = array.reshape(-1, 3)
-    array.setflags(write=False)
-    return array
+    return readonly(values, (-1, 3) if ndim == 2 else None)
 
 
 @dataclass(frozen=True, slots=True)

@@ -51,6 +51,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 import pinocchio as pin
 
+from throwopt.arrays import readonly
 from throwopt.errors import SimulationError
 from throwopt.robot.model import RobotModel
 from throwopt.sim.ball import BallDrag, Flight, fly
@@ -62,12 +63,6 @@ __all__ = ["BallRelease", "BallState", "LacrosseHead", "PocketContact"]
 
 #: The ball's phase in a step: no ball or out of the head, on the net, off the net in the head.
 FREE, PRESSED, LIFTING = 0, 1, 2
-
-
-def _frozen(values: object) -> np.ndarray:
-    array = np.array(values, dtype=float)
-    array.setflags(write=False)
-    return array
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -169,7 +164,7 @@ class BallRelease:
             "separation_velocity_mps",
             "separation_position_m",
         ):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
+            object.__setattr__(self, name, readonly(getattr(self, name)))
 
     @property
     def speed_mps(self) -> float:
@@ -213,9 +208,9 @@ class BallState:
 
     def __post_init__(self) -> None:
         for name in ("position_m", "velocity_mps", "contact_force_n"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
+            object.__setattr__(self, name, readonly(getattr(self, name)))
         if self.landing_position_m is not None:
-            object.__setattr__(self, "landing_position_m", _frozen(self.landing_position_m))
+            object.__setattr__(self, "landing_position_m", readonly(self.landing_position_m))
 
     @property
     def is_free(self) -> bool:

@@ -49,8 +49,9 @@ from throwopt.operator.config import DetectorConfig
 from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.recording import Recording
 from throwopt.operator.retarget import Calibration, Retargeter
-from throwopt.planner.reach import Envelope
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.reach import ReachableSpeed
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel, load_model
 from throwopt.sim.ball import MeasurementError, camera_samples, measure_throw
 from throwopt.sim.motors import SimulatedMotors
@@ -178,7 +179,7 @@ class BallLoading:
             self.loaded_t_s = t_s
 
 
-def constant_envelope(speed_mps: float) -> Envelope:
+def constant_envelope(speed_mps: float) -> ReachableSpeed:
     """The same reachable speed [m/s] in every direction."""
 
     def envelope(azimuth_deg: float, elevation_deg: float) -> float:
@@ -226,7 +227,7 @@ def simulate(
     mode: str = "assist",
     model: RobotModel | None = None,
     solve: PlannerFunction | None = None,
-    envelope: Envelope | None = None,
+    envelope: ReachableSpeed | None = None,
     mapping: SpeedMapping | None = None,
     config: ClientConfig | None = None,
     detector_config: DetectorConfig | None = None,

@@ -1,6 +1,6 @@
 """The blender: manual and automatic commands mixed as ``q = (1 - alpha) q_manual + alpha q_auto``.
 
-A pure state machine (STYLE 4), fed with values and ``now_s`` once per control period:
+A pure state machine, fed with values and ``now_s`` once per control period:
 
 ``MANUAL``
     alpha = 0; the command is the manual target itself.
@@ -47,6 +47,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from throwopt.arrays import readonly
 from throwopt.errors import ConfigError, StateError
 from throwopt.motors.command import MotorCommand
 from throwopt.planner.result import Frames, Plan
@@ -229,12 +230,6 @@ class BlendOutput:
         )
 
 
-def _readonly(values: np.ndarray) -> np.ndarray:
-    array = np.array(values, dtype=float)
-    array.setflags(write=False)
-    return array
-
-
 class Blender:
     """Blends manual and planned commands; see the module docstring.
 
@@ -253,7 +248,7 @@ class Blender:
         feedforward: Feedforward | None = None,
     ) -> None:
         self.config = config if config is not None else BlendConfig()
-        self.max_dq_rad_s = _readonly(np.asarray(max_dq_rad_s, dtype=float).reshape(-1))
+        self.max_dq_rad_s = readonly(np.asarray(max_dq_rad_s, dtype=float).reshape(-1))
         if not np.all(np.isfinite(self.max_dq_rad_s) & (self.max_dq_rad_s > 0)):
             raise ConfigError(f"max_dq_rad_s={self.max_dq_rad_s} must be finite and > 0 rad/s")
         self.dof = int(self.max_dq_rad_s.size)
@@ -544,12 +539,12 @@ class Blender:
             alpha=float(alpha),
             alpha_rate_per_s=float(rate),
             q_manual_rad=manual.q_rad,
-            q_auto_rad=_readonly(q_auto),
-            q_cmd_rad=_readonly(q_cmd),
-            dq_cmd_rad_s=_readonly(dq_cmd),
-            tau_ff_nm=_readonly(tau_cmd),
-            kp_nm_rad=_readonly(kp_cmd),
-            kd_nm_s_rad=_readonly(kd_cmd),
+            q_auto_rad=readonly(q_auto),
+            q_cmd_rad=readonly(q_cmd),
+            dq_cmd_rad_s=readonly(dq_cmd),
+            tau_ff_nm=readonly(tau_cmd),
+            kp_nm_rad=readonly(kp_cmd),
+            kd_nm_s_rad=readonly(kd_cmd),
             plan_index=plan_index,
             is_alpha_limited=is_limited,
         )

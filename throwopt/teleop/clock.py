@@ -4,7 +4,7 @@ Logic in throwopt takes ``now_s`` or a :class:`Clock`; only a program's ``main()
 :class:`MonotonicClock`. Tests drive a :class:`FakeClock`, which advances only when told (or when
 a rate limiter "sleeps" on it), so a loop runs in lock-step without any real waiting.
 
-How the real clock waits (measured on the 2-core shared VM this was written on, 100 Hz, empty
+How the real clock waits (measured on a shared 2-core VM whose vCPUs stall, 100 Hz, empty
 loop, 5 runs of 5 s each, medians of the period error ``|t_k - t_{k-1} - 10 ms|``):
 
 ============================  ========  ========  =======

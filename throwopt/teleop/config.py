@@ -89,7 +89,7 @@ class ClientConfig:
         mocap_timeout_s: The mocap stream counts as lost when no frame has been used for
             longer than this [s] (from the first tick until the first frame); ``None``: never.
             What the client does then is in :mod:`throwopt.teleop.client` ("Mocap loss").
-            100 ms is 12 frames at 120 Hz and 10 ticks; the stalls of this shared VM reach
+            100 ms is 12 frames at 120 Hz and 10 ticks; the stalls of a shared 2-core VM reach
             60 ms (rarely 130 ms, ``throwopt.teleop.clock``).
         fault_log_interval_s: A fault that repeats every tick (a HOLD command the motors do
             not acknowledge, a command the final step bound had to hold back) is logged the

@@ -14,7 +14,8 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan
 from throwopt.teleop.config import ClientConfig
 from throwopt.teleop.counters import ClientCounters
 from throwopt.teleop.plannerport import PendingPlan
@@ -29,7 +30,6 @@ __all__ = ["PlanInFlight", "PlanOutcome", "count_outcome", "start_horizon_s"]
 class PlanOutcome(StrEnum):
     """What became of one plan request."""
 
-    PENDING = "pending"
     ACCEPTED = "accepted"
     LATE = "late"
     FAILED = "failed"

@@ -36,7 +36,8 @@ from throwopt.motors.command import MotorCommand
 from throwopt.operator.events import ForecastUpdated, ThrowEnded, ThrowStarted
 from throwopt.operator.forecast import Forecast
 from throwopt.operator.handpeak import PeakMeasured
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel
 from throwopt.teleop.blend import Blender
 from throwopt.teleop.clock import Clock

@@ -38,7 +38,8 @@ import pinocchio as pin
 
 from throwopt.errors import ConfigError
 from throwopt.motors.ak80 import ParameterTable, parameter_table
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel
 
 logger = logging.getLogger(__name__)

@@ -1,6 +1,6 @@
 """How the teleop client asks for plans: the planner port protocol and two ports.
 
-A port takes a :class:`~throwopt.planner.result.PlanRequest` and gives a :class:`PendingPlan`
+A port takes a :class:`~throwopt.planner.request.PlanRequest` and gives a :class:`PendingPlan`
 that the client polls, never blocking, until the plan is due. :class:`InProcessPlannerPort`
 solves at once (lock-step simulation); :class:`ThreadedPlannerPort` solves on a worker thread
 (the teleop service, the real-time loop).
@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from throwopt.errors import ThrowoptError
-from throwopt.planner.result import Plan, PlanRequest, PlanStatus
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan, PlanStatus
 from throwopt.teleop.clock import Clock
 
 __all__ = [

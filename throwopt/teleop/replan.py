@@ -19,7 +19,8 @@ import numpy as np
 
 from throwopt.errors import StateError, ThrowoptError
 from throwopt.operator.handpeak import PeakMeasured
-from throwopt.planner.result import Plan, PlanRequest
+from throwopt.planner.request import PlanRequest
+from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel
 from throwopt.teleop.blend import Blender, BlendPhase
 from throwopt.teleop.clock import Clock

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from throwopt.arrays import readonly
+
 __all__ = ["SeamlessMeter", "SeamlessReport"]
 
 
@@ -43,12 +45,6 @@ class SeamlessReport:
         """The single "seamless" figure: the larger peak of the two windows [rad/s^3]."""
         both = np.concatenate([self.entry_max_jerk_rad_s3, self.handback_max_jerk_rad_s3])
         return float(both.max()) if both.size else 0.0
-
-
-def _readonly(values: np.ndarray) -> np.ndarray:
-    array = np.array(values, dtype=float)
-    array.setflags(write=False)
-    return array
 
 
 class SeamlessMeter:
@@ -133,8 +129,8 @@ class SeamlessMeter:
     def report(self) -> SeamlessReport:
         """The peak commanded jerk during hand-overs so far (see :class:`SeamlessReport`)."""
         return SeamlessReport(
-            entry_max_jerk_rad_s3=_readonly(self._entry_jerk),
-            handback_max_jerk_rad_s3=_readonly(self._handback_jerk),
+            entry_max_jerk_rad_s3=readonly(self._entry_jerk),
+            handback_max_jerk_rad_s3=readonly(self._handback_jerk),
             entry_ticks=self._entry_ticks,
             handback_ticks=self._handback_ticks,
             handovers=self._handovers,

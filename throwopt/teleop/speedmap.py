@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from throwopt.errors import ConfigError, RequestError
-from throwopt.planner.reach import Envelope
+from throwopt.planner.reach import ReachableSpeed
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -122,7 +122,7 @@ class SpeedMap:
             speed somewhere on the direction grid.
     """
 
-    def __init__(self, envelope: Envelope, mapping: SpeedMapping | None = None) -> None:
+    def __init__(self, envelope: ReachableSpeed, mapping: SpeedMapping | None = None) -> None:
         self.envelope = envelope
         self.mapping = mapping if mapping is not None else SpeedMapping()
         #: The envelope's lowest speed over the direction grid [m/s] (``ceiling="uniform"``;

@@ -34,10 +34,11 @@ from throwopt.net.wire.payload import (
 )
 from throwopt.planner.request import (
     MalformedRequestError,
+    PlanRequest,
     RequestRangeError,
     request_from_fields,
 )
-from throwopt.planner.result import Frames, Plan, PlanRequest, PlanStatus, Release
+from throwopt.planner.result import Frames, Plan, PlanStatus, Release
 
 __all__ = [
     "ERROR_SCHEMA",

@@ -96,9 +96,6 @@ PARAMETERS = (
     "horizon_s",  # the baseline's horizon [s]
 )
 
-#: Output slots of the chain call.
-_CHAIN_OUT = ("rms_rad", "duration_s", "peak_speed_mps", "t_peak_s", "azimuth_deg", "elevation_deg")
-
 #: The kernel's C source, shipped beside this module (``kernel.c``).
 _SOURCE = (
     resources.files("throwopt.operator.forecast").joinpath("kernel.c").read_text(encoding="ascii")
