@@ -18,6 +18,7 @@ duration, compute time).
 from __future__ import annotations
 
 import argparse
+import logging
 from typing import Any
 
 import numpy as np
@@ -186,13 +187,21 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _toppra_comparison(planner: Any, requests: list, plans: list, count: int) -> dict[str, Any]:
-    """TOPP-RA on the throw paths of the first ``count`` usable plans from rest."""
+    """TOPP-RA on the throw paths of the first ``count`` usable plans from rest; without the
+    ``tuning`` extra installed, the comparison says it was skipped and why (the plans' figures
+    are not lost to it)."""
     import time
 
     from throwopt.errors import ConfigError
     from throwopt.experiment.tuning import require_toppra, retime_throw
 
-    ta = require_toppra()
+    if count == 0:
+        return {"skipped": "--toppra 0"}
+    try:
+        ta = require_toppra()
+    except ConfigError as exc:
+        logging.getLogger(__name__).warning("no TOPP-RA comparison: %s", exc)
+        return {"skipped": str(exc)}
 
     model = planner.model
     rows: list[dict[str, Any]] = []
