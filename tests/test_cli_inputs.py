@@ -1,5 +1,5 @@
-"""Bad command-line input gets one line saying what is wrong and exit code 2, never a traceback
-(cases found by an input audit of every command; each failed before its fix)."""
+"""Bad command-line input gets one line saying what is wrong and exit code 2, never a traceback:
+every command's options, files and output paths."""
 
 from __future__ import annotations
 

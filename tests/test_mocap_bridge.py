@@ -128,8 +128,7 @@ def test_bridge_process_publishes_a_recording(tmp_path):
         listener.close()
 
 
-# ------------------------------------------------------------------------------ audit r10
-# Each of these failed before its fix.
+# --------------------------------------------------------------- bad recordings and stop signals
 
 
 def _gap_recording(path, times_s=(0.0, 3600.0)) -> None:
