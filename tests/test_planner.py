@@ -293,7 +293,7 @@ def test_an_early_mid_throw_start_has_no_throw_in_16_frames(model, planner) -> N
     assert planner.solve(request).status is PlanStatus.OK
 
 
-@pytest.mark.slow  # 25 s: fatrop and IPOPT from cold starts
+@pytest.mark.slow  # ~25 s: its last request lets fatrop and IPOPT run to the end
 def test_a_short_deadline_skips_the_solvers_that_cannot_stop_early(planner) -> None:
     # a start no throw can come from in time: the arm spinning the wrong way near its limits
     request = PlanRequest(
