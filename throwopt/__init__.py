@@ -1,7 +1,11 @@
 """throwopt: assisted teleoperated throwing with a 4-DoF AK80 arm.
 
-The library: robot model, symbolic dynamics, planner, intent, retargeting, blending, AK80 codec,
-simulation, evaluation and the CLI. See the README for the data flow and the contracts.
+Its parts, one subpackage each, from the bottom layer up: ``robot`` (the URDF model and its
+symbolic dynamics); ``motors`` (the AK80 codec and driver), ``operator`` (recordings,
+retargeting, throw detection and forecasts) and ``planner`` (the torque-limited throw); ``net``
+(the Zenoh wire schema and plan client); ``teleop`` (the client core: blending, plan check, safe
+state); ``sim`` (the simulated robot and the lock-step simulator); ``experiment``; ``services``
+(the programs); ``benchmarks`` and ``cli``. See the README for the data flow and the contracts.
 """
 
 from __future__ import annotations
