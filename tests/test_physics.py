@@ -133,18 +133,25 @@ def test_energy_is_conserved_with_zero_torque(model: RobotModel) -> None:
     unlimited = dataclasses.replace(model, min_q_rad=np.full(4, -1e3), max_q_rad=np.full(4, 1e3))
     pm = model.pin_model
     data = pm.createData()
+    armature = np.array(pm.armature)
+    assert armature.min() > 0, armature  # the rotors' energy is part of the check
+
+    def kinetic_energy(q: np.ndarray, dq: np.ndarray) -> float:
+        # Pinocchio's counts the links only; the rotors add 1/2 armature dq^2.
+        return pin.computeKineticEnergy(pm, data, q, dq) + 0.5 * float(armature @ dq**2)
+
     worst = []
     for dt_s in (5e-4, 2.5e-4):
         sim = ArmSimulator(
             unlimited, [1.2, 0.6, 0.3, 1.2], [1.0, -0.5, 2.0, -1.0], dt_s=dt_s, with_ball=False
         )
         drift, kinetic = [], []
-        e0 = pin.computeKineticEnergy(
-            pm, data, sim.q_rad, sim.dq_rad_s
-        ) + pin.computePotentialEnergy(pm, data, sim.q_rad)
+        e0 = kinetic_energy(sim.q_rad, sim.dq_rad_s) + pin.computePotentialEnergy(
+            pm, data, sim.q_rad
+        )
         for _ in range(100):  # 0.5 s, the arm falls and swings through ~5 J of kinetic energy
             sim.advance(0.005)
-            kinetic.append(pin.computeKineticEnergy(pm, data, sim.q_rad, sim.dq_rad_s))
+            kinetic.append(kinetic_energy(sim.q_rad, sim.dq_rad_s))
             drift.append(kinetic[-1] + pin.computePotentialEnergy(pm, data, sim.q_rad) - e0)
         assert max(kinetic) > 4.0
         worst.append(max(abs(d) for d in drift) / max(kinetic))

@@ -3,6 +3,11 @@
 Figures marked *paper* come from the original system's description; *assumed* ones are ours
 (``robot/urdf/README.md`` lists every figure of the arm with its source). Replace them here when
 the robot is measured.
+
+**Armature.** A URDF carries the links' inertia but not the motors' rotors. A rotor of inertia
+``I_r`` behind a gear of ratio ``N`` adds ``N^2 I_r`` to the joint's own diagonal entry of the
+mass matrix (the reflected rotor inertia, Pinocchio's ``model.armature``). The AK80's figures are
+in :data:`ACTUATOR_FIGURES`; ``docs/ak80.md`` gives their sources.
 """
 
 from __future__ import annotations
@@ -14,6 +19,34 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_URDF = REPO_ROOT / "robot" / "urdf" / "agile_arm.urdf"
 
 GRAVITY_MPS2 = 9.81
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorFigures:
+    """Figures of one actuator model that the joint's dynamics need.
+
+    Attributes:
+        gear_ratio: Reduction from the rotor to the output (``N``).
+        rotor_inertia_kgm2: The rotor's inertia about its axis, motor side [kg m^2].
+    """
+
+    gear_ratio: float
+    rotor_inertia_kgm2: float
+
+    @property
+    def armature_kgm2(self) -> float:
+        """The rotor's inertia reflected to the output, ``N^2 I_r`` [kg m^2]."""
+        return self.gear_ratio**2 * self.rotor_inertia_kgm2
+
+
+#: AK80 figures per actuator model. AK80-6: ``I_r`` = 6.0719e-5 kg m^2 from DFKI's motor
+#: documentation, so 36 I_r = 2.186e-3 kg m^2 at the output. AK80-9: no public figure for its
+#: rotor; *assumed* the same rotor (both are the same 21-pole-pair, 0.091 N m/A motor behind a
+#: planetary stage), so 81 I_r = 4.918e-3 kg m^2. The gear stages' own inertia is not counted.
+ACTUATOR_FIGURES: dict[str, ActuatorFigures] = {
+    "AK80-6": ActuatorFigures(gear_ratio=6.0, rotor_inertia_kgm2=6.0719e-5),
+    "AK80-9": ActuatorFigures(gear_ratio=9.0, rotor_inertia_kgm2=6.0719e-5),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,6 +63,9 @@ class ArmConfig:
         pocket_normal_local: Unit normal of the lacrosse head's pocket, in the ball frame: the
             direction in which the ball leaves the head.
         can_ids: CAN id of each joint's motor, in URDF joint order (assumed).
+        armature_kgm2: Reflected rotor inertia of each joint, URDF order [kg m^2]. ``None``
+            takes it from each joint's actuator (:data:`ACTUATOR_FIGURES`; 0 where the URDF names
+            none); give a tuple to use a measured figure, or zeros for the bare URDF.
     """
 
     shoulder_height_m: float = 1.2
@@ -39,6 +75,7 @@ class ArmConfig:
     fingertip_frame: str = "fingertip"
     pocket_normal_local: tuple[float, float, float] = (1.0, 0.0, 0.0)
     can_ids: tuple[int, ...] = (1, 2, 3, 4)
+    armature_kgm2: tuple[float, ...] | None = None
 
 
 DEFAULT_ARM = ArmConfig()

@@ -3,13 +3,18 @@
 ``RobotModel`` knows the joint names and limits, the actuator of each joint and the frames the
 rest of throwopt needs (``fingertip``, ``ball``). Per-call scratch lives in a Pinocchio ``Data``
 made by :meth:`RobotModel.create_data` (model is immutable, data is scratch).
+
+The Pinocchio model carries the motors' reflected rotor inertia in ``pin_model.armature``
+(:class:`~throwopt.robot.config.ArmConfig`), so that ``pinocchio.rnea``, ``crba``, ``aba`` and
+the symbolic dynamics (:mod:`throwopt.robot.symbolic`) all include it.
 """
 
 from __future__ import annotations
 
 import logging
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +22,7 @@ import pinocchio as pin
 
 from throwopt.arrays import readonly
 from throwopt.errors import ModelError, StateError
-from throwopt.robot.config import DEFAULT_ARM, DEFAULT_URDF, ArmConfig
+from throwopt.robot.config import ACTUATOR_FIGURES, DEFAULT_ARM, DEFAULT_URDF, ArmConfig
 
 logger = logging.getLogger(__name__)
 
@@ -45,7 +50,7 @@ class RobotModel:
         actuators: Actuator model per joint (``"AK80-9"``, ``"AK80-6"``), or ``None`` where the
             URDF does not say.
         ball_frame_id, fingertip_frame_id: Pinocchio frame ids.
-        arm: The figures the URDF does not carry (ball, shoulder height, CAN ids).
+        arm: The figures the URDF does not carry (ball, shoulder height, CAN ids, armature).
     """
 
     urdf_path: Path
@@ -89,6 +94,41 @@ class RobotModel:
         return loaded
 
     # ------------------------------------------------------------------ figures
+    @property
+    def armature_kgm2(self) -> np.ndarray:
+        """Reflected rotor inertia of each joint [kg m^2] (``pin_model.armature``, a copy)."""
+        return readonly(self.pin_model.armature)
+
+    def perturbed(
+        self,
+        *,
+        mass_scale: float | Sequence[float] = 1.0,
+        armature_scale: float | Sequence[float] = 1.0,
+    ) -> RobotModel:
+        """The same arm with other dynamics: each moving link's mass and inertia times
+        ``mass_scale`` (scalar or one per joint's link, URDF order; the centres of mass stay) and
+        each joint's armature times ``armature_scale``. Kinematics and limits are unchanged.
+
+        This is the arm a simulator runs when the real robot differs from the model the planner
+        knows (``armature_scale=0`` is the bare URDF).
+
+        Raises:
+            ModelError: a scale of the wrong length, negative or not finite.
+        """
+        masses = _scale_vector(mass_scale, self.nv, "mass_scale")
+        armatures = _scale_vector(armature_scale, self.nv, "armature_scale")
+        pin_model = pin.Model(self.pin_model)
+        for i in range(1, pin_model.njoints):
+            inertia = pin_model.inertias[i]
+            s = float(masses[pin_model.joints[i].idx_v])
+            pin_model.inertias[i] = pin.Inertia(
+                s * inertia.mass, np.array(inertia.lever), s * np.array(inertia.inertia)
+            )
+        armature = np.array(pin_model.armature, dtype=float) * armatures
+        pin_model.armature = armature
+        arm = replace(self.arm, armature_kgm2=tuple(float(a) for a in armature))
+        return replace(self, pin_model=pin_model, arm=arm)
+
     @property
     def total_mass_kg(self) -> float:
         """Mass of every link in the URDF, the fixed base included [kg]."""
@@ -208,6 +248,42 @@ def _as_vector(values: object, size: int, what: str) -> np.ndarray:
     return array
 
 
+def _scale_vector(values: float | Sequence[float], size: int, what: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float).reshape(-1)
+    if array.size == 1:
+        array = np.full(size, float(array[0]))
+    if array.size != size:
+        raise ModelError(f"{what} must be one number or {size}, got {array.size}")
+    bad = np.flatnonzero(~(np.isfinite(array) & (array >= 0)))
+    if bad.size:
+        raise ModelError(f"{what}[{bad[0]}] = {array[bad[0]]} must be finite and >= 0")
+    return array
+
+
+def _armature(
+    arm: ArmConfig, actuators: tuple[str | None, ...], joint_names: tuple[str, ...], path: Path
+) -> np.ndarray:
+    """Each joint's reflected rotor inertia [kg m^2]: ``arm``'s, else its actuator's."""
+    if arm.armature_kgm2 is None:
+        return np.array(
+            [
+                ACTUATOR_FIGURES[name].armature_kgm2 if name in ACTUATOR_FIGURES else 0.0
+                for name in actuators
+            ]
+        )
+    armature = np.asarray(arm.armature_kgm2, dtype=float).reshape(-1)
+    if armature.size != len(joint_names):
+        raise ModelError(
+            f"armature_kgm2 has {armature.size} entries; {path} has {len(joint_names)} joints"
+        )
+    for i, name in enumerate(joint_names):
+        if not (np.isfinite(armature[i]) and armature[i] >= 0):
+            raise ModelError(
+                f"armature_kgm2[{i}] ({name}) = {armature[i]} kg m^2 must be finite and >= 0"
+            )
+    return armature
+
+
 def _actuators_from_urdf(path: Path, joint_names: tuple[str, ...]) -> tuple[str | None, ...]:
     """Read the AK80 model of each joint from the URDF's <transmission> reductions."""
     by_joint: dict[str, str | None] = {}
@@ -279,6 +355,8 @@ def load_model(
             raise ModelError(f"{path}: joint {name} has no positive velocity limit")
         if not (np.isfinite(effort[i]) and effort[i] > 0):
             raise ModelError(f"{path}: joint {name} has no positive effort limit")
+    actuators = _actuators_from_urdf(path, joint_names)
+    pin_model.armature = _armature(arm, actuators, joint_names, path)
     model = RobotModel(
         urdf_path=path.resolve(),
         pin_model=pin_model,
@@ -287,12 +365,14 @@ def load_model(
         max_q_rad=readonly(pin_model.upperPositionLimit),
         max_dq_rad_s=readonly(velocity),
         max_tau_nm=readonly(effort),
-        actuators=_actuators_from_urdf(path, joint_names),
+        actuators=actuators,
         ball_frame_id=int(pin_model.getFrameId(ball_name)),
         fingertip_frame_id=int(pin_model.getFrameId(tip_name)),
         arm=arm,
     )
-    logger.debug("loaded %s: %d joints", path, model.nq)
+    logger.debug(
+        "loaded %s: %d joints, armature %s kg m^2", path, model.nq, model.armature_kgm2.tolist()
+    )
     return model
 
 

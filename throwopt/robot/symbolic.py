@@ -9,6 +9,10 @@ from the numbers inside a ``pinocchio.Model`` (joint placements, joint axes, ine
   spatial motion ``[linear; angular]``, quantities expressed in each joint's local frame),
 * the joint-space inertia matrix and forward dynamics.
 
+The model's ``armature`` (the motors' reflected rotor inertia, one entry per joint) is part of
+the dynamics as in Pinocchio: RNEA adds ``armature * ddq``, so the mass matrix is
+``M(q) + diag(armature)`` and forward dynamics solves with it.
+
 Supported joints: revolute (``RX``, ``RY``, ``RZ``, unaligned) and prismatic (``PX``, ``PY``,
 ``PZ``, unaligned), i.e. every joint with ``nq == nv == 1``. Other joints raise
 :class:`~throwopt.errors.ModelError`. Nothing here assumes a number of joints.
@@ -147,6 +151,10 @@ class SymbolicModel:
                 )
             )
         self._joints = tuple(joints)
+        armature = np.array(pin_model.armature, dtype=float).reshape(-1)
+        if armature.size != self.nv or not np.all(np.isfinite(armature) & (armature >= 0)):
+            raise ModelError(f"armature {armature.tolist()} must be {self.nv} finite numbers >= 0")
+        self.armature_kgm2 = armature
         self._idx_q = [int(pin_model.joints[i].idx_q) for i in range(1, pin_model.njoints)]
         self._frames = {
             frame.name: (
@@ -276,7 +284,8 @@ class SymbolicModel:
         return local, world, velocities, accelerations
 
     def rnea(self, q: Expr, dq: Expr, ddq: Expr, *, gravity: bool = True) -> Expr:
-        """Joint torques/forces ``tau = M(q) ddq + C(q, dq) dq + g(q)`` (as ``pinocchio.rnea``)."""
+        """Joint torques/forces ``tau = (M(q) + diag(armature)) ddq + C(q, dq) dq + g(q)`` (as
+        ``pinocchio.rnea``)."""
         local, _, velocities, accelerations = self._accelerations(q, dq, ddq, gravity=gravity)
         n = len(self._joints)
         forces: list[list[Expr]] = []
@@ -298,6 +307,8 @@ class SymbolicModel:
             f_lin, f_ang = forces[i]
             Sv, Sw = self._motion_subspace(joint)
             tau[i] = ca.dot(Sv, f_lin) + ca.dot(Sw, f_ang)
+            if self.armature_kgm2[i] != 0.0:
+                tau[i] = tau[i] + float(self.armature_kgm2[i]) * ddq[i]
             if joint.parent > 0:
                 pf, pn = local[i].act_force(f_lin, f_ang)
                 forces[joint.parent - 1][0] = forces[joint.parent - 1][0] + pf
@@ -305,7 +316,8 @@ class SymbolicModel:
         return ca.vertcat(*tau)
 
     def mass_matrix(self, q: Expr) -> Expr:
-        """Joint-space inertia ``M(q)``, column by column from RNEA (no gravity, no velocity)."""
+        """Joint-space inertia ``M(q) + diag(armature)``, column by column from RNEA (no gravity,
+        no velocity)."""
         zero = ca.DM.zeros(self.nv)
         columns = []
         for j in range(self.nv):

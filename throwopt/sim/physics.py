@@ -6,9 +6,12 @@
   ``tau = kp (p* - q) + kd (v* - dq) + tau_ff``, saturated at the joint's peak torque
   (``RobotModel.max_tau_nm``). A command is held until the next one
   (:meth:`ArmSimulator.set_command`), exactly like a CAN frame held by the firmware.
-- **Arm.** Pinocchio's forward dynamics (``pin.aba``) of the URDF model *without* the ball; the ball
-  is a separate body whose contact force acts back on the forearm (``fext``), so the arm feels the
-  ball's mass exactly while it is held and not at all after it has left.
+- **Arm.** Pinocchio's forward dynamics (``pin.aba``) of the URDF model *without* the ball, with
+  the motors' reflected rotor inertia (``model.pin_model.armature``, which ``aba`` and
+  ``computeMinverse`` count); the ball is a separate body whose contact force acts back on the
+  forearm (``fext``), so the arm feels the ball's mass exactly while it is held and not at all
+  after it has left. An arm that differs from the planner's model is simulated by giving the
+  simulator :meth:`~throwopt.robot.model.RobotModel.perturbed` of it.
 - **Hard stops and joint friction** (:class:`throwopt.sim.joints.PassiveJoints`): a stiff,
   damped, one-sided spring per joint beyond the URDF limits (contacts counted in
   :attr:`ArmSimulator.stop_contacts` and logged); viscous and Coulomb friction, default 0 so that
@@ -22,7 +25,7 @@ the motors' PD terms, the hard stops, viscous friction -- are taken *implicitly*
 implicit Euler, as MuJoCo does for damping): the applied motor torque is the firmware law at the
 end-of-step state ``(q+, v+)``, clipped at the peak. This keeps the firmware's full gain range
 (kp up to 500 N m/rad, kd up to 5 N m s/rad) stable on joints with an inertia as small as the
-shoulder yaw's 1e-3 kg m^2 (``kd dt / I = 2.5`` would blow up explicit Euler); the acceleration is
+shoulder yaw's 1e-3 kg m^2 of link (elbow straight, rotor not counted) (``kd dt / I = 2.5`` would blow up explicit Euler); the acceleration is
 then ``(I + M^-1 D)^-1 a_aba`` with ``D = dt kd + dt^2 kp`` on the unsaturated joints. The
 pressed net is linearly implicit the same way, coupled with the arm: its force is the
 spring-damper at the end-of-step offset, ``f = f0 - dt (dt K + C) (a_ball - a_point)`` with
@@ -100,7 +103,8 @@ class ArmSimulator:
     """The arm with its four motors and the ball, stepped at ``dt_s``.
 
     Args:
-        model: The robot model (the ball's figures come from ``model.arm``).
+        model: The arm to simulate (its dynamics, armature included; the ball's figures come from
+            ``model.arm``). ``model.perturbed(...)`` simulates an arm other than the planner's.
         q0_rad: Start joint positions [rad], URDF order.
         dq0_rad_s: Start joint velocities [rad/s]; ``None`` is rest.
         dt_s: Integration step [s] (1 kHz or finer; default 0.5 ms).
