@@ -32,6 +32,7 @@ LAYERS: dict[str, int] = {
     "throwopt.compiled": 1,
     "throwopt.jsonio": 1,
     "throwopt.options": 1,
+    "throwopt.threads": 1,
     "throwopt.robot": 2,
     "throwopt.motors": 3,
     "throwopt.operator": 3,

@@ -321,36 +321,40 @@ def test_a_short_deadline_skips_the_solvers_that_cannot_stop_early(planner) -> N
 
 
 def test_an_early_mid_throw_start_frees_the_first_frames(model, planner) -> None:
-    """From a synthetic operator's detection state (seed 23's first; elbow at -4.4 rad/s, the
-    shoulder already turning) in 16 frames, warm-started from the rest table's tail, the warm
-    start breaks the torque and pocket-hold rows of the first frames, and the linearised rows
-    have no step that repairs them all at once. With a knot on each of the first frames
-    (``SqpOptions.start_knot_frames``) and partial recovery of the violated rows
-    (``recover_shares``) the fast path converges; without them it fails here. (With the default
-    20 frames and their mid-throw table, none of 161 logged detection-state requests needs
-    either option; they stay for shorter horizons and other arms.)"""
+    """A detection-like start near the mid-throw table's (shoulder pitch cocked back at 2.85 rad
+    and turning at -3 rad/s, the elbow extending at -4.1 rad/s) in 16 frames: the warm start
+    breaks the first frames' torque and pocket-hold rows, and the linearised rows have no step
+    that repairs them all at once. With a knot on each of the first frames
+    (``SqpOptions.start_knot_frames``) or partial recovery of the violated rows
+    (``recover_shares``) the fast path converges, also at 0.98 and 1.02 times the speed;
+    with neither the line search fails (violation 0.28).
+
+    On 60 such starts (four detection states, positions +-0.08 rad, velocities +-20 %) without a
+    deadline the two options converged 36 of 60 in 16 frames against 25 without, 41 against 41
+    in 18, 54 against 53 in the default 20, and none converged only without them."""
     request = PlanRequest(
-        -9.2917,
-        -33.2295,
-        5.9202,
-        (2.9484, 0.4516, -0.2771, 1.7315),
-        (-2.3483, 0.014, -0.6434, -4.353),
+        -20.9143,
+        -34.2299,
+        5.2976,
+        (2.8537, 0.2231, 0.3517, 1.7483),
+        (-2.9856, -0.2111, -2.2602, -4.1156),
         timeout_ms=1000.0,
     )
-    sixteen = dataclasses.replace(planner.config, n_throw_moving=16)
-    plan = Planner(model, sixteen).solve(request)
-    _check_plan(model, request, plan)
-    assert plan.solver == "sqp", plan.message
-    assert plan.status is PlanStatus.OK
     from throwopt.planner.sqp import SqpOptions
 
+    sixteen = dataclasses.replace(
+        planner.config, n_throw_moving=16, use_fatrop=False, use_fallback=False
+    )
+    for factor in (1.0, 0.98, 1.02):
+        varied = dataclasses.replace(request, speed_mps=factor * request.speed_mps)
+        plan = Planner(model, sixteen).solve(varied)
+        _check_plan(model, varied, plan)
+        assert plan.solver == "sqp" and plan.status is PlanStatus.OK, plan.message
     plain = Planner(
         model,
         dataclasses.replace(
             sixteen,
             sqp=dataclasses.replace(SqpOptions(), start_knot_frames=0, recover_shares=()),
-            use_fatrop=False,
-            use_fallback=False,
         ),
     )
     assert not plain.solve(request).status.is_usable
@@ -475,19 +479,39 @@ def test_a_replan_continues_the_plan_to_another_speed_within_every_limit(
 
 def test_a_replan_at_the_same_speed_is_the_running_plan_again(model, planner) -> None:
     """Started from the running plan's own tail, the solver has little left to do: a
-    continuation at the plan's own speed comes back in a few iterations and close to the
-    plan (the cost weighs the shorter horizon a little differently, so not exactly)."""
+    continuation at the plan's own speed comes back in a few iterations, close to the plan and
+    no worse than its tail. The cost is a sum over frames, so the tail of an optimum is the
+    optimum of the continuation; the running plan is not quite one (the fast path stops after
+    two iterations that trade cost against feasibility), and the re-plan spends its own two on
+    the same remaining problem: lower cost, a slightly different path."""
     first = planner.solve(LATE_START)
-    assert first.frames is not None
-    plan = planner.solve(first.continuation(5, timeout_ms=50.0))
+    assert first.frames is not None and first.release is not None
+    frame = 5
+    plan = planner.solve(first.continuation(frame, timeout_ms=50.0))
     assert plan.status is PlanStatus.OK and plan.iterations <= 3, plan.message
-    assert plan.release is not None and first.release is not None
-    # measured on both detection states and frames 3-8: the releases within 0.009 rad, the
-    # paths within 0.036 rad
-    np.testing.assert_allclose(plan.release.q_rad, first.release.q_rad, atol=0.01)
-    i = round(5 * first.frames.period_s / 1e-3)
+    assert plan.release is not None
+    # measured on both detection states and frames 3-8: the releases within 0.034 rad, the
+    # paths within 0.042 rad (late start; the early one 0.002 rad), the same with
+    # feasibility_tol 1e-5; on the model without armature 0.013 and 0.050 rad
+    np.testing.assert_allclose(plan.release.q_rad, first.release.q_rad, atol=0.04)
+    i = round(frame * first.frames.period_s / 1e-3)
     deviation = np.abs(plan.q_rad - first.q_rad[i : i + plan.q_rad.shape[0]])
     assert deviation.max() < 0.05, deviation.max()
+    # the cost of both from the frame on, from the samples: the effort at every frame's middle,
+    # the velocities at the nodes after the (fixed) start; measured 1.2-1.6 % lower
+    weights, h = OcpSettings().weights, first.frames.period_s
+    steps = round(h / 1e-3)
+
+    def tail_cost(p: Plan, start: int) -> float:
+        n, release = round(p.duration_s / h), round(p.release.t_s / h)
+        mids = p.tau_nm[[steps * k + steps // 2 for k in range(start, n)]]
+        effort = weights.effort * h * float(np.sum((mids / model.max_tau_nm) ** 2))
+        nodes = np.arange(start + 1, n)
+        w = np.where(nodes < release, weights.throw_velocity, weights.brake_velocity)
+        speed = np.sum((p.dq_rad_s[steps * nodes] / model.max_dq_rad_s) ** 2, axis=1)
+        return effort + h * float(w @ speed)
+
+    assert tail_cost(plan, 0) <= tail_cost(first, frame) * (1 + 1e-3)
 
 
 def test_only_a_usable_plan_before_its_release_can_be_continued(planner) -> None:

@@ -1,7 +1,8 @@
 """Planner latency: N random intents across the envelope, from rest and from moving starts.
 
-Writes ``n``, ``ok``, ``statuses``, ``solvers`` and ``solve_time_ms`` {p50, p90, p99, max}
-(direct), or, with ``--via zenoh --connect ENDPOINT``, ``roundtrip_ms`` through the planner
+Writes ``n``, ``ok``, ``statuses``, ``solvers``, ``solve_time_ms`` {p50, p90, p99, max} and
+``solve_thread_ms`` (the solving thread's CPU time, which the machine's stalls do not inflate),
+each also ``by_start`` (``rest`` and ``moving``, the mid-throw share) (direct), or, with ``--via zenoh --connect ENDPOINT``, ``roundtrip_ms`` through the planner
 service. Intents are drawn with a seeded RNG inside the envelope (azimuth +-45 deg, elevation
 -5..30 deg, 50-90 % of the reachable speed), half from the ready pose at rest and half from a
 moving start near it (+-0.1 rad, +-1 rad/s), none of them seen before by the process (the
@@ -23,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from throwopt.benchmarks.plan_requests import random_requests, start_kind
 from throwopt.jsonio import write_json
 from throwopt.options import non_negative_int, positive_int
-from throwopt.planner.config import READY_POSE_RAD
-from throwopt.planner.request import PlanRequest, timeout_ms_option
+from throwopt.planner.request import timeout_ms_option
 
 #: Where ``--via zenoh`` looks for the planner service without ``--connect``.
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
@@ -70,26 +71,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def random_requests(n: int, seed: int, max_speed: object) -> list[PlanRequest]:
-    """Seeded intents inside the envelope; ``max_speed(az, el)`` gives the reachable speed."""
-    rng = np.random.default_rng(seed)
-    requests = []
-    for i in range(n):
-        az = float(rng.uniform(-45.0, 45.0))
-        el = float(rng.uniform(-5.0, 30.0))
-        reach = max_speed(az, el) if callable(max_speed) else None
-        top = float(reach) if reach else 7.0
-        speed = float(rng.uniform(0.5, 0.9) * top)
-        if i % 2:
-            q = np.asarray(READY_POSE_RAD) + rng.uniform(-0.1, 0.1, 4)
-            q[3] = min(q[3], 2.5)
-            dq = rng.uniform(-1.0, 1.0, 4)
-            requests.append(PlanRequest(az, el, speed, tuple(q), tuple(dq)))
-        else:
-            requests.append(PlanRequest(az, el, speed))
-    return requests
-
-
 def _rounded(figures: dict[str, float | None]) -> dict[str, float | None]:
     return {k: None if v is None else round(v, 2) for k, v in figures.items()}
 
@@ -119,6 +100,16 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"zenoh: {result['ok']}/{result['n']} ok, roundtrip_ms {_rounded(result['roundtrip_ms'])}"
         )
+        moving = result["by_start"]["moving"]
+        print(
+            f"  mid-throw share ({moving['n']}): roundtrip_ms {_rounded(moving['roundtrip_ms'])}"
+            + (
+                ""
+                if moving["n_untouched"] is None
+                else f", untouched by stalls ({moving['n_untouched']}): "
+                f"{_rounded(moving['roundtrip_untouched_ms'])}"
+            )
+        )
         if result["stalls"] is not None:
             stalls = result["stalls"]
             print(
@@ -137,12 +128,14 @@ def run(args: argparse.Namespace) -> int:
     planner.warm_up()
     startup_s = time.perf_counter() - started
     requests = random_requests(args.n, args.seed, planner.max_speed_mps)
-    times, statuses, solvers, iterations = [], [], [], []
+    times, thread_ms, statuses, solvers, iterations = [], [], [], [], []
     speed_err: list[float] = []
     angle_err: list[float] = []
     plans = []
     for request in requests:
+        thread_started = time.thread_time()
         plan = planner.solve(request)
+        thread_ms.append((time.thread_time() - thread_started) * 1e3)
         times.append(plan.solve_time_ms)
         statuses.append(plan.status.value)
         solvers.append(plan.solver)
@@ -162,6 +155,17 @@ def run(args: argparse.Namespace) -> int:
         "statuses": counts,
         "solvers": {s: solvers.count(s) for s in sorted(set(solvers))},
         "solve_time_ms": _stats(times),
+        "solve_thread_ms": _stats(thread_ms),
+        "by_start": {
+            kind: {
+                "n": len(picked),
+                "solve_time_ms": _stats([times[i] for i in picked]),
+                "solve_thread_ms": _stats([thread_ms[i] for i in picked]),
+            }
+            for kind in ("rest", "moving")
+            for picked in [[i for i, r in enumerate(requests) if start_kind(r) == kind]]
+        },
+        "blas_threads": planner.config.blas_threads,
         "solve_time_ok_ms": _stats([t for t, s in zip(times, statuses, strict=True) if s == "ok"]),
         "solve_time_by_solver_ms": {
             name: _stats([t for t, s in zip(times, solvers, strict=True) if s == name])
@@ -180,7 +184,13 @@ def run(args: argparse.Namespace) -> int:
         "toppra": _toppra_comparison(planner, requests, plans, args.toppra),
     }
     print(
-        f"plan: {result['ok']}/{result['n']} ok {counts}, solve_time_ms {result['solve_time_ms']}"
+        f"plan: {result['ok']}/{result['n']} ok {counts}, solve_time_ms "
+        f"{_rounded(result['solve_time_ms'])}, thread CPU {_rounded(result['solve_thread_ms'])}"
+    )
+    moving = result["by_start"]["moving"]
+    print(
+        f"  mid-throw share ({moving['n']}): solve_time_ms {_rounded(moving['solve_time_ms'])}, "
+        f"thread CPU {_rounded(moving['solve_thread_ms'])}"
     )
     write_json(args.json, result)
     return 0

@@ -1,14 +1,18 @@
 """The plan round trip through Zenoh: ``throwopt bench plan --via zenoh --connect ENDPOINT``.
 
-:func:`run_zenoh_bench` sends ``n`` seeded requests (directions and speeds drawn like the
-envelope's, from the ready pose) one after the other to the planner service and writes::
+:func:`run_zenoh_bench` sends ``n`` seeded requests (those of the direct benchmark,
+:func:`~throwopt.benchmarks.plan.random_requests`: inside the shipped envelope, every second one
+from a moving start near the ready pose, the mid-throw share) one after the other to the planner
+service and writes::
 
     {"via": "zenoh", "connect": [str], "n": int, "ok": int, "statuses": {status: count},
      "roundtrip_ms": {"p50", "p90", "p99", "max"}, "solve_time_ms": {"p50", "p90", "p99", "max"},
      "outside_solve_ms": {"p50", "p90", "p99", "max"},
      "timeout_s": float, "target": "best" | "all", "servers": {server: replies},
      "stalls": {"count", "total_ms", "max_ms", "share", "threshold_ms", "touched"},
-     "roundtrip_untouched_ms": {"p50", "p90", "p99", "max"}, "n_untouched": int}
+     "roundtrip_untouched_ms": {"p50", "p90", "p99", "max"}, "n_untouched": int,
+     "by_start": {"rest" | "moving": {"n", "roundtrip_ms", "solve_time_ms",
+                                      "roundtrip_untouched_ms", "n_untouched"}}}
 
 ``ok`` counts usable plans. The round trip is measured at the client, from encoding the request
 to a decoded plan; ``solve_time_ms`` is what the service's planner reported; ``outside_solve_ms``
@@ -36,10 +40,12 @@ from typing import Any
 
 import numpy as np
 
+from throwopt.benchmarks.plan_requests import random_requests, start_kind
 from throwopt.benchmarks.stalls import StallProbe, stall_summary, touched
 from throwopt.errors import ConfigError
 from throwopt.net.planclient import ZenohPlanner
 from throwopt.net.transport import PLAN_KEY, SessionSettings, open_session
+from throwopt.planner.envelope import reachable_speed
 from throwopt.planner.request import PlanRequest
 from throwopt.planner.result import Plan, PlanStatus
 
@@ -98,16 +104,25 @@ def plan_via_zenoh(
 
 
 def bench_requests(n: int, seed: int) -> list[PlanRequest]:
-    """``n`` seeded requests: azimuth -45..45 deg, elevation 0..40 deg, speed 2..6 m/s."""
-    rng = np.random.default_rng(seed)
-    return [
-        PlanRequest(
-            azimuth_deg=float(rng.uniform(-45.0, 45.0)),
-            elevation_deg=float(rng.uniform(0.0, 40.0)),
-            speed_mps=float(rng.uniform(2.0, 6.0)),
-        )
-        for _ in range(n)
-    ]
+    """``n`` seeded requests, the direct benchmark's: inside the shipped envelope of the default
+    arm (7 m/s without one), every second one from a moving start."""
+    from throwopt.robot.config import DEFAULT_URDF
+
+    return random_requests(n, seed, reachable_speed(DEFAULT_URDF))
+
+
+def _by_start(
+    picked: list[int], roundtrips: list[float], solves: list[float], hit: list[bool] | None
+) -> dict[str, Any]:
+    """The figures of the queries ``picked`` (one kind of start)."""
+    clean = None if hit is None else [roundtrips[i] for i in picked if not hit[i]]
+    return {
+        "n": len(picked),
+        "roundtrip_ms": _percentiles([roundtrips[i] for i in picked]),
+        "solve_time_ms": _percentiles([solves[i] for i in picked]),
+        "roundtrip_untouched_ms": None if clean is None else _percentiles(clean),
+        "n_untouched": None if clean is None else len(clean),
+    }
 
 
 def run_zenoh_bench(
@@ -144,6 +159,7 @@ def run_zenoh_bench(
         roundtrips: list[float] = []
         intervals: list[tuple[float, float]] = []
         solves: list[float] = []
+        solve_of: list[float] = []  # per query (NaN: no plan reply)
         outside: list[float] = []
         ok = 0
         if probe is not None:
@@ -155,7 +171,9 @@ def run_zenoh_bench(
             statuses[plan.status.value] += 1
             servers[info.server.split("/")[0] or "(none)"] += 1
             roundtrips.append(info.roundtrip_ms)
-            if info.got_reply and not info.is_error_reply:
+            answered = info.got_reply and not info.is_error_reply
+            solve_of.append(plan.solve_time_ms if answered else math.nan)
+            if answered:
                 solves.append(plan.solve_time_ms)
                 outside.append(info.roundtrip_ms - plan.solve_time_ms)
             ok += int(plan.status.is_usable)
@@ -167,6 +185,7 @@ def run_zenoh_bench(
             session.close()
     stalls: dict[str, Any] | None = None
     untouched: list[float] | None = None
+    hit: list[bool] | None = None
     if probe is not None:
         hit = touched(intervals, probe.stalls)
         stalls = stall_summary(probe.stalls, probe.stopped_s - probe.started_s)
@@ -187,6 +206,15 @@ def run_zenoh_bench(
         "stalls": stalls,
         "roundtrip_untouched_ms": None if untouched is None else _percentiles(untouched),
         "n_untouched": None if untouched is None else len(untouched),
+        "by_start": {
+            kind: _by_start(
+                [i for i, r in enumerate(requests) if start_kind(r) == kind],
+                roundtrips,
+                solve_of,
+                hit,
+            )
+            for kind in ("rest", "moving")
+        },
     }
     if json_path is not None and str(json_path) != "-":
         path = Path(json_path)

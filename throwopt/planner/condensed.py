@@ -25,6 +25,9 @@ and the brake stay independent). Around a good warm start (the precomputed table
 of :mod:`throwopt.planner.warmstart`, or the last plan) the correction is smooth, so about 60
 unknowns instead of ``N nq`` = 200 suffice, and each QP is small and dense.
 
+**Compiled.** With a C compiler the evaluation and the Jacobians' chain rule run in
+:mod:`throwopt.planner.kernel` (the numpy code here is their reference, and runs without one).
+
 Every constraint row is measured in its own scale: torques as fractions of their limit, ball
 velocity in m/s, the normal's components, pocket accelerations in g, positions over their
 half-range, velocities over their limit.
@@ -39,6 +42,7 @@ import numpy as np
 
 from throwopt.compiled import BufferedFunction, CompiledFunction, compile_function
 from throwopt.planner.clock import WorkClock
+from throwopt.planner.kernel import ProblemKernel, load_problem_kernel
 from throwopt.planner.ocp import OcpSettings, direction_basis
 from throwopt.robot.config import GRAVITY_MPS2
 from throwopt.robot.model import RobotModel
@@ -137,6 +141,7 @@ class CondensedProblem:
         throw_knot_frames: int,
         brake_knot_frames: int,
         start_knot_frames: int,
+        compiled_kernel: bool = True,
     ):
         self.model = model
         self.settings = settings
@@ -209,6 +214,17 @@ class CondensedProblem:
         self._lo, self._hi = self._bounds()
         self._s2 = self.point_offset * self.point_offset / 2
         self._frame: tuple[bytes, np.ndarray] | None = None
+        self._kernel = self._problem_kernel(point) if compiled_kernel else None
+
+    def _problem_kernel(self, point: CompiledFunction) -> ProblemKernel | None:
+        """The compiled evaluation and chain rule for this discretisation (``None`` without a
+        compiler, or when the point function runs in CasADi's VM: the numpy code then runs)."""
+        dll = load_problem_kernel()
+        if dll is None or not point.compiled or point.library is None:
+            return None
+        return ProblemKernel(
+            dll, self, point.library, point.function.name(), point.function.size1_out(0)
+        )
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The scaled bounds of every constraint row, in the order of :meth:`evaluate`'s ``c``
@@ -277,6 +293,8 @@ class CondensedProblem:
         Jacobians wrt the unknowns ``theta`` (flattened ``(nb, nq)``)."""
         if self._work is not None:
             self._work.charge(self._work.costs.evaluate_s)
+        if self._kernel is not None:
+            return self._evaluate_compiled(a, x0, v_target, jacobians)
         nq, N, R = self.nq, self.N, self.R
         X = self.rollout(a, x0)
         P = 3 * N
@@ -324,9 +342,30 @@ class CondensedProblem:
             "hi": self._hi,
             "r": r,
             "cost": float(r @ r),
-            "tau": tau,
         }
-        out["_point"] = (jac_raw, acc_rel, normal, frame)
+        out["_point"] = (jac_raw, acc_rel, normal, frame, y)
+        if jacobians:
+            self.add_jacobians(out)
+        return out
+
+    def _evaluate_compiled(
+        self, a: np.ndarray, x0: np.ndarray, v_target: np.ndarray, jacobians: bool
+    ) -> dict:
+        """:meth:`evaluate` by the compiled kernel (the same rows, to rounding)."""
+        kernel = self._kernel
+        if kernel is None:
+            raise RuntimeError("no compiled kernel: evaluate() runs the numpy code")
+        frame = self._release_frame(v_target)
+        X, c, r, y, jac_raw = kernel.evaluate(a, x0, v_target, frame)
+        out = {
+            "X": X,
+            "c": c,
+            "lo": self._lo,
+            "hi": self._hi,
+            "r": r,
+            "cost": float(r @ r),
+            "_point": (jac_raw, None, None, frame, y),
+        }
         if jacobians:
             self.add_jacobians(out)
         return out
@@ -338,7 +377,14 @@ class CondensedProblem:
             return out
         if self._work is not None:
             self._work.charge(self._work.costs.jacobians_s)
-        jac_raw, acc_rel, normal, frame = out["_point"]
+        jac_raw, acc_rel, normal, frame, y = out["_point"]
+        if self._kernel is not None:
+            C = self._new_jacobian()
+            Jr = np.empty((self._n_tau_residuals + self._Jr_vel.shape[0], self.n_unknowns))
+            self._kernel.jacobian(y, jac_raw, frame, C, Jr[: self._n_tau_residuals])
+            Jr[self._n_tau_residuals :] = self._Jr_vel
+            out["C"], out["Jr"] = C, Jr
+            return out
         d = frame[2]
         nq, N, R = self.nq, self.N, self.R
         P = 3 * N

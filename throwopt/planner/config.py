@@ -82,6 +82,10 @@ class PlannerConfig:
             (``n_throw``), the least recently used released beyond it: a service asked for many
             different ``release_frames`` without a short deadline grew by 250-320 MB per new
             value and never shrank.
+        blas_threads: The threads of the process's BLAS, set when the planner is built
+            (:func:`~throwopt.threads.limit_blas_threads`; ``None`` leaves it alone). One:
+            the planner's matrices are small, and a threaded BLAS made each solve wait for a
+            core the other processes held (``docs/planner.md``, "BLAS threads").
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -111,6 +115,7 @@ class PlannerConfig:
     work_costs: WorkCosts = field(default_factory=WorkCosts)
     replan_release_frames: tuple[int, int] = (4, 19)
     max_nlp_discretisations: int = 3
+    blas_threads: int | None = 1
 
     def __post_init__(self) -> None:
         if self.max_nlp_discretisations < 1:
@@ -122,6 +127,8 @@ class PlannerConfig:
                 f"PlannerConfig.budget_clock={self.budget_clock!r} must be one of "
                 f"{sorted(BUDGET_CLOCKS)}"
             )
+        if self.blas_threads is not None and self.blas_threads < 1:
+            raise ValueError(f"PlannerConfig.blas_threads={self.blas_threads} must be >= 1 or None")
         low, high = self.replan_release_frames
         if not 1 <= low <= high <= MAX_RELEASE_FRAMES:
             raise ValueError(

@@ -9,6 +9,7 @@ users.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -44,6 +45,43 @@ def check_samples(model: RobotModel, plan: Plan, *, tol: float = 1e-6) -> str | 
     return None
 
 
+@dataclass(frozen=True, slots=True)
+class _Layout:
+    """Where a discretisation's plan is evaluated: its 1 ms samples (the last at the end, at
+    rest), then each frame's start, middle and end, then the end once more (its holding
+    torque).
+
+    Attributes:
+        t_s: The samples' instants [s].
+        frame_of: ``(M + 1,)`` each evaluated state's frame (its start state's node); the last
+            entry is the end's node ``N``.
+        offset_s: ``(M, 1)`` the instant of each inside its frame [s] (all but the last).
+        loaded: ``(M + 1,)`` whether the ball is carried there.
+    """
+
+    t_s: np.ndarray
+    frame_of: np.ndarray
+    offset_s: np.ndarray
+    loaded: np.ndarray
+
+    @classmethod
+    def make(cls, N: int, R: int, h: float) -> _Layout:
+        steps = int(round(h / 1e-3))
+        frame = np.repeat(np.arange(N), steps)
+        inside = np.tile(np.arange(steps) * 1e-3, N)
+        pf = np.repeat(np.arange(N), 3)
+        ps = np.tile(np.array([0.0, h / 2, h]), N)
+        # the end sample (index len(frame)) is overwritten with the end at rest; it sits on the
+        # last frame's start here only to keep the arrays aligned
+        frame_of = np.concatenate([frame, [N - 1], pf, [N]])
+        offset = np.concatenate([inside, [0.0], ps])[:, None]
+        loaded = np.concatenate([frame < R, [False], pf < R, [False]])
+        t_s = np.concatenate([frame * h + inside, [N * h]])
+        for array in (t_s, frame_of, offset, loaded):
+            array.flags.writeable = False
+        return cls(t_s, frame_of, offset, loaded)
+
+
 class PlanSampler:
     """Turns trajectories of one robot model into plans (:meth:`plan`), its torques on the
     compiled RNEA with and without the ball (``rnea_pair``, from
@@ -68,11 +106,19 @@ class PlanSampler:
         self.kd_nm_s_rad = kd_nm_s_rad
         self._rnea_pair = rnea_pair
         self._sample_functions: dict[int, Any] = {}
+        self._layouts: dict[tuple[int, int, float], _Layout] = {}
 
     def _sample_function(self, count: int) -> Any:
         if count not in self._sample_functions:
             self._sample_functions[count] = BufferedFunction(self._rnea_pair.function.map(count))
         return self._sample_functions[count]
+
+    def _layout(self, N: int, R: int, h: float) -> _Layout:
+        """The sample instants of a discretisation (cached)."""
+        key = (N, R, h)
+        if key not in self._layouts:
+            self._layouts[key] = _Layout.make(N, R, h)
+        return self._layouts[key]
 
     def torques(
         self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, loaded: np.ndarray
@@ -108,34 +154,37 @@ class PlanSampler:
         nq = self.model.nq
         h = settings.period_s
         R, N = settings.n_throw, settings.n_frames
-        steps = int(round(h / 1e-3))
-        # 1 ms samples of the planned motion (exact quadratics per frame), then the end at rest
-        frame = np.repeat(np.arange(N), steps)
-        s = np.tile(np.arange(steps) * 1e-3, N)[:, None]
-        q0, dq0, a = X[frame, :nq], X[frame, nq:], A[frame]
-        q_s = np.vstack([q0 + s * dq0 + 0.5 * s * s * a, X[N, :nq]])
-        dq_s = np.vstack([dq0 + s * a, np.zeros(nq)])
-        ddq_s = np.vstack([a, np.zeros(nq)])
-        t_s = np.concatenate([frame * h + s[:, 0], [N * h]])
-        loaded = np.concatenate([frame < R, [False]])
-        tau_s = self.torques(q_s, dq_s, ddq_s, loaded)
+        layout = self._layout(N, R, h)
+        # 1 ms samples of the planned motion (exact quadratics per frame), then the end at rest,
+        # and each frame's start, middle and end (the feed-forward's torques), then the end's
+        # holding torque: every torque the plan needs in one call of the compiled RNEA
+        n_s = layout.t_s.size
+        at = layout.frame_of
+        s = layout.offset_s
+        x_at, a_at = X[at], A[at[:-1]]
+        q_all = np.empty((at.size, nq))
+        dq_all = np.zeros((at.size, nq))
+        ddq_all = np.zeros((at.size, nq))
+        inner = slice(0, at.size - 1)
+        q_all[inner] = x_at[:-1, :nq] + s * x_at[:-1, nq:] + 0.5 * s * s * a_at
+        dq_all[inner] = x_at[:-1, nq:] + s * a_at
+        ddq_all[inner] = a_at
+        q_all[-1] = X[N, :nq]
+        # the sample at the end is at rest (its velocity and acceleration zero)
+        q_all[n_s - 1], dq_all[n_s - 1], ddq_all[n_s - 1] = X[N, :nq], 0.0, 0.0
+        tau_all = self.torques(q_all, dq_all, ddq_all, layout.loaded)
+        q_s, dq_s, ddq_s, tau_s = q_all[:n_s], dq_all[:n_s], ddq_all[:n_s], tau_all[:n_s]
+        t_s = layout.t_s
         problem = self.limit_problem(t_s, q_s, dq_s, tau_s)
         # frames: setpoints at mid-frame, feed-forward = the frame's mean torque (Simpson)
         kp = np.resize(np.asarray(self.kp_nm_rad, dtype=float), nq)
         kd = np.resize(np.asarray(self.kd_nm_s_rad, dtype=float), nq)
-        pf = np.repeat(np.arange(N), 3)
-        ps = np.tile(np.array([0.0, h / 2, h]), N)[:, None]
-        xq, xv, xa = X[pf, :nq], X[pf, nq:], A[pf]
-        tau_p = self.torques(xq + ps * xv + 0.5 * ps * ps * xa, xv + ps * xa, xa, pf < R).reshape(
-            N, 3, nq
-        )
+        tau_p = tau_all[n_s:-1].reshape(N, 3, nq)
         f_tau = (tau_p[:, 0] + 4 * tau_p[:, 1] + tau_p[:, 2]) / 6
         f_q = X[:N, :nq] + h / 2 * X[:N, nq:] + h * h / 8 * A
         f_dq = X[:N, nq:] + h / 2 * A
         q_end = X[N, :nq]
-        rest_tau = self.torques(
-            q_end[None], np.zeros((1, nq)), np.zeros((1, nq)), np.zeros(1, dtype=bool)
-        )[0]
+        rest_tau = tau_all[-1]
         frames = Frames(
             period_s=h,
             t_s=np.arange(N + 1) * h,
@@ -175,6 +224,13 @@ class PlanSampler:
         """``None`` if every sample is within the model's limits (``tol`` of slack), else the
         first limit broken, when, and the sample's values."""
         m = self.model
+        if (
+            np.all(q >= m.min_q_rad - tol)
+            and np.all(q <= m.max_q_rad + tol)
+            and np.all(np.abs(dq) <= m.max_dq_rad_s + tol)
+            and np.all(np.abs(tau) <= m.max_tau_nm + tol)
+        ):
+            return None  # every limit holds (NaN fails every comparison: never here)
         checks = (
             ("q out of limits", (q < m.min_q_rad - tol) | (q > m.max_q_rad + tol), q),
             ("|dq| above the limit", np.abs(dq) > m.max_dq_rad_s + tol, dq),

@@ -51,6 +51,7 @@ from throwopt.planner.result import Plan, PlanStatus
 from throwopt.planner.samples import PlanSampler
 from throwopt.planner.warmstart import adapt_to_start
 from throwopt.robot.model import RobotModel, load_model
+from throwopt.threads import limit_blas_threads
 
 logger = logging.getLogger(__name__)
 
@@ -117,6 +118,8 @@ class Planner:
     def __init__(self, model: RobotModel | None = None, config: PlannerConfig | None = None):
         self.model = model or load_model()
         self.config = config or PlannerConfig()
+        if self.config.blas_threads is not None:
+            limit_blas_threads(self.config.blas_threads)
         with BUILD_LOCK:
             self._functions = model_functions(self.model)
             self._point = compile_function(point_function(self.model))

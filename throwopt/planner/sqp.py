@@ -50,12 +50,15 @@ class SqpOptions:
             measured within a few per cent of the full-space optimum, ``tests/test_sqp.py``).
         project_first_above: A warm start violating some row by more than this (scaled) gets
             projection steps only: it is made feasible first, its cost left as it is.
-        feasibility_tol: Largest constraint violation accepted, in each row's own scale.
+        feasibility_tol: Largest constraint violation accepted, in each row's own scale:
+            1e-3 is 0.1 % of a torque limit (the plan keeps ``tau_margin`` = 3 %), 1 mm/s of
+            release velocity, 0.001 g of pull-away. On ``bench plan`` 1e-3 instead of 1e-5
+            took 2.8 to 2.3 iterations on average and left the release within 0.03 % in speed
+            and 0.015 deg in direction (``docs/planner.md``).
         acceptable_tol: When the iterations stop before ``feasibility_tol`` (the deadline, the
             iteration limit, a failed line search), a violation up to this still counts as
-            converged: 1e-3 is 0.1 % of a torque limit (the plan keeps ``tau_margin`` = 3 %),
-            1 mm/s of release velocity, 0.001 g of pull-away. The planner's check of every 1 ms
-            sample against the real limits follows either way.
+            converged. The planner's check of every 1 ms sample against the real limits
+            follows either way.
         optimality_tol: Stop when the QP step would improve the cost by less than this fraction.
         working_margin: Inequality rows within this (scaled) distance of a bound enter the QP.
         regularisation: Added to the Gauss-Newton Hessian's diagonal (scaled unknowns).
@@ -64,13 +67,19 @@ class SqpOptions:
         start_knot_frames: The first frames that get a knot each (``hat_basis``).
         recover_shares: When the linearised constraints have no step that removes every
             violation, the QP is solved again asking each violated row to recover only this
-            share of its violation, tried in order (largest first).
+            share of its violation, tried in order (largest first). With the start knots,
+            this is for mid-throw starts whose warm start breaks the first frames' rows: on
+            60 detection-like starts without a deadline both together converged 36 against 25
+            in 16 frames, 54 against 53 in 20, none only without them (``docs/planner.md``).
+        compiled_kernel: The evaluation of the rows and the constraint Jacobian's chain rule in
+            compiled C (:mod:`throwopt.planner.kernel`; numpy without a compiler, or with
+            ``False``).
     """
 
     max_iterations: int = 10
     max_optimising_iterations: int = 2
     project_first_above: float = float("inf")
-    feasibility_tol: float = 1e-5
+    feasibility_tol: float = 1e-3
     acceptable_tol: float = 1e-3
     optimality_tol: float = 2e-2
     working_margin: float = 0.35
@@ -80,6 +89,7 @@ class SqpOptions:
     brake_knot_frames: int = 5
     start_knot_frames: int = 2
     recover_shares: tuple[float, ...] = (0.5, 0.2, 0.05)
+    compiled_kernel: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,6 +137,7 @@ class CondensedThrow(CondensedProblem):
             throw_knot_frames=opts.throw_knot_frames,
             brake_knot_frames=opts.brake_knot_frames,
             start_knot_frames=opts.start_knot_frames,
+            compiled_kernel=opts.compiled_kernel,
         )
         # the velocity residuals are linear: their part of the Gauss-Newton Hessian is constant
         Jv_s = self._Jr_vel * opts.accel_scale_rad_s2
@@ -215,11 +226,14 @@ class CondensedThrow(CondensedProblem):
             if _is_past(deadline_s, clock):
                 message = "deadline"
                 break
-            C = ev["C"] * scale
-            Jr = ev["Jr"] * scale
-            Jt = Jr[: self._n_tau_residuals]
-            H = 2.0 * Jt.T @ Jt + self._H_constant
-            grad = 2.0 * Jr.T @ ev["r"] if optimising else np.zeros(self.n_unknowns)
+            # the QP's unknowns are theta / scale: its Hessian, gradient and rows are scaled
+            # by the rows' selection (the Jacobians themselves are not copied)
+            C = ev["C"]
+            Jt = ev["Jr"][: self._n_tau_residuals]
+            H = (2.0 * scale * scale) * (Jt.T @ Jt) + self._H_constant
+            grad = (
+                (2.0 * scale) * (ev["Jr"].T @ ev["r"]) if optimising else np.zeros(self.n_unknowns)
+            )
             c, lo, hi = ev["c"], ev["lo"], ev["hi"]
             keep = equality | (np.minimum(c - lo, hi - c) < opts.working_margin)
             # the share of every violation the step must remove: all of it (level 0) unless the
@@ -316,14 +330,16 @@ class CondensedThrow(CondensedProblem):
         keep: np.ndarray,
     ) -> tuple[np.ndarray, float] | None:
         """The QP on the rows in ``keep``; rows left out that the step would violate join and
-        it is solved again (at most twice)."""
+        it is solved again (at most twice). ``C`` is the rows' Jacobian wrt theta, the QP's
+        unknowns are theta over ``accel_scale_rad_s2``."""
         keep = keep.copy()
         tol = self.options.feasibility_tol
+        scale = self.options.accel_scale_rad_s2
         for _ in range(3):
-            solved = self._solve_qp(H, grad, C[keep], (lo - c)[keep], (hi - c)[keep])
+            solved = self._solve_qp(H, grad, C[keep] * scale, (lo - c)[keep], (hi - c)[keep])
             if solved is None:
                 return None
-            lin = c + C @ solved[0]
+            lin = c + C @ (solved[0] * scale)
             missed = ~keep & ((lin < lo - tol) | (lin > hi + tol))
             if not missed.any():
                 return solved
@@ -370,8 +386,14 @@ class CondensedThrow(CondensedProblem):
         change of the last acceleration by at most ``acceptable_tol dq_max / h``) so the plan
         ends exactly at rest; the accelerations and their roll-out."""
         a = a.copy()
-        a[-1] -= self.rollout(a, x0)[-1, self.nq :] / self.h
-        return a, self.rollout(a, x0)
+        X = self.rollout(a, x0)
+        nq, h = self.nq, self.h
+        change = -X[-1, nq:] / h
+        a[-1] += change
+        # only the last node moves: by h^2/2 in position, h in velocity per unit of change
+        X[-1, :nq] += 0.5 * h * h * change
+        X[-1, nq:] = 0.0
+        return a, X
 
 
 def _is_past(deadline_s: float | None, clock: Callable[[], float] = time.perf_counter) -> bool:

@@ -1,0 +1,66 @@
+"""The fast path's compiled pieces against their references: the C evaluation and chain rule
+against the numpy code (a fast path against a slow one, on random states and on three
+discretisations), and the BLAS thread limit."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from throwopt.planner.kernel import ProblemKernel, load_problem_kernel
+from throwopt.planner.ocp import OcpSettings
+from throwopt.planner.sqp import CondensedThrow, SqpOptions
+
+SEED = 9191
+
+needs_kernel = pytest.mark.skipif(
+    load_problem_kernel() is None, reason="no C compiler: numpy path only"
+)
+
+
+@needs_kernel
+@pytest.mark.parametrize(
+    "n_throw, n_brake, hold_every_point", [(20, 25, True), (7, 9, False), (3, 4, True)]
+)
+def test_compiled_kernel_equals_numpy(model, n_throw, n_brake, hold_every_point) -> None:
+    settings = dataclasses.replace(
+        OcpSettings(), n_throw=n_throw, n_brake=n_brake, hold_every_point=hold_every_point
+    )
+    fast = CondensedThrow(model, settings)
+    slow = CondensedThrow(model, settings, options=SqpOptions(compiled_kernel=False))
+    assert fast._kernel is not None and slow._kernel is None
+    rng = np.random.default_rng(SEED + n_throw)
+    for _ in range(3):
+        a = rng.normal(scale=40.0, size=(fast.N, model.nq))
+        x0 = np.concatenate([rng.uniform(model.min_q_rad, model.max_q_rad), rng.normal(size=4)])
+        v_target = rng.normal(size=3) * 4.0
+        ev_fast = fast.evaluate(a, x0, v_target)
+        ev_slow = slow.evaluate(a, x0, v_target)
+        assert ev_fast["cost"] == pytest.approx(ev_slow["cost"], rel=1e-13)
+        for key in ("X", "c", "r", "C", "Jr"):
+            scale = float(np.max(np.abs(ev_slow[key])))
+            assert scale > 0.0
+            np.testing.assert_allclose(
+                ev_fast[key], ev_slow[key], rtol=0.0, atol=1e-13 * scale, err_msg=key
+            )
+
+
+@needs_kernel
+def test_compiled_kernel_refuses_wrong_buffers(model) -> None:
+    settings = dataclasses.replace(OcpSettings(), n_throw=5, n_brake=5)
+    problem = CondensedThrow(model, settings)
+    kernel = problem._kernel
+    assert isinstance(kernel, ProblemKernel)
+    x0 = np.array([2.0, 0.0, 0.0, 2.4, 0.0, 0.0, 0.0, 0.0])
+    ev = problem.evaluate(np.zeros((problem.N, model.nq)), x0, np.ones(3))
+    jac_raw, _, _, frame, y = ev["_point"]
+    with pytest.raises(ValueError, match="a has shape"):
+        kernel.evaluate(np.zeros((problem.N + 1, model.nq)), x0, np.ones(3), frame)
+    C = np.zeros((kernel.n_rows - 1, kernel.n_cols))
+    with pytest.raises(ValueError, match="C has shape"):
+        kernel.jacobian(y, jac_raw, frame, C, np.zeros((kernel.n_effort, kernel.n_cols)))
+    C = np.zeros((kernel.n_rows, kernel.n_cols), order="F")
+    with pytest.raises(ValueError, match="C-contiguous"):
+        kernel.jacobian(y, jac_raw, frame, C, np.zeros((kernel.n_effort, kernel.n_cols)))
