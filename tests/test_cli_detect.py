@@ -78,4 +78,6 @@ def test_detect_reports_when_the_rules_held_and_when_it_forecast(tmp_path: Path)
     assert main(["detect", str(csv), "--json", str(grid), "--forecast-method", "grid"]) == 0
     other = json.loads(grid.read_text())["throws"][0]
     assert set(other["forecast"]) == set(throw["forecast"])
-    assert other["forecast"]["t_s"] == other["t_start_s"]  # the grid variant does not wait
+    # the grid variant waits for no elbow, only for the first-forecast gate (the hand gaining
+    # speed, its peak near): before the peak
+    assert other["t_start_s"] <= other["forecast"]["t_s"] < other["actual"]["t_peak_s"]

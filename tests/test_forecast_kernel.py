@@ -278,7 +278,7 @@ def test_a_warm_frame_comes_just_before_the_first_forecast() -> None:
     for k in range(10):
         operator = dataclasses.replace(random_operator(rng), rate_hz=240.0)
         sample = synthesize_throw(random_throw(rng), operator, rng)
-        detector = ThrowDetector()
+        detector = ThrowDetector(DetectorConfig(min_start_speed_mps=7.0))
         starts = []
         for frame in sample.recording.frames():
             if any(isinstance(e, ThrowStarted) for e in detector.update(frame)):

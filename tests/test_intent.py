@@ -23,6 +23,11 @@ from throwopt.operator.synthetic import (
     synthesize_throw,
 )
 
+#: A start at 7 m/s of hand speed (no slow tier): the operating point at which the one-clock
+#: synthetic throws below hold the chain forecast's targets (with the default 2.4 m/s start the
+#: first forecast comes earlier, and its spread is what ``Forecast.speed_error_bound`` states).
+FAST_START = DetectorConfig(min_start_speed_mps=7.0)
+
 
 @pytest.mark.parametrize("rate_hz", [120.0, 240.0, 360.0])
 def test_causal_fit_is_exact_on_a_quadratic_with_jitter_and_dropouts(rate_hz: float) -> None:
@@ -201,7 +206,13 @@ def test_first_forecast_waits_for_the_elbow_to_extend() -> None:
     sample = synthesize_throw(
         ThrowSpec(peak_speed_mps=16.0), OperatorSpec(rate_hz=360.0), np.random.default_rng(8)
     )
-    early = DetectorConfig(min_start_speed_mps=1.5, max_end_speed_mps=1.0)
+    # (the first forecast's gate, which may wait longer, is off: this is the elbow's wait)
+    early = DetectorConfig(
+        min_start_speed_mps=1.5,
+        max_end_speed_mps=1.0,
+        max_forearm_only_speed_mps=1.5,
+        is_first_forecast_gated=False,
+    )
     ends = [e for e in _events(sample, early) if isinstance(e, ThrowEnded)]
     assert sample.truth is not None
     assert len(ends) == 1 and ends[0].t_s > sample.truth.t_peak_s
@@ -378,7 +389,7 @@ def test_chain_forecast_meets_the_targets_on_clean_throws() -> None:
         sample = synthesize_throw(random_throw(rng), operator, rng)
         truth = sample.truth
         assert truth is not None
-        starts = [e for e in _events(sample) if isinstance(e, ThrowStarted)]
+        starts = [e for e in _events(sample, FAST_START) if isinstance(e, ThrowStarted)]
         assert len(starts) == 1, k
         first = starts[0].forecast
         assert first.method == "chain_min_jerk", k
@@ -505,8 +516,8 @@ def test_two_clock_chain_follows_an_elbow_that_starts_late(
     sample = synthesize_throw(spec, OperatorSpec(rate_hz=360.0), np.random.default_rng(0))
     truth = sample.truth
     assert truth is not None
-    one = _first_forecast(sample, DetectorConfig())
-    best = _first_forecast(sample, DetectorConfig(chain_clocks=0))
+    one = _first_forecast(sample, FAST_START)
+    best = _first_forecast(sample, dataclasses.replace(FAST_START, chain_clocks=0))
     assert one.method == "chain_min_jerk"
     assert abs(_wrap(one.azimuth_deg - truth.azimuth_deg)) > 10.0
     assert best.method == "chain_two_clock_min_jerk"
@@ -629,7 +640,7 @@ def test_a_hand_that_passes_the_elbow_while_occluded_still_starts_a_throw() -> N
     t = rec.t_s
     # the hand's speed from the noise-free samples, and where it passes the elbow
     speed = np.linalg.norm(np.gradient(rec.hand_m, t, axis=0), axis=1)
-    fast = np.flatnonzero((speed > DetectorConfig().min_start_speed_mps) & (t < truth.t_peak_s))
+    fast = np.flatnonzero((speed > FAST_START.min_start_speed_mps) & (t < truth.t_peak_s))
     ahead = np.flatnonzero((rec.hand_m[:, 0] > rec.elbow_m[:, 0]) & (t > t[fast[0]] - 0.1))
     first_fast, crossing = int(fast[0]), int(ahead[0])
     assert 0 < crossing - first_fast, "the hand is fast before it passes the elbow"
@@ -643,13 +654,13 @@ def test_a_hand_that_passes_the_elbow_while_occluded_still_starts_a_throw() -> N
         a[hidden] = np.nan  # the hand and the elbow
     occluded = dataclasses.replace(sample, recording=Recording(t, *arrays, source="occluded"))
 
-    starts = [e for e in _events(occluded) if isinstance(e, ThrowStarted)]
+    starts = [e for e in _events(occluded, FAST_START) if isinstance(e, ThrowStarted)]
     assert len(starts) == 1
     assert t[hidden.stop] <= starts[0].t_rules_s < truth.t_peak_s
     assert abs(starts[0].forecast.peak_speed_mps / truth.peak_speed_mps - 1.0) < 0.15
-    off = DetectorConfig(max_crossing_gap_s=0.0)
+    off = dataclasses.replace(FAST_START, max_crossing_gap_s=0.0)
     assert not [e for e in _events(occluded, off) if isinstance(e, ThrowStarted)]
     # and nothing changes where the rules held on one frame
-    plain = [e for e in _events(sample) if isinstance(e, ThrowStarted)]
+    plain = [e for e in _events(sample, FAST_START) if isinstance(e, ThrowStarted)]
     plain_off = [e for e in _events(sample, off) if isinstance(e, ThrowStarted)]
     assert [e.t_s for e in plain] == [e.t_s for e in plain_off] and len(plain) == 1

@@ -29,12 +29,21 @@
   default forecast. ``model_mismatch`` repeats the seed's operators with the yaw and elbow
   starting 10 or 20 ms after the shoulder (``ThrowSpec.distal_lag_s``), for the one-clock
   chain, the chain that picks one or two clocks, and the swing-twist arm forecast.
+* Operator families (``operator_families`` in the JSON,
+  :mod:`throwopt.benchmarks.detect_families`): per family of
+  :mod:`throwopt.operator.synthetic_families` and over all of them, without and with each
+  operator's calibration from their practice throws: the share detected once with a first
+  forecast within 15 % / 5 deg and within 10 % / 3 deg at least 30 ms before the hand's peak
+  (half the onset-to-peak time when that is shorter), the lead (median, p10), and false
+  detections on each kind of non-throw. Operators from ``--family-seed`` (9000-9999: nothing is
+  tuned on these).
 * ``--also-body-frame`` also runs ``csv/`` (throws go sideways, +77..+144 deg) with the default
   +x forward axis and with the forward axis learned at calibration
   (:func:`throwopt.operator.retarget.learn_forward_azimuth_deg`, the first still second).
 
 The pieces: :mod:`throwopt.benchmarks.detect_cost`, :mod:`throwopt.benchmarks.detect_accuracy`
 (synthetic), :mod:`throwopt.benchmarks.detect_real` (real pitches, rotation check) and
+:mod:`throwopt.benchmarks.detect_families` (operator families) and
 :mod:`throwopt.benchmarks.detect_report` (the printout).
 """
 
@@ -48,12 +57,14 @@ from typing import Any
 
 from throwopt.benchmarks.detect_accuracy import evaluate_sequenced, evaluate_synthetic
 from throwopt.benchmarks.detect_cost import measure_cost
+from throwopt.benchmarks.detect_families import FAMILY_SEEDS, evaluate_families
 from throwopt.benchmarks.detect_real import evaluate_real, rotation_check
-from throwopt.benchmarks.detect_report import print_report
+from throwopt.benchmarks.detect_report import print_families, print_report
 from throwopt.errors import ThrowoptError
 from throwopt.jsonio import write_json
 from throwopt.operator.config import FORECAST_METHODS, DetectorConfig
 from throwopt.operator.recording import DEFAULT_MOCAP_DIR
+from throwopt.operator.synthetic_families import FAMILIES
 from throwopt.options import non_negative_int, positive_int
 
 
@@ -77,6 +88,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--also-body-frame", action="store_true", help="also run the sideways csv/ pitches"
     )
+    parser.add_argument(
+        "--families",
+        default=",".join(FAMILIES),
+        help="operator families of the per-family table, comma-separated ('' for none)",
+    )
+    parser.add_argument(
+        "--family-seed",
+        type=non_negative_int,
+        default=FAMILY_SEEDS.start,
+        help=f"seed of the family operators ({FAMILY_SEEDS.start}-{FAMILY_SEEDS.stop - 1}; "
+        f"tuning uses seeds below {FAMILY_SEEDS.start})",
+    )
+    parser.add_argument(
+        "--family-operators", type=positive_int, default=5, help="operators per family"
+    )
+    parser.add_argument(
+        "--family-throws", type=positive_int, default=5, help="judged throws per operator"
+    )
+    parser.add_argument(
+        "--practice-throws",
+        type=positive_int,
+        default=5,
+        help="practice throws per operator, for the calibration",
+    )
+    parser.add_argument(
+        "--family-non-throws",
+        type=non_negative_int,
+        default=3,
+        help="non-throws of each kind by mixed-family operators",
+    )
+    parser.add_argument("--no-calibration", action="store_true", help="skip the calibrated rows")
 
 
 def _summary(result: dict) -> dict:
@@ -95,9 +137,26 @@ def _parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def _parse_families(text: str) -> list[str]:
+    families = [x.strip() for x in text.split(",") if x.strip()]
+    unknown = [f for f in families if f not in FAMILIES]
+    if unknown:
+        raise ThrowoptError(
+            f"--families {text!r}: unknown {', '.join(unknown)}; expected some of "
+            f"{', '.join(FAMILIES)}"
+        )
+    return families
+
+
 def run(args: argparse.Namespace) -> int:
     config = DetectorConfig()
     seeds = _parse_seeds(args.validation_seeds)
+    families = _parse_families(args.families)
+    if args.family_seed not in FAMILY_SEEDS:
+        raise ThrowoptError(
+            f"--family-seed {args.family_seed}: expected {FAMILY_SEEDS.start}-"
+            f"{FAMILY_SEEDS.stop - 1} (tuning uses seeds below {FAMILY_SEEDS.start})"
+        )
     payload: dict[str, Any] = {"config": {k: getattr(config, k) for k in config.__slots__}}
     payload["cost"] = measure_cost(config)
     payload["cost_reference"] = measure_cost(dataclasses.replace(config, compiled_forecast=False))
@@ -142,7 +201,20 @@ def run(args: argparse.Namespace) -> int:
         payload["real_body_frame_learned_axis"] = evaluate_real(
             config, mocap_dir, "csv", learn_forward=True
         )
+    if families:
+        payload["operator_families"] = evaluate_families(
+            config,
+            seed=args.family_seed,
+            families=families,
+            n_operators=args.family_operators,
+            n_throws=args.family_throws,
+            practice_throws=args.practice_throws,
+            n_non_throws_each=args.family_non_throws,
+            use_calibration=not args.no_calibration,
+        )
     print_report(payload, config, args.seed)
+    if families:
+        print_families(payload["operator_families"])
     write_json(args.json, payload)
     return 0
 

@@ -2,7 +2,8 @@
 
 * Real pitches: ``<mocap-dir>/csv_throwaligned/*.csv`` against the truth in ``csv/*.json``
   (skipped, saying why, when absent): :func:`evaluate_real`. Pass: detected once, lead >= 30 ms,
-  speed within 10 %, azimuth within 5 deg. Each failing recording says why, with what the hand
+  speed within 10 %, azimuth within 5 deg; ``n_within_25pct_10deg_30ms`` counts those within
+  25 % and 10 deg with the same lead. Each failing recording says why, with what the hand
   and elbow were doing 30 ms before the peak (read from the whole recording: the latest
   admissible moment, :func:`motion_context`).
 * The rotation check (:func:`rotation_check`): each real pitch turned 40 deg about z with the
@@ -137,6 +138,19 @@ def rotation_check(config: DetectorConfig, mocap_dir: Path, angle_deg: float = 4
     return out
 
 
+def _within_wide(result: dict) -> bool:
+    """Detected once, the first forecast >= 30 ms ahead, within 25 % and 10 deg (the real
+    pitches' bar)."""
+    forecast = result.get("forecast")
+    return bool(
+        forecast is not None
+        and result.get("n_detections") == 1
+        and forecast["lead_s"] >= 0.03
+        and abs(forecast["speed_error"]) <= 0.25
+        and abs(forecast["azimuth_error_deg"]) <= 10.0
+    )
+
+
 def evaluate_real(
     config: DetectorConfig, mocap_dir: Path, subdir: str, *, learn_forward: bool = False
 ) -> dict:
@@ -189,6 +203,7 @@ def evaluate_real(
         "skipped": False,
         "folder": str(folder),
         "n_passed": sum(bool(r.get("passed")) for r in results.values()),
+        "n_within_25pct_10deg_30ms": sum(_within_wide(r) for r in results.values()),
         "n": len(results),
         "recordings": results,
     }

@@ -99,7 +99,10 @@ def _print_real(key: str, real: dict) -> None:
     if real["skipped"]:
         print(f"{key}: skipped: {real['why']}")
         return
-    print(f"{key}: {real['n_passed']}/{real['n']} meet the targets")
+    print(
+        f"{key}: {real['n_passed']}/{real['n']} meet the targets (10 % / 5 deg, lead >= 30 ms); "
+        f"{real.get('n_within_25pct_10deg_30ms', 0)}/{real['n']} within 25 % / 10 deg"
+    )
     for name, r in real["recordings"].items():
         if r.get("skipped"):
             print(f"  {name}: skipped: {r['why']}")
@@ -123,3 +126,45 @@ def _print_real(key: str, real: dict) -> None:
             f"{f['azimuth_error_deg']:+.1f} deg (baseline {b['azimuth_error_deg']:+.1f}){later}: "
             f"{r['why']}"
         )
+
+
+def _family_line(name: str, calibrated: str, row: dict) -> str:
+    if "skipped" in row:
+        return f"  {name:<14} {calibrated:<4} {row['skipped']}"
+    lead = row["lead_s"]
+    failures = row.get("calibration_failures")
+    refused = f"; {len(failures)} calibration(s) refused" if failures else ""
+    return (
+        f"  {name:<14} {calibrated:<4} {row['n_throws']:>4} {100 * row['detected_once']:>5.0f} % "
+        f"{100 * row['within_15pct_5deg']:>7.0f} % {100 * row['within_10pct_3deg']:>7.0f} %   "
+        f"{1000 * lead['median']:>4.0f} / {1000 * lead['p10']:>3.0f} ms   "
+        f"{100 * row['speed_error_median_abs']:>4.0f} % {row['azimuth_error_median_abs_deg']:>5.1f}"
+        + refused
+    )
+
+
+def print_families(figures: dict[str, Any]) -> None:
+    """Print the per-family table of
+    :func:`throwopt.benchmarks.detect_families.evaluate_families`."""
+    print(
+        f"operator families (seed {figures['seed']}; {figures['n_operators']} operators x "
+        f"{figures['n_throws_each']} throws each, {figures['practice_throws']} practice throws "
+        "for the calibration). A pass: detected once, the first forecast within the bar and made "
+        "at least 30 ms before the peak (half the onset-to-peak time if shorter); target "
+        f"{100 * figures['target_share']:.0f} %"
+    )
+    print(
+        "  family         cal.    n   once  15 %/5 deg 10 %/3 deg  lead median / p10  "
+        "|speed| |azimuth| (medians)"
+    )
+    rows = [(name, entry) for name, entry in figures["families"].items()]
+    rows.append(("all", figures["all_families"]))
+    for name, entry in rows:
+        print(_family_line(name, "no", entry["uncalibrated"]))
+        print(_family_line(name, "yes", entry["calibrated"]))
+    for mode, kinds in figures["non_throws"].items():
+        if "skipped" in kinds:
+            print(f"  non-throws ({mode}): {kinds['skipped']}")
+            continue
+        cells = ", ".join(f"{kind} {k['recordings_fired']}/{k['n']}" for kind, k in kinds.items())
+        print(f"  non-throws ({mode}), recordings that fired / recordings: {cells}")

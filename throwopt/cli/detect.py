@@ -25,6 +25,7 @@ import dataclasses
 import math
 from typing import Any
 
+from throwopt.cli.calibrate import add_profile_argument, load_profile
 from throwopt.jsonio import write_json
 from throwopt.operator.config import FORECAST_METHODS, DetectorConfig
 from throwopt.operator.events import ThrowEnded, ThrowStarted
@@ -62,6 +63,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help=f"forecast variant (default {DetectorConfig().forecast_method})",
     )
+    add_profile_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -119,7 +121,8 @@ def detect_throws(recording: Recording, config: DetectorConfig | None = None) ->
 
 def run(args: argparse.Namespace) -> int:
     recording = read_recording(args.recording)
-    config = DetectorConfig()
+    profile = load_profile(args)
+    config = DetectorConfig() if profile is None else profile.detector_config()
     if args.learn_forward:
         config = dataclasses.replace(
             config, forward_azimuth_deg=learn_forward_azimuth_deg(recording)

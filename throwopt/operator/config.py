@@ -16,15 +16,38 @@ FORECAST_METHODS = ("chain", "arm", "grid")
 
 @dataclass(frozen=True, slots=True)
 class DetectorConfig:
-    """Thresholds and parameters of :class:`throwopt.operator.intent.ThrowDetector` (SI units;
-    the rule thresholds were tuned on synthetic seed 1 and the real pitches, the ``arm_*``
-    forecast on synthetic seeds 5 and 6, the ``chain_*`` settings on seeds 1 and 5
-    (``chain_max_rms_deg``: twice the p90 residual of seed 5); ``throwopt bench detect``
-    evaluates seeds 2 and 11-13).
+    """Thresholds and parameters of :class:`throwopt.operator.intent.ThrowDetector` (SI units).
+
+    What they were tuned on: the start speed and the slow-start rules (``min_start_speed_mps``,
+    ``min_elbow_speed_fraction``, ``max_descent_fraction``, ``max_forearm_only_speed_mps``) on
+    synthetic operators of seeds 31-35, 100-104 and 4242-4243 (throws at 3-18 m/s of every
+    family the generator makes, and its waves, reaches, swings, raised arms, fast waves, head
+    scratches and rehearsals); the other rule thresholds on synthetic seed 1 and the real
+    pitches; the ``arm_*`` forecast on synthetic seeds 5 and 6, the ``chain_*`` settings on
+    seeds 1 and 5 (``chain_max_rms_deg``: twice the p90 residual of seed 5), all one-clock
+    throws detected at 7 m/s; ``line_*`` not tuned (a 5 mm residual is a few times the marker
+    noise). ``throwopt bench detect`` evaluates seeds 2, 11-13 and 9000-9999. No real operator
+    but the eight pitches has been seen.
 
     Attributes:
         min_forward_speed_mps: Start rule 1: the hand's forward velocity must exceed this [m/s].
-        min_start_speed_mps: Start rule 2: the hand speed must exceed this [m/s].
+        min_start_speed_mps: Start rule 2: the hand speed must exceed this [m/s] (2.4: a
+            gentle 3 m/s toss passes it at 80 % of its peak).
+        min_peak_speed_mps: A start whose first forecast's peak speed is below this [m/s] is
+            refused (no event; the rules may hold again ``refit_interval_s`` later). 0: off.
+        min_elbow_speed_fraction: Start rule 5 (below ``max_forearm_only_speed_mps``): the
+            elbow's speed over the last ``elbow_speed_window_s`` must be at least this fraction
+            of the hand's (a throw swings the whole arm; a wave or a head scratch moves the
+            forearm about a still elbow). 0: off.
+        max_descent_fraction: Start rule 5 too: the hand must not fall faster than this
+            fraction of its speed (a raised arm let down).
+        max_forearm_only_speed_mps: Rule 5 holds by itself at or above this hand speed [m/s]
+            (no wave is that fast); below it the start is a "slow start", and a slow start's
+            first forecast waits for the elbow to extend (``first_forecast_min_extension_deg``)
+            as long as the hand stays below this speed, and is dropped without an event if the
+            throw ends first.
+        elbow_speed_window_s: The elbow's speed of rule 5 is its displacement over at least this
+            long [s] (arm samples at most three times as far apart).
         max_hand_ahead_of_elbow_m: Start rule 3: ``hand_x - elbow_x`` (forward frame) must be
             below this [m]; 0 is the original rule "hand x < elbow x".
         min_hand_height_m: Start rule 4: ``hand_z - shoulder_z`` must exceed this [m].
@@ -85,6 +108,20 @@ class DetectorConfig:
         first_forecast_extension_window_s: ... from its largest flexion of this last stretch
             [s] (a fast extension, not the wind-up's drift) ...
         first_forecast_max_delay_s: ... but at most this long after the rules held [s].
+        is_first_forecast_gated: After that wait, the first forecast (the one a plan is made
+            on) is emitted only when the motion determines it: the hand gains speed (its
+            tangential acceleration is positive), the forecast is a model of the arm or the
+            hand's path (not the ``"grid"`` fallback) with its peak still ahead, and it is due:
+            its predicted peak is at most ``first_forecast_max_lead_s`` away, or the hand is at
+            ``first_forecast_min_speed_fraction`` of its forecast peak, or its error bounds are
+            within ``first_forecast_max_speed_bound`` and
+            ``first_forecast_max_azimuth_bound_deg``. Until then the throw is in progress
+            without an event; it is emitted at the throw's end at the latest. False: emitted
+            after the elbow's wait.
+        first_forecast_max_lead_s: See ``is_first_forecast_gated`` [s].
+        first_forecast_min_speed_fraction: See ``is_first_forecast_gated``.
+        first_forecast_max_speed_bound: See ``is_first_forecast_gated`` (relative).
+        first_forecast_max_azimuth_bound_deg: See ``is_first_forecast_gated`` [deg].
         chain_grid_size: ``"chain"``: coarse grid points per axis (duration, phase).
         chain_zoom_steps: ``"chain"``: 7 x 7 zoom grids after the coarse one, each of a third
             of the previous spacing.
@@ -97,6 +134,12 @@ class DetectorConfig:
             sequencing); 0: both fits, the two-clock one when the one-clock RMS residual
             exceeds ``chain_two_clock_ratio`` times the two-clock one (about 1.6x the cost).
         chain_two_clock_ratio: See ``chain_clocks`` (0).
+        line_max_rms_m: When the chain does not fit (``chain_max_rms_deg``), the hand-line
+            forecast (:mod:`throwopt.operator.forecast.line`: the hand on a straight line on one
+            minimum-jerk clock) is taken if its RMS residual is at most this [m], before the
+            ``"arm"`` fallback. 0: off.
+        line_start_fraction: The hand-line fit starts where the hand was last slower than this
+            fraction of its current speed.
         compiled_forecast: Run the one-clock ``"chain"`` forecast and the baseline in the
             compiled kernel (:mod:`throwopt.operator.forecast.kernel`: one C call each, about
             10 us instead of ~0.5 ms; equal to the numpy reference to rounding). False, or no C
@@ -105,9 +148,14 @@ class DetectorConfig:
     """
 
     min_forward_speed_mps: float = 0.0
-    min_start_speed_mps: float = 7.0
+    min_start_speed_mps: float = 2.4
     max_hand_ahead_of_elbow_m: float = 0.0
     min_hand_height_m: float = 0.0
+    min_peak_speed_mps: float = 0.0
+    min_elbow_speed_fraction: float = 0.2
+    max_forearm_only_speed_mps: float = 8.5
+    elbow_speed_window_s: float = 0.025
+    max_descent_fraction: float = 0.5
     min_extension_xy_m: float = 0.12
     max_end_speed_mps: float = 3.0
     max_throw_duration_s: float = 1.5
@@ -144,12 +192,19 @@ class DetectorConfig:
     first_forecast_min_extension_deg: float = 5.0
     first_forecast_extension_window_s: float = 0.03
     first_forecast_max_delay_s: float = 0.1
+    is_first_forecast_gated: bool = True
+    first_forecast_max_lead_s: float = 0.04
+    first_forecast_min_speed_fraction: float = 0.6
+    first_forecast_max_speed_bound: float = 0.15
+    first_forecast_max_azimuth_bound_deg: float = 5.0
     chain_grid_size: int = 12
     chain_zoom_steps: int = 2
     chain_min_swing_deg: float = 2.0
     chain_max_rms_deg: float = 1.0
     chain_clocks: int = 1
     chain_two_clock_ratio: float = 1.15
+    line_max_rms_m: float = 0.005
+    line_start_fraction: float = 0.2
     compiled_forecast: bool = True
 
     def __post_init__(self) -> None:
@@ -241,6 +296,26 @@ class DetectorConfig:
             raise ConfigError(
                 f"DetectorConfig.first_forecast_max_delay_s={self.first_forecast_max_delay_s} "
                 "must be >= 0"
+            )
+        for name in (
+            "min_peak_speed_mps",
+            "min_elbow_speed_fraction",
+            "max_descent_fraction",
+            "max_forearm_only_speed_mps",
+            "elbow_speed_window_s",
+            "line_max_rms_m",
+            "line_start_fraction",
+            "first_forecast_max_lead_s",
+            "first_forecast_min_speed_fraction",
+            "first_forecast_max_speed_bound",
+            "first_forecast_max_azimuth_bound_deg",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"DetectorConfig.{name}={value!r} must be a finite value >= 0")
+        if not 0.0 < self.line_start_fraction < 1.0:
+            raise ConfigError(
+                f"DetectorConfig.line_start_fraction={self.line_start_fraction} not in (0, 1)"
             )
         if not 0.0 < self.fast_fraction < 1.0:
             raise ConfigError(f"DetectorConfig.fast_fraction={self.fast_fraction} not in (0, 1)")

@@ -10,7 +10,14 @@ Start, when all four hold at once (``idle`` -> ``throwing``):
   3. the hand is behind the elbow: ``hand_x - elbow_x < max_hand_ahead_of_elbow_m`` (default 0),
      at this hand sample or at the previous one (at most ``max_crossing_gap_s`` old: the hand
      may pass the elbow while it is occluded, or between two samples at 120 Hz);
-  4. the hand is raised: ``hand_z - shoulder_z > min_hand_height_m``.
+  4. the hand is raised: ``hand_z - shoulder_z > min_hand_height_m``;
+  5. below ``max_forearm_only_speed_mps`` of hand speed (a "slow start"), the whole arm moves:
+     the elbow at least ``min_elbow_speed_fraction`` of the hand's speed, and the hand not
+     falling faster than ``max_descent_fraction`` of its speed (a wave, a head scratch or an
+     arm let down is not a throw).
+  A slow start's first forecast waits for the elbow to extend as long as the hand stays below
+  that speed; if the throw ends first it is dropped without an event (no ThrowStarted, no
+  ThrowEnded).
 End, when all three hold (``throwing`` -> ``idle``):
   1. a throw is in progress;
   2. the arm is extended: the hand-elbow distance in the xy-plane ``> min_extension_xy_m``;
@@ -29,6 +36,11 @@ has begun to extend (``first_forecast_min_extension_deg`` below its largest flex
 ``first_forecast_extension_window_s``; at most ``first_forecast_max_delay_s`` later): before
 that the fast phase's clock cannot be fitted (on the synthetic operator the elbow is already
 extending when the rules hold, so there is no wait).
+Then it waits until the motion determines it (``is_first_forecast_gated``: the hand gains
+speed, the forecast models the arm or the hand's path with its peak ahead, and the peak is
+near, or the hand well up its speed bell, or the forecast's error bounds are within the
+tolerance; at the latest when a fast hand stops gaining speed, or at the throw's end): the
+rules may hold in the wind-up, where a forecast is poor, and the client plans on this one.
 :class:`~throwopt.operator.events.ThrowStarted` carries it and the constant-acceleration
 baseline, with the time the rules held (``t_rules_s``). Then it is refined every
 ``refit_interval_s`` (at most ``max_refits`` times, and not after the predicted peak) as
@@ -78,6 +90,9 @@ __all__ = ["ThrowDetector"]
 _WARM_SPEED_FRACTION = 0.3
 _WARM_AHEAD_S = 0.02
 _WARM_INTERVAL_S = 0.008
+#: ... and on those where the speed rules hold but the position rules do not (a wind-up or a
+#: follow-through faster than the start speed: many frames), at most once per this [s].
+_WARM_POSITION_INTERVAL_S = 0.05
 
 
 def _rotate_z(x: float, y: float, cos_a: float, sin_a: float) -> tuple[float, float]:
@@ -127,6 +142,11 @@ class ThrowDetector:
         self._t_last_fit = -math.inf
         self._t_last_warm = -math.inf  # the last frame _warm ran on
         self._pending = False  # rules held, first forecast not yet issued
+        self._t_retry = -math.inf  # a refused start is retried from here
+        self._is_slow_start = False  # the pending start's hand was below max_forearm_only_speed
+        self._is_extended = False  # the pending start's elbow has begun to extend
+        self._tangential_acc = 0.0  # the hand's latest acceleration along its velocity [m/s^2]
+        self._speed = 0.0  # the latest hand speed [m/s]
         #: The latest causal hand velocity [m/s] and acceleration [m/s^2] in the recording frame
         #: (NaN when unknown).
         self.velocity_mps: tuple[float, float, float] = (math.nan, math.nan, math.nan)
@@ -231,6 +251,8 @@ class ThrowDetector:
             return self._check_timeout(t)
         vx, vy, vz, ax, ay, az = fit[:6]
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        self._speed = speed
+        self._tangential_acc = (vx * ax + vy * ay + vz * az) / speed if speed > 0.0 else 0.0
         rvx, rvy = _rotate_z(vx, vy, cos_a, -sin_a)
         rax, ray = _rotate_z(ax, ay, cos_a, -sin_a)
         self.velocity_mps = (rvx, rvy, vz)
@@ -254,7 +276,7 @@ class ThrowDetector:
                 behind = hand_fx - elbow[1] < cfg.max_hand_ahead_of_elbow_m
                 raised = hz - shoulder_z > cfg.min_hand_height_m
                 self._position_before = (t, behind and raised)
-            if t - self._t_last_end < cfg.min_rest_s:
+            if t - self._t_last_end < cfg.min_rest_s or t < self._t_retry:
                 return events
             if not (vx > cfg.min_forward_speed_mps and speed > cfg.min_start_speed_mps):
                 if (
@@ -282,26 +304,33 @@ class ThrowDetector:
                         before[0],
                         t,
                     )
-            if (behind or crossed) and raised:
+            if (behind or crossed) and raised and self._is_arm_swinging(t, speed, vz):
                 self._in_throw = True
                 self._t_start = t
                 self.forecasts = []
+                self._pending = True  # until the first forecast is issued (or the gate opens)
+                self._is_slow_start = False
+                self._is_extended = True
                 if (
                     cfg.forecast_method in ("arm", "chain")
                     and cfg.first_forecast_min_extension_deg > 0.0
                 ):
                     # wait (briefly) for the elbow to start extending: before that the
                     # fast phase's clock cannot be fitted
-                    self._pending = True
-                    if not self._extension_started(frame, t):
+                    self._is_slow_start = speed < cfg.max_forearm_only_speed_mps
+                    self._is_extended = self._extension_started(frame, t)
+                    if not self._is_extended:
                         return events
                 events += self._issue_first(t)
-            elif self._is_warming and t - self._t_last_warm >= _WARM_INTERVAL_S:
+            elif self._is_warming and t - self._t_last_warm >= _WARM_POSITION_INTERVAL_S:
                 self._warm(t)
             return events
         # in a throw
-        if self._pending and self._extension_started(frame, t):
+        if self._pending and (self._is_extended or self._extension_started(frame, t)):
+            self._is_extended = True
             events += self._issue_first(t)
+        if not self._in_throw:  # the start was refused
+            return events
         if t - self._t_start > cfg.max_throw_duration_s:
             return events + self._end(t, "timeout")
         if has_elbow and elbow is not None:
@@ -323,6 +352,40 @@ class ThrowDetector:
             events.append(ForecastUpdated(t, refined))
         return events
 
+    def _is_arm_swinging(self, t: float, hand_speed: float, hand_vz: float) -> bool:
+        """Start rule 5, for a hand slower than ``max_forearm_only_speed_mps``: the elbow
+        moves at least ``min_elbow_speed_fraction`` of the hand's speed (its displacement over
+        the last ``elbow_speed_window_s`` of arm samples; a throw swings the whole arm, a wave
+        or a scratch moves the forearm about a still elbow), and the hand does not fall faster
+        than ``max_descent_fraction`` of its speed (a raised arm let down)."""
+        cfg = self.config
+        if hand_speed >= cfg.max_forearm_only_speed_mps:
+            return True
+        if hand_vz < -cfg.max_descent_fraction * hand_speed:
+            return False
+        if cfg.min_elbow_speed_fraction <= 0.0:
+            return True
+        arm = self._arm
+        if arm.count < 2:
+            return False
+        cols = arm.columns
+        i0 = arm.index(0)
+        t0 = cols[0][i0]
+        if t - t0 > cfg.max_marker_hold_s:
+            return False
+        for age in range(1, arm.count):
+            i = arm.index(age)
+            dt = t0 - cols[0][i]
+            if dt >= cfg.elbow_speed_window_s:
+                if dt > 3.0 * cfg.elbow_speed_window_s:
+                    return False
+                dx = cols[4][i0] - cols[4][i]
+                dy = cols[5][i0] - cols[5][i]
+                dz = cols[6][i0] - cols[6][i]
+                elbow_speed = math.sqrt(dx * dx + dy * dy + dz * dz) / dt
+                return elbow_speed >= cfg.min_elbow_speed_fraction * hand_speed
+        return False
+
     def _warm(self, t: float) -> None:
         """On a frame where a throw may be about to start (see ``_WARM_SPEED_FRACTION``): run
         the first forecast's code, the kernel's with one grid row per level and the Python
@@ -342,14 +405,50 @@ class ThrowDetector:
             return self._end(t, "timeout")
         return []
 
-    def _issue_first(self, t: float) -> list[ThrowEvent]:
-        """The first forecast (and the ThrowStarted carrying it) at ``t``."""
+    def _issue_first(self, t: float, is_forced: bool = False) -> list[ThrowEvent]:
+        """The first forecast (and the ThrowStarted carrying it) at ``t``, if it is due
+        (:meth:`_is_first_due`; always when ``is_forced``, at the throw's end); else nothing,
+        and the start stays pending."""
+        first, baseline = self._forecaster.first(t)
+        if not (is_forced or self._is_first_due(first)):
+            return []
         self._pending = False
         self._t_last_fit = t
-        first, baseline = self._forecaster.first(t)
+        if not first.peak_speed_mps >= self.config.min_peak_speed_mps:
+            # too slow a movement for a throw (a wave, a slow rehearsal): not a start
+            logger.debug("start at %.4f s refused: forecast peak %.2f m/s", t, first.peak_speed_mps)
+            self._in_throw = False
+            self._t_retry = t + self.config.refit_interval_s
+            return []
         self.forecasts = [first]
         logger.debug("throw started at %.4f s (rules at %.4f s): %s", t, self._t_start, first)
         return [ThrowStarted(t, first, baseline, t_rules_s=self._t_start)]
+
+    def _is_first_due(self, first: Forecast) -> bool:
+        """Whether the motion determines ``first`` enough to plan on it
+        (``is_first_forecast_gated``): the hand gains speed, the forecast models the arm or
+        the hand's path (or is the grid asked for) and its peak is ahead, and the peak is near, or the hand well up its
+        speed bell, or the forecast's error bounds are within the tolerance; at the latest
+        when a hand faster than ``max_forearm_only_speed_mps`` stops gaining speed."""
+        cfg = self.config
+        if not cfg.is_first_forecast_gated:
+            return True
+        if self._tangential_acc <= 0.0 and self._speed >= cfg.max_forearm_only_speed_mps:
+            return True  # a fast hand past its peak: the forecast cannot wait any longer
+        lead = first.t_peak_s - first.t_s
+        # the grid is the chain's and the arm's last fallback: a fit that failed, not yet one
+        # to plan on, unless it is the method asked for
+        is_fallback = first.method == "min_jerk_grid" and cfg.forecast_method != "grid"
+        if not (self._tangential_acc > 0.0 and lead > 0.0 and not is_fallback):
+            return False
+        return (
+            lead <= cfg.first_forecast_max_lead_s
+            or self._speed >= cfg.first_forecast_min_speed_fraction * first.peak_speed_mps
+            or (
+                first.speed_error_bound <= cfg.first_forecast_max_speed_bound
+                and first.azimuth_error_bound_deg <= cfg.first_forecast_max_azimuth_bound_deg
+            )
+        )
 
     def _extension_started(self, frame: ArmFrame, t: float) -> bool:
         """While the first forecast waits: has the elbow extended by at least
@@ -358,12 +457,22 @@ class ThrowDetector:
         wind-up), or has the wait run out?"""
         cfg = self.config
         if t - self._t_start >= cfg.first_forecast_max_delay_s - 1e-9:
-            return True
+            # a slow start waits on for its elbow while the hand stays slow: one whose elbow
+            # never whips (an arm let down) ends without a ThrowStarted (see _end)
+            return not (self._is_slow_start and self._speed < cfg.max_forearm_only_speed_mps)
         since = t - cfg.first_forecast_extension_window_s
         return self._forecaster.is_extension_started(t, since, frame)
 
     def _end(self, t: float, reason: str) -> list[ThrowEvent]:
-        events: list[ThrowEvent] = self._issue_first(t) if self._pending else []
+        if self._pending and self._is_slow_start and not self._is_extended:
+            # a slow start that ended before its elbow extended: not a throw
+            logger.debug("start at %.4f s dropped: the elbow did not extend", self._t_start)
+            self._pending = False
+            self._in_throw = False
+            return []
+        events: list[ThrowEvent] = self._issue_first(t, is_forced=True) if self._pending else []
+        if not self._in_throw:  # the forecast refused the start: nothing to end
+            return events
         self._in_throw = False
         self._t_last_end = t
         logger.debug("throw ended at %.4f s (%s)", t, reason)
@@ -409,8 +518,8 @@ def _warm_up(config: DetectorConfig) -> None:
         detector._warm(t_now)
         detector._t_start = t_now - 0.5 * config.first_forecast_max_delay_s
         if detector._extension_started(frame, t_now):  # the elbow check, as on a real frame
-            detector._issue_first(t_now)
-        detector._issue_first(t_now)
+            detector._issue_first(t_now, is_forced=True)
+        detector._issue_first(t_now, is_forced=True)
         detector.forecast(t_now)
     finally:
         logger.disabled = is_disabled

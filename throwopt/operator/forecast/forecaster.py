@@ -2,8 +2,10 @@
 fallbacks, the constant-acceleration baseline and the first forecast's wait for the elbow, on
 the detector's arm and history rings, in the compiled kernel where it can.
 
-The fallbacks: the ``"chain"`` forecast hands over to the ``"arm"`` forecast when its fit's RMS
-residual exceeds ``chain_max_rms_deg`` (the arm is not moving as one chain on one clock), and
+The fallbacks: the ``"chain"`` forecast hands over when its fit's RMS residual exceeds
+``chain_max_rms_deg`` (the arm is not moving as one chain on one clock): to the hand-line
+forecast when the hand has moved on a straight line (residual at most ``line_max_rms_m``),
+else to the ``"arm"`` forecast; and
 either hands over to the ``"grid"`` forecast when the arm samples cannot support it (too few,
 e.g. only the hand is seen); ``Forecast.method`` says which forecast was made.
 
@@ -12,6 +14,8 @@ chain forecast, the baseline and the elbow check run as one C call each; on the 
 forecast may be due, the elbow check, the chain forecast and the baseline run in one call
 (:meth:`Forecaster.is_extension_started` keeps its results for :meth:`Forecaster.first` on the
 same frame). Otherwise the numpy reference runs (the same figures to ~1e-13).
+
+Every forecast carries its error bounds (:mod:`throwopt.operator.forecast.bounds`).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import math
 from throwopt.operator.config import DetectorConfig
 from throwopt.operator.forecast.arm import ArmGrid, arm_forecast
 from throwopt.operator.forecast.baseline import baseline_forecast
+from throwopt.operator.forecast.bounds import with_bounds
 from throwopt.operator.forecast.chain import ChainGrid, chain_forecast
 from throwopt.operator.forecast.grid import grid_forecast
 from throwopt.operator.forecast.kernel import (
@@ -29,6 +34,7 @@ from throwopt.operator.forecast.kernel import (
     kernel_parameters,
     load_kernel,
 )
+from throwopt.operator.forecast.line import line_forecast
 from throwopt.operator.forecast.result import Forecast
 from throwopt.operator.recording import ArmFrame
 from throwopt.operator.ring import SampleRing
@@ -92,7 +98,17 @@ class Forecaster:
         return self._bound
 
     def forecast(self, t_now: float) -> Forecast:
-        """The forecast of ``config.forecast_method`` (or its fallback) at ``t_now`` [s]."""
+        """The forecast of ``config.forecast_method`` (or its fallback) at ``t_now`` [s], with
+        its error bounds (:mod:`throwopt.operator.forecast.bounds`)."""
+        history = self._history
+        current = history.columns[1][history.index(0)] if history.count else 0.0
+        forecast = self._forecast(t_now)
+        rms_deg = (
+            math.degrees(self.chain_rms_rad) if forecast.method.startswith("chain") else math.nan
+        )
+        return with_bounds(forecast, current, rms_deg)
+
+    def _forecast(self, t_now: float) -> Forecast:
         cfg = self.config
         if cfg.forecast_method == "chain":
             if self._bound is not None and self.is_chain_compiled:
@@ -104,7 +120,12 @@ class Forecaster:
                     chain, self.chain_rms_rad = fit
             if chain is not None and self.chain_rms_rad <= self._max_chain_rms_rad:
                 return chain
-            # the arm does not move as one chain on one clock: the swing-twist arm forecast
+            # the arm does not move as one chain on one clock: the hand on a straight line,
+            # else the swing-twist arm forecast
+            if cfg.line_max_rms_m > 0.0 and chain is not None:
+                line = line_forecast(cfg, self._chain_grid, self._history, t_now)
+                if line is not None and line[1] <= cfg.line_max_rms_m:
+                    return line[0]
             arm = arm_forecast(cfg, self._arm_grid, self._arm, self._history, t_now)
             if arm is not None:
                 return arm

@@ -20,10 +20,21 @@ class Forecast:
             xy-plane [deg] (0 = +x, +90 = +y).
         elevation_deg: Its elevation above the horizontal [deg].
         method: Which forecast made it: ``"chain_min_jerk"`` (default),
-            ``"chain_two_clock_min_jerk"``, ``"arm_min_jerk"``, ``"min_jerk_grid"`` or
+            ``"chain_two_clock_min_jerk"``, ``"line_min_jerk"``, ``"arm_min_jerk"``,
+            ``"min_jerk_grid"`` or
             ``"constant_acceleration"`` (the baseline); ``"min_jerk"`` when not given.
         duration_s: Fitted minimum-jerk duration ``T`` [s] (NaN for the baseline).
         n_samples: Number of samples fitted.
+        speed_error_bound: How good the peak speed is: the true peak lies within
+            ``peak_speed_mps * (1 +- speed_error_bound)`` in about 90 % of throws (a relative
+            bound, read off how far up its speed bell the hand already is and how well the
+            model fits; :func:`throwopt.operator.forecast.bounds.error_bounds`). NaN: no bound
+            (the baseline).
+        azimuth_error_bound_deg: The same for the azimuth [deg]: the true direction lies within
+            ``azimuth_deg +- azimuth_error_bound_deg`` in about 90 % of throws.
+        fit_rms_deg: RMS residual of the joint-chain fit behind a ``"chain_*"`` forecast
+            [deg] (how well the arm moves as the model says; it widens the bounds); NaN for
+            the other methods.
     """
 
     t_s: float
@@ -34,6 +45,9 @@ class Forecast:
     method: str = "min_jerk"
     duration_s: float = math.nan
     n_samples: int = 0
+    speed_error_bound: float = math.nan
+    azimuth_error_bound_deg: float = math.nan
+    fit_rms_deg: float = math.nan
 
     @property
     def lead_time_s(self) -> float:
