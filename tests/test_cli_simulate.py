@@ -70,3 +70,57 @@ def test_assist_mode_with_a_planner_double() -> None:
 def test_no_recording_is_an_error(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["simulate", "--mode", "manual"]) == 2
     assert "RECORDING" in capsys.readouterr().err
+
+
+def _args(*extra: str):
+    from throwopt.cli import build_parser
+
+    return build_parser().parse_args(["simulate", "--synthetic", "3", *extra])
+
+
+def test_the_default_clock_is_the_work_clock_with_the_deadline_as_latency() -> None:
+    from throwopt.cli.simulate import planner_latency_s
+
+    assert planner_latency_s(_args()) == pytest.approx(0.010, abs=1e-15)
+    assert planner_latency_s(_args("--deadline-ms", "25")) == pytest.approx(0.025, abs=1e-15)
+    assert planner_latency_s(_args("--planner-latency-ms", "4")) == pytest.approx(0.004, abs=1e-15)
+    assert planner_latency_s(_args("--measured-latency")) is None
+
+
+def test_a_measured_latency_and_a_fixed_one_are_refused_together(capsys) -> None:
+    assert (
+        main(["simulate", "--synthetic", "3", "--measured-latency", "--planner-latency-ms", "5"])
+        == 2
+    )
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--measured-latency" in err and "--planner-latency-ms" in err
+
+
+@pytest.mark.slow
+def test_simulate_assists_by_default_and_says_it_planned_on_the_work_clock(tmp_path, capsys):
+    """The real planner in process, as a user runs it: the throw is assisted, on the work clock
+    (the budget is priced work, the plan counted as arriving one deadline after the request)."""
+    out = tmp_path / "assist.json"
+    assert main(["simulate", "--synthetic", "3", "--mode", "assist", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "  plan: accepted (planned on the work clock" in text, text
+    assert "10 ms latency counted" in text, text
+    payload = json.loads(out.read_text())
+    assert payload["planner_clock"] == "work" and payload["planner_latency_ms"] == 10.0
+    assert payload["plan"]["outcome"] == "accepted"
+    assert max(payload["commands"]["alpha"]) > 0.99
+
+
+def test_the_output_names_the_clock_and_the_solve_time() -> None:
+    from throwopt.cli.simulate import clock_phrase
+
+    wall = {"planner_clock": "wall", "planner_latency_ms": None, "plan": {"solve_time_ms": 6.25}}
+    assert clock_phrase(wall) == (
+        "planned on the wall clock: the measured solve time counted; the solve took 6.2 ms of "
+        "wall time"
+    )
+    work = {"planner_clock": "work", "planner_latency_ms": 7.5, "plan": {"solve_time_ms": None}}
+    assert (
+        clock_phrase(work)
+        == "planned on the work clock: a budget of priced work, 7.5 ms latency counted"
+    )

@@ -182,7 +182,8 @@ def test_manual_mode_keeps_alpha_zero_and_asks_for_nothing(model) -> None:
             },
             "plans_rejected",
         ),
-        ({"latency_s": 0.015}, "plans_late"),
+        # back after the one tick past its due one it may still join at (late_join_ticks)
+        ({"latency_s": 0.025}, "plans_late"),
         ({"status": PlanStatus.INFEASIBLE}, "plans_failed"),
     ],
 )
@@ -343,10 +344,12 @@ def test_a_late_tick_moves_the_plan_start_instead_of_eating_the_planner_budget(
     )
     assert len(port.requests) == 1 and client.counters.plans_late == 0
     (now_s, wait_s), request = port.submissions[0], port.requests[0]
-    # the planner always gets the whole deadline; the reply is awaited until the plan is due
-    assert request.timeout_ms == pytest.approx(10.0)
+    # the planner always gets the whole deadline and the ticks the plan may still join at;
+    # the reply is awaited until the last of them
+    join_s = client.config.late_join_ticks * 0.01
+    assert request.timeout_ms == pytest.approx(1e3 * (0.01 + join_s))
     ticks = 1 if late_s == 0.0 else 2
-    assert wait_s == pytest.approx(ticks * 0.01 - late_s)
+    assert wait_s == pytest.approx(ticks * 0.01 - late_s + join_s)
     # the plan was taken (checked, then engaged or rejected) at the tick it was due
     taken = next(r.t_s for r in reports if r.plan_outcome is not None)
     assert taken == pytest.approx(now_s + ticks * 0.01)

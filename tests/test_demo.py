@@ -89,6 +89,35 @@ def test_demo_short_mode_leaves_a_report_and_no_process(tmp_path) -> None:
         f"accepted. Of the plan requests, {live['plans_late']} were not back" in report
     )
     assert "planned over Zenoh by a second planner service (pid" in report
+    # the live run is a check of its own: its share in the headline and the checks
+    demo_json = json.loads((out / "demo.json").read_text())
+    throws, accepted = live["throws_detected"], live["plans_accepted"]
+    share = min(accepted, throws) / throws if throws else None
+    check = demo_json["live"]["check"]
+    assert check["value"] == share and check["holds"] is (share is not None and share >= 0.9)
+    headline = (
+        f"live run: {min(accepted, throws)} of {throws} detected throws assisted"
+        if throws
+        else "live run: no throw detected, none assisted"
+    )
+    assert headline in stdout, stdout[-3000:]
+    assert "| live_throws_assisted |" in report
+    experiment_holds = all(c["holds"] for c in demo_json["summary"]["checks"].values())
+    all_hold = "checks: all hold" in stdout
+    assert all_hold is (experiment_holds and check["holds"]), stdout[-2000:]
+    if not check["holds"]:
+        assert re.search(r"checks not holding: .*live_throws_assisted", stdout), stdout[-2000:]
+    # the live run's two programs asked for real-time priority; the report says what they got
+    from test_realtime import _os_allows_fifo
+
+    got = demo_json["live"]["realtime"]
+    allowed = _os_allows_fifo(30)
+    assert got["teleop"]["mode"] == got["planner"]["mode"] == "auto"
+    assert got["teleop"]["priority"] == (30 if allowed else None), got
+    assert got["planner"]["priority"] == (20 if allowed else None), got
+    assert demo_json["live"]["cpu_s"]["teleop"] > 0.0
+    assert demo_json["live"]["cpu_s"]["planner"] > 0.0
+    assert "Scheduling: the teleop client ran at " in report
     print(f"short demo in {elapsed:.1f} s")
 
 

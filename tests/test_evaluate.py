@@ -331,12 +331,14 @@ def test_a_ball_that_never_went_into_the_head_is_left_out_and_counted() -> None:
 
 
 @pytest.mark.slow
-def test_the_manual_filter_keeps_the_ball_on_the_net_until_the_plan_throws_it() -> None:
-    """Seed 23's fifth operator: unfiltered, the mocap noise on its retargeted angles shook the
-    head at +-5-9 g from tick to tick under manual control, the ball floated off the net before
-    the plan started and the plan's throw let it go half as fast as planned. Through the 1 Euro
-    filter (``ClientConfig.manual_filter``, the default) the same throw leaves at the plan's
-    speed. The real planner, on its work clock: the same plan on every machine."""
+def test_the_manual_filter_smooths_the_copied_arm_and_the_plan_throws_at_its_speed() -> None:
+    """Seed 23's fifth operator: unfiltered, the mocap noise on its retargeted angles reaches
+    the manual command tick by tick. Through the 1 Euro filter (``ClientConfig.manual_filter``,
+    the default) the command's tick-to-tick acceleration while the arm hangs still is a small
+    part of the raw one, and the throw leaves at the plan's speed. (With the motors' rotor
+    inertia in the simulated arm the raw command no longer shakes the ball off the net: the
+    filter's effect is on the command.) The real planner, on its work clock: the same plan on
+    every machine."""
     from throwopt.planner.envelope import reachable_speed
     from throwopt.teleop.config import ClientConfig
 
@@ -344,6 +346,7 @@ def test_the_manual_filter_keeps_the_ball_on_the_net_until_the_plan_throws_it() 
     envelope = reachable_speed(model.urdf_path)
     recording = synthetic_trials(8, 23)[4].recording
     ratio = {}
+    shake = {}
     # without re-plans (ClientConfig.replan): this is the filter's effect on the plan it throws
     for name, config in (
         ("raw", ClientConfig(manual_filter=None, replan=False)),
@@ -360,8 +363,15 @@ def test_the_manual_filter_keeps_the_ball_on_the_net_until_the_plan_throws_it() 
         assert payload["plan"]["outcome"] == "accepted", payload["plan"]
         launched = payload["measured"]["launch_speed_mps"]
         ratio[name] = launched / payload["plan"]["ball_speed_mps"]
+        commands = payload["commands"]
+        t_s = np.asarray(commands["t_s"])
+        # the hanging arm the recording starts with: what moves the command there is noise
+        still = (np.asarray(commands["alpha"]) == 0.0) & (t_s < t_s[0] + 0.8)
+        q = np.asarray(commands["q_cmd_rad"])[still]
+        assert q.shape[0] > 50, "the still stretch before the throw"
+        shake[name] = float(np.sqrt(np.mean(np.diff(q, n=2, axis=0) ** 2)))
     assert abs(ratio["filtered"] - 1.0) < 0.05, ratio
-    assert abs(ratio["raw"] - 1.0) > 0.2, ratio
+    assert shake["filtered"] < 0.5 * shake["raw"], shake
 
 
 def test_the_rank_by_launch_speed_is_reported_beside_the_studys() -> None:

@@ -186,8 +186,15 @@ def _replan_run(model, caplog, source=None):
     caplog.clear()
     port = ReplanPort(model)
     options = {} if source is None else {"source": source}
+    # one re-plan a throw: the measured peak's (the forecast's re-plans are
+    # test_replan_forecast.py's)
     client, reports, _, _ = run_client(
-        model, recording_for(REPLAN_SEED), port=port, replan=True, **options
+        model,
+        recording_for(REPLAN_SEED),
+        port=port,
+        replan=True,
+        replan_max_per_throw=1,
+        **options,
     )
     return client, reports
 

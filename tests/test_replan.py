@@ -1,6 +1,7 @@
 """The client's re-plan once the hand's peak is measured (``ClientConfig.replan``): lock-step,
 the real planner on its work clock, the real driver and codec on a virtual bus, simulated
-AK80s. What happens when the re-plan is taken, and when it is late, fails or is rejected."""
+AK80s. What happens when the re-plan is taken, and when it is late, fails or is rejected; the
+peak's re-plan alone (``replan_max_per_throw=1``: no re-plans to refined forecasts)."""
 
 from __future__ import annotations
 
@@ -56,7 +57,9 @@ class ReplanPort:
 def _run(model, behaviour: str):
     port = ReplanPort(model, behaviour)
     recording = recording_for(SEED)
-    client, reports, _, _ = run_client(model, recording, port=port, replan=True)
+    client, reports, _, _ = run_client(
+        model, recording, port=port, replan=True, replan_max_per_throw=1
+    )
     return recording, client, reports
 
 
@@ -145,7 +148,7 @@ def test_a_peak_measured_before_the_plan_runs_is_used_once_it_runs(model) -> Non
     re-plan is asked for at the plan's first tick, not lost."""
     port = ReplanPort(model)
     client, reports, _, _ = run_client(
-        model, recording_for(SEED), port=port, replan=True, deadline_s=0.05
+        model, recording_for(SEED), port=port, replan=True, replan_max_per_throw=1, deadline_s=0.05
     )
     measured = next(
         r.t_s for r in reports if any(type(e).__name__ == "PeakMeasured" for e in r.events)
@@ -163,12 +166,19 @@ def test_a_replan_due_at_a_skipped_tick_joins_at_its_frame_for_the_next(model) -
     re-plan takes over at its frame for that instant (the setpoints go on, the release keeps
     its instant), not at its frame 0 (which would step the arm back by a frame of motion)."""
     recording = recording_for(SEED)
-    client, reports, _, _ = run_client(model, recording, port=ReplanPort(model), replan=True)
+    client, reports, _, _ = run_client(
+        model, recording, port=ReplanPort(model), replan=True, replan_max_per_throw=1
+    )
     due = next(r.t_s for r in reports if r.replan_outcome is PlanOutcome.ACCEPTED)
     t0 = float(recording.t_s[0])
     skipped = round((due - t0) / 0.01)
     client, reports, _, _ = run_client(
-        model, recording, port=ReplanPort(model), replan=True, skip_ticks={skipped}
+        model,
+        recording,
+        port=ReplanPort(model),
+        replan=True,
+        replan_max_per_throw=1,
+        skip_ticks={skipped},
     )
     (taken,) = [r for r in reports if r.replan_outcome is not None]
     assert taken.replan_outcome is PlanOutcome.ACCEPTED, taken.replan_message

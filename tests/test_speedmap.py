@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -130,3 +132,30 @@ def test_uniform_ceiling_reads_a_table_as_the_search_of_its_directions_does() ->
     searched = SpeedMap(lambda az, el: envelope(az, el)).lowest_mps  # a plain callable: searched
     assert fast == searched == 6.0
     assert SpeedMap(envelope, SpeedMapping(ceiling="direction")).lowest_mps is None
+
+
+def test_a_profile_spreads_the_operators_range_over_the_reach() -> None:
+    from throwopt.operator.profile import OperatorProfile, ThrowStyle
+
+    profile = OperatorProfile(
+        upper_arm_m=0.3,
+        forearm_m=0.27,
+        ua_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+        fa_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+        forward_azimuth_deg=0.0,
+        min_hand_speed_mps=6.0,
+        max_hand_speed_mps=12.0,
+        throw_count=5,
+        style=ThrowStyle(0.12, 0.1, 8.0, 0.5, 0.0, 95.0, 2.0),
+    )
+    base = SpeedMapping(mode="enhanced", enhanced_min_share=0.4, margin=1.0, clip="hard")
+    speed_map = SpeedMap(constant(8.0), base.for_profile(profile))
+    # slowest practice throw -> 0.4 of the reach, fastest -> all of it, linear between
+    assert speed_map.robot_speed_mps(6.0, 0.0, 0.0) == pytest.approx(3.2, abs=1e-12)
+    assert speed_map.robot_speed_mps(9.0, 0.0, 0.0) == pytest.approx(5.6, abs=1e-12)
+    assert speed_map.robot_speed_mps(12.0, 0.0, 0.0) == pytest.approx(8.0, abs=1e-12)
+    # without the profile the default range 4-20 m/s puts 12 m/s half-way
+    assert SpeedMap(constant(8.0), base).robot_speed_mps(12.0, 0.0, 0.0) == pytest.approx(5.6)
+    narrow = dataclasses.replace(profile, min_hand_speed_mps=10.0, max_hand_speed_mps=10.2)
+    widened = base.for_profile(narrow, min_span_mps=1.0)
+    assert (widened.human_min_mps, widened.human_max_mps) == pytest.approx((9.6, 10.6))

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 from throwopt.errors import ThrowoptError
 from throwopt.jsonio import check_output_path
+from throwopt.threads import limit_blas_threads
 
 #: Sub-command modules, in the order ``--help`` lists them.
 COMMANDS = (
@@ -25,6 +26,7 @@ COMMANDS = (
     "plan",
     "envelope",
     "detect",
+    "calibrate",
     "simulate",
     "bench",
     "serve",
@@ -68,6 +70,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0 if args.command is None else 2
+    # every program runs beside others on few cores: BLAS on one thread (throwopt.threads)
+    limit_blas_threads(1)
     try:
         # an output that cannot be written is said before the work, not after it
         check_output_path(getattr(args, "json", None), what="--json")

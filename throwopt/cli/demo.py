@@ -1,5 +1,11 @@
 """``throwopt demo [--out DIR]``: the whole system on the embedded default (see
-:mod:`throwopt.experiment.demo`). Leaves ``DIR/report.md`` (default ``./demo-out``) with its figures."""
+:mod:`throwopt.experiment.demo`). Leaves ``DIR/report.md`` (default ``./demo-out``) with its figures.
+
+The headline starts with the live run (``live run: N of M detected throws assisted``), then the
+experiment's figures and one line on the checks, the live run's among them
+(:mod:`throwopt.experiment.live`): ``checks: all hold`` only when the live run's check holds too.
+Exit status 0 once the demo ran, whether or not every check holds; 2 for bad options or a part
+that did not start."""
 
 from __future__ import annotations
 
@@ -51,6 +57,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from throwopt.cli.evaluate import print_summary
     from throwopt.experiment.demo import DemoSettings, run_demo
+    from throwopt.experiment.live import live_headline
 
     if not args.verbose:  # per-frame clamp and plan-rejection warnings drown the progress
         logging.getLogger("throwopt").setLevel(logging.ERROR)
@@ -78,8 +85,9 @@ def run(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     print("summary")
-    print_summary(result.summary)
-    print(f"  live run: {result.live['telemetry']}")
+    print(f"  {live_headline(result.live['counters'])}")
+    print_summary(result.summary)  # its checks line counts the live run's check
+    print(f"  live run telemetry: {result.live['telemetry']}")
     print(f"  report: {result.report_path} ({len(result.figures)} figures)")
     print(f"  done in {result.timings_s.get('total', 0.0):.1f} s", file=sys.stdout)
     return 0

@@ -14,6 +14,7 @@ import logging
 import sys
 import time
 
+from throwopt.cli.calibrate import add_profile_argument, load_profile
 from throwopt.jsonio import write_json
 from throwopt.options import non_negative_int
 
@@ -77,6 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="count this planning latency [ms] (default: the 10 ms budget; the planner honours "
         "it as its own deadline either way); --measured-latency counts the measured solve time",
     )
+    add_profile_argument(parser)
 
 
 def _progress(index: int, count: int, result: object) -> None:
@@ -159,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.verbose:  # per-frame clamp and plan-rejection warnings drown the progress
         logging.getLogger("throwopt").setLevel(logging.ERROR)
     start = time.perf_counter()
+    profile = load_profile(args)
     trials = synthetic_trials(args.trials, args.seed)
     skipped: list[str] = []
     if args.recorded != 0:
@@ -176,7 +179,10 @@ def run(args: argparse.Namespace) -> int:
     experiment = run_experiment(
         trials,
         max_speed_mps=args.max_speed_mps,
-        mapping=SpeedMapping(mode=args.agility),
+        mapping=SpeedMapping(mode=args.agility)
+        if profile is None
+        else SpeedMapping(mode=args.agility).for_profile(profile),
+        detector_config=None if profile is None else profile.detector_config(),
         planner_latency_s=latency,
         skipped=skipped,
         progress=_progress,

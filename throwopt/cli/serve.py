@@ -6,6 +6,7 @@ import argparse
 
 from throwopt.net.transport import add_zenoh_arguments
 from throwopt.options import positive_float
+from throwopt.services.realtime import add_realtime_arguments
 
 #: Where the planner service listens unless told otherwise.
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
@@ -62,6 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "the wall clock); work or thread for an offline, lock-step experiment that models a "
         "planner with its budget to itself (throwopt demo's experiment)",
     )
+    add_realtime_arguments(parser, "planner")
     parser.add_argument(
         TEST_DELAY_OPTION,
         type=float,

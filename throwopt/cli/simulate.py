@@ -3,6 +3,15 @@ whole client and the simulated robot, in lock-step (:func:`throwopt.sim.lockstep
 docstring describes the JSON).
 
 ``--synthetic SEED`` replaces the recording with a synthetic operator's throw.
+
+Which clock plans it: by default the **work clock**, as ``throwopt evaluate``: the planner
+counts its deadline as a budget of priced work (``PlannerConfig.budget_clock="work"``) and the
+plan is counted as arriving ``--planner-latency-ms`` (default: the deadline) after it was asked
+for, so a throw is assisted on any machine, loaded or not, with the same plan every run.
+``--measured-latency`` plans on the **wall clock** instead: the measured solve time decides
+whether the plan is in time, as beside a robot (on a loaded machine a plan can come late and
+the arm stays manual). The output and the JSON (``planner_clock``: ``"work"`` or ``"wall"``,
+``planner_latency_ms``) say which.
 """
 
 from __future__ import annotations
@@ -11,7 +20,8 @@ import argparse
 
 import numpy as np
 
-from throwopt.errors import ThrowoptError
+from throwopt.cli.calibrate import add_profile_argument, load_profile
+from throwopt.errors import ConfigError, ThrowoptError
 from throwopt.jsonio import write_json
 from throwopt.operator.recording import Recording, read_recording
 from throwopt.options import non_negative_float, non_negative_int, positive_float
@@ -66,8 +76,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--planner-latency-ms",
         type=non_negative_float,
         default=None,
-        help="count this planning latency instead of the measured solve time [ms]",
+        help="count this planning latency [ms] (default: the deadline), the planner's deadline "
+        "counting priced work as in `throwopt evaluate`",
     )
+    parser.add_argument(
+        "--measured-latency",
+        action="store_true",
+        help="plan on the wall clock: count the measured solve time (a plan later than the "
+        "deadline leaves the arm manual)",
+    )
+    add_profile_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -83,7 +101,39 @@ def _synthetic_recording(seed: int) -> Recording:
     return synthesize_throw(random_throw(rng), operator, rng).recording
 
 
+def planner_latency_s(args: argparse.Namespace) -> float | None:
+    """The planning latency the run counts [s]: ``--planner-latency-ms``, else the deadline (the
+    work clock); ``None`` with ``--measured-latency`` (the wall clock: the measured solve)."""
+    if args.measured_latency:
+        if args.planner_latency_ms is not None:
+            raise ConfigError(
+                "--measured-latency counts the measured solve time; drop --planner-latency-ms "
+                f"{args.planner_latency_ms:g} or --measured-latency"
+            )
+        return None
+    latency_ms = args.deadline_ms if args.planner_latency_ms is None else args.planner_latency_ms
+    return float(latency_ms) * 1e-3
+
+
+def clock_phrase(payload: dict) -> str:
+    """Which clock planned the run, in words, with the solve time the plan reports."""
+    plan = payload.get("plan") or {}
+    solve_ms = plan.get("solve_time_ms")
+    solve = (
+        f"; the solve took {solve_ms:.1f} ms of wall time"
+        if isinstance(solve_ms, int | float) and np.isfinite(solve_ms)
+        else ""
+    )
+    if payload["planner_clock"] == "wall":
+        return f"planned on the wall clock: the measured solve time counted{solve}"
+    return (
+        f"planned on the work clock: a budget of priced work, "
+        f"{payload['planner_latency_ms']:g} ms latency counted{solve}"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
+    profile = load_profile(args)
     if args.synthetic is not None:
         recording = _synthetic_recording(int(args.synthetic))
     elif args.recording:
@@ -100,15 +150,18 @@ def run(args: argparse.Namespace) -> int:
     config = ClientConfig(
         deadline_s=args.deadline_ms * 1e-3, blend=BlendConfig(alpha_max=args.alpha_max)
     )
-    latency = None if args.planner_latency_ms is None else args.planner_latency_ms * 1e-3
+    latency = planner_latency_s(args)
     payload = simulate(
         recording,
         mode=args.mode,
         envelope=constant_envelope(args.max_speed_mps)
         if args.max_speed_mps is not None
         else _table_envelope(),
-        mapping=SpeedMapping(mode=args.agility),
+        mapping=SpeedMapping(mode=args.agility)
+        if profile is None
+        else SpeedMapping(mode=args.agility).for_profile(profile),
         config=config,
+        detector_config=None if profile is None else profile.detector_config(),
         planner_latency_s=latency,
     )
     intent = payload["intent"]
@@ -121,8 +174,10 @@ def run(args: argparse.Namespace) -> int:
             f"  intent: azimuth {intent['azimuth_deg']:+.1f} deg, elevation "
             f"{intent['elevation_deg']:+.1f} deg, {intent['speed_mps']:.2f} m/s at robot scale"
         )
+    payload["planner_clock"] = "wall" if latency is None else "work"
+    payload["planner_latency_ms"] = None if latency is None else latency * 1e3
     if payload["plan"] is not None:
-        print(f"  plan: {payload['plan']['outcome']}")
+        print(f"  plan: {payload['plan']['outcome']} ({clock_phrase(payload)})")
     if measured is None:
         print("  ball: not thrown")
     else:

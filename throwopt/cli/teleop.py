@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import argparse
 
+from throwopt.cli.calibrate import add_profile_argument
 from throwopt.net.planclient import TARGETS
 from throwopt.net.transport import add_zenoh_arguments
 from throwopt.options import non_negative_float, non_negative_int, option_type, positive_float
+from throwopt.services.arm import SIM_ARMS
 from throwopt.services.mocap import SOURCES
+from throwopt.services.realtime import add_realtime_arguments
 from throwopt.teleop.config import FaultPolicy
 
 #: Where the client looks for planners unless told otherwise.
@@ -121,6 +124,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--can-channel", default=None, help="python-can channel")
     parser.add_argument(
+        "--sim-arm",
+        choices=SIM_ARMS,
+        default="inline",
+        help="with --can-interface virtual: run the simulated arm inside the control loop's "
+        "ticks (inline, the default) or in a process of its own, as a real robot would be "
+        "(process: give it real-time priority on a busy machine, docs/handover.md)",
+    )
+    parser.add_argument(
         "--warm-up-s",
         type=non_negative_float,
         default=1.0,
@@ -128,6 +139,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="assist mode: wait up to S seconds at start for one throwaway plan, so that the "
         "first throw's query is not the first (0: none)",
     )
+    parser.add_argument(
+        "--status-line-s",
+        type=non_negative_float,
+        default=1.0,
+        metavar="S",
+        help="print a status line on stderr every S seconds (ticks, throws, plans, the last "
+        "solve against its deadline, alpha; default 1; 0: none)",
+    )
+    add_realtime_arguments(parser, "teleop")
+    add_profile_argument(parser)
     parser.add_argument("--name", default=None, help="client name in the telemetry keys")
     parser.add_argument("--summary-json", default=None, metavar="PATH", help="write the counters")
 

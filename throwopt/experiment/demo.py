@@ -23,6 +23,18 @@ error):
 4. **the report** — ``DIR/report.md`` with the experiment's figures
    (:mod:`throwopt.experiment.report`) and the live run's telemetry (``live.png``).
 
+Scheduling: the live run's planner service and teleop client run with ``--realtime``
+``DemoSettings.live_realtime`` (``auto``: ``SCHED_FIFO``, the client at 30 above the service at
+20, where the OS allows it; :mod:`throwopt.services.realtime`), and the report says what each
+got and its CPU time. The experiment's service runs ``--realtime off``: it is lock-step and
+solves back to back for minutes, which at real-time priority would hold a core from everything
+else on the machine.
+
+The live run is a check of its own beside the experiment's (:mod:`throwopt.experiment.live`:
+the share of detected throws that got an accepted plan, at least 90 %), in the result's
+``summary["checks"]`` and the report's checks; one that does not hold is said, and the demo
+still returns (the CLI's exit status stays 0).
+
 :func:`run_demo` is the library entry; the CLI (:mod:`throwopt.cli.demo`) prints its progress.
 """
 
@@ -48,6 +60,13 @@ from pathlib import Path
 from typing import Any
 
 from throwopt.errors import ThrowoptError
+from throwopt.experiment.live import (
+    LIVE_CHECK,
+    live_check,
+    live_outcome,
+    live_scheduling,
+    scheduling,
+)
 
 __all__ = ["ChildProcess", "DemoError", "DemoResult", "DemoSettings", "free_port", "run_demo"]
 
@@ -168,6 +187,21 @@ class ChildProcess:
         return self.process.returncode
 
 
+def _used(start_s: float | None, end_s: float | None) -> float | None:
+    return None if start_s is None or end_s is None else end_s - start_s
+
+
+def _cpu_s(pid: int) -> float | None:
+    """The CPU time the process ``pid`` has used so far (user + system, its threads) [s], from
+    ``/proc/PID/stat``; ``None`` where that cannot be read."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            fields = stat.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 @dataclass(frozen=True, slots=True)
 class DemoSettings:
     """What the demo runs.
@@ -192,6 +226,7 @@ class DemoSettings:
             evaluate``) or ``"wall"`` (with the measured latency: the wall clock throughout).
         start_timeout_s: How long a child may take to get ready [s].
         extra_pythonpath: Prepended to the children's PYTHONPATH (tests: their doubles).
+        live_realtime: ``--realtime`` of the live run's two programs (``auto``, ``on``, ``off``).
     """
 
     out_dir: Path = Path("demo-out")
@@ -206,11 +241,12 @@ class DemoSettings:
     experiment_budget_clock: str = "work"
     start_timeout_s: float = 120.0
     extra_pythonpath: tuple[str, ...] = ()
+    live_realtime: str = "auto"
 
 
 @dataclass(frozen=True, slots=True)
 class DemoResult:
-    """What the demo did."""
+    """What the demo did (``summary``: the experiment's, its ``checks`` with the live run's)."""
 
     report_path: Path
     figures: tuple[Path, ...]
@@ -252,35 +288,6 @@ class _TelemetryLog:
             "replies": sum(n.startswith("plan_reply:") for n in names),
             "dropped": sum(n in ("plan_late", "plan_failed", "plan_rejected") for n in names),
         }
-
-
-def _live_outcome(counters: dict[str, Any]) -> str:
-    """One sentence on what became of the live run's plan requests."""
-    throws = int(counters.get("throws_detected", 0))
-    accepted = int(counters.get("plans_accepted", 0))
-    late = int(counters.get("plans_late", 0))
-    failed = int(counters.get("plans_failed", 0))
-    rejected = int(counters.get("plans_rejected", 0))
-    text = (
-        f"{throws} throw(s) detected, {accepted} plan(s) accepted. Of the plan requests, "
-        f"{late} were not back by the tick the plan was due, {failed} found no plan and "
-        f"{rejected} failed the client's check; each of those left the arm in manual control, "
-        "as it must."
-    )
-    replans = int(counters.get("replans_requested", 0))
-    if replans:
-        taken = int(counters.get("replans_accepted", 0))
-        text += (
-            f" {replans} running plan(s) were re-planned to the hand's measured peak speed, "
-            f"{taken} in time (a re-plan not taken leaves the running plan in charge)."
-        )
-    if throws > accepted:
-        text += (
-            " Here the planner, the teleop client and its simulated arm share the machine's "
-            "cores, and a live plan starts from the arm's state a tick later than in the "
-            "lock-step experiment above (docs/handover.md measures both)."
-        )
-    return text
 
 
 def _plot_live(log: _TelemetryLog, path: Path) -> Path:
@@ -354,10 +361,13 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
     subscriber = None
     log = _TelemetryLog()
 
-    def start_planner(endpoint: str, key: str, name: str, budget_clock: str) -> ChildProcess:
+    def start_planner(
+        endpoint: str, key: str, name: str, budget_clock: str, realtime: str
+    ) -> ChildProcess:
         """``throwopt serve planner`` on ``endpoint``, its deadlines counted by
-        ``budget_clock`` (a planner factory of the settings' counts its own)."""
-        args = ["serve", "planner", "--listen", endpoint]
+        ``budget_clock`` (a planner factory of the settings' counts its own), scheduled as
+        ``realtime`` says."""
+        args = ["serve", "planner", "--listen", endpoint, "--realtime", realtime]
         if settings.planner_factory:
             args += ["--planner-factory", settings.planner_factory]
         else:
@@ -368,11 +378,16 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
         return child
 
     try:
-        planner = start_planner(planner_ep, "planner", "planner service", "wall")
+        planner = start_planner(
+            planner_ep, "planner", "planner service", "wall", settings.live_realtime
+        )
         tell(f"[1/4] planner service: pid {planner.pid}, {planner_ep} (warming up)")
-        planner.wait_event("ready", settings.start_timeout_s)
+        planner_ready = planner.wait_event("ready", settings.start_timeout_s)
         timings["planner_ready"] = time.perf_counter() - start
-        tell(f"      ready after {timings['planner_ready']:.1f} s")
+        tell(
+            f"      ready after {timings['planner_ready']:.1f} s, "
+            f"{scheduling(planner_ready.get('realtime'))}"
+        )
 
         session = open_session(SessionSettings(connect=(planner_ep, teleop_ep)))
         name = f"demo-{uuid.uuid4().hex[:6]}"
@@ -392,6 +407,8 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
                 teleop_ep,
                 "--name",
                 name,
+                "--realtime",
+                settings.live_realtime,
             ]
             + (
                 []
@@ -409,6 +426,7 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
         )
         teleop.wait_event("ready", settings.start_timeout_s)
         live_start = time.monotonic()
+        cpu_at_start = {"teleop": _cpu_s(teleop.pid), "planner": _cpu_s(planner.pid)}
         stopped: dict[str, Any] | None = None
         while stopped is None:
             try:
@@ -425,15 +443,29 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
                 )
             if time.monotonic() - live_start > settings.live_s + 60.0:
                 raise DemoError("the teleop client did not stop after its duration")
+        cpu_at_end = {"teleop": _cpu_s(teleop.pid), "planner": _cpu_s(planner.pid)}
+        live_wall_s = time.monotonic() - live_start
         teleop.stop()
+        counters = stopped.get("counters", {})
         live = {
-            "counters": stopped.get("counters", {}),
+            "counters": counters,
             "ticks": stopped.get("ticks"),
             "late_ticks": stopped.get("late_ticks"),
             "telemetry": log.counts(),
+            "check": live_check(counters),
+            "realtime": {
+                "teleop": stopped.get("realtime"),
+                "planner": planner_ready.get("realtime"),
+            },
+            # each process's CPU time over the live run, from /proc (None: not Linux)
+            "cpu_s": {key: _used(cpu_at_start[key], cpu_at_end[key]) for key in cpu_at_start},
+            "live_wall_s": live_wall_s,
         }
         timings["live"] = time.perf_counter() - start
-        tell(f"      teleop stopped: {live['telemetry']}, late ticks {live['late_ticks']}")
+        tell(
+            f"      teleop stopped: {live['telemetry']}, late ticks {live['late_ticks']}, "
+            f"{scheduling(stopped.get('realtime'))}"
+        )
 
         planner.stop()
         logger.info("live planner service pid %d stopped", planner.pid)
@@ -443,6 +475,7 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
             "experiment_planner",
             "experiment planner service",
             settings.experiment_budget_clock,
+            "off",  # lock-step, solving back to back: never at real-time priority
         )
         tell(
             f"[3/4] planner service for the experiment: pid {experiment_planner.pid}, "
@@ -502,7 +535,9 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
             f"Planner service pid {pids['planner']} and teleop client pid {pids['teleop']} as "
             f"separate processes over Zenoh on 127.0.0.1; {settings.live_s:g} s of a synthetic "
             f"operator. Telemetry: {live['telemetry']}; client counters: {live['counters']}.\n\n"
-            + _live_outcome(live["counters"])
+            + live_outcome(live["counters"])
+            + " "
+            + live_scheduling(live)
             + f"\n\nThe experiment above was planned over Zenoh by a second planner service (pid "
             f"{pids['experiment_planner']}) whose deadlines count "
             + (
@@ -525,6 +560,7 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
             title="throwopt demo: manual vs assisted throwing",
             extra_markdown=extra,
             extra_figures=(live_png.name,),
+            extra_checks={LIVE_CHECK: live["check"]},
         )
         from throwopt.experiment.report import FIGURES
         from throwopt.jsonio import write_json
@@ -532,7 +568,11 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
         write_json(out / "demo.json", {**experiment.to_json(), "live": live, "pids": pids})
         timings["total"] = time.perf_counter() - start
         figures = tuple(out / f for f in (*FIGURES, live_png.name))
-        return DemoResult(report, figures, experiment.summary, live, pids, timings)
+        summary = {
+            **experiment.summary,
+            "checks": {**experiment.summary["checks"], LIVE_CHECK: live["check"]},
+        }
+        return DemoResult(report, figures, summary, live, pids, timings)
     finally:
         if subscriber is not None:
             with contextlib.suppress(Exception):

@@ -23,8 +23,9 @@ What each throw is compared with:
   speed over the flight is not a release speed, and the flight's first 30 ms are not filmed;
   measured from the lift-off instead, every assisted ball came out 1.1-1.5 % "fast");
 * **the target** — a point on the floor the intent is aimed at: the floor point that a ball
-  launched from the plan's release point, in the hand's direction at the forecast elevation and
-  the intended robot speed, reaches (:func:`~throwopt.experiment.throw.target_point`). Both throws
+  launched from the plan's release point, in the hand's direction at the elevation the thrown
+  plan was asked for (the forecast's, as the re-plans refined it) and the intended robot speed,
+  reaches (:func:`~throwopt.experiment.throw.target_point`). Both throws
   of a trial are scored by their distance from it.
 
 The figures and checks over all trials are :func:`throwopt.experiment.summary.summarize`'s.
@@ -44,6 +45,7 @@ from throwopt.experiment.result import Experiment, TrialResult
 from throwopt.experiment.summary import summarize
 from throwopt.experiment.throw import ThrowOutcome, plan_aim, target_point
 from throwopt.experiment.trials import EvaluationError, Trial
+from throwopt.operator.config import DetectorConfig
 from throwopt.planner.reach import ReachableSpeed
 from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel, load_model
@@ -78,6 +80,7 @@ def run_trial(
     mapping: SpeedMapping | None = None,
     config: ClientConfig | None = None,
     planner_latency_s: float | None = None,
+    detector_config: DetectorConfig | None = None,
 ) -> TrialResult:
     """Run ``trial`` in manual and in assist mode and compare (see the module docstring).
 
@@ -89,6 +92,7 @@ def run_trial(
         mapping: Speed mapping (default: faithful).
         config: Client settings (its ``mode`` is set per run).
         planner_latency_s: Count this planning latency instead of the measured one [s].
+        detector_config: Detector settings (an operator profile's; default: the defaults).
     """
     floor_z_m = -model.arm.shoulder_height_m
     executed: list[Plan] = []
@@ -104,6 +108,7 @@ def run_trial(
             envelope=envelope,
             mapping=mapping,
             config=config,
+            detector_config=detector_config,
             planner_latency_s=planner_latency_s,
             executed=executed if mode == "assist" else None,
         )
@@ -135,10 +140,21 @@ def run_trial(
         plan_speed_mps=aim.speed_mps if aim else nan,
         plan_launch_speed_mps=aim.launch_speed_mps if aim else nan,
         plan_landing_m=np.asarray(aim.landing_position_m) if aim else np.full(3, nan),
-        target_m=target_point(plan, hand, forecast_elevation, intended, floor_z_m),
+        target_m=target_point(
+            plan, hand, _aimed_elevation(plan, forecast_elevation), intended, floor_z_m
+        ),
         manual=outcomes["manual"],
         assist=outcomes["assist"],
     )
+
+
+def _aimed_elevation(plan: Plan | None, forecast_elevation_deg: float) -> float:
+    """The elevation the thrown plan was asked for [deg]: a re-plan to a refined forecast takes
+    its direction too (``ClientConfig.replan_forecast_min_deg``), and the target is where the
+    throw was meant to go when it was thrown, not where the first forecast pointed."""
+    if plan is not None and plan.request is not None:
+        return float(plan.request.elevation_deg)
+    return forecast_elevation_deg
 
 
 def run_experiment(
@@ -153,6 +169,7 @@ def run_experiment(
     planner_latency_s: float | None = None,
     skipped: Sequence[str] = (),
     progress: Callable[[int, int, TrialResult], None] | None = None,
+    detector_config: DetectorConfig | None = None,
 ) -> Experiment:
     """Run every trial in both modes and summarize.
 
@@ -169,6 +186,7 @@ def run_experiment(
         planner_latency_s: Count this planning latency instead of the measured one [s].
         skipped: Messages about trial sources that were skipped (kept in the result).
         progress: Called after each trial with (index, count, result).
+        detector_config: Detector settings (an operator profile's; default: the defaults).
 
     Raises:
         EvaluationError: no trials.
@@ -193,6 +211,7 @@ def run_experiment(
             mapping=mapping,
             config=config,
             planner_latency_s=planner_latency_s,
+            detector_config=detector_config,
         )
         results.append(result)
         logger.info("trial %s done", trial.name)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -284,7 +284,13 @@ def _fmt(value: Any, digits: int = 2) -> str:
     return "-" if not math.isfinite(number) else f"{number:.{digits}f}"
 
 
-def _markdown(experiment: Experiment, figures: Sequence[str], extra: str, title: str) -> str:
+def _markdown(
+    experiment: Experiment,
+    figures: Sequence[str],
+    extra: str,
+    title: str,
+    extra_checks: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
     s = experiment.summary
     lines = [f"# {title}", ""]
     lines += [
@@ -345,7 +351,7 @@ def _markdown(experiment: Experiment, figures: Sequence[str], extra: str, title:
         "| check | value | bound | holds |",
         "|---|---|---|---|",
     ]
-    for name, check in s["checks"].items():
+    for name, check in {**s["checks"], **(extra_checks or {})}.items():
         lines.append(
             f"| {name} | {_fmt(check['value'])} | {_fmt(check['bound'])} | {_fmt(check['holds'])} |"
         )
@@ -410,10 +416,13 @@ def write_report(
     title: str = "throwopt: manual vs assisted throwing",
     extra_markdown: str = "",
     extra_figures: Sequence[str] = (),
+    extra_checks: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path:
     """Write the figures and ``report.md`` into ``out_dir``; returns the report's path.
 
-    ``extra_figures`` (already in ``out_dir``) are linked after the experiment's own.
+    ``extra_figures`` (already in ``out_dir``) are linked after the experiment's own;
+    ``extra_checks`` (name -> ``value``, ``bound``, ``holds``, as the experiment's) are rows of
+    the checks table after the experiment's own (the demo's live run).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -425,7 +434,8 @@ def write_report(
     plot_errors(results, out / "errors.png")
     report = out / "report.md"
     report.write_text(
-        _markdown(experiment, [*FIGURES, *extra_figures], extra_markdown, title) + "\n"
+        _markdown(experiment, [*FIGURES, *extra_figures], extra_markdown, title, extra_checks)
+        + "\n"
     )
     logger.info("report written to %s", report)
     return report

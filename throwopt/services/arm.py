@@ -1,10 +1,23 @@
 """The arm ``throwopt teleop`` commands: real AK80s on a CAN bus, or the simulated arm.
 
-:class:`ArmConnection` opens the python-can bus (:func:`open_can_bus`) and the driver on it. On
-the ``virtual`` interface it also opens a second bus on the same channel, where
-:class:`throwopt.sim.motors.SimulatedMotors` answer the frames and drive an
-:class:`throwopt.sim.physics.ArmSimulator`; :class:`SimulatedArm` keeps that physics at the
-loop's clock. Any other interface (``socketcan``, ``pcan``...) talks to real motors.
+:class:`ArmConnection` opens the python-can bus (:func:`open_can_bus`) and the driver on it.
+The ``virtual`` interface is the simulated arm, in one of two places (``sim_arm``):
+
+* ``"inline"`` (the default): a second virtual bus on the same channel, where
+  :class:`throwopt.sim.motors.SimulatedMotors` answer the frames and drive an
+  :class:`throwopt.sim.physics.ArmSimulator` that :class:`SimulatedArm` keeps at the loop's
+  clock, inside each tick (a tick of a loop that ran late catches up at most 50 ms);
+* ``"process"``: :class:`throwopt.sim.process.SimulatedRobotProcess` runs the simulated AK80s
+  and the arm's physics in a child process of their own, in real time, and the driver talks to
+  them on a :class:`throwopt.sim.loopback.LoopbackBus`, as it would to a real robot on its own
+  bus. The control loop's process then holds no physics (its tick's work before a plan request
+  fell from 4-10 to 2.5-5 ms, ``docs/handover.md``); but the child must get a CPU within the
+  4 ms reply deadline, and on a machine busier than its cores it does not (missed replies, the
+  safe state) unless it runs at real-time priority: when the teleop program got ``SCHED_FIFO``
+  (:mod:`throwopt.services.realtime`), each thread of the child is raised to the simulated
+  arm's priority (``PRIORITIES["sim_arm"]``, above the loop's), as motors that always answer.
+
+Any other interface (``socketcan``, ``pcan``...) talks to real motors.
 """
 
 from __future__ import annotations
@@ -21,12 +34,22 @@ import numpy as np
 from throwopt.errors import ConfigError
 from throwopt.motors.driver import AK80Driver
 from throwopt.robot.model import RobotModel
+from throwopt.services.realtime import PRIORITIES, RealtimeGrant, apply_realtime_to_process
 from throwopt.teleop.clock import Clock
 
 if TYPE_CHECKING:
-    from throwopt.sim.motors import SimulatedMotors
+    from throwopt.sim.motors import SimulatedMotorsStats
+    from throwopt.sim.process import RobotSnapshot, SimulatedRobotProcess
 
-__all__ = ["ArmConnection", "SimulatedArm", "open_can_bus"]
+__all__ = ["SIM_ARMS", "ArmConnection", "SimulatedArm", "open_can_bus"]
+
+#: Where the simulated arm of the ``virtual`` interface runs (see the module docstring).
+SIM_ARMS = ("process", "inline")
+#: How long the motors' replies to "enter motor mode" may take [s]: once, at the start (a
+#: robot's process may still be settling; the ticks' own replies have ``reply_timeout_s``).
+ENTER_TIMEOUT_S = 0.05
+#: When the simulated arm gets its ball, after it starts [s]: once the motors hold the arm.
+BALL_LOAD_S = 0.5
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -111,25 +134,48 @@ class ArmConnection:
             rest at q = 0, clipped to the joint limits), on a channel of its own unless
             ``channel`` names one.
         channel: The python-can channel.
+        sim_arm: Where the simulated arm runs, one of :data:`SIM_ARMS` (``virtual`` only).
+        realtime: What the teleop program got (:func:`throwopt.services.realtime.apply_realtime`);
+            under ``SCHED_FIFO`` the simulated arm's process gets its own, higher, priority.
 
     Attributes:
         motors: What the client commands: the driver, or the :class:`SimulatedArm`.
-        simulated: The simulated motors (None on a real bus).
+        simulated: The simulated motors, with their ``stats`` (None on a real bus).
+        robot_process: The simulated robot's process (``sim_arm="process"``), else None.
+        robot_realtime: What the simulated robot's process got (None without one).
         rest_q_rad: Where the simulated arm starts, and the start position when the motors do
             not report one [rad].
     """
 
     def __init__(
-        self, model: RobotModel, clock: Clock, *, interface: str, channel: str | None
+        self,
+        model: RobotModel,
+        clock: Clock,
+        *,
+        interface: str,
+        channel: str | None,
+        sim_arm: str = "inline",
+        realtime: RealtimeGrant | None = None,
     ) -> None:
         from throwopt.sim.motors import SimulatedMotors
         from throwopt.sim.physics import ArmSimulator
 
+        if sim_arm not in SIM_ARMS:
+            raise ConfigError(f"sim_arm={sim_arm!r} must be one of {', '.join(SIM_ARMS)}")
         self.model = model
         self.rest_q_rad = np.clip(np.zeros(model.nv), model.min_q_rad, model.max_q_rad)
-        self.simulated: SimulatedMotors | None = None
+        self.simulated: Any = None
+        self.robot_process: SimulatedRobotProcess | None = None
+        self.robot_realtime: RealtimeGrant | None = None
         self._buses: list[can.BusABC] = []
         self._is_in_motor_mode = False
+        if interface == "virtual" and sim_arm == "process":
+            try:
+                self._open_robot_process(model, realtime)
+            except BaseException:
+                self.close()
+                raise
+            return
         channel = channel or (
             f"throwopt-teleop-{uuid.uuid4().hex}" if interface == "virtual" else None
         )
@@ -153,12 +199,40 @@ class ArmConnection:
             self.close()
             raise
 
+    def _open_robot_process(self, model: RobotModel, realtime: RealtimeGrant | None) -> None:
+        """The simulated arm in a child process, and the driver on a bus to it."""
+        from throwopt.sim.process import SimulatedRobotError, SimulatedRobotProcess
+
+        process = SimulatedRobotProcess(
+            [float(x) for x in self.rest_q_rad],
+            with_ball=False,
+            ball_load_s=BALL_LOAD_S,
+            urdf=str(model.urdf_path),
+            can_ids=model.arm.can_ids,
+            models=[a or "AK80-9" for a in model.actuators],
+        )
+        self.robot_process = process
+        try:
+            process.start()
+        except SimulatedRobotError as exc:
+            raise ConfigError(f"the simulated arm's process did not start: {exc}") from exc
+        if realtime is not None and realtime.is_realtime and process.pid is not None:
+            self.robot_realtime = apply_realtime_to_process(
+                process.pid, "auto", priority=PRIORITIES["sim_arm"]
+            )
+        self.motors = AK80Driver.for_robot(process.open_bus(), model)
+        self.simulated = _ProcessMotors(process)
+
     def enter_motor_mode(self) -> np.ndarray:
         """Put the motors into motor mode; returns the arm's position from their replies
         [rad] (see :func:`measured_position`). From here on the motors count as in motor mode,
         even when one of them does not answer."""
         self._is_in_motor_mode = True
-        return measured_position(self.model, self.motors.enter_motor_mode(), self.rest_q_rad)
+        if isinstance(self.motors, AK80Driver):
+            replies = self.motors.enter_motor_mode(timeout_s=ENTER_TIMEOUT_S)
+        else:
+            replies = self.motors.enter_motor_mode()
+        return measured_position(self.model, replies, self.rest_q_rad)
 
     def safe_stop(self) -> None:
         """Take the motors out of motor mode: nobody commands them once the program ends."""
@@ -177,10 +251,33 @@ class ArmConnection:
             logger.exception("could not take the motors out of motor mode")
 
     def close(self) -> None:
-        """Shut the buses down."""
+        """Shut the buses down, and stop the simulated robot's process if one runs."""
         for bus in self._buses:
             bus.shutdown()
         self._buses.clear()
+        if self.robot_process is not None:
+            self.robot_process.stop()
+            self.robot_process = None
+
+
+class _ProcessMotors:
+    """The simulated motors' counters, read from the robot's process."""
+
+    def __init__(self, process: SimulatedRobotProcess) -> None:
+        self.process = process
+
+    @property
+    def stats(self) -> SimulatedMotorsStats:
+        """The counters now (the last ones seen once the process has stopped)."""
+        from throwopt.sim.motors import SimulatedMotorsStats
+        from throwopt.sim.process import SimulatedRobotError
+
+        snapshot: RobotSnapshot | None
+        try:
+            snapshot = self.process.snapshot()
+        except SimulatedRobotError:
+            snapshot = self.process.final_snapshot
+        return SimulatedMotorsStats(**(snapshot.motors if snapshot is not None else {}))
 
 
 def measured_position(

@@ -19,6 +19,19 @@ table): a plan reply or an error reply, never silence and never a crash.
   does not block the replies of the others) but not CPU parallelism. For parallel throughput run
   several service processes on the same key (Zenoh's ``BEST_MATCHING`` target sends each query to
   one of them; the queryables are declared *complete*); ``tests/test_planner_service.py`` does.
+* The log (:class:`~throwopt.services.replylog.ReplyLog`): each error reply, with its code and
+  message, and each reply sent after its request's deadline, with the time it waited in the
+  queue and the solve's, are warnings (the default log level shows them), at most
+  ``first_per_kind`` (5) of each kind per ``summary_interval_s`` (10 s); every interval with
+  queries ends in a summary: queries, plan replies, error replies by code, late replies, solve
+  p50 and max (a warning when the interval had an error or late reply, else info).
+* Scheduling (``--realtime``, ``--rt-priority``, ``--cpus``;
+  :mod:`throwopt.services.realtime`): :func:`run` asks for ``SCHED_FIFO`` at priority 20 for
+  the whole process before the session and the workers start (they inherit it), below the
+  teleop program's 30. A worker solves a long request at normal priority
+  (:func:`~throwopt.services.realtime.normal_priority`): seconds of solving must not hold a CPU
+  at real-time priority. The ``ready`` and ``stopped`` lines say what the process got
+  (``realtime``), and ``stopped`` its CPU time (``cpu_s``).
 * ``stop()`` (SIGTERM/SIGINT in :func:`run`): the queryable is undeclared, queued queries are
   answered ``shutting_down``, running solves finish and reply; a solve still running when the
   join times out is answered ``shutting_down`` there and its later result dropped, then the
@@ -28,11 +41,13 @@ table): a plan reply or an error reply, never silence and never a crash.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import importlib
 import json
 import logging
 import math
+import resource
 import sys
 import threading
 import time
@@ -46,6 +61,7 @@ import zenoh
 from throwopt.errors import ConfigError
 from throwopt.net.transport import (
     PLAN_KEY,
+    SessionSettings,
     listen_endpoints,
     open_session,
     process_name,
@@ -65,6 +81,8 @@ from throwopt.planner.config import WARM_UP_REQUEST
 from throwopt.planner.request import PlanRequest
 from throwopt.planner.result import Plan, PlanStatus
 from throwopt.services.lanes import RequestLanes
+from throwopt.services.realtime import RealtimeGrant, normal_priority, realtime_scope
+from throwopt.services.replylog import ReplyLog
 from throwopt.services.signals import stop_on_signals
 
 __all__ = ["PlannerLike", "PlannerService", "ServiceStats", "run"]
@@ -156,6 +174,9 @@ class PlannerService:
             mid-throw plan: encode 0.16 ms, decode 0.26 ms, 45 kB on loopback.
         long_request_ms: A request with a longer ``timeout_ms`` than this (or none) is long:
             at most ``workers - 1`` workers (1 with one worker) solve long requests at once.
+        summary_interval_s: How often the log gets the replies' summary [s].
+        first_per_kind: Error replies of one code (and late replies) logged one by one per
+            summary interval.
     """
 
     def __init__(
@@ -172,6 +193,8 @@ class PlannerService:
         warm_up: bool = True,
         reply_margin_ms: float = 1.0,
         long_request_ms: float = 1000.0,
+        summary_interval_s: float = 10.0,
+        first_per_kind: int = 5,
     ) -> None:
         if workers < 1:
             raise ConfigError(f"workers={workers} must be >= 1")
@@ -204,6 +227,12 @@ class PlannerService:
         self._counts: Counter[str] = Counter()
         self._by_code: Counter[str] = Counter()
         self._start_errors: list[BaseException] = []
+        self.replies = ReplyLog(
+            logger,
+            name=self.name,
+            first_per_kind=first_per_kind,
+            summary_interval_s=summary_interval_s,
+        )
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -262,6 +291,7 @@ class PlannerService:
                     f"the service stopped before this solve finished ({timeout_s:g} s)",
                 ),
             )
+        self.replies.log_summary(force=True)
         logger.info("planner service %s stopped: %s", self.name, self.stats)
 
     def __enter__(self) -> PlannerService:
@@ -294,6 +324,7 @@ class PlannerService:
     def _on_query(self, query: zenoh.Query) -> None:
         received_s = time.perf_counter()
         self._count("received")
+        self.replies.query()
         try:
             if self._stopping.is_set():
                 self._reply_error(
@@ -363,10 +394,12 @@ class PlannerService:
             if taken is None:
                 continue
             (query, request, received_s), is_long = taken
+            taken_s = time.perf_counter()
             with self._lock:
                 self._in_flight[index] = query
             try:
-                outcome = self._serve(planner, request, received_s)
+                with normal_priority() if is_long else contextlib.nullcontext():
+                    outcome = self._serve(planner, request, received_s)
             except Exception as exc:  # never let a worker die: its query would go unanswered
                 logger.exception("serving %s failed", request)
                 outcome = ErrorReply(ErrorCode.INTERNAL, f"serving the request failed: {exc}")
@@ -379,13 +412,20 @@ class PlannerService:
                 what = outcome.code.value if isinstance(outcome, ErrorReply) else "plan"
                 logger.info("%s reply dropped: answered shutting_down while it was solved", what)
                 continue
-            if request.timeout_ms is not None:
-                if 1e3 * (time.perf_counter() - received_s) > request.timeout_ms:
-                    self._count("late")
+            done_s = time.perf_counter()
+            if request.timeout_ms is not None and 1e3 * (done_s - received_s) > request.timeout_ms:
+                self._count("late")
+                self.replies.late(
+                    total_ms=1e3 * (done_s - received_s),
+                    queued_ms=1e3 * (taken_s - received_s),
+                    serve_ms=1e3 * (done_s - taken_s),
+                    timeout_ms=request.timeout_ms,
+                )
             if isinstance(outcome, ErrorReply):
                 self._reply_error(query, outcome)
             else:
                 self._reply_plan(query, outcome)
+            self.replies.log_summary()
 
     def _budgeted(self, request: PlanRequest, waited_ms: float) -> PlanRequest | None:
         """``request`` with the solver's share of its deadline, after ``waited_ms`` here;
@@ -415,6 +455,7 @@ class PlannerService:
                     PlanStatus.TIMEOUT,
                 )
             plan = planner.solve(budgeted)
+            self.replies.solved(plan.solve_time_ms)
             logger.debug(
                 "%s %.1f ms after arrival (solve %.1f ms of a %s ms budget): %s",
                 plan.status.value,
@@ -438,6 +479,7 @@ class PlannerService:
         try:
             query.reply(self.key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
             self._count("plan")
+            self.replies.plan()
         except Exception as exc:  # the querier has gone (deadline passed): nothing to answer
             self._count("reply_failure")
             logger.info("plan reply not sent: %s", exc)
@@ -449,12 +491,12 @@ class PlannerService:
         try:
             query.reply_err(encode_error(error), encoding=zenoh.Encoding.APPLICATION_JSON)
             self._count("error", error.code.value)
+            self.replies.error(error.code.value, error.message)
         except Exception as exc:  # the querier has gone
             self._count("reply_failure")
-            logger.info("error reply not sent: %s", exc)
+            logger.info("error reply %s not sent: %s", error.code.value, exc)
         finally:
             _drop(query)
-        logger.debug("error reply %s: %s", error.code.value, error.message)
 
 
 def _drop(query: zenoh.Query) -> None:
@@ -473,6 +515,13 @@ def run(args: argparse.Namespace) -> int:
     serving and ``{"event": "stopped", ...}`` at the end."""
     settings = settings_from_args(args)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    # before any thread starts: the session's and the workers inherit it
+    with realtime_scope(args, "planner") as grant:
+        return _run(args, settings, grant)
+
+
+def _run(args: argparse.Namespace, settings: SessionSettings, grant: RealtimeGrant) -> int:
+    """:func:`run` once the process has its scheduling (``grant``)."""
     if args.planner_factory and args.budget_clock != "wall":
         raise ConfigError("--budget-clock is for the default planner, not --planner-factory")
     factory = (
@@ -496,19 +545,23 @@ def run(args: argparse.Namespace) -> int:
             )
             service.start()
             try:
-                _announce("ready", service, listening, settings.connect)
+                _announce("ready", service, listening, settings.connect, grant)
                 while not stop.wait(0.2):
-                    pass
+                    service.replies.log_summary()  # when due: every summary_interval_s
             finally:
                 service.stop()
-            _announce("stopped", service, listening, settings.connect)
+            _announce("stopped", service, listening, settings.connect, grant)
         finally:
             session.close()
     return 0
 
 
 def _announce(
-    event: str, service: PlannerService, listen: tuple[str, ...], connect: tuple[str, ...]
+    event: str,
+    service: PlannerService,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    grant: RealtimeGrant,
 ) -> None:
     stats = service.stats
     line = {
@@ -521,6 +574,10 @@ def _announce(
         "received": stats.received,
         "plan_replies": stats.plan_replies,
         "error_replies": stats.error_replies,
+        "realtime": grant.to_json(),
     }
+    if event == "stopped":
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        line["cpu_s"] = round(usage.ru_utime + usage.ru_stime, 3)
     print(json.dumps(line), flush=True)
     sys.stdout.flush()

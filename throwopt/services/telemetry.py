@@ -16,12 +16,15 @@ from typing import Any
 
 import zenoh
 
-from throwopt.net.planclient import ZenohPlanner
+from throwopt.errors import ConfigError
+from throwopt.net.planclient import PlanReplyInfo, ZenohPlanner
 from throwopt.net.transport import status_key, telemetry_key
 from throwopt.net.wire import Telemetry, encode_status, encode_telemetry
 from throwopt.planner.request import PlanRequest
 from throwopt.planner.result import Plan
+from throwopt.services.statusline import QueryLog, QueryRecord
 from throwopt.teleop.client import TickReport
+from throwopt.teleop.clock import Clock
 
 __all__ = ["ReportingPlanner", "TelemetryPublisher"]
 
@@ -82,14 +85,54 @@ class TelemetryPublisher:
 
 class ReportingPlanner:
     """The Zenoh planner as a planner function, reporting what the wire saw
-    (``plan_reply:<status>`` or ``plan_no_reply``) as a telemetry event."""
+    (``plan_reply:<status>`` or ``plan_no_reply``) as a telemetry event and, given ``queries``
+    and ``clock``, each query's numbers (:class:`~throwopt.services.statusline.QueryRecord`:
+    sent when on ``clock``, deadline, round trip, the service's solve time)."""
 
-    def __init__(self, planner: ZenohPlanner, publisher: TelemetryPublisher) -> None:
+    def __init__(
+        self,
+        planner: ZenohPlanner,
+        publisher: TelemetryPublisher,
+        *,
+        queries: QueryLog | None = None,
+        clock: Clock | None = None,
+    ) -> None:
+        if (queries is None) != (clock is None):
+            raise ConfigError("ReportingPlanner: give queries and clock together, or neither")
         self.planner = planner
         self.publisher = publisher
+        self.queries = queries
+        self.clock = clock
 
     def __call__(self, request: PlanRequest, deadline_s: float) -> Plan:
+        if self.queries is None or self.clock is None:
+            return self._plan(request, deadline_s)
+        sent = QueryRecord(self.clock.now_s(), 1e3 * deadline_s)
+        self.queries.sent(sent)
         plan, info = self.planner.plan_with_info(request, timeout_s=deadline_s)
+        self._report(plan, info)
+        solve_ms = plan.solve_time_ms if info.got_reply and not info.is_error_reply else math.nan
+        self.queries.ended(
+            QueryRecord(
+                sent.sent_s,
+                sent.deadline_ms,
+                roundtrip_ms=info.roundtrip_ms,
+                solve_ms=float(solve_ms) if solve_ms is not None else math.nan,
+                status=plan.status.value,
+                got_reply=info.got_reply,
+                is_error_reply=info.is_error_reply,
+                server=info.server,
+                message=plan.message,
+            )
+        )
+        return plan
+
+    def _plan(self, request: PlanRequest, deadline_s: float) -> Plan:
+        plan, info = self.planner.plan_with_info(request, timeout_s=deadline_s)
+        self._report(plan, info)
+        return plan
+
+    def _report(self, plan: Plan, info: PlanReplyInfo) -> None:
         if info.got_reply:
             self.publisher.add_event(f"plan_reply:{plan.status.value}")
         else:
@@ -97,4 +140,3 @@ class ReportingPlanner:
         logger.info(
             "plan %s in %.1f ms from %s", plan.status.value, info.roundtrip_ms, info.server or "-"
         )
-        return plan

@@ -25,6 +25,15 @@ Parts (each injected into :class:`throwopt.teleop.client.TeleopClient`):
   that joins later learns it, and ``stopped`` with the counters at the end. Every status
   carries ``t_s``, the client clock when it was published.
 
+**The operator's status line** (``--status-line-s``, default every 1 s of the ticks' time; 0:
+none), on stderr beside the log (stdout carries the program's JSON lines): ticks, late ticks,
+throws detected, plans accepted / late / failed / rejected, re-plans taken, the last plan
+query's solve time and round trip against its deadline, and alpha
+(:func:`throwopt.services.statusline.status_line`). Each plan or re-plan that is late, failed
+or rejected is logged as one warning with its query's numbers: the service's solve time (from
+the plan reply), the round trip, queue and transport (the round trip less the solve), the
+deadline (:func:`throwopt.services.statusline.plan_line`).
+
 Telemetry events: the detector's (``throw_started``, ``forecast_updated``, ``throw_ended``), the
 peak meter's (``peak_measured``), the mocap stream's (``mocap_lost`` after
 ``--mocap-timeout-ms`` without a frame, ``mocap_restored``; :class:`throwopt.teleop.intake.MocapLost`),
@@ -32,6 +41,13 @@ the plan's fate in the client (``plan_accepted``, ``plan_late``, ``plan_failed``
 ``plan_rejected``), the re-plan's (``replan_requested``, then ``replan_accepted``,
 ``replan_late``, ``replan_failed`` or ``replan_rejected``), what the wire saw
 (``plan_reply:<status>``, ``plan_no_reply``) and ``fault``.
+
+**Scheduling** (``--realtime``, ``--rt-priority``, ``--cpus``;
+:mod:`throwopt.services.realtime`): by default the whole process asks for ``SCHED_FIFO`` at
+priority 30 (above the planner service's 20) before anything starts, and runs at normal
+priority with one warning line if the OS refuses. The ``ready`` line and the summary say what
+it got (``realtime``), and the summary the process's CPU time (``cpu_s``: user + system, its
+own threads; ``children_cpu_s``: the simulated arm's process once it has ended).
 
 Exit status of ``throwopt teleop``: 0 when it ran to its end (``--duration``, SIGTERM, SIGINT)
 without a motor fault; 3 (:data:`EXIT_SAFE_STATE`) when a motor fault brought it to its safe
@@ -47,8 +63,10 @@ import dataclasses
 import json
 import logging
 import math
+import resource
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -60,13 +78,16 @@ from throwopt.jsonio import check_output_path
 from throwopt.net.planclient import ZenohPlanner
 from throwopt.net.transport import open_session, process_name, settings_from_args
 from throwopt.operator.intent import ThrowDetector
+from throwopt.operator.profile import OperatorProfile, read_profile
 from throwopt.operator.recording import Recording
 from throwopt.operator.retarget import Calibration, Retargeter
 from throwopt.robot.model import RobotModel, load_model
 from throwopt.services.arm import ArmConnection
 from throwopt.services.mocap import ZenohMocapSource, source_from_args
 from throwopt.services.natnet import NatNetSource
+from throwopt.services.realtime import RealtimeGrant, realtime_scope
 from throwopt.services.signals import stop_on_signals
+from throwopt.services.statusline import QueryLog, plan_line, status_line
 from throwopt.services.telemetry import ReportingPlanner, TelemetryPublisher
 from throwopt.teleop.client import TeleopClient, TickReport
 from throwopt.teleop.client import run as run_client
@@ -78,6 +99,7 @@ from throwopt.teleop.clock import (
     realtime_section,
 )
 from throwopt.teleop.config import ClientConfig, FaultPolicy
+from throwopt.teleop.inflight import PlanOutcome
 from throwopt.teleop.plannerport import ThreadedPlannerPort
 from throwopt.teleop.source import MocapSource
 from throwopt.teleop.speedmap import SpeedMap, SpeedMapping
@@ -106,6 +128,10 @@ class TeleopService:
         clock: The loop's clock.
         rate_hz: Control rate [Hz].
         status_interval_s: The longest time between two status messages [s].
+        say: Gets the operator's status line (see the module docstring); ``None``: no line.
+        status_line_s: How often ``say`` gets it, in the ticks' time [s].
+        queries: The plan queries' numbers (the :class:`ReportingPlanner`'s), for the status
+            line and for the line logged on each plan not taken.
     """
 
     def __init__(
@@ -116,9 +142,20 @@ class TeleopService:
         *,
         rate_hz: float = 100.0,
         status_interval_s: float = 1.0,
+        say: Callable[[str], None] | None = None,
+        status_line_s: float = 1.0,
+        queries: QueryLog | None = None,
     ) -> None:
         if not (math.isfinite(status_interval_s) and status_interval_s > 0.0):
             raise ConfigError(f"status_interval_s={status_interval_s} must be > 0 s")
+        if not (math.isfinite(status_line_s) and status_line_s > 0.0):
+            raise ConfigError(f"status_line_s={status_line_s} must be > 0 s")
+        self.say = say
+        self.status_line_s = float(status_line_s)
+        self.queries = queries
+        self._start_s: float | None = None
+        self._line_s = -math.inf
+        self._last_report: TickReport | None = None
         self.client = client
         self.publisher = publisher
         self.clock = clock
@@ -135,6 +172,37 @@ class TeleopService:
         elif self._fault is None:
             self._fault = (report.fault, report.t_s)
         self.publish_status(report.t_s)
+        self._last_report = report
+        self._log_plans_not_taken(report)
+        if self._start_s is None:
+            self._start_s = report.t_s
+        if self.say is not None and report.t_s - self._line_s >= self.status_line_s - 1e-9:
+            self._line_s = report.t_s
+            self.say(self.status_line(report))
+
+    def status_line(self, report: TickReport) -> str:
+        """The operator's status line after the tick of ``report``."""
+        start_s = report.t_s if self._start_s is None else self._start_s
+        return status_line(
+            elapsed_s=report.t_s - start_s,
+            counters=self.client.counters,
+            late_ticks=self.limiter.late_count,
+            alpha=math.nan if report.output is None else float(report.output.alpha),
+            last_query=None if self.queries is None else self.queries.last_ended(),
+            mode=self.client.config.mode,
+        )
+
+    def _log_plans_not_taken(self, report: TickReport) -> None:
+        """One warning per plan or re-plan not taken this tick, with its query's numbers."""
+        taken = (None, PlanOutcome.ACCEPTED)
+        for kind, outcome, message in (
+            ("plan", report.plan_outcome, report.plan_message),
+            ("re-plan", report.replan_outcome, report.replan_message),
+        ):
+            if outcome in taken:
+                continue
+            record = None if self.queries is None else self.queries.sent_before(report.t_s)
+            logger.warning("%s", plan_line(kind, str(outcome), message, record))
 
     def publish_status(self, t_s: float, *, force: bool = False) -> bool:
         """Publish the client's status at ``t_s`` [s] if it changed, if the last one is
@@ -166,6 +234,8 @@ class TeleopService:
         ticks = run_client(
             self.client, self.limiter, duration_s=duration_s, stop=stop, on_tick=self._on_tick
         )
+        if self.say is not None and self._last_report is not None:
+            self.say(self.status_line(self._last_report))  # the run's last counts
         self.publisher.status(
             "stopped",
             t_s=self.clock.now_s(),
@@ -193,11 +263,17 @@ def build_client(
     initial_q_rad: np.ndarray | None = None,
     replan: bool = True,
     mocap_timeout_s: float | None = 0.1,
+    queries: QueryLog | None = None,
+    profile: OperatorProfile | None = None,
 ) -> TeleopClient:
-    """The client core with the Zenoh planner port on a worker thread."""
+    """The client core with the Zenoh planner port on a worker thread (each query's numbers
+    recorded in ``queries``, if given)."""
     port = None
     if planner is not None:
-        port = ThreadedPlannerPort(ReportingPlanner(planner, publisher), clock)
+        reporting = ReportingPlanner(
+            planner, publisher, queries=queries, clock=None if queries is None else clock
+        )
+        port = ThreadedPlannerPort(reporting, clock)
 
     from throwopt.planner.envelope import reachable_speed
 
@@ -221,8 +297,10 @@ def build_client(
         motors=motors,
         clock=clock,
         retargeter=Retargeter(model, calibration),
-        detector=ThrowDetector(),
-        speed_map=SpeedMap(envelope, SpeedMapping()),
+        detector=ThrowDetector(None if profile is None else profile.detector_config()),
+        speed_map=SpeedMap(
+            envelope, SpeedMapping() if profile is None else SpeedMapping().for_profile(profile)
+        ),
         planner=port,
         config=config,
         initial_q_rad=initial_q_rad,
@@ -236,6 +314,15 @@ def run(args: argparse.Namespace) -> int:
     if args.summary_json:  # the numbers are checked by their argparse types
         check_output_path(args.summary_json, what="--summary-json")
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    path = getattr(args, "profile", None)  # the operator's, read before anything starts
+    profile = None if path is None else read_profile(path)
+    # before any thread starts: the session's, the planner port's and the arm's inherit it
+    with realtime_scope(args, "teleop") as grant:
+        return _run(args, profile, grant)
+
+
+def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: RealtimeGrant) -> int:
+    """:func:`run` once the process has its scheduling (``grant``)."""
     model = load_model()
     clock = MonotonicClock()
     name = args.name or process_name("teleop")
@@ -247,13 +334,22 @@ def run(args: argparse.Namespace) -> int:
             publisher = TelemetryPublisher(session, name)
             closers.append(publisher)
             planner = _planner(args, session)  # warmed up before the operator's clock starts
+            queries = QueryLog()
+            # the arm (a simulated one starts a process) before the source starts its clock
+            arm = ArmConnection(
+                model,
+                clock,
+                interface=args.can_interface,
+                channel=args.can_channel,
+                sim_arm=getattr(args, "sim_arm", "inline"),
+                realtime=grant,
+            )
             source, still = source_from_args(args, session, clock)
             if isinstance(source, ZenohMocapSource | NatNetSource):
                 closers.append(source)
             calibration = _calibration(still)
-            arm = ArmConnection(
-                model, clock, interface=args.can_interface, channel=args.can_channel
-            )
+            if calibration is None and profile is not None:
+                calibration = profile.calibration()
             # the manual command starts where the arm is and moves to the operator from there
             q_start = arm.enter_motor_mode()
             client = build_client(
@@ -271,13 +367,27 @@ def run(args: argparse.Namespace) -> int:
                 initial_q_rad=q_start,
                 replan=not args.no_replan,
                 mocap_timeout_s=args.mocap_timeout_ms / 1e3,
+                queries=queries,
+                profile=profile,
             )
-            summary = _serve(TeleopService(client, publisher, clock), name, args, stop)
+            service = TeleopService(
+                client,
+                publisher,
+                clock,
+                say=None if args.status_line_s == 0 else _say,
+                status_line_s=args.status_line_s or 1.0,
+                queries=queries,
+            )
+            summary = _serve(service, name, args, stop, grant)
             if arm.simulated is not None:
                 summary["motors"] = dataclasses.asdict(arm.simulated.stats)
+            if arm.robot_realtime is not None:
+                summary["sim_arm_realtime"] = arm.robot_realtime.to_json()
             # nobody commands the motors once the program ends: out of motor mode, whether the
             # client ran to its end or holds after a fault (HOLD holds while the client runs)
             arm.safe_stop()
+            arm.close()  # the simulated arm's process ends: its CPU time is counted
+            summary.update(_cpu_times())
             print(json.dumps(summary), flush=True)
             _write_summary(args.summary_json, summary)
         finally:
@@ -289,6 +399,11 @@ def run(args: argparse.Namespace) -> int:
         )
         return EXIT_SAFE_STATE
     return 0
+
+
+def _say(line: str) -> None:
+    """The operator's status line, on stderr beside the log (stdout has the JSON lines)."""
+    print(line, file=sys.stderr, flush=True)
 
 
 def _planner(args: argparse.Namespace, session: zenoh.Session) -> ZenohPlanner | None:
@@ -312,11 +427,27 @@ def _calibration(still: Recording | None) -> Calibration | None:
         return None
 
 
+def _cpu_times() -> dict[str, float]:
+    """This process's CPU time and its ended children's [s] (user + system)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return {
+        "cpu_s": round(own.ru_utime + own.ru_stime, 3),
+        "children_cpu_s": round(children.ru_utime + children.ru_stime, 3),
+    }
+
+
 def _serve(
-    service: TeleopService, name: str, args: argparse.Namespace, stop: threading.Event
+    service: TeleopService,
+    name: str,
+    args: argparse.Namespace,
+    stop: threading.Event,
+    grant: RealtimeGrant,
 ) -> dict[str, Any]:
     """Say ``ready``, run ``service`` until ``--duration`` or ``stop``; returns the summary."""
-    print(json.dumps({"event": "ready", "name": name, "mode": args.client_mode}), flush=True)
+    realtime = grant.to_json()
+    ready = {"event": "ready", "name": name, "mode": args.client_mode, "realtime": realtime}
+    print(json.dumps(ready), flush=True)
     # the collector stays on (a long-running process), only frozen objects are spared
     with realtime_section(RealtimeSettings(freeze_gc=True)):
         ticks = service.run(duration_s=args.duration, stop=stop)
@@ -328,6 +459,7 @@ def _serve(
         "late_ticks": service.limiter.late_count,
         "is_safe_state": client.is_safe_state,
         "counters": dataclasses.asdict(client.counters),
+        "realtime": realtime,
     }
 
 

@@ -249,7 +249,9 @@ def simulate(
         mapping: Speed mapping.
         config: Client settings (``mode`` is overridden by ``mode``).
         detector_config: Detector settings.
-        planner_latency_s: Report this planning latency instead of the measured one [s].
+        planner_latency_s: Report this planning latency instead of the measured one [s]. At
+            most the deadline, no plan is late, and the client waits for no late join
+            (``ClientConfig.late_join_ticks`` 0): the planner's priced budget is the deadline.
         tail_s: Simulated time after the recording's end [s].
         camera_rate_hz: Frame rate of the ball's camera samples [Hz].
         ball_load_s: The earliest the ball is put into the head, after the start [s]: once the
@@ -266,6 +268,10 @@ def simulate(
     model = model if model is not None else load_model()
     base = config if config is not None else ClientConfig()
     config = dataclasses.replace(base, mode=mode)
+    if planner_latency_s is not None and planner_latency_s <= config.deadline_s:
+        # every plan arrives in time at a fixed latency: no late join to wait for, and the
+        # planner's priced budget stays the deadline (a join window would double it)
+        config = dataclasses.replace(config, late_join_ticks=0)
     if mode == "assist" and solve is None:
         solve = planner_for_latency(model, planner_latency_s)
     try:
@@ -491,12 +497,15 @@ def _accepted_plan(reports: list[TickReport], client: TeleopClient) -> Plan | No
 
 
 def _replan_json(reports: list[TickReport], client: TeleopClient) -> dict[str, Any] | None:
-    """The throw's re-plan (``ClientConfig.replan``), if one was asked for."""
+    """The throw's last re-plan (``ClientConfig.replan``), if one was asked for, with what
+    became of it and how many were asked for (``count``)."""
     if not client.replans:
         return None
     replan = client.replans[-1]
-    taken = next((r for r in reports if r.replan_outcome is not None), None)
+    taken = next((r for r in reversed(reports) if r.replan_outcome is not None), None)
     return {
+        "count": len(client.replans),
+        "reason": replan.reason,
         "t_s": replan.t_s,
         "t_peak_s": replan.t_peak_s,
         "hand_speed_mps": replan.hand_speed_mps,

@@ -53,7 +53,17 @@ from throwopt.motors.command import MotorCommand
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
+#: The real-time thread lets go of the time it is behind the clock beyond this [s]
+#: (``SimulatedMotorsStats.lag_drops``): a machine too busy for the physics slows the simulated
+#: arm down instead of starving its replies.
+MAX_BEHIND_S = 0.05
+#: The real-time thread advances the physics at most this much between two frames [s], so
+#: that a catch-up does not hold a reply back by more than a few steps.
+MAX_SLICE_S = 0.002
+
 __all__ = [
+    "MAX_BEHIND_S",
+    "MAX_SLICE_S",
     "JointSimulator",
     "SimulatedMotors",
     "SimulatedMotorsError",
@@ -114,6 +124,9 @@ class SimulatedMotorsStats:
         malformed: Frames to a motor that are neither a command nor a special frame, and
             states that could not be encoded (non-finite).
         silent_drops: Frames a silent motor ignored.
+        lag_drops: Times the real-time thread fell more than :data:`MAX_BEHIND_S` behind the
+            clock (a machine too busy to run the physics in real time) and let that time go
+            instead of chasing it.
     """
 
     frames_received: int = 0
@@ -123,6 +136,7 @@ class SimulatedMotorsStats:
     frames_ignored: int = 0
     malformed: int = 0
     silent_drops: int = 0
+    lag_drops: int = 0
 
 
 @dataclass(slots=True)
@@ -335,8 +349,16 @@ class SimulatedMotors:
                     if start_s is not None:
                         # Map the clock onto simulated time (no drift from rounding to steps).
                         behind_s = start_sim_s + (self._clock() - start_s) - self._simulator.t_s
+                        if behind_s > MAX_BEHIND_S:
+                            # the physics cannot keep up (a busy or stalled machine): let the
+                            # time go, or each catch-up would hold the lock longer than the last
+                            # and no frame would be answered again
+                            start_s += behind_s - MAX_BEHIND_S
+                            behind_s = MAX_BEHIND_S
+                            self._count("lag_drops")
                         if behind_s >= self._step_s:
-                            self._simulator.advance(behind_s)
+                            # in slices, with the frames that came meanwhile answered between
+                            self._simulator.advance(min(behind_s, MAX_SLICE_S))
                     if message is not None:
                         self._handle(message)
         except Exception as exc:  # recorded and re-raised by stop(); the thread must not die mute

@@ -129,8 +129,20 @@ def _child_main(conn: multiprocessing.connection.Connection, settings: dict[str,
         gc.disable()
         motors.start()
         conn.send(("ready", bus.channel, os.getpid()))
+        load_ball_s = settings.get("ball_load_s")
+        load_ball_at_s = None if load_ball_s is None else time.monotonic() + load_ball_s
         while True:
             try:
+                if load_ball_at_s is not None:
+                    # the ball goes into the head once the motors hold the arm
+                    wait_s = load_ball_at_s - time.monotonic()
+                    if wait_s <= 0.0:
+                        with motors.lock:
+                            simulator.load_ball()
+                        load_ball_at_s = None
+                        continue
+                    if not conn.poll(wait_s):
+                        continue
                 request = conn.recv()
             except (EOFError, OSError):
                 logger.info("simulated robot: the parent is gone, stopping")
@@ -178,6 +190,8 @@ class SimulatedRobotProcess:
         urdf: URDF path (default: the package's).
         can_ids, models: The motors' ids and models (default: the model's).
         reply_dlc: Reply length (6, 7 or 8).
+        ball_load_s: Without ``with_ball``, put the ball into the head this long after the
+            motors start [s] (``None``: never), once they hold the arm.
         start_timeout_s: How long the child may take to import, load the model and open its
             bus [s].
 
@@ -195,6 +209,7 @@ class SimulatedRobotProcess:
         can_ids: Sequence[int] | None = None,
         models: Sequence[str] | None = None,
         reply_dlc: int = 8,
+        ball_load_s: float | None = None,
         start_timeout_s: float = 60.0,
     ) -> None:
         q0 = [float(x) for x in q0_rad]
@@ -210,6 +225,7 @@ class SimulatedRobotProcess:
             "can_ids": None if can_ids is None else [int(i) for i in can_ids],
             "models": None if models is None else list(models),
             "reply_dlc": int(reply_dlc),
+            "ball_load_s": None if with_ball or ball_load_s is None else float(ball_load_s),
         }
         self._start_timeout_s = float(start_timeout_s)
         self._process: multiprocessing.process.BaseProcess | None = None

@@ -9,7 +9,9 @@ Per tick (:meth:`TeleopClient.tick`):
    (:class:`~throwopt.teleop.manual.ManualCommand`);
 3. a plan requested earlier is due: it is taken if it arrived by its deadline, is usable and
    passes the client's own check (:class:`~throwopt.teleop.plancheck.PlanChecker`), else it is
-   dropped (late, failed or rejected: logged and counted) and the arm stays manual;
+   dropped (late, failed or rejected: logged and counted) and the arm stays manual. One not
+   back yet may still be taken at the next ``ClientConfig.late_join_ticks`` ticks, joining at
+   its frame for that tick;
 4. the blender (:class:`~throwopt.teleop.blend.Blender`) gives the command; it is sent to the
    motors;
 5. on ``ThrowStarted`` (assist mode, blender idle): the intent's speed is mapped to robot scale
@@ -20,10 +22,11 @@ Per tick (:meth:`TeleopClient.tick`):
 6. when that plan fails, comes late or is rejected while the throw lasts, it is requested once
    more (``ClientConfig.plan_attempts``) from the arm's state then, with the detector's latest
    (refined) forecast;
-7. once the hand's peak speed has been *measured*
-   (:class:`~throwopt.operator.handpeak.PeakMeter`, about 30 ms after the peak) while the plan
-   runs, and it asks for a robot speed that differs from the plan's by
-   ``ClientConfig.replan_min_change`` or more, the running plan is re-planned to that speed:
+7. when a refined forecast moves the throw's speed or direction by more than
+   ``ClientConfig.replan_forecast_min_change`` / ``replan_forecast_min_deg``, or once the hand's
+   peak speed has been *measured* (:class:`~throwopt.operator.handpeak.PeakMeter`, about 30 ms
+   after the peak) and it asks for a robot speed that differs from the plan's by
+   ``ClientConfig.replan_min_change`` or more, while the plan runs, it is re-planned to that:
    from its own state a deadline ahead, releasing at the same instant, warm-started from its own
    tail (:meth:`~throwopt.planner.result.Plan.continuation`). The re-plan goes through
    the same check, and the blender switches to it at its first frame

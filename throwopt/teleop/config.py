@@ -76,12 +76,32 @@ class ClientConfig:
             filter start afresh and the frame that made the count is the new stream's first
             (``ClientCounters.stream_restarts``). 24 is 0.1 s at 240 Hz, in which the manual
             target holds.
+        late_join_ticks: A throw's plan that has not arrived by the tick it is due may still
+            be taken at the next tick (1) or not (0): it then joins at its frame 1 (the
+            frames go on at the plan's own clock, the release keeps its instant), and the arm
+            ran the manual law meanwhile. The planner's budget covers that tick. A plan that
+            comes later still is retried (``plan_attempts``). Live, a plan's round trip has a
+            tail of 1-20 ms over a 10 ms deadline, and a retry from the arm's later state is
+            rarely feasible. A join at frame 1 costs about 1 deg at the median, one at frame 2
+            missed by 5.5 deg (worst 159 deg), so no more than one tick is allowed
+            (``docs/handover.md``).
         blend: The blender's tuning.
         replan: Re-plan the running plan once the hand's peak has been measured (step 7 of
             :mod:`throwopt.teleop.client`).
         replan_min_change: Re-plan only when the measured peak asks for a robot speed this
             fraction or more away from the running plan's (a re-plan that changes nothing is a
             risk for nothing).
+        replan_forecast_min_change, replan_forecast_min_deg: While the throw's plan runs and
+            the peak is not yet measured, re-plan to a refined forecast when it asks for a
+            robot speed this fraction or more away from the running plan's, or a direction
+            this many degrees or more away from it (the angle between the two). The forecast's
+            refits move its speed by a few per cent (it is off by -8.7 +- 3.4 % before the
+            peak, ``docs/forecast.md``); smaller changes are left to the measured peak.
+        replan_min_interval_s: At least this long between two re-plan requests of one throw
+            [s]: with one request in flight at a time, the planner serves each within its
+            deadline before the next is asked for.
+        replan_max_per_throw: At most this many re-plans per throw; the last one is kept for
+            the measured peak (forecast re-plans use the others).
         replan_min_frames: Re-plan only when the re-plan would still have this many frames
             before the release (a re-plan close to the release must change the arm's motion
             faster, and is more often infeasible within the deadline).
@@ -113,9 +133,14 @@ class ClientConfig:
     manual_filter: OneEuroConfig | None = field(default_factory=OneEuroConfig)
     plan_attempts: int = 2
     stream_restart_frames: int = 24
+    late_join_ticks: int = 1
     blend: BlendConfig = field(default_factory=BlendConfig)
     replan: bool = True
     replan_min_change: float = 0.01
+    replan_forecast_min_change: float = 0.03
+    replan_forecast_min_deg: float = 2.0
+    replan_min_interval_s: float = 0.02
+    replan_max_per_throw: int = 3
     replan_min_frames: int = 5
     peak_meter: PeakMeterConfig = field(default_factory=PeakMeterConfig)
     mocap_timeout_s: float | None = 0.1
@@ -130,6 +155,11 @@ class ClientConfig:
                 raise ConfigError(f"{name}={value} must be in (0, {MAX_CLIENT_TIME_S:g}] s")
         if not (isinstance(self.plan_attempts, int) and self.plan_attempts >= 1):
             raise ConfigError(f"plan_attempts={self.plan_attempts} must be an int >= 1")
+        if self.late_join_ticks not in (0, 1) or isinstance(self.late_join_ticks, bool):
+            raise ConfigError(
+                f"late_join_ticks={self.late_join_ticks} must be 0 or 1: a plan joined two "
+                "frames late missed by 5.5 deg at the median (docs/handover.md)"
+            )
         if not (isinstance(self.stream_restart_frames, int) and self.stream_restart_frames >= 1):
             raise ConfigError(
                 f"stream_restart_frames={self.stream_restart_frames} must be an int >= 1"
@@ -154,6 +184,26 @@ class ClientConfig:
             )
         if not (math.isfinite(self.replan_min_change) and 0.0 <= self.replan_min_change < 1.0):
             raise ConfigError(f"replan_min_change={self.replan_min_change} must be in [0, 1)")
+        if not (
+            math.isfinite(self.replan_forecast_min_change)
+            and 0.0 < self.replan_forecast_min_change < 1.0
+        ):
+            raise ConfigError(
+                f"replan_forecast_min_change={self.replan_forecast_min_change} must be in (0, 1)"
+            )
+        if not (math.isfinite(self.replan_forecast_min_deg) and 0.0 < self.replan_forecast_min_deg):
+            raise ConfigError(
+                f"replan_forecast_min_deg={self.replan_forecast_min_deg} must be > 0 deg"
+            )
+        interval = self.replan_min_interval_s
+        if not (math.isfinite(interval) and 0.0 <= interval <= MAX_CLIENT_TIME_S):
+            raise ConfigError(
+                f"replan_min_interval_s={interval} must be in [0, {MAX_CLIENT_TIME_S:g}] s"
+            )
+        if not (isinstance(self.replan_max_per_throw, int) and self.replan_max_per_throw >= 1):
+            raise ConfigError(
+                f"replan_max_per_throw={self.replan_max_per_throw} must be an int >= 1"
+            )
         if not (isinstance(self.replan_min_frames, int) and self.replan_min_frames >= 1):
             raise ConfigError(f"replan_min_frames={self.replan_min_frames} must be an int >= 1")
         if abs(self.blend.period_s - self.period_s) > 1e-12:

@@ -15,8 +15,8 @@ and the arm's measured state (:class:`PlanLifecycle`):
 * when that plan fails, comes late or is rejected while the throw lasts, it is requested once
   more (``ClientConfig.plan_attempts``) from the arm's state then, with the detector's latest
   (refined) forecast;
-* the running plan's re-plan at the measured peak, and the switch to it, are the
-  :class:`~throwopt.teleop.replan.Replanner`'s.
+* the running plan's re-plans, as the forecast moves and at the measured peak, and the switch
+  to them, are the :class:`~throwopt.teleop.replan.Replanner`'s.
 
 While the mocap stream is lost no plan or re-plan is asked for, and a plan that falls due is
 dropped.
@@ -163,11 +163,13 @@ class PlanLifecycle:
                 self._throw_forecast = None
             elif isinstance(event, ForecastUpdated) and self._throw_forecast is not None:
                 self._throw_forecast = event.forecast
+                self.replanner.note_forecast(event.forecast)
 
     def forget_throw(self) -> None:
         """Drop the throw under way: its forecast and its remaining plan attempts."""
         self._throw_forecast = None
         self._attempts_left = 0
+        self.replanner.drop_peak()
 
     def cancel(self) -> None:
         """No longer want the plan or re-plan in flight, if any."""
@@ -181,6 +183,8 @@ class PlanLifecycle:
         in_flight = self._in_flight
         if in_flight is None or not in_flight.is_due(now_s):
             return _NOTHING_DUE
+        if not is_mocap_lost and in_flight.is_waiting(now_s):
+            return _NOTHING_DUE  # not back yet: a later tick may still take it, joining late
         self._in_flight = None
         if in_flight.continues is not None:
             outcome, message = self.replanner.take_due(now_s, in_flight)
@@ -207,9 +211,23 @@ class PlanLifecycle:
             message = f"arrived while the blender is {self.blender.phase.value}; dropped"
             logger.warning("plan %s", message)
             return DueOutcome(PlanOutcome.REJECTED, check, message)
-        self.blender.engage(plan, start_s=now_s)
+        # a plan taken after its due tick joins at its frame for this tick: its frames keep
+        # their clock, so the release keeps its instant
+        late_frames = max(0, round((now_s - in_flight.due_s) / self.config.period_s))
+        frames = plan.frames
+        if late_frames and (frames is None or late_frames >= frames.release_index):
+            self.counters.plans_rejected += 1
+            message = f"arrived {late_frames} tick(s) after its start, at or past its release"
+            logger.warning("plan %s; staying manual", message)
+            return DueOutcome(PlanOutcome.REJECTED, check, message)
+        self.blender.engage(plan, start_s=in_flight.due_s if late_frames else now_s)
         self.accepted_plans.append(plan)
         self.counters.plans_accepted += 1
+        if late_frames:
+            logger.info("plan joins %d frame(s) late, at its frame %d", late_frames, late_frames)
+            return DueOutcome(
+                PlanOutcome.ACCEPTED, check, f"joined {late_frames} frame(s) late; {plan.message}"
+            )
         return DueOutcome(PlanOutcome.ACCEPTED, check, plan.message)
 
     def react(
@@ -233,7 +251,7 @@ class PlanLifecycle:
             elif isinstance(event, PeakMeasured):
                 self.replanner.note_peak(event)
         replan = None
-        if self.replanner.has_peak and not is_mocap_lost:
+        if self.replanner.has_news and not is_mocap_lost:
             # at once, or once the throw's plan runs (the peak may come before it is due);
             # while mocap is lost the peak is kept until frames come back
             replan, in_flight = self.replanner.maybe_replan(
@@ -306,10 +324,12 @@ class PlanLifecycle:
         )
         q_start = np.clip(q_start, self.model.min_q_rad, self.model.max_q_rad)
         dq_start = np.clip(dq_start, -self.model.max_dq_rad_s, self.model.max_dq_rad_s)
-        # due at now_s + horizon_s, at least deadline_s from now: the planner gets deadline_s
-        # to solve, and its reply is awaited until the plan is due
-        until_due_s = now_s + horizon_s - self.clock.now_s()
-        budget_s = min(cfg.deadline_s, until_due_s)
+        # due at now_s + horizon_s, at least deadline_s from now, and it may still be taken
+        # late_join_ticks after that: the planner gets deadline_s and that window to solve,
+        # and its reply is awaited until then (back by the due tick, it starts at frame 0)
+        join_s = cfg.late_join_ticks * cfg.period_s
+        wait_s = now_s + horizon_s - self.clock.now_s() + join_s
+        budget_s = min(cfg.deadline_s + join_s, wait_s)
         request = PlanRequest(
             azimuth_deg=float(forecast.azimuth_deg),
             elevation_deg=float(forecast.elevation_deg),
@@ -323,12 +343,16 @@ class PlanLifecycle:
             raise ConfigError("assist mode needs a planner port")
         self.counters.plans_requested += 1
         try:
-            pending = self.planner.submit(request, now_s=now_s, deadline_s=until_due_s)
+            pending = self.planner.submit(request, now_s=now_s, deadline_s=wait_s)
         except ThrowoptError as exc:
             self.counters.plans_failed += 1
             logger.warning("plan request failed: %s; staying manual", exc)
         else:
-            self._in_flight = PlanInFlight(pending, request, now_s + horizon_s)
+            due_s = now_s + horizon_s
+            join_until_s = (
+                due_s + cfg.late_join_ticks * cfg.period_s if cfg.late_join_ticks else None
+            )
+            self._in_flight = PlanInFlight(pending, request, due_s, join_until_s=join_until_s)
         return request
 
     def _intent_and_request(

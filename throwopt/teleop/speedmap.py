@@ -12,6 +12,8 @@ modes, then limits it to what the envelope says is reachable in that direction:
     The operator's usual range ``[human_min_mps, human_max_mps]`` is stretched onto
     ``[enhanced_min_share, 1] * reachable``: the operator's fastest throws use the arm's full
     reach in that direction, the slowest still a useful share of it. Linear in hand speed.
+    :meth:`SpeedMapping.for_profile` takes that range from an operator's profile: their slowest
+    practice throw asks for ``enhanced_min_share`` of the reach, their fastest for all of it.
 
 Then the **clip** against a ceiling (the envelope is injected: a callable or
 :func:`throwopt.planner.reach.envelope_from_table`). With ``clip="soft"`` (the default) speeds
@@ -31,6 +33,7 @@ gives up the last 10-20 % of speed in the arm's strong directions for that.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -38,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from throwopt.errors import ConfigError, RequestError
+from throwopt.operator.profile import OperatorProfile
 from throwopt.planner.reach import ReachableSpeed
 
 logger = logging.getLogger(__name__)
@@ -108,6 +112,18 @@ class SpeedMapping:
                 raise ConfigError(f"{name}={value} must be in ({low}, {high}]")
         if self.knee >= 1.0:
             raise ConfigError(f"knee={self.knee} must be < 1")
+
+    def for_profile(self, profile: OperatorProfile, *, min_span_mps: float = 1.0) -> SpeedMapping:
+        """This mapping with the enhanced mode's range set to the operator's: from their
+        slowest to their fastest practice throw's peak hand speed [m/s]. A range narrower than
+        ``min_span_mps`` [m/s] (throws all alike) is widened about its centre to that, so that
+        a slightly faster or slower throw does not jump across the whole reach."""
+        low, high = profile.min_hand_speed_mps, profile.max_hand_speed_mps
+        if high - low < min_span_mps:
+            centre = 0.5 * (low + high)
+            low, high = centre - 0.5 * min_span_mps, centre + 0.5 * min_span_mps
+        low = max(low, 1e-3)
+        return dataclasses.replace(self, human_min_mps=low, human_max_mps=high)
 
 
 class SpeedMap:
