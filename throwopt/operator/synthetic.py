@@ -84,12 +84,18 @@ def _quats(rotations: np.ndarray) -> np.ndarray:
     return quats(rotations)
 
 
-def random_operator(rng: np.random.Generator) -> OperatorSpec:
-    """An operator drawn at random: arm lengths, frame rate, noise, dropouts, jitter."""
+def random_operator(
+    rng: np.random.Generator,
+    *,
+    upper_arm_m: tuple[float, float] = (0.26, 0.36),
+    forearm_m: tuple[float, float] = (0.23, 0.31),
+) -> OperatorSpec:
+    """An operator drawn at random: arm lengths (uniform in the ranges given [m]), frame rate,
+    noise, dropouts, jitter."""
     rate = float(rng.choice([120.0, 240.0, 360.0]))
     return OperatorSpec(
-        upper_arm_m=float(rng.uniform(0.26, 0.36)),
-        forearm_m=float(rng.uniform(0.23, 0.31)),
+        upper_arm_m=float(rng.uniform(*upper_arm_m)),
+        forearm_m=float(rng.uniform(*forearm_m)),
         rate_hz=rate,
         noise_m=float(rng.uniform(0.0, 0.002)),
         noise_deg=float(rng.uniform(0.0, 1.0)),

@@ -44,7 +44,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from throwopt.operator.synthetic import OperatorSpec, SyntheticRecording, ThrowSpec
+from throwopt.operator.synthetic import (
+    OperatorSpec,
+    SyntheticRecording,
+    ThrowSpec,
+    random_operator,
+)
 from throwopt.operator.synthetic_non_throws import synthesize_non_throw
 from throwopt.operator.synthetic_specs import ALL_NON_THROW_KINDS
 from throwopt.operator.synthetic_throw import synthesize_throw
@@ -106,17 +111,7 @@ def _vector(rng: np.random.Generator, low: float, high: float) -> tuple[float, f
 
 
 def _body(rng: np.random.Generator) -> OperatorSpec:
-    rate = float(rng.choice([120.0, 240.0, 360.0]))
-    return OperatorSpec(
-        upper_arm_m=float(rng.uniform(0.24, 0.36)),
-        forearm_m=float(rng.uniform(0.22, 0.32)),
-        rate_hz=rate,
-        noise_m=float(rng.uniform(0.0, 0.002)),
-        noise_deg=float(rng.uniform(0.0, 1.0)),
-        dropout_probability=float(rng.uniform(0.0, 0.05)),
-        burst_s=float(rng.choice([0.0, 0.0, 0.03])),
-        jitter_s=float(rng.uniform(0.0, 0.3)) / rate,
-    )
+    return random_operator(rng, upper_arm_m=(0.24, 0.36), forearm_m=(0.22, 0.32))
 
 
 def _style(family: str, rng: np.random.Generator) -> dict[str, float | str]:
