@@ -64,7 +64,8 @@ def print_report(payload: dict[str, Any], config: DetectorConfig, seed: int) -> 
         real = figures["real_throwaligned"]
         print(
             f"{method} forecast: forecast frames p50 {oc['forecast_frame_p50_us']:.0f} us, p99 "
-            f"{oc['p99_us']:.1f} us; synthetic pass {100 * osyn['pass_rate_issue']:.0f} % (lead "
+            f"{oc['forecast_frame_p99_us']:.0f} us (all frames p99 {oc['p99_us']:.1f} us); "
+            f"synthetic pass {100 * osyn['pass_rate_issue']:.0f} % (lead "
             f">= 30 ms: {100 * osyn['pass_rate']:.0f} %), |speed error| median "
             f"{100 * osyn['speed_error']['min_jerk'].get('median_abs', math.nan):.0f} %"
             + ("" if real["skipped"] else f"; real {real['n_passed']}/{real['n']}")
