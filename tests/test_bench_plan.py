@@ -32,4 +32,24 @@ def test_bench_plan_reports_each_kind_of_start_and_thread_time(tmp_path, capsys)
         # one thread's CPU time never exceeds the wall time it ran in
         assert 0.0 < thread["p50"] and thread["max"] <= wall["max"] + 0.1, (thread, wall)
     assert result["blas_threads"] == 1
+    # the plans no machine stall touched: a subset of each share, their figures among its own
+    stalls = result["stalls"]
+    assert stalls is not None and result["n_untouched"] == 4 - stalls["touched"]
+    for figures in (result, *result["by_start"].values()):
+        assert 0 <= figures["n_untouched"] <= figures["n"]
+        if figures["n_untouched"]:
+            kept, every = figures["solve_time_untouched_ms"], figures["solve_time_ms"]
+            assert every["p50"] is not None and kept["max"] <= every["max"]
+    assert sum(v["n_untouched"] for v in result["by_start"].values()) == result["n_untouched"]
     assert "mid-throw share (2)" in capsys.readouterr().out
+
+
+def test_bench_plan_without_the_stall_probe(tmp_path) -> None:
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    out = tmp_path / "bench.json"
+    args = ["--n", "2", "--toppra", "0", "--no-stall-probe", "--json", str(out)]
+    assert run(parser.parse_args(args)) == 0
+    result = json.loads(out.read_text())
+    assert result["stalls"] is None and result["n_untouched"] is None
+    assert result["by_start"]["moving"]["solve_time_untouched_ms"] is None

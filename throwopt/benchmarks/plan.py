@@ -1,8 +1,11 @@
 """Planner latency: N random intents across the envelope, from rest and from moving starts.
 
-Writes ``n``, ``ok``, ``statuses``, ``solvers``, ``solve_time_ms`` {p50, p90, p99, max} and
-``solve_thread_ms`` (the solving thread's CPU time, which the machine's stalls do not inflate),
-each also ``by_start`` (``rest`` and ``moving``, the mid-throw share) (direct), or, with ``--via zenoh --connect ENDPOINT``, ``roundtrip_ms`` through the planner
+Writes ``n``, ``ok``, ``statuses``, ``solvers``, ``solve_time_ms`` {p50, p90, p99, max},
+``solve_time_untouched_ms`` (the plans no machine stall touched, seen by the probe process of
+:mod:`throwopt.benchmarks.stalls`, with ``n_untouched`` and ``stalls``; ``None`` with
+``--no-stall-probe``) and ``solve_thread_ms`` (the solving thread's CPU time, which the machine's
+stalls do not inflate), each also ``by_start`` (``rest`` and ``moving``, the mid-throw share)
+(direct), or, with ``--via zenoh --connect ENDPOINT``, ``roundtrip_ms`` through the planner
 service. Intents are drawn with a seeded RNG inside the envelope (azimuth +-45 deg, elevation
 -5..30 deg, 50-90 % of the reachable speed), half from the ready pose at rest and half from a
 moving start near it (+-0.1 rad, +-1 rad/s), none of them seen before by the process (the
@@ -20,13 +23,16 @@ from __future__ import annotations
 
 import argparse
 import logging
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from throwopt.benchmarks.plan_requests import random_requests, start_kind
+from throwopt.benchmarks.stalls import StallProbe, stall_summary, touched
+from throwopt.errors import ConfigError
 from throwopt.jsonio import write_json
-from throwopt.options import non_negative_int, positive_int
+from throwopt.options import non_negative_float, non_negative_int, positive_int
 from throwopt.planner.request import timeout_ms_option
 
 #: Where ``--via zenoh`` looks for the planner service without ``--connect``.
@@ -64,10 +70,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-stall-probe",
         dest="stall_probe",
         action="store_false",
-        help="--via zenoh: no probe process measuring the machine's stalls beside the queries",
+        help="no probe process measuring the machine's stalls beside the plans (or queries)",
+    )
+    parser.add_argument(
+        "--idle-s",
+        type=non_negative_float,
+        default=0.0,
+        help="--via zenoh: then 5 queries, each after this long without one [s] (default 0: none)",
+    )
+    parser.add_argument(
+        "--realtime",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="--via zenoh: the querier at the teleop program's SCHED_FIFO priority, as "
+        "`throwopt teleop --realtime` (default auto: if the OS allows)",
     )
     parser.add_argument(
         "--toppra", type=int, default=3, help="plans from rest compared with TOPP-RA (0: none)"
+    )
+    parser.add_argument(
+        "--starts",
+        choices=("benchmark", "families"),
+        default="benchmark",
+        help="the requests: the benchmark's seeded intents (half from rest, half near it), or "
+        "the starts detection made for the generator's operator families "
+        "(throwopt/data/family_starts.json; direct only; at most --n of them)",
+    )
+    parser.add_argument(
+        "--write-family-starts",
+        default=None,
+        metavar="PATH",
+        help="collect a new set of family starts (the operators of --seed, several minutes; the "
+        "shipped set: --seed 8000) into PATH",
     )
 
 
@@ -84,18 +118,40 @@ def _stats(values: list[float]) -> dict[str, Any]:
     }
 
 
+def _untouched(picked: Sequence[int], times: list[float], hit: list[bool] | None) -> dict:
+    """``n_untouched`` and ``solve_time_untouched_ms`` of the plans in ``picked`` that no
+    machine stall touched (both ``None`` without the stall probe)."""
+    if hit is None:
+        return {"n_untouched": None, "solve_time_untouched_ms": None}
+    kept = [times[i] for i in picked if not hit[i]]
+    return {"n_untouched": len(kept), "solve_time_untouched_ms": _stats(kept)}
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.write_family_starts is not None:
+        from throwopt.benchmarks.family_starts import collect_requests, write_requests
+
+        collected = collect_requests(args.seed)
+        write_requests(args.write_family_starts, collected, seed=args.seed)
+        print(f"{len(collected)} family starts (seed {args.seed}): {args.write_family_starts}")
+        return 0
+    if args.starts == "families" and args.via != "direct":
+        raise ConfigError("--starts families: with --via direct only")
     if args.via == "zenoh":
         from throwopt.benchmarks.plan_zenoh import run_zenoh_bench
 
+        config = getattr(args, "config", None)  # throwopt.cli.bench's --config
         result = run_zenoh_bench(
-            args.connect or [DEFAULT_CONNECT],
+            args.connect or ([] if config else [DEFAULT_CONNECT]),
             args.n,
             args.seed,
             args.json,
             timeout_s=args.timeout_ms / 1e3,
+            config_path=config,
             target=args.target,
             stall_probe=args.stall_probe,
+            idle_s=args.idle_s,
+            realtime=args.realtime,
         )
         print(
             f"zenoh: {result['ok']}/{result['n']} ok, roundtrip_ms {_rounded(result['roundtrip_ms'])}"
@@ -127,15 +183,33 @@ def run(args: argparse.Namespace) -> int:
     planner = default_planner()
     planner.warm_up()
     startup_s = time.perf_counter() - started
-    requests = random_requests(args.n, args.seed, planner.max_speed_mps)
+    if args.starts == "families":
+        from throwopt.benchmarks.family_starts import family_requests
+
+        requests = family_requests()[: args.n]
+    else:
+        requests = random_requests(args.n, args.seed, planner.max_speed_mps)
     times, thread_ms, statuses, solvers, iterations = [], [], [], [], []
     speed_err: list[float] = []
     angle_err: list[float] = []
     plans = []
-    for request in requests:
-        thread_started = time.thread_time()
-        plan = planner.solve(request)
-        thread_ms.append((time.thread_time() - thread_started) * 1e3)
+    intervals: list[tuple[float, float]] = []
+    probe = StallProbe() if args.stall_probe else None
+    if probe is not None:
+        probe.start()
+    try:
+        for request in requests:
+            solve_started = time.monotonic()
+            thread_started = time.thread_time()
+            plans.append(planner.solve(request))
+            thread_ms.append((time.thread_time() - thread_started) * 1e3)
+            intervals.append((solve_started, time.monotonic()))
+    finally:
+        if probe is not None:
+            probe.stop()
+    # the plans no machine stall touched (None without the probe)
+    hit = None if probe is None else touched(intervals, probe.stalls)
+    for request, plan in zip(requests, plans, strict=True):
         times.append(plan.solve_time_ms)
         statuses.append(plan.status.value)
         solvers.append(plan.solver)
@@ -146,21 +220,27 @@ def run(args: argparse.Namespace) -> int:
             speed_err.append(float(abs(np.linalg.norm(v) / np.linalg.norm(target) - 1.0) * 100))
             cos = float(v @ target / (np.linalg.norm(v) * np.linalg.norm(target)))
             angle_err.append(float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))))
-        plans.append(plan)
     counts = {s: statuses.count(s) for s in sorted(set(statuses))}
     result = {
         "via": "direct",
+        "starts": args.starts,
         "n": len(requests),
         "ok": sum(s in ("ok", "ok_fallback") for s in statuses),
         "statuses": counts,
         "solvers": {s: solvers.count(s) for s in sorted(set(solvers))},
         "solve_time_ms": _stats(times),
         "solve_thread_ms": _stats(thread_ms),
+        **_untouched(range(len(requests)), times, hit),
+        "stalls": None
+        if probe is None or hit is None
+        else stall_summary(probe.stalls, probe.stopped_s - probe.started_s)
+        | {"threshold_ms": 1e3 * probe.threshold_s, "touched": sum(hit)},
         "by_start": {
             kind: {
                 "n": len(picked),
                 "solve_time_ms": _stats([times[i] for i in picked]),
                 "solve_thread_ms": _stats([thread_ms[i] for i in picked]),
+                **_untouched(picked, times, hit),
             }
             for kind in ("rest", "moving")
             for picked in [[i for i, r in enumerate(requests) if start_kind(r) == kind]]
@@ -191,7 +271,21 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"  mid-throw share ({moving['n']}): solve_time_ms {_rounded(moving['solve_time_ms'])}, "
         f"thread CPU {_rounded(moving['solve_thread_ms'])}"
+        + (
+            ""
+            if moving["n_untouched"] is None
+            else f", untouched by stalls ({moving['n_untouched']}): "
+            f"{_rounded(moving['solve_time_untouched_ms'])}"
+        )
     )
+    if result["stalls"] is not None:
+        stalls = result["stalls"]
+        print(
+            f"machine stalls: {stalls['count']} (max {stalls['max_ms']:.1f} ms, "
+            f"{100 * stalls['share']:.1f} % of the run) touched {stalls['touched']} plans; "
+            f"the other {result['n_untouched']}: solve_time_ms "
+            f"{_rounded(result['solve_time_untouched_ms'])}"
+        )
     write_json(args.json, result)
     return 0
 
@@ -202,7 +296,6 @@ def _toppra_comparison(planner: Any, requests: list, plans: list, count: int) ->
     are not lost to it)."""
     import time
 
-    from throwopt.errors import ConfigError
     from throwopt.experiment.tuning import require_toppra, retime_throw
 
     if count == 0:

@@ -48,7 +48,14 @@ from throwopt.robot.config import GRAVITY_MPS2
 from throwopt.robot.model import RobotModel
 from throwopt.robot.symbolic import SymbolicModel
 
-__all__ = ["CondensedProblem", "hat_basis", "point_function", "rnea_pair_function"]
+__all__ = [
+    "CondensedProblem",
+    "hat_basis",
+    "point_function",
+    "point_value_function",
+    "rnea_pair_function",
+    "rnea_split_functions",
+]
 
 
 def point_function(model: RobotModel, name: str = "throwopt_point") -> ca.Function:
@@ -67,6 +74,25 @@ def point_function(model: RobotModel, name: str = "throwopt_point") -> ca.Functi
     y = ca.vertcat(loaded.rnea(q, dq, ddq), free.rnea(q, dq, ddq), v, n, acc)
     return ca.Function(
         name, [z], [ca.densify(y), ca.densify(ca.jacobian(y, z))], ["z"], ["y", "dy_dz"]
+    )
+
+
+def point_value_function(point: ca.Function, name: str = "throwopt_point_value") -> ca.Function:
+    """``f(z) -> y``: the outputs of ``point`` (:func:`point_function`, an SX function) without
+    their Jacobian (the evaluations of a line search need no Jacobian)."""
+    z = ca.SX.sym("z", point.size1_in(0))
+    return ca.Function(name, [z], [point(z)[0]], ["z"], ["y"])
+
+
+def rnea_split_functions(pair: ca.Function) -> tuple[ca.Function, ca.Function]:
+    """``z -> tau with the ball`` and ``z -> tau without``: the halves of ``pair``
+    (:func:`rnea_pair_function`, an SX function), each computing only its own RNEA."""
+    z = ca.SX.sym("z", pair.size1_in(0))
+    nq = pair.size1_in(0) // 3
+    tau = pair(z)
+    return (
+        ca.Function(f"{pair.name()}_loaded", [z], [tau[:nq]], ["z"], ["tau"]),
+        ca.Function(f"{pair.name()}_free", [z], [tau[nq:]], ["z"], ["tau"]),
     )
 
 
@@ -142,6 +168,7 @@ class CondensedProblem:
         brake_knot_frames: int,
         start_knot_frames: int,
         compiled_kernel: bool = True,
+        point_value: CompiledFunction | None = None,
     ):
         self.model = model
         self.settings = settings
@@ -150,7 +177,11 @@ class CondensedProblem:
         h = self.h = settings.period_s
         if not (1 <= R < N):
             raise ValueError(f"n_throw={R} must be in [1, {N - 1}]")
-        point = point or compile_function(point_function(model))
+        if point is None:
+            symbolic = point_function(model)
+            point = compile_function(symbolic)
+            if point_value is None and compiled_kernel and point.compiled:
+                point_value = compile_function(point_value_function(symbolic))
         self.compiled = point.compiled
         self._point = BufferedFunction(point.function.map(3 * N))
         P = 3 * N
@@ -214,16 +245,23 @@ class CondensedProblem:
         self._lo, self._hi = self._bounds()
         self._s2 = self.point_offset * self.point_offset / 2
         self._frame: tuple[bytes, np.ndarray] | None = None
-        self._kernel = self._problem_kernel(point) if compiled_kernel else None
+        self._kernel = self._problem_kernel(point, point_value) if compiled_kernel else None
 
-    def _problem_kernel(self, point: CompiledFunction) -> ProblemKernel | None:
+    def _problem_kernel(
+        self, point: CompiledFunction, point_value: CompiledFunction | None
+    ) -> ProblemKernel | None:
         """The compiled evaluation and chain rule for this discretisation (``None`` without a
-        compiler, or when the point function runs in CasADi's VM: the numpy code then runs)."""
+        compiler, or when the point function runs in CasADi's VM: the numpy code then runs).
+        With ``point_value`` (:func:`point_value_function`, compiled) an evaluation without
+        Jacobians skips them."""
         dll = load_problem_kernel()
         if dll is None or not point.compiled or point.library is None:
             return None
+        value = None
+        if point_value is not None and point_value.compiled and point_value.library is not None:
+            value = (point_value.library, point_value.function.name())
         return ProblemKernel(
-            dll, self, point.library, point.function.name(), point.function.size1_out(0)
+            dll, self, point.library, point.function.name(), point.function.size1_out(0), value
         )
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -356,7 +394,7 @@ class CondensedProblem:
         if kernel is None:
             raise RuntimeError("no compiled kernel: evaluate() runs the numpy code")
         frame = self._release_frame(v_target)
-        X, c, r, y, jac_raw = kernel.evaluate(a, x0, v_target, frame)
+        X, c, r, y, jac_raw = kernel.evaluate(a, x0, v_target, frame, jacobians=jacobians)
         out = {
             "X": X,
             "c": c,
@@ -365,6 +403,8 @@ class CondensedProblem:
             "r": r,
             "cost": float(r @ r),
             "_point": (jac_raw, None, None, frame, y),
+            # without the point Jacobians (skipped): what add_jacobians evaluates them at
+            "_at": (a, x0, v_target),
         }
         if jacobians:
             self.add_jacobians(out)
@@ -379,6 +419,11 @@ class CondensedProblem:
             self._work.charge(self._work.costs.jacobians_s)
         jac_raw, acc_rel, normal, frame, y = out["_point"]
         if self._kernel is not None:
+            if jac_raw is None:
+                # evaluated without them (a line search's trial): the point function once more
+                a_at, x0_at, v_at = out["_at"]
+                _, _, _, y, jac_raw = self._kernel.evaluate(a_at, x0_at, v_at, frame)
+                out["_point"] = (jac_raw, None, None, frame, y)
             C = self._new_jacobian()
             Jr = np.empty((self._n_tau_residuals + self._Jr_vel.shape[0], self.n_unknowns))
             self._kernel.jacobian(y, jac_raw, frame, C, Jr[: self._n_tau_residuals])

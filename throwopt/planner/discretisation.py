@@ -34,13 +34,14 @@ class Discretisation:
         functions: dict,
         point: CompiledFunction,
         config: PlannerConfig,
+        point_value: CompiledFunction | None = None,
     ):
         self.model = model
         self.settings = settings
         self._functions = functions
         self._max_iterations = config.max_iterations
         with BUILD_LOCK:
-            self.sqp = CondensedThrow(model, settings, point, config.sqp)
+            self.sqp = CondensedThrow(model, settings, point, config.sqp, point_value)
         self._ocp: ThrowOcp | None = None
         self._fast: ca.Function | None = None
         self._fallback: ca.Function | None = None

@@ -6,7 +6,7 @@ import dataclasses
 import logging
 
 from throwopt.planner.config import PlannerConfig
-from throwopt.planner.envelope import load_default_envelope, urdf_digest
+from throwopt.planner.envelope import load_default_envelope, model_digest
 from throwopt.planner.solver import Planner
 from throwopt.planner.warmstart import (
     DEFAULT_MOVING_WARMSTART_PATH,
@@ -32,21 +32,21 @@ def default_warmstart_settings(config: PlannerConfig, agility: float = 0.5) -> s
 
 def default_planner(model: RobotModel | None = None, **config: object) -> Planner:
     """A :class:`Planner` on ``model`` (default: the agile arm) using the tables shipped for that
-    URDF, if any: the envelope (to refuse requests beyond reach) and the warm starts (for the
-    fast path). Keyword arguments override :class:`PlannerConfig` fields."""
+    URDF and the model's limits, if any: the envelope (to refuse requests beyond reach) and the
+    warm starts (for the fast path). Keyword arguments override :class:`PlannerConfig` fields
+    (``envelope=None``: no envelope)."""
     model = model or load_model()
-    envelope = load_default_envelope(model.urdf_path)
-    settings = PlannerConfig(envelope=envelope.as_table() if envelope else None, **config)  # type: ignore[arg-type]
+    envelope = load_default_envelope(model.urdf_path, model=model)
+    shipped = {"envelope": envelope.as_table() if envelope else None}
+    settings = PlannerConfig(**{**shipped, **config})  # type: ignore[arg-type]
     if settings.warmstart is None and settings.use_sqp:
-        table = load_default_warmstart(
-            urdf_digest(model.urdf_path), default_warmstart_settings(settings)
-        )
+        table = load_default_warmstart(model_digest(model), default_warmstart_settings(settings))
         if table is None:
             logger.warning("no warm-start table for this arm: the first plans take the slow path")
         settings = dataclasses.replace(settings, warmstart=table)
     if settings.warmstart_moving is None and settings.use_sqp:
         moving = load_default_warmstart(
-            urdf_digest(model.urdf_path),
+            model_digest(model),
             settings_digest(
                 dataclasses.replace(
                     settings.settings, n_throw=settings.n_throw_moving, n_brake=settings.n_brake

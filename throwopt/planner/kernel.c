@@ -34,6 +34,7 @@ typedef struct {
     point_fn point;
     long long *iw;
     double *w;
+    point_fn point_value;    /* the point function's outputs alone (no Jacobian), or NULL */
 } jac_setup;
 
 /* row[b nq + j] = sum_m jz[m nq + j] G[p, m, b] * factor */
@@ -119,8 +120,9 @@ int throwopt_jacobian(const jac_setup *s, const double *y, const double *jac, co
     return 0;
 }
 
-/* X (N + 1, 2 nq), c (rows), r (N nq + (N + 1) nq), y (P, ny), jac (as above); returns the
- * point function's status (0: fine) */
+/* X (N + 1, 2 nq), c (rows), r (N nq + (N + 1) nq), y (P, ny), jac (as above; NULL: only the
+ * outputs, by point_value); returns the point function's status (0: fine, -1: jac NULL without
+ * point_value) */
 int throwopt_evaluate(const jac_setup *s, const double *a, const double *x0,
                       const double *v_target, const double *frame, double *X, double *c,
                       double *r, double *y, double *jac, double *z)
@@ -148,8 +150,16 @@ int throwopt_evaluate(const jac_setup *s, const double *a, const double *x0,
             z[2 * nq + j] = ak[j];
         }
         const double *arg[1] = {z};
-        double *res[2] = {y + (long)p * ny, jac + (long)p * w * ny};
-        int status = s->point(arg, res, s->iw, s->w, 0);
+        int status;
+        if (jac) {
+            double *res[2] = {y + (long)p * ny, jac + (long)p * w * ny};
+            status = s->point(arg, res, s->iw, s->w, 0);
+        } else if (s->point_value) {
+            double *res[1] = {y + (long)p * ny};
+            status = s->point_value(arg, res, s->iw, s->w, 0);
+        } else {
+            return -1;
+        }
         if (status) return status;
     }
     long i = 0;
@@ -191,5 +201,57 @@ int throwopt_evaluate(const jac_setup *s, const double *a, const double *x0,
     }
     for (int k = 0; k <= N; ++k)
         for (int j = 0; j < nq; ++j) r[m++] = X[k * n2 + nq + j] * s->vel_scale[k * nq + j];
+    return 0;
+}
+
+/* The 1 ms samples of a plan and the frames' points (throwopt/planner/samples.py's PlanSampler):
+ * the state at each evaluated instant of the frames' exact quadratics, and its torque by the
+ * generated RNEA of the model with the ball (loaded) or without it. */
+typedef struct {
+    int n, nq, N;           /* evaluated instants, joints, frames */
+    const int *frame_of;    /* n: the frame whose start state it starts from (N: at rest at the end) */
+    const double *offset;   /* n: its instant inside that frame [s] */
+    const int *loaded;      /* n: with the ball (1) or without (0) */
+    point_fn rnea_loaded, rnea_free;
+    long long *iw;
+    double *w;
+} sample_setup;
+
+/* X (N + 1, 2 nq), A (N, nq); q, dq, ddq, tau (n, nq) row-major; returns the RNEA's status */
+int throwopt_samples(const sample_setup *s, const double *X, const double *A, double *q,
+                     double *dq, double *ddq, double *tau)
+{
+    const int nq = s->nq, n2 = 2 * s->nq;
+    for (int i = 0; i < s->n; ++i) {
+        const int k = s->frame_of[i];
+        double *qi = q + (long)i * nq, *dqi = dq + (long)i * nq, *ai = ddq + (long)i * nq;
+        if (k >= s->N) {
+            const double *xk = X + (long)s->N * n2;
+            for (int j = 0; j < nq; ++j) {
+                qi[j] = xk[j];
+                dqi[j] = 0.0;
+                ai[j] = 0.0;
+            }
+        } else {
+            const double t = s->offset[i];
+            const double *xk = X + (long)k * n2, *ak = A + (long)k * nq;
+            for (int j = 0; j < nq; ++j) {
+                qi[j] = xk[j] + t * xk[nq + j] + 0.5 * t * t * ak[j];
+                dqi[j] = xk[nq + j] + t * ak[j];
+                ai[j] = ak[j];
+            }
+        }
+        double z[3 * 16];
+        if (nq > 16) return -1;
+        for (int j = 0; j < nq; ++j) {
+            z[j] = qi[j];
+            z[nq + j] = dqi[j];
+            z[2 * nq + j] = ai[j];
+        }
+        const double *arg[1] = {z};
+        double *res[1] = {tau + (long)i * nq};
+        int status = (s->loaded[i] ? s->rnea_loaded : s->rnea_free)(arg, res, s->iw, s->w, 0);
+        if (status) return status;
+    }
     return 0;
 }

@@ -2,18 +2,23 @@
 :meth:`~throwopt.planner.condensed.CondensedProblem.evaluate` and the chain rule of
 :meth:`~throwopt.planner.condensed.CondensedProblem.add_jacobians`, as plain loops.
 
-``kernel.c`` (package data beside this module) holds two entry points. ``throwopt_evaluate``
+``kernel.c`` (package data beside this module) holds three entry points. ``throwopt_evaluate``
 rolls the frame accelerations out, forms the state at every point, calls the CasADi-generated
 point function (:func:`~throwopt.planner.condensed.point_function`, compiled by
 :mod:`throwopt.compiled`) once per point through its function pointer, and writes every
-constraint row and cost residual. ``throwopt_jacobian`` chains the point function's Jacobians
-(wrt ``z = (q, dq, ddq)``) to the reduced unknowns, skipping the zeros of ``d z / d theta`` (a
-hat of the basis touches a few frames). Measured on the 2-core VM for the 45-frame problem: an
+constraint row and cost residual; without Jacobians it calls the point function's outputs alone
+(:func:`~throwopt.planner.condensed.point_value_function`, 0.05 ms for the 147 points against
+0.2 ms). ``throwopt_jacobian`` chains the point function's Jacobians (wrt ``z = (q, dq, ddq)``)
+to the reduced unknowns, skipping the zeros of ``d z / d theta`` (a hat of the basis touches a
+few frames). ``throwopt_samples`` forms a plan's states at its 1 ms samples and the frames'
+points and their torques by the generated RNEA with or without the ball
+(:func:`~throwopt.planner.condensed.rnea_split_functions`, :class:`SampleKernel`), for the
+planner's sample check (:mod:`throwopt.planner.samples`). Measured on the 2-core VM for the 45-frame problem: an
 evaluation 0.18-0.21 ms against numpy's 0.38, with its Jacobian 0.30 ms against 0.77-0.95 ms.
 
 The loops compute the same rows in the same layout as the numpy code, summed in another order,
 so the results agree to rounding (``tests/test_planner_kernel.py``). The numpy code stays the
-reference: it runs with ``SqpOptions(compiled_jacobian=False)``, without a compiler, and when
+reference: it runs with ``SqpOptions(compiled_kernel=False)``, without a compiler, and when
 the point function runs in CasADi's virtual machine.
 
 **Building.** As :mod:`throwopt.operator.forecast.kernel`: compiled with ``gcc -O2`` on first
@@ -38,7 +43,7 @@ from throwopt.robot.config import GRAVITY_MPS2
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["ProblemKernel", "load_problem_kernel"]
+__all__ = ["ProblemKernel", "SampleKernel", "load_problem_kernel"]
 
 _SOURCE_PATH = Path(__file__).with_name("kernel.c")
 _FLAGS = ("-O2", "-fPIC", "-shared")
@@ -72,7 +77,25 @@ class _Setup(ctypes.Structure):
         ("point", ctypes.c_void_p),
         ("iw", ctypes.c_void_p),
         ("w", ctypes.c_void_p),
+        ("point_value", ctypes.c_void_p),
     ]
+
+
+def _load_point(library: Path, name: str) -> tuple[ctypes.CDLL, int, tuple[int, int]]:
+    """A generated function's library, its entry point's address and its work sizes
+    ``(iw, w)``."""
+    point_dll = ctypes.CDLL(str(library))
+    work = getattr(point_dll, f"{name}_work")
+    sizes = [ctypes.c_longlong() for _ in range(4)]
+    work.restype = ctypes.c_int
+    if work(*[ctypes.byref(v) for v in sizes]) != 0:
+        raise RuntimeError(f"{name}_work failed")
+    if getattr(point_dll, f"{name}_casadi_int_size")() != ctypes.sizeof(ctypes.c_longlong):
+        raise RuntimeError(f"{name} was generated with another casadi_int size")
+    address = ctypes.cast(getattr(point_dll, name), ctypes.c_void_p).value
+    if address is None:
+        raise RuntimeError(f"{name} has no entry point")
+    return point_dll, address, (int(sizes[2].value), int(sizes[3].value))
 
 
 class ProblemKernel:
@@ -94,20 +117,20 @@ class ProblemKernel:
         point_library: Path,
         point_name: str,
         ny: int,
+        value: tuple[Path, str] | None = None,
     ) -> None:
         nq, N, R = problem.nq, problem.N, problem.R
         P, _, nb = problem._G.shape
-        point_dll = ctypes.CDLL(str(point_library))
-        work = getattr(point_dll, f"{point_name}_work")
-        sizes = [ctypes.c_longlong() for _ in range(4)]
-        work.restype = ctypes.c_int
-        if work(*[ctypes.byref(v) for v in sizes]) != 0:
-            raise RuntimeError(f"{point_name}_work failed")
-        if getattr(point_dll, f"{point_name}_casadi_int_size")() != ctypes.sizeof(
-            ctypes.c_longlong
-        ):
-            raise RuntimeError(f"{point_name} was generated with another casadi_int size")
-        self._point_dll = point_dll  # kept loaded: the kernel calls into it
+        point_dll, point, (n_iw, n_w) = _load_point(point_library, point_name)
+        # kept loaded: the kernel calls into them
+        self._point_dlls = [point_dll]
+        value_point = None
+        if value is not None:
+            value_dll, value_point, (v_iw, v_w) = _load_point(*value)
+            self._point_dlls.append(value_dll)
+            n_iw, n_w = max(n_iw, v_iw), max(n_w, v_w)
+        #: whether :meth:`evaluate` can skip the Jacobians (``jacobians=False``)
+        self.has_value = value_point is not None
         # kept referenced: the C side holds their addresses
         keep = {
             "G": np.ascontiguousarray(problem._G, dtype=float),
@@ -120,13 +143,12 @@ class ProblemKernel:
             "q_half": np.ascontiguousarray(problem._q_half, dtype=float),
             "dq_limit": np.ascontiguousarray(problem.dq_limit, dtype=float),
             "vel_scale": np.ascontiguousarray(problem._vel_scale, dtype=float),
-            "iw": np.zeros(max(int(sizes[2].value), 1), dtype=np.int64),
-            "w": np.zeros(max(int(sizes[3].value), 1)),
+            "iw": np.zeros(max(n_iw, 1), dtype=np.int64),
+            "w": np.zeros(max(n_w, 1)),
         }
         self._keep = keep
         self._scratch = np.zeros(3 * nq)
         self._z = np.zeros(3 * nq)
-        point = ctypes.cast(getattr(point_dll, point_name), ctypes.c_void_p).value
         self._setup = _Setup(
             P,
             nq,
@@ -145,6 +167,7 @@ class ProblemKernel:
             point,
             keep["iw"].ctypes.data,
             keep["w"].ctypes.data,
+            value_point,
         )
         self._setup_ref = ctypes.byref(self._setup)
         self._jacobian = dll.throwopt_jacobian
@@ -157,11 +180,19 @@ class ProblemKernel:
         self.n_effort = N * nq
 
     def evaluate(
-        self, a: np.ndarray, x0: np.ndarray, v_target: np.ndarray, frame: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        self,
+        a: np.ndarray,
+        x0: np.ndarray,
+        v_target: np.ndarray,
+        frame: np.ndarray,
+        *,
+        jacobians: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """``(X, c, r, y, jac)``: the node states ``(N + 1, 2 nq)``, every constraint row, the
         cost residuals, the point function's outputs ``(P, ny)`` and its Jacobians' column-major
-        data, for the accelerations ``a`` ``(N, nq)`` [rad/s^2] from ``x0``."""
+        data, for the accelerations ``a`` ``(N, nq)`` [rad/s^2] from ``x0``. Without
+        ``jacobians`` (and with the outputs' own function, :attr:`has_value`) ``jac`` is
+        ``None``: the point function's outputs alone cost about a fifth of the whole."""
         a = np.ascontiguousarray(a, dtype=float)
         if a.shape != (self.N, self.nq):
             raise ValueError(f"a has shape {a.shape}, needs {(self.N, self.nq)}")
@@ -171,10 +202,11 @@ class ProblemKernel:
         X = np.empty((self.N + 1, 2 * self.nq))
         c, r = np.empty(self.n_c), np.empty(self.n_r)
         y = np.empty((self.P, self.ny))
-        jac = np.empty(self.P * self.ny * 3 * self.nq)
+        jac = np.empty(self.P * self.ny * 3 * self.nq) if jacobians or not self.has_value else None
         status = self._evaluate(
             self._setup_ref,
-            *(ctypes.c_void_p(v.ctypes.data) for v in (a, x0, v_target, frame, X, c, r, y, jac)),
+            *(ctypes.c_void_p(v.ctypes.data) for v in (a, x0, v_target, frame, X, c, r, y)),
+            ctypes.c_void_p(None if jac is None else jac.ctypes.data),
             ctypes.c_void_p(self._z.ctypes.data),
         )
         if status != 0:
@@ -206,6 +238,90 @@ class ProblemKernel:
             ctypes.c_void_p(Jr.ctypes.data),
             ctypes.c_void_p(self._scratch.ctypes.data),
         )
+
+
+class _SampleSetup(ctypes.Structure):
+    _fields_ = [
+        ("n", ctypes.c_int),
+        ("nq", ctypes.c_int),
+        ("N", ctypes.c_int),
+        ("frame_of", ctypes.c_void_p),
+        ("offset", ctypes.c_void_p),
+        ("loaded", ctypes.c_void_p),
+        ("rnea_loaded", ctypes.c_void_p),
+        ("rnea_free", ctypes.c_void_p),
+        ("iw", ctypes.c_void_p),
+        ("w", ctypes.c_void_p),
+    ]
+
+
+class SampleKernel:
+    """The states and RNEA torques at a plan's evaluated instants in compiled C
+    (``throwopt_samples``): each instant's state on its frame's exact quadratic, its torque by
+    the model with the ball or without it (one RNEA each, where the numpy path computes both).
+
+    Args:
+        dll: The loaded library (:func:`load_problem_kernel`).
+        rnea_loaded, rnea_free: The compiled RNEA with and without the ball (library, symbol),
+            ``z = [q; dq; ddq] -> tau``.
+        nq: Joints.
+    """
+
+    def __init__(
+        self, dll: ctypes.CDLL, rnea_loaded: tuple[Path, str], rnea_free: tuple[Path, str], nq: int
+    ) -> None:
+        if nq > 16:
+            raise ValueError(f"the sample kernel handles up to 16 joints, not {nq}")
+        loaded_dll, loaded, (l_iw, l_w) = _load_point(*rnea_loaded)
+        free_dll, free, (f_iw, f_w) = _load_point(*rnea_free)
+        self._dlls = (loaded_dll, free_dll)  # kept loaded: the kernel calls into them
+        self._iw = np.zeros(max(l_iw, f_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(l_w, f_w, 1))
+        self._points = (loaded, free)
+        self._samples = dll.throwopt_samples
+        self.nq = nq
+        self._setups: dict[object, tuple[_SampleSetup, tuple[np.ndarray, ...]]] = {}
+
+    def bind(
+        self, key: object, N: int, frame_of: np.ndarray, offset_s: np.ndarray, loaded: np.ndarray
+    ) -> None:
+        """Bind one layout of instants under ``key``: each instant's frame (``N``: at rest at the
+        end), its offset in that frame [s] and whether the ball is carried there."""
+        arrays = (
+            np.ascontiguousarray(frame_of, dtype=np.intc),
+            np.ascontiguousarray(np.reshape(offset_s, -1), dtype=float),
+            np.ascontiguousarray(loaded, dtype=np.intc),
+        )
+        setup = _SampleSetup(
+            arrays[0].size,
+            self.nq,
+            N,
+            *(a.ctypes.data for a in arrays),
+            *self._points,
+            self._iw.ctypes.data,
+            self._w.ctypes.data,
+        )
+        self._setups[key] = (setup, arrays)  # the arrays stay referenced: C holds their addresses
+
+    def samples(
+        self, key: object, X: np.ndarray, A: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, dq, ddq, tau)``, each ``(n, nq)``, at the instants bound under ``key``, of node
+        states ``X`` ``(N + 1, 2 nq)`` and frame accelerations ``A`` ``(N, nq)``."""
+        setup, _ = self._setups[key]
+        if X.shape != (setup.N + 1, 2 * self.nq) or A.shape != (setup.N, self.nq):
+            raise ValueError(f"X {X.shape}, A {A.shape} do not fit N={setup.N}, nq={self.nq}")
+        X = np.ascontiguousarray(X, dtype=float)
+        A = np.ascontiguousarray(A, dtype=float)
+        out = np.empty((4, setup.n, self.nq))
+        q, dq, ddq, tau = out
+        status = self._samples(
+            ctypes.byref(setup),
+            *(ctypes.c_void_p(v.ctypes.data) for v in (X, A, q, dq, ddq, tau)),
+        )
+        if status != 0:
+            raise RuntimeError(f"the sample kernel returned {status}")
+        return q, dq, ddq, tau
 
 
 def load_problem_kernel(
@@ -240,4 +356,5 @@ def _build(directory: Path, compiler: str) -> ctypes.CDLL | None:
         return None
     dll.throwopt_jacobian.restype = ctypes.c_int
     dll.throwopt_evaluate.restype = ctypes.c_int
+    dll.throwopt_samples.restype = ctypes.c_int
     return dll

@@ -8,11 +8,11 @@ requests.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.interpolate import RegularGridInterpolator
 
 from throwopt.errors import ConfigError
 
@@ -42,16 +42,28 @@ def envelope_from_table(
             raise ConfigError(f"{name} must have at least 2 strictly increasing values")
     if not np.all(np.isfinite(table) & (table >= 0.0)):
         raise ConfigError("max_speed_mps must be finite and >= 0 m/s everywhere")
-    interpolator = RegularGridInterpolator((az, el), table, method="linear")
+    az_axis, el_axis = az.tolist(), el.tolist()
+    rows = table.tolist()
 
     def envelope(azimuth: float, elevation: float) -> float:
-        point = (
-            float(np.clip(azimuth, az[0], az[-1])),
-            float(np.clip(elevation, el[0], el[-1])),
+        # bilinear on the clamped direction, in plain floats: it runs once per plan request
+        # (SciPy's RegularGridInterpolator took 0.08 ms a call)
+        i, wa = _cell(az_axis, float(azimuth))
+        j, we = _cell(el_axis, float(elevation))
+        low, high = rows[i], rows[i + 1]
+        return (1.0 - wa) * ((1.0 - we) * low[j] + we * low[j + 1]) + wa * (
+            (1.0 - we) * high[j] + we * high[j + 1]
         )
-        return float(np.asarray(interpolator([point])).reshape(-1)[0])
 
     # bilinear and clamped: no direction is slower than the slowest node (SpeedMap's uniform
     # ceiling reads this instead of searching the directions)
     envelope.node_speeds_mps = tuple(float(v) for v in table.reshape(-1))  # type: ignore[attr-defined]
     return envelope
+
+
+def _cell(axis: list[float], value: float) -> tuple[int, float]:
+    """The grid cell ``[axis[i], axis[i + 1]]`` holding ``value`` clamped to the axis, and the
+    weight of its upper end."""
+    value = min(max(value, axis[0]), axis[-1])
+    i = min(max(bisect_right(axis, value) - 1, 0), len(axis) - 2)
+    return i, (value - axis[i]) / (axis[i + 1] - axis[i])

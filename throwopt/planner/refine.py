@@ -75,7 +75,13 @@ def refine_table(
         raise ValueError(
             f"the table brakes in {table.n_brake} frames, the planner in {disc.settings.n_brake}"
         )
-    problem = CondensedThrow(model, disc.settings, planner._point, options)  # type: ignore[attr-defined]
+    problem = CondensedThrow(
+        model,
+        disc.settings,
+        planner._point,  # type: ignore[attr-defined]
+        options,
+        planner._point_value,  # type: ignore[attr-defined]
+    )
     sampler = planner._sampler  # type: ignore[attr-defined]
     az_axis = np.asarray(table.azimuth_deg if azimuth_deg is None else azimuth_deg, dtype=float)
     el_axis = np.asarray(

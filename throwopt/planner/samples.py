@@ -2,8 +2,9 @@
 every limit on the samples.
 
 The planner's own check (:class:`PlanSampler`) recomputes the torques of every sample with the
-compiled RNEA; :func:`check_samples` is the same check with Pinocchio's own RNEA, for tests and
-users.
+compiled RNEA (the states and torques in compiled C with a compiler,
+:class:`~throwopt.planner.kernel.SampleKernel`, else numpy); :func:`check_samples` is the same
+check with Pinocchio's own RNEA, for tests and users.
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from throwopt.arrays import readonly
 from throwopt.compiled import BufferedFunction, CompiledFunction
 from throwopt.planner.clock import elapsed_ms
+from throwopt.planner.kernel import SampleKernel
 from throwopt.planner.ocp import OcpSettings
 from throwopt.planner.result import Frames, Plan, PlanStatus, Release
 from throwopt.robot.model import RobotModel
@@ -92,6 +95,9 @@ class PlanSampler:
         rnea_pair: ``[q; dq; ddq] -> [tau with the ball; tau without]``, compiled.
         kp_nm_rad, kd_nm_s_rad: The firmware PD gains the frames carry (one per joint, or one
             for all).
+        kernel: The states and torques in compiled C instead (one RNEA per instant, the model
+            with the ball or without it; :class:`~throwopt.planner.kernel.SampleKernel`); the
+            numpy code with ``rnea_pair`` is its reference.
     """
 
     def __init__(
@@ -100,10 +106,17 @@ class PlanSampler:
         rnea_pair: CompiledFunction,
         kp_nm_rad: Sequence[float],
         kd_nm_s_rad: Sequence[float],
+        kernel: SampleKernel | None = None,
     ):
         self.model = model
+        self._kernel = kernel
         self.kp_nm_rad = kp_nm_rad
         self.kd_nm_s_rad = kd_nm_s_rad
+        # one gain per joint, read-only (every plan's frames share them)
+        self._gains = tuple(
+            readonly(np.resize(np.asarray(g, dtype=float), model.nq))
+            for g in (kp_nm_rad, kd_nm_s_rad)
+        )
         self._rnea_pair = rnea_pair
         self._sample_functions: dict[int, Any] = {}
         self._layouts: dict[tuple[int, int, float], _Layout] = {}
@@ -117,7 +130,12 @@ class PlanSampler:
         """The sample instants of a discretisation (cached)."""
         key = (N, R, h)
         if key not in self._layouts:
-            self._layouts[key] = _Layout.make(N, R, h)
+            layout = self._layouts[key] = _Layout.make(N, R, h)
+            if self._kernel is not None:
+                # the end sample (index t_s.size - 1) at rest at the end, as the last entry
+                frame_of = np.array(layout.frame_of)
+                frame_of[layout.t_s.size - 1] = N
+                self._kernel.bind(key, N, frame_of, layout.offset_s[:, 0], layout.loaded)
         return self._layouts[key]
 
     def torques(
@@ -159,26 +177,28 @@ class PlanSampler:
         # and each frame's start, middle and end (the feed-forward's torques), then the end's
         # holding torque: every torque the plan needs in one call of the compiled RNEA
         n_s = layout.t_s.size
-        at = layout.frame_of
-        s = layout.offset_s
-        x_at, a_at = X[at], A[at[:-1]]
-        q_all = np.empty((at.size, nq))
-        dq_all = np.zeros((at.size, nq))
-        ddq_all = np.zeros((at.size, nq))
-        inner = slice(0, at.size - 1)
-        q_all[inner] = x_at[:-1, :nq] + s * x_at[:-1, nq:] + 0.5 * s * s * a_at
-        dq_all[inner] = x_at[:-1, nq:] + s * a_at
-        ddq_all[inner] = a_at
-        q_all[-1] = X[N, :nq]
-        # the sample at the end is at rest (its velocity and acceleration zero)
-        q_all[n_s - 1], dq_all[n_s - 1], ddq_all[n_s - 1] = X[N, :nq], 0.0, 0.0
-        tau_all = self.torques(q_all, dq_all, ddq_all, layout.loaded)
+        if self._kernel is not None:
+            q_all, dq_all, ddq_all, tau_all = self._kernel.samples((N, R, h), X, A)
+        else:
+            at = layout.frame_of
+            s = layout.offset_s
+            x_at, a_at = X[at], A[at[:-1]]
+            q_all = np.empty((at.size, nq))
+            dq_all = np.zeros((at.size, nq))
+            ddq_all = np.zeros((at.size, nq))
+            inner = slice(0, at.size - 1)
+            q_all[inner] = x_at[:-1, :nq] + s * x_at[:-1, nq:] + 0.5 * s * s * a_at
+            dq_all[inner] = x_at[:-1, nq:] + s * a_at
+            ddq_all[inner] = a_at
+            q_all[-1] = X[N, :nq]
+            # the sample at the end is at rest (its velocity and acceleration zero)
+            q_all[n_s - 1], dq_all[n_s - 1], ddq_all[n_s - 1] = X[N, :nq], 0.0, 0.0
+            tau_all = self.torques(q_all, dq_all, ddq_all, layout.loaded)
         q_s, dq_s, ddq_s, tau_s = q_all[:n_s], dq_all[:n_s], ddq_all[:n_s], tau_all[:n_s]
         t_s = layout.t_s
         problem = self.limit_problem(t_s, q_s, dq_s, tau_s)
         # frames: setpoints at mid-frame, feed-forward = the frame's mean torque (Simpson)
-        kp = np.resize(np.asarray(self.kp_nm_rad, dtype=float), nq)
-        kd = np.resize(np.asarray(self.kd_nm_s_rad, dtype=float), nq)
+        kp, kd = self._gains
         tau_p = tau_all[n_s:-1].reshape(N, 3, nq)
         f_tau = (tau_p[:, 0] + 4 * tau_p[:, 1] + tau_p[:, 2]) / 6
         f_q = X[:N, :nq] + h / 2 * X[:N, nq:] + h * h / 8 * A

@@ -38,12 +38,18 @@ from typing import Any
 
 import numpy as np
 
-from throwopt.compiled import compile_function
+from throwopt.compiled import CompiledFunction, compile_function
 from throwopt.errors import RequestError, StateError
 from throwopt.planner.clock import BUDGET_CLOCKS, WorkClock, elapsed_ms
-from throwopt.planner.condensed import point_function, rnea_pair_function
+from throwopt.planner.condensed import (
+    point_function,
+    point_value_function,
+    rnea_pair_function,
+    rnea_split_functions,
+)
 from throwopt.planner.config import PlannerConfig
 from throwopt.planner.discretisation import BUILD_LOCK, Discretisation
+from throwopt.planner.kernel import SampleKernel, load_problem_kernel
 from throwopt.planner.ocp import direction_basis, model_functions
 from throwopt.planner.reach import envelope_from_table
 from throwopt.planner.request import PlanRequest, check_request
@@ -122,8 +128,13 @@ class Planner:
             limit_blas_threads(self.config.blas_threads)
         with BUILD_LOCK:
             self._functions = model_functions(self.model)
-            self._point = compile_function(point_function(self.model))
-            self._rnea2 = compile_function(rnea_pair_function(self.model))
+            point = point_function(self.model)
+            self._point = compile_function(point)
+            self._point_value = compile_function(point_value_function(point))
+            pair = rnea_pair_function(self.model)
+            self._rnea2 = compile_function(pair)
+            loaded, free = rnea_split_functions(pair)
+            self._rnea_split = (compile_function(loaded), compile_function(free))
         self._discretisations: dict[int, Discretisation] = {}
         #: the discretisations whose NLP solvers are built, least recently used first
         self._nlp_used: OrderedDict[int, Discretisation] = OrderedDict()
@@ -132,7 +143,11 @@ class Planner:
             None if self.config.envelope is None else envelope_from_table(*self.config.envelope)
         )
         self._sampler = PlanSampler(
-            self.model, self._rnea2, self.config.kp_nm_rad, self.config.kd_nm_s_rad
+            self.model,
+            self._rnea2,
+            self.config.kp_nm_rad,
+            self.config.kd_nm_s_rad,
+            _sample_kernel(self._rnea_split, self.model.nq, self.config.sqp.compiled_kernel),
         )
 
     # ------------------------------------------------------------------ public
@@ -193,7 +208,8 @@ class Planner:
     @property
     def compile_s(self) -> float:
         """Seconds this process spent compiling generated C (0 when the cache had it)."""
-        return self._point.compile_s + self._rnea2.compile_s
+        compiled = (self._point, self._point_value, self._rnea2, *self._rnea_split)
+        return sum(f.compile_s for f in compiled)
 
     @property
     def compiled(self) -> bool:
@@ -339,7 +355,7 @@ class Planner:
                 self.config.settings, n_throw=n_throw, n_brake=self.config.n_brake
             )
             self._discretisations[n_throw] = Discretisation(
-                self.model, settings, self._functions, self._point, self.config
+                self.model, settings, self._functions, self._point, self.config, self._point_value
             )
         return self._discretisations[n_throw]
 
@@ -482,3 +498,20 @@ class Planner:
             dq = dq + h * U[k]
         X = disc.sqp.rollout(U, x0)
         return disc.ocp.layout.pack(X, U)
+
+
+def _sample_kernel(
+    rnea_split: tuple[CompiledFunction, CompiledFunction], nq: int, compiled: bool
+) -> SampleKernel | None:
+    """The samples' states and torques in compiled C from the RNEA with and without the ball
+    (``None`` without a compiler, or with ``SqpOptions.compiled_kernel`` off: the numpy code
+    then runs)."""
+    dll = load_problem_kernel() if compiled else None
+    loaded, free = rnea_split
+    if dll is None or loaded.library is None or free.library is None:
+        return None
+    if not (loaded.compiled and free.compiled):
+        return None
+    return SampleKernel(
+        dll, (loaded.library, loaded.function.name()), (free.library, free.function.name()), nq
+    )

@@ -11,6 +11,12 @@ active (within ``working_margin`` of a bound, plus every equality; rows a step v
 and the QP solved again), solves one dense convex QP (:mod:`throwopt.planner.denseqp`) and takes
 a backtracking line search on an l1 merit function.
 
+**Chord steps.** A full step whose rows the curvature left violated (by at most
+``chord_max_violation``) is corrected by chord steps before anything else: the rows the QP held at
+a bound, and the rows now violated, put on their bounds to first order with the same Jacobian (one
+small linear solve and an evaluation without Jacobians, instead of a new Jacobian and QP). A full
+step the line search would reject is corrected the same way first (a second-order correction).
+
 It stops when every constraint holds within ``feasibility_tol`` (each row in its own scale:
 torques as fractions of their limit, ball velocity in m/s, the normal's components, pocket
 accelerations in g, positions over their half-range, velocities over their limit) and the QP step
@@ -74,6 +80,12 @@ class SqpOptions:
         compiled_kernel: The evaluation of the rows and the constraint Jacobian's chain rule in
             compiled C (:mod:`throwopt.planner.kernel`; numpy without a compiler, or with
             ``False``).
+        chord_steps: After a full step that leaves rows violated by more than
+            ``feasibility_tol`` but at most ``chord_max_violation``, up to this many *chord*
+            steps (:meth:`CondensedThrow._chord`): the last QP's active rows held at their
+            bounds with the last Jacobian, one small linear solve instead of a new Jacobian and
+            QP. 0 turns them off.
+        chord_max_violation: The largest violation (scaled) a chord step starts from.
     """
 
     max_iterations: int = 10
@@ -90,6 +102,8 @@ class SqpOptions:
     start_knot_frames: int = 2
     recover_shares: tuple[float, ...] = (0.5, 0.2, 0.05)
     compiled_kernel: bool = True
+    chord_steps: int = 2
+    chord_max_violation: float = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,12 +142,14 @@ class CondensedThrow(CondensedProblem):
         settings: OcpSettings,
         point: CompiledFunction | None = None,
         options: SqpOptions | None = None,
+        point_value: CompiledFunction | None = None,
     ):
         self.options = opts = options or SqpOptions()
         super().__init__(
             model,
             settings,
             point,
+            point_value=point_value,
             throw_knot_frames=opts.throw_knot_frames,
             brake_knot_frames=opts.brake_knot_frames,
             start_knot_frames=opts.start_knot_frames,
@@ -279,15 +295,23 @@ class CondensedThrow(CondensedProblem):
                 small = -predicted <= opts.optimality_tol * max(ev["cost"], 1e-12)
                 if small or iteration >= opts.max_optimising_iterations:
                     optimising = False
+            # Armijo on the merit (cost + mu l1) for an optimising step, else on the violation
+            test = (mu, merit, slope) if use_merit else None
+            # the rows the full step's QP holds at a bound, to first order
+            predicted = c + C @ (step * scale)
             t = 1.0
             trial = None
             while t > 1e-3:
-                candidate = self.evaluate(a + t * da, x0, v_target, jacobians=False)
-                l1 = self._l1(candidate)
-                if use_merit:
-                    accepted = candidate["cost"] + mu * l1 <= merit + 1e-4 * t * slope
-                else:
-                    accepted = l1 <= (1.0 - 1e-4 * t) * viol or l1 == 0.0
+                a_trial = a + t * da
+                candidate = self.evaluate(a_trial, x0, v_target, jacobians=False)
+                accepted = self._accepts(candidate, t, test, viol)
+                if not accepted and t == 1.0 and not relaxed:
+                    # a full step the curvature of the rows spoiled: corrected by chord steps
+                    # (a second-order correction) before the step is shortened
+                    a_trial, candidate = self._chord(
+                        a_trial, candidate, H, C, predicted, x0, v_target
+                    )
+                    accepted = self._accepts(candidate, t, test, viol)
                 if accepted:
                     trial = candidate
                     break
@@ -303,21 +327,35 @@ class CondensedThrow(CondensedProblem):
                     continue
                 message = "line search failed"
                 break
-            a = a + t * da
+            a = a_trial
             ev = trial
+            if not optimising and t == 1.0 and not relaxed:
+                a, ev = self._chord(a, ev, H, C, predicted, x0, v_target)
             if not optimising and self.violation(ev) <= opts.feasibility_tol:
-                a, X = self._exact_rest(a, x0)
+                a, X = self._exact_rest(a, ev["X"])
                 return SqpResult(a, X, True, iteration, self.violation(ev), ev["cost"], "converged")
             self.add_jacobians(ev)
         violation = self.violation(ev)
         if violation <= opts.acceptable_tol:
             # stopped short of feasibility_tol but within the margins the limits keep (the
             # plan is then checked sample by sample against the real limits, as every plan)
-            a, X = self._exact_rest(a, x0)
+            a, X = self._exact_rest(a, ev["X"])
             return SqpResult(
                 a, X, True, iteration, violation, ev["cost"], f"{message}, within acceptable_tol"
             )
         return SqpResult(a, ev["X"], False, iteration, violation, ev["cost"], message)
+
+    def _accepts(
+        self, candidate: dict, t: float, merit: tuple[float, float, float] | None, viol: float
+    ) -> bool:
+        """Whether the line search takes ``candidate`` at step length ``t``: Armijo on the l1
+        merit when ``merit`` is ``(mu, merit at the start, its slope)``, else (a projection
+        step) on the l1 violation ``viol`` at the start."""
+        l1 = self._l1(candidate)
+        if merit is not None:
+            mu, start, slope = merit
+            return bool(candidate["cost"] + mu * l1 <= start + 1e-4 * t * slope)
+        return l1 <= (1.0 - 1e-4 * t) * viol or l1 == 0.0
 
     def _working_set_qp(
         self,
@@ -381,12 +419,66 @@ class CondensedThrow(CondensedProblem):
                 break
         return None, first
 
-    def _exact_rest(self, a: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _chord(
+        self,
+        a: np.ndarray,
+        ev: dict,
+        H: np.ndarray,
+        C: np.ndarray,
+        predicted: np.ndarray,
+        x0: np.ndarray,
+        v_target: np.ndarray,
+    ) -> tuple[np.ndarray, dict]:
+        """Chord steps after a full step: Newton's method on the rows the step's QP held at a
+        bound (``predicted``, the rows' linearisation at the step, within 1e-7 of ``lo`` or
+        ``hi``; every equality) and on the rows now violated, with the QP's Jacobian ``C``
+        instead of a new one. Each is the smallest step in the metric ``H`` that puts those
+        rows on their bounds, to first order: ``s = H^-1 A^T (A H^-1 A^T)^-1 b``. A chord step
+        is kept only when it lowers the l1 violation; the accelerations and their evaluation
+        (without Jacobians when a chord step was kept)."""
+        opts = self.options
+        violation = self.violation(ev)
+        if opts.chord_steps <= 0 or not (
+            opts.feasibility_tol < violation <= opts.chord_max_violation
+        ):
+            return a, ev
+        lo, hi = ev["lo"], ev["hi"]
+        nq, nb, scale = self.nq, self.basis.shape[1], opts.accel_scale_rad_s2
+        at_lo = np.abs(predicted - lo) <= 1e-7
+        at_hi = np.abs(predicted - hi) <= 1e-7
+        H_inv = np.linalg.inv(H)  # H is positive definite (``regularisation``)
+        l1 = self._l1(ev)
+        for _ in range(opts.chord_steps):
+            c = ev["c"]
+            below, above = c < lo, c > hi
+            rows = at_lo | at_hi | below | above
+            if not rows.any():
+                break
+            target = np.where(below | (at_lo & ~above), lo, hi)[rows]
+            A = C[rows] * scale
+            AH = A @ H_inv  # A H^-1
+            K = AH @ A.T
+            # dependent rows (more than the unknowns, or the same bound twice): a ridge of 1e-10
+            # of K's mean diagonal gives their least-norm share instead of a singular solve
+            K[np.diag_indices_from(K)] += 1e-10 * float(np.trace(K)) / max(len(K), 1)
+            s = AH.T @ np.linalg.solve(K, target - c[rows])
+            trial_a = a + self.basis @ (s.reshape(nb, nq) * scale)
+            trial = self.evaluate(trial_a, x0, v_target, jacobians=False)
+            trial_l1 = self._l1(trial)
+            if not trial_l1 < l1:
+                break
+            a, ev, l1 = trial_a, trial, trial_l1
+            if self.violation(ev) <= opts.feasibility_tol:
+                break
+        return a, ev
+
+    def _exact_rest(self, a: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Remove the last frame's residual velocity (``<= acceptable_tol`` of the limit, a
         change of the last acceleration by at most ``acceptable_tol dq_max / h``) so the plan
-        ends exactly at rest; the accelerations and their roll-out."""
+        ends exactly at rest; the accelerations and their roll-out (from ``X``, the roll-out of
+        ``a``: its evaluation's)."""
         a = a.copy()
-        X = self.rollout(a, x0)
+        X = X.copy()
         nq, h = self.nq, self.h
         change = -X[-1, nq:] / h
         a[-1] += change

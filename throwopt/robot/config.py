@@ -28,10 +28,15 @@ class ActuatorFigures:
     Attributes:
         gear_ratio: Reduction from the rotor to the output (``N``).
         rotor_inertia_kgm2: The rotor's inertia about its axis, motor side [kg m^2].
+        peak_torque_nm: Peak torque at the output [N m] (the highest torque limit a joint driven
+            by it may be given).
+        max_speed_rad_s: No-load speed at the output [rad/s] (the highest velocity limit).
     """
 
     gear_ratio: float
     rotor_inertia_kgm2: float
+    peak_torque_nm: float = float("inf")
+    max_speed_rad_s: float = float("inf")
 
     @property
     def armature_kgm2(self) -> float:
@@ -43,9 +48,11 @@ class ActuatorFigures:
 #: documentation, so 36 I_r = 2.186e-3 kg m^2 at the output. AK80-9: no public figure for its
 #: rotor; *assumed* the same rotor (both are the same 21-pole-pair, 0.091 N m/A motor behind a
 #: planetary stage), so 81 I_r = 4.918e-3 kg m^2. The gear stages' own inertia is not counted.
+#: Peak torque and speed at the output: AK80-6 12 N m, 38.2 rad/s; AK80-9 18 N m, 25.64 rad/s
+#: (``docs/ak80.md``; the agile arm's URDF limits).
 ACTUATOR_FIGURES: dict[str, ActuatorFigures] = {
-    "AK80-6": ActuatorFigures(gear_ratio=6.0, rotor_inertia_kgm2=6.0719e-5),
-    "AK80-9": ActuatorFigures(gear_ratio=9.0, rotor_inertia_kgm2=6.0719e-5),
+    "AK80-6": ActuatorFigures(6.0, 6.0719e-5, peak_torque_nm=12.0, max_speed_rad_s=38.2),
+    "AK80-9": ActuatorFigures(9.0, 6.0719e-5, peak_torque_nm=18.0, max_speed_rad_s=25.64),
 }
 
 

@@ -129,6 +129,88 @@ class RobotModel:
         arm = replace(self.arm, armature_kgm2=tuple(float(a) for a in armature))
         return replace(self, pin_model=pin_model, arm=arm)
 
+    def with_limits(
+        self,
+        *,
+        actuators: Sequence[str] | None = None,
+        max_tau_nm: float | Sequence[float] | None = None,
+        max_dq_rad_s: float | Sequence[float] | None = None,
+    ) -> RobotModel:
+        """The same arm with other actuators or lower limits (kinematics and links unchanged).
+
+        Args:
+            actuators: One actuator model per joint, URDF order (:data:`ACTUATOR_FIGURES` keys,
+                e.g. ``("AK80-9", "AK80-9", "AK80-9", "AK80-6")``). A joint whose actuator
+                changes takes that actuator's peak torque, speed and reflected rotor inertia
+                (``pin_model.armature``).
+            max_tau_nm: Torque limit per joint [N m] (or one for all), each in ``(0, peak]``.
+            max_dq_rad_s: Velocity limit per joint [rad/s] (or one for all), each in
+                ``(0, max speed]``.
+
+        The ceilings are each joint's actuator's peak torque and speed, or the URDF's limits
+        where the joint's actuator is not known. ``pin_model.effortLimit`` and
+        ``velocityLimit`` keep the URDF's figures; :attr:`max_tau_nm` and :attr:`max_dq_rad_s`
+        are the limits in force (what the planner and every check use).
+
+        Raises:
+            ModelError: an unknown actuator, a wrong count, or a limit that is not finite and
+                positive or exceeds its ceiling (the message names the joint, value and bound).
+        """
+        names = self.actuators
+        if actuators is not None:
+            given = tuple(str(a) for a in actuators)
+            if len(given) != self.nv:
+                raise ModelError(f"actuators: {len(given)} given, the arm has {self.nv} joints")
+            for i, given_name in enumerate(given):
+                if given_name not in ACTUATOR_FIGURES:
+                    raise ModelError(
+                        f"actuators[{i}] ({self.joint_names[i]}) = {given_name!r} is not one of "
+                        f"{sorted(ACTUATOR_FIGURES)}"
+                    )
+            names = given
+        changed = [names[i] != self.actuators[i] for i in range(self.nv)]
+        peak_tau = np.array(self.pin_model.effortLimit, dtype=float)
+        peak_dq = np.array(self.pin_model.velocityLimit, dtype=float)
+        for i, name in enumerate(names):
+            if name is not None:
+                peak_tau[i] = ACTUATOR_FIGURES[name].peak_torque_nm
+                peak_dq[i] = ACTUATOR_FIGURES[name].max_speed_rad_s
+        tau = np.where(changed, peak_tau, self.max_tau_nm)
+        dq = np.where(changed, peak_dq, self.max_dq_rad_s)
+        if max_tau_nm is not None:
+            tau = _limit_vector(max_tau_nm, peak_tau, names, self.joint_names, "max_tau_nm", "N m")
+        if max_dq_rad_s is not None:
+            dq = _limit_vector(
+                max_dq_rad_s, peak_dq, names, self.joint_names, "max_dq_rad_s", "rad/s"
+            )
+        pin_model, arm = self.pin_model, self.arm
+        if any(changed):
+            pin_model = pin.Model(self.pin_model)
+            armature = np.array(pin_model.armature, dtype=float)
+            for i, name in enumerate(names):
+                if changed[i] and name is not None:
+                    armature[i] = ACTUATOR_FIGURES[name].armature_kgm2
+            pin_model.armature = armature
+            arm = replace(self.arm, armature_kgm2=tuple(float(a) for a in armature))
+        return replace(
+            self,
+            pin_model=pin_model,
+            arm=arm,
+            actuators=names,
+            max_tau_nm=readonly(tau),
+            max_dq_rad_s=readonly(dq),
+        )
+
+    @property
+    def has_urdf_limits(self) -> bool:
+        """Whether the torque and velocity limits and the actuators are the URDF's own (no
+        :meth:`with_limits` changed them): tables computed for the URDF hold for this model."""
+        return (
+            np.array_equal(self.max_tau_nm, self.pin_model.effortLimit)
+            and np.array_equal(self.max_dq_rad_s, self.pin_model.velocityLimit)
+            and self.actuators == _actuators_from_urdf(self.urdf_path, self.joint_names)
+        )
+
     @property
     def total_mass_kg(self) -> float:
         """Mass of every link in the URDF, the fixed base included [kg]."""
@@ -257,6 +339,35 @@ def _scale_vector(values: float | Sequence[float], size: int, what: str) -> np.n
     bad = np.flatnonzero(~(np.isfinite(array) & (array >= 0)))
     if bad.size:
         raise ModelError(f"{what}[{bad[0]}] = {array[bad[0]]} must be finite and >= 0")
+    return array
+
+
+def _limit_vector(
+    values: float | Sequence[float],
+    ceiling: np.ndarray,
+    actuators: tuple[str | None, ...],
+    joint_names: tuple[str, ...],
+    what: str,
+    unit: str,
+) -> np.ndarray:
+    """A per-joint limit in ``(0, ceiling]``; :class:`ModelError` naming the joint otherwise."""
+    try:
+        array = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"{what} must be numbers, got {values!r}") from exc
+    if array.size == 1:
+        array = np.full(ceiling.size, float(array[0]))
+    if array.size != ceiling.size:
+        raise ModelError(f"{what}: {array.size} given, the arm has {ceiling.size} joints")
+    for i, value in enumerate(array):
+        source = actuators[i] or "the URDF"
+        if not (np.isfinite(value) and value > 0):
+            raise ModelError(f"{what}[{i}] ({joint_names[i]}) = {value} {unit} must be > 0")
+        if value > ceiling[i] + 1e-12:
+            raise ModelError(
+                f"{what}[{i}] ({joint_names[i]}) = {value:g} {unit} exceeds the peak "
+                f"{ceiling[i]:g} {unit} of {source}"
+            )
     return array
 
 

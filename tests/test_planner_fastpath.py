@@ -1,0 +1,134 @@
+"""The fast path's shortcuts against the long way round: an evaluation without the point
+Jacobians against the full one, the samples' compiled states and torques against the numpy code,
+the chord steps against plain SQP iterations, and the envelope's bilinear lookup against SciPy's."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.interpolate import RegularGridInterpolator
+
+from throwopt.benchmarks.plan_requests import random_requests
+from throwopt.planner.kernel import load_problem_kernel
+from throwopt.planner.ocp import OcpSettings
+from throwopt.planner.reach import envelope_from_table
+from throwopt.planner.result import PlanStatus
+from throwopt.planner.samples import PlanSampler
+from throwopt.planner.sqp import CondensedThrow
+
+SEED = 5151
+
+needs_kernel = pytest.mark.skipif(
+    load_problem_kernel() is None, reason="no C compiler: numpy path only"
+)
+
+
+@needs_kernel
+def test_an_evaluation_without_jacobians_is_the_full_one(model) -> None:
+    settings = dataclasses.replace(OcpSettings(), n_throw=9, n_brake=7)
+    problem = CondensedThrow(model, settings)
+    assert problem._kernel is not None and problem._kernel.has_value
+    rng = np.random.default_rng(SEED)
+    for _ in range(3):
+        a = rng.normal(scale=40.0, size=(problem.N, model.nq))
+        x0 = np.concatenate([rng.uniform(model.min_q_rad, model.max_q_rad), rng.normal(size=4)])
+        v_target = rng.normal(size=3) * 4.0
+        full = problem.evaluate(a, x0, v_target)
+        value = problem.evaluate(a, x0, v_target, jacobians=False)
+        assert value["_point"][0] is None, "the point Jacobians were computed anyway"
+        for key in ("X", "c", "r"):
+            scale = float(np.max(np.abs(full[key])))
+            np.testing.assert_allclose(value[key], full[key], rtol=0.0, atol=1e-13 * scale)
+        # and its Jacobians, added later, are those of the full evaluation
+        problem.add_jacobians(value)
+        for key in ("C", "Jr"):
+            np.testing.assert_array_equal(value[key], full[key], err_msg=key)
+
+
+def _trajectories(planner, count: int):
+    for request in random_requests(count, SEED, planner.max_speed_mps):
+        plan = planner.solve(request)
+        assert plan.status is PlanStatus.OK and plan.frames is not None, plan.message
+        disc = planner._discretisation(plan.frames.release_index)
+        yield request, disc, disc.last
+
+
+@needs_kernel
+def test_the_compiled_samples_are_the_numpy_ones(model, planner) -> None:
+    fast = planner._sampler
+    assert fast._kernel is not None
+    reference = PlanSampler(
+        model, planner._rnea2, planner.config.kp_nm_rad, planner.config.kd_nm_s_rad
+    )
+    base = {"joint_names": model.joint_names, "urdf": "u", "ball_frame": "b"}
+    for request, disc, (X, A) in _trajectories(planner, 4):
+        # as planned, and with accelerations that break the torque limits
+        for scale in (1.0, 3.0):
+            A_s = A * scale
+            X_s = disc.sqp.rollout(A_s, X[0])
+            args = (disc.settings, X_s, A_s, 0.0, base | {"request": request}, 1, "sqp")
+            got, got_problem = fast.plan(*args, PlanStatus.OK, None)
+            want, want_problem = reference.plan(*args, PlanStatus.OK, None)
+            assert got_problem == want_problem
+            assert (want_problem is None) == (scale == 1.0), want_problem
+            for name in ("t_s", "q_rad", "dq_rad_s", "ddq_rad_s2", "tau_nm"):
+                top = float(np.max(np.abs(getattr(want, name))))
+                np.testing.assert_allclose(
+                    getattr(got, name), getattr(want, name), rtol=0.0, atol=1e-12 * top
+                )
+            assert got.frames is not None and want.frames is not None
+            for name in ("q_rad", "dq_rad_s", "tau_ff_nm"):
+                top = float(np.max(np.abs(getattr(want.frames, name))))
+                np.testing.assert_allclose(
+                    getattr(got.frames, name),
+                    getattr(want.frames, name),
+                    rtol=0.0,
+                    atol=1e-12 * top,
+                )
+
+
+def test_chord_steps_save_iterations_and_keep_the_answer(model, planner) -> None:
+    """From the same warm starts, with the chord steps and without: both converge, every row
+    of the chord's answer holds within the tolerance (evaluated anew), the costs agree, and the
+    chord steps take fewer SQP iterations (each a new Jacobian and QP)."""
+    iterations = {True: 0, False: 0}
+    requests = random_requests(12, SEED + 1, planner.max_speed_mps)
+    for request in requests:
+        q0 = planner.config.ready_pose_rad if request.start_q_rad is None else request.start_q_rad
+        dq0 = np.zeros(model.nq) if request.start_dq_rad_s is None else request.start_dq_rad_s
+        x0 = np.concatenate([q0, dq0])
+        disc = planner._discretisation(planner._horizon(request.agility, np.asarray(dq0)))
+        a = planner._warm_start("sqp", disc, request, x0)
+        assert a is not None
+        target = request.target_velocity_mps()
+        results = {}
+        for chord in (True, False):
+            options = dataclasses.replace(disc.sqp.options, chord_steps=2 if chord else 0)
+            problem = CondensedThrow(
+                model, disc.settings, planner._point, options, planner._point_value
+            )
+            result = problem.solve(a, x0, target)
+            assert result.success, result.message
+            iterations[chord] += result.iterations
+            results[chord] = result
+        ev = disc.sqp.evaluate(results[True].accelerations, x0, target, jacobians=False)
+        assert disc.sqp.violation(ev) <= disc.sqp.options.feasibility_tol
+        assert results[True].cost == pytest.approx(results[False].cost, rel=0.03)
+    assert iterations[True] < iterations[False], iterations
+
+
+def test_the_envelope_is_bilinear_and_clamped() -> None:
+    rng = np.random.default_rng(SEED + 2)
+    az = np.array([-60.0, -35.0, 0.0, 20.0, 60.0])
+    el = np.array([-10.0, 0.0, 15.0, 35.0])
+    table = rng.uniform(3.0, 8.0, (az.size, el.size))
+    envelope = envelope_from_table(az, el, table)
+    reference = RegularGridInterpolator((az, el), table)
+    for a, e in rng.uniform(-90.0, 90.0, (500, 2)):
+        clamped = (float(np.clip(a, az[0], az[-1])), float(np.clip(e, el[0], el[-1])))
+        assert envelope(a, e) == pytest.approx(float(reference([clamped])[0]), abs=1e-12)
+    for i, a in enumerate(az):
+        for j, e in enumerate(el):
+            assert envelope(a, e) == pytest.approx(table[i, j], abs=1e-12)
