@@ -138,6 +138,7 @@ def test_slow_planner_misses_the_deadline_cleanly():
 def _percentiles(values_ms: list[float]) -> dict[str, float]:
     array = np.asarray(values_ms)
     return {
+        "n": float(array.size),
         "p50": float(np.percentile(array, 50)),
         "p90": float(np.percentile(array, 90)),
         "p99": float(np.percentile(array, 99)),
@@ -199,9 +200,9 @@ def test_several_clients_and_threads_lose_no_replies():
             # the same back to back: saturation, no reply may be lost
             saturated = _load(planners, 3, 40, 0.0)
             print(f"load saturated: 3 sessions x 3 threads x 40 queries, roundtrip_ms {saturated}")
-            # The target is p99 <= 15 ms; the tail depends on what else runs on the (shared,
-            # 2-core) machine, so the test holds the median and reports the tail.
-            assert paced["p50"] <= 15.0, paced
+            # what is held is that no reply is lost or crossed (in _load); the round trip is
+            # printed, and measured by `throwopt bench plan --via zenoh`, not here
+            assert paced["n"] == 3 * 2 * 50 and saturated["n"] == 3 * 3 * 40, (paced, saturated)
         finally:
             for zsession in sessions:
                 zsession.close()

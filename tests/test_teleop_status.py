@@ -67,9 +67,10 @@ def test_a_live_run_says_its_counts_every_second_and_each_late_plan_with_its_num
             ]
         )
         teleop.wait_event("stopped", 120.0)
+        # it ends by itself after its "stopped" line (a SIGTERM now could land in its exit);
         # 3: a motor fault (a stalled machine starves the simulated motors): the lines still
         # say the counts
-        assert teleop.terminate() in (0, 3)
+        assert teleop.process.wait(timeout=60.0) in (0, 3)
     finally:
         if teleop is not None:
             teleop.kill()

@@ -13,6 +13,11 @@ did:
 Only a plan whose ``status.is_usable`` carries a trajectory; the caller stays in manual control
 otherwise.
 
+A query asks for the binary plan reply (``throwopt/v1/plan?plan_version=2``; either version is
+read), and :attr:`PlanReplyInfo.stages` says where its round trip went: the querier's stamps
+and the service's (the reply's ``throwopt.stages`` attachment), one ``CLOCK_MONOTONIC`` on one
+host (:data:`STEPS`).
+
 **Hedged queries** (``target="all"``): with two or more planner services on the key, each query
 goes to all of them and the first usable plan wins (a service that stalls or fails is covered by
 the others; Dean and Barroso, "The Tail at Scale"). The others' replies are dropped. When none
@@ -39,11 +44,13 @@ from throwopt.net.wire import (
     encode_request,
     plan_server,
 )
+from throwopt.net.wire.plan import BINARY_PLAN_VERSION, PLAN_VERSION_PARAMETER, PLAN_VERSIONS
+from throwopt.net.wire.stages import ServiceStages, decode_stages
 from throwopt.planner.config import WARM_UP_REQUEST
 from throwopt.planner.request import PlanRequest
 from throwopt.planner.result import Plan, PlanStatus
 
-__all__ = ["PlanReplyInfo", "ZenohPlanner"]
+__all__ = ["CPU_STEPS", "STEPS", "PlanReplyInfo", "ReplyStages", "ZenohPlanner"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -56,6 +63,89 @@ ZENOH_TIMEOUT_PAYLOAD = b"Timeout"
 TARGETS = {"best": zenoh.QueryTarget.BEST_MATCHING, "all": zenoh.QueryTarget.ALL}
 
 
+#: The steps of a plan query's round trip, in order (:meth:`ReplyStages.wall_ms`): encoding the
+#: request, Zenoh to the service, the service decoding and queueing it, waiting for a worker,
+#: the solve, encoding the plan, ``query.reply`` and Zenoh back to the querying thread,
+#: decoding the plan, handing it to the caller.
+STEPS = (
+    "encode_request",
+    "to_service",
+    "intake",
+    "queue",
+    "solve",
+    "encode",
+    "to_client",
+    "decode",
+    "hand",
+)
+#: The steps whose thread CPU time is measured (:meth:`ReplyStages.cpu_ms`).
+CPU_STEPS = ("intake", "solve", "encode", "decode")
+
+
+@dataclass(frozen=True, slots=True)
+class ReplyStages:
+    """When one plan reply passed each step on the querier's side, ``time.monotonic()`` [s]
+    (the service's stamps use the same clock on one host), with the service's own stamps.
+
+    Attributes:
+        started_s: The query began (before encoding its request) [s].
+        sent_s: The request was encoded and handed to Zenoh [s].
+        reply_s: The reply reached the querying thread [s] (a hedged query's, ``target="all"``,
+            decoded as it came: its decoding counts here).
+        decoded_s: Its payload was decoded into a plan [s].
+        handed_s: The plan was handed to the caller [s].
+        decode_cpu_ms: Thread CPU time of decoding [ms].
+        service: The service's stamps (its ``throwopt.stages`` attachment), ``None`` when the
+            reply had none or an unreadable one.
+    """
+
+    started_s: float
+    sent_s: float
+    reply_s: float
+    decoded_s: float
+    handed_s: float
+    decode_cpu_ms: float
+    service: ServiceStages | None
+
+    def wall_ms(self) -> dict[str, float]:
+        """Each of :data:`STEPS`' wall time [ms] (NaN for the service's steps without its
+        stamps)."""
+        service = self.service
+        nan = math.nan
+        wall = {
+            "encode_request": self.sent_s - self.started_s,
+            "to_service": nan,
+            "intake": nan,
+            "queue": nan,
+            "solve": nan,
+            "encode": nan,
+            "to_client": nan,
+            "decode": self.decoded_s - self.reply_s,
+            "hand": self.handed_s - self.decoded_s,
+        }
+        if service is not None:
+            wall |= {
+                "to_service": service.received_s - self.sent_s,
+                "intake": service.queued_s - service.received_s,
+                "queue": service.solve_start_s - service.queued_s,
+                "solve": service.solve_end_s - service.solve_start_s,
+                "encode": service.encoded_s - service.solve_end_s,
+                "to_client": self.reply_s - service.encoded_s,
+            }
+        return {name: 1e3 * wall[name] for name in STEPS}
+
+    def cpu_ms(self) -> dict[str, float]:
+        """Each of :data:`CPU_STEPS`' thread CPU time [ms] (NaN without the service's
+        stamps)."""
+        service = self.service
+        return {
+            "intake": math.nan if service is None else service.intake_cpu_ms,
+            "solve": math.nan if service is None else service.solve_cpu_ms,
+            "encode": math.nan if service is None else service.encode_cpu_ms,
+            "decode": self.decode_cpu_ms,
+        }
+
+
 @dataclass(frozen=True, slots=True)
 class PlanReplyInfo:
     """What the last query saw on the wire.
@@ -65,12 +155,14 @@ class PlanReplyInfo:
         server: The replying service's name ('' when nothing answered).
         is_error_reply: Whether the service answered with an error reply.
         got_reply: Whether anything answered before the deadline.
+        stages: Where a plan reply's time went (``None`` for an error reply or none).
     """
 
     roundtrip_ms: float
     server: str
     is_error_reply: bool
     got_reply: bool
+    stages: ReplyStages | None = None
 
 
 def _plan_without_trajectory(
@@ -99,6 +191,8 @@ class ZenohPlanner:
         clock: Monotonic time source for the round-trip figures [s].
         target: ``"best"`` (one service, Zenoh's best match) or ``"all"`` (hedged: every
             service on the key, the first usable plan wins; see the module docstring).
+        plan_version: The plan reply version asked for (:data:`PLAN_VERSIONS`): 2, binary,
+            by default; 1 is JSON. Replies of either version are read.
     """
 
     def __init__(
@@ -109,12 +203,17 @@ class ZenohPlanner:
         timeout_s: float = DEFAULT_TIMEOUT_S,
         clock: object | None = None,
         target: str = "best",
+        plan_version: int = BINARY_PLAN_VERSION,
     ) -> None:
         if not (math.isfinite(timeout_s) and timeout_s > 0.0):
             raise ValueError(f"timeout_s={timeout_s} must be a finite number > 0 s")
         if target not in TARGETS:
             raise ValueError(f"target={target!r} must be one of {sorted(TARGETS)}")
+        if plan_version not in PLAN_VERSIONS:
+            raise ValueError(f"plan_version={plan_version!r} must be one of {PLAN_VERSIONS}")
         self.target = target
+        self.plan_version = plan_version
+        self._selector = f"{key}?{PLAN_VERSION_PARAMETER}={plan_version}"
         self._session = session
         self.key = key
         self.timeout_s = float(timeout_s)
@@ -163,6 +262,7 @@ class ZenohPlanner:
         """Like :meth:`plan`, with what this query saw on the wire (round trip, server)."""
         budget_s = self.timeout_s if timeout_s is None else float(timeout_s)
         start_s = self._now_s()
+        started_s = time.monotonic()
         if not (math.isfinite(budget_s) and budget_s > 0.0):
             return self._finish(
                 _plan_without_trajectory(
@@ -189,9 +289,10 @@ class ZenohPlanner:
                 False,
                 False,
             )
+        sent_s = time.monotonic()
         try:
             replies = self._session.get(
-                self.key,
+                self._selector,
                 payload=payload,
                 encoding=zenoh.Encoding.APPLICATION_JSON,
                 target=TARGETS[self.target],
@@ -216,6 +317,7 @@ class ZenohPlanner:
                 False,
                 False,
             )
+        reply_s = time.monotonic()
         elapsed_ms = 1e3 * (self._now_s() - start_s)
         if reply is not None and _is_zenoh_timeout(reply):
             reply = None  # Zenoh's own error reply when the query's timeout expires
@@ -237,6 +339,7 @@ class ZenohPlanner:
             )
         ok = reply.ok
         if ok is not None:
+            decode_cpu_s = time.thread_time()
             raw = ok.payload.to_bytes()
             try:
                 plan, server = decoded if decoded is not None else decode_plan_reply(raw)
@@ -246,7 +349,17 @@ class ZenohPlanner:
                     PlanStatus.FAILED, f"unreadable plan reply: {exc}", request, elapsed_ms
                 )
                 server = plan_server(raw)
-            return self._finish(plan, start_s, server, False, True)
+            decoded_s = time.monotonic()
+            stages = ReplyStages(
+                started_s,
+                sent_s,
+                reply_s,
+                decoded_s,
+                math.nan,
+                1e3 * (time.thread_time() - decode_cpu_s),
+                _service_stages(ok.attachment),
+            )
+            return self._finish(plan, start_s, server, False, True, stages)
         err = reply.err
         raw_err = b"" if err is None else err.payload.to_bytes()
         error = decode_error(raw_err)
@@ -257,9 +370,24 @@ class ZenohPlanner:
         return self._finish(plan, start_s, error.server, True, True)
 
     def _finish(
-        self, plan: Plan, start_s: float, server: str, is_error: bool, got_reply: bool
+        self,
+        plan: Plan,
+        start_s: float,
+        server: str,
+        is_error: bool,
+        got_reply: bool,
+        stages: ReplyStages | None = None,
     ) -> tuple[Plan, PlanReplyInfo]:
-        info = PlanReplyInfo(1e3 * (self._now_s() - start_s), server, is_error, got_reply)
+        roundtrip_ms = 1e3 * (self._now_s() - start_s)
+        if stages is not None:
+            stages = dataclasses.replace(stages, handed_s=time.monotonic())
+            if logger.isEnabledFor(logging.DEBUG):
+                logger.debug(
+                    "plan reply in %.2f ms: %s",
+                    roundtrip_ms,
+                    ", ".join(f"{k} {v:.2f}" for k, v in stages.wall_ms().items()),
+                )
+        info = PlanReplyInfo(roundtrip_ms, server, is_error, got_reply, stages)
         with self._lock:
             self._last = info
         if not plan.status.is_usable:
@@ -291,6 +419,17 @@ def _first_usable(
     if first_plan is not None:
         return first_plan
     return first_error, None
+
+
+def _service_stages(attachment: zenoh.ZBytes | None) -> ServiceStages | None:
+    """The service's stamps from a plan reply's attachment (``None``: none, or unreadable)."""
+    if attachment is None:
+        return None
+    try:
+        return decode_stages(attachment.to_bytes())
+    except WireError as exc:
+        logger.debug("plan reply's stages attachment not read: %s", exc)
+        return None
 
 
 def _is_zenoh_timeout(reply: zenoh.Reply) -> bool:

@@ -13,16 +13,28 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass
 
 import zenoh
 
 from throwopt.planner.request import PlanRequest
 
-__all__ = ["QueuedRequest", "RequestLanes"]
+__all__ = ["Arrival", "QueuedRequest", "RequestLanes"]
 
-#: A request waiting for a worker: its query, the decoded request and its arrival
-#: (``time.perf_counter()`` [s]).
-QueuedRequest = tuple[zenoh.Query, PlanRequest, float]
+
+@dataclass(frozen=True, slots=True)
+class Arrival:
+    """When a query reached the service and was queued (``time.monotonic()`` [s]), the thread
+    CPU time of decoding it [ms], and the plan reply version it asked for."""
+
+    received_s: float
+    queued_s: float
+    intake_cpu_ms: float
+    plan_version: int = 1
+
+
+#: A request waiting for a worker: its query, the decoded request and its arrival.
+QueuedRequest = tuple[zenoh.Query, PlanRequest, Arrival]
 
 
 class RequestLanes:

@@ -19,6 +19,10 @@ table): a plan reply or an error reply, never silence and never a crash.
   does not block the replies of the others) but not CPU parallelism. For parallel throughput run
   several service processes on the same key (Zenoh's ``BEST_MATCHING`` target sends each query to
   one of them; the queryables are declared *complete*); ``tests/test_planner_service.py`` does.
+* The reply: the plan in the version the query asks for (``?plan_version=2``: binary; none:
+  JSON, version 1), with the query's stamps as its ``throwopt.stages`` attachment
+  (:mod:`throwopt.net.wire.stages`: arrival, queued, solve start and end, encoded, and the
+  thread CPU time of each step).
 * The log (:class:`~throwopt.services.replylog.ReplyLog`): each error reply, with its code and
   message, and each reply sent after its request's deadline, with the time it waited in the
   queue and the solve's, are warnings (the default log level shows them), at most
@@ -32,10 +36,14 @@ table): a plan reply or an error reply, never silence and never a crash.
   (:func:`~throwopt.services.realtime.normal_priority`): seconds of solving must not hold a CPU
   at real-time priority. The ``ready`` and ``stopped`` lines say what the process got
   (``realtime``), and ``stopped`` its CPU time (``cpu_s``).
-* ``stop()`` (SIGTERM/SIGINT in :func:`run`): the queryable is undeclared, queued queries are
-  answered ``shutting_down``, running solves finish and reply; a solve still running when the
-  join times out is answered ``shutting_down`` there and its later result dropped, then the
-  session is closed.
+* ``stop()`` (SIGTERM/SIGINT in :func:`run`): queued queries and new ones are answered
+  ``shutting_down``, running solves finish and reply; a solve still running when the join times
+  out is answered ``shutting_down`` there and its later result dropped. :func:`run` then closes
+  the session with the queryable still declared (``stop(undeclare=False)``): with eclipse-zenoh
+  1.10, a complete queryable undeclared beside another one on the key leaves the queriers'
+  ``BEST_MATCHING`` route on the undeclared one (every query unanswered, 45 s and more, until
+  the querier's session is reopened), while a closed session reroutes them to the other planner
+  at once (``tests/test_security.py`` tests the fail-over).
 """
 
 from __future__ import annotations
@@ -43,7 +51,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
-import importlib
 import json
 import logging
 import math
@@ -53,8 +60,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import zenoh
 
@@ -62,6 +68,7 @@ from throwopt.errors import ConfigError
 from throwopt.net.transport import (
     PLAN_KEY,
     SessionSettings,
+    connect_endpoints,
     listen_endpoints,
     open_session,
     process_name,
@@ -77,12 +84,16 @@ from throwopt.net.wire import (
     error_for_status,
     is_reply_status,
 )
+from throwopt.net.wire.binary import is_binary
+from throwopt.net.wire.plan import PLAN_VERSION_PARAMETER, plan_version
+from throwopt.net.wire.stages import ServiceStages, encode_stages
 from throwopt.planner.config import WARM_UP_REQUEST
 from throwopt.planner.request import PlanRequest
-from throwopt.planner.result import Plan, PlanStatus
-from throwopt.services.lanes import RequestLanes
+from throwopt.planner.result import PlanStatus
+from throwopt.services.lanes import Arrival, RequestLanes
+from throwopt.services.plannerfactory import PlannerLike, default_planner_factory, load_factory
 from throwopt.services.realtime import RealtimeGrant, normal_priority, realtime_scope
-from throwopt.services.replylog import ReplyLog
+from throwopt.services.replylog import ReplyLog, ServiceStats
 from throwopt.services.signals import stop_on_signals
 
 __all__ = ["PlannerLike", "PlannerService", "ServiceStats", "run"]
@@ -93,63 +104,11 @@ logger.addHandler(logging.NullHandler())
 #: The GIL switch interval of the service process [s] (Python's default is 5 ms): a thread
 #: waiting to send a reply gets the GIL within this time instead of 5 ms.
 SWITCH_INTERVAL_S = 0.0005
-
-
-class PlannerLike(Protocol):
-    """What the service needs of a planner (``throwopt.planner.Planner``)."""
-
-    def solve(self, request: PlanRequest) -> Plan: ...
-
-
-@dataclass(frozen=True, slots=True)
-class ServiceStats:
-    """Counters of a running service.
-
-    Attributes:
-        received: Queries received.
-        plan_replies: Answered with a plan reply.
-        error_replies: Answered with an error reply.
-        by_code: Error replies per :class:`~throwopt.net.wire.ErrorCode` value.
-        reply_failures: Replies Zenoh refused to send.
-        late_replies: Replies (counted above too) sent after the request's ``timeout_ms`` had
-            passed since it arrived: its querier had most likely stopped waiting (Zenoh sends
-            such a reply without an error).
-    """
-
-    received: int
-    plan_replies: int
-    error_replies: int
-    by_code: dict[str, int]
-    reply_failures: int
-    late_replies: int = 0
-
-
-def default_planner_factory(budget_clock: str = "wall") -> Callable[[], PlannerLike]:
-    """``throwopt.planner.Planner`` on one shared, loaded model, with the shipped envelope table
-    (requests beyond reach are answered ``infeasible`` at once), its deadlines counted by
-    ``budget_clock`` (``PlannerConfig.budget_clock``: ``"wall"`` beside a robot)."""
-    from throwopt.planner.factory import default_planner
-    from throwopt.robot.model import load_model
-
-    model = load_model()
-    return lambda: default_planner(model, budget_clock=budget_clock)
-
-
-def load_factory(spec: str) -> Callable[[], PlannerLike]:
-    """``"package.module:callable"`` -> that callable (a planner factory)."""
-    module_name, _, attr = spec.partition(":")
-    if not module_name or not attr:
-        raise ConfigError(f"--planner-factory {spec!r} must look like package.module:callable")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ConfigError(
-            f"--planner-factory {spec!r}: cannot import {module_name}: {exc}"
-        ) from exc
-    factory = getattr(module, attr, None)
-    if not callable(factory):
-        raise ConfigError(f"--planner-factory {spec!r}: {attr} is not a callable of {module_name}")
-    return factory  # type: ignore[no-any-return]
+#: The Zenoh encoding of a plan reply: JSON (version 1) or binary (version 2).
+PLAN_ENCODINGS = {
+    False: zenoh.Encoding.APPLICATION_JSON,
+    True: zenoh.Encoding.APPLICATION_OCTET_STREAM,
+}
 
 
 class PlannerService:
@@ -263,10 +222,12 @@ class PlannerService:
             "planner service %s serving %s with %d workers", self.name, self.key, self.workers
         )
 
-    def stop(self, timeout_s: float = 10.0) -> None:
-        """Stop serving: undeclare, answer queued queries ``shutting_down``, join the workers."""
+    def stop(self, timeout_s: float = 10.0, *, undeclare: bool = True) -> None:
+        """Stop serving: undeclare (unless ``undeclare`` is false: the caller closes the session
+        next, see the module docstring), answer queued queries ``shutting_down``, join the
+        workers."""
         self._stopping.set()
-        if self._queryable is not None:
+        if self._queryable is not None and undeclare:
             try:
                 self._queryable.undeclare()
             except Exception as exc:  # a closed session: nothing left to undeclare
@@ -322,7 +283,8 @@ class PlannerService:
                 self._by_code[code] += 1
 
     def _on_query(self, query: zenoh.Query) -> None:
-        received_s = time.perf_counter()
+        received_s = time.monotonic()
+        received_cpu_s = time.thread_time()
         self._count("received")
         self.replies.query()
         try:
@@ -342,10 +304,13 @@ class PlannerService:
                 return
             try:
                 request = decode_request(payload.to_bytes())
+                version = plan_version(query.parameters.get(PLAN_VERSION_PARAMETER))
             except WireError as exc:
                 self._reply_error(query, ErrorReply.from_wire_error(exc))
                 return
-            refused = self._lanes.put((query, request, received_s))
+            intake_cpu_ms = 1e3 * (time.thread_time() - received_cpu_s)
+            arrival = Arrival(received_s, time.monotonic(), intake_cpu_ms, version)
+            refused = self._lanes.put((query, request, arrival))
             if refused == "closed":
                 self._reply_error(
                     query, ErrorReply(ErrorCode.SHUTTING_DOWN, "the service is stopping")
@@ -393,16 +358,18 @@ class PlannerService:
             taken = self._lanes.get(0.05)
             if taken is None:
                 continue
-            (query, request, received_s), is_long = taken
-            taken_s = time.perf_counter()
+            (query, request, arrival), is_long = taken
+            received_s = arrival.received_s
+            taken_s = time.monotonic()
             with self._lock:
                 self._in_flight[index] = query
             try:
                 with normal_priority() if is_long else contextlib.nullcontext():
-                    outcome = self._serve(planner, request, received_s)
+                    outcome, stages = self._serve(planner, request, arrival)
             except Exception as exc:  # never let a worker die: its query would go unanswered
                 logger.exception("serving %s failed", request)
                 outcome = ErrorReply(ErrorCode.INTERNAL, f"serving the request failed: {exc}")
+                stages = None
             finally:
                 if is_long:
                     self._lanes.done()
@@ -412,7 +379,7 @@ class PlannerService:
                 what = outcome.code.value if isinstance(outcome, ErrorReply) else "plan"
                 logger.info("%s reply dropped: answered shutting_down while it was solved", what)
                 continue
-            done_s = time.perf_counter()
+            done_s = time.monotonic()
             if request.timeout_ms is not None and 1e3 * (done_s - received_s) > request.timeout_ms:
                 self._count("late")
                 self.replies.late(
@@ -424,7 +391,7 @@ class PlannerService:
             if isinstance(outcome, ErrorReply):
                 self._reply_error(query, outcome)
             else:
-                self._reply_plan(query, outcome)
+                self._reply_plan(query, outcome, stages)
             self.replies.log_summary()
 
     def _budgeted(self, request: PlanRequest, waited_ms: float) -> PlanRequest | None:
@@ -438,13 +405,16 @@ class PlannerService:
         return dataclasses.replace(request, timeout_ms=left_ms)
 
     def _serve(
-        self, planner: PlannerLike, request: PlanRequest, received_s: float
-    ) -> bytes | ErrorReply:
-        """Solve ``request``: the plan reply's payload, or the error reply to send."""
+        self, planner: PlannerLike, request: PlanRequest, arrival: Arrival
+    ) -> tuple[bytes | ErrorReply, ServiceStages | None]:
+        """Solve ``request``: the plan reply's payload and its stages, or the error reply."""
+        received_s = arrival.received_s
         try:
             if self.test_delay_s > 0.0:
                 time.sleep(self.test_delay_s)  # testing only: simulate a slow planner
-            waited_ms = 1e3 * (time.perf_counter() - received_s)
+            solve_start_s = time.monotonic()
+            solve_start_cpu_s = time.thread_time()
+            waited_ms = 1e3 * (solve_start_s - received_s)
             budgeted = self._budgeted(request, waited_ms)
             if budgeted is None:
                 return ErrorReply(
@@ -453,31 +423,54 @@ class PlannerService:
                     f"{request.timeout_ms:g} less the {self.reply_margin_ms:g} ms reply "
                     "margin leaves no time to solve",
                     PlanStatus.TIMEOUT,
-                )
+                ), None
             plan = planner.solve(budgeted)
+            solve_end_s = time.monotonic()
+            solve_end_cpu_s = time.thread_time()
             self.replies.solved(plan.solve_time_ms)
             logger.debug(
                 "%s %.1f ms after arrival (solve %.1f ms of a %s ms budget): %s",
                 plan.status.value,
-                1e3 * (time.perf_counter() - received_s),
+                1e3 * (solve_end_s - received_s),
                 plan.solve_time_ms,
                 "default" if budgeted.timeout_ms is None else f"{budgeted.timeout_ms:.1f}",
                 plan.message,
             )
         except Exception as exc:
             logger.exception("planner raised on %s", request)
-            return ErrorReply(ErrorCode.INTERNAL, f"the planner raised: {exc}")
+            return ErrorReply(ErrorCode.INTERNAL, f"the planner raised: {exc}"), None
         try:
             if not is_reply_status(plan.status):
-                return error_for_status(plan)
-            return encode_plan(plan, server=self.name, samples_dtype=self.samples_dtype)
+                return error_for_status(plan), None
+            payload = encode_plan(
+                plan,
+                server=self.name,
+                samples_dtype=self.samples_dtype,
+                version=arrival.plan_version,
+            )
         except Exception as exc:
             logger.exception("cannot encode the plan (%r)", getattr(plan, "status", None))
-            return ErrorReply(ErrorCode.INTERNAL, f"cannot encode the plan: {exc}")
+            return ErrorReply(ErrorCode.INTERNAL, f"cannot encode the plan: {exc}"), None
+        stages = ServiceStages(
+            received_s=received_s,
+            queued_s=arrival.queued_s,
+            solve_start_s=solve_start_s,
+            solve_end_s=solve_end_s,
+            encoded_s=time.monotonic(),
+            intake_cpu_ms=arrival.intake_cpu_ms,
+            solve_cpu_ms=1e3 * (solve_end_cpu_s - solve_start_cpu_s),
+            encode_cpu_ms=1e3 * (time.thread_time() - solve_end_cpu_s),
+        )
+        return payload, stages
 
-    def _reply_plan(self, query: zenoh.Query, payload: bytes) -> None:
+    def _reply_plan(self, query: zenoh.Query, payload: bytes, stages: ServiceStages | None) -> None:
         try:
-            query.reply(self.key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+            query.reply(
+                self.key,
+                payload,
+                encoding=PLAN_ENCODINGS[is_binary(payload)],
+                attachment=None if stages is None else encode_stages(stages),
+            )
             self._count("plan")
             self.replies.plan()
         except Exception as exc:  # the querier has gone (deadline passed): nothing to answer
@@ -530,6 +523,7 @@ def _run(args: argparse.Namespace, settings: SessionSettings, grant: RealtimeGra
         else default_planner_factory(args.budget_clock)
     )
     listening = tuple(listen_endpoints(settings))  # what the session will listen on
+    connecting = tuple(connect_endpoints(settings))  # and connect to (options or --config)
     with stop_on_signals(threading.Event(), logger=logger) as stop:
         session = open_session(settings)
         try:
@@ -545,12 +539,12 @@ def _run(args: argparse.Namespace, settings: SessionSettings, grant: RealtimeGra
             )
             service.start()
             try:
-                _announce("ready", service, listening, settings.connect, grant)
+                _announce("ready", service, listening, connecting, grant)
                 while not stop.wait(0.2):
                     service.replies.log_summary()  # when due: every summary_interval_s
             finally:
-                service.stop()
-            _announce("stopped", service, listening, settings.connect, grant)
+                service.stop(undeclare=False)  # the session's close fails the queriers over
+            _announce("stopped", service, listening, connecting, grant)
         finally:
             session.close()
     return 0

@@ -17,15 +17,39 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from throwopt.errors import ConfigError
 
-__all__ = ["LATE", "ReplyLog"]
+__all__ = ["LATE", "ReplyLog", "ServiceStats"]
 
 #: The kind of a reply sent after its request's deadline (beside the error codes).
 LATE = "late"
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceStats:
+    """Counters of a running service.
+
+    Attributes:
+        received: Queries received.
+        plan_replies: Answered with a plan reply.
+        error_replies: Answered with an error reply.
+        by_code: Error replies per :class:`~throwopt.net.wire.ErrorCode` value.
+        reply_failures: Replies Zenoh refused to send.
+        late_replies: Replies (counted above too) sent after the request's ``timeout_ms`` had
+            passed since it arrived: its querier had most likely stopped waiting (Zenoh sends
+            such a reply without an error).
+    """
+
+    received: int
+    plan_replies: int
+    error_replies: int
+    by_code: dict[str, int]
+    reply_failures: int
+    late_replies: int = 0
 
 
 class ReplyLog:

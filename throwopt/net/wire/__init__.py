@@ -48,6 +48,14 @@ request without them is planned from its start with the planner's own horizon an
                 "t_s": ARRAY, "q_rad": ARRAY, "dq_rad_s": ARRAY, "tau_ff_nm": ARRAY} | null,
      "samples": {"t_s", "q_rad", "dq_rad_s", "ddq_rad_s2", "tau_nm": ARRAY each}}
 
+A querier that asks with the selector parameter ``throwopt/v1/plan?plan_version=2`` (as
+:class:`~throwopt.net.planclient.ZenohPlanner` does) gets ``throwopt.plan`` **version 2**: the
+same object, its arrays not in base64 but raw after it (:mod:`~throwopt.net.wire.binary`;
+Zenoh encoding ``application/octet-stream``), 3x faster to encode, 2x to decode, a quarter
+smaller. A query without the parameter gets version 1. Every plan reply carries a
+``throwopt.stages`` attachment, the service's stamps of the query
+(:mod:`~throwopt.net.wire.stages`).
+
 ``throwopt.error`` (an error reply, ``Query.reply_err``)::
 
     {"schema": "throwopt.error", "version": 1, "server": str,

@@ -39,7 +39,8 @@ __all__ = [
     "vector_or_nan",
 ]
 
-#: The one schema version this side speaks.
+#: The schema version of every payload (the plan reply also has a binary version 2:
+#: :mod:`throwopt.net.wire.plan`).
 SCHEMA_VERSION = 1
 #: Largest mocap, telemetry, status or error message accepted [bytes].
 MAX_MESSAGE_BYTES = 16384
@@ -165,22 +166,31 @@ def load_object(payload: bytes | bytearray | memoryview, limit: int, what: str) 
     return value
 
 
-def check_envelope(obj: Mapping[str, Any], schema: str, what: str) -> None:
-    """Raise unless ``obj`` names ``schema`` and the version this side speaks."""
+def check_envelope(
+    obj: Mapping[str, Any],
+    schema: str,
+    what: str,
+    versions: tuple[int, ...] = (SCHEMA_VERSION,),
+    note: str = "",
+) -> int:
+    """``obj``'s version; raises unless ``obj`` names ``schema`` and one of ``versions`` (the
+    ones this side reads in this form; ``note`` says where the others are)."""
     name = obj.get("schema")
     if name != schema:
         raise WireError(ErrorCode.WRONG_SCHEMA, f"{what}: schema is {name!r}; expected {schema!r}")
     version = obj.get("version")
+    spoken = " or ".join(str(v) for v in versions)
     if isinstance(version, bool) or not isinstance(version, int):
         raise WireError(
             ErrorCode.MALFORMED,
-            f"{what}: version is {version!r}; expected the integer {SCHEMA_VERSION}",
+            f"{what}: version is {version!r:.20}; expected the integer {spoken}",
         )
-    if version != SCHEMA_VERSION:
+    if version not in versions:
         raise WireError(
             ErrorCode.UNSUPPORTED_VERSION,
-            f"{what}: version {version} is not supported (this side speaks {SCHEMA_VERSION})",
+            f"{what}: version {version} is not supported (this side reads {spoken}{note})",
         )
+    return version
 
 
 def finite_or_none(value: float | None) -> float | None:

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from throwopt.net.wire.binary import ArrayReader, ArrayWriter, is_binary
 from throwopt.net.wire.payload import (
     DTYPES,
     MAX_MESSAGE_BYTES,
@@ -41,10 +42,13 @@ from throwopt.planner.request import (
 from throwopt.planner.result import Frames, Plan, PlanStatus, Release
 
 __all__ = [
+    "BINARY_PLAN_VERSION",
     "ERROR_SCHEMA",
     "MAX_PLAN_BYTES",
     "MAX_REQUEST_BYTES",
     "PLAN_SCHEMA",
+    "PLAN_VERSIONS",
+    "PLAN_VERSION_PARAMETER",
     "REQUEST_SCHEMA",
     "ErrorReply",
     "decode_error",
@@ -57,11 +61,19 @@ __all__ = [
     "error_for_status",
     "is_reply_status",
     "plan_server",
+    "plan_version",
 ]
 
 REQUEST_SCHEMA = "throwopt.plan_request"
 PLAN_SCHEMA = "throwopt.plan"
 ERROR_SCHEMA = "throwopt.error"
+#: The plan reply's binary form (:mod:`throwopt.net.wire.binary`); version 1 is JSON.
+BINARY_PLAN_VERSION = 2
+#: The plan reply's versions this side reads and writes.
+PLAN_VERSIONS = (SCHEMA_VERSION, BINARY_PLAN_VERSION)
+#: The query parameter (``throwopt/v1/plan?plan_version=2``) asking for that reply version;
+#: a query without it gets version 1.
+PLAN_VERSION_PARAMETER = "plan_version"
 
 #: Largest plan request accepted [bytes] (a full request is ~250 bytes).
 MAX_REQUEST_BYTES = 4096
@@ -175,6 +187,21 @@ def decode_request(payload: bytes | bytearray | memoryview) -> PlanRequest:
 # plan
 
 
+def plan_version(value: str | None) -> int:
+    """The plan reply version a query's :data:`PLAN_VERSION_PARAMETER` asks for (1 without
+    one); raises :class:`WireError` (``unsupported_version``) for any other value."""
+    if value is None:
+        return SCHEMA_VERSION
+    for version in PLAN_VERSIONS:
+        if value.strip() == str(version):
+            return version
+    raise WireError(
+        ErrorCode.UNSUPPORTED_VERSION,
+        f"query parameter {PLAN_VERSION_PARAMETER}={value!r:.20} is not supported (this side "
+        f"writes {' or '.join(str(v) for v in PLAN_VERSIONS)})",
+    )
+
+
 def is_reply_status(status: PlanStatus) -> bool:
     """Whether the service answers this status with a plan reply (else an error reply)."""
     return status.is_usable or status is PlanStatus.INFEASIBLE
@@ -189,22 +216,43 @@ def error_for_status(plan: Plan, *, server: str = "") -> ErrorReply:
     return ErrorReply(code=code, message=message, status=plan.status, server=server)
 
 
-def encode_plan(plan: Plan, *, server: str = "", samples_dtype: str = "<f4") -> bytes:
-    """A plan as a ``throwopt.plan`` v1 payload.
+def encode_plan(
+    plan: Plan, *, server: str = "", samples_dtype: str = "<f4", version: int = SCHEMA_VERSION
+) -> bytes:
+    """A plan as a ``throwopt.plan`` payload: version 1 is one JSON object (arrays in base64),
+    version 2 the same object as the header of a binary payload whose arrays follow it raw
+    (:mod:`throwopt.net.wire.binary`).
 
     Args:
         plan: The planner's result (any status; the service only sends the reply statuses).
         server: Who answered, for logs and scale-out tests.
         samples_dtype: ``"<f4"`` (default) or ``"<f8"`` for the 1 ms samples; frames are always
             ``"<f8"``.
+        version: :data:`PLAN_VERSIONS`: 1 (JSON) or 2 (binary).
     """
     if samples_dtype not in DTYPES:
         raise ValueError(f"samples_dtype={samples_dtype!r}; expected one of {list(DTYPES)}")
+    if version not in PLAN_VERSIONS:
+        raise ValueError(f"version={version!r}; expected one of {list(PLAN_VERSIONS)}")
+    if version == BINARY_PLAN_VERSION:
+        writer = ArrayWriter()
+        return writer.pack(_plan_body(plan, server, samples_dtype, version, writer.add))
+    return dumps(_plan_body(plan, server, samples_dtype, version, encode_array))
+
+
+def _plan_body(
+    plan: Plan,
+    server: str,
+    samples_dtype: str,
+    version: int,
+    array: Callable[[np.ndarray, str], dict[str, Any]],
+) -> dict[str, Any]:
+    """The plan's JSON object, each array as ``array(values, dtype)`` makes it."""
     release = plan.release
     frames = plan.frames
-    body: dict[str, Any] = {
+    return {
         "schema": PLAN_SCHEMA,
-        "version": SCHEMA_VERSION,
+        "version": version,
         "server": server,
         "status": plan.status.value,
         "message": plan.message,
@@ -232,17 +280,16 @@ def encode_plan(plan: Plan, *, server: str = "", samples_dtype: str = "<f4") -> 
             "release_index": int(frames.release_index),
             "kp_nm_rad": frames.kp_nm_rad.tolist(),
             "kd_nm_s_rad": frames.kd_nm_s_rad.tolist(),
-            "t_s": encode_array(frames.t_s, "<f8"),
-            "q_rad": encode_array(frames.q_rad, "<f8"),
-            "dq_rad_s": encode_array(frames.dq_rad_s, "<f8"),
-            "tau_ff_nm": encode_array(frames.tau_ff_nm, "<f8"),
+            "t_s": array(frames.t_s, "<f8"),
+            "q_rad": array(frames.q_rad, "<f8"),
+            "dq_rad_s": array(frames.dq_rad_s, "<f8"),
+            "tau_ff_nm": array(frames.tau_ff_nm, "<f8"),
         },
         "samples": {
-            name: encode_array(getattr(plan, name), samples_dtype)
+            name: array(getattr(plan, name), samples_dtype)
             for name in ("t_s", "q_rad", "dq_rad_s", "ddq_rad_s2", "tau_nm")
         },
     }
-    return dumps(body)
 
 
 def decode_plan(payload: bytes | bytearray | memoryview) -> Plan:
@@ -251,16 +298,30 @@ def decode_plan(payload: bytes | bytearray | memoryview) -> Plan:
 
 
 def decode_plan_reply(payload: bytes | bytearray | memoryview) -> tuple[Plan, str]:
-    """A ``throwopt.plan`` payload as a :class:`Plan` and who sent it (its ``server``, ''
-    if absent or not a string), parsed once; raises :class:`WireError`."""
+    """A ``throwopt.plan`` payload, version 1 (JSON) or 2 (binary), as a :class:`Plan` and who
+    sent it (its ``server``, '' if absent or not a string), parsed once; raises
+    :class:`WireError`."""
     what = "plan reply"
-    obj = load_object(payload, MAX_PLAN_BYTES, what)
+    if is_binary(payload):
+        reader = ArrayReader(payload, MAX_PLAN_BYTES, what)
+        obj = reader.header
+        note = " in the binary form; 1 is JSON"
+        check_envelope(obj, PLAN_SCHEMA, what, (BINARY_PLAN_VERSION,), note)
+        plan = _plan_from_object(obj, what, reader.array)
+        reader.finish()
+    else:
+        obj = load_object(payload, MAX_PLAN_BYTES, what)
+        note = " as JSON; 2 is the binary form"
+        check_envelope(obj, PLAN_SCHEMA, what, (SCHEMA_VERSION,), note)
+        plan = _plan_from_object(obj, what, decode_array)
     server = obj.get("server", "")
-    return _plan_from_object(obj, what), server if isinstance(server, str) else ""
+    return plan, server if isinstance(server, str) else ""
 
 
-def _plan_from_object(obj: Mapping[str, Any], what: str) -> Plan:
-    check_envelope(obj, PLAN_SCHEMA, what)
+def _plan_from_object(
+    obj: Mapping[str, Any], what: str, read_array: Callable[[Any, str, str, int], np.ndarray]
+) -> Plan:
+    """The plan of a JSON object (its envelope checked), each array read by ``read_array``."""
     try:
         status = PlanStatus(obj.get("status"))
     except ValueError as exc:
@@ -302,9 +363,9 @@ def _plan_from_object(obj: Mapping[str, Any], what: str) -> Plan:
         release_index = frames_obj.get("release_index")
         if isinstance(release_index, bool) or not isinstance(release_index, int):
             raise WireError(ErrorCode.MALFORMED, f"{fw}: release_index is not an integer")
-        t_frames = decode_array(frames_obj.get("t_s"), "t_s", fw, 1)
+        t_frames = read_array(frames_obj.get("t_s"), "t_s", fw, 1)
         arrays = {
-            name: decode_array(frames_obj.get(name), name, fw, 2)
+            name: read_array(frames_obj.get(name), name, fw, 2)
             for name in ("q_rad", "dq_rad_s", "tau_ff_nm")
         }
         for name, array in arrays.items():
@@ -325,9 +386,9 @@ def _plan_from_object(obj: Mapping[str, Any], what: str) -> Plan:
     if not isinstance(samples_obj, dict):
         raise WireError(ErrorCode.MALFORMED, f"{what}: samples is not an object")
     sw = f"{what} samples"
-    t_samples = decode_array(samples_obj.get("t_s"), "t_s", sw, 1)
+    t_samples = read_array(samples_obj.get("t_s"), "t_s", sw, 1)
     samples = {
-        name: decode_array(samples_obj.get(name), name, sw, 2)
+        name: read_array(samples_obj.get(name), name, sw, 2)
         for name in ("q_rad", "dq_rad_s", "ddq_rad_s2", "tau_nm")
     }
     for name, array in samples.items():
@@ -359,10 +420,14 @@ def _plan_from_object(obj: Mapping[str, Any], what: str) -> Plan:
 
 
 def plan_server(payload: bytes | bytearray | memoryview) -> str:
-    """The ``server`` field of a plan or error payload ('' if absent or unreadable)."""
+    """The ``server`` field of a plan (JSON or binary) or error payload ('' if absent or
+    unreadable)."""
     try:
-        obj = json.loads(bytes(payload))
-    except (ValueError, RecursionError):
+        if is_binary(payload):
+            obj: Any = ArrayReader(payload, MAX_PLAN_BYTES, "plan reply").header
+        else:
+            obj = json.loads(bytes(payload))
+    except (WireError, ValueError, RecursionError):
         return ""
     value = obj.get("server", "") if isinstance(obj, dict) else ""
     return value if isinstance(value, str) else ""
