@@ -21,4 +21,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
             name, help=(module.__doc__ or "").strip().splitlines()[0] if module.__doc__ else name
         )
         module.add_arguments(sub)
+        if name == "plan":
+            sub.add_argument(
+                "--config",
+                default=None,
+                metavar="ZENOH.json5",
+                help="--via zenoh: a Zenoh configuration file, e.g. the teleop role's of "
+                "`throwopt security init` (mutual TLS); --connect overrides its endpoints",
+            )
         sub.set_defaults(func=module.run)

@@ -51,6 +51,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="count the planner's measured latency (a plan later than the deadline leaves the arm "
         "manual), and let the experiment's planner service count its deadlines by the wall clock",
     )
+    parser.add_argument(
+        "--secure",
+        action="store_true",
+        help="run the live part over mutual TLS and access control: throwaway keys of "
+        "`throwopt security init` and the shipped role configurations",
+    )
     parser.set_defaults(func=run)
 
 
@@ -79,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
                 if args.planner_latency_ms is None or args.measured_latency
                 else args.planner_latency_ms * 1e-3,
                 experiment_budget_clock="wall" if args.measured_latency else "work",
+                secure=args.secure,
             ),
             say=lambda line: print(line, flush=True),
         )

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from throwopt.cli.envelope import add_limit_options, model_from_options
 from throwopt.errors import RequestError
 from throwopt.jsonio import write_json
 from throwopt.options import parse_floats
@@ -36,7 +37,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         action="append",
         default=None,
         metavar="ENDPOINT",
-        help="planner service endpoint (--via zenoh; repeatable; default tcp/127.0.0.1:7447)",
+        help="planner service endpoint (--via zenoh; repeatable; default tcp/127.0.0.1:7447, "
+        "or the --config file's)",
+    )
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="ZENOH.json5",
+        help="--via zenoh: a Zenoh configuration file, e.g. the teleop role's of `throwopt "
+        "security init` (mutual TLS, access control); --connect overrides its endpoints",
     )
     parser.add_argument(
         "--timeout-ms",
@@ -44,6 +53,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help=f"solve / query deadline [ms], at most {MAX_TIMEOUT_MS:g}",
     )
+    add_limit_options(parser)
     parser.set_defaults(func=run)
 
 
@@ -88,14 +98,25 @@ def run(args: argparse.Namespace) -> int:
     if args.via == "zenoh":
         from throwopt.benchmarks.plan_zenoh import plan_via_zenoh
 
+        if args.torque_limit_nm is not None or args.actuators is not None:
+            raise RequestError("--torque-limit-nm/--actuators plan directly: drop --via zenoh")
+
         timeout_s = (args.timeout_ms or 2000.0) / 1e3
-        connect = args.connect or ["tcp/127.0.0.1:7447"]
-        plans = [plan_via_zenoh(connect, request, timeout_s) for request in requests]
+        connect = args.connect or ([] if args.config else ["tcp/127.0.0.1:7447"])
+        plans = [
+            plan_via_zenoh(connect, request, timeout_s, config_path=args.config)
+            for request in requests
+        ]
     else:
+        from throwopt.planner.envelope_search import SEED_SPEED_MPS
         from throwopt.planner.factory import default_planner
 
-        planner = default_planner()
+        planner = default_planner(model_from_options(args))
         planner.warm_up()  # a warm process: solve_time_ms is then the per-request cost
+        if planner.config.warmstart is None and requests:
+            # limits without their own tables: a slow throw first gives the fast path a start
+            first = requests[0]
+            planner.solve(PlanRequest(first.azimuth_deg, first.elevation_deg, SEED_SPEED_MPS))
         plans = [planner.solve(request) for request in requests]
     for request, plan in zip(requests, plans, strict=True):
         speed = "" if plan.release is None else f", release at {plan.release.t_s:.3f} s"

@@ -63,6 +63,7 @@ from throwopt.errors import ThrowoptError
 from throwopt.experiment.live import (
     LIVE_CHECK,
     live_check,
+    live_network,
     live_outcome,
     live_scheduling,
     scheduling,
@@ -227,6 +228,7 @@ class DemoSettings:
         start_timeout_s: How long a child may take to get ready [s].
         extra_pythonpath: Prepended to the children's PYTHONPATH (tests: their doubles).
         live_realtime: ``--realtime`` of the live run's two programs (``auto``, ``on``, ``off``).
+        secure: The live run over mutual TLS and access control (:func:`~.live.live_network`).
     """
 
     out_dir: Path = Path("demo-out")
@@ -242,6 +244,7 @@ class DemoSettings:
     start_timeout_s: float = 120.0
     extra_pythonpath: tuple[str, ...] = ()
     live_realtime: str = "auto"
+    secure: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -348,7 +351,8 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
     start = time.perf_counter()
     out = Path(settings.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    planner_ep, teleop_ep = _endpoint(free_port()), _endpoint(free_port())
+    network = live_network(free_port(), free_port(), secure=settings.secure)
+    planner_ep, teleop_ep = network.planner_endpoint, network.teleop_endpoint
     env: dict[str, str] = {}
     if settings.extra_pythonpath:
         env["PYTHONPATH"] = os.pathsep.join(
@@ -368,6 +372,7 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
         ``budget_clock`` (a planner factory of the settings' counts its own), scheduled as
         ``realtime`` says."""
         args = ["serve", "planner", "--listen", endpoint, "--realtime", realtime]
+        args += network.args("planner") if key == "planner" else []  # the live run's
         if settings.planner_factory:
             args += ["--planner-factory", settings.planner_factory]
         else:
@@ -389,7 +394,9 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
             f"{scheduling(planner_ready.get('realtime'))}"
         )
 
-        session = open_session(SessionSettings(connect=(planner_ep, teleop_ep)))
+        session = open_session(
+            SessionSettings(connect=(planner_ep, teleop_ep), config_path=network.config("monitor"))
+        )
         name = f"demo-{uuid.uuid4().hex[:6]}"
         subscriber = session.declare_subscriber(telemetry_key(name), log.on_sample)
         teleop = ChildProcess(
@@ -409,6 +416,7 @@ def run_demo(settings: DemoSettings, *, say: Callable[[str], None] | None = None
                 name,
                 "--realtime",
                 settings.live_realtime,
+                *network.args("teleop"),
             ]
             + (
                 []

@@ -7,20 +7,29 @@ at least :data:`MIN_LIVE_ASSISTED_SHARE` of the throws the client detected got a
 that detected no throw does not hold: nothing was assisted. The demo says when it does not hold
 (``checks not holding: live_throws_assisted``) and still ends with exit status 0: the live run
 is a measurement of the machine it runs on, not a failure of the demo.
+
+:func:`live_network` says how the live run's programs talk: plain TCP on loopback, or
+(``throwopt demo --secure``) mutual TLS and access control with the shipped role configurations
+(:mod:`throwopt.net.security`) and throwaway keys in a temporary directory, removed when the
+:class:`LiveNetwork` is collected or the process ends.
 """
 
 from __future__ import annotations
 
 import math
+import tempfile
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
     "LIVE_CHECK",
     "MIN_LIVE_ASSISTED_SHARE",
+    "LiveNetwork",
     "assisted_share",
     "live_check",
     "live_headline",
+    "live_network",
     "live_outcome",
     "live_scheduling",
     "scheduling",
@@ -30,6 +39,47 @@ __all__ = [
 LIVE_CHECK = "live_throws_assisted"
 #: The share of detected live throws that must get an accepted plan.
 MIN_LIVE_ASSISTED_SHARE = 0.9
+
+
+@dataclass(frozen=True, slots=True)
+class LiveNetwork:
+    """The live run's endpoints and each role's ``--config``.
+
+    Attributes:
+        planner_endpoint: Where the planner service listens.
+        teleop_endpoint: Where the teleop client listens (the demo's monitor connects there).
+        configs: role -> its Zenoh configuration file (empty: plain TCP, no ``--config``).
+    """
+
+    planner_endpoint: str
+    teleop_endpoint: str
+    configs: dict[str, str] = field(default_factory=dict)
+    _keys: Any = None  # the TemporaryDirectory holding the keys, alive as long as this
+
+    def args(self, role: str) -> list[str]:
+        """``["--config", FILE]`` of ``role``, or nothing on plain TCP."""
+        return ["--config", self.configs[role]] if self.configs else []
+
+    def config(self, role: str) -> str | None:
+        """The configuration file of ``role`` (``None`` on plain TCP)."""
+        return self.configs.get(role)
+
+
+def live_network(planner_port: int, teleop_port: int, *, secure: bool = False) -> LiveNetwork:
+    """The live run's network on 127.0.0.1: ``tcp/`` endpoints, or with ``secure`` ``tls/``
+    ones and a fresh CA and role keys (``throwopt security init`` in a temporary directory)."""
+    if not secure:
+        return LiveNetwork(f"tcp/127.0.0.1:{planner_port}", f"tcp/127.0.0.1:{teleop_port}")
+    from throwopt.net.security import init_security_dir
+
+    keys = tempfile.TemporaryDirectory(prefix="throwopt-demo-keys-")
+    files = init_security_dir(keys.name)
+    return LiveNetwork(
+        f"tls/127.0.0.1:{planner_port}",
+        f"tls/127.0.0.1:{teleop_port}",
+        {role: str(path) for role, path in files.configs.items()},
+        keys,
+    )
 
 
 def assisted_share(counters: Mapping[str, Any]) -> float:

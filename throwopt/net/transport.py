@@ -17,6 +17,12 @@ announces no endpoint; a ``listen`` key elsewhere, such as ``scouting/multicast/
 endpoint). The file must hold a JSON5 object; which keys it sets is read with the ``json5``
 package, the configuration itself by Zenoh.
 
+Mutual TLS and access control: ``throwopt security init DIR`` writes a CA, a certificate per
+role and each role's configuration file (:mod:`throwopt.net.security`); every program then takes
+``--config DIR/<role>.json5``. A file whose TLS section names a missing file, or a shipped
+template whose ``${keys}`` is not filled in, is refused with the file's name. The log says the
+endpoints in effect and whether mutual TLS and access control are on.
+
 A router-mode session (``--zenoh-mode router``) relays between peers and clients that only know the
 router's endpoint: start one, point ``--connect`` of every program at it
 (``tests/test_transport.py`` runs that on loopback).
@@ -45,6 +51,8 @@ __all__ = [
     "SessionSettings",
     "add_zenoh_arguments",
     "build_config",
+    "connect_endpoints",
+    "endpoints_in_effect",
     "listen_endpoints",
     "mocap_key",
     "open_session",
@@ -101,6 +109,9 @@ class SessionSettings:
         config_path: A Zenoh JSON5 configuration file, applied before the fields above.
         retry_init_ms: First delay between connection attempts [ms].
         retry_max_ms: Largest delay between connection attempts [ms].
+        no_listen: Listen on no endpoint, whatever the file says: a querier that only
+            connects (``plan --via zenoh``, ``bench plan --via zenoh`` with a role's file that
+            listens, such as the teleop's).
     """
 
     mode: str | None = None
@@ -109,6 +120,7 @@ class SessionSettings:
     config_path: str | None = None
     retry_init_ms: int = 100
     retry_max_ms: int = 1000
+    no_listen: bool = False
 
     def __post_init__(self) -> None:
         if self.mode is not None and self.mode not in MODES:
@@ -128,6 +140,7 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
         if not path.is_file():
             raise ConfigError(f"zenoh config file {path} does not exist")
         data = _read_object(path)
+        _check_tls_files(path, data)
         try:
             config = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own ZError for a bad file
@@ -157,6 +170,8 @@ def build_config(settings: SessionSettings) -> zenoh.Config:
             config.insert_json5("mode", json.dumps(settings.mode))
         if settings.listen:
             config.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
+        if settings.no_listen:
+            config.insert_json5("listen/endpoints", "[]")
         if settings.connect:
             config.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
     except Exception as exc:  # zenoh's ZError on an unparsable endpoint
@@ -201,30 +216,86 @@ def _sets_listen_endpoints(data: dict[str, Any]) -> bool:
     return isinstance(section, dict) and "endpoints" in section
 
 
-def listen_endpoints(settings: SessionSettings) -> list[str]:
-    """The endpoints a session of ``settings`` listens on (from the file or the options), for
-    the programs' announcements."""
-    config = build_config(settings)
-    value = json.loads(config.get_json("listen/endpoints") or "[]")
+#: The certificate and key files a ``transport/link/tls`` section may name.
+_TLS_FILES = (
+    "root_ca_certificate",
+    "listen_certificate",
+    "listen_private_key",
+    "connect_certificate",
+    "connect_private_key",
+)
+
+
+def _check_tls_files(path: Path, data: dict[str, Any]) -> None:
+    """Refuse a config file whose TLS section names a file that does not exist, or that is a
+    shipped template (``${keys}`` not filled in), with what to do instead of Zenoh's error."""
+    tls: Any = data
+    for part in ("transport", "link", "tls"):
+        tls = tls.get(part) if isinstance(tls, dict) else None
+    if not isinstance(tls, dict):
+        return
+    for name in _TLS_FILES:
+        value = tls.get(name)
+        if not isinstance(value, str):
+            continue
+        if "${keys}" in value:
+            raise ConfigError(
+                f"zenoh config file {path} is a template (transport/link/tls/{name}={value!r}): "
+                "run `throwopt security init DIR` and pass DIR/<role>.json5"
+            )
+        if not Path(value).is_file():
+            raise ConfigError(
+                f"zenoh config file {path}: transport/link/tls/{name}={value!r} does not exist"
+            )
+
+
+def _endpoints_of(config: zenoh.Config, section: str) -> list[str]:
+    value = json.loads(config.get_json(f"{section}/endpoints") or "[]")
     if isinstance(value, dict):  # per mode
         mode = json.loads(config.get_json("mode") or "null") or "peer"
         value = value.get(mode, [])
     return [str(v) for v in value] if isinstance(value, list) else []
 
 
+def listen_endpoints(settings: SessionSettings) -> list[str]:
+    """The endpoints a session of ``settings`` listens on (from the file or the options), for
+    the programs' announcements."""
+    return _endpoints_of(build_config(settings), "listen")
+
+
+def connect_endpoints(settings: SessionSettings) -> list[str]:
+    """The endpoints a session of ``settings`` connects to (from the file or the options)."""
+    return _endpoints_of(build_config(settings), "connect")
+
+
+def endpoints_in_effect(settings: SessionSettings) -> dict[str, list[str]]:
+    """``{"listen": [...], "connect": [...]}`` of a session of ``settings``, after the file and
+    the options: what the programs' ``ready`` lines announce."""
+    config = build_config(settings)
+    return {"listen": _endpoints_of(config, "listen"), "connect": _endpoints_of(config, "connect")}
+
+
+def _is_on(config: zenoh.Config, key: str) -> bool:
+    return json.loads(config.get_json(key) or "null") is True
+
+
 def open_session(settings: SessionSettings) -> zenoh.Session:
-    """Open a Zenoh session; close it with ``session.close()`` (or use it as a context manager)."""
+    """Open a Zenoh session; close it with ``session.close()`` (or use it as a context manager).
+    The log (INFO) says the endpoints in effect, and whether mutual TLS and access control
+    are on."""
     config = build_config(settings)
     try:
         session = zenoh.open(config)
-    except Exception as exc:  # zenoh's ZError: port in use, bad endpoint...
+    except Exception as exc:  # zenoh's ZError: port in use, bad endpoint, unreadable key...
         raise ConfigError(f"cannot open a zenoh session with {settings}: {exc}") from exc
     logger.info(
-        "zenoh session %s open (mode %s, listen %s, connect %s)",
+        "zenoh session %s open (mode %s, listen %s, connect %s, mutual TLS %s, access control %s)",
         session.zid(),
-        settings.mode or "from config",
-        list(settings.listen),
-        list(settings.connect),
+        json.loads(config.get_json("mode") or "null") or "peer",
+        _endpoints_of(config, "listen"),
+        _endpoints_of(config, "connect"),
+        "on" if _is_on(config, "transport/link/tls/enable_mtls") else "off",
+        "on" if _is_on(config, "access_control/enabled") else "off",
     )
     return session
 
