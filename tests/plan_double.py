@@ -4,7 +4,8 @@
 contract describes it: MIT frames every 10 ms (setpoints half a period ahead on a quintic swing,
 feed-forward torque from inverse dynamics), and 1 ms samples that are those frames executed on the
 nominal model with Pinocchio's forward dynamics (the ball carried until the release). Plans built
-here pass :mod:`throwopt.teleop.plancheck`; tests corrupt copies of them to exercise the rejections.
+here pass :mod:`throwopt.teleop.plancheck` but for their release's target (they do not aim:
+:data:`NOT_AIMED_CHECK`); tests corrupt copies of them to exercise the rejections.
 
 ``DoublePlannerPort`` answers plan requests with such plans (or with a chosen status / latency),
 standing in for ``throwopt.planner.Planner`` behind the client's planner port.
@@ -20,11 +21,17 @@ import pinocchio as pin
 from throwopt.planner.request import PlanRequest
 from throwopt.planner.result import Frames, Plan, PlanStatus, Release
 from throwopt.robot.model import RobotModel
+from throwopt.teleop.plancheck import PlanCheckConfig
 
 #: A throw-like swing: shoulder pitch up, external-to-internal yaw, elbow extension [rad].
 DEFAULT_SWING_RAD = (1.2, 0.0, -1.2, -0.9)
 #: Where the double's throws start when the request does not say [rad].
 READY_Q_RAD = (1.6, 0.3, 1.2, 1.4)
+#: The client's plan check for the double's plans: they do not aim at the request's target, so
+#: the release's speed and direction are left out (``ClientConfig(plan_check=NOT_AIMED_CHECK)``).
+NOT_AIMED_CHECK = PlanCheckConfig(
+    release_speed_tolerance=None, release_direction_tolerance_deg=None, rim_depth_m=None
+)
 
 
 def _quintic(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

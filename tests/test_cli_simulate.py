@@ -6,12 +6,13 @@ import json
 
 import numpy as np
 import pytest
-from plan_double import make_double_plan
+from plan_double import NOT_AIMED_CHECK, make_double_plan
 
 from throwopt.cli import main
 from throwopt.cli.simulate import _synthetic_recording
 from throwopt.robot.model import load_model
 from throwopt.sim.lockstep import simulate
+from throwopt.teleop.config import ClientConfig
 
 KEYS = {"intent", "commands", "velocity_limit_rad_s", "ball", "measured"}
 COMMAND_KEYS = {"t_s", "alpha", "q_manual_rad", "q_auto_rad", "q_cmd_rad"}
@@ -57,6 +58,7 @@ def test_assist_mode_with_a_planner_double() -> None:
         model=model,
         solve=lambda request, deadline_s: make_double_plan(model, request),
         planner_latency_s=0.002,
+        config=ClientConfig(plan_check=NOT_AIMED_CHECK),
     )
     json.dumps(payload, default=float)  # serialisable (write_json converts numpy)
     check_contract(payload)

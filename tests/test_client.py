@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 from fixtures_bus import SimulatedMotorBus
-from plan_double import DoublePlannerPort, make_double_plan
+from plan_double import NOT_AIMED_CHECK, DoublePlannerPort, make_double_plan
 
 from throwopt.errors import ConfigError, StateError
 from throwopt.motors.driver import AK80Driver
@@ -72,6 +72,7 @@ def run_client(
     # the double's plans are not optimal throws and it cannot continue one: re-plans (tested
     # with the real planner in test_replan.py) only where a test asks for them
     config.setdefault("replan", False)
+    config.setdefault("plan_check", NOT_AIMED_CHECK)  # nor do they aim at the request's target
     t0 = float(recording.t_s[0])
     calibration = Calibration.from_still(recording)
     q0 = Retargeter(model, calibration).retarget(recording.frame(0))

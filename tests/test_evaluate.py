@@ -10,7 +10,7 @@ import warnings
 
 import numpy as np
 import pytest
-from plan_double import make_double_plan
+from plan_double import NOT_AIMED_CHECK, make_double_plan
 
 from throwopt.cli import main
 from throwopt.experiment.evaluate import run_experiment
@@ -92,6 +92,8 @@ def test_experiment_on_a_planner_double() -> None:
     and asks for nothing; the assist run takes each throw's plan, hands the arm over to it and
     throws; each trial's plan figures are where the plan the arm ran aimed; the summary counts
     every throw and plan."""
+    from throwopt.teleop.config import ClientConfig
+
     model = load_model()
     served: list[Plan] = []
 
@@ -101,7 +103,11 @@ def test_experiment_on_a_planner_double() -> None:
         return plan
 
     experiment = run_experiment(
-        synthetic_trials(2, seed=8302), model=model, solve=solve, planner_latency_s=0.002
+        synthetic_trials(2, seed=8302),
+        model=model,
+        solve=solve,
+        planner_latency_s=0.002,
+        config=ClientConfig(plan_check=NOT_AIMED_CHECK),
     )
     payload = json.loads(json.dumps(to_jsonable(experiment.to_json())))
     assert [row["name"] for row in payload["trials"]] == ["syn-00", "syn-01"]
@@ -211,11 +217,11 @@ def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted() -> None:
             model=model,
             solve=lambda request, deadline_s: make_double_plan(model, request),
             envelope=envelope,
-            config=config,
+            config=config if config is not None else ClientConfig(plan_check=NOT_AIMED_CHECK),
             planner_latency_s=0.002,
         )
 
-    results = [run(6, ClientConfig(manual_filter=None)), run(0)]
+    results = [run(6, ClientConfig(manual_filter=None, plan_check=NOT_AIMED_CHECK)), run(0)]
     flung, normal = results
     kept = run(6)
     assert kept.assist is not None and kept.assist.plan_outcome == "accepted"

@@ -3,6 +3,7 @@ client's Zenoh source; the bridge as a process."""
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import subprocess
@@ -15,9 +16,10 @@ from service_doubles import ServiceProcess, endpoint, free_port, poll, session
 
 from throwopt.errors import ConfigError
 from throwopt.net.transport import mocap_key
-from throwopt.net.wire import decode_arm_frame
+from throwopt.net.wire import WireError, decode_arm_frame
+from throwopt.net.wire.mocap import MocapOrigin, decode_arm_message, encode_arm_frame
 from throwopt.operator.recording import HEADER, ArmFrame, Recording, read_recording, write_recording
-from throwopt.services.bridge import MocapBridge
+from throwopt.services.bridge import MocapBridge, default_source_id
 from throwopt.services.mocap import ZenohMocapSource, synthetic_recording
 from throwopt.teleop.clock import FakeClock, MonotonicClock
 
@@ -277,3 +279,111 @@ def test_bridge_refuses_a_bad_duration(duration, tmp_path, capsys):
     err = capsys.readouterr().err
     assert refused.value.code == 2, err
     assert "argument --duration" in err and "must be a finite number > 0" in err, err
+
+
+def test_frames_carry_their_origin_version_2_and_version_1_is_read_without_one():
+    frame = _short_recording().frame(3)
+    origin = MocapOrigin("host/alice", "abc123", 41)
+    payload = encode_arm_frame(frame, operator="alice", origin=origin)
+    obj = json.loads(payload)
+    assert (obj["version"], obj["source"], obj["session"], obj["seq"]) == (
+        2,
+        "host/alice",
+        "abc123",
+        41,
+    )
+    message = decode_arm_message(payload)
+    assert message.origin == origin and message.operator == "alice"
+    assert message.frame.t_s == frame.t_s
+    old = decode_arm_message(encode_arm_frame(frame, operator="alice"))
+    assert json.loads(encode_arm_frame(frame))["version"] == 1 and old.origin is None
+    for field, value, words in (
+        ("seq", -1, "seq"),
+        ("seq", True, "seq"),
+        ("seq", 1.5, "seq"),
+        ("source", "", "source has 0 characters"),
+        ("session", "x" * 129, "session has 129"),
+        ("session", None, "session"),
+    ):
+        broken = dict(obj, **{field: value})
+        with pytest.raises(WireError, match=words):
+            decode_arm_message(json.dumps(broken).encode())
+    with pytest.raises(WireError, match="version 3"):
+        decode_arm_message(json.dumps(dict(obj, version=3)).encode())
+
+
+def test_the_bridge_stamps_its_source_a_session_and_sequence_numbers():
+    port = 7753
+    publisher_session = session(listen=[endpoint(port)])
+    subscriber_session = session(connect=[endpoint(port)])
+    messages: list = []
+    lock = threading.Lock()
+
+    def on_sample(sample) -> None:
+        with lock:
+            messages.append(decode_arm_message(sample.payload.to_bytes()))
+
+    subscriber = subscriber_session.declare_subscriber(mocap_key("alice"), on_sample)
+    try:
+        bridge = MocapBridge(publisher_session, "alice")
+        again = MocapBridge(publisher_session, "alice")
+        probe = ArmFrame(t_s=0.0)
+        assert poll(lambda: (bridge.publish(probe), len(messages))[-1], timeout_s=10.0)
+        for k in range(5):
+            bridge.publish(ArmFrame(t_s=1.0 + k))
+        again.publish(ArmFrame(t_s=9.0))
+        assert poll(lambda: messages[-1].frame.t_s == 9.0, timeout_s=10.0)
+        bridge.close()
+        again.close()
+    finally:
+        subscriber.undeclare()
+        subscriber_session.close()
+        publisher_session.close()
+    with lock:
+        ours = [m for m in messages if m.origin.session == bridge.session_id]
+    assert bridge.source_id == default_source_id("alice") == again.source_id
+    assert bridge.session_id != again.session_id, "a new session at every start"
+    seqs = [m.origin.seq for m in ours]
+    assert seqs == list(range(bridge.published - len(seqs), bridge.published))
+    assert [m.frame.t_s for m in ours[-5:]] == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert messages[-1].origin == MocapOrigin(again.source_id, again.session_id, 0)
+
+
+def test_the_zenoh_source_refuses_old_frames_and_other_operators(caplog):
+    port = 7754
+    publisher_session = session(listen=[endpoint(port)])
+    subscriber_session = session(connect=[endpoint(port)])
+    clock = MonotonicClock()
+    source = ZenohMocapSource(subscriber_session, "alice", clock)
+    publisher = publisher_session.declare_publisher(mocap_key("alice"))
+    origin = MocapOrigin("bridge", "s", 0)
+    try:
+        received: list = []
+
+        def arrived(count: int) -> bool:
+            received.extend(source.poll(clock.now_s()))
+            return len(received) >= count
+
+        good = encode_arm_frame(ArmFrame(t_s=0.0), operator="alice", origin=origin)
+        assert poll(lambda: (publisher.put(good), arrived(1))[-1], timeout_s=10.0)
+        received.clear()
+        rejected = source.rejected
+        for k in range(3):
+            publisher.put(encode_arm_frame(ArmFrame(t_s=1.0 + k), operator="alice"))  # v1
+            publisher.put(  # names another operator
+                encode_arm_frame(ArmFrame(t_s=1.0 + k), operator="mallory", origin=origin)
+            )
+            publisher.put(b"not json")
+        publisher.put(encode_arm_frame(ArmFrame(t_s=5.0), operator="alice", origin=origin))
+        assert poll(lambda: arrived(1), timeout_s=10.0)
+    finally:
+        publisher.undeclare()
+        source.close()
+        subscriber_session.close()
+        publisher_session.close()
+    assert [r.frame.t_s for r in received if r.frame.t_s > 0.0] == [5.0]
+    assert received[-1].origin == origin
+    assert source.rejected - rejected == 9
+    messages = [r.getMessage() for r in caplog.records if "mocap sample rejected" in r.getMessage()]
+    assert len(messages) == 3, messages  # once per kind
+    assert any("version 1" in m for m in messages) and any("'mallory'" in m for m in messages)

@@ -12,14 +12,21 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import secrets
+import socket
 import threading
 from typing import TYPE_CHECKING
 
 import zenoh
 
 from throwopt.errors import ConfigError
-from throwopt.net.transport import mocap_key, open_session, settings_from_args
-from throwopt.net.wire import encode_arm_frame
+from throwopt.net.transport import (
+    endpoints_in_effect,
+    mocap_key,
+    open_session,
+    settings_from_args,
+)
+from throwopt.net.wire.mocap import MocapOrigin, encode_arm_frame
 from throwopt.operator.recording import ArmFrame, Recording
 from throwopt.services.mocap import natnet_source_from_args, read_replay, synthetic_recording
 from throwopt.services.signals import stop_on_signals
@@ -28,7 +35,7 @@ from throwopt.teleop.clock import Clock, MonotonicClock
 if TYPE_CHECKING:
     from throwopt.teleop.source import MocapSource
 
-__all__ = ["MocapBridge", "publish_source", "recording_from_args", "run"]
+__all__ = ["MocapBridge", "default_source_id", "publish_source", "recording_from_args", "run"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -53,17 +60,36 @@ def _wait_until(clock: Clock, t_s: float, stop: threading.Event | None) -> bool:
     return False
 
 
-class MocapBridge:
-    """Publishes one operator's frames (session not owned)."""
+def default_source_id(operator: str) -> str:
+    """The bridge's source id unless told otherwise: ``<host>/<operator>``, the same when the
+    bridge restarts on that host (the client then sees an announced restart, a new session)."""
+    return f"{socket.gethostname()}/{operator}"
 
-    def __init__(self, session: zenoh.Session, operator: str) -> None:
+
+class MocapBridge:
+    """Publishes one operator's frames (session not owned), each stamped with this bridge's
+    origin (:class:`~throwopt.net.wire.mocap.MocapOrigin`): its ``source_id``, a new random
+    session id per bridge, and the frame's sequence number from 0.
+
+    Args:
+        session: The Zenoh session.
+        operator: Whose frames (the key ``throwopt/v1/mocap/<operator>``).
+        source_id: The publisher's id (default :func:`default_source_id`).
+    """
+
+    def __init__(
+        self, session: zenoh.Session, operator: str, *, source_id: str | None = None
+    ) -> None:
         self.operator = operator
         self.key = mocap_key(operator)
+        self.source_id = source_id if source_id is not None else default_source_id(operator)
+        self.session_id = secrets.token_hex(8)
         self._publisher = session.declare_publisher(self.key)
         self.published = 0
 
     def publish(self, frame: ArmFrame) -> None:
-        self._publisher.put(encode_arm_frame(frame, operator=self.operator))
+        origin = MocapOrigin(self.source_id, self.session_id, self.published)
+        self._publisher.put(encode_arm_frame(frame, operator=self.operator, origin=origin))
         self.published += 1
 
     def replay(
@@ -155,7 +181,14 @@ def run(args: argparse.Namespace) -> int:
         try:
             bridge = MocapBridge(session, args.operator)
             try:
-                print(json.dumps({"event": "ready", "key": bridge.key}), flush=True)
+                ready: dict[str, object] = {
+                    "event": "ready",
+                    "key": bridge.key,
+                    "source": bridge.source_id,
+                    "session": bridge.session_id,
+                }
+                ready |= endpoints_in_effect(settings_from_args(args))  # listen, connect
+                print(json.dumps(ready), flush=True)
                 if recording is None:
                     _publish_natnet(bridge, clock, args, stop)
                 else:

@@ -26,7 +26,8 @@ import zenoh
 
 from throwopt.errors import ConfigError
 from throwopt.net.transport import mocap_key
-from throwopt.net.wire import WireError, decode_arm_frame
+from throwopt.net.wire import WireError
+from throwopt.net.wire.mocap import decode_arm_message
 from throwopt.operator.recording import ArmFrame, Recording, read_recording
 from throwopt.services.natnet import NatNetSource
 from throwopt.teleop.clock import Clock
@@ -119,22 +120,47 @@ def synthetic_recording(seed: int, duration_s: float) -> Recording:
 
 
 class ZenohMocapSource:
-    """ArmFrames arriving on ``throwopt/v1/mocap/<operator>``; unreadable samples are counted
-    and logged, never raised."""
+    """ArmFrames arriving on ``throwopt/v1/mocap/<operator>``, each with its origin (publisher,
+    session, sequence number) for the client's source lock (:mod:`throwopt.teleop.sourcelock`).
+
+    Refused here, counted in ``rejected`` and logged (once per kind), never raised: unreadable
+    samples, frames naming another operator, and version 1 frames (no origin: a publisher the
+    client cannot tell from another, such as a bridge older than the version 2 format).
+    """
 
     def __init__(self, session: zenoh.Session, operator: str, clock: Clock) -> None:
         self._queue = QueueSource(clock)
+        self.operator = operator
         self.rejected = 0
+        self._warned: set[str] = set()
         self._subscriber = session.declare_subscriber(mocap_key(operator), self._on_sample)
+
+    def _refuse(self, kind: str, message: str) -> None:
+        self.rejected += 1
+        if kind not in self._warned:
+            self._warned.add(kind)
+            logger.warning("mocap sample rejected: %s (further ones counted, not logged)", message)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         try:
-            _, frame = decode_arm_frame(sample.payload.to_bytes())
+            message = decode_arm_message(sample.payload.to_bytes())
         except WireError as exc:
-            self.rejected += 1
-            logger.warning("mocap sample rejected: %s", exc)
+            self._refuse(f"wire {exc.code}", str(exc))
             return
-        self._queue.push(frame)
+        if message.origin is None:
+            self._refuse(
+                "version 1",
+                "a version 1 arm frame carries no source id and sequence number; the client "
+                "takes version 2 only (a bridge of this version)",
+            )
+            return
+        if message.operator != self.operator:
+            self._refuse(
+                f"operator {message.operator!r}",
+                f"the frame names operator {message.operator!r}, this key is {self.operator!r}",
+            )
+            return
+        self._queue.push(message.frame, message.origin)
 
     def poll(self, now_s: float) -> Sequence[ReceivedFrame]:
         return self._queue.poll(now_s)

@@ -211,7 +211,8 @@ class TeleopClient:
             command starts: it moves from there to the operator's pose at the manual rate
             limit (give the arm's measured position). Default: the first target is commanded
             as it is (the first reply's position, else the zero pose, or the first frame's).
-        checker: The client's plan check (default: :class:`PlanChecker` of ``model``).
+        checker: The client's plan check (default: :class:`PlanChecker` of ``model`` with
+            ``config.plan_check``).
     """
 
     def __init__(
@@ -244,7 +245,9 @@ class TeleopClient:
         for name in ("manual_kp_nm_rad", "manual_kd_nm_s_rad"):
             if len(getattr(self.config, name)) != n:
                 raise ConfigError(f"config.{name} needs {n} values")
-        self.checker = checker if checker is not None else PlanChecker(model)
+        self.checker = (
+            checker if checker is not None else PlanChecker(model, self.config.plan_check)
+        )
         self.predictor = StartStatePredictor(model)
         unloaded = model.pin_model
         unloaded_data = unloaded.createData()
@@ -255,6 +258,8 @@ class TeleopClient:
         self.blender = Blender(model.max_dq_rad_s, self.config.blend, feedforward=feedforward)
         self.peak_meter = PeakMeter(self.config.peak_meter)
         self.counters = ClientCounters()
+        if self.checker.counters is None:  # each rejection counted by its kind
+            self.checker.counters = self.counters
         self.intake = MocapIntake(self.config, self.counters)
         self.manual = ManualCommand(model, self.config, initial_q_rad)
         self.bound = StepBound(model, self.config, self.counters, self.manual)

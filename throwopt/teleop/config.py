@@ -10,6 +10,7 @@ from throwopt.errors import ConfigError
 from throwopt.operator.filters import OneEuroConfig
 from throwopt.operator.handpeak import PeakMeterConfig
 from throwopt.teleop.blend import BlendConfig
+from throwopt.teleop.plancheck import PlanCheckConfig
 
 __all__ = ["MAX_CLIENT_TIME_S", "ClientConfig", "FaultPolicy"]
 
@@ -106,11 +107,21 @@ class ClientConfig:
             before the release (a re-plan close to the release must change the arm's motion
             faster, and is more often infeasible within the deadline).
         peak_meter: How the hand's peak is measured.
+        plan_check: The tolerances of the client's plan check
+            (:class:`~throwopt.teleop.plancheck.PlanChecker`, when none is given to the client).
         mocap_timeout_s: The mocap stream counts as lost when no frame has been used for
             longer than this [s] (from the first tick until the first frame); ``None``: never.
             What the client does then is in :mod:`throwopt.teleop.client` ("Mocap loss").
             100 ms is 12 frames at 120 Hz and 10 ticks; the stalls of a shared 2-core VM reach
             60 ms (rarely 130 ms, ``throwopt.teleop.clock``).
+        mocap_source: The only mocap source id the client locks onto (``None``: the first one
+            heard; see :mod:`throwopt.teleop.sourcelock`).
+        mocap_max_time_lead_s: A mocap frame whose time runs ahead of the last frame used by
+            more than its arrival does, plus this [s], is dropped (``frames_ahead``): jitter
+            of the network delays a frame by less.
+        mocap_source_takeover_s: Silence of the followed mocap source after which another may
+            take over [s] (``None``: never; the bridge restarted with the same source id
+            announces a new session instead).
         fault_log_interval_s: A fault that repeats every tick (a HOLD command the motors do
             not acknowledge, a command the final step bound had to hold back) is logged the
             first time, then as a count at most this often [s].
@@ -143,7 +154,11 @@ class ClientConfig:
     replan_max_per_throw: int = 3
     replan_min_frames: int = 5
     peak_meter: PeakMeterConfig = field(default_factory=PeakMeterConfig)
+    plan_check: PlanCheckConfig = field(default_factory=PlanCheckConfig)
     mocap_timeout_s: float | None = 0.1
+    mocap_source: str | None = None
+    mocap_max_time_lead_s: float = 0.25
+    mocap_source_takeover_s: float | None = None
     fault_log_interval_s: float = 5.0
 
     def __post_init__(self) -> None:
@@ -218,6 +233,16 @@ class ClientConfig:
                 f"mocap_timeout_s={timeout} must be longer than period_s={self.period_s} s and "
                 f"at most {MAX_CLIENT_TIME_S:g} s (or None)"
             )
+        lead = self.mocap_max_time_lead_s
+        if not (math.isfinite(lead) and 0.0 < lead <= MAX_CLIENT_TIME_S):
+            raise ConfigError(
+                f"mocap_max_time_lead_s={lead} must be > 0 s and at most {MAX_CLIENT_TIME_S:g} s"
+            )
+        takeover = self.mocap_source_takeover_s
+        if takeover is not None and not (math.isfinite(takeover) and takeover > 0.0):
+            raise ConfigError(f"mocap_source_takeover_s={takeover} must be > 0 s (or None)")
+        if self.mocap_source is not None and not self.mocap_source:
+            raise ConfigError("mocap_source must be a non-empty source id (or None)")
         interval = self.fault_log_interval_s
         if not (math.isfinite(interval) and interval > 0.0):
             raise ConfigError(f"fault_log_interval_s={interval} must be > 0 s")

@@ -3,12 +3,20 @@
 A pure state machine fed with each frame's time and arrival and, once per tick, the tick's
 time (the client acts on what it says, :mod:`throwopt.teleop.client`):
 
+* **One source.** A frame that says where it comes from (a network source's
+  :class:`~throwopt.net.wire.mocap.MocapOrigin`) goes through the client's
+  :class:`~throwopt.teleop.sourcelock.SourceLock` first: frames of a second publisher
+  (``ClientCounters.frames_foreign``), repeated sequence numbers (``frames_dropped``) and frames
+  that jump ahead in time (``frames_ahead``) are dropped; the locked source's announced restart
+  (a new session) is a stream restart. Frames without an origin come from a local source (a
+  recording, NatNet in the process): only the rules below apply.
 * **Time order.** Frames must come in time order: one whose ``t_s`` is not after the last frame
   used (a duplicate, a stale or reordered network sample, a non-finite time) is dropped and
   counted (``ClientCounters.frames_dropped``).
-* **Stream restarts.** After ``ClientConfig.stream_restart_frames`` such frames in a row, the
+* **Stream restarts.** From a source with origins, only the announced restart above. From a
+  local source, after ``ClientConfig.stream_restart_frames`` frames in a row out of order, the
   source is taken to have restarted its clock: the frame that made the count is the new
-  stream's first (``ClientCounters.stream_restarts``).
+  stream's first. Both are counted in ``ClientCounters.stream_restarts``.
 * **Mocap loss.** When no frame has been used for longer than ``ClientConfig.mocap_timeout_s``
   (counted from the first tick until the first frame), the stream counts as lost
   (:class:`MocapLost`, once); once frames are used again, :class:`MocapRestored`. The first
@@ -26,6 +34,7 @@ from dataclasses import dataclass
 from throwopt.teleop.config import ClientConfig
 from throwopt.teleop.counters import ClientCounters
 from throwopt.teleop.source import ReceivedFrame
+from throwopt.teleop.sourcelock import SourceLock, Verdict
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -110,6 +119,11 @@ class MocapIntake:
     def __init__(self, config: ClientConfig, counters: ClientCounters) -> None:
         self.config = config
         self.counters = counters
+        self.lock = SourceLock(
+            max_time_lead_s=config.mocap_max_time_lead_s,
+            source=config.mocap_source,
+            takeover_s=config.mocap_source_takeover_s,
+        )
         self._last_frame_t_s = -math.inf
         self._out_of_order = 0  # frames in a row not after the last one used
         self._latest_arrival_s: float | None = None
@@ -134,13 +148,38 @@ class MocapIntake:
         """Whether ``received`` is used, and what it says of the stream (:class:`FrameAdmission`).
         Called for every frame, in the order they arrived, before the detector sees it."""
         last_t_s = self._last_frame_t_s
-        is_used, is_restart = self._in_time_order(received.frame.t_s)
-        if not is_used:
-            return _DROPPED
+        t_s = received.frame.t_s
+        origin = received.origin
+        if origin is None:
+            is_used, is_restart = self._in_time_order(t_s, may_restart=True)
+            if not is_used:
+                return _DROPPED
+        else:
+            verdict = self.lock.admit(origin, t_s, received.arrival_s)
+            if not verdict.is_used:
+                if verdict is Verdict.FOREIGN:
+                    self.counters.frames_foreign += 1
+                elif verdict is Verdict.AHEAD:
+                    self.counters.frames_ahead += 1
+                else:
+                    self.counters.frames_dropped += 1
+                return _DROPPED
+            is_restart = verdict is Verdict.RESTART
+            if is_restart:
+                self.counters.stream_restarts += 1
+                self._last_frame_t_s = -math.inf  # the new session's clock
+                self._out_of_order = 0
+            is_used, _ = self._in_time_order(t_s, may_restart=False)
+            if not is_used:
+                return _DROPPED
         has_gap = False
         if self._is_lost and self._return_gap_s is None:
             # the first frame back after a loss: were frames missing, or only late?
-            has_gap = not self._judge_return(last_t_s, received.frame.t_s)
+            if is_restart and origin is not None:
+                self._return_gap_s = min(t_s - last_t_s, 0.0)  # a restart: the throw is gone
+                has_gap = True
+            else:
+                has_gap = not self._judge_return(last_t_s, t_s)
         self.counters.frames += 1
         self._latest_arrival_s = received.arrival_s
         self._has_new_frames = True
@@ -232,16 +271,20 @@ class MocapIntake:
         timeout_s = self.config.mocap_timeout_s
         return timeout_s is not None and _is_only_late(gap_s, timeout_s)
 
-    def _in_time_order(self, t_s: float) -> tuple[bool, bool]:
-        """Whether a frame at ``t_s`` may be used (after the last one used, or the first of a
-        restarted stream: ``ClientConfig.stream_restart_frames``), and whether it restarts the
-        stream. The others are counted."""
+    def _in_time_order(self, t_s: float, *, may_restart: bool) -> tuple[bool, bool]:
+        """Whether a frame at ``t_s`` may be used (after the last one used, or, if
+        ``may_restart``, the first of a restarted stream: ``ClientConfig.stream_restart_frames``),
+        and whether it restarts the stream. The others are counted."""
         if t_s > self._last_frame_t_s and math.isfinite(t_s):
             self._last_frame_t_s = t_s
             self._out_of_order = 0
             return True, False
         self._out_of_order += 1
-        if math.isfinite(t_s) and self._out_of_order >= self.config.stream_restart_frames:
+        if (
+            may_restart
+            and math.isfinite(t_s)
+            and self._out_of_order >= self.config.stream_restart_frames
+        ):
             logger.warning(
                 "mocap stream restarted: %d frames in a row before the last one used (%.4f s), "
                 "now at %.4f s; the detector and the manual filter start afresh",
@@ -257,9 +300,11 @@ class MocapIntake:
         if self._out_of_order == 1:
             logger.warning(
                 "mocap frame at t=%r s is not after the last one used (%.4f s): dropped "
-                "(ClientCounters.frames_dropped; %d in a row restart the stream)",
+                "(ClientCounters.frames_dropped; %s)",
                 t_s,
                 self._last_frame_t_s,
-                self.config.stream_restart_frames,
+                f"{self.config.stream_restart_frames} in a row restart the stream"
+                if may_restart
+                else "only the source's new session restarts the stream",
             )
         return False, False

@@ -1,30 +1,54 @@
 """The client's own check of a plan before it runs.
 
-The teleop client does not trust the planner: every plan is verified against the client's own
-copy of the limits (its :class:`~throwopt.robot.model.RobotModel` and the AK80 codec tables)
-before a single frame reaches the motors. A plan that fails is rejected with the reason and the
-arm stays manual. The check is a pure function:
-:func:`check_plan` ``(plan, model, ...) -> PlanCheck``.
+The teleop client does not trust the planner, nor whoever answers its plan queries: every plan is
+verified against the client's own copy of the limits (its :class:`~throwopt.robot.model.RobotModel`
+and the AK80 codec tables) and against the request it sent, and everything the check can
+recompute is recomputed, before a single frame reaches the motors. A plan that fails is rejected
+with the reason and the kind of failure (:attr:`PlanCheck.kind`, counted per kind in
+:class:`~throwopt.teleop.counters.ClientCounters`), and the arm stays manual. The check is a pure
+function: :func:`check_plan` ``(plan, model, ...) -> PlanCheck``.
 
-What is checked, in order (the first failure is the reason):
+What is checked, in order (the first failure is the reason; its kind in brackets):
 
-1. the status is usable and there are frames and 1 ms samples;
+1. the status is usable and there are frames and 1 ms samples [malformed];
 2. shapes: ``t_s`` (N,), ``q/dq/ddq/tau`` (N, n), frames (K, n) with gains (n,), the frame
-   period equal to the control period and ``t_s[k] = k * period``;
-3. every number is finite;
-4. joint position limits, on the samples and on the frames' setpoints;
-5. joint velocity limits, on the samples and on the frames' velocity setpoints;
+   period equal to the control period and ``t_s[k] = k * period`` [malformed];
+3. every number is finite [malformed];
+4. joint position limits, on the samples and on the frames' setpoints [limits];
+5. joint velocity limits, on the samples and on the frames' velocity setpoints [limits];
 6. torque: ``pinocchio.rnea`` recomputed on the 1 ms samples, with the ball's mass before the
    release (:meth:`RobotModel.loaded_model`) and without it after, within the torque limits (and
-   the plan's own ``tau_nm`` too);
-7. frames within the AK80 codec ranges of each joint's motor (p, v, t, kp, kd);
-8. the plan answers the request the client sent (when given to :meth:`PlanChecker.check`:
+   the plan's own ``tau_nm`` too) [limits];
+7. frames within the AK80 codec ranges of each joint's motor (p, v, t, kp, kd) [limits]; the
+   samples lie on a uniform time grid and integrate their own velocities and accelerations,
+   step by step (``sample_*_tolerance``) [samples]: the torque of step 6 is recomputed from
+   those accelerations, so they must be the motion's;
+8. the frames' gains within the client's band (``PlanCheckConfig.max_kp_nm_rad``,
+   ``max_kd_nm_s_rad``: by default no stiffer than the client's own manual gains) [gains];
+9. the plan answers the request the client sent (when given to :meth:`PlanChecker.check`:
    the plan's echo of it has the same target, start and release frame; the deadline and the
    warm start may differ), its start state (samples at t = 0) matches that request's start
-   within tolerance, and it releases at the requested frame (a re-plan's ``release_frames``);
-9. per tick, the setpoints step no further than the velocity limit allows in one period, the
-   first frame's from the requested start: a plan whose frames begin away from where the arm
-   is would make the hand-over jump.
+   within tolerance, and it releases at the requested frame (a re-plan's ``release_frames``)
+   [request];
+10. per tick, the setpoints step no further than the velocity limit allows in one period, the
+    first frame's from the requested start: a plan whose frames begin away from where the arm
+    is would make the hand-over jump [limits];
+11. the ball's velocity at the release, recomputed by forward kinematics on the plan's own
+    sample at the release instant (the first sample without the ball), matches the request's
+    target: speed within ``release_speed_tolerance`` (relative), direction within
+    ``release_direction_tolerance_deg`` [target]. The plan's echo and its ``release`` record are
+    not used: a plan solved for another direction with a forged echo fails here;
+12. the frames reproduce the samples: at each frame's midpoint sample (the last frame, held at
+    the end, at the last sample) the setpoints p*, v* are within ``setpoint_tolerance_rad``
+    (default: half a period at the velocity limit) and ``setpoint_velocity_tolerance`` (a share
+    of the velocity limit) of the sample, and the torque the firmware law applies,
+    ``kp (p* - q) + kd (v* - dq) + tau_ff``, matches on average over the frame (Simpson's rule
+    on its start, middle and end samples) ``pinocchio.rnea`` on the samples, within
+    ``feedforward_tolerance`` (a share of the torque limit) [frames].
+
+The cost on the 10 ms path is one RNEA per 1 ms sample (step 6) plus one per frame (step 12) and
+one forward kinematics (step 11): :func:`~throwopt.teleop.plancheckcost.measure_check_cost`
+measures it on genuine plans (the figure is in ``docs/services.md``).
 """
 
 from __future__ import annotations
@@ -41,11 +65,22 @@ from throwopt.motors.ak80 import ParameterTable, parameter_table
 from throwopt.planner.request import PlanRequest
 from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel
+from throwopt.teleop.counters import ClientCounters
+from throwopt.teleop.recompute import (
+    REJECTION_KINDS,
+    PlanDynamics,
+    _Reject,
+    check_ball_leaves,
+    check_frames_reproduce_samples,
+    check_gains,
+    check_release_target,
+    check_sample_integration,
+)
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-__all__ = ["PlanCheck", "PlanCheckConfig", "PlanChecker", "check_plan"]
+__all__ = ["REJECTION_KINDS", "PlanCheck", "PlanCheckConfig", "PlanChecker", "check_plan"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,7 +97,40 @@ class PlanCheckConfig:
         start_position_tolerance_rad: Allowed |q(0) - requested start| [rad].
         start_velocity_tolerance_rad_s: Allowed |dq(0) - requested start| [rad/s].
         step_margin: Share of ``max_dq * period`` one frame-to-frame step may use.
+        rim_depth_m: How far the ball must get off the pocket, along its normal, to be out of the
+            head [m] (the simulated head's 30 mm): from the release on, the ball flying free must
+            reach it before the pocket catches it again (``None``: not checked, for a planner
+            double without a head).
+        sample_velocity_tolerance_rad_s: How far the mean velocity of a step between two 1 ms
+            samples, ``(q[k+1] - q[k]) / dt``, may lie outside the range of ``dq[k]`` and
+            ``dq[k+1]`` [rad/s] (every integrator keeps it inside: the planner's exact
+            quadratics at the midpoint; on the shipped planner's plans through the wire the
+            largest miss is 2e-4).
+        sample_acceleration_tolerance_rad_s2: The same for ``(dq[k+1] - dq[k]) / dt`` and the
+            range of ``ddq[k]`` and ``ddq[k+1]`` [rad/s^2] (largest miss 2e-3). Together they
+            keep a plan from hiding, behind forged accelerations, the torque its motion needs.
         firmware: AK80 firmware whose codec table bounds the frames.
+        max_kp_nm_rad, max_kd_nm_s_rad: The stiffest gains a plan's frames may carry, per joint
+            or one for all [N m/rad], [N m s/rad] (default: one for all, the stiffest of the
+            client's manual gains, :class:`~throwopt.teleop.config.ClientConfig`, the shoulder's
+            60 and 2; the shipped planner's frames carry less). The codec allows 500 and 5:
+            frames that stiff turn any setpoint error into peak torque.
+        release_speed_tolerance: Allowed |speed at the release - target| / target, the speed
+            recomputed from the plan's own samples (the planner meets its target as a
+            constraint, to 1e-4 relative on the shipped planner).
+        release_direction_tolerance_deg: Allowed angle between the recomputed ball velocity at
+            the release and the target direction [deg]. ``None`` (either): not checked, for
+            a planner that does not aim (a test double); a rogue peer's plan for another
+            direction then runs.
+        setpoint_tolerance_rad: Allowed |p* - q| at a frame's midpoint sample [rad], per joint
+            or one for all (default ``None``: half a period at the joint's velocity limit, the
+            furthest a setpoint on the path can be from the frame's midpoint state).
+        setpoint_velocity_tolerance: Allowed |v* - dq| at a frame's midpoint sample, a share of
+            the joint's velocity limit.
+        feedforward_tolerance: Allowed |mean over a frame of kp (p* - q) + kd (v* - dq) +
+            tau_ff - rnea| on the frame's samples, a share of the joint's torque limit (the
+            shipped planner's frames: at most 0.6 % on 260 plans and re-plans; a feed-forward
+            saturated at the codec's range misses by tens of percent).
     """
 
     period_s: float = 0.01
@@ -72,10 +140,33 @@ class PlanCheckConfig:
     start_position_tolerance_rad: float = 1e-3
     start_velocity_tolerance_rad_s: float = 1e-2
     step_margin: float = 1.0
+    rim_depth_m: float | None = 0.030
+    sample_velocity_tolerance_rad_s: float = 0.02
+    sample_acceleration_tolerance_rad_s2: float = 2.0
     firmware: str = "V1.0.8"
+    max_kp_nm_rad: float | tuple[float, ...] = 60.0
+    max_kd_nm_s_rad: float | tuple[float, ...] = 2.0
+    release_speed_tolerance: float | None = 0.02
+    release_direction_tolerance_deg: float | None = 2.0
+    setpoint_tolerance_rad: float | tuple[float, ...] | None = None
+    setpoint_velocity_tolerance: float = 0.1
+    feedforward_tolerance: float = 0.03
 
     def __post_init__(self) -> None:
         for name in (
+            "max_kp_nm_rad",
+            "max_kd_nm_s_rad",
+            "setpoint_tolerance_rad",
+            "release_speed_tolerance",
+            "release_direction_tolerance_deg",
+        ):
+            value = getattr(self, name)
+            values = () if value is None else np.atleast_1d(np.asarray(value, dtype=float))
+            if any(not (math.isfinite(v) and v >= 0.0) for v in values):
+                raise ConfigError(f"{name}={value} must be finite numbers >= 0")
+        for name in (
+            "setpoint_velocity_tolerance",
+            "feedforward_tolerance",
             "period_s",
             "position_tolerance_rad",
             "velocity_tolerance_rad_s",
@@ -98,6 +189,7 @@ class PlanCheck:
     Attributes:
         is_ok: Whether the plan may run.
         reason: Why not (empty when ``is_ok``): quantity, index, joint, value, bound and unit.
+        kind: What failed (empty when ``is_ok``): one of :data:`REJECTION_KINDS`.
         max_torque_ratio: Largest |recomputed tau| / limit over joints and samples (nan when
             not computed).
         max_step_ratio: Largest frame step / (max_dq * period) (nan when not computed).
@@ -107,16 +199,11 @@ class PlanCheck:
 
     is_ok: bool
     reason: str = ""
+    kind: str = ""
     max_torque_ratio: float = float("nan")
     max_step_ratio: float = float("nan")
     max_tau_mismatch_nm: float = float("nan")
     details: dict[str, float] = field(default_factory=dict)
-
-
-class _Reject(Exception):  # noqa: N818 (internal control flow, never escapes)
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
 
 
 def _first_excess(
@@ -137,6 +224,8 @@ class PlanChecker:
         model: The client's robot model (its limits are the ones enforced).
         config: Tolerances.
         tables: Codec table per joint (default: ``parameter_table(actuator, config.firmware)``).
+        counters: Where each rejection is counted by kind (``rejected_<kind>``), if anywhere;
+            the client sets its own.
     """
 
     def __init__(
@@ -145,13 +234,24 @@ class PlanChecker:
         config: PlanCheckConfig | None = None,
         *,
         tables: tuple[ParameterTable, ...] | None = None,
+        counters: ClientCounters | None = None,
     ) -> None:
         self.model = model
         self.config = config if config is not None else PlanCheckConfig()
-        self._unloaded = model.pin_model
-        self._unloaded_data = self._unloaded.createData()
-        self._loaded = model.loaded_model()
-        self._loaded_data = self._loaded.createData()
+        self.counters = counters
+        n = model.nv
+        cfg = self.config
+        self._max_kp = _per_joint(cfg.max_kp_nm_rad, n, "max_kp_nm_rad")
+        self._max_kd = _per_joint(cfg.max_kd_nm_s_rad, n, "max_kd_nm_s_rad")
+        half_period = 0.5 * cfg.period_s * model.max_dq_rad_s
+        self._setpoint_tol = (
+            half_period
+            if cfg.setpoint_tolerance_rad is None
+            else _per_joint(cfg.setpoint_tolerance_rad, n, "setpoint_tolerance_rad")
+        )
+        self._dynamics = PlanDynamics(model)
+        self._unloaded, self._unloaded_data = self._dynamics.unloaded, self._dynamics.unloaded_data
+        self._loaded, self._loaded_data = self._dynamics.loaded, self._dynamics.loaded_data
         if tables is None:
             tables = tuple(
                 parameter_table(actuator or "AK80-9", self.config.firmware)
@@ -175,10 +275,14 @@ class PlanChecker:
         try:
             self._check(plan, details, request)
         except _Reject as reject:
-            logger.warning("plan rejected: %s", reject.reason)
+            logger.warning("plan rejected (%s): %s", reject.kind, reject.reason)
+            if self.counters is not None:
+                name = f"rejected_{reject.kind}"
+                setattr(self.counters, name, getattr(self.counters, name) + 1)
             return PlanCheck(
                 is_ok=False,
                 reason=reject.reason,
+                kind=reject.kind,
                 max_torque_ratio=details.get("max_torque_ratio", float("nan")),
                 max_step_ratio=details.get("max_step_ratio", float("nan")),
                 max_tau_mismatch_nm=details.get("max_tau_mismatch_nm", float("nan")),
@@ -267,7 +371,8 @@ class PlanChecker:
                 row, j = (np.argwhere(below | above)[0]).tolist()
                 raise _Reject(
                     f"{label}[{row}, {j}] ({names[j]}) = {q[row, j]:.4f} rad is outside "
-                    f"[{low[j]:.4f}, {high[j]:.4f}] rad"
+                    f"[{low[j]:.4f}, {high[j]:.4f}] rad",
+                    "limits",
                 )
         # velocity limits
         for label, dq in (("plan.dq_rad_s", plan.dq_rad_s), ("frames.dq_rad_s", frames.dq_rad_s)):
@@ -276,7 +381,8 @@ class PlanChecker:
                 row, j = hit
                 raise _Reject(
                     f"{label}[{row}, {j}] ({names[j]}) = {dq[row, j]:.3f} rad/s exceeds the limit "
-                    f"{model.max_dq_rad_s[j]:.2f} rad/s"
+                    f"{model.max_dq_rad_s[j]:.2f} rad/s",
+                    "limits",
                 )
         # torque: recomputed with rnea on the samples (the ball is carried until the release)
         tau = self.recompute_torque(plan)
@@ -289,7 +395,8 @@ class PlanChecker:
                 row, j = hit
                 raise _Reject(
                     f"{label} at t={plan.t_s[row]:.3f} s ({names[j]}) = {values[row, j]:.3f} N m "
-                    f"exceeds the limit {model.max_tau_nm[j]:.2f} N m"
+                    f"exceeds the limit {model.max_tau_nm[j]:.2f} N m",
+                    "limits",
                 )
         # codec ranges
         for j, table in enumerate(self.tables):
@@ -306,8 +413,21 @@ class PlanChecker:
                     k = int(outside[0])
                     raise _Reject(
                         f"frame {k} {field_name} of {names[j]} = {values[k]:.4f} {unit} is outside "
-                        f"the {table.name} codec range [{lo}, {hi}] {unit}"
+                        f"the {table.name} codec range [{lo}, {hi}] {unit}",
+                        "limits",
                     )
+        # the samples integrate their own velocities and accelerations (after the limits, whose
+        # reasons say more of a plan that breaks one; before anything trusts the accelerations
+        # further)
+        check_sample_integration(
+            plan,
+            details,
+            self.model.joint_names,
+            velocity_tolerance=cfg.sample_velocity_tolerance_rad_s,
+            acceleration_tolerance=cfg.sample_acceleration_tolerance_rad_s2,
+            max_step_s=cfg.period_s,
+        )
+        check_gains(frames.kp_nm_rad, frames.kd_nm_s_rad, self._max_kp, self._max_kd, names)
         # the request it answers, and its start state
         if sent is not None:
             _check_echo(plan.request, sent)
@@ -319,12 +439,15 @@ class PlanChecker:
         ):
             raise _Reject(
                 f"the plan releases at frame {frames.release_index}; the request asked for "
-                f"frame {request.release_frames}"
+                f"frame {request.release_frames}",
+                "request",
             )
         if request is not None and request.start_q_rad is not None:
             start = np.asarray(request.start_q_rad, dtype=float)
             if start.shape != (n,):
-                raise _Reject(f"request.start_q_rad has {start.size} entries, expected {n}")
+                raise _Reject(
+                    f"request.start_q_rad has {start.size} entries, expected {n}", "request"
+                )
             error = np.abs(plan.q_rad[0] - start)
             j = int(np.argmax(error))
             details["start_position_error_rad"] = float(error[j])
@@ -332,12 +455,15 @@ class PlanChecker:
                 raise _Reject(
                     f"start q_rad[{j}] ({names[j]}) = {plan.q_rad[0, j]:.4f} rad differs from the "
                     f"requested {start[j]:.4f} rad by more than "
-                    f"{cfg.start_position_tolerance_rad} rad"
+                    f"{cfg.start_position_tolerance_rad} rad",
+                    "request",
                 )
         if request is not None and request.start_dq_rad_s is not None:
             start_dq = np.asarray(request.start_dq_rad_s, dtype=float)
             if start_dq.shape != (n,):
-                raise _Reject(f"request.start_dq_rad_s has {start_dq.size} entries, expected {n}")
+                raise _Reject(
+                    f"request.start_dq_rad_s has {start_dq.size} entries, expected {n}", "request"
+                )
             error = np.abs(plan.dq_rad_s[0] - start_dq)
             j = int(np.argmax(error))
             details["start_velocity_error_rad_s"] = float(error[j])
@@ -345,7 +471,8 @@ class PlanChecker:
                 raise _Reject(
                     f"start dq_rad_s[{j}] ({names[j]}) = {plan.dq_rad_s[0, j]:.4f} rad/s differs "
                     f"from the requested {start_dq[j]:.4f} rad/s by more than "
-                    f"{cfg.start_velocity_tolerance_rad_s} rad/s"
+                    f"{cfg.start_velocity_tolerance_rad_s} rad/s",
+                    "request",
                 )
         # per-tick steps of the setpoints, the first from where the arm starts
         step_limit = cfg.step_margin * model.max_dq_rad_s * frames.period_s
@@ -367,10 +494,32 @@ class PlanChecker:
                 raise _Reject(
                     f"{where} of {names[j]} is {steps[row, j]:.4f} rad, more "
                     f"than {step_limit[j]:.4f} rad (the velocity limit "
-                    f"{model.max_dq_rad_s[j]:.2f} rad/s over {frames.period_s} s)"
+                    f"{model.max_dq_rad_s[j]:.2f} rad/s over {frames.period_s} s)",
+                    "limits",
                 )
         else:
             details["max_step_ratio"] = 0.0
+        # what the plan's own samples say: where the ball goes, and what the frames do
+        if request is not None:
+            check_release_target(
+                self._dynamics,
+                plan,
+                request,
+                cfg.release_speed_tolerance,
+                cfg.release_direction_tolerance_deg,
+                details,
+            )
+        if cfg.rim_depth_m is not None:
+            check_ball_leaves(self.model, plan, cfg.rim_depth_m, details)
+        check_frames_reproduce_samples(
+            self._dynamics,
+            plan,
+            tau,
+            self._setpoint_tol,
+            cfg.setpoint_velocity_tolerance,
+            cfg.feedforward_tolerance,
+            details,
+        )
 
     def recompute_torque(self, plan: Plan) -> np.ndarray:
         """Inverse dynamics on the plan's 1 ms samples [N m], shape (N, n).
@@ -393,12 +542,13 @@ def _check_echo(echo: PlanRequest | None, sent: PlanRequest) -> None:
     """Raise :class:`_Reject` unless ``echo`` is ``sent`` (the deadline aside: a planner
     service may fill in the budget it gave the solver)."""
     if echo is None:
-        raise _Reject("the plan does not say which request it answers")
+        raise _Reject("the plan does not say which request it answers", "request")
     for name in ("azimuth_deg", "elevation_deg", "speed_mps", "agility", "release_frames"):
         if getattr(echo, name) != getattr(sent, name):
             raise _Reject(
                 f"the plan answers another request: its {name} is {getattr(echo, name)!r}, "
-                f"the request sent had {getattr(sent, name)!r}"
+                f"the request sent had {getattr(sent, name)!r}",
+                "request",
             )
     for name in ("start_q_rad", "start_dq_rad_s"):
         a, b = getattr(echo, name), getattr(sent, name)
@@ -406,8 +556,17 @@ def _check_echo(echo: PlanRequest | None, sent: PlanRequest) -> None:
             a is not None and not np.array_equal(np.asarray(a, float), np.asarray(b, float))
         ):
             raise _Reject(
-                f"the plan answers another request: its {name} is {a!r}, the request sent had {b!r}"
+                f"the plan answers another request: its {name} is {a!r}, the request sent had {b!r}",
+                "request",
             )
+
+
+def _per_joint(value: float | tuple[float, ...], n: int, name: str) -> np.ndarray:
+    """One value for every joint, or one per joint; any other count is refused."""
+    values = np.asarray(value, dtype=float).reshape(-1)
+    if values.size not in (1, n):
+        raise ConfigError(f"PlanCheckConfig.{name} has {values.size} values: give 1 or {n}")
+    return np.resize(values, n)
 
 
 def check_plan(

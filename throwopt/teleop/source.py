@@ -1,7 +1,8 @@
 """Where the teleop client's mocap frames come from: the source protocol and two sources.
 
 A source hands over every frame that arrived since its last poll, each stamped with its arrival
-on the client's clock (:class:`ReceivedFrame`). :class:`RecordingSource` replays a recording on
+on the client's clock and, from a network source, its origin (publisher, session, sequence
+number: :class:`ReceivedFrame`). :class:`RecordingSource` replays a recording on
 that clock (lock-step simulation); :class:`QueueSource` takes frames pushed from another thread
 (a NatNet callback, a Zenoh subscriber).
 """
@@ -14,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+from throwopt.net.wire.mocap import MocapOrigin
 from throwopt.operator.recording import ArmFrame, Recording
 from throwopt.teleop.clock import Clock
 
@@ -22,10 +24,13 @@ __all__ = ["MocapSource", "QueueSource", "ReceivedFrame", "RecordingSource"]
 
 @dataclass(frozen=True, slots=True)
 class ReceivedFrame:
-    """A mocap frame and when it reached the client (client clock) [s]."""
+    """A mocap frame, when it reached the client (client clock) [s], and where it comes from
+    (``None``: a local source, a recording or a NatNet client in the process, that has only
+    the one stream; see :mod:`throwopt.teleop.sourcelock`)."""
 
     frame: ArmFrame
     arrival_s: float
+    origin: MocapOrigin | None = None
 
 
 class MocapSource(Protocol):
@@ -73,8 +78,8 @@ class QueueSource:
         self._frames: deque[ReceivedFrame] = deque(maxlen=max_frames)
         self._lock = threading.Lock()
 
-    def push(self, frame: ArmFrame) -> None:
-        received = ReceivedFrame(frame, self.clock.now_s())
+    def push(self, frame: ArmFrame, origin: MocapOrigin | None = None) -> None:
+        received = ReceivedFrame(frame, self.clock.now_s(), origin)
         with self._lock:
             self._frames.append(received)
 
