@@ -110,7 +110,7 @@ def test_the_fitted_detector_finds_the_operators_next_throws(
         assert throws[0]["t_start_s"] < item.truth.t_peak_s, "detected before the peak"
 
 
-def test_a_lagging_elbow_is_measured_and_both_clocks_are_tried() -> None:
+def test_a_lagging_elbow_is_measured() -> None:
     rng = np.random.default_rng(63)
     recordings = []
     for i, (speed, turn) in enumerate(PRACTICE):
@@ -119,10 +119,9 @@ def test_a_lagging_elbow_is_measured_and_both_clocks_are_tried() -> None:
         recordings.append(synthesize_throw(spec, operator, rng).recording)
     result = fit(recordings)
     assert result.profile.style.distal_lag_s == pytest.approx(0.025, abs=0.008)
-    # both clocks are tried on the practice throws (and kept only if they forecast better)
-    trials = {name: kept for name, _, _, kept in result.selection}
-    assert "two clocks" in trials
-    assert result.profile.detector.get("chain_clocks", 1) == (0 if trials["two clocks"] else 1)
+    # the default forecast already tries both clocks: calibration has no clock setting
+    assert "chain_clocks" not in result.profile.detector
+    assert all("clock" not in name for name, _, _, _ in result.selection)
 
 
 def test_the_still_arm_ends_where_the_hand_leaves_it() -> None:

@@ -115,8 +115,9 @@ def test_the_hand_line_forecast_fits_straight_lines_and_not_joint_swings() -> No
     # noise-free throws whose hand moves on a straight Cartesian line, forecast 10 ms before the
     # peak from the detector's history: the line fits (residual within line_max_rms_m), its
     # direction is the truth's within 1 deg and its peak within 10 %; on one-clock joint throws
-    # (curved hand paths) the residual is above line_max_rms_m, so the line is not chosen
-    config = DetectorConfig()
+    # (curved hand paths) a straight line's residual is above line_max_rms_m (the default fit
+    # bows the line to follow them: tests/test_hand_path.py)
+    config = DetectorConfig(line_bow_sigma_m=0.0)
     grid = ChainGrid.from_config(config)
     rng = np.random.default_rng(717)
     for k in range(8):
@@ -136,7 +137,7 @@ def test_the_hand_line_forecast_fits_straight_lines_and_not_joint_swings() -> No
                 break
             detector.update(frame)
             t_now = frame.t_s
-        fit = line_forecast(config, grid, detector._history, t_now)
+        fit = line_forecast(config, grid, detector._history, t_now, detector._arm)
         assert fit is not None, k
         forecast, rms_m = fit
         if not is_line:

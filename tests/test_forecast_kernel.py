@@ -105,6 +105,42 @@ def test_kernel_matches_the_reference_on_random_operators(seed: int) -> None:
     assert {"chain_min_jerk", "constant_acceleration"} <= methods
 
 
+@pytest.mark.parametrize("clocks", [1, 2])
+def test_kernel_matches_the_reference_with_one_or_two_clocks(clocks: int) -> None:
+    # the default (chain_clocks=0) chooses per forecast; one clock alone and the coupled two
+    # clocks alone (both their speed and direction), on throws whose yaw and elbow lag the
+    # shoulder by 10-45 ms and on one-clock throws
+    rng = np.random.default_rng(40 + clocks)
+    config = DetectorConfig(chain_clocks=clocks)
+    compared = 0
+    methods: set[str] = set()
+    for k in range(8):
+        spec = random_throw(rng)
+        if k % 4:
+            lag, ratio = float(rng.uniform(0.01, 0.045)), float(rng.uniform(0.6, 1.0))
+            spec = dataclasses.replace(spec, distal_lag_s=lag, distal_duration_ratio=ratio)
+        sample = synthesize_throw(spec, random_operator(rng), rng)
+        compared += _compare(sample.recording, config, (clocks, k))
+        methods.update(f.method for f, _ in _forecasts(sample.recording, config))
+    assert compared >= 24
+    expected = "chain_min_jerk" if clocks == 1 else "chain_two_clock_min_jerk"
+    assert expected in methods
+
+
+def test_the_default_takes_the_two_clocks_direction_on_lagged_throws_alike() -> None:
+    # chain_clocks=0 on lagged throws: both paths make the same choice on every forecast
+    rng = np.random.default_rng(47)
+    methods: list[str] = []
+    for k in range(6):
+        spec = dataclasses.replace(
+            random_throw(rng), distal_lag_s=0.01 + 0.007 * k, distal_duration_ratio=0.8
+        )
+        sample = synthesize_throw(spec, random_operator(rng), rng)
+        _compare(sample.recording, DetectorConfig(), ("default", k))
+        methods += [f.method for f, _ in _forecasts(sample.recording, DetectorConfig())]
+    assert {"chain_min_jerk", "chain_two_clock_min_jerk"} <= set(methods)
+
+
 @pytest.mark.parametrize("rate_hz", [120.0, 240.0, 360.0])
 def test_kernel_matches_the_reference_at_any_time(rate_hz: float) -> None:
     # detector.forecast(t) and baseline(t) on every frame from 150 ms before the true peak to

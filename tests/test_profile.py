@@ -132,3 +132,22 @@ def test_the_detector_forward_direction_wins_over_the_still_arms() -> None:
     assert profile.detector_config().forward_azimuth_deg == -4.0
     assert profile.forward_azimuth_deg == 12.5, "the still arm's stays in the profile"
     assert _profile(detector={}).detector_config().forward_azimuth_deg == 12.5
+
+
+def test_the_forecast_correction_is_read_back_and_applied(tmp_path: Path) -> None:
+    correction = {
+        "forecast_speed_scale": 1.07,
+        "forecast_azimuth_offset_deg": -2.5,
+        "forecast_elevation_offset_deg": 6.0,
+        "forecast_correction_lead_s": 0.02,
+    }
+    profile = _profile(detector={"min_start_speed_mps": 4.5, **correction})
+    path = tmp_path / "p.json"
+    write_profile(path, profile)
+    config = read_profile(path).detector_config()
+    assert {k: getattr(config, k) for k in correction} == correction
+    # a profile fitted without a correction: the forecasts stay as they are
+    plain = _profile().detector_config()
+    defaults = DetectorConfig()
+    assert all(getattr(plain, k) == getattr(defaults, k) for k in correction)
+    assert defaults.forecast_speed_scale == 1.0 and defaults.forecast_azimuth_offset_deg == 0.0

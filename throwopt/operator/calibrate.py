@@ -28,7 +28,11 @@ throws, thrown as the person means them. :func:`calibrate` then
    behind the upper arm's swing, and the turn of the path;
 5. **fits** the detector's settings (:func:`fit_detector_settings`) and the speed range, and
    keeps of the fitted settings only those that forecast the practice throws clearly better
-   than the defaults (:mod:`throwopt.operator.calibrate_select`).
+   than the defaults (:mod:`throwopt.operator.calibrate_select`);
+6. **fits the person's forecast correction** (a speed scale, an azimuth and an elevation
+   offset) on the first forecasts of the practice throws with the kept settings, each kept
+   only when it helps the throws it was not fitted on (leave-one-out,
+   :mod:`throwopt.operator.calibrate_correct`).
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from throwopt.errors import ConfigError, RecordingError
+from throwopt.operator.calibrate_correct import CorrectionFit, fit_correction
 from throwopt.operator.calibrate_measure import (
     PracticeThrow,
     first_posture_height_m,
@@ -99,9 +104,6 @@ class CalibrationSettings:
             the shoulder at which a practice throw first met the fitted start rules.
         extension_share: The end rule's hand-elbow distance in the xy-plane, as a share of the
             forearm (the default 0.12 m is 0.44 of a 0.27 m forearm).
-        lag_for_two_clocks_s: A median distal lag above this [s] makes ``chain_clocks=0`` a
-            candidate (the forecast tries one clock and two; the lag of a one-clock throw
-            measures 0 +- 9 ms at 240-360 Hz with 1 mm marker noise).
         selection_margin: A fitted setting is kept when it lowers the practice throws' mean
             forecast score by at least this much (:mod:`throwopt.operator.calibrate_select`).
     """
@@ -118,7 +120,6 @@ class CalibrationSettings:
     min_start_speed_mps: float = 1.0
     hand_height_share: float = 0.4
     extension_share: float = 0.45
-    lag_for_two_clocks_s: float = 0.008
     selection_margin: float = 0.15
 
     def __post_init__(self) -> None:
@@ -140,6 +141,7 @@ class CalibrationResult:
     still_s: float
     segment_lengths_m: tuple[tuple[str, float, float], ...]
     selection: tuple[tuple[str, float, int, bool], ...] = ()
+    correction: CorrectionFit | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -149,6 +151,7 @@ class CalibrationResult:
                 {"trial": n, "mean_score": s, "within_bar": c, "kept": k}
                 for n, s, c, k in self.selection
             ],
+            "correction": None if self.correction is None else self.correction.to_json(),
             "segment_lengths_m": [
                 {"source": s, "upper_arm_m": u, "forearm_m": f}
                 for s, u, f in self.segment_lengths_m
@@ -208,8 +211,8 @@ def fit_detector_settings(
     must lower the practice score by (``settings.selection_margin``; ``docs/calibration.md``):
     ``"start rules"`` (``min_start_speed_mps`` and ``min_hand_height_m``, each only where it is
     above ``base``'s: a lower one would let a fast wave start a throw; a raised one can miss a
-    slower next throw, so it too must help), ``"duration"``, ``"elbow end"`` and
-    ``"two clocks"``. ``lowest_height_m``: the lowest height
+    slower next throw, so it too must help), ``"duration"`` and ``"elbow end"``.
+    ``lowest_height_m``: the lowest height
     of the hand above the shoulder at which a practice throw first met the start rules [m].
     Only fields ``base`` has are set; a quantity no throw measured is left out."""
     known = {item.name for item in dataclasses.fields(DetectorConfig)}
@@ -242,9 +245,6 @@ def fit_detector_settings(
         ("duration", duration, margin),
         ("elbow end", elbow, margin),
     ]
-    lags = [t.distal_lag_s for t in throws if math.isfinite(t.distal_lag_s)]
-    if lags and float(np.median(lags)) > settings.lag_for_two_clocks_s:
-        groups.append(("two clocks", {"chain_clocks": 0}, margin))
     return [(n, {k: v for k, v in g.items() if k in known}, m) for n, g, m in groups]
 
 
@@ -382,12 +382,15 @@ def fit(
             t.peak_speed_mps,
             forward + t.azimuth_deg,
             t.duration_s,
+            t.elevation_deg,
         )
         for t in throws
     ]
     forward_candidates = [forward, wrap_deg(forward + centre)]
     selection = select_settings(targets, base, forward_candidates, groups)
     detector = dict(selection.settings)
+    correction = fit_correction(targets, dataclasses.replace(base, **detector))
+    detector.update(correction.settings)
     if "forward_azimuth_deg" in {item.name for item in dataclasses.fields(DetectorConfig)}:
         # the forward direction the forecast was best with (the defaults' unless one helped)
         detector.setdefault("forward_azimuth_deg", base.forward_azimuth_deg)
@@ -419,7 +422,13 @@ def fit(
     )
     logger.info("calibrated on %d throws (%d motions left out)", len(throws), len(rejected))
     return CalibrationResult(
-        profile, tuple(throws), tuple(rejected), still, tuple(lengths), selection.trials
+        profile,
+        tuple(throws),
+        tuple(rejected),
+        still,
+        tuple(lengths),
+        selection.trials,
+        correction,
     )
 
 

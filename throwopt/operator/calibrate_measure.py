@@ -55,6 +55,7 @@ class PracticeThrow:
             flexion in the ``max(0.6 T, 0.1 s)`` after the peak [deg].
         distal_lag_s: The elbow's extension-rate peak after the upper arm's swing-rate peak [s].
         path_turn_deg: The turn of the hand's velocity over the fast phase [deg].
+        elevation_deg: The fast-phase displacement's elevation above the horizontal [deg].
     """
 
     source: str
@@ -68,6 +69,7 @@ class PracticeThrow:
     extension_deg: float
     distal_lag_s: float
     path_turn_deg: float
+    elevation_deg: float = math.nan
 
 
 def local_derivative(t: np.ndarray, values: np.ndarray, half_window_s: float) -> np.ndarray:
@@ -227,6 +229,7 @@ def throws_of(
                 extension_deg=cocked - extended,
                 distal_lag_s=lag,
                 path_turn_deg=turn,
+                elevation_deg=motion.elevation_deg,
             )
         )
     return throws, rejected

@@ -27,6 +27,7 @@ from typing import Any
 
 from throwopt.operator.config import DetectorConfig
 from throwopt.operator.events import ThrowStarted
+from throwopt.operator.forecast import Forecast
 from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.recording import ArmFrame, Recording
 
@@ -40,6 +41,7 @@ __all__ = [
     "TAIL_S",
     "Selection",
     "ThrowTarget",
+    "first_forecast",
     "select_settings",
     "throw_score",
 ]
@@ -61,13 +63,15 @@ TAIL_S = 0.3
 class ThrowTarget:
     """A practice throw as the forecast is judged on it: the time [s], peak hand speed [m/s]
     and fast-phase azimuth (recording frame) [deg] of its measured peak, its duration ``T``
-    [s], and the frames the detector runs over (:meth:`of`)."""
+    [s], the frames the detector runs over (:meth:`of`) and the fast phase's elevation [deg]
+    (NaN: not measured)."""
 
     t_peak_s: float
     peak_speed_mps: float
     azimuth_deg: float
     duration_s: float
     frames: tuple[ArmFrame, ...]
+    elevation_deg: float = math.nan
 
     @classmethod
     def of(
@@ -77,11 +81,14 @@ class ThrowTarget:
         peak_speed_mps: float,
         azimuth_deg: float,
         duration_s: float,
+        elevation_deg: float = math.nan,
     ) -> ThrowTarget:
         """The throw peaking at ``t_peak_s`` in ``recording``, with the frames from
         :data:`LEAD_IN_S` before its peak to :data:`TAIL_S` after it."""
         piece = recording.between(t_peak_s - LEAD_IN_S, t_peak_s + TAIL_S)
-        return cls(t_peak_s, peak_speed_mps, azimuth_deg, duration_s, tuple(piece.frames()))
+        return cls(
+            t_peak_s, peak_speed_mps, azimuth_deg, duration_s, tuple(piece.frames()), elevation_deg
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,11 +107,13 @@ def _wrap_deg(angle_deg: float) -> float:
     return (angle_deg + 180.0) % 360.0 - 180.0
 
 
-def throw_score(target: ThrowTarget, config: DetectorConfig) -> float:
-    """The first forecast's error on ``target`` in units of the bar: the larger of the speed
-    error over :data:`BAR_SPEED` and the azimuth error over :data:`BAR_AZIMUTH_DEG` (at most
-    :data:`MISS_SCORE`); :data:`MISS_SCORE` when the throw is missed, detected more than once,
-    or first forecast less than the lead before its peak."""
+def first_forecast(
+    target: ThrowTarget, config: DetectorConfig, *, is_lead_required: bool = True
+) -> Forecast | None:
+    """The detector's first forecast of ``target`` with ``config``; None when the throw is
+    missed, detected more than once, or first forecast less than the lead before its peak
+    (:data:`MIN_LEAD_S`, or a quarter of its ``T``; ``is_lead_required`` False: at or after
+    its peak)."""
     detector = ThrowDetector(config)
     starts: list[ThrowStarted] = []
     for frame in target.frames:
@@ -113,10 +122,22 @@ def throw_score(target: ThrowTarget, config: DetectorConfig) -> float:
                 starts.append(event)
     near = [s for s in starts if target.t_peak_s - 0.5 <= s.t_s <= target.t_peak_s + 0.05]
     if len(near) != 1:
-        return MISS_SCORE
+        return None
     forecast = near[0].forecast
     lead = target.t_peak_s - forecast.t_s
-    if not lead >= min(MIN_LEAD_S, 0.25 * target.duration_s):
+    need = min(MIN_LEAD_S, 0.25 * target.duration_s) if is_lead_required else 0.0
+    if not (lead >= need and lead > 0.0):
+        return None
+    return forecast
+
+
+def throw_score(target: ThrowTarget, config: DetectorConfig) -> float:
+    """The first forecast's error on ``target`` in units of the bar: the larger of the speed
+    error over :data:`BAR_SPEED` and the azimuth error over :data:`BAR_AZIMUTH_DEG` (at most
+    :data:`MISS_SCORE`); :data:`MISS_SCORE` when the throw is missed, detected more than once,
+    or first forecast less than the lead before its peak (:func:`first_forecast`)."""
+    forecast = first_forecast(target, config)
+    if forecast is None:
         return MISS_SCORE
     speed = abs(forecast.peak_speed_mps / target.peak_speed_mps - 1.0) / BAR_SPEED
     azimuth = abs(_wrap_deg(forecast.azimuth_deg - target.azimuth_deg)) / BAR_AZIMUTH_DEG

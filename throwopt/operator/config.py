@@ -26,7 +26,9 @@ class DetectorConfig:
     pitches; the ``arm_*`` forecast on synthetic seeds 5 and 6, the ``chain_*`` settings on
     seeds 1 and 5 (``chain_max_rms_deg``: twice the p90 residual of seed 5), all one-clock
     throws detected at 7 m/s; ``line_*`` not tuned (a 5 mm residual is a few times the marker
-    noise). ``throwopt bench detect`` evaluates seeds 2, 11-13 and 9000-9999. No real operator
+    noise, ``line_position_sigma_m`` the markers' noise, ``line_bow_min_f`` an F test at about
+    p = 0.005; the descent limit and the hand path's bounds from family seeds 100-101 and
+    3100-3103). ``throwopt bench detect`` evaluates seeds 2, 11-13 and 9000-9999. No real operator
     but the eight pitches has been seen.
 
     Attributes:
@@ -40,7 +42,10 @@ class DetectorConfig:
             of the hand's (a throw swings the whole arm; a wave or a head scratch moves the
             forearm about a still elbow). 0: off.
         max_descent_fraction: Start rule 5 too: the hand must not fall faster than this
-            fraction of its speed (a raised arm let down).
+            fraction of its speed (0.9: about 64 deg below the horizontal; an arm dropped
+            straight down). Cartesian-path throws fall at up to 0.86 of their speed from the
+            cocked pose; an arm let down at 0.6-0.7, which the position rules, the elbow's
+            speed and its extension already refuse on every synthetic non-throw.
         max_forearm_only_speed_mps: Rule 5 holds by itself at or above this hand speed [m/s]
             (no wave is that fast); below it the start is a "slow start", and a slow start's
             first forecast waits for the elbow to extend (``first_forecast_min_extension_deg``)
@@ -118,6 +123,11 @@ class DetectorConfig:
             ``first_forecast_max_azimuth_bound_deg``. Until then the throw is in progress
             without an event; it is emitted at the throw's end at the latest. False: emitted
             after the elbow's wait.
+        first_forecast_path_max_speed_fraction: While a slow start's first forecast waits for
+            the elbow, a hand-path forecast (``"line_min_jerk"``) may be issued if it is due
+            (the bounds or the speed fraction below) and the hand is below this fraction of its
+            forecast peak: it still has speed to gain (an arm let down or a hand coasting has
+            none). 0: never before the elbow extends.
         first_forecast_max_lead_s: See ``is_first_forecast_gated`` [s].
         first_forecast_min_speed_fraction: See ``is_first_forecast_gated``.
         first_forecast_max_speed_bound: See ``is_first_forecast_gated`` (relative).
@@ -129,10 +139,12 @@ class DetectorConfig:
             the swing plane is undefined and the forward axis is used.
         chain_max_rms_deg: ``"chain"``: the reliability criterion: a fit whose RMS residual
             exceeds this [deg] falls back to the ``"arm"`` forecast.
-        chain_clocks: ``"chain"``: 1 (default): all four joints on one clock; 2: the shoulder's
-            pitch and roll on one clock, the yaw and elbow on another (proximal-to-distal
-            sequencing); 0: both fits, the two-clock one when the one-clock RMS residual
-            exceeds ``chain_two_clock_ratio`` times the two-clock one (about 1.6x the cost).
+        chain_clocks: ``"chain"``: 1: all four joints on one clock; 2: the shoulder's pitch
+            and roll on one clock, the yaw and elbow on a second, lagging one, the two fitted
+            jointly (:mod:`throwopt.operator.forecast.lagged`); 0 (default): the one-clock
+            forecast, its direction from the two clocks when they explain the angles better
+            (``lagged.prefers_lagged``) and the one-clock RMS residual exceeds
+            ``chain_two_clock_ratio`` times theirs (about 2x the kernel's cost).
         chain_two_clock_ratio: See ``chain_clocks`` (0).
         line_max_rms_m: When the chain does not fit (``chain_max_rms_deg``), the hand-line
             forecast (:mod:`throwopt.operator.forecast.line`: the hand on a straight line on one
@@ -140,11 +152,28 @@ class DetectorConfig:
             ``"arm"`` fallback. 0: off.
         line_start_fraction: The hand-line fit starts where the hand was last slower than this
             fraction of its current speed.
-        compiled_forecast: Run the one-clock ``"chain"`` forecast and the baseline in the
-            compiled kernel (:mod:`throwopt.operator.forecast.kernel`: one C call each, about
-            10 us instead of ~0.5 ms; equal to the numpy reference to rounding). False, or no C
-            compiler on the machine: the numpy reference. Other methods and ``chain_clocks``
-            other than 1 always run in numpy.
+        line_position_sigma_m: The hand-line fit's residual scale of the hand positions [m]
+            (the markers' noise; it weighs the samples against the duration and path-end
+            priors).
+        line_bow_sigma_m: The hand-line fit's prior on how far the path bows: the coefficient
+            of ``m^2`` is normal with this standard deviation [m] (a path bowed by ``d`` at its
+            middle has a coefficient of about ``4 d``); 0: a straight line only.
+        line_bow_min_f: The bowed path replaces the straight line when the F statistic of
+            its three bow coefficients (at the line's clock) is at least this.
+        compiled_forecast: Run the ``"chain"`` forecast and the baseline in the compiled
+            kernel (:mod:`throwopt.operator.forecast.kernel`: one C call each, 10-20 us instead
+            of 0.5-1.7 ms; equal to the numpy reference to rounding). False, or no C compiler
+            on the machine: the numpy reference. Other methods always run in numpy.
+        forecast_speed_scale: The operator's correction of every forecast (fitted by
+            ``throwopt calibrate``, ``docs/calibration.md``; the defaults change nothing): the
+            peak speed is multiplied by this ...
+        forecast_azimuth_offset_deg: ... this is added to the azimuth [deg] ...
+        forecast_elevation_offset_deg: ... and this to the elevation [deg] (the sum kept in
+            -90..90 deg), each in full for a forecast made at least
+            ``forecast_correction_lead_s`` before its predicted peak ...
+        forecast_correction_lead_s: ... and in proportion to its lead for one made nearer its
+            peak (a forecast at the peak is the measured speed, and needs none) [s]; 0: in full
+            at every lead.
     """
 
     min_forward_speed_mps: float = 0.0
@@ -155,7 +184,7 @@ class DetectorConfig:
     min_elbow_speed_fraction: float = 0.2
     max_forearm_only_speed_mps: float = 8.5
     elbow_speed_window_s: float = 0.025
-    max_descent_fraction: float = 0.5
+    max_descent_fraction: float = 0.9
     min_extension_xy_m: float = 0.12
     max_end_speed_mps: float = 3.0
     max_throw_duration_s: float = 1.5
@@ -193,6 +222,7 @@ class DetectorConfig:
     first_forecast_extension_window_s: float = 0.03
     first_forecast_max_delay_s: float = 0.1
     is_first_forecast_gated: bool = True
+    first_forecast_path_max_speed_fraction: float = 0.9
     first_forecast_max_lead_s: float = 0.04
     first_forecast_min_speed_fraction: float = 0.6
     first_forecast_max_speed_bound: float = 0.15
@@ -201,11 +231,18 @@ class DetectorConfig:
     chain_zoom_steps: int = 2
     chain_min_swing_deg: float = 2.0
     chain_max_rms_deg: float = 1.0
-    chain_clocks: int = 1
+    chain_clocks: int = 0
     chain_two_clock_ratio: float = 1.15
     line_max_rms_m: float = 0.005
     line_start_fraction: float = 0.2
+    line_position_sigma_m: float = 0.002
+    line_bow_sigma_m: float = 0.3
+    line_bow_min_f: float = 5.0
     compiled_forecast: bool = True
+    forecast_speed_scale: float = 1.0
+    forecast_azimuth_offset_deg: float = 0.0
+    forecast_elevation_offset_deg: float = 0.0
+    forecast_correction_lead_s: float = 0.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -254,6 +291,7 @@ class DetectorConfig:
             "arm_elbow_end_sigma_deg",
             "arm_angle_sigma_rad",
             "first_forecast_extension_window_s",
+            "line_position_sigma_m",
         ):
             value = getattr(self, name)
             if not value > 0.0:
@@ -305,7 +343,10 @@ class DetectorConfig:
             "elbow_speed_window_s",
             "line_max_rms_m",
             "line_start_fraction",
+            "line_bow_sigma_m",
+            "line_bow_min_f",
             "first_forecast_max_lead_s",
+            "first_forecast_path_max_speed_fraction",
             "first_forecast_min_speed_fraction",
             "first_forecast_max_speed_bound",
             "first_forecast_max_azimuth_bound_deg",
@@ -321,6 +362,22 @@ class DetectorConfig:
             raise ConfigError(f"DetectorConfig.fast_fraction={self.fast_fraction} not in (0, 1)")
         if self.min_rest_s < 0.0:
             raise ConfigError(f"DetectorConfig.min_rest_s={self.min_rest_s} must be >= 0 s")
+        if not (math.isfinite(self.forecast_speed_scale) and self.forecast_speed_scale > 0.0):
+            raise ConfigError(
+                f"DetectorConfig.forecast_speed_scale={self.forecast_speed_scale!r} must be a "
+                "finite value > 0"
+            )
+        for name in ("forecast_azimuth_offset_deg", "forecast_elevation_offset_deg"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and abs(value) <= 90.0):
+                raise ConfigError(f"DetectorConfig.{name}={value!r} must be within -90..90 deg")
+        if not (
+            math.isfinite(self.forecast_correction_lead_s) and self.forecast_correction_lead_s >= 0
+        ):
+            raise ConfigError(
+                f"DetectorConfig.forecast_correction_lead_s={self.forecast_correction_lead_s!r} "
+                "must be a finite value >= 0 s"
+            )
         if not (math.isfinite(self.max_crossing_gap_s) and self.max_crossing_gap_s >= 0.0):
             raise ConfigError(
                 f"DetectorConfig.max_crossing_gap_s={self.max_crossing_gap_s} must be >= 0 s"

@@ -16,8 +16,8 @@ Start, when all four hold at once (``idle`` -> ``throwing``):
      falling faster than ``max_descent_fraction`` of its speed (a wave, a head scratch or an
      arm let down is not a throw).
   A slow start's first forecast waits for the elbow to extend as long as the hand stays below
-  that speed; if the throw ends first it is dropped without an event (no ThrowStarted, no
-  ThrowEnded).
+  that speed (unless a hand-path forecast is due first, below); if the throw ends first it is
+  dropped without an event (no ThrowStarted, no ThrowEnded).
 End, when all three hold (``throwing`` -> ``idle``):
   1. a throw is in progress;
   2. the arm is extended: the hand-elbow distance in the xy-plane ``> min_extension_xy_m``;
@@ -35,12 +35,17 @@ hold, or -- with the ``"chain"`` (default) and ``"arm"`` forecasts -- as soon af
 has begun to extend (``first_forecast_min_extension_deg`` below its largest flexion of the last
 ``first_forecast_extension_window_s``; at most ``first_forecast_max_delay_s`` later): before
 that the fast phase's clock cannot be fitted (on the synthetic operator the elbow is already
-extending when the rules hold, so there is no wait).
+extending when the rules hold, so there is no wait). A hand moving on a straight or bowed line
+needs no elbow for its clock (an operator who aims the hand flexes the elbow further before it
+extends, near the peak): while the wait lasts, a first forecast that is the hand-path one
+(``"line_min_jerk"``) is issued as soon as the hand gains speed, its peak is ahead and the hand
+is at ``first_forecast_min_speed_fraction`` of it (or its bounds are within the tolerance).
 Then it waits until the motion determines it (``is_first_forecast_gated``: the hand gains
 speed, the forecast models the arm or the hand's path with its peak ahead, and the peak is
 near, or the hand well up its speed bell, or the forecast's error bounds are within the
 tolerance; at the latest when a fast hand stops gaining speed, or at the throw's end): the
-rules may hold in the wind-up, where a forecast is poor, and the client plans on this one.
+rules may hold in the wind-up, where a forecast is poor, and the client plans on this one. A
+waiting frame whose hand does not gain speed runs no forecast (none could be due).
 :class:`~throwopt.operator.events.ThrowStarted` carries it and the constant-acceleration
 baseline, with the time the rules held (``t_rules_s``). Then it is refined every
 ``refit_interval_s`` (at most ``max_refits`` times, and not after the predicted peak) as
@@ -51,7 +56,9 @@ Per-frame cost: the rule path uses plain floats and preallocated rings
 (:mod:`throwopt.operator.ring`; the arm and history rings are numpy arrays seen through
 memoryviews, which the compiled kernel reads in place; while the first forecast waits, the
 elbow check is one kernel call), about 7-12 us a frame; the forecast frames add one kernel call
-(about 10 us) or the numpy reference (0.4-0.6 ms). A first forecast comes once per throw, after
+(about 10 us) or the numpy reference (0.4-0.6 ms), and about 1 ms where the hand-path forecast
+runs (numpy: a chain fit that fails or lags, and a slow start's frames before the elbow
+extends while the hand gains speed). A first forecast comes once per throw, after
 a thousand frames that did not run its code: on a frame or two before it, when the hand moves
 forward faster than 0.3 ``min_start_speed_mps`` and would pass ``min_start_speed_mps`` within
 20 ms at its current acceleration, the detector runs the kernel once with one grid row per
@@ -70,7 +77,9 @@ import numpy as np
 
 from throwopt.operator.config import DetectorConfig
 from throwopt.operator.events import ForecastUpdated, ThrowEnded, ThrowEvent, ThrowStarted
+from throwopt.operator.firstgate import is_first_due, is_path_due
 from throwopt.operator.forecast import Forecast, Forecaster
+from throwopt.operator.forecast.forecaster import corrected
 from throwopt.operator.gating import MarkerGate
 from throwopt.operator.recording import ArmFrame
 from throwopt.operator.ring import SampleRing
@@ -320,15 +329,19 @@ class ThrowDetector:
                     self._is_slow_start = speed < cfg.max_forearm_only_speed_mps
                     self._is_extended = self._extension_started(frame, t)
                     if not self._is_extended:
-                        return events
+                        # a hand on a straight or bowed path needs no elbow to fit its clock
+                        return events + self._issue_first(t, is_path_only=True)
                 events += self._issue_first(t)
             elif self._is_warming and t - self._t_last_warm >= _WARM_POSITION_INTERVAL_S:
                 self._warm(t)
             return events
         # in a throw
-        if self._pending and (self._is_extended or self._extension_started(frame, t)):
-            self._is_extended = True
-            events += self._issue_first(t)
+        if self._pending:
+            if self._is_extended or self._extension_started(frame, t):
+                self._is_extended = True
+                events += self._issue_first(t)
+            else:
+                events += self._issue_first(t, is_path_only=True)
         if not self._in_throw:  # the start was refused
             return events
         if t - self._t_start > cfg.max_throw_duration_s:
@@ -405,50 +418,36 @@ class ThrowDetector:
             return self._end(t, "timeout")
         return []
 
-    def _issue_first(self, t: float, is_forced: bool = False) -> list[ThrowEvent]:
+    def _issue_first(
+        self, t: float, is_forced: bool = False, is_path_only: bool = False
+    ) -> list[ThrowEvent]:
         """The first forecast (and the ThrowStarted carrying it) at ``t``, if it is due
-        (:meth:`_is_first_due`; always when ``is_forced``, at the throw's end); else nothing,
-        and the start stays pending."""
+        (:func:`~throwopt.operator.firstgate.is_first_due`; always when ``is_forced``, at the
+        throw's end); else nothing, and the start stays pending. ``is_path_only``: before the
+        elbow has extended, only a hand-path forecast that is due
+        (:func:`~throwopt.operator.firstgate.is_path_due`)."""
+        cfg = self.config
+        if not is_forced and cfg.is_first_forecast_gated and self._tangential_acc <= 0.0:
+            if is_path_only or self._speed < cfg.max_forearm_only_speed_mps:
+                return []  # not due whatever the forecast says (is_first_due): none is run
         first, baseline = self._forecaster.first(t)
-        if not (is_forced or self._is_first_due(first)):
+        acc, speed = self._tangential_acc, self._speed
+        if is_path_only and not is_path_due(cfg, first, acc, speed):
+            return []
+        if not (is_forced or is_first_due(cfg, first, acc, speed)):
             return []
         self._pending = False
         self._t_last_fit = t
-        if not first.peak_speed_mps >= self.config.min_peak_speed_mps:
+        if not first.peak_speed_mps >= cfg.min_peak_speed_mps:
             # too slow a movement for a throw (a wave, a slow rehearsal): not a start
             logger.debug("start at %.4f s refused: forecast peak %.2f m/s", t, first.peak_speed_mps)
             self._in_throw = False
-            self._t_retry = t + self.config.refit_interval_s
+            self._t_retry = t + cfg.refit_interval_s
             return []
+        first = corrected(first, cfg)  # the operator's correction, after the gate
         self.forecasts = [first]
         logger.debug("throw started at %.4f s (rules at %.4f s): %s", t, self._t_start, first)
         return [ThrowStarted(t, first, baseline, t_rules_s=self._t_start)]
-
-    def _is_first_due(self, first: Forecast) -> bool:
-        """Whether the motion determines ``first`` enough to plan on it
-        (``is_first_forecast_gated``): the hand gains speed, the forecast models the arm or
-        the hand's path (or is the grid asked for) and its peak is ahead, and the peak is near, or the hand well up its
-        speed bell, or the forecast's error bounds are within the tolerance; at the latest
-        when a hand faster than ``max_forearm_only_speed_mps`` stops gaining speed."""
-        cfg = self.config
-        if not cfg.is_first_forecast_gated:
-            return True
-        if self._tangential_acc <= 0.0 and self._speed >= cfg.max_forearm_only_speed_mps:
-            return True  # a fast hand past its peak: the forecast cannot wait any longer
-        lead = first.t_peak_s - first.t_s
-        # the grid is the chain's and the arm's last fallback: a fit that failed, not yet one
-        # to plan on, unless it is the method asked for
-        is_fallback = first.method == "min_jerk_grid" and cfg.forecast_method != "grid"
-        if not (self._tangential_acc > 0.0 and lead > 0.0 and not is_fallback):
-            return False
-        return (
-            lead <= cfg.first_forecast_max_lead_s
-            or self._speed >= cfg.first_forecast_min_speed_fraction * first.peak_speed_mps
-            or (
-                first.speed_error_bound <= cfg.first_forecast_max_speed_bound
-                and first.azimuth_error_bound_deg <= cfg.first_forecast_max_azimuth_bound_deg
-            )
-        )
 
     def _extension_started(self, frame: ArmFrame, t: float) -> bool:
         """While the first forecast waits: has the elbow extended by at least

@@ -5,7 +5,9 @@ field).
 A profile holds the segment calibration (the hanging arm's segment orientations and the segment
 lengths), the forward direction, the person's range of peak hand speeds, how they throw
 (:class:`ThrowStyle`) and the detector settings fitted to them (``detector``: DetectorConfig
-field names and values). :meth:`OperatorProfile.detector_config` lays those settings over a base
+field names and values, the person's forecast correction among them:
+``forecast_speed_scale``, ``forecast_azimuth_offset_deg``, ``forecast_elevation_offset_deg``,
+``forecast_correction_lead_s``; a profile without them forecasts uncorrected). :meth:`OperatorProfile.detector_config` lays those settings over a base
 :class:`~throwopt.operator.config.DetectorConfig`; a field the running code does not have is
 skipped with a warning (the detector's fields change between versions, the profile file does
 not).

@@ -32,6 +32,10 @@ Every family but ``slow_fast`` draws each operator's speed range within 3-18 m/s
 (:func:`family_set`): a seed gives the same operators and throws, and different seeds give
 different operators (tune on one seed range, judge on another).
 
+One operator's session as one recording (:func:`session_recording`, ``throwopt synthesize``):
+their throws back to back, each starting with the hanging arm, as
+:class:`throwopt.services.mocap.SyntheticSource` plays the one-clock operator.
+
 A calibration session (:func:`practice_session`) is one operator's practice throws: the first
 recording starts with the still hanging arm (``OperatorSpec.still_s``, 1 s); the others with
 0.3 s of hanging only.
@@ -44,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from throwopt.operator.recording import ArmFrame, Recording
 from throwopt.operator.synthetic import (
     OperatorSpec,
     SyntheticRecording,
@@ -51,18 +56,20 @@ from throwopt.operator.synthetic import (
     random_operator,
 )
 from throwopt.operator.synthetic_non_throws import synthesize_non_throw
-from throwopt.operator.synthetic_specs import ALL_NON_THROW_KINDS
+from throwopt.operator.synthetic_specs import ALL_NON_THROW_KINDS, ThrowTruth
 from throwopt.operator.synthetic_throw import synthesize_throw
 
 __all__ = [
     "FAMILIES",
     "FamilyOperator",
+    "FamilySession",
     "draw_operator",
     "draw_throw",
     "family_non_throws",
     "family_set",
     "operator_rng",
     "practice_session",
+    "session_recording",
     "throws_of",
 ]
 
@@ -230,6 +237,71 @@ def throws_of(
     """``n_throws`` throws of ``person`` (:func:`draw_throw`), each recording starting with the
     operator's ``still_s`` of hanging arm."""
     return [_throw(person, person.operator, rng) for _ in range(n_throws)]
+
+
+@dataclass(frozen=True, slots=True)
+class FamilySession:
+    """One operator's throws back to back as one recording (:func:`session_recording`).
+
+    Attributes:
+        person: The operator.
+        recording: The frames.
+        truths: What the hand did in each throw, in the recording's time.
+        specs: Each throw's parameters.
+    """
+
+    person: FamilyOperator
+    recording: Recording
+    truths: tuple[ThrowTruth, ...]
+    specs: tuple[ThrowSpec, ...]
+
+
+def session_recording(
+    family: str, seed: int, index: int, n_throws: int, *, first_still_s: float | None = None
+) -> FamilySession:
+    """Operator ``index`` of ``family`` in the set of ``seed`` (the operators of
+    :func:`family_set`) and ``n_throws`` throws of theirs back to back as one recording, each
+    throw one frame period after the last one's final frame. The first throw starts with the
+    operator's ``still_s`` of hanging arm (``first_still_s`` to change it), the others with
+    0.3 s of hanging; between two throws the arm goes from the follow-through back to hanging
+    within one frame, as in :class:`throwopt.services.mocap.SyntheticSource`.
+
+    Raises:
+        ValueError: an unknown ``family``, ``index < 0`` or ``n_throws < 1``.
+    """
+    if family not in FAMILIES:
+        raise ValueError(f"unknown operator family {family!r}; expected one of {FAMILIES}")
+    if index < 0 or n_throws < 1:
+        raise ValueError(f"operator index {index} and {n_throws} throws: expected >= 0 and >= 1")
+    rng = operator_rng(family, seed, index)
+    person = draw_operator(family, rng)
+    first = person.operator
+    if first_still_s is not None:
+        first = dataclasses.replace(first, still_s=float(first_still_s))
+    later = dataclasses.replace(first, still_s=min(_LATER_STILL_S, person.operator.still_s))
+    frames: list[ArmFrame] = []
+    truths: list[ThrowTruth] = []
+    specs: list[ThrowSpec] = []
+    offset_s = 0.0
+    for k in range(n_throws):
+        throw = _throw(person, first if k == 0 else later, rng)
+        shift = offset_s - float(throw.recording.t_s[0])
+        frames += [dataclasses.replace(f, t_s=f.t_s + shift) for f in throw.recording.frames()]
+        offset_s = frames[-1].t_s + 1.0 / throw.recording.rate_hz
+        if throw.truth is not None and throw.throw is not None:
+            truth = throw.truth
+            truths.append(
+                dataclasses.replace(
+                    truth,
+                    t_peak_s=truth.t_peak_s + shift,
+                    fast_phase_s=(truth.fast_phase_s[0] + shift, truth.fast_phase_s[1] + shift),
+                    t_onset_s=truth.t_onset_s + shift,
+                )
+            )
+            specs.append(throw.throw)
+    source = f"synthetic {family} operator {index} of seed {seed}, {n_throws} throws"
+    recording = Recording.from_frames(frames, source=source)
+    return FamilySession(person, recording, tuple(truths), tuple(specs))
 
 
 def operator_rng(family: str, seed: int, index: int) -> np.random.Generator:

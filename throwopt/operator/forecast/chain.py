@@ -26,11 +26,14 @@ on one minimum-jerk clock (``docs/forecast.md`` has the measurements).
   operators fit to 0.3-0.6 deg; the real pitches, whose trunk, shoulder and elbow peak in
   turn, 1.6-50 deg). Above it the arm is not moving as one chain on one clock and the forecast
   is the swing-twist ``"arm"`` one (``Forecast.method`` says which).
-* **Two clocks** (``chain_clocks`` 2, or 0 for the better of one and two): the shoulder's pitch
-  and roll on one clock, the yaw and elbow on another (each fitted as above; the elbow prior on
-  the second). The default generator moves on one clock; real throws are sequenced proximal to
-  distal, and a 10 ms later elbow already turns the one-clock forecast by ~26 deg (the
-  benchmark's model-mismatch check; ``chain_clocks=0`` recovers part of it at ~1.6x the cost).
+* **Two clocks** (``chain_clocks`` 0, the default, or 2): the shoulder's pitch and roll on one
+  clock, the yaw and elbow on a second, lagging one, fitted jointly
+  (:mod:`throwopt.operator.forecast.lagged`). Real throws are sequenced proximal to distal, and
+  a 10 ms later elbow already turns the one-clock forecast by ~26 deg while its fit stays good.
+  With 0 the two clocks give the direction when they explain the angles better
+  (:func:`~throwopt.operator.forecast.lagged.prefers_lagged`), the peak speed and its time stay
+  the one clock's; with 2 they give all of it. Either way the two forecasts' spread (relative
+  speed, azimuth) is returned with the fit: it widens the error bounds where it exceeds them.
 * **Prediction:** the hand every 2.5 ms from the first fitted sample to the end of the movement
   (at most ``horizon_s`` ahead): the chain's forward kinematics with the operator's mean
   segment lengths, the shoulder moving at its velocity of the last 30 ms, offset to the observed
@@ -38,10 +41,10 @@ on one minimum-jerk clock (``docs/forecast.md`` has the measurements).
   the direction of the displacement over the predicted fast phase (speed >= ``fast_fraction``
   of the peak) are read off it: the truth's definition.
 
-By default the detector runs this forecast (one clock) in the compiled kernel
+By default the detector runs this forecast in the compiled kernel
 (:mod:`throwopt.operator.forecast.kernel`: the same algorithm, operation for operation, equal to
-this numpy reference to ~1e-13), about 10 us per forecast instead of 0.4-0.6 ms (about 130
-numpy calls at 3-5 us each).
+this numpy reference to ~1e-13), 10-20 us per forecast instead of 0.6-1.7 ms (one clock, two
+clocks).
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from throwopt.operator.config import DetectorConfig
+from throwopt.operator.forecast.lagged import fit_lagged_clocks, prefers_lagged
 from throwopt.operator.forecast.path import at_least_seen, fast_phase_direction, min_jerk
 from throwopt.operator.forecast.result import Forecast
 from throwopt.operator.ring import SampleRing
@@ -105,9 +109,10 @@ def chain_forecast(
     arm: SampleRing,
     history: SampleRing,
     t_now: float,
-) -> tuple[Forecast, float] | None:
-    """The chain forecast at ``t_now`` [s] (see the module docstring) and its fit's RMS
-    residual [rad] (priors excluded), from the detector's arm ring (``t, shoulder, elbow, hand``
+) -> tuple[Forecast, float, tuple[float, float]] | None:
+    """The chain forecast at ``t_now`` [s] (see the module docstring), its fit's RMS
+    residual [rad] (priors excluded) and how far the one-clock and the two-clock forecasts lie
+    apart (relative peak speed, azimuth [deg]; NaN with ``chain_clocks=1``), from the detector's arm ring (``t, shoulder, elbow, hand``
     rows, recording frame) and history ring (column 1: the causal speed); None when the arm
     samples cannot support it (too few, a segment without length)."""
     data = arm.rows_since(t_now - config.arm_search_s)
@@ -134,32 +139,6 @@ def chain_forecast(
     durations = np.full(4, duration)
     onsets = np.full(4, onset)
     method = "chain_min_jerk"
-    if config.chain_clocks != 1:
-        # the shoulder's pitch/roll and the yaw/elbow on clocks of their own
-        rms_one = rms
-        d1, o1, s1, m1, r1 = fit_clock(config, grid, tt, q[:, :2], None)
-        d2, o2, s2, m2, r2 = fit_clock(config, grid, tt, q[:, 2:], 1)
-        rms_two = math.sqrt(0.5 * (r1 * r1 + r2 * r2))
-        if config.chain_clocks == 2 or rms_one > config.chain_two_clock_ratio * rms_two:
-            durations = np.array([d1, d1, d2, d2])
-            onsets = np.array([o1, o1, o2, o2])
-            start, move = np.concatenate((s1, s2)), np.concatenate((m1, m2))
-            duration, onset = max(d1, d2), min(o1, o2)
-            rms = rms_two
-            method = "chain_two_clock_min_jerk"
-        else:
-            rms = rms_one
-    end_s = float(np.max(onsets + durations))
-    # the prediction, every 2.5 ms from the first fitted sample to the end of the movement
-    dt = 0.0025
-    k_end = min(round(config.horizon_s / dt), math.ceil(end_s / dt) + 2)
-    k_first = math.floor(tt[0] / dt)
-    if k_end <= max(k_first, 0) + 2:
-        k_end = max(k_first, 0) + 3
-    tg = np.arange(k_first, k_end + 1) * dt
-    progress = min_jerk((tg[:, None] - onsets[None, :]) / durations[None, :])
-    q_pred = start[None, :] + move[None, :] * progress
-    u_p, f_p = chain_directions(q_pred, phi)
     recent = tt >= -0.03
     drift = np.zeros(3)
     if int(np.count_nonzero(recent)) >= 2:
@@ -167,19 +146,51 @@ def chain_forecast(
         xx = float(x @ x)
         if xx > 0.0:
             drift = x @ (shoulder[first:][recent] - shoulder[first:][recent].mean(axis=0)) / xx
-    hand_p = (
-        shoulder[-1][None, :]
-        + tg[:, None] * drift[None, :]
-        + float(upper_len.sum()) / upper_len.size * u_p
-        + float(fore_len.sum()) / fore_len.size * f_p
-    )
-    k_now = -k_first
-    hand_p += (hand[-1] - hand_p[k_now])[None, :]
-    step = np.diff(hand_p, axis=0)
-    speed_p = np.sqrt(np.einsum("ij,ij->i", step, step)) / dt
-    peak, t_peak, az, el = fast_phase_direction(
-        tg[:-1] + 0.5 * dt + t_now, hand_p[1:] - 0.5 * step, speed_p, config.fast_fraction
-    )
+    segments = (float(upper_len.sum()) / upper_len.size, float(fore_len.sum()) / fore_len.size)
+
+    def predict(
+        durations: np.ndarray, onsets: np.ndarray, start: np.ndarray, move: np.ndarray
+    ) -> tuple[float, float, float, float]:
+        return _predicted_peak(
+            config,
+            tt,
+            t_now,
+            phi,
+            durations,
+            onsets,
+            start,
+            move,
+            shoulder[-1],
+            hand[-1],
+            drift,
+            segments,
+        )
+
+    peak, t_peak, az, el = predict(durations, onsets, start, move)
+    spread = (math.nan, math.nan)
+    if config.chain_clocks != 1:
+        # the shoulder's pitch/roll and the yaw/elbow on two coupled clocks
+        lagged = fit_lagged_clocks(
+            config,
+            (grid.grid_log_durations, grid.grid_phases, grid.log_step, grid.phase_step),
+            tt,
+            q,
+        )
+        l_durations, l_onsets, l_start, l_move, l_rms, l_ssr = lagged
+        l_peak, l_t_peak, l_az, l_el = predict(l_durations, l_onsets, l_start, l_move)
+        # how far the two models' forecasts lie apart (relative speed, azimuth [deg])
+        spread = (
+            abs(l_peak / peak - 1.0) if peak > 0.0 else math.nan,
+            abs((l_az - az + 180.0) % 360.0 - 180.0),
+        )
+        if config.chain_clocks == 2 or prefers_lagged(
+            rms * rms * q.size, l_ssr, q.size, config.chain_two_clock_ratio
+        ):
+            az, el = l_az, l_el
+            if config.chain_clocks == 2:
+                peak, t_peak, rms = l_peak, l_t_peak, l_rms
+                duration = float(l_durations.max())
+            method = "chain_two_clock_min_jerk"
     peak = at_least_seen(history, peak, float(t[k_anchor]))
     forecast = Forecast(
         t_s=t_now,
@@ -191,7 +202,48 @@ def chain_forecast(
         duration_s=duration,
         n_samples=int(tt.size),
     )
-    return forecast, rms
+    return forecast, rms, spread
+
+
+def _predicted_peak(
+    config: DetectorConfig,
+    tt: np.ndarray,
+    t_now: float,
+    phi: float,
+    durations: np.ndarray,
+    onsets: np.ndarray,
+    start: np.ndarray,
+    move: np.ndarray,
+    shoulder_now: np.ndarray,
+    hand_now: np.ndarray,
+    drift: np.ndarray,
+    segments: tuple[float, float],
+) -> tuple[float, float, float, float]:
+    """The peak speed, its time, azimuth and elevation of the hand path predicted by the
+    fitted angles (per joint clock ``durations``, ``onsets``; ``start``, ``move``): every 2.5 ms
+    from the first fitted sample to the end of the movement, the forward kinematics with the
+    mean segment lengths ``segments``, the shoulder at ``drift`` [m/s], offset to the current
+    hand."""
+    end_s = float(np.max(onsets + durations))
+    dt = 0.0025
+    k_end = min(round(config.horizon_s / dt), math.ceil(end_s / dt) + 2)
+    k_first = math.floor(tt[0] / dt)
+    if k_end <= max(k_first, 0) + 2:
+        k_end = max(k_first, 0) + 3
+    tg = np.arange(k_first, k_end + 1) * dt
+    progress = min_jerk((tg[:, None] - onsets[None, :]) / durations[None, :])
+    q_pred = start[None, :] + move[None, :] * progress
+    u_p, f_p = chain_directions(q_pred, phi)
+    hand_p = (
+        shoulder_now[None, :] + tg[:, None] * drift[None, :] + segments[0] * u_p + segments[1] * f_p
+    )
+    k_now = -k_first
+    hand_p += (hand_now - hand_p[k_now])[None, :]
+    step = np.diff(hand_p, axis=0)
+    speed_p = np.sqrt(np.einsum("ij,ij->i", step, step)) / dt
+    return fast_phase_direction(
+        tg[:-1] + 0.5 * dt + t_now, hand_p[1:] - 0.5 * step, speed_p, config.fast_fraction
+    )
 
 
 def fit_clock(

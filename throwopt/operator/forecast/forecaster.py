@@ -9,17 +9,20 @@ else to the ``"arm"`` forecast; and
 either hands over to the ``"grid"`` forecast when the arm samples cannot support it (too few,
 e.g. only the hand is seen); ``Forecast.method`` says which forecast was made.
 
-With the compiled kernel (``compiled_forecast``, and a C compiler on the machine) the one-clock
-chain forecast, the baseline and the elbow check run as one C call each; on the frame a first
+With the compiled kernel (``compiled_forecast``, and a C compiler on the machine) the chain
+forecast, the baseline and the elbow check run as one C call each; on the frame a first
 forecast may be due, the elbow check, the chain forecast and the baseline run in one call
 (:meth:`Forecaster.is_extension_started` keeps its results for :meth:`Forecaster.first` on the
 same frame). Otherwise the numpy reference runs (the same figures to ~1e-13).
 
-Every forecast carries its error bounds (:mod:`throwopt.operator.forecast.bounds`).
+Every forecast carries its error bounds (:mod:`throwopt.operator.forecast.bounds`); a chain
+forecast's are widened to the spread between its one-clock and two-clock forecasts where that
+is wider (:attr:`Forecaster.chain_spread`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from throwopt.operator.config import DetectorConfig
@@ -39,7 +42,7 @@ from throwopt.operator.forecast.result import Forecast
 from throwopt.operator.recording import ArmFrame
 from throwopt.operator.ring import SampleRing
 
-__all__ = ["Forecaster"]
+__all__ = ["Forecaster", "corrected"]
 
 
 class Forecaster:
@@ -62,6 +65,7 @@ class Forecaster:
         "_max_chain_rms_rad",
         "_prefetched",
         "chain_rms_rad",
+        "chain_spread",
         "config",
         "is_chain_compiled",
         "kernel",
@@ -79,18 +83,18 @@ class Forecaster:
         if self.kernel is not None and arm.data is not None and history.data is not None:
             parameters = kernel_parameters(config, self._chain_grid)
             self._bound = self.kernel.bind(arm.data, history.data, parameters)
-        #: Whether the chain forecast runs in the kernel (the default forecast, one clock).
-        self.is_chain_compiled = (
-            self._bound is not None
-            and config.forecast_method == "chain"
-            and config.chain_clocks == 1
-        )
+        #: Whether the chain forecast runs in the kernel (any ``chain_clocks``).
+        self.is_chain_compiled = self._bound is not None and config.forecast_method == "chain"
+
         # the first forecast frame's kernel results (time, chain status, baseline status),
         # computed in one call and consumed by first() on the same frame
         self._prefetched: tuple[float, int, int] | None = None
         self._max_chain_rms_rad = math.radians(config.chain_max_rms_deg)
         #: RMS residual of the last chain fit [rad] (NaN before the first).
         self.chain_rms_rad = math.nan
+        #: How far the last chain fit's one-clock and two-clock forecasts lay apart: relative
+        #: peak speed and azimuth [deg] (NaN with ``chain_clocks=1``); they widen its bounds.
+        self.chain_spread = (math.nan, math.nan)
 
     @property
     def bound_kernel(self) -> BoundKernel | None:
@@ -99,14 +103,32 @@ class Forecaster:
 
     def forecast(self, t_now: float) -> Forecast:
         """The forecast of ``config.forecast_method`` (or its fallback) at ``t_now`` [s], with
-        its error bounds (:mod:`throwopt.operator.forecast.bounds`)."""
+        its error bounds (:mod:`throwopt.operator.forecast.bounds`) and the operator's
+        correction (``DetectorConfig.forecast_speed_scale`` and the offsets)."""
+        return corrected(self._bounded(t_now), self.config)
+
+    def _bounded(self, t_now: float) -> Forecast:
         history = self._history
         current = history.columns[1][history.index(0)] if history.count else 0.0
         forecast = self._forecast(t_now)
-        rms_deg = (
-            math.degrees(self.chain_rms_rad) if forecast.method.startswith("chain") else math.nan
+        if not forecast.method.startswith("chain"):
+            return with_bounds(forecast, current, math.nan)
+        bounded = with_bounds(forecast, current, math.degrees(self.chain_rms_rad))
+        speed_spread, azimuth_spread = self.chain_spread
+        if not (
+            speed_spread > bounded.speed_error_bound
+            or azimuth_spread > bounded.azimuth_error_bound_deg
+        ):
+            return bounded
+        # the one-clock and the two-clock forecasts lie further apart than the bounds: neither
+        # model is sure, and the bounds take in both
+        return dataclasses.replace(
+            bounded,
+            speed_error_bound=max(bounded.speed_error_bound, speed_spread),
+            azimuth_error_bound_deg=min(
+                max(bounded.azimuth_error_bound_deg, azimuth_spread), 180.0
+            ),
         )
-        return with_bounds(forecast, current, rms_deg)
 
     def _forecast(self, t_now: float) -> Forecast:
         cfg = self.config
@@ -117,13 +139,17 @@ class Forecaster:
                 fit = chain_forecast(cfg, self._chain_grid, self._arm, self._history, t_now)
                 chain = None
                 if fit is not None:
-                    chain, self.chain_rms_rad = fit
-            if chain is not None and self.chain_rms_rad <= self._max_chain_rms_rad:
+                    chain, self.chain_rms_rad, self.chain_spread = fit
+            if (
+                chain is not None
+                and self.chain_rms_rad <= self._max_chain_rms_rad
+                and not self._is_behind(chain, t_now)
+            ):
                 return chain
             # the arm does not move as one chain on one clock: the hand on a straight line,
             # else the swing-twist arm forecast
-            if cfg.line_max_rms_m > 0.0 and chain is not None:
-                line = line_forecast(cfg, self._chain_grid, self._history, t_now)
+            if cfg.line_max_rms_m > 0.0 and (chain is not None or self._arm.count > 0):
+                line = line_forecast(cfg, self._chain_grid, self._history, t_now, self._arm)
                 if line is not None and line[1] <= cfg.line_max_rms_m:
                     return line[0]
             arm = arm_forecast(cfg, self._arm_grid, self._arm, self._history, t_now)
@@ -134,6 +160,20 @@ class Forecaster:
             arm = arm_forecast(cfg, self._arm_grid, self._arm, self._history, t_now)
             return arm if arm is not None else grid_forecast(cfg, self._history, t_now)
         return grid_forecast(cfg, self._history, t_now)
+
+    def _is_behind(self, chain: Forecast, t_now: float) -> bool:
+        """Whether a chain fit says the peak has passed while the hand is at its fastest yet
+        and still gains speed (the motion contradicts it: a hand on a straight path, whose
+        chain fit ends too soon; the hand path is tried next)."""
+        if chain.t_peak_s > t_now:
+            return False
+        history = self._history
+        if not history.count:
+            return False
+        cols, i = history.columns, history.index(0)
+        if cols[1][i] < chain.peak_speed_mps:  # slower than the fastest seen (or forecast)
+            return False
+        return cols[2][i] * cols[5][i] + cols[3][i] * cols[6][i] + cols[4][i] * cols[7][i] > 0.0
 
     def baseline(self, t_now: float) -> Forecast:
         """The constant-acceleration baseline from the latest causal state at ``t_now`` [s]
@@ -152,7 +192,9 @@ class Forecaster:
 
     def first(self, t_now: float) -> tuple[Forecast, Forecast]:
         """The first forecast of a throw and its baseline at ``t_now`` [s] (with the kernel:
-        both from one call, or from the elbow check's call on this frame)."""
+        both from one call, or from the elbow check's call on this frame). The first forecast
+        is without the operator's correction: the detector's gate judges it as the forecast
+        made it, and the detector corrects the one it issues (:func:`corrected`)."""
         bound = self._bound
         if bound is not None and (self._prefetched is None or self._prefetched[0] != t_now):
             # the chain forecast and the baseline in one call
@@ -166,7 +208,7 @@ class Forecaster:
                 chain=self.is_chain_compiled,
             )
             self._prefetched = (t_now, chain_status, baseline_status)
-        first = self.forecast(t_now)
+        first = self._bounded(t_now)
         baseline = self.baseline(t_now)
         self._prefetched = None
         return first, baseline
@@ -219,7 +261,7 @@ class Forecaster:
         return _chain_of(t_now, chain), _baseline_of(t_now, baseline)
 
     def _chain_compiled(self, bound: BoundKernel, t_now: float) -> Forecast | None:
-        """:func:`throwopt.operator.forecast.chain.chain_forecast` (one clock) in the compiled
+        """:func:`throwopt.operator.forecast.chain.chain_forecast` in the compiled
         kernel (equal to the numpy reference to rounding, ``tests/test_forecast_kernel.py``)."""
         prefetched = self._prefetched
         if prefetched is not None and prefetched[0] == t_now:
@@ -230,16 +272,38 @@ class Forecaster:
         if result is None:
             return None
         self.chain_rms_rad = result[0]
+        self.chain_spread = (result[8], result[9])
         return _chain_of(t_now, result)
+
+
+def corrected(forecast: Forecast, config: DetectorConfig) -> Forecast:
+    """``forecast`` with ``config``'s operator correction: its peak speed times
+    ``forecast_speed_scale``, ``forecast_azimuth_offset_deg`` and
+    ``forecast_elevation_offset_deg`` added (azimuth wrapped to -180..180 deg, elevation kept in
+    -90..90 deg), in full at a lead of ``forecast_correction_lead_s`` or more, in proportion to
+    the lead below it; the relative error bounds are kept. The defaults return ``forecast``."""
+    scale = config.forecast_speed_scale
+    azimuth = config.forecast_azimuth_offset_deg
+    elevation = config.forecast_elevation_offset_deg
+    if scale == 1.0 and azimuth == 0.0 and elevation == 0.0:
+        return forecast
+    full_s = config.forecast_correction_lead_s
+    lead = forecast.lead_time_s
+    share = max(lead, 0.0) / full_s if 0.0 < full_s and lead < full_s else 1.0
+    return dataclasses.replace(
+        forecast,
+        peak_speed_mps=forecast.peak_speed_mps * (1.0 + share * (scale - 1.0)),
+        azimuth_deg=(forecast.azimuth_deg + share * azimuth + 180.0) % 360.0 - 180.0,
+        elevation_deg=min(max(forecast.elevation_deg + share * elevation, -90.0), 90.0),
+    )
 
 
 def _chain_of(t_now: float, result: tuple[float, ...]) -> Forecast:
     """The chain forecast of a kernel result ``(rms_rad, duration_s, peak_speed_mps, t_peak_s,
-    azimuth_deg, elevation_deg, n_samples)``."""
-    _, duration, peak, t_peak, azimuth, elevation, n_samples = result
-    return Forecast(
-        t_now, peak, t_peak, azimuth, elevation, "chain_min_jerk", duration, int(n_samples)
-    )
+    azimuth_deg, elevation_deg, n_samples, is_two_clock, speed_spread, azimuth_spread)``."""
+    _, duration, peak, t_peak, azimuth, elevation, n_samples, is_two_clock = result[:8]
+    method = "chain_two_clock_min_jerk" if is_two_clock else "chain_min_jerk"
+    return Forecast(t_now, peak, t_peak, azimuth, elevation, method, duration, int(n_samples))
 
 
 def _baseline_of(t_now: float, result: tuple[float, float, float, float]) -> Forecast:

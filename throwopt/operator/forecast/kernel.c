@@ -140,7 +140,7 @@ static void flexions(const double *arm, int cap, int head, int count, double sin
    phase ph; per lane): per point the minimum-jerk progress g of the fitted samples and its
    mean, var = sum (g - mean)^2 and cov_k = sum (g - mean) y_k over the samples in their
    order, the closed-form amplitudes amp_k = cov_k / var, the residual
-   ssr = sst - sum_k cov_k amp_k and the cost (ssr plus the priors: dl2, the elbow's end;
+   ssr = sst - sum_k cov_k amp_k (cov_k also returned) and the cost (ssr plus the priors: dl2, the elbow's end;
    infinite when var <= 1e-9 or the phase is outside [0, 1]). Each lane performs the scalar
    operations in the reference's order (the same values as one point at a time; the lanes
    only run side by side). On x86-64 a clone for AVX2 is chosen at load time when the CPU has
@@ -154,7 +154,8 @@ __attribute__((target_clones("avx2", "default")))
 static void grid_block(int nf, const double *tt, const double *rate_p, const double *ph_p,
                        const double *dl2_p, double *const *yq, double inv_n, vd *g, double sst,
                        double y_mean3, double elbow_end, double elbow_sigma, double *g_mean,
-                       double *cost, double *ssr, double (*amp)[LANES]) {
+                       double *cost, double *ssr, double (*amp)[LANES],
+                       double (*cov)[LANES]) {
     vd rate, ph, dl2;
     for (int b = 0; b < LANES; b++) { rate[b] = rate_p[b]; ph[b] = ph_p[b]; dl2[b] = dl2_p[b]; }
     const vd zero = rate * 0.0, one = zero + 1.0;
@@ -202,12 +203,284 @@ static void grid_block(int nf, const double *tt, const double *rate_p, const dou
         amp[1][b] = a1[b];
         amp[2][b] = a2[b];
         amp[3][b] = a3[b];
+        cov[0][b] = c0[b];
+        cov[1][b] = c1[b];
+        cov[2][b] = c2[b];
+        cov[3][b] = c3[b];
     }
 }
 
-/* the chain forecast (intent.ThrowDetector._forecast_chain with one clock).
+/* the hand path predicted by the fitted angles (chain.py _predicted_peak): every 2.5 ms from
+   the first fitted sample (tt0) to the end of the movement, the chain's forward kinematics in
+   the swing frame (c, s), the shoulder drifting from s_last, the mean segment lengths lu, lf,
+   offset to the current hand; clocks = onset and duration of the pitch/roll clock, then of
+   the yaw/elbow clock. out: peak, t_peak, azimuth, elevation. -1 when the scratch is too
+   small. */
+static int predict_path(const double *clocks, const double *start, const double *move,
+                        double tt0, double c, double s, const double *drift, double lu,
+                        double lf, const double *s_last, const double *hand_last,
+                        int horizon_steps, double t_now, double fraction, arena_t *arena,
+                        double *out) {
+    const double onset_p = clocks[0], duration_p = clocks[1];
+    const double onset_d = clocks[2], duration_d = clocks[3];
+    const double end_p = onset_p + duration_p, end_d = onset_d + duration_d;
+    double end_s = end_d > end_p ? end_d : end_p;
+    long k_end = (long)ceil(end_s / DT) + 2;
+    if (k_end > horizon_steps) k_end = horizon_steps;
+    long k_first = (long)floor(tt0 / DT);
+    long k_low = k_first > 0 ? k_first : 0;
+    if (k_end <= k_low + 2) k_end = k_low + 3;
+    int np_ = (int)(k_end - k_first + 1);
+    double *pred = take(arena, 8 * (size_t)np_);
+    if (!pred) return -1;
+    double *hx_ = pred, *hy_ = pred + np_, *hz_ = pred + 2 * np_;
+    double *mt = pred + 3 * np_, *mx = pred + 4 * np_, *my = pred + 5 * np_;
+    double *mz = pred + 6 * np_, *ms = pred + 7 * np_;
+    /* before the onsets and after the ends the angles stay put: their directions are reused */
+    double xp_prev = NAN, xd_prev = NAN;
+    double ux_ = 0.0, uy_ = 0.0, uz_ = 0.0, fx_ = 0.0, fy_ = 0.0, fz_ = 0.0;
+    for (int j = 0; j < np_; j++) {
+        double tg = (double)(k_first + j) * DT;
+        double xp = clip((tg - onset_p) / duration_p, 0.0, 1.0);
+        double xd = clip((tg - onset_d) / duration_d, 0.0, 1.0);
+        if (xp != xp_prev || xd != xd_prev) {
+            xp_prev = xp;
+            xd_prev = xd;
+            double gp = xp * xp * xp * (10.0 - 15.0 * xp + 6.0 * xp * xp);
+            double gd = xd * xd * xd * (10.0 - 15.0 * xd + 6.0 * xd * xd);
+            double pitch = start[0] + move[0] * gp, roll = start[1] + move[1] * gp;
+            double yaw = start[2] + move[2] * gd, elbow = start[3] + move[3] * gd;
+            double cp = cos(pitch), sp = sin(pitch), cr = cos(roll), sr = sin(roll);
+            double se = sin(elbow);
+            double lx = se * cos(yaw), ly = -se * sin(yaw), lz = -cos(elbow);
+            double y1 = cr * ly + sr * lz;
+            double z1 = (-sr) * ly + cr * lz;
+            double bx = cp * lx - sp * z1, bz = sp * lx + cp * z1;
+            double ax = cr * sp, ay = -sr, az = (-cr) * cp;
+            ux_ = c * ax - s * ay; uy_ = s * ax + c * ay; uz_ = az;
+            fx_ = c * bx - s * y1; fy_ = s * bx + c * y1; fz_ = bz;
+        }
+        hx_[j] = s_last[0] + tg * drift[0] + lu * ux_ + lf * fx_;
+        hy_[j] = s_last[1] + tg * drift[1] + lu * uy_ + lf * fy_;
+        hz_[j] = s_last[2] + tg * drift[2] + lu * uz_ + lf * fz_;
+    }
+    {
+        int k_now = (int)(-k_first);
+        double ox = hand_last[0] - hx_[k_now], oy = hand_last[1] - hy_[k_now];
+        double oz = hand_last[2] - hz_[k_now];
+        for (int j = 0; j < np_; j++) { hx_[j] += ox; hy_[j] += oy; hz_[j] += oz; }
+    }
+    for (int j = 0; j + 1 < np_; j++) {
+        double dx = hx_[j + 1] - hx_[j], dy = hy_[j + 1] - hy_[j], dz = hz_[j + 1] - hz_[j];
+        ms[j] = sqrt(dx * dx + dy * dy + dz * dz) / DT;
+        mt[j] = ((double)(k_first + j) * DT + 0.5 * DT) + t_now;
+        mx[j] = hx_[j + 1] - 0.5 * dx;
+        my[j] = hy_[j + 1] - 0.5 * dy;
+        mz[j] = hz_[j + 1] - 0.5 * dz;
+    }
+    fast_phase(np_ - 1, mt, mx, my, mz, ms, fraction, out);
+    return 1;
+}
+
+/* the coupling prior of a pitch/roll clock (lt_p, onset_p) and a yaw/elbow clock (lt_d,
+   onset_d): the lag and the log duration ratio about their priors (lagged.py) */
+static double coupling(double lt_p, double onset_p, double lt_d, double onset_d,
+                       const double *lag_par) {
+    const double lag = ((onset_d - onset_p) - lag_par[0]) / lag_par[1];
+    const double ratio = ((lt_d - lt_p) - lag_par[2]) / lag_par[3];
+    return lag * lag + ratio * ratio;
+}
+
+/* one clock's cost at one grid point from the grid's per-point figures (grid_block's: the
+   mean progress, the four amplitudes and covariances, valid = its cost is finite): group 0,
+   the pitch/roll clock, its squared residual plus the ln-duration prior; group 1, the
+   yaw/elbow clock, plus the elbow-end prior (lagged._group_costs). res: ssr (infinite when
+   not valid), the group's two amplitudes, the mean progress, the cost */
+static void group_cost(int group, double lt, int valid, double mean, const double *amp,
+                       const double *cov, const double *y_mean, const double *sst,
+                       const double *par, double *res) {
+    const int k = 2 * group;
+    res[0] = valid ? sst[group] - (cov[k] * amp[k] + cov[k + 1] * amp[k + 1]) : INFINITY;
+    res[1] = amp[k];
+    res[2] = amp[k + 1];
+    res[3] = mean;
+    if (group == 0) {
+        const double dl = (lt - par[7]) / par[8];
+        res[4] = res[0] + dl * dl;
+    } else {
+        const double end = y_mean[3] + amp[3] * (1.0 - mean);
+        const double de = (end - par[5]) / par[6];
+        res[4] = res[0] + de * de;
+    }
+}
+
+/* the two coupled clocks (lagged.fit_lagged_clocks) on the centred angles yq (over sigma):
+   each clock's cost at every point of the coarse grid (from the one-clock fit's coarse
+   level: coarse, `points` rows of lt, ph, mean progress, valid, 4 amplitudes, 4
+   covariances), then every pair with the coupling prior (a pair whose two costs alone reach
+   the best total is skipped: the coupling is never negative), then zoom_steps alternating
+   7 x 7 zooms (with warm, one row each), each evaluated by grid_block. out: onset and duration
+   of each clock (out[0..3]: pitch/roll onset, duration, yaw/elbow onset, duration), start and
+   move over sigma (out[4..7], out[8..11]) and the squared residuals over sigma^2 (out[12]).
+   -1 when the scratch is too small. */
+#define LAG_ROW 12
+static int lagged_fit(int nf, const double *tt, double *const *yq, const double *y_mean,
+                      double inv_n, const double *par, int m, const double *coarse,
+                      int points, const double *spread, double log_step, double phase_step,
+                      int zoom_steps, int warm, vd *g, arena_t *arena, double *out) {
+    const double *lag_par = par + 16 + 2 * m + 7 + 1;
+    double *tab = take(arena, 12 * (size_t)points + 4 * (49 + LANES));
+    if (!tab) return -1;
+    double *pt_lt = tab + 12 * points, *pt_rate = pt_lt + 49 + LANES;
+    double *pt_dl2 = pt_rate + 49 + LANES, *pt_ph = pt_dl2 + 49 + LANES;
+    double sst[2] = {0.0, 0.0};
+    for (int j = 0; j < nf; j++) {
+        sst[0] += yq[0][j] * yq[0][j] + yq[1][j] * yq[1][j];
+        sst[1] += yq[2][j] * yq[2][j] + yq[3][j] * yq[3][j];
+    }
+    /* per coarse point: onset, then per clock ssr, a, b, mean, cost */
+    double *po = tab, *rp = tab + points, *rd = tab + 6 * points;
+    for (int i = 0; i < points; i++) {
+        const double *row = coarse + LAG_ROW * i;
+        po[i] = (-row[1]) * exp(row[0]);
+        double res[5];
+        for (int grp = 0; grp < 2; grp++) {
+            group_cost(grp, row[0], row[3] != 0.0, row[2], row + 4, row + 8, y_mean, sst, par,
+                       res);
+            double *r = grp == 0 ? rp : rd;
+            for (int k = 0; k < 5; k++) r[k * points + i] = res[k];
+        }
+    }
+    const double *cp = rp + 4 * points, *cd = rd + 4 * points;
+    /* the best pair, in the reference's order (the first of equal totals, row-major): from the
+       pair of the two clocks' best points, a bound that only the pairs whose costs alone stay
+       below it can beat (the coupling is never negative); those distal points are listed once */
+    int bi = 0, bj = 0;
+    for (int i = 1; i < points; i++) {
+        if (cp[i] < cp[bi]) bi = i;
+        if (cd[i] < cd[bj]) bj = i;
+    }
+    const double min_p = cp[bi], min_d = cd[bj];
+    double best = (cp[bi] + cd[bj]) +
+                  coupling(coarse[LAG_ROW * bi], po[bi], coarse[LAG_ROW * bj], po[bj], lag_par);
+    if (!(best < INFINITY)) {  /* nothing finite: the reference's first pair */
+        bi = 0;
+        bj = 0;
+        best = (cp[0] + cd[0]) + coupling(coarse[0], po[0], coarse[0], po[0], lag_par);
+    }
+    int *near = (int *)take(arena, (size_t)points);  /* points doubles hold points ints */
+    if (!near) return -1;
+    int n_near = 0;
+    for (int j = 0; j < points; j++)
+        if (min_p + cd[j] <= best) near[n_near++] = j;
+    for (int i = 0; i < points; i++) {
+        if (cp[i] + min_d > best) continue;
+        const double lt_i = coarse[LAG_ROW * i];
+        for (int q = 0; q < n_near; q++) {
+            const int j = near[q];
+            const double both = cp[i] + cd[j];
+            if (both > best) continue;
+            const double v = both + coupling(lt_i, po[i], coarse[LAG_ROW * j], po[j], lag_par);
+            if (v < best || (v == best && i * points + j < bi * points + bj)) {
+                best = v;
+                bi = i;
+                bj = j;
+            }
+        }
+    }
+    /* per clock: lt, ph, ssr, a, b, mean, cost */
+    double clk[2][7];
+    for (int grp = 0; grp < 2; grp++) {
+        const int i = grp == 0 ? bi : bj;
+        const double *r = grp == 0 ? rp : rd;
+        clk[grp][0] = coarse[LAG_ROW * i];
+        clk[grp][1] = coarse[LAG_ROW * i + 1];
+        for (int k = 0; k < 5; k++) clk[grp][2 + k] = r[k * points + i];
+    }
+    const int rows = warm ? 1 : 7, zoom_points = rows * 7;
+    for (int level = 0; level < zoom_steps; level++) {
+        for (int grp = 0; grp < 2; grp++) {
+            const double base_lt = clk[grp][0], base_ph = clk[grp][1];
+            const double *other = clk[1 - grp];
+            const double other_onset = (-other[1]) * exp(other[0]);
+            for (int row = 0; row < rows; row++) {
+                const double lt = base_lt + log_step * spread[row];
+                const double rate = exp(-lt);
+                for (int col = 0; col < 7; col++) {
+                    const int i = row * 7 + col;
+                    pt_lt[i] = lt;
+                    pt_rate[i] = rate;
+                    pt_dl2[i] = 0.0;
+                    pt_ph[i] = clip(base_ph + phase_step * spread[col], 0.0, 1.0);
+                }
+            }
+            for (int i = zoom_points; i < zoom_points + LANES; i++) {
+                pt_lt[i] = pt_lt[zoom_points - 1];
+                pt_rate[i] = pt_rate[zoom_points - 1];
+                pt_dl2[i] = 0.0;
+                pt_ph[i] = pt_ph[zoom_points - 1];
+            }
+            double *const yg[4] = {yq[2 * grp], yq[2 * grp + 1], yq[2 * grp], yq[2 * grp + 1]};
+            double lvl = INFINITY, lvl_clk[7] = {0, 0, 0, 0, 0, 0, 0};
+            int found = 0;
+            for (int i0 = 0; i0 < zoom_points; i0 += LANES) {
+                double g_mean[LANES], cost_b[LANES], ssr_b[LANES], amp_b[4][LANES];
+                double cov_b[4][LANES];
+                grid_block(nf, tt, pt_rate + i0, pt_ph + i0, pt_dl2 + i0, yg, inv_n, g, 0.0,
+                           0.0, 0.0, 1.0, g_mean, cost_b, ssr_b, amp_b, cov_b);
+                const int valid = zoom_points - i0 < LANES ? zoom_points - i0 : LANES;
+                for (int b = 0; b < valid; b++) {
+                    /* the group's columns sit in the block's slots 2 grp, 2 grp + 1 */
+                    double amp[4], cov[4], res[5];
+                    for (int k = 0; k < 2; k++) {
+                        amp[2 * grp + k] = amp_b[k][b];
+                        cov[2 * grp + k] = cov_b[k][b];
+                    }
+                    const double lt = pt_lt[i0 + b], ph = pt_ph[i0 + b];
+                    group_cost(grp, lt, cost_b[b] != INFINITY, g_mean[b], amp, cov, y_mean,
+                               sst, par, res);
+                    const double onset = (-ph) * exp(lt);
+                    const double total =
+                        grp == 0 ? (res[4] + other[6]) +
+                                       coupling(lt, onset, other[0], other_onset, lag_par)
+                                 : (other[6] + res[4]) +
+                                       coupling(other[0], other_onset, lt, onset, lag_par);
+                    if (!found || total < lvl) {
+                        found = 1;
+                        lvl = total;
+                        lvl_clk[0] = lt;
+                        lvl_clk[1] = ph;
+                        for (int k = 0; k < 5; k++) lvl_clk[2 + k] = res[k];
+                    }
+                }
+            }
+            if (lvl < best) {
+                best = lvl;
+                for (int k = 0; k < 7; k++) clk[grp][k] = lvl_clk[k];
+            }
+        }
+        log_step /= 3.0;
+        phase_step /= 3.0;
+    }
+    for (int grp = 0; grp < 2; grp++) {
+        const double duration = exp(clk[grp][0]);
+        out[2 * grp] = -clk[grp][1] * duration;
+        out[2 * grp + 1] = duration;
+        for (int k = 0; k < 2; k++) {
+            const int col = 2 * grp + k;
+            const double amp = clk[grp][3 + k];
+            out[4 + col] = y_mean[col] - amp * clk[grp][5];
+            out[8 + col] = amp;
+        }
+    }
+    out[12] = clk[0][2] + clk[1][2];
+    return 1;
+}
+
+/* the chain forecast (forecast.chain: one clock, and the two-clock model beside it).
    Returns 0 when the samples cannot support it (out untouched), 1 with
-   out = rms_rad, duration_s, peak_mps, t_peak_s, azimuth_deg, elevation_deg, n_samples;
+   out = rms_rad, duration_s, peak_mps, t_peak_s, azimuth_deg, elevation_deg, n_samples,
+   is_two_clock, spread_speed (relative; NaN for a zero peak), spread_azimuth_deg;
    -1 when the scratch is too small. With warm, one row per grid level (the same code, a
    fraction of the work: call_warm). */
 static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_count,
@@ -221,6 +494,7 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     const double fraction = par[13];
     const int m = (int)par[14];
     const double *coarse_lt = par + 16, *coarse_ph = par + 16 + m, *spread = par + 16 + 2 * m;
+    const int clock_mode = (int)par[16 + 2 * m + 7];
 
     /* the arm samples since t_now - arm_search_s, oldest first */
     const double since = t_now - arm_search_s;
@@ -342,6 +616,12 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
         }
     double best_cost = INFINITY, best_lt = 0.0, best_ph = 0.0, best_ssr = sst;
     double best_amp[4] = {0.0, 0.0, 0.0, 0.0}, best_gmean = 0.0;
+    const int coarse_points = warm ? m : m * m;
+    double *coarse_tab = NULL;
+    if (clock_mode != 1) {
+        coarse_tab = take(arena, LAG_ROW * (size_t)coarse_points);
+        if (!coarse_tab) { status = -1; goto done; }
+    }
     for (int level = 0; level <= zoom_steps; level++) {
         /* the level's grid: rows of one log-duration, columns of phases; the points are
            evaluated LANES at a time and visited in the reference's order (row-major) */
@@ -372,11 +652,23 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
         }
         for (int i0 = 0; i0 < points; i0 += LANES) {
             double g_mean[LANES], cost_b[LANES], ssr_b[LANES], amp_b[4][LANES];
+            double cov_b[4][LANES];
             grid_block(nf, tt, pt_rate + i0, pt_ph + i0, pt_dl2 + i0, yq, inv_n, g, sst,
-                       y_mean[3], elbow_end, elbow_sigma, g_mean, cost_b, ssr_b, amp_b);
+                       y_mean[3], elbow_end, elbow_sigma, g_mean, cost_b, ssr_b, amp_b, cov_b);
             const int valid = points - i0 < LANES ? points - i0 : LANES;
             for (int b = 0; b < valid; b++) {
                 const double cost = cost_b[b];
+                if (level == 0 && coarse_tab) {  /* kept for the coupled clocks */
+                    double *row = coarse_tab + LAG_ROW * (i0 + b);
+                    row[0] = pt_lt[i0 + b];
+                    row[1] = pt_ph[i0 + b];
+                    row[2] = g_mean[b];
+                    row[3] = cost != INFINITY ? 1.0 : 0.0;
+                    for (int k = 0; k < 4; k++) {
+                        row[4 + k] = amp_b[k][b];
+                        row[8 + k] = cov_b[k][b];
+                    }
+                }
                 if (!found || cost < lvl_cost) {
                     found = 1;
                     lvl_cost = cost; lvl_lt = pt_lt[i0 + b]; lvl_ph = pt_ph[i0 + b];
@@ -400,19 +692,6 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
         start[k] = (y_mean[k] - best_amp[k] * best_gmean) * sigma;
         move[k] = best_amp[k] * sigma;
     }
-    /* the prediction, every 2.5 ms from the first fitted sample to the end of the movement */
-    double end_s = onset + duration;
-    long k_end = (long)ceil(end_s / DT) + 2;
-    if (k_end > horizon_steps) k_end = horizon_steps;
-    long k_first = (long)floor(tt[0] / DT);
-    long k_low = k_first > 0 ? k_first : 0;
-    if (k_end <= k_low + 2) k_end = k_low + 3;
-    int np_ = (int)(k_end - k_first + 1);
-    double *pred = take(arena, 8 * (size_t)np_);
-    if (!pred) { status = -1; goto done; }
-    double *hx_ = pred, *hy_ = pred + np_, *hz_ = pred + 2 * np_;
-    double *mt = pred + 3 * np_, *mx = pred + 4 * np_, *my = pred + 5 * np_;
-    double *mz = pred + 6 * np_, *ms = pred + 7 * np_;
     /* the shoulder's drift over the last 30 ms of the fitted samples */
     double drift[3] = {0.0, 0.0, 0.0};
     {
@@ -444,49 +723,59 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     lu = lu / n;
     lf = lf / n;
     const double s_last[3] = {sx[n - 1], sy[n - 1], sz[n - 1]};
-    /* before the onset and after the end the angles stay put: their directions are reused */
-    double x_prev = NAN, ux_ = 0.0, uy_ = 0.0, uz_ = 0.0, fx_ = 0.0, fy_ = 0.0, fz_ = 0.0;
-    for (int j = 0; j < np_; j++) {
-        double tg = (double)(k_first + j) * DT;
-        double x = clip((tg - onset) / duration, 0.0, 1.0);
-        if (x != x_prev) {
-            x_prev = x;
-            double progress = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
-            double pitch = start[0] + move[0] * progress, roll = start[1] + move[1] * progress;
-            double yaw = start[2] + move[2] * progress, elbow = start[3] + move[3] * progress;
-            double cp = cos(pitch), sp = sin(pitch), cr = cos(roll), sr = sin(roll);
-            double se = sin(elbow);
-            double lx = se * cos(yaw), ly = -se * sin(yaw), lz = -cos(elbow);
-            double y1 = cr * ly + sr * lz;
-            double z1 = (-sr) * ly + cr * lz;
-            double bx = cp * lx - sp * z1, bz = sp * lx + cp * z1;
-            double ax = cr * sp, ay = -sr, az = (-cr) * cp;
-            ux_ = c * ax - s * ay; uy_ = s * ax + c * ay; uz_ = az;
-            fx_ = c * bx - s * y1; fy_ = s * bx + c * y1; fz_ = bz;
-        }
-        hx_[j] = s_last[0] + tg * drift[0] + lu * ux_ + lf * fx_;
-        hy_[j] = s_last[1] + tg * drift[1] + lu * uy_ + lf * fy_;
-        hz_[j] = s_last[2] + tg * drift[2] + lu * uz_ + lf * fz_;
-    }
-    {
-        int k_now = (int)(-k_first);
-        const double *hand_x = arm + 7 * arm_cap, *hand_y = arm + 8 * arm_cap;
-        const double *hand_z = arm + 9 * arm_cap;
-        int i_last = slot[n - 1];
-        double ox = hand_x[i_last] - hx_[k_now], oy = hand_y[i_last] - hy_[k_now];
-        double oz = hand_z[i_last] - hz_[k_now];
-        for (int j = 0; j < np_; j++) { hx_[j] += ox; hy_[j] += oy; hz_[j] += oz; }
-    }
-    for (int j = 0; j + 1 < np_; j++) {
-        double dx = hx_[j + 1] - hx_[j], dy = hy_[j + 1] - hy_[j], dz = hz_[j + 1] - hz_[j];
-        ms[j] = sqrt(dx * dx + dy * dy + dz * dz) / DT;
-        mt[j] = ((double)(k_first + j) * DT + 0.5 * DT) + t_now;
-        mx[j] = hx_[j + 1] - 0.5 * dx;
-        my[j] = hy_[j + 1] - 0.5 * dy;
-        mz[j] = hz_[j + 1] - 0.5 * dz;
-    }
+    const int i_last = slot[n - 1];
+    const double hand_last[3] = {arm[7 * arm_cap + i_last], arm[8 * arm_cap + i_last],
+                                 arm[9 * arm_cap + i_last]};
     double phase_out[4];
-    fast_phase(np_ - 1, mt, mx, my, mz, ms, fraction, phase_out);
+    const double clocks[4] = {onset, duration, onset, duration};
+    if (predict_path(clocks, start, move, tt[0], c, s, drift, lu, lf, s_last, hand_last,
+                     horizon_steps, t_now, fraction, arena, phase_out) < 0) {
+        status = -1;
+        goto done;
+    }
+    double is_lagged = 0.0, spread_speed = NAN, spread_azimuth = NAN;
+    if (clock_mode != 1) {
+        /* the shoulder's pitch/roll and the yaw/elbow on two coupled clocks (lagged.py) */
+        double fit[13];
+        if (lagged_fit(nf, tt, yq, y_mean, inv_n, par, m, coarse_tab, coarse_points, spread,
+                       par[9], par[10], zoom_steps, warm, g, arena, fit) < 0) {
+            status = -1;
+            goto done;
+        }
+        const double ssr_lagged = sigma * sigma * (fit[12] > 0.0 ? fit[12] : 0.0);
+        const double ssr_one = rms * rms * (double)(4 * nf);
+        const double n_values = (double)(4 * nf);
+        const double two_clock_ratio = par[16 + 2 * m + 7 + 5];
+        /* lagged.prefers_lagged */
+        const int prefers = ssr_lagged > 0.0 && ssr_one > 0.0 && 4 * nf > 1 &&
+                            sqrt(ssr_one / n_values) >
+                                two_clock_ratio * sqrt(ssr_lagged / n_values) &&
+                            n_values * log(ssr_one / ssr_lagged) > 2.0 * log(n_values);
+        double l_start[4], l_move[4], l_out[4];
+        for (int k = 0; k < 4; k++) {
+            l_start[k] = fit[4 + k] * sigma;
+            l_move[k] = fit[8 + k] * sigma;
+        }
+        if (predict_path(fit, l_start, l_move, tt[0], c, s, drift, lu, lf, s_last, hand_last,
+                         horizon_steps, t_now, fraction, arena, l_out) < 0) {
+            status = -1;
+            goto done;
+        }
+        /* how far the two models' forecasts lie apart (relative speed, azimuth [deg]) */
+        spread_speed = phase_out[0] > 0.0 ? fabs(l_out[0] / phase_out[0] - 1.0) : NAN;
+        spread_azimuth = fabs(npy_mod(l_out[2] - phase_out[2] + 180.0, 360.0) - 180.0);
+        if (clock_mode == 2 || prefers) {
+            phase_out[2] = l_out[2];
+            phase_out[3] = l_out[3];
+            if (clock_mode == 2) {
+                rms = sqrt(ssr_lagged / (double)(4 * nf));
+                phase_out[0] = l_out[0];
+                phase_out[1] = l_out[1];
+                duration = fit[1] > fit[3] ? fit[1] : fit[3];
+            }
+            is_lagged = 1.0;
+        }
+    }
     /* the peak cannot be below a speed already seen (the causal estimates since the anchor) */
     double peak = phase_out[0];
     for (int age = 0; age < hist_count; age++) {
@@ -501,6 +790,9 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     out[4] = phase_out[2];
     out[5] = phase_out[3];
     out[6] = (double)nf;
+    out[7] = is_lagged;
+    out[8] = spread_speed;
+    out[9] = spread_azimuth;
     status = 1;
 done:
     return status;
@@ -509,7 +801,7 @@ done:
 /* The entry points: one argument, ctx = {arm ring, its capacity, history ring, its capacity,
    parameters, io, scratch, its size in doubles} (pointers as integers); io holds the inputs t_now, arm head, arm count,
    history head, history count, since, mode, min extension (io[0..7]) and receives the
-   outputs: chain io[10..16], baseline io[20..23], call_first's flexions io[24..25],
+   outputs: chain io[10..19], baseline io[20..23], call_first's flexions io[24..25],
    decision and statuses io[26..28]. */
 #define CTX_PTR(k) ((double *)(uintptr_t)ctx[k])
 
@@ -572,7 +864,7 @@ int call_first(const uint64_t *ctx) {
    throw may be about to start): the elbow check, the chain forecast with one row per grid
    level (the same samples, scratch and code as a forecast, a tenth of the grid's work) and
    the baseline, on the detector's data. Reads io[0..5] like call_first and writes its
-   results where call_first does (io[10..16], io[20..23], io[24..25], statuses io[27..28]):
+   results where call_first does (io[10..19], io[20..23], io[24..25], statuses io[27..28]):
    results of no use, but read by the caller through the same code as a first forecast's.
    Returns 1, or -1 when the scratch is too small. */
 int call_warm(const uint64_t *ctx) {

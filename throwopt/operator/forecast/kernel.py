@@ -4,15 +4,18 @@ three on the first forecast's frame).
 
 :class:`throwopt.operator.intent.ThrowDetector` runs the default forecast
 (``forecast_method="chain"``, one clock) on the frame a throw is detected and on a few refit
-frames. In numpy it costs about 0.4-0.6 ms (about 130 numpy calls of 3-5 us each), far above the
-50 us per-frame budget at 240 Hz; here it costs about 10 us. ``kernel.c``, shipped beside this
+frames. In numpy it costs 0.6-1.7 ms (one clock; with the two coupled clocks), far above the
+50 us per-frame budget at 240 Hz; here it costs 10-20 us. ``kernel.c``, shipped beside this
 module as package data, holds the same algorithm written as C loops over the detector's ring
 buffers (read in place, no copy): the selection of the samples and of the anchor, the swing
-plane, the chain's joint angles, the clock fit (coarse grid and zooms, closed-form
+plane, the chain's joint angles, the clock fits (coarse grid and zooms, closed-form
 least-squares end points, priors), the prediction by forward kinematics, the fast-phase
 direction and the peak already seen; the baseline; and the elbow check the first forecast
 waits for. It is a transliteration of :func:`throwopt.operator.forecast.chain.chain_forecast`
-(one clock) and its :func:`~throwopt.operator.forecast.chain.fit_clock`,
+and its :func:`~throwopt.operator.forecast.chain.fit_clock` and
+:func:`~throwopt.operator.forecast.lagged.fit_lagged_clocks` (the two coupled clocks: their
+coarse level from the one-clock grid's per-point sums, their zooms on the same vectorised grid
+function, the pairs whose costs alone reach the best total skipped),
 :func:`throwopt.operator.forecast.baseline.constant_acceleration_forecast` and
 :meth:`throwopt.operator.forecast.forecaster.Forecaster.is_extension_started`, operation for
 operation in the same order where the rounding matters (sums run sequentially instead of
@@ -49,8 +52,8 @@ ring slot ``i`` at ``data[k, i]``), with the slot of the next write (``head``) a
 valid slots (``count``): the arm ring's 10 columns ``t, shoulder xyz, elbow xyz, hand xyz``
 (recording frame), the history ring's 11 columns ``t, speed, v xyz, a xyz, p xyz``. The chain's
 settings are one float64 vector in the order of :data:`PARAMETERS` followed by the coarse
-grid's log-durations (``grid_size`` values) and phases (``grid_size`` values) and the zoom
-offsets (7 values): :func:`kernel_parameters`.
+grid's log-durations (``grid_size`` values) and phases (``grid_size`` values), the zoom
+offsets (7 values) and :data:`LAGGED_PARAMETERS`: :func:`kernel_parameters`.
 """
 
 from __future__ import annotations
@@ -70,11 +73,24 @@ import numpy as np
 from throwopt.compiled import cache_dir, compile_library
 from throwopt.operator.config import DetectorConfig
 from throwopt.operator.forecast.chain import ChainGrid
+from throwopt.operator.forecast.lagged import (
+    LAG_PRIOR_S,
+    LAG_SIGMA_S,
+    LOG_RATIO_SIGMA,
+    RATIO_PRIOR,
+)
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-__all__ = ["PARAMETERS", "BoundKernel", "ForecastKernel", "kernel_parameters", "load_kernel"]
+__all__ = [
+    "LAGGED_PARAMETERS",
+    "PARAMETERS",
+    "BoundKernel",
+    "ForecastKernel",
+    "kernel_parameters",
+    "load_kernel",
+]
 
 #: The chain settings' order in the parameter vector (then the coarse grid and the zoom offsets).
 PARAMETERS = (
@@ -94,6 +110,16 @@ PARAMETERS = (
     "fast_fraction",  # the fast phase: speed >= this fraction of the peak
     "grid_size",  # chain_grid_size (an integer)
     "horizon_s",  # the baseline's horizon [s]
+)
+#: The coupled two-clock settings' order after the zoom offsets
+#: (:mod:`throwopt.operator.forecast.lagged`).
+LAGGED_PARAMETERS = (
+    "chain_clocks",  # 1: one clock; 0: the coupled clocks' direction when preferred; 2: always
+    "lag_prior_s",  # LAG_PRIOR_S
+    "lag_sigma_s",  # LAG_SIGMA_S
+    "log_ratio_prior",  # ln RATIO_PRIOR
+    "log_ratio_sigma",  # LOG_RATIO_SIGMA
+    "chain_two_clock_ratio",  # the one-clock RMS over the coupled one the direction needs
 )
 
 #: The kernel's C source, shipped beside this module (``kernel.c``).
@@ -126,7 +152,17 @@ def kernel_parameters(config: DetectorConfig, grid: ChainGrid) -> np.ndarray:
         float(config.chain_grid_size),
         config.horizon_s,
     ]
-    return np.concatenate((np.asarray(head), log_t, phases, np.linspace(-1.0, 1.0, 7)))
+    lagged = [
+        float(config.chain_clocks),
+        LAG_PRIOR_S,
+        LAG_SIGMA_S,
+        math.log(RATIO_PRIOR),
+        LOG_RATIO_SIGMA,
+        config.chain_two_clock_ratio,
+    ]
+    return np.concatenate(
+        (np.asarray(head), log_t, phases, np.linspace(-1.0, 1.0, 7), np.asarray(lagged))
+    )
 
 
 _FLAGS = ("-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
@@ -190,20 +226,21 @@ class BoundKernel:
         self._history = history
         self._par = np.ascontiguousarray(parameters, dtype=np.float64)
         grid_size = int(self._par[14]) if self._par.size > 14 else 0
-        expected = len(PARAMETERS) + 2 * grid_size + 7
+        expected = len(PARAMETERS) + 2 * grid_size + 7 + len(LAGGED_PARAMETERS)
         if self._par.size != expected:
             raise ValueError(
                 f"parameters: expected {expected} values (PARAMETERS, 2 x grid_size={grid_size}"
-                f" grid values, 7 zoom offsets), got {self._par.size}"
+                f" grid values, 7 zoom offsets, LAGGED_PARAMETERS), got {self._par.size}"
             )
-        # scratch for the kernel (see the C source): the chain's 26 values per arm sample, 4 per
-        # grid point and 8 per prediction step, or the baseline's 5 per observed and predicted
-        # sample
+        # scratch for the kernel (see the C source): the chain's 26 values per arm sample, about
+        # 29 per grid point (the one-clock fit and the coupled clocks) and 8 per step of each of
+        # its two predictions, or the baseline's 5 per observed and predicted sample; a margin
+        # of 4 more per point (a kernel that runs out returns -1, never writes past the end)
         horizon_steps = int(self._par[12])
         search_steps = math.ceil(self._par[0] / 0.0025)
         max_points = max(grid_size * grid_size, 49) + 8
         size = max(
-            26 * arm.shape[1] + 8 + 4 * max_points + 8 * (horizon_steps + search_steps + 8),
+            26 * arm.shape[1] + 8 + 32 * max_points + 16 * (horizon_steps + search_steps + 8),
             5 * (history.shape[1] + horizon_steps + 1),
         )
         self._scratch = np.full(size, 0.0)  # written now: no page faults on the first call
@@ -259,7 +296,7 @@ class BoundKernel:
 
     def last_chain(self, status: int = 1) -> tuple[float, ...] | None:
         """The result of the last chain forecast (of :meth:`chain` or :meth:`first`)."""
-        return tuple(self._io_view[10:17]) if status else None
+        return tuple(self._io_view[10:20]) if status else None
 
     def baseline(
         self, t_now: float, hist_head: int, hist_count: int
