@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import uuid
@@ -146,7 +147,8 @@ def test_motor_fault_brings_the_client_to_its_safe_state(
         motors = rig.motors
         arm = SimulatedArm(AK80Driver.for_robot(rig.host_bus, model), motors, simulator, clock)
         arm.enter_motor_mode()
-        recording = synthetic_recording(1, 3.0)
+        # longer than the test under load: the status must say mocap ok while it checks
+        recording = synthetic_recording(1, 10.0)
         client = build_client(
             model,
             source=RecordingSource(recording, start_s=clock.now_s()),
@@ -473,3 +475,146 @@ def test_a_lost_mocap_stream_is_reported_and_a_late_monitor_learns_the_state(
         publisher.close()
         observer.close()
         service_session.close()
+
+
+def test_a_run_ends_with_the_arm_parked_before_the_motors_let_go(monkeypatch, tmp_path) -> None:
+    """The end of a run parks the arm at its hanging pose (``throwopt.teleop.park``), then
+    takes the motors out of motor mode; ``--no-park`` leaves the arm where it is; after a fault
+    under HOLD the other motors park it."""
+    from throwopt.services.teleop import EXIT_SAFE_STATE
+    from throwopt.teleop.park import rest_pose
+
+    model = load_model()
+    can_log = tmp_path / "run.blf"
+    cases = (
+        (("--can-log", str(can_log)), None, "parked", 0),
+        (("--no-park",), None, "skipped", 0),
+        (("--fault-policy", "hold"), 2, "parked", EXIT_SAFE_STATE),
+    )
+    for extra, fault_id, outcome, code in cases:
+        made: list[SimulatedMotors] = []
+        summary = tmp_path / f"{outcome}-{len(extra)}-{fault_id}.json"
+        argv = _teleop_args("--duration", "5", "--summary-json", str(summary), *extra)
+
+        def fault(motors, motor_id=fault_id):
+            motors.set_error(motor_id, 1)
+
+        during = None if fault_id is None else fault
+        assert _run_teleop(monkeypatch, argv, made, during=during) == code
+        report = json.loads(summary.read_text())["park"]
+        assert report["outcome"] == outcome, (extra, report)
+        assert not any(made[0].is_in_motor_mode(i) for i in model.arm.can_ids)
+        if outcome == "parked":
+            final = np.asarray(report["final_q_rad"])
+            healthy = [j for j, i in enumerate(model.arm.can_ids) if i != fault_id]
+            assert np.max(np.abs(final - rest_pose(model))[healthy]) < 0.05
+            assert report["ticks"] > 0
+            assert report["faulted_ids"] == ([] if fault_id is None else [fault_id])
+        if "--can-log" in extra:  # every command sent is in the log: the run's, then parking's
+            from throwopt.motors.canlog import read_can_log
+
+            models = {
+                i: a or "AK80-9" for i, a in zip(model.arm.can_ids, model.actuators, strict=True)
+            }
+            commands = [r for r in read_can_log(can_log, models) if r.kind == "command"]
+            ticks = json.loads(summary.read_text())["ticks"]
+            assert len(commands) == 4 * (ticks + report["ticks"])
+
+
+def test_a_dry_run_enables_no_motor_and_computes_every_tick(monkeypatch, tmp_path) -> None:
+    model = load_model()
+    made: list[SimulatedMotors] = []
+    summary_path = tmp_path / "dry.json"
+    in_motor_mode: list[bool] = []
+
+    def look(motors) -> None:  # half-way through the run
+        in_motor_mode.extend(motors.is_in_motor_mode(i) for i in model.arm.can_ids)
+
+    argv = _teleop_args("--duration", "5", "--dry-run", "--summary-json", str(summary_path))
+    assert _run_teleop(monkeypatch, argv, made, during=look) == 0
+    summary = json.loads(summary_path.read_text())
+    assert in_motor_mode == [False] * model.nv
+    assert made[0].stats.commands_applied == 0 and summary["motors"]["commands_applied"] == 0
+    assert summary["dry_run"]["commands_computed"] == summary["ticks"] > 0
+    assert summary["dry_run"]["commands_not_finite"] == 0
+    assert summary["park"]["outcome"] == "skipped"
+    assert summary["counters"]["motor_faults"] == 0  # the limp motors answered every tick
+
+
+def test_a_reduced_torque_scales_every_command_sent(monkeypatch, tmp_path) -> None:
+    from throwopt.motors.ak80 import parameter_table
+    from throwopt.motors.canlog import read_can_log
+    from throwopt.teleop.config import ClientConfig
+
+    model = load_model()
+    models = {i: a or "AK80-9" for i, a in zip(model.arm.can_ids, model.actuators, strict=True)}
+    can_log = tmp_path / "scaled.blf"
+    argv = _teleop_args("--duration", "5", "--torque-scale", "0.2", "--can-log", str(can_log))
+    assert _run_teleop(monkeypatch, argv, []) == 0
+    commands = [r for r in read_can_log(can_log, models) if r.kind == "command"]
+    assert commands
+    manual_kp = ClientConfig().manual_kp_nm_rad
+    for j, can_id in enumerate(model.arm.can_ids):
+        table = parameter_table(models[can_id])
+        mine = [r.values for r in commands if r.motor_id == can_id]
+        lsb_kp, lsb_t = table.max_kp / 4095, 2 * table.max_t_nm / 4095
+        assert max(v["kp"] for v in mine) == pytest.approx(0.2 * manual_kp[j], abs=lsb_kp)
+        assert max(abs(v["tau_ff_nm"]) for v in mine) <= 0.2 * model.max_tau_nm[j] + lsb_t
+
+
+def test_a_recorded_session_replays_to_the_same_commands(monkeypatch, tmp_path) -> None:
+    """``teleop --record DIR`` keeps the mocap, every tick and the CAN log; ``simulate DIR``
+    replays the mocap through the client in lock step: where the arm follows the operator
+    (here: the wind-up) it gives the commands the live run sent, tick for tick within its
+    clock's jitter, once the two clocks are aligned."""
+    from throwopt.cli import main
+    from throwopt.motors.canlog import read_can_log
+    from throwopt.operator.recording import write_recording
+    from throwopt.services.session import read_ticks
+
+    model = load_model()
+    record = tmp_path / "session"
+    summary_path = tmp_path / "summary.json"
+    # the operator's wind-up: the arm moves, slower than the manual command's lead limit
+    windup = tmp_path / "windup.csv"
+    write_recording(windup, synthetic_recording(0, 3.0).between(0.9, 1.7))
+    argv = _teleop_args("--duration", "5", "--record", str(record))
+    argv += ["--source", "recording", "--recording", str(windup)]
+    argv += ["--summary-json", str(summary_path)]
+    assert _run_teleop(monkeypatch, argv, []) == 0
+    summary = json.loads(summary_path.read_text())
+    ticks = read_ticks(record)
+    assert len(ticks) == summary["ticks"] == summary["record"]["messages"]["/teleop/tick"]
+    models = {i: a or "AK80-9" for i, a in zip(model.arm.can_ids, model.actuators, strict=True)}
+    commands = [r for r in read_can_log(record / "can.blf", models) if r.kind == "command"]
+    assert len(commands) == 4 * (summary["ticks"] + summary["park"]["ticks"])
+    out = tmp_path / "replay.json"
+    assert main(["simulate", str(record), "--mode", "manual", "--json", str(out)]) == 0
+    replay = json.loads(out.read_text())["commands"]
+    t_sim, q_sim = np.asarray(replay["t_s"]), np.asarray(replay["q_cmd_rad"])
+    t_live = np.array([tick["t_s"] for tick in ticks])
+    q_live = np.array([tick["q_cmd_rad"] for tick in ticks], dtype=float)
+
+    def error(offset_s: float) -> float:
+        t = t_live - t_live[0] + t_sim[0] + offset_s
+        inside = t <= t_sim[-1]
+        q = np.column_stack([np.interp(t[inside], t_sim, q_sim[:, j]) for j in range(4)])
+        return float(np.max(np.abs(q - q_live[inside])))
+
+    # every tick the live run sent, against the replay's at the best clock offset: within
+    # what the command moves in the live ticks' jitter and a mocap frame (which frames a tick
+    # sees differs by one when its clock is late)
+    best = min(error(offset) for offset in np.arange(0.0, 0.3, 0.001))
+    rate = float(np.max(np.abs(np.diff(q_sim, axis=0)) / np.diff(t_sim)[:, None]))
+    jitter = float(np.max(np.abs(np.diff(t_live) - 0.01)))
+    assert np.ptp(q_live, axis=0).max() > 0.1  # the command moved: the two could differ
+    assert best <= rate * (jitter + 1.0 / 240.0 + 0.001), (best, rate, jitter)
+    # the mocap kept is the stream the client got
+    from throwopt.operator.recording import read_recording
+
+    kept = read_recording(record / "mocap.csv")
+    made = read_recording(windup)
+    n = len(kept)
+    assert n > 50 and summary["record"]["frames"] == n
+    np.testing.assert_allclose(kept.t_s, made.t_s[:n], atol=1e-6)
+    np.testing.assert_allclose(kept.hand_m, made.hand_m[:n], atol=1e-5)

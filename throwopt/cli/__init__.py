@@ -12,6 +12,7 @@ import argparse
 import faulthandler
 import importlib
 import logging
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -27,13 +28,18 @@ COMMANDS = (
     "envelope",
     "detect",
     "calibrate",
+    "synthesize",
     "simulate",
     "bench",
     "serve",
     "teleop",
+    "replay_can",
+    "robot",
     "bridge",
+    "watch",
     "evaluate",
     "demo",
+    "security",
 )
 
 
@@ -82,6 +88,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"throwopt {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (`throwopt ... | head`): stop without a traceback,
+        # and keep Python's own flush at exit from raising again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

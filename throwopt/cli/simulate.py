@@ -4,6 +4,13 @@ docstring describes the JSON).
 
 ``--synthetic SEED`` replaces the recording with a synthetic operator's throw.
 
+A recording of several throws (a session: ``throwopt synthesize``, a practice session) is cut
+into one window per detected throw (:mod:`throwopt.sim.segments`), each simulated on its own
+with the whole recording's segment calibration; the output has a block per throw and a line
+of totals, and the JSON, the first throw's payload as for one throw, adds ``throws`` (each
+throw's window, intent, plan outcome, ball and counters) and ``summary`` (``throws``,
+``detected``, ``planned``: an accepted plan, ``assisted``: thrown with it).
+
 Which clock plans it: by default the **work clock**, as ``throwopt evaluate``: the planner
 counts its deadline as a budget of priced work (``PlannerConfig.budget_clock="work"``) and the
 plan is counted as arriving ``--planner-latency-ms`` (default: the deadline) after it was asked
@@ -17,16 +24,21 @@ the arm stays manual). The output and the JSON (``planner_clock``: ``"work"`` or
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from throwopt.cli.calibrate import add_profile_argument, load_profile
-from throwopt.errors import ConfigError, ThrowoptError
+from throwopt.errors import ConfigError, RecordingError, ThrowoptError
 from throwopt.jsonio import write_json
 from throwopt.operator.recording import Recording, read_recording
+from throwopt.operator.retarget import Calibration
 from throwopt.options import non_negative_float, non_negative_int, positive_float
 from throwopt.planner.reach import ReachableSpeed
+from throwopt.services.session import MOCAP_FILE
 from throwopt.sim.lockstep import constant_envelope, simulate
+from throwopt.sim.segments import ThrowWindow, throw_windows
 from throwopt.teleop.config import ClientConfig
 from throwopt.teleop.speedmap import SpeedMapping
 
@@ -45,7 +57,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "simulate", help="run a recording through the client and the simulated robot"
     )
-    parser.add_argument("recording", nargs="?", help="CSV recording (or use --synthetic SEED)")
+    parser.add_argument(
+        "recording",
+        nargs="?",
+        help="CSV recording, or a session folder of `teleop --record` (or use --synthetic SEED)",
+    )
     parser.add_argument("--mode", choices=("manual", "assist"), default="assist")
     parser.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
     parser.add_argument(
@@ -132,12 +148,84 @@ def clock_phrase(payload: dict) -> str:
     )
 
 
+def _recording_path(path: str) -> Path:
+    """A recording CSV, or a session folder of ``teleop --record`` (its ``mocap.csv``)."""
+    folder = Path(path)
+    if not folder.is_dir():
+        return folder
+    mocap = folder / MOCAP_FILE
+    if not mocap.is_file():
+        raise ThrowoptError(f"{path}: a folder without {MOCAP_FILE} (not a recorded session)")
+    return mocap
+
+
+def _calibration(recording: Recording) -> Calibration:
+    """The segment calibration from the recording's still start, else the ideal one."""
+    try:
+        return Calibration.from_still(recording)
+    except RecordingError:
+        return Calibration.ideal()
+
+
+def _print_throw(payload: dict[str, Any]) -> None:
+    intent = payload["intent"]
+    measured = payload["measured"]
+    if intent is None:
+        print("  no throw detected")
+    else:
+        print(
+            f"  intent: azimuth {intent['azimuth_deg']:+.1f} deg, elevation "
+            f"{intent['elevation_deg']:+.1f} deg, {intent['speed_mps']:.2f} m/s at robot scale"
+        )
+    if payload["plan"] is not None:
+        print(f"  plan: {payload['plan']['outcome']} ({clock_phrase(payload)})")
+    if measured is None:
+        print("  ball: not thrown")
+    else:
+        print(
+            f"  ball: azimuth {measured['azimuth_deg']:+.1f} deg, {measured['speed_mps']:.2f} m/s"
+            f" (launch {measured['launch_speed_mps']:.2f} m/s)"
+        )
+    print(f"  seamless: peak hand-over jerk {payload['seamless']['max_jerk_rad_s3']:.0f} rad/s^3")
+
+
+def _throw_summary(window: ThrowWindow, payload: dict[str, Any]) -> dict[str, Any]:
+    """One throw of a session: its window, intent, plan outcome and ball."""
+    plan = payload["plan"]
+    return {
+        "window_s": [window.start_s, window.stop_s],
+        "t_rules_s": window.t_rules_s if np.isfinite(window.t_rules_s) else None,
+        "intent": payload["intent"],
+        "plan": None
+        if plan is None
+        else {
+            "outcome": plan["outcome"],
+            "attempts": plan["attempts"],
+            "solve_time_ms": plan.get("solve_time_ms"),
+            "message": plan["message"],
+        },
+        "measured": payload["measured"],
+        "counters": payload["counters"],
+    }
+
+
+def _summary(throws: list[dict[str, Any]]) -> dict[str, int]:
+    """How many throws of a session were detected, got a plan and were thrown with it."""
+    planned = [t for t in throws if t["plan"] is not None and t["plan"]["outcome"] == "accepted"]
+    return {
+        "throws": len(throws),
+        "detected": sum(1 for t in throws if t["intent"] is not None),
+        "planned": len(planned),
+        "assisted": sum(1 for t in planned if t["measured"] is not None),
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     profile = load_profile(args)
     if args.synthetic is not None:
         recording = _synthetic_recording(int(args.synthetic))
     elif args.recording:
-        recording = read_recording(args.recording)
+        recording = read_recording(_recording_path(args.recording))
         if recording.duration_s > MAX_SIMULATED_S:
             raise ThrowoptError(
                 f"{args.recording}: {recording.duration_s:.4g} s long; simulate takes at most "
@@ -151,40 +239,53 @@ def run(args: argparse.Namespace) -> int:
         deadline_s=args.deadline_ms * 1e-3, blend=BlendConfig(alpha_max=args.alpha_max)
     )
     latency = planner_latency_s(args)
-    payload = simulate(
-        recording,
-        mode=args.mode,
-        envelope=constant_envelope(args.max_speed_mps)
+    detector_config = None if profile is None else profile.detector_config()
+    windows = throw_windows(recording, detector_config)
+    calibration = _calibration(recording)
+    envelope = (
+        constant_envelope(args.max_speed_mps)
         if args.max_speed_mps is not None
-        else _table_envelope(),
-        mapping=SpeedMapping(mode=args.agility)
-        if profile is None
-        else SpeedMapping(mode=args.agility).for_profile(profile),
-        config=config,
-        detector_config=None if profile is None else profile.detector_config(),
-        planner_latency_s=latency,
+        else _table_envelope()
     )
-    intent = payload["intent"]
-    measured = payload["measured"]
-    print(f"{payload['source'] or 'recording'}: mode {args.mode}")
-    if intent is None:
-        print("  no throw detected")
-    else:
-        print(
-            f"  intent: azimuth {intent['azimuth_deg']:+.1f} deg, elevation "
-            f"{intent['elevation_deg']:+.1f} deg, {intent['speed_mps']:.2f} m/s at robot scale"
+    mapping = SpeedMapping(mode=args.agility)
+    if profile is not None:
+        mapping = mapping.for_profile(profile)
+    payloads = []
+    for window in windows:
+        part = recording if len(windows) == 1 else recording.between(window.start_s, window.stop_s)
+        payload = simulate(
+            part,
+            mode=args.mode,
+            envelope=envelope,
+            mapping=mapping,
+            config=config,
+            detector_config=detector_config,
+            planner_latency_s=latency,
+            calibration=calibration,
         )
-    payload["planner_clock"] = "wall" if latency is None else "work"
-    payload["planner_latency_ms"] = None if latency is None else latency * 1e3
-    if payload["plan"] is not None:
-        print(f"  plan: {payload['plan']['outcome']} ({clock_phrase(payload)})")
-    if measured is None:
-        print("  ball: not thrown")
+        payload["planner_clock"] = "wall" if latency is None else "work"
+        payload["planner_latency_ms"] = None if latency is None else latency * 1e3
+        payloads.append(payload)
+    payload = payloads[0]
+    print(f"{recording.source or 'recording'}: mode {args.mode}")
+    if len(payloads) == 1:
+        _print_throw(payload)
     else:
+        for k, (window, part_payload) in enumerate(zip(windows, payloads, strict=True)):
+            print(
+                f" throw {k + 1} of {len(payloads)} ({window.start_s:.2f}-{window.stop_s:.2f} s):"
+            )
+            _print_throw(part_payload)
+        payload = dict(payload)
+        payload["throws"] = [
+            _throw_summary(window, part_payload)
+            for window, part_payload in zip(windows, payloads, strict=True)
+        ]
+        payload["summary"] = _summary(payload["throws"])
+        summary = payload["summary"]
         print(
-            f"  ball: azimuth {measured['azimuth_deg']:+.1f} deg, {measured['speed_mps']:.2f} m/s"
-            f" (launch {measured['launch_speed_mps']:.2f} m/s)"
+            f"  {summary['throws']} throws: {summary['detected']} detected, {summary['planned']} "
+            f"planned, {summary['assisted']} thrown with their plan"
         )
-    print(f"  seamless: peak hand-over jerk {payload['seamless']['max_jerk_rad_s3']:.0f} rad/s^3")
     write_json(args.json, payload)
     return 0

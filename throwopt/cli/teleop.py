@@ -108,6 +108,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "no new plan starts, telemetry says mocap_lost (default 100; ClientConfig.mocap_timeout_s)",
     )
     parser.add_argument(
+        "--record",
+        default=None,
+        metavar="DIR",
+        help="record the session into DIR: the mocap as a recording CSV, every tick, status "
+        "and plan query in MCAP, the CAN log (throwopt.services.session); "
+        "`throwopt simulate DIR` replays it",
+    )
+    parser.add_argument(
+        "--torque-scale",
+        type=option_type(float, lambda v: 0.0 < v <= 1.0, "in (0, 1]", "a number"),
+        default=1.0,
+        help="a first test's reduced torque: every command's gains times this, its "
+        "feed-forward within this share of the peak torque (default 1; throwopt.motors.firsttest)",
+    )
+    parser.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="never enable a motor: every command computed and counted, none sent; the motors "
+        "only asked for their state (they stay limp)",
+    )
+    parser.add_argument(
+        "--no-park",
+        action="store_true",
+        help="at the end, leave motor mode where the arm is instead of lowering it to the "
+        "hanging pose first (an arm on a support; throwopt.teleop.park)",
+    )
+    parser.add_argument(
         "--no-replan",
         action="store_true",
         help="do not re-plan the running plan to the hand's measured peak speed "
@@ -123,6 +150,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--can-interface", default="virtual", help="python-can interface (virtual: simulated arm)"
     )
     parser.add_argument("--can-channel", default=None, help="python-can channel")
+    parser.add_argument(
+        "--can-log",
+        default=None,
+        metavar="FILE",
+        help="write every CAN frame sent and received to FILE, the format by its suffix "
+        "(.blf, .asc, .log, .csv: python-can's writers); `throwopt replay-can FILE` decodes it",
+    )
     parser.add_argument(
         "--sim-arm",
         choices=SIM_ARMS,

@@ -32,7 +32,9 @@ import can
 import numpy as np
 
 from throwopt.errors import ConfigError
+from throwopt.motors.canlog import LoggedBus
 from throwopt.motors.driver import AK80Driver
+from throwopt.motors.firsttest import DryRunMotors, ScaledMotors
 from throwopt.robot.model import RobotModel
 from throwopt.services.realtime import PRIORITIES, RealtimeGrant, apply_realtime_to_process
 from throwopt.teleop.clock import Clock
@@ -108,13 +110,20 @@ class SimulatedArm:
         self.driver.send_commands(commands)
         self.motors.poll(timeout_s=0.0)
 
-    def collect_replies(self, *, timeout_s: float | None = None) -> tuple[Any, ...]:
-        return self.driver.collect_replies(timeout_s=timeout_s)
+    def collect_replies(
+        self, *, timeout_s: float | None = None, check_faults: bool = True
+    ) -> tuple[Any, ...]:
+        return self.driver.collect_replies(timeout_s=timeout_s, check_faults=check_faults)
 
     def safe_stop(self) -> tuple[int, ...]:
         sent = self.driver.safe_stop()
         self.motors.poll(timeout_s=0.0)
         return sent
+
+    def send_special(self, frame: Any) -> None:
+        self._catch_up()
+        self.driver.send_special(frame)
+        self.motors.poll(timeout_s=0.0)
 
     def enter_motor_mode(self) -> tuple[Any, ...]:
         from throwopt.motors.ak80 import SpecialFrame
@@ -137,6 +146,11 @@ class ArmConnection:
         sim_arm: Where the simulated arm runs, one of :data:`SIM_ARMS` (``virtual`` only).
         realtime: What the teleop program got (:func:`throwopt.services.realtime.apply_realtime`);
             under ``SCHED_FIFO`` the simulated arm's process gets its own, higher, priority.
+        can_log: A file that gets every frame the driver sends and receives
+            (:class:`throwopt.motors.canlog.LoggedBus`; the format by its suffix).
+        torque_scale: Below 1, every command's torque reduced
+            (:class:`throwopt.motors.firsttest.ScaledMotors`).
+        dry_run: Never enable a motor (:class:`throwopt.motors.firsttest.DryRunMotors`).
 
     Attributes:
         motors: What the client commands: the driver, or the :class:`SimulatedArm`.
@@ -156,6 +170,9 @@ class ArmConnection:
         channel: str | None,
         sim_arm: str = "inline",
         realtime: RealtimeGrant | None = None,
+        can_log: str | None = None,
+        torque_scale: float = 1.0,
+        dry_run: bool = False,
     ) -> None:
         from throwopt.sim.motors import SimulatedMotors
         from throwopt.sim.physics import ArmSimulator
@@ -167,20 +184,22 @@ class ArmConnection:
         self.simulated: Any = None
         self.robot_process: SimulatedRobotProcess | None = None
         self.robot_realtime: RealtimeGrant | None = None
-        self._buses: list[can.BusABC] = []
+        self._buses: list[Any] = []
         self._is_in_motor_mode = False
+        self._can_log = can_log
         if interface == "virtual" and sim_arm == "process":
             try:
                 self._open_robot_process(model, realtime)
             except BaseException:
                 self.close()
                 raise
+            self._first_test(torque_scale, dry_run)
             return
         channel = channel or (
             f"throwopt-teleop-{uuid.uuid4().hex}" if interface == "virtual" else None
         )
         try:
-            client_bus = open_can_bus(interface, channel)
+            client_bus = self._logged(open_can_bus(interface, channel))
             self._buses.append(client_bus)
             driver = AK80Driver.for_robot(client_bus, model)
             self.motors: Any = driver
@@ -195,8 +214,26 @@ class ArmConnection:
                     models=[a or "AK80-9" for a in model.actuators],
                 )
                 self.motors = SimulatedArm(driver, self.simulated, simulator, clock)
+            self._first_test(torque_scale, dry_run)
         except BaseException:
             self.close()
+            raise
+
+    def _first_test(self, torque_scale: float, dry_run: bool) -> None:
+        """The motors wrapped for a reduced torque or a dry run (throwopt.motors.firsttest)."""
+        if torque_scale != 1.0:
+            self.motors = ScaledMotors(self.motors, torque_scale, self.model.max_tau_nm.tolist())
+        if dry_run:
+            self.motors = DryRunMotors(self.motors)
+
+    def _logged(self, bus: can.BusABC) -> Any:
+        """``bus``, through a :class:`LoggedBus` with ``can_log``."""
+        if self._can_log is None:
+            return bus
+        try:
+            return LoggedBus(bus, self._can_log)
+        except BaseException:
+            bus.shutdown()
             raise
 
     def _open_robot_process(self, model: RobotModel, realtime: RealtimeGrant | None) -> None:
@@ -220,7 +257,11 @@ class ArmConnection:
             self.robot_realtime = apply_realtime_to_process(
                 process.pid, "auto", priority=PRIORITIES["sim_arm"]
             )
-        self.motors = AK80Driver.for_robot(process.open_bus(), model)
+        raw = process.open_bus()  # the process closes it at its stop
+        bus = self._logged(raw)
+        if bus is not raw:
+            self._buses.append(bus)  # its log is closed here, first
+        self.motors = AK80Driver.for_robot(bus, model)
         self.simulated = _ProcessMotors(process)
 
     def enter_motor_mode(self) -> np.ndarray:
@@ -228,7 +269,10 @@ class ArmConnection:
         [rad] (see :func:`measured_position`). From here on the motors count as in motor mode,
         even when one of them does not answer."""
         self._is_in_motor_mode = True
-        if isinstance(self.motors, AK80Driver):
+        base = self.motors
+        while hasattr(base, "inner"):  # a first test's wrapper (throwopt.motors.firsttest)
+            base = base.inner
+        if isinstance(base, AK80Driver):
             replies = self.motors.enter_motor_mode(timeout_s=ENTER_TIMEOUT_S)
         else:
             replies = self.motors.enter_motor_mode()

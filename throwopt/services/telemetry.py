@@ -8,6 +8,7 @@ and when.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import re
@@ -26,7 +27,7 @@ from throwopt.services.statusline import QueryLog, QueryRecord
 from throwopt.teleop.client import TickReport
 from throwopt.teleop.clock import Clock
 
-__all__ = ["ReportingPlanner", "TelemetryPublisher"]
+__all__ = ["ReportingPlanner", "TelemetryPublisher", "event_values"]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -36,6 +37,31 @@ def _snake(name: str) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
 
 
+def _plain(value: Any) -> bool:
+    return value is None or isinstance(value, bool | int | float | str)
+
+
+def event_values(event: Any) -> dict[str, Any]:
+    """An event's numbers for the telemetry: its dataclass fields that are numbers or
+    strings, and those of a dataclass field one level down as ``field.name`` (a throw's
+    ``forecast.peak_speed_mps``...); the constant-acceleration baseline is left out."""
+    if not dataclasses.is_dataclass(event):
+        return {}
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(event):
+        if f.name == "baseline":
+            continue
+        value = getattr(event, f.name)
+        if _plain(value):
+            out[f.name] = value
+        elif dataclasses.is_dataclass(value):
+            for g in dataclasses.fields(value):
+                inner = getattr(value, g.name)
+                if _plain(inner):
+                    out[f"{f.name}.{g.name}"] = inner
+    return out
+
+
 class TelemetryPublisher:
     """Publishes each tick and each state change of one client (session not owned)."""
 
@@ -43,25 +69,47 @@ class TelemetryPublisher:
         self.name = name
         self._telemetry = session.declare_publisher(telemetry_key(name))
         self._status = session.declare_publisher(status_key(name))
-        self._extra: deque[str] = deque()
+        self._extra: deque[tuple[str, dict[str, Any]]] = deque()
         self.published = 0
+        #: a :class:`throwopt.services.session.SessionRecorder` that gets every tick, status
+        #: and plan query too (``teleop --record``), or None
+        self.recorder: Any = None
 
-    def add_event(self, event: str) -> None:
+    def add_event(self, event: str, values: dict[str, Any] | None = None) -> None:
         """An event from another thread (the planner port), sent with the next tick."""
-        self._extra.append(event)
+        self._extra.append((event, dict(values or {})))
 
     def tick(self, report: TickReport) -> None:
         events = [_snake(type(e).__name__) for e in report.events]
+        values = [event_values(e) for e in report.events]
         if report.plan_outcome is not None:
             events.append(f"plan_{report.plan_outcome.value}")
+            check = report.plan_check
+            values.append(
+                {"message": report.plan_message}
+                | (
+                    {}
+                    if check is None
+                    else {
+                        "check_reason": check.reason,
+                        "max_torque_ratio": check.max_torque_ratio,
+                        "max_step_ratio": check.max_step_ratio,
+                    }
+                )
+            )
         if report.replan is not None:
             events.append("replan_requested")
+            values.append(event_values(report.replan))
         if report.replan_outcome is not None:
             events.append(f"replan_{report.replan_outcome.value}")
+            values.append({"message": report.replan_message})
         while self._extra:
-            events.append(self._extra.popleft())
+            event, extra = self._extra.popleft()
+            events.append(event)
+            values.append(extra)
         if report.fault is not None:
             events.append("fault")
+            values.append({"message": report.fault})
         output = report.output
         if output is None:
             mode, alpha, q_cmd = "safe", math.nan, (math.nan,) * 4
@@ -70,13 +118,23 @@ class TelemetryPublisher:
         else:
             mode, alpha, q_cmd = output.phase.value, output.alpha, tuple(output.q_cmd_rad)
         sample = Telemetry(
-            self.name, report.t_s, alpha, tuple(map(float, q_cmd)), mode, tuple(events)
+            self.name,
+            report.t_s,
+            alpha,
+            tuple(map(float, q_cmd)),
+            mode,
+            tuple(events),
+            tuple(values),
         )
         self._telemetry.put(encode_telemetry(sample))
         self.published += 1
+        if self.recorder is not None:
+            self.recorder.tick(sample, report.measured_q_rad)
 
     def status(self, state: str, **details: Any) -> None:
         self._status.put(encode_status(self.name, state, **details))
+        if self.recorder is not None:
+            self.recorder.status(state, details)
 
     def close(self) -> None:
         self._telemetry.undeclare()
@@ -110,7 +168,7 @@ class ReportingPlanner:
         sent = QueryRecord(self.clock.now_s(), 1e3 * deadline_s)
         self.queries.sent(sent)
         plan, info = self.planner.plan_with_info(request, timeout_s=deadline_s)
-        self._report(plan, info)
+        self._report(plan, info, deadline_s, request)
         solve_ms = plan.solve_time_ms if info.got_reply and not info.is_error_reply else math.nan
         self.queries.ended(
             QueryRecord(
@@ -129,14 +187,42 @@ class ReportingPlanner:
 
     def _plan(self, request: PlanRequest, deadline_s: float) -> Plan:
         plan, info = self.planner.plan_with_info(request, timeout_s=deadline_s)
-        self._report(plan, info)
+        self._report(plan, info, deadline_s, request)
         return plan
 
-    def _report(self, plan: Plan, info: PlanReplyInfo) -> None:
+    def _report(
+        self,
+        plan: Plan,
+        info: PlanReplyInfo,
+        deadline_s: float = math.nan,
+        request: PlanRequest | None = None,
+    ) -> None:
+        values = {
+            "roundtrip_ms": info.roundtrip_ms,
+            "solve_ms": plan.solve_time_ms,
+            "deadline_ms": 1e3 * deadline_s,
+            "server": info.server or None,
+            "message": plan.message,
+        }
         if info.got_reply:
-            self.publisher.add_event(f"plan_reply:{plan.status.value}")
+            self.publisher.add_event(f"plan_reply:{plan.status.value}", values)
         else:
-            self.publisher.add_event("plan_no_reply")
+            self.publisher.add_event("plan_no_reply", values)
+        recorder = self.publisher.recorder
+        if recorder is not None:
+            release = plan.release
+            recorder.query(
+                values
+                | {
+                    "status": plan.status.value,
+                    "got_reply": info.got_reply,
+                    "request": None if request is None else dataclasses.asdict(request),
+                    "release_t_s": None if release is None else release.t_s,
+                    "ball_velocity_mps": None
+                    if release is None
+                    else [float(v) for v in release.ball_velocity_mps],
+                }
+            )
         logger.info(
             "plan %s in %.1f ms from %s", plan.status.value, info.roundtrip_ms, info.server or "-"
         )

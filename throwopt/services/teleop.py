@@ -49,6 +49,15 @@ priority with one warning line if the OS refuses. The ``ready`` line and the sum
 it got (``realtime``), and the summary the process's CPU time (``cpu_s``: user + system, its
 own threads; ``children_cpu_s``: the simulated arm's process once it has ended).
 
+**The end of a run** (its ``--duration``, SIGTERM, SIGINT): the arm is parked first
+(:mod:`throwopt.teleop.park`): lowered from where the motors last measured it to the hanging
+pose along a Ruckig trajectory of about 1 rad/s, with the manual gains and the inverse
+dynamics as feed-forward, and held there; only then do the motors leave motor mode, so a real
+arm does not fall. After a motor fault under ``--fault-policy hold`` the other motors park it
+and the faulted one gets no torque; under ``exit`` the motors let go at the fault. The
+summary's ``park`` says how it went (``parked``, ``timeout``, ``fault``, ``no_state``, or
+``skipped``: under ``exit``, or with ``--no-park``, for an arm on a support).
+
 Exit status of ``throwopt teleop``: 0 when it ran to its end (``--duration``, SIGTERM, SIGINT)
 without a motor fault; 3 (:data:`EXIT_SAFE_STATE`) when a motor fault brought it to its safe
 state (it held or let go of the arm until the end; a supervisor must not take that run for a
@@ -75,8 +84,14 @@ import zenoh
 
 from throwopt.errors import ConfigError, ThrowoptError
 from throwopt.jsonio import check_output_path
+from throwopt.motors.firsttest import DryRunMotors
 from throwopt.net.planclient import ZenohPlanner
-from throwopt.net.transport import open_session, process_name, settings_from_args
+from throwopt.net.transport import (
+    endpoints_in_effect,
+    open_session,
+    process_name,
+    settings_from_args,
+)
 from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.profile import OperatorProfile, read_profile
 from throwopt.operator.recording import Recording
@@ -86,6 +101,7 @@ from throwopt.services.arm import ArmConnection
 from throwopt.services.mocap import ZenohMocapSource, source_from_args
 from throwopt.services.natnet import NatNetSource
 from throwopt.services.realtime import RealtimeGrant, realtime_scope
+from throwopt.services.session import SessionRecorder
 from throwopt.services.signals import stop_on_signals
 from throwopt.services.statusline import QueryLog, plan_line, status_line
 from throwopt.services.telemetry import ReportingPlanner, TelemetryPublisher
@@ -100,6 +116,7 @@ from throwopt.teleop.clock import (
 )
 from throwopt.teleop.config import ClientConfig, FaultPolicy
 from throwopt.teleop.inflight import PlanOutcome
+from throwopt.teleop.park import park
 from throwopt.teleop.plannerport import ThreadedPlannerPort
 from throwopt.teleop.source import MocapSource
 from throwopt.teleop.speedmap import SpeedMap, SpeedMapping
@@ -313,6 +330,8 @@ def run(args: argparse.Namespace) -> int:
     the module docstring)."""
     if args.summary_json:  # the numbers are checked by their argparse types
         check_output_path(args.summary_json, what="--summary-json")
+    if getattr(args, "can_log", None):
+        check_output_path(args.can_log, what="--can-log")
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     path = getattr(args, "profile", None)  # the operator's, read before anything starts
     profile = None if path is None else read_profile(path)
@@ -330,9 +349,15 @@ def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: Realt
         session = open_session(settings_from_args(args))
         closers: list[Any] = []
         arm: ArmConnection | None = None
+        recorder = None
         try:
             publisher = TelemetryPublisher(session, name)
             closers.append(publisher)
+            can_log = getattr(args, "can_log", None)
+            if getattr(args, "record", None):
+                recorder = SessionRecorder(args.record, argv=sys.argv)
+                publisher.recorder = recorder
+                can_log = can_log or recorder.can_log_path
             planner = _planner(args, session)  # warmed up before the operator's clock starts
             queries = QueryLog()
             # the arm (a simulated one starts a process) before the source starts its clock
@@ -343,10 +368,15 @@ def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: Realt
                 channel=args.can_channel,
                 sim_arm=getattr(args, "sim_arm", "inline"),
                 realtime=grant,
+                can_log=can_log,
+                torque_scale=getattr(args, "torque_scale", 1.0),
+                dry_run=getattr(args, "dry_run", False),
             )
             source, still = source_from_args(args, session, clock)
             if isinstance(source, ZenohMocapSource | NatNetSource):
                 closers.append(source)
+            if recorder is not None:
+                source = recorder.tap(source)
             calibration = _calibration(still)
             if calibration is None and profile is not None:
                 calibration = profile.calibration()
@@ -381,17 +411,29 @@ def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: Realt
             summary = _serve(service, name, args, stop, grant)
             if arm.simulated is not None:
                 summary["motors"] = dataclasses.asdict(arm.simulated.stats)
+            summary["torque_scale"] = getattr(args, "torque_scale", 1.0)
+            if isinstance(arm.motors, DryRunMotors):
+                summary["dry_run"] = {
+                    "commands_computed": arm.motors.commands_computed,
+                    "commands_not_finite": arm.motors.commands_not_finite,
+                }
             if arm.robot_realtime is not None:
                 summary["sim_arm_realtime"] = arm.robot_realtime.to_json()
-            # nobody commands the motors once the program ends: out of motor mode, whether the
-            # client ran to its end or holds after a fault (HOLD holds while the client runs)
+            # nobody commands the motors once the program ends: parked at the hanging pose
+            # (throwopt.teleop.park), then out of motor mode, whether the client ran to its
+            # end or holds after a fault (HOLD holds while the client runs; no park then)
+            summary["park"] = _park(args, client, arm, model, clock, q_start)
             arm.safe_stop()
             arm.close()  # the simulated arm's process ends: its CPU time is counted
+            if recorder is not None:  # after the CAN log's close
+                summary["record"] = {"directory": str(recorder.directory)} | recorder.close()
             summary.update(_cpu_times())
             print(json.dumps(summary), flush=True)
             _write_summary(args.summary_json, summary)
         finally:
             _release(arm, closers)
+            if recorder is not None:
+                recorder.close()
             session.close()
     if client.is_safe_state:
         logger.error(
@@ -399,6 +441,41 @@ def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: Realt
         )
         return EXIT_SAFE_STATE
     return 0
+
+
+def _park(
+    args: argparse.Namespace,
+    client: TeleopClient,
+    arm: ArmConnection,
+    model: RobotModel,
+    clock: MonotonicClock,
+    q_start: np.ndarray,
+) -> dict[str, Any]:
+    """Lower the arm to its hanging pose before the motors leave motor mode (``--no-park``:
+    not; after a fault under HOLD by the healthy motors; under EXIT they let go at the fault);
+    what it did, for the summary."""
+    if args.no_park:
+        logger.warning("--no-park: the motors leave motor mode where the arm is")
+        return {"outcome": "skipped", "reason": "--no-park"}
+    if getattr(args, "dry_run", False):
+        return {"outcome": "skipped", "reason": "--dry-run: no motor was enabled"}
+    faulted: tuple[int, ...] = ()
+    if client.is_safe_state:
+        if client.config.fault_policy is FaultPolicy.EXIT:
+            return {"outcome": "skipped", "reason": "the motors left motor mode at the fault"}
+        fault = client.safe_state.fault
+        missing = getattr(fault, "missing_ids", None)
+        if missing:
+            faulted = tuple(int(i) for i in missing)
+        elif fault is not None and fault.motor_id is not None:
+            faulted = (int(fault.motor_id),)
+        logger.error("a motor fault: the other motors lower the arm without motor(s) %s", faulted)
+    # before its first tick the client has measured nothing: where motor mode found the arm
+    measured = client.safe_state.measured or (q_start, np.zeros(model.nv))
+    report = park(arm.motors, clock, model, measured, faulted_ids=faulted)
+    if report.outcome == "parked":
+        logger.info("parked in %.2f s (%d ticks)", report.duration_s, report.ticks)
+    return report.to_json() | {"faulted_ids": list(faulted)}
 
 
 def _say(line: str) -> None:
@@ -447,6 +524,7 @@ def _serve(
     """Say ``ready``, run ``service`` until ``--duration`` or ``stop``; returns the summary."""
     realtime = grant.to_json()
     ready = {"event": "ready", "name": name, "mode": args.client_mode, "realtime": realtime}
+    ready |= endpoints_in_effect(settings_from_args(args))  # listen, connect
     print(json.dumps(ready), flush=True)
     # the collector stays on (a long-running process), only frozen objects are spared
     with realtime_section(RealtimeSettings(freeze_gc=True)):

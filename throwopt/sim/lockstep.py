@@ -237,6 +237,7 @@ def simulate(
     ball_load_s: float = 0.5,
     physics_dt_s: float | None = None,
     executed: list[Plan] | None = None,
+    calibration: Calibration | None = None,
 ) -> dict[str, Any]:
     """Run ``recording`` through the client and the simulated robot; the JSON payload.
 
@@ -262,6 +263,9 @@ def simulate(
             :data:`SIMULATE_DT_S`, finer than the simulator's own default: see there).
         executed: A list that gets the plans the arm ran, in order (a throw's plan, then its
             re-plan if the client switched to it: ``TeleopClient.accepted_plans``).
+        calibration: The operator's segment calibration (default: from the recording's
+            still start, else the ideal one): a part of a longer recording
+            (:mod:`throwopt.sim.segments`) uses the whole recording's.
     """
     if len(recording) < 2:
         raise RecordingError("the recording needs at least 2 frames", path=recording.source)
@@ -274,10 +278,11 @@ def simulate(
         config = dataclasses.replace(config, late_join_ticks=0)
     if mode == "assist" and solve is None:
         solve = planner_for_latency(model, planner_latency_s)
-    try:
-        calibration = Calibration.from_still(recording)
-    except RecordingError:
-        calibration = Calibration.ideal()
+    if calibration is None:
+        try:
+            calibration = Calibration.from_still(recording)
+        except RecordingError:
+            calibration = Calibration.ideal()
     retargeter = Retargeter(model, calibration)
     t0 = float(recording.t_s[0])
     q0 = np.clip(np.zeros(model.nv), model.min_q_rad, model.max_q_rad)

@@ -81,6 +81,8 @@ class SafeState:
         self.bound = bound
         #: the arm's state the motors' replies last measured [rad, rad/s]
         self.measured: tuple[np.ndarray, np.ndarray] | None = None
+        #: the fault that put the client in its safe state (None outside it)
+        self.fault: MotorError | None = None
         self._unloaded_data = model.pin_model.createData()
         self._is_active = False
         self._missed_in_a_row = 0
@@ -147,6 +149,7 @@ class SafeState:
         exit motor mode. Returns the fault's message."""
         self.counters.motor_faults += 1
         self._is_active = True
+        self.fault = exc
         message = f"{type(exc).__name__}: {exc}"
         logger.error(
             "motor fault at %.3f s (%s); safe state %s",
@@ -212,6 +215,7 @@ class SafeState:
         else:
             q, dq = (None if self._hold_q is None else self._hold_q.copy()), np.zeros(n)
         self._is_active = False
+        self.fault = None
         if q is not None:
             self.bound.note_sent(q.copy())
             self.measured = (q.copy(), dq)

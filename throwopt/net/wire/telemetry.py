@@ -46,7 +46,9 @@ class Telemetry:
         alpha: Blend weight of the automatic command, 0 = manual.
         q_cmd_rad: The joint command sent to the motors [rad], URDF order.
         mode: The client's mode (e.g. ``manual``, ``assist``, ``safe``).
-        events: What happened this tick (``throw_start``, ``plan_ok``, ``plan_timeout``...).
+        events: What happened this tick (``throw_started``, ``plan_accepted``...).
+        values: Each event's numbers, in the order of ``events`` (an empty dict for an event
+            without any): names to a number, a string or null (``docs/services.md`` lists them).
     """
 
     client: str
@@ -55,11 +57,27 @@ class Telemetry:
     q_cmd_rad: tuple[float, ...]
     mode: str
     events: tuple[str, ...] = field(default_factory=tuple)
+    values: tuple[dict[str, Any], ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        if not self.values:
+            object.__setattr__(self, "values", tuple({} for _ in self.events))
+        elif len(self.values) != len(self.events):
+            raise ValueError(f"{len(self.values)} values for {len(self.events)} events")
+
+
+def _value(value: Any) -> Any:
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, int | float):
+        return finite_or_none(float(value))
+    return str(value)
 
 
 def encode_telemetry(sample: Telemetry) -> bytes:
     """A tick as ``{"schema": "throwopt.telemetry", "version": 1, "client", "t_s", "alpha",
-    "q_cmd_rad": [4], "mode", "events": [str]}`` (non-finite numbers as null)."""
+    "q_cmd_rad": [4], "mode", "events": [str], "values": [{str: number | str | null}]}``
+    (non-finite numbers as null; ``values`` one object per event)."""
     return dumps(
         {
             "schema": TELEMETRY_SCHEMA,
@@ -70,6 +88,7 @@ def encode_telemetry(sample: Telemetry) -> bytes:
             "q_cmd_rad": vector_or_nan(sample.q_cmd_rad),
             "mode": sample.mode,
             "events": list(sample.events),
+            "values": [{str(k): _value(v) for k, v in vals.items()} for vals in sample.values],
         }
     )
 
@@ -83,6 +102,19 @@ def decode_telemetry(payload: bytes | bytearray | memoryview) -> Telemetry:
     events = obj.get("events")
     if not isinstance(q, list) or not isinstance(events, list):
         raise WireError(ErrorCode.MALFORMED, f"{what}: q_cmd_rad and events must be lists")
+    values = obj.get("values", [{} for _ in events])  # a sender without values: none
+    if (
+        not isinstance(values, list)
+        or len(values) != len(events)
+        or not all(isinstance(v, dict) for v in values)
+    ):
+        raise WireError(ErrorCode.MALFORMED, f"{what}: values must be one object per event")
+    for vals in values:
+        for key, value in vals.items():
+            if not (value is None or isinstance(value, str | int | float)) or (
+                isinstance(value, float) and not math.isfinite(value)
+            ):
+                raise WireError(ErrorCode.MALFORMED, f"{what}: value {key!r} is {value!r}")
     return Telemetry(
         client=string(obj, "client", what, ""),
         t_s=math.nan if obj.get("t_s") is None else number(obj, "t_s", what),
@@ -90,6 +122,7 @@ def decode_telemetry(payload: bytes | bytearray | memoryview) -> Telemetry:
         q_cmd_rad=nullable_vector(obj, "q_cmd_rad", len(q), what),
         mode=string(obj, "mode", what, ""),
         events=tuple(str(e) for e in events),
+        values=tuple(dict(v) for v in values),
     )
 
 
