@@ -109,6 +109,35 @@ def _rounded(figures: dict[str, float | None]) -> dict[str, float | None]:
     return {k: None if v is None else round(v, 2) for k, v in figures.items()}
 
 
+def _print_share_and_stalls(
+    result: dict[str, Any], figure: str, noun: str, *, thread_key: str | None = None
+) -> None:
+    """The mid-throw share's line and the machine stalls' line of a run: ``figure`` names its
+    times (``<figure>_ms``, ``<figure>_untouched_ms``), ``noun`` what was timed, and
+    ``thread_key`` the solving thread's CPU time, where measured."""
+    moving = result["by_start"]["moving"]
+    thread = "" if thread_key is None else f", thread CPU {_rounded(moving[thread_key])}"
+    untouched = (
+        ""
+        if moving["n_untouched"] is None
+        else f", untouched by stalls ({moving['n_untouched']}): "
+        f"{_rounded(moving[f'{figure}_untouched_ms'])}"
+    )
+    print(
+        f"  mid-throw share ({moving['n']}): {figure}_ms {_rounded(moving[f'{figure}_ms'])}"
+        + thread
+        + untouched
+    )
+    if result["stalls"] is not None:
+        stalls = result["stalls"]
+        print(
+            f"machine stalls: {stalls['count']} (max {stalls['max_ms']:.1f} ms, "
+            f"{100 * stalls['share']:.1f} % of the run) touched {stalls['touched']} {noun}; "
+            f"the other {result['n_untouched']}: {figure}_ms "
+            f"{_rounded(result[f'{figure}_untouched_ms'])}"
+        )
+
+
 def _stats(values: list[float]) -> dict[str, Any]:
     if not values:
         return {"p50": None, "p90": None, "p99": None, "max": None}
@@ -156,24 +185,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"zenoh: {result['ok']}/{result['n']} ok, roundtrip_ms {_rounded(result['roundtrip_ms'])}"
         )
-        moving = result["by_start"]["moving"]
-        print(
-            f"  mid-throw share ({moving['n']}): roundtrip_ms {_rounded(moving['roundtrip_ms'])}"
-            + (
-                ""
-                if moving["n_untouched"] is None
-                else f", untouched by stalls ({moving['n_untouched']}): "
-                f"{_rounded(moving['roundtrip_untouched_ms'])}"
-            )
-        )
-        if result["stalls"] is not None:
-            stalls = result["stalls"]
-            print(
-                f"machine stalls: {stalls['count']} (max {stalls['max_ms']:.1f} ms, "
-                f"{100 * stalls['share']:.1f} % of the run) touched {stalls['touched']} queries; "
-                f"the other {result['n_untouched']}: roundtrip_ms "
-                f"{_rounded(result['roundtrip_untouched_ms'])}"
-            )
+        _print_share_and_stalls(result, "roundtrip", "queries")
         return 0
     import time
 
@@ -267,25 +279,7 @@ def run(args: argparse.Namespace) -> int:
         f"plan: {result['ok']}/{result['n']} ok {counts}, solve_time_ms "
         f"{_rounded(result['solve_time_ms'])}, thread CPU {_rounded(result['solve_thread_ms'])}"
     )
-    moving = result["by_start"]["moving"]
-    print(
-        f"  mid-throw share ({moving['n']}): solve_time_ms {_rounded(moving['solve_time_ms'])}, "
-        f"thread CPU {_rounded(moving['solve_thread_ms'])}"
-        + (
-            ""
-            if moving["n_untouched"] is None
-            else f", untouched by stalls ({moving['n_untouched']}): "
-            f"{_rounded(moving['solve_time_untouched_ms'])}"
-        )
-    )
-    if result["stalls"] is not None:
-        stalls = result["stalls"]
-        print(
-            f"machine stalls: {stalls['count']} (max {stalls['max_ms']:.1f} ms, "
-            f"{100 * stalls['share']:.1f} % of the run) touched {stalls['touched']} plans; "
-            f"the other {result['n_untouched']}: solve_time_ms "
-            f"{_rounded(result['solve_time_untouched_ms'])}"
-        )
+    _print_share_and_stalls(result, "solve_time", "plans", thread_key="solve_thread_ms")
     write_json(args.json, result)
     return 0
 
