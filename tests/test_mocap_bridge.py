@@ -375,7 +375,8 @@ def test_the_zenoh_source_refuses_old_frames_and_other_operators(caplog):
             )
             publisher.put(b"not json")
         publisher.put(encode_arm_frame(ArmFrame(t_s=5.0), operator="alice", origin=origin))
-        assert poll(lambda: arrived(1), timeout_s=10.0)
+        # until the t=5 frame itself (copies of the first put may still be on their way)
+        assert poll(lambda: arrived(1) and any(r.frame.t_s > 0.0 for r in received), timeout_s=10.0)
     finally:
         publisher.undeclare()
         source.close()
