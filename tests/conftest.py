@@ -19,9 +19,11 @@ import can
 import can.interfaces.virtual
 import pytest
 from fixtures_bus import SimulatedMotorBus, open_virtual_bus, virtual_channel
+from plan_double import DoubleExperiment
 from service_doubles import ServedPlanner, serve_planner
 
 from throwopt.planner import Planner
+from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel, load_model
 
 #: ``fixtures_leaks`` brings the autouse ``leak_check`` fixture; ``pytester`` its own test.
@@ -35,6 +37,37 @@ OpenSimulatedMotorBus = Callable[..., SimulatedMotorBus]
 def model() -> RobotModel:
     """The agile arm, loaded once per test module."""
     return load_model()
+
+
+@pytest.fixture(scope="session")
+def double_experiment() -> DoubleExperiment:
+    """Two synthetic operators (seed 8302) through both modes in lock step, planned by the plan
+    double (``plan_double``: its plans do not aim, ``NOT_AIMED_CHECK``), 2 ms planning latency.
+    Run once per session: the lock-step simulator dominates the suite's time, and the tests that
+    read this run (the experiment's counts, the report, trials left out beside a thrown one)
+    only read it."""
+    from plan_double import NOT_AIMED_CHECK, make_double_plan
+
+    from throwopt.experiment.evaluate import run_experiment
+    from throwopt.experiment.trials import synthetic_trials
+    from throwopt.teleop.config import ClientConfig
+
+    model = load_model()
+    served: list[Plan] = []
+
+    def solve(request: Any, deadline_s: float) -> Plan:
+        plan = make_double_plan(model, request)
+        served.append(plan)
+        return plan
+
+    experiment = run_experiment(
+        synthetic_trials(2, seed=8302),
+        model=model,
+        solve=solve,
+        planner_latency_s=0.002,
+        config=ClientConfig(plan_check=NOT_AIMED_CHECK),
+    )
+    return DoubleExperiment(model, experiment, tuple(served))
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,7 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
+from throwopt.experiment.result import Experiment
 from throwopt.planner.request import PlanRequest
 from throwopt.planner.result import Frames, Plan, PlanStatus, Release
 from throwopt.robot.model import RobotModel
@@ -32,6 +33,15 @@ READY_Q_RAD = (1.6, 0.3, 1.2, 1.4)
 NOT_AIMED_CHECK = PlanCheckConfig(
     release_speed_tolerance=None, release_direction_tolerance_deg=None, rim_depth_m=None
 )
+
+
+@dataclasses.dataclass(frozen=True)
+class DoubleExperiment:
+    """:func:`double_experiment`'s run: the experiment and every plan the double served."""
+
+    model: RobotModel
+    experiment: Experiment
+    served: tuple[Plan, ...]
 
 
 def _quintic(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

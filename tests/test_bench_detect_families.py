@@ -151,3 +151,28 @@ def test_the_real_pitches_wide_bar() -> None:
     assert not _within_wide(result(0.05, 0.0, -10.5))
     assert not _within_wide(result(0.05, 0.0, 0.0, n=2))
     assert not _within_wide({"n_detections": 0})
+
+
+def test_the_per_family_cost_counts_the_frames_over_budget_by_fallback() -> None:
+    from throwopt.benchmarks import detect_cost
+    from throwopt.operator.forecast import forecaster
+
+    originals = (forecaster.line_forecast, forecaster.arm_forecast, forecaster.grid_forecast)
+    families = ("straight_line", "curved_path")
+    # the numpy reference: its fallbacks run in numpy, 1-2 ms each, far over the budget
+    slow = detect_cost.measure_family_cost(
+        DetectorConfig(compiled_forecast=False), seed=9001, families=families
+    )
+    # the counters are taken off again
+    assert (forecaster.line_forecast, forecaster.arm_forecast, forecaster.grid_forecast) == (
+        originals
+    )
+    assert set(slow["families"]) == set(families)
+    over = [row["over_budget_by_fallback"] for row in slow["families"].values()]
+    assert any("hand_path" in key for counts in over for key in counts), (
+        over
+    )  # the hand path ran on a frame over the budget
+    for row in slow["families"].values():
+        assert row["n_frames"] > 100
+        assert 0.0 < row["cpu_p50_us"] <= row["cpu_p99_us"] <= row["cpu_max_us"]
+        assert row["frames_over_budget"] == sum(row["over_budget_by_fallback"].values())

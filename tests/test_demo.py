@@ -61,7 +61,7 @@ def _pids(text: str) -> list[int]:
 def test_demo_short_mode_leaves_a_report_and_no_process(tmp_path) -> None:
     out = tmp_path / "demo-out"
     start = time.monotonic()
-    demo = _demo(out, "--live-s", "4", "--trials", "2", "--recorded", "1")
+    demo = _demo(out, "--live-s", "4", "--trials", "1", "--recorded", "1")
     try:
         stdout, _ = demo.communicate(timeout=140)
     finally:

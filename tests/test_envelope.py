@@ -8,22 +8,36 @@ import pinocchio as pin
 import pytest
 
 from throwopt.cli import main
-from throwopt.planner.envelope import DEFAULT_ENVELOPE_PATH, load_default_envelope, load_envelope
+from throwopt.planner.config import PlannerConfig
+from throwopt.planner.envelope import (
+    DEFAULT_ENVELOPE_PATH,
+    envelope_of,
+    load_default_envelope,
+    load_envelope,
+    model_digest,
+    urdf_digest,
+)
 from throwopt.planner.envelope_search import (
     QUICK_TIMEOUT_MS,
     SearchSettings,
     _bisect,
     _bracket,
+    _forget_plans,
+    search_direction,
     search_planner,
     snake,
 )
-from throwopt.planner.factory import default_planner
+from throwopt.planner.factory import default_warmstart_settings
 from throwopt.planner.request import PlanRequest
+from throwopt.planner.warmstart import load_default_warmstart
 from throwopt.robot.model import RobotModel, load_model
 
-#: How far the shipped table may be from the fast path's reach [m/s]: it is found to 0.05 m/s,
-#: so the fast path has a plan 0.15 m/s below each node and none 0.15 m/s above.
-SHIPPED_TOL_MPS = 0.15
+#: How far above each node of the shipped table the search's planner must have no plan [m/s]
+#: (the table is found to 0.05 m/s) and how far below it must have one.
+SHIPPED_ABOVE_MPS = 0.15
+SHIPPED_BELOW_MPS = 0.05
+#: Where the probes of a node start, from the table alone [m/s below the node].
+SHIPPED_START_MPS = 0.2
 #: A few directions of the shipped grid: the centre, a low corner and a high one.
 CHECKED = ((0.0, 20.0), (-60.0, -10.0), (30.0, 35.0))
 DERATED_NM = (18.0, 18.0, 9.0, 12.0)
@@ -80,16 +94,20 @@ def planner(model):
 
 
 @pytest.mark.parametrize(("az", "el"), CHECKED)
-def test_the_shipped_envelope_is_the_fast_paths_reach(planner, shipped, az, el) -> None:
-    """Fails when the table or the planner changes alone: the fast path has a plan just below
-    each node and none just above."""
+def test_the_shipped_envelope_is_the_searchs_reach(planner, shipped, az, el) -> None:
+    """Fails when the table or the planner changes alone: probing as the search does (the
+    direction's first probe from the warm-start table alone, the next ones from it or from the
+    direction's last plan), the search's planner has a plan just below each node and none
+    above it."""
     speed = _node(shipped, az, el)
-    for offset, expected in ((-SHIPPED_TOL_MPS, True), (SHIPPED_TOL_MPS, False)):
+    _forget_plans(planner)
+    probes = ((-SHIPPED_START_MPS, True), (-SHIPPED_BELOW_MPS, True), (SHIPPED_ABOVE_MPS, False))
+    for offset, expected in probes:
         request = PlanRequest(az, el, speed + offset, timeout_ms=QUICK_TIMEOUT_MS)
         plan = planner.solve(request)
         assert plan.status.is_usable is expected, (
             f"az {az} el {el}: the table says {speed} m/s, at {speed + offset:.2f} m/s the "
-            f"fast path says {plan.status.value} ({plan.message[:120]})"
+            f"search's planner says {plan.status.value} ({plan.message[:120]})"
         )
 
 
@@ -141,14 +159,16 @@ def _rnea_torques(model: RobotModel, plan) -> np.ndarray:
     return np.array(torques)
 
 
-def test_a_derated_joint_is_respected_on_every_sample(model, derated, shipped) -> None:
-    request = PlanRequest(0.0, 20.0, 6.5)
-    nominal = default_planner(model).solve(request)
+def test_a_derated_joint_is_respected_on_every_sample(model, planner, derated, shipped) -> None:
+    """A plan with the third joint at 9 N m keeps 9 N m on every 1 ms sample (Pinocchio's RNEA),
+    and that direction's reach is smaller than with the URDF's 18 N m."""
+    request = PlanRequest(0.0, 20.0, 6.5, timeout_ms=QUICK_TIMEOUT_MS)
+    nominal = planner.solve(request)
     assert nominal.status.is_usable, nominal.message
     # at this speed the URDF's arm uses more than 9 N m on the third joint: the limit binds
     assert np.max(np.abs(_rnea_torques(model, nominal)[:, 2])) > DERATED_NM[2] + 0.5
-    planner = default_planner(derated)
-    plan = planner.solve(request)
+    derated_planner = search_planner(derated)
+    plan = derated_planner.solve(request)
     assert plan.status.is_usable, plan.message
     assert plan.t_s.size > 100 and np.allclose(np.diff(plan.t_s), 1e-3)
     # the samples are one trajectory: positions integrate the velocities, and the velocities
@@ -166,10 +186,64 @@ def test_a_derated_joint_is_respected_on_every_sample(model, derated, shipped) -
     )
     tau = _rnea_torques(derated, plan)
     assert np.all(np.abs(tau) <= np.asarray(DERATED_NM) + 1e-6), np.max(np.abs(tau), axis=0)
-    # and the envelope is smaller: the URDF's arm throws 0.1 m/s below its node, the derated
-    # one not at all (every solver asked; `throwopt envelope --torque-limit-nm 18,18,9,12
-    # --confirm` finds 8.03 m/s there against the URDF's 8.44)
-    speed = _node(shipped, 0.0, 20.0) - 0.1
-    fast = PlanRequest(0.0, 20.0, speed)
-    assert default_planner(model).solve(fast).status.is_usable
-    assert not planner.solve(fast).status.is_usable
+    # and the envelope is smaller: searched as `throwopt envelope` searches, where the third
+    # joint works hardest (straight ahead, steep), against the shipped node (checked above)
+    settings = SearchSettings()
+    node = _node(shipped, 0.0, 35.0)
+    reach_derated, _ = search_direction(derated_planner, 0.0, 35.0, node, settings)
+    assert reach_derated < node - settings.tol_mps, (reach_derated, node)
+
+
+def test_tables_of_one_set_of_limits_are_not_used_for_another(model, derated) -> None:
+    """The shipped envelope and warm-start tables are the URDF's: a model with other limits or
+    other actuators gets neither from the factory, and its envelope carries its own key."""
+    other = model.with_limits(actuators=("AK80-9",) * 4)
+    digests = {model_digest(m) for m in (model, derated, other)}
+    assert len(digests) == 3 and urdf_digest(model.urdf_path) == model_digest(model)
+    settings = default_warmstart_settings(PlannerConfig())
+    assert load_default_warmstart(model_digest(model), settings) is not None
+    for limited in (derated, other):
+        assert load_default_envelope(model.urdf_path, model=limited) is None
+        assert load_default_warmstart(model_digest(limited), settings) is None
+        table = envelope_of(limited, [0.0], [20.0], [(7.0,)])
+        assert table.urdf_sha256 == model_digest(limited)
+        assert table.max_tau_nm == tuple(limited.max_tau_nm)
+    # the compiled dynamics carry the rotor inertia: another actuator is another function
+    from throwopt.planner.condensed import point_function
+
+    assert point_function(model).serialize() != point_function(other).serialize()
+
+
+def test_the_notebooks_table_is_the_shipped_one_only_where_it_holds(
+    model: RobotModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``envelope_table`` takes the shipped cells for the model's own limits on a grid the table
+    has, and searches otherwise: other limits, or a direction the table lacks."""
+    import json
+
+    import throwopt.experiment.assignment as assignment
+
+    shipped = json.loads(DEFAULT_ENVELOPE_PATH.read_text())
+    table, source = assignment.envelope_table(model, (60.0, -60.0), (35.0, -10.0))
+    assert source == "shipped"
+    az, el = shipped["azimuth_deg"], shipped["elevation_deg"]
+    expected = [
+        [shipped["max_speed_mps"][az.index(a)][el.index(e)] for e in (35.0, -10.0)]
+        for a in (60.0, -60.0)
+    ]
+    assert [list(row) for row in table] == expected
+    searched: list[tuple] = []
+
+    def search(limited, azimuths, elevations, settings=None):
+        searched.append((limited.max_tau_nm.tolist(), list(azimuths), list(elevations)))
+        rows = [tuple([1.0] * len(elevations))] * len(azimuths)
+        return envelope_of(limited, list(azimuths), list(elevations), rows)
+
+    monkeypatch.setattr(assignment, "search_envelope", search)
+    derated = model.with_limits(max_tau_nm=(18.0, 18.0, 9.0, 12.0))
+    assert assignment.envelope_table(derated, (0.0,), (20.0,))[1] == "searched"
+    assert assignment.envelope_table(model, (10.0,), (20.0,))[1] == "searched"  # not on the grid
+    assert searched == [
+        ([18.0, 18.0, 9.0, 12.0], [0.0], [20.0]),
+        ([18.0, 18.0, 18.0, 12.0], [10.0], [20.0]),
+    ]

@@ -10,10 +10,9 @@ import warnings
 
 import numpy as np
 import pytest
-from plan_double import NOT_AIMED_CHECK, make_double_plan
+from plan_double import NOT_AIMED_CHECK, DoubleExperiment, make_double_plan
 
 from throwopt.cli import main
-from throwopt.experiment.evaluate import run_experiment
 from throwopt.experiment.summary import spearman
 from throwopt.experiment.throw import angle_difference_deg, plan_aim
 from throwopt.experiment.trials import EvaluationError, recorded_trials, synthetic_trials
@@ -87,27 +86,15 @@ def test_recorded_trials_skip_with_a_message_when_absent(tmp_path) -> None:
 
 
 @pytest.mark.slow
-def test_experiment_on_a_planner_double() -> None:
+def test_experiment_on_a_planner_double(double_experiment: DoubleExperiment) -> None:
     """Two operators through both modes, planned by the double: the manual run keeps alpha at 0
     and asks for nothing; the assist run takes each throw's plan, hands the arm over to it and
     throws; each trial's plan figures are where the plan the arm ran aimed; the summary counts
     every throw and plan."""
-    from throwopt.teleop.config import ClientConfig
-
-    model = load_model()
-    served: list[Plan] = []
-
-    def solve(request, deadline_s: float) -> Plan:
-        plan = make_double_plan(model, request)
-        served.append(plan)
-        return plan
-
-    experiment = run_experiment(
-        synthetic_trials(2, seed=8302),
-        model=model,
-        solve=solve,
-        planner_latency_s=0.002,
-        config=ClientConfig(plan_check=NOT_AIMED_CHECK),
+    model, experiment, served = (
+        double_experiment.model,
+        double_experiment.experiment,
+        double_experiment.served,
     )
     payload = json.loads(json.dumps(to_jsonable(experiment.to_json())))
     assert [row["name"] for row in payload["trials"]] == ["syn-00", "syn-01"]
@@ -195,12 +182,15 @@ def test_a_second_plan_from_a_fast_start_throws_where_it_aimed() -> None:
 
 
 @pytest.mark.slow
-def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted() -> None:
+def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted(
+    double_experiment: DoubleExperiment,
+) -> None:
     """The default seed's seventh operator, with the manual command unfiltered
     (``ClientConfig.manual_filter=None``): the mocap noise on its hard wind-up, copied, shakes
     the head until the ball flies out backwards 0.2 s before the detector fires, in both modes:
     that trial says nothing about the assistance. With the default 1 Euro filter the same
-    operator's ball stays in the head until the plan throws it."""
+    operator's ball stays in the head until the plan throws it. Beside it in the summary, a
+    thrown trial of the shared double experiment."""
     from throwopt.experiment.evaluate import run_trial
     from throwopt.experiment.summary import summarize
     from throwopt.experiment.trials import DEFAULT_SEED
@@ -221,8 +211,9 @@ def test_a_ball_flung_out_in_the_wind_up_is_left_out_and_counted() -> None:
             planner_latency_s=0.002,
         )
 
-    results = [run(6, ClientConfig(manual_filter=None, plan_check=NOT_AIMED_CHECK)), run(0)]
-    flung, normal = results
+    normal = double_experiment.experiment.results[0]
+    results = [run(6, ClientConfig(manual_filter=None, plan_check=NOT_AIMED_CHECK)), normal]
+    flung = results[0]
     kept = run(6)
     assert kept.assist is not None and kept.assist.plan_outcome == "accepted"
     assert kept.assist.release_t_s > kept.assist.plan_start_t_s
@@ -292,7 +283,9 @@ def test_plan_aim_films_the_ideal_flight_from_where_the_ball_leaves_the_head() -
 
 
 @pytest.mark.slow
-def test_a_ball_that_never_went_into_the_head_is_left_out_and_counted() -> None:
+def test_a_ball_that_never_went_into_the_head_is_left_out_and_counted(
+    double_experiment: DoubleExperiment,
+) -> None:
     """An operator whose copied posture never turns the pocket up (a slow reach forward: the
     pocket faces down all along, as a pitcher's turned-in forearm keeps it sideways) never gets
     the ball into the head: nothing is thrown in either mode, the trial says so (how far up the
@@ -309,18 +302,15 @@ def test_a_ball_that_never_went_into_the_head_is_left_out_and_counted() -> None:
     rng = np.random.default_rng(5)
     reach = synthesize_non_throw("slow_reach", random_operator(rng), rng).recording
     trial = Trial("reach", "synthetic", reach, hand_motion(reach))
-    thrower = synthetic_trials(1)[0]
-    results = [
-        run_trial(
-            each,
-            model=model,
-            solve=lambda request, deadline_s: make_double_plan(model, request),
-            envelope=envelope,
-            planner_latency_s=0.002,
-        )
-        for each in (trial, thrower)
-    ]
-    empty, thrown = results
+    empty = run_trial(
+        trial,
+        model=model,
+        solve=lambda request, deadline_s: make_double_plan(model, request),
+        envelope=envelope,
+        planner_latency_s=0.002,
+    )
+    thrown = double_experiment.experiment.results[0]
+    results = [empty, thrown]
     for outcome in (empty.manual, empty.assist):
         assert outcome is not None and not outcome.is_ball_loaded and not outcome.is_thrown
         assert outcome.pocket_up_max < LOAD_POCKET_UP

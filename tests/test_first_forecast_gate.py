@@ -84,3 +84,69 @@ def test_gate_settings_must_be_finite_and_not_negative(field: str) -> None:
     for bad in (-0.1, float("nan")):
         with pytest.raises(ConfigError, match=field):
             DetectorConfig(**{field: bad})
+
+
+def _forecast(lead_s: float, method: str, speed_bound: float, azimuth_bound_deg: float):
+    from throwopt.operator.forecast import Forecast
+
+    return Forecast(
+        t_s=1.0,
+        peak_speed_mps=10.0,
+        t_peak_s=1.0 + lead_s,
+        azimuth_deg=0.0,
+        elevation_deg=0.0,
+        method=method,
+        duration_s=0.15,
+        speed_error_bound=speed_bound,
+        azimuth_error_bound_deg=azimuth_bound_deg,
+    )
+
+
+@pytest.mark.parametrize("method", ["chain_min_jerk", "line_min_jerk"])
+def test_a_forecast_that_puts_its_peak_far_ahead_has_not_settled(method: str) -> None:
+    # the speed fraction and the bounds open the gate only within first_forecast_max_early_lead_s
+    # of the predicted peak: an unsettled fit puts its peak too low and too late, so the hand
+    # looks well up its bell and the bounds (read off that fraction) look tight
+    from throwopt.operator.firstgate import is_first_due, is_path_due
+
+    config = DetectorConfig()
+    early = config.first_forecast_max_early_lead_s
+    near = config.first_forecast_max_lead_s
+    assert near < early
+    fast = 0.8 * 10.0  # the hand at 0.8 of the forecast peak: past the speed fraction
+    slow = 0.2 * 10.0
+    tight = (0.05, 1.0)
+    wide = (0.6, 90.0)
+    mid = 0.5 * (near + early)
+    gates = [is_first_due] + ([is_path_due] if method == "line_min_jerk" else [])
+    for gate in gates:
+        far = _forecast(early + 0.01, method, *tight)
+        assert not gate(config, far, 100.0, fast), (gate.__name__, "far ahead")
+        between = _forecast(mid, method, *wide)
+        assert gate(config, between, 100.0, fast), (gate.__name__, "fraction, not far")
+        assert not gate(config, between, 100.0, slow), (gate.__name__, "nothing says settled")
+        assert gate(config, _forecast(mid, method, *tight), 100.0, slow), gate.__name__
+        assert not gate(config, between, -1.0, fast), (gate.__name__, "hand slowing down")
+    # a predicted peak within first_forecast_max_lead_s is due by itself (not a path forecast
+    # before the elbow extends: that one needs the fraction or the bounds too)
+    assert is_first_due(config, _forecast(0.5 * near, method, *wide), 100.0, slow)
+    if method == "line_min_jerk":
+        assert not is_path_due(config, _forecast(0.5 * near, method, *wide), 100.0, slow)
+
+
+def test_a_slow_start_with_no_fast_phase_ahead_is_dropped(caplog) -> None:  # type: ignore[no-untyped-def]
+    # a head scratch of a tuning seed: the hand, lowered from behind the head, passes the start
+    # speed while forward, raised, behind the elbow and with the elbow moving; every forecast
+    # says the hand is at or past its peak. The start is dropped at its end (without that rule
+    # the forced first forecast there emits a ThrowStarted), and the debug log says why
+    from throwopt.operator.synthetic_specs import ALL_NON_THROW_KINDS
+
+    kinds = ALL_NON_THROW_KINDS[: ALL_NON_THROW_KINDS.index("head_scratch") + 1]
+    scratch = family_non_throws(8300, n_each=4, kinds=kinds)[-1]
+    assert scratch.kind == "head_scratch"
+    with caplog.at_level("DEBUG", logger="throwopt.operator.intent"):
+        events = _events(scratch.recording, DetectorConfig())
+    assert [e for e in events if isinstance(e, ThrowStarted)] == []
+    assert any("no fast phase ahead" in r.getMessage() for r in caplog.records), (
+        "the rules must have held on this scratch for the test to mean anything"
+    )

@@ -128,12 +128,13 @@ def test_kernel_matches_the_reference_with_one_or_two_clocks(clocks: int) -> Non
 
 
 def test_the_default_takes_the_two_clocks_direction_on_lagged_throws_alike() -> None:
-    # chain_clocks=0 on lagged throws: both paths make the same choice on every forecast
+    # chain_clocks=0 on lagged throws (5-40 ms): both paths make the same choice on every
+    # forecast, and both choices occur
     rng = np.random.default_rng(47)
     methods: list[str] = []
     for k in range(6):
         spec = dataclasses.replace(
-            random_throw(rng), distal_lag_s=0.01 + 0.007 * k, distal_duration_ratio=0.8
+            random_throw(rng), distal_lag_s=0.005 + 0.007 * k, distal_duration_ratio=0.8
         )
         sample = synthesize_throw(spec, random_operator(rng), rng)
         _compare(sample.recording, DetectorConfig(), ("default", k))
@@ -194,10 +195,11 @@ def test_the_residual_check_still_falls_back_to_the_arm_forecast() -> None:
     methods = [f.method for f, _ in _forecasts(sample.recording, strict)]
     assert n >= 3 and methods[0] == "arm_min_jerk", methods
     # and a bound at the fitted residual itself: the comparison is the same on both paths
-    rms = _forecasts(sample.recording, DetectorConfig())[0][1]
+    # (ungated: the first forecast on the same frame whichever forecast the bound picks)
+    rms = _forecasts(sample.recording, DetectorConfig(is_first_forecast_gated=False))[0][1]
     chosen = []
     for bound in (rms * (1.0 - 1e-9), rms * (1.0 + 1e-9)):
-        config = DetectorConfig(chain_max_rms_deg=bound)
+        config = DetectorConfig(chain_max_rms_deg=bound, is_first_forecast_gated=False)
         _compare(sample.recording, config, bound)
         chosen.append(_forecasts(sample.recording, config)[0][0].method)
     assert chosen == ["arm_min_jerk", "chain_min_jerk"]
@@ -322,6 +324,13 @@ def test_a_warm_frame_comes_just_before_the_first_forecast() -> None:
         assert len(starts) == 1 and 0.0 < starts[0] <= 0.02, (k, starts)
 
 
+def _same_bits(a: tuple[float, ...] | None, b: tuple[float, ...] | None) -> bool:
+    """Both None, or the same values bit for bit (NaN equal to NaN)."""
+    if a is None or b is None:
+        return a is b
+    return np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+
+
 def test_the_kernels_cpu_variants_agree_exactly(tmp_path: Path) -> None:
     # the grid evaluation has an AVX2 clone chosen at load time; without the clones (the
     # portable code only) every chain forecast and baseline is bitwise the same
@@ -351,7 +360,13 @@ def test_the_kernels_cpu_variants_agree_exactly(tmp_path: Path) -> None:
             detector.update(frame)
             rings = (frame.t_s, arm.head, arm.count, history.head, history.count)
             chain = default.chain(*rings)
-            assert other.chain(*rings) == chain, frame.t_s
+            assert _same_bits(other.chain(*rings), chain), frame.t_s
+            assert _same_bits(other.line(*rings), default.line(*rings)), frame.t_s
+            assert _same_bits(other.arm(*rings), default.arm(*rings)), frame.t_s
+            assert _same_bits(
+                other.grid(frame.t_s, history.head, history.count),
+                default.grid(frame.t_s, history.head, history.count),
+            ), frame.t_s
             assert other.baseline(frame.t_s, history.head, history.count) == default.baseline(
                 frame.t_s, history.head, history.count
             )
@@ -360,9 +375,14 @@ def test_the_kernels_cpu_variants_agree_exactly(tmp_path: Path) -> None:
 
 
 def test_the_kernel_is_built_from_the_c_file_shipped_with_the_package() -> None:
-    # one source: kernel.c beside the module (pyproject ships throwopt/**/*.c as package data)
-    shipped = Path(kernel.__file__).with_name("kernel.c")
-    assert kernel._SOURCE == shipped.read_text(encoding="ascii")
-    assert "call_chain" in kernel._SOURCE and "call_warm" in kernel._SOURCE
+    # one source: kernel.c and arm_kernel.c beside the module, joined (pyproject ships
+    # throwopt/**/*.c as package data)
+    here = Path(kernel.__file__)
+    shipped = [
+        here.with_name(name).read_text(encoding="ascii") for name in ("kernel.c", "arm_kernel.c")
+    ]
+    assert kernel._SOURCE == "".join(shipped)
+    for entry in ("call_chain", "call_warm", "call_line", "call_arm", "call_grid"):
+        assert f"int {entry}(" in kernel._SOURCE, entry
     pyproject = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
     assert '"**/*.c"' in pyproject

@@ -349,7 +349,17 @@ def test_each_rejection_is_counted_by_its_kind(model, plan) -> None:
         result = checker.check(corrupt, REQUEST)
         assert not result.is_ok and result.kind == kind, (kind, result.reason)
     assert checker.check(plan, REQUEST).is_ok and checker.check(plan, REQUEST).kind == ""
-    assert [getattr(counters, f"rejected_{k}") for k in REJECTION_KINDS] == [1, 1, 0, 1, 1, 0, 0, 0]
+    assert [getattr(counters, f"rejected_{k}") for k in REJECTION_KINDS] == [
+        1,
+        1,
+        0,
+        1,
+        1,
+        0,
+        0,
+        0,
+        0,
+    ]
 
 
 def test_bad_tolerances_are_refused() -> None:

@@ -230,7 +230,7 @@ def test_another_arm_with_its_own_limits() -> None:
     planner = Planner(
         ur5,
         PlannerConfig(
-            ready_pose_rad=ready, n_throw_by_agility=(40, 40), n_brake=40, use_fallback=False
+            ready_pose_rad=ready, n_throw_by_agility=(30, 30), n_brake=30, use_fallback=False
         ),
     )
     request = PlanRequest(0.0, 20.0, 2.0)
@@ -270,27 +270,34 @@ def test_a_mid_throw_start_gets_the_shorter_horizon_within_every_limit(
     plan = planner.solve(request)
     _check_plan(model, request, plan)
     assert plan.release is not None
-    n = planner.config.n_throw_moving
+    x0 = np.concatenate([request.start_q_rad, request.start_dq_rad_s])
+    far = planner._far_horizon(request, x0, request.target_velocity_mps(), 20)
+    n = planner.config.n_throw_moving if far is None else far
     assert plan.release.t_s == pytest.approx(n * planner.config.settings.period_s)
-    assert plan.solver == "sqp", plan.message
-    # a start at rest keeps the agility's horizon
-    rest = planner.solve(PlanRequest(5.0, -5.0, 5.0))
+    assert plan.solver == "sqp" and plan.status is PlanStatus.OK, plan.message
+    # a start at rest keeps the agility's horizon (the faithful one's is longer)
+    rest = planner.solve(PlanRequest(5.0, -5.0, 5.0, agility=0.0))
     assert rest.release is not None and rest.release.t_s > plan.release.t_s
+    # the mid-throw table's own horizon plans them too
+    twenty = Planner(model, dataclasses.replace(planner.config, n_throw_moving_far=None))
+    short = twenty.solve(request)
+    _check_plan(model, request, short)
+    assert short.release is not None and short.solver == "sqp", short.message
+    n = planner.config.n_throw_moving
+    assert short.release.t_s == pytest.approx(n * planner.config.settings.period_s)
 
 
 def test_an_early_mid_throw_start_has_no_throw_in_16_frames(model, planner) -> None:
     """Why ``n_throw_moving`` is 20: from the cocked-back start the fast path finds no throw in
     16 frames (the pocket-hold rows stay broken; fatrop and IPOPT found none either), in 20 it
     has one."""
-    sixteen = Planner(
-        model,
-        dataclasses.replace(
-            planner.config, n_throw_moving=16, use_fallback=False, use_fatrop=False
-        ),
+    only = dataclasses.replace(
+        planner.config, n_throw_moving_far=None, use_fallback=False, use_fatrop=False
     )
+    sixteen = Planner(model, dataclasses.replace(only, n_throw_moving=16))
     request = dataclasses.replace(EARLY_START, timeout_ms=2000.0)
     assert not sixteen.solve(request).status.is_usable
-    assert planner.solve(request).status is PlanStatus.OK
+    assert Planner(model, only).solve(request).status is PlanStatus.OK
 
 
 @pytest.mark.slow  # ~25 s: its last request lets fatrop and IPOPT run to the end
@@ -306,16 +313,23 @@ def test_a_short_deadline_skips_the_solvers_that_cannot_stop_early(planner) -> N
     )
     plan = planner.solve(request)
     assert plan.status in (PlanStatus.FAILED, PlanStatus.TIMEOUT)
+    n = planner._horizon(request.agility, np.array(request.start_dq_rad_s))
     # fatrop and IPOPT never ran: skipped, or the deadline came first
     for slow in ("fatrop", "ipopt"):
-        assert f"{slow} n_throw=16: failed" not in plan.message, plan.message
+        for ran in ("ok", "failed"):
+            assert f"{slow} n_throw={n}: {ran}" not in plan.message, plan.message
     assert plan.t_s.size == 0 and plan.frames is None
-    # nor with 300 ms: started, fatrop ran 1.7-3.9 s on such starts (min_budget_ms)
-    mid = planner.solve(dataclasses.replace(request, timeout_ms=300.0))
-    assert "fatrop n_throw=20: skipped" in mid.message, mid.message
-    # with time to spare the slow solvers do run (and the request is judged on its merits)
-    slow = planner.solve(dataclasses.replace(request, timeout_ms=12_000.0))
-    assert "fatrop n_throw=20: skipped" not in slow.message, slow.message
+    # nor with 1 s: started, fatrop ran 1.7-3.9 s on such starts (min_budget_ms); the fast
+    # path's two horizons fail first, in up to 10 iterations each
+    mid = planner.solve(dataclasses.replace(request, timeout_ms=1000.0))
+    assert f"fatrop n_throw={n}: skipped" in mid.message, mid.message
+    # with time to spare a slow solver does run (and the request is judged on its merits):
+    # 4.5 s is fatrop's budget (4 s) and not IPOPT's (5.5 s)
+    slow = planner.solve(dataclasses.replace(request, timeout_ms=4_500.0))
+    assert f"fatrop n_throw={n}: skipped" not in slow.message, slow.message
+    assert f"fatrop n_throw={n}: " in slow.message, slow.message  # it ran
+    for ran in ("ok", "failed"):  # IPOPT did not: skipped, or the deadline came first
+        assert f"ipopt n_throw={n}: {ran}" not in slow.message, slow.message
 
 
 def test_an_early_mid_throw_start_frees_the_first_frames(model, planner) -> None:
@@ -341,7 +355,11 @@ def test_an_early_mid_throw_start_frees_the_first_frames(model, planner) -> None
     from throwopt.planner.sqp import SqpOptions
 
     sixteen = dataclasses.replace(
-        planner.config, n_throw_moving=16, use_fatrop=False, use_fallback=False
+        planner.config,
+        n_throw_moving=16,
+        n_throw_moving_far=None,
+        use_fatrop=False,
+        use_fallback=False,
     )
     for factor in (1.0, 0.98, 1.02):
         varied = dataclasses.replace(request, speed_mps=factor * request.speed_mps)
@@ -418,7 +436,10 @@ def test_the_budget_clock_decides_what_a_stall_costs(
         gc.enable()
     assert stalls and plan.solve_time_ms > 80.0
     if counts:
-        assert not plan.status.is_usable and "deadline" in plan.message, plan.message
+        # stalled in the SQP (its deadline) or before it (the mid-throw start's choice of
+        # horizon evaluates a warm start first): no time left either way
+        assert plan.status is PlanStatus.TIMEOUT or "deadline" in plan.message, plan.message
+        assert not plan.status.is_usable, plan.message
     else:
         assert plan.status is PlanStatus.OK, plan.message
         _check_plan(model, request, plan)

@@ -2,28 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
-from plan_double import make_double_plan
+from plan_double import DoubleExperiment
 
-from throwopt.experiment.evaluate import run_experiment
 from throwopt.experiment.report import FIGURES, write_report
-from throwopt.experiment.trials import synthetic_trials
-from throwopt.robot.model import load_model
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
 
 
-def test_report_has_every_figure_and_the_tables(tmp_path) -> None:
+def test_report_has_every_figure_and_the_tables(
+    tmp_path, double_experiment: DoubleExperiment
+) -> None:
     import matplotlib.image as mpimg
 
-    model = load_model()
-    experiment = run_experiment(
-        synthetic_trials(2, seed=515),
-        model=model,
-        solve=lambda request, deadline_s: make_double_plan(model, request),
-        planner_latency_s=0.002,
-        skipped=["no real recordings: (test) skipped"],
+    experiment = dataclasses.replace(
+        double_experiment.experiment, skipped=("no real recordings: (test) skipped",)
     )
     report = write_report(experiment, tmp_path)
     text = report.read_text()

@@ -90,7 +90,7 @@ def test_a_motor_error_code_fails_the_check(simulated_motor_bus, model, tmp_path
 
 def test_the_built_in_simulated_arm_passes(capsys) -> None:
     assert main(["robot", "check"]) == 0
-    assert "checking a simulated arm" in capsys.readouterr().out
+    assert "talking to a simulated arm" in capsys.readouterr().out
 
 
 def test_a_bus_that_does_not_open_is_one_line(capsys) -> None:
@@ -105,3 +105,40 @@ def test_bad_options_are_refused(option: str, value: str, capsys) -> None:
         main(["robot", "check", option, value])
     assert exit_info.value.code == 2
     assert option in capsys.readouterr().err
+
+
+def test_a_socketcan_channel_that_is_not_there_is_one_line_with_a_hint(capsys) -> None:
+    code = main(["robot", "check", "--can-interface", "socketcan", "--can-channel", "can9"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "cannot open the CAN bus" in err[0]
+    assert "`sudo ip link set can9 up type can bitrate 1000000`" in err[0]
+    assert "docs/real-arm.md" in err[0]
+
+
+def test_the_files_bus_and_bitrate_reach_the_adapter(tmp_path, monkeypatch, capsys) -> None:
+    import can
+
+    from throwopt.robot.robotfile import DEFAULT_ROBOT_FILE
+
+    text = DEFAULT_ROBOT_FILE.read_text().replace(
+        '"agile_arm.urdf"', repr(str(DEFAULT_ROBOT_FILE.parent / "agile_arm.urdf"))
+    )
+    text = text.replace('interface = "virtual"', 'interface = "pcan"')
+    text = text.replace('channel = ""', 'channel = "PCAN_USBBUS1"')
+    path = tmp_path / "pcan.toml"
+    path.write_text(text.replace("bitrate = 1000000", "bitrate = 500000"))
+    opened: list[dict] = []
+
+    def no_adapter(**options):
+        opened.append(options)
+        raise can.CanInterfaceNotImplementedError("no PCAN driver here")
+
+    monkeypatch.setattr(can, "Bus", no_adapter)
+    assert main(["robot", "check", "--robot", str(path)]) == 2
+    assert opened == [{"interface": "pcan", "channel": "PCAN_USBBUS1", "bitrate": 500000}]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--can-interface pcan, --can-channel PCAN_USBBUS1" in err[0]
+    # a flag on the command line wins over the file
+    assert main(["robot", "check", "--robot", str(path), "--can-channel", "PCAN_USBBUS2"]) == 2
+    assert opened[-1]["channel"] == "PCAN_USBBUS2"

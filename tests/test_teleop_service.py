@@ -301,7 +301,7 @@ def test_the_synthetic_source_makes_its_throws_as_the_clock_reaches_them() -> No
     )
     assert [f.arrival_s for f in frames] == pytest.approx(100.0 + times)
     # and on without end, in order, holding only the throw under way
-    later = source.poll(100.0 + 600.0)
+    later = source.poll(100.0 + 60.0)  # 14,400 frames at 240 Hz: far more than it holds
     assert later and later[0].frame.t_s > times[-1]
     assert np.all(np.diff([f.frame.t_s for f in later]) > 0)
     assert len(source._frames) < 2000

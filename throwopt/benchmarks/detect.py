@@ -6,7 +6,9 @@
   ``max_refits`` refits per throw, also split into first-forecast and refit frames, and the
   frames that warmed the kernel just before a first forecast), with the
   compiled forecast kernel (``cost``, the default) and with the numpy reference
-  (``cost_reference``, ``compiled_forecast=False``).
+  (``cost_reference``, ``compiled_forecast=False``), in wall and thread CPU time; and the
+  thread CPU time on one throw of each operator family (``cost_families``: other rates and
+  forecast paths, with the frames over the budget counted by the numpy fallback they ran).
 * Synthetic accuracy: a seeded set (``--seed``, default 2) of throws by random operators (arm
   lengths, 120/240/360 Hz, noise, dropouts, jitter) and non-throws, plus the same figures on
   ``--validation-seeds`` (default 11,12,13; the defaults were tuned on seeds 1, 5 and 6 only).
@@ -56,7 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from throwopt.benchmarks.detect_accuracy import evaluate_sequenced, evaluate_synthetic
-from throwopt.benchmarks.detect_cost import measure_cost
+from throwopt.benchmarks.detect_cost import measure_cost, measure_family_cost
 from throwopt.benchmarks.detect_families import FAMILY_SEEDS, evaluate_families
 from throwopt.benchmarks.detect_real import evaluate_real, rotation_check
 from throwopt.benchmarks.detect_report import print_families, print_report
@@ -160,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
     payload: dict[str, Any] = {"config": {k: getattr(config, k) for k in config.__slots__}}
     payload["cost"] = measure_cost(config)
     payload["cost_reference"] = measure_cost(dataclasses.replace(config, compiled_forecast=False))
+    payload["cost_families"] = measure_family_cost(config, seed=args.family_seed)
     payload["synthetic"] = evaluate_synthetic(config, args.seed, args.n_throws, args.n_non_throws)
     payload["synthetic_validation"] = [
         _summary(evaluate_synthetic(config, seed, args.n_throws, args.n_non_throws))

@@ -1,10 +1,16 @@
 """``throwopt bench detect``: the detector's per-frame cost.
 
-``ThrowDetector.update`` timed per frame with ``time.perf_counter_ns`` on a synthetic 240 Hz
+``ThrowDetector.update`` timed per frame with ``time.perf_counter_ns`` (wall) and
+``time.thread_time_ns`` (the thread's CPU time: a stall of the machine or a switch to another
+process is not the code's cost, and it shows in the wall figure only) on a synthetic 240 Hz
 recording (p50/p99/max over all frames, over the frames without a forecast, and the cost of the
 frames that ran a forecast, which are few: the first forecast and ``max_refits`` refits per
 throw, also split into first-forecast and refit frames, and the frames that warmed the kernel
 just before a first forecast).
+
+:func:`measure_family_cost` times every frame of one throw of each operator family the same
+way (their forecasts take other paths: the hand path, the swing-twist fallback) and counts the
+frames over the budget by the forecast they ran.
 """
 
 from __future__ import annotations
@@ -17,10 +23,15 @@ import numpy as np
 
 from throwopt.operator.config import DetectorConfig
 from throwopt.operator.events import ForecastUpdated, ThrowStarted
+from throwopt.operator.forecast import forecaster as forecaster_module
 from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.synthetic import OperatorSpec, ThrowSpec, synthesize_throw
+from throwopt.operator.synthetic_families import FAMILIES, family_set
 
-__all__ = ["measure_cost"]
+__all__ = ["BUDGET_US", "measure_cost", "measure_family_cost"]
+
+#: The per-frame budget [us] (a 240 Hz stream leaves 4.2 ms a frame; the detector gets 50 us).
+BUDGET_US = 50.0
 
 
 def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
@@ -29,6 +40,8 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
     sample = synthesize_throw(ThrowSpec(peak_speed_mps=15.0), operator, np.random.default_rng(0))
     frames = list(sample.recording.frames())
     all_ns: list[int] = []
+    cpu_ns: list[int] = []
+    forecast_cpu_ns: list[int] = []
     forecast_ns: list[int] = []
     first_ns: list[int] = []
     other_ns: list[int] = []
@@ -40,11 +53,15 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
         for frame in frames:
             last_warm_s = detector.last_warm_s
             start = time.perf_counter_ns()
+            start_cpu = time.thread_time_ns()
             events = detector.update(frame)
+            elapsed_cpu = time.thread_time_ns() - start_cpu
             elapsed = time.perf_counter_ns() - start
             all_ns.append(elapsed)
+            cpu_ns.append(elapsed_cpu)
             if any(isinstance(e, (ThrowStarted, ForecastUpdated)) for e in events):
                 forecast_ns.append(elapsed)
+                forecast_cpu_ns.append(elapsed_cpu)
                 if any(isinstance(e, ThrowStarted) for e in events):
                     first_ns.append(elapsed)
             else:
@@ -55,6 +72,8 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
     fus = np.asarray(forecast_ns) / 1000.0 if forecast_ns else np.zeros(1)
     first_us = np.asarray(first_ns) / 1000.0 if first_ns else np.zeros(1)
     rule_us = np.asarray(other_ns) / 1000.0
+    cpu_us = np.asarray(cpu_ns) / 1000.0
+    forecast_cpu_us = np.asarray(forecast_cpu_ns) / 1000.0 if forecast_cpu_ns else np.zeros(1)
     return {
         "rate_hz": 240.0,
         "forecast_method": config.forecast_method,
@@ -79,7 +98,70 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
         "warm_frames": len(warm_ns),
         "warm_frame_p50_us": float(np.percentile(warm_ns, 50)) / 1000.0 if warm_ns else math.nan,
         "warm_frame_max_us": float(np.max(warm_ns)) / 1000.0 if warm_ns else math.nan,
-        "budget_us": 50.0,
-        "meets_budget_p99": bool(np.percentile(us, 99) <= 50.0),
-        "meets_budget_every_frame": bool(np.max(us) <= 50.0),
+        # the thread's CPU time per frame (stalls and other processes left out)
+        "cpu_p50_us": float(np.percentile(cpu_us, 50)),
+        "cpu_p99_us": float(np.percentile(cpu_us, 99)),
+        "cpu_max_us": float(np.max(cpu_us)),
+        "cpu_frames_over_budget": int(np.count_nonzero(cpu_us > BUDGET_US)),
+        "forecast_frame_cpu_p50_us": float(np.percentile(forecast_cpu_us, 50)),
+        "forecast_frame_cpu_max_us": float(np.max(forecast_cpu_us)),
+        "budget_us": BUDGET_US,
+        "meets_budget_p99": bool(np.percentile(us, 99) <= BUDGET_US),
+        "meets_budget_every_frame": bool(np.max(us) <= BUDGET_US),
+        "meets_budget_every_frame_cpu": bool(np.max(cpu_us) <= BUDGET_US),
     }
+
+
+def measure_family_cost(
+    config: DetectorConfig, *, seed: int = 9000, families: tuple[str, ...] = FAMILIES
+) -> dict[str, Any]:
+    """Per-frame thread CPU time of ``update`` [us] on every frame of one throw of operator 0
+    of each family of ``seed`` (their own rates, noise and styles), per family: p50, p99, max,
+    the frames over :data:`BUDGET_US` and, for those, which of the forecaster's numpy
+    fallbacks ran on them (``"hand_path"``, ``"arm"``, ``"grid"``; ``"none"``: the rules, the
+    kernel's calls and the Python around them)."""
+    fallbacks = {"line_forecast": "hand_path", "arm_forecast": "arm", "grid_forecast": "grid"}
+    calls = dict.fromkeys(fallbacks.values(), 0)
+    originals = {name: getattr(forecaster_module, name) for name in fallbacks}
+
+    def counted(name: str) -> Any:
+        function = originals[name]
+
+        def call(*args: Any, **kwargs: Any) -> Any:
+            calls[fallbacks[name]] += 1
+            return function(*args, **kwargs)
+
+        return call
+
+    out: dict[str, Any] = {"budget_us": BUDGET_US, "seed": seed, "families": {}}
+    try:
+        for name in fallbacks:
+            setattr(forecaster_module, name, counted(name))
+        for family in families:
+            (person, throws) = family_set(family, seed, n_operators=1, n_throws_each=1)[0]
+            detector = ThrowDetector(config)
+            cpu: list[float] = []
+            over: dict[str, int] = {}
+            for frame in throws[0].recording.frames():
+                before = dict(calls)
+                start = time.thread_time_ns()
+                detector.update(frame)
+                elapsed = (time.thread_time_ns() - start) / 1000.0
+                cpu.append(elapsed)
+                if elapsed > BUDGET_US:
+                    ran = "+".join(k for k in calls if calls[k] != before[k]) or "none"
+                    over[ran] = over.get(ran, 0) + 1
+            values = np.asarray(cpu)
+            out["families"][family] = {
+                "rate_hz": person.operator.rate_hz,
+                "n_frames": int(values.size),
+                "cpu_p50_us": float(np.percentile(values, 50)),
+                "cpu_p99_us": float(np.percentile(values, 99)),
+                "cpu_max_us": float(np.max(values)),
+                "frames_over_budget": int(np.count_nonzero(values > BUDGET_US)),
+                "over_budget_by_fallback": over,
+            }
+    finally:
+        for name, function in originals.items():
+            setattr(forecaster_module, name, function)
+    return out

@@ -30,7 +30,27 @@ def print_report(payload: dict[str, Any], config: DetectorConfig, seed: int) -> 
             f"{cost['warm_frame_p50_us']:.0f} us, max {cost['warm_frame_max_us']:.0f} us) "
             f"(budget 50 us: "
             f"{'met' if cost['meets_budget_every_frame'] else 'NOT met'} on every frame, "
-            f"{'met' if cost['meets_budget_p99'] else 'NOT met'} at p99)"
+            f"{'met' if cost['meets_budget_p99'] else 'NOT met'} at p99); thread CPU time "
+            f"p50 {cost['cpu_p50_us']:.1f} us, p99 {cost['cpu_p99_us']:.1f} us, max "
+            f"{cost['cpu_max_us']:.0f} us, forecast frames p50 "
+            f"{cost['forecast_frame_cpu_p50_us']:.0f} us, max "
+            f"{cost['forecast_frame_cpu_max_us']:.0f} us, {cost['cpu_frames_over_budget']} of "
+            f"{cost['n_frames']} frames over 50 us"
+        )
+    families = payload.get("cost_families")
+    if families:
+        rows = []
+        for family, row in families["families"].items():
+            over = ", ".join(f"{k} {v}" for k, v in sorted(row["over_budget_by_fallback"].items()))
+            rows.append(
+                f"{family} ({row['rate_hz']:g} Hz) p50 {row['cpu_p50_us']:.0f} / p99 "
+                f"{row['cpu_p99_us']:.0f} / max {row['cpu_max_us']:.0f} us, "
+                f"{row['frames_over_budget']} of {row['n_frames']} over"
+                + (f" ({over})" if over else "")
+            )
+        print(
+            f"cost per family (thread CPU time, one throw each, seed {families['seed']}): "
+            + "; ".join(rows)
         )
     for syn in [payload["synthetic"], *payload["synthetic_validation"]]:
         s, a = syn["speed_error"]["min_jerk"], syn["azimuth_error_deg"]["min_jerk"]

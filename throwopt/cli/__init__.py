@@ -37,6 +37,7 @@ COMMANDS = (
     "robot",
     "bridge",
     "watch",
+    "view",
     "evaluate",
     "demo",
     "security",

@@ -1,5 +1,6 @@
-"""``throwopt demo [--out DIR]``: the whole system on the embedded default (see
-:mod:`throwopt.experiment.demo`). Leaves ``DIR/report.md`` (default ``./demo-out``) with its figures.
+"""``throwopt demo [--out DIR] [--robot ROBOT.toml]``: the whole system on the embedded agile arm
+or a robot file's (see :mod:`throwopt.experiment.demo`). Leaves ``DIR/report.md`` (default
+``./demo-out``) with its figures.
 
 The headline starts with the live run (``live run: N of M detected throws assisted``), then the
 experiment's figures and one line on the checks, the live run's among them
@@ -57,7 +58,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="run the live part over mutual TLS and access control: throwaway keys of "
         "`throwopt security init` and the shipped role configurations",
     )
+    parser.add_argument(
+        "--robot",
+        default=None,
+        metavar="ROBOT.toml",
+        help="the robot configuration file (docs/real-arm.md; default: the embedded agile arm): "
+        "the arm of the lock-step experiment (on ideal simulated motors, with the file's gains) "
+        "and of its report, and --robot of the teleop client and both planner services",
+    )
     parser.set_defaults(func=run)
+
+
+def _robot_path(path: str) -> Path:
+    """``--robot`` as an absolute path (the children run elsewhere); the demo reads and checks
+    the file (one line, exit 2) before any child starts."""
+    return Path(path).resolve()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -86,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
                 else args.planner_latency_ms * 1e-3,
                 experiment_budget_clock="wall" if args.measured_latency else "work",
                 secure=args.secure,
+                robot=None if args.robot is None else _robot_path(args.robot),
             ),
             say=lambda line: print(line, flush=True),
         )

@@ -53,8 +53,14 @@ def add_limit_options(parser: argparse.ArgumentParser) -> None:
 
 
 def model_from_options(args: argparse.Namespace) -> RobotModel:
-    """The agile arm with the limits of ``--actuators`` and ``--torque-limit-nm``."""
-    model = load_model()
+    """The agile arm (or the ``--robot`` file's, where the command has it) with the limits of
+    ``--actuators`` and ``--torque-limit-nm``."""
+    if getattr(args, "robot", None):
+        from throwopt.cli.robot import robot_from_args
+
+        model = robot_from_args(args).model
+    else:
+        model = load_model()
     actuators = getattr(args, "actuators", None)
     torque = getattr(args, "torque_limit_nm", None)
     if actuators is None and torque is None:
@@ -80,8 +86,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--method",
         choices=("search", "bisect"),
         default="search",
-        help="search: from each neighbour's speed, on the fast path (see --confirm); "
-        "bisect: plain bisection from [0, 14] m/s with every solver (slow; the reference)",
+        help="search: from each neighbour's speed, the full-space SQP on a short deadline "
+        "(see --confirm); bisect: plain bisection from [0, 14] m/s with every solver (slow; "
+        "the reference)",
     )
     parser.add_argument(
         "--confirm",

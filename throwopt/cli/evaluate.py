@@ -1,10 +1,19 @@
-"""``throwopt evaluate --json OUT [--out DIR] [--trials N] [--seed S]``: the manual-versus-assist
-experiment in simulation (see :mod:`throwopt.experiment.evaluate`).
+"""``throwopt evaluate --json OUT [--out DIR] [--trials N] [--seed S] [--session DIR ...]``: the
+manual-versus-assist experiment in simulation (see :mod:`throwopt.experiment.evaluate`).
+
+The trials are synthetic operators (``--trials``), the real pitches (``--recorded``,
+``--mocap-dir``) and the throws of recorded teleop sessions (``--session DIR ...``, folders of
+``teleop --record``: each throw detected in a session's mocap is a trial). ``--robot ROBOT.toml``
+runs the file's arm (:func:`throwopt.experiment.robotarm.experiment_arm`). With ``--session``
+the other two sources are used only when asked for. A source that cannot be used is left out
+and named (``skipped`` in the JSON); when nothing is left, the run ends with that message
+(exit 2).
 
 The JSON holds ``{"settings", "summary", "skipped", "trials": [...]}`` (per trial: the hand's
 intent, the forecast, where the plan aimed, the target, and per mode the measured direction,
 speed, launch speed, landing point, target distance and plan outcome). ``--out DIR`` also writes
-``DIR/report.md`` and its figures.
+``DIR/report.md`` and its figures, its arm drawn as the experiment ran it (the ``--robot``
+file's).
 """
 
 from __future__ import annotations
@@ -15,6 +24,7 @@ import sys
 import time
 
 from throwopt.cli.calibrate import add_profile_argument, load_profile
+from throwopt.cli.robot import add_robot_argument, robot_from_args
 from throwopt.jsonio import write_json
 from throwopt.options import non_negative_int
 
@@ -43,8 +53,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--trials",
         type=non_negative_int,
-        default=DEFAULT_TRIALS,
-        help=f"synthetic operators (default {DEFAULT_TRIALS})",
+        default=None,
+        help=f"synthetic operators (default {DEFAULT_TRIALS}; 0 with --session)",
     )
     parser.add_argument(
         "--seed", type=non_negative_int, default=DEFAULT_SEED, help="synthetic operators' seed"
@@ -54,7 +64,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=non_negative_int,
         default=None,
         metavar="N",
-        help="use at most N real recordings (default: all found; 0: none)",
+        help="use at most N real recordings (default: all found, none with --session; 0: none)",
+    )
+    parser.add_argument(
+        "--session",
+        nargs="+",
+        default=None,
+        metavar="DIR",
+        help="recorded teleop sessions (`teleop --record DIR`): each throw in one is a trial",
     )
     parser.add_argument(
         "--mocap-dir",
@@ -79,6 +96,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "it as its own deadline either way); --measured-latency counts the measured solve time",
     )
     add_profile_argument(parser)
+    add_robot_argument(parser)
 
 
 def _progress(index: int, count: int, result: object) -> None:
@@ -155,19 +173,40 @@ def print_summary(summary: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from throwopt.experiment.evaluate import run_experiment
-    from throwopt.experiment.trials import recorded_trials, synthetic_trials
+    from throwopt.experiment.robotarm import experiment_arm
+    from throwopt.experiment.trials import (
+        DEFAULT_TRIALS,
+        EvaluationError,
+        recorded_trials,
+        session_trials,
+        synthetic_trials,
+    )
     from throwopt.teleop.speedmap import SpeedMapping
 
     if not args.verbose:  # per-frame clamp and plan-rejection warnings drown the progress
         logging.getLogger("throwopt").setLevel(logging.ERROR)
     start = time.perf_counter()
     profile = load_profile(args)
-    trials = synthetic_trials(args.trials, args.seed)
+    model, config = experiment_arm(robot_from_args(args))
+    sessions = args.session or []
+    count = args.trials if args.trials is not None else (0 if sessions else DEFAULT_TRIALS)
+    trials = synthetic_trials(count, args.seed)
     skipped: list[str] = []
-    if args.recorded != 0:
-        recorded, message = recorded_trials(args.mocap_dir, limit=args.recorded)
+    recorded_limit = args.recorded if args.recorded is not None or not sessions else 0
+    if recorded_limit != 0:
+        recorded, message = recorded_trials(args.mocap_dir, limit=recorded_limit)
         trials += recorded
         if message:
+            skipped.append(message)
+            print(message, file=sys.stderr)
+    if sessions:
+        detector_config = None if profile is None else profile.detector_config()
+        thrown, problems = session_trials(sessions, detector_config=detector_config)
+        trials += thrown
+        if problems and not trials:  # nothing else to run: the sessions' problem ends the run
+            raise EvaluationError("; ".join(problems))
+        if problems:
+            message = f"left out {len(problems)} session(s): " + "; ".join(problems)
             skipped.append(message)
             print(message, file=sys.stderr)
     print(f"throwopt evaluate: {len(trials)} trials, manual and assist each", flush=True)
@@ -178,6 +217,8 @@ def run(args: argparse.Namespace) -> int:
     )
     experiment = run_experiment(
         trials,
+        model=model,
+        config=config,
         max_speed_mps=args.max_speed_mps,
         mapping=SpeedMapping(mode=args.agility)
         if profile is None
@@ -192,7 +233,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         from throwopt.experiment.report import write_report
 
-        report = write_report(experiment, args.out)
+        report = write_report(experiment, args.out, model=model)  # the arm it ran
         print(f"  report: {report}")
     print(f"  done in {time.perf_counter() - start:.1f} s")
     return 0

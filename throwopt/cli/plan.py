@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from throwopt.cli.envelope import add_limit_options, model_from_options
+from throwopt.cli.robot import add_robot_argument
 from throwopt.errors import RequestError
 from throwopt.jsonio import write_json
 from throwopt.options import parse_floats
@@ -54,6 +55,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help=f"solve / query deadline [ms], at most {MAX_TIMEOUT_MS:g}",
     )
     add_limit_options(parser)
+    add_robot_argument(parser, overrides="--actuators and --torque-limit-nm")
     parser.set_defaults(func=run)
 
 
@@ -100,6 +102,10 @@ def run(args: argparse.Namespace) -> int:
 
         if args.torque_limit_nm is not None or args.actuators is not None:
             raise RequestError("--torque-limit-nm/--actuators plan directly: drop --via zenoh")
+        if args.robot is not None:
+            raise RequestError(
+                "--robot plans directly: drop --via zenoh (the service has its own --robot)"
+            )
 
         timeout_s = (args.timeout_ms or 2000.0) / 1e3
         connect = args.connect or ([] if args.config else ["tcp/127.0.0.1:7447"])

@@ -4,17 +4,18 @@ AK80 codec (:func:`throwopt.motors.canlog.read_can_log`).
 It prints one row per motor (commands, special frames, replies, replies with an error code and
 their codes, frames that did not decode, the commanded position range) and the log's span;
 ``--json`` writes that table and every frame decoded (``records``: time, direction, CAN id,
-motor, kind, values, and the raw bytes). The motors are the robot model's (CAN ids and AK80
-models from the URDF).
+motor, kind, values, and the raw bytes). The motors are the robot file's (``--robot``: CAN ids,
+AK80 models and firmware tables; the values are the motors' own, before each joint's direction
+and zero offset).
 """
 
 from __future__ import annotations
 
 import argparse
 
+from throwopt.cli.robot import add_robot_argument, robot_from_args
 from throwopt.jsonio import write_json
 from throwopt.motors.canlog import read_can_log, summarize_can_log
-from throwopt.robot.model import load_model
 
 __all__ = ["add_parser", "run"]
 
@@ -25,14 +26,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(_COMMAND, help="decode a CAN log of teleop --can-log")
     parser.add_argument("log", metavar="FILE", help="the CAN log (.blf, .asc, .log, .csv)")
     parser.add_argument("--json", default=None, metavar="OUT", help="the table and every frame")
+    add_robot_argument(parser)  # the motors' ids, models and firmware tables
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    model = load_model()
-    ids = tuple(int(i) for i in model.arm.can_ids)
-    models = {i: (a or "AK80-9") for i, a in zip(ids, model.actuators, strict=True)}
-    records = read_can_log(args.log, models)
+    robot = robot_from_args(args)
+    ids = robot.can_ids
+    models = {j.motor_id: j.model for j in robot.joints}
+    records = read_can_log(args.log, models, {j.motor_id: j.firmware for j in robot.joints})
     summary = summarize_can_log(records, ids)
     span = (
         f"{summary['last_s'] - summary['first_s']:.2f} s"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from throwopt.cli.robot import add_robot_argument
 from throwopt.net.transport import add_zenoh_arguments
 from throwopt.options import positive_float
 from throwopt.services.realtime import add_realtime_arguments
@@ -55,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="build planners with this callable instead of throwopt.planner.Planner",
     )
+    add_robot_argument(parser)
     parser.add_argument(
         "--budget-clock",
         choices=("wall", "thread", "work"),

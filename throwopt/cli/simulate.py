@@ -4,6 +4,10 @@ docstring describes the JSON).
 
 ``--synthetic SEED`` replaces the recording with a synthetic operator's throw.
 
+A session folder of ``teleop --record DIR`` is replayed from its ``mocap.csv`` on the arm it was
+recorded with (``DIR/robot.toml``) unless ``--robot`` names another; the output and the JSON
+(``robot_file``) say which file it was.
+
 A recording of several throws (a session: ``throwopt synthesize``, a practice session) is cut
 into one window per detected throw (:mod:`throwopt.sim.segments`), each simulated on its own
 with the whole recording's segment calibration; the output has a block per throw and a line
@@ -30,13 +34,22 @@ from typing import Any
 import numpy as np
 
 from throwopt.cli.calibrate import add_profile_argument, load_profile
+from throwopt.cli.robot import add_robot_argument, robot_from_args
 from throwopt.errors import ConfigError, RecordingError, ThrowoptError
+from throwopt.experiment.robotarm import experiment_arm
 from throwopt.jsonio import write_json
+from throwopt.motors.bringup import check_motor_ranges
 from throwopt.operator.recording import Recording, read_recording
 from throwopt.operator.retarget import Calibration
 from throwopt.options import non_negative_float, non_negative_int, positive_float
 from throwopt.planner.reach import ReachableSpeed
-from throwopt.services.session import MOCAP_FILE
+from throwopt.robot.model import RobotModel
+from throwopt.robot.robotfile import (
+    DEFAULT_ROBOT_FILE,
+    RobotFile,
+    robot_from_options,
+)
+from throwopt.services.session import MOCAP_FILE, session_robot_file
 from throwopt.sim.lockstep import constant_envelope, simulate
 from throwopt.sim.segments import ThrowWindow, throw_windows
 from throwopt.teleop.config import ClientConfig
@@ -45,12 +58,11 @@ from throwopt.teleop.speedmap import SpeedMapping
 __all__ = ["MAX_SIMULATED_S", "add_parser", "run"]
 
 
-def _table_envelope() -> ReachableSpeed:
+def _table_envelope(model: RobotModel) -> ReachableSpeed:
     """The planner's shipped envelope table (7 m/s everywhere if there is none)."""
     from throwopt.planner.envelope import reachable_speed
-    from throwopt.robot.model import load_model
 
-    return reachable_speed(load_model().urdf_path) or constant_envelope(7.0)
+    return reachable_speed(model.urdf_path) or constant_envelope(7.0)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -102,6 +114,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "deadline leaves the arm manual)",
     )
     add_profile_argument(parser)
+    add_robot_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -220,8 +233,20 @@ def _summary(throws: list[dict[str, Any]]) -> dict[str, int]:
     }
 
 
+def _robot(args: argparse.Namespace) -> RobotFile:
+    """``--robot``'s arm; without it, a recorded session's own (``DIR/robot.toml``), else the
+    embedded default."""
+    if args.robot is None and args.synthetic is None and args.recording:
+        if Path(args.recording).is_dir():
+            own = session_robot_file(args.recording)
+            if own is not None:
+                return check_motor_ranges(robot_from_options(own))
+    return robot_from_args(args)
+
+
 def run(args: argparse.Namespace) -> int:
     profile = load_profile(args)
+    robot = _robot(args)
     if args.synthetic is not None:
         recording = _synthetic_recording(int(args.synthetic))
     elif args.recording:
@@ -235,8 +260,13 @@ def run(args: argparse.Namespace) -> int:
         raise ThrowoptError("give a RECORDING.csv or --synthetic SEED")
     from throwopt.teleop.blend import BlendConfig
 
-    config = ClientConfig(
-        deadline_s=args.deadline_ms * 1e-3, blend=BlendConfig(alpha_max=args.alpha_max)
+    # the simulated motors are mounted as the driver takes them: the file's URDF, motor ids,
+    # models, limits and gains count, its mountings are a real arm's
+    model, config = experiment_arm(
+        robot,
+        ClientConfig(
+            deadline_s=args.deadline_ms * 1e-3, blend=BlendConfig(alpha_max=args.alpha_max)
+        ),
     )
     latency = planner_latency_s(args)
     detector_config = None if profile is None else profile.detector_config()
@@ -245,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
     envelope = (
         constant_envelope(args.max_speed_mps)
         if args.max_speed_mps is not None
-        else _table_envelope()
+        else _table_envelope(model)
     )
     mapping = SpeedMapping(mode=args.agility)
     if profile is not None:
@@ -262,12 +292,16 @@ def run(args: argparse.Namespace) -> int:
             detector_config=detector_config,
             planner_latency_s=latency,
             calibration=calibration,
+            model=model,
         )
+        payload["robot_file"] = None if robot.path is None else str(robot.path)
         payload["planner_clock"] = "wall" if latency is None else "work"
         payload["planner_latency_ms"] = None if latency is None else latency * 1e3
         payloads.append(payload)
     payload = payloads[0]
     print(f"{recording.source or 'recording'}: mode {args.mode}")
+    if robot.path != DEFAULT_ROBOT_FILE:
+        print(f"  robot: {robot.path}")
     if len(payloads) == 1:
         _print_throw(payload)
     else:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 
 from throwopt.cli.calibrate import add_profile_argument
+from throwopt.cli.robot import add_robot_argument
 from throwopt.net.planclient import TARGETS
 from throwopt.net.transport import add_zenoh_arguments
 from throwopt.options import non_negative_float, non_negative_int, option_type, positive_float
@@ -118,9 +119,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--torque-scale",
         type=option_type(float, lambda v: 0.0 < v <= 1.0, "in (0, 1]", "a number"),
-        default=1.0,
+        default=None,
         help="a first test's reduced torque: every command's gains times this, its "
-        "feed-forward within this share of the peak torque (default 1; throwopt.motors.firsttest)",
+        "feed-forward within this share of the peak torque (default: the robot file's "
+        "torque_scale, 1 in the embedded one; throwopt.motors.firsttest)",
     )
     parser.add_argument(
         "--dry-run",
@@ -146,10 +148,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="robot speed ceiling of the speed map [m/s] (default: the planner's envelope table)",
     )
+    add_robot_argument(parser, overrides="--can-interface, --can-channel and --torque-scale")
     parser.add_argument(
-        "--can-interface", default="virtual", help="python-can interface (virtual: simulated arm)"
+        "--can-interface",
+        default=None,
+        help="python-can interface (virtual: simulated arm; default: the robot file's, "
+        "virtual in the embedded one)",
     )
-    parser.add_argument("--can-channel", default=None, help="python-can channel")
+    parser.add_argument(
+        "--can-channel", default=None, help="python-can channel (default: the robot file's)"
+    )
     parser.add_argument(
         "--can-log",
         default=None,

@@ -111,6 +111,7 @@ def run_trial(
             detector_config=detector_config,
             planner_latency_s=planner_latency_s,
             executed=executed if mode == "assist" else None,
+            calibration=trial.calibration,
         )
         payloads[mode] = payload
         outcomes[mode] = ThrowOutcome.from_payload(payload, time.perf_counter() - start)

@@ -8,7 +8,11 @@ Figures, in the study's style (:func:`write_report` writes them all):
   to the fastest, with where the plan aimed (Fig. 9);
 * ``alpha_pitch.png`` — the blend weight alpha and the shoulder pitch over time, one assisted trial;
 * ``detection.png`` — the hand speed over time with the detection and the forecast marked;
-* ``errors.png`` — direction error against the hand per trial, manual against assist.
+* ``errors.png`` — direction error against the hand per trial, manual against assist;
+* ``throw.png`` — one assisted throw as an image sequence of the arm, the ball, the executed
+  and the planned ball path and the operator (:mod:`throwopt.sim.sceneplot`): the arm the
+  experiment ran (``write_report``'s ``model``; ``throwopt evaluate --robot`` and the demo give
+  the robot file's).
 """
 
 from __future__ import annotations
@@ -28,6 +32,9 @@ import numpy as np
 
 from throwopt.experiment.result import Experiment, TrialResult
 from throwopt.experiment.throw import angle_difference_deg
+from throwopt.robot.model import RobotModel, load_model
+from throwopt.sim.scene import SceneTrack, executed_plan
+from throwopt.sim.sceneplot import plot_throw_frames, throw_instants
 
 __all__ = [
     "FIGURES",
@@ -36,13 +43,21 @@ __all__ = [
     "plot_errors",
     "plot_fan",
     "plot_speeds",
+    "plot_throw",
     "write_report",
 ]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-FIGURES = ("fan.png", "speeds.png", "alpha_pitch.png", "detection.png", "errors.png")
+FIGURES = (
+    "fan.png",
+    "speeds.png",
+    "alpha_pitch.png",
+    "detection.png",
+    "errors.png",
+    "throw.png",
+)
 MANUAL_COLOUR = "#8c8c8c"
 ASSIST_COLOUR = "#d62728"
 INTENT_COLOUR = "#1f77b4"
@@ -184,6 +199,46 @@ def plot_alpha_pitch(results: Sequence[TrialResult], path: Path) -> Path:
     for ax in (ax_a, ax_q):
         ax.grid(alpha=0.3)
     return _save(fig, path)
+
+
+def plot_throw(
+    results: Sequence[TrialResult], path: Path, *, model: RobotModel | None = None
+) -> Path:
+    """One assisted trial (the first accepted plan) as four instants of the arm, from 0.3 s
+    before the plan's start to just after the release (``model``: the robot, default the
+    agile arm)."""
+    result = _pick(results)
+    a = None if result is None else result.assist
+    if result is None or a is None or a.q_measured_rad.size == 0:
+        fig, ax = plt.subplots(figsize=(6.0, 1.5))
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no assisted trial to show", ha="center", va="center")
+        return _save(fig, path)
+    model = model or load_model()
+    plan = executed_plan(model, a.t_s, a.q_auto_rad, a.phase)
+    track = SceneTrack.build(
+        model,
+        a.t_s,
+        a.q_measured_rad,
+        alpha=a.alpha,
+        mode=a.phase,
+        operator=result.trial.recording,
+        plans=() if plan is None else (plan,),
+        flight_t_s=a.ball_t_s,
+        flight_m=a.ball_position_m,
+    )
+    start = a.plan_start_t_s if math.isfinite(a.plan_start_t_s) else result.detected_t_s
+    if not math.isfinite(start):
+        start = float(a.t_s[len(a.t_s) // 2])
+    times = throw_instants(track, start_s=start, release_s=a.release_t_s)
+    return plot_throw_frames(
+        model,
+        track,
+        times,
+        path,
+        title=f"{result.trial.name}, assisted (plan {a.plan_outcome or '-'}): arm, ball (yellow), "
+        "planned path (green), executed (grey to red with alpha), operator (blue)",
+    )
 
 
 def plot_detection(results: Sequence[TrialResult], path: Path, *, panels: int = 4) -> Path:
@@ -397,6 +452,7 @@ def _markdown(
         "alpha_pitch.png": "alpha and shoulder pitch over time in one assisted trial.",
         "detection.png": "Hand speed, detection and forecast.",
         "errors.png": "Direction error against the hand, per trial.",
+        "throw.png": "One assisted throw, four instants of the arm.",
         "live.png": (
             "The live run: alpha and the commanded shoulder pitch over time; dashed: a throw "
             "detected, green: a plan accepted."
@@ -417,10 +473,13 @@ def write_report(
     extra_markdown: str = "",
     extra_figures: Sequence[str] = (),
     extra_checks: Mapping[str, Mapping[str, Any]] | None = None,
+    model: RobotModel | None = None,
 ) -> Path:
     """Write the figures and ``report.md`` into ``out_dir``; returns the report's path.
 
-    ``extra_figures`` (already in ``out_dir``) are linked after the experiment's own;
+    ``model`` is the robot the experiment ran (``run_experiment``'s; default: the agile arm),
+    drawn in ``throw.png``. ``extra_figures`` (already in ``out_dir``) are linked after the
+    experiment's own;
     ``extra_checks`` (name -> ``value``, ``bound``, ``holds``, as the experiment's) are rows of
     the checks table after the experiment's own (the demo's live run).
     """
@@ -432,6 +491,7 @@ def write_report(
     plot_alpha_pitch(results, out / "alpha_pitch.png")
     plot_detection(results, out / "detection.png")
     plot_errors(results, out / "errors.png")
+    plot_throw(results, out / "throw.png", model=model)
     report = out / "report.md"
     report.write_text(
         _markdown(experiment, [*FIGURES, *extra_figures], extra_markdown, title, extra_checks)

@@ -60,6 +60,11 @@ class ThrowOutcome:
             (``ClientConfig.replan``: ``accepted``, ``late``...), ``""`` without one.
         replan_change_pct: The re-plan's robot speed against the running plan's [%] (NaN
             without one).
+        q_measured_rad, q_auto_rad: Per tick, every joint: measured and the automatic input of
+            the blend (the plan's setpoint while one runs) [rad], (K, n).
+        phase: Per tick, the blend's phase (``manual``, ``auto``, ``handback``).
+        ball_t_s, ball_position_m: The ball's filmed flight: times [s] and positions (base
+            frame) [m], (M,) and (M, 3).
     """
 
     mode: str
@@ -84,6 +89,11 @@ class ThrowOutcome:
     pocket_up_max: float = math.nan
     replan_outcome: str = ""
     replan_change_pct: float = math.nan
+    q_measured_rad: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
+    q_auto_rad: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
+    phase: tuple[str, ...] = field(default=(), repr=False)
+    ball_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    ball_position_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
 
     @property
     def is_ball_loaded(self) -> bool:
@@ -135,6 +145,11 @@ class ThrowOutcome:
             pocket_up_max=_finite_or_nan(ball.get("pocket_up_max")),
             replan_outcome=str(replan.get("outcome") or ""),
             replan_change_pct=change,
+            q_measured_rad=q_measured,
+            q_auto_rad=np.array(commands["q_auto_rad"], dtype=float),
+            phase=tuple(str(p) for p in commands["phase"]),
+            ball_t_s=np.array(ball["samples"]["t_s"], dtype=float),
+            ball_position_m=samples,
         )
 
 

@@ -4,7 +4,9 @@
 **exit-motor-mode** frame, which leaves a motor limp (it never enables torque) and which an
 AK80 answers with its reply (position, velocity, torque; with 8-byte replies also temperature
 and error code). Replies are matched to motors by their first byte (the motor's id, spec
-pitfall 9), not by the arbitration id. Then, for each joint of the configuration:
+pitfall 9), not by the arbitration id, decoded with the joint's firmware table and taken to
+joint space by its mounting (direction and zero offset, :mod:`throwopt.motors.mounting`).
+Then, for each joint of the configuration:
 
 * ``missing``: no reply from its id;
 * ``error``: the reply carries a non-zero error code (named);
@@ -12,6 +14,9 @@ pitfall 9), not by the arbitration id. Then, for each joint of the configuration
   ``limit_margin_rad`` (a zero offset not set at the hanging pose, a wrong direction);
 * ``moving``: it turns faster than ``max_rest_speed_rad_s`` (the arm must hang still);
 * ``hot``: it reports ``max_temperature_c`` or more;
+* ``motor range``: the joint's limits, through its mounting, reach outside its motor's codec
+  position range (:func:`motor_range_problem`: a zero offset so large that part of the joint's
+  range cannot be commanded, nor read back, on the motor);
 * and, for the bus as a whole, ``unexpected id``: a motor answered on an id of the scan that
   no joint has (a motor flashed with the wrong id, or a second arm on the bus).
 
@@ -29,25 +34,45 @@ from typing import Any
 import can
 
 from throwopt.errors import CodecError, ConfigError
-from throwopt.motors.ak80 import SpecialFrame, decode_reply, error_code_name
+from throwopt.motors.ak80 import (
+    DEFAULT_FIRMWARE,
+    SpecialFrame,
+    decode_reply,
+    error_code_name,
+    parameter_table,
+)
+from throwopt.motors.mounting import Mounting
+from throwopt.robot.robotfile import RobotFile, RobotFileError
 
-__all__ = ["CheckReport", "JointCheck", "JointSpec", "check_motors"]
+__all__ = [
+    "CheckReport",
+    "JointCheck",
+    "JointSpec",
+    "check_motor_ranges",
+    "check_motors",
+    "joint_specs",
+    "motor_range_problem",
+]
 
 
 @dataclass(frozen=True, slots=True)
 class JointSpec:
-    """What the configuration says of one joint's motor."""
+    """What the configuration says of one joint's motor (its mounting: +1 and 0 unless given)."""
 
     name: str
     can_id: int
     model: str
     min_q_rad: float
     max_q_rad: float
+    firmware: str = DEFAULT_FIRMWARE
+    direction: int = 1
+    zero_offset_rad: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
 class JointCheck:
-    """One joint's motor as it answered (``None``: no reply) and what disagrees."""
+    """One joint's motor as it answered (``None``: no reply) and what disagrees: the joint's
+    position, velocity and torque (``motor_position_rad``: the motor's own reading)."""
 
     spec: JointSpec
     position_rad: float | None = None
@@ -56,6 +81,7 @@ class JointCheck:
     temperature_c: int | None = None
     error_code: int | None = None
     problems: tuple[str, ...] = ()
+    motor_position_rad: float | None = None
 
     @property
     def is_ok(self) -> bool:
@@ -67,6 +93,7 @@ class JointCheck:
             "can_id": self.spec.can_id,
             "model": self.spec.model,
             "position_rad": self.position_rad,
+            "motor_position_rad": self.motor_position_rad,
             "velocity_rad_s": self.velocity_rad_s,
             "torque_nm": self.torque_nm,
             "temperature_c": self.temperature_c,
@@ -146,7 +173,7 @@ def check_motors(
     for can_id in scan:
         if not 1 <= can_id <= 0x7FF:
             raise ConfigError(f"CAN id {can_id} is outside 1..0x7FF")
-    models = {j.can_id: j.model for j in joints}
+    specs = {j.can_id: j for j in joints}
     while bus.recv(timeout=0.0) is not None:  # nothing stale is taken for an answer
         pass
     for can_id in scan:
@@ -170,16 +197,82 @@ def check_motors(
         if not data or message.is_error_frame:
             continue
         motor_id = data[0]
+        spec = specs.get(motor_id)
         try:
-            answers[motor_id] = decode_reply(models.get(motor_id, "AK80-9"), data)
+            if spec is None:  # not a joint's: only that it answered counts
+                answers[motor_id] = decode_reply("AK80-9", data)
+            else:
+                answers[motor_id] = decode_reply(spec.model, data, table=spec.firmware)
         except CodecError:
             answers[motor_id] = None  # something answered on that id, not a motor reply
     checks = [
         _judge(j, answers.get(j.can_id), limit_margin_rad, max_rest_speed_rad_s, max_temperature_c)
         for j in joints
     ]
-    unexpected = tuple(i for i in sorted(answers) if i not in models)
+    unexpected = tuple(i for i in sorted(answers) if i not in specs)
     return CheckReport(tuple(checks), unexpected, tuple(scan))
+
+
+def motor_range_problem(spec: JointSpec, zero_offset_rad: float | None = None) -> str | None:
+    """What is wrong with ``spec``'s joint range on its motor, or ``None``: every joint angle in
+    ``[min_q_rad, max_q_rad]``, through the joint's direction and zero offset (``zero_offset_rad``
+    when given, else ``spec``'s), must lie within its motor's codec position range
+    (``|p_motor| <= max_p_rad`` of its firmware table); beyond it the codec clamps a command and
+    a reply's position wraps.
+    """
+    table = parameter_table(spec.model, spec.firmware)
+    offset = spec.zero_offset_rad if zero_offset_rad is None else float(zero_offset_rad)
+    mounting = Mounting(spec.direction, offset)
+    lo, hi = sorted(
+        (mounting.motor_position(spec.min_q_rad), mounting.motor_position(spec.max_q_rad))
+    )
+    if max(abs(lo), abs(hi)) <= table.max_p_rad:
+        return None
+    return (
+        f"motor range: limits [{spec.min_q_rad:+.2f}, {spec.max_q_rad:+.2f}] rad are "
+        f"[{lo:+.2f}, {hi:+.2f}] rad on the motor (direction {int(spec.direction):+d}, zero offset "
+        f"{offset:+.3f} rad), outside its codec's +-{table.max_p_rad:g} rad"
+    )
+
+
+def joint_specs(robot: RobotFile) -> list[JointSpec]:
+    """What the robot configuration ``robot`` says of each joint's motor, URDF order."""
+    model = robot.model
+    return [
+        JointSpec(
+            j.name,
+            j.motor_id,
+            j.model,
+            float(model.min_q_rad[i]),
+            float(model.max_q_rad[i]),
+            firmware=j.firmware,
+            direction=j.direction,
+            zero_offset_rad=j.zero_offset_rad,
+        )
+        for i, j in enumerate(robot.joints)
+    ]
+
+
+def check_motor_ranges(robot: RobotFile) -> RobotFile:
+    """``robot`` when every joint's limits, through its direction and zero offset, lie within
+    its motor's codec position range (:func:`motor_range_problem`): then no command inside the
+    limits (manual, hold, parking, a plan's) is clamped by the codec. Every program that reads
+    a robot file for the arm applies it (the codec sits a layer above the file's reader).
+
+    Raises:
+        RobotFileError: the first joint that does not (one line: the file, the joint, its
+            limits on the motor, its mounting, the codec's range).
+    """
+    for i, spec in enumerate(joint_specs(robot)):
+        problem = motor_range_problem(spec)
+        if problem is not None:
+            raise RobotFileError(
+                robot.path,
+                f"joints[{i}] ({spec.name}): {problem}: a command there would be clamped; give "
+                "it a smaller zero_offset_rad (set the motor's own zero near the joint's with "
+                "its vendor's tool, then `throwopt robot zero`) or narrower limits",
+            )
+    return robot
 
 
 def _judge(
@@ -189,9 +282,13 @@ def _judge(
     max_rest_speed_rad_s: float,
     max_temperature_c: int,
 ) -> JointCheck:
+    range_problem = motor_range_problem(spec)
+    configured = () if range_problem is None else (range_problem,)
     if reply is None:
-        return JointCheck(spec, problems=(f"missing: no reply from id {spec.can_id}",))
-    problems = []
+        return JointCheck(spec, problems=(f"missing: no reply from id {spec.can_id}", *configured))
+    problems = list(configured)
+    motor_q = float(reply.position_rad)
+    reply = Mounting(spec.direction, spec.zero_offset_rad).reply_to_joint(reply)
     if reply.has_error:
         problems.append(f"error code {reply.error_code} ({reply.error_name})")
     q = float(reply.position_rad)
@@ -214,4 +311,5 @@ def _judge(
         reply.temperature_c,
         reply.error_code,
         tuple(problems),
+        motor_q,
     )

@@ -150,7 +150,9 @@ class CanRecord:
         }
 
 
-def _decode(message: can.Message, models: dict[int, str]) -> CanRecord:
+def _decode(
+    message: can.Message, models: dict[int, str], tables: dict[int, str] | None = None
+) -> CanRecord:
     data = bytes(message.data)
     direction = "rx" if message.is_rx else "tx"
     t_s = float(message.timestamp)
@@ -173,7 +175,7 @@ def _decode(message: can.Message, models: dict[int, str]) -> CanRecord:
                 data=data.hex(),
             )
         try:
-            command = decode_command(model, data)
+            command = decode_command(model, data, table=(tables or {}).get(motor_id))
         except CodecError as exc:
             return CanRecord(
                 t_s, direction, motor_id, motor_id, "undecoded", {}, str(exc), data.hex()
@@ -200,7 +202,8 @@ def _decode(message: can.Message, models: dict[int, str]) -> CanRecord:
             data.hex(),
         )
     try:
-        reply = decode_reply(model, data)
+        table = None if tables is None or reply_id is None else tables.get(reply_id)
+        reply = decode_reply(model, data, table=table)
     except CodecError as exc:
         return CanRecord(
             t_s, direction, message.arbitration_id, reply_id, "undecoded", {}, str(exc), data.hex()
@@ -217,9 +220,12 @@ def _decode(message: can.Message, models: dict[int, str]) -> CanRecord:
     )
 
 
-def read_can_log(path: str | Path, models: dict[int, str]) -> list[CanRecord]:
+def read_can_log(
+    path: str | Path, models: dict[int, str], tables: dict[int, str] | None = None
+) -> list[CanRecord]:
     """Every frame of the log at ``path``, decoded for the motors ``models`` (CAN id -> AK80
-    model), in the log's order.
+    model) with their firmware ``tables`` (CAN id -> firmware label; default: the codec's), in
+    the log's order. The values are the motors' own (motor space: no mounting applied).
 
     Raises:
         ConfigError: the file is missing or python-can cannot read it.
@@ -234,7 +240,7 @@ def read_can_log(path: str | Path, models: dict[int, str]) -> list[CanRecord]:
         raise ConfigError(
             f"{file}: not a CAN log python-can reads ({type(exc).__name__}: {exc})"
         ) from exc
-    return [_decode(m, models) for m in messages if not m.is_error_frame]
+    return [_decode(m, models, tables) for m in messages if not m.is_error_frame]
 
 
 def summarize_can_log(records: Iterable[CanRecord], motor_ids: Sequence[int]) -> dict[str, Any]:

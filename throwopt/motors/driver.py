@@ -13,6 +13,10 @@ Each outcome is defined:
 - frames that were already waiting before a request (late replies of an earlier one) are
   drained and counted as stale, so that they are never taken for the new replies.
 
+Each motor's mounting (:class:`~throwopt.motors.mounting.Mounting`: direction and zero offset)
+is applied where joint angles meet the motors: commands are given and replies returned in joint
+space, the frames on the bus are in motor space.
+
 A request that ends in an error raises it and is counted in :attr:`AK80Driver.stats`; the driver
 logs it only at DEBUG. The caller knows what the failure means and says so once: a motor that
 stays silent or faulted is asked every tick, and a log line per request from the driver (the
@@ -42,6 +46,7 @@ from throwopt.motors.ak80 import (
     error_code_name,
 )
 from throwopt.motors.command import MotorCommand
+from throwopt.motors.mounting import Mounting, mountings
 
 if TYPE_CHECKING:
     from throwopt.robot.model import RobotModel
@@ -168,6 +173,9 @@ class AK80Driver:
             :class:`ParameterTable` / label per motor.
         timeout_s: Default deadline for the replies to one request [s].
         clock: Monotonic clock [s] used for the deadline.
+        mountings: Each motor's direction and zero offset on its joint (``None``: +1 and 0
+            for all): :meth:`send_commands` takes joint-space commands, the replies are
+            returned in joint space.
 
     Use :meth:`send` (commands and replies in one call), or, for a single-threaded lock-step
     simulation, :meth:`send_commands`, then let the motors answer, then :meth:`collect_replies`.
@@ -182,6 +190,7 @@ class AK80Driver:
         table: ParameterTable | str | Sequence[ParameterTable | str] | None = None,
         timeout_s: float = DEFAULT_TIMEOUT_S,
         clock: Callable[[], float] = time.monotonic,
+        mountings: Sequence[Mounting] | None = None,
     ):
         ids = tuple(int(i) for i in can_ids)
         names = tuple(models)
@@ -214,6 +223,9 @@ class AK80Driver:
         self._can_ids = ids
         self._models = names
         self._tables = tables
+        self._mountings = tuple(mountings) if mountings is not None else (Mounting(),) * len(ids)
+        if len(self._mountings) != len(ids):
+            raise DriverUsageError(f"{len(ids)} motors but {len(self._mountings)} mountings")
         self._index_by_id = {can_id: index for index, can_id in enumerate(ids)}
         self._timeout_s = float(timeout_s)
         self._clock = clock
@@ -229,9 +241,13 @@ class AK80Driver:
         table: ParameterTable | str | Sequence[ParameterTable | str] | None = None,
         timeout_s: float = DEFAULT_TIMEOUT_S,
         clock: Callable[[], float] = time.monotonic,
+        is_mounted: bool = True,
     ) -> AK80Driver:
         """A driver for ``model``'s motors: CAN ids from ``model.arm.can_ids``, models from
-        ``model.actuators`` (each must be known); the other arguments as in the constructor.
+        ``model.actuators`` (each must be known), firmware tables from ``model.arm.firmware``
+        (unless ``table`` is given) and, with ``is_mounted``, each motor's direction and zero
+        offset from ``model.arm`` (without: motor and joint taken as the same); the other
+        arguments as in the constructor.
         """
         actuators = tuple(model.actuators)
         for index, name in enumerate(actuators):
@@ -239,13 +255,21 @@ class AK80Driver:
                 raise DriverUsageError(
                     f"joint {index} ({model.joint_names[index]}) has no actuator in the URDF"
                 )
+        arm = model.arm
+        if table is None and arm.firmware is not None:
+            table = list(arm.firmware)
+        try:
+            mounted = mountings(arm.motor_directions, arm.zero_offsets_rad, len(arm.can_ids))
+        except ThrowoptError as exc:
+            raise DriverUsageError(f"the arm's motor mountings: {exc}") from exc
         return cls(
             bus,
-            can_ids=model.arm.can_ids,
+            can_ids=arm.can_ids,
             models=[str(name) for name in actuators],
             table=table,
             timeout_s=timeout_s,
             clock=clock,
+            mountings=mounted if is_mounted else None,
         )
 
     # ------------------------------------------------------------------ properties
@@ -258,6 +282,11 @@ class AK80Driver:
     def models(self) -> tuple[str, ...]:
         """Each motor's model, in command order."""
         return self._models
+
+    @property
+    def mountings(self) -> tuple[Mounting, ...]:
+        """Each motor's direction and zero offset on its joint, in command order."""
+        return self._mountings
 
     @property
     def timeout_s(self) -> float:
@@ -287,23 +316,26 @@ class AK80Driver:
         return self.collect_replies(timeout_s=timeout_s)
 
     def send_commands(self, commands: Sequence[MotorCommand]) -> None:
-        """First half of :meth:`send`: drain stale frames, encode and send, do not wait."""
+        """First half of :meth:`send`: drain stale frames, encode and send, do not wait.
+        ``commands`` are in joint space, one per motor (each motor's mounting applied here)."""
         if len(commands) != len(self._can_ids):
             raise DriverUsageError(
                 f"{len(commands)} commands for {len(self._can_ids)} motors {self._can_ids}"
             )
-        frames = [
-            encode_command(
-                self._models[index],
-                command.p_rad,
-                command.v_rad_s,
-                command.kp,
-                command.kd,
-                command.tau_ff_nm,
-                table=self._tables[index],
+        frames = []
+        for index, joint_command in enumerate(commands):
+            command = self._mountings[index].command_to_motor(joint_command)
+            frames.append(
+                encode_command(
+                    self._models[index],
+                    command.p_rad,
+                    command.v_rad_s,
+                    command.kp,
+                    command.kd,
+                    command.tau_ff_nm,
+                    table=self._tables[index],
+                )
             )
-            for index, command in enumerate(commands)
-        ]
         self._transmit(frames)
 
     def send_special(self, frame: SpecialFrame) -> None:
@@ -315,7 +347,7 @@ class AK80Driver:
     ) -> tuple[MotorReply, ...]:
         """Second half of a request: wait for one reply per motor until the deadline.
 
-        Returns the replies in :attr:`can_ids` order.
+        Returns the replies in :attr:`can_ids` order, in joint space (:attr:`mountings`).
 
         Raises:
             DriverUsageError: nothing was sent since the last collection.
@@ -465,5 +497,5 @@ class AK80Driver:
             self._count(malformed=1)
             logger.warning("ignored a malformed reply from motor id %d: %s", motor_id, exc)
             return
-        replies[motor_id] = reply
+        replies[motor_id] = self._mountings[index].reply_to_joint(reply)
         self._count(replies=1)

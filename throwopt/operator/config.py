@@ -28,7 +28,8 @@ class DetectorConfig:
     throws detected at 7 m/s; ``line_*`` not tuned (a 5 mm residual is a few times the marker
     noise, ``line_position_sigma_m`` the markers' noise, ``line_bow_min_f`` an F test at about
     p = 0.005; the descent limit and the hand path's bounds from family seeds 100-101 and
-    3100-3103). ``throwopt bench detect`` evaluates seeds 2, 11-13 and 9000-9999. No real operator
+    3100-3103; the first forecast's lead limits and speed fraction on family seeds 8300-8302).
+    ``throwopt bench detect`` evaluates seeds 2, 11-13 and 9000-9999. No real operator
     but the eight pitches has been seen.
 
     Attributes:
@@ -117,18 +118,22 @@ class DetectorConfig:
             on) is emitted only when the motion determines it: the hand gains speed (its
             tangential acceleration is positive), the forecast is a model of the arm or the
             hand's path (not the ``"grid"`` fallback) with its peak still ahead, and it is due:
-            its predicted peak is at most ``first_forecast_max_lead_s`` away, or the hand is at
-            ``first_forecast_min_speed_fraction`` of its forecast peak, or its error bounds are
+            its predicted peak is at most ``first_forecast_max_lead_s`` away, or at most
+            ``first_forecast_max_early_lead_s`` away with the hand at
+            ``first_forecast_min_speed_fraction`` of its forecast peak or its error bounds
             within ``first_forecast_max_speed_bound`` and
             ``first_forecast_max_azimuth_bound_deg``. Until then the throw is in progress
-            without an event; it is emitted at the throw's end at the latest. False: emitted
-            after the elbow's wait.
+            without an event; it is emitted at the throw's end at the latest (a slow start
+            none of whose forecasts put the peak ``refit_interval_s`` ahead is dropped then).
+            False: emitted after the elbow's wait.
         first_forecast_path_max_speed_fraction: While a slow start's first forecast waits for
             the elbow, a hand-path forecast (``"line_min_jerk"``) may be issued if it is due
             (the bounds or the speed fraction below) and the hand is below this fraction of its
             forecast peak: it still has speed to gain (an arm let down or a hand coasting has
             none). 0: never before the elbow extends.
         first_forecast_max_lead_s: See ``is_first_forecast_gated`` [s].
+        first_forecast_max_early_lead_s: See ``is_first_forecast_gated`` [s] (a forecast
+            that puts its peak further away has not settled: its peak is too low and late).
         first_forecast_min_speed_fraction: See ``is_first_forecast_gated``.
         first_forecast_max_speed_bound: See ``is_first_forecast_gated`` (relative).
         first_forecast_max_azimuth_bound_deg: See ``is_first_forecast_gated`` [deg].
@@ -160,10 +165,16 @@ class DetectorConfig:
             middle has a coefficient of about ``4 d``); 0: a straight line only.
         line_bow_min_f: The bowed path replaces the straight line when the F statistic of
             its three bow coefficients (at the line's clock) is at least this.
-        compiled_forecast: Run the ``"chain"`` forecast and the baseline in the compiled
-            kernel (:mod:`throwopt.operator.forecast.kernel`: one C call each, 10-20 us instead
-            of 0.5-1.7 ms; equal to the numpy reference to rounding). False, or no C compiler
-            on the machine: the numpy reference. Other methods always run in numpy.
+        line_min_samples, line_min_span_s: The hand-line fit needs at least
+            ``line_min_samples`` hand samples of the movement (since the hand was last slower
+            than ``line_start_fraction`` of its speed), or 4 (the bow's F test needs them)
+            that span at least ``line_min_span_s`` [s]: the clock needs a stretch of the
+            movement in time, and at 120 Hz 6 samples come only 15-25 ms before the peak.
+        compiled_forecast: Run the forecasts (``"chain"``, its hand-line fallback, ``"arm"``,
+            ``"grid"``) and the baseline in the compiled kernel
+            (:mod:`throwopt.operator.forecast.kernel`: one C call each, 10-45 us instead of
+            0.5-2 ms; equal to the numpy reference to rounding). False, or no C compiler on the
+            machine: the numpy reference.
         forecast_speed_scale: The operator's correction of every forecast (fitted by
             ``throwopt calibrate``, ``docs/calibration.md``; the defaults change nothing): the
             peak speed is multiplied by this ...
@@ -223,8 +234,9 @@ class DetectorConfig:
     first_forecast_max_delay_s: float = 0.1
     is_first_forecast_gated: bool = True
     first_forecast_path_max_speed_fraction: float = 0.9
-    first_forecast_max_lead_s: float = 0.04
-    first_forecast_min_speed_fraction: float = 0.6
+    first_forecast_max_lead_s: float = 0.035
+    first_forecast_max_early_lead_s: float = 0.05
+    first_forecast_min_speed_fraction: float = 0.5
     first_forecast_max_speed_bound: float = 0.15
     first_forecast_max_azimuth_bound_deg: float = 5.0
     chain_grid_size: int = 12
@@ -238,6 +250,8 @@ class DetectorConfig:
     line_position_sigma_m: float = 0.002
     line_bow_sigma_m: float = 0.3
     line_bow_min_f: float = 5.0
+    line_min_samples: int = 6
+    line_min_span_s: float = 0.02
     compiled_forecast: bool = True
     forecast_speed_scale: float = 1.0
     forecast_azimuth_offset_deg: float = 0.0
@@ -345,7 +359,9 @@ class DetectorConfig:
             "line_start_fraction",
             "line_bow_sigma_m",
             "line_bow_min_f",
+            "line_min_span_s",
             "first_forecast_max_lead_s",
+            "first_forecast_max_early_lead_s",
             "first_forecast_path_max_speed_fraction",
             "first_forecast_min_speed_fraction",
             "first_forecast_max_speed_bound",
@@ -354,6 +370,10 @@ class DetectorConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ConfigError(f"DetectorConfig.{name}={value!r} must be a finite value >= 0")
+        if not (isinstance(self.line_min_samples, int) and self.line_min_samples >= 4):
+            raise ConfigError(
+                f"DetectorConfig.line_min_samples={self.line_min_samples!r} must be an integer >= 4"
+            )
         if not 0.0 < self.line_start_fraction < 1.0:
             raise ConfigError(
                 f"DetectorConfig.line_start_fraction={self.line_start_fraction} not in (0, 1)"

@@ -17,7 +17,9 @@ Start, when all four hold at once (``idle`` -> ``throwing``):
      arm let down is not a throw).
   A slow start's first forecast waits for the elbow to extend as long as the hand stays below
   that speed (unless a hand-path forecast is due first, below); if the throw ends first it is
-  dropped without an event (no ThrowStarted, no ThrowEnded).
+  dropped without an event (no ThrowStarted, no ThrowEnded), and so is a slow start that
+  ends before any of its forecasts put the peak ``refit_interval_s`` ahead (the hand was at
+  its fastest when the rules held: an arm let down from behind the head).
 End, when all three hold (``throwing`` -> ``idle``):
   1. a throw is in progress;
   2. the arm is extended: the hand-elbow distance in the xy-plane ``> min_extension_xy_m``;
@@ -38,12 +40,13 @@ that the fast phase's clock cannot be fitted (on the synthetic operator the elbo
 extending when the rules hold, so there is no wait). A hand moving on a straight or bowed line
 needs no elbow for its clock (an operator who aims the hand flexes the elbow further before it
 extends, near the peak): while the wait lasts, a first forecast that is the hand-path one
-(``"line_min_jerk"``) is issued as soon as the hand gains speed, its peak is ahead and the hand
-is at ``first_forecast_min_speed_fraction`` of it (or its bounds are within the tolerance).
+(``"line_min_jerk"``) is issued as soon as the hand gains speed, its peak is ahead (at most
+``first_forecast_max_early_lead_s``) and the hand is at ``first_forecast_min_speed_fraction``
+of it (or its bounds are within the tolerance).
 Then it waits until the motion determines it (``is_first_forecast_gated``: the hand gains
 speed, the forecast models the arm or the hand's path with its peak ahead, and the peak is
-near, or the hand well up its speed bell, or the forecast's error bounds are within the
-tolerance; at the latest when a fast hand stops gaining speed, or at the throw's end): the
+near, or not far and the hand well up its speed bell or the forecast's error bounds within
+the tolerance; at the latest when a fast hand stops gaining speed, or at the throw's end): the
 rules may hold in the wind-up, where a forecast is poor, and the client plans on this one. A
 waiting frame whose hand does not gain speed runs no forecast (none could be due).
 :class:`~throwopt.operator.events.ThrowStarted` carries it and the constant-acceleration
@@ -56,9 +59,10 @@ Per-frame cost: the rule path uses plain floats and preallocated rings
 (:mod:`throwopt.operator.ring`; the arm and history rings are numpy arrays seen through
 memoryviews, which the compiled kernel reads in place; while the first forecast waits, the
 elbow check is one kernel call), about 7-12 us a frame; the forecast frames add one kernel call
-(about 10 us) or the numpy reference (0.4-0.6 ms), and about 1 ms where the hand-path forecast
-runs (numpy: a chain fit that fails or lags, and a slow start's frames before the elbow
-extends while the hand gains speed). A first forecast comes once per throw, after
+(about 20-30 us; the numpy reference, 0.4-1.7 ms), and one more each where the chain's
+fallbacks run (a chain fit that fails or lags, and a slow start's frames before the elbow
+extends while the hand gains speed): the hand path (10-25 us; numpy 1-2 ms) and the
+swing-twist arm (30-45 us; numpy 1.5-2 ms). A first forecast comes once per throw, after
 a thousand frames that did not run its code: on a frame or two before it, when the hand moves
 forward faster than 0.3 ``min_start_speed_mps`` and would pass ``min_start_speed_mps`` within
 20 ms at its current acceleration, the detector runs the kernel once with one grid row per
@@ -154,6 +158,7 @@ class ThrowDetector:
         self._t_retry = -math.inf  # a refused start is retried from here
         self._is_slow_start = False  # the pending start's hand was below max_forearm_only_speed
         self._is_extended = False  # the pending start's elbow has begun to extend
+        self._has_peak_ahead = False  # a forecast of the pending start put its peak ahead
         self._tangential_acc = 0.0  # the hand's latest acceleration along its velocity [m/s^2]
         self._speed = 0.0  # the latest hand speed [m/s]
         #: The latest causal hand velocity [m/s] and acceleration [m/s^2] in the recording frame
@@ -320,6 +325,7 @@ class ThrowDetector:
                 self._pending = True  # until the first forecast is issued (or the gate opens)
                 self._is_slow_start = False
                 self._is_extended = True
+                self._has_peak_ahead = False
                 if (
                     cfg.forecast_method in ("arm", "chain")
                     and cfg.first_forecast_min_extension_deg > 0.0
@@ -431,6 +437,8 @@ class ThrowDetector:
             if is_path_only or self._speed < cfg.max_forearm_only_speed_mps:
                 return []  # not due whatever the forecast says (is_first_due): none is run
         first, baseline = self._forecaster.first(t)
+        if first.t_peak_s - t >= cfg.refit_interval_s:
+            self._has_peak_ahead = True
         acc, speed = self._tangential_acc, self._speed
         if is_path_only and not is_path_due(cfg, first, acc, speed):
             return []
@@ -463,9 +471,15 @@ class ThrowDetector:
         return self._forecaster.is_extension_started(t, since, frame)
 
     def _end(self, t: float, reason: str) -> list[ThrowEvent]:
-        if self._pending and self._is_slow_start and not self._is_extended:
-            # a slow start that ended before its elbow extended: not a throw
-            logger.debug("start at %.4f s dropped: the elbow did not extend", self._t_start)
+        if (
+            self._pending
+            and self._is_slow_start
+            and not (self._is_extended and self._has_peak_ahead)
+        ):
+            # a slow start that ended before its elbow extended, or none of whose forecasts
+            # put the peak ahead (the hand was at its fastest when the rules held: an arm let
+            # down from behind the head): not a throw
+            logger.debug("start at %.4f s dropped: no fast phase ahead", self._t_start)
             self._pending = False
             self._in_throw = False
             return []

@@ -47,7 +47,8 @@ class PlannerConfig:
         moving_start_rad_s: A start whose fastest joint moves faster than this [rad/s] is
             *mid-throw* (the arm follows the operator's throw when the plan starts): it gets the
             shorter horizon ``n_throw_moving``.
-        n_throw_moving: Frames to the release from a mid-throw start. The arm continues its
+        n_throw_moving: Frames to the release from a mid-throw start (second, after
+            ``n_throw_moving_far``, for a start further into the swing). The arm continues its
             throw instead of braking and cocking again: measured from the detection states of
             synthetic operators, a 240 ms horizon made the plan reverse the elbow and the pocket
             lost the ball 60-80 ms after the plan's start. 16 frames have no throw at all from the
@@ -55,6 +56,19 @@ class PlannerConfig:
             86 of 86 logged detection-state requests had a plan within 10 ms against 59 of 86
             (``docs/planner.md``, "Mid-throw starts get 20 frames"). Its warm start is
             ``warmstart_moving``, else the tail of the table's throw.
+        n_throw_moving_far: Frames to the release of a mid-throw start *further into the
+            swing* than the mid-throw table reaches: one whose warm start from that table, bent
+            onto it, breaks some row by more than ``moving_far_violation``. It is planned at this
+            horizon first, warm-started from the rest table's throw of that length, and at
+            ``n_throw_moving`` second (``ok_fallback``); any other mid-throw start the other way
+            round. ``None``: ``n_throw_moving`` only. Of 52 first requests of 7 live runs (seeds
+            12-18), the 20-frame fast path without a deadline solved 40, the 24-frame one from
+            the rest table 43 (``docs/planner.md``, "Starts further into the swing").
+        moving_far_violation: The largest scaled row violation (the pocket-hold rows in g) of
+            the mid-throw table's warm start at which a mid-throw start is planned at
+            ``n_throw_moving`` first. On those 52 requests every start the 20-frame fast path
+            did not solve had a warm start breaking a row by 3.0-7.4, those it solved
+            0.15-3.9.
         min_budget_ms: The longest a solver that cannot be stopped early may take [ms]: with
             less of the request's deadline left it is skipped, so the deadline holds (a 10 ms
             request is answered ``timeout``/``failed`` in about 10 ms instead of blocking its
@@ -108,6 +122,8 @@ class PlannerConfig:
     sqp: SqpOptions = field(default_factory=SqpOptions)
     moving_start_rad_s: float = 2.0
     n_throw_moving: int = 20
+    n_throw_moving_far: int | None = 24
+    moving_far_violation: float = 3.0
     min_budget_ms: dict[str, float] = field(
         default_factory=lambda: {"fatrop": 4000.0, "ipopt": 5500.0}
     )
@@ -126,6 +142,16 @@ class PlannerConfig:
             raise ValueError(
                 f"PlannerConfig.budget_clock={self.budget_clock!r} must be one of "
                 f"{sorted(BUDGET_CLOCKS)}"
+            )
+        far = self.n_throw_moving_far
+        if far is not None and not 1 <= far <= MAX_RELEASE_FRAMES:
+            raise ValueError(
+                f"PlannerConfig.n_throw_moving_far={far} must be in [1, {MAX_RELEASE_FRAMES}] "
+                "frames (or None)"
+            )
+        if not self.moving_far_violation >= 0.0:
+            raise ValueError(
+                f"PlannerConfig.moving_far_violation={self.moving_far_violation} must be >= 0"
             )
         if self.blas_threads is not None and self.blas_threads < 1:
             raise ValueError(f"PlannerConfig.blas_threads={self.blas_threads} must be >= 1 or None")

@@ -4,24 +4,31 @@ The plain bisection (:func:`~throwopt.planner.envelope.compute_envelope`) asks e
 every probe from ``[0, 14]`` m/s; a probe beyond reach runs fatrop to its iteration cap, seconds
 each. :func:`search_envelope` finds the same figures with far fewer slow probes:
 
-1. **Neighbours.** The directions are visited in a snake over the grid; each starts its search
-   from its neighbour's speed (the first from a guess table, if any), and the planner's
-   ``sqp-last`` warm start is then the neighbour's fastest plan.
-2. **Bracket, then bisect on the fast path.** From the guess it steps up (or down) until one
+1. **The full space.** Every probe's SQP has a knot on every frame (:data:`FULL_SPACE_SQP`): its
+   unknowns are each frame's acceleration, as fatrop's are. The live fast path's knots every
+   few frames reach 0.1-0.35 m/s less at the edge, and its edge plans are poor starts for
+   fatrop, so a table of that reach was up to 0.3 m/s below the full planner's.
+2. **Neighbours.** The directions are visited in a snake over the grid; each starts its search
+   from its neighbour's speed (the first from a guess table: by default the URDF's shipped one).
+3. **Bracket, then bisect on the fast path.** From the guess it steps up (or down) until one
    probe has a plan and one has none, doubling the step, then bisects to ``tol_mps``. These
    probes run with a short deadline (:data:`QUICK_TIMEOUT_MS`, counted by the ``work`` clock so a
    stalled machine does not change the answer) that leaves fatrop out: only the SQP solves.
-3. **Confirm with every solver** (``SearchSettings.confirm``, ``--confirm``; off by default).
+   With a warm-start table each probe starts from the table alone, never from another probe's
+   plan: a probe's answer is then a function of its direction and speed, so the bracket finds
+   the threshold the plain bisection finds (a plan from the edge of reach is a poor start for
+   the next probe). Without one, the probes continue from the last plan (``sqp-last``).
+4. **Confirm with every solver** (``SearchSettings.confirm``, ``--confirm``; off by default).
    The fast path's first speed without a plan is asked again with every solver (fatrop
    included). Only if that finds a plan does the search go on above it, each probe then with
-   every solver, so the answer is the full planner's, as the plain bisection's is. Off, the
-   table is the fast path's reach (what a live request with a short deadline can get), a few
-   tenths of a m/s below the full planner's at some directions (``docs/planner.md``).
-4. **Cores.** With ``jobs > 1`` the snake is cut into contiguous parts, one process each.
+   every solver.
+5. **Cores.** With ``jobs > 1`` the snake is cut into contiguous parts, one process each.
 
 The planner is :func:`~throwopt.planner.factory.default_planner` for the model without an
-envelope and without the IPOPT fallback: its warm-start tables are used only when they were made
-for the model's limits (:func:`~throwopt.planner.envelope.model_digest`).
+envelope and without the IPOPT fallback. Its warm-start table is the one made for the model's
+limits (:func:`~throwopt.planner.envelope.model_digest`), else the URDF's own: the same arm's
+throws, only a start for the SQP (every plan is checked against the model's own limits), so
+that other limits are searched as quickly. The envelope found is keyed by the model's digest.
 """
 
 from __future__ import annotations
@@ -33,15 +40,30 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from throwopt.planner.envelope import Envelope, envelope_of
-from throwopt.planner.factory import default_planner
+from throwopt.planner.config import PlannerConfig
+from throwopt.planner.envelope import (
+    Envelope,
+    envelope_of,
+    model_digest,
+    reachable_speed,
+    urdf_digest,
+)
+from throwopt.planner.factory import default_planner, default_warmstart_settings
 from throwopt.planner.request import PlanRequest
 from throwopt.planner.solver import Planner
+from throwopt.planner.sqp import SqpOptions
+from throwopt.planner.warmstart import load_default_warmstart
 from throwopt.robot.model import RobotModel
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["QUICK_TIMEOUT_MS", "SearchSettings", "search_envelope", "search_planner"]
+__all__ = [
+    "FULL_SPACE_SQP",
+    "QUICK_TIMEOUT_MS",
+    "SearchSettings",
+    "search_envelope",
+    "search_planner",
+]
 
 #: The deadline of a fast-path probe [ms, work clock]: well above what the SQP's iteration cap
 #: costs, below fatrop's budget (``PlannerConfig.min_budget_ms``), so fatrop is skipped.
@@ -59,18 +81,18 @@ class SearchSettings:
     """How :func:`search_envelope` searches.
 
     Attributes:
-        tol_mps: Width of the final bracket [m/s]: the answer is within it below the full
-            planner's fastest speed.
+        tol_mps: Width of the final bracket [m/s]: the answer had a plan, a probe at most this
+            much faster had none.
         high_mps: The fastest speed considered [m/s].
         step_mps: The first step from the guess [m/s] (doubled while the bracket is open).
         agility: The requests' agility.
-        confirm: Ask every solver at the fast path's first failure (off: the fast path's
-            answer, a lower bound).
+        confirm: Ask every solver (fatrop too) at the first speed without a plan and search
+            on above it where they find one (off: the full-space SQP's answer).
     """
 
     tol_mps: float = 0.05
     high_mps: float = 14.0
-    step_mps: float = 0.4
+    step_mps: float = 0.1
     agility: float = 0.5
     confirm: bool = False
 
@@ -81,9 +103,26 @@ class SearchSettings:
                 raise ValueError(f"SearchSettings.{name}={value} must be finite and > 0 m/s")
 
 
+#: The SQP of the search: a knot on every frame, so its unknowns are every frame's acceleration
+#: (the full space fatrop solves in), not the live fast path's knots every few frames.
+FULL_SPACE_SQP = SqpOptions(throw_knot_frames=1, brake_knot_frames=1)
+
+
 def search_planner(model: RobotModel) -> Planner:
     """The planner the envelope is searched with (see the module's documentation)."""
-    return default_planner(model, envelope=None, use_fallback=False, budget_clock="work")
+    options: dict[str, Any] = {
+        "envelope": None,
+        "use_fallback": False,
+        "budget_clock": "work",
+        "sqp": FULL_SPACE_SQP,
+    }
+    if not model.has_urdf_limits:
+        settings = default_warmstart_settings(PlannerConfig(**options))
+        table = load_default_warmstart(model_digest(model), settings)
+        if table is None:
+            table = load_default_warmstart(urdf_digest(model.urdf_path), settings)
+        options["warmstart"] = table
+    return default_planner(model, **options)
 
 
 class _Probe:
@@ -123,6 +162,12 @@ class _Probe:
     def careful(self, speed_mps: float) -> bool:
         """The fast path, then (if it has no plan) every solver."""
         return self.quick(speed_mps) or self.usable(speed_mps, quick=False)
+
+
+def _forget_plans(planner: Planner) -> None:
+    """Drop ``planner``'s last plans: its next fast-path solve starts from the table alone."""
+    for discretisation in planner._discretisations.values():
+        discretisation.last = None
 
 
 def _bracket(
@@ -173,6 +218,8 @@ def search_direction(
     has made a plan yet (default: whether it has a warm-start table)."""
     if has_plan is None:
         has_plan = [planner.config.warmstart is not None]
+    if planner.config.warmstart is not None:
+        _forget_plans(planner)  # a new direction starts from the table, not the last one's plan
     probe = _Probe(planner, azimuth_deg, elevation_deg, settings.agility, has_plan)
     lo, hi = _bisect(probe.quick, *_bracket(probe.quick, guess_mps, settings), settings.tol_mps)
     if lo == 0.0 and probe.usable(SEED_SPEED_MPS, quick=False):
@@ -273,7 +320,8 @@ def search_envelope(
         settings: How to search.
         jobs: Processes (each builds its own planner, a few seconds and ~0.3 GB).
         guess: Where each part's first direction starts looking
-            (``(azimuth_deg, elevation_deg) -> speed [m/s]``, e.g. a table for these limits).
+            (``(azimuth_deg, elevation_deg) -> speed [m/s]``, e.g. a table for these limits;
+            default: the shipped table of the URDF's own limits, if any).
         progress: Called in this process after each direction.
     """
     settings = settings or SearchSettings()
@@ -282,6 +330,8 @@ def search_envelope(
     jobs = max(1, min(int(jobs), len(directions)))
     bounds = [round(k * len(directions) / jobs) for k in range(jobs + 1)]
     parts = [directions[bounds[k] : bounds[k + 1]] for k in range(jobs)]
+    if guess is None:
+        guess = reachable_speed(model.urdf_path)  # the URDF's table: a start, for any limits
     guesses = [None if guess is None else float(guess(*part[0])) for part in parts]
     done = 0
 

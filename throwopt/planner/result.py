@@ -36,7 +36,8 @@ class PlanStatus(str, Enum):
 
     #: Solved by the fast path; every limit holds on the 1 ms samples.
     OK = "ok"
-    #: The fast path failed; the robust fallback solved it. Usable like ``OK``.
+    #: The fast path failed; the robust fallback solved it, or the fast path at a mid-throw
+    #: start's second horizon (``PlannerConfig.n_throw_moving_far``). Usable like ``OK``.
     OK_FALLBACK = "ok_fallback"
     #: The target speed is beyond reach for that direction; ``Plan.max_speed_mps`` says what is.
     INFEASIBLE = "infeasible"

@@ -264,9 +264,12 @@ class Planner:
         x0 = np.concatenate([q0, dq0])
         v_target = request.target_velocity_mps()
         attempts: list[str] = []
-        for method, n_throw in self._attempts(
-            n_pref, keep_release=request.release_frames is not None
-        ):
+        keep_release = request.release_frames is not None
+        far = None if keep_release else self._far_horizon(request, x0, v_target, n_pref)
+        plan_attempts = self._attempts(
+            n_pref, keep_release=keep_release, is_moving=self._is_moving(dq0), far=far
+        )
+        for method, n_throw in plan_attempts:
             if spent_ms() > timeout_ms:
                 return Plan(
                     status=PlanStatus.TIMEOUT,
@@ -295,7 +298,7 @@ class Planner:
                 continue
             status = (
                 PlanStatus.OK
-                if method in ("sqp", "sqp-last", "fatrop") and n_throw == n_pref
+                if method in ("sqp", "sqp-last", "fatrop") and n_throw == plan_attempts[0][1]
                 else PlanStatus.OK_FALLBACK
             )
             plan, problem = self._sampler.plan(
@@ -327,20 +330,60 @@ class Planner:
         slow, fast = self.config.n_throw_by_agility
         return int(round(slow + (fast - slow) * min(max(agility, 0.0), 1.0)))
 
+    def _is_moving(self, dq0: np.ndarray) -> bool:
+        """Whether a start with velocities ``dq0`` [rad/s] is mid-throw."""
+        return float(np.max(np.abs(dq0), initial=0.0)) > self.config.moving_start_rad_s
+
     def _horizon(self, agility: float, dq0: np.ndarray) -> int:
         """Frames to the release: the agility's from a start at rest or slow, the shorter
         ``n_throw_moving`` from a mid-throw start."""
         n = self._n_throw(agility)
-        if float(np.max(np.abs(dq0), initial=0.0)) > self.config.moving_start_rad_s:
+        if self._is_moving(dq0):
             return min(n, self.config.n_throw_moving)
         return n
 
-    def _attempts(self, n_pref: int, *, keep_release: bool = False) -> list[tuple[str, int]]:
+    def _far_horizon(
+        self, request: PlanRequest, x0: np.ndarray, v_target: np.ndarray, n_pref: int
+    ) -> int | None:
+        """``n_throw_moving_far`` when the start ``x0`` is further into the swing than the
+        mid-throw table reaches (its warm start at ``n_pref`` frames breaks a row by more than
+        ``moving_far_violation``): that horizon is tried first. Else ``None``."""
+        far = self.config.n_throw_moving_far
+        nq = self.model.nq
+        if far is None or far == n_pref or not self.config.use_sqp:
+            return None
+        if not self._is_moving(x0[nq:]):
+            return None
+        disc = self._discretisation(n_pref)
+        a = self._warm_start("sqp", disc, request, x0)
+        if a is None:
+            return None
+        violation = disc.sqp.violation(disc.sqp.evaluate(a, x0, v_target, jacobians=False))
+        return far if violation > self.config.moving_far_violation else None
+
+    def _attempts(
+        self,
+        n_pref: int,
+        *,
+        keep_release: bool = False,
+        is_moving: bool = False,
+        far: int | None = None,
+    ) -> list[tuple[str, int]]:
         """The solvers to try, with their ``n_throw``: the requested release frame only when
-        the request set it (``keep_release``), else also its neighbours (``n_pref`` +- 4)."""
+        the request set it (``keep_release``), else also its neighbours (``n_pref`` +- 4). A
+        mid-throw start (``is_moving``) also gets the fast path at ``n_throw_moving_far``:
+        first when it is further into the swing than the mid-throw table reaches (``far``, see
+        :meth:`_far_horizon`), else after ``n_pref``."""
         out: list[tuple[str, int]] = []
         if self.config.use_sqp:
-            out += [("sqp", n_pref), ("sqp-last", n_pref)]
+            other = self.config.n_throw_moving_far
+            if far is not None:
+                out += [("sqp", far), ("sqp", n_pref)]
+            elif is_moving and not keep_release and other is not None and other != n_pref:
+                out += [("sqp", n_pref), ("sqp", other)]
+            else:
+                out.append(("sqp", n_pref))
+            out.append(("sqp-last", n_pref))
         if self.config.use_fatrop:
             out.append(("fatrop", n_pref))
         if self.config.use_fallback:
@@ -362,54 +405,7 @@ class Planner:
     def _warm_start(
         self, method: str, disc: Discretisation, request: PlanRequest, x0: np.ndarray
     ) -> np.ndarray | None:
-        h = disc.settings.period_s
-        frames = min(self.config.adapt_frames, disc.settings.n_throw - 2)
-        if method == "sqp" and request.warm_start_ddq_rad_s2 is not None:
-            given = np.array(request.warm_start_ddq_rad_s2, dtype=float)
-            if given.shape == (disc.sqp.N, self.model.nq):
-                return given  # made from the request's own start state: nothing to bend
-            logger.info(
-                "warm start of %d frames does not fit the %d of n_throw=%d; using the tables",
-                given.shape[0],
-                disc.sqp.N,
-                disc.settings.n_throw,
-            )
-        if method == "sqp":
-            moving = self.config.warmstart_moving
-            if (
-                moving is not None
-                and moving.n_throw == disc.settings.n_throw
-                and moving.n_brake == disc.settings.n_brake
-                and float(np.max(np.abs(x0[self.model.nq :]), initial=0.0))
-                > self.config.moving_start_rad_s
-            ):
-                a = moving.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
-                if a is not None and a.shape == (disc.sqp.N, self.model.nq):
-                    return adapt_to_start(a, moving.start_state, x0, h, frames)
-            table = self.config.warmstart
-            if table is None or table.n_brake != disc.settings.n_brake:
-                return None
-            skip = table.n_throw - disc.settings.n_throw
-            a = table.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
-            if a is None:
-                return None
-            table_start = table.start_state
-            if skip > 0:
-                # a shorter horizon starts from the table throw's tail: the state `skip`
-                # frames in
-                table_start = disc.sqp.rollout(a[:skip], table_start)[-1]
-                a = a[skip:]
-            elif skip < 0 and not np.any(table_start[self.model.nq :]):
-                # a longer one (agility below the table's) waits at the table's resting start
-                # first: the same throw, released -skip frames later
-                a = np.vstack([np.zeros((-skip, self.model.nq)), a])
-            if a.shape != (disc.sqp.N, self.model.nq):
-                return None
-            return adapt_to_start(a, table_start, x0, h, frames)
-        if disc.last is None:
-            return None
-        X, A = disc.last
-        return adapt_to_start(A, X[0], x0, h, frames)
+        return _table_warm_start(self.config, self.model.nq, method, disc, request, x0)
 
     def _run(
         self,
@@ -498,6 +494,66 @@ class Planner:
             dq = dq + h * U[k]
         X = disc.sqp.rollout(U, x0)
         return disc.ocp.layout.pack(X, U)
+
+
+def _table_warm_start(
+    config: PlannerConfig,
+    nq: int,
+    method: str,
+    disc: Discretisation,
+    request: PlanRequest,
+    x0: np.ndarray,
+) -> np.ndarray | None:
+    """The accelerations ``(N, nq)`` the fast path starts from for ``method`` (``"sqp"``: the
+    request's own warm start, else the tables; else the discretisation's last plan), bent onto
+    the start ``x0``; ``None`` when there is nothing to start from."""
+    h = disc.settings.period_s
+    frames = min(config.adapt_frames, disc.settings.n_throw - 2)
+    if method == "sqp" and request.warm_start_ddq_rad_s2 is not None:
+        given = np.array(request.warm_start_ddq_rad_s2, dtype=float)
+        if given.shape == (disc.sqp.N, nq):
+            return given  # made from the request's own start state: nothing to bend
+        logger.info(
+            "warm start of %d frames does not fit the %d of n_throw=%d; using the tables",
+            given.shape[0],
+            disc.sqp.N,
+            disc.settings.n_throw,
+        )
+    if method == "sqp":
+        moving = config.warmstart_moving
+        if (
+            moving is not None
+            and moving.n_throw == disc.settings.n_throw
+            and moving.n_brake == disc.settings.n_brake
+            and float(np.max(np.abs(x0[nq:]), initial=0.0)) > config.moving_start_rad_s
+        ):
+            a = moving.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
+            if a is not None and a.shape == (disc.sqp.N, nq):
+                return adapt_to_start(a, moving.start_state, x0, h, frames)
+        table = config.warmstart
+        if table is None or table.n_brake != disc.settings.n_brake:
+            return None
+        skip = table.n_throw - disc.settings.n_throw
+        a = table.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
+        if a is None:
+            return None
+        table_start = table.start_state
+        if skip > 0:
+            # a shorter horizon starts from the table throw's tail: the state `skip`
+            # frames in
+            table_start = disc.sqp.rollout(a[:skip], table_start)[-1]
+            a = a[skip:]
+        elif skip < 0 and not np.any(table_start[nq:]):
+            # a longer one (agility below the table's) waits at the table's resting start
+            # first: the same throw, released -skip frames later
+            a = np.vstack([np.zeros((-skip, nq)), a])
+        if a.shape != (disc.sqp.N, nq):
+            return None
+        return adapt_to_start(a, table_start, x0, h, frames)
+    if disc.last is None:
+        return None
+    X, A = disc.last
+    return adapt_to_start(A, X[0], x0, h, frames)
 
 
 def _sample_kernel(

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_URDF = REPO_ROOT / "robot" / "urdf" / "agile_arm.urdf"
+#: The agile arm, shipped in the package (a checkout's ``robot/urdf/agile_arm.urdf`` links to it).
+DEFAULT_URDF = Path(__file__).resolve().parents[1] / "data" / "robot" / "agile_arm.urdf"
 
 GRAVITY_MPS2 = 9.81
 
@@ -70,6 +71,11 @@ class ArmConfig:
         pocket_normal_local: Unit normal of the lacrosse head's pocket, in the ball frame: the
             direction in which the ball leaves the head.
         can_ids: CAN id of each joint's motor, in URDF joint order (assumed).
+        motor_directions: Each joint's motor direction, +1 or -1 (mounted reversed), URDF order.
+        zero_offsets_rad: Each joint's motor position when the joint is at 0 [rad], URDF order
+            (:mod:`throwopt.motors.mounting`; ``throwopt robot zero`` measures them).
+        firmware: Each joint's motor firmware table (``throwopt.motors.ak80.FIRMWARE_VERSIONS``),
+            URDF order; ``None``: the codec's default for all.
         armature_kgm2: Reflected rotor inertia of each joint, URDF order [kg m^2]. ``None``
             takes it from each joint's actuator (:data:`ACTUATOR_FIGURES`; 0 where the URDF names
             none); give a tuple to use a measured figure, or zeros for the bare URDF.
@@ -82,6 +88,9 @@ class ArmConfig:
     fingertip_frame: str = "fingertip"
     pocket_normal_local: tuple[float, float, float] = (1.0, 0.0, 0.0)
     can_ids: tuple[int, ...] = (1, 2, 3, 4)
+    motor_directions: tuple[int, ...] = (1, 1, 1, 1)
+    zero_offsets_rad: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    firmware: tuple[str, ...] | None = None
     armature_kgm2: tuple[float, ...] | None = None
 
 

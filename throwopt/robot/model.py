@@ -426,7 +426,8 @@ def load_model(
     """Load a URDF into a :class:`RobotModel`.
 
     Args:
-        urdf_path: The URDF (default: the agile arm in ``robot/urdf``).
+        urdf_path: The URDF (default: the agile arm, :data:`~throwopt.robot.config.DEFAULT_URDF`,
+            shipped in the package; a checkout's ``robot/urdf/agile_arm.urdf`` links to it).
         arm: Figures the URDF does not carry.
         ball_frame, fingertip_frame: Override ``arm``'s frame names (for other robots, e.g.
             ``"tool0"`` on a UR5).

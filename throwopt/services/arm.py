@@ -22,6 +22,7 @@ Any other interface (``socketcan``, ``pcan``...) talks to real motors.
 
 from __future__ import annotations
 
+import errno
 import logging
 import math
 import uuid
@@ -32,6 +33,7 @@ import can
 import numpy as np
 
 from throwopt.errors import ConfigError
+from throwopt.motors.ak80 import DEFAULT_FIRMWARE
 from throwopt.motors.canlog import LoggedBus
 from throwopt.motors.driver import AK80Driver
 from throwopt.motors.firsttest import DryRunMotors, ScaledMotors
@@ -57,15 +59,26 @@ logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
 
-def open_can_bus(interface: str, channel: str | None) -> can.BusABC:
-    """A python-can bus; a missing interface or adapter is a :class:`ConfigError` that says
-    which."""
+def open_can_bus(interface: str, channel: str | None, *, bitrate: int | None = None) -> can.BusABC:
+    """A python-can bus (``bitrate`` [bit/s] passed on where given: adapters such as ``pcan``
+    set it, ``socketcan`` takes it from ``ip link``); a missing interface or adapter is a
+    :class:`ConfigError` that says which, with a hint for ``socketcan``."""
+    options: dict[str, Any] = {} if bitrate is None else {"bitrate": int(bitrate)}
     try:
-        return can.Bus(interface=interface, channel=channel)
+        return can.Bus(interface=interface, channel=channel, **options)
     except (can.CanError, OSError, ImportError, NotImplementedError, ValueError) as exc:
+        hint = ""
+        if interface == "socketcan":
+            name = channel or "can0"
+            up = f"`sudo ip link set {name} up type can bitrate {bitrate or 1000000}`"
+            if getattr(exc, "errno", None) == errno.EAFNOSUPPORT:
+                hint = f" (this kernel has no socketcan: `sudo modprobe can_raw`, then {up})"
+            else:
+                hint = f" (is {name} there and up? `ip link show {name}`; bring it up with {up})"
+            hint = hint[:-1] + ", docs/real-arm.md)"
         raise ConfigError(
             f"cannot open the CAN bus (--can-interface {interface}, --can-channel {channel}): "
-            f"{type(exc).__name__}: {exc}"
+            f"{type(exc).__name__}: {exc}{hint}"
         ) from exc
 
 
@@ -143,6 +156,7 @@ class ArmConnection:
             rest at q = 0, clipped to the joint limits), on a channel of its own unless
             ``channel`` names one.
         channel: The python-can channel.
+        bitrate: The bus's bit rate [bit/s] (:func:`open_can_bus`).
         sim_arm: Where the simulated arm runs, one of :data:`SIM_ARMS` (``virtual`` only).
         realtime: What the teleop program got (:func:`throwopt.services.realtime.apply_realtime`);
             under ``SCHED_FIFO`` the simulated arm's process gets its own, higher, priority.
@@ -168,6 +182,7 @@ class ArmConnection:
         *,
         interface: str,
         channel: str | None,
+        bitrate: int | None = None,
         sim_arm: str = "inline",
         realtime: RealtimeGrant | None = None,
         can_log: str | None = None,
@@ -199,19 +214,24 @@ class ArmConnection:
             f"throwopt-teleop-{uuid.uuid4().hex}" if interface == "virtual" else None
         )
         try:
-            client_bus = self._logged(open_can_bus(interface, channel))
+            client_bus = self._logged(open_can_bus(interface, channel, bitrate=bitrate))
             self._buses.append(client_bus)
             driver = AK80Driver.for_robot(client_bus, model)
             self.motors: Any = driver
             if interface == "virtual":
+                from throwopt.motors.mounting import MountedSimulator
+
                 motor_bus = can.Bus(interface="virtual", channel=channel)
                 self._buses.append(motor_bus)
                 simulator = ArmSimulator(model, self.rest_q_rad, with_ball=False)
+                # the simulated motors are mounted as the configuration says
+                mounted = any(not m.is_identity for m in driver.mountings)
                 self.simulated = SimulatedMotors(
                     motor_bus,
-                    simulator,
+                    MountedSimulator(simulator, driver.mountings) if mounted else simulator,
                     can_ids=model.arm.can_ids,
                     models=[a or "AK80-9" for a in model.actuators],
+                    table=None if model.arm.firmware is None else list(model.arm.firmware),
                 )
                 self.motors = SimulatedArm(driver, self.simulated, simulator, clock)
             self._first_test(torque_scale, dry_run)
@@ -261,7 +281,9 @@ class ArmConnection:
         bus = self._logged(raw)
         if bus is not raw:
             self._buses.append(bus)  # its log is closed here, first
-        self.motors = AK80Driver.for_robot(bus, model)
+        # the process's motors are mounted on their joints as +1 with no offset, on the
+        # codec's default table: the driver takes them as such
+        self.motors = AK80Driver.for_robot(bus, model, table=DEFAULT_FIRMWARE, is_mounted=False)
         self.simulated = _ProcessMotors(process)
 
     def enter_motor_mode(self) -> np.ndarray:

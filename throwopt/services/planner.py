@@ -68,8 +68,7 @@ from throwopt.errors import ConfigError
 from throwopt.net.transport import (
     PLAN_KEY,
     SessionSettings,
-    connect_endpoints,
-    listen_endpoints,
+    endpoints_in_effect,
     open_session,
     process_name,
     settings_from_args,
@@ -517,13 +516,14 @@ def _run(args: argparse.Namespace, settings: SessionSettings, grant: RealtimeGra
     """:func:`run` once the process has its scheduling (``grant``)."""
     if args.planner_factory and args.budget_clock != "wall":
         raise ConfigError("--budget-clock is for the default planner, not --planner-factory")
+    if args.planner_factory and getattr(args, "robot", None):
+        raise ConfigError("--robot is for the default planner, not --planner-factory")
     factory = (
         load_factory(args.planner_factory)
         if args.planner_factory
-        else default_planner_factory(args.budget_clock)
+        else default_planner_factory(args.budget_clock, getattr(args, "robot", None))
     )
-    listening = tuple(listen_endpoints(settings))  # what the session will listen on
-    connecting = tuple(connect_endpoints(settings))  # and connect to (options or --config)
+    endpoints = endpoints_in_effect(settings)  # listen, connect: the options or --config
     with stop_on_signals(threading.Event(), logger=logger) as stop:
         session = open_session(settings)
         try:
@@ -539,12 +539,12 @@ def _run(args: argparse.Namespace, settings: SessionSettings, grant: RealtimeGra
             )
             service.start()
             try:
-                _announce("ready", service, listening, connecting, grant)
+                _announce("ready", service, endpoints, grant)
                 while not stop.wait(0.2):
                     service.replies.log_summary()  # when due: every summary_interval_s
             finally:
                 service.stop(undeclare=False)  # the session's close fails the queriers over
-            _announce("stopped", service, listening, connecting, grant)
+            _announce("stopped", service, endpoints, grant)
         finally:
             session.close()
     return 0
@@ -553,8 +553,7 @@ def _run(args: argparse.Namespace, settings: SessionSettings, grant: RealtimeGra
 def _announce(
     event: str,
     service: PlannerService,
-    listen: tuple[str, ...],
-    connect: tuple[str, ...],
+    endpoints: dict[str, list[str]],
     grant: RealtimeGrant,
 ) -> None:
     stats = service.stats
@@ -563,8 +562,8 @@ def _announce(
         "name": service.name,
         "key": service.key,
         "workers": service.workers,
-        "listen": list(listen),
-        "connect": list(connect),
+        "listen": endpoints["listen"],
+        "connect": endpoints["connect"],
         "received": stats.received,
         "plan_replies": stats.plan_replies,
         "error_replies": stats.error_replies,

@@ -21,14 +21,19 @@ class PlannerLike(Protocol):
     def solve(self, request: PlanRequest) -> Plan: ...
 
 
-def default_planner_factory(budget_clock: str = "wall") -> Callable[[], PlannerLike]:
+def default_planner_factory(
+    budget_clock: str = "wall", robot: str | None = None
+) -> Callable[[], PlannerLike]:
     """``throwopt.planner.Planner`` on one shared, loaded model, with the shipped envelope table
     (requests beyond reach are answered ``infeasible`` at once), its deadlines counted by
-    ``budget_clock`` (``PlannerConfig.budget_clock``: ``"wall"`` beside a robot)."""
+    ``budget_clock`` (``PlannerConfig.budget_clock``: ``"wall"`` beside a robot). The model is
+    the robot file ``robot``'s (its URDF, motor models and joint limits; ``None``: the embedded
+    default), read here, before the service starts."""
+    from throwopt.motors.bringup import check_motor_ranges
     from throwopt.planner.factory import default_planner
-    from throwopt.robot.model import load_model
+    from throwopt.robot.robotfile import robot_from_options
 
-    model = load_model()
+    model = check_motor_ranges(robot_from_options(robot)).model
     return lambda: default_planner(model, budget_clock=budget_clock)
 
 

@@ -12,7 +12,13 @@ and for replaying it (``throwopt simulate DIR``).
   solve time, round trip, deadline, message, the release);
 * ``can.blf``: every CAN frame sent and received (``--can-log`` unless given elsewhere;
   ``throwopt replay-can``);
-* ``session.json``: what was recorded: the command line, the files, the counts.
+* ``robot.toml`` and ``robot.urdf``: the robot in effect (``--robot`` and the flags given over
+  it: :func:`throwopt.robot.robotfile.robot_file_text`) and a copy of its URDF, which the
+  ``robot.toml`` names: ``simulate DIR`` runs this arm unless ``--robot`` says otherwise, and the
+  folder stays whole when it is moved;
+* ``session.json``: what was recorded: the command line, the files, the counts, and
+  ``mocap_arrival_offset_s``, the median of each kept frame's arrival on the client's clock
+  less its own time (what puts ``mocap.csv`` on the ticks' clock).
 
 MCAP because it is one file per run that the robotics tools read (Foxglove plots the JSON
 fields over time, the ``mcap`` CLI lists and filters it) and that a Python reader (``mcap``)
@@ -28,6 +34,7 @@ import math
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -35,20 +42,32 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from throwopt.errors import ConfigError
+from throwopt.experiment.trials import SESSION_MOCAP_FILE
 from throwopt.jsonio import to_jsonable
 from throwopt.net.wire import Telemetry
 from throwopt.operator.recording import ArmFrame, Recording, write_recording
+from throwopt.robot.robotfile import RobotFile, robot_file_text
 from throwopt.teleop.source import MocapSource, ReceivedFrame
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-__all__ = ["MOCAP_FILE", "SESSION_FILE", "SessionRecorder", "read_ticks"]
+__all__ = [
+    "MOCAP_FILE",
+    "ROBOT_FILE",
+    "ROBOT_URDF_FILE",
+    "SESSION_FILE",
+    "SessionRecorder",
+    "read_ticks",
+    "session_robot_file",
+]
 
-MOCAP_FILE = "mocap.csv"
+MOCAP_FILE = SESSION_MOCAP_FILE
 MCAP_FILE = "session.mcap"
 CAN_FILE = "can.blf"
 SESSION_FILE = "session.json"
+ROBOT_FILE = "robot.toml"
+ROBOT_URDF_FILE = "robot.urdf"
 
 _SCHEMAS = {
     "/teleop/tick": {
@@ -73,9 +92,10 @@ class _Tap:
     frame not after the last one kept, a duplicate or a second publisher's late one, is left
     out, as the client's intake drops it)."""
 
-    def __init__(self, source: MocapSource, frames: list[ArmFrame]) -> None:
+    def __init__(self, source: MocapSource, frames: list[ArmFrame], offsets: list[float]) -> None:
         self._source = source
         self._frames = frames
+        self._offsets = offsets  # each kept frame's arrival less its time [s]
 
     def poll(self, now_s: float) -> Sequence[ReceivedFrame]:
         received = self._source.poll(now_s)
@@ -83,6 +103,7 @@ class _Tap:
             t = r.frame.t_s
             if math.isfinite(t) and (not self._frames or t > self._frames[-1].t_s):
                 self._frames.append(r.frame)
+                self._offsets.append(r.arrival_s - t)
         return received
 
     def __getattr__(self, name: str) -> Any:
@@ -90,27 +111,35 @@ class _Tap:
 
 
 class SessionRecorder:
-    """Writes one session into ``directory`` (the module docstring says what).
+    """Writes one session into ``directory`` (the module docstring says what); ``robot``: the
+    robot in effect, written at once (``None``: no ``robot.toml``).
 
     Raises:
-        ConfigError: ``directory`` holds a recorded session already, or cannot be made.
+        ConfigError: ``directory`` holds a recorded session already, or cannot be made or
+            written.
     """
 
-    def __init__(self, directory: str | Path, *, argv: Sequence[str] = ()) -> None:
+    def __init__(
+        self, directory: str | Path, *, argv: Sequence[str] = (), robot: RobotFile | None = None
+    ) -> None:
         self.directory = Path(directory)
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise ConfigError(f"--record {directory}: cannot make the folder ({exc})") from exc
-        for name in (MOCAP_FILE, MCAP_FILE, SESSION_FILE):
+        for name in (MOCAP_FILE, MCAP_FILE, SESSION_FILE, ROBOT_FILE):
             if (self.directory / name).exists():
                 raise ConfigError(
                     f"--record {directory}: it holds a recorded session already ({name}); "
                     "give a new folder"
                 )
+        self._has_robot = robot is not None
+        if robot is not None:
+            _write_robot(self.directory, robot)
         self._argv = list(argv)
         self._lock = threading.Lock()
         self._frames: list[ArmFrame] = []
+        self._arrival_offsets: list[float] = []
         self._stream = open(self.directory / MCAP_FILE, "wb")
         self._writer = Writer(self._stream, compression=CompressionType.NONE)
         self._writer.start(profile="", library="throwopt")
@@ -134,7 +163,7 @@ class SessionRecorder:
 
     def tap(self, source: MocapSource) -> MocapSource:
         """``source``, its frames kept for ``mocap.csv``."""
-        return _Tap(source, self._frames)
+        return _Tap(source, self._frames, self._arrival_offsets)
 
     def _write(self, topic: str, payload: dict[str, Any]) -> None:
         """One message; a failed write (a full disk) is logged once and ends the recording
@@ -195,6 +224,8 @@ class SessionRecorder:
                 logger.error("--record: finishing %s failed: %s", MCAP_FILE, exc)
             self._stream.close()
         files = {"mcap": MCAP_FILE}
+        if self._has_robot:
+            files |= {"robot": ROBOT_FILE, "urdf": ROBOT_URDF_FILE}
         if self._frames:
             write_recording(
                 self.directory / MOCAP_FILE,
@@ -209,8 +240,29 @@ class SessionRecorder:
             "frames": len(self._frames),
             "messages": dict(self.counts),
         }
+        offsets = [o for o in self._arrival_offsets if math.isfinite(o)]
+        if offsets:  # the frames' times to the ticks' clock (`throwopt view`)
+            summary["mocap_arrival_offset_s"] = sorted(offsets)[len(offsets) // 2]
         (self.directory / SESSION_FILE).write_text(json.dumps(summary, indent=1) + "\n")
         return summary
+
+
+def _write_robot(directory: Path, robot: RobotFile) -> None:
+    """``robot.toml`` (``robot`` as its text) naming ``robot.urdf`` (a copy of its URDF)."""
+    urdf = directory / ROBOT_URDF_FILE
+    try:
+        urdf.write_bytes(robot.urdf_path.read_bytes())
+        copy = replace(robot, urdf_path=urdf.resolve())
+        (directory / ROBOT_FILE).write_text(robot_file_text(copy, folder=directory))
+    except OSError as exc:
+        raise ConfigError(f"--record {directory}: cannot write the robot file ({exc})") from exc
+
+
+def session_robot_file(directory: str | Path) -> Path | None:
+    """The robot file a recorded session ran with (``DIR/robot.toml``), ``None`` if it has none
+    (a session recorded without one)."""
+    path = Path(directory) / ROBOT_FILE
+    return path if path.is_file() else None
 
 
 def _finite(value: float) -> float | None:

@@ -3,18 +3,22 @@ port's wire events.
 
 Telemetry goes on ``throwopt/v1/telemetry/<name>`` (:class:`throwopt.net.wire.Telemetry`), the
 status on ``throwopt/v1/status/<name>``; :mod:`throwopt.services.teleop` says what each carries
-and when.
+and when. Each usable plan's path for a viewer (:func:`plan_path`, ``throwopt view``) goes on
+``throwopt/v1/telemetry/<name>/plan`` as JSON, from the planner port's thread when its reply
+came (never from the tick), while a viewer subscribes to it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import math
 import re
 from collections import deque
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from throwopt.errors import ConfigError
@@ -27,7 +31,13 @@ from throwopt.services.statusline import QueryLog, QueryRecord
 from throwopt.teleop.client import TickReport
 from throwopt.teleop.clock import Clock
 
-__all__ = ["ReportingPlanner", "TelemetryPublisher", "event_values"]
+__all__ = [
+    "PLAN_PATH_SCHEMA",
+    "ReportingPlanner",
+    "TelemetryPublisher",
+    "event_values",
+    "plan_path",
+]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -62,6 +72,35 @@ def event_values(event: Any) -> dict[str, Any]:
     return out
 
 
+#: The ``schema`` of a plan's path for a viewer (:func:`plan_path`).
+PLAN_PATH_SCHEMA = "throwopt.plan_path"
+
+
+def plan_path(plan: Plan) -> dict[str, Any] | None:
+    """A usable plan as a viewer draws it: ``{"schema", "version": 1, "status", "period_s",
+    "q_rad": [K][n]`` (its frames' position setpoints), ``"release_index",
+    "release_ball_position_m": [3], "release_ball_velocity_mps": [3]}`` (base frame; the
+    release ones null without a release); None for a plan without frames."""
+    frames = plan.frames
+    if not plan.status.is_usable or frames is None or frames.count == 0:
+        return None
+    release = plan.release
+    return {
+        "schema": PLAN_PATH_SCHEMA,
+        "version": 1,
+        "status": plan.status.value,
+        "period_s": float(frames.period_s),
+        "q_rad": np.round(frames.q_rad, 6).tolist(),
+        "release_index": int(frames.release_index),
+        "release_ball_position_m": None
+        if release is None
+        else [float(v) for v in release.ball_position_m],
+        "release_ball_velocity_mps": None
+        if release is None
+        else [float(v) for v in release.ball_velocity_mps],
+    }
+
+
 class TelemetryPublisher:
     """Publishes each tick and each state change of one client (session not owned)."""
 
@@ -69,6 +108,7 @@ class TelemetryPublisher:
         self.name = name
         self._telemetry = session.declare_publisher(telemetry_key(name))
         self._status = session.declare_publisher(status_key(name))
+        self._plan = session.declare_publisher(f"{telemetry_key(name)}/plan")
         self._extra: deque[tuple[str, dict[str, Any]]] = deque()
         self.published = 0
         #: a :class:`throwopt.services.session.SessionRecorder` that gets every tick, status
@@ -136,9 +176,20 @@ class TelemetryPublisher:
         if self.recorder is not None:
             self.recorder.status(state, details)
 
+    @property
+    def has_plan_viewer(self) -> bool:
+        """Whether a subscriber (``throwopt view``) listens to the plan paths."""
+        status: Any = self._plan.matching_status
+        return bool(getattr(status, "matching", status))
+
+    def plan(self, path: dict[str, Any]) -> None:
+        """A plan's path (:func:`plan_path`) for the viewers."""
+        self._plan.put(json.dumps(path, allow_nan=False).encode())
+
     def close(self) -> None:
         self._telemetry.undeclare()
         self._status.undeclare()
+        self._plan.undeclare()
 
 
 class ReportingPlanner:
@@ -209,6 +260,11 @@ class ReportingPlanner:
         else:
             self.publisher.add_event("plan_no_reply", values)
         recorder = self.publisher.recorder
+        is_watched = self.publisher.has_plan_viewer
+        # the path is made only for a viewer subscribed or a recording (~0.1 ms a plan)
+        path = plan_path(plan) if is_watched or recorder is not None else None
+        if path is not None and is_watched:
+            self.publisher.plan(path)
         if recorder is not None:
             release = plan.release
             recorder.query(
@@ -221,6 +277,7 @@ class ReportingPlanner:
                     "ball_velocity_mps": None
                     if release is None
                     else [float(v) for v in release.ball_velocity_mps],
+                    "path": path,
                 }
             )
         logger.info(

@@ -84,6 +84,7 @@ import zenoh
 
 from throwopt.errors import ConfigError, ThrowoptError
 from throwopt.jsonio import check_output_path
+from throwopt.motors.bringup import check_motor_ranges
 from throwopt.motors.firsttest import DryRunMotors
 from throwopt.net.planclient import ZenohPlanner
 from throwopt.net.transport import (
@@ -96,7 +97,8 @@ from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.profile import OperatorProfile, read_profile
 from throwopt.operator.recording import Recording
 from throwopt.operator.retarget import Calibration, Retargeter
-from throwopt.robot.model import RobotModel, load_model
+from throwopt.robot.model import RobotModel
+from throwopt.robot.robotfile import Gains, RobotFile, robot_from_options
 from throwopt.services.arm import ArmConnection
 from throwopt.services.mocap import ZenohMocapSource, source_from_args
 from throwopt.services.natnet import NatNetSource
@@ -116,7 +118,7 @@ from throwopt.teleop.clock import (
 )
 from throwopt.teleop.config import ClientConfig, FaultPolicy
 from throwopt.teleop.inflight import PlanOutcome
-from throwopt.teleop.park import park
+from throwopt.teleop.park import ParkConfig, park
 from throwopt.teleop.plannerport import ThreadedPlannerPort
 from throwopt.teleop.source import MocapSource
 from throwopt.teleop.speedmap import SpeedMap, SpeedMapping
@@ -282,9 +284,10 @@ def build_client(
     mocap_timeout_s: float | None = 0.1,
     queries: QueryLog | None = None,
     profile: OperatorProfile | None = None,
+    gains: Gains | None = None,
 ) -> TeleopClient:
     """The client core with the Zenoh planner port on a worker thread (each query's numbers
-    recorded in ``queries``, if given)."""
+    recorded in ``queries``, if given; ``gains``: the robot file's, else the defaults)."""
     port = None
     if planner is not None:
         reporting = ReportingPlanner(
@@ -308,6 +311,14 @@ def build_client(
         replan=replan,
         mocap_timeout_s=mocap_timeout_s,
     )
+    if gains is not None:
+        config = dataclasses.replace(
+            config,
+            manual_kp_nm_rad=gains.manual_kp_nm_rad,
+            manual_kd_nm_s_rad=gains.manual_kd_nm_s_rad,
+            hold_kp_nm_rad=gains.hold_kp_nm_rad,
+            hold_kd_nm_s_rad=gains.hold_kd_nm_s_rad,
+        )
     return TeleopClient(
         model,
         source=source,
@@ -335,14 +346,28 @@ def run(args: argparse.Namespace) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     path = getattr(args, "profile", None)  # the operator's, read before anything starts
     profile = None if path is None else read_profile(path)
+    # the robot file, and the flags given over it (--can-interface, --can-channel, --torque-scale)
+    robot = check_motor_ranges(  # no command inside the limits can saturate a motor's codec
+        robot_from_options(
+            getattr(args, "robot", None),
+            can_interface=getattr(args, "can_interface", None),
+            can_channel=getattr(args, "can_channel", None),
+            torque_scale=getattr(args, "torque_scale", None),
+        )
+    )
     # before any thread starts: the session's, the planner port's and the arm's inherit it
     with realtime_scope(args, "teleop") as grant:
-        return _run(args, profile, grant)
+        return _run(args, profile, grant, robot)
 
 
-def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: RealtimeGrant) -> int:
+def _run(
+    args: argparse.Namespace,
+    profile: OperatorProfile | None,
+    grant: RealtimeGrant,
+    robot: RobotFile,
+) -> int:
     """:func:`run` once the process has its scheduling (``grant``)."""
-    model = load_model()
+    model = robot.model
     clock = MonotonicClock()
     name = args.name or process_name("teleop")
     with stop_on_signals(threading.Event(), logger=logger) as stop:
@@ -355,7 +380,7 @@ def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: Realt
             closers.append(publisher)
             can_log = getattr(args, "can_log", None)
             if getattr(args, "record", None):
-                recorder = SessionRecorder(args.record, argv=sys.argv)
+                recorder = SessionRecorder(args.record, argv=sys.argv, robot=robot)
                 publisher.recorder = recorder
                 can_log = can_log or recorder.can_log_path
             planner = _planner(args, session)  # warmed up before the operator's clock starts
@@ -364,12 +389,13 @@ def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: Realt
             arm = ArmConnection(
                 model,
                 clock,
-                interface=args.can_interface,
-                channel=args.can_channel,
+                interface=robot.can.interface,
+                channel=robot.can.channel,
+                bitrate=None if robot.can.interface == "virtual" else robot.can.bitrate,
                 sim_arm=getattr(args, "sim_arm", "inline"),
                 realtime=grant,
                 can_log=can_log,
-                torque_scale=getattr(args, "torque_scale", 1.0),
+                torque_scale=robot.torque_scale,
                 dry_run=getattr(args, "dry_run", False),
             )
             source, still = source_from_args(args, session, clock)
@@ -399,6 +425,7 @@ def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: Realt
                 mocap_timeout_s=args.mocap_timeout_ms / 1e3,
                 queries=queries,
                 profile=profile,
+                gains=robot.gains,
             )
             service = TeleopService(
                 client,
@@ -411,7 +438,7 @@ def _run(args: argparse.Namespace, profile: OperatorProfile | None, grant: Realt
             summary = _serve(service, name, args, stop, grant)
             if arm.simulated is not None:
                 summary["motors"] = dataclasses.asdict(arm.simulated.stats)
-            summary["torque_scale"] = getattr(args, "torque_scale", 1.0)
+            summary["torque_scale"] = robot.torque_scale
             if isinstance(arm.motors, DryRunMotors):
                 summary["dry_run"] = {
                     "commands_computed": arm.motors.commands_computed,
@@ -472,7 +499,10 @@ def _park(
         logger.error("a motor fault: the other motors lower the arm without motor(s) %s", faulted)
     # before its first tick the client has measured nothing: where motor mode found the arm
     measured = client.safe_state.measured or (q_start, np.zeros(model.nv))
-    report = park(arm.motors, clock, model, measured, faulted_ids=faulted)
+    gains = ParkConfig(
+        kp_nm_rad=client.config.manual_kp_nm_rad, kd_nm_s_rad=client.config.manual_kd_nm_s_rad
+    )
+    report = park(arm.motors, clock, model, measured, config=gains, faulted_ids=faulted)
     if report.outcome == "parked":
         logger.info("parked in %.2f s (%d ticks)", report.duration_s, report.ticks)
     return report.to_json() | {"faulted_ids": list(faulted)}

@@ -149,8 +149,10 @@ class ArmSimulator:
             raise SimulationError(f"friction_velocity_rad_s={friction_velocity_rad_s} must be > 0")
         q, dq = model.check_state(q0_rad, dq0_rad_s, check_limits=False, what="start state")
         self._model = model
-        self._pin = model.pin_model
+        # A private copy: the step puts its implicit gains on this model's armature.
+        self._pin = pin.Model(model.pin_model)
         self._data = self._pin.createData()
+        self._armature = np.array(model.pin_model.armature, dtype=float)
         nv = model.nv
         self._nv = nv
         self._dt = float(dt_s)
@@ -170,7 +172,6 @@ class ArmSimulator:
             friction_nm=friction_nm,
             friction_velocity_rad_s=friction_velocity_rad_s,
         )
-        self._identity = np.eye(nv)
         self._upper_mask = np.triu(np.ones((nv, nv), dtype=bool))
         self._no_force = np.zeros(3)
         self._no_force.setflags(write=False)
@@ -321,25 +322,21 @@ class ArmSimulator:
         fext = head.fext if phase != FREE else None
         held = phase == PRESSED
         force = head.force_n if phase == LIFTING else self._no_force
-        minv: np.ndarray | None = None
         # Active set on the peak torque: clip the joints whose law exceeds it, solve again.
         for _ in range(self._nv + 1):
             gain = passive_gain + np.where(saturated, 0.0, motor_gain)
             explicit = np.where(saturated, saturated_torque, law) + passive
+            # The implicit part, (M + G) a = tau - nle with G = diag(gain), is an inertia on the
+            # diagonal: on the private model's armature, aba gives the implicit acceleration
+            # and computeMinverse the mobility (M + G)^-1 the pressed net responds with.
+            self._pin.armature = self._armature + gain
             if fext is None:
                 a = pin.aba(self._pin, self._data, q, v, explicit)
             else:
                 a = pin.aba(self._pin, self._data, q, v, explicit, fext)
-            has_gain = bool(gain.any())
-            if (has_gain or held) and minv is None:
-                minv = pin.computeMinverse(self._pin, self._data, q)
-                minv = np.where(self._upper_mask, minv, minv.T)  # pin fills the upper half
-            mobility = minv
-            if has_gain and minv is not None:
-                inverse = np.linalg.inv(self._identity + minv * gain)
-                a = inverse @ a
-                mobility = inverse @ minv
-            if held and mobility is not None:
+            if held:
+                mobility = pin.computeMinverse(self._pin, self._data, q)
+                mobility = np.where(self._upper_mask, mobility, mobility.T)  # upper half only
                 a, force = head.respond(a, mobility)
             motor = np.where(saturated, saturated_torque, law - motor_gain * a)
             over = ~saturated & (np.abs(motor) > self._peak)

@@ -28,7 +28,8 @@ class ClientCounters:
     (its 1 ms samples do not integrate their own velocities and accelerations), ``gains``
     (stiffer than the client's band), ``request`` (answers another request), ``target`` (its
     ball misses the request's speed or direction), ``frames`` (its frames do not reproduce its
-    own samples).
+    own samples), ``motor_range`` (a position setpoint inside the joint's range that its motor's
+    mounting, direction and zero offset, puts outside the codec's position range).
     """
 
     ticks: int = 0
@@ -63,6 +64,7 @@ class ClientCounters:
     rejected_target: int = 0
     rejected_release: int = 0
     rejected_frames: int = 0
+    rejected_motor_range: int = 0
 
     def copy(self) -> ClientCounters:
         return dataclasses.replace(self)

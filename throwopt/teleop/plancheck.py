@@ -19,8 +19,11 @@ What is checked, in order (the first failure is the reason; its kind in brackets
 6. torque: ``pinocchio.rnea`` recomputed on the 1 ms samples, with the ball's mass before the
    release (:meth:`RobotModel.loaded_model`) and without it after, within the torque limits (and
    the plan's own ``tau_nm`` too) [limits];
-7. frames within the AK80 codec ranges of each joint's motor (p, v, t, kp, kd) [limits]; the
-   samples lie on a uniform time grid and integrate their own velocities and accelerations,
+7. frames within the AK80 codec ranges of each joint's motor (p, v, t, kp, kd) [limits], the
+   position setpoints as the motor gets them, ``direction * q + zero_offset``
+   (:mod:`throwopt.motors.mounting`): a setpoint inside the joint's range that a motor mounted
+   off zero would get outside its codec's range (where the codec clamps it, a jump) is refused
+   [motor_range]; the samples lie on a uniform time grid and integrate their own velocities and accelerations,
    step by step (``sample_*_tolerance``) [samples]: the torque of step 6 is recomputed from
    those accelerations, so they must be the motion's;
 8. the frames' gains within the client's band (``PlanCheckConfig.max_kp_nm_rad``,
@@ -66,6 +69,7 @@ from throwopt.planner.request import PlanRequest
 from throwopt.planner.result import Plan
 from throwopt.robot.model import RobotModel
 from throwopt.teleop.counters import ClientCounters
+from throwopt.teleop.motorrange import check_motor_positions
 from throwopt.teleop.recompute import (
     REJECTION_KINDS,
     PlanDynamics,
@@ -223,7 +227,8 @@ class PlanChecker:
     Args:
         model: The client's robot model (its limits are the ones enforced).
         config: Tolerances.
-        tables: Codec table per joint (default: ``parameter_table(actuator, config.firmware)``).
+        tables: Codec table per joint (default: ``parameter_table(actuator, firmware)``, the
+            firmware ``model.arm.firmware`` names, else ``config.firmware``).
         counters: Where each rejection is counted by kind (``rejected_<kind>``), if anywhere;
             the client sets its own.
     """
@@ -252,10 +257,11 @@ class PlanChecker:
         self._dynamics = PlanDynamics(model)
         self._unloaded, self._unloaded_data = self._dynamics.unloaded, self._dynamics.unloaded_data
         self._loaded, self._loaded_data = self._dynamics.loaded, self._dynamics.loaded_data
-        if tables is None:
+        if tables is None:  # the robot file's firmware per joint, where it says
+            firmware = model.arm.firmware or (self.config.firmware,) * model.nv
             tables = tuple(
-                parameter_table(actuator or "AK80-9", self.config.firmware)
-                for actuator in model.actuators
+                parameter_table(actuator or "AK80-9", fw)
+                for actuator, fw in zip(model.actuators, firmware, strict=True)
             )
         if len(tables) != model.nv:
             raise ConfigError(f"{len(tables)} codec tables for {model.nv} joints")
@@ -416,6 +422,7 @@ class PlanChecker:
                         f"the {table.name} codec range [{lo}, {hi}] {unit}",
                         "limits",
                     )
+        check_motor_positions(frames.q_rad, model, self.tables)
         # the samples integrate their own velocities and accelerations (after the limits, whose
         # reasons say more of a plan that breaks one; before anything trusts the accelerations
         # further)

@@ -54,6 +54,7 @@ REJECTION_KINDS = (
     "target",
     "release",
     "frames",
+    "motor_range",
 )
 
 

@@ -10,7 +10,9 @@ through the operator's own arm.
 * **Model, parameters, prediction:** as for ``"chain"`` on these five coordinates, on an
   ``arm_grid_size`` x ``arm_grid_size`` grid without zoom; the prediction maps swing, twist and
   flexion back to the hand.
-* **Cost:** about 1 ms per forecast.
+* **Cost:** about 1.5-2 ms per forecast in numpy (this module, the reference); the detector
+  runs the same forecast in the compiled kernel (``arm_kernel.c``, ``call_arm``: 30-45 us,
+  equal to this to rounding, ``tests/test_forecast_fallback_kernel.py``).
 * **Limits (measured by ``throwopt bench detect``):** a swing-twist path is not a joint chain's:
   on the synthetic operator the first forecast keeps a bias (speed ~ -10 %, azimuth ~ +4 deg)
   and meets 15 % / 5 deg on 30-60 % of the throws. On the real pitches its errors are smaller

@@ -34,6 +34,9 @@ on one minimum-jerk clock (``docs/forecast.md`` has the measurements).
   (:func:`~throwopt.operator.forecast.lagged.prefers_lagged`), the peak speed and its time stay
   the one clock's; with 2 they give all of it. Either way the two forecasts' spread (relative
   speed, azimuth) is returned with the fit: it widens the error bounds where it exceeds them.
+  With 0 the two clocks are not fitted where the one-clock RMS residual already exceeds
+  ``chain_max_rms_deg`` (the forecaster hands over to the hand path or the arm; the spread is
+  then NaN).
 * **Prediction:** the hand every 2.5 ms from the first fitted sample to the end of the movement
   (at most ``horizon_s`` ahead): the chain's forward kinematics with the operator's mean
   segment lengths, the shoulder moving at its velocity of the last 30 ms, offset to the observed
@@ -168,8 +171,11 @@ def chain_forecast(
 
     peak, t_peak, az, el = predict(durations, onsets, start, move)
     spread = (math.nan, math.nan)
-    if config.chain_clocks != 1:
-        # the shoulder's pitch/roll and the yaw/elbow on two coupled clocks
+    if config.chain_clocks == 2 or (
+        config.chain_clocks == 0 and rms <= math.radians(config.chain_max_rms_deg)
+    ):
+        # the shoulder's pitch/roll and the yaw/elbow on two coupled clocks (not where the
+        # one-clock fit already refuses the chain: the forecaster hands over then)
         lagged = fit_lagged_clocks(
             config,
             (grid.grid_log_durations, grid.grid_phases, grid.log_step, grid.phase_step),

@@ -81,7 +81,7 @@ class Forecaster:
         self.kernel: ForecastKernel | None = load_kernel() if config.compiled_forecast else None
         self._bound: BoundKernel | None = None
         if self.kernel is not None and arm.data is not None and history.data is not None:
-            parameters = kernel_parameters(config, self._chain_grid)
+            parameters = kernel_parameters(config, self._chain_grid, self._arm_grid)
             self._bound = self.kernel.bind(arm.data, history.data, parameters)
         #: Whether the chain forecast runs in the kernel (any ``chain_clocks``).
         self.is_chain_compiled = self._bound is not None and config.forecast_method == "chain"
@@ -149,17 +149,64 @@ class Forecaster:
             # the arm does not move as one chain on one clock: the hand on a straight line,
             # else the swing-twist arm forecast
             if cfg.line_max_rms_m > 0.0 and (chain is not None or self._arm.count > 0):
-                line = line_forecast(cfg, self._chain_grid, self._history, t_now, self._arm)
+                line = self._line(t_now)
                 if line is not None and line[1] <= cfg.line_max_rms_m:
                     return line[0]
-            arm = arm_forecast(cfg, self._arm_grid, self._arm, self._history, t_now)
+            arm = self._arm_forecast(t_now)
             if arm is not None:
                 return arm
-            return chain if chain is not None else grid_forecast(cfg, self._history, t_now)
+            return chain if chain is not None else self._grid(t_now)
         if cfg.forecast_method == "arm":
-            arm = arm_forecast(cfg, self._arm_grid, self._arm, self._history, t_now)
-            return arm if arm is not None else grid_forecast(cfg, self._history, t_now)
-        return grid_forecast(cfg, self._history, t_now)
+            arm = self._arm_forecast(t_now)
+            return arm if arm is not None else self._grid(t_now)
+        return self._grid(t_now)
+
+    def _line(self, t_now: float) -> tuple[Forecast, float] | None:
+        """The hand-path forecast at ``t_now`` [s] and its fit's RMS residual [m]
+        (:func:`throwopt.operator.forecast.line.line_forecast`; in the compiled kernel when
+        it is loaded, equal to the numpy reference to rounding)."""
+        bound = self._bound
+        if bound is None:
+            return line_forecast(self.config, self._chain_grid, self._history, t_now, self._arm)
+        arm, history = self._arm, self._history
+        result = bound.line(t_now, arm.head, arm.count, history.head, history.count)
+        if result is None:
+            return None
+        peak, t_peak, azimuth, elevation, duration, n_samples, rms_m = result
+        forecast = Forecast(
+            t_now, peak, t_peak, azimuth, elevation, "line_min_jerk", duration, int(n_samples)
+        )
+        return forecast, rms_m
+
+    def _arm_forecast(self, t_now: float) -> Forecast | None:
+        """The swing-twist forecast at ``t_now`` [s]
+        (:func:`throwopt.operator.forecast.arm.arm_forecast`; in the compiled kernel when it
+        is loaded, equal to the numpy reference to rounding)."""
+        bound = self._bound
+        if bound is None:
+            return arm_forecast(self.config, self._arm_grid, self._arm, self._history, t_now)
+        arm, history = self._arm, self._history
+        result = bound.arm(t_now, arm.head, arm.count, history.head, history.count)
+        if result is None:
+            return None
+        peak, t_peak, azimuth, elevation, duration, n_samples = result
+        return Forecast(
+            t_now, peak, t_peak, azimuth, elevation, "arm_min_jerk", duration, int(n_samples)
+        )
+
+    def _grid(self, t_now: float) -> Forecast:
+        """The speed-bell forecast at ``t_now`` [s]
+        (:func:`throwopt.operator.forecast.grid.grid_forecast`; in the compiled kernel when it
+        is loaded and the history has samples, equal to the numpy reference to rounding)."""
+        bound = self._bound
+        history = self._history
+        result = bound.grid(t_now, history.head, history.count) if bound is not None else None
+        if result is None:
+            return grid_forecast(self.config, history, t_now)
+        peak, t_peak, azimuth, elevation, duration, n_samples = result
+        return Forecast(
+            t_now, peak, t_peak, azimuth, elevation, "min_jerk_grid", duration, int(n_samples)
+        )
 
     def _is_behind(self, chain: Forecast, t_now: float) -> bool:
         """Whether a chain fit says the peak has passed while the hand is at its fastest yet

@@ -35,7 +35,8 @@ def grid_forecast(config: DetectorConfig, history: SampleRing, t_now: float) -> 
     """The speed-bell forecast at ``t_now`` [s] (see the module docstring) from the detector's
     history ring (``t, speed, v xyz, a xyz, p xyz``, recording frame): the bell
     ``base + rise * 16 tau^2 (1 - tau)^2`` fitted over a 20 x 18 grid of (T, current phase)
-    with (base, rise) by linear least squares and a log-normal prior on T (numpy, ~350 us)."""
+    with (base, rise) by linear least squares and a log-normal prior on T (numpy, 0.4-0.7 ms;
+    the reference of the kernel's ``call_grid``, which the detector runs: 20-40 us)."""
     hist = history.arrays(t_now - config.horizon_s)
     t_obs, s_obs = hist[0], hist[1]
     fit_mask = t_obs >= t_now - config.fit_window_s

@@ -2,6 +2,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stddef.h>
+#include <stdlib.h>
 
 #define DT 0.0025
 #define RAD_TO_DEG (180.0 / 3.141592653589793)
@@ -734,7 +735,9 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
         goto done;
     }
     double is_lagged = 0.0, spread_speed = NAN, spread_azimuth = NAN;
-    if (clock_mode != 1) {
+    /* the coupled clocks, unless the one-clock fit already refuses the chain (chain.py) */
+    const double max_rms = par[16 + 2 * m + 7 + 6];
+    if (clock_mode == 2 || (clock_mode == 0 && rms <= max_rms)) {
         /* the shoulder's pitch/roll and the yaw/elbow on two coupled clocks (lagged.py) */
         double fit[13];
         if (lagged_fit(nf, tt, yq, y_mean, inv_n, par, m, coarse_tab, coarse_points, spread,
@@ -883,4 +886,431 @@ int call_warm(const uint64_t *ctx) {
     if (status < 0) return -1;
     io[28] = status;
     return 1;
+}
+
+/* ---- the hand-path forecast (forecast/line.py), on the history ring ---- */
+
+/* the line settings after LAGGED_PARAMETERS (kernel.py LINE_PARAMETERS) */
+#define LINE_PAR(par, m) ((par) + 16 + 2 * (m) + 7 + 7)
+
+/* LANES grid points (rate = 1 / T, phase ph; per lane) of the hand-path fit on the centred
+   scaled positions y0..y2: the minimum-jerk progress g of the samples (and h = g^2 when
+   bowed), their means and, over the centred g and h, s_gg, s_gh, s_hh and the covariances
+   r_g, r_h with each coordinate (line._fit_path's costs). out: 11 rows of LANES: g_mean,
+   h_mean, s_gg, s_gh, s_hh, r_g (3), r_h (3). */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void line_block(int n, const double *tt, const double *rate_p, const double *ph_p,
+                       const double *y0, const double *y1, const double *y2, double inv_n,
+                       int bowed, vd *g, vd *h, double (*out)[LANES]) {
+    vd rate, ph;
+    for (int b = 0; b < LANES; b++) { rate[b] = rate_p[b]; ph[b] = ph_p[b]; }
+    const vd zero = rate * 0.0, one = zero + 1.0;
+    vd g_sum = zero, h_sum = zero;
+    for (int j = 0; j < n; j++) {
+        vd x = rate * tt[j] + ph;
+        vl above = x > zero, below = x < one;
+        x = (vd)((vl)x & above);
+        x = (vd)(((vl)x & below) | ((vl)one & ~below));
+        vd gj = x * x * x * (10.0 + x * (6.0 * x - 15.0));
+        g[j] = gj;
+        g_sum += gj;
+    }
+    const vd g_mean = g_sum * inv_n;
+    vd s_gg = zero, s_gh = zero, s_hh = zero;
+    vd rg0 = zero, rg1 = zero, rg2 = zero, rh0 = zero, rh1 = zero, rh2 = zero;
+    if (!bowed) {
+        for (int j = 0; j < n; j++) {
+            const vd gc = g[j] - g_mean;
+            s_gg += gc * gc;
+            rg0 += gc * y0[j];
+            rg1 += gc * y1[j];
+            rg2 += gc * y2[j];
+        }
+    } else {
+        for (int j = 0; j < n; j++) {
+            const vd hj = g[j] * g[j];
+            h[j] = hj;
+            h_sum += hj;
+        }
+    }
+    const vd h_mean = h_sum * inv_n;
+    if (bowed) {
+        for (int j = 0; j < n; j++) {
+            const vd gc = g[j] - g_mean, hc = h[j] - h_mean;
+            s_gg += gc * gc;
+            rg0 += gc * y0[j];
+            rg1 += gc * y1[j];
+            rg2 += gc * y2[j];
+            s_gh += gc * hc;
+            s_hh += hc * hc;
+            rh0 += hc * y0[j];
+            rh1 += hc * y1[j];
+            rh2 += hc * y2[j];
+        }
+    }
+    for (int b = 0; b < LANES; b++) {
+        out[0][b] = g_mean[b];
+        out[1][b] = h_mean[b];
+        out[2][b] = s_gg[b];
+        out[3][b] = s_gh[b];
+        out[4][b] = s_hh[b];
+        out[5][b] = rg0[b];
+        out[6][b] = rg1[b];
+        out[7][b] = rg2[b];
+        out[8][b] = rh0[b];
+        out[9][b] = rh1[b];
+        out[10][b] = rh2[b];
+    }
+}
+
+/* the hand path fitted with the bow's ridge weight `ridge` (bowed = 0: a straight line) on
+   the samples tt (relative to now) and the centred scaled positions y (3 rows of n) with
+   means y_mean and sum of squares sst; end: the end prior (shoulder xyz, distance, spread;
+   has_end = 0: none). fit out: ln T, phase, ssr, start (3), move (3), bow (3), all scaled
+   (line._fit_path). */
+static int line_fit(int n, const double *tt, double *const *y, const double *y_mean,
+                    double sst, double inv_n, const double *par, int bowed, double ridge,
+                    int has_end, const double *end, vd *g, vd *h, arena_t *arena,
+                    double *fit) {
+    const int m = (int)par[14], zoom_steps = (int)par[11];
+    const double log_prior = par[7], log_sigma = par[8];
+    const double *coarse_lt = par + 16, *coarse_ph = par + 16 + m, *spread = par + 16 + 2 * m;
+    const double sigma = LINE_PAR(par, m)[1];
+    double log_step = par[9], phase_step = par[10];
+    double best_cost = INFINITY, best_lt = 0.0, best_ph = 0.0, best_ssr = sst;
+    double best_start[3] = {y_mean[0], y_mean[1], y_mean[2]};
+    double best_move[3] = {0.0, 0.0, 0.0}, best_bow[3] = {0.0, 0.0, 0.0};
+    const int max_points = (m > 7 ? m * m : 49) + LANES;
+    double *pt = take(arena, 4 * (size_t)max_points);
+    if (!pt) return -1;
+    double *pt_lt = pt, *pt_rate = pt + max_points, *pt_ph = pt + 2 * max_points;
+    double *pt_dl2 = pt + 3 * max_points;
+    for (int level = 0; level <= zoom_steps; level++) {
+        const int rows = level == 0 ? m : 7, cols = level == 0 ? m : 7;
+        const int points = rows * cols;
+        const double centre_lt = best_lt, centre_ph = best_ph;
+        for (int row = 0; row < rows; row++) {
+            const double lt = level == 0 ? coarse_lt[row] : centre_lt + log_step * spread[row];
+            const double rate = exp(-lt), dl = (lt - log_prior) / log_sigma;
+            for (int col = 0; col < cols; col++) {
+                const int i = row * cols + col;
+                pt_lt[i] = lt;
+                pt_rate[i] = rate;
+                pt_dl2[i] = dl * dl;
+                pt_ph[i] = level == 0 ? coarse_ph[col]
+                                      : clip(centre_ph + phase_step * spread[col], 0.0, 1.0);
+            }
+        }
+        for (int i = points; i < points + LANES; i++) {
+            pt_lt[i] = pt_lt[points - 1];
+            pt_rate[i] = pt_rate[points - 1];
+            pt_dl2[i] = pt_dl2[points - 1];
+            pt_ph[i] = pt_ph[points - 1];
+        }
+        double lvl_cost = INFINITY, lvl_lt = 0.0, lvl_ph = 0.0, lvl_ssr = 0.0;
+        double lvl_start[3] = {0, 0, 0}, lvl_move[3] = {0, 0, 0}, lvl_bow[3] = {0, 0, 0};
+        int found = 0;
+        for (int i0 = 0; i0 < points; i0 += LANES) {
+            double s[11][LANES];
+            line_block(n, tt, pt_rate + i0, pt_ph + i0, y[0], y[1], y[2], inv_n, bowed, g, h, s);
+            const int valid = points - i0 < LANES ? points - i0 : LANES;
+            for (int b = 0; b < valid; b++) {
+                const double s_gg = s[2][b], s_gh = s[3][b];
+                const double s_hh = bowed ? s[4][b] + ridge : s[4][b];
+                const double rg[3] = {s[5][b], s[6][b], s[7][b]};
+                const double rh[3] = {s[8][b], s[9][b], s[10][b]};
+                double bb[3], cc[3];
+                int ok;
+                if (bowed) {
+                    const double det = s_gg * s_hh - s_gh * s_gh;
+                    const double scale = s_gg * s_hh > 1e-300 ? s_gg * s_hh : 1e-300;
+                    ok = s_gg > 1e-9 && det > 1e-12 * scale;
+                    const double inv = 1.0 / (ok ? det : 1.0);
+                    for (int k = 0; k < 3; k++) {
+                        bb[k] = (s_hh * rg[k] - s_gh * rh[k]) * inv;
+                        cc[k] = (s_gg * rh[k] - s_gh * rg[k]) * inv;
+                    }
+                } else {
+                    ok = s_gg > 1e-9;
+                    const double div = ok ? s_gg : 1.0;
+                    for (int k = 0; k < 3; k++) { bb[k] = rg[k] / div; cc[k] = 0.0; }
+                }
+                const double s_hh_data = bowed ? s_hh - ridge : s_hh;
+                const double b_b = bb[0] * bb[0] + bb[1] * bb[1] + bb[2] * bb[2];
+                const double b_c = bb[0] * cc[0] + bb[1] * cc[1] + bb[2] * cc[2];
+                const double c_c = cc[0] * cc[0] + cc[1] * cc[1] + cc[2] * cc[2];
+                const double fitted = b_b * s_gg + 2.0 * b_c * s_gh + c_c * s_hh_data;
+                const double b_r = bb[0] * rg[0] + bb[1] * rg[1] + bb[2] * rg[2];
+                const double c_r = cc[0] * rh[0] + cc[1] * rh[1] + cc[2] * rh[2];
+                const double ssr = sst - 2.0 * (b_r + c_r) + fitted;
+                double start[3];
+                for (int k = 0; k < 3; k++)
+                    start[k] = y_mean[k] - bb[k] * s[0][b] - cc[k] * s[1][b];
+                double cost = ssr + pt_dl2[i0 + b];
+                if (bowed) cost = cost + ridge * c_c;
+                if (has_end) {
+                    double e2 = 0.0;
+                    for (int k = 0; k < 3; k++) {
+                        const double e = (start[k] + bb[k] + cc[k]) * sigma - end[k];
+                        e2 += e * e;
+                    }
+                    const double de = (sqrt(e2) - end[3]) / end[4];
+                    cost = cost + de * de;
+                }
+                if (!ok || pt_ph[i0 + b] < 0.0 || pt_ph[i0 + b] > 1.0) cost = INFINITY;
+                if (!found || cost < lvl_cost) {
+                    found = 1;
+                    lvl_cost = cost;
+                    lvl_lt = pt_lt[i0 + b];
+                    lvl_ph = pt_ph[i0 + b];
+                    lvl_ssr = ssr;
+                    for (int k = 0; k < 3; k++) {
+                        lvl_start[k] = start[k];
+                        lvl_move[k] = bb[k];
+                        lvl_bow[k] = cc[k];
+                    }
+                }
+            }
+        }
+        if (level > 0) { log_step /= 3.0; phase_step /= 3.0; }
+        if (lvl_cost < best_cost) {
+            best_cost = lvl_cost;
+            best_lt = lvl_lt;
+            best_ph = lvl_ph;
+            best_ssr = lvl_ssr;
+            for (int k = 0; k < 3; k++) {
+                best_start[k] = lvl_start[k];
+                best_move[k] = lvl_move[k];
+                best_bow[k] = lvl_bow[k];
+            }
+        }
+    }
+    fit[0] = best_lt;
+    fit[1] = best_ph;
+    fit[2] = best_ssr;
+    for (int k = 0; k < 3; k++) {
+        fit[3 + k] = best_start[k];
+        fit[6 + k] = best_move[k];
+        fit[9 + k] = best_bow[k];
+    }
+    arena->used -= 4 * (size_t)max_points;  /* the grid's scratch is the call's own */
+    return 1;
+}
+
+/* the hand-path forecast (line.line_forecast) at t_now. Returns 0 when the samples cannot
+   support it (fewer than line_min_samples samples, unless 4 span line_min_span_s; out
+   untouched), 1 with out = peak_mps,
+   t_peak_s, azimuth_deg, elevation_deg, duration_s, n_samples, rms_m; -1 when the scratch is
+   too small. */
+static int line_forecast(const double *arm, int arm_cap, int arm_head, int arm_count,
+                         const double *hist, int cap, int head, int count, double t_now,
+                         const double *par, double *out, arena_t *arena) {
+    const int m = (int)par[14], horizon_steps = (int)par[12];
+    const double *lp = LINE_PAR(par, m);
+    const double start_fraction = lp[0], sigma = lp[1], ridge = lp[2], min_f = lp[3];
+    const double cos_end = lp[4], cos_end_spread = lp[5];
+    const int has_bow = lp[6] != 0.0, min_samples = (int)lp[7];
+    const double min_span_s = lp[8];
+    const double since = t_now - par[0];
+    int n_rows = 0;
+    for (int age = 0; age < count; age++) {
+        int i = ((head - 1 - age) % cap + cap) % cap;
+        if (hist[i] < since) break;
+        n_rows++;
+    }
+    if (n_rows < 4) return 0;
+    /* the movement's start: the last row slower than start_fraction of the newest speed */
+    const int newest = ((head - 1) % cap + cap) % cap;
+    const double slow_below = start_fraction * hist[cap + newest];
+    int first_age = n_rows - 1;  /* the oldest row */
+    for (int age = 0; age < n_rows; age++) {
+        int i = ((head - 1 - age) % cap + cap) % cap;
+        if (hist[cap + i] < slow_below) { first_age = age; break; }
+    }
+    const int n = first_age + 1;
+    if (n < 4) return 0;
+    if (n < min_samples &&
+        hist[newest] - hist[((head - n) % cap + cap) % cap] < min_span_s)
+        return 0;
+    double *buf = take(arena, 4 * (size_t)n);
+    double *gh = take(arena, 2 * LANES * (size_t)n + LANES);
+    if (!buf || !gh) return -1;
+    vd *g = (vd *)(((uintptr_t)gh + 8 * LANES - 1) & ~(uintptr_t)(8 * LANES - 1));
+    vd *h = g + n;
+    double *tt = buf;
+    double *y[3] = {buf + n, buf + 2 * n, buf + 3 * n};
+    double y_mean[3] = {0.0, 0.0, 0.0};
+    const double t_first = hist[((head - n) % cap + cap) % cap];
+    for (int j = 0; j < n; j++) {
+        int i = ((head - n + j) % cap + cap) % cap;
+        tt[j] = hist[i] - t_now;
+        for (int k = 0; k < 3; k++) {
+            y[k][j] = hist[(8 + k) * cap + i] / sigma;
+            y_mean[k] += y[k][j];
+        }
+    }
+    const double inv_n = 1.0 / n;
+    double sst = 0.0;
+    for (int k = 0; k < 3; k++) y_mean[k] = y_mean[k] * inv_n;
+    for (int j = 0; j < n; j++)
+        for (int k = 0; k < 3; k++) {
+            y[k][j] -= y_mean[k];
+            sst += y[k][j] * y[k][j];
+        }
+    /* the end prior (line._end_prior): the arm rows since `since` */
+    double end[5] = {0.0, 0.0, 0.0, 0.0, 1.0};
+    int has_end = 0;
+    {
+        int n_arm = 0;
+        double lu = 0.0, lf = 0.0;
+        for (int age = 0; age < arm_count; age++) {
+            int i = ((arm_head - 1 - age) % arm_cap + arm_cap) % arm_cap;
+            if (arm[i] < since) break;
+            double d2u = 0.0, d2f = 0.0;
+            for (int k = 0; k < 3; k++) {
+                double du = arm[(4 + k) * arm_cap + i] - arm[(1 + k) * arm_cap + i];
+                double df = arm[(7 + k) * arm_cap + i] - arm[(4 + k) * arm_cap + i];
+                d2u += du * du;
+                d2f += df * df;
+            }
+            lu += sqrt(d2u);
+            lf += sqrt(d2f);
+            n_arm++;
+        }
+        if (n_arm > 0) {
+            lu /= n_arm;
+            lf /= n_arm;
+            if (lu > 1e-3 && lf > 1e-3) {
+                const int i = ((arm_head - 1) % arm_cap + arm_cap) % arm_cap;
+                const double l2 = lu * lu + lf * lf;
+                const double distance = sqrt(l2 + 2.0 * lu * lf * cos_end);
+                const double spread = distance - sqrt(l2 + 2.0 * lu * lf * cos_end_spread);
+                for (int k = 0; k < 3; k++) end[k] = arm[(1 + k) * arm_cap + i];
+                end[3] = distance;
+                end[4] = spread > 1e-3 ? spread : 1e-3;
+                has_end = 1;
+            }
+        }
+    }
+    double fit[12];
+    if (line_fit(n, tt, y, y_mean, sst, inv_n, par, 0, 0.0, has_end, end, g, h, arena, fit) < 0)
+        return -1;
+    if (has_bow && 3 * n > 9) {
+        /* the F test of the bow at the straight line's clock (line.fit_path), unscaled */
+        const double duration = exp(fit[0]), onset = -fit[1] * duration;
+        double g_sum = 0.0, h_sum = 0.0;
+        double *gs = (double *)g, *hs = (double *)h;
+        for (int j = 0; j < n; j++) {
+            const double x = clip((tt[j] - onset) / duration, 0.0, 1.0);
+            const double gj = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
+            gs[j] = gj;
+            hs[j] = gj * gj;
+            g_sum += gj;
+            h_sum += gj * gj;
+        }
+        const double g_mean = g_sum * inv_n, h_mean = h_sum * inv_n;
+        double s_gg = 0.0, s_gh = 0.0, s_hh = 0.0, rg[3] = {0, 0, 0}, rh[3] = {0, 0, 0};
+        for (int j = 0; j < n; j++) {
+            const double gc = gs[j] - g_mean, hc = hs[j] - h_mean;
+            s_gg += gc * gc;
+            s_gh += gc * hc;
+            s_hh += hc * hc;
+            for (int k = 0; k < 3; k++) {
+                rg[k] += gc * y[k][j] * sigma;
+                rh[k] += hc * y[k][j] * sigma;
+            }
+        }
+        /* least squares on 1, g, h: the residual left after the projection */
+        double explained = 0.0;
+        const double det = s_gg * s_hh - s_gh * s_gh;
+        if (s_gg > 0.0 && det > 1e-12 * s_gg * s_hh) {
+            for (int k = 0; k < 3; k++) {
+                const double bk = (s_hh * rg[k] - s_gh * rh[k]) / det;
+                const double ck = (s_gg * rh[k] - s_gh * rg[k]) / det;
+                explained += bk * rg[k] + ck * rh[k];
+            }
+        } else if (s_gg > 0.0) {
+            for (int k = 0; k < 3; k++) explained += rg[k] * rg[k] / s_gg;
+        }
+        const double ssr_bowed = sigma * sigma * sst - explained;
+        const double rms = sigma * sqrt((fit[2] > 0.0 ? fit[2] : 0.0) / (3.0 * n));
+        const double ssr_straight = rms * rms * (3.0 * n);
+        if (ssr_bowed > 0.0) {
+            const double f_stat = ((ssr_straight - ssr_bowed) / 3.0) / (ssr_bowed / (3 * n - 9));
+            if (!(f_stat < min_f) &&
+                line_fit(n, tt, y, y_mean, sst, inv_n, par, 1, ridge, has_end, end, g, h,
+                         arena, fit) < 0)
+                return -1;
+        }
+    }
+    const double duration = exp(fit[0]), onset = -fit[1] * duration;
+    const double rms_m = sigma * sqrt((fit[2] > 0.0 ? fit[2] : 0.0) / (3.0 * n));
+    double start[3], move[3], bow[3], move2 = 0.0;
+    for (int k = 0; k < 3; k++) {
+        start[k] = fit[3 + k] * sigma;
+        move[k] = fit[6 + k] * sigma;
+        bow[k] = fit[9 + k] * sigma;
+        move2 += move[k] * move[k];
+    }
+    if (!(move2 > 0.0) || !isfinite(rms_m)) return 0;
+    /* the predicted path every DT from the first sample to the end of the movement */
+    long k_first = (long)floor(tt[0] / DT);
+    long k_end = (long)ceil((onset + duration) / DT) + 2;
+    if (k_end > horizon_steps) k_end = horizon_steps;
+    const long k_low = k_first > 0 ? k_first : 0;
+    if (k_end < k_low + 3) k_end = k_low + 3;
+    const int np_ = (int)(k_end - k_first + 1);
+    double *pred = take(arena, 8 * (size_t)np_);
+    if (!pred) return -1;
+    double *px = pred, *py = pred + np_, *pz = pred + 2 * np_;
+    double *mt = pred + 3 * np_, *mx = pred + 4 * np_, *my = pred + 5 * np_;
+    double *mz = pred + 6 * np_, *ms = pred + 7 * np_;
+    for (int j = 0; j < np_; j++) {
+        const double tg = (double)(k_first + j) * DT;
+        const double x = clip((tg - onset) / duration, 0.0, 1.0);
+        const double mm = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
+        px[j] = start[0] + mm * move[0] + (mm * mm) * bow[0];
+        py[j] = start[1] + mm * move[1] + (mm * mm) * bow[1];
+        pz[j] = start[2] + mm * move[2] + (mm * mm) * bow[2];
+    }
+    double max_speed = 0.0;
+    for (int j = 0; j + 1 < np_; j++) {
+        const double dx = px[j + 1] - px[j], dy = py[j + 1] - py[j], dz = pz[j + 1] - pz[j];
+        ms[j] = sqrt(dx * dx + dy * dy + dz * dz) / DT;
+        if (ms[j] > max_speed) max_speed = ms[j];
+        mt[j] = ((double)(k_first + j) * DT + 0.5 * DT) + t_now;
+        mx[j] = px[j + 1] - 0.5 * dx;
+        my[j] = py[j + 1] - 0.5 * dy;
+        mz[j] = pz[j + 1] - 0.5 * dz;
+    }
+    if (!(max_speed > 0.0)) return 0;
+    double phase_out[4];
+    fast_phase(np_ - 1, mt, mx, my, mz, ms, par[13], phase_out);
+    /* the peak cannot be below a speed already seen since the movement's first sample */
+    double peak = phase_out[0];
+    for (int age = 0; age < count; age++) {
+        int i = ((head - 1 - age) % cap + cap) % cap;
+        if (hist[i] < t_first) break;
+        if (hist[cap + i] > peak) peak = hist[cap + i];
+    }
+    out[0] = peak;
+    out[1] = phase_out[1];
+    out[2] = phase_out[2];
+    out[3] = phase_out[3];
+    out[4] = duration;
+    out[5] = (double)n;
+    out[6] = rms_m;
+    return 1;
+}
+
+/* the hand-path forecast on the context's rings at io[0] (rings' heads and counts io[1..4]);
+   out io[32..38] */
+int call_line(const uint64_t *ctx) {
+    double *io = CTX_PTR(5);
+    arena_t arena = ctx_arena(ctx);
+    return line_forecast(CTX_PTR(0), (int)ctx[1], (int)io[1], (int)io[2], CTX_PTR(2),
+                         (int)ctx[3], (int)io[3], (int)io[4], io[0], CTX_PTR(4), io + 32,
+                         &arena);
 }

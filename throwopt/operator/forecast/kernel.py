@@ -1,6 +1,9 @@
-"""The throw forecast's compiled kernel: the ``"chain"`` forecast, the constant-acceleration
-baseline and the first forecast's elbow check as plain C, one call each (or one call for all
-three on the first forecast's frame).
+"""The throw forecast's compiled kernel: the ``"chain"`` forecast, its fallbacks (the hand
+path, :mod:`~throwopt.operator.forecast.line`, the swing-twist ``"arm"`` forecast,
+:mod:`~throwopt.operator.forecast.arm`, and the speed bell, ``"grid"``,
+:mod:`~throwopt.operator.forecast.grid`), the constant-acceleration baseline and the first
+forecast's elbow check as plain C, one call each (or one call for the chain, the baseline and
+the elbow check on the first forecast's frame).
 
 :class:`throwopt.operator.intent.ThrowDetector` runs the default forecast
 (``forecast_method="chain"``, one clock) on the frame a throw is detected and on a few refit
@@ -22,9 +25,15 @@ operation in the same order where the rounding matters (sums run sequentially in
 numpy's pairwise order, the pitch's and roll's sine and cosine come from the direction itself,
 ``x**3`` is ``x * x * x``: all equal to rounding), so its results agree with the numpy
 reference's to about 1e-13
-(``tests/test_forecast_kernel.py`` compares them on seeded synthetic throws). The numpy code
-stays the reference (``DetectorConfig.compiled_forecast=False``) and runs whenever the kernel
-is not available.
+(``tests/test_forecast_kernel.py`` compares them on seeded synthetic throws). The fallbacks
+are transliterations of :func:`throwopt.operator.forecast.line.line_forecast` (``call_line``:
+its grid fit four points a time, the bow's F test by the closed-form least squares) and of
+:func:`throwopt.operator.forecast.arm.arm_forecast` (``call_arm``, in ``arm_kernel.c``: the
+swing-twist coordinates, the grid four points a time multiplying by ``1 / T`` where numpy
+divides, the prediction's directions computed once where the arm stays put) and of
+:func:`throwopt.operator.forecast.grid.grid_forecast` (``call_grid``, in ``arm_kernel.c``),
+equal to them to ~1e-13 (``tests/test_forecast_fallback_kernel.py``). The numpy code stays the reference
+(``DetectorConfig.compiled_forecast=False``) and runs whenever the kernel is not available.
 
 **Calls.** Each entry point takes one argument, a context of pointers resolved once per detector
 (:class:`BoundKernel`): the rings, the settings, a small input/output array written and read
@@ -40,7 +49,8 @@ AVX2 clone (``target_clones``, chosen at load time by the CPU; no FMA, so the sa
 The prediction computes the chain's directions once for the steps before the onset and after
 the end (where the angles do not move).
 
-**Building.** The first use on a machine compiles ``kernel.c`` with ``gcc -O3`` (about 0.4 s)
+**Building.** The first use on a machine compiles ``kernel.c`` and ``arm_kernel.c``, joined
+as one unit, with ``gcc -O3`` (about 0.5 s)
 into the cache directory of :func:`throwopt.compiled.cache_dir`, keyed by the SHA-256 of
 source and flags; later processes load the shared library with :mod:`ctypes` in about a
 millisecond. Processes racing to compile write to private names and rename atomically. Without a
@@ -53,7 +63,10 @@ valid slots (``count``): the arm ring's 10 columns ``t, shoulder xyz, elbow xyz,
 (recording frame), the history ring's 11 columns ``t, speed, v xyz, a xyz, p xyz``. The chain's
 settings are one float64 vector in the order of :data:`PARAMETERS` followed by the coarse
 grid's log-durations (``grid_size`` values) and phases (``grid_size`` values), the zoom
-offsets (7 values) and :data:`LAGGED_PARAMETERS`: :func:`kernel_parameters`.
+offsets (7 values), :data:`LAGGED_PARAMETERS`, :data:`LINE_PARAMETERS`, :data:`ARM_PARAMETERS`
+and the swing-twist grid (its durations, their prior terms and its onsets),
+:data:`GRID_PARAMETERS` and the speed bell's grid (durations, prior terms, phases):
+:func:`kernel_parameters`.
 """
 
 from __future__ import annotations
@@ -72,6 +85,7 @@ import numpy as np
 
 from throwopt.compiled import cache_dir, compile_library
 from throwopt.operator.config import DetectorConfig
+from throwopt.operator.forecast.arm import ArmGrid
 from throwopt.operator.forecast.chain import ChainGrid
 from throwopt.operator.forecast.lagged import (
     LAG_PRIOR_S,
@@ -84,7 +98,10 @@ logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
 __all__ = [
+    "ARM_PARAMETERS",
+    "GRID_PARAMETERS",
     "LAGGED_PARAMETERS",
+    "LINE_PARAMETERS",
     "PARAMETERS",
     "BoundKernel",
     "ForecastKernel",
@@ -120,15 +137,54 @@ LAGGED_PARAMETERS = (
     "log_ratio_prior",  # ln RATIO_PRIOR
     "log_ratio_sigma",  # LOG_RATIO_SIGMA
     "chain_two_clock_ratio",  # the one-clock RMS over the coupled one the direction needs
+    "chain_max_rms_rad",  # radians(chain_max_rms_deg): above it (one clock) no coupled fit
 )
 
-#: The kernel's C source, shipped beside this module (``kernel.c``).
-_SOURCE = (
-    resources.files("throwopt.operator.forecast").joinpath("kernel.c").read_text(encoding="ascii")
+#: The hand-path settings' order after :data:`LAGGED_PARAMETERS`
+#: (:mod:`throwopt.operator.forecast.line`).
+LINE_PARAMETERS = (
+    "line_start_fraction",  # the movement starts where the hand was last slower than this
+    "line_position_sigma_m",  # the positions' residual scale [m]
+    "line_bow_ridge",  # (line_position_sigma_m / line_bow_sigma_m)^2 (0 without a bow)
+    "line_bow_min_f",  # the F statistic the bow needs
+    "cos_elbow_end",  # cos(arm_elbow_end_deg): the path-end prior's reach
+    "cos_elbow_end_spread",  # cos(arm_elbow_end_deg + arm_elbow_end_sigma_deg): its spread
+    "has_bow",  # 1 when line_bow_sigma_m > 0
+    "line_min_samples",  # an integer
+    "line_min_span_s",  # or at least 4 samples over this span [s]
+)
+
+#: The swing-twist settings' order after :data:`LINE_PARAMETERS`
+#: (:mod:`throwopt.operator.forecast.arm`), then the grid's durations, their log-duration prior
+#: terms and its onsets (``arm_grid_size``, ``arm_grid_size``, ``arm_grid_size`` squared values).
+ARM_PARAMETERS = (
+    "arm_grid_size",  # an integer
+    "arm_elbow_end_deg",  # the elbow-end prior [deg]
+    "arm_elbow_end_sigma_deg",  # its standard deviation [deg]
+)
+
+#: The speed-bell settings' order after the swing-twist grid
+#: (:mod:`throwopt.operator.forecast.grid`), then its 20 durations, their 20 log-duration prior
+#: terms and its 18 phases.
+GRID_PARAMETERS = (
+    "fit_window_s",  # the speed estimates of this last stretch are fitted [s]
+    "grid_steps",  # round(horizon_s * 400): the prediction's 2.5 ms steps (an integer)
+    "max_turn_rad",  # radians(max_turn_deg)
+)
+#: The speed-bell grid's durations and phases (:func:`throwopt.operator.forecast.grid.grid_forecast`).
+_GRID_DURATIONS, _GRID_PHASES = 20, 18
+
+#: The kernel's C source, shipped beside this module: ``kernel.c`` (the chain, the hand path,
+#: the baseline, the elbow check) and ``arm_kernel.c`` (the swing-twist forecast), one unit.
+_SOURCE = "".join(
+    resources.files("throwopt.operator.forecast").joinpath(name).read_text(encoding="ascii")
+    for name in ("kernel.c", "arm_kernel.c")
 )
 
 
-def kernel_parameters(config: DetectorConfig, grid: ChainGrid) -> np.ndarray:
+def kernel_parameters(
+    config: DetectorConfig, grid: ChainGrid, arm_grid: ArmGrid | None = None
+) -> np.ndarray:
     """The compiled forecasts' settings (:data:`PARAMETERS` order, then the coarse grid's
     log-durations and phases and the zoom offsets), derived from ``config`` and its chain grid
     exactly as the numpy reference derives them."""
@@ -152,6 +208,18 @@ def kernel_parameters(config: DetectorConfig, grid: ChainGrid) -> np.ndarray:
         float(config.chain_grid_size),
         config.horizon_s,
     ]
+    has_bow = config.line_bow_sigma_m > 0.0
+    line = [
+        config.line_start_fraction,
+        config.line_position_sigma_m,
+        (config.line_position_sigma_m / config.line_bow_sigma_m) ** 2 if has_bow else 0.0,
+        config.line_bow_min_f,
+        math.cos(math.radians(config.arm_elbow_end_deg)),
+        math.cos(math.radians(config.arm_elbow_end_deg + config.arm_elbow_end_sigma_deg)),
+        1.0 if has_bow else 0.0,
+        float(config.line_min_samples),
+        config.line_min_span_s,
+    ]
     lagged = [
         float(config.chain_clocks),
         LAG_PRIOR_S,
@@ -159,9 +227,37 @@ def kernel_parameters(config: DetectorConfig, grid: ChainGrid) -> np.ndarray:
         math.log(RATIO_PRIOR),
         LOG_RATIO_SIGMA,
         config.chain_two_clock_ratio,
+        math.radians(config.chain_max_rms_deg),
+    ]
+    arm_grid = arm_grid or ArmGrid.from_config(config)
+    durations = arm_grid.durations[:, 0]
+    duration_prior = (
+        np.log(arm_grid.durations / config.arm_prior_duration_s) / config.arm_log_duration_sigma
+    ) ** 2
+    arm = [float(durations.size), config.arm_elbow_end_deg, config.arm_elbow_end_sigma_deg]
+    grid_durations = np.geomspace(config.min_duration_s, config.max_duration_s, _GRID_DURATIONS)
+    bell = [
+        config.fit_window_s,
+        float(round(config.horizon_s / (1.0 / 400.0))),
+        math.radians(config.max_turn_deg),
     ]
     return np.concatenate(
-        (np.asarray(head), log_t, phases, np.linspace(-1.0, 1.0, 7), np.asarray(lagged))
+        (
+            np.asarray(head),
+            log_t,
+            phases,
+            np.linspace(-1.0, 1.0, 7),
+            np.asarray(lagged),
+            np.asarray(line),
+            np.asarray(arm),
+            durations,
+            duration_prior[:, 0],
+            arm_grid.onsets.ravel(),
+            np.asarray(bell),
+            grid_durations,
+            config.grid_prior_weight * np.log(grid_durations / config.prior_duration_s) ** 2,
+            np.linspace(0.05, 0.75, _GRID_PHASES),
+        )
     )
 
 
@@ -194,14 +290,17 @@ class BoundKernel:
 
     __slots__ = (
         "_arm",
+        "_arm_call",
         "_baseline",
         "_chain",
         "_ctx",
         "_ctx_arg",
         "_first",
+        "_grid_call",
         "_history",
         "_io",
         "_io_view",
+        "_line",
         "_par",
         "_scratch",
         "_warm",
@@ -226,11 +325,23 @@ class BoundKernel:
         self._history = history
         self._par = np.ascontiguousarray(parameters, dtype=np.float64)
         grid_size = int(self._par[14]) if self._par.size > 14 else 0
-        expected = len(PARAMETERS) + 2 * grid_size + 7 + len(LAGGED_PARAMETERS)
+        head = len(PARAMETERS) + 2 * grid_size + 7 + len(LAGGED_PARAMETERS) + len(LINE_PARAMETERS)
+        arm_size = int(self._par[head]) if self._par.size > head else 0
+        expected = (
+            head
+            + len(ARM_PARAMETERS)
+            + 2 * arm_size
+            + arm_size * arm_size
+            + len(GRID_PARAMETERS)
+            + 2 * _GRID_DURATIONS
+            + _GRID_PHASES
+        )
         if self._par.size != expected:
             raise ValueError(
                 f"parameters: expected {expected} values (PARAMETERS, 2 x grid_size={grid_size}"
-                f" grid values, 7 zoom offsets, LAGGED_PARAMETERS), got {self._par.size}"
+                f" grid values, 7 zoom offsets, LAGGED_PARAMETERS, LINE_PARAMETERS,"
+                f" ARM_PARAMETERS and the arm grid of {arm_size}, GRID_PARAMETERS and its"
+                f" grid), got {self._par.size}"
             )
         # scratch for the kernel (see the C source): the chain's 26 values per arm sample, about
         # 29 per grid point (the one-clock fit and the coupled clocks) and 8 per step of each of
@@ -242,9 +353,11 @@ class BoundKernel:
         size = max(
             26 * arm.shape[1] + 8 + 32 * max_points + 16 * (horizon_steps + search_steps + 8),
             5 * (history.shape[1] + horizon_steps + 1),
+            # the hand path: 12 per history row, 8 per step of its prediction
+            12 * history.shape[1] + 8 * (horizon_steps + history.shape[1] + 8) + 16,
         )
         self._scratch = np.full(size, 0.0)  # written now: no page faults on the first call
-        self._io = np.zeros(32)
+        self._io = np.zeros(48)
         self._io_view = cast(MutableSequence[float], self._io.data)  # float items
         self._ctx = np.array(
             [
@@ -264,6 +377,9 @@ class BoundKernel:
         self._baseline = kernel._dll.call_baseline
         self._first = kernel._dll.call_first
         self._warm = kernel._dll.call_warm
+        self._line = kernel._dll.call_line
+        self._arm_call = kernel._dll.call_arm
+        self._grid_call = kernel._dll.call_grid
 
     def _run(self, function: Any) -> int:
         """Call one of the kernel's entry points on this context; its status (>= 0)."""
@@ -297,6 +413,40 @@ class BoundKernel:
     def last_chain(self, status: int = 1) -> tuple[float, ...] | None:
         """The result of the last chain forecast (of :meth:`chain` or :meth:`first`)."""
         return tuple(self._io_view[10:20]) if status else None
+
+    def line(
+        self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
+    ) -> tuple[float, ...] | None:
+        """The hand-path forecast at ``t_now`` [s]
+        (:func:`throwopt.operator.forecast.line.line_forecast`): ``(peak_speed_mps, t_peak_s,
+        azimuth_deg, elevation_deg, duration_s, n_samples, rms_m)``, or None when the samples
+        cannot support it (fewer than 6 of the movement, no path)."""
+        self._rings(t_now, arm_head, arm_count, hist_head, hist_count)
+        status = self._run(self._line)
+        return tuple(self._io_view[32:39]) if status else None
+
+    def arm(
+        self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
+    ) -> tuple[float, ...] | None:
+        """The swing-twist forecast at ``t_now`` [s]
+        (:func:`throwopt.operator.forecast.arm.arm_forecast`): ``(peak_speed_mps, t_peak_s,
+        azimuth_deg, elevation_deg, duration_s, n_samples)``, or None when the samples cannot
+        support it (too few, a segment without length, a straight elbow at the anchor)."""
+        self._rings(t_now, arm_head, arm_count, hist_head, hist_count)
+        status = self._run(self._arm_call)
+        return tuple(self._io_view[40:46]) if status else None
+
+    def grid(self, t_now: float, hist_head: int, hist_count: int) -> tuple[float, ...] | None:
+        """The speed-bell forecast at ``t_now`` [s]
+        (:func:`throwopt.operator.forecast.grid.grid_forecast`): ``(peak_speed_mps, t_peak_s,
+        azimuth_deg, elevation_deg, duration_s, n_samples)``, or None with no history within
+        ``horizon_s``."""
+        io = self._io_view
+        io[0] = t_now
+        io[3] = hist_head
+        io[4] = hist_count
+        status = self._run(self._grid_call)
+        return tuple(self._io_view[40:46]) if status else None
 
     def baseline(
         self, t_now: float, hist_head: int, hist_count: int
@@ -390,7 +540,15 @@ def _build(directory: Path, compiler: str) -> ForecastKernel | None:
     except OSError as exc:
         logger.warning("loading %s failed (%s): the forecast runs in numpy", library, exc)
         return None
-    for name in ("call_chain", "call_baseline", "call_first", "call_warm"):
+    for name in (
+        "call_chain",
+        "call_baseline",
+        "call_first",
+        "call_warm",
+        "call_line",
+        "call_arm",
+        "call_grid",
+    ):
         # no argtypes: the one argument is a ready c_void_p (the cheapest ctypes call)
         getattr(dll, name).restype = ctypes.c_int
     return ForecastKernel(library, compile_s, dll)

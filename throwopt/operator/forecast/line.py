@@ -23,8 +23,10 @@ progress (``c = 0``: a straight line from ``a`` to ``a + b``; ``c`` bows it).
 
 The chain's fallback (where the chain's fit fails, is missing or puts the peak behind a hand
 still at its fastest and speeding up) chooses it when its residual is below ``line_max_rms_m``
-(:mod:`throwopt.operator.forecast.forecaster`); numpy only (about 1 ms: two grid fits when the
-bow is asked for).
+(:mod:`throwopt.operator.forecast.forecaster`). This module is the reference (about 1-2 ms:
+two grid fits when the bow is asked for); the detector runs the same fit in the compiled kernel
+(:mod:`throwopt.operator.forecast.kernel`, ``call_line``: 10-25 us, equal to this to rounding,
+``tests/test_forecast_fallback_kernel.py``).
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ __all__ = ["PathFit", "fit_path", "line_forecast", "reach_prior_m"]
 
 #: Time step of the predicted path [s].
 _STEP_S = 0.0025
+#: The fewest samples of a movement the path is fitted to (the bow's F test needs 4).
+_MIN_SAMPLES = 4
 
 
 class PathFit:
@@ -231,14 +235,18 @@ def line_forecast(
     """The hand-path forecast at ``t_now`` [s] and its fit's RMS residual [m], from the
     detector's history ring (``t, speed, v xyz, a xyz, p xyz`` rows, recording frame) and, for
     the path-end prior, its arm ring (``t, shoulder, elbow, hand`` rows; None: no end prior);
-    None with fewer than 6 samples of the movement."""
+    None with fewer than ``line_min_samples`` samples of the movement, unless at least 4 span
+    ``line_min_span_s``."""
     rows = history.rows_since(t_now - config.arm_search_s)
-    if rows.shape[0] < 6:
+    if rows.shape[0] < _MIN_SAMPLES:
         return None
     speed = rows[:, 1]
     slow = np.flatnonzero(speed < config.line_start_fraction * speed[-1])
     first = int(slow[-1]) if slow.size else 0
-    if rows.shape[0] - first < 6:
+    n = rows.shape[0] - first
+    if n < _MIN_SAMPLES or (
+        n < config.line_min_samples and rows[-1, 0] - rows[first, 0] < config.line_min_span_s
+    ):
         return None
     tt = rows[first:, 0] - t_now
     position = rows[first:, 8:11]
