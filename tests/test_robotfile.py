@@ -352,3 +352,43 @@ def test_an_urdf_flag_must_still_fit_the_joints(default, tmp_path: Path) -> None
         robot_from_options(None, urdf=str(other))
     with pytest.raises(RobotFileError, match=r"^--urdf .*nowhere\.urdf: no such file$"):
         robot_from_options(None, urdf=str(tmp_path / "nowhere.urdf"))
+
+
+def _add_in_joint(text: str, index: int, line: str) -> str:
+    start, end = _joint_block(text, index)
+    block = text[start:end].rstrip("\n") + f"\n{line}\n\n"
+    return text[:start] + block + text[end:]
+
+
+def test_a_joints_torque_and_velocity_limits_reach_the_model(tmp_path: Path) -> None:
+    """``max_tau_nm`` / ``max_dq_rad_s`` on a joint are the limits the planner and the checks
+    use (``RobotModel.max_tau_nm``); the other joints keep their actuator's figures, and the file
+    written from it reads back the same."""
+    nominal = load_model()
+    text = _add_in_joint(DEFAULT_TEXT, 2, "max_tau_nm = 9.0")
+    text = _add_in_joint(text, 3, "max_dq_rad_s = 20.0")
+    robot = read_robot_file(_write(tmp_path, text))
+    expected_tau = nominal.max_tau_nm.copy()
+    expected_tau[2] = 9.0
+    expected_dq = nominal.max_dq_rad_s.copy()
+    expected_dq[3] = 20.0
+    np.testing.assert_array_equal(robot.model.max_tau_nm, expected_tau)
+    np.testing.assert_array_equal(robot.model.max_dq_rad_s, expected_dq)
+    again_path = tmp_path / "again.toml"
+    again_path.write_text(robot_file_text(robot, folder=tmp_path))
+    again = read_robot_file(again_path)
+    np.testing.assert_array_equal(again.model.max_tau_nm, expected_tau)
+    np.testing.assert_array_equal(again.model.max_dq_rad_s, expected_dq)
+
+
+@pytest.mark.parametrize(
+    ("line", "expected"),
+    [
+        ("max_tau_nm = 30.0", "max_tau_nm"),  # above the AK80-9's peak
+        ("max_tau_nm = -1.0", "must be above 0"),
+        ("max_dq_rad_s = 0.0", "must be above 0"),
+    ],
+)
+def test_a_joint_limit_the_actuator_cannot_give(tmp_path: Path, line: str, expected: str) -> None:
+    message = _error(tmp_path, _add_in_joint(DEFAULT_TEXT, 2, line))
+    assert expected in message and "shoulder_yaw" in message, message

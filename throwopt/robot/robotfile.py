@@ -80,7 +80,11 @@ _JOINT_KEYS: Final = (
     "zero_offset_rad",
     "min_q_rad",
     "max_q_rad",
+    "max_tau_nm",
+    "max_dq_rad_s",
 )
+#: Joint keys that may be left out (the actuator's own figure).
+_OPTIONAL_JOINT_KEYS: Final = ("max_tau_nm", "max_dq_rad_s")
 _GAIN_KEYS: Final = ("manual_kp_nm_rad", "manual_kd_nm_s_rad", "hold_kp_nm_rad", "hold_kd_nm_s_rad")
 
 
@@ -120,6 +124,10 @@ class JointMotor:
         direction: +1, or -1 for a motor mounted reversed (``throwopt.motors.mounting``).
         zero_offset_rad: The motor's position when the joint is at 0 [rad, motor side].
         min_q_rad, max_q_rad: This arm's joint limits [rad], inside the URDF's.
+        max_tau_nm: The joint's torque limit [N m], at most its actuator's peak; ``None``: the
+            peak. The planner plans within it and every plan check holds it.
+        max_dq_rad_s: The joint's velocity limit [rad/s], at most its actuator's speed;
+            ``None``: that speed.
     """
 
     name: str
@@ -130,6 +138,8 @@ class JointMotor:
     zero_offset_rad: float
     min_q_rad: float
     max_q_rad: float
+    max_tau_nm: float | None = None
+    max_dq_rad_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -305,6 +315,10 @@ def robot_file_text(robot: RobotFile, *, folder: Path) -> str:
             f"min_q_rad = {_number(j.min_q_rad)}",
             f"max_q_rad = {_number(j.max_q_rad)}",
         ]
+        if j.max_tau_nm is not None:
+            lines.append(f"max_tau_nm = {_number(j.max_tau_nm)}")
+        if j.max_dq_rad_s is not None:
+            lines.append(f"max_dq_rad_s = {_number(j.max_dq_rad_s)}")
     g = robot.gains
     lines += [
         "",
@@ -370,6 +384,19 @@ def _build(
             model = model.with_limits(actuators=actuators)
         except ThrowoptError as exc:
             raise RobotFileError(file, f"joints' models: {exc}") from exc
+    if any(j.max_tau_nm is not None or j.max_dq_rad_s is not None for j in joints):
+        tau = [
+            model.max_tau_nm[i] if j.max_tau_nm is None else j.max_tau_nm
+            for i, j in enumerate(joints)
+        ]
+        dq = [
+            model.max_dq_rad_s[i] if j.max_dq_rad_s is None else j.max_dq_rad_s
+            for i, j in enumerate(joints)
+        ]
+        try:
+            model = model.with_limits(max_tau_nm=tau, max_dq_rad_s=dq)
+        except ThrowoptError as exc:
+            raise RobotFileError(file, f"joints' max_tau_nm / max_dq_rad_s: {exc}") from exc
     for key in ("manual_kp_nm_rad", "manual_kd_nm_s_rad"):
         values = getattr(gains, key)
         if len(values) != model.nv:
@@ -468,7 +495,7 @@ def _joint(file: Path, index: int, table: dict[str, Any]) -> JointMotor:
     where = f"joints[{index}]"
     _known(file, where, table, _JOINT_KEYS)
     for key in _JOINT_KEYS:
-        if key not in table:
+        if key not in table and key not in _OPTIONAL_JOINT_KEYS:
             raise RobotFileError(file, f"{where}.{key} is missing")
     name = _string(file, f"{where}.name", table["name"])
     motor_id = _int(file, f"{where}.motor_id", table["motor_id"])
@@ -500,7 +527,17 @@ def _joint(file: Path, index: int, table: dict[str, Any]) -> JointMotor:
         raise RobotFileError(
             file, f"{where}: min_q_rad = {lo:g} must be below max_q_rad = {hi:g} rad"
         )
-    return JointMotor(name, motor_id, model, firmware, direction, offset, lo, hi)
+    limits: list[float | None] = []
+    for key in _OPTIONAL_JOINT_KEYS:
+        value = table.get(key)
+        if value is None:
+            limits.append(None)
+            continue
+        number = _float(file, f"{where}.{key}", value)
+        if not number > 0.0:
+            raise RobotFileError(file, f"{where}.{key} = {number:g} ({name}) must be above 0")
+        limits.append(number)
+    return JointMotor(name, motor_id, model, firmware, direction, offset, lo, hi, *limits)
 
 
 def _distinct_ids(file: Path | None, joints: Sequence[JointMotor]) -> None:
