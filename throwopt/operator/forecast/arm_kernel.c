@@ -178,19 +178,7 @@ static int arm_forecast(const double *arm, int cap, int head, int count, const d
         y[4][j] = flex[r];
         tt[j] = t[r] - t_now;
     }
-    {  /* numpy's unwrap of the twist */
-        double correction = 0.0, previous = y[3][0];
-        for (int j = 1; j < nf; j++) {
-            const double dd = y[3][j] - previous;
-            previous = y[3][j];
-            double ddmod = npy_mod(dd + PI, 2.0 * PI) - PI;
-            if (ddmod == -PI && dd > 0.0) ddmod = PI;
-            double fix = ddmod - dd;
-            if (fabs(dd) < PI) fix = 0.0;
-            correction += fix;
-            y[3][j] = y[3][j] + correction;
-        }
-    }
+    npy_unwrap(y[3], nf);  /* the twist, as numpy unwraps it */
     const double inv_n = 1.0 / nf;
     double y_mean[5], sst = 0.0;
     for (int k = 0; k < 5; k++) {

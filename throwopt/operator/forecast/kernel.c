@@ -39,6 +39,21 @@ static double npy_mod(double a, double b) {
     return mod;
 }
 
+static void npy_unwrap(double *row, int n) {
+    /* numpy's unwrap of an angle series [rad], in place */
+    double correction = 0.0, previous = row[0];
+    for (int j = 1; j < n; j++) {
+        const double dd = row[j] - previous;
+        previous = row[j];
+        double ddmod = npy_mod(dd + PI, 2.0 * PI) - PI;
+        if (ddmod == -PI && dd > 0.0) ddmod = PI;
+        double fix = ddmod - dd;
+        if (fabs(dd) < PI) fix = 0.0;
+        correction += fix;
+        row[j] = row[j] + correction;
+    }
+}
+
 /* peak speed, its time, azimuth and elevation [deg] of the displacement over the contiguous
    interval around the peak where speed >= fraction * peak (intent._fast_phase_direction) */
 static void fast_phase(int n, const double *t, const double *px, const double *py,
@@ -589,19 +604,7 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
         if (yaw > yaw_max) yaw_max = yaw;
         tt[j] = t[r] - t_now;
     }
-    if (yaw_max - yaw_min > PI) {  /* numpy's unwrap */
-        double correction = 0.0, previous = yq[2][0];
-        for (int j = 1; j < nf; j++) {
-            double dd = yq[2][j] - previous;
-            previous = yq[2][j];
-            double ddmod = npy_mod(dd + PI, 2.0 * PI) - PI;
-            if (ddmod == -PI && dd > 0.0) ddmod = PI;
-            double fix = ddmod - dd;
-            if (fabs(dd) < PI) fix = 0.0;
-            correction += fix;
-            yq[2][j] = yq[2][j] + correction;
-        }
-    }
+    if (yaw_max - yaw_min > PI) npy_unwrap(yq[2], nf);
     /* the clock fit (intent.ThrowDetector._fit_clock, elbow prior on column 3) */
     const double inv_n = 1.0 / nf;
     double y_mean[4], sst = 0.0;
