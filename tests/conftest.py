@@ -8,11 +8,20 @@ opened it.
 Tiers: ``python -m pytest -q`` runs everything; ``python -m pytest -q -m "not slow"`` leaves out
 the tests marked ``slow`` (multi-process runs, long solver and closed-loop campaigns, notebooks,
 lint).
+
+Workers: the suite runs on two pytest-xdist workers (``addopts`` in ``pyproject.toml``;
+``-n 0`` for one process). A module's tests stay on one worker, with its module fixtures. The
+tests that run on the wall clock (a module that starts processes, opens Zenoh sessions, buses
+or threads, sleeps, probes the machine's stalls, or a test marked ``slow``) form one group,
+:data:`WALL_CLOCK_GROUP`, which one worker runs in turn: two of them never compete for the two
+cores, and beside one of them runs at most one lock-step test.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import can
@@ -28,6 +37,27 @@ from throwopt.robot.model import RobotModel, load_model
 
 #: ``fixtures_leaks`` brings the autouse ``leak_check`` fixture; ``pytester`` its own test.
 pytest_plugins = ["fixtures_leaks", "pytester"]
+
+#: The xdist group of the tests that run on the wall clock (see the module's documentation).
+WALL_CLOCK_GROUP = "wall-clock"
+#: What in a test module's source makes its tests wall-clock tests.
+_WALL_CLOCK_SOURCE = re.compile(
+    r"zenoh|subprocess|Popen|threading|time\.sleep|StallProbe|service_doubles|fixtures_bus"
+    r"|simulated_motor_bus|open_bus|planner_service|chromium|browser"
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Each test's xdist group: :data:`WALL_CLOCK_GROUP` for the wall-clock tests, else its
+    module (``--dist loadgroup`` then keeps a module on one worker)."""
+    wall_clock: dict[Path, bool] = {}
+    for item in items:
+        path = Path(str(item.fspath))
+        if path not in wall_clock:
+            wall_clock[path] = bool(_WALL_CLOCK_SOURCE.search(path.read_text(encoding="utf-8")))
+        is_wall_clock = wall_clock[path] or item.get_closest_marker("slow") is not None
+        item.add_marker(pytest.mark.xdist_group(WALL_CLOCK_GROUP if is_wall_clock else path.stem))
+
 
 OpenBus = Callable[[], can.BusABC]
 OpenSimulatedMotorBus = Callable[..., SimulatedMotorBus]
