@@ -5,7 +5,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from throwopt.compiled import compile_function
+from throwopt import compiled
+from throwopt.compiled import compile_function, cpu_identity
 
 
 def _function(name: str = "throwopt_test_fn") -> ca.Function:
@@ -45,3 +46,51 @@ def test_a_failing_compiler_falls_back(tmp_path) -> None:
     result = compile_function(function, directory=tmp_path, flags=("--no-such-flag",))
     assert not result.compiled
     assert not list(tmp_path.glob("*throwopt_test_badflags*"))  # no half-written library
+
+
+def _cpuinfo(tmp_path, name: str, flags: str) -> None:
+    lines = []
+    for processor in range(2):
+        lines += [f"processor\t: {processor}", "model name\t: Some CPU", f"flags\t\t: {flags}", ""]
+    (tmp_path / name).write_text("\n".join(lines))
+
+
+def test_the_cpu_identity_follows_the_model_and_instruction_set(tmp_path) -> None:
+    _cpuinfo(tmp_path, "a", "fpu sse2 avx2 fma")
+    _cpuinfo(tmp_path, "same", "fpu  sse2 avx2 fma")  # other spacing, the same CPU
+    _cpuinfo(tmp_path, "other", "fpu sse2")
+    (tmp_path / "none").write_text("processor\t: 0\nbogomips\t: 4000\n")
+    first = cpu_identity(tmp_path / "a")
+    assert first is not None and first == cpu_identity(tmp_path / "same")
+    assert cpu_identity(tmp_path / "other") != first
+    assert cpu_identity(tmp_path / "none") is None
+    assert cpu_identity(tmp_path / "missing") is None
+
+
+def test_a_native_library_is_keyed_by_the_cpu(tmp_path, monkeypatch) -> None:
+    function = _function("throwopt_test_native")
+    generic = compile_function(function, directory=tmp_path, native=False)
+    monkeypatch.setattr(compiled, "_IDENTITY", ["cpu-a"])
+    native = compile_function(function, directory=tmp_path)
+    assert native.compiled and native.library not in (None, generic.library)
+    x = np.array([0.3, -1.2, 0.7])
+    for got, want in zip(native.function(x), generic.function(x), strict=True):
+        np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-14, atol=1e-14)
+    # another CPU never loads it: its own library
+    monkeypatch.setattr(compiled, "_IDENTITY", ["cpu-b"])
+    other = compile_function(function, directory=tmp_path)
+    assert other.library not in (native.library, generic.library) and other.compile_s > 0.0
+    # without an identity: the generic build
+    monkeypatch.setattr(compiled, "_IDENTITY", [None])
+    assert compile_function(function, directory=tmp_path).library == generic.library
+
+
+def test_a_compiler_without_native_builds_generically(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(compiled, "NATIVE_FLAG", "--no-such-flag")
+    monkeypatch.setattr(compiled, "_ACCEPTS_NATIVE", {})
+    monkeypatch.setattr(compiled, "_IDENTITY", ["cpu-a"])
+    function = _function("throwopt_test_nonative")
+    result = compile_function(function, directory=tmp_path)
+    assert result.compiled and compiled._ACCEPTS_NATIVE == {"gcc": False}
+    assert result.library == compile_function(function, directory=tmp_path, native=False).library
+    assert len(list(tmp_path.glob("*.so"))) == 1

@@ -89,6 +89,47 @@ def test_the_compiled_samples_are_the_numpy_ones(model, planner) -> None:
                 )
 
 
+@needs_kernel
+def test_the_compiled_limit_check_is_the_numpy_one(model, planner) -> None:
+    """The sample check in C against ``limit_problem``'s numpy test: samples inside, each limit
+    of each joint met exactly at its slack (inside) and broken by one ulp beyond it, a NaN and
+    an infinite sample."""
+    sampler = planner._sampler
+    kernel = sampler._kernel
+    assert kernel is not None
+    tol = 1e-6
+    rng = np.random.default_rng(SEED + 3)
+    n, nq = 40, model.nq
+    lo, hi, dq_max, tau_max = sampler._limits
+    inside = (
+        rng.uniform(lo, hi, (n, nq)),
+        rng.uniform(-dq_max, dq_max, (n, nq)),
+        rng.uniform(-tau_max, tau_max, (n, nq)),
+    )
+    t_s = np.arange(n) * 1e-3
+    # (which array: q, dq, tau; joint; value; within the limits)
+    cases: list[tuple[int, int, float, bool]] = []
+    for j in range(nq):
+        for which, edge, outward in (
+            (0, lo[j] - tol, -np.inf),
+            (0, hi[j] + tol, np.inf),
+            (1, dq_max[j] + tol, np.inf),
+            (1, -dq_max[j] - tol, -np.inf),
+            (2, tau_max[j] + tol, np.inf),
+            (2, -tau_max[j] - tol, -np.inf),
+        ):
+            cases += [(which, j, edge, True), (which, j, np.nextafter(edge, outward), False)]
+    cases += [(0, 1, np.nan, False), (1, 2, np.nan, False), (2, 3, -np.inf, False)]
+    verdicts = [kernel.within_limits(*inside, sampler._limits, tol)]
+    assert verdicts[0] and sampler.limit_problem(t_s, *inside) is None
+    for which, j, value, expected in cases:
+        arrays = [v.copy() for v in inside]
+        arrays[which][17, j] = value
+        want = sampler.limit_problem(t_s, *arrays) is None
+        assert want == expected, (which, j, value)
+        assert kernel.within_limits(*arrays, sampler._limits, tol) == want, (which, j, value)
+
+
 def test_chord_steps_save_iterations_and_keep_the_answer(model, planner) -> None:
     """From the same warm starts, with the chord steps and without: both converge, every row
     of the chord's answer holds within the tolerance (evaluated anew), the costs agree, and the

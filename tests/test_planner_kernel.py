@@ -39,6 +39,11 @@ def test_compiled_kernel_equals_numpy(model, n_throw, n_brake, hold_every_point)
         ev_fast = fast.evaluate(a, x0, v_target)
         ev_slow = slow.evaluate(a, x0, v_target)
         assert ev_fast["cost"] == pytest.approx(ev_slow["cost"], rel=1e-13)
+        # the violations the kernel sums with the rows, against numpy's on the numpy rows
+        assert "violation" in ev_fast and "violation" not in ev_slow
+        assert fast.violation(ev_slow) > 0.0
+        assert fast.violation(ev_fast) == pytest.approx(slow.violation(ev_slow), rel=1e-12)
+        assert fast._l1(ev_fast) == pytest.approx(slow._l1(ev_slow), rel=1e-12)
         for key in ("X", "c", "r", "C", "Jr"):
             scale = float(np.max(np.abs(ev_slow[key])))
             assert scale > 0.0
@@ -64,3 +69,18 @@ def test_compiled_kernel_refuses_wrong_buffers(model) -> None:
     C = np.zeros((kernel.n_rows, kernel.n_cols), order="F")
     with pytest.raises(ValueError, match="C-contiguous"):
         kernel.jacobian(y, jac_raw, frame, C, np.zeros((kernel.n_effort, kernel.n_cols)))
+
+
+@needs_kernel
+def test_the_compiled_violations_are_nan_where_a_row_is(model) -> None:
+    """A NaN row makes the largest violation and the l1 violation NaN, as numpy's max and sum
+    do (so no NaN evaluation can pass a ``violation <= tol`` test)."""
+    settings = dataclasses.replace(OcpSettings(), n_throw=5, n_brake=5)
+    problem = CondensedThrow(model, settings)
+    x0 = np.array([2.0, 0.0, 0.0, 2.4, 0.0, 0.0, 0.0, 0.0])
+    a = np.zeros((problem.N, model.nq))
+    a[3, 1] = np.nan
+    ev = problem.evaluate(a, x0, np.ones(3), jacobians=False)
+    assert np.isnan(ev["c"]).any()
+    assert np.isnan(problem.violation(ev)) and np.isnan(problem._l1(ev))
+    assert not problem.violation(ev) <= 1e-3

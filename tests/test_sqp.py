@@ -12,9 +12,10 @@ import pytest
 
 from throwopt.planner import PlanRequest
 from throwopt.planner.condensed import hat_basis, point_function
+from throwopt.planner.denseqp import DenseQp, load_direct_qp
 from throwopt.planner.factory import default_planner
 from throwopt.planner.ocp import OcpSettings
-from throwopt.planner.sqp import CondensedThrow
+from throwopt.planner.sqp import CondensedThrow, _padded_rows
 from throwopt.robot.config import GRAVITY_MPS2
 
 SEED = 4242
@@ -237,3 +238,70 @@ def test_a_qp_stopped_short_is_no_answer() -> None:
     stopped = DenseQp(n, rows, iter_limit=2)
     assert stopped.solve(H, g, C, lo, hi) is None
     assert np.all(stopped._out["x"] == 0.0)  # what the old check alone let through
+
+
+@pytest.mark.skipif(load_direct_qp() is None, reason="no C compiler or DAQP headers")
+def test_the_direct_qp_gives_the_conic_paths_solves(model, planner) -> None:
+    """From the same warm starts, the SQP with DAQP called directly (on the least-distance form)
+    and through CasADi's ``conic`` at padded sizes (the reference): the same iterations and
+    accelerations to 1e-9; and every QP the direct run solved, solved by both, agrees to 1e-9."""
+    from throwopt.benchmarks.plan_requests import random_requests
+
+    recorded: list[tuple[np.ndarray, ...]] = []
+    for request in random_requests(6, SEED + 5, planner.max_speed_mps):
+        q0 = planner.config.ready_pose_rad if request.start_q_rad is None else request.start_q_rad
+        dq0 = np.zeros(model.nq) if request.start_dq_rad_s is None else request.start_dq_rad_s
+        x0 = np.concatenate([q0, dq0])
+        disc = planner._discretisation(planner._horizon(request.agility, np.asarray(dq0)))
+        a = planner._warm_start("sqp", disc, request, x0)
+        assert a is not None
+        target = request.target_velocity_mps()
+        results = []
+        for direct in (True, False):
+            options = dataclasses.replace(disc.sqp.options, direct_qp=direct)
+            problem = CondensedThrow(
+                model, disc.settings, planner._point, options, planner._point_value
+            )
+            assert (problem._direct_qp is not None) == direct
+            if direct:
+                solve_qp = problem._solve_qp
+
+                def record(H, g, C, lba, uba, solve_qp=solve_qp):
+                    recorded.append(tuple(np.array(v, dtype=float) for v in (H, g, C, lba, uba)))
+                    return solve_qp(H, g, C, lba, uba)
+
+                problem._solve_qp = record  # type: ignore[method-assign]
+            results.append(problem.solve(a, x0, target))
+        fast, reference = results
+        assert fast.success and reference.success, (fast.message, reference.message)
+        assert fast.iterations == reference.iterations
+        top = float(np.max(np.abs(reference.accelerations)))
+        np.testing.assert_allclose(
+            fast.accelerations, reference.accelerations, rtol=0.0, atol=1e-9 * top
+        )
+    assert len(recorded) >= 6
+    n = recorded[0][0].shape[0]
+    direct_qp = planner._discretisation(20).sqp._direct_qp
+    assert direct_qp is not None
+    conic: dict[tuple[int, int], DenseQp] = {}
+    solved = 0
+    for H, g, C, lo, hi in recorded:
+        n = H.shape[0]
+        key = (n, _padded_rows(C.shape[0]))
+        want = conic.setdefault(key, DenseQp(*key)).solve(H, g, C, lo, hi)
+        got = (direct_qp if n == direct_qp.n else _direct(n)).solve(H, g, C, lo, hi)
+        assert (got is None) == (want is None)
+        if got is None or want is None:
+            continue
+        solved += 1
+        np.testing.assert_allclose(
+            got[0], want[0], rtol=0.0, atol=1e-9 * (1.0 + float(np.max(np.abs(want[0]))))
+        )
+        assert got[1] == pytest.approx(want[1], rel=1e-9, abs=1e-12)
+    assert solved >= len(recorded) // 2, f"{solved} of {len(recorded)} QPs solved"
+
+
+def _direct(n: int):
+    from throwopt.planner.denseqp import DirectQp
+
+    return DirectQp(load_direct_qp(), n)

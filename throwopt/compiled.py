@@ -8,8 +8,17 @@ that in a few milliseconds; the same function generated as C and compiled with t
 **What it costs.** The first use of a function on a machine writes its C source (a few hundred
 kB), compiles it with ``gcc -O2`` (a few seconds on a 2-core machine; measured by
 ``throwopt bench plan`` as ``compile_s``) and keeps the shared library in the cache directory,
-keyed by the SHA-256 of the generated source: a changed model or formulation gets a new entry, an
-unchanged one is loaded in milliseconds. Nothing is compiled per plan.
+keyed by the SHA-256 of the generated source and the flags: a changed model or formulation gets a
+new entry, an unchanged one is loaded in milliseconds. Nothing is compiled per plan.
+
+**For this CPU.** :func:`compile_function` builds with ``-march=native`` (the instructions of the
+machine it runs on: FMA and AVX2 on an x86-64 server; the planner's point function runs about
+1.5x faster than the generic build). Such a library must never be loaded on another CPU, so its
+key also holds :func:`cpu_identity` (a digest of ``/proc/cpuinfo``'s model and instruction-set
+lines): a cache directory shared between machines (a network home, a copied container) holds one
+library per CPU. Where that identity cannot be read (no ``/proc/cpuinfo``), or the compiler
+rejects ``-march=native``, the function is built generically. The results agree with the generic
+build to rounding (fused multiply-adds round once where the generic code rounds twice).
 
 **Where.** ``$THROWOPT_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/throwopt`` or
 ``~/.cache/throwopt``, subdirectory ``codegen/``. Processes racing to compile the same function
@@ -43,7 +52,13 @@ __all__ = [
     "cache_dir",
     "compile_function",
     "compile_library",
+    "cpu_identity",
 ]
+
+NATIVE_FLAG = "-march=native"
+_CPU_KEYS = ("model name", "flags", "features", "cpu implementer", "cpu part", "isa", "vendor_id")
+_IDENTITY: list[str | None] = []
+_ACCEPTS_NATIVE: dict[str, bool] = {}
 
 
 def cache_dir() -> Path:
@@ -53,6 +68,29 @@ def cache_dir() -> Path:
         return Path(explicit) / "codegen"
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "throwopt" / "codegen"
+
+
+def cpu_identity(cpuinfo: Path = Path("/proc/cpuinfo")) -> str | None:
+    """A digest of the CPU's model and instruction-set lines in ``cpuinfo`` (every distinct
+    ``model name``, ``flags``/``Features``, ``CPU implementer``/``CPU part``, ``isa``,
+    ``vendor_id`` line), or ``None`` when it cannot be read or holds none of them. Read once per
+    process for the default path."""
+    default = cpuinfo == Path("/proc/cpuinfo")
+    if default and _IDENTITY:
+        return _IDENTITY[0]
+    try:
+        text = cpuinfo.read_text(errors="replace")
+    except OSError:
+        text = ""
+    lines = set()
+    for line in text.splitlines():
+        key, sep, value = line.partition(":")
+        if sep and key.strip().lower() in _CPU_KEYS:
+            lines.add(f"{key.strip().lower()}:{' '.join(value.split())}")
+    identity = hashlib.sha256("\n".join(sorted(lines)).encode()).hexdigest() if lines else None
+    if default:
+        _IDENTITY.append(identity)
+    return identity
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,17 +120,84 @@ def compile_library(
     libraries: tuple[str, ...] = (),
     timeout_s: float = 600.0,
     fallback: str = "it runs uncompiled",
+    native: bool = False,
 ) -> tuple[Path | None, float]:
     """C ``source`` as a shared library in the cache: ``(path, seconds spent compiling)``.
 
     The library is keyed by the SHA-256 of the source and the flags; an unchanged one is reused
-    (0 s). Without the compiler, or when it fails, ``(None, 0.0)`` with a warning that ends in
-    ``fallback`` (what the caller does instead). Processes racing to compile the same source write
-    to a private name and rename atomically.
+    (0 s). With ``native``, it is built with ``-march=native`` and keyed by :func:`cpu_identity`
+    too; without an identity, or when that build fails, generically. Without the compiler, or
+    when it fails, ``(None, 0.0)`` with a warning that ends in ``fallback`` (what the caller does
+    instead). Processes racing to compile the same source write to a private name and rename
+    atomically.
     """
     directory = directory or cache_dir()
+    identity = cpu_identity() if native and shutil.which(compiler) is not None else None
+    if identity is not None:
+        native_source = source + f"\n/* cpu {identity} */\n".encode()
+        native_flags = (*flags, NATIVE_FLAG)
+        built = _library_path(directory, name, native_source, native_flags).exists()
+        if built or _accepts_native(compiler):
+            library, compile_s = _compile(
+                name,
+                native_source,
+                directory=directory,
+                compiler=compiler,
+                flags=native_flags,
+                libraries=libraries,
+                timeout_s=timeout_s,
+                fallback="it is built generically",
+            )
+            if library is not None:
+                return library, compile_s
+    return _compile(
+        name,
+        source,
+        directory=directory,
+        compiler=compiler,
+        flags=flags,
+        libraries=libraries,
+        timeout_s=timeout_s,
+        fallback=fallback,
+    )
+
+
+def _library_path(directory: Path, name: str, source: bytes, flags: tuple[str, ...]) -> Path:
     digest = hashlib.sha256(source + " ".join(flags).encode()).hexdigest()[:16]
-    library = directory / f"{name}_{digest}.so"
+    return directory / f"{name}_{digest}.so"
+
+
+def _accepts_native(compiler: str) -> bool:
+    """Whether ``compiler`` takes ``-march=native`` (asked once per process and compiler: a
+    compiler that rejects it would otherwise fail one full compile per library and process)."""
+    if compiler not in _ACCEPTS_NATIVE:
+        try:
+            subprocess.run(
+                [compiler, NATIVE_FLAG, "-E", "-x", "c", os.devnull, "-o", os.devnull],
+                check=True,
+                capture_output=True,
+                timeout=60.0,
+            )
+            _ACCEPTS_NATIVE[compiler] = True
+        except (OSError, subprocess.SubprocessError) as exc:
+            logger.info("%s does not take %s (%s): generic builds", compiler, NATIVE_FLAG, exc)
+            _ACCEPTS_NATIVE[compiler] = False
+    return _ACCEPTS_NATIVE[compiler]
+
+
+def _compile(
+    name: str,
+    source: bytes,
+    *,
+    directory: Path,
+    compiler: str,
+    flags: tuple[str, ...],
+    libraries: tuple[str, ...],
+    timeout_s: float,
+    fallback: str,
+) -> tuple[Path | None, float]:
+    library = _library_path(directory, name, source, flags)
+    digest = library.stem.rsplit("_", 1)[1]
     if library.exists():
         return library, 0.0
     if shutil.which(compiler) is None:
@@ -134,8 +239,10 @@ def compile_function(
     directory: Path | None = None,
     compiler: str = "gcc",
     flags: tuple[str, ...] = ("-O2", "-fPIC", "-shared"),
+    native: bool = True,
 ) -> CompiledFunction:
-    """Compile ``function`` to a shared library (or reuse the cached one) and load it.
+    """Compile ``function`` to a shared library (or reuse the cached one) and load it; with
+    ``native``, for this CPU (:func:`compile_library`).
 
     Falls back to ``function`` itself, with a warning, when no compiler is available.
     """
@@ -152,6 +259,7 @@ def compile_function(
         compiler=compiler,
         flags=flags,
         fallback=f"{name} runs in CasADi's virtual machine",
+        native=native,
     )
     if library is None:
         return CompiledFunction(function, False, None, 0.0)

@@ -394,7 +394,7 @@ class CondensedProblem:
         if kernel is None:
             raise RuntimeError("no compiled kernel: evaluate() runs the numpy code")
         frame = self._release_frame(v_target)
-        X, c, r, y, jac_raw = kernel.evaluate(a, x0, v_target, frame, jacobians=jacobians)
+        X, c, r, y, jac_raw, measures = kernel.evaluate(a, x0, v_target, frame, jacobians=jacobians)
         out = {
             "X": X,
             "c": c,
@@ -402,6 +402,9 @@ class CondensedProblem:
             "hi": self._hi,
             "r": r,
             "cost": float(r @ r),
+            # violation() and _l1() of these rows, summed in C
+            "violation": float(measures[0]),
+            "l1": float(measures[1]),
             "_point": (jac_raw, None, None, frame, y),
             # without the point Jacobians (skipped): what add_jacobians evaluates them at
             "_at": (a, x0, v_target),
@@ -422,7 +425,7 @@ class CondensedProblem:
             if jac_raw is None:
                 # evaluated without them (a line search's trial): the point function once more
                 a_at, x0_at, v_at = out["_at"]
-                _, _, _, y, jac_raw = self._kernel.evaluate(a_at, x0_at, v_at, frame)
+                _, _, _, y, jac_raw, _ = self._kernel.evaluate(a_at, x0_at, v_at, frame)
                 out["_point"] = (jac_raw, None, None, frame, y)
             C = self._new_jacobian()
             Jr = np.empty((self._n_tau_residuals + self._Jr_vel.shape[0], self.n_unknowns))
@@ -482,11 +485,17 @@ class CondensedProblem:
 
     @staticmethod
     def violation(ev: dict) -> float:
-        """Largest scaled violation of any constraint row."""
+        """Largest scaled violation of any constraint row (the compiled kernel's, computed with
+        the rows, when it made ``ev``)."""
+        if "violation" in ev:
+            return ev["violation"]
         c, lo, hi = ev["c"], ev["lo"], ev["hi"]
         return float(max(np.max(lo - c, initial=0.0), np.max(c - hi, initial=0.0)))
 
     @staticmethod
     def _l1(ev: dict) -> float:
+        """The rows' scaled violations summed (the compiled kernel's, when it made ``ev``)."""
+        if "l1" in ev:
+            return ev["l1"]
         c, lo, hi = ev["c"], ev["lo"], ev["hi"]
         return float(np.sum(np.maximum(lo - c, 0.0)) + np.sum(np.maximum(c - hi, 0.0)))

@@ -11,6 +11,7 @@
  *        1 push, 7 release (ball velocity 3, the normal in the release frame 3, separation)
  *   Jr   (N nq, nb nq) row-major: the effort residuals (the middle point of each frame)
  */
+#include <math.h>
 #include <string.h>
 
 typedef int (*point_fn)(const double **arg, double **res, long long *iw, double *w, int mem);
@@ -35,6 +36,8 @@ typedef struct {
     long long *iw;
     double *w;
     point_fn point_value;    /* the point function's outputs alone (no Jacobian), or NULL */
+    int n_c;                 /* constraint rows */
+    const double *lo, *hi;   /* n_c: their scaled bounds (+-inf where open) */
 } jac_setup;
 
 /* row[b nq + j] = sum_m jz[m nq + j] G[p, m, b] * factor */
@@ -120,12 +123,34 @@ int throwopt_jacobian(const jac_setup *s, const double *y, const double *jac, co
     return 0;
 }
 
+/* The largest violation of any row and their l1 sum (each NaN when a row's distance to a bound
+ * is: as numpy's max and sum of condensed.py's violation() and _l1()). */
+static void violation_l1(const jac_setup *s, const double *c, double *measures)
+{
+    double worst = 0.0, below = 0.0, above = 0.0;
+    int nan = 0;
+    for (int i = 0; i < s->n_c; ++i) {
+        const double under = s->lo[i] - c[i], over = c[i] - s->hi[i];
+        if (under != under || over != over) nan = 1;
+        if (under > 0.0) {
+            below += under;
+            if (under > worst) worst = under;
+        }
+        if (over > 0.0) {
+            above += over;
+            if (over > worst) worst = over;
+        }
+    }
+    measures[0] = nan ? NAN : worst;
+    measures[1] = nan ? NAN : below + above;
+}
+
 /* X (N + 1, 2 nq), c (rows), r (N nq + (N + 1) nq), y (P, ny), jac (as above; NULL: only the
- * outputs, by point_value); returns the point function's status (0: fine, -1: jac NULL without
- * point_value) */
+ * outputs, by point_value), measures (2: the largest violation and the l1 violation of c);
+ * returns the point function's status (0: fine, -1: jac NULL without point_value) */
 int throwopt_evaluate(const jac_setup *s, const double *a, const double *x0,
                       const double *v_target, const double *frame, double *X, double *c,
-                      double *r, double *y, double *jac, double *z)
+                      double *r, double *y, double *jac, double *z, double *measures)
 {
     const int N = s->N, nq = s->nq, P = s->P, ny = s->ny, w = 3 * nq, n2 = 2 * nq;
     const double h = s->h;
@@ -201,6 +226,7 @@ int throwopt_evaluate(const jac_setup *s, const double *a, const double *x0,
     }
     for (int k = 0; k <= N; ++k)
         for (int j = 0; j < nq; ++j) r[m++] = X[k * n2 + nq + j] * s->vel_scale[k * nq + j];
+    violation_l1(s, c, measures);
     return 0;
 }
 
@@ -254,4 +280,21 @@ int throwopt_samples(const sample_setup *s, const double *X, const double *A, do
         if (status) return status;
     }
     return 0;
+}
+
+/* Whether every sample is within the limits, tol of slack, as samples.py's limit_problem: q in
+ * [min_q - tol, max_q + tol], |dq| <= max_dq + tol, |tau| <= max_tau + tol (a NaN fails every
+ * comparison). q, dq, tau (n, nq) row-major; the limits (nq). 1: within, 0: not. */
+int throwopt_within_limits(int n, int nq, const double *q, const double *dq, const double *tau,
+                           const double *min_q, const double *max_q, const double *max_dq,
+                           const double *max_tau, double tol)
+{
+    for (int i = 0; i < n; ++i) {
+        const double *qi = q + (long)i * nq, *dqi = dq + (long)i * nq, *ti = tau + (long)i * nq;
+        for (int j = 0; j < nq; ++j) {
+            if (!(qi[j] >= min_q[j] - tol) || !(qi[j] <= max_q[j] + tol)) return 0;
+            if (!(fabs(dqi[j]) <= max_dq[j] + tol) || !(fabs(ti[j]) <= max_tau[j] + tol)) return 0;
+        }
+    }
+    return 1;
 }

@@ -2,18 +2,20 @@
 :meth:`~throwopt.planner.condensed.CondensedProblem.evaluate` and the chain rule of
 :meth:`~throwopt.planner.condensed.CondensedProblem.add_jacobians`, as plain loops.
 
-``kernel.c`` (package data beside this module) holds three entry points. ``throwopt_evaluate``
+``kernel.c`` (package data beside this module) holds four entry points. ``throwopt_evaluate``
 rolls the frame accelerations out, forms the state at every point, calls the CasADi-generated
 point function (:func:`~throwopt.planner.condensed.point_function`, compiled by
 :mod:`throwopt.compiled`) once per point through its function pointer, and writes every
-constraint row and cost residual; without Jacobians it calls the point function's outputs alone
+constraint row and cost residual, and the rows' largest and l1 violation; without Jacobians it
+calls the point function's outputs alone
 (:func:`~throwopt.planner.condensed.point_value_function`, 0.05 ms for the 147 points against
 0.2 ms). ``throwopt_jacobian`` chains the point function's Jacobians (wrt ``z = (q, dq, ddq)``)
 to the reduced unknowns, skipping the zeros of ``d z / d theta`` (a hat of the basis touches a
 few frames). ``throwopt_samples`` forms a plan's states at its 1 ms samples and the frames'
 points and their torques by the generated RNEA with or without the ball
-(:func:`~throwopt.planner.condensed.rnea_split_functions`, :class:`SampleKernel`), for the
-planner's sample check (:mod:`throwopt.planner.samples`). Measured on the 2-core VM for the 45-frame problem: an
+(:func:`~throwopt.planner.condensed.rnea_split_functions`, :class:`SampleKernel`), and
+``throwopt_within_limits`` says whether every sample is within the limits, for the planner's
+sample check (:mod:`throwopt.planner.samples`). Measured on the 2-core VM for the 45-frame problem: an
 evaluation 0.18-0.21 ms against numpy's 0.38, with its Jacobian 0.30 ms against 0.77-0.95 ms.
 
 The loops compute the same rows in the same layout as the numpy code, summed in another order,
@@ -23,9 +25,11 @@ the point function runs in CasADi's virtual machine.
 
 **Building.** As :mod:`throwopt.operator.forecast.kernel`: compiled with ``gcc -O2`` on first
 use on a machine (about 0.3 s) into :func:`throwopt.compiled.cache_dir`, keyed by the source's
-SHA-256, and loaded with :mod:`ctypes`; one library for every discretisation (the sizes and
-constants are bound per discretisation in :class:`ProblemKernel`). Without a compiler
-:func:`load_problem_kernel` returns ``None`` with a warning.
+SHA-256, and loaded with :mod:`ctypes`; for the CPU it runs on (``-march=native``, keyed by
+:func:`throwopt.compiled.cpu_identity` too; generic where that cannot be read); one library
+for every discretisation (the sizes and constants are bound per discretisation in
+:class:`ProblemKernel`). Without a compiler :func:`load_problem_kernel` returns ``None`` with a
+warning.
 """
 
 from __future__ import annotations
@@ -78,6 +82,9 @@ class _Setup(ctypes.Structure):
         ("iw", ctypes.c_void_p),
         ("w", ctypes.c_void_p),
         ("point_value", ctypes.c_void_p),
+        ("n_c", ctypes.c_int),
+        ("lo", ctypes.c_void_p),
+        ("hi", ctypes.c_void_p),
     ]
 
 
@@ -143,6 +150,8 @@ class ProblemKernel:
             "q_half": np.ascontiguousarray(problem._q_half, dtype=float),
             "dq_limit": np.ascontiguousarray(problem.dq_limit, dtype=float),
             "vel_scale": np.ascontiguousarray(problem._vel_scale, dtype=float),
+            "lo": np.ascontiguousarray(problem._lo, dtype=float),
+            "hi": np.ascontiguousarray(problem._hi, dtype=float),
             "iw": np.zeros(max(n_iw, 1), dtype=np.int64),
             "w": np.zeros(max(n_w, 1)),
         }
@@ -168,13 +177,34 @@ class ProblemKernel:
             keep["iw"].ctypes.data,
             keep["w"].ctypes.data,
             value_point,
+            keep["lo"].size,
+            keep["lo"].ctypes.data,
+            keep["hi"].ctypes.data,
         )
         self._setup_ref = ctypes.byref(self._setup)
+        self._setup_address = ctypes.addressof(self._setup)
+        self._z_address = self._z.ctypes.data
+        self._scratch_address = self._scratch.ctypes.data
         self._jacobian = dll.throwopt_jacobian
         self._evaluate = dll.throwopt_evaluate
         self.N, self.nq, self.P, self.ny = N, nq, P, ny
         self.n_rows = P * nq + len(keep["hold"]) + 8
         self.n_c = self.n_rows + (2 * N) * nq
+        # evaluate()'s buffers: the inputs a (N nq), x0 (2 nq), v_target (3), frame (9), and
+        # the offsets of X, c, r, y and the two measures in its output block
+        n_a, n_x = N * nq, N * nq + 2 * nq
+        self._input_sizes = (n_a, n_x)
+        self._inputs = np.zeros(n_x + 12)
+        base = self._inputs.ctypes.data
+        self._input_addresses = (base, base + 8 * n_a, base + 8 * n_x, base + 8 * (n_x + 3))
+        o_c = (N + 1) * 2 * nq
+        o_r = o_c + self.n_c
+        o_y = o_r + N * nq + (N + 1) * nq
+        o_m = o_y + P * ny
+        self._block_offsets = (o_c, o_r, o_y, o_m)
+        self._block_size = o_m + 2
+        if keep["lo"].size != self.n_c or keep["hi"].size != self.n_c:
+            raise ValueError(f"bounds of {keep['lo'].size} rows, the kernel writes {self.n_c}")
         self.n_r = N * nq + (N + 1) * nq
         self.n_cols = nb * nq
         self.n_effort = N * nq
@@ -187,31 +217,47 @@ class ProblemKernel:
         frame: np.ndarray,
         *,
         jacobians: bool = True,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """``(X, c, r, y, jac)``: the node states ``(N + 1, 2 nq)``, every constraint row, the
-        cost residuals, the point function's outputs ``(P, ny)`` and its Jacobians' column-major
-        data, for the accelerations ``a`` ``(N, nq)`` [rad/s^2] from ``x0``. Without
-        ``jacobians`` (and with the outputs' own function, :attr:`has_value`) ``jac`` is
-        ``None``: the point function's outputs alone cost about a fifth of the whole."""
-        a = np.ascontiguousarray(a, dtype=float)
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+        """``(X, c, r, y, jac, measures)``: the node states ``(N + 1, 2 nq)``, every constraint
+        row, the cost residuals, the point function's outputs ``(P, ny)`` and its Jacobians'
+        column-major data, for the accelerations ``a`` ``(N, nq)`` [rad/s^2] from ``x0``; and
+        the rows' largest violation and their l1 violation (both in the rows' scale, NaN when a
+        row is). Without ``jacobians`` (and with the outputs' own function, :attr:`has_value`)
+        ``jac`` is ``None``: the point function's outputs alone cost about a fifth of the
+        whole."""
+        a = np.asarray(a, dtype=float)
         if a.shape != (self.N, self.nq):
             raise ValueError(f"a has shape {a.shape}, needs {(self.N, self.nq)}")
-        x0 = np.ascontiguousarray(x0, dtype=float)
-        v_target = np.ascontiguousarray(v_target, dtype=float)
-        frame = np.ascontiguousarray(frame, dtype=float)
-        X = np.empty((self.N + 1, 2 * self.nq))
-        c, r = np.empty(self.n_c), np.empty(self.n_r)
-        y = np.empty((self.P, self.ny))
+        # the inputs copied into one kept buffer, the outputs views of one new block: two
+        # addresses to take instead of thirteen (each costs about a microsecond)
+        inputs, sizes = self._inputs, self._input_sizes
+        n_a, n_x = sizes
+        inputs[:n_a] = a.reshape(-1)
+        inputs[n_a:n_x] = np.reshape(x0, -1)
+        inputs[n_x : n_x + 3] = np.reshape(v_target, -1)
+        inputs[n_x + 3 :] = np.reshape(frame, -1)
+        block = np.empty(self._block_size)
+        base = block.ctypes.data
+        o_c, o_r, o_y, o_m = self._block_offsets
         jac = np.empty(self.P * self.ny * 3 * self.nq) if jacobians or not self.has_value else None
         status = self._evaluate(
-            self._setup_ref,
-            *(ctypes.c_void_p(v.ctypes.data) for v in (a, x0, v_target, frame, X, c, r, y)),
-            ctypes.c_void_p(None if jac is None else jac.ctypes.data),
-            ctypes.c_void_p(self._z.ctypes.data),
+            self._setup_address,
+            *(self._input_addresses),
+            base,
+            base + 8 * o_c,
+            base + 8 * o_r,
+            base + 8 * o_y,
+            None if jac is None else jac.ctypes.data,
+            self._z_address,
+            base + 8 * o_m,
         )
         if status != 0:
             raise RuntimeError(f"the point function returned {status}")
-        return X, c, r, y, jac
+        X = block[:o_c].reshape(self.N + 1, 2 * self.nq)
+        c, r = block[o_c:o_r], block[o_r:o_y]
+        y = block[o_y:o_m].reshape(self.P, self.ny)
+        measures = block[o_m:]
+        return X, c, r, y, jac, measures
 
     def jacobian(
         self, y: np.ndarray, jac: np.ndarray, frame: np.ndarray, C: np.ndarray, Jr: np.ndarray
@@ -229,14 +275,18 @@ class ProblemKernel:
             raise ValueError(f"C has shape {C.shape}, needs ({self.n_rows}+, {self.n_cols})")
         if Jr.shape != (self.n_effort, self.n_cols):
             raise ValueError(f"Jr has shape {Jr.shape}, needs ({self.n_effort}, {self.n_cols})")
+        if y.size != self.P * self.ny or jac.size != self.P * self.ny * 3 * self.nq:
+            raise ValueError(
+                f"y ({y.size}) or jac ({jac.size}) do not fit P={self.P}, ny={self.ny}"
+            )
         self._jacobian(
-            self._setup_ref,
-            ctypes.c_void_p(y.ctypes.data),
-            ctypes.c_void_p(jac.ctypes.data),
-            ctypes.c_void_p(frame.ctypes.data),
-            ctypes.c_void_p(C.ctypes.data),
-            ctypes.c_void_p(Jr.ctypes.data),
-            ctypes.c_void_p(self._scratch.ctypes.data),
+            self._setup_address,
+            y.ctypes.data,
+            jac.ctypes.data,
+            frame.ctypes.data,
+            C.ctypes.data,
+            Jr.ctypes.data,
+            self._scratch_address,
         )
 
 
@@ -279,6 +329,8 @@ class SampleKernel:
         self._w = np.zeros(max(l_w, f_w, 1))
         self._points = (loaded, free)
         self._samples = dll.throwopt_samples
+        self._within = dll.throwopt_within_limits
+        self._limits: tuple[object, tuple[np.ndarray, ...], tuple[int, ...]] | None = None
         self.nq = nq
         self._setups: dict[object, tuple[_SampleSetup, tuple[np.ndarray, ...]]] = {}
 
@@ -315,13 +367,42 @@ class SampleKernel:
         A = np.ascontiguousarray(A, dtype=float)
         out = np.empty((4, setup.n, self.nq))
         q, dq, ddq, tau = out
+        base, step = out.ctypes.data, 8 * setup.n * self.nq
         status = self._samples(
-            ctypes.byref(setup),
-            *(ctypes.c_void_p(v.ctypes.data) for v in (X, A, q, dq, ddq, tau)),
+            ctypes.addressof(setup),
+            X.ctypes.data,
+            A.ctypes.data,
+            *(base + i * step for i in range(4)),
         )
         if status != 0:
             raise RuntimeError(f"the sample kernel returned {status}")
         return q, dq, ddq, tau
+
+    def within_limits(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        tau: np.ndarray,
+        limits: tuple[np.ndarray, ...],
+        tol: float,
+    ) -> bool:
+        """Whether every row of ``q``, ``dq``, ``tau`` (each ``(n, nq)``) is within ``limits``
+        ``(min_q, max_q, max_dq, max_tau)`` (each ``(nq,)``) with ``tol`` of slack: the test of
+        :meth:`~throwopt.planner.samples.PlanSampler.limit_problem`, comparison for comparison
+        (a NaN fails it)."""
+        arrays = [np.ascontiguousarray(v, dtype=float) for v in (q, dq, tau)]
+        n = arrays[0].shape[0]
+        if any(v.shape != (n, self.nq) for v in arrays):
+            raise ValueError(f"samples of shapes {[v.shape for v in arrays]}, nq={self.nq}")
+        if self._limits is None or self._limits[0] is not limits:
+            bounds = tuple(np.ascontiguousarray(v, dtype=float) for v in limits)
+            if len(bounds) != 4 or any(b.shape != (self.nq,) for b in bounds):
+                raise ValueError(f"limits of shapes {[b.shape for b in bounds]}, nq={self.nq}")
+            # kept for the same tuple (a planner's sampler passes its own every time)
+            self._limits = (limits, bounds, tuple(b.ctypes.data for b in bounds))
+        return bool(
+            self._within(n, self.nq, *(v.ctypes.data for v in arrays), *self._limits[2], tol)
+        )
 
 
 def load_problem_kernel(
@@ -346,6 +427,7 @@ def _build(directory: Path, compiler: str) -> ctypes.CDLL | None:
         flags=_FLAGS,
         timeout_s=120.0,
         fallback="the fast path's Jacobians run in numpy (slower)",
+        native=True,
     )
     if library is None:
         return None
@@ -355,6 +437,17 @@ def _build(directory: Path, compiler: str) -> ctypes.CDLL | None:
         logger.warning("loading %s failed (%s): the Jacobians run in numpy", library, exc)
         return None
     dll.throwopt_jacobian.restype = ctypes.c_int
+    dll.throwopt_jacobian.argtypes = [ctypes.c_void_p] * 7
     dll.throwopt_evaluate.restype = ctypes.c_int
+    # addresses as plain integers (ProblemKernel.evaluate)
+    dll.throwopt_evaluate.argtypes = [ctypes.c_void_p] * 12
     dll.throwopt_samples.restype = ctypes.c_int
+    dll.throwopt_samples.argtypes = [ctypes.c_void_p] * 7
+    dll.throwopt_within_limits.restype = ctypes.c_int
+    dll.throwopt_within_limits.argtypes = [
+        ctypes.c_int,
+        ctypes.c_int,
+        *([ctypes.c_void_p] * 7),
+        ctypes.c_double,
+    ]
     return dll

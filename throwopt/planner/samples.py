@@ -48,6 +48,10 @@ def check_samples(model: RobotModel, plan: Plan, *, tol: float = 1e-6) -> str | 
     return None
 
 
+#: The slack of the planner's sample check [rad, rad/s, N m]: rounding, not margin.
+_LIMIT_TOL = 1e-6
+
+
 @dataclass(frozen=True, slots=True)
 class _Layout:
     """Where a discretisation's plan is evaluated: its 1 ms samples (the last at the end, at
@@ -118,6 +122,11 @@ class PlanSampler:
             for g in (kp_nm_rad, kd_nm_s_rad)
         )
         self._rnea_pair = rnea_pair
+        #: the limits every sample is checked against (``limit_problem``'s)
+        self._limits = tuple(
+            np.asarray(v, dtype=float)
+            for v in (model.min_q_rad, model.max_q_rad, model.max_dq_rad_s, model.max_tau_nm)
+        )
         self._sample_functions: dict[int, Any] = {}
         self._layouts: dict[tuple[int, int, float], _Layout] = {}
 
@@ -196,7 +205,12 @@ class PlanSampler:
             tau_all = self.torques(q_all, dq_all, ddq_all, layout.loaded)
         q_s, dq_s, ddq_s, tau_s = q_all[:n_s], dq_all[:n_s], ddq_all[:n_s], tau_all[:n_s]
         t_s = layout.t_s
-        problem = self.limit_problem(t_s, q_s, dq_s, tau_s)
+        if self._kernel is not None and self._kernel.within_limits(
+            q_s, dq_s, tau_s, self._limits, _LIMIT_TOL
+        ):
+            problem = None  # every sample within every limit: the same test, in C
+        else:
+            problem = self.limit_problem(t_s, q_s, dq_s, tau_s)
         # frames: setpoints at mid-frame, feed-forward = the frame's mean torque (Simpson)
         kp, kd = self._gains
         tau_p = tau_all[n_s:-1].reshape(N, 3, nq)
@@ -239,7 +253,12 @@ class PlanSampler:
         return plan, problem
 
     def limit_problem(
-        self, t_s: np.ndarray, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, tol: float = 1e-6
+        self,
+        t_s: np.ndarray,
+        q: np.ndarray,
+        dq: np.ndarray,
+        tau: np.ndarray,
+        tol: float = _LIMIT_TOL,
     ) -> str | None:
         """``None`` if every sample is within the model's limits (``tol`` of slack), else the
         first limit broken, when, and the sample's values."""

@@ -36,7 +36,14 @@ import numpy as np
 from throwopt.compiled import CompiledFunction
 from throwopt.planner.clock import WorkClock
 from throwopt.planner.condensed import CondensedProblem
-from throwopt.planner.denseqp import QP_MIN_ROWS, DenseQp, next_qp_rows
+from throwopt.planner.denseqp import (
+    QP_MIN_ROWS,
+    DenseQp,
+    DirectQp,
+    inverse_cholesky,
+    load_direct_qp,
+    next_qp_rows,
+)
 from throwopt.planner.ocp import OcpSettings
 from throwopt.robot.model import RobotModel
 
@@ -86,6 +93,9 @@ class SqpOptions:
             bounds with the last Jacobian, one small linear solve instead of a new Jacobian and
             QP. 0 turns them off.
         chord_max_violation: The largest violation (scaled) a chord step starts from.
+        direct_qp: DAQP called directly (:class:`~throwopt.planner.denseqp.DirectQp`: the
+            working set's rows as they are) instead of through CasADi's ``conic`` at padded
+            sizes (:class:`~throwopt.planner.denseqp.DenseQp`; also without a compiler).
     """
 
     max_iterations: int = 10
@@ -104,6 +114,7 @@ class SqpOptions:
     compiled_kernel: bool = True
     chord_steps: int = 2
     chord_max_violation: float = 0.05
+    direct_qp: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,11 +170,17 @@ class CondensedThrow(CondensedProblem):
         Jv_s = self._Jr_vel * opts.accel_scale_rad_s2
         self._H_constant = 2.0 * Jv_s.T @ Jv_s + opts.regularisation * np.eye(self.n_unknowns)
         self._qps: dict[int, DenseQp] = {}
+        #: the last working-set QP's step and its rows' linearisation there
+        self._qp_lin: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+        dll = load_direct_qp() if opts.direct_qp else None
+        self._direct_qp = None if dll is None else DirectQp(dll, self.n_unknowns)
 
     # ------------------------------------------------------------------ solving
     def prepare(self) -> None:
         """Create the QP solvers of every working-set size now (the first solve of each size
-        would otherwise pay for it)."""
+        would otherwise pay for it); none with the direct QP, which has no fixed sizes."""
+        if self._direct_qp is not None:
+            return
         total = self.N * self.nq * 4 + self.R + 8 + (2 * self.N - 1) * self.nq + self.nq
         cap = QP_MIN_ROWS
         while True:
@@ -173,21 +190,28 @@ class CondensedThrow(CondensedProblem):
             cap = next_qp_rows(cap)
 
     def _qp_solver(self, rows: int) -> DenseQp:
-        cap = QP_MIN_ROWS
-        while cap < rows:
-            cap = next_qp_rows(cap)
+        cap = _padded_rows(rows)
         if cap not in self._qps:
             self._qps[cap] = DenseQp(self.n_unknowns, cap)
         return self._qps[cap]
 
+    def _inverse_factor(self, H: np.ndarray) -> np.ndarray | None:
+        """``W`` with ``H^-1 = W W^T`` (:func:`~throwopt.planner.denseqp.inverse_cholesky`; the
+        direct QP's, kept for the iteration's ``H``)."""
+        if self._direct_qp is not None:
+            return self._direct_qp.factor(H)
+        return inverse_cholesky(H)
+
     def _solve_qp(
         self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lba: np.ndarray, uba: np.ndarray
     ) -> tuple[np.ndarray, float] | None:
-        qp = self._qp_solver(C.shape[0])
         if self._work is not None:
+            # priced at the padded size either way: a work-clock budget is the same with both
             costs = self._work.costs
-            self._work.charge(costs.qp_s + costs.qp_row_s * qp.rows)
-        return qp.solve(H, g, C, lba, uba)
+            self._work.charge(costs.qp_s + costs.qp_row_s * _padded_rows(C.shape[0]))
+        if self._direct_qp is not None:
+            return self._direct_qp.solve(H, g, C, lba, uba)
+        return self._qp_solver(C.shape[0]).solve(H, g, C, lba, uba)
 
     def solve(
         self,
@@ -247,6 +271,7 @@ class CondensedThrow(CondensedProblem):
             C = ev["C"]
             Jt = ev["Jr"][: self._n_tau_residuals]
             H = (2.0 * scale * scale) * (Jt.T @ Jt) + self._H_constant
+            H.flags.writeable = False  # this iteration's: its QPs and chord steps share a factor
             grad = (
                 (2.0 * scale) * (ev["Jr"].T @ ev["r"]) if optimising else np.zeros(self.n_unknowns)
             )
@@ -298,7 +323,10 @@ class CondensedThrow(CondensedProblem):
             # Armijo on the merit (cost + mu l1) for an optimising step, else on the violation
             test = (mu, merit, slope) if use_merit else None
             # the rows the full step's QP holds at a bound, to first order
-            predicted = c + C @ (step * scale)
+            kept_step, kept_rows = self._qp_lin
+            rows_at_step = (
+                kept_rows if kept_step is step and kept_rows is not None else c + C @ (step * scale)
+            )
             t = 1.0
             trial = None
             while t > 1e-3:
@@ -309,7 +337,7 @@ class CondensedThrow(CondensedProblem):
                     # a full step the curvature of the rows spoiled: corrected by chord steps
                     # (a second-order correction) before the step is shortened
                     a_trial, candidate = self._chord(
-                        a_trial, candidate, H, C, predicted, x0, v_target
+                        a_trial, candidate, H, C, rows_at_step, x0, v_target
                     )
                     accepted = self._accepts(candidate, t, test, viol)
                 if accepted:
@@ -330,7 +358,7 @@ class CondensedThrow(CondensedProblem):
             a = a_trial
             ev = trial
             if not optimising and t == 1.0 and not relaxed:
-                a, ev = self._chord(a, ev, H, C, predicted, x0, v_target)
+                a, ev = self._chord(a, ev, H, C, rows_at_step, x0, v_target)
             if not optimising and self.violation(ev) <= opts.feasibility_tol:
                 a, X = self._exact_rest(a, ev["X"])
                 return SqpResult(a, X, True, iteration, self.violation(ev), ev["cost"], "converged")
@@ -378,6 +406,7 @@ class CondensedThrow(CondensedProblem):
             if solved is None:
                 return None
             lin = c + C @ (solved[0] * scale)
+            self._qp_lin = (solved[0], lin)  # the step's rows, to first order (_solve's too)
             missed = ~keep & ((lin < lo - tol) | (lin > hi + tol))
             if not missed.any():
                 return solved
@@ -446,7 +475,11 @@ class CondensedThrow(CondensedProblem):
         nq, nb, scale = self.nq, self.basis.shape[1], opts.accel_scale_rad_s2
         at_lo = np.abs(predicted - lo) <= 1e-7
         at_hi = np.abs(predicted - hi) <= 1e-7
-        H_inv = np.linalg.inv(H)  # H is positive definite (``regularisation``)
+        # H^-1 = W W^T (H is positive definite: ``regularisation``), the factor the QP of this
+        # iteration already made
+        W = self._inverse_factor(H)
+        if W is None:
+            return a, ev
         l1 = self._l1(ev)
         for _ in range(opts.chord_steps):
             c = ev["c"]
@@ -455,13 +488,12 @@ class CondensedThrow(CondensedProblem):
             if not rows.any():
                 break
             target = np.where(below | (at_lo & ~above), lo, hi)[rows]
-            A = C[rows] * scale
-            AH = A @ H_inv  # A H^-1
-            K = AH @ A.T
+            AW = (C[rows] * scale) @ W
+            K = AW @ AW.T  # A H^-1 A^T
             # dependent rows (more than the unknowns, or the same bound twice): a ridge of 1e-10
             # of K's mean diagonal gives their least-norm share instead of a singular solve
             K[np.diag_indices_from(K)] += 1e-10 * float(np.trace(K)) / max(len(K), 1)
-            s = AH.T @ np.linalg.solve(K, target - c[rows])
+            s = W @ (AW.T @ np.linalg.solve(K, target - c[rows]))
             trial_a = a + self.basis @ (s.reshape(nb, nq) * scale)
             trial = self.evaluate(trial_a, x0, v_target, jacobians=False)
             trial_l1 = self._l1(trial)
@@ -486,6 +518,14 @@ class CondensedThrow(CondensedProblem):
         X[-1, :nq] += 0.5 * h * h * change
         X[-1, nq:] = 0.0
         return a, X
+
+
+def _padded_rows(rows: int) -> int:
+    """The fixed QP size a working set of ``rows`` rows is padded to (:class:`DenseQp`)."""
+    cap = QP_MIN_ROWS
+    while cap < rows:
+        cap = next_qp_rows(cap)
+    return cap
 
 
 def _is_past(deadline_s: float | None, clock: Callable[[], float] = time.perf_counter) -> bool:
