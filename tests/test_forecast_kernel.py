@@ -290,6 +290,7 @@ def test_warming_the_kernel_changes_no_event(monkeypatch: pytest.MonkeyPatch) ->
         synthesize_non_throw(kind, OperatorSpec(rate_hz=240.0), rng).recording
         for kind in NON_THROW_KINDS
     ]
+    ThrowDetector(DetectorConfig())  # the process's warm-up (its own warm frame) done first
     warm_frames: list[float] = []
     original = ThrowDetector._warm
 
@@ -375,14 +376,14 @@ def test_the_kernels_cpu_variants_agree_exactly(tmp_path: Path) -> None:
 
 
 def test_the_kernel_is_built_from_the_c_file_shipped_with_the_package() -> None:
-    # one source: kernel.c and arm_kernel.c beside the module, joined (pyproject ships
-    # throwopt/**/*.c as package data)
+    # one source: the C files beside the module, joined (pyproject ships throwopt/**/*.c as
+    # package data)
     here = Path(kernel.__file__)
-    shipped = [
-        here.with_name(name).read_text(encoding="ascii") for name in ("kernel.c", "arm_kernel.c")
-    ]
+    names = ("kernel.c", "arm_kernel.c", "select_kernel.c", "velocity_kernel.c")
+    shipped = [here.with_name(name).read_text(encoding="ascii") for name in names]
     assert kernel._SOURCE == "".join(shipped)
-    for entry in ("call_chain", "call_warm", "call_line", "call_arm", "call_grid"):
+    entries = ("call_chain", "call_warm", "call_line", "call_arm", "call_grid", "call_forecast")
+    for entry in (*entries, "call_velocity"):
         assert f"int {entry}(" in kernel._SOURCE, entry
     pyproject = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
     assert '"**/*.c"' in pyproject

@@ -6,7 +6,10 @@ process is not the code's cost, and it shows in the wall figure only) on a synth
 recording (p50/p99/max over all frames, over the frames without a forecast, and the cost of the
 frames that ran a forecast, which are few: the first forecast and ``max_refits`` refits per
 throw, also split into first-forecast and refit frames, and the frames that warmed the kernel
-just before a first forecast).
+just before a first forecast). The detectors in a row see the same frames, so each frame's
+median thread time over them (``cpu_frame_median_*``) is that frame's cost with the VM's
+stalls and the other processes' interruptions left out (they hit one repeat of a frame, not
+all of them).
 
 :func:`measure_family_cost` times every frame of one throw of each operator family the same
 way (their forecasts take other paths: the hand path, the swing-twist fallback) and counts the
@@ -73,6 +76,8 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
     first_us = np.asarray(first_ns) / 1000.0 if first_ns else np.zeros(1)
     rule_us = np.asarray(other_ns) / 1000.0
     cpu_us = np.asarray(cpu_ns) / 1000.0
+    # per frame, the median over the repeats (the frames are the same in every repeat)
+    frame_median_us = np.median(cpu_us.reshape(repeats, len(frames)), axis=0)
     forecast_cpu_us = np.asarray(forecast_cpu_ns) / 1000.0 if forecast_cpu_ns else np.zeros(1)
     return {
         "rate_hz": 240.0,
@@ -104,7 +109,11 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
         "cpu_max_us": float(np.max(cpu_us)),
         "cpu_frames_over_budget": int(np.count_nonzero(cpu_us > BUDGET_US)),
         "forecast_frame_cpu_p50_us": float(np.percentile(forecast_cpu_us, 50)),
+        "forecast_frame_cpu_p99_us": float(np.percentile(forecast_cpu_us, 99)),
         "forecast_frame_cpu_max_us": float(np.max(forecast_cpu_us)),
+        "cpu_frame_median_p99_us": float(np.percentile(frame_median_us, 99)),
+        "cpu_frame_median_max_us": float(np.max(frame_median_us)),
+        "cpu_frame_median_over_budget": int(np.count_nonzero(frame_median_us > BUDGET_US)),
         "budget_us": BUDGET_US,
         "meets_budget_p99": bool(np.percentile(us, 99) <= BUDGET_US),
         "meets_budget_every_frame": bool(np.max(us) <= BUDGET_US),

@@ -64,7 +64,13 @@ class MarkerGate:
             return _NAN3
         sample = (t, x, y, z)
         last = self.last[marker]
-        if last is None or self._within_reach(last, sample):
+        is_plausible = last is None
+        if last is not None:
+            # _within_reach(last, sample), inline: every marker sample comes through here
+            reach = self.max_speed_mps * (t - last[0]) + self.noise_m
+            dx, dy, dz = x - last[1], y - last[2], z - last[3]
+            is_plausible = dx * dx + dy * dy + dz * dz <= reach * reach
+        if is_plausible:
             self.last[marker] = sample
             self._in_a_row[marker] = 0
             self._candidate[marker] = None

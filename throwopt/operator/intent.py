@@ -56,18 +56,18 @@ baseline, with the time the rules held (``t_rules_s``). Then it is refined every
 (``throwopt bench detect`` lists them per refit).
 
 Per-frame cost: the rule path uses plain floats and preallocated rings
-(:mod:`throwopt.operator.ring`; the arm and history rings are numpy arrays seen through
-memoryviews, which the compiled kernel reads in place; while the first forecast waits, the
-elbow check is one kernel call), about 7-12 us a frame; the forecast frames add one kernel call
-(about 20-30 us; the numpy reference, 0.4-1.7 ms), and one more each where the chain's
-fallbacks run (a chain fit that fails or lags, and a slow start's frames before the elbow
-extends while the hand gains speed): the hand path (10-25 us; numpy 1-2 ms) and the
-swing-twist arm (30-45 us; numpy 1.5-2 ms). A first forecast comes once per throw, after
+(:mod:`throwopt.operator.ring`; the hand, arm and history rings are numpy arrays seen through
+memoryviews, which the compiled kernel reads in place: the hand's velocity fit is one kernel
+call a frame, and while the first forecast waits the elbow check is one more), about 5-10 us
+a frame; a forecast frame adds one kernel call (the chain, its fallbacks where it hands over,
+the error bounds and, on a first forecast's frame, the elbow check and the baseline: about
+20 us, 40-60 us where the hand path and the swing-twist arm run too; the numpy reference,
+0.4-2 ms each) and the building of its events. A first forecast comes once per throw, after
 a thousand frames that did not run its code: on a frame or two before it, when the hand moves
 forward faster than 0.3 ``min_start_speed_mps`` and would pass ``min_start_speed_mps`` within
 20 ms at its current acceleration, the detector runs the kernel once with one grid row per
-level and discards the result (a "warm" frame, about 35 us, changing no event), so that the
-first forecast does not pay for cold caches (see ``docs/forecast.md``). ``throwopt bench
+level and discards the result (a "warm" frame, changing no event), so that the first
+forecast does not pay for cold caches (see ``docs/forecast.md``). ``throwopt bench
 detect`` measures both paths.
 """
 
@@ -87,7 +87,6 @@ from throwopt.operator.forecast.forecaster import corrected
 from throwopt.operator.gating import MarkerGate
 from throwopt.operator.recording import ArmFrame
 from throwopt.operator.ring import SampleRing
-from throwopt.operator.velocity import fit_hand
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -134,12 +133,12 @@ class ThrowDetector:
         self._cos = math.cos(angle)
         self._sin = math.sin(angle)
         # hand samples (t, x, y, z) in the forward frame, relative times kept as absolute floats
-        self._hand = SampleRing(256, 4)
+        self._hand = SampleRing(256, 4, backed=self.config.compiled_forecast)
         # per-frame estimates (t, speed, vx, vy, vz, ax, ay, az, px, py, pz) for the forecast
         self._history = SampleRing(512, 11, backed=True)
         # (t, shoulder xyz, elbow xyz, hand xyz) in the recording frame, for the forecasts
         self._arm = SampleRing(256, 10, backed=True)
-        self._forecaster = Forecaster(cfg, self._arm, self._history)
+        self._forecaster = Forecaster(cfg, self._arm, self._history, self._hand)
         self._is_warming = self._forecaster.is_chain_compiled  # warm frames before a throw
         self._gate = MarkerGate(
             cfg.max_marker_speed_mps, cfg.marker_noise_m, cfg.marker_jump_frames
@@ -254,11 +253,7 @@ class ThrowDetector:
         if hx == hx and ex == ex and sx == sx:
             self._arm.push(t, sx, sy, sz, ex, ey, ez, hx, hy, hz)
 
-        fit = (
-            fit_hand(self._hand, t, cfg.velocity_window_s, cfg.min_fit_samples)
-            if hx == hx
-            else None
-        )
+        fit = self._forecaster.fit_hand(t) if hx == hx else None
         if fit is None:
             self.velocity_mps = (math.nan, math.nan, math.nan)
             self.acceleration_mps2 = (math.nan, math.nan, math.nan)
@@ -408,16 +403,20 @@ class ThrowDetector:
     def _warm(self, t: float) -> None:
         """On a frame where a throw may be about to start (see ``_WARM_SPEED_FRACTION``): run
         the first forecast's code, the kernel's with one grid row per level and the Python
-        that builds the events from its results, and discard them, so that the first forecast,
-        a frame or two later, finds its code and data in the caches (see "Per-frame cost" in
-        docs/forecast.md). It changes no state of the detector but the time of the last warm
-        frame."""
+        that judges its result (the gate) and builds the events, and discard them, so that the
+        first forecast, a frame or two later, finds its code and data in the caches (see
+        "Per-frame cost" in docs/forecast.md). It changes no state of the detector but the
+        time of the last warm frame."""
         if not self.is_forecast_compiled:
             return
         self._t_last_warm = t
         warmed = self._forecaster.warm(t)
         if warmed is not None:
-            ThrowStarted(t, warmed[0], warmed[1], t_rules_s=t)
+            # the gate's and the event's code as a first forecast runs them
+            cfg, acc, speed = self.config, self._tangential_acc, self._speed
+            is_path_due(cfg, warmed[0], acc, speed)
+            is_first_due(cfg, warmed[0], acc, speed)
+            ThrowStarted(t, corrected(warmed[0], cfg), warmed[1], t_rules_s=t)
 
     def _check_timeout(self, t: float) -> list[ThrowEvent]:
         if self._in_throw and t - self._t_start > self.config.max_throw_duration_s:

@@ -5,6 +5,12 @@ the ring).
 A time window, not a sample count: any frame rate and uneven timestamps work, and occluded
 frames are simply absent from the fit. The window stretches up to 2.5x while it holds fewer than
 ``min_samples``; with fewer still there is no estimate.
+
+This is the reference; with the compiled forecast kernel the detector runs the same fit in C
+(``velocity_kernel.c`` through
+:meth:`throwopt.operator.forecast.forecaster.Forecaster.fit_hand`: the same operations in the
+same order, equal bit for bit, ``tests/test_forecast_issue.py``), about 1.5 us a frame instead
+of 5-7.
 """
 
 from __future__ import annotations

@@ -25,6 +25,10 @@ beyond 0.85 it rises to 0.6 and 30 deg (too few forecasts there). On held-out se
 forecasts; ``tests/test_forecast_bounds.py`` checks at least 80 % on another seed. They state
 the uncalibrated forecast's spread on those operators, not a guarantee for a real person
 (``docs/forecast.md``).
+
+With the compiled kernel the detector's forecasts get these bounds in C (``select_kernel.c``,
+reading :data:`BOUND_TABLES` from the kernel's settings: the same operations, equal bit for
+bit, ``tests/test_forecast_issue.py``); this module is the reference.
 """
 
 from __future__ import annotations

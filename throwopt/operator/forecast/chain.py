@@ -46,7 +46,7 @@ on one minimum-jerk clock (``docs/forecast.md`` has the measurements).
 
 By default the detector runs this forecast in the compiled kernel
 (:mod:`throwopt.operator.forecast.kernel`: the same algorithm, operation for operation, equal to
-this numpy reference to ~1e-13), 10-20 us per forecast instead of 0.6-1.7 ms (one clock, two
+this numpy reference to ~1e-13), about 20 us per forecast instead of 0.6-1.7 ms (one clock, two
 clocks).
 """
 

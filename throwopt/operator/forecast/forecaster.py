@@ -9,11 +9,15 @@ else to the ``"arm"`` forecast; and
 either hands over to the ``"grid"`` forecast when the arm samples cannot support it (too few,
 e.g. only the hand is seen); ``Forecast.method`` says which forecast was made.
 
-With the compiled kernel (``compiled_forecast``, and a C compiler on the machine) the chain
-forecast, the baseline and the elbow check run as one C call each; on the frame a first
-forecast may be due, the elbow check, the chain forecast and the baseline run in one call
+With the compiled kernel (``compiled_forecast``, and a C compiler on the machine) a forecast
+frame is one C call: with ``forecast_method="chain"`` the chain forecast, the hand-over to its
+fallbacks and the error bounds (``select_kernel.c``: the same choice and the same bounds as
+:meth:`Forecaster._bounded`, bit for bit, ``tests/test_forecast_issue.py``), and on the frame
+a first forecast may be due the elbow check and the baseline with them
 (:meth:`Forecaster.is_extension_started` keeps its results for :meth:`Forecaster.first` on the
-same frame). Otherwise the numpy reference runs (the same figures to ~1e-13).
+same frame); Python only builds the :class:`Forecast`. The hand's causal velocity
+(:meth:`Forecaster.fit_hand`) runs there too. Otherwise the numpy reference runs (the same
+figures to ~1e-13).
 
 Every forecast carries its error bounds (:mod:`throwopt.operator.forecast.bounds`); a chain
 forecast's are widened to the spread between its one-clock and two-clock forecasts where that
@@ -31,16 +35,13 @@ from throwopt.operator.forecast.baseline import baseline_forecast
 from throwopt.operator.forecast.bounds import with_bounds
 from throwopt.operator.forecast.chain import ChainGrid, chain_forecast
 from throwopt.operator.forecast.grid import grid_forecast
-from throwopt.operator.forecast.kernel import (
-    BoundKernel,
-    ForecastKernel,
-    kernel_parameters,
-    load_kernel,
-)
+from throwopt.operator.forecast.kernel import BoundKernel, ForecastKernel, load_kernel
 from throwopt.operator.forecast.line import line_forecast
 from throwopt.operator.forecast.result import Forecast
+from throwopt.operator.forecast.settings import METHODS, kernel_parameters
 from throwopt.operator.recording import ArmFrame
 from throwopt.operator.ring import SampleRing
+from throwopt.operator.velocity import fit_hand
 
 __all__ = ["Forecaster", "corrected"]
 
@@ -54,6 +55,8 @@ class Forecaster:
             frame (``backed``: the kernel reads it in place).
         history: The history ring, ``(t, speed, v xyz, a xyz, p xyz)`` rows of the causal
             estimates, recording frame (``backed``).
+        hand: The hand ring, ``(t, x, y, z)`` rows in the detector's forward frame, whose
+            causal velocity :meth:`fit_hand` fits (``backed``: in the kernel; optional).
     """
 
     __slots__ = (
@@ -61,20 +64,30 @@ class Forecaster:
         "_arm_grid",
         "_bound",
         "_chain_grid",
+        "_hand",
         "_history",
+        "_is_corrected",
         "_max_chain_rms_rad",
         "_prefetched",
         "chain_rms_rad",
         "chain_spread",
         "config",
         "is_chain_compiled",
+        "is_velocity_compiled",
         "kernel",
     )
 
-    def __init__(self, config: DetectorConfig, arm: SampleRing, history: SampleRing) -> None:
+    def __init__(
+        self,
+        config: DetectorConfig,
+        arm: SampleRing,
+        history: SampleRing,
+        hand: SampleRing | None = None,
+    ) -> None:
         self.config = config
         self._arm = arm
         self._history = history
+        self._hand = hand
         self._arm_grid = ArmGrid.from_config(config)
         self._chain_grid = ChainGrid.from_config(config)
         #: The loaded kernel (one per process), or None: the numpy reference.
@@ -82,7 +95,12 @@ class Forecaster:
         self._bound: BoundKernel | None = None
         if self.kernel is not None and arm.data is not None and history.data is not None:
             parameters = kernel_parameters(config, self._chain_grid, self._arm_grid)
-            self._bound = self.kernel.bind(arm.data, history.data, parameters)
+            hand_data = hand.data if hand is not None else None
+            self._bound = self.kernel.bind(arm.data, history.data, parameters, hand_data)
+        #: Whether :meth:`fit_hand` runs in the kernel.
+        self.is_velocity_compiled = (
+            self._bound is not None and hand is not None and hand.data is not None
+        )
         #: Whether the chain forecast runs in the kernel (any ``chain_clocks``).
         self.is_chain_compiled = self._bound is not None and config.forecast_method == "chain"
 
@@ -90,11 +108,32 @@ class Forecaster:
         # computed in one call and consumed by first() on the same frame
         self._prefetched: tuple[float, int, int] | None = None
         self._max_chain_rms_rad = math.radians(config.chain_max_rms_deg)
+        # whether the operator's correction changes a forecast (corrected)
+        self._is_corrected = not (
+            config.forecast_speed_scale == 1.0
+            and config.forecast_azimuth_offset_deg == 0.0
+            and config.forecast_elevation_offset_deg == 0.0
+        )
         #: RMS residual of the last chain fit [rad] (NaN before the first).
         self.chain_rms_rad = math.nan
         #: How far the last chain fit's one-clock and two-clock forecasts lay apart: relative
         #: peak speed and azimuth [deg] (NaN with ``chain_clocks=1``); they widen its bounds.
         self.chain_spread = (math.nan, math.nan)
+
+    def fit_hand(self, t_now: float) -> list[float] | tuple[float, ...] | None:
+        """The hand's causal velocity, acceleration and position at ``t_now`` [s] from the
+        hand ring (:func:`throwopt.operator.velocity.fit_hand` with the detector's
+        ``velocity_window_s`` and ``min_fit_samples``; in the kernel when it is loaded, equal
+        to it bit for bit): ``(vx, vy, vz, ax, ay, az, px, py, pz)`` or None."""
+        hand, cfg = self._hand, self.config
+        if hand is None:
+            return None
+        bound = self._bound
+        if bound is not None and self.is_velocity_compiled:
+            return bound.velocity(
+                t_now, hand.head, hand.count, cfg.velocity_window_s, cfg.min_fit_samples
+            )
+        return fit_hand(hand, t_now, cfg.velocity_window_s, cfg.min_fit_samples)
 
     @property
     def bound_kernel(self) -> BoundKernel | None:
@@ -104,7 +143,23 @@ class Forecaster:
     def forecast(self, t_now: float) -> Forecast:
         """The forecast of ``config.forecast_method`` (or its fallback) at ``t_now`` [s], with
         its error bounds (:mod:`throwopt.operator.forecast.bounds`) and the operator's
-        correction (``DetectorConfig.forecast_speed_scale`` and the offsets)."""
+        correction (``DetectorConfig.forecast_speed_scale`` and the offsets). With the chain in
+        the kernel, one call makes it (the chain, its fallbacks and the bounds,
+        ``select_kernel.c``)."""
+        bound = self._bound
+        if bound is not None and self.is_chain_compiled:
+            prefetched = self._prefetched
+            if prefetched is not None and prefetched[0] == t_now:
+                values = bound.results()
+            else:
+                arm, history = self._arm, self._history
+                values = bound.issue(t_now, arm.head, arm.count, history.head, history.count)
+            if values[17]:  # the chain ran: its residual and spread
+                self.chain_rms_rad = values[0]
+                self.chain_spread = (values[8], values[9])
+            issued = _issued_of(t_now, values)
+            if issued is not None:
+                return corrected(issued, self.config) if self._is_corrected else issued
         return corrected(self._bounded(t_now), self.config)
 
     def _bounded(self, t_now: float) -> Forecast:
@@ -243,18 +298,34 @@ class Forecaster:
         is without the operator's correction: the detector's gate judges it as the forecast
         made it, and the detector corrects the one it issues (:func:`corrected`)."""
         bound = self._bound
-        if bound is not None and (self._prefetched is None or self._prefetched[0] != t_now):
-            # the chain forecast and the baseline in one call
+        prefetched = self._prefetched
+        self._prefetched = None
+        if bound is not None and self.is_chain_compiled:
+            # the chain forecast, its fallbacks, the bounds and the baseline in one call (or
+            # the elbow check's call on this frame)
+            if prefetched is not None and prefetched[0] == t_now:
+                values = bound.results()
+            else:
+                arm, history = self._arm, self._history
+                values = bound.issue_first(t_now, arm.head, arm.count, history.head, history.count)
+            if values[17]:  # the chain ran: its residual and spread
+                self.chain_rms_rad = values[0]
+                self.chain_spread = (values[8], values[9])
+            issued = _issued_of(t_now, values)
+            if issued is not None and values[18]:  # and the baseline
+                baseline = Forecast(
+                    t_now, values[10], values[11], values[12], values[13], "constant_acceleration"
+                )
+                return issued, baseline
+            prefetched = (t_now, int(values[17]), int(values[18]))
+        elif bound is not None and (prefetched is None or prefetched[0] != t_now):
+            # the baseline in one call (and the chain's elbow check's results)
             arm, history = self._arm, self._history
             _, chain_status, baseline_status = bound.first(
-                t_now,
-                arm.head,
-                arm.count,
-                history.head,
-                history.count,
-                chain=self.is_chain_compiled,
+                t_now, arm.head, arm.count, history.head, history.count, chain=False
             )
-            self._prefetched = (t_now, chain_status, baseline_status)
+            prefetched = (t_now, chain_status, baseline_status)
+        self._prefetched = prefetched
         first = self._bounded(t_now)
         baseline = self.baseline(t_now)
         self._prefetched = None
@@ -271,26 +342,38 @@ class Forecaster:
         if bound is not None:
             # the frame's flexion is the newest arm row's when the frame has all three markers
             arm, history = self._arm, self._history
-            is_due, chain_status, baseline_status = bound.first(
-                t_now,
-                arm.head,
-                arm.count,
-                history.head,
-                history.count,
-                since_s=since_s,
-                min_extension_deg=min_extension_deg,
-                chain=self.is_chain_compiled,
-            )
+            if self.is_chain_compiled:
+                values = bound.issue_first(
+                    t_now,
+                    arm.head,
+                    arm.count,
+                    history.head,
+                    history.count,
+                    since_s,
+                    min_extension_deg,
+                )
+                is_due, chain_status, baseline_status = values[16], values[17], values[18]
+            else:
+                is_due, chain_status, baseline_status = bound.first(
+                    t_now,
+                    arm.head,
+                    arm.count,
+                    history.head,
+                    history.count,
+                    since_s=since_s,
+                    min_extension_deg=min_extension_deg,
+                    chain=False,
+                )
             if is_due:
-                self._prefetched = (t_now, chain_status, baseline_status)
-            return is_due
+                self._prefetched = (t_now, int(chain_status), int(baseline_status))
+            return bool(is_due)
         flexion = _flexion_deg(frame.shoulder_m, frame.elbow_m, frame.hand_m)
         if flexion != flexion:  # a marker is occluded
             return False
         return _recent_max_flexion_deg(self._arm, since_s) - flexion >= min_extension_deg
 
     def warm(self, t_now: float) -> tuple[Forecast, Forecast] | None:
-        """Run the first forecast's compiled code (one grid row per level) on the rings at
+        """Run the first forecast's compiled code (one grid row per level, the newest samples) at
         ``t_now`` [s] and build its forecasts (of no use: they bring the code and data of the
         first forecast into the caches); None without the kernel or when the samples cannot
         support a forecast. Changes no state."""
@@ -305,7 +388,9 @@ class Forecaster:
         baseline = bound.last_baseline(baseline_status)
         if chain is None or baseline is None:
             return None
-        return _chain_of(t_now, chain), _baseline_of(t_now, baseline)
+        issued = _issued_of(t_now, bound.results()) if self.is_chain_compiled else None
+        first = issued if issued is not None else _chain_of(t_now, chain)
+        return first, _baseline_of(t_now, baseline)
 
     def _chain_compiled(self, bound: BoundKernel, t_now: float) -> Forecast | None:
         """:func:`throwopt.operator.forecast.chain.chain_forecast` in the compiled
@@ -351,6 +436,27 @@ def _chain_of(t_now: float, result: tuple[float, ...]) -> Forecast:
     _, duration, peak, t_peak, azimuth, elevation, n_samples, is_two_clock = result[:8]
     method = "chain_two_clock_min_jerk" if is_two_clock else "chain_min_jerk"
     return Forecast(t_now, peak, t_peak, azimuth, elevation, method, duration, int(n_samples))
+
+
+def _issued_of(t_now: float, values: list[float]) -> Forecast | None:
+    """The issued forecast of the kernel's results ``values`` (:meth:`BoundKernel.results`);
+    None when the kernel has none."""
+    code = values[38]
+    if code < 0.0:
+        return None
+    return Forecast(
+        t_now,
+        values[39],
+        values[40],
+        values[41],
+        values[42],
+        METHODS[int(code)],
+        values[43],
+        int(values[44]),
+        values[45],
+        values[46],
+        values[47],
+    )
 
 
 def _baseline_of(t_now: float, result: tuple[float, float, float, float]) -> Forecast:

@@ -22,6 +22,14 @@ static double *take(arena_t *arena, size_t n) {
     return p;
 }
 
+/* the ring slot `offset` slots after `head` (negative: before), for |offset| <= cap */
+static inline int ring_slot(int head, int offset, int cap) {
+    int i = head + offset;
+    if (i < 0) i += cap;
+    if (i >= cap) i -= cap;
+    return i;
+}
+
 static double clip(double x, double lo, double hi) {
     /* numpy's clip: maximum then minimum */
     double y = x < lo ? lo : x;
@@ -85,7 +93,7 @@ static int baseline_forecast(const double *hist, int cap, int head, int count, d
     const double *ht = hist, *hs = hist + cap;
     int n_obs = 0;
     for (int age = 0; age < count; age++) {
-        int i = ((head - 1 - age) % cap + cap) % cap;
+        int i = ring_slot(head, -1 - age, cap);
         if (ht[i] < t_now - horizon_s) break;
         n_obs++;
     }
@@ -94,8 +102,7 @@ static int baseline_forecast(const double *hist, int cap, int head, int count, d
     if (!buf) return -1;
     double *t = buf, *s = buf + n, *px = buf + 2 * n, *py = buf + 3 * n, *pz = buf + 4 * n;
     for (int j = 0; j < n_obs; j++) {
-        int age = n_obs - 1 - j;
-        int i = ((head - 1 - age) % cap + cap) % cap;
+        int i = ring_slot(head, j - n_obs, cap);
         t[j] = ht[i];
         s[j] = hs[i];
         px[j] = hist[8 * cap + i];
@@ -143,7 +150,7 @@ static void flexions(const double *arm, int cap, int head, int count, double sin
     double best = -INFINITY;
     out[0] = NAN;
     for (int age = 0; age < count; age++) {
-        int i = ((head - 1 - age) % cap + cap) % cap;
+        int i = ring_slot(head, -1 - age, cap);
         if (age == 0) out[0] = flexion_deg(arm, cap, i);
         if (arm[i] < since) break;
         double flexion = age == 0 ? out[0] : flexion_deg(arm, cap, i);
@@ -157,7 +164,9 @@ static void flexions(const double *arm, int cap, int head, int count, double sin
    mean, var = sum (g - mean)^2 and cov_k = sum (g - mean) y_k over the samples in their
    order, the closed-form amplitudes amp_k = cov_k / var, the residual
    ssr = sst - sum_k cov_k amp_k (cov_k also returned) and the cost (ssr plus the priors: dl2, the elbow's end;
-   infinite when var <= 1e-9 or the phase is outside [0, 1]). Each lane performs the scalar
+   infinite when var <= 1e-9 or the phase is outside [0, 1]). With columns 2 only y_0 and y_1
+   are fitted (cov and amp 0 for the others; the cost then is finite exactly where it would
+   be). Each lane performs the scalar
    operations in the reference's order (the same values as one point at a time; the lanes
    only run side by side). On x86-64 a clone for AVX2 is chosen at load time when the CPU has
    it (no FMA: the same roundings as the default clone). */
@@ -167,8 +176,9 @@ typedef long long vl __attribute__((vector_size(8 * LANES)));
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
 __attribute__((target_clones("avx2", "default")))
 #endif
-static void grid_block(int nf, const double *tt, const double *rate_p, const double *ph_p,
-                       const double *dl2_p, double *const *yq, double inv_n, vd *g, double sst,
+static void grid_block(int columns, int nf, const double *tt, const double *rate_p,
+                       const double *ph_p, const double *dl2_p, double *const *yq, double inv_n,
+                       vd *g, double sst,
                        double y_mean3, double elbow_end, double elbow_sigma, double *g_mean,
                        double *cost, double *ssr, double (*amp)[LANES],
                        double (*cov)[LANES]) {
@@ -188,17 +198,26 @@ static void grid_block(int nf, const double *tt, const double *rate_p, const dou
     const vd mean = g_sum * inv_n;
     vd v = zero, c0 = zero, c1 = zero, c2 = zero, c3 = zero;
     const double *y0 = yq[0], *y1 = yq[1], *y2 = yq[2], *y3 = yq[3];
-    for (int j = 0; j < nf; j++) {
-        const vd gc = g[j] - mean;
-        v += gc * gc;
-        c0 += gc * y0[j];
-        c1 += gc * y1[j];
-        c2 += gc * y2[j];
-        c3 += gc * y3[j];
-    }
+    if (columns > 2)
+        for (int j = 0; j < nf; j++) {
+            const vd gc = g[j] - mean;
+            v += gc * gc;
+            c0 += gc * y0[j];
+            c1 += gc * y1[j];
+            c2 += gc * y2[j];
+            c3 += gc * y3[j];
+        }
+    else
+        for (int j = 0; j < nf; j++) {
+            const vd gc = g[j] - mean;
+            v += gc * gc;
+            c0 += gc * y0[j];
+            c1 += gc * y1[j];
+        }
     const vl ok = v > 1e-9;
     const vd safe = (vd)(((vl)v & ok) | ((vl)one & ~ok));
-    const vd a0 = c0 / safe, a1 = c1 / safe, a2 = c2 / safe, a3 = c3 / safe;
+    const vd a0 = c0 / safe, a1 = c1 / safe;
+    const vd a2 = columns > 2 ? c2 / safe : zero, a3 = columns > 2 ? c3 / safe : zero;
     vd explained = zero + c0 * a0;
     explained += c1 * a1;
     explained += c2 * a2;
@@ -226,12 +245,53 @@ static void grid_block(int nf, const double *tt, const double *rate_p, const dou
     }
 }
 
+/* sine and cosine of LANES angles [rad] (|a| < 2^20 pi / 2): the argument reduced by pi / 2
+   in three parts (Cody-Waite, the reduced argument with its tail) and fdlibm's polynomials on
+   [-pi / 4, pi / 4] (__kernel_sin, __kernel_cos), within an ulp of libm's sin and cos */
+static inline void sincos_lanes(vd a, vd *sin_out, vd *cos_out) {
+    const vd zero = {0.0, 0.0, 0.0, 0.0}, one = zero + 1.0, half = zero + 0.5;
+    const vd shift = zero + 6755399441055744.0; /* 1.5 * 2^52: adding it rounds to an integer */
+    const vd fn = (a * 6.36619772367581382433e-01 + shift) - shift;
+    const vd t = a - fn * 1.57079632673412561417e+00; /* pio2_1: 33 bits, exact product */
+    vd w = fn * 6.07710050630396597660e-11;           /* pio2_2: 33 bits */
+    const vd r = t - w;
+    w = fn * 2.02226624879595063154e-21 - ((t - r) - w); /* pio2_2t */
+    const vd x = r - w, y = (r - x) - w;
+    const vd z = x * x, v = z * x;
+    const vd ps = 8.33333333332248946124e-03 +
+                  z * (-1.98412698298579493134e-04 +
+                       z * (2.75573137070700676789e-06 +
+                            z * (-2.50507602534068634195e-08 + z * 1.58969099521155010221e-10)));
+    const vd sin_r = x - ((z * (half * y - v * ps) - y) - v * -1.66666666666666324348e-01);
+    const vd pc =
+        z * (4.16666666666666019037e-02 +
+             z * (-1.38888888888741095749e-03 +
+                  z * (2.48015872894767294178e-05 +
+                       z * (-2.75573143513906633035e-07 +
+                            z * (2.08757232129817482790e-09 + z * -1.13596475577881948265e-11)))));
+    const vd hz = half * z, ww = one - hz;
+    const vd cos_r = ww + (((one - ww) - hz) + (z * pc - x * y));
+    vl q;
+    for (int b = 0; b < LANES; b++) q[b] = (long long)fn[b];
+    const vl odd = -(q & 1); /* all ones in the odd quadrants */
+    const vl sin_neg = -((q >> 1) & 1), cos_neg = -(((q + 1) >> 1) & 1);
+    const vl sign = (vl)(-zero); /* -0.0: the sign bit in every lane */
+    const vl s_bits = ((vl)sin_r & ~odd) | ((vl)cos_r & odd);
+    const vl c_bits = ((vl)cos_r & ~odd) | ((vl)sin_r & odd);
+    *sin_out = (vd)(s_bits ^ (sign & sin_neg));
+    *cos_out = (vd)(c_bits ^ (sign & cos_neg));
+}
+
 /* the hand path predicted by the fitted angles (chain.py _predicted_peak): every 2.5 ms from
    the first fitted sample (tt0) to the end of the movement, the chain's forward kinematics in
    the swing frame (c, s), the shoulder drifting from s_last, the mean segment lengths lu, lf,
    offset to the current hand; clocks = onset and duration of the pitch/roll clock, then of
-   the yaw/elbow clock. out: peak, t_peak, azimuth, elevation. -1 when the scratch is too
-   small. */
+   the yaw/elbow clock. LANES steps at a time, each lane doing the reference's operations in
+   order (sincos_lanes for the sines and cosines). out: peak, t_peak, azimuth, elevation. -1
+   when the scratch is too small. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
 static int predict_path(const double *clocks, const double *start, const double *move,
                         double tt0, double c, double s, const double *drift, double lu,
                         double lf, const double *s_last, const double *hand_last,
@@ -252,33 +312,41 @@ static int predict_path(const double *clocks, const double *start, const double 
     double *hx_ = pred, *hy_ = pred + np_, *hz_ = pred + 2 * np_;
     double *mt = pred + 3 * np_, *mx = pred + 4 * np_, *my = pred + 5 * np_;
     double *mz = pred + 6 * np_, *ms = pred + 7 * np_;
-    /* before the onsets and after the ends the angles stay put: their directions are reused */
-    double xp_prev = NAN, xd_prev = NAN;
-    double ux_ = 0.0, uy_ = 0.0, uz_ = 0.0, fx_ = 0.0, fy_ = 0.0, fz_ = 0.0;
-    for (int j = 0; j < np_; j++) {
-        double tg = (double)(k_first + j) * DT;
-        double xp = clip((tg - onset_p) / duration_p, 0.0, 1.0);
-        double xd = clip((tg - onset_d) / duration_d, 0.0, 1.0);
-        if (xp != xp_prev || xd != xd_prev) {
-            xp_prev = xp;
-            xd_prev = xd;
-            double gp = xp * xp * xp * (10.0 - 15.0 * xp + 6.0 * xp * xp);
-            double gd = xd * xd * xd * (10.0 - 15.0 * xd + 6.0 * xd * xd);
-            double pitch = start[0] + move[0] * gp, roll = start[1] + move[1] * gp;
-            double yaw = start[2] + move[2] * gd, elbow = start[3] + move[3] * gd;
-            double cp = cos(pitch), sp = sin(pitch), cr = cos(roll), sr = sin(roll);
-            double se = sin(elbow);
-            double lx = se * cos(yaw), ly = -se * sin(yaw), lz = -cos(elbow);
-            double y1 = cr * ly + sr * lz;
-            double z1 = (-sr) * ly + cr * lz;
-            double bx = cp * lx - sp * z1, bz = sp * lx + cp * z1;
-            double ax = cr * sp, ay = -sr, az = (-cr) * cp;
-            ux_ = c * ax - s * ay; uy_ = s * ax + c * ay; uz_ = az;
-            fx_ = c * bx - s * y1; fy_ = s * bx + c * y1; fz_ = bz;
+    const vd zero = (vd){0.0, 0.0, 0.0, 0.0}, one = zero + 1.0;
+    for (int j0 = 0; j0 < np_; j0 += LANES) {
+        vd tg;
+        for (int b = 0; b < LANES; b++) tg[b] = (double)(k_first + j0 + b) * DT;
+        vd xp = (tg - onset_p) / duration_p, xd = (tg - onset_d) / duration_d;
+        /* clip to [0, 1] as numpy: below 0 to 0, then above 1 to 1 */
+        xp = (vd)(((vl)xp & ~(xp < zero)));
+        xp = (vd)(((vl)xp & ~(xp > one)) | ((vl)one & (xp > one)));
+        xd = (vd)(((vl)xd & ~(xd < zero)));
+        xd = (vd)(((vl)xd & ~(xd > one)) | ((vl)one & (xd > one)));
+        const vd gp = xp * xp * xp * (10.0 - 15.0 * xp + 6.0 * xp * xp);
+        const vd gd = xd * xd * xd * (10.0 - 15.0 * xd + 6.0 * xd * xd);
+        const vd pitch = start[0] + move[0] * gp, roll = start[1] + move[1] * gp;
+        const vd yaw = start[2] + move[2] * gd, elbow = start[3] + move[3] * gd;
+        vd sp, cp, sr, cr, sy, cy, se, ce;
+        sincos_lanes(pitch, &sp, &cp);
+        sincos_lanes(roll, &sr, &cr);
+        sincos_lanes(yaw, &sy, &cy);
+        sincos_lanes(elbow, &se, &ce);
+        const vd lx = se * cy, ly = -se * sy, lz = -ce;
+        const vd y1 = cr * ly + sr * lz;
+        const vd z1 = (-sr) * ly + cr * lz;
+        const vd bx = cp * lx - sp * z1, bz = sp * lx + cp * z1;
+        const vd ax = cr * sp, ay = -sr, az = (-cr) * cp;
+        const vd ux_ = c * ax - s * ay, uy_ = s * ax + c * ay, uz_ = az;
+        const vd fx_ = c * bx - s * y1, fy_ = s * bx + c * y1, fz_ = bz;
+        const vd px = s_last[0] + tg * drift[0] + lu * ux_ + lf * fx_;
+        const vd py = s_last[1] + tg * drift[1] + lu * uy_ + lf * fy_;
+        const vd pz = s_last[2] + tg * drift[2] + lu * uz_ + lf * fz_;
+        const int valid = np_ - j0 < LANES ? np_ - j0 : LANES;
+        for (int b = 0; b < valid; b++) {
+            hx_[j0 + b] = px[b];
+            hy_[j0 + b] = py[b];
+            hz_[j0 + b] = pz[b];
         }
-        hx_[j] = s_last[0] + tg * drift[0] + lu * ux_ + lf * fx_;
-        hy_[j] = s_last[1] + tg * drift[1] + lu * uy_ + lf * fy_;
-        hz_[j] = s_last[2] + tg * drift[2] + lu * uz_ + lf * fz_;
     }
     {
         int k_now = (int)(-k_first);
@@ -345,10 +413,11 @@ static int lagged_fit(int nf, const double *tt, double *const *yq, const double 
                       int points, const double *spread, double log_step, double phase_step,
                       int zoom_steps, int warm, vd *g, arena_t *arena, double *out) {
     const double *lag_par = par + 16 + 2 * m + 7 + 1;
-    double *tab = take(arena, 12 * (size_t)points + 4 * (49 + LANES));
+    double *tab = take(arena, 12 * (size_t)points + 5 * (49 + LANES));
     if (!tab) return -1;
     double *pt_lt = tab + 12 * points, *pt_rate = pt_lt + 49 + LANES;
     double *pt_dl2 = pt_rate + 49 + LANES, *pt_ph = pt_dl2 + 49 + LANES;
+    double *pt_duration = pt_ph + 49 + LANES; /* exp(lt), once per row of a zoom */
     double sst[2] = {0.0, 0.0};
     for (int j = 0; j < nf; j++) {
         sst[0] += yq[0][j] * yq[0][j] + yq[1][j] * yq[1][j];
@@ -356,9 +425,14 @@ static int lagged_fit(int nf, const double *tt, double *const *yq, const double 
     }
     /* per coarse point: onset, then per clock ssr, a, b, mean, cost */
     double *po = tab, *rp = tab + points, *rd = tab + 6 * points;
+    double row_lt = NAN, row_duration = NAN; /* exp(lt), once per row of the coarse grid */
     for (int i = 0; i < points; i++) {
         const double *row = coarse + LAG_ROW * i;
-        po[i] = (-row[1]) * exp(row[0]);
+        if (!(row[0] == row_lt)) {
+            row_lt = row[0];
+            row_duration = exp(row_lt);
+        }
+        po[i] = (-row[1]) * row_duration;
         double res[5];
         for (int grp = 0; grp < 2; grp++) {
             group_cost(grp, row[0], row[3] != 0.0, row[2], row + 4, row + 8, y_mean, sst, par,
@@ -421,11 +495,12 @@ static int lagged_fit(int nf, const double *tt, double *const *yq, const double 
             const double other_onset = (-other[1]) * exp(other[0]);
             for (int row = 0; row < rows; row++) {
                 const double lt = base_lt + log_step * spread[row];
-                const double rate = exp(-lt);
+                const double rate = exp(-lt), duration = exp(lt);
                 for (int col = 0; col < 7; col++) {
                     const int i = row * 7 + col;
                     pt_lt[i] = lt;
                     pt_rate[i] = rate;
+                    pt_duration[i] = duration;
                     pt_dl2[i] = 0.0;
                     pt_ph[i] = clip(base_ph + phase_step * spread[col], 0.0, 1.0);
                 }
@@ -433,6 +508,7 @@ static int lagged_fit(int nf, const double *tt, double *const *yq, const double 
             for (int i = zoom_points; i < zoom_points + LANES; i++) {
                 pt_lt[i] = pt_lt[zoom_points - 1];
                 pt_rate[i] = pt_rate[zoom_points - 1];
+                pt_duration[i] = pt_duration[zoom_points - 1];
                 pt_dl2[i] = 0.0;
                 pt_ph[i] = pt_ph[zoom_points - 1];
             }
@@ -442,31 +518,54 @@ static int lagged_fit(int nf, const double *tt, double *const *yq, const double 
             for (int i0 = 0; i0 < zoom_points; i0 += LANES) {
                 double g_mean[LANES], cost_b[LANES], ssr_b[LANES], amp_b[4][LANES];
                 double cov_b[4][LANES];
-                grid_block(nf, tt, pt_rate + i0, pt_ph + i0, pt_dl2 + i0, yg, inv_n, g, 0.0,
+                grid_block(2, nf, tt, pt_rate + i0, pt_ph + i0, pt_dl2 + i0, yg, inv_n, g, 0.0,
                            0.0, 0.0, 1.0, g_mean, cost_b, ssr_b, amp_b, cov_b);
                 const int valid = zoom_points - i0 < LANES ? zoom_points - i0 : LANES;
+                /* per point group_cost and coupling, LANES points side by side (each lane the
+                   scalar operations in order); the group's columns are the block's first two */
+                vd lt, ph, duration, mean, a0, a1, c0, c1;
+                vl is_valid;
+                for (int b = 0; b < LANES; b++) {
+                    lt[b] = pt_lt[i0 + b];
+                    ph[b] = pt_ph[i0 + b];
+                    duration[b] = pt_duration[i0 + b];
+                    mean[b] = g_mean[b];
+                    a0[b] = amp_b[0][b];
+                    a1[b] = amp_b[1][b];
+                    c0[b] = cov_b[0][b];
+                    c1[b] = cov_b[1][b];
+                    is_valid[b] = cost_b[b] != INFINITY ? -1 : 0;
+                }
+                const vd inf = (vd){INFINITY, INFINITY, INFINITY, INFINITY};
+                vd ssr = sst[grp] - (c0 * a0 + c1 * a1);
+                ssr = (vd)(((vl)ssr & is_valid) | ((vl)inf & ~is_valid));
+                vd cost, total;
+                const vd onset = (-ph) * duration;
+                if (grp == 0) {
+                    const vd dl = (lt - par[7]) / par[8];
+                    cost = ssr + dl * dl;
+                    const vd lag = ((other_onset - onset) - lag_par[0]) / lag_par[1];
+                    const vd ratio = ((other[0] - lt) - lag_par[2]) / lag_par[3];
+                    total = (cost + other[6]) + (lag * lag + ratio * ratio);
+                } else {
+                    const vd end = y_mean[3] + a1 * (1.0 - mean);
+                    const vd de = (end - par[5]) / par[6];
+                    cost = ssr + de * de;
+                    const vd lag = ((onset - other_onset) - lag_par[0]) / lag_par[1];
+                    const vd ratio = ((lt - other[0]) - lag_par[2]) / lag_par[3];
+                    total = (other[6] + cost) + (lag * lag + ratio * ratio);
+                }
                 for (int b = 0; b < valid; b++) {
-                    /* the group's columns sit in the block's slots 2 grp, 2 grp + 1 */
-                    double amp[4], cov[4], res[5];
-                    for (int k = 0; k < 2; k++) {
-                        amp[2 * grp + k] = amp_b[k][b];
-                        cov[2 * grp + k] = cov_b[k][b];
-                    }
-                    const double lt = pt_lt[i0 + b], ph = pt_ph[i0 + b];
-                    group_cost(grp, lt, cost_b[b] != INFINITY, g_mean[b], amp, cov, y_mean,
-                               sst, par, res);
-                    const double onset = (-ph) * exp(lt);
-                    const double total =
-                        grp == 0 ? (res[4] + other[6]) +
-                                       coupling(lt, onset, other[0], other_onset, lag_par)
-                                 : (other[6] + res[4]) +
-                                       coupling(other[0], other_onset, lt, onset, lag_par);
-                    if (!found || total < lvl) {
+                    if (!found || total[b] < lvl) {
                         found = 1;
-                        lvl = total;
-                        lvl_clk[0] = lt;
-                        lvl_clk[1] = ph;
-                        for (int k = 0; k < 5; k++) lvl_clk[2 + k] = res[k];
+                        lvl = total[b];
+                        lvl_clk[0] = lt[b];
+                        lvl_clk[1] = ph[b];
+                        lvl_clk[2] = ssr[b];
+                        lvl_clk[3] = a0[b];
+                        lvl_clk[4] = a1[b];
+                        lvl_clk[5] = mean[b];
+                        lvl_clk[6] = cost[b];
                     }
                 }
             }
@@ -493,12 +592,16 @@ static int lagged_fit(int nf, const double *tt, double *const *yq, const double 
     return 1;
 }
 
+/* warm (call_warm): the chain on the newest WARM_SAMPLES arm samples only, its predictions from
+   the first fitted sample to 2.5 ms after now */
+#define WARM_SAMPLES 12
+
 /* the chain forecast (forecast.chain: one clock, and the two-clock model beside it).
    Returns 0 when the samples cannot support it (out untouched), 1 with
    out = rms_rad, duration_s, peak_mps, t_peak_s, azimuth_deg, elevation_deg, n_samples,
    is_two_clock, spread_speed (relative; NaN for a zero peak), spread_azimuth_deg;
-   -1 when the scratch is too small. With warm, one row per grid level (the same code, a
-   fraction of the work: call_warm). */
+   -1 when the scratch is too small. With warm, one row per grid level on the newest
+   WARM_SAMPLES samples, short predictions (the same code, a fraction of the work: call_warm). */
 static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_count,
                    const double *hist, int hist_cap, int hist_head, int hist_count,
                    double t_now, const double *par, double *out, arena_t *arena, int warm) {
@@ -516,11 +619,11 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     const double since = t_now - arm_search_s;
     int n = 0;
     for (int age = 0; age < arm_count; age++) {
-        int i = ((arm_head - 1 - age) % arm_cap + arm_cap) % arm_cap;
-        if (arm[i] < since) break;
+        if (arm[ring_slot(arm_head, -1 - age, arm_cap)] < since) break;
         n++;
     }
     if (n < 6) return 0;
+    if (warm && n > WARM_SAMPLES) n = WARM_SAMPLES; /* the newest only: the code, not the work */
     /* scratch: slots, t, shoulder xyz, u xyz, f xyz, lengths 2, q 4 (y_c), tt, g (LANES n,
        aligned), the grid points' lt, rate, dl2 and phase */
     const int max_points = (m > 7 ? m * m : 49) + LANES;
@@ -540,7 +643,7 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     int status = 0;
     double upper_min = INFINITY, fore_min = INFINITY;
     for (int j = 0; j < n; j++) {
-        int i = ((arm_head - n + j) % arm_cap + arm_cap) % arm_cap;
+        int i = ring_slot(arm_head, j - n, arm_cap);
         slot[j] = i;
         t[j] = arm[i];
         sx[j] = arm[1 * arm_cap + i];
@@ -657,7 +760,7 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
         for (int i0 = 0; i0 < points; i0 += LANES) {
             double g_mean[LANES], cost_b[LANES], ssr_b[LANES], amp_b[4][LANES];
             double cov_b[4][LANES];
-            grid_block(nf, tt, pt_rate + i0, pt_ph + i0, pt_dl2 + i0, yq, inv_n, g, sst,
+            grid_block(4, nf, tt, pt_rate + i0, pt_ph + i0, pt_dl2 + i0, yq, inv_n, g, sst,
                        y_mean[3], elbow_end, elbow_sigma, g_mean, cost_b, ssr_b, amp_b, cov_b);
             const int valid = points - i0 < LANES ? points - i0 : LANES;
             for (int b = 0; b < valid; b++) {
@@ -733,7 +836,7 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     double phase_out[4];
     const double clocks[4] = {onset, duration, onset, duration};
     if (predict_path(clocks, start, move, tt[0], c, s, drift, lu, lf, s_last, hand_last,
-                     horizon_steps, t_now, fraction, arena, phase_out) < 0) {
+                     warm ? 0 : horizon_steps, t_now, fraction, arena, phase_out) < 0) {
         status = -1;
         goto done;
     }
@@ -763,7 +866,7 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
             l_move[k] = fit[8 + k] * sigma;
         }
         if (predict_path(fit, l_start, l_move, tt[0], c, s, drift, lu, lf, s_last, hand_last,
-                         horizon_steps, t_now, fraction, arena, l_out) < 0) {
+                         warm ? 0 : horizon_steps, t_now, fraction, arena, l_out) < 0) {
             status = -1;
             goto done;
         }
@@ -785,7 +888,7 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     /* the peak cannot be below a speed already seen (the causal estimates since the anchor) */
     double peak = phase_out[0];
     for (int age = 0; age < hist_count; age++) {
-        int i = ((hist_head - 1 - age) % hist_cap + hist_cap) % hist_cap;
+        int i = ring_slot(hist_head, -1 - age, hist_cap);
         if (hist[i] < t_anchor) break;
         if (hist[hist_cap + i] > peak) peak = hist[hist_cap + i];
     }
@@ -805,10 +908,12 @@ done:
 }
 
 /* The entry points: one argument, ctx = {arm ring, its capacity, history ring, its capacity,
-   parameters, io, scratch, its size in doubles} (pointers as integers); io holds the inputs t_now, arm head, arm count,
+   parameters, io, scratch, its size in doubles, hand ring (or 0), its capacity} (pointers as
+   integers); io holds the inputs t_now, arm head, arm count,
    history head, history count, since, mode, min extension (io[0..7]) and receives the
    outputs: chain io[10..19], baseline io[20..23], call_first's flexions io[24..25],
-   decision and statuses io[26..28]. */
+   decision and statuses io[26..28], the hand path io[32..38], the swing-twist arm or the
+   speed bell io[40..45], the issued forecast io[48..57] (select_kernel.c). */
 #define CTX_PTR(k) ((double *)(uintptr_t)ctx[k])
 
 static arena_t ctx_arena(const uint64_t *ctx) {
@@ -832,11 +937,16 @@ int call_baseline(const uint64_t *ctx) {
                              (int)par[12], par[13], io + 20, &arena);
 }
 
+/* the chain's fallbacks and the issued forecast's error bounds (select_kernel.c) */
+static int select_forecast(const uint64_t *ctx, int chain_status, int warm);
+
 /* the frame a throw's first forecast may be issued on, in one call: with mode bit 1 the wait
    for the elbow's extension (ThrowDetector._extension_started: the newest arm row is this
    frame's, and the flexion has fallen by io[7] deg from its largest since io[5]); if it has
-   begun (or without bit 1), the chain forecast (bit 2) and the baseline (bit 4). Returns 1
-   when the first forecast is due (io[26]), 0 when it is not, -1 when the scratch is too small. */
+   begun (or without bit 1), the chain forecast (bit 2), the baseline (bit 4) and, with bit 8
+   (and bit 2), the forecast issued on the chain's result (select_forecast: io[48..57]).
+   Returns 1 when the first forecast is due (io[26]), 0 when it is not, -1 when the scratch is
+   too small. */
 int call_first(const uint64_t *ctx) {
     double *io = CTX_PTR(5);
     const double *arm = CTX_PTR(0);
@@ -863,15 +973,17 @@ int call_first(const uint64_t *ctx) {
         if (status < 0) return -1;
         io[28] = status;
     }
+    if ((mode & 8) && (mode & 2) && select_forecast(ctx, (int)io[27], 0) < 0) return -1;
     return 1;
 }
 
 /* keep the forecast's code and data in the caches (ThrowDetector calls it on a frame where a
    throw may be about to start): the elbow check, the chain forecast with one row per grid
    level (the same samples, scratch and code as a forecast, a tenth of the grid's work) and
-   the baseline, on the detector's data. Reads io[0..5] like call_first and writes its
-   results where call_first does (io[10..19], io[20..23], io[24..25], statuses io[27..28]):
-   results of no use, but read by the caller through the same code as a first forecast's.
+   the baseline, on the detector's data, and the selection on that chain (without running a
+   fallback). Reads io[0..5] like call_first and writes its results where call_first does
+   (io[10..19], io[20..23], io[24..25], statuses io[27..28], io[48..57]): results of no use,
+   but read by the caller through the same code as a first forecast's.
    Returns 1, or -1 when the scratch is too small. */
 int call_warm(const uint64_t *ctx) {
     double *io = CTX_PTR(5);
@@ -888,7 +1000,7 @@ int call_warm(const uint64_t *ctx) {
                                (int)par[12], par[13], io + 20, &arena);
     if (status < 0) return -1;
     io[28] = status;
-    return 1;
+    return select_forecast(ctx, (int)io[27], 1);
 }
 
 /* ---- the hand-path forecast (forecast/line.py), on the history ring ---- */

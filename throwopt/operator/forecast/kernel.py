@@ -2,13 +2,18 @@
 path, :mod:`~throwopt.operator.forecast.line`, the swing-twist ``"arm"`` forecast,
 :mod:`~throwopt.operator.forecast.arm`, and the speed bell, ``"grid"``,
 :mod:`~throwopt.operator.forecast.grid`), the constant-acceleration baseline and the first
-forecast's elbow check as plain C, one call each (or one call for the chain, the baseline and
-the elbow check on the first forecast's frame).
+forecast's elbow check as plain C, one call each; and the forecast frame in one call
+(``select_kernel.c``: the chain, the hand-over to its fallbacks of
+:class:`~throwopt.operator.forecast.forecaster.Forecaster`, the error bounds of
+:mod:`~throwopt.operator.forecast.bounds` and, on a first forecast's frame, the elbow check
+and the baseline), and the hand's causal velocity of every frame
+(``velocity_kernel.c``, :func:`throwopt.operator.velocity.fit_hand` bit for bit).
 
 :class:`throwopt.operator.intent.ThrowDetector` runs the default forecast
 (``forecast_method="chain"``, one clock) on the frame a throw is detected and on a few refit
 frames. In numpy it costs 0.6-1.7 ms (one clock; with the two coupled clocks), far above the
-50 us per-frame budget at 240 Hz; here it costs 10-20 us. ``kernel.c``, shipped beside this
+50 us per-frame budget at 240 Hz; here it costs about 20 us (thread time on a loaded 2-core
+VM). ``kernel.c``, shipped beside this
 module as package data, holds the same algorithm written as C loops over the detector's ring
 buffers (read in place, no copy): the selection of the samples and of the anchor, the swing
 plane, the chain's joint angles, the clock fits (coarse grid and zooms, closed-form
@@ -23,8 +28,9 @@ function, the pairs whose costs alone reach the best total skipped),
 :meth:`throwopt.operator.forecast.forecaster.Forecaster.is_extension_started`, operation for
 operation in the same order where the rounding matters (sums run sequentially instead of
 numpy's pairwise order, the pitch's and roll's sine and cosine come from the direction itself,
-``x**3`` is ``x * x * x``: all equal to rounding), so its results agree with the numpy
-reference's to about 1e-13
+``x**3`` is ``x * x * x``, the prediction's sines and cosines are fdlibm's polynomials four
+steps at a time, within an ulp of libm's: all equal to rounding), so its results agree with
+the numpy reference's to about 1e-13
 (``tests/test_forecast_kernel.py`` compares them on seeded synthetic throws). The fallbacks
 are transliterations of :func:`throwopt.operator.forecast.line.line_forecast` (``call_line``:
 its grid fit four points a time, the bow's F test by the closed-form least squares) and of
@@ -39,18 +45,21 @@ equal to them to ~1e-13 (``tests/test_forecast_fallback_kernel.py``). The numpy 
 (:class:`BoundKernel`): the rings, the settings, a small input/output array written and read
 through a memoryview, and a preallocated scratch block (the kernel allocates nothing). A
 ``ctypes`` call with one ready argument costs about 0.6 us. :meth:`BoundKernel.warm` runs the
-same code with one grid row per level (a few us) on a frame before a first forecast, so that
-the forecast finds its code and data in the caches.
+same code with one grid row per level on the newest 12 arm samples (a few us) on a frame
+before a first forecast, so that the forecast finds its code and data in the caches.
 
 **Speed.** The clock fit's grid points are evaluated four at a time, as the lanes of one
 vector (GCC vector extensions), each lane performing the scalar operations in order: the
 results are bitwise those of one point at a time. On x86-64 the grid's function also has an
 AVX2 clone (``target_clones``, chosen at load time by the CPU; no FMA, so the same roundings).
-The prediction computes the chain's directions once for the steps before the onset and after
-the end (where the angles do not move).
+The prediction evaluates four steps at a time the same way, with its own sine and cosine
+(Cody-Waite reduction by pi / 2 in three parts, fdlibm's ``__kernel_sin`` and
+``__kernel_cos`` polynomials: within an ulp of libm's, a sixth of their cost). The two clocks'
+zooms fit only their own two angles, take ``exp`` once per grid row and their points' prior
+and coupling terms four lanes at a time.
 
-**Building.** The first use on a machine compiles ``kernel.c`` and ``arm_kernel.c``, joined
-as one unit, with ``gcc -O3`` (about 0.5 s)
+**Building.** The first use on a machine compiles the C files, joined as one unit, with
+``gcc -O3`` (about 0.5 s)
 into the cache directory of :func:`throwopt.compiled.cache_dir`, keyed by the SHA-256 of
 source and flags; later processes load the shared library with :mod:`ctypes` in about a
 millisecond. Processes racing to compile write to private names and rename atomically. Without a
@@ -65,8 +74,9 @@ settings are one float64 vector in the order of :data:`PARAMETERS` followed by t
 grid's log-durations (``grid_size`` values) and phases (``grid_size`` values), the zoom
 offsets (7 values), :data:`LAGGED_PARAMETERS`, :data:`LINE_PARAMETERS`, :data:`ARM_PARAMETERS`
 and the swing-twist grid (its durations, their prior terms and its onsets),
-:data:`GRID_PARAMETERS` and the speed bell's grid (durations, prior terms, phases):
-:func:`kernel_parameters`.
+:data:`GRID_PARAMETERS` and the speed bell's grid (durations, prior terms, phases),
+:data:`SELECT_PARAMETERS` and the error-bound tables of the :data:`METHODS`:
+:func:`kernel_parameters` (:mod:`throwopt.operator.forecast.settings`).
 """
 
 from __future__ import annotations
@@ -84,14 +94,18 @@ from typing import Any, cast
 import numpy as np
 
 from throwopt.compiled import cache_dir, compile_library
-from throwopt.operator.config import DetectorConfig
-from throwopt.operator.forecast.arm import ArmGrid
-from throwopt.operator.forecast.chain import ChainGrid
-from throwopt.operator.forecast.lagged import (
-    LAG_PRIOR_S,
-    LAG_SIGMA_S,
-    LOG_RATIO_SIGMA,
-    RATIO_PRIOR,
+from throwopt.operator.forecast.settings import (
+    ARM_PARAMETERS,
+    BOUND_KNOTS,
+    GRID_DURATIONS,
+    GRID_PARAMETERS,
+    GRID_PHASES,
+    LAGGED_PARAMETERS,
+    LINE_PARAMETERS,
+    METHODS,
+    PARAMETERS,
+    SELECT_PARAMETERS,
+    kernel_parameters,
 )
 
 logger = logging.getLogger(__name__)
@@ -102,166 +116,27 @@ __all__ = [
     "GRID_PARAMETERS",
     "LAGGED_PARAMETERS",
     "LINE_PARAMETERS",
+    "METHODS",
     "PARAMETERS",
+    "SELECT_PARAMETERS",
     "BoundKernel",
     "ForecastKernel",
     "kernel_parameters",
     "load_kernel",
 ]
 
-#: The chain settings' order in the parameter vector (then the coarse grid and the zoom offsets).
-PARAMETERS = (
-    "arm_search_s",  # the anchor is sought this far back [s]
-    "arm_pre_s",  # the fit starts this long before the anchor [s]
-    "sin_min_swing",  # sin(chain_min_swing_deg)
-    "forward_azimuth_rad",  # the swing plane's azimuth below that swing [rad]
-    "sigma_rad",  # arm_angle_sigma_rad
-    "elbow_end",  # the elbow-end prior's mean over sigma_rad
-    "elbow_end_sigma",  # its standard deviation over sigma_rad
-    "log_prior_duration",  # ln arm_prior_duration_s
-    "log_duration_sigma",  # arm_log_duration_sigma
-    "log_step",  # the coarse grid's ln-duration spacing
-    "phase_step",  # the coarse grid's phase spacing
-    "zoom_steps",  # chain_zoom_steps (an integer)
-    "horizon_steps",  # round(horizon_s / 2.5 ms) (an integer)
-    "fast_fraction",  # the fast phase: speed >= this fraction of the peak
-    "grid_size",  # chain_grid_size (an integer)
-    "horizon_s",  # the baseline's horizon [s]
-)
-#: The coupled two-clock settings' order after the zoom offsets
-#: (:mod:`throwopt.operator.forecast.lagged`).
-LAGGED_PARAMETERS = (
-    "chain_clocks",  # 1: one clock; 0: the coupled clocks' direction when preferred; 2: always
-    "lag_prior_s",  # LAG_PRIOR_S
-    "lag_sigma_s",  # LAG_SIGMA_S
-    "log_ratio_prior",  # ln RATIO_PRIOR
-    "log_ratio_sigma",  # LOG_RATIO_SIGMA
-    "chain_two_clock_ratio",  # the one-clock RMS over the coupled one the direction needs
-    "chain_max_rms_rad",  # radians(chain_max_rms_deg): above it (one clock) no coupled fit
-)
-
-#: The hand-path settings' order after :data:`LAGGED_PARAMETERS`
-#: (:mod:`throwopt.operator.forecast.line`).
-LINE_PARAMETERS = (
-    "line_start_fraction",  # the movement starts where the hand was last slower than this
-    "line_position_sigma_m",  # the positions' residual scale [m]
-    "line_bow_ridge",  # (line_position_sigma_m / line_bow_sigma_m)^2 (0 without a bow)
-    "line_bow_min_f",  # the F statistic the bow needs
-    "cos_elbow_end",  # cos(arm_elbow_end_deg): the path-end prior's reach
-    "cos_elbow_end_spread",  # cos(arm_elbow_end_deg + arm_elbow_end_sigma_deg): its spread
-    "has_bow",  # 1 when line_bow_sigma_m > 0
-    "line_min_samples",  # an integer
-    "line_min_span_s",  # or at least 4 samples over this span [s]
-)
-
-#: The swing-twist settings' order after :data:`LINE_PARAMETERS`
-#: (:mod:`throwopt.operator.forecast.arm`), then the grid's durations, their log-duration prior
-#: terms and its onsets (``arm_grid_size``, ``arm_grid_size``, ``arm_grid_size`` squared values).
-ARM_PARAMETERS = (
-    "arm_grid_size",  # an integer
-    "arm_elbow_end_deg",  # the elbow-end prior [deg]
-    "arm_elbow_end_sigma_deg",  # its standard deviation [deg]
-)
-
-#: The speed-bell settings' order after the swing-twist grid
-#: (:mod:`throwopt.operator.forecast.grid`), then its 20 durations, their 20 log-duration prior
-#: terms and its 18 phases.
-GRID_PARAMETERS = (
-    "fit_window_s",  # the speed estimates of this last stretch are fitted [s]
-    "grid_steps",  # round(horizon_s * 400): the prediction's 2.5 ms steps (an integer)
-    "max_turn_rad",  # radians(max_turn_deg)
-)
-#: The speed-bell grid's durations and phases (:func:`throwopt.operator.forecast.grid.grid_forecast`).
-_GRID_DURATIONS, _GRID_PHASES = 20, 18
-
 #: The kernel's C source, shipped beside this module: ``kernel.c`` (the chain, the hand path,
-#: the baseline, the elbow check) and ``arm_kernel.c`` (the swing-twist forecast), one unit.
+#: the baseline, the elbow check), ``arm_kernel.c`` (the swing-twist forecast, the speed bell)
+#: ``select_kernel.c`` (the issued forecast: the fallbacks, the error bounds) and
+#: ``velocity_kernel.c`` (the hand's causal velocity), one unit.
 _SOURCE = "".join(
     resources.files("throwopt.operator.forecast").joinpath(name).read_text(encoding="ascii")
-    for name in ("kernel.c", "arm_kernel.c")
+    for name in ("kernel.c", "arm_kernel.c", "select_kernel.c", "velocity_kernel.c")
 )
 
-
-def kernel_parameters(
-    config: DetectorConfig, grid: ChainGrid, arm_grid: ArmGrid | None = None
-) -> np.ndarray:
-    """The compiled forecasts' settings (:data:`PARAMETERS` order, then the coarse grid's
-    log-durations and phases and the zoom offsets), derived from ``config`` and its chain grid
-    exactly as the numpy reference derives them."""
-    log_t, phases = grid.log_durations, grid.phases
-    sigma = config.arm_angle_sigma_rad
-    head = [
-        config.arm_search_s,
-        config.arm_pre_s,
-        math.sin(math.radians(config.chain_min_swing_deg)),
-        math.radians(config.forward_azimuth_deg),
-        sigma,
-        math.radians(config.arm_elbow_end_deg) / sigma,
-        math.radians(config.arm_elbow_end_sigma_deg) / sigma,
-        math.log(config.arm_prior_duration_s),
-        config.arm_log_duration_sigma,
-        float(log_t[1] - log_t[0]),
-        float(phases[1] - phases[0]),
-        float(config.chain_zoom_steps),
-        float(round(config.horizon_s / 0.0025)),
-        config.fast_fraction,
-        float(config.chain_grid_size),
-        config.horizon_s,
-    ]
-    has_bow = config.line_bow_sigma_m > 0.0
-    line = [
-        config.line_start_fraction,
-        config.line_position_sigma_m,
-        (config.line_position_sigma_m / config.line_bow_sigma_m) ** 2 if has_bow else 0.0,
-        config.line_bow_min_f,
-        math.cos(math.radians(config.arm_elbow_end_deg)),
-        math.cos(math.radians(config.arm_elbow_end_deg + config.arm_elbow_end_sigma_deg)),
-        1.0 if has_bow else 0.0,
-        float(config.line_min_samples),
-        config.line_min_span_s,
-    ]
-    lagged = [
-        float(config.chain_clocks),
-        LAG_PRIOR_S,
-        LAG_SIGMA_S,
-        math.log(RATIO_PRIOR),
-        LOG_RATIO_SIGMA,
-        config.chain_two_clock_ratio,
-        math.radians(config.chain_max_rms_deg),
-    ]
-    arm_grid = arm_grid or ArmGrid.from_config(config)
-    durations = arm_grid.durations[:, 0]
-    duration_prior = (
-        np.log(arm_grid.durations / config.arm_prior_duration_s) / config.arm_log_duration_sigma
-    ) ** 2
-    arm = [float(durations.size), config.arm_elbow_end_deg, config.arm_elbow_end_sigma_deg]
-    grid_durations = np.geomspace(config.min_duration_s, config.max_duration_s, _GRID_DURATIONS)
-    bell = [
-        config.fit_window_s,
-        float(round(config.horizon_s / (1.0 / 400.0))),
-        math.radians(config.max_turn_deg),
-    ]
-    return np.concatenate(
-        (
-            np.asarray(head),
-            log_t,
-            phases,
-            np.linspace(-1.0, 1.0, 7),
-            np.asarray(lagged),
-            np.asarray(line),
-            np.asarray(arm),
-            durations,
-            duration_prior[:, 0],
-            arm_grid.onsets.ravel(),
-            np.asarray(bell),
-            grid_durations,
-            config.grid_prior_weight * np.log(grid_durations / config.prior_duration_s) ** 2,
-            np.linspace(0.05, 0.75, _GRID_PHASES),
-        )
-    )
-
-
-_FLAGS = ("-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
+#: ``-fno-math-errno``: ``sqrt`` as the instruction (in vector loops too), the same IEEE
+#: result; no FMA contraction, no fast math: the reference's roundings.
+_FLAGS = ("-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno")
 
 
 @dataclass(frozen=True, slots=True)
@@ -277,10 +152,17 @@ class ForecastKernel:
     compile_s: float
     _dll: ctypes.CDLL
 
-    def bind(self, arm: np.ndarray, history: np.ndarray, parameters: np.ndarray) -> BoundKernel:
+    def bind(
+        self,
+        arm: np.ndarray,
+        history: np.ndarray,
+        parameters: np.ndarray,
+        hand: np.ndarray | None = None,
+    ) -> BoundKernel:
         """Calls on these buffers (the detector's rings and its settings, see the module
-        docstring), kept alive by the returned object."""
-        return BoundKernel(self, arm, history, parameters)
+        docstring; ``hand``: the hand ring, for :meth:`BoundKernel.velocity`), kept alive by
+        the returned object."""
+        return BoundKernel(self, arm, history, parameters, hand)
 
 
 class BoundKernel:
@@ -297,12 +179,16 @@ class BoundKernel:
         "_ctx_arg",
         "_first",
         "_grid_call",
+        "_hand",
         "_history",
         "_io",
+        "_io_mv",
         "_io_view",
+        "_issue",
         "_line",
         "_par",
         "_scratch",
+        "_velocity",
         "_warm",
     )
 
@@ -312,8 +198,12 @@ class BoundKernel:
         arm: np.ndarray,
         history: np.ndarray,
         parameters: np.ndarray,
+        hand: np.ndarray | None = None,
     ) -> None:
-        for name, array, width in (("arm", arm, 10), ("history", history, 11)):
+        rings = [("arm", arm, 10), ("history", history, 11)]
+        if hand is not None:
+            rings.append(("hand", hand, 4))
+        for name, array, width in rings:
             if array.dtype != np.float64 or array.ndim != 2 or array.shape[0] != width:
                 raise ValueError(
                     f"{name} ring: expected float64 ({width}, capacity), got "
@@ -323,6 +213,7 @@ class BoundKernel:
                 raise ValueError(f"{name} ring: expected a C-contiguous array")
         self._arm = arm
         self._history = history
+        self._hand = hand
         self._par = np.ascontiguousarray(parameters, dtype=np.float64)
         grid_size = int(self._par[14]) if self._par.size > 14 else 0
         head = len(PARAMETERS) + 2 * grid_size + 7 + len(LAGGED_PARAMETERS) + len(LINE_PARAMETERS)
@@ -333,15 +224,17 @@ class BoundKernel:
             + 2 * arm_size
             + arm_size * arm_size
             + len(GRID_PARAMETERS)
-            + 2 * _GRID_DURATIONS
-            + _GRID_PHASES
+            + 2 * GRID_DURATIONS
+            + GRID_PHASES
+            + len(SELECT_PARAMETERS)
+            + len(METHODS) * (1 + 3 * BOUND_KNOTS)
         )
         if self._par.size != expected:
             raise ValueError(
                 f"parameters: expected {expected} values (PARAMETERS, 2 x grid_size={grid_size}"
                 f" grid values, 7 zoom offsets, LAGGED_PARAMETERS, LINE_PARAMETERS,"
                 f" ARM_PARAMETERS and the arm grid of {arm_size}, GRID_PARAMETERS and its"
-                f" grid), got {self._par.size}"
+                f" grid, SELECT_PARAMETERS and the bound tables), got {self._par.size}"
             )
         # scratch for the kernel (see the C source): the chain's 26 values per arm sample, about
         # 29 per grid point (the one-clock fit and the coupled clocks) and 8 per step of each of
@@ -357,8 +250,9 @@ class BoundKernel:
             12 * history.shape[1] + 8 * (horizon_steps + history.shape[1] + 8) + 16,
         )
         self._scratch = np.full(size, 0.0)  # written now: no page faults on the first call
-        self._io = np.zeros(48)
+        self._io = np.zeros(80)
         self._io_view = cast(MutableSequence[float], self._io.data)  # float items
+        self._io_mv = self._io.data  # the same, for tolist() reads
         self._ctx = np.array(
             [
                 arm.ctypes.data,
@@ -369,6 +263,8 @@ class BoundKernel:
                 self._io.ctypes.data,
                 self._scratch.ctypes.data,
                 self._scratch.size,
+                hand.ctypes.data if hand is not None else 0,
+                hand.shape[1] if hand is not None else 0,
             ],
             dtype=np.uint64,
         )
@@ -380,6 +276,8 @@ class BoundKernel:
         self._line = kernel._dll.call_line
         self._arm_call = kernel._dll.call_arm
         self._grid_call = kernel._dll.call_grid
+        self._issue = kernel._dll.call_forecast
+        self._velocity = kernel._dll.call_velocity
 
     def _run(self, function: Any) -> int:
         """Call one of the kernel's entry points on this context; its status (>= 0)."""
@@ -413,6 +311,76 @@ class BoundKernel:
     def last_chain(self, status: int = 1) -> tuple[float, ...] | None:
         """The result of the last chain forecast (of :meth:`chain` or :meth:`first`)."""
         return tuple(self._io_view[10:20]) if status else None
+
+    def velocity(
+        self, t_now: float, head: int, count: int, window_s: float, min_samples: int
+    ) -> list[float] | None:
+        """:func:`throwopt.operator.velocity.fit_hand` on the hand ring (bound with ``hand``;
+        its ``head`` and ``count``) at ``t_now`` [s], equal to it bit for bit: ``[vx, vy, vz,
+        ax, ay, az, px, py, pz]``, or None (no estimate, or no hand ring)."""
+        io = self._io_view
+        io[64] = t_now
+        io[65] = head
+        io[66] = count
+        io[67] = window_s
+        io[68] = min_samples
+        if not self._velocity(self._ctx_arg):
+            return None
+        return cast(list[float], self._io_mv[70:79].tolist())
+
+    def issue(
+        self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
+    ) -> list[float]:
+        """The forecast the detector issues at ``t_now`` [s] with ``forecast_method="chain"``
+        in one call (``select_kernel.c``: the chain, its fallbacks, the error bounds):
+        :meth:`results`."""
+        io = self._io_view
+        io[0] = t_now
+        io[1] = arm_head
+        io[2] = arm_count
+        io[3] = hist_head
+        io[4] = hist_count
+        if self._issue(self._ctx_arg) < 0:
+            raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
+        return cast(list[float], self._io_mv[10:58].tolist())
+
+    def issue_first(
+        self,
+        t_now: float,
+        arm_head: int,
+        arm_count: int,
+        hist_head: int,
+        hist_count: int,
+        since_s: float = 0.0,
+        min_extension_deg: float = math.nan,
+    ) -> list[float]:
+        """:meth:`first` with the chain, the baseline and the forecast issued on that chain
+        (``select_kernel.c``) in one call: :meth:`results` (the decision at 16)."""
+        io = self._io_view
+        io[0] = t_now
+        io[1] = arm_head
+        io[2] = arm_count
+        io[3] = hist_head
+        io[4] = hist_count
+        io[5] = since_s
+        if min_extension_deg == min_extension_deg:
+            io[6] = 15
+            io[7] = min_extension_deg
+        else:
+            io[6] = 14
+            io[7] = 0.0
+        if self._first(self._ctx_arg) < 0:
+            raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
+        return cast(list[float], self._io_mv[10:58].tolist())
+
+    def results(self) -> list[float]:
+        """The io block's outputs ``io[10..57]`` of the last call, in one read: the chain
+        (0-9), the baseline (10-13), :meth:`first`'s decision (16), the statuses of the chain
+        and the baseline (17, 18) and the issued forecast (38-47: the method code of
+        :data:`METHODS`, -1 when the kernel has none (the speed bell without history), then
+        peak_speed_mps, t_peak_s, azimuth_deg, elevation_deg, duration_s, n_samples,
+        speed_error_bound, azimuth_error_bound_deg, fit_rms_deg)."""
+        return cast(list[float], self._io_mv[10:58].tolist())
 
     def line(
         self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
@@ -481,9 +449,10 @@ class BoundKernel:
         """The frame a first forecast may be issued on, in one call: when ``min_extension_deg``
         is given, first the wait for the elbow (the newest arm row is this frame's and its
         flexion is at least that far [deg] below the largest since ``since_s`` [s]); if the
-        forecast is due, the chain forecast (unless ``chain`` is False) and the baseline.
-        Returns ``(due, chain status, baseline status)``; read the results with
-        :meth:`last_chain` and :meth:`last_baseline`."""
+        forecast is due, the chain forecast (unless ``chain`` is False) and the baseline
+        (:meth:`issue_first`: with the issued forecast too). Returns ``(due, chain status,
+        baseline status)``; read the results with :meth:`last_chain` and
+        :meth:`last_baseline`."""
         io = self._rings(t_now, arm_head, arm_count, hist_head, hist_count)
         io[5] = since_s
         check = min_extension_deg == min_extension_deg
@@ -496,7 +465,8 @@ class BoundKernel:
         self, t_now: float, arm_head: int, arm_count: int, hist_head: int, hist_count: int
     ) -> tuple[int, int]:
         """Bring the forecast's code and data into the caches (a few us): the elbow check,
-        the chain forecast (one row per grid level) and the baseline on the rings' samples.
+        the chain forecast (one row per grid level, on the newest arm samples), the baseline and
+        the issued forecast's selection (no fallback runs) on the rings' samples.
         Returns ``(chain status, baseline status)`` like :meth:`first`; the results
         (of no use: read them with :meth:`last_chain` and :meth:`last_baseline` to warm the
         caller's code too) replace those of the previous call. A forecast made on a later
@@ -548,6 +518,8 @@ def _build(directory: Path, compiler: str) -> ForecastKernel | None:
         "call_line",
         "call_arm",
         "call_grid",
+        "call_forecast",
+        "call_velocity",
     ):
         # no argtypes: the one argument is a ready c_void_p (the cheapest ctypes call)
         getattr(dll, name).restype = ctypes.c_int
