@@ -15,7 +15,7 @@ import pytest
 from throwopt.cli import main
 from throwopt.cli.detect import detect_throws
 from throwopt.errors import RecordingError
-from throwopt.operator.calibrate import fit, still_duration_s
+from throwopt.operator.calibrate import CalibrationSettings, fit, still_duration_s
 from throwopt.operator.profile import read_profile
 from throwopt.operator.recording import Recording, write_recording
 from throwopt.operator.synthetic import (
@@ -119,9 +119,13 @@ def test_a_lagging_elbow_is_measured() -> None:
         recordings.append(synthesize_throw(spec, operator, rng).recording)
     result = fit(recordings)
     assert result.profile.style.distal_lag_s == pytest.approx(0.025, abs=0.008)
-    # the default forecast already tries both clocks: calibration has no clock setting
-    assert "chain_clocks" not in result.profile.detector
+    # the clocks are the forecast model's step, not the selection's; a lagging elbow is
+    # forecast on two clocks (held out and corrected, better than the default's choice)
     assert all("clock" not in name for name, _, _, _ in result.selection)
+    assert result.model is not None
+    assert result.profile.detector["chain_clocks"] == 2
+    scores = {name: score for name, score, _, _ in result.model.trials}
+    assert scores["two clocks"] <= scores["current"] - CalibrationSettings().model_margin
 
 
 def test_the_still_arm_ends_where_the_hand_leaves_it() -> None:

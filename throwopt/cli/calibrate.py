@@ -77,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
         f"  {profile.throw_count} practice throws, {profile.min_hand_speed_mps:.1f}-"
         f"{profile.max_hand_speed_mps:.1f} m/s; {len(result.rejected)} other motion(s) left out"
     )
+    if result.model is not None:
+        kept = next(t for t in result.model.trials if t[3])
+        print(f"  forecast model: {kept[0]} (held-out practice score {kept[1]:.2f})")
     for key, value in profile.detector.items():
         print(
             f"  detector.{key} = {value:.4g}"

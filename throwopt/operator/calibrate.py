@@ -29,9 +29,12 @@ throws, thrown as the person means them. :func:`calibrate` then
 5. **fits** the detector's settings (:func:`fit_detector_settings`) and the speed range, and
    keeps of the fitted settings only those that forecast the practice throws clearly better
    than the defaults (:mod:`throwopt.operator.calibrate_select`);
-6. **fits the person's forecast correction** (a speed scale, an azimuth and an elevation
-   offset) on the first forecasts of the practice throws with the kept settings, each kept
-   only when it helps the throws it was not fitted on (leave-one-out,
+6. **picks the person's forecast model** (one clock, two clocks, or the default's choice per
+   throw) by the practice throws' held-out score once corrected
+   (:mod:`throwopt.operator.calibrate_model`);
+7. **fits the person's forecast correction** (a speed scale, an azimuth and an elevation
+   offset) on the first forecasts of the practice throws with the kept settings and model,
+   each kept only when it helps the throws it was not fitted on (leave-one-out,
    :mod:`throwopt.operator.calibrate_correct`).
 """
 
@@ -47,13 +50,14 @@ from typing import Any
 import numpy as np
 
 from throwopt.errors import ConfigError, RecordingError
-from throwopt.operator.calibrate_correct import CorrectionFit, fit_correction
+from throwopt.operator.calibrate_correct import CorrectionFit
 from throwopt.operator.calibrate_measure import (
     PracticeThrow,
     first_posture_height_m,
     throws_of,
     wrap_deg,
 )
+from throwopt.operator.calibrate_model import ModelSelection, select_model
 from throwopt.operator.calibrate_select import ThrowTarget, select_settings
 from throwopt.operator.config import DetectorConfig
 from throwopt.operator.profile import OperatorProfile, ThrowStyle
@@ -106,6 +110,9 @@ class CalibrationSettings:
             forearm (the default 0.12 m is 0.44 of a 0.27 m forearm).
         selection_margin: A fitted setting is kept when it lowers the practice throws' mean
             forecast score by at least this much (:mod:`throwopt.operator.calibrate_select`).
+        model_margin: Another forecast model is kept when it lowers the practice throws'
+            held-out score, corrected, by at least this much
+            (:mod:`throwopt.operator.calibrate_model`).
     """
 
     min_throws: int = 5
@@ -121,6 +128,7 @@ class CalibrationSettings:
     hand_height_share: float = 0.4
     extension_share: float = 0.45
     selection_margin: float = 0.15
+    model_margin: float = 0.15
 
     def __post_init__(self) -> None:
         if not (isinstance(self.min_throws, int) and self.min_throws >= 1):
@@ -142,6 +150,7 @@ class CalibrationResult:
     segment_lengths_m: tuple[tuple[str, float, float], ...]
     selection: tuple[tuple[str, float, int, bool], ...] = ()
     correction: CorrectionFit | None = None
+    model: ModelSelection | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -152,6 +161,7 @@ class CalibrationResult:
                 for n, s, c, k in self.selection
             ],
             "correction": None if self.correction is None else self.correction.to_json(),
+            "model": None if self.model is None else self.model.to_json(),
             "segment_lengths_m": [
                 {"source": s, "upper_arm_m": u, "forearm_m": f}
                 for s, u, f in self.segment_lengths_m
@@ -389,7 +399,9 @@ def fit(
     forward_candidates = [forward, wrap_deg(forward + centre)]
     selection = select_settings(targets, base, forward_candidates, groups)
     detector = dict(selection.settings)
-    correction = fit_correction(targets, dataclasses.replace(base, **detector))
+    model = select_model(targets, dataclasses.replace(base, **detector), settings.model_margin)
+    detector.update(model.settings)
+    correction = model.correction
     detector.update(correction.settings)
     if "forward_azimuth_deg" in {item.name for item in dataclasses.fields(DetectorConfig)}:
         # the forward direction the forecast was best with (the defaults' unless one helped)
@@ -429,6 +441,7 @@ def fit(
         tuple(lengths),
         selection.trials,
         correction,
+        model,
     )
 
 
