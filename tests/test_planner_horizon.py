@@ -86,7 +86,8 @@ def test_a_start_further_into_the_swing_is_planned_at_the_far_horizon(model, pla
     assert not failed.status.is_usable, failed.message
     assert "sqp n_throw=20: failed" in failed.message, failed.message
     plan = planner.solve(FAST_START)
-    assert plan.status is PlanStatus.OK and plan.solver == "sqp", plan.message
+    # from the rest table, or from the nearest known throw (``warmstart_near``)
+    assert plan.status is PlanStatus.OK and plan.solver in ("sqp", "sqp-near"), plan.message
     assert plan.frames is not None
     assert plan.frames.release_index == planner.config.n_throw_moving_far
     problems = check_samples(model, plan)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from throwopt.planner.clock import BUDGET_CLOCKS, WorkCosts
+from throwopt.planner.nearstart import NearStartSet
 from throwopt.planner.ocp import OcpSettings
 from throwopt.planner.request import MAX_RELEASE_FRAMES, PlanRequest
 from throwopt.planner.sqp import SqpOptions
@@ -100,6 +101,11 @@ class PlannerConfig:
             (:func:`~throwopt.threads.limit_blas_threads`; ``None`` leaves it alone). One:
             the planner's matrices are small, and a threaded BLAS made each solve wait for a
             core the other processes held (``docs/planner.md``, "BLAS threads").
+        warmstart_near: Optional converged throws from many detection-like start states
+            (:mod:`throwopt.planner.nearstart`) at ``n_throw_moving_far`` frames: a start routed
+            to that horizon is planned first from the nearest of them, bent onto it.
+        near_max_distance: ... if that one is within this scaled distance (0.1 rad, 1 rad/s,
+            1 m/s of release velocity per unit; :meth:`~throwopt.planner.nearstart.NearStartSet.nearest`).
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -132,6 +138,8 @@ class PlannerConfig:
     replan_release_frames: tuple[int, int] = (4, 19)
     max_nlp_discretisations: int = 3
     blas_threads: int | None = 1
+    warmstart_near: NearStartSet | None = None
+    near_max_distance: float = 4.0
 
     def __post_init__(self) -> None:
         if self.max_nlp_discretisations < 1:
@@ -155,6 +163,10 @@ class PlannerConfig:
             )
         if self.blas_threads is not None and self.blas_threads < 1:
             raise ValueError(f"PlannerConfig.blas_threads={self.blas_threads} must be >= 1 or None")
+        if not 0.0 <= self.near_max_distance < float("inf"):
+            raise ValueError(
+                f"PlannerConfig.near_max_distance={self.near_max_distance} must be finite and >= 0"
+            )
         low, high = self.replan_release_frames
         if not 1 <= low <= high <= MAX_RELEASE_FRAMES:
             raise ValueError(

@@ -7,6 +7,7 @@ import logging
 
 from throwopt.planner.config import PlannerConfig
 from throwopt.planner.envelope import load_default_envelope, model_digest
+from throwopt.planner.nearstart import load_near_starts
 from throwopt.planner.solver import Planner
 from throwopt.planner.warmstart import (
     DEFAULT_MOVING_WARMSTART_PATH,
@@ -33,7 +34,8 @@ def default_warmstart_settings(config: PlannerConfig, agility: float = 0.5) -> s
 def default_planner(model: RobotModel | None = None, **config: object) -> Planner:
     """A :class:`Planner` on ``model`` (default: the agile arm) using the tables shipped for that
     URDF and the model's limits, if any: the envelope (to refuse requests beyond reach) and the
-    warm starts (for the fast path). Keyword arguments override :class:`PlannerConfig` fields
+    warm starts (for the fast path: the rest and mid-throw tables, and the throws from starts
+    further into the swing). Keyword arguments override :class:`PlannerConfig` fields
     (``envelope=None``: no envelope)."""
     model = model or load_model()
     envelope = load_default_envelope(model.urdf_path, model=model)
@@ -55,4 +57,13 @@ def default_planner(model: RobotModel | None = None, **config: object) -> Planne
             DEFAULT_MOVING_WARMSTART_PATH,
         )
         settings = dataclasses.replace(settings, warmstart_moving=moving)
+    far = settings.n_throw_moving_far
+    if settings.warmstart_near is None and settings.use_sqp and far is not None:
+        near = load_near_starts(
+            model_digest(model),
+            settings_digest(
+                dataclasses.replace(settings.settings, n_throw=far, n_brake=settings.n_brake)
+            ),
+        )
+        settings = dataclasses.replace(settings, warmstart_near=near)
     return Planner(model, settings)

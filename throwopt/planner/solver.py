@@ -50,11 +50,12 @@ from throwopt.planner.condensed import (
 from throwopt.planner.config import PlannerConfig
 from throwopt.planner.discretisation import BUILD_LOCK, Discretisation
 from throwopt.planner.kernel import SampleKernel, load_problem_kernel
-from throwopt.planner.ocp import direction_basis, model_functions
+from throwopt.planner.ocp import model_functions
 from throwopt.planner.reach import envelope_from_table
 from throwopt.planner.request import PlanRequest, check_request
 from throwopt.planner.result import Plan, PlanStatus
 from throwopt.planner.samples import PlanSampler
+from throwopt.planner.tablestart import table_warm_start
 from throwopt.planner.warmstart import adapt_to_start
 from throwopt.robot.model import RobotModel, load_model
 from throwopt.threads import limit_blas_threads
@@ -142,6 +143,8 @@ class Planner:
         self._envelope = (
             None if self.config.envelope is None else envelope_from_table(*self.config.envelope)
         )
+        #: the entry of ``warmstart_near`` the request being solved starts from, if any
+        self._near: int | None = None
         self._sampler = PlanSampler(
             self.model,
             self._rnea2,
@@ -269,6 +272,10 @@ class Planner:
         plan_attempts = self._attempts(
             n_pref, keep_release=keep_release, is_moving=self._is_moving(dq0), far=far
         )
+        self._near = None if far is None else self._near_start(x0, v_target, far)
+        if far is not None and self._near is not None:
+            # further into the swing than the tables reach: first from the nearest known throw
+            plan_attempts.insert(0, ("sqp-near", far))
         for method, n_throw in plan_attempts:
             if spent_ms() > timeout_ms:
                 return Plan(
@@ -298,7 +305,8 @@ class Planner:
                 continue
             status = (
                 PlanStatus.OK
-                if method in ("sqp", "sqp-last", "fatrop") and n_throw == plan_attempts[0][1]
+                if method in ("sqp", "sqp-last", "sqp-near", "fatrop")
+                and n_throw == plan_attempts[0][1]
                 else PlanStatus.OK_FALLBACK
             )
             plan, problem = self._sampler.plan(
@@ -405,7 +413,23 @@ class Planner:
     def _warm_start(
         self, method: str, disc: Discretisation, request: PlanRequest, x0: np.ndarray
     ) -> np.ndarray | None:
-        return _table_warm_start(self.config, self.model.nq, method, disc, request, x0)
+        if method == "near":
+            near, index = self.config.warmstart_near, self._near
+            if near is None or index is None or near.n_throw != disc.settings.n_throw:
+                return None
+            frames = min(self.config.adapt_frames, disc.settings.n_throw - 2)
+            h = disc.settings.period_s
+            return adapt_to_start(near.accelerations[index], near.starts[index], x0, h, frames)
+        return table_warm_start(self.config, self.model.nq, method, disc, request, x0)
+
+    def _near_start(self, x0: np.ndarray, v_target: np.ndarray, n_throw: int) -> int | None:
+        """The entry of ``warmstart_near`` a start ``x0`` routed to the far horizon ``n_throw``
+        starts from: the nearest, if within ``near_max_distance``."""
+        near = self.config.warmstart_near
+        if near is None or near.n_throw != n_throw or len(near) == 0:
+            return None
+        index, distance = near.nearest(x0, v_target)
+        return index if distance <= self.config.near_max_distance else None
 
     def _run(
         self,
@@ -419,8 +443,8 @@ class Planner:
         """One attempt: ``(X, A, iterations, converged, detail)``, or ``None`` when the method
         has nothing to start from. ``deadline`` is ``(instant, clock)``: the SQP stops once
         ``clock()`` passes the instant."""
-        if method in ("sqp", "sqp-last"):
-            a_init = self._warm_start("sqp" if method == "sqp" else "last", disc, request, x0)
+        if method in _SQP_WARM_STARTS:
+            a_init = self._warm_start(_SQP_WARM_STARTS[method], disc, request, x0)
             if a_init is None:
                 return None
             deadline_s, clock = deadline
@@ -430,40 +454,7 @@ class Planner:
             )
             return result.states, result.accelerations, result.iterations, result.success, detail
         self._use_nlp(disc)
-        ocp = disc.ocp
-        params = self._params(x0[: self.model.nq], x0[self.model.nq :], v_target)
-        if method == "ipopt":
-            solver = disc.fallback()
-            args: dict = {"x0": self._initial_guess(disc, x0)}
-        else:
-            solver = disc.fast()
-            if disc.last is not None:
-                X, A = disc.last
-                A = adapt_to_start(
-                    A,
-                    X[0],
-                    x0,
-                    disc.settings.period_s,
-                    min(self.config.adapt_frames, disc.settings.n_throw - 2),
-                )
-                X = disc.sqp.rollout(A, x0)
-                args = {"x0": ocp.layout.pack(X, A)}
-            else:
-                args = {"x0": self._initial_guess(disc, x0)}
-        try:
-            solution = solver(p=params, lbg=ocp.lbg, ubg=ocp.ubg, **args)
-        except RuntimeError as exc:
-            logger.warning("%s raised: %s", method, exc)
-            return np.zeros((0,)), np.zeros((0,)), 0, False, f" (raised {exc})"
-        stats = solver.stats()
-        ok = bool(stats.get("success", False))
-        iterations = int(stats.get("iter_count", 0) or 0)
-        X, A = ocp.layout.unpack(np.array(solution["x"]).reshape(-1))
-        # the solution's states differ from the exact roll-out of its accelerations by the
-        # solver's tolerance: use the roll-out, with the last frame ending exactly at rest
-        A[-1] -= disc.sqp.rollout(A, x0)[-1, self.model.nq :] / disc.settings.period_s
-        X = disc.sqp.rollout(A, x0)
-        return X, A, iterations, ok, ""
+        return disc.solve_nlp(method, x0, v_target, adapt_frames=self.config.adapt_frames)
 
     def _use_nlp(self, disc: Discretisation) -> None:
         """Mark ``disc``'s NLP solvers as the most recently used; release those of the least
@@ -477,83 +468,9 @@ class Planner:
                 logger.info("NLP solvers of n_throw=%d released (least recently used)", released)
             old.release_nlp()
 
-    def _params(self, q0: np.ndarray, dq0: np.ndarray, v_target: np.ndarray) -> np.ndarray:
-        e1, e2 = direction_basis(v_target)
-        return np.concatenate([q0, dq0, v_target, e1, e2])
 
-    def _initial_guess(self, disc: Discretisation, x0: np.ndarray) -> np.ndarray:
-        N = disc.settings.n_frames
-        nq = self.model.nq
-        h = disc.settings.period_s
-        # brake the start velocity exponentially (time constant brake_s), then stand still
-        brake_s = 0.1
-        U = np.zeros((N, nq))
-        dq = x0[nq:].copy()
-        for k in range(N):
-            U[k] = -dq / brake_s
-            dq = dq + h * U[k]
-        X = disc.sqp.rollout(U, x0)
-        return disc.ocp.layout.pack(X, U)
-
-
-def _table_warm_start(
-    config: PlannerConfig,
-    nq: int,
-    method: str,
-    disc: Discretisation,
-    request: PlanRequest,
-    x0: np.ndarray,
-) -> np.ndarray | None:
-    """The accelerations ``(N, nq)`` the fast path starts from for ``method`` (``"sqp"``: the
-    request's own warm start, else the tables; else the discretisation's last plan), bent onto
-    the start ``x0``; ``None`` when there is nothing to start from."""
-    h = disc.settings.period_s
-    frames = min(config.adapt_frames, disc.settings.n_throw - 2)
-    if method == "sqp" and request.warm_start_ddq_rad_s2 is not None:
-        given = np.array(request.warm_start_ddq_rad_s2, dtype=float)
-        if given.shape == (disc.sqp.N, nq):
-            return given  # made from the request's own start state: nothing to bend
-        logger.info(
-            "warm start of %d frames does not fit the %d of n_throw=%d; using the tables",
-            given.shape[0],
-            disc.sqp.N,
-            disc.settings.n_throw,
-        )
-    if method == "sqp":
-        moving = config.warmstart_moving
-        if (
-            moving is not None
-            and moving.n_throw == disc.settings.n_throw
-            and moving.n_brake == disc.settings.n_brake
-            and float(np.max(np.abs(x0[nq:]), initial=0.0)) > config.moving_start_rad_s
-        ):
-            a = moving.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
-            if a is not None and a.shape == (disc.sqp.N, nq):
-                return adapt_to_start(a, moving.start_state, x0, h, frames)
-        table = config.warmstart
-        if table is None or table.n_brake != disc.settings.n_brake:
-            return None
-        skip = table.n_throw - disc.settings.n_throw
-        a = table.lookup(request.azimuth_deg, request.elevation_deg, request.speed_mps)
-        if a is None:
-            return None
-        table_start = table.start_state
-        if skip > 0:
-            # a shorter horizon starts from the table throw's tail: the state `skip`
-            # frames in
-            table_start = disc.sqp.rollout(a[:skip], table_start)[-1]
-            a = a[skip:]
-        elif skip < 0 and not np.any(table_start[nq:]):
-            # a longer one (agility below the table's) waits at the table's resting start
-            # first: the same throw, released -skip frames later
-            a = np.vstack([np.zeros((-skip, nq)), a])
-        if a.shape != (disc.sqp.N, nq):
-            return None
-        return adapt_to_start(a, table_start, x0, h, frames)
-    if disc.last is None:
-        return None
-    X, A = disc.last
-    return adapt_to_start(A, X[0], x0, h, frames)
+#: The fast path's methods and the warm start each starts from (:meth:`Planner._warm_start`).
+_SQP_WARM_STARTS = {"sqp": "sqp", "sqp-last": "last", "sqp-near": "near"}
 
 
 def _sample_kernel(

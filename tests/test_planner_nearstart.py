@@ -1,0 +1,126 @@
+"""Warm starts from the nearest known throw for starts further into the swing
+(:mod:`throwopt.planner.nearstart`, ``PlannerConfig.warmstart_near``)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from test_planner_horizon import FAST_START
+
+from throwopt.planner import PlanStatus
+from throwopt.planner.nearstart import NearStartSet, build_near_starts, load_near_starts
+from throwopt.planner.samples import check_samples
+from throwopt.planner.solver import Planner
+
+
+def _random_set(m: int = 40, seed: int = 5) -> NearStartSet:
+    rng = np.random.default_rng(seed)
+    return NearStartSet(
+        rng.normal(0.0, 1.0, (m, 8)),
+        rng.normal(0.0, 3.0, (m, 3)),
+        rng.normal(0.0, 50.0, (m, 6, 4)),
+        n_throw=4,
+        n_brake=2,
+        urdf_sha256="u",
+        settings="s",
+    )
+
+
+def test_the_nearest_entry_is_the_one_of_the_smallest_scaled_distance(tmp_path) -> None:
+    near = _random_set()
+    rng = np.random.default_rng(9)
+    scale = np.array([0.1] * 4 + [1.0] * 4 + [1.0] * 3)
+    for _ in range(20):
+        start, target = rng.normal(0.0, 1.0, 8), rng.normal(0.0, 3.0, 3)
+        index, distance = near.nearest(start, target)
+        # brute force, written out
+        distances = [
+            float(
+                np.sqrt(
+                    sum(
+                        ((a - b) / s) ** 2
+                        for a, b, s in zip(
+                            np.concatenate([near.starts[i], near.targets_mps[i]]),
+                            np.concatenate([start, target]),
+                            scale,
+                            strict=True,
+                        )
+                    )
+                )
+            )
+            for i in range(len(near))
+        ]
+        assert index == int(np.argmin(distances))
+        assert distance == pytest.approx(min(distances), rel=1e-12)
+    # the requests it answers give back its starts and release velocities
+    for request, start, target in zip(near.requests(), near.starts, near.targets_mps, strict=True):
+        np.testing.assert_allclose(request.target_velocity_mps(), target, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            np.concatenate([request.start_q_rad, request.start_dq_rad_s]), start, rtol=1e-15
+        )
+    path = tmp_path / "near.npz"
+    near.save(path)
+    loaded = load_near_starts("u", "s", path)
+    assert loaded is not None and len(loaded) == len(near)
+    np.testing.assert_allclose(loaded.accelerations, near.accelerations, rtol=1e-6)
+    np.testing.assert_array_equal(loaded.starts, near.starts)
+    assert load_near_starts("other", "s", path) is None
+    assert load_near_starts("u", "other", path) is None
+    with pytest.raises(ValueError, match="one of each per entry"):
+        NearStartSet(near.starts, near.targets_mps[:-1], near.accelerations, 4, 2)
+
+
+@pytest.fixture(scope="module")
+def far_set(planner: Planner) -> NearStartSet:
+    """One entry: the fast path's own throw from ``FAST_START`` at the far horizon, without a
+    short deadline (the shipped set holds IPOPT's throws; any planner builds one)."""
+    far = planner.config.n_throw_moving_far
+    assert far is not None
+    sqp = Planner(
+        planner.model, dataclasses.replace(planner.config, use_fatrop=False, use_fallback=False)
+    )
+    return build_near_starts(sqp, [FAST_START], n_throw=far, n_brake=planner.config.n_brake)
+
+
+def test_a_far_start_is_planned_from_its_nearest_known_throw(planner: Planner, far_set) -> None:
+    assert len(far_set) == 1
+    config = dataclasses.replace(
+        planner.config,
+        use_fatrop=False,
+        use_fallback=False,
+        budget_clock="work",
+        warmstart_near=far_set,
+    )
+    near_planner = Planner(planner.model, config)
+    # another start of the same kind: 0.02 rad and 0.2 rad/s off, a slightly different throw
+    request = dataclasses.replace(
+        FAST_START,
+        azimuth_deg=FAST_START.azimuth_deg + 1.0,
+        start_q_rad=tuple(q + 0.02 for q in FAST_START.start_q_rad),
+        start_dq_rad_s=tuple(v - 0.2 for v in FAST_START.start_dq_rad_s),
+        timeout_ms=100.0,
+    )
+    plan = near_planner.solve(request)
+    assert plan.status is PlanStatus.OK, plan.message
+    assert plan.message.startswith("sqp-near"), plan.message
+    assert plan.frames is not None and plan.frames.release_index == far_set.n_throw
+    assert check_samples(near_planner.model, plan) is None
+    # beyond near_max_distance the set is not used
+    strict = Planner(planner.model, dataclasses.replace(config, near_max_distance=0.1))
+    assert not strict.solve(request).message.startswith("sqp-near")
+
+
+def test_the_shipped_set_is_for_the_default_planner(planner: Planner) -> None:
+    near = planner.config.warmstart_near
+    assert near is not None, "throwopt/data/warmstart_near.npz is missing or stale"
+    assert near.n_throw == planner.config.n_throw_moving_far
+    assert near.n_brake == planner.config.n_brake
+    assert len(near) >= 20 and near.accelerations.shape[1:] == (near.n_throw + near.n_brake, 4)
+    assert np.all(np.isfinite(near.accelerations))
+    # every entry is a mid-throw start, each a valid state of the model
+    nq = planner.model.nq
+    assert np.all(np.max(np.abs(near.starts[:, nq:]), axis=1) > planner.config.moving_start_rad_s)
+    for start in near.starts:
+        planner.model.check_state(start[:nq], start[nq:], what="near start")
