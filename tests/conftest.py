@@ -52,7 +52,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     module (``--dist loadgroup`` then keeps a module on one worker)."""
     wall_clock: dict[Path, bool] = {}
     for item in items:
-        path = Path(str(item.fspath))
+        path = item.path
         if path not in wall_clock:
             wall_clock[path] = bool(_WALL_CLOCK_SOURCE.search(path.read_text(encoding="utf-8")))
         is_wall_clock = wall_clock[path] or item.get_closest_marker("slow") is not None
