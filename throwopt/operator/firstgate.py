@@ -4,14 +4,34 @@ detector, :mod:`throwopt.operator.intent`, asks on every frame while its start i
 
 from __future__ import annotations
 
-from throwopt.operator.config import DetectorConfig
-from throwopt.operator.forecast import Forecast
+from typing import Protocol
 
-__all__ = ["is_first_due", "is_path_due"]
+from throwopt.operator.config import DetectorConfig
+
+__all__ = ["FirstForecast", "is_first_due", "is_path_due"]
+
+
+class FirstForecast(Protocol):
+    """What the gate reads of a first forecast: a :class:`~throwopt.operator.forecast.Forecast`,
+    or the detector's view of the kernel's results before it builds one
+    (:class:`~throwopt.operator.forecast.result.Candidate`)."""
+
+    @property
+    def t_s(self) -> float: ...
+    @property
+    def peak_speed_mps(self) -> float: ...
+    @property
+    def t_peak_s(self) -> float: ...
+    @property
+    def method(self) -> str: ...
+    @property
+    def speed_error_bound(self) -> float: ...
+    @property
+    def azimuth_error_bound_deg(self) -> float: ...
 
 
 def is_first_due(
-    config: DetectorConfig, first: Forecast, tangential_acc_mps2: float, speed_mps: float
+    config: DetectorConfig, first: FirstForecast, tangential_acc_mps2: float, speed_mps: float
 ) -> bool:
     """Whether the motion determines ``first`` enough to plan on it, the hand moving at
     ``speed_mps`` [m/s] and accelerating along its path at ``tangential_acc_mps2`` [m/s^2]: the
@@ -45,7 +65,7 @@ def is_first_due(
 
 
 def is_path_due(
-    config: DetectorConfig, first: Forecast, tangential_acc_mps2: float, speed_mps: float
+    config: DetectorConfig, first: FirstForecast, tangential_acc_mps2: float, speed_mps: float
 ) -> bool:
     """Whether ``first``, made while a slow start waits for the elbow to extend, may be issued
     (then :func:`is_first_due` applies as to any first forecast): it is the hand-path forecast
@@ -68,7 +88,7 @@ def is_path_due(
     )
 
 
-def _is_within_tolerance(config: DetectorConfig, first: Forecast) -> bool:
+def _is_within_tolerance(config: DetectorConfig, first: FirstForecast) -> bool:
     return (
         first.speed_error_bound <= config.first_forecast_max_speed_bound
         and first.azimuth_error_bound_deg <= config.first_forecast_max_azimuth_bound_deg

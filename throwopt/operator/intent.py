@@ -65,10 +65,14 @@ the error bounds and, on a first forecast's frame, the elbow check and the basel
 0.4-2 ms each) and the building of its events. A first forecast comes once per throw, after
 a thousand frames that did not run its code: on a frame or two before it, when the hand moves
 forward faster than 0.3 ``min_start_speed_mps`` and would pass ``min_start_speed_mps`` within
-20 ms at its current acceleration, the detector runs the kernel once with one grid row per
-level and discards the result (a "warm" frame, changing no event), so that the first
-forecast does not pay for cold caches (see ``docs/forecast.md``). ``throwopt bench
-detect`` measures both paths.
+30 ms at its current acceleration, the detector runs the first forecast's code and discards
+the results ("warm" frames, changing no event), in three stages on three frames in a row
+(the kernel with one grid row per level; the Python of the frame the start rules hold on;
+that of the frame that issues the first forecast), so that the first forecast does not pay
+for cold caches and no warm frame pays for all of it (see ``docs/forecast.md``). While the
+start is pending, the gate reads the kernel's results in place
+(:class:`~throwopt.operator.forecast.result.Candidate`); the ``Forecast`` is built only
+when it is issued. ``throwopt bench detect`` measures both paths.
 """
 
 from __future__ import annotations
@@ -81,7 +85,7 @@ import numpy as np
 
 from throwopt.operator.config import DetectorConfig
 from throwopt.operator.events import ForecastUpdated, ThrowEnded, ThrowEvent, ThrowStarted
-from throwopt.operator.firstgate import is_first_due, is_path_due
+from throwopt.operator.firstgate import FirstForecast, is_first_due, is_path_due
 from throwopt.operator.forecast import Forecast, Forecaster
 from throwopt.operator.forecast.forecaster import corrected
 from throwopt.operator.gating import MarkerGate
@@ -100,11 +104,15 @@ __all__ = ["ThrowDetector"]
 #: [s] (and on those where the speed rules hold but the hand's position rules do not), at
 #: most once per ``_WARM_INTERVAL_S`` [s].
 _WARM_SPEED_FRACTION = 0.3
-_WARM_AHEAD_S = 0.02
+_WARM_AHEAD_S = 0.03
 _WARM_INTERVAL_S = 0.008
 #: ... and on those where the speed rules hold but the position rules do not (a wind-up or a
 #: follow-through faster than the start speed: many frames), at most once per this [s].
 _WARM_POSITION_INTERVAL_S = 0.05
+#: A warm frame runs the kernel's call alone, and the next two frames (each within this [s]
+#: of the last, whatever the intervals above) the Python alone, on that call's results, in
+#: two stages (:meth:`ThrowDetector._warm`).
+_WARM_PAIR_S = 0.02
 
 
 def _rotate_z(x: float, y: float, cos_a: float, sin_a: float) -> tuple[float, float]:
@@ -153,6 +161,7 @@ class ThrowDetector:
         self._t_last_end = -math.inf
         self._t_last_fit = -math.inf
         self._t_last_warm = -math.inf  # the last frame _warm ran on
+        self._warm_stage = 2  # what it ran: 0 the kernel's call, 1 and 2 the Python (_warm)
         self._pending = False  # rules held, first forecast not yet issued
         self._t_retry = -math.inf  # a refused start is retried from here
         self._is_slow_start = False  # the pending start's hand was below max_forearm_only_speed
@@ -292,7 +301,7 @@ class ThrowDetector:
                     self._is_warming
                     and vx > cfg.min_forward_speed_mps
                     and speed > _WARM_SPEED_FRACTION * cfg.min_start_speed_mps
-                    and t - self._t_last_warm >= _WARM_INTERVAL_S
+                    and (t - self._t_last_warm >= _WARM_INTERVAL_S or self._is_warm_pending(t))
                 ):
                     # the speed _WARM_AHEAD_S from now at the current acceleration
                     wx = vx + _WARM_AHEAD_S * ax
@@ -333,7 +342,9 @@ class ThrowDetector:
                         # a hand on a straight or bowed path needs no elbow to fit its clock
                         return events + self._issue_first(t, is_path_only=True)
                 events += self._issue_first(t)
-            elif self._is_warming and t - self._t_last_warm >= _WARM_POSITION_INTERVAL_S:
+            elif self._is_warming and (
+                t - self._t_last_warm >= _WARM_POSITION_INTERVAL_S or self._is_warm_pending(t)
+            ):
                 self._warm(t)
             return events
         # in a throw
@@ -401,22 +412,31 @@ class ThrowDetector:
         return False
 
     def _warm(self, t: float) -> None:
-        """On a frame where a throw may be about to start (see ``_WARM_SPEED_FRACTION``): run
-        the first forecast's code, the kernel's with one grid row per level and the Python
-        that judges its result (the gate) and builds the events, and discard them, so that the
-        first forecast, a frame or two later, finds its code and data in the caches (see
-        "Per-frame cost" in docs/forecast.md). It changes no state of the detector but the
-        time of the last warm frame."""
+        """On a frame where a throw may be about to start (``_WARM_SPEED_FRACTION``): run a
+        stage of the first forecast's code and drop its results (the kernel's call, then on
+        the next two frames the Python on them: each within the budget with the caches cold;
+        docs/forecast.md). Changes no state but the last warm frame's time and stage."""
         if not self.is_forecast_compiled:
             return
-        self._t_last_warm = t
-        warmed = self._forecaster.warm(t)
-        if warmed is not None:
-            # the gate's and the event's code as a first forecast runs them
-            cfg, acc, speed = self.config, self._tangential_acc, self._speed
-            is_path_due(cfg, warmed[0], acc, speed)
-            is_first_due(cfg, warmed[0], acc, speed)
-            ThrowStarted(t, corrected(warmed[0], cfg), warmed[1], t_rules_s=t)
+        stage = self._warm_stage + 1 if self._is_warm_pending(t) else 0
+        self._warm_stage, self._t_last_warm = stage, t
+        cfg = self.config
+        if not stage:  # rule 5's code too (the frame the start rules hold on runs it)
+            self._is_arm_swinging(t, self._speed, self.velocity_mps[2])
+        warmed = self._forecaster.warm(t, t - cfg.first_forecast_extension_window_s, stage)
+        if warmed is None:
+            return
+        first, baseline = warmed
+        if stage == 1:  # the gate's code as a first forecast's frame runs it
+            acc, speed = self._tangential_acc, self._speed
+            is_path_due(cfg, first, acc, speed)
+            is_first_due(cfg, first, acc, speed)
+        elif stage == 2 and isinstance(first, Forecast) and baseline is not None:
+            ThrowStarted(t, corrected(first, cfg), baseline, t_rules_s=t)  # the event's code
+
+    def _is_warm_pending(self, t: float) -> bool:
+        """Whether the next stage of the warm frames is due at ``t`` (``_WARM_PAIR_S``)."""
+        return self._warm_stage < 2 and t - self._t_last_warm <= _WARM_PAIR_S
 
     def _check_timeout(self, t: float) -> list[ThrowEvent]:
         if self._in_throw and t - self._t_start > self.config.max_throw_duration_s:
@@ -435,22 +455,33 @@ class ThrowDetector:
         if not is_forced and cfg.is_first_forecast_gated and self._tangential_acc <= 0.0:
             if is_path_only or self._speed < cfg.max_forearm_only_speed_mps:
                 return []  # not due whatever the forecast says (is_first_due): none is run
-        first, baseline = self._forecaster.first(t)
-        if first.t_peak_s - t >= cfg.refit_interval_s:
+        # the kernel's results as the gate reads them; the Forecasts are built only if issued
+        forecaster = self._forecaster
+        issued: tuple[Forecast, Forecast] | None = None
+        candidate: FirstForecast | None = forecaster.first_candidate(t)
+        if candidate is None:
+            issued = forecaster.first(t)
+            candidate = issued[0]
+        if candidate.t_peak_s - t >= cfg.refit_interval_s:
             self._has_peak_ahead = True
         acc, speed = self._tangential_acc, self._speed
-        if is_path_only and not is_path_due(cfg, first, acc, speed):
-            return []
-        if not (is_forced or is_first_due(cfg, first, acc, speed)):
+        if (is_path_only and not is_path_due(cfg, candidate, acc, speed)) or not (
+            is_forced or is_first_due(cfg, candidate, acc, speed)
+        ):
+            forecaster.drop_candidate()
             return []
         self._pending = False
         self._t_last_fit = t
-        if not first.peak_speed_mps >= cfg.min_peak_speed_mps:
+        if not candidate.peak_speed_mps >= cfg.min_peak_speed_mps:
             # too slow a movement for a throw (a wave, a slow rehearsal): not a start
-            logger.debug("start at %.4f s refused: forecast peak %.2f m/s", t, first.peak_speed_mps)
+            logger.debug(
+                "start at %.4f s refused: forecast peak %.2f m/s", t, candidate.peak_speed_mps
+            )
+            forecaster.drop_candidate()
             self._in_throw = False
             self._t_retry = t + cfg.refit_interval_s
             return []
+        first, baseline = issued if issued is not None else forecaster.issue_candidate(t)
         first = corrected(first, cfg)  # the operator's correction, after the gate
         self.forecasts = [first]
         logger.debug("throw started at %.4f s (rules at %.4f s): %s", t, self._t_start, first)
@@ -527,7 +558,8 @@ def _warm_up(config: DetectorConfig) -> None:
     is_disabled = logger.disabled
     logger.disabled = True  # its "throw started" is not a throw
     try:
-        detector._warm(t_now)
+        for _ in range(3):  # its three stages
+            detector._warm(t_now)
         detector._t_start = t_now - 0.5 * config.first_forecast_max_delay_s
         if detector._extension_started(frame, t_now):  # the elbow check, as on a real frame
             detector._issue_first(t_now, is_forced=True)

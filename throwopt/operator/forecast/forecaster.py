@@ -15,7 +15,9 @@ fallbacks and the error bounds (``select_kernel.c``: the same choice and the sam
 :meth:`Forecaster._bounded`, bit for bit, ``tests/test_forecast_issue.py``), and on the frame
 a first forecast may be due the elbow check and the baseline with them
 (:meth:`Forecaster.is_extension_started` keeps its results for :meth:`Forecaster.first` on the
-same frame); Python only builds the :class:`Forecast`. The hand's causal velocity
+same frame); Python only builds the :class:`Forecast`, on a first forecast's frames only
+when it is issued (:mod:`throwopt.operator.forecast.first`: the gate's candidate and the warm
+frames). The hand's causal velocity
 (:meth:`Forecaster.fit_hand`) runs there too. Otherwise the numpy reference runs (the same
 figures to ~1e-13).
 
@@ -34,19 +36,26 @@ from throwopt.operator.forecast.arm import ArmGrid, arm_forecast
 from throwopt.operator.forecast.baseline import baseline_forecast
 from throwopt.operator.forecast.bounds import with_bounds
 from throwopt.operator.forecast.chain import ChainGrid, chain_forecast
+from throwopt.operator.forecast.first import (
+    FirstForecasts,
+    baseline_of,
+    chain_of,
+    issued_of,
+)
+from throwopt.operator.forecast.flexion import flexion_deg, recent_max_flexion_deg
 from throwopt.operator.forecast.grid import grid_forecast
 from throwopt.operator.forecast.kernel import BoundKernel, ForecastKernel, load_kernel
 from throwopt.operator.forecast.line import line_forecast
-from throwopt.operator.forecast.result import Forecast
-from throwopt.operator.forecast.settings import METHODS, kernel_parameters
+from throwopt.operator.forecast.result import Candidate, Forecast
+from throwopt.operator.forecast.settings import kernel_parameters
 from throwopt.operator.recording import ArmFrame
 from throwopt.operator.ring import SampleRing
 from throwopt.operator.velocity import fit_hand
 
-__all__ = ["Forecaster", "corrected"]
+__all__ = ["Candidate", "Forecaster", "corrected"]
 
 
-class Forecaster:
+class Forecaster(FirstForecasts):
     """The forecasts on one detector's rings (see the module docstring).
 
     Args:
@@ -60,19 +69,12 @@ class Forecaster:
     """
 
     __slots__ = (
-        "_arm",
         "_arm_grid",
-        "_bound",
         "_chain_grid",
         "_hand",
-        "_history",
         "_is_corrected",
         "_max_chain_rms_rad",
-        "_prefetched",
-        "chain_rms_rad",
-        "chain_spread",
         "config",
-        "is_chain_compiled",
         "is_velocity_compiled",
         "kernel",
     )
@@ -107,6 +109,10 @@ class Forecaster:
         # the first forecast frame's kernel results (time, chain status, baseline status),
         # computed in one call and consumed by first() on the same frame
         self._prefetched: tuple[float, int, int] | None = None
+        #: the results of the elbow check's call that :attr:`_prefetched` names (or of a warm
+        #: frame's), read once
+        self._results: list[float] | None = None
+        self._candidate = Candidate()
         self._max_chain_rms_rad = math.radians(config.chain_max_rms_deg)
         # whether the operator's correction changes a forecast (corrected)
         self._is_corrected = not (
@@ -157,7 +163,7 @@ class Forecaster:
             if values[17]:  # the chain ran: its residual and spread
                 self.chain_rms_rad = values[0]
                 self.chain_spread = (values[8], values[9])
-            issued = _issued_of(t_now, values)
+            issued = issued_of(t_now, values)
             if issued is not None:
                 return corrected(issued, self.config) if self._is_corrected else issued
         return corrected(self._bounded(t_now), self.config)
@@ -289,7 +295,7 @@ class Forecaster:
             else:
                 result = bound.baseline(t_now, history.head, history.count)
             if result is not None:
-                return _baseline_of(t_now, result)
+                return baseline_of(t_now, result)
         return baseline_forecast(self.config, self._history, t_now)
 
     def first(self, t_now: float) -> tuple[Forecast, Forecast]:
@@ -303,20 +309,14 @@ class Forecaster:
         if bound is not None and self.is_chain_compiled:
             # the chain forecast, its fallbacks, the bounds and the baseline in one call (or
             # the elbow check's call on this frame)
-            if prefetched is not None and prefetched[0] == t_now:
-                values = bound.results()
-            else:
+            values = self._results
+            self._results = None
+            if prefetched is None or prefetched[0] != t_now or values is None:
                 arm, history = self._arm, self._history
                 values = bound.issue_first(t_now, arm.head, arm.count, history.head, history.count)
-            if values[17]:  # the chain ran: its residual and spread
-                self.chain_rms_rad = values[0]
-                self.chain_spread = (values[8], values[9])
-            issued = _issued_of(t_now, values)
-            if issued is not None and values[18]:  # and the baseline
-                baseline = Forecast(
-                    t_now, values[10], values[11], values[12], values[13], "constant_acceleration"
-                )
-                return issued, baseline
+            pair = self._issued_pair(t_now, values, is_kept=True)
+            if pair is not None:
+                return pair
             prefetched = (t_now, int(values[17]), int(values[18]))
         elif bound is not None and (prefetched is None or prefetched[0] != t_now):
             # the baseline in one call (and the chain's elbow check's results)
@@ -331,12 +331,16 @@ class Forecaster:
         self._prefetched = None
         return first, baseline
 
-    def is_extension_started(self, t_now: float, since_s: float, frame: ArmFrame) -> bool:
+    def is_extension_started(
+        self, t_now: float, since_s: float, frame: ArmFrame | None, warm: int = 0
+    ) -> bool:
         """Whether the elbow has extended by at least ``first_forecast_min_extension_deg``
         from its largest flexion among the arm samples since ``since_s`` [s], at the frame of
         ``t_now`` [s] (False when a marker of ``frame`` is occluded). With the kernel, the
         same check in one call with the first forecast's chain fit and baseline, kept for
-        :meth:`first` on this frame when it passes."""
+        :meth:`first` on this frame when it passes. ``warm`` (with the compiled chain): 1, the
+        kernel's warm call through the same code instead, 2, that code without the kernel's
+        work (:meth:`BoundKernel.issue_first`); never True then (:meth:`warm`)."""
         bound = self._bound
         min_extension_deg = self.config.first_forecast_min_extension_deg
         if bound is not None:
@@ -351,8 +355,10 @@ class Forecaster:
                     history.count,
                     since_s,
                     min_extension_deg,
+                    warm,
                 )
                 is_due, chain_status, baseline_status = values[16], values[17], values[18]
+                self._results = values
             else:
                 is_due, chain_status, baseline_status = bound.first(
                     t_now,
@@ -367,30 +373,12 @@ class Forecaster:
             if is_due:
                 self._prefetched = (t_now, int(chain_status), int(baseline_status))
             return bool(is_due)
-        flexion = _flexion_deg(frame.shoulder_m, frame.elbow_m, frame.hand_m)
+        if frame is None:
+            return False
+        flexion = flexion_deg(frame.shoulder_m, frame.elbow_m, frame.hand_m)
         if flexion != flexion:  # a marker is occluded
             return False
-        return _recent_max_flexion_deg(self._arm, since_s) - flexion >= min_extension_deg
-
-    def warm(self, t_now: float) -> tuple[Forecast, Forecast] | None:
-        """Run the first forecast's compiled code (one grid row per level, the newest samples) at
-        ``t_now`` [s] and build its forecasts (of no use: they bring the code and data of the
-        first forecast into the caches); None without the kernel or when the samples cannot
-        support a forecast. Changes no state."""
-        bound = self._bound
-        if bound is None:
-            return None
-        arm, history = self._arm, self._history
-        chain_status, baseline_status = bound.warm(
-            t_now, arm.head, arm.count, history.head, history.count
-        )
-        chain = bound.last_chain(chain_status)
-        baseline = bound.last_baseline(baseline_status)
-        if chain is None or baseline is None:
-            return None
-        issued = _issued_of(t_now, bound.results()) if self.is_chain_compiled else None
-        first = issued if issued is not None else _chain_of(t_now, chain)
-        return first, _baseline_of(t_now, baseline)
+        return recent_max_flexion_deg(self._arm, since_s) - flexion >= min_extension_deg
 
     def _chain_compiled(self, bound: BoundKernel, t_now: float) -> Forecast | None:
         """:func:`throwopt.operator.forecast.chain.chain_forecast` in the compiled
@@ -405,7 +393,7 @@ class Forecaster:
             return None
         self.chain_rms_rad = result[0]
         self.chain_spread = (result[8], result[9])
-        return _chain_of(t_now, result)
+        return chain_of(t_now, result)
 
 
 def corrected(forecast: Forecast, config: DetectorConfig) -> Forecast:
@@ -428,73 +416,3 @@ def corrected(forecast: Forecast, config: DetectorConfig) -> Forecast:
         azimuth_deg=(forecast.azimuth_deg + share * azimuth + 180.0) % 360.0 - 180.0,
         elevation_deg=min(max(forecast.elevation_deg + share * elevation, -90.0), 90.0),
     )
-
-
-def _chain_of(t_now: float, result: tuple[float, ...]) -> Forecast:
-    """The chain forecast of a kernel result ``(rms_rad, duration_s, peak_speed_mps, t_peak_s,
-    azimuth_deg, elevation_deg, n_samples, is_two_clock, speed_spread, azimuth_spread)``."""
-    _, duration, peak, t_peak, azimuth, elevation, n_samples, is_two_clock = result[:8]
-    method = "chain_two_clock_min_jerk" if is_two_clock else "chain_min_jerk"
-    return Forecast(t_now, peak, t_peak, azimuth, elevation, method, duration, int(n_samples))
-
-
-def _issued_of(t_now: float, values: list[float]) -> Forecast | None:
-    """The issued forecast of the kernel's results ``values`` (:meth:`BoundKernel.results`);
-    None when the kernel has none."""
-    code = values[38]
-    if code < 0.0:
-        return None
-    return Forecast(
-        t_now,
-        values[39],
-        values[40],
-        values[41],
-        values[42],
-        METHODS[int(code)],
-        values[43],
-        int(values[44]),
-        values[45],
-        values[46],
-        values[47],
-    )
-
-
-def _baseline_of(t_now: float, result: tuple[float, float, float, float]) -> Forecast:
-    """The baseline of a kernel result ``(peak_speed_mps, t_peak_s, azimuth_deg,
-    elevation_deg)``."""
-    peak, t_peak, azimuth, elevation = result
-    return Forecast(t_now, peak, t_peak, azimuth, elevation, method="constant_acceleration")
-
-
-def _flexion_deg(
-    shoulder: tuple[float, float, float],
-    elbow: tuple[float, float, float],
-    hand: tuple[float, float, float],
-) -> float:
-    """Elbow flexion [deg]: the angle between the upper arm and the forearm (NaN if unknown)."""
-    ux, uy, uz = elbow[0] - shoulder[0], elbow[1] - shoulder[1], elbow[2] - shoulder[2]
-    fx, fy, fz = hand[0] - elbow[0], hand[1] - elbow[1], hand[2] - elbow[2]
-    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
-    nf = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if not (nu > 1e-9 and nf > 1e-9):  # also False for NaN
-        return math.nan
-    c = (ux * fx + uy * fy + uz * fz) / (nu * nf)
-    return math.degrees(math.acos(min(max(c, -1.0), 1.0)))
-
-
-def _recent_max_flexion_deg(arm: SampleRing, since_s: float) -> float:
-    """The largest elbow flexion [deg] among the arm samples since ``since_s``."""
-    cols = arm.columns
-    best = -math.inf
-    for age in range(arm.count):
-        i = arm.index(age)
-        if cols[0][i] < since_s:
-            break
-        flexion = _flexion_deg(
-            (cols[1][i], cols[2][i], cols[3][i]),
-            (cols[4][i], cols[5][i], cols[6][i]),
-            (cols[7][i], cols[8][i], cols[9][i]),
-        )
-        if flexion > best:
-            best = flexion
-    return best

@@ -946,14 +946,19 @@ static int select_forecast(const uint64_t *ctx, int chain_status, int warm);
    begun (or without bit 1), the chain forecast (bit 2), the baseline (bit 4) and, with bit 8
    (and bit 2), the forecast issued on the chain's result (select_forecast: io[48..57]).
    Returns 1 when the first forecast is due (io[26]), 0 when it is not, -1 when the scratch is
-   too small. */
+   too small. With mode bit 16, call_warm instead (io[26] = 0: never due), so that a warm
+   frame runs the caller's code of a first forecast's frame too; with bit 32, nothing (the
+   caller's code on the last call's results). */
+int call_warm(const uint64_t *ctx);
 int call_first(const uint64_t *ctx) {
     double *io = CTX_PTR(5);
     const double *arm = CTX_PTR(0);
     const int cap = (int)ctx[1], mode = (int)io[6];
     io[26] = 0.0;
+    if (mode & 32) return 0;  /* nothing run: the io block keeps the last call's results */
     io[27] = 0.0;
     io[28] = 0.0;
+    if (mode & 16) return call_warm(ctx) < 0 ? -1 : 0;
     if (mode & 1) {
         const int head = (int)io[1], count = (int)io[2];
         if (count < 1) return 0;

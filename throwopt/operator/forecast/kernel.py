@@ -353,9 +353,12 @@ class BoundKernel:
         hist_count: int,
         since_s: float = 0.0,
         min_extension_deg: float = math.nan,
+        warm: int = 0,
     ) -> list[float]:
         """:meth:`first` with the chain, the baseline and the forecast issued on that chain
-        (``select_kernel.c``) in one call: :meth:`results` (the decision at 16)."""
+        (``select_kernel.c``) in one call: :meth:`results` (the decision at 16). With
+        ``warm`` 1, :meth:`warm` instead (the elbow's flexions since ``since_s``; never due),
+        read through this same code; 2: no work (the last call's results, never due)."""
         io = self._io_view
         io[0] = t_now
         io[1] = arm_head
@@ -363,7 +366,10 @@ class BoundKernel:
         io[3] = hist_head
         io[4] = hist_count
         io[5] = since_s
-        if min_extension_deg == min_extension_deg:
+        if warm:
+            io[6] = 16 if warm == 1 else 32
+            io[7] = 0.0
+        elif min_extension_deg == min_extension_deg:
             io[6] = 15
             io[7] = min_extension_deg
         else:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Forecast"]
+__all__ = ["Candidate", "Forecast"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,3 +53,27 @@ class Forecast:
     def lead_time_s(self) -> float:
         """How long before the predicted peak the forecast was made [s]."""
         return self.t_peak_s - self.t_s
+
+
+class Candidate:
+    """A first forecast as the kernel's results give it, before a :class:`Forecast` is built:
+    what the detector's gate reads (:mod:`throwopt.operator.firstgate`), the same values. One
+    per detector, filled in place on every frame a first forecast is tried
+    (:meth:`~throwopt.operator.forecast.forecaster.Forecaster.first_candidate`); most are not issued."""
+
+    __slots__ = (
+        "azimuth_error_bound_deg",
+        "method",
+        "peak_speed_mps",
+        "speed_error_bound",
+        "t_peak_s",
+        "t_s",
+    )
+
+    def __init__(self) -> None:
+        self.t_s = math.nan
+        self.peak_speed_mps = math.nan
+        self.t_peak_s = math.nan
+        self.method = ""
+        self.speed_error_bound = math.nan
+        self.azimuth_error_bound_deg = math.nan
