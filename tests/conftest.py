@@ -12,7 +12,7 @@ lint).
 Workers: the suite runs on two pytest-xdist workers (``addopts`` in ``pyproject.toml``;
 ``-n 0`` for one process). A module's tests stay on one worker, with its module fixtures. The
 tests that run on the wall clock (a module that starts processes, opens Zenoh sessions, buses
-or threads, sleeps, probes the machine's stalls, or a test marked ``slow``) form one group,
+or threads, sleeps, probes the machine's stalls, or has a test marked ``slow``) form one group,
 :data:`WALL_CLOCK_GROUP`, which one worker runs in turn: two of them never compete for the two
 cores, and beside one of them runs at most one lock-step test.
 """
@@ -48,15 +48,19 @@ _WALL_CLOCK_SOURCE = re.compile(
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Each test's xdist group: :data:`WALL_CLOCK_GROUP` for the wall-clock tests, else its
-    module (``--dist loadgroup`` then keeps a module on one worker)."""
+    """Each test's xdist group: :data:`WALL_CLOCK_GROUP` for a wall-clock module's tests, else
+    its module (``--dist loadgroup`` then keeps a module on one worker)."""
     wall_clock: dict[Path, bool] = {}
-    for item in items:
+    for item in items:  # a module is wall-clock if its source says so or any test is slow
         path = item.path
         if path not in wall_clock:
             wall_clock[path] = bool(_WALL_CLOCK_SOURCE.search(path.read_text(encoding="utf-8")))
-        is_wall_clock = wall_clock[path] or item.get_closest_marker("slow") is not None
-        item.add_marker(pytest.mark.xdist_group(WALL_CLOCK_GROUP if is_wall_clock else path.stem))
+        wall_clock[path] |= item.get_closest_marker("slow") is not None
+    for item in items:
+        path = item.path
+        item.add_marker(
+            pytest.mark.xdist_group(WALL_CLOCK_GROUP if wall_clock[path] else path.stem)
+        )
 
 
 OpenBus = Callable[[], can.BusABC]

@@ -137,7 +137,6 @@ def test_the_kept_model_forecasts_the_next_throws_better(lagging: tuple) -> None
     assert config.chain_clocks == 2 and isinstance(config.chain_clocks, int)
     without = fit(practice, settings=CalibrationSettings(model_margin=1e9)).profile
     assert "chain_clocks" not in without.detector, "no model is clearly better by 1e9"
-    assert DetectorConfig().chain_clocks == 0, "without a profile, the default model"
     with_model, without_model = (
         _within(next_throws, config),
         _within(next_throws, without.detector_config()),

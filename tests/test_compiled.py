@@ -45,7 +45,8 @@ def test_a_failing_compiler_falls_back(tmp_path) -> None:
     function = _function("throwopt_test_badflags")
     result = compile_function(function, directory=tmp_path, flags=("--no-such-flag",))
     assert not result.compiled
-    assert not list(tmp_path.glob("*throwopt_test_badflags*"))  # no half-written library
+    left = {path.suffix for path in tmp_path.glob("*throwopt_test_badflags*")}
+    assert left <= {".failed"}  # no half-written library: at most the failed native build's mark
 
 
 def _cpuinfo(tmp_path, name: str, flags: str) -> None:
@@ -94,3 +95,23 @@ def test_a_compiler_without_native_builds_generically(tmp_path, monkeypatch) -> 
     assert result.compiled and compiled._ACCEPTS_NATIVE == {"gcc": False}
     assert result.library == compile_function(function, directory=tmp_path, native=False).library
     assert len(list(tmp_path.glob("*.so"))) == 1
+
+
+def test_a_native_build_that_failed_is_not_tried_again(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(compiled, "_IDENTITY", ["cpu-a"])
+    monkeypatch.setattr(compiled, "_ACCEPTS_NATIVE", {"gcc": True})
+    real_compile = compiled._compile
+    native_tries: list[tuple[str, ...]] = []
+
+    def compile_failing_native(name, source, *, flags, **kwargs):
+        if compiled.NATIVE_FLAG in flags:
+            native_tries.append(flags)
+            return None, 0.0  # as gcc failing on this source with -march=native
+        return real_compile(name, source, flags=flags, **kwargs)
+
+    monkeypatch.setattr(compiled, "_compile", compile_failing_native)
+    function = _function("throwopt_test_nativefails")
+    first = compile_function(function, directory=tmp_path)
+    assert first.compiled and len(native_tries) == 1 and list(tmp_path.glob("*.failed"))
+    again = compile_function(function, directory=tmp_path)
+    assert again.library == first.library and len(native_tries) == 1

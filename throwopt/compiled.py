@@ -124,20 +124,24 @@ def compile_library(
 ) -> tuple[Path | None, float]:
     """C ``source`` as a shared library in the cache: ``(path, seconds spent compiling)``.
 
-    The library is keyed by the SHA-256 of the source and the flags; an unchanged one is reused
-    (0 s). With ``native``, it is built with ``-march=native`` and keyed by :func:`cpu_identity`
-    too; without an identity, or when that build fails, generically. Without the compiler, or
-    when it fails, ``(None, 0.0)`` with a warning that ends in ``fallback`` (what the caller does
-    instead). Processes racing to compile the same source write to a private name and rename
-    atomically.
+        The library is keyed by the SHA-256 of the source and the flags; an unchanged one is reused
+        (0 s). With ``native``, it is built with ``-march=native`` and keyed by :func:`cpu_identity`
+        too; without an identity, or when that build fails, generically (a failed native build leaves
+    a ``.failed`` mark beside where its library would be, and is not tried again). Without the compiler, or
+        when it fails, ``(None, 0.0)`` with a warning that ends in ``fallback`` (what the caller does
+        instead). Processes racing to compile the same source write to a private name and rename
+        atomically.
     """
     directory = directory or cache_dir()
     identity = cpu_identity() if native and shutil.which(compiler) is not None else None
     if identity is not None:
         native_source = source + f"\n/* cpu {identity} */\n".encode()
         native_flags = (*flags, NATIVE_FLAG)
-        built = _library_path(directory, name, native_source, native_flags).exists()
-        if built or _accepts_native(compiler):
+        native_library = _library_path(directory, name, native_source, native_flags)
+        # a native build that failed once on this machine is not tried again by each process
+        failed = native_library.with_suffix(".failed")
+        built = native_library.exists()
+        if built or (not failed.exists() and _accepts_native(compiler)):
             library, compile_s = _compile(
                 name,
                 native_source,
@@ -150,6 +154,10 @@ def compile_library(
             )
             if library is not None:
                 return library, compile_s
+            try:
+                failed.touch()
+            except OSError:
+                pass  # a read-only cache: the next process tries again
     return _compile(
         name,
         source,
