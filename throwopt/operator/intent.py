@@ -251,16 +251,30 @@ class ThrowDetector:
             frame = dataclasses.replace(
                 frame, hand_m=(hx, hy, hz), elbow_m=(ex, ey, ez), shoulder_m=(sx, sy, sz)
             )
+        fx = fy = math.nan  # the hand in the forward frame (its ring's newest entry)
         if hx == hx:  # not NaN
             fx, fy = _rotate_z(hx, hy, cos_a, sin_a)
-            self._hand.push(t, fx, fy, hz)
+            hand = self._hand  # hand.push(t, fx, fy, hz), unrolled as the history's below
+            head = hand.head
+            c = hand.columns
+            c[0][head], c[1][head], c[2][head], c[3][head] = t, fx, fy, hz
+            hand.head = (head + 1) % hand.capacity
+            if hand.count < hand.capacity:
+                hand.count += 1
         if ex == ex:
             fex, fey = _rotate_z(ex, ey, cos_a, sin_a)
             self._elbow = (t, fex, fey, ez)
         if sx == sx:
             self._shoulder = (t, sx, sy, sz)
         if hx == hx and ex == ex and sx == sx:
-            self._arm.push(t, sx, sy, sz, ex, ey, ez, hx, hy, hz)
+            arm = self._arm  # arm.push(...), unrolled as the history's below
+            head = arm.head
+            c = arm.columns
+            c[0][head], c[1][head], c[2][head], c[3][head], c[4][head] = t, sx, sy, sz, ex
+            c[5][head], c[6][head], c[7][head], c[8][head], c[9][head] = ey, ez, hx, hy, hz
+            arm.head = (head + 1) % arm.capacity
+            if arm.count < arm.capacity:
+                arm.count += 1
 
         fit = self._forecaster.fit_hand(t) if hx == hx else None
         if fit is None:
@@ -275,7 +289,16 @@ class ThrowDetector:
         rax, ray = _rotate_z(ax, ay, cos_a, -sin_a)
         self.velocity_mps = (rvx, rvy, vz)
         self.acceleration_mps2 = (rax, ray, az)
-        self._history.push(t, speed, rvx, rvy, vz, rax, ray, az, hx, hy, hz)
+        # self._history.push(t, speed, ...), unrolled: the ring's generic push is twice as slow
+        history = self._history
+        head = history.head
+        c = history.columns
+        c[0][head], c[1][head], c[2][head], c[3][head] = t, speed, rvx, rvy
+        c[4][head], c[5][head], c[6][head], c[7][head] = vz, rax, ray, az
+        c[8][head], c[9][head], c[10][head] = hx, hy, hz
+        history.head = (head + 1) % history.capacity
+        if history.count < history.capacity:
+            history.count += 1
 
         elbow = self._elbow
         has_elbow = elbow is not None and t - elbow[0] <= cfg.max_marker_hold_s
@@ -290,8 +313,7 @@ class ThrowDetector:
                 shoulder_z = 0.0
                 if shoulder is not None and t - shoulder[0] <= cfg.max_marker_hold_s:
                     shoulder_z = shoulder[3]
-                hand_fx = self._hand.columns[1][self._hand.index(0)]
-                behind = hand_fx - elbow[1] < cfg.max_hand_ahead_of_elbow_m
+                behind = fx - elbow[1] < cfg.max_hand_ahead_of_elbow_m
                 raised = hz - shoulder_z > cfg.min_hand_height_m
                 self._position_before = (t, behind and raised)
             if t - self._t_last_end < cfg.min_rest_s or t < self._t_retry:
@@ -322,7 +344,7 @@ class ThrowDetector:
                         before[0],
                         t,
                     )
-            if (behind or crossed) and raised and self._is_arm_swinging(t, speed, vz):
+            if (behind or crossed) and raised and is_arm_swinging(cfg, self._arm, t, speed, vz):
                 self._in_throw = True
                 self._t_start = t
                 self.forecasts = []
@@ -359,9 +381,7 @@ class ThrowDetector:
         if t - self._t_start > cfg.max_throw_duration_s:
             return events + self._end(t, "timeout")
         if has_elbow and elbow is not None:
-            hand_fx = self._hand.columns[1][self._hand.index(0)]
-            hand_fy = self._hand.columns[2][self._hand.index(0)]
-            extension = math.hypot(hand_fx - elbow[1], hand_fy - elbow[2])
+            extension = math.hypot(fx - elbow[1], fy - elbow[2])
             if extension > cfg.min_extension_xy_m and speed < cfg.max_end_speed_mps:
                 return events + self._end(t, "rules")
         if self._pending:
@@ -377,40 +397,6 @@ class ThrowDetector:
             events.append(ForecastUpdated(t, refined))
         return events
 
-    def _is_arm_swinging(self, t: float, hand_speed: float, hand_vz: float) -> bool:
-        """Start rule 5, for a hand slower than ``max_forearm_only_speed_mps``: the elbow
-        moves at least ``min_elbow_speed_fraction`` of the hand's speed (its displacement over
-        the last ``elbow_speed_window_s`` of arm samples; a throw swings the whole arm, a wave
-        or a scratch moves the forearm about a still elbow), and the hand does not fall faster
-        than ``max_descent_fraction`` of its speed (a raised arm let down)."""
-        cfg = self.config
-        if hand_speed >= cfg.max_forearm_only_speed_mps:
-            return True
-        if hand_vz < -cfg.max_descent_fraction * hand_speed:
-            return False
-        if cfg.min_elbow_speed_fraction <= 0.0:
-            return True
-        arm = self._arm
-        if arm.count < 2:
-            return False
-        cols = arm.columns
-        i0 = arm.index(0)
-        t0 = cols[0][i0]
-        if t - t0 > cfg.max_marker_hold_s:
-            return False
-        for age in range(1, arm.count):
-            i = arm.index(age)
-            dt = t0 - cols[0][i]
-            if dt >= cfg.elbow_speed_window_s:
-                if dt > 3.0 * cfg.elbow_speed_window_s:
-                    return False
-                dx = cols[4][i0] - cols[4][i]
-                dy = cols[5][i0] - cols[5][i]
-                dz = cols[6][i0] - cols[6][i]
-                elbow_speed = math.sqrt(dx * dx + dy * dy + dz * dz) / dt
-                return elbow_speed >= cfg.min_elbow_speed_fraction * hand_speed
-        return False
-
     def _warm(self, t: float) -> None:
         """On a frame where a throw may be about to start (``_WARM_SPEED_FRACTION``): run a
         stage of the first forecast's code and drop its results (the kernel's call, then on
@@ -422,7 +408,7 @@ class ThrowDetector:
         self._warm_stage, self._t_last_warm = stage, t
         cfg = self.config
         if not stage:  # rule 5's code too (the frame the start rules hold on runs it)
-            self._is_arm_swinging(t, self._speed, self.velocity_mps[2])
+            is_arm_swinging(cfg, self._arm, t, self._speed, self.velocity_mps[2])
         warmed = self._forecaster.warm(t, t - cfg.first_forecast_extension_window_s, stage)
         if warmed is None:
             return
@@ -520,6 +506,46 @@ class ThrowDetector:
         self._t_last_end = t
         logger.debug("throw ended at %.4f s (%s)", t, reason)
         return [*events, ThrowEnded(t, self._t_start, reason)]
+
+
+def is_arm_swinging(
+    cfg: DetectorConfig, arm: SampleRing, t: float, hand_speed: float, hand_vz: float
+) -> bool:
+    """Start rule 5 of ``cfg`` on the arm ring ``arm`` at ``t`` [s], for a hand slower than
+    ``max_forearm_only_speed_mps``: the elbow moves at least ``min_elbow_speed_fraction`` of the
+    hand's speed (its displacement over the last ``elbow_speed_window_s`` of arm samples; a
+    throw swings the whole arm, a wave or a scratch moves the forearm about a still elbow), and
+    the hand does not fall faster than ``max_descent_fraction`` of its speed (a raised arm let
+    down)."""
+    if hand_speed >= cfg.max_forearm_only_speed_mps:
+        return True
+    if hand_vz < -cfg.max_descent_fraction * hand_speed:
+        return False
+    if cfg.min_elbow_speed_fraction <= 0.0:
+        return True
+    count = arm.count
+    if count < 2:
+        return False
+    cols = arm.columns
+    times = cols[0]
+    capacity = arm.capacity
+    i0 = (arm.head - 1) % capacity  # arm.index(0), inline as the loop's
+    t0 = times[i0]
+    if t - t0 > cfg.max_marker_hold_s:
+        return False
+    window = cfg.elbow_speed_window_s
+    for age in range(1, count):
+        i = (i0 - age) % capacity
+        dt = t0 - times[i]
+        if dt >= window:
+            if dt > 3.0 * window:
+                return False
+            dx = cols[4][i0] - cols[4][i]
+            dy = cols[5][i0] - cols[5][i]
+            dz = cols[6][i0] - cols[6][i]
+            elbow_speed = math.sqrt(dx * dx + dy * dy + dz * dz) / dt
+            return elbow_speed >= cfg.min_elbow_speed_fraction * hand_speed
+    return False
 
 
 _WARMED_UP: set[int] = set()  # id() of the kernels whose path has run once in this process

@@ -6,8 +6,10 @@ built only when it is issued; the warm frames run that code in stages and drop i
 
 from __future__ import annotations
 
+import math
+
 from throwopt.operator.forecast.kernel import BoundKernel
-from throwopt.operator.forecast.result import Candidate, Forecast
+from throwopt.operator.forecast.result import Candidate, Forecast, forecast_of
 from throwopt.operator.forecast.settings import METHODS
 from throwopt.operator.recording import ArmFrame
 from throwopt.operator.ring import SampleRing
@@ -105,8 +107,19 @@ class FirstForecasts:
             self.chain_spread = (values[8], values[9])
         issued = issued_of(t_now, values)
         if issued is not None and values[18]:  # and the baseline
-            baseline = Forecast(
-                t_now, values[10], values[11], values[12], values[13], "constant_acceleration"
+            nan = math.nan
+            baseline = forecast_of(
+                t_now,
+                values[10],
+                values[11],
+                values[12],
+                values[13],
+                "constant_acceleration",
+                nan,
+                0,
+                nan,
+                nan,
+                nan,
             )
             return issued, baseline
         return None
@@ -175,7 +188,7 @@ def issued_of(t_now: float, values: list[float]) -> Forecast | None:
     code = values[38]
     if code < 0.0:
         return None
-    return Forecast(
+    return forecast_of(
         t_now,
         values[39],
         values[40],

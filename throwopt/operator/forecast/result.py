@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Candidate", "Forecast"]
+__all__ = ["Candidate", "Forecast", "forecast_of"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,6 +53,46 @@ class Forecast:
     def lead_time_s(self) -> float:
         """How long before the predicted peak the forecast was made [s]."""
         return self.t_peak_s - self.t_s
+
+
+#: The slot setters of Forecast's fields, in the order of its constructor.
+_SETTERS = tuple(getattr(Forecast, name).__set__ for name in Forecast.__dataclass_fields__)
+_new = object.__new__
+
+
+def forecast_of(
+    t_s: float,
+    peak_speed_mps: float,
+    t_peak_s: float,
+    azimuth_deg: float,
+    elevation_deg: float,
+    method: str,
+    duration_s: float,
+    n_samples: int,
+    speed_error_bound: float,
+    azimuth_error_bound_deg: float,
+    fit_rms_deg: float,
+) -> Forecast:
+    """``Forecast(...)`` of every field, the same object, in about half the time of the frozen
+    dataclass's constructor (its slots set directly rather than through ``object.__setattr__``
+    one field at a time): the detector builds its issued forecasts on frames with a time
+    budget."""
+    forecast = _new(Forecast)
+    t, peak, t_peak, azimuth, elevation, name, duration, n, speed_bound, azimuth_bound, rms = (
+        _SETTERS
+    )
+    t(forecast, t_s)
+    peak(forecast, peak_speed_mps)
+    t_peak(forecast, t_peak_s)
+    azimuth(forecast, azimuth_deg)
+    elevation(forecast, elevation_deg)
+    name(forecast, method)
+    duration(forecast, duration_s)
+    n(forecast, n_samples)
+    speed_bound(forecast, speed_error_bound)
+    azimuth_bound(forecast, azimuth_error_bound_deg)
+    rms(forecast, fit_rms_deg)
+    return forecast
 
 
 class Candidate:
