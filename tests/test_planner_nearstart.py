@@ -124,3 +124,34 @@ def test_the_shipped_set_is_for_the_default_planner(planner: Planner) -> None:
     assert np.all(np.max(np.abs(near.starts[:, nq:]), axis=1) > planner.config.moving_start_rad_s)
     for start in near.starts:
         planner.model.check_state(start[:nq], start[nq:], what="near start")
+
+
+def _build_script():  # the maintainer's script that remakes the shipped set
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "build_near_starts.py"
+    spec = importlib.util.spec_from_file_location("build_near_starts", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_build_script_reads_seed_ranges_and_drops_near_duplicate_starts() -> None:
+    from throwopt.planner.request import PlanRequest
+
+    script = _build_script()
+    assert script._seeds("100-103,7,20-20") == [100, 101, 102, 103, 7, 20]
+    q, dq = (0.1, 0.2, 0.3, 0.4), (1.0, -2.0, 0.5, 6.0)
+    base = PlanRequest(0.0, 20.0, 5.0, start_q_rad=q, start_dq_rad_s=dq)
+    # 0.01 rad in one joint is 0.1 scaled units; 1 rad/s is one unit
+    close = dataclasses.replace(base, start_q_rad=(0.11, 0.2, 0.3, 0.4))
+    other = dataclasses.replace(base, start_dq_rad_s=(1.0, -2.0, 0.5, 7.0))
+    assert script._spread([base, close, other], 0.3) == [base, other]
+    assert script._spread([base, close, other], 0.05) == [base, close, other]
+
+
+def test_the_build_script_refuses_a_bad_seed_list(tmp_path, capsys) -> None:
+    assert _build_script().main(["--out", str(tmp_path / "n.npz"), "--family-seeds", "7-x"]) == 2
+    assert "bad seed list" in capsys.readouterr().err

@@ -13,7 +13,8 @@ and release velocity together), bent onto the request's start by
 to the far horizon, so the other requests do not pay for the lookup.
 
 Built by :func:`build_near_starts` from a list of requests (remade from its own with
-:meth:`NearStartSet.requests`); the shipped set
+:meth:`NearStartSet.requests`; ``scripts/build_near_starts.py`` collects the requests from
+recorded live sessions and lock-step operators and remakes the whole set); the shipped set
 (``throwopt/data/warmstart_near.npz``) records the URDF's SHA-256 and the settings it was made
 for, and is ignored when either differs (``docs/planner.md``, "The nearest known throw, for
 those starts").
