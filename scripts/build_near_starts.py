@@ -303,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
 def _spread(requests: list[PlanRequest], min_distance: float) -> list[PlanRequest]:
     """``requests`` less those within ``min_distance`` of an earlier one (the lookup's scaled
     distance: start and release velocity)."""
-    from throwopt.planner.nearstart import NearStartSet
+    from throwopt.planner.nearstart import squared_distances
 
     kept: list[PlanRequest] = []
     starts: list[np.ndarray] = []
@@ -312,10 +312,8 @@ def _spread(requests: list[PlanRequest], min_distance: float) -> list[PlanReques
         x0 = np.concatenate([request.start_q_rad, request.start_dq_rad_s])
         v = request.target_velocity_mps()
         if starts:
-            probe = NearStartSet(
-                np.array(starts), np.array(targets), np.zeros((len(starts), 1, 1)), 0, 0
-            )
-            if probe.nearest(x0, v)[1] < min_distance:
+            d2 = squared_distances(np.array(starts), np.array(targets), x0, v)
+            if float(np.min(d2)) < min_distance**2:
                 continue
         kept.append(request)
         starts.append(x0)

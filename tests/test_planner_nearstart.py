@@ -70,6 +70,12 @@ def test_the_nearest_entry_is_the_one_of_the_smallest_scaled_distance(tmp_path) 
     assert load_near_starts("u", "other", path) is None
     with pytest.raises(ValueError, match="one of each per entry"):
         NearStartSet(near.starts, near.targets_mps[:-1], near.accelerations, 4, 2)
+    with pytest.raises(ValueError, match="not"):  # 3 joints' accelerations for 4 joints' starts
+        NearStartSet(near.starts, near.targets_mps, near.accelerations[:, :, :3], 4, 2)
+    bad = near.starts.copy()
+    bad[3, 5] = np.nan
+    with pytest.raises(ValueError, match="starts has a non-finite entry"):
+        NearStartSet(bad, near.targets_mps, near.accelerations, 4, 2)
 
 
 @pytest.fixture(scope="module")
@@ -110,6 +116,11 @@ def test_a_far_start_is_planned_from_its_nearest_known_throw(planner: Planner, f
     # beyond near_max_distance the set is not used
     strict = Planner(planner.model, dataclasses.replace(config, near_max_distance=0.1))
     assert not strict.solve(request).message.startswith("sqp-near")
+    # nor a set made for another braking length: planned without it, not an error
+    other_brake = dataclasses.replace(far_set, n_brake=far_set.n_brake + 1)
+    other = Planner(planner.model, dataclasses.replace(config, warmstart_near=other_brake))
+    plan = other.solve(request)
+    assert plan.status.is_usable and not plan.message.startswith("sqp-near"), plan.message
 
 
 def test_the_shipped_set_is_for_the_default_planner(planner: Planner) -> None:

@@ -35,7 +35,13 @@ from throwopt.planner.request import PlanRequest
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_NEAR_STARTS_PATH", "NearStartSet", "build_near_starts", "load_near_starts"]
+__all__ = [
+    "DEFAULT_NEAR_STARTS_PATH",
+    "NearStartSet",
+    "build_near_starts",
+    "load_near_starts",
+    "squared_distances",
+]
 
 DEFAULT_NEAR_STARTS_PATH = Path(__file__).resolve().parents[1] / "data" / "warmstart_near.npz"
 #: Scales of the distance between a request and an entry: a unit is this much position [rad],
@@ -43,6 +49,23 @@ DEFAULT_NEAR_STARTS_PATH = Path(__file__).resolve().parents[1] / "data" / "warms
 POSITION_SCALE_RAD = 0.1
 VELOCITY_SCALE_RAD_S = 1.0
 TARGET_SCALE_MPS = 1.0
+
+
+def squared_distances(
+    starts: np.ndarray, targets_mps: np.ndarray, start: np.ndarray, target_mps: np.ndarray
+) -> np.ndarray:
+    """The squared scaled distances ``(M,)`` of a request from ``start`` (``(q, dq)``) aiming
+    at ``target_mps`` to entries ``starts`` ``(M, 2 nq)`` aiming at ``targets_mps`` ``(M, 3)``
+    (a unit is :data:`POSITION_SCALE_RAD`, :data:`VELOCITY_SCALE_RAD_S` or
+    :data:`TARGET_SCALE_MPS`)."""
+    nq = starts.shape[1] // 2
+    d_start = starts - np.asarray(start, dtype=float)
+    d_target = (targets_mps - np.asarray(target_mps, dtype=float)) / TARGET_SCALE_MPS
+    return (
+        np.sum((d_start[:, :nq] / POSITION_SCALE_RAD) ** 2, axis=1)
+        + np.sum((d_start[:, nq:] / VELOCITY_SCALE_RAD_S) ** 2, axis=1)
+        + np.sum(d_target**2, axis=1)
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +95,15 @@ class NearStartSet:
                 f"NearStartSet: {m} starts, targets {self.targets_mps.shape}, accelerations "
                 f"{self.accelerations.shape}: one of each per entry"
             )
+        nq2 = self.starts.shape[1] if self.starts.ndim == 2 else -1
+        if nq2 % 2 or self.accelerations.ndim != 3 or self.accelerations.shape[2] * 2 != nq2:
+            raise ValueError(
+                f"NearStartSet: starts {self.starts.shape} and accelerations "
+                f"{self.accelerations.shape} are not (M, 2 nq) and (M, N, nq)"
+            )
+        for name in ("starts", "targets_mps", "accelerations"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"NearStartSet: {name} has a non-finite entry")
 
     def __len__(self) -> int:
         return int(self.starts.shape[0])
@@ -79,14 +111,7 @@ class NearStartSet:
     def nearest(self, start: np.ndarray, target_mps: np.ndarray) -> tuple[int, float]:
         """The entry nearest to a request from ``start`` aiming at ``target_mps``, and its
         scaled distance (0.1 rad, 1 rad/s, 1 m/s per unit)."""
-        nq = self.starts.shape[1] // 2
-        d_start = self.starts - np.asarray(start, dtype=float)
-        d_target = (self.targets_mps - np.asarray(target_mps, dtype=float)) / TARGET_SCALE_MPS
-        d2 = (
-            np.sum((d_start[:, :nq] / POSITION_SCALE_RAD) ** 2, axis=1)
-            + np.sum((d_start[:, nq:] / VELOCITY_SCALE_RAD_S) ** 2, axis=1)
-            + np.sum(d_target**2, axis=1)
-        )
+        d2 = squared_distances(self.starts, self.targets_mps, start, target_mps)
         i = int(np.argmin(d2))
         return i, float(np.sqrt(d2[i]))
 

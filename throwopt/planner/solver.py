@@ -50,6 +50,7 @@ from throwopt.planner.condensed import (
 from throwopt.planner.config import PlannerConfig
 from throwopt.planner.discretisation import BUILD_LOCK, Discretisation
 from throwopt.planner.kernel import SampleKernel, load_problem_kernel
+from throwopt.planner.nearstart import NearStartSet
 from throwopt.planner.ocp import model_functions
 from throwopt.planner.reach import envelope_from_table
 from throwopt.planner.request import PlanRequest, check_request
@@ -415,7 +416,7 @@ class Planner:
     ) -> np.ndarray | None:
         if method == "near":
             near, index = self.config.warmstart_near, self._near
-            if near is None or index is None or near.n_throw != disc.settings.n_throw:
+            if near is None or index is None or not _fits(near, disc, self.model.nq):
                 return None
             frames = min(self.config.adapt_frames, disc.settings.n_throw - 2)
             h = disc.settings.period_s
@@ -426,7 +427,11 @@ class Planner:
         """The entry of ``warmstart_near`` a start ``x0`` routed to the far horizon ``n_throw``
         starts from: the nearest, if within ``near_max_distance``."""
         near = self.config.warmstart_near
-        if near is None or near.n_throw != n_throw or len(near) == 0:
+        if (
+            near is None
+            or len(near) == 0
+            or not _fits(near, self._discretisation(n_throw), self.model.nq)
+        ):
             return None
         index, distance = near.nearest(x0, v_target)
         return index if distance <= self.config.near_max_distance else None
@@ -487,4 +492,13 @@ def _sample_kernel(
         return None
     return SampleKernel(
         dll, (loaded.library, loaded.function.name()), (free.library, free.function.name()), nq
+    )
+
+
+def _fits(near: NearStartSet, disc: Discretisation, nq: int) -> bool:
+    """Whether ``near``'s throws are of ``disc``'s discretisation and a ``nq``-joint arm."""
+    return (
+        near.n_throw == disc.settings.n_throw
+        and near.n_brake == disc.settings.n_brake
+        and near.accelerations.shape[1:] == (disc.sqp.N, nq)
     )
