@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from throwopt.planner.request import PlanRequest
+from throwopt.planner.warmstart import load_made_for
 
 logger = logging.getLogger(__name__)
 
@@ -167,17 +168,7 @@ def load_near_starts(
     urdf_sha256: str, settings: str, path: Path = DEFAULT_NEAR_STARTS_PATH
 ) -> NearStartSet | None:
     """The shipped set, if it exists and was made for this URDF and these settings."""
-    if not path.is_file():
-        return None
-    try:
-        near = NearStartSet.load(path)
-    except (OSError, ValueError, KeyError) as exc:
-        logger.warning("ignoring the near-start warm starts %s: %s", path, exc)
-        return None
-    if near.urdf_sha256 != urdf_sha256 or near.settings != settings:
-        logger.warning("%s was made for another URDF or other settings; ignoring it", path)
-        return None
-    return near
+    return load_made_for(NearStartSet.load, urdf_sha256, settings, path, "near-start warm starts")
 
 
 def build_near_starts(

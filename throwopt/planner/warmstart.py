@@ -18,8 +18,10 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol, TypeVar
 
 import numpy as np
 
@@ -33,6 +35,7 @@ __all__ = [
     "adapt_to_start",
     "build_table",
     "load_default_warmstart",
+    "load_made_for",
     "merge_azimuths",
     "settings_digest",
 ]
@@ -183,21 +186,43 @@ class WarmStartTable:
             )
 
 
+class _MadeFor(Protocol):
+    """What a shipped table records it was made for."""
+
+    @property
+    def urdf_sha256(self) -> str: ...
+
+    @property
+    def settings(self) -> str: ...
+
+
+_Keyed = TypeVar("_Keyed", bound=_MadeFor)
+
+
+def load_made_for(
+    load: Callable[[Path], _Keyed], urdf_sha256: str, settings: str, path: Path, what: str
+) -> _Keyed | None:
+    """``load(path)``, if the file exists, reads, and was made for this URDF and these settings
+    (its ``urdf_sha256`` and ``settings``); else ``None`` (with a warning naming ``what`` when
+    the file is there but unusable)."""
+    if not path.is_file():
+        return None
+    try:
+        loaded = load(path)
+    except (OSError, ValueError, KeyError) as exc:
+        logger.warning("ignoring the %s %s: %s", what, path, exc)
+        return None
+    if loaded.urdf_sha256 != urdf_sha256 or loaded.settings != settings:
+        logger.warning("%s was made for another URDF or other settings; ignoring it", path)
+        return None
+    return loaded
+
+
 def load_default_warmstart(
     urdf_sha256: str, settings: str, path: Path = DEFAULT_WARMSTART_PATH
 ) -> WarmStartTable | None:
     """The shipped table, if it exists and was made for this URDF and these settings."""
-    if not path.is_file():
-        return None
-    try:
-        table = WarmStartTable.load(path)
-    except (OSError, ValueError, KeyError) as exc:
-        logger.warning("ignoring the warm-start table %s: %s", path, exc)
-        return None
-    if table.urdf_sha256 != urdf_sha256 or table.settings != settings:
-        logger.warning("%s was made for another URDF or other settings; ignoring it", path)
-        return None
-    return table
+    return load_made_for(WarmStartTable.load, urdf_sha256, settings, path, "warm-start table")
 
 
 def adapt_to_start(

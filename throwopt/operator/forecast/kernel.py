@@ -12,8 +12,8 @@ and the baseline), and the hand's causal velocity of every frame
 :class:`throwopt.operator.intent.ThrowDetector` runs the default forecast
 (``forecast_method="chain"``, one clock) on the frame a throw is detected and on a few refit
 frames. In numpy it costs 0.6-1.7 ms (one clock; with the two coupled clocks), far above the
-50 us per-frame budget at 240 Hz; here it costs about 20 us (thread time on a loaded 2-core
-VM). ``kernel.c``, shipped beside this
+50 us per-frame budget at 240 Hz; here one call costs about 27-30 us of thread time on a
+loaded 2-core VM (the chain, its hand-over and the bounds together). ``kernel.c``, shipped beside this
 module as package data, holds the same algorithm written as C loops over the detector's ring
 buffers (read in place, no copy): the selection of the samples and of the anchor, the swing
 plane, the chain's joint angles, the clock fits (coarse grid and zooms, closed-form
