@@ -32,18 +32,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import multiprocessing
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from throwopt.planner.request import PlanRequest
-from throwopt.planner.result import Plan, PlanStatus
 
 
 def _seeds(text: str) -> list[int]:
@@ -55,24 +52,9 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def _recorder(asked: list[PlanRequest]) -> Callable[[PlanRequest, float], Plan]:
-    def record(request: PlanRequest, deadline_s: float) -> Plan:
-        asked.append(request)
-        return Plan(
-            status=PlanStatus.FAILED,
-            message="recorded",
-            solve_time_ms=math.nan,
-            request=request,
-            joint_names=(),
-            urdf="",
-            ball_frame="",
-        )
-
-    return record
-
-
 def synthetic_requests(seed: int, throws: int) -> list[PlanRequest]:
     """The first request of each detected throw of one synthetic session (lock step)."""
+    from throwopt.benchmarks.family_starts import recording_solve
     from throwopt.experiment.evaluate import run_experiment
     from throwopt.experiment.trials import synthetic_trials
     from throwopt.teleop.config import ClientConfig
@@ -80,7 +62,7 @@ def synthetic_requests(seed: int, throws: int) -> list[PlanRequest]:
     asked: list[PlanRequest] = []
     run_experiment(
         synthetic_trials(throws, seed=seed),
-        solve=_recorder(asked),
+        solve=recording_solve(asked),
         planner_latency_s=0.005,
         config=ClientConfig(deadline_s=0.02, plan_attempts=1),
     )

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -27,10 +28,35 @@ from throwopt.errors import ConfigError
 from throwopt.planner.request import PlanRequest
 from throwopt.planner.result import Plan, PlanStatus
 
-__all__ = ["DEFAULT_FILE", "collect_requests", "family_requests", "write_requests"]
+__all__ = [
+    "DEFAULT_FILE",
+    "collect_requests",
+    "family_requests",
+    "recording_solve",
+    "write_requests",
+]
 
 DEFAULT_FILE = "family_starts.json"
 _FIELDS = ("azimuth_deg", "elevation_deg", "speed_mps", "start_q_rad", "start_dq_rad_s")
+
+
+def recording_solve(asked: list[PlanRequest]) -> Callable[[PlanRequest, float], Plan]:
+    """A lock-step planner that appends each request to ``asked`` and answers ``failed``
+    (``message="recorded"``): the client's own requests, collected without planning."""
+
+    def record(request: PlanRequest, deadline_s: float) -> Plan:
+        asked.append(request)
+        return Plan(
+            status=PlanStatus.FAILED,
+            message="recorded",
+            solve_time_ms=math.nan,
+            request=request,
+            joint_names=(),
+            urdf="",
+            ball_frame="",
+        )
+
+    return record
 
 
 def collect_requests(
@@ -51,20 +77,7 @@ def collect_requests(
         for index in range(operators_per_family):
             session = session_recording(family, seed, index, throws_each)
             asked: list[PlanRequest] = []
-
-            def record(
-                request: PlanRequest, deadline_s: float, asked: list[PlanRequest] = asked
-            ) -> Plan:
-                asked.append(request)
-                return Plan(
-                    status=PlanStatus.FAILED,
-                    message="recorded",
-                    solve_time_ms=math.nan,
-                    request=request,
-                    joint_names=(),
-                    urdf="",
-                    ball_frame="",
-                )
+            record = recording_solve(asked)
 
             for window in throw_windows(session.recording):
                 before = len(asked)
