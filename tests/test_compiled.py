@@ -115,3 +115,24 @@ def test_a_native_build_that_failed_is_not_tried_again(tmp_path, monkeypatch) ->
     assert first.compiled and len(native_tries) == 1 and list(tmp_path.glob("*.failed"))
     again = compile_function(function, directory=tmp_path)
     assert again.library == first.library and len(native_tries) == 1
+
+
+def test_a_library_that_builds_but_does_not_load_gives_none_with_a_warning(
+    tmp_path, caplog
+) -> None:
+    from throwopt.compiled import load_library
+
+    good, path, _ = load_library(
+        "throwopt_test_loads", b"int throwopt_test_one(void) { return 1; }\n", directory=tmp_path
+    )
+    assert good is not None and path is not None and good.throwopt_test_one() == 1
+    # builds as a shared library, but a symbol nothing provides fails at load (dlopen)
+    source = (
+        b"int no_such_symbol_anywhere(void);\nint f(void) { return no_such_symbol_anywhere(); }\n"
+    )
+    with caplog.at_level("WARNING", logger="throwopt.compiled"):
+        bad, bad_path, _ = load_library(
+            "throwopt_test_unloadable", source, directory=tmp_path, fallback="it runs slower"
+        )
+    assert bad is None and bad_path is None
+    assert "loading" in caplog.text and "it runs slower" in caplog.text

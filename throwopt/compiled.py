@@ -31,6 +31,7 @@ virtual machine, with a warning: correct, only slower.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import logging
 import os
@@ -40,6 +41,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -53,6 +55,7 @@ __all__ = [
     "compile_function",
     "compile_library",
     "cpu_identity",
+    "load_library",
 ]
 
 NATIVE_FLAG = "-march=native"
@@ -168,6 +171,26 @@ def compile_library(
         timeout_s=timeout_s,
         fallback=fallback,
     )
+
+
+def load_library(
+    name: str,
+    source: bytes,
+    *,
+    fallback: str = "it runs uncompiled",
+    **options: Any,
+) -> tuple[ctypes.CDLL | None, Path | None, float]:
+    """:func:`compile_library` (``options`` as its), then the library loaded with ``ctypes``:
+    ``(library, its path, seconds spent compiling)``; the library and path are ``None``, with a
+    warning that ends in ``fallback``, when it cannot be built or loaded."""
+    path, compile_s = compile_library(name, source, fallback=fallback, **options)
+    if path is None:
+        return None, None, compile_s
+    try:
+        return ctypes.CDLL(str(path)), path, compile_s
+    except OSError as exc:
+        logger.warning("loading %s failed (%s): %s", path, exc, fallback)
+        return None, None, compile_s
 
 
 def _library_path(directory: Path, name: str, source: bytes, flags: tuple[str, ...]) -> Path:

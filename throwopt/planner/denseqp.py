@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
-from throwopt.compiled import compile_library
+from throwopt.compiled import load_library
 
 logger = logging.getLogger(__name__)
 
@@ -258,7 +258,7 @@ def _build(directory: Path | None, compiler: str) -> ctypes.CDLL | None:
         return None
     digest = hashlib.sha256(b"".join(h.read_bytes() for h in headers)).hexdigest()
     source = f"/* DAQP headers {digest} */\n".encode() + _SOURCE_PATH.read_bytes()
-    library, _ = compile_library(
+    dll, _, _ = load_library(
         "throwopt_daqp",
         source,
         directory=directory,
@@ -268,12 +268,7 @@ def _build(directory: Path | None, compiler: str) -> ctypes.CDLL | None:
         timeout_s=120.0,
         fallback="the fast path's QPs go through CasADi's conic (slower)",
     )
-    if library is None:
-        return None
-    try:
-        dll = ctypes.CDLL(str(library))
-    except OSError as exc:
-        logger.warning("loading %s failed (%s): the QPs go through CasADi's conic", library, exc)
+    if dll is None:
         return None
     dll.throwopt_daqp.restype = ctypes.c_int
     dll.throwopt_daqp.argtypes = [

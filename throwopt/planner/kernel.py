@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from throwopt.compiled import cache_dir, compile_library
+from throwopt.compiled import cache_dir, load_library
 from throwopt.robot.config import GRAVITY_MPS2
 
 logger = logging.getLogger(__name__)
@@ -419,7 +419,7 @@ def load_problem_kernel(
 
 
 def _build(directory: Path, compiler: str) -> ctypes.CDLL | None:
-    library, _ = compile_library(
+    dll, _, _ = load_library(
         "throwopt_problem",
         _SOURCE_PATH.read_bytes(),
         directory=directory,
@@ -429,12 +429,7 @@ def _build(directory: Path, compiler: str) -> ctypes.CDLL | None:
         fallback="the fast path's Jacobians run in numpy (slower)",
         native=True,
     )
-    if library is None:
-        return None
-    try:
-        dll = ctypes.CDLL(str(library))
-    except OSError as exc:
-        logger.warning("loading %s failed (%s): the Jacobians run in numpy", library, exc)
+    if dll is None:
         return None
     dll.throwopt_jacobian.restype = ctypes.c_int
     dll.throwopt_jacobian.argtypes = [ctypes.c_void_p] * 7

@@ -93,7 +93,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from throwopt.compiled import cache_dir, compile_library
+from throwopt.compiled import cache_dir, load_library
 from throwopt.operator.forecast.settings import (
     ARM_PARAMETERS,
     BOUND_KNOTS,
@@ -499,7 +499,7 @@ def load_kernel(*, directory: Path | None = None, compiler: str = "gcc") -> Fore
 
 
 def _build(directory: Path, compiler: str) -> ForecastKernel | None:
-    library, compile_s = compile_library(
+    dll, library, compile_s = load_library(
         "throwopt_forecast",
         _SOURCE.encode(),
         directory=directory,
@@ -509,12 +509,7 @@ def _build(directory: Path, compiler: str) -> ForecastKernel | None:
         timeout_s=120.0,
         fallback="the forecast runs in numpy (slower)",
     )
-    if library is None:
-        return None
-    try:
-        dll = ctypes.CDLL(str(library))
-    except OSError as exc:
-        logger.warning("loading %s failed (%s): the forecast runs in numpy", library, exc)
+    if dll is None or library is None:
         return None
     for name in (
         "call_chain",
