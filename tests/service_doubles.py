@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import queue
@@ -123,6 +124,13 @@ class FakePlanner:
         self.calls = 0
 
     def solve(self, request: PlanRequest) -> Plan:
+        """The plan for ``request``, with the time this call took as its ``solve_time_ms`` (a
+        round trip through a service is then never shorter than the solve it reports)."""
+        started_s = time.perf_counter()
+        plan = self._answer(request)
+        return dataclasses.replace(plan, solve_time_ms=1e3 * (time.perf_counter() - started_s))
+
+    def _answer(self, request: PlanRequest) -> Plan:
         self.calls += 1
         if request.azimuth_deg == RAISING_AZIMUTH_DEG:
             raise RuntimeError("fake planner exploded on purpose")
