@@ -11,6 +11,7 @@ from test_planner_horizon import FAST_START
 
 from throwopt.planner import PlanStatus
 from throwopt.planner.nearstart import NearStartSet, build_near_starts, load_near_starts
+from throwopt.planner.request import PlanRequest
 from throwopt.planner.samples import check_samples
 from throwopt.planner.solver import Planner
 
@@ -121,6 +122,48 @@ def test_a_far_start_is_planned_from_its_nearest_known_throw(planner: Planner, f
     other = Planner(planner.model, dataclasses.replace(config, warmstart_near=other_brake))
     plan = other.solve(request)
     assert plan.status.is_usable and not plan.message.startswith("sqp-near"), plan.message
+
+
+#: A first request recorded in a live run (``throwopt teleop --source synthetic --seed 13``)
+#: further into the swing than the mid-throw table reaches: the shoulder yaw turning at
+#: -5.7 rad/s, the elbow at -3.9 rad/s.
+LIVE_FAR_START = PlanRequest(
+    azimuth_deg=24.266246461340845,
+    elevation_deg=-14.945590230448499,
+    speed_mps=6.397743072261967,
+    start_q_rad=(2.5094571692475443, 0.07059254129668267, 0.1990804371760675, 1.5624692588271665),
+    start_dq_rad_s=(
+        -3.8737307074963385,
+        -1.8489645493323235,
+        -4.8683273586077584,
+        -5.664571126605686,
+    ),
+)
+
+
+def test_a_start_that_far_into_the_swing_needs_the_finer_far_basis(planner: Planner) -> None:
+    """``PlannerConfig.far_throw_knot_frames``: the fast path alone (no fatrop, no IPOPT, no
+    deadline) plans the recorded start with 2-frame knots at the far horizon, not with the 3
+    of every other plan; and only that horizon's problem gets them."""
+    config = dataclasses.replace(planner.config, use_fatrop=False, use_fallback=False)
+    far = config.n_throw_moving_far
+    assert far is not None and config.far_throw_knot_frames == 2
+    coarse = Planner(planner.model, dataclasses.replace(config, far_throw_knot_frames=None))
+    plan = coarse.solve(LIVE_FAR_START)
+    assert plan.status is PlanStatus.FAILED, plan.message
+    fine = Planner(planner.model, config)
+    plan = fine.solve(LIVE_FAR_START)
+    assert plan.status is PlanStatus.OK, plan.message
+    assert plan.frames is not None and plan.frames.release_index == far
+    assert check_samples(fine.model, plan) is None
+    # the far problem's basis is the finer one; the same horizon from rest keeps the default's
+    far_disc = fine._discretisation(far, far=True)
+    rest_disc = fine._discretisation(far)
+    assert far_disc is not rest_disc
+    assert far_disc.sqp.options.throw_knot_frames == 2
+    assert rest_disc.sqp.options.throw_knot_frames == config.sqp.throw_knot_frames == 3
+    assert fine._is_far(far, np.asarray(LIVE_FAR_START.start_dq_rad_s))
+    assert not fine._is_far(far, np.zeros(4)) and not fine._is_far(far - 4, np.ones(4) * 5.0)
 
 
 def test_the_shipped_set_is_for_the_default_planner(planner: Planner) -> None:

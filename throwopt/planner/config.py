@@ -65,6 +65,13 @@ class PlannerConfig:
             round. ``None``: ``n_throw_moving`` only. Of 52 first requests of 7 live runs (seeds
             12-18), the 20-frame fast path without a deadline solved 40, the 24-frame one from
             the rest table 43 (``docs/planner.md``, "Starts further into the swing").
+        far_throw_knot_frames: The SQP's knot spacing in the throw
+            (``SqpOptions.throw_knot_frames``) for a mid-throw start planned at
+            ``n_throw_moving_far``; ``None``: the same as every other plan. A start that far
+            into the swing needs a finer basis: of the 16 of 142 recorded live first requests
+            (seeds 11-13) that got no plan within 18 ms of thread time at 3 frames, 3 planned
+            with 2, in 4-5 iterations, and without a deadline 6 against 2 (``docs/planner.md``,
+            "A finer basis that far into the swing").
         moving_far_violation: The largest scaled row violation (the pocket-hold rows in g) of
             the mid-throw table's warm start at which a mid-throw start is planned at
             ``n_throw_moving`` first. On those 52 requests every start the 20-frame fast path
@@ -129,6 +136,7 @@ class PlannerConfig:
     moving_start_rad_s: float = 2.0
     n_throw_moving: int = 20
     n_throw_moving_far: int | None = 24
+    far_throw_knot_frames: int | None = 2
     moving_far_violation: float = 3.0
     min_budget_ms: dict[str, float] = field(
         default_factory=lambda: {"fatrop": 4000.0, "ipopt": 5500.0}

@@ -137,7 +137,7 @@ class Planner:
             self._rnea2 = compile_function(pair)
             loaded, free = rnea_split_functions(pair)
             self._rnea_split = (compile_function(loaded), compile_function(free))
-        self._discretisations: dict[int, Discretisation] = {}
+        self._discretisations: dict[tuple[int, bool], Discretisation] = {}
         #: the discretisations whose NLP solvers are built, least recently used first
         self._nlp_used: OrderedDict[int, Discretisation] = OrderedDict()
         self._loaded = self.model.loaded_model()
@@ -194,6 +194,22 @@ class Planner:
             target.last = saved
             if start is not None and plan.status.is_usable and plan.frames is not None:
                 self._warm_replans(plan, plan.frames.release_index)
+            if start is not None and dq_start is not None:
+                self._warm_far(
+                    PlanRequest(az, el, speed, start_q_rad=q_start, start_dq_rad_s=dq_start)
+                )
+
+    def _warm_far(self, request: PlanRequest) -> None:
+        """One plan of the mid-throw ``request`` through the far horizon's problem (its own QP
+        sizes when ``far_throw_knot_frames`` differs)."""
+        far = self.config.n_throw_moving_far
+        if far is None or not self._is_far(far, np.asarray(request.start_dq_rad_s, dtype=float)):
+            return
+        disc = self._discretisation(far, far=True)
+        disc.sqp.prepare()
+        saved = disc.last
+        self.solve(dataclasses.replace(request, release_frames=far))
+        disc.last = saved
 
     def _warm_replans(self, plan: Plan, release_index: int) -> None:
         """One re-plan (:meth:`Plan.continuation`) through each discretisation of
@@ -291,7 +307,7 @@ class Planner:
                 # these solvers cannot be stopped early: do not start one that cannot finish
                 attempts.append(f"{method} n_throw={n_throw}: skipped (needs ~{budget:.0f} ms)")
                 continue
-            disc = self._discretisation(n_throw)
+            disc = self._discretisation(n_throw, far=self._is_far(n_throw, dq0))
             deadline = (budget_started + timeout_ms / 1e3, clock)
             run_started = time.perf_counter()
             outcome = self._run(method, disc, request, x0, v_target, deadline)
@@ -401,15 +417,34 @@ class Planner:
                 out += [("ipopt", n) for n in (n_pref + 4, n_pref - 4) if n >= 1]
         return out
 
-    def _discretisation(self, n_throw: int) -> Discretisation:
-        if n_throw not in self._discretisations:
+    def _discretisation(self, n_throw: int, *, far: bool = False) -> Discretisation:
+        """The problem with ``n_throw`` frames to the release; ``far``: a mid-throw start's at
+        ``n_throw_moving_far``, whose SQP has ``far_throw_knot_frames`` (:meth:`_is_far`)."""
+        far = far and self.config.far_throw_knot_frames is not None
+        key = (n_throw, far)
+        if key not in self._discretisations:
             settings = dataclasses.replace(
                 self.config.settings, n_throw=n_throw, n_brake=self.config.n_brake
             )
-            self._discretisations[n_throw] = Discretisation(
-                self.model, settings, self._functions, self._point, self.config, self._point_value
+            config = self.config
+            if far and config.far_throw_knot_frames is not None:
+                sqp = dataclasses.replace(
+                    config.sqp, throw_knot_frames=config.far_throw_knot_frames
+                )
+                config = dataclasses.replace(config, sqp=sqp)
+            self._discretisations[key] = Discretisation(
+                self.model, settings, self._functions, self._point, config, self._point_value
             )
-        return self._discretisations[n_throw]
+        return self._discretisations[key]
+
+    def _is_far(self, n_throw: int, dq0: np.ndarray) -> bool:
+        """Whether a start with velocities ``dq0`` planned at ``n_throw`` frames gets the far
+        horizon's SQP: mid-throw, at ``n_throw_moving_far``, with ``far_throw_knot_frames``."""
+        return (
+            self.config.far_throw_knot_frames is not None
+            and n_throw == self.config.n_throw_moving_far
+            and self._is_moving(dq0)
+        )
 
     def _warm_start(
         self, method: str, disc: Discretisation, request: PlanRequest, x0: np.ndarray
@@ -430,7 +465,7 @@ class Planner:
         if (
             near is None
             or len(near) == 0
-            or not _fits(near, self._discretisation(n_throw), self.model.nq)
+            or not _fits(near, self._discretisation(n_throw, far=True), self.model.nq)
         ):
             return None
         index, distance = near.nearest(x0, v_target)
