@@ -121,6 +121,20 @@ def test_torque_is_recomputed_with_the_ball_until_the_release(model, checker, do
             "start q_rad[3]",
         ),
         (
+            "start velocity",
+            lambda p: dataclasses.replace(
+                p, request=dataclasses.replace(p.request, start_dq_rad_s=(0.4, 0.0, -0.2, 0.5))
+            ),
+            "start dq_rad_s[3] (elbow)",
+        ),
+        (
+            "start length",
+            lambda p: dataclasses.replace(
+                p, request=dataclasses.replace(p.request, start_dq_rad_s=(0.4, 0.0, -0.2))
+            ),
+            "request.start_dq_rad_s has 3 entries, expected 4",
+        ),
+        (
             "step",
             lambda p: with_frames(
                 p, q_rad=edited(p.frames.q_rad, (12, 2), p.frames.q_rad[11, 2] - 0.3)

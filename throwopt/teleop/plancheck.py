@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -449,38 +450,23 @@ class PlanChecker:
                 f"frame {request.release_frames}",
                 "request",
             )
-        if request is not None and request.start_q_rad is not None:
-            start = np.asarray(request.start_q_rad, dtype=float)
-            if start.shape != (n,):
-                raise _Reject(
-                    f"request.start_q_rad has {start.size} entries, expected {n}", "request"
-                )
-            error = np.abs(plan.q_rad[0] - start)
-            j = int(np.argmax(error))
-            details["start_position_error_rad"] = float(error[j])
-            if error[j] > cfg.start_position_tolerance_rad:
-                raise _Reject(
-                    f"start q_rad[{j}] ({names[j]}) = {plan.q_rad[0, j]:.4f} rad differs from the "
-                    f"requested {start[j]:.4f} rad by more than "
-                    f"{cfg.start_position_tolerance_rad} rad",
-                    "request",
-                )
-        if request is not None and request.start_dq_rad_s is not None:
-            start_dq = np.asarray(request.start_dq_rad_s, dtype=float)
-            if start_dq.shape != (n,):
-                raise _Reject(
-                    f"request.start_dq_rad_s has {start_dq.size} entries, expected {n}", "request"
-                )
-            error = np.abs(plan.dq_rad_s[0] - start_dq)
-            j = int(np.argmax(error))
-            details["start_velocity_error_rad_s"] = float(error[j])
-            if error[j] > cfg.start_velocity_tolerance_rad_s:
-                raise _Reject(
-                    f"start dq_rad_s[{j}] ({names[j]}) = {plan.dq_rad_s[0, j]:.4f} rad/s differs "
-                    f"from the requested {start_dq[j]:.4f} rad/s by more than "
-                    f"{cfg.start_velocity_tolerance_rad_s} rad/s",
-                    "request",
-                )
+        if request is not None:
+            _check_start(
+                plan.q_rad[0],
+                request.start_q_rad,
+                cfg.start_position_tolerance_rad,
+                names,
+                ("start_q_rad", "start q_rad", "rad", "start_position_error_rad"),
+                details,
+            )
+            _check_start(
+                plan.dq_rad_s[0],
+                request.start_dq_rad_s,
+                cfg.start_velocity_tolerance_rad_s,
+                names,
+                ("start_dq_rad_s", "start dq_rad_s", "rad/s", "start_velocity_error_rad_s"),
+                details,
+            )
         # per-tick steps of the setpoints, the first from where the arm starts
         step_limit = cfg.step_margin * model.max_dq_rad_s * frames.period_s
         setpoints = frames.q_rad
@@ -543,6 +529,36 @@ class PlanChecker:
                 model, data = self._unloaded, self._unloaded_data
             tau[k] = pin.rnea(model, data, plan.q_rad[k], plan.dq_rad_s[k], plan.ddq_rad_s2[k])
         return tau
+
+
+def _check_start(
+    planned: np.ndarray,
+    requested: tuple[float, ...] | None,
+    tolerance: float,
+    names: Sequence[str],
+    labels: tuple[str, str, str, str],
+    details: dict[str, float],
+) -> None:
+    """The plan's first sample ``planned`` against the request's start ``requested`` (``None``:
+    none asked), each joint within ``tolerance``; ``labels`` are the request field, the name in
+    the message, its unit and the ``details`` key the largest error goes under."""
+    if requested is None:
+        return
+    field, what, unit, key = labels
+    start = np.asarray(requested, dtype=float)
+    if start.shape != planned.shape:
+        raise _Reject(
+            f"request.{field} has {start.size} entries, expected {planned.size}", "request"
+        )
+    error = np.abs(planned - start)
+    j = int(np.argmax(error))
+    details[key] = float(error[j])
+    if error[j] > tolerance:
+        raise _Reject(
+            f"{what}[{j}] ({names[j]}) = {planned[j]:.4f} {unit} differs from the requested "
+            f"{start[j]:.4f} {unit} by more than {tolerance} {unit}",
+            "request",
+        )
 
 
 def _check_echo(echo: PlanRequest | None, sent: PlanRequest) -> None:
