@@ -450,23 +450,12 @@ class PlanChecker:
                 f"frame {request.release_frames}",
                 "request",
             )
-        if request is not None:
-            _check_start(
-                plan.q_rad[0],
-                request.start_q_rad,
-                cfg.start_position_tolerance_rad,
-                names,
-                ("start_q_rad", "start q_rad", "rad", "start_position_error_rad"),
-                details,
-            )
-            _check_start(
-                plan.dq_rad_s[0],
-                request.start_dq_rad_s,
-                cfg.start_velocity_tolerance_rad_s,
-                names,
-                ("start_dq_rad_s", "start dq_rad_s", "rad/s", "start_velocity_error_rad_s"),
-                details,
-            )
+        for name, row, tolerance, unit in (
+            ("start_q_rad", plan.q_rad[0], cfg.start_position_tolerance_rad, "rad"),
+            ("start_dq_rad_s", plan.dq_rad_s[0], cfg.start_velocity_tolerance_rad_s, "rad/s"),
+        ):
+            if request is not None:
+                _check_start(row, getattr(request, name), tolerance, names, name, unit, details)
         # per-tick steps of the setpoints, the first from where the arm starts
         step_limit = cfg.step_margin * model.max_dq_rad_s * frames.period_s
         setpoints = frames.q_rad
@@ -536,15 +525,14 @@ def _check_start(
     requested: tuple[float, ...] | None,
     tolerance: float,
     names: Sequence[str],
-    labels: tuple[str, str, str, str],
+    field: str,
+    unit: str,
     details: dict[str, float],
 ) -> None:
-    """The plan's first sample ``planned`` against the request's start ``requested`` (``None``:
-    none asked), each joint within ``tolerance``; ``labels`` are the request field, the name in
-    the message, its unit and the ``details`` key the largest error goes under."""
+    """The plan's first sample ``planned`` within ``tolerance`` [``unit``] of the request's
+    ``field`` (``requested``; ``None``: none asked); the largest error into ``details``."""
     if requested is None:
         return
-    field, what, unit, key = labels
     start = np.asarray(requested, dtype=float)
     if start.shape != planned.shape:
         raise _Reject(
@@ -552,11 +540,11 @@ def _check_start(
         )
     error = np.abs(planned - start)
     j = int(np.argmax(error))
-    details[key] = float(error[j])
+    details[f"{field}_error"] = float(error[j])
     if error[j] > tolerance:
         raise _Reject(
-            f"{what}[{j}] ({names[j]}) = {planned[j]:.4f} {unit} differs from the requested "
-            f"{start[j]:.4f} {unit} by more than {tolerance} {unit}",
+            f"{field.replace('_', ' ', 1)}[{j}] ({names[j]}) = {planned[j]:.4f} {unit} differs "
+            f"from the requested {start[j]:.4f} {unit} by more than {tolerance} {unit}",
             "request",
         )
 
