@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from throwopt.planner.denseqp import DenseQp, DirectQp, inverse_cholesky, load_direct_qp
+from throwopt.planner.denseqp import DenseQp, DirectQp, load_direct_qp, whitening
 
 SEED = 7373
 
@@ -60,16 +60,71 @@ def test_the_direct_qp_solves_active_rows_and_equalities_and_refuses_the_rest() 
     assert stopped.iterations <= 2
 
 
-def test_the_inverse_cholesky_factor_whitens_h() -> None:
+def test_the_whitening_factor_whitens_h_by_triangular_solves() -> None:
+    """``W = U^-1`` applied three ways (rows ``A W``, ``W y``, ``W^T g``), against the matrix
+    itself formed the slow obvious way: ``W^T H W = I``, ``W W^T = H^-1``, ``W`` upper
+    triangular."""
     rng = np.random.default_rng(SEED + 1)
     L = rng.normal(size=(12, 12))
     H = L @ L.T + 0.1 * np.eye(12)
-    W = inverse_cholesky(H)
-    assert W is not None
+    factor = whitening(H)
+    assert factor is not None
+    W = factor.rows(np.eye(12))  # I W
     np.testing.assert_allclose(W.T @ H @ W, np.eye(12), atol=1e-10)
     np.testing.assert_allclose(W @ W.T, np.linalg.inv(H), rtol=1e-9, atol=1e-12)
     assert np.all(np.tril(W, -1) == 0.0)
-    assert inverse_cholesky(-H) is None
+    A, y = rng.normal(size=(5, 12)), rng.normal(size=12)
+    np.testing.assert_allclose(factor.rows(A), A @ W, rtol=0.0, atol=1e-12 * np.abs(A @ W).max())
+    out = np.zeros((5, 12))
+    assert factor.rows(A, out=out) is out
+    np.testing.assert_array_equal(out, factor.rows(A))
+    in_place = A.copy()
+    factor.rows(in_place, out=in_place)
+    np.testing.assert_array_equal(in_place, out)
+    np.testing.assert_allclose(factor.times(y), W @ y, rtol=0.0, atol=1e-12 * np.abs(W @ y).max())
+    np.testing.assert_allclose(
+        factor.transpose_times(y), W.T @ y, rtol=0.0, atol=1e-12 * np.abs(W.T @ y).max()
+    )
+    assert factor.rows(np.zeros((0, 12))).shape == (0, 12)
+    assert whitening(-H) is None
+
+
+@needs_direct
+def test_a_warm_started_qp_has_the_cold_optimum_in_fewer_iterations() -> None:
+    """Started from the active rows of its own cold solve, the QP ends at the cold optimum (to
+    DAQP's tolerance) in fewer active-set iterations; started from a wrong set (every row
+    active, more rows than unknowns: overdetermined) it is solved again from cold, with the
+    cold answer; an infeasible QP stays no answer."""
+    rng = np.random.default_rng(SEED + 2)
+    n, m = 10, 40
+    C = rng.normal(size=(m, n))
+    L = rng.normal(size=(n, n))
+    H = L @ L.T + n * np.eye(n)
+    g = -60.0 * rng.normal(size=n)
+    lo, hi = np.full(m, -1.0), np.full(m, 1.0)
+    qp = DirectQp(load_direct_qp(), n)
+    cold = qp.solve(H, g, C, lo, hi)
+    assert cold is not None
+    cold_iterations = qp.iterations
+    active = qp.active_rows(m)
+    assert cold_iterations >= 3 and 3 <= np.count_nonzero(active) <= n
+    lin = C @ cold[0]
+    np.testing.assert_allclose(lin[active == 1], hi[active == 1], atol=1e-9)
+    np.testing.assert_allclose(lin[active == 3], lo[active == 3], atol=1e-9)
+    warm = qp.solve(H, g, C, lo, hi, active)
+    assert warm is not None
+    assert qp.iterations < cold_iterations
+    scale = 1e-9 * (1.0 + float(np.abs(cold[0]).max()))
+    np.testing.assert_allclose(warm[0], cold[0], rtol=0.0, atol=scale)
+    assert warm[1] == pytest.approx(cold[1], rel=1e-8)
+    wrong = qp.solve(H, g, C, lo, hi, np.full(m, 1, dtype=np.intc))
+    assert wrong is not None
+    np.testing.assert_array_equal(wrong[0], cold[0])
+    C_bad = np.vstack([C[:1], -C[:1]])
+    bounds = np.array([1.0, 1.0]), np.array([2.0, 2.0])
+    assert qp.solve(H, g, C_bad, *bounds, np.array([1, 1], dtype=np.intc)) is None
+    with pytest.raises(ValueError, match="start has shape"):
+        qp.solve(H, g, C, lo, hi, active[:-1])
 
 
 def test_without_a_compiler_or_the_headers_the_conic_path_runs(tmp_path, monkeypatch, caplog):

@@ -124,3 +124,22 @@ def test_copied_urdf_loads_from_anywhere(tmp_path: Path) -> None:
     copy = tmp_path / "arm.urdf"
     shutil.copy(DEFAULT_URDF, copy)
     assert load_model(copy).urdf_path == copy.resolve()
+
+
+def test_the_ball_state_in_a_kept_workspace_is_the_fresh_ones(model) -> None:
+    """A workspace reused for many states gives what a fresh one gives, and the results do
+    not alias it (a later call leaves an earlier result as it was)."""
+    rng = np.random.default_rng(5)
+    data = model.create_data()
+    kept = []
+    for _ in range(5):
+        q = rng.uniform(model.min_q_rad, model.max_q_rad)
+        dq = rng.normal(size=model.nv)
+        reused = model.ball_state(q, dq, data)
+        fresh = model.ball_state(q, dq)
+        for got, want in zip(reused, fresh, strict=True):
+            np.testing.assert_array_equal(got, want)
+        kept.append((reused, fresh))
+    for reused, fresh in kept:
+        for got, want in zip(reused, fresh, strict=True):
+            np.testing.assert_array_equal(got, want)

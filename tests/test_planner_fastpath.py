@@ -1,6 +1,7 @@
 """The fast path's shortcuts against the long way round: an evaluation without the point
 Jacobians against the full one, the samples' compiled states and torques against the numpy code,
-the chord steps against plain SQP iterations, and the envelope's bilinear lookup against SciPy's."""
+the chord steps against plain SQP iterations, kept Jacobian arrays and warm-started QPs against
+fresh arrays and cold QPs, and the envelope's bilinear lookup against SciPy's."""
 
 from __future__ import annotations
 
@@ -173,3 +174,51 @@ def test_the_envelope_is_bilinear_and_clamped() -> None:
     for i, a in enumerate(az):
         for j, e in enumerate(el):
             assert envelope(a, e) == pytest.approx(table[i, j], abs=1e-12)
+
+
+def test_kept_jacobians_and_warm_started_qps_keep_the_answer(model, planner) -> None:
+    """On requests that take two and three SQP iterations: the solve that fills its two kept
+    Jacobian sets in turn gives bit for bit what fresh arrays per evaluation give, and its QPs,
+    warm-started from the last QP's active rows, the iterations and accelerations (to 1e-9) of
+    cold QPs, in fewer DAQP iterations."""
+    from throwopt.planner.denseqp import DirectQp
+
+    requests = random_requests(200, 12345, planner.max_speed_mps)  # the bench's
+    multi = 0
+    daqp = {"kept": 0, "fresh": 0, "cold": 0}
+    for index in (53, 141, 69, 9):
+        request = requests[index]
+        x0 = np.concatenate([request.start_q_rad, request.start_dq_rad_s])
+        disc = planner._discretisation(planner._horizon(request.agility, x0[model.nq :]))
+        a = planner._warm_start("sqp", disc, request, x0)
+        assert a is not None
+        target = request.target_velocity_mps()
+        results = {}
+        for variant in ("kept", "fresh", "cold"):
+            problem = CondensedThrow(
+                model, disc.settings, planner._point, disc.sqp.options, planner._point_value
+            )
+            qp = problem._direct_qp
+            if qp is None:
+                pytest.skip("no direct QP")
+            if variant == "fresh":
+                problem._next_jacobians = problem.jacobian_buffers  # type: ignore[method-assign]
+            solve = qp.solve
+
+            def counted(H, g, C, lba, uba, start=None, solve=solve, qp=qp, variant=variant):
+                solved = solve(H, g, C, lba, uba, None if variant == "cold" else start)
+                daqp[variant] += qp.iterations
+                return solved
+
+            qp.solve = counted  # type: ignore[method-assign]
+            results[variant] = problem.solve(a, x0, target)
+            assert isinstance(qp, DirectQp)
+        kept, fresh, cold = results["kept"], results["fresh"], results["cold"]
+        assert kept.success and kept.iterations >= 2, (index, kept.message, kept.iterations)
+        multi += 1
+        assert kept.iterations == fresh.iterations == cold.iterations
+        np.testing.assert_array_equal(kept.accelerations, fresh.accelerations)
+        top = float(np.abs(cold.accelerations).max())
+        np.testing.assert_allclose(kept.accelerations, cold.accelerations, rtol=0, atol=1e-9 * top)
+    assert multi == 4
+    assert daqp["kept"] < daqp["cold"], daqp

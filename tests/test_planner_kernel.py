@@ -84,3 +84,71 @@ def test_the_compiled_violations_are_nan_where_a_row_is(model) -> None:
     assert np.isnan(ev["c"]).any()
     assert np.isnan(problem.violation(ev)) and np.isnan(problem._l1(ev))
     assert not problem.violation(ev) <= 1e-3
+
+
+def test_the_point_parts_are_the_whole_function_where_they_compute(model) -> None:
+    """Each part of the point function (carried points: torques with the ball, normal, ball
+    acceleration; braking points: torques without) equals the whole function in its outputs
+    and their Jacobian, and is NaN in the others (so a row read from them would show)."""
+    import casadi as ca
+
+    from throwopt.planner.condensed import point_function
+    from throwopt.planner.pointparts import BRAKING, CARRIED, part_functions
+
+    whole = point_function(model)
+    nq = model.nq
+    # the rows of each of the five outputs in the point function's y
+    slices = [range(0, nq), range(nq, 2 * nq), range(2 * nq, 2 * nq + 3)]
+    slices += [range(2 * nq + 3, 2 * nq + 6), range(2 * nq + 6, 2 * nq + 9)]
+    rng = np.random.default_rng(SEED + 1)
+    z = np.concatenate(
+        [rng.uniform(model.min_q_rad, model.max_q_rad), rng.normal(size=nq), rng.normal(size=nq)]
+    )
+    y, J = (np.asarray(v) for v in whole(ca.DM(z)))
+    for parts in (CARRIED, BRAKING):
+        with_jacobian, value = part_functions(model, parts, "part")
+        y_part, J_part = (np.asarray(v) for v in with_jacobian(ca.DM(z)))
+        y_value = np.asarray(value(ca.DM(z)))
+        for i, rows in enumerate(slices):
+            rows = list(rows)
+            if i in parts:
+                np.testing.assert_allclose(y_part[rows], y[rows], rtol=1e-12, atol=1e-12)
+                np.testing.assert_allclose(J_part[rows], J[rows], rtol=1e-12, atol=1e-10)
+                np.testing.assert_allclose(y_value[rows], y[rows], rtol=1e-12, atol=1e-12)
+            else:
+                assert np.isnan(y_part[rows]).all() and np.isnan(J_part[rows]).all()
+                assert np.isnan(y_value[rows]).all()
+
+
+@needs_kernel
+def test_the_compiled_kernel_evaluates_the_parts(model) -> None:
+    """The kernel's evaluation calls the parts (the rows of ``test_compiled_kernel_equals_numpy``
+    come from them): its outputs are NaN where a point's part computes nothing, and the rows are
+    those of a kernel on the whole function."""
+    from throwopt.compiled import compile_function
+    from throwopt.planner.condensed import point_function
+
+    settings = dataclasses.replace(OcpSettings(), n_throw=6, n_brake=5)
+    problem = CondensedThrow(model, settings)
+    kernel = problem._kernel
+    assert kernel is not None and kernel._setup.carried and kernel._setup.braking_value
+    point = compile_function(point_function(model))
+    assert point.library is not None
+    whole = ProblemKernel(
+        load_problem_kernel(), problem, point.library, point.function.name(), kernel.ny
+    )
+    assert not whole._setup.carried
+    rng = np.random.default_rng(SEED + 2)
+    a = rng.normal(scale=40.0, size=(problem.N, model.nq))
+    x0 = np.concatenate([rng.uniform(model.min_q_rad, model.max_q_rad), rng.normal(size=4)])
+    v_target = rng.normal(size=3) * 4.0
+    frame = problem._release_frame(v_target)
+    split, nq = 3 * problem.R, model.nq
+    for jacobians in (True, False):
+        parts = kernel.evaluate(a, x0, v_target, frame, jacobians=jacobians)
+        y = parts[3]
+        assert np.isnan(y[:split, nq : 2 * nq]).all() and np.isnan(y[split + 1 :, :nq]).all()
+        assert np.isfinite(y[split]).all()
+        reference = whole.evaluate(a, x0, v_target, frame)
+        for got, want in zip(parts[:3], reference[:3], strict=True):  # X, c, r
+            np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-13 * np.abs(want).max())

@@ -266,9 +266,9 @@ def test_the_direct_qp_gives_the_conic_paths_solves(model, planner) -> None:
             if direct:
                 solve_qp = problem._solve_qp
 
-                def record(H, g, C, lba, uba, solve_qp=solve_qp):
+                def record(H, g, C, lba, uba, rows, solve_qp=solve_qp):
                     recorded.append(tuple(np.array(v, dtype=float) for v in (H, g, C, lba, uba)))
-                    return solve_qp(H, g, C, lba, uba)
+                    return solve_qp(H, g, C, lba, uba, rows)
 
                 problem._solve_qp = record  # type: ignore[method-assign]
             results.append(problem.solve(a, x0, target))

@@ -160,3 +160,80 @@ def test_the_shipped_tables_match_the_arm_and_the_planner() -> None:
     # from the mid-throw start some far corners have no throw: a third, not most (214 of 810
     # before the pull-away was bounded inside the frames, 276 since)
     assert np.isnan(moving.accelerations[..., 0, 0]).mean() < 0.4
+
+
+def _slow_lookup(table: WarmStartTable, az: float, el: float, speed: float) -> np.ndarray | None:
+    """The trilinear interpolation written out plainly: each axis' weight from the clamped
+    value's position between its two grid neighbours, every corner with a throw in turn."""
+
+    def weights(grid: np.ndarray, value: float) -> dict[int, float]:
+        value = float(np.clip(value, grid[0], grid[-1]))
+        for i in range(len(grid) - 1):
+            if grid[i] <= value <= grid[i + 1]:
+                w = (value - grid[i]) / (grid[i + 1] - grid[i])
+                return {i: 1.0 - w, i + 1: w}
+        return {0: 1.0}
+
+    reach = 0.0
+    for i, wi in weights(table.azimuth_deg, az).items():
+        for j, wj in weights(table.elevation_deg, el).items():
+            reach += wi * wj * table.reach_mps[i, j]
+    total, weight = np.zeros(table.accelerations.shape[3:]), 0.0
+    for i, wi in weights(table.azimuth_deg, az).items():
+        for j, wj in weights(table.elevation_deg, el).items():
+            for k, wk in weights(table.speed_fraction, speed / reach).items():
+                corner = table.accelerations[i, j, k]
+                if wi * wj * wk > 0.0 and np.isfinite(corner).all():
+                    total += wi * wj * wk * corner
+                    weight += wi * wj * wk
+    return total / weight if weight > 1e-9 else None
+
+
+def test_lookup_is_the_plain_trilinear_interpolation() -> None:
+    """On random intents (inside and outside the grid) of a table with holes, the lookup equals
+    the interpolation written out plainly (a fast path against a slow obvious one)."""
+    table = _table(seed=3, azimuths=(-40.0, -10.0, 0.0, 25.0))
+    table.accelerations[1, 0, 1] = np.nan
+    table.accelerations[2, 1, 0, 3, 2] = np.inf
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        az, el = rng.uniform(-50.0, 35.0), rng.uniform(-5.0, 25.0)
+        speed = rng.uniform(0.3, 1.1) * 6.5
+        got, want = table.lookup(az, el, speed), _slow_lookup(table, az, el, speed)
+        assert (got is None) == (want is None)
+        if want is not None:
+            np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12 * np.abs(want).max())
+        assert table.reach(az, el) == pytest.approx(_reach_bilinear(table, az, el), rel=1e-13)
+
+
+def _reach_bilinear(table: WarmStartTable, az: float, el: float) -> float:
+    """The reach by SciPy's linear grid interpolation, clamped to the grid."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    az = float(np.clip(az, table.azimuth_deg[0], table.azimuth_deg[-1]))
+    el = float(np.clip(el, table.elevation_deg[0], table.elevation_deg[-1]))
+    interpolate = RegularGridInterpolator((table.azimuth_deg, table.elevation_deg), table.reach_mps)
+    return float(interpolate([[az, el]])[0])
+
+
+def test_the_bent_start_is_the_least_norm_change() -> None:
+    """The correction added to the first frames is the least-norm solution of the two rejoin
+    conditions per joint (by ``lstsq`` on the matrix built from the roll-out itself)."""
+    rng = np.random.default_rng(17)
+    h, frames = 0.01, 9
+    a = rng.normal(scale=40.0, size=(15, 4))
+    start0 = np.concatenate([rng.normal(size=4), rng.normal(size=4)])
+    start1 = start0 + rng.normal(scale=0.2, size=8)
+    bent = adapt_to_start(a, start0, start1, h, frames)
+    # the state after `frames` frames per unit acceleration in frame j, from the roll-out
+    M = np.zeros((2, frames))
+    for j in range(frames):
+        unit = np.zeros((frames, 1))
+        unit[j] = 1.0
+        end = _rollout(unit, np.zeros(2), h)[-1]
+        M[:, j] = [end[1], end[0]]  # (velocity, position)
+    zero_accel_end = _rollout(np.zeros((frames, 4)), start1 - start0, h)[-1]
+    target = -np.vstack([zero_accel_end[4:], zero_accel_end[:4]])
+    want, *_ = np.linalg.lstsq(M, target, rcond=None)
+    np.testing.assert_allclose(bent[:frames] - a[:frames], want, rtol=0.0, atol=1e-9)
+    np.testing.assert_array_equal(bent[frames:], a[frames:])

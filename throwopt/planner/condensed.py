@@ -44,6 +44,7 @@ from throwopt.compiled import BufferedFunction, CompiledFunction, compile_functi
 from throwopt.planner.clock import WorkClock
 from throwopt.planner.kernel import ProblemKernel, load_problem_kernel
 from throwopt.planner.ocp import OcpSettings, direction_basis
+from throwopt.planner.pointparts import compiled_point_parts, point_outputs
 from throwopt.robot.config import GRAVITY_MPS2
 from throwopt.robot.model import RobotModel
 from throwopt.robot.symbolic import SymbolicModel
@@ -62,16 +63,8 @@ def point_function(model: RobotModel, name: str = "throwopt_point") -> ca.Functi
     """``f(z) -> (y, dy/dz)`` with ``z = [q; dq; ddq]`` and
     ``y = [tau_loaded; tau_free; v_ball; n_pocket; a_ball]`` (base frame; the classical
     acceleration of the ball's centre; ``tau_loaded`` with the ball's mass)."""
-    nq = model.nq
-    z = ca.SX.sym("z", 3 * nq)
-    q, dq, ddq = z[:nq], z[nq : 2 * nq], z[2 * nq :]
-    loaded = SymbolicModel(model.loaded_model())
-    free = SymbolicModel(model.pin_model)
-    R, _ = free.frame_placement(q, model.ball_frame_id)
-    v, _ = free.frame_velocity(q, dq, model.ball_frame_id)
-    acc = free.frame_classical_acceleration(q, dq, ddq, model.ball_frame_id)
-    n = R @ ca.DM(model.arm.pocket_normal_local)
-    y = ca.vertcat(loaded.rnea(q, dq, ddq), free.rnea(q, dq, ddq), v, n, acc)
+    z, outputs = point_outputs(model)
+    y = ca.vertcat(*outputs)
     return ca.Function(
         name, [z], [ca.densify(y), ca.densify(ca.jacobian(y, z))], ["z"], ["y", "dy_dz"]
     )
@@ -243,6 +236,8 @@ class CondensedProblem:
         self._effort_rows = np.tile(self._effort_scale, N)[:, None]
         self._n_tau_residuals = N * nq
         self._lo, self._hi = self._bounds()
+        self._equality = self._lo == self._hi  # the rows held at one value
+        self._equality.flags.writeable = False
         self._s2 = self.point_offset * self.point_offset / 2
         self._frame: tuple[bytes, np.ndarray] | None = None
         self._kernel = self._problem_kernel(point, point_value) if compiled_kernel else None
@@ -260,8 +255,24 @@ class CondensedProblem:
         value = None
         if point_value is not None and point_value.compiled and point_value.library is not None:
             value = (point_value.library, point_value.function.name())
+        found = compiled_point_parts(self.model)
+        parts = (
+            None
+            if found is None
+            else tuple(
+                (f.library, f.function.name())
+                for f in (found.carried, found.carried_value, found.braking, found.braking_value)
+                if f.library is not None
+            )
+        )
         return ProblemKernel(
-            dll, self, point.library, point.function.name(), point.function.size1_out(0), value
+            dll,
+            self,
+            point.library,
+            point.function.name(),
+            point.function.size1_out(0),
+            value,
+            parts,
         )
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -302,6 +313,14 @@ class CondensedProblem:
         C[-self._C_linear.shape[0] :] = self._C_linear
         return C
 
+    def jacobian_buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """New arrays for an evaluation's Jacobians ``(C, Jr)`` (:meth:`add_jacobians`'s
+        ``into``), their constant rows already in place: a solver that keeps a few and
+        fills them in turn spares allocating and copying them per evaluation."""
+        Jr = np.empty((self._n_tau_residuals + self._Jr_vel.shape[0], self.n_unknowns))
+        Jr[self._n_tau_residuals :] = self._Jr_vel
+        return self._new_jacobian(), Jr
+
     def _release_frame(self, v_target: np.ndarray) -> np.ndarray:
         """``[e1; e2; d]`` as rows: two unit vectors across ``v_target``
         (:func:`~throwopt.planner.ocp.direction_basis`, ``e1`` horizontal) and ``d`` along it;
@@ -325,14 +344,21 @@ class CondensedProblem:
         return np.hstack([q, dq])
 
     def evaluate(
-        self, a: np.ndarray, x0: np.ndarray, v_target: np.ndarray, *, jacobians: bool = True
+        self,
+        a: np.ndarray,
+        x0: np.ndarray,
+        v_target: np.ndarray,
+        *,
+        jacobians: bool = True,
+        into: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> dict:
         """Cost residuals and every constraint row (value, scaled bounds), and optionally their
-        Jacobians wrt the unknowns ``theta`` (flattened ``(nb, nq)``)."""
+        Jacobians wrt the unknowns ``theta`` (flattened ``(nb, nq)``; written into ``into``
+        when given, see :meth:`add_jacobians`)."""
         if self._work is not None:
             self._work.charge(self._work.costs.evaluate_s)
         if self._kernel is not None:
-            return self._evaluate_compiled(a, x0, v_target, jacobians)
+            return self._evaluate_compiled(a, x0, v_target, jacobians, into)
         nq, N, R = self.nq, self.N, self.R
         X = self.rollout(a, x0)
         P = 3 * N
@@ -387,7 +413,12 @@ class CondensedProblem:
         return out
 
     def _evaluate_compiled(
-        self, a: np.ndarray, x0: np.ndarray, v_target: np.ndarray, jacobians: bool
+        self,
+        a: np.ndarray,
+        x0: np.ndarray,
+        v_target: np.ndarray,
+        jacobians: bool,
+        into: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> dict:
         """:meth:`evaluate` by the compiled kernel (the same rows, to rounding)."""
         kernel = self._kernel
@@ -410,12 +441,15 @@ class CondensedProblem:
             "_at": (a, x0, v_target),
         }
         if jacobians:
-            self.add_jacobians(out)
+            self.add_jacobians(out, into)
         return out
 
-    def add_jacobians(self, out: dict) -> dict:
+    def add_jacobians(self, out: dict, into: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
         """Add the Jacobians ``C`` (constraint rows) and ``Jr`` (residuals) wrt the unknowns to
-        an evaluation (from the point function's Jacobians it already holds)."""
+        an evaluation (from the point function's Jacobians it already holds). With the compiled
+        kernel they are written into ``into`` when given (arrays of :meth:`jacobian_buffers`,
+        which the evaluation then holds: the caller must not fill them again while it uses the
+        evaluation's Jacobians), else into new arrays."""
         if "C" in out:
             return out
         if self._work is not None:
@@ -427,10 +461,8 @@ class CondensedProblem:
                 a_at, x0_at, v_at = out["_at"]
                 _, _, _, y, jac_raw, _ = self._kernel.evaluate(a_at, x0_at, v_at, frame)
                 out["_point"] = (jac_raw, None, None, frame, y)
-            C = self._new_jacobian()
-            Jr = np.empty((self._n_tau_residuals + self._Jr_vel.shape[0], self.n_unknowns))
-            self._kernel.jacobian(y, jac_raw, frame, C, Jr[: self._n_tau_residuals])
-            Jr[self._n_tau_residuals :] = self._Jr_vel
+            C, Jr = self.jacobian_buffers() if into is None else into
+            self._kernel.jacobian(y, jac_raw, frame, C, Jr[: self._n_tau_residuals], checked=False)
             out["C"], out["Jr"] = C, Jr
             return out
         d = frame[2]

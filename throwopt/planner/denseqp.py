@@ -23,7 +23,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from throwopt.compiled import load_library
 
@@ -33,9 +33,10 @@ __all__ = [
     "QP_MIN_ROWS",
     "DenseQp",
     "DirectQp",
-    "inverse_cholesky",
+    "Whitening",
     "load_direct_qp",
     "next_qp_rows",
+    "whitening",
 ]
 
 
@@ -121,16 +122,54 @@ def _checked(
     return x, float(np.abs(lam).max()) if lam.size else 0.0
 
 
-def inverse_cholesky(H: np.ndarray) -> np.ndarray | None:
-    """``W`` upper triangular with ``W^T H W = I`` (the inverse of ``H``'s upper Cholesky
-    factor; ``H^-1 = W W^T``), by LAPACK; ``None`` when ``H`` is not positive definite."""
-    L, info = lapack.dpotrf(H, lower=1, clean=1)
-    if info != 0:
+class Whitening:
+    """``W = U^-1`` for ``H = U^T U`` (``U`` the upper Cholesky factor of a positive definite
+    ``H``): ``W^T H W = I`` and ``H^-1 = W W^T``. ``W`` is never formed: it is applied by
+    triangular solves with ``U`` (BLAS ``dtrsm``, LAPACK ``dtrtrs``), which cost no more than
+    products with it and spare inverting ``U`` (``dtrtri``, about 25 us for 64 unknowns).
+
+    Args:
+        U: The upper Cholesky factor ``(n, n)``, Fortran-ordered (:func:`whitening` makes it).
+    """
+
+    def __init__(self, U: np.ndarray) -> None:
+        if not (U.flags.f_contiguous and U.dtype == np.float64 and U.shape == U.shape[::-1]):
+            raise ValueError(f"U must be a square Fortran-ordered float64 array, not {U.shape}")
+        self.U = U
+        self.n = U.shape[0]
+        #: ``U``'s address, for the direct QP's shim
+        self.address = U.ctypes.data
+
+    def rows(self, A: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``A W`` ``(m, n)``, C-contiguous, for rows ``A`` ``(m, n)``; into ``out`` (a
+        C-contiguous ``(m, n)`` array, which may be ``A`` itself) when given."""
+        if out is None:
+            out = np.array(A, dtype=float, order="C")
+        elif out is not A:
+            np.copyto(out, A)
+        if out.shape[0]:
+            # (A W)^T = U^-T A^T: the transposed rows, Fortran-ordered, solved in place
+            blas.dtrsm(1.0, self.U, out.T, side=0, lower=0, trans_a=1, overwrite_b=1)
+        return out
+
+    def times(self, y: np.ndarray) -> np.ndarray:
+        """``W y`` for a vector ``y`` ``(n,)``."""
+        x, _ = lapack.dtrtrs(self.U, y, lower=0, trans=0)
+        return x
+
+    def transpose_times(self, g: np.ndarray) -> np.ndarray:
+        """``W^T g`` for a vector ``g`` ``(n,)``."""
+        v, _ = lapack.dtrtrs(self.U, g, lower=0, trans=1)
+        return v
+
+
+def whitening(H: np.ndarray) -> Whitening | None:
+    """:class:`Whitening` of ``H`` (by LAPACK's Cholesky factorisation), or ``None`` when
+    ``H`` is not positive definite or its factor is not finite."""
+    U, info = lapack.dpotrf(H, lower=0, clean=1)
+    if info != 0 or not np.isfinite(U).all():
         return None
-    L_inv, info = lapack.dtrtri(L, lower=1)
-    if info != 0 or not np.all(np.isfinite(L_inv)):
-        return None
-    return np.ascontiguousarray(L_inv.T)
+    return Whitening(np.asfortranarray(U))
 
 
 class DirectQp:
@@ -141,8 +180,8 @@ class DirectQp:
     DAQP turns a QP into a least-distance problem (``x = W w``, ``W^T H W = I``, rows
     ``A W``) before its active-set iterations, in plain loops that cost most of a solve (0.16 of
     0.2 ms on the fast path's QPs). Here that transformation runs in LAPACK and BLAS instead
-    (:func:`inverse_cholesky`, kept for the last ``H``: the QPs of one SQP iteration share it)
-    and DAQP gets the least-distance problem itself.
+    (:class:`Whitening`, kept for the last ``H``: the QPs of one SQP iteration share it) and
+    DAQP gets the least-distance problem itself.
 
     Args:
         dll: The loaded library (:func:`load_direct_qp`).
@@ -155,71 +194,117 @@ class DirectQp:
 
     def __init__(self, dll: ctypes.CDLL, n: int, *, iter_limit: int | None = None) -> None:
         self.n = n
-        self._solve = dll.throwopt_daqp
+        self._solve = dll.throwopt_qp
         self._iter_limit = 0 if iter_limit is None else int(iter_limit)
         self._iterations = ctypes.c_int(0)
-        self._factor: tuple[np.ndarray, np.ndarray | None] | None = None
+        self._iterations_ref = ctypes.byref(self._iterations)
+        self._lam_max, self._holds = ctypes.c_double(0.0), ctypes.c_int(0)
+        self._lam_max_ref, self._holds_ref = ctypes.byref(self._lam_max), ctypes.byref(self._holds)
+        self._v = np.empty(n)  # the shim's scratch
+        self._v_address = self._v.ctypes.data
+        self._factor: tuple[np.ndarray, Whitening | None] | None = None
+        self._w = np.empty(n)
         self._grow(QP_MIN_ROWS)
 
     def _grow(self, rows: int) -> None:
+        # kept buffers, their addresses taken once (each ``ndarray.ctypes`` costs about a
+        # microsecond): the least-distance rows, their bounds (scratch), and DAQP's senses,
+        # answer and multipliers
+        self._rows = np.empty((rows, self.n))
+        self._bounds = np.empty((2, rows))
         self._lam = np.zeros(rows)
         self._sense = np.zeros(rows, dtype=np.intc)
+        self._addresses = tuple(
+            a.ctypes.data
+            for a in (self._rows, self._bounds[0], self._bounds[1], self._sense, self._w, self._lam)
+        )
 
-    def factor(self, H: np.ndarray) -> np.ndarray | None:
-        """:func:`inverse_cholesky` of ``H``, kept for the last ``H``: the same read-only array
-        (the SQP's iteration Hessian), or an equal one."""
+    def factor(self, H: np.ndarray) -> Whitening | None:
+        """:func:`whitening` of ``H``, kept for the last ``H``: asked again for the same
+        read-only array (the SQP's iteration Hessian), or for an equal writable one, it is not
+        computed again."""
         kept = self._factor
         # a read-only array that owns its data cannot change under the kept factor
         fixed = not H.flags.writeable and H.base is None
-        if kept is not None and ((fixed and kept[0] is H) or np.array_equal(kept[0], H)):
+        if kept is not None and (
+            (fixed and kept[0] is H) or (not fixed and np.array_equal(kept[0], H))
+        ):
             return kept[1]
         H = H if fixed else np.array(H, dtype=float)
-        self._factor = (H, inverse_cholesky(H))
+        self._factor = (H, whitening(H))
         return self._factor[1]
 
     def solve(
-        self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lba: np.ndarray, uba: np.ndarray
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        C: np.ndarray,
+        lba: np.ndarray,
+        uba: np.ndarray,
+        start: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float] | None:
         """``(x, max |lam|)`` of ``min 0.5 x'Hx + g'x`` s.t. ``lba <= C x <= uba`` (infinite
         bounds allowed), or ``None`` when ``H`` is not positive definite, DAQP finds the QP
         infeasible or stops short of optimal, or its answer breaks a row (as
-        :meth:`DenseQp.solve`)."""
+        :meth:`DenseQp.solve`).
+
+        ``start`` warm-starts DAQP: each row's state to begin from (``m`` codes, as
+        :meth:`active_rows` gives them: 0 inactive, 1 active at its upper bound, 3 at its
+        lower), e.g. the active rows of a neighbouring QP. The QP's optimum is unique (``H``
+        is positive definite), so it changes only the active-set iterations that find it; a
+        warm start that does not end optimal (an overdetermined starting set, the iteration
+        limit) is solved again from cold, so its outcome is the cold one's."""
         m = C.shape[0]
         if H.shape != (self.n, self.n) or g.shape != (self.n,) or C.shape != (m, self.n):
             raise ValueError(f"H {H.shape}, g {g.shape}, C {C.shape} do not fit n={self.n}")
+        if start is not None and start.shape != (m,):
+            raise ValueError(f"start has shape {start.shape}, needs ({m},)")
         if m > self._lam.size:
             self._grow(m)
         W = self.factor(H)
         if W is None:
             return None
-        # x = W (w - v), v = W^T g: minimise 0.5 |w|^2 s.t. lba + M v <= M w <= uba + M v
-        M = np.ascontiguousarray(C @ W)
-        v = g @ W
-        shift = M @ v
-        lo = np.maximum(lba + shift, -self._BIG)
-        hi = np.minimum(uba + shift, self._BIG)
-        w = np.empty(self.n)
+        # the rows whitened, M = C W (BLAS); the rest of the least-distance problem, DAQP and
+        # the check of its answer in one call of the shim
+        W.rows(C, out=self._rows[:m])
+        warm = start is not None and bool(start.any())
+        if start is not None and warm:
+            self._sense[:m] = start
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (g, C, lba, uba)]
+        x = np.empty(self.n)
+        rows, lower, upper, sense, w, lam = self._addresses
         flag = self._solve(
             self.n,
             m,
-            None,
-            None,
-            M.ctypes.data,
-            lo.ctypes.data,
-            hi.ctypes.data,
-            self._sense.ctypes.data,
+            W.address,
+            arrays[0].ctypes.data,
+            rows,
+            *(a.ctypes.data for a in arrays[1:]),
+            sense,
+            int(warm),
             self._PRIMAL_TOL,
             self._iter_limit,
-            w.ctypes.data,
-            self._lam.ctypes.data,
-            ctypes.byref(self._iterations),
+            lower,
+            upper,
+            self._v_address,
+            w,
+            x.ctypes.data,
+            lam,
+            self._iterations_ref,
+            self._lam_max_ref,
+            self._holds_ref,
         )
-        if flag != 1:
-            # infeasible, or stopped at the iteration limit (w is then no answer)
+        if flag != 1 or not self._holds.value:
+            # infeasible, stopped at the iteration limit (w is then no answer), or an answer
+            # that breaks a row
             return None
-        # the least-distance problem's multipliers are the QP's (w + M^T lam = 0 is
-        # H x + g + C^T lam = 0 multiplied by W^T)
-        return _checked(W @ (w - v), self._lam[:m], C, lba, uba)
+        return x, float(self._lam_max.value)
+
+    def active_rows(self, m: int) -> np.ndarray:
+        """The rows the last solve of ``m`` rows ended active on, as :meth:`solve`'s ``start``
+        codes (from the signs of its multipliers: DAQP's are negative at a lower bound)."""
+        lam = self._lam[:m]
+        return np.where(lam > 0.0, 1, np.where(lam < 0.0, 3, 0)).astype(np.intc)
 
     @property
     def iterations(self) -> int:
@@ -270,15 +355,14 @@ def _build(directory: Path | None, compiler: str) -> ctypes.CDLL | None:
     )
     if dll is None:
         return None
-    dll.throwopt_daqp.restype = ctypes.c_int
-    dll.throwopt_daqp.argtypes = [
+    dll.throwopt_qp.restype = ctypes.c_int
+    dll.throwopt_qp.argtypes = [
         ctypes.c_int,
         ctypes.c_int,
-        *([ctypes.c_void_p] * 6),
+        *([ctypes.c_void_p] * 7),
+        ctypes.c_int,
         ctypes.c_double,
         ctypes.c_int,
-        ctypes.c_void_p,
-        ctypes.c_void_p,
-        ctypes.POINTER(ctypes.c_int),
+        *([ctypes.c_void_p] * 9),
     ]
     return dll

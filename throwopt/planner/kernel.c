@@ -38,7 +38,23 @@ typedef struct {
     point_fn point_value;    /* the point function's outputs alone (no Jacobian), or NULL */
     int n_c;                 /* constraint rows */
     const double *lo, *hi;   /* n_c: their scaled bounds (+-inf where open) */
+    /* the point function in parts (throwopt/planner/pointparts.py), each in its layout and NaN
+     * in the outputs it does not compute, or NULL (then the whole function there): the points
+     * before the release point (carried: tau_loaded, n_pocket, a_ball) and after it (braking:
+     * tau_free), with their Jacobians and without */
+    point_fn carried, carried_value, braking, braking_value;
 } jac_setup;
+
+/* The function that evaluates point p: its part (with the Jacobian or without), else the whole
+ * point function (NULL: no function without the Jacobian) */
+static point_fn point_at(const jac_setup *s, int p, int with_jacobian)
+{
+    point_fn part = NULL;
+    if (p < s->rel_pt) part = with_jacobian ? s->carried : s->carried_value;
+    else if (p > s->rel_pt) part = with_jacobian ? s->braking : s->braking_value;
+    if (part) return part;
+    return with_jacobian ? s->point : s->point_value;
+}
 
 /* row[b nq + j] = sum_m jz[m nq + j] G[p, m, b] * factor */
 static void chain_row(const jac_setup *s, const double *jz, int p, double factor, double *row)
@@ -175,16 +191,10 @@ int throwopt_evaluate(const jac_setup *s, const double *a, const double *x0,
             z[2 * nq + j] = ak[j];
         }
         const double *arg[1] = {z};
-        int status;
-        if (jac) {
-            double *res[2] = {y + (long)p * ny, jac + (long)p * w * ny};
-            status = s->point(arg, res, s->iw, s->w, 0);
-        } else if (s->point_value) {
-            double *res[1] = {y + (long)p * ny};
-            status = s->point_value(arg, res, s->iw, s->w, 0);
-        } else {
-            return -1;
-        }
+        double *res[2] = {y + (long)p * ny, jac ? jac + (long)p * w * ny : NULL};
+        const point_fn f = point_at(s, p, jac != NULL);
+        if (!f) return -1;
+        const int status = f(arg, res, s->iw, s->w, 0);
         if (status) return status;
     }
     long i = 0;

@@ -8,8 +8,10 @@ point function (:func:`~throwopt.planner.condensed.point_function`, compiled by
 :mod:`throwopt.compiled`) once per point through its function pointer, and writes every
 constraint row and cost residual, and the rows' largest and l1 violation; without Jacobians it
 calls the point function's outputs alone
-(:func:`~throwopt.planner.condensed.point_value_function`, 0.05 ms for the 147 points against
-0.2 ms). ``throwopt_jacobian`` chains the point function's Jacobians (wrt ``z = (q, dq, ddq)``)
+(:func:`~throwopt.planner.condensed.point_value_function`). Before and after the release point
+it calls the parts of those functions with only the outputs the point's rows use
+(:mod:`throwopt.planner.pointparts`): 0.078 ms for the 147 points of a 49-frame problem with the
+Jacobians instead of 0.153, 0.034 without them instead of 0.040. ``throwopt_jacobian`` chains the point function's Jacobians (wrt ``z = (q, dq, ddq)``)
 to the reduced unknowns, skipping the zeros of ``d z / d theta`` (a hat of the basis touches a
 few frames). ``throwopt_samples`` forms a plan's states at its 1 ms samples and the frames'
 points and their torques by the generated RNEA with or without the ball
@@ -85,6 +87,10 @@ class _Setup(ctypes.Structure):
         ("n_c", ctypes.c_int),
         ("lo", ctypes.c_void_p),
         ("hi", ctypes.c_void_p),
+        ("carried", ctypes.c_void_p),
+        ("carried_value", ctypes.c_void_p),
+        ("braking", ctypes.c_void_p),
+        ("braking_value", ctypes.c_void_p),
     ]
 
 
@@ -115,6 +121,11 @@ class ProblemKernel:
         point_library, point_name: The compiled point function's shared library and symbol
             (:func:`~throwopt.planner.condensed.point_function`, one point per call).
         ny: Outputs of the point function.
+        value: The point function's outputs alone (library, symbol), if compiled.
+        parts: The point function's parts for the carried and the braking points
+            (:mod:`throwopt.planner.pointparts`), each ``(library, symbol)``: carried, its
+            outputs alone, braking, its outputs alone; ``None``: the whole function at every
+            point. The outputs-alone parts are used only with ``value``.
     """
 
     def __init__(
@@ -125,6 +136,7 @@ class ProblemKernel:
         point_name: str,
         ny: int,
         value: tuple[Path, str] | None = None,
+        parts: tuple[tuple[Path, str], ...] | None = None,
     ) -> None:
         nq, N, R = problem.nq, problem.N, problem.R
         P, _, nb = problem._G.shape
@@ -138,6 +150,13 @@ class ProblemKernel:
             n_iw, n_w = max(n_iw, v_iw), max(n_w, v_w)
         #: whether :meth:`evaluate` can skip the Jacobians (``jacobians=False``)
         self.has_value = value_point is not None
+        part_points: list[int | None] = [None] * 4
+        for i, part in enumerate(parts or ()):
+            if i % 2 and not self.has_value:
+                continue  # no outputs-alone evaluation at the release point: none anywhere
+            part_dll, part_points[i], (p_iw, p_w) = _load_point(*part)
+            self._point_dlls.append(part_dll)
+            n_iw, n_w = max(n_iw, p_iw), max(n_w, p_w)
         # kept referenced: the C side holds their addresses
         keep = {
             "G": np.ascontiguousarray(problem._G, dtype=float),
@@ -180,6 +199,7 @@ class ProblemKernel:
             keep["lo"].size,
             keep["lo"].ctypes.data,
             keep["hi"].ctypes.data,
+            *part_points,
         )
         self._setup_ref = ctypes.byref(self._setup)
         self._setup_address = ctypes.addressof(self._setup)
@@ -193,7 +213,6 @@ class ProblemKernel:
         # evaluate()'s buffers: the inputs a (N nq), x0 (2 nq), v_target (3), frame (9), and
         # the offsets of X, c, r, y and the two measures in its output block
         n_a, n_x = N * nq, N * nq + 2 * nq
-        self._input_sizes = (n_a, n_x)
         self._inputs = np.zeros(n_x + 12)
         base = self._inputs.ctypes.data
         self._input_addresses = (base, base + 8 * n_a, base + 8 * n_x, base + 8 * (n_x + 3))
@@ -230,12 +249,10 @@ class ProblemKernel:
             raise ValueError(f"a has shape {a.shape}, needs {(self.N, self.nq)}")
         # the inputs copied into one kept buffer, the outputs views of one new block: two
         # addresses to take instead of thirteen (each costs about a microsecond)
-        inputs, sizes = self._inputs, self._input_sizes
-        n_a, n_x = sizes
-        inputs[:n_a] = a.reshape(-1)
-        inputs[n_a:n_x] = np.reshape(x0, -1)
-        inputs[n_x : n_x + 3] = np.reshape(v_target, -1)
-        inputs[n_x + 3 :] = np.reshape(frame, -1)
+        np.concatenate(
+            (a.reshape(-1), np.reshape(x0, -1), np.reshape(v_target, -1), np.reshape(frame, -1)),
+            out=self._inputs,
+        )
         block = np.empty(self._block_size)
         base = block.ctypes.data
         o_c, o_r, o_y, o_m = self._block_offsets
@@ -260,25 +277,36 @@ class ProblemKernel:
         return X, c, r, y, jac, measures
 
     def jacobian(
-        self, y: np.ndarray, jac: np.ndarray, frame: np.ndarray, C: np.ndarray, Jr: np.ndarray
+        self,
+        y: np.ndarray,
+        jac: np.ndarray,
+        frame: np.ndarray,
+        C: np.ndarray,
+        Jr: np.ndarray,
+        *,
+        checked: bool = True,
     ) -> None:
         """Fill ``C[:n_rows]`` (row-major, at least ``n_rows`` rows) and ``Jr``
         ``(n_effort, n_cols)`` from the point function's outputs ``y`` ``(P, ny)`` and its
-        Jacobians' column-major data ``jac``, for the release ``frame`` ``[e1; e2; d]``."""
-        y = np.ascontiguousarray(y, dtype=float)
-        jac = np.ascontiguousarray(jac, dtype=float)
-        frame = np.ascontiguousarray(frame, dtype=float)
-        for name, array in (("C", C), ("Jr", Jr)):
-            if not (array.flags.c_contiguous and array.dtype == np.float64):
-                raise ValueError(f"{name} must be C-contiguous float64")
-        if C.shape[0] < self.n_rows or C.shape[1] != self.n_cols:
-            raise ValueError(f"C has shape {C.shape}, needs ({self.n_rows}+, {self.n_cols})")
-        if Jr.shape != (self.n_effort, self.n_cols):
-            raise ValueError(f"Jr has shape {Jr.shape}, needs ({self.n_effort}, {self.n_cols})")
-        if y.size != self.P * self.ny or jac.size != self.P * self.ny * 3 * self.nq:
-            raise ValueError(
-                f"y ({y.size}) or jac ({jac.size}) do not fit P={self.P}, ny={self.ny}"
-            )
+        Jacobians' column-major data ``jac``, for the release ``frame`` ``[e1; e2; d]``.
+
+        Without ``checked`` the arrays are not converted or checked: for the buffers of this
+        kernel's own :meth:`evaluate` and of ``jacobian_buffers``, whose layout is known."""
+        if checked:
+            y = np.ascontiguousarray(y, dtype=float)
+            jac = np.ascontiguousarray(jac, dtype=float)
+            frame = np.ascontiguousarray(frame, dtype=float)
+            for name, array in (("C", C), ("Jr", Jr)):
+                if not (array.flags.c_contiguous and array.dtype == np.float64):
+                    raise ValueError(f"{name} must be C-contiguous float64")
+            if C.shape[0] < self.n_rows or C.shape[1] != self.n_cols:
+                raise ValueError(f"C has shape {C.shape}, needs ({self.n_rows}+, {self.n_cols})")
+            if Jr.shape != (self.n_effort, self.n_cols):
+                raise ValueError(f"Jr has shape {Jr.shape}, needs ({self.n_effort}, {self.n_cols})")
+            if y.size != self.P * self.ny or jac.size != self.P * self.ny * 3 * self.nq:
+                raise ValueError(
+                    f"y ({y.size}) or jac ({jac.size}) do not fit P={self.P}, ny={self.ny}"
+                )
         self._jacobian(
             self._setup_address,
             y.ctypes.data,

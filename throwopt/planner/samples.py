@@ -64,12 +64,14 @@ class _Layout:
             entry is the end's node ``N``.
         offset_s: ``(M, 1)`` the instant of each inside its frame [s] (all but the last).
         loaded: ``(M + 1,)`` whether the ball is carried there.
+        frame_t_s: ``(N + 1,)`` the frames' send times [s] (the last: the end, held).
     """
 
     t_s: np.ndarray
     frame_of: np.ndarray
     offset_s: np.ndarray
     loaded: np.ndarray
+    frame_t_s: np.ndarray
 
     @classmethod
     def make(cls, N: int, R: int, h: float) -> _Layout:
@@ -84,9 +86,10 @@ class _Layout:
         offset = np.concatenate([inside, [0.0], ps])[:, None]
         loaded = np.concatenate([frame < R, [False], pf < R, [False]])
         t_s = np.concatenate([frame * h + inside, [N * h]])
-        for array in (t_s, frame_of, offset, loaded):
+        frame_t_s = np.arange(N + 1) * h
+        for array in (t_s, frame_of, offset, loaded, frame_t_s):
             array.flags.writeable = False
-        return cls(t_s, frame_of, offset, loaded)
+        return cls(t_s, frame_of, offset, loaded, frame_t_s)
 
 
 class PlanSampler:
@@ -129,6 +132,8 @@ class PlanSampler:
         )
         self._sample_functions: dict[int, Any] = {}
         self._layouts: dict[tuple[int, int, float], _Layout] = {}
+        #: the release's ball state is computed in this workspace (one sampler per planner)
+        self._data = model.create_data()
 
     def _sample_function(self, count: int) -> Any:
         if count not in self._sample_functions:
@@ -212,25 +217,32 @@ class PlanSampler:
         else:
             problem = self.limit_problem(t_s, q_s, dq_s, tau_s)
         # frames: setpoints at mid-frame, feed-forward = the frame's mean torque (Simpson)
+        # the last frame: the end, at rest, held with its holding torque
         kp, kd = self._gains
         tau_p = tau_all[n_s:-1].reshape(N, 3, nq)
-        f_tau = (tau_p[:, 0] + 4 * tau_p[:, 1] + tau_p[:, 2]) / 6
-        f_q = X[:N, :nq] + h / 2 * X[:N, nq:] + h * h / 8 * A
-        f_dq = X[:N, nq:] + h / 2 * A
-        q_end = X[N, :nq]
-        rest_tau = tau_all[-1]
+        f_tau = np.empty((N + 1, nq))
+        np.add(tau_p[:, 0], 4 * tau_p[:, 1], out=f_tau[:N])
+        f_tau[:N] += tau_p[:, 2]
+        f_tau[:N] /= 6
+        f_tau[N] = tau_all[-1]
+        f_q = np.empty((N + 1, nq))
+        np.add(X[:N, :nq], h / 2 * X[:N, nq:], out=f_q[:N])
+        f_q[:N] += h * h / 8 * A
+        f_q[N] = X[N, :nq]
+        f_dq = np.zeros((N + 1, nq))
+        np.add(X[:N, nq:], h / 2 * A, out=f_dq[:N])
         frames = Frames(
             period_s=h,
-            t_s=np.arange(N + 1) * h,
-            q_rad=np.vstack([f_q, q_end]),
-            dq_rad_s=np.vstack([f_dq, np.zeros(nq)]),
-            tau_ff_nm=np.vstack([f_tau, rest_tau]),
+            t_s=layout.frame_t_s,
+            q_rad=f_q,
+            dq_rad_s=f_dq,
+            tau_ff_nm=f_tau,
             kp_nm_rad=kp,
             kd_nm_s_rad=kd,
             release_index=R,
         )
         q_r, dq_r = X[R, :nq], X[R, nq:]
-        p_ball, v_ball, _ = self.model.ball_state(q_r, dq_r)
+        p_ball, v_ball, _ = self.model.ball_state(q_r, dq_r, self._data)
         release = Release(
             t_s=R * h, q_rad=q_r, dq_rad_s=dq_r, ball_position_m=p_ball, ball_velocity_mps=v_ball
         )

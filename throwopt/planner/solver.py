@@ -52,6 +52,7 @@ from throwopt.planner.discretisation import BUILD_LOCK, Discretisation
 from throwopt.planner.kernel import SampleKernel, load_problem_kernel
 from throwopt.planner.nearstart import NearStartSet
 from throwopt.planner.ocp import model_functions
+from throwopt.planner.pointparts import compiled_point_parts
 from throwopt.planner.reach import envelope_from_table
 from throwopt.planner.request import PlanRequest, check_request
 from throwopt.planner.result import Plan, PlanStatus
@@ -137,6 +138,8 @@ class Planner:
             self._rnea2 = compile_function(pair)
             loaded, free = rnea_split_functions(pair)
             self._rnea_split = (compile_function(loaded), compile_function(free))
+            if self.config.sqp.compiled_kernel and self._point.compiled:
+                compiled_point_parts(self.model)  # the SQP kernel's, compiled here, not in a solve
         self._discretisations: dict[tuple[int, bool], Discretisation] = {}
         #: the discretisations whose NLP solvers are built, least recently used first
         self._nlp_used: OrderedDict[int, Discretisation] = OrderedDict()

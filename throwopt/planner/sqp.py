@@ -40,9 +40,10 @@ from throwopt.planner.denseqp import (
     QP_MIN_ROWS,
     DenseQp,
     DirectQp,
-    inverse_cholesky,
+    Whitening,
     load_direct_qp,
     next_qp_rows,
+    whitening,
 )
 from throwopt.planner.ocp import OcpSettings
 from throwopt.robot.model import RobotModel
@@ -174,6 +175,13 @@ class CondensedThrow(CondensedProblem):
         self._qp_lin: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         dll = load_direct_qp() if opts.direct_qp else None
         self._direct_qp = None if dll is None else DirectQp(dll, self.n_unknowns)
+        #: two sets of Jacobian arrays the solve fills in turn (the iteration's, and the next
+        #: iteration's evaluation): none is allocated per evaluation
+        self._jacobian_sets: list[tuple[np.ndarray, np.ndarray]] = []
+        self._jacobians_filled = 0
+        #: the rows the solve's last direct QP ended active on (DirectQp.active_rows codes, by
+        #: row of ``evaluate``'s ``c``): the next QP of the same solve starts from them
+        self._active: np.ndarray | None = None
 
     # ------------------------------------------------------------------ solving
     def prepare(self) -> None:
@@ -195,23 +203,50 @@ class CondensedThrow(CondensedProblem):
             self._qps[cap] = DenseQp(self.n_unknowns, cap)
         return self._qps[cap]
 
-    def _inverse_factor(self, H: np.ndarray) -> np.ndarray | None:
-        """``W`` with ``H^-1 = W W^T`` (:func:`~throwopt.planner.denseqp.inverse_cholesky`; the
-        direct QP's, kept for the iteration's ``H``)."""
+    def _next_jacobians(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kept Jacobian arrays to fill next: the two sets in turn, so the set the current
+        iteration works with is never the one being filled."""
+        if not self._jacobian_sets:
+            self._jacobian_sets = [self.jacobian_buffers(), self.jacobian_buffers()]
+        self._jacobians_filled += 1
+        return self._jacobian_sets[self._jacobians_filled % 2]
+
+    def _inverse_factor(self, H: np.ndarray) -> Whitening | None:
+        """``W`` with ``H^-1 = W W^T`` (:func:`~throwopt.planner.denseqp.whitening`; the direct
+        QP's, kept for the iteration's ``H``)."""
         if self._direct_qp is not None:
             return self._direct_qp.factor(H)
-        return inverse_cholesky(H)
+        return whitening(H)
 
     def _solve_qp(
-        self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lba: np.ndarray, uba: np.ndarray
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        C: np.ndarray,
+        lba: np.ndarray,
+        uba: np.ndarray,
+        rows: np.ndarray,
     ) -> tuple[np.ndarray, float] | None:
+        """The QP on the constraint rows ``rows`` (indices into ``evaluate``'s ``c``; ``C``,
+        ``lba``, ``uba`` theirs). The direct QP starts from the rows the solve's last QP ended
+        active on (the same optimum: only DAQP's iterations differ; the solve's first QP
+        starts cold)."""
         if self._work is not None:
             # priced at the padded size either way: a work-clock budget is the same with both
             costs = self._work.costs
             self._work.charge(costs.qp_s + costs.qp_row_s * _padded_rows(C.shape[0]))
-        if self._direct_qp is not None:
-            return self._direct_qp.solve(H, g, C, lba, uba)
-        return self._qp_solver(C.shape[0]).solve(H, g, C, lba, uba)
+        qp = self._direct_qp
+        if qp is None:
+            return self._qp_solver(C.shape[0]).solve(H, g, C, lba, uba)
+        start = None if self._active is None else self._active[rows]
+        solved = qp.solve(H, g, C, lba, uba, start)
+        if solved is not None:
+            if self._active is None:
+                self._active = np.zeros(self._lo.size, dtype=np.intc)
+            else:
+                self._active[:] = 0
+            self._active[rows] = qp.active_rows(rows.size)
+        return solved
 
     def solve(
         self,
@@ -235,6 +270,7 @@ class CondensedThrow(CondensedProblem):
         clock) after which it gives up; a :class:`WorkClock` is charged the solve's work.
         """
         self._work = clock if isinstance(clock, WorkClock) else None
+        self._active = None
         try:
             return self._solve(a_init, x0, v_target, deadline_s, clock)
         finally:
@@ -254,8 +290,8 @@ class CondensedThrow(CondensedProblem):
         a = np.array(a_init, dtype=float).reshape(self.N, nq)
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         v_target = np.asarray(v_target, dtype=float).reshape(-1)
-        ev = self.evaluate(a, x0, v_target)
-        equality = ev["lo"] == ev["hi"]
+        ev = self.evaluate(a, x0, v_target, into=self._next_jacobians())
+        equality = self._equality
         mu = 1.0
         level = 0  # the last share level that gave a step (see _share_ladder)
         # far from feasible (a warm start bent onto a very different start): restore first
@@ -332,14 +368,14 @@ class CondensedThrow(CondensedProblem):
             while t > 1e-3:
                 a_trial = a + t * da
                 candidate = self.evaluate(a_trial, x0, v_target, jacobians=False)
-                accepted = self._accepts(candidate, t, test, viol)
+                accepted = _accepts(self._l1(candidate), candidate["cost"], t, test, viol)
                 if not accepted and t == 1.0 and not relaxed:
                     # a full step the curvature of the rows spoiled: corrected by chord steps
                     # (a second-order correction) before the step is shortened
                     a_trial, candidate = self._chord(
                         a_trial, candidate, H, C, rows_at_step, x0, v_target
                     )
-                    accepted = self._accepts(candidate, t, test, viol)
+                    accepted = _accepts(self._l1(candidate), candidate["cost"], t, test, viol)
                 if accepted:
                     trial = candidate
                     break
@@ -360,30 +396,18 @@ class CondensedThrow(CondensedProblem):
             if not optimising and t == 1.0 and not relaxed:
                 a, ev = self._chord(a, ev, H, C, rows_at_step, x0, v_target)
             if not optimising and self.violation(ev) <= opts.feasibility_tol:
-                a, X = self._exact_rest(a, ev["X"])
+                a, X = _exact_rest(a, ev["X"], nq, self.h)
                 return SqpResult(a, X, True, iteration, self.violation(ev), ev["cost"], "converged")
-            self.add_jacobians(ev)
+            self.add_jacobians(ev, self._next_jacobians())
         violation = self.violation(ev)
         if violation <= opts.acceptable_tol:
             # stopped short of feasibility_tol but within the margins the limits keep (the
             # plan is then checked sample by sample against the real limits, as every plan)
-            a, X = self._exact_rest(a, ev["X"])
+            a, X = _exact_rest(a, ev["X"], nq, self.h)
             return SqpResult(
                 a, X, True, iteration, violation, ev["cost"], f"{message}, within acceptable_tol"
             )
         return SqpResult(a, ev["X"], False, iteration, violation, ev["cost"], message)
-
-    def _accepts(
-        self, candidate: dict, t: float, merit: tuple[float, float, float] | None, viol: float
-    ) -> bool:
-        """Whether the line search takes ``candidate`` at step length ``t``: Armijo on the l1
-        merit when ``merit`` is ``(mu, merit at the start, its slope)``, else (a projection
-        step) on the l1 violation ``viol`` at the start."""
-        l1 = self._l1(candidate)
-        if merit is not None:
-            mu, start, slope = merit
-            return bool(candidate["cost"] + mu * l1 <= start + 1e-4 * t * slope)
-        return l1 <= (1.0 - 1e-4 * t) * viol or l1 == 0.0
 
     def _working_set_qp(
         self,
@@ -402,7 +426,13 @@ class CondensedThrow(CondensedProblem):
         tol = self.options.feasibility_tol
         scale = self.options.accel_scale_rad_s2
         for _ in range(3):
-            solved = self._solve_qp(H, grad, C[keep] * scale, (lo - c)[keep], (hi - c)[keep])
+            rows = np.flatnonzero(keep)
+            A = C.take(rows, axis=0)
+            A *= scale
+            c_rows = c.take(rows)
+            solved = self._solve_qp(
+                H, grad, A, lo.take(rows) - c_rows, hi.take(rows) - c_rows, rows
+            )
             if solved is None:
                 return None
             lin = c + C @ (solved[0] * scale)
@@ -484,16 +514,19 @@ class CondensedThrow(CondensedProblem):
         for _ in range(opts.chord_steps):
             c = ev["c"]
             below, above = c < lo, c > hi
-            rows = at_lo | at_hi | below | above
-            if not rows.any():
+            rows = np.flatnonzero(at_lo | at_hi | below | above)
+            if not rows.size:
                 break
-            target = np.where(below | (at_lo & ~above), lo, hi)[rows]
-            AW = (C[rows] * scale) @ W
+            to_lo = (below | (at_lo & ~above)).take(rows)
+            target = np.where(to_lo, lo.take(rows), hi.take(rows))
+            A = C.take(rows, axis=0)
+            A *= scale
+            AW = W.rows(A, out=A)
             K = AW @ AW.T  # A H^-1 A^T
             # dependent rows (more than the unknowns, or the same bound twice): a ridge of 1e-10
             # of K's mean diagonal gives their least-norm share instead of a singular solve
-            K[np.diag_indices_from(K)] += 1e-10 * float(np.trace(K)) / max(len(K), 1)
-            s = W @ (AW.T @ np.linalg.solve(K, target - c[rows]))
+            K.flat[:: rows.size + 1] += 1e-10 * float(np.trace(K)) / rows.size
+            s = W.times(AW.T @ np.linalg.solve(K, target - c.take(rows)))
             trial_a = a + self.basis @ (s.reshape(nb, nq) * scale)
             trial = self.evaluate(trial_a, x0, v_target, jacobians=False)
             trial_l1 = self._l1(trial)
@@ -504,20 +537,32 @@ class CondensedThrow(CondensedProblem):
                 break
         return a, ev
 
-    def _exact_rest(self, a: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Remove the last frame's residual velocity (``<= acceptable_tol`` of the limit, a
-        change of the last acceleration by at most ``acceptable_tol dq_max / h``) so the plan
-        ends exactly at rest; the accelerations and their roll-out (from ``X``, the roll-out of
-        ``a``: its evaluation's)."""
-        a = a.copy()
-        X = X.copy()
-        nq, h = self.nq, self.h
-        change = -X[-1, nq:] / h
-        a[-1] += change
-        # only the last node moves: by h^2/2 in position, h in velocity per unit of change
-        X[-1, :nq] += 0.5 * h * h * change
-        X[-1, nq:] = 0.0
-        return a, X
+
+def _accepts(
+    l1: float, cost: float, t: float, merit: tuple[float, float, float] | None, viol: float
+) -> bool:
+    """Whether the line search takes a candidate (its l1 violation and cost) at step length
+    ``t``: Armijo on the l1 merit when ``merit`` is ``(mu, merit at the start, its slope)``,
+    else (a projection step) on the l1 violation ``viol`` at the start."""
+    if merit is not None:
+        mu, start, slope = merit
+        return bool(cost + mu * l1 <= start + 1e-4 * t * slope)
+    return l1 <= (1.0 - 1e-4 * t) * viol or l1 == 0.0
+
+
+def _exact_rest(a: np.ndarray, X: np.ndarray, nq: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Remove the last frame's residual velocity (``<= acceptable_tol`` of the limit, a change
+    of the last acceleration by at most ``acceptable_tol dq_max / h``) so the plan ends exactly
+    at rest; the accelerations ``a`` ``(N, nq)`` and their roll-out (from ``X``, the roll-out of
+    ``a``: its evaluation's), with frames of ``h`` [s]."""
+    a = a.copy()
+    X = X.copy()
+    change = -X[-1, nq:] / h
+    a[-1] += change
+    # only the last node moves: by h^2/2 in position, h in velocity per unit of change
+    X[-1, :nq] += 0.5 * h * h * change
+    X[-1, nq:] = 0.0
+    return a, X
 
 
 def _padded_rows(rows: int) -> int:

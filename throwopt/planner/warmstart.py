@@ -15,6 +15,8 @@ made for, and is ignored when either differs.
 
 from __future__ import annotations
 
+import bisect
+import functools
 import hashlib
 import json
 import logging
@@ -53,15 +55,14 @@ def settings_digest(settings: object) -> str:
     return hashlib.sha256(repr(settings).encode()).hexdigest()[:16]
 
 
-def _bracket(grid: np.ndarray, value: float) -> tuple[int, int, float]:
-    """Indices of the grid cell holding ``value`` (clamped to the grid) and the weight of the
-    upper one."""
+def _bracket(grid: list[float], value: float) -> tuple[int, int, float]:
+    """Indices of the grid cell holding ``value`` (clamped to the increasing ``grid``) and the
+    weight of the upper one."""
     if len(grid) == 1:
         return 0, 0, 0.0
-    value = min(max(float(value), float(grid[0])), float(grid[-1]))
-    i = min(max(int(np.searchsorted(grid, value)) - 1, 0), len(grid) - 2)
-    w = (value - grid[i]) / (grid[i + 1] - grid[i])
-    return i, i + 1, float(w)
+    value = min(max(float(value), grid[0]), grid[-1])
+    i = min(max(bisect.bisect_left(grid, value) - 1, 0), len(grid) - 2)
+    return i, i + 1, (value - grid[i]) / (grid[i + 1] - grid[i])
 
 
 @dataclass(frozen=True)
@@ -112,8 +113,17 @@ class WarmStartTable:
 
     def reach(self, azimuth_deg: float, elevation_deg: float) -> float:
         """Bilinear reachable speed from the table's own reach grid [m/s]."""
-        i0, i1, wa = _bracket(self.azimuth_deg, azimuth_deg)
-        j0, j1, we = _bracket(self.elevation_deg, elevation_deg)
+        return self._reach_in(
+            _bracket(self.azimuth_deg.tolist(), azimuth_deg),
+            _bracket(self.elevation_deg.tolist(), elevation_deg),
+        )
+
+    def _reach_in(
+        self, azimuth: tuple[int, int, float], elevation: tuple[int, int, float]
+    ) -> float:
+        """:meth:`reach` in the cell of the azimuth's and the elevation's brackets."""
+        i0, i1, wa = azimuth
+        j0, j1, we = elevation
         r = self.reach_mps
         return float(
             (1 - wa) * ((1 - we) * r[i0, j0] + we * r[i0, j1])
@@ -128,22 +138,37 @@ class WarmStartTable:
         Corners without a solution (NaN: the build found none there) are left out and the
         others' weights renormalised; ``None`` if no surrounding corner has one.
         """
-        i0, i1, wa = _bracket(self.azimuth_deg, azimuth_deg)
-        j0, j1, we = _bracket(self.elevation_deg, elevation_deg)
-        reach = self.reach(azimuth_deg, elevation_deg)
-        k0, k1, ws = _bracket(self.speed_fraction, speed_mps / reach if reach > 0 else 0.0)
-        total = np.zeros(self.accelerations.shape[3:])
-        weights = 0.0
+        azimuth = i0, i1, wa = _bracket(self.azimuth_deg.tolist(), azimuth_deg)
+        elevation = j0, j1, we = _bracket(self.elevation_deg.tolist(), elevation_deg)
+        reach = self._reach_in(azimuth, elevation)
+        k0, k1, ws = _bracket(self.speed_fraction.tolist(), speed_mps / reach if reach > 0 else 0.0)
+        n_el, n_frac = self.accelerations.shape[1:3]
+        corners: list[int] = []  # each corner's index in the flattened grid
+        weights: list[float] = []
         for i, wi in ((i0, 1 - wa), (i1, wa)):
             for j, wj in ((j0, 1 - we), (j1, we)):
                 for k, wk in ((k0, 1 - ws), (k1, ws)):
                     weight = wi * wj * wk
-                    corner = self.accelerations[i, j, k]
-                    if weight == 0.0 or not np.all(np.isfinite(corner)):
-                        continue
-                    total += weight * corner
-                    weights += weight
-        return total / weights if weights > 1e-9 else None
+                    if weight != 0.0:
+                        corners.append((i * n_el + j) * n_frac + k)
+                        weights.append(weight)
+        if not corners:
+            return None
+        shape = self.accelerations.shape[3:]
+        stack = self.accelerations.reshape(len(self.accelerations) * n_el * n_frac, -1).take(
+            corners, axis=0
+        )
+        finite = np.isfinite(stack).all(axis=1)
+        if not finite.all():
+            stack = stack[finite]
+            weights = [w for w, ok in zip(weights, finite.tolist(), strict=True) if ok]
+        total_weight = sum(weights)
+        if total_weight <= 1e-9:
+            return None
+        # the weighted corners summed in order (a reduction over the first axis adds its rows
+        # one after the other)
+        weighted = stack * np.array(weights)[:, None]
+        return (weighted.sum(axis=0) / total_weight).reshape(shape)
 
     # ------------------------------------------------------------------ files
     def save(self, path: Path) -> None:
@@ -244,14 +269,26 @@ def adapt_to_start(
     frames = int(min(max(frames, 1), a.shape[0]))
     dq0 = np.asarray(start[:nq]) - np.asarray(table_start[:nq])
     dv0 = np.asarray(start[nq:]) - np.asarray(table_start[nq:])
-    h = period_s
+    h = float(period_s)
+    target = np.empty((2, nq))
+    np.negative(dv0, out=target[0])
+    np.negative(dq0 + frames * h * dv0, out=target[1])
+    a[:frames] += _rejoin_map(frames, h) @ target  # (frames, nq) least-norm per joint
+    return a
+
+
+@functools.lru_cache(maxsize=64)
+def _rejoin_map(frames: int, h: float) -> np.ndarray:
+    """``M^T (M M^T)^-1`` of :func:`adapt_to_start` (read-only, ``(frames, 2)``), where ``M``
+    ``(2, frames)`` is the change of the velocity and the position after ``frames`` frames of
+    ``h`` [s] per unit change of each frame's acceleration: the least-norm change of the
+    accelerations that moves the state there by a given amount."""
     j = np.arange(frames)
     # after `frames` frames: dq_M = dv0 + h sum c_j, q_M = dq0 + M h dv0 + h^2 sum (M-j-1/2) c_j
-    M = np.vstack([np.full(frames, h), h * h * (frames - j - 0.5)])  # (2, frames)
-    target = np.vstack([-dv0, -(dq0 + frames * h * dv0)])  # (2, nq)
-    corr = M.T @ np.linalg.solve(M @ M.T, target)  # (frames, nq) least-norm per joint
-    a[:frames] += corr
-    return a
+    M = np.vstack([np.full(frames, h), h * h * (frames - j - 0.5)])
+    rejoin = np.linalg.solve(M @ M.T, M).T
+    rejoin.flags.writeable = False
+    return rejoin
 
 
 def build_table(

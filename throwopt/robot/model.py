@@ -294,10 +294,15 @@ class RobotModel:
         return np.array(data.oMf[fid].translation)
 
     def ball_state(
-        self, q_rad: np.ndarray, dq_rad_s: np.ndarray
+        self, q_rad: np.ndarray, dq_rad_s: np.ndarray, data: pin.Data | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Ball-frame position [m], linear velocity [m/s] and pocket normal, all in the base frame."""
-        data = self.create_data()
+        """Ball-frame position [m], linear velocity [m/s] and pocket normal, all in the base frame.
+
+        ``data`` is a workspace of this model (:meth:`create_data`) to compute in, reused by a
+        caller that asks often (a fresh one costs about 25 us); default: a fresh one. The
+        results never alias it.
+        """
+        data = self.create_data() if data is None else data
         q = np.asarray(q_rad, dtype=float)
         dq = np.asarray(dq_rad_s, dtype=float)
         pin.forwardKinematics(self.pin_model, data, q, dq)
