@@ -12,8 +12,10 @@ stalls and the other processes' interruptions left out (they hit one repeat of a
 all of them).
 
 :func:`measure_family_cost` times every frame of one throw of each operator family the same
-way (their forecasts take other paths: the hand path, the swing-twist fallback) and counts the
-frames over the budget by the forecast they ran.
+way, three detectors in a row (their forecasts take other paths: the hand path, the
+swing-twist fallback), and counts the frames whose median is over the budget by what they ran
+(:func:`frame_kind`: a first forecast, a refit, a pending start's wait for its first forecast,
+a warm frame, the rules alone) and by the numpy fallback they ran.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from throwopt.operator.intent import ThrowDetector
 from throwopt.operator.synthetic import OperatorSpec, ThrowSpec, synthesize_throw
 from throwopt.operator.synthetic_families import FAMILIES, family_set
 
-__all__ = ["BUDGET_US", "measure_cost", "measure_family_cost"]
+__all__ = ["BUDGET_US", "frame_kind", "measure_cost", "measure_family_cost"]
 
 #: The per-frame budget [us] (a 240 Hz stream leaves 4.2 ms a frame; the detector gets 50 us).
 BUDGET_US = 50.0
@@ -50,11 +52,14 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
     other_ns: list[int] = []
     warm_ns: list[int] = []
     is_compiled = False
-    for _ in range(repeats):
+    kinds: list[str] = []  # frame_kind of each frame (of the first detector)
+    for repeat in range(repeats):
         detector = ThrowDetector(config)
         is_compiled = detector.is_forecast_compiled
+        is_started = False  # the current throw's ThrowStarted came
         for frame in frames:
             last_warm_s = detector.last_warm_s
+            was_pending = detector.is_throwing and not is_started
             start = time.perf_counter_ns()
             start_cpu = time.thread_time_ns()
             events = detector.update(frame)
@@ -62,6 +67,13 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
             elapsed = time.perf_counter_ns() - start
             all_ns.append(elapsed)
             cpu_ns.append(elapsed_cpu)
+            is_started = detector.is_throwing and (
+                is_started or any(isinstance(e, ThrowStarted) for e in events)
+            )
+            if repeat == 0:
+                is_pending = detector.is_throwing and not is_started
+                warmed = detector.last_warm_s != last_warm_s
+                kinds.append(frame_kind(events, was_pending, is_pending, warmed))
             if any(isinstance(e, (ThrowStarted, ForecastUpdated)) for e in events):
                 forecast_ns.append(elapsed)
                 forecast_cpu_ns.append(elapsed_cpu)
@@ -79,6 +91,9 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
     # per frame, the median over the repeats (the frames are the same in every repeat)
     frame_median_us = np.median(cpu_us.reshape(repeats, len(frames)), axis=0)
     forecast_cpu_us = np.asarray(forecast_cpu_ns) / 1000.0 if forecast_cpu_ns else np.zeros(1)
+    over_by_kind: dict[str, int] = {}
+    for slow in np.flatnonzero(frame_median_us > BUDGET_US).tolist():
+        over_by_kind[kinds[slow]] = over_by_kind.get(kinds[slow], 0) + 1
     return {
         "rate_hz": 240.0,
         "forecast_method": config.forecast_method,
@@ -114,6 +129,8 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
         "cpu_frame_median_p99_us": float(np.percentile(frame_median_us, 99)),
         "cpu_frame_median_max_us": float(np.max(frame_median_us)),
         "cpu_frame_median_over_budget": int(np.count_nonzero(frame_median_us > BUDGET_US)),
+        # those frames by what they ran (frame_kind)
+        "cpu_frame_median_over_budget_by_kind": over_by_kind,
         "budget_us": BUDGET_US,
         "meets_budget_p99": bool(np.percentile(us, 99) <= BUDGET_US),
         "meets_budget_every_frame": bool(np.max(us) <= BUDGET_US),
@@ -121,14 +138,36 @@ def measure_cost(config: DetectorConfig, *, repeats: int = 5) -> dict[str, Any]:
     }
 
 
+def frame_kind(events: list, was_pending: bool, is_pending: bool, warmed: bool) -> str:
+    """What a frame of ``update`` ran, for the cost report: ``"first"`` (it issued a throw's
+    first forecast), ``"refit"`` (a refined forecast), ``"first_wait"`` (a throw's start is
+    pending: its first forecast was tried and not yet due, or the start was dropped),
+    ``"warm"`` (it warmed the compiled forecast before a possible throw) or ``"rules"``."""
+    if any(isinstance(e, ThrowStarted) for e in events):
+        return "first"
+    if any(isinstance(e, ForecastUpdated) for e in events):
+        return "refit"
+    if was_pending or is_pending:
+        return "first_wait"
+    return "warm" if warmed else "rules"
+
+
 def measure_family_cost(
-    config: DetectorConfig, *, seed: int = 9000, families: tuple[str, ...] = FAMILIES
+    config: DetectorConfig,
+    *,
+    seed: int = 9000,
+    families: tuple[str, ...] = FAMILIES,
+    repeats: int = 3,
 ) -> dict[str, Any]:
     """Per-frame thread CPU time of ``update`` [us] on every frame of one throw of operator 0
-    of each family of ``seed`` (their own rates, noise and styles), per family: p50, p99, max,
-    the frames over :data:`BUDGET_US` and, for those, which of the forecaster's numpy
-    fallbacks ran on them (``"hand_path"``, ``"arm"``, ``"grid"``; ``"none"``: the rules, the
-    kernel's calls and the Python around them)."""
+    of each family of ``seed`` (their own rates, noise and styles), ``repeats`` detectors in a
+    row on the same frames; per family, of each frame's median over the repeats (the VM's
+    stalls, which hit one repeat of a frame, left out): p50, p99, max and the frames over
+    :data:`BUDGET_US` (``frames_over_budget``; over it in at least one repeat:
+    ``frames_over_budget_any_repeat``), counted by what they ran (``over_budget_by_kind``,
+    :func:`frame_kind`) and by which of the forecaster's numpy fallbacks ran on them
+    (``over_budget_by_fallback``: ``"hand_path"``, ``"arm"``, ``"grid"``; ``"none"``: the
+    rules, the kernel's calls and the Python around them)."""
     fallbacks = {"line_forecast": "hand_path", "arm_forecast": "arm", "grid_forecast": "grid"}
     calls = dict.fromkeys(fallbacks.values(), 0)
     originals = {name: getattr(forecaster_module, name) for name in fallbacks}
@@ -142,25 +181,46 @@ def measure_family_cost(
 
         return call
 
-    out: dict[str, Any] = {"budget_us": BUDGET_US, "seed": seed, "families": {}}
+    out: dict[str, Any] = {
+        "budget_us": BUDGET_US,
+        "seed": seed,
+        "repeats": repeats,
+        "families": {},
+    }
     try:
         for name in fallbacks:
             setattr(forecaster_module, name, counted(name))
         for family in families:
             (person, throws) = family_set(family, seed, n_operators=1, n_throws_each=1)[0]
-            detector = ThrowDetector(config)
-            cpu: list[float] = []
+            frames = list(throws[0].recording.frames())
+            cpu = np.zeros((repeats, len(frames)))
+            ran: list[str] = []
+            kinds: list[str] = []
+            for repeat in range(repeats):
+                detector = ThrowDetector(config)
+                is_started = False  # the current throw's ThrowStarted came
+                for index, frame in enumerate(frames):
+                    before = dict(calls)
+                    was_pending = detector.is_throwing and not is_started
+                    last_warm_s = detector.last_warm_s
+                    start = time.thread_time_ns()
+                    events = detector.update(frame)
+                    cpu[repeat, index] = (time.thread_time_ns() - start) / 1000.0
+                    if any(isinstance(e, ThrowStarted) for e in events):
+                        is_started = True
+                    if not detector.is_throwing:
+                        is_started = False
+                    if repeat == 0:
+                        ran.append("+".join(k for k in calls if calls[k] != before[k]) or "none")
+                        is_pending = detector.is_throwing and not is_started
+                        warmed = detector.last_warm_s != last_warm_s
+                        kinds.append(frame_kind(events, was_pending, is_pending, warmed))
+            values = np.median(cpu, axis=0)
+            over_kind: dict[str, int] = {}
             over: dict[str, int] = {}
-            for frame in throws[0].recording.frames():
-                before = dict(calls)
-                start = time.thread_time_ns()
-                detector.update(frame)
-                elapsed = (time.thread_time_ns() - start) / 1000.0
-                cpu.append(elapsed)
-                if elapsed > BUDGET_US:
-                    ran = "+".join(k for k in calls if calls[k] != before[k]) or "none"
-                    over[ran] = over.get(ran, 0) + 1
-            values = np.asarray(cpu)
+            for slow in np.flatnonzero(values > BUDGET_US).tolist():
+                over_kind[kinds[slow]] = over_kind.get(kinds[slow], 0) + 1
+                over[ran[slow]] = over.get(ran[slow], 0) + 1
             out["families"][family] = {
                 "rate_hz": person.operator.rate_hz,
                 "n_frames": int(values.size),
@@ -168,7 +228,15 @@ def measure_family_cost(
                 "cpu_p99_us": float(np.percentile(values, 99)),
                 "cpu_max_us": float(np.max(values)),
                 "frames_over_budget": int(np.count_nonzero(values > BUDGET_US)),
+                "frames_over_budget_any_repeat": int(
+                    np.count_nonzero(np.max(cpu, axis=0) > BUDGET_US)
+                ),
+                "over_budget_by_kind": over_kind,
                 "over_budget_by_fallback": over,
+                "max_by_kind_us": {
+                    kind: float(max(v for v, k in zip(values, kinds, strict=True) if k == kind))
+                    for kind in sorted(set(kinds))
+                },
             }
     finally:
         for name, function in originals.items():

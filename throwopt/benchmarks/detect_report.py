@@ -10,6 +10,19 @@ from throwopt.operator.config import DetectorConfig
 __all__ = ["print_report"]
 
 
+def _frame_median_text(cost: dict) -> str:
+    """The cost line's tail: each frame's median over the detectors in a row, and what the
+    frames over the budget ran (older payloads: nothing)."""
+    kinds = cost.get("cpu_frame_median_over_budget_by_kind")
+    if kinds is None:
+        return ""
+    over = ", ".join(f"{k} {v}" for k, v in sorted(kinds.items()))
+    return (
+        f"; each frame's median over the detectors max {cost['cpu_frame_median_max_us']:.0f} us, "
+        f"{cost['cpu_frame_median_over_budget']} frames over 50 us" + (f" ({over})" if over else "")
+    )
+
+
 def print_report(payload: dict[str, Any], config: DetectorConfig, seed: int) -> None:
     """Print the cost, synthetic, re-forecasting, other-method, model-mismatch, rotation and
     real-pitch figures of ``payload`` (``config``: the detector's; ``seed``: the synthetic
@@ -35,22 +48,29 @@ def print_report(payload: dict[str, Any], config: DetectorConfig, seed: int) -> 
             f"{cost['cpu_max_us']:.0f} us, forecast frames p50 "
             f"{cost['forecast_frame_cpu_p50_us']:.0f} us, max "
             f"{cost['forecast_frame_cpu_max_us']:.0f} us, {cost['cpu_frames_over_budget']} of "
-            f"{cost['n_frames']} frames over 50 us"
+            f"{cost['n_frames']} frames over 50 us" + _frame_median_text(cost)
         )
     families = payload.get("cost_families")
     if families:
         rows = []
         for family, row in families["families"].items():
-            over = ", ".join(f"{k} {v}" for k, v in sorted(row["over_budget_by_fallback"].items()))
+            kinds = row.get("over_budget_by_kind", {})
+            over = ", ".join(f"{k} {v}" for k, v in sorted(kinds.items()))
+            fallbacks = {k: v for k, v in row["over_budget_by_fallback"].items() if k != "none"}
+            if fallbacks:
+                over += "; numpy " + ", ".join(f"{k} {v}" for k, v in sorted(fallbacks.items()))
             rows.append(
                 f"{family} ({row['rate_hz']:g} Hz) p50 {row['cpu_p50_us']:.0f} / p99 "
                 f"{row['cpu_p99_us']:.0f} / max {row['cpu_max_us']:.0f} us, "
                 f"{row['frames_over_budget']} of {row['n_frames']} over"
                 + (f" ({over})" if over else "")
+                + f", {row.get('frames_over_budget_any_repeat', row['frames_over_budget'])} in"
+                " any repeat"
             )
         print(
-            f"cost per family (thread CPU time, one throw each, seed {families['seed']}): "
-            + "; ".join(rows)
+            f"cost per family (thread CPU time, one throw each, each frame's median over "
+            f"{families.get('repeats', 1)} detectors, seed {families['seed']}; frames over 50 us "
+            "by what they ran): " + "; ".join(rows)
         )
     for syn in [payload["synthetic"], *payload["synthetic_validation"]]:
         s, a = syn["speed_error"]["min_jerk"], syn["azimuth_error_deg"]["min_jerk"]

@@ -72,7 +72,10 @@ that of the frame that issues the first forecast), so that the first forecast do
 for cold caches and no warm frame pays for all of it (see ``docs/forecast.md``). While the
 start is pending, the gate reads the kernel's results in place
 (:class:`~throwopt.operator.forecast.result.Candidate`); the ``Forecast`` is built only
-when it is issued. ``throwopt bench detect`` measures both paths.
+when it is issued; a candidate the gate cannot pass (the wait for the elbow, a peak not ahead
+or beyond ``first_forecast_max_early_lead_s``) fits the chain's one clock only, a third of the
+call less (made in full if the gate passes it all the same). ``throwopt bench detect``
+measures both paths.
 """
 
 from __future__ import annotations
@@ -83,6 +86,7 @@ import math
 
 import numpy as np
 
+from throwopt.operator.armswing import is_arm_swinging
 from throwopt.operator.config import DetectorConfig
 from throwopt.operator.events import ForecastUpdated, ThrowEnded, ThrowEvent, ThrowStarted
 from throwopt.operator.firstgate import FirstForecast, is_first_due, is_path_due
@@ -95,7 +99,7 @@ from throwopt.operator.ring import SampleRing
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-__all__ = ["ThrowDetector"]
+__all__ = ["ThrowDetector", "is_arm_swinging"]
 
 
 #: The detector warms the compiled forecast (:meth:`ThrowDetector._warm`) on the frames where
@@ -442,20 +446,33 @@ class ThrowDetector:
             if is_path_only or self._speed < cfg.max_forearm_only_speed_mps:
                 return []  # not due whatever the forecast says (is_first_due): none is run
         # the kernel's results as the gate reads them; the Forecasts are built only if issued
-        forecaster = self._forecaster
-        issued: tuple[Forecast, Forecast] | None = None
-        candidate: FirstForecast | None = forecaster.first_candidate(t)
-        if candidate is None:
-            issued = forecaster.first(t)
-            candidate = issued[0]
+        forecaster, bound = self._forecaster, self._forecaster.bound_kernel
+        acc, speed = self._tangential_acc, self._speed
+        # the gate passes no peak not ahead or beyond the early lead (firstgate): for those the
+        # kernel fits the chain's one clock only (in full if the gate passes one after all)
+        may_skip = not is_forced and cfg.is_first_forecast_gated
+        may_skip &= acc > 0.0 or speed < cfg.max_forearm_only_speed_mps
+        leads = (0.0, cfg.first_forecast_max_early_lead_s) if may_skip else None
+        candidate: FirstForecast
+        for hint in (True, False) if is_path_only or may_skip else (False,):
+            issued: tuple[Forecast, Forecast] | None = None
+            found: FirstForecast | None = forecaster.first_candidate(
+                t, is_path_only and hint, leads if hint else None
+            )
+            candidate = found if found is not None else (issued := forecaster.first(t))[0]
+            is_partial = bound is not None and bound.is_partial
+            is_due = not (is_path_only and not is_path_due(cfg, candidate, acc, speed)) and (
+                is_forced or is_first_due(cfg, candidate, acc, speed)
+            )
+            if not (is_due and is_partial and candidate.method.startswith("chain")):
+                break
+            forecaster.drop_candidate()
         if candidate.t_peak_s - t >= cfg.refit_interval_s:
             self._has_peak_ahead = True
-        acc, speed = self._tangential_acc, self._speed
-        if (is_path_only and not is_path_due(cfg, candidate, acc, speed)) or not (
-            is_forced or is_first_due(cfg, candidate, acc, speed)
-        ):
-            forecaster.drop_candidate()
-            return []
+        if not is_due:
+            if is_partial:  # not a forecast to issue (nor to end the throw on)
+                forecaster.drop_candidate()
+            return []  # else its results stay this frame's: the throw's end on it reuses them
         self._pending = False
         self._t_last_fit = t
         if not candidate.peak_speed_mps >= cfg.min_peak_speed_mps:
@@ -506,46 +523,6 @@ class ThrowDetector:
         self._t_last_end = t
         logger.debug("throw ended at %.4f s (%s)", t, reason)
         return [*events, ThrowEnded(t, self._t_start, reason)]
-
-
-def is_arm_swinging(
-    cfg: DetectorConfig, arm: SampleRing, t: float, hand_speed: float, hand_vz: float
-) -> bool:
-    """Start rule 5 of ``cfg`` on the arm ring ``arm`` at ``t`` [s], for a hand slower than
-    ``max_forearm_only_speed_mps``: the elbow moves at least ``min_elbow_speed_fraction`` of the
-    hand's speed (its displacement over the last ``elbow_speed_window_s`` of arm samples; a
-    throw swings the whole arm, a wave or a scratch moves the forearm about a still elbow), and
-    the hand does not fall faster than ``max_descent_fraction`` of its speed (a raised arm let
-    down)."""
-    if hand_speed >= cfg.max_forearm_only_speed_mps:
-        return True
-    if hand_vz < -cfg.max_descent_fraction * hand_speed:
-        return False
-    if cfg.min_elbow_speed_fraction <= 0.0:
-        return True
-    count = arm.count
-    if count < 2:
-        return False
-    cols = arm.columns
-    times = cols[0]
-    capacity = arm.capacity
-    i0 = (arm.head - 1) % capacity  # arm.index(0), inline as the loop's
-    t0 = times[i0]
-    if t - t0 > cfg.max_marker_hold_s:
-        return False
-    window = cfg.elbow_speed_window_s
-    for age in range(1, count):
-        i = (i0 - age) % capacity
-        dt = t0 - times[i]
-        if dt >= window:
-            if dt > 3.0 * window:
-                return False
-            dx = cols[4][i0] - cols[4][i]
-            dy = cols[5][i0] - cols[5][i]
-            dz = cols[6][i0] - cols[6][i]
-            elbow_speed = math.sqrt(dx * dx + dy * dy + dz * dz) / dt
-            return elbow_speed >= cfg.min_elbow_speed_fraction * hand_speed
-    return False
 
 
 _WARMED_UP: set[int] = set()  # id() of the kernels whose path has run once in this process

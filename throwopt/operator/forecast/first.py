@@ -49,12 +49,18 @@ class FirstForecasts:
         """See :meth:`~throwopt.operator.forecast.forecaster.Forecaster.is_extension_started`."""
         raise NotImplementedError
 
-    def first_candidate(self, t_now: float) -> Candidate | None:
+    def first_candidate(
+        self,
+        t_now: float,
+        is_path_only: bool = False,
+        due_leads: tuple[float, float] | None = None,
+    ) -> Candidate | None:
         """With the compiled chain, the first forecast at ``t_now`` [s] as :meth:`first` makes
         it, as the forecaster's :class:`Candidate` (filled in; no :class:`Forecast` built:
         :meth:`issue_candidate` builds it and the baseline if it is issued). None without the
         compiled chain, or where :meth:`first` hands over to its fallbacks in Python (then call
-        :meth:`first` on this frame: it reuses this call's results)."""
+        :meth:`first` on this frame: it reuses this call's results). ``is_path_only``,
+        ``due_leads``: what the gate can pass (:meth:`BoundKernel.issue_first`'s)."""
         bound = self._bound
         if bound is None or not self.is_chain_compiled:
             return None
@@ -62,7 +68,15 @@ class FirstForecasts:
         values = self._results
         if prefetched is None or prefetched[0] != t_now or values is None:
             arm, history = self._arm, self._history
-            values = bound.issue_first(t_now, arm.head, arm.count, history.head, history.count)
+            values = bound.issue_first(
+                t_now,
+                arm.head,
+                arm.count,
+                history.head,
+                history.count,
+                is_path_only=is_path_only,
+                due_leads=due_leads,
+            )
         self._prefetched = (t_now, int(values[17]), int(values[18]))
         self._results = values
         if values[17]:  # the chain ran: its residual and spread

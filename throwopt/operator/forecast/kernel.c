@@ -408,6 +408,7 @@ static void group_cost(int group, double lt, int valid, double mean, const doubl
    move over sigma (out[4..7], out[8..11]) and the squared residuals over sigma^2 (out[12]).
    -1 when the scratch is too small. */
 #define LAG_ROW 12
+#define RATIO_ROWS 16 /* the coarse grid's rows the ratio table holds (more: no table) */
 static int lagged_fit(int nf, const double *tt, double *const *yq, const double *y_mean,
                       double inv_n, const double *par, int m, const double *coarse,
                       int points, const double *spread, double log_step, double phase_step,
@@ -458,19 +459,49 @@ static int lagged_fit(int nf, const double *tt, double *const *yq, const double 
         bj = 0;
         best = (cp[0] + cd[0]) + coupling(coarse[0], po[0], coarse[0], po[0], lag_par);
     }
+    /* The coupling's duration-ratio term depends on the two points' log-durations only: one
+       value per pair of the coarse grid's rows (the points of a row share its lt), computed
+       once as coupling() computes it. A pair whose two costs plus that term alone exceed the
+       best total cannot win (the lag term is never negative, and a sum never falls when an
+       addend grows), and is skipped before the lag's division. */
     int *near = (int *)take(arena, (size_t)points);  /* points doubles hold points ints */
-    if (!near) return -1;
+    int *lt_row = (int *)take(arena, (size_t)points);
+    if (!near || !lt_row) return -1;
+    double lt_of_row[RATIO_ROWS], ratio2[RATIO_ROWS * RATIO_ROWS];
+    int n_lt = 0;
+    for (int i = 0; i < points; i++) {
+        const double lt = coarse[LAG_ROW * i];
+        if (n_lt == 0 || !(lt == lt_of_row[n_lt - 1])) {
+            if (n_lt == RATIO_ROWS) { n_lt = -1; break; } /* not a grid of rows: no table */
+            lt_of_row[n_lt++] = lt;
+        }
+        lt_row[i] = n_lt - 1;
+    }
+    for (int a = 0; a < n_lt; a++)
+        for (int b = 0; b < n_lt; b++) {
+            const double ratio = ((lt_of_row[b] - lt_of_row[a]) - lag_par[2]) / lag_par[3];
+            ratio2[a * RATIO_ROWS + b] = ratio * ratio;
+        }
     int n_near = 0;
     for (int j = 0; j < points; j++)
         if (min_p + cd[j] <= best) near[n_near++] = j;
     for (int i = 0; i < points; i++) {
         if (cp[i] + min_d > best) continue;
         const double lt_i = coarse[LAG_ROW * i];
+        const double *ratio2_i = n_lt > 0 ? ratio2 + RATIO_ROWS * lt_row[i] : NULL;
         for (int q = 0; q < n_near; q++) {
             const int j = near[q];
             const double both = cp[i] + cd[j];
             if (both > best) continue;
-            const double v = both + coupling(lt_i, po[i], coarse[LAG_ROW * j], po[j], lag_par);
+            double v;
+            if (ratio2_i) {
+                const double r2 = ratio2_i[lt_row[j]];
+                if (both + r2 > best) continue;
+                const double lag = ((po[j] - po[i]) - lag_par[0]) / lag_par[1];
+                v = both + (lag * lag + r2);
+            } else {
+                v = both + coupling(lt_i, po[i], coarse[LAG_ROW * j], po[j], lag_par);
+            }
             if (v < best || (v == best && i * points + j < bi * points + bj)) {
                 best = v;
                 bi = i;
@@ -601,10 +632,18 @@ static int lagged_fit(int nf, const double *tt, double *const *yq, const double 
    out = rms_rad, duration_s, peak_mps, t_peak_s, azimuth_deg, elevation_deg, n_samples,
    is_two_clock, spread_speed (relative; NaN for a zero peak), spread_azimuth_deg;
    -1 when the scratch is too small. With warm, one row per grid level on the newest
-   WARM_SAMPLES samples, short predictions (the same code, a fraction of the work: call_warm). */
+   WARM_SAMPLES samples, short predictions (the same code, a fraction of the work: call_warm).
+   With one_clock (and chain_clocks 0), the one clock only: its results are the full
+   forecast's but for is_two_clock (0), the azimuth and elevation where the two clocks would
+   have been preferred, and the spread (NaN): what a hand-path-only first forecast's gate
+   needs (call_first's mode bit 64); with due_leads (lo, hi; chain_clocks 0) the same where
+   the one clock's peak is not lo < t_peak - t_now <= hi away (call_first's bit 128: a first
+   forecast the gate cannot pass). *partial (if given): 1 where the coupled clocks were
+   left out so, else 0. */
 static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_count,
                    const double *hist, int hist_cap, int hist_head, int hist_count,
-                   double t_now, const double *par, double *out, arena_t *arena, int warm) {
+                   double t_now, const double *par, double *out, arena_t *arena, int warm,
+                   int one_clock, const double *due_leads, int *partial) {
     const double arm_search_s = par[0], arm_pre_s = par[1], sin_min_swing = par[2];
     const double forward_az = par[3], sigma = par[4], elbow_end = par[5];
     const double elbow_sigma = par[6], log_prior = par[7], log_sigma = par[8];
@@ -843,7 +882,12 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     double is_lagged = 0.0, spread_speed = NAN, spread_azimuth = NAN;
     /* the coupled clocks, unless the one-clock fit already refuses the chain (chain.py) */
     const double max_rms = par[16 + 2 * m + 7 + 6];
-    if (clock_mode == 2 || (clock_mode == 0 && rms <= max_rms)) {
+    if (clock_mode == 0 && rms <= max_rms && due_leads) {
+        const double lead = phase_out[1] - t_now; /* the gate's t_peak_s - t_s */
+        if (!(lead > due_leads[0] && lead <= due_leads[1])) one_clock = 1;
+    }
+    if (partial) *partial = clock_mode == 0 && rms <= max_rms && one_clock;
+    if (clock_mode == 2 || (clock_mode == 0 && rms <= max_rms && !one_clock)) {
         /* the shoulder's pitch/roll and the yaw/elbow on two coupled clocks (lagged.py) */
         double fit[13];
         if (lagged_fit(nf, tt, yq, y_mean, inv_n, par, m, coarse_tab, coarse_points, spread,
@@ -921,13 +965,21 @@ static arena_t ctx_arena(const uint64_t *ctx) {
     return arena;
 }
 
-int call_chain(const uint64_t *ctx) {
+/* the chain forecast at io[0] (one_clock, due_leads: chain_forecast's; io[58] = whether the
+   coupled clocks were left out) */
+static int chain_call(const uint64_t *ctx, int one_clock, const double *due_leads) {
     double *io = CTX_PTR(5);
     arena_t arena = ctx_arena(ctx);
-    return chain_forecast(CTX_PTR(0), (int)ctx[1], (int)io[1], (int)io[2], CTX_PTR(2),
-                          (int)ctx[3], (int)io[3], (int)io[4], io[0], CTX_PTR(4), io + 10,
-                          &arena, 0);
+    int partial = 0;
+    const int status = chain_forecast(CTX_PTR(0), (int)ctx[1], (int)io[1], (int)io[2],
+                                      CTX_PTR(2), (int)ctx[3], (int)io[3], (int)io[4], io[0],
+                                      CTX_PTR(4), io + 10, &arena, 0, one_clock, due_leads,
+                                      &partial);
+    io[58] = status > 0 ? (double)partial : 0.0;
+    return status;
 }
+
+int call_chain(const uint64_t *ctx) { return chain_call(ctx, 0, NULL); }
 
 int call_baseline(const uint64_t *ctx) {
     double *io = CTX_PTR(5);
@@ -944,7 +996,11 @@ static int select_forecast(const uint64_t *ctx, int chain_status, int warm);
    for the elbow's extension (ThrowDetector._extension_started: the newest arm row is this
    frame's, and the flexion has fallen by io[7] deg from its largest since io[5]); if it has
    begun (or without bit 1), the chain forecast (bit 2), the baseline (bit 4) and, with bit 8
-   (and bit 2), the forecast issued on the chain's result (select_forecast: io[48..57]).
+   (and bit 2), the forecast issued on the chain's result (select_forecast: io[48..57]);
+   with bit 64, the chain's one clock only (chain_forecast's one_clock: for a first forecast
+   that may only be the hand path's, whose gate needs nothing of the coupled clocks); with bit
+   128, the same where the one clock's peak is not io[8] < t_peak - t_now <= io[9] away
+   (chain_forecast's due_leads). io[58]: 1 where the coupled clocks were left out.
    Returns 1 when the first forecast is due (io[26]), 0 when it is not, -1 when the scratch is
    too small. With mode bit 16, call_warm instead (io[26] = 0: never due), so that a warm
    frame runs the caller's code of a first forecast's frame too; with bit 32, nothing (the
@@ -956,6 +1012,7 @@ int call_first(const uint64_t *ctx) {
     const int cap = (int)ctx[1], mode = (int)io[6];
     io[26] = 0.0;
     if (mode & 32) return 0;  /* nothing run: the io block keeps the last call's results */
+    io[58] = 0.0;
     io[27] = 0.0;
     io[28] = 0.0;
     if (mode & 16) return call_warm(ctx) < 0 ? -1 : 0;
@@ -969,7 +1026,7 @@ int call_first(const uint64_t *ctx) {
     }
     io[26] = 1.0;
     if (mode & 2) {
-        int status = call_chain(ctx);
+        int status = chain_call(ctx, (mode & 64) != 0, (mode & 128) ? io + 8 : NULL);
         if (status < 0) return -1;
         io[27] = status;
     }
@@ -997,7 +1054,7 @@ int call_warm(const uint64_t *ctx) {
     flexions(arm, cap, head, count, io[5], io + 24);
     arena_t arena = ctx_arena(ctx);
     int status = chain_forecast(arm, cap, head, count, CTX_PTR(2), (int)ctx[3], (int)io[3],
-                                (int)io[4], io[0], par, io + 10, &arena, 1);
+                                (int)io[4], io[0], par, io + 10, &arena, 1, 0, NULL, NULL);
     if (status < 0) return -1;
     io[27] = status;
     arena = ctx_arena(ctx);
@@ -1090,6 +1147,91 @@ static void line_block(int n, const double *tt, const double *rate_p, const doub
    means y_mean and sum of squares sst; end: the end prior (shoulder xyz, distance, spread;
    has_end = 0: none). fit out: ln T, phase, ssr, start (3), move (3), bow (3), all scaled
    (line._fit_path). */
+/* the hand-path fit's closed-form end points and costs at LANES grid points from
+   line_block's sums s (phases ph_p, ln-duration prior terms dl2_p), each lane the scalar
+   operations of line._fit_path in order (the same values; the divisions and square roots
+   of the lanes side by side): per lane the cost (infinite where the fit is singular or the
+   phase outside [0, 1]), the squared residual, the start, move and bow. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void line_costs(double (*s)[LANES], const double *ph_p, const double *dl2_p,
+                       const double *y_mean, double sst, int bowed, double ridge,
+                       double sigma, int has_end, const double *end, double *cost_out,
+                       double *ssr_out, double (*start_out)[LANES], double (*bb_out)[LANES],
+                       double (*cc_out)[LANES]) {
+    vd s_gg, s_gh, s_hh, s0, s1, ph, dl2, rg[3], rh[3];
+    for (int b = 0; b < LANES; b++) {
+        s0[b] = s[0][b];
+        s1[b] = s[1][b];
+        s_gg[b] = s[2][b];
+        s_gh[b] = s[3][b];
+        s_hh[b] = bowed ? s[4][b] + ridge : s[4][b];
+        for (int k = 0; k < 3; k++) {
+            rg[k][b] = s[5 + k][b];
+            rh[k][b] = s[8 + k][b];
+        }
+        ph[b] = ph_p[b];
+        dl2[b] = dl2_p[b];
+    }
+    const vd zero = {0.0, 0.0, 0.0, 0.0}, one = zero + 1.0;
+    vd bb[3], cc[3];
+    vl ok;
+    if (bowed) {
+        const vd det = s_gg * s_hh - s_gh * s_gh;
+        const vd product = s_gg * s_hh;
+        const vl is_above = product > 1e-300;
+        const vd scale = (vd)(((vl)product & is_above) | ((vl)(zero + 1e-300) & ~is_above));
+        ok = (s_gg > 1e-9) & (det > 1e-12 * scale);
+        const vd inv = one / (vd)(((vl)det & ok) | ((vl)one & ~ok));
+        for (int k = 0; k < 3; k++) {
+            bb[k] = (s_hh * rg[k] - s_gh * rh[k]) * inv;
+            cc[k] = (s_gg * rh[k] - s_gh * rg[k]) * inv;
+        }
+    } else {
+        ok = s_gg > 1e-9;
+        const vd div = (vd)(((vl)s_gg & ok) | ((vl)one & ~ok));
+        for (int k = 0; k < 3; k++) {
+            bb[k] = rg[k] / div;
+            cc[k] = zero;
+        }
+    }
+    const vd s_hh_data = bowed ? s_hh - ridge : s_hh;
+    const vd b_b = bb[0] * bb[0] + bb[1] * bb[1] + bb[2] * bb[2];
+    const vd b_c = bb[0] * cc[0] + bb[1] * cc[1] + bb[2] * cc[2];
+    const vd c_c = cc[0] * cc[0] + cc[1] * cc[1] + cc[2] * cc[2];
+    const vd fitted = b_b * s_gg + 2.0 * b_c * s_gh + c_c * s_hh_data;
+    const vd b_r = bb[0] * rg[0] + bb[1] * rg[1] + bb[2] * rg[2];
+    const vd c_r = cc[0] * rh[0] + cc[1] * rh[1] + cc[2] * rh[2];
+    const vd ssr = sst - 2.0 * (b_r + c_r) + fitted;
+    vd start[3];
+    for (int k = 0; k < 3; k++) start[k] = y_mean[k] - bb[k] * s0 - cc[k] * s1;
+    vd cost = ssr + dl2;
+    if (bowed) cost = cost + ridge * c_c;
+    if (has_end) {
+        vd e2 = zero;
+        for (int k = 0; k < 3; k++) {
+            const vd e = (start[k] + bb[k] + cc[k]) * sigma - end[k];
+            e2 += e * e;
+        }
+        vd root;
+        for (int b = 0; b < LANES; b++) root[b] = sqrt(e2[b]);
+        const vd de = (root - end[3]) / end[4];
+        cost = cost + de * de;
+    }
+    const vl keep = ok & ~(ph < zero) & ~(ph > one);
+    cost = (vd)(((vl)cost & keep) | ((vl)(zero + INFINITY) & ~keep));
+    for (int b = 0; b < LANES; b++) {
+        cost_out[b] = cost[b];
+        ssr_out[b] = ssr[b];
+        for (int k = 0; k < 3; k++) {
+            start_out[k][b] = start[k][b];
+            bb_out[k][b] = bb[k][b];
+            cc_out[k][b] = cc[k][b];
+        }
+    }
+}
+
 static int line_fit(int n, const double *tt, double *const *y, const double *y_mean,
                     double sst, double inv_n, const double *par, int bowed, double ridge,
                     int has_end, const double *end, vd *g, vd *h, arena_t *arena,
@@ -1135,51 +1277,16 @@ static int line_fit(int n, const double *tt, double *const *y, const double *y_m
         for (int i0 = 0; i0 < points; i0 += LANES) {
             double s[11][LANES];
             line_block(n, tt, pt_rate + i0, pt_ph + i0, y[0], y[1], y[2], inv_n, bowed, g, h, s);
+            double cost_b[LANES], ssr_b[LANES], start_b[3][LANES], bb_b[3][LANES];
+            double cc_b[3][LANES];
+            line_costs(s, pt_ph + i0, pt_dl2 + i0, y_mean, sst, bowed, ridge, sigma, has_end,
+                       end, cost_b, ssr_b, start_b, bb_b, cc_b);
             const int valid = points - i0 < LANES ? points - i0 : LANES;
             for (int b = 0; b < valid; b++) {
-                const double s_gg = s[2][b], s_gh = s[3][b];
-                const double s_hh = bowed ? s[4][b] + ridge : s[4][b];
-                const double rg[3] = {s[5][b], s[6][b], s[7][b]};
-                const double rh[3] = {s[8][b], s[9][b], s[10][b]};
-                double bb[3], cc[3];
-                int ok;
-                if (bowed) {
-                    const double det = s_gg * s_hh - s_gh * s_gh;
-                    const double scale = s_gg * s_hh > 1e-300 ? s_gg * s_hh : 1e-300;
-                    ok = s_gg > 1e-9 && det > 1e-12 * scale;
-                    const double inv = 1.0 / (ok ? det : 1.0);
-                    for (int k = 0; k < 3; k++) {
-                        bb[k] = (s_hh * rg[k] - s_gh * rh[k]) * inv;
-                        cc[k] = (s_gg * rh[k] - s_gh * rg[k]) * inv;
-                    }
-                } else {
-                    ok = s_gg > 1e-9;
-                    const double div = ok ? s_gg : 1.0;
-                    for (int k = 0; k < 3; k++) { bb[k] = rg[k] / div; cc[k] = 0.0; }
-                }
-                const double s_hh_data = bowed ? s_hh - ridge : s_hh;
-                const double b_b = bb[0] * bb[0] + bb[1] * bb[1] + bb[2] * bb[2];
-                const double b_c = bb[0] * cc[0] + bb[1] * cc[1] + bb[2] * cc[2];
-                const double c_c = cc[0] * cc[0] + cc[1] * cc[1] + cc[2] * cc[2];
-                const double fitted = b_b * s_gg + 2.0 * b_c * s_gh + c_c * s_hh_data;
-                const double b_r = bb[0] * rg[0] + bb[1] * rg[1] + bb[2] * rg[2];
-                const double c_r = cc[0] * rh[0] + cc[1] * rh[1] + cc[2] * rh[2];
-                const double ssr = sst - 2.0 * (b_r + c_r) + fitted;
-                double start[3];
-                for (int k = 0; k < 3; k++)
-                    start[k] = y_mean[k] - bb[k] * s[0][b] - cc[k] * s[1][b];
-                double cost = ssr + pt_dl2[i0 + b];
-                if (bowed) cost = cost + ridge * c_c;
-                if (has_end) {
-                    double e2 = 0.0;
-                    for (int k = 0; k < 3; k++) {
-                        const double e = (start[k] + bb[k] + cc[k]) * sigma - end[k];
-                        e2 += e * e;
-                    }
-                    const double de = (sqrt(e2) - end[3]) / end[4];
-                    cost = cost + de * de;
-                }
-                if (!ok || pt_ph[i0 + b] < 0.0 || pt_ph[i0 + b] > 1.0) cost = INFINITY;
+                const double cost = cost_b[b], ssr = ssr_b[b];
+                const double start[3] = {start_b[0][b], start_b[1][b], start_b[2][b]};
+                const double bb[3] = {bb_b[0][b], bb_b[1][b], bb_b[2][b]};
+                const double cc[3] = {cc_b[0][b], cc_b[1][b], cc_b[2][b]};
                 if (!found || cost < lvl_cost) {
                     found = 1;
                     lvl_cost = cost;

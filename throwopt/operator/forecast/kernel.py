@@ -237,7 +237,7 @@ class BoundKernel:
                 f" grid, SELECT_PARAMETERS and the bound tables), got {self._par.size}"
             )
         # scratch for the kernel (see the C source): the chain's 26 values per arm sample, about
-        # 29 per grid point (the one-clock fit and the coupled clocks) and 8 per step of each of
+        # 30 per grid point (the one-clock fit and the coupled clocks) and 8 per step of each of
         # its two predictions, or the baseline's 5 per observed and predicted sample; a margin
         # of 4 more per point (a kernel that runs out returns -1, never writes past the end)
         horizon_steps = int(self._par[12])
@@ -354,11 +354,21 @@ class BoundKernel:
         since_s: float = 0.0,
         min_extension_deg: float = math.nan,
         warm: int = 0,
+        is_path_only: bool = False,
+        due_leads: tuple[float, float] | None = None,
     ) -> list[float]:
         """:meth:`first` with the chain, the baseline and the forecast issued on that chain
         (``select_kernel.c``) in one call: :meth:`results` (the decision at 16). With
         ``warm`` 1, :meth:`warm` instead (the elbow's flexions since ``since_s``; never due),
-        read through this same code; 2: no work (the last call's results, never due)."""
+        read through this same code; 2: no work (the last call's results, never due).
+        ``is_path_only``: for a first forecast that may only be issued if it is the hand
+        path's (the detector's wait for the elbow): the chain's one clock only
+        (``chain_clocks=0``; the coupled clocks change neither its peak nor its time, nor
+        whether the chain is chosen), so that a chain chosen is not issued and costs a
+        third less; results not to be issued on. ``due_leads`` ``(lo, hi)`` [s]: the same
+        where the chain's one clock puts its peak not ``lo < t_peak - t_now <= hi`` ahead (a
+        first forecast the detector's gate would not pass): :attr:`is_partial` says whether
+        the coupled clocks were left out."""
         io = self._io_view
         io[0] = t_now
         io[1] = arm_head
@@ -369,15 +379,23 @@ class BoundKernel:
         if warm:
             io[6] = 16 if warm == 1 else 32
             io[7] = 0.0
-        elif min_extension_deg == min_extension_deg:
-            io[6] = 15
-            io[7] = min_extension_deg
         else:
-            io[6] = 14
-            io[7] = 0.0
+            mode = 78 if is_path_only else 14
+            if due_leads is not None:
+                mode += 128
+                io[8], io[9] = due_leads
+            is_checked = min_extension_deg == min_extension_deg
+            io[6] = mode + 1 if is_checked else mode
+            io[7] = min_extension_deg if is_checked else 0.0
         if self._first(self._ctx_arg) < 0:
             raise RuntimeError("the forecast kernel's scratch is too small (a bug)")
         return cast(list[float], self._io_mv[10:58].tolist())
+
+    @property
+    def is_partial(self) -> bool:
+        """Whether the last :meth:`issue_first` left the chain's coupled clocks out
+        (``is_path_only``, ``due_leads``): its forecast is then not to be issued."""
+        return self._io_view[58] != 0.0
 
     def results(self) -> list[float]:
         """The io block's outputs ``io[10..57]`` of the last call, in one read: the chain
