@@ -63,7 +63,12 @@ class DetectorConfig:
             at that moment, or 120 Hz), and then the four rules never hold on one frame and the
             throw goes unseen. 0: the original rule only.
         min_extension_xy_m: End rule 2: hand-elbow distance in the xy-plane above this [m].
-        max_end_speed_mps: End rule 3: hand speed below this [m/s].
+        max_end_speed_mps: End rule 3: hand speed below this [m/s] ...
+        end_speed_fraction: ... and below this fraction of its fastest since the start: the
+            hand is past its peak. A gentle toss starts below ``max_end_speed_mps``, and
+            without this its throw ended on the next frames whenever the forearm was already
+            out in the xy-plane (18 of 96 throws of the eight operator families, seed 4100),
+            with no refined forecast and the manual release at the start.
         max_throw_duration_s: A throw that has not ended after this long ends (``"timeout"``) [s].
         min_rest_s: No new start within this time of the last end [s].
         velocity_window_s: Length of the causal polynomial fit window for velocity [s].
@@ -198,6 +203,7 @@ class DetectorConfig:
     max_descent_fraction: float = 0.9
     min_extension_xy_m: float = 0.12
     max_end_speed_mps: float = 3.0
+    end_speed_fraction: float = 0.5
     max_throw_duration_s: float = 1.5
     min_rest_s: float = 0.3
     velocity_window_s: float = 0.03
@@ -263,6 +269,7 @@ class DetectorConfig:
             "min_start_speed_mps",
             "min_extension_xy_m",
             "max_end_speed_mps",
+            "end_speed_fraction",
             "max_throw_duration_s",
             "velocity_window_s",
             "max_marker_hold_s",

@@ -23,7 +23,7 @@ Start, when all four hold at once (``idle`` -> ``throwing``):
 End, when all three hold (``throwing`` -> ``idle``):
   1. a throw is in progress;
   2. the arm is extended: the hand-elbow distance in the xy-plane ``> min_extension_xy_m``;
-  3. the hand is slow: ``|v| < max_end_speed_mps``.
+  3. the hand is slow: ``|v| < max_end_speed_mps`` and ``< end_speed_fraction`` of its fastest.
 Two safety additions, both reported: a throw also ends after ``max_throw_duration_s`` (reason
 ``"timeout"``), and a new throw cannot start within ``min_rest_s`` of the last end.
 
@@ -161,7 +161,7 @@ class ThrowDetector:
         self._position_before: tuple[float, bool] | None = None
         self._last_t = -math.inf
         self._in_throw = False
-        self._t_start = math.nan
+        self._t_start, self._fastest = math.nan, 0.0  # start [s]; fastest hand speed since [m/s]
         self._t_last_end = -math.inf
         self._t_last_fit = -math.inf
         self._t_last_warm = -math.inf  # the last frame _warm ran on
@@ -350,7 +350,7 @@ class ThrowDetector:
                     )
             if (behind or crossed) and raised and is_arm_swinging(cfg, self._arm, t, speed, vz):
                 self._in_throw = True
-                self._t_start = t
+                self._t_start, self._fastest = t, speed
                 self.forecasts = []
                 self._pending = True  # until the first forecast is issued (or the gate opens)
                 self._is_slow_start = False
@@ -384,9 +384,10 @@ class ThrowDetector:
             return events
         if t - self._t_start > cfg.max_throw_duration_s:
             return events + self._end(t, "timeout")
+        self._fastest = max(self._fastest, speed)
         if has_elbow and elbow is not None:
-            extension = math.hypot(fx - elbow[1], fy - elbow[2])
-            if extension > cfg.min_extension_xy_m and speed < cfg.max_end_speed_mps:
+            slow = min(cfg.max_end_speed_mps, cfg.end_speed_fraction * self._fastest)
+            if math.hypot(fx - elbow[1], fy - elbow[2]) > cfg.min_extension_xy_m and speed < slow:
                 return events + self._end(t, "rules")
         if self._pending:
             return events
