@@ -1,21 +1,37 @@
-"""The person's forecast model: the rule that picks it (on held-out scores given per model), and
-its place in a calibration of a lagging-elbow operator (the report, the profile, the detector)."""
+"""The person's forecast model: the rule that picks it (on held-out scores given per model), the
+timing picked after it (on timely held-out scores given per timing, and the timely score's own
+arithmetic on real first forecasts), and its place in a calibration of a lagging-elbow operator
+(the report, the profile, the detector)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import pytest
 
 from throwopt.benchmarks.detect_accuracy import run_detector
 from throwopt.benchmarks.detect_families import judge_family_throw
 from throwopt.operator.calibrate import CalibrationSettings, fit
 from throwopt.operator.calibrate_correct import CorrectionFit
-from throwopt.operator.calibrate_model import MODEL_CANDIDATES, select_model
-from throwopt.operator.calibrate_select import ThrowTarget
+from throwopt.operator.calibrate_model import (
+    MODEL_CANDIDATES,
+    TIMING_CANDIDATES,
+    select_model,
+    timely_score,
+)
+from throwopt.operator.calibrate_select import (
+    BAR_AZIMUTH_DEG,
+    BAR_SPEED,
+    MISS_SCORE,
+    ThrowTarget,
+    first_forecast,
+)
 from throwopt.operator.config import DetectorConfig
 from throwopt.operator.profile import OperatorProfile
+from throwopt.operator.synthetic import OperatorSpec, ThrowSpec, synthesize_throw
 from throwopt.operator.synthetic_families import (
     draw_operator,
     operator_rng,
@@ -46,7 +62,9 @@ class _Scores:
 
 def _select(by_clocks: dict[int, tuple[float, int]], config: DetectorConfig | None = None):
     scores = _Scores(by_clocks)
-    chosen = select_model([], config or DetectorConfig(), 0.1, CANDIDATES, correct=scores)
+    chosen = select_model(
+        [], config or DetectorConfig(), 0.1, CANDIDATES, correct=scores, timings=()
+    )
     return chosen, scores.fitted
 
 
@@ -91,16 +109,185 @@ def test_the_current_model_and_unknown_fields_are_not_tried_again() -> None:
     assert fitted == [1, 2], "one clock is the current model: fitted once"
     scores = _Scores({0: (1.0, 3)})
     chosen = select_model(
-        [], DetectorConfig(), 0.1, (("other", {"no_such_field": 1}),), correct=scores
+        [], DetectorConfig(), 0.1, (("other", {"no_such_field": 1}),), correct=scores, timings=()
     )
     assert scores.fitted == [0] and chosen.settings == {}
+
+
+EARLY = (("earlier", {"first_forecast_max_early_lead_s": 0.08}),)
+
+
+def _timed(on_time: dict[float, tuple[float, int]], timings: Sequence = EARLY) -> tuple:
+    """``select_model`` with the model scores fixed (the current model kept) and the timely
+    score of each early-lead limit ``on_time``; the limits it fitted a correction for."""
+    limits: list[float] = []
+
+    def correct(targets: Sequence[ThrowTarget], config: DetectorConfig) -> CorrectionFit:
+        limits.append(config.first_forecast_max_early_lead_s)
+        return _fit(1.0, 3, 10.0 * config.first_forecast_max_early_lead_s)
+
+    def timely(
+        targets: Sequence[ThrowTarget], config: DetectorConfig, fit: CorrectionFit
+    ) -> tuple[float, int]:
+        assert fit.settings["forecast_speed_scale"] == 10.0 * config.first_forecast_max_early_lead_s
+        return on_time[config.first_forecast_max_early_lead_s]
+
+    chosen = select_model(
+        [], DetectorConfig(), 0.1, (), correct=correct, timings=timings, timely=timely
+    )
+    return chosen, limits
+
+
+def test_an_earlier_timing_that_forecasts_in_time_is_kept_with_its_correction() -> None:
+    chosen, limits = _timed({0.05: (2.0, 1), 0.08: (1.2, 2)})
+    assert chosen.settings == {"first_forecast_max_early_lead_s": 0.08}
+    assert chosen.correction.settings == {"forecast_speed_scale": pytest.approx(0.8)}
+    assert limits == [0.05, 0.08], "the current model's correction, then the timing's"
+    assert [(n, s, c, k) for n, s, c, k in chosen.timing_trials] == [
+        ("current", 2.0, 1, False),
+        ("earlier", 1.2, 2, True),
+    ]
+    assert chosen.to_json()["timing_trials"][1]["kept"] is True
+
+
+@pytest.mark.parametrize(
+    ("on_time", "why"),
+    [
+        ({0.05: (1.0, 3), 0.08: (0.95, 3)}, "lower by less than the margin"),
+        ({0.05: (1.0, 3), 0.08: (0.5, 2)}, "lower but fewer throws within the bar in time"),
+        ({0.05: (1.0, 3), 0.08: (math.inf, 0)}, "too few first forecasts"),
+    ],
+)
+def test_a_timing_not_clearly_better_is_not_kept(
+    on_time: dict[float, tuple[float, int]], why: str
+) -> None:
+    chosen, _ = _timed(on_time)
+    assert chosen.settings == {}, why
+    assert chosen.correction.settings == {"forecast_speed_scale": pytest.approx(0.5)}
+    assert chosen.timing_trials[0][3] is True
+
+
+def test_no_timing_is_kept_against_one_the_practice_throws_could_not_judge() -> None:
+    chosen, limits = _timed({0.05: (math.inf, 0), 0.08: (1.0, 3)})
+    assert chosen.settings == {} and limits == [0.05, 0.08]
+    assert [k for _, _, _, k in chosen.timing_trials] == [True, False]
+
+
+def test_the_timing_is_tried_on_the_kept_model_and_both_are_written() -> None:
+    seen: list[tuple[int, float]] = []
+
+    def correct(targets: Sequence[ThrowTarget], config: DetectorConfig) -> CorrectionFit:
+        key = (config.chain_clocks, config.first_forecast_max_early_lead_s)
+        seen.append(key)
+        score = {(0, 0.05): 1.5, (2, 0.05): 1.0}.get(key, 1.0)
+        return _fit(score, 3, float(config.chain_clocks) + config.first_forecast_max_early_lead_s)
+
+    def timely(
+        targets: Sequence[ThrowTarget], config: DetectorConfig, fit: CorrectionFit
+    ) -> tuple[float, int]:
+        return {0.05: (2.0, 1), 0.08: (1.0, 3)}[config.first_forecast_max_early_lead_s]
+
+    chosen = select_model(
+        [], DetectorConfig(), 0.1, (("two clocks", {"chain_clocks": 2}),), correct, EARLY, timely
+    )
+    assert seen == [(0, 0.05), (2, 0.05), (2, 0.08)], "the timing on top of the two clocks"
+    assert chosen.settings == {"chain_clocks": 2, "first_forecast_max_early_lead_s": 0.08}
+    assert chosen.correction.settings == {"forecast_speed_scale": pytest.approx(2.08)}
+
+
+def test_the_current_timing_is_not_tried_again() -> None:
+    chosen, limits = _timed(
+        {0.05: (1.0, 3)}, (("same", {"first_forecast_max_early_lead_s": 0.05}),)
+    )
+    assert limits == [0.05] and chosen.timing_trials == ()
+
+
+def test_the_default_timings_only_let_the_first_forecast_come_earlier() -> None:
+    default = DetectorConfig()
+    for _, settings in TIMING_CANDIDATES:
+        assert set(settings) == {"first_forecast_max_early_lead_s"}
+        assert settings["first_forecast_max_early_lead_s"] > default.first_forecast_max_early_lead_s
+
+
+@pytest.fixture(scope="module")
+def practice() -> list[tuple[ThrowTarget, object]]:
+    """Five one-clock practice throws and the defaults' first forecast of each."""
+    rng = np.random.default_rng(23)
+    operator = OperatorSpec(still_s=0.2)
+    out = []
+    for speed in (6.0, 8.0, 10.0, 12.0, 14.0):
+        item = synthesize_throw(ThrowSpec(peak_speed_mps=speed), operator, rng)
+        truth = item.truth
+        assert truth is not None
+        target = ThrowTarget.of(
+            item.recording,
+            truth.t_peak_s,
+            truth.peak_speed_mps,
+            truth.azimuth_deg,
+            truth.duration_s,
+            truth.elevation_deg,
+        )
+        forecast = first_forecast(target, DetectorConfig(), is_lead_required=False)
+        assert forecast is not None, f"the {speed} m/s throw has a first forecast"
+        out.append((target, forecast))
+    return out
+
+
+def _kept(*names: str) -> CorrectionFit:
+    return CorrectionFit(dict.fromkeys(names, 1.0), 5, 1.0, 0.0, 0.0, (), 1.0, 1.0, 0, 0)
+
+
+def test_the_timely_score_corrects_by_the_other_throws_and_misses_the_late_ones(
+    practice: list,
+) -> None:
+    config = DetectorConfig()
+    ratios = np.array([1.2, 1.25, 1.3, 1.35, 1.4])  # the measured peak over the forecast's
+    offsets = np.array([2.0, 2.5, 3.0, 3.5, 4.0])  # the measured azimuth less the forecast's
+    targets = [
+        dataclasses.replace(
+            target,
+            peak_speed_mps=forecast.peak_speed_mps * k,
+            azimuth_deg=forecast.azimuth_deg + d,
+        )
+        for (target, forecast), k, d in zip(practice, ratios, offsets, strict=True)
+    ]
+    # uncorrected: each throw misses by its own bias
+    raw = np.maximum(np.abs(1.0 / ratios - 1.0) / BAR_SPEED, offsets / BAR_AZIMUTH_DEG)
+    score, within = timely_score(targets, config, _kept())
+    assert score == pytest.approx(np.mean(np.minimum(raw, MISS_SCORE)), rel=1e-9)
+    assert within == int(np.sum(raw <= 1.0))
+    # corrected by the median of the other four (the middle two's mean)
+    held_k = np.exp(
+        [
+            np.mean(np.log(r))
+            for r in ((1.3, 1.35), (1.3, 1.35), (1.25, 1.35), (1.25, 1.3), (1.25, 1.3))
+        ]
+    )
+    held_d = np.array([3.25, 3.25, 3.0, 2.75, 2.75])
+    speed_bar = np.abs(held_k / ratios - 1.0) / BAR_SPEED
+    azimuth_bar = np.abs(offsets - held_d) / BAR_AZIMUTH_DEG
+    both = np.maximum(speed_bar, azimuth_bar)
+    score, within = timely_score(
+        targets, config, _kept("forecast_speed_scale", "forecast_azimuth_offset_deg")
+    )
+    assert score == pytest.approx(np.mean(both), rel=1e-9)
+    assert within == int(np.sum(both <= 1.0)) >= 4, "the correction brings most within the bar"
+    # a throw whose first forecast comes under 30 ms before its (moved) peak is a miss
+    first_lead = practice[0][0].t_peak_s - practice[0][1].t_s
+    late = [dataclasses.replace(targets[0], t_peak_s=practice[0][1].t_s + 0.01), *targets[1:]]
+    assert first_lead > 0.01
+    score_late, within_late = timely_score(
+        late, config, _kept("forecast_speed_scale", "forecast_azimuth_offset_deg")
+    )
+    assert within_late == within - int(both[0] <= 1.0)
+    assert score_late == pytest.approx(score + (MISS_SCORE - both[0]) / 5, rel=1e-9)
 
 
 @pytest.fixture(scope="module")
 def lagging() -> tuple:
     """A lagging-elbow operator of a tuning seed (the two-clock speed suits them, the default
     model's does not), calibrated on five practice throws, and their next five throws."""
-    rng = operator_rng("distal_lag", 303, 2)
+    rng = operator_rng("distal_lag", 302, 0)
     person = draw_operator("distal_lag", rng)
     practice = [p.recording for p in practice_session(person, rng, 5)]
     return fit(practice), practice, throws_of(person, rng, 5)

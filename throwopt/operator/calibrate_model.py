@@ -17,6 +17,19 @@ the bar; a throw missed or forecast after its peak scores
 A candidate replaces the current model when its held-out score is lower by at least the
 margin and it forecasts no fewer held-out throws within the bar; of several, the lowest
 score. Each candidate costs one detector run over the practice throws.
+
+Then the person's **timing** (:data:`TIMING_CANDIDATES`): the first forecast's gate
+(:mod:`throwopt.operator.firstgate`) waits until the predicted peak is near, because an
+unsettled fit is off; but a person's early forecasts can be off by a bias of their own (a
+lagging elbow makes the one-clock speed run high by much the same fraction on each throw), and
+the correction removes a bias. So each gate setting that issues the first forecast earlier is
+fitted its own correction and judged by the **timely** held-out score
+(:func:`timely_score`): the held-out score with a throw whose first forecast comes less than
+the lead before its peak (:data:`~throwopt.operator.calibrate_select.MIN_LEAD_S`, or a quarter
+of its ``T``) scored as a miss, since a plan needs that lead. It is kept by the same rule (lower
+by the margin, no fewer throws within the bar), against the kept model's timely score, and only
+where that score is finite (too few practice throws forecast before their peak judge no
+timing). Each costs two detector runs over the practice throws.
 """
 
 from __future__ import annotations
@@ -27,17 +40,46 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from throwopt.operator.calibrate_correct import CorrectionFit, fit_correction
-from throwopt.operator.calibrate_select import ThrowTarget
+import numpy as np
+
+from throwopt.operator.calibrate_correct import (
+    MIN_CORRECTED_THROWS,
+    CorrectionFit,
+    fit_correction,
+    leave_one_out_medians,
+)
+from throwopt.operator.calibrate_select import (
+    BAR_AZIMUTH_DEG,
+    BAR_SPEED,
+    MIN_LEAD_S,
+    MISS_SCORE,
+    ThrowTarget,
+    first_forecast,
+)
 from throwopt.operator.config import DetectorConfig
 
-__all__ = ["MODEL_CANDIDATES", "ModelSelection", "select_model"]
+__all__ = [
+    "MODEL_CANDIDATES",
+    "TIMING_CANDIDATES",
+    "ModelSelection",
+    "select_model",
+    "timely_score",
+]
 
 #: The forecast models tried besides the current one: ``(name, DetectorConfig settings)``.
 MODEL_CANDIDATES: tuple[tuple[str, Mapping[str, Any]], ...] = (
     ("one clock", {"chain_clocks": 1}),
     ("two clocks", {"chain_clocks": 2}),
 )
+#: The first forecast's timings tried after the model: ``(name, DetectorConfig settings)``, gate
+#: limits that let a forecast whose predicted peak is further ahead be issued (the default
+#: ``first_forecast_max_early_lead_s`` is 50 ms).
+TIMING_CANDIDATES: tuple[tuple[str, Mapping[str, Any]], ...] = (
+    ("earlier first forecast", {"first_forecast_max_early_lead_s": 0.08}),
+    ("earliest first forecast", {"first_forecast_max_early_lead_s": 0.12}),
+)
+
+Timely = Callable[[Sequence[ThrowTarget], DetectorConfig, CorrectionFit], tuple[float, int]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,11 +91,15 @@ class ModelSelection:
         correction: The correction fitted with the kept model.
         trials: ``(name, held-out score, held-out throws within the bar, kept)`` of the
             current model (``"current"``) and of each candidate tried.
+        timing_trials: ``(name, timely held-out score, throws within the bar in time,
+            kept)`` of the kept model's timing (``"current"``) and of each timing tried
+            (:data:`TIMING_CANDIDATES`; empty: none tried).
     """
 
     settings: dict[str, Any]
     correction: CorrectionFit
     trials: tuple[tuple[str, float, int, bool], ...]
+    timing_trials: tuple[tuple[str, float, int, bool], ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         """The selection as JSON (``throwopt calibrate --json``'s ``model``)."""
@@ -62,6 +108,10 @@ class ModelSelection:
             "trials": [
                 {"model": n, "held_out_score": s, "within_bar": c, "kept": k}
                 for n, s, c, k in self.trials
+            ],
+            "timing_trials": [
+                {"timing": n, "timely_score": s, "within_bar_in_time": c, "kept": k}
+                for n, s, c, k in self.timing_trials
             ],
         }
 
@@ -73,40 +123,114 @@ def _held_out(fit: CorrectionFit) -> tuple[float, int]:
     return (score if math.isfinite(score) else math.inf), fit.within_with
 
 
+def timely_score(
+    targets: Sequence[ThrowTarget], config: DetectorConfig, fit: CorrectionFit
+) -> tuple[float, int]:
+    """The timely held-out score of ``config`` on the practice throws ``targets`` (in units of
+    the bar) and how many of them it forecasts within the bar in time: each throw's first
+    forecast with ``config``, corrected by the median of the *other* throws' misses in the
+    components ``fit`` kept (``forecast_speed_scale``, ``forecast_azimuth_offset_deg``), scores
+    the larger of its speed and azimuth errors over the bar, at most
+    :data:`~throwopt.operator.calibrate_select.MISS_SCORE`; a throw missed, detected twice or
+    first forecast less than :data:`~throwopt.operator.calibrate_select.MIN_LEAD_S` (or a
+    quarter of its ``T``) before its peak scores the miss. Infinite with fewer than
+    :data:`~throwopt.operator.calibrate_correct.MIN_CORRECTED_THROWS` first forecasts."""
+    if not targets:
+        return math.inf, 0
+    forecasts = [first_forecast(t, config, is_lead_required=False) for t in targets]
+    pairs = [(t, f) for t, f in zip(targets, forecasts, strict=True) if f is not None]
+    if len(pairs) < MIN_CORRECTED_THROWS:
+        return math.inf, 0
+    log_ratio = np.array([math.log(t.peak_speed_mps / f.peak_speed_mps) for t, f in pairs])
+    azimuth = np.array([t.azimuth_deg - f.azimuth_deg for t, f in pairs])
+    azimuth = (azimuth + 180.0) % 360.0 - 180.0
+    if "forecast_speed_scale" in fit.settings:
+        log_ratio = log_ratio - leave_one_out_medians(log_ratio)
+    if "forecast_azimuth_offset_deg" in fit.settings:
+        azimuth = (azimuth - leave_one_out_medians(azimuth) + 180.0) % 360.0 - 180.0
+    speed_bar = np.abs(np.exp(-log_ratio) - 1.0) / BAR_SPEED
+    azimuth_bar = np.abs(azimuth) / BAR_AZIMUTH_DEG
+    scores = np.minimum(np.maximum(speed_bar, azimuth_bar), MISS_SCORE)
+    late = np.array(
+        [t.t_peak_s - f.t_s < min(MIN_LEAD_S, 0.25 * t.duration_s) for t, f in pairs], dtype=bool
+    )
+    scores[late | ~np.isfinite(scores)] = MISS_SCORE
+    total = float(np.sum(scores)) + MISS_SCORE * (len(targets) - len(pairs))
+    return total / len(targets), int(np.count_nonzero(scores <= 1.0))
+
+
+def _is_better(trial: tuple[float, int], reference: tuple[float, int], margin: float) -> bool:
+    """Whether a trial's (score, within) beats the reference's: a finite score lower by at
+    least ``margin`` and no fewer throws within the bar."""
+    score, within = trial
+    return score < math.inf and score <= reference[0] - margin and within >= reference[1]
+
+
+def _untried(config: DetectorConfig, settings: Mapping[str, Any], known: set[str]) -> bool:
+    """Whether ``settings`` are worth a trial on top of ``config``: all fields
+    ``DetectorConfig`` has, and not all already ``config``'s."""
+    changes = dict(settings)
+    if not changes or any(key not in known for key in changes):
+        return False
+    return not all(getattr(config, key) == value for key, value in changes.items())
+
+
 def select_model(
     targets: Sequence[ThrowTarget],
     config: DetectorConfig,
     margin: float,
     candidates: Sequence[tuple[str, Mapping[str, Any]]] = MODEL_CANDIDATES,
     correct: Callable[[Sequence[ThrowTarget], DetectorConfig], CorrectionFit] = fit_correction,
+    timings: Sequence[tuple[str, Mapping[str, Any]]] = TIMING_CANDIDATES,
+    timely: Timely = timely_score,
 ) -> ModelSelection:
     """The forecast model the person's practice throws ``targets`` are forecast best with, on
-    top of ``config`` (the settings calibration kept), and its correction (the module
-    docstring). ``margin``: how much lower a candidate's held-out score must be (bar units).
-    A candidate whose settings ``config`` already has, or that names a field
-    ``DetectorConfig`` lacks, is not tried. ``correct``: fits the correction of a model (the
-    practice throws, the model's configuration), :func:`fit_correction` but in tests."""
+    top of ``config`` (the settings calibration kept), then the first forecast's timing, and
+    the correction of the two (the module docstring). ``margin``: how much lower a
+    candidate's held-out score must be (bar units). A candidate whose settings ``config``
+    already has, or that names a field ``DetectorConfig`` lacks, is not tried. ``correct``:
+    fits the correction of a model (the practice throws, the model's configuration),
+    :func:`fit_correction` but in tests; ``timely``: a configuration's timely held-out score
+    and count with its correction, :func:`timely_score` but in tests; ``timings``: the
+    timings tried (none: the model alone)."""
     known = {item.name for item in dataclasses.fields(DetectorConfig)}
     current = correct(targets, config)
-    reference_score, reference_within = _held_out(current)
-    tried: list[tuple[str, dict[str, Any], CorrectionFit]] = []
-    for name, settings in candidates:
-        changes = dict(settings)
-        if not changes or any(key not in known for key in changes):
-            continue
-        if all(getattr(config, key) == value for key, value in changes.items()):
-            continue
-        tried.append((name, changes, correct(targets, dataclasses.replace(config, **changes))))
-
-    def passes(fit: CorrectionFit) -> bool:
-        score, within = _held_out(fit)
-        return score < math.inf and score <= reference_score - margin and within >= reference_within
-
-    passing = [item for item in tried if passes(item[2])]
+    reference = _held_out(current)
+    tried: list[tuple[str, dict[str, Any], CorrectionFit]] = [
+        (name, dict(settings), correct(targets, dataclasses.replace(config, **settings)))
+        for name, settings in candidates
+        if _untried(config, settings, known)
+    ]
+    passing = [item for item in tried if _is_better(_held_out(item[2]), reference, margin)]
     winner = min(passing, key=lambda item: _held_out(item[2])[0]) if passing else None
     trials = [("current", current.score_with, current.within_with, winner is None)]
     for item in tried:
         trials.append((item[0], item[2].score_with, item[2].within_with, item is winner))
-    if winner is None:
-        return ModelSelection({}, current, tuple(trials))
-    return ModelSelection(dict(winner[1]), winner[2], tuple(trials))
+    kept: dict[str, Any] = dict(winner[1]) if winner is not None else {}
+    correction = winner[2] if winner is not None else current
+    model = dataclasses.replace(config, **kept) if kept else config
+    timed = [
+        (name, dict(settings), correct(targets, dataclasses.replace(model, **settings)))
+        for name, settings in timings
+        if _untried(model, settings, known)
+    ]
+    if not timed:
+        return ModelSelection(kept, correction, tuple(trials))
+    on_time = timely(targets, model, correction)
+    scored = [
+        (item, timely(targets, dataclasses.replace(model, **item[1]), item[2])) for item in timed
+    ]
+    # an earlier timing is kept against a timing the practice throws could judge: where too
+    # few of them were first forecast before their peak, a lower score is no evidence
+    better = [
+        pair
+        for pair in scored
+        if math.isfinite(on_time[0]) and _is_better(pair[1], on_time, margin)
+    ]
+    timing = min(better, key=lambda pair: pair[1][0])[0] if better else None
+    timing_trials = [("current", on_time[0], on_time[1], timing is None)]
+    for item, (score, within) in scored:
+        timing_trials.append((item[0], score, within, item is timing))
+    if timing is None:
+        return ModelSelection(kept, correction, tuple(trials), tuple(timing_trials))
+    return ModelSelection({**kept, **timing[1]}, timing[2], tuple(trials), tuple(timing_trials))
