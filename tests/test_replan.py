@@ -144,11 +144,11 @@ def test_no_replan_without_the_setting_or_in_manual_mode(model) -> None:
 
 
 def test_a_peak_measured_before_the_plan_runs_is_used_once_it_runs(model) -> None:
-    """With a 50 ms deadline the plan starts after the hand's peak has been measured: the
+    """With a 60 ms deadline the plan starts after the hand's peak has been measured: the
     re-plan is asked for at the plan's first tick, not lost."""
     port = ReplanPort(model)
     client, reports, _, _ = run_client(
-        model, recording_for(SEED), port=port, replan=True, replan_max_per_throw=1, deadline_s=0.05
+        model, recording_for(SEED), port=port, replan=True, replan_max_per_throw=1, deadline_s=0.06
     )
     measured = next(
         r.t_s for r in reports if any(type(e).__name__ == "PeakMeasured" for e in r.events)
