@@ -10,6 +10,7 @@ import dataclasses
 import numpy as np
 import pytest
 from scipy.interpolate import RegularGridInterpolator
+from test_sqp import sqp_start
 
 from throwopt.benchmarks.plan_requests import random_requests
 from throwopt.planner.kernel import load_problem_kernel
@@ -138,13 +139,7 @@ def test_chord_steps_save_iterations_and_keep_the_answer(model, planner) -> None
     iterations = {True: 0, False: 0}
     requests = random_requests(12, SEED + 1, planner.max_speed_mps)
     for request in requests:
-        q0 = planner.config.ready_pose_rad if request.start_q_rad is None else request.start_q_rad
-        dq0 = np.zeros(model.nq) if request.start_dq_rad_s is None else request.start_dq_rad_s
-        x0 = np.concatenate([q0, dq0])
-        disc = planner._discretisation(planner._horizon(request.agility, np.asarray(dq0)))
-        a = planner._warm_start("sqp", disc, request, x0)
-        assert a is not None
-        target = request.target_velocity_mps()
+        disc, x0, a, target = sqp_start(planner, request)
         results = {}
         for chord in (True, False):
             options = dataclasses.replace(disc.sqp.options, chord_steps=2 if chord else 0)
@@ -187,12 +182,7 @@ def test_kept_jacobians_and_warm_started_qps_keep_the_answer(model, planner) -> 
     multi = 0
     daqp = {"kept": 0, "fresh": 0, "cold": 0}
     for index in (53, 141, 69, 9):
-        request = requests[index]
-        x0 = np.concatenate([request.start_q_rad, request.start_dq_rad_s])
-        disc = planner._discretisation(planner._horizon(request.agility, x0[model.nq :]))
-        a = planner._warm_start("sqp", disc, request, x0)
-        assert a is not None
-        target = request.target_velocity_mps()
+        disc, x0, a, target = sqp_start(planner, requests[index])
         results = {}
         for variant in ("kept", "fresh", "cold"):
             problem = CondensedThrow(

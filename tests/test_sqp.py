@@ -21,6 +21,19 @@ from throwopt.robot.config import GRAVITY_MPS2
 SEED = 4242
 
 
+def sqp_start(planner, request: PlanRequest) -> tuple[object, np.ndarray, np.ndarray, np.ndarray]:
+    """What the planner's fast path starts ``request`` from: its discretisation (the
+    preferred horizon), start state, warm start from the tables and release velocity."""
+    nq = planner.model.nq
+    q0 = planner.config.ready_pose_rad if request.start_q_rad is None else request.start_q_rad
+    dq0 = np.zeros(nq) if request.start_dq_rad_s is None else request.start_dq_rad_s
+    x0 = np.concatenate([q0, dq0])
+    disc = planner._discretisation(planner._horizon(request.agility, x0[nq:]))
+    a = planner._warm_start("sqp", disc, request, x0)
+    assert a is not None
+    return disc, x0, a, request.target_velocity_mps()
+
+
 def test_point_function_matches_pinocchio(model) -> None:
     f = point_function(model)
     loaded = model.loaded_model()
@@ -249,13 +262,7 @@ def test_the_direct_qp_gives_the_conic_paths_solves(model, planner) -> None:
 
     recorded: list[tuple[np.ndarray, ...]] = []
     for request in random_requests(6, SEED + 5, planner.max_speed_mps):
-        q0 = planner.config.ready_pose_rad if request.start_q_rad is None else request.start_q_rad
-        dq0 = np.zeros(model.nq) if request.start_dq_rad_s is None else request.start_dq_rad_s
-        x0 = np.concatenate([q0, dq0])
-        disc = planner._discretisation(planner._horizon(request.agility, np.asarray(dq0)))
-        a = planner._warm_start("sqp", disc, request, x0)
-        assert a is not None
-        target = request.target_velocity_mps()
+        disc, x0, a, target = sqp_start(planner, request)
         results = []
         for direct in (True, False):
             options = dataclasses.replace(disc.sqp.options, direct_qp=direct)
