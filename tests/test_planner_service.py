@@ -618,6 +618,60 @@ def test_lanes_take_short_requests_first_and_bound_the_long_ones():
     assert lanes.put(short) == "closed"  # type: ignore[arg-type]
 
 
+def test_lanes_give_a_lone_request_to_the_worker_that_took_the_last_one():
+    """With one shared condition the two workers took requests that came one at a time in
+    turn, each finding its planner's arrays out of the CPU's caches; the worker that took the
+    last request now takes the next, and the other still takes one that comes while the first
+    is busy."""
+    from throwopt.services.lanes import RequestLanes
+
+    lanes = RequestLanes(capacity=8, long_workers=1, long_request_ms=1000.0)
+    taken: list[tuple[int, float]] = []
+    free = {0: threading.Event(), 1: threading.Event()}
+    stop = threading.Event()
+
+    def worker(index: int) -> None:
+        while not stop.is_set():
+            got = lanes.get(0.05, index)
+            if got is None:
+                continue
+            (_, request, _), _ = got
+            taken.append((index, request.azimuth_deg))
+            free[index].wait(5.0)  # busy until the test frees it
+            free[index].clear()
+
+    def item(az: float):
+        return (None, dataclasses.replace(REQUEST, azimuth_deg=az, timeout_ms=10.0), 0.0)
+
+    # worker 1 starts waiting first: the longest-waiting worker, the one a shared condition
+    # favours; worker 0 took a request before
+    assert lanes.put(item(0.0)) is None  # type: ignore[arg-type]
+    assert lanes.get(0.0, 0) is not None
+    threads = [threading.Thread(target=worker, args=(i,)) for i in (1, 0)]
+    try:
+        for thread in threads:
+            thread.start()
+            time.sleep(0.12)  # past a poll's timeout: both wait, worker 1 the longer
+        for k in range(1, 11):
+            assert lanes.put(item(float(k))) is None  # type: ignore[arg-type]
+            assert poll(lambda k=k: len(taken) == k, timeout_s=5.0)
+            free[taken[-1][0]].set()
+            time.sleep(0.06 if k % 3 == 0 else 0.002)  # now and then past the poll timeout
+        assert [w for w, _ in taken] == [0] * 10, taken
+        # two at once: worker 0 is busy with the first, worker 1 takes the second
+        assert lanes.put(item(11.0)) is None  # type: ignore[arg-type]
+        assert poll(lambda: len(taken) == 11, timeout_s=5.0)
+        assert lanes.put(item(12.0)) is None  # type: ignore[arg-type]
+        assert poll(lambda: len(taken) == 12, timeout_s=5.0)
+        assert sorted(w for w, _ in taken[10:]) == [0, 1], taken
+    finally:
+        stop.set()
+        for event in free.values():
+            event.set()
+        for thread in threads:
+            thread.join(5.0)
+
+
 def test_a_solve_still_running_at_stop_is_answered_shutting_down():
     """stop() joins the workers for ``timeout_s``; a query still being solved then got
     silence (the service exited with it unanswered). It is now answered shutting_down, and the

@@ -354,7 +354,7 @@ class PlannerService:
         except threading.BrokenBarrierError:
             return
         while not self._stopping.is_set():
-            taken = self._lanes.get(0.05)
+            taken = self._lanes.get(0.05, index)
             if taken is None:
                 continue
             (query, request, arrival), is_long = taken
