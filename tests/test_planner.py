@@ -303,6 +303,8 @@ def test_an_early_mid_throw_start_has_no_throw_in_16_frames(model, planner) -> N
 @pytest.mark.slow  # ~25 s: its last request lets fatrop and IPOPT run to the end
 def test_a_short_deadline_skips_the_solvers_that_cannot_stop_early(planner) -> None:
     # a start no throw can come from in time: the arm spinning the wrong way near its limits
+    # (a 320 ms release, PlannerConfig.n_throw_moving_later, plans it in 8 iterations: off here)
+    planner = Planner(planner.model, dataclasses.replace(planner.config, n_throw_moving_later=()))
     request = PlanRequest(
         0.0,
         -30.0,

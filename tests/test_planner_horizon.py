@@ -11,7 +11,7 @@ import pytest
 
 from throwopt.planner import PlanRequest, PlanStatus
 from throwopt.planner.samples import check_samples
-from throwopt.planner.solver import Planner
+from throwopt.planner.solver import Planner, attempts_of
 from throwopt.planner.warmstart import MOVING_START
 
 #: A live request the 20-frame fast path has no throw for (seed 15 of the synthetic operator,
@@ -63,21 +63,23 @@ def test_a_start_further_into_the_swing_tries_the_far_horizon_first(planner) -> 
     assert far is not None and far != moving
     v_target = FAST_START.target_velocity_mps()
     assert planner._far_horizon(FAST_START, _x0(FAST_START), v_target, moving) == far
-    attempts = planner._attempts(moving, is_moving=True, far=far)
-    assert attempts[:3] == [("sqp", far), ("sqp", moving), ("sqp-last", moving)]
-    # the mid-throw table's own start: its horizon first, the far one second
+    (later,) = config.n_throw_moving_later
+    attempts = attempts_of(config, moving, is_moving=True, far=far)
+    assert attempts[:4] == [("sqp", far), ("sqp", later), ("sqp", moving), ("sqp-last", moving)]
+    # from the nearest known throw first, then the later release, then the far horizon's table
+    attempts = attempts_of(config, moving, is_moving=True, far=far, near=True)
+    assert attempts[:4] == [("sqp-near", far), ("sqp", later), ("sqp", far), ("sqp", moving)]
+    # the mid-throw table's own start: its horizon first, the far one second, no later release
     q, dq = MOVING_START
     near = PlanRequest(0.0, -20.0, 6.0, q, dq)
     assert planner._far_horizon(near, _x0(near), near.target_velocity_mps(), moving) is None
-    attempts = planner._attempts(moving, is_moving=True)
+    attempts = attempts_of(config, moving, is_moving=True)
     assert attempts[:3] == [("sqp", moving), ("sqp", far), ("sqp-last", moving)]
     # at rest, or for a re-plan that keeps its release, only the one horizon
     rest = planner._horizon(0.5, np.zeros(4))
-    assert [n for m, n in planner._attempts(rest) if m == "sqp"] == [rest]
-    assert [n for m, n in planner._attempts(moving, keep_release=True, is_moving=True)][:2] == [
-        moving,
-        moving,
-    ]
+    assert [n for m, n in attempts_of(config, rest) if m == "sqp"] == [rest]
+    kept = attempts_of(config, moving, keep_release=True, is_moving=True)
+    assert [n for m, n in kept][:2] == [moving, moving]
 
 
 def test_a_start_further_into_the_swing_is_planned_at_the_far_horizon(model, planner) -> None:

@@ -144,8 +144,11 @@ LIVE_FAR_START = PlanRequest(
 def test_a_start_that_far_into_the_swing_needs_the_finer_far_basis(planner: Planner) -> None:
     """``PlannerConfig.far_throw_knot_frames``: the fast path alone (no fatrop, no IPOPT, no
     deadline) plans the recorded start with 2-frame knots at the far horizon, not with the 3
-    of every other plan; and only that horizon's problem gets them."""
-    config = dataclasses.replace(planner.config, use_fatrop=False, use_fallback=False)
+    of every other plan; and only that horizon's problem gets them (no later release to fall
+    back on: ``n_throw_moving_later`` off)."""
+    config = dataclasses.replace(
+        planner.config, use_fatrop=False, use_fallback=False, n_throw_moving_later=()
+    )
     far = config.n_throw_moving_far
     assert far is not None and config.far_throw_knot_frames == 2
     coarse = Planner(planner.model, dataclasses.replace(config, far_throw_knot_frames=None))
@@ -164,6 +167,45 @@ def test_a_start_that_far_into_the_swing_needs_the_finer_far_basis(planner: Plan
     assert rest_disc.sqp.options.throw_knot_frames == config.sqp.throw_knot_frames == 3
     assert fine._is_far(far, np.asarray(LIVE_FAR_START.start_dq_rad_s))
     assert not fine._is_far(far, np.zeros(4)) and not fine._is_far(far - 4, np.ones(4) * 5.0)
+
+
+#: A recorded live first request (seed 13's throw at azimuth 36.5 deg) from further into the
+#: swing than any release at the far horizon reaches within the torque limits.
+LIVE_TOO_FAR_START = PlanRequest(
+    azimuth_deg=36.51722320992434,
+    elevation_deg=-15.098437129820493,
+    speed_mps=6.669999831025878,
+    start_q_rad=(2.328643247029898, -0.07459287388302772, 1.0171966425150412, 1.6078634790240365),
+    start_dq_rad_s=(-6.732420568027984, 0.6523024454395812, -8.277549696262065, -6.870354402949002),
+)
+
+
+def test_a_start_too_far_for_the_far_horizon_is_planned_with_a_later_release(
+    planner: Planner,
+) -> None:
+    """``PlannerConfig.n_throw_moving_later``: the fast path alone fails at every horizon of a
+    mid-throw start, even without a deadline, and plans at the later release; within a
+    deadline too (the work clock: reproducible), because the far horizon's first try leaves it
+    its share (``far_attempt_share``)."""
+    config = dataclasses.replace(planner.config, use_fatrop=False, use_fallback=False)
+    (later,) = config.n_throw_moving_later
+    far = config.n_throw_moving_far
+    assert far is not None and later > far
+    without = dataclasses.replace(config, n_throw_moving_later=())
+    plan = Planner(planner.model, without).solve(LIVE_TOO_FAR_START)
+    assert plan.status is PlanStatus.FAILED, plan.message
+    assert f"sqp-near n_throw={far}: failed" in plan.message
+    plan = Planner(planner.model, config).solve(LIVE_TOO_FAR_START)
+    assert plan.status is PlanStatus.OK_FALLBACK, plan.message
+    assert plan.frames is not None and plan.frames.release_index == later
+    assert check_samples(planner.model, plan) is None
+    # the same within 18 ms of priced work: without the share the far horizon's first try
+    # holds the whole deadline
+    timed = dataclasses.replace(LIVE_TOO_FAR_START, timeout_ms=18.0)
+    for later_frames, expected in (((), PlanStatus.TIMEOUT), ((later,), PlanStatus.OK_FALLBACK)):
+        work = dataclasses.replace(config, budget_clock="work", n_throw_moving_later=later_frames)
+        plan = Planner(planner.model, work).solve(timed)
+        assert plan.status is expected, plan.message
 
 
 def test_the_shipped_set_is_for_the_default_planner(planner: Planner) -> None:

@@ -72,6 +72,19 @@ class PlannerConfig:
             (seeds 11-13) that got no plan within 18 ms of thread time at 3 frames, 3 planned
             with 2, in 4-5 iterations, and without a deadline 6 against 2 (``docs/planner.md``,
             "A finer basis that far into the swing").
+        n_throw_moving_later: Later releases [frames] for a start routed to
+            ``n_throw_moving_far``: tried, in order, after the far horizon's first try
+            (``ok_fallback``). Some starts are so far into the swing that no release at the far
+            horizon keeps the torque limits: of the 142 recorded live first requests of seeds
+            11-13, 12 got no plan within 18 ms of thread time; given 40 ms the fast path
+            planned 1 of them, at 32 frames all 12, in 5.9-14.6 ms. 10 of the 12 were routed to
+            the far horizon (the others start at ``n_throw_moving``: no later release for them).
+            ``()``: none.
+        far_attempt_share: With later releases to try, the far horizon's first try gets this
+            share of the deadline left, the rest is theirs. On those 142 requests at 18 ms of
+            thread time: 137-138 planned against 130 without later releases (0.5: 134; 0.3:
+            139, but fewer than 0.4 at 12 ms); the far horizon's first tries that planned took
+            3.9-8.1 ms, one 13.8 ms (that one is now lost).
         moving_far_violation: The largest scaled row violation (the pocket-hold rows in g) of
             the mid-throw table's warm start at which a mid-throw start is planned at
             ``n_throw_moving`` first. On those 52 requests every start the 20-frame fast path
@@ -137,6 +150,8 @@ class PlannerConfig:
     n_throw_moving: int = 20
     n_throw_moving_far: int | None = 24
     far_throw_knot_frames: int | None = 2
+    n_throw_moving_later: tuple[int, ...] = (32,)
+    far_attempt_share: float = 0.4
     moving_far_violation: float = 3.0
     min_budget_ms: dict[str, float] = field(
         default_factory=lambda: {"fatrop": 4000.0, "ipopt": 5500.0}
@@ -164,6 +179,16 @@ class PlannerConfig:
             raise ValueError(
                 f"PlannerConfig.n_throw_moving_far={far} must be in [1, {MAX_RELEASE_FRAMES}] "
                 "frames (or None)"
+            )
+        later = self.n_throw_moving_later
+        if any(not 1 <= n <= MAX_RELEASE_FRAMES for n in later):
+            raise ValueError(
+                f"PlannerConfig.n_throw_moving_later={later} must be frames in "
+                f"[1, {MAX_RELEASE_FRAMES}]"
+            )
+        if not 0.0 < self.far_attempt_share <= 1.0:
+            raise ValueError(
+                f"PlannerConfig.far_attempt_share={self.far_attempt_share} must be in (0, 1]"
             )
         if not self.moving_far_violation >= 0.0:
             raise ValueError(

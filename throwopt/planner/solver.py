@@ -204,15 +204,17 @@ class Planner:
 
     def _warm_far(self, request: PlanRequest) -> None:
         """One plan of the mid-throw ``request`` through the far horizon's problem (its own QP
-        sizes when ``far_throw_knot_frames`` differs)."""
+        sizes when ``far_throw_knot_frames`` differs) and through each of
+        ``n_throw_moving_later``'s."""
         far = self.config.n_throw_moving_far
         if far is None or not self._is_far(far, np.asarray(request.start_dq_rad_s, dtype=float)):
             return
-        disc = self._discretisation(far, far=True)
-        disc.sqp.prepare()
-        saved = disc.last
-        self.solve(dataclasses.replace(request, release_frames=far))
-        disc.last = saved
+        for n in (far, *self.config.n_throw_moving_later):
+            disc = self._discretisation(n, far=n == far)
+            disc.sqp.prepare()
+            saved = disc.last
+            self.solve(dataclasses.replace(request, release_frames=n))
+            disc.last = saved
 
     def _warm_replans(self, plan: Plan, release_index: int) -> None:
         """One re-plan (:meth:`Plan.continuation`) through each discretisation of
@@ -289,13 +291,17 @@ class Planner:
         attempts: list[str] = []
         keep_release = request.release_frames is not None
         far = None if keep_release else self._far_horizon(request, x0, v_target, n_pref)
-        plan_attempts = self._attempts(
-            n_pref, keep_release=keep_release, is_moving=self._is_moving(dq0), far=far
-        )
         self._near = None if far is None else self._near_start(x0, v_target, far)
-        if far is not None and self._near is not None:
-            # further into the swing than the tables reach: first from the nearest known throw
-            plan_attempts.insert(0, ("sqp-near", far))
+        plan_attempts = attempts_of(
+            self.config,
+            n_pref,
+            keep_release=keep_release,
+            is_moving=self._is_moving(dq0),
+            far=far,
+            near=self._near is not None,
+        )
+        # the far horizon's first try leaves later releases their share of the deadline
+        share_first = far is not None and bool(self.config.n_throw_moving_later)
         for method, n_throw in plan_attempts:
             if spent_ms() > timeout_ms:
                 return Plan(
@@ -311,7 +317,10 @@ class Planner:
                 attempts.append(f"{method} n_throw={n_throw}: skipped (needs ~{budget:.0f} ms)")
                 continue
             disc = self._discretisation(n_throw, far=self._is_far(n_throw, dq0))
-            deadline = (budget_started + timeout_ms / 1e3, clock)
+            until_ms = timeout_ms
+            if share_first and (method, n_throw) == plan_attempts[0]:
+                until_ms = spent_ms() + self.config.far_attempt_share * (timeout_ms - spent_ms())
+            deadline = (budget_started + until_ms / 1e3, clock)
             run_started = time.perf_counter()
             outcome = self._run(method, disc, request, x0, v_target, deadline)
             if work is not None and not method.startswith("sqp"):
@@ -388,37 +397,6 @@ class Planner:
             return None
         violation = disc.sqp.violation(disc.sqp.evaluate(a, x0, v_target, jacobians=False))
         return far if violation > self.config.moving_far_violation else None
-
-    def _attempts(
-        self,
-        n_pref: int,
-        *,
-        keep_release: bool = False,
-        is_moving: bool = False,
-        far: int | None = None,
-    ) -> list[tuple[str, int]]:
-        """The solvers to try, with their ``n_throw``: the requested release frame only when
-        the request set it (``keep_release``), else also its neighbours (``n_pref`` +- 4). A
-        mid-throw start (``is_moving``) also gets the fast path at ``n_throw_moving_far``:
-        first when it is further into the swing than the mid-throw table reaches (``far``, see
-        :meth:`_far_horizon`), else after ``n_pref``."""
-        out: list[tuple[str, int]] = []
-        if self.config.use_sqp:
-            other = self.config.n_throw_moving_far
-            if far is not None:
-                out += [("sqp", far), ("sqp", n_pref)]
-            elif is_moving and not keep_release and other is not None and other != n_pref:
-                out += [("sqp", n_pref), ("sqp", other)]
-            else:
-                out.append(("sqp", n_pref))
-            out.append(("sqp-last", n_pref))
-        if self.config.use_fatrop:
-            out.append(("fatrop", n_pref))
-        if self.config.use_fallback:
-            out.append(("ipopt", n_pref))
-            if not keep_release:
-                out += [("ipopt", n) for n in (n_pref + 4, n_pref - 4) if n >= 1]
-        return out
 
     def _discretisation(self, n_throw: int, *, far: bool = False) -> Discretisation:
         """The problem with ``n_throw`` frames to the release; ``far``: a mid-throw start's at
@@ -510,6 +488,43 @@ class Planner:
             if old.has_nlp:
                 logger.info("NLP solvers of n_throw=%d released (least recently used)", released)
             old.release_nlp()
+
+
+def attempts_of(
+    config: PlannerConfig,
+    n_pref: int,
+    *,
+    keep_release: bool = False,
+    is_moving: bool = False,
+    far: int | None = None,
+    near: bool = False,
+) -> list[tuple[str, int]]:
+    """The solvers a request tries, in order, with their ``n_throw``: the requested release
+    frame only when the request set it (``keep_release``), else also its neighbours
+    (``n_pref`` +- 4). A mid-throw start (``is_moving``) also gets the fast path at
+    ``n_throw_moving_far``: first when it is further into the swing than the mid-throw table
+    reaches (``far``, see :meth:`Planner._far_horizon`; from the nearest known throw first
+    when there is one, ``near``), then at each of ``n_throw_moving_later``; else after
+    ``n_pref``."""
+    out: list[tuple[str, int]] = []
+    if config.use_sqp:
+        other = config.n_throw_moving_far
+        if far is not None:
+            first = ("sqp-near", far) if near else ("sqp", far)
+            later = [("sqp", n) for n in config.n_throw_moving_later]
+            out += [first, *later, *([("sqp", far)] if near else []), ("sqp", n_pref)]
+        elif is_moving and not keep_release and other is not None and other != n_pref:
+            out += [("sqp", n_pref), ("sqp", other)]
+        else:
+            out.append(("sqp", n_pref))
+        out.append(("sqp-last", n_pref))
+    if config.use_fatrop:
+        out.append(("fatrop", n_pref))
+    if config.use_fallback:
+        out.append(("ipopt", n_pref))
+        if not keep_release:
+            out += [("ipopt", n) for n in (n_pref + 4, n_pref - 4) if n >= 1]
+    return out
 
 
 #: The fast path's methods and the warm start each starts from (:meth:`Planner._warm_start`).
