@@ -69,12 +69,12 @@ def test_a_start_further_into_the_swing_tries_the_far_horizon_first(planner) -> 
     # from the nearest known throw first, then the later release, then the far horizon's table
     attempts = attempts_of(config, moving, is_moving=True, far=far, near=True)
     assert attempts[:4] == [("sqp-near", far), ("sqp", later), ("sqp", far), ("sqp", moving)]
-    # the mid-throw table's own start: its horizon first, the far one second, no later release
+    # the mid-throw table's own start: its horizon first, the later release, the far one
     q, dq = MOVING_START
     near = PlanRequest(0.0, -20.0, 6.0, q, dq)
     assert planner._far_horizon(near, _x0(near), near.target_velocity_mps(), moving) is None
     attempts = attempts_of(config, moving, is_moving=True)
-    assert attempts[:3] == [("sqp", moving), ("sqp", far), ("sqp-last", moving)]
+    assert attempts[:4] == [("sqp", moving), ("sqp", later), ("sqp", far), ("sqp-last", moving)]
     # at rest, or for a re-plan that keeps its release, only the one horizon
     rest = planner._horizon(0.5, np.zeros(4))
     assert [n for m, n in attempts_of(config, rest) if m == "sqp"] == [rest]
@@ -103,9 +103,14 @@ def test_a_start_further_into_the_swing_is_planned_at_the_far_horizon(model, pla
 def test_when_the_first_horizon_fails_the_other_plans_it(model, planner) -> None:
     """16 frames from the mid-throw table first (every start counted near it): the early start
     has no throw in 16, the 20 frames from the rest table follow within the same request and
-    their plan is ``ok_fallback``."""
+    their plan is ``ok_fallback`` (no later release before them: ``n_throw_moving_later``
+    off)."""
     sixteen_first = _sqp_only(
-        planner, n_throw_moving=16, n_throw_moving_far=20, moving_far_violation=float("inf")
+        planner,
+        n_throw_moving=16,
+        n_throw_moving_far=20,
+        moving_far_violation=float("inf"),
+        n_throw_moving_later=(),
     )
     plan = sixteen_first.solve(EARLY_START)
     assert plan.status is PlanStatus.OK_FALLBACK and plan.solver == "sqp", plan.message
@@ -117,7 +122,14 @@ def test_when_the_first_horizon_fails_the_other_plans_it(model, planner) -> None
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("n_throw_moving_far", 0), ("n_throw_moving_far", 61), ("moving_far_violation", -1.0)],
+    [
+        ("n_throw_moving_far", 0),
+        ("n_throw_moving_far", 61),
+        ("moving_far_violation", -1.0),
+        ("n_throw_moving_later", (32, 0)),
+        ("first_attempt_share", 0.0),
+        ("first_attempt_min_ms", float("nan")),
+    ],
 )
 def test_a_far_horizon_outside_the_frames_is_refused(planner, field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):

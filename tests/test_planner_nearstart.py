@@ -186,7 +186,7 @@ def test_a_start_too_far_for_the_far_horizon_is_planned_with_a_later_release(
     """``PlannerConfig.n_throw_moving_later``: the fast path alone fails at every horizon of a
     mid-throw start, even without a deadline, and plans at the later release; within a
     deadline too (the work clock: reproducible), because the far horizon's first try leaves it
-    its share (``far_attempt_share``)."""
+    its share (``first_attempt_share``)."""
     config = dataclasses.replace(planner.config, use_fatrop=False, use_fallback=False)
     (later,) = config.n_throw_moving_later
     far = config.n_throw_moving_far

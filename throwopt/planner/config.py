@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from throwopt.planner.clock import BUDGET_CLOCKS, WorkCosts
@@ -72,19 +73,20 @@ class PlannerConfig:
             (seeds 11-13) that got no plan within 18 ms of thread time at 3 frames, 3 planned
             with 2, in 4-5 iterations, and without a deadline 6 against 2 (``docs/planner.md``,
             "A finer basis that far into the swing").
-        n_throw_moving_later: Later releases [frames] for a start routed to
-            ``n_throw_moving_far``: tried, in order, after the far horizon's first try
-            (``ok_fallback``). Some starts are so far into the swing that no release at the far
-            horizon keeps the torque limits: of the 142 recorded live first requests of seeds
-            11-13, 12 got no plan within 18 ms of thread time; given 40 ms the fast path
-            planned 1 of them, at 32 frames all 12, in 5.9-14.6 ms. 10 of the 12 were routed to
-            the far horizon (the others start at ``n_throw_moving``: no later release for them).
-            ``()``: none.
-        far_attempt_share: With later releases to try, the far horizon's first try gets this
-            share of the deadline left, the rest is theirs. On those 142 requests at 18 ms of
-            thread time: 137-138 planned against 130 without later releases (0.5: 134; 0.3:
-            139, but fewer than 0.4 at 12 ms); the far horizon's first tries that planned took
-            3.9-8.1 ms, one 13.8 ms (that one is now lost).
+        n_throw_moving_later: Later releases [frames] for a mid-throw start: tried, in order,
+            right after its first try (``ok_fallback``). Some starts are so far into the swing
+            that no release at ``n_throw_moving`` or ``n_throw_moving_far`` keeps the torque
+            limits: of the 142 recorded live first requests of seeds 11-13, 12 got no plan
+            within 18 ms of thread time; given 40 ms the fast path planned 1 of them, at 32
+            frames all 12, in 5.9-14.6 ms (``docs/planner.md``, "A later release for starts too
+            far into the swing"). ``()``: none.
+        first_attempt_share, first_attempt_min_ms: With later releases to try, a mid-throw
+            start's first try gets this share of the deadline left, but at least this long
+            [ms] (all of it when less is left); the rest is the later releases'. On those 142
+            requests, alternated with the planner without later releases, thread clock: at
+            18 ms 138 against 130 planned, at 25 ms 142 against 130, at 12 ms 129 and 129
+            (none lost at any of them). Without the least time, a 12 ms deadline lost starts
+            that needed its first 8 ms.
         moving_far_violation: The largest scaled row violation (the pocket-hold rows in g) of
             the mid-throw table's warm start at which a mid-throw start is planned at
             ``n_throw_moving`` first. On those 52 requests every start the 20-frame fast path
@@ -151,7 +153,8 @@ class PlannerConfig:
     n_throw_moving_far: int | None = 24
     far_throw_knot_frames: int | None = 2
     n_throw_moving_later: tuple[int, ...] = (32,)
-    far_attempt_share: float = 0.4
+    first_attempt_share: float = 0.4
+    first_attempt_min_ms: float = 8.0
     moving_far_violation: float = 3.0
     min_budget_ms: dict[str, float] = field(
         default_factory=lambda: {"fatrop": 4000.0, "ipopt": 5500.0}
@@ -186,9 +189,13 @@ class PlannerConfig:
                 f"PlannerConfig.n_throw_moving_later={later} must be frames in "
                 f"[1, {MAX_RELEASE_FRAMES}]"
             )
-        if not 0.0 < self.far_attempt_share <= 1.0:
+        if not (math.isfinite(self.first_attempt_min_ms) and self.first_attempt_min_ms >= 0.0):
             raise ValueError(
-                f"PlannerConfig.far_attempt_share={self.far_attempt_share} must be in (0, 1]"
+                f"PlannerConfig.first_attempt_min_ms={self.first_attempt_min_ms} must be >= 0 ms"
+            )
+        if not 0.0 < self.first_attempt_share <= 1.0:
+            raise ValueError(
+                f"PlannerConfig.first_attempt_share={self.first_attempt_share} must be in (0, 1]"
             )
         if not self.moving_far_violation >= 0.0:
             raise ValueError(

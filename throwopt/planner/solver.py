@@ -300,8 +300,10 @@ class Planner:
             far=far,
             near=self._near is not None,
         )
-        # the far horizon's first try leaves later releases their share of the deadline
-        share_first = far is not None and bool(self.config.n_throw_moving_later)
+        # a mid-throw start's first try leaves the later releases their share of the deadline
+        share_first = (
+            self._is_moving(dq0) and not keep_release and bool(self.config.n_throw_moving_later)
+        )
         for method, n_throw in plan_attempts:
             if spent_ms() > timeout_ms:
                 return Plan(
@@ -319,7 +321,11 @@ class Planner:
             disc = self._discretisation(n_throw, far=self._is_far(n_throw, dq0))
             until_ms = timeout_ms
             if share_first and (method, n_throw) == plan_attempts[0]:
-                until_ms = spent_ms() + self.config.far_attempt_share * (timeout_ms - spent_ms())
+                left_ms = timeout_ms - spent_ms()
+                first_ms = max(
+                    self.config.first_attempt_share * left_ms, self.config.first_attempt_min_ms
+                )
+                until_ms = spent_ms() + min(first_ms, left_ms)
             deadline = (budget_started + until_ms / 1e3, clock)
             run_started = time.perf_counter()
             outcome = self._run(method, disc, request, x0, v_target, deadline)
@@ -504,8 +510,8 @@ def attempts_of(
     (``n_pref`` +- 4). A mid-throw start (``is_moving``) also gets the fast path at
     ``n_throw_moving_far``: first when it is further into the swing than the mid-throw table
     reaches (``far``, see :meth:`Planner._far_horizon`; from the nearest known throw first
-    when there is one, ``near``), then at each of ``n_throw_moving_later``; else after
-    ``n_pref``."""
+    when there is one, ``near``), else after ``n_pref``; and right after its first try, at
+    each of ``n_throw_moving_later``."""
     out: list[tuple[str, int]] = []
     if config.use_sqp:
         other = config.n_throw_moving_far
@@ -514,7 +520,8 @@ def attempts_of(
             later = [("sqp", n) for n in config.n_throw_moving_later]
             out += [first, *later, *([("sqp", far)] if near else []), ("sqp", n_pref)]
         elif is_moving and not keep_release and other is not None and other != n_pref:
-            out += [("sqp", n_pref), ("sqp", other)]
+            later = [("sqp", n) for n in config.n_throw_moving_later]
+            out += [("sqp", n_pref), *later, ("sqp", other)]
         else:
             out.append(("sqp", n_pref))
         out.append(("sqp-last", n_pref))
