@@ -69,12 +69,12 @@ def test_a_start_further_into_the_swing_tries_the_far_horizon_first(planner) -> 
     # from the nearest known throw first, then the later release, then the far horizon's table
     attempts = attempts_of(config, moving, is_moving=True, far=far, near=True)
     assert attempts[:4] == [("sqp-near", far), ("sqp", later), ("sqp", far), ("sqp", moving)]
-    # the mid-throw table's own start: its horizon first, the later release, the far one
+    # the mid-throw table's own start: its horizon first, the far one, the later release
     q, dq = MOVING_START
     near = PlanRequest(0.0, -20.0, 6.0, q, dq)
     assert planner._far_horizon(near, _x0(near), near.target_velocity_mps(), moving) is None
     attempts = attempts_of(config, moving, is_moving=True)
-    assert attempts[:4] == [("sqp", moving), ("sqp", later), ("sqp", far), ("sqp-last", moving)]
+    assert attempts[:4] == [("sqp", moving), ("sqp", far), ("sqp", later), ("sqp-last", moving)]
     # at rest, or for a re-plan that keeps its release, only the one horizon
     rest = planner._horizon(0.5, np.zeros(4))
     assert [n for m, n in attempts_of(config, rest) if m == "sqp"] == [rest]

@@ -74,19 +74,18 @@ class PlannerConfig:
             with 2, in 4-5 iterations, and without a deadline 6 against 2 (``docs/planner.md``,
             "A finer basis that far into the swing").
         n_throw_moving_later: Later releases [frames] for a mid-throw start: tried, in order,
-            right after its first try (``ok_fallback``). Some starts are so far into the swing
+            after its other horizons; for a start routed to ``n_throw_moving_far``, right after
+            its first try (``ok_fallback`` either way). Some starts are so far into the swing
             that no release at ``n_throw_moving`` or ``n_throw_moving_far`` keeps the torque
             limits: of the 142 recorded live first requests of seeds 11-13, 12 got no plan
             within 18 ms of thread time; given 40 ms the fast path planned 1 of them, at 32
             frames all 12, in 5.9-14.6 ms (``docs/planner.md``, "A later release for starts too
             far into the swing"). ``()``: none.
-        first_attempt_share, first_attempt_min_ms: With later releases to try, a mid-throw
-            start's first try gets this share of the deadline left, but at least this long
-            [ms] (all of it when less is left); the rest is the later releases'. On those 142
-            requests, alternated with the planner without later releases, thread clock: at
-            18 ms 138 against 130 planned, at 25 ms 142 against 130, at 12 ms 129 and 129
-            (none lost at any of them). Without the least time, a 12 ms deadline lost starts
-            that needed its first 8 ms.
+        first_attempt_share, first_attempt_min_ms: With later releases to try, the first try
+            of a start routed to the far horizon gets this share of the deadline left, but at
+            least this long [ms] (all of it when less is left); the rest is the later
+            releases'. Without the least time, a 12 ms deadline lost a start whose first try
+            needed 8 ms.
         moving_far_violation: The largest scaled row violation (the pocket-hold rows in g) of
             the mid-throw table's warm start at which a mid-throw start is planned at
             ``n_throw_moving`` first. On those 52 requests every start the 20-frame fast path

@@ -300,10 +300,8 @@ class Planner:
             far=far,
             near=self._near is not None,
         )
-        # a mid-throw start's first try leaves the later releases their share of the deadline
-        share_first = (
-            self._is_moving(dq0) and not keep_release and bool(self.config.n_throw_moving_later)
-        )
+        # a far start's first try leaves the later releases their share of the deadline
+        share_first = far is not None and bool(self.config.n_throw_moving_later)
         for method, n_throw in plan_attempts:
             if spent_ms() > timeout_ms:
                 return Plan(
@@ -510,8 +508,8 @@ def attempts_of(
     (``n_pref`` +- 4). A mid-throw start (``is_moving``) also gets the fast path at
     ``n_throw_moving_far``: first when it is further into the swing than the mid-throw table
     reaches (``far``, see :meth:`Planner._far_horizon`; from the nearest known throw first
-    when there is one, ``near``), else after ``n_pref``; and right after its first try, at
-    each of ``n_throw_moving_later``."""
+    when there is one, ``near``), then at each of ``n_throw_moving_later``; else after
+    ``n_pref``, then at those later releases."""
     out: list[tuple[str, int]] = []
     if config.use_sqp:
         other = config.n_throw_moving_far
@@ -521,7 +519,7 @@ def attempts_of(
             out += [first, *later, *([("sqp", far)] if near else []), ("sqp", n_pref)]
         elif is_moving and not keep_release and other is not None and other != n_pref:
             later = [("sqp", n) for n in config.n_throw_moving_later]
-            out += [("sqp", n_pref), *later, ("sqp", other)]
+            out += [("sqp", n_pref), ("sqp", other), *later]
         else:
             out.append(("sqp", n_pref))
         out.append(("sqp-last", n_pref))
