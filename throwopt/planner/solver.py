@@ -513,12 +513,11 @@ def attempts_of(
     out: list[tuple[str, int]] = []
     if config.use_sqp:
         other = config.n_throw_moving_far
+        later = [("sqp", n) for n in config.n_throw_moving_later]
         if far is not None:
             first = ("sqp-near", far) if near else ("sqp", far)
-            later = [("sqp", n) for n in config.n_throw_moving_later]
             out += [first, *later, *([("sqp", far)] if near else []), ("sqp", n_pref)]
         elif is_moving and not keep_release and other is not None and other != n_pref:
-            later = [("sqp", n) for n in config.n_throw_moving_later]
             out += [("sqp", n_pref), ("sqp", other), *later]
         else:
             out.append(("sqp", n_pref))
