@@ -186,11 +186,12 @@ def test_a_derated_joint_is_respected_on_every_sample(model, planner, derated, s
     )
     tau = _rnea_torques(derated, plan)
     assert np.all(np.abs(tau) <= np.asarray(DERATED_NM) + 1e-6), np.max(np.abs(tau), axis=0)
-    # and the envelope is smaller: searched as `throwopt envelope` searches, where the third
-    # joint works hardest (straight ahead, steep), against the shipped node (checked above)
+    # and the envelope is smaller: searched as `throwopt envelope` searches, where the 9 N m
+    # cost the most reach there (straight ahead, 20 deg up: 0.15 m/s), against the shipped node
+    # (checked above)
     settings = SearchSettings()
-    node = _node(shipped, 0.0, 35.0)
-    reach_derated, _ = search_direction(derated_planner, 0.0, 35.0, node, settings)
+    node = _node(shipped, 0.0, 20.0)
+    reach_derated, _ = search_direction(derated_planner, 0.0, 20.0, node, settings)
     assert reach_derated < node - settings.tol_mps, (reach_derated, node)
 
 

@@ -181,7 +181,7 @@ def test_kept_jacobians_and_warm_started_qps_keep_the_answer(model, planner) -> 
     requests = random_requests(200, 12345, planner.max_speed_mps)  # the bench's
     multi = 0
     daqp = {"kept": 0, "fresh": 0, "cold": 0}
-    for index in (53, 141, 69, 9):
+    for index in (53, 132, 27, 26):
         disc, x0, a, target = sqp_start(planner, requests[index])
         results = {}
         for variant in ("kept", "fresh", "cold"):

@@ -134,3 +134,32 @@ def test_when_the_first_horizon_fails_the_other_plans_it(model, planner) -> None
 def test_a_far_horizon_outside_the_frames_is_refused(planner, field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         dataclasses.replace(planner.config, **{field: value})
+
+
+def test_a_mid_throw_starts_first_try_leaves_the_other_horizons_their_share(planner) -> None:
+    """``first_attempt_share`` / ``first_attempt_min_ms``: a mid-throw start's first try, at its
+    own horizon or at the far one, gets 0.4 of the deadline but at least 8 ms, so that a first
+    try that cannot converge does not run out the deadline of the horizons after it; a start
+    at rest gets the whole deadline for its one horizon."""
+    config = dataclasses.replace(planner.config, budget_clock="work")
+    work = Planner(planner.model, config)
+    given: list[float] = []
+    run = work._run
+
+    def spy(method, disc, request, x0, v_target, deadline):  # type: ignore[no-untyped-def]
+        instant, clock = deadline
+        given.append(1e3 * (instant - clock()))
+        return run(method, disc, request, x0, v_target, deadline)
+
+    work._run = spy  # type: ignore[method-assign]
+    q, dq = MOVING_START
+    timeout = 18.0
+    floor = max(config.first_attempt_share * timeout, config.first_attempt_min_ms)
+    for request in (PlanRequest(0.0, -20.0, 6.0, q, dq), FAST_START):
+        given.clear()
+        work.solve(dataclasses.replace(request, timeout_ms=timeout))
+        assert given and given[0] <= floor + 1e-9, given
+        assert given[0] > 0.5 * floor, given
+    given.clear()
+    work.solve(PlanRequest(0.0, -20.0, 6.0, timeout_ms=timeout))
+    assert given[0] > 0.9 * timeout, given

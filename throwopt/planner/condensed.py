@@ -51,6 +51,7 @@ from throwopt.robot.symbolic import SymbolicModel
 
 __all__ = [
     "CondensedProblem",
+    "ball_lift_function",
     "hat_basis",
     "point_function",
     "point_value_function",
@@ -87,6 +88,21 @@ def rnea_split_functions(pair: ca.Function) -> tuple[ca.Function, ca.Function]:
         ca.Function(f"{pair.name()}_loaded", [z], [tau[:nq]], ["z"], ["tau"]),
         ca.Function(f"{pair.name()}_free", [z], [tau[nq:]], ["z"], ["tau"]),
     )
+
+
+def ball_lift_function(model: RobotModel, name: str = "throwopt_ball_lift") -> ca.Function:
+    """``(q, tau, [p_R; v_R]) -> s``: how far the ball, released at ``p_R`` with ``v_R`` (base
+    frame) and ``tau`` seconds in free flight, is off the pocket at ``q`` along the pocket's
+    normal [m] (the release check's, :meth:`~throwopt.planner.samples.PlanSampler.release_problem`)."""
+    q = ca.SX.sym("q", model.nq)
+    tau = ca.SX.sym("tau")
+    released = ca.SX.sym("released", 6)
+    R, p = SymbolicModel(model.pin_model).frame_placement(q, model.ball_frame_id)
+    n = R @ ca.DM(model.arm.pocket_normal_local)
+    ball = released[:3] + released[3:] * tau
+    ball[2] -= 0.5 * GRAVITY_MPS2 * tau * tau
+    lift = ca.dot(ball - p, n)
+    return ca.Function(name, [q, tau, released], [lift], ["q", "tau", "released"], ["lift"])
 
 
 def rnea_pair_function(model: RobotModel, name: str = "throwopt_rnea_pair") -> ca.Function:

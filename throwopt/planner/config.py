@@ -81,11 +81,10 @@ class PlannerConfig:
             within 18 ms of thread time; given 40 ms the fast path planned 1 of them, at 32
             frames all 12, in 5.9-14.6 ms (``docs/planner.md``, "A later release for starts too
             far into the swing"). ``()``: none.
-        first_attempt_share, first_attempt_min_ms: With later releases to try, the first try
-            of a start routed to the far horizon gets this share of the deadline left, but at
-            least this long [ms] (all of it when less is left); the rest is the later
-            releases'. Without the least time, a 12 ms deadline lost a start whose first try
-            needed 8 ms.
+        first_attempt_share, first_attempt_min_ms: With later releases to try, a mid-throw
+            start's first try gets this share of the deadline left, but at least this long
+            [ms] (all of it when less is left); the rest is the other horizons'. Without the
+            least time, a 12 ms deadline lost a start whose first try needed 8 ms.
         moving_far_violation: The largest scaled row violation (the pocket-hold rows in g) of
             the mid-throw table's warm start at which a mid-throw start is planned at
             ``n_throw_moving`` first. On those 52 requests every start the 20-frame fast path
@@ -127,6 +126,12 @@ class PlannerConfig:
             to that horizon is planned first from the nearest of them, bent onto it.
         near_max_distance: ... if that one is within this scaled distance (0.1 rad, 1 rad/s,
             1 m/s of release velocity per unit; :meth:`~throwopt.planner.nearstart.NearStartSet.nearest`).
+        release_rim_depth_m: A plan is accepted only if its ball, flying free from the release,
+            gets this far off the pocket along its normal [m] before the pocket catches it
+            again: the client's plan check (``PlanCheckConfig.rim_depth_m``) and the simulated
+            head (``PocketContact.rim_depth_m``) use the same 30 mm. A plan the client would
+            refuse for it is, here, a failed attempt, and the next one is tried. ``None``: not
+            checked.
     """
 
     ready_pose_rad: tuple[float, ...] = READY_POSE_RAD
@@ -165,6 +170,7 @@ class PlannerConfig:
     blas_threads: int | None = 1
     warmstart_near: NearStartSet | None = None
     near_max_distance: float = 4.0
+    release_rim_depth_m: float | None = 0.030
 
     def __post_init__(self) -> None:
         if self.max_nlp_discretisations < 1:
@@ -199,6 +205,11 @@ class PlannerConfig:
         if not self.moving_far_violation >= 0.0:
             raise ValueError(
                 f"PlannerConfig.moving_far_violation={self.moving_far_violation} must be >= 0"
+            )
+        rim = self.release_rim_depth_m
+        if rim is not None and not 0.0 < rim < 1.0:
+            raise ValueError(
+                f"PlannerConfig.release_rim_depth_m={rim} must be in (0, 1) m or None"
             )
         if self.blas_threads is not None and self.blas_threads < 1:
             raise ValueError(f"PlannerConfig.blas_threads={self.blas_threads} must be >= 1 or None")

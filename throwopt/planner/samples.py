@@ -4,7 +4,8 @@ every limit on the samples.
 The planner's own check (:class:`PlanSampler`) recomputes the torques of every sample with the
 compiled RNEA (the states and torques in compiled C with a compiler,
 :class:`~throwopt.planner.kernel.SampleKernel`, else numpy); :func:`check_samples` is the same
-check with Pinocchio's own RNEA, for tests and users.
+check with Pinocchio's own RNEA, for tests and users. It also checks that the ball leaves the
+head after the release (:meth:`PlanSampler.release_problem`), as the client's plan check does.
 """
 
 from __future__ import annotations
@@ -47,6 +48,10 @@ def check_samples(model: RobotModel, plan: Plan, *, tol: float = 1e-6) -> str | 
             return f"|tau| above the limit at t={t:.3f} s: {np.round(tau, 3).tolist()}"
     return None
 
+
+#: The samples whose lift the release check computes at once (64 ms): most balls clear the
+#: rim within it, the rest within the next.
+_LIFT_CHUNK = 64
 
 #: The slack of the planner's sample check [rad, rad/s, N m]: rounding, not margin.
 _LIMIT_TOL = 1e-6
@@ -105,6 +110,11 @@ class PlanSampler:
         kernel: The states and torques in compiled C instead (one RNEA per instant, the model
             with the ball or without it; :class:`~throwopt.planner.kernel.SampleKernel`); the
             numpy code with ``rnea_pair`` is its reference.
+        ball_lift: ``(q, tau, [p_R; v_R]) -> lift``, compiled
+            (:func:`~throwopt.planner.condensed.ball_lift_function`), and
+        rim_depth_m: how far off the pocket, along its normal, the ball is out of the head [m]:
+            with both, a plan whose pocket catches the ball again after the release is refused
+            (:meth:`release_problem`); ``None``: not checked.
     """
 
     def __init__(
@@ -114,8 +124,13 @@ class PlanSampler:
         kp_nm_rad: Sequence[float],
         kd_nm_s_rad: Sequence[float],
         kernel: SampleKernel | None = None,
+        ball_lift: CompiledFunction | None = None,
+        rim_depth_m: float | None = None,
     ):
         self.model = model
+        self._ball_lift = ball_lift if rim_depth_m is not None else None
+        self._rim_depth_m = rim_depth_m
+        self._lift_functions: dict[int, BufferedFunction] = {}
         self._kernel = kernel
         self.kp_nm_rad = kp_nm_rad
         self.kd_nm_s_rad = kd_nm_s_rad
@@ -216,6 +231,10 @@ class PlanSampler:
             problem = None  # every sample within every limit: the same test, in C
         else:
             problem = self.limit_problem(t_s, q_s, dq_s, tau_s)
+        q_r, dq_r = X[R, :nq], X[R, nq:]
+        p_ball, v_ball, _ = self.model.ball_state(q_r, dq_r, self._data)
+        if problem is None and self._ball_lift is not None:
+            problem = self.release_problem(t_s, q_s, R * int(round(h / 1e-3)), p_ball, v_ball)
         # frames: setpoints at mid-frame, feed-forward = the frame's mean torque (Simpson)
         # the last frame: the end, at rest, held with its holding torque
         kp, kd = self._gains
@@ -241,8 +260,6 @@ class PlanSampler:
             kd_nm_s_rad=kd,
             release_index=R,
         )
-        q_r, dq_r = X[R, :nq], X[R, nq:]
-        p_ball, v_ball, _ = self.model.ball_state(q_r, dq_r, self._data)
         release = Release(
             t_s=R * h, q_rad=q_r, dq_rad_s=dq_r, ball_position_m=p_ball, ball_velocity_mps=v_ball
         )
@@ -263,6 +280,53 @@ class PlanSampler:
             **base,
         )
         return plan, problem
+
+    def release_problem(
+        self,
+        t_s: np.ndarray,
+        q: np.ndarray,
+        release: int,
+        p_ball: np.ndarray,
+        v_ball: np.ndarray,
+    ) -> str | None:
+        """``None`` if the ball, released at sample ``release`` at ``p_ball``, ``v_ball`` [m,
+        m/s] and flying free under gravity, gets ``rim_depth_m`` off the pocket along its
+        normal before the pocket (on the samples ``q`` after it) catches it again; else why.
+
+        The rule of the client's plan check
+        (:func:`~throwopt.teleop.recompute.check_ball_leaves`, a loop of Pinocchio's forward
+        kinematics: its reference), on every sample at once. A plan that breaks it would be
+        refused by the client; refused here, the planner tries its next attempt.
+        """
+        assert self._ball_lift is not None and self._rim_depth_m is not None
+        rim = self._rim_depth_m
+        released = np.concatenate([p_ball, v_ball])
+        lifted = False  # off the net at some sample before this chunk
+        # most balls clear the rim within 40-90 ms: the lift in chunks, until it is clear
+        for start in range(release + 1, len(q), _LIFT_CHUNK):
+            after = q[start : start + _LIFT_CHUNK]
+            count = len(after)
+            if count not in self._lift_functions:
+                mapped = self._ball_lift.function.map(count, [False, False, True], [False])
+                self._lift_functions[count] = BufferedFunction(mapped)
+            tau = t_s[start : start + count] - t_s[release]
+            (lift,) = self._lift_functions[count].raw(after, tau, released)
+            above = lift >= rim
+            end = int(np.argmax(above)) if above.any() else count
+            # caught: back at 0 (or below) after having lifted off, before it cleared
+            up = lift[:end] > 0.0
+            first_up = 0 if lifted else (int(np.argmax(up)) + 1 if up.any() else end)
+            down = ~up[first_up:]
+            if down.any():
+                k = first_up + int(np.argmax(down))
+                return (
+                    f"the pocket catches the ball again {1e3 * tau[k]:.0f} ms after the release "
+                    f"(t={t_s[start + k]:.3f} s) before it clears the rim ({1e3 * rim:.0f} mm)"
+                )
+            if end < count:
+                return None
+            lifted = lifted or bool(up.any())
+        return f"the ball does not clear the rim ({1e3 * rim:.0f} mm) by the plan's end"
 
     def limit_problem(
         self,

@@ -17,8 +17,9 @@ outside the model's limits); a bad one is ``invalid``, one beyond the envelope's
 ``infeasible``.
 
 A solution is accepted only when its 1 ms samples pass a check of every limit (positions,
-velocities, and torques recomputed on every sample by the compiled RNEA); otherwise the next
-solver is tried, and the status is ``failed`` when none succeeds
+velocities, and torques recomputed on every sample by the compiled RNEA) and its ball leaves
+the head after the release (the client's rule, ``PlannerConfig.release_rim_depth_m``);
+otherwise the next solver is tried, and the status is ``failed`` when none succeeds
 (:mod:`throwopt.planner.samples`; its :func:`~throwopt.planner.samples.check_samples` is the same
 check with Pinocchio's own RNEA, for tests and users).
 
@@ -42,6 +43,7 @@ from throwopt.compiled import CompiledFunction, compile_function
 from throwopt.errors import RequestError, StateError
 from throwopt.planner.clock import BUDGET_CLOCKS, WorkClock, elapsed_ms
 from throwopt.planner.condensed import (
+    ball_lift_function,
     point_function,
     point_value_function,
     rnea_pair_function,
@@ -138,6 +140,11 @@ class Planner:
             self._rnea2 = compile_function(pair)
             loaded, free = rnea_split_functions(pair)
             self._rnea_split = (compile_function(loaded), compile_function(free))
+            lift = (
+                None
+                if self.config.release_rim_depth_m is None
+                else compile_function(ball_lift_function(self.model))
+            )
             if self.config.sqp.compiled_kernel and self._point.compiled:
                 compiled_point_parts(self.model)  # the SQP kernel's, compiled here, not in a solve
         self._discretisations: dict[tuple[int, bool], Discretisation] = {}
@@ -155,6 +162,8 @@ class Planner:
             self.config.kp_nm_rad,
             self.config.kd_nm_s_rad,
             _sample_kernel(self._rnea_split, self.model.nq, self.config.sqp.compiled_kernel),
+            ball_lift=lift,
+            rim_depth_m=self.config.release_rim_depth_m,
         )
 
     # ------------------------------------------------------------------ public
@@ -300,8 +309,10 @@ class Planner:
             far=far,
             near=self._near is not None,
         )
-        # a far start's first try leaves the later releases their share of the deadline
-        share_first = far is not None and bool(self.config.n_throw_moving_later)
+        # a mid-throw start's first try leaves the other horizons their share of the deadline
+        share_first = (
+            not keep_release and self._is_moving(dq0) and bool(self.config.n_throw_moving_later)
+        )
         for method, n_throw in plan_attempts:
             if spent_ms() > timeout_ms:
                 return Plan(
