@@ -283,14 +283,21 @@ def test_the_timely_score_corrects_by_the_other_throws_and_misses_the_late_ones(
     assert score_late == pytest.approx(score + (MISS_SCORE - both[0]) / 5, rel=1e-9)
 
 
+#: The detector whose model the lagging operator's calibration replaces: the one clock's peak
+#: speed and time (``chain_two_clock_speed_weight=0``; with the default blend the current
+#: model already serves this operator as well as the two clocks do).
+ONE_CLOCK_SPEED = DetectorConfig(chain_two_clock_speed_weight=0.0)
+
+
 @pytest.fixture(scope="module")
 def lagging() -> tuple:
-    """A lagging-elbow operator of a tuning seed (the two-clock speed suits them, the default
-    model's does not), calibrated on five practice throws, and their next five throws."""
+    """A lagging-elbow operator of a tuning seed (the two-clock speed suits them, the one
+    clock's does not), calibrated on five practice throws against :data:`ONE_CLOCK_SPEED`,
+    and their next five throws."""
     rng = operator_rng("distal_lag", 302, 0)
     person = draw_operator("distal_lag", rng)
     practice = [p.recording for p in practice_session(person, rng, 5)]
-    return fit(practice), practice, throws_of(person, rng, 5)
+    return fit(practice, base=ONE_CLOCK_SPEED), practice, throws_of(person, rng, 5)
 
 
 def test_the_calibration_reports_each_model_and_keeps_the_winner(lagging: tuple) -> None:
@@ -320,12 +327,14 @@ def _within(throws: list, config: DetectorConfig) -> int:
 def test_the_kept_model_forecasts_the_next_throws_better(lagging: tuple) -> None:
     result, practice, next_throws = lagging
     profile = OperatorProfile.from_json(result.profile.to_json())
-    config = profile.detector_config()
+    config = profile.detector_config(ONE_CLOCK_SPEED)
     assert config.chain_clocks == 2 and isinstance(config.chain_clocks, int)
-    without = fit(practice, settings=CalibrationSettings(model_margin=1e9)).profile
+    without = fit(
+        practice, settings=CalibrationSettings(model_margin=1e9), base=ONE_CLOCK_SPEED
+    ).profile
     assert "chain_clocks" not in without.detector, "no model is clearly better by 1e9"
     with_model, without_model = (
         _within(next_throws, config),
-        _within(next_throws, without.detector_config()),
+        _within(next_throws, without.detector_config(ONE_CLOCK_SPEED)),
     )
     assert with_model >= without_model + 2, (with_model, without_model)

@@ -124,13 +124,15 @@ def test_a_first_forecast_the_gate_cannot_pass_fits_one_clock(
     residual, duration, peak and its time, the same baseline, the same choice between the
     chain and its fallbacks and, where a fallback is chosen, the same forecast bit for bit;
     with the gate's lead window (``due_leads``), the full call's results where the one clock
-    puts the peak in it, else the one clock's (``is_partial``)."""
+    puts the peak in it, else the one clock's (``is_partial``). With the one clock's peak speed
+    and time (``chain_two_clock_speed_weight=0``): the blend's default fits both clocks on every
+    lead window's call (:func:`test_with_the_blend_the_lead_window_fits_both_clocks`)."""
     from throwopt.operator.forecast.settings import METHODS
 
     chain_codes = {METHODS.index("chain_min_jerk"), METHODS.index("chain_two_clock_min_jerk")}
     n_chain = n_two_clock = n_fallback = n_partial = 0
     for throw in family_throws:
-        detector = ThrowDetector(DetectorConfig())
+        detector = ThrowDetector(DetectorConfig(chain_two_clock_speed_weight=0.0))
         bound = detector._forecaster.bound_kernel
         if bound is None:
             pytest.skip("no C compiler: the numpy reference runs")
@@ -165,6 +167,46 @@ def test_a_first_forecast_the_gate_cannot_pass_fits_one_clock(
     counts = (n_chain, n_two_clock, n_fallback, n_partial)
     assert n_chain > 30 and n_two_clock > 0 and n_fallback > 0, counts
     assert 0 < n_partial < n_chain, counts  # some in the lead window, some out of it
+
+
+def test_with_the_blend_the_lead_window_fits_both_clocks(
+    family_throws: list[Any],
+) -> None:
+    """With ``chain_two_clock_speed_weight`` above 0 (the default) the coupled clocks change
+    the chain's peak and its time where they give its direction, so the gate's lead window
+    (``due_leads``) makes the full call, bit for bit, never a partial one; the wait for the
+    elbow's call (``is_path_only``) still fits the one clock only: the same residual and
+    duration, the same choice between the chain and its fallbacks and, where a fallback is
+    chosen, the same forecast bit for bit."""
+    from throwopt.operator.forecast.settings import METHODS
+
+    chain_codes = {METHODS.index("chain_min_jerk"), METHODS.index("chain_two_clock_min_jerk")}
+    n_chain = n_blended = 0
+    for throw in family_throws:
+        detector = ThrowDetector(DetectorConfig())
+        bound = detector._forecaster.bound_kernel
+        if bound is None:
+            pytest.skip("no C compiler: the numpy reference runs")
+        arm, history = detector._arm, detector._history
+        for frame in throw.recording.frames():
+            detector.update(frame)
+            rings = (frame.t_s, arm.head, arm.count, history.head, history.count)
+            full = bound.issue_first(*rings)
+            due = bound.issue_first(*rings, due_leads=(0.0, 0.05))
+            assert not bound.is_partial and _same(due, full), frame.t_s
+            one = bound.issue_first(*rings, is_path_only=True)
+            assert one[17] == full[17] and one[18] == full[18]
+            if full[17]:
+                assert one[0:2] == full[0:2], frame.t_s  # rms, duration
+                n_blended += full[7] == 1.0 and one[2:4] != full[2:4]
+            if full[38] in chain_codes:
+                assert one[38] in chain_codes
+                n_chain += 1
+            else:
+                assert one[38:48] == full[38:48] or (
+                    math.isnan(one[47]) and one[38:47] == full[38:47]
+                ), frame.t_s
+    assert n_chain > 30 and n_blended > 0, (n_chain, n_blended)
 
 
 def _same(a: list[float], b: list[float]) -> bool:

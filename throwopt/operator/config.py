@@ -156,6 +156,9 @@ class DetectorConfig:
             (``lagged.prefers_lagged``) and the one-clock RMS residual exceeds
             ``chain_two_clock_ratio`` times theirs (about 2x the kernel's cost).
         chain_two_clock_ratio: See ``chain_clocks`` (0).
+        chain_two_clock_speed_weight: ``chain_clocks=0``: where the two clocks give the direction
+            (and both peaks are ahead), their peak time and this weight on their peak speed in a
+            geometric blend with the one clock's (0: the one clock's speed and time).
         line_max_rms_m: When the chain does not fit (``chain_max_rms_deg``), the hand-line
             forecast (:mod:`throwopt.operator.forecast.line`: the hand on a straight line on one
             minimum-jerk clock) is taken if its RMS residual is at most this [m], before the
@@ -251,6 +254,7 @@ class DetectorConfig:
     chain_max_rms_deg: float = 1.0
     chain_clocks: int = 0
     chain_two_clock_ratio: float = 1.15
+    chain_two_clock_speed_weight: float = 0.5
     line_max_rms_m: float = 0.005
     line_start_fraction: float = 0.2
     line_position_sigma_m: float = 0.002
@@ -339,6 +343,8 @@ class DetectorConfig:
             raise ConfigError(
                 f"DetectorConfig.chain_two_clock_ratio={self.chain_two_clock_ratio} must be >= 1"
             )
+        if not 0.0 <= (weight := self.chain_two_clock_speed_weight) <= 1.0:
+            raise ConfigError(f"DetectorConfig.chain_two_clock_speed_weight={weight} not in [0, 1]")
         if not self.chain_max_rms_deg > 0.0:
             raise ConfigError(
                 f"DetectorConfig.chain_max_rms_deg={self.chain_max_rms_deg} must be > 0 deg"

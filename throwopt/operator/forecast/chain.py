@@ -31,8 +31,11 @@ on one minimum-jerk clock (``docs/forecast.md`` has the measurements).
   (:mod:`throwopt.operator.forecast.lagged`). Real throws are sequenced proximal to distal, and
   a 10 ms later elbow already turns the one-clock forecast by ~26 deg while its fit stays good.
   With 0 the two clocks give the direction when they explain the angles better
-  (:func:`~throwopt.operator.forecast.lagged.prefers_lagged`), the peak speed and its time stay
-  the one clock's; with 2 they give all of it. Either way the two forecasts' spread (relative
+  (:func:`~throwopt.operator.forecast.lagged.prefers_lagged`), and then, where both models
+  put the peak ahead, its time too, with the peak speed blended geometrically between the two
+  (``chain_two_clock_speed_weight``, 0.5: early on a lagging elbow one clock runs 15-60 %
+  high, the two clocks 10-27 % low; 0 keeps the one clock's speed and time); with 2 they
+  give all of it. Either way the two forecasts' spread (relative
   speed, azimuth) is returned with the fit: it widens the error bounds where it exceeds them.
   With 0 the two clocks are not fitted where the one-clock RMS residual already exceeds
   ``chain_max_rms_deg`` (the forecaster hands over to the hand path or the arm; the spread is
@@ -196,6 +199,15 @@ def chain_forecast(
             if config.chain_clocks == 2:
                 peak, t_peak, rms = l_peak, l_t_peak, l_rms
                 duration = float(l_durations.max())
+            elif config.chain_two_clock_speed_weight > 0.0 and t_peak > t_now < l_t_peak:
+                # the peak's time theirs, its speed between the two models' (the residual
+                # stays the one clock's: the chain's reliability and the bounds read it);
+                # only where both models put the peak ahead, so that the hand-over of a
+                # chain whose peak has passed (Forecaster._is_behind) is the one clock's
+                t_peak = l_t_peak
+                if peak > 0.0 and l_peak > 0.0:
+                    w = config.chain_two_clock_speed_weight
+                    peak = math.exp((1.0 - w) * math.log(peak) + w * math.log(l_peak))
             method = "chain_two_clock_min_jerk"
     peak = at_least_seen(history, peak, float(t[k_anchor]))
     forecast = Forecast(

@@ -882,7 +882,12 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
     double is_lagged = 0.0, spread_speed = NAN, spread_azimuth = NAN;
     /* the coupled clocks, unless the one-clock fit already refuses the chain (chain.py) */
     const double max_rms = par[16 + 2 * m + 7 + 6];
-    if (clock_mode == 0 && rms <= max_rms && due_leads) {
+    /* the two clocks' weight in the peak: where it is not 0 they change the peak and its
+       time, so the gate's lead window cannot be read off the one clock (no due_leads
+       shortcut); the wait for the elbow's one clock (one_clock) stays: the chain is chosen
+       or not on the one clock's residual and, with both peaks ahead, whatever its peak */
+    const double speed_weight = par[16 + 2 * m + 7 + 7];
+    if (clock_mode == 0 && rms <= max_rms && due_leads && !(speed_weight > 0.0)) {
         const double lead = phase_out[1] - t_now; /* the gate's t_peak_s - t_s */
         if (!(lead > due_leads[0] && lead <= due_leads[1])) one_clock = 1;
     }
@@ -925,6 +930,12 @@ static int chain_forecast(const double *arm, int arm_cap, int arm_head, int arm_
                 phase_out[0] = l_out[0];
                 phase_out[1] = l_out[1];
                 duration = fit[1] > fit[3] ? fit[1] : fit[3];
+            } else if (speed_weight > 0.0 && phase_out[1] > t_now && l_out[1] > t_now) {
+                /* chain.py: their time, the blended peak (both peaks ahead) */
+                phase_out[1] = l_out[1];
+                if (phase_out[0] > 0.0 && l_out[0] > 0.0)
+                    phase_out[0] = exp((1.0 - speed_weight) * log(phase_out[0]) +
+                                       speed_weight * log(l_out[0]));
             }
             is_lagged = 1.0;
         }
@@ -1068,7 +1079,7 @@ int call_warm(const uint64_t *ctx) {
 /* ---- the hand-path forecast (forecast/line.py), on the history ring ---- */
 
 /* the line settings after LAGGED_PARAMETERS (kernel.py LINE_PARAMETERS) */
-#define LINE_PAR(par, m) ((par) + 16 + 2 * (m) + 7 + 7)
+#define LINE_PAR(par, m) ((par) + 16 + 2 * (m) + 7 + 8)
 
 /* LANES grid points (rate = 1 / T, phase ph; per lane) of the hand-path fit on the centred
    scaled positions y0..y2: the minimum-jerk progress g of the samples (and h = g^2 when

@@ -363,11 +363,12 @@ class BoundKernel:
         read through this same code; 2: no work (the last call's results, never due).
         ``is_path_only``: for a first forecast that may only be issued if it is the hand
         path's (the detector's wait for the elbow): the chain's one clock only
-        (``chain_clocks=0``; the coupled clocks change neither its peak nor its time, nor
-        whether the chain is chosen), so that a chain chosen is not issued and costs a
-        third less; results not to be issued on. ``due_leads`` ``(lo, hi)`` [s]: the same
-        where the chain's one clock puts its peak not ``lo < t_peak - t_now <= hi`` ahead (a
-        first forecast the detector's gate would not pass): :attr:`is_partial` says whether
+        (``chain_clocks=0``; the coupled clocks do not change whether the chain is chosen),
+        so that a chain chosen is not issued and costs a third less; results not to be
+        issued on. ``due_leads`` ``(lo, hi)`` [s]: the same where the chain's one clock puts
+        its peak not ``lo < t_peak - t_now <= hi`` ahead (a first forecast the detector's
+        gate would not pass), only with ``chain_two_clock_speed_weight=0`` (else the coupled
+        clocks may move the peak's time into the window): :attr:`is_partial` says whether
         the coupled clocks were left out."""
         io = self._io_view
         io[0] = t_now

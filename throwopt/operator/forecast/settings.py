@@ -63,6 +63,7 @@ LAGGED_PARAMETERS = (
     "log_ratio_sigma",  # LOG_RATIO_SIGMA
     "chain_two_clock_ratio",  # the one-clock RMS over the coupled one the direction needs
     "chain_max_rms_rad",  # radians(chain_max_rms_deg): above it (one clock) no coupled fit
+    "chain_two_clock_speed_weight",  # the two clocks' weight in the blended peak (0: none)
 )
 
 #: The hand-path settings' order after :data:`LAGGED_PARAMETERS`
@@ -164,6 +165,7 @@ def kernel_parameters(
         LOG_RATIO_SIGMA,
         config.chain_two_clock_ratio,
         math.radians(config.chain_max_rms_deg),
+        config.chain_two_clock_speed_weight,
     ]
     arm_grid = arm_grid or ArmGrid.from_config(config)
     durations = arm_grid.durations[:, 0]
