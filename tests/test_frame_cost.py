@@ -5,6 +5,7 @@ detect``'s cost report counts the frames over the budget by what they ran."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -131,39 +132,32 @@ def test_a_first_forecast_the_gate_cannot_pass_fits_one_clock(
 
     chain_codes = {METHODS.index("chain_min_jerk"), METHODS.index("chain_two_clock_min_jerk")}
     n_chain = n_two_clock = n_fallback = n_partial = 0
-    for throw in family_throws:
-        detector = ThrowDetector(DetectorConfig(chain_two_clock_speed_weight=0.0))
-        bound = detector._forecaster.bound_kernel
-        if bound is None:
-            pytest.skip("no C compiler: the numpy reference runs")
-        arm, history = detector._arm, detector._history
-        for frame in throw.recording.frames():
-            detector.update(frame)
-            rings = (frame.t_s, arm.head, arm.count, history.head, history.count)
-            full = bound.issue_first(*rings)
-            due = bound.issue_first(*rings, due_leads=(0.0, 0.05))
-            is_partial = bound.is_partial
-            one = bound.issue_first(*rings, is_path_only=True)
-            # the gate's lead window: in it the full forecast, out of it the one clock
-            if is_partial:
-                assert _same(due, one) and not 0.0 < full[3] - frame.t_s <= 0.05, frame.t_s
-                n_partial += 1
-            else:
-                assert _same(due, full), frame.t_s
-            assert one[17] == full[17] and one[18] == full[18]
-            if full[17]:
-                assert one[0:4] == full[0:4], frame.t_s  # rms, duration, peak, t_peak
-                assert one[7] == 0.0 and math.isnan(one[8])  # no coupled clocks
-            assert one[10:14] == full[10:14]  # the baseline
-            if full[38] in chain_codes:
-                assert one[38] in chain_codes
-                n_chain += 1
-                n_two_clock += full[38] == METHODS.index("chain_two_clock_min_jerk")
-            else:
-                assert one[38:48] == full[38:48] or (
-                    math.isnan(one[47]) and one[38:47] == full[38:47]
-                ), frame.t_s
-                n_fallback += full[38] >= 0
+    one_clock = DetectorConfig(chain_two_clock_speed_weight=0.0)
+    for frame, bound, rings in _kernel_frames(family_throws, one_clock):
+        full = bound.issue_first(*rings)
+        due = bound.issue_first(*rings, due_leads=(0.0, 0.05))
+        is_partial = bound.is_partial
+        one = bound.issue_first(*rings, is_path_only=True)
+        # the gate's lead window: in it the full forecast, out of it the one clock
+        if is_partial:
+            assert _same(due, one) and not 0.0 < full[3] - frame.t_s <= 0.05, frame.t_s
+            n_partial += 1
+        else:
+            assert _same(due, full), frame.t_s
+        assert one[17] == full[17] and one[18] == full[18]
+        if full[17]:
+            assert one[0:4] == full[0:4], frame.t_s  # rms, duration, peak, t_peak
+            assert one[7] == 0.0 and math.isnan(one[8])  # no coupled clocks
+        assert one[10:14] == full[10:14]  # the baseline
+        if full[38] in chain_codes:
+            assert one[38] in chain_codes
+            n_chain += 1
+            n_two_clock += full[38] == METHODS.index("chain_two_clock_min_jerk")
+        else:
+            assert one[38:48] == full[38:48] or (
+                math.isnan(one[47]) and one[38:47] == full[38:47]
+            ), frame.t_s
+            n_fallback += full[38] >= 0
     counts = (n_chain, n_two_clock, n_fallback, n_partial)
     assert n_chain > 30 and n_two_clock > 0 and n_fallback > 0, counts
     assert 0 < n_partial < n_chain, counts  # some in the lead window, some out of it
@@ -182,31 +176,37 @@ def test_with_the_blend_the_lead_window_fits_both_clocks(
 
     chain_codes = {METHODS.index("chain_min_jerk"), METHODS.index("chain_two_clock_min_jerk")}
     n_chain = n_blended = 0
-    for throw in family_throws:
-        detector = ThrowDetector(DetectorConfig())
+    for frame, bound, rings in _kernel_frames(family_throws, DetectorConfig()):
+        full = bound.issue_first(*rings)
+        due = bound.issue_first(*rings, due_leads=(0.0, 0.05))
+        assert not bound.is_partial and _same(due, full), frame.t_s
+        one = bound.issue_first(*rings, is_path_only=True)
+        assert one[17] == full[17] and one[18] == full[18]
+        if full[17]:
+            assert one[0:2] == full[0:2], frame.t_s  # rms, duration
+            n_blended += full[7] == 1.0 and one[2:4] != full[2:4]
+        if full[38] in chain_codes:
+            assert one[38] in chain_codes
+            n_chain += 1
+        else:
+            assert one[38:48] == full[38:48] or (
+                math.isnan(one[47]) and one[38:47] == full[38:47]
+            ), frame.t_s
+    assert n_chain > 30 and n_blended > 0, (n_chain, n_blended)
+
+
+def _kernel_frames(throws: list[Any], config: DetectorConfig) -> Iterator[tuple[Any, Any, tuple]]:
+    """Each frame of ``throws`` fed to a detector with ``config``: the frame, the detector's
+    bound kernel and its rings' state after the frame (``issue_first``'s arguments)."""
+    for throw in throws:
+        detector = ThrowDetector(config)
         bound = detector._forecaster.bound_kernel
         if bound is None:
             pytest.skip("no C compiler: the numpy reference runs")
         arm, history = detector._arm, detector._history
         for frame in throw.recording.frames():
             detector.update(frame)
-            rings = (frame.t_s, arm.head, arm.count, history.head, history.count)
-            full = bound.issue_first(*rings)
-            due = bound.issue_first(*rings, due_leads=(0.0, 0.05))
-            assert not bound.is_partial and _same(due, full), frame.t_s
-            one = bound.issue_first(*rings, is_path_only=True)
-            assert one[17] == full[17] and one[18] == full[18]
-            if full[17]:
-                assert one[0:2] == full[0:2], frame.t_s  # rms, duration
-                n_blended += full[7] == 1.0 and one[2:4] != full[2:4]
-            if full[38] in chain_codes:
-                assert one[38] in chain_codes
-                n_chain += 1
-            else:
-                assert one[38:48] == full[38:48] or (
-                    math.isnan(one[47]) and one[38:47] == full[38:47]
-                ), frame.t_s
-    assert n_chain > 30 and n_blended > 0, (n_chain, n_blended)
+            yield frame, bound, (frame.t_s, arm.head, arm.count, history.head, history.count)
 
 
 def _same(a: list[float], b: list[float]) -> bool:

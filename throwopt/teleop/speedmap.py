@@ -25,10 +25,11 @@ The ceiling is ``margin`` times the envelope's **lowest** speed over all directi
 (``ceiling="uniform"``, the default) or in the intent's own direction (``ceiling="direction"``).
 Uniform keeps the order of the operators' speeds whatever they aim at: the robot's ball speed is
 then one increasing function of the hand's speed. With a ceiling per direction a fast hand aimed
-where the arm is weak (the envelope table spans 7.0-8.5 m/s) is planned slower than a slower hand
+where the arm is weak (with a table of 7.0-8.5 m/s) is planned slower than a slower hand
 aimed where it is strong; on the synthetic operators that alone turned the rank correlation of
 hand and planned speeds down to 0.83 (seed 23) before any forecast error. The uniform ceiling
-gives up the last 10-20 % of speed in the arm's strong directions for that.
+gives up the last few per cent of speed in the arm's strong directions for that (the shipped
+table: 7.31-7.66 m/s).
 """
 
 from __future__ import annotations
