@@ -61,10 +61,10 @@ def _planner_says(planner: Planner, plan: Plan) -> str | None:
     )
 
 
-def _carried_on(plan: Plan, after_ms: float) -> Plan:
-    """``plan`` with its head carried on at the release's joint velocity from ``after_ms`` after
-    the release (the samples after it replaced, consistently): the ball stays in the pocket."""
-    i = _release_sample(plan) + int(after_ms)
+def _carried_on(plan: Plan) -> Plan:
+    """``plan`` with its head carried on at the release's joint velocity (the samples after the
+    release replaced, consistently): the ball stays in the pocket."""
+    i = _release_sample(plan)
     tau = (plan.t_s[i:] - plan.t_s[i])[:, None]
     return dataclasses.replace(
         plan,
@@ -90,7 +90,7 @@ def test_the_planners_release_check_is_the_clients(planner: Planner, unchecked: 
     for frames in (20, 24):
         plans.append(unchecked.solve(dataclasses.replace(CAUGHT_START, release_frames=frames)))
     assert all(p.status.is_usable for p in plans), [p.message for p in plans]
-    plans += [_carried_on(plans[0], 0.0), _cut(plans[0], 4)]
+    plans += [_carried_on(plans[0]), _cut(plans[0], 4)]
     verdicts = []
     for plan in plans:
         client, own = _client_says(planner, plan), _planner_says(planner, plan)
