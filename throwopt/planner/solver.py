@@ -301,18 +301,17 @@ class Planner:
         keep_release = request.release_frames is not None
         far = None if keep_release else self._far_horizon(request, x0, v_target, n_pref)
         self._near = None if far is None else self._near_start(x0, v_target, far)
+        is_moving = self._is_moving(dq0)
         plan_attempts = attempts_of(
             self.config,
             n_pref,
             keep_release=keep_release,
-            is_moving=self._is_moving(dq0),
+            is_moving=is_moving,
             far=far,
             near=self._near is not None,
         )
         # a mid-throw start's first try leaves the other horizons their share of the deadline
-        share_first = (
-            not keep_release and self._is_moving(dq0) and bool(self.config.n_throw_moving_later)
-        )
+        share_first = not keep_release and is_moving and bool(self.config.n_throw_moving_later)
         for method, n_throw in plan_attempts:
             if spent_ms() > timeout_ms:
                 return Plan(
