@@ -305,7 +305,9 @@ def test_the_calibration_reports_each_model_and_keeps_the_winner(lagging: tuple)
     model = result.model
     assert model is not None
     names = [n for n, _, _, _ in model.trials]
-    assert names == ["current", *(n for n, _ in MODEL_CANDIDATES)]
+    # the candidate with the one clock's speed is the base's own model: not tried
+    assert names == ["current", *(n for n, _ in MODEL_CANDIDATES[:2])]
+    assert MODEL_CANDIDATES[2][1] == {"chain_two_clock_speed_weight": 0.0}
     assert [k for _, _, _, k in model.trials] == [False, False, True]
     assert model.settings == {"chain_clocks": 2}
     current, kept = model.trials[0], model.trials[2]

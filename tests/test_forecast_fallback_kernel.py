@@ -14,6 +14,7 @@ point, sample or fast phase.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -46,12 +47,23 @@ pytestmark = pytest.mark.skipif(load_kernel() is None, reason="no C compiler: nu
 
 
 @pytest.mark.parametrize(
-    ("family", "seed"),
-    [("straight_line", 8200), ("curved_path", 8201), ("mixed", 8202), ("distal_lag", 8203)],
+    ("family", "seed", "min_restarted"),
+    [
+        ("straight_line", 8200, 0),
+        ("curved_path", 8201, 0),
+        ("mixed", 8202, 10),
+        ("distal_lag", 8203, 0),
+    ],
 )
-def test_the_compiled_hand_path_is_the_numpy_one(family: str, seed: int) -> None:
+def test_the_compiled_hand_path_is_the_numpy_one(
+    family: str, seed: int, min_restarted: int
+) -> None:
+    """The kernel's hand path is numpy's on every frame, including those where the first fit is
+    not one line and the fit starts again later (``line_restart_fraction``; ``min_restarted``
+    of them at least: the mixed operators' trunk carries the hand before the throw)."""
     config = DetectorConfig()
-    compared = bowed = 0
+    once = dataclasses.replace(config, line_restart_fraction=config.line_start_fraction)
+    compared = bowed = restarted = 0
     for _, throws in family_set(family, seed, n_operators=1, n_throws_each=2):
         for made in throws:
             detector = ThrowDetector(config)
@@ -84,8 +96,11 @@ def test_the_compiled_hand_path_is_the_numpy_one(family: str, seed: int) -> None
                 assert abs(fast_rms_m - rms_m) < RMS_M, label
                 compared += 1
                 bowed += rms_m < config.line_max_rms_m
+                first_fit = line_forecast(once, forecaster._chain_grid, history, t, arm)
+                restarted += first_fit is not None and first_fit[0].n_samples > n_samples
     assert compared > 60, compared
     assert bowed > 10, bowed  # frames where the path fit would be used
+    assert restarted >= min_restarted, restarted
 
 
 @pytest.mark.parametrize(

@@ -189,8 +189,9 @@ def test_too_few_arm_samples_fall_back_like_the_reference() -> None:
 def test_the_residual_check_still_falls_back_to_the_arm_forecast() -> None:
     # with a residual bound no fit meets, the kernel's chain fit hands over to the (numpy)
     # swing-twist arm forecast exactly as the reference does, and its residual is reported
+    # (the hand-path fallback off: this joint-driven hand path starts straight enough for it)
     sample = synthesize_throw(ThrowSpec(), OperatorSpec(rate_hz=240.0), np.random.default_rng(6))
-    strict = DetectorConfig(chain_max_rms_deg=1e-6)
+    strict = DetectorConfig(chain_max_rms_deg=1e-6, line_max_rms_m=0.0)
     n = _compare(sample.recording, strict, "strict")
     methods = [f.method for f, _ in _forecasts(sample.recording, strict)]
     assert n >= 3 and methods[0] == "arm_min_jerk", methods
@@ -199,7 +200,9 @@ def test_the_residual_check_still_falls_back_to_the_arm_forecast() -> None:
     rms = _forecasts(sample.recording, DetectorConfig(is_first_forecast_gated=False))[0][1]
     chosen = []
     for bound in (rms * (1.0 - 1e-9), rms * (1.0 + 1e-9)):
-        config = DetectorConfig(chain_max_rms_deg=bound, is_first_forecast_gated=False)
+        config = DetectorConfig(
+            chain_max_rms_deg=bound, is_first_forecast_gated=False, line_max_rms_m=0.0
+        )
         _compare(sample.recording, config, bound)
         chosen.append(_forecasts(sample.recording, config)[0][0].method)
     assert chosen == ["arm_min_jerk", "chain_min_jerk"]

@@ -415,10 +415,12 @@ def test_chain_forecast_turns_with_the_operator() -> None:
 
 def test_chain_forecast_falls_back_to_the_arm_when_the_arm_is_not_one_chain() -> None:
     # the reliability criterion: an RMS residual above chain_max_rms_deg hands over to the
-    # swing-twist arm forecast; on a clean throw the chain fits to a fraction of a degree
+    # swing-twist arm forecast (the hand-path fallback off: its early stretch of this
+    # joint-driven hand path is straight within line_max_rms_m); on a clean throw the chain
+    # fits to a fraction of a degree
     sample = synthesize_throw(ThrowSpec(), OperatorSpec(rate_hz=240.0), np.random.default_rng(6))
     clean = ThrowDetector()
-    strict = ThrowDetector(DetectorConfig(chain_max_rms_deg=1e-6))
+    strict = ThrowDetector(DetectorConfig(chain_max_rms_deg=1e-6, line_max_rms_m=0.0))
     assert math.isnan(clean.chain_fit_rms_deg)
     methods = []
     for detector in (clean, strict):

@@ -3,7 +3,8 @@ picked on their practice throws by how well it forecasts them once corrected.
 
 The chain forecast can run the arm on one minimum-jerk clock (``chain_clocks`` 1), on two
 coupled clocks for a distal lag (2), or choose per throw (0, the default: the two clocks give
-the direction where they explain the angles better). Which one forecasts a person best is not
+the direction where they explain the angles better, and half the peak speed; with
+``chain_two_clock_speed_weight`` 0 the one clock's speed and time stay). Which one forecasts a person best is not
 seen in one throw: a lagging elbow makes the one-clock speed miss by a fraction that is much
 the person's own, and the two-clock fit can be right in direction and scatter in speed. Five
 practice throws can tell, once the person's correction
@@ -70,6 +71,7 @@ __all__ = [
 MODEL_CANDIDATES: tuple[tuple[str, Mapping[str, Any]], ...] = (
     ("one clock", {"chain_clocks": 1}),
     ("two clocks", {"chain_clocks": 2}),
+    ("two clocks' direction, one clock's speed", {"chain_two_clock_speed_weight": 0.0}),
 )
 #: The first forecast's timings tried after the model: ``(name, DetectorConfig settings)``, gate
 #: limits that let a forecast whose predicted peak is further ahead be issued (the default

@@ -164,7 +164,12 @@ class DetectorConfig:
             minimum-jerk clock) is taken if its RMS residual is at most this [m], before the
             ``"arm"`` fallback. 0: off.
         line_start_fraction: The hand-line fit starts where the hand was last slower than this
-            fraction of its current speed.
+            fraction of its current speed: nearly still, so the fit sees the movement's onset
+            (at 120 Hz a fast throw has 3-4 samples from its onset to its peak).
+        line_restart_fraction: When the path since that start is not one smooth line (its RMS
+            residual above ``line_max_rms_m``: the trunk carrying the hand before the throw, a
+            wind-up flowing into it), the fit starts again where the hand was last slower than
+            this fraction of its speed (a later start, when above ``line_start_fraction``).
         line_position_sigma_m: The hand-line fit's residual scale of the hand positions [m]
             (the markers' noise; it weighs the samples against the duration and path-end
             priors).
@@ -174,8 +179,7 @@ class DetectorConfig:
         line_bow_min_f: The bowed path replaces the straight line when the F statistic of
             its three bow coefficients (at the line's clock) is at least this.
         line_min_samples, line_min_span_s: The hand-line fit needs at least
-            ``line_min_samples`` hand samples of the movement (since the hand was last slower
-            than ``line_start_fraction`` of its speed), or 4 (the bow's F test needs them)
+            ``line_min_samples`` hand samples of the movement (since its start, above), or 4 (the bow's F test needs them)
             that span at least ``line_min_span_s`` [s]: the clock needs a stretch of the
             movement in time, and at 120 Hz 6 samples come only 15-25 ms before the peak.
         compiled_forecast: Run the forecasts (``"chain"``, its hand-line fallback, ``"arm"``,
@@ -256,7 +260,8 @@ class DetectorConfig:
     chain_two_clock_ratio: float = 1.15
     chain_two_clock_speed_weight: float = 0.5
     line_max_rms_m: float = 0.005
-    line_start_fraction: float = 0.2
+    line_start_fraction: float = 0.05
+    line_restart_fraction: float = 0.2
     line_position_sigma_m: float = 0.002
     line_bow_sigma_m: float = 0.3
     line_bow_min_f: float = 5.0
@@ -387,10 +392,9 @@ class DetectorConfig:
             raise ConfigError(
                 f"DetectorConfig.line_min_samples={self.line_min_samples!r} must be an integer >= 4"
             )
-        if not 0.0 < self.line_start_fraction < 1.0:
-            raise ConfigError(
-                f"DetectorConfig.line_start_fraction={self.line_start_fraction} not in (0, 1)"
-            )
+        for name in ("line_start_fraction", "line_restart_fraction"):
+            if not 0.0 < getattr(self, name) < 1.0:
+                raise ConfigError(f"DetectorConfig.{name}={getattr(self, name)!r} not in (0, 1)")
         if not 0.0 < self.fast_fraction < 1.0:
             raise ConfigError(f"DetectorConfig.fast_fraction={self.fast_fraction} not in (0, 1)")
         if self.min_rest_s < 0.0:

@@ -6,7 +6,7 @@
 /* the arm settings after LINE_PARAMETERS (kernel.py ARM_PARAMETERS): the grid size n, the
    elbow-end prior (deg, sigma deg), then n durations, n log-duration prior terms and n x n
    onsets (row-major: duration major) */
-#define ARM_PAR(par, m) (LINE_PAR(par, m) + 9)
+#define ARM_PAR(par, m) (LINE_PAR(par, m) + 11)
 
 static void cross(const double *a, const double *b, double *out) {
     out[0] = a[1] * b[2] - a[2] * b[1];

@@ -4,8 +4,11 @@ swing the joints), ``p(t) = a + b m + c m^2`` with ``m = m((t - onset) / T)`` th
 progress (``c = 0``: a straight line from ``a`` to ``a + b``; ``c`` bows it).
 
 * **Samples:** the causal hand positions of the detector's history since the hand was last
-  slower than ``line_start_fraction`` of its current speed (the start of this movement), at
-  most ``arm_search_s`` back.
+  slower than ``line_start_fraction`` of its current speed (nearly still: the start of this
+  movement), at most ``arm_search_s`` back. Where the path since then is not one smooth line
+  (RMS residual above ``line_max_rms_m``: the trunk carried the hand, or a wind-up flowed
+  into the throw), the fit is made again from where the hand was last slower than
+  ``line_restart_fraction`` of its speed, and that one is returned.
 * **Fit:** ``T`` and the phase ``-onset / T`` on the chain's grid and zooms
   (:class:`~throwopt.operator.forecast.chain.ChainGrid`); per grid point ``a``, ``b``, ``c``
   by linear least squares (closed form) with a ridge prior ``c ~ N(0, line_bow_sigma_m)``.
@@ -236,22 +239,47 @@ def line_forecast(
     detector's history ring (``t, speed, v xyz, a xyz, p xyz`` rows, recording frame) and, for
     the path-end prior, its arm ring (``t, shoulder, elbow, hand`` rows; None: no end prior);
     None with fewer than ``line_min_samples`` samples of the movement, unless at least 4 span
-    ``line_min_span_s``."""
+    ``line_min_span_s``. Fitted from ``line_start_fraction``'s start, and again from
+    ``line_restart_fraction``'s (a later one) when that fit's residual is above
+    ``line_max_rms_m``: the second when it can be made."""
     rows = history.rows_since(t_now - config.arm_search_s)
     if rows.shape[0] < _MIN_SAMPLES:
         return None
-    speed = rows[:, 1]
-    slow = np.flatnonzero(speed < config.line_start_fraction * speed[-1])
-    first = int(slow[-1]) if slow.size else 0
+    end_prior = _end_prior(arm, config, t_now - config.arm_search_s)
+    found = _attempt(config, grid, history, rows, t_now, end_prior, config.line_start_fraction)
+    if found is None or not found[1] > config.line_max_rms_m:
+        return found
+    if rows.shape[0] - _movement_start(rows, config.line_restart_fraction) >= found[0].n_samples:
+        return found  # the same movement: nothing new to fit
+    again = _attempt(config, grid, history, rows, t_now, end_prior, config.line_restart_fraction)
+    return again if again is not None else found
+
+
+def _movement_start(rows: np.ndarray, fraction: float) -> int:
+    """The row the movement starts at: the last slower than ``fraction`` of the newest speed
+    (0 when none is)."""
+    slow = np.flatnonzero(rows[:, 1] < fraction * rows[-1, 1])
+    return int(slow[-1]) if slow.size else 0
+
+
+def _attempt(
+    config: DetectorConfig,
+    grid: ChainGrid,
+    history: SampleRing,
+    rows: np.ndarray,
+    t_now: float,
+    end_prior: tuple[np.ndarray, float, float] | None,
+    fraction: float,
+) -> tuple[Forecast, float] | None:
+    """:func:`line_forecast` fitted from the movement's start at ``fraction`` of the speed."""
+    first = _movement_start(rows, fraction)
     n = rows.shape[0] - first
     if n < _MIN_SAMPLES or (
         n < config.line_min_samples and rows[-1, 0] - rows[first, 0] < config.line_min_span_s
     ):
         return None
     tt = rows[first:, 0] - t_now
-    position = rows[first:, 8:11]
-    end_prior = _end_prior(arm, config, t_now - config.arm_search_s)
-    fit = fit_path(config, grid, tt, position, end_prior)
+    fit = fit_path(config, grid, tt, rows[first:, 8:11], end_prior)
     if not (float(fit.move @ fit.move) > 0.0 and math.isfinite(fit.rms_m)):
         return None
     k_first = math.floor(tt[0] / _STEP_S)

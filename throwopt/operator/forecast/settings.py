@@ -78,6 +78,8 @@ LINE_PARAMETERS = (
     "has_bow",  # 1 when line_bow_sigma_m > 0
     "line_min_samples",  # an integer
     "line_min_span_s",  # or at least 4 samples over this span [s]
+    "line_restart_fraction",  # the later start, where the first fit is not one smooth line
+    "line_max_rms_m",  # that fit's RMS residual bound [m]
 )
 
 #: The swing-twist settings' order after :data:`LINE_PARAMETERS`
@@ -156,6 +158,8 @@ def kernel_parameters(
         1.0 if has_bow else 0.0,
         float(config.line_min_samples),
         config.line_min_span_s,
+        config.line_restart_fraction,
+        config.line_max_rms_m,
     ]
     lagged = [
         float(config.chain_clocks),
