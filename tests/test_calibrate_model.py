@@ -97,6 +97,38 @@ def test_a_model_not_clearly_better_is_not_kept(
     assert chosen.trials[0][3] is True
 
 
+def test_a_model_better_held_out_but_later_is_not_kept() -> None:
+    # two clocks forecast the practice throws best, but later: fewer of them in time
+    in_time = {0: (1.0, 3), 1: (1.0, 3), 2: (1.5, 2)}
+    scores = _Scores({0: (1.5, 2), 1: (1.2, 2), 2: (0.9, 3)})
+    chosen = select_model(
+        [],
+        DetectorConfig(),
+        0.1,
+        CANDIDATES,
+        correct=scores,
+        timings=(),
+        timely=lambda _targets, config, _fit: in_time[config.chain_clocks],
+    )
+    assert chosen.settings == {"chain_clocks": 1}
+    assert [(n, k) for n, _, _, k in chosen.trials] == [
+        ("current", False),
+        ("one clock", True),
+        ("two clocks", False),
+    ]
+    in_time[1] = (1.1, 3)  # one clock a little later too: the current model stays
+    again = select_model(
+        [],
+        DetectorConfig(),
+        0.1,
+        CANDIDATES,
+        correct=_Scores({0: (1.5, 2), 1: (1.2, 2), 2: (0.9, 3)}),
+        timings=(),
+        timely=lambda _targets, config, _fit: in_time[config.chain_clocks],
+    )
+    assert again.settings == {}
+
+
 def test_a_model_beats_a_current_one_that_cannot_be_fitted() -> None:
     chosen, _ = _select({0: (math.nan, 0), 1: (2.5, 0), 2: (2.0, 0)})
     assert chosen.settings == {"chain_clocks": 2}

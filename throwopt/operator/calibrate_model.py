@@ -16,8 +16,11 @@ the bar; a throw missed or forecast after its peak scores
 :data:`~throwopt.operator.calibrate_select.MISS_SCORE`).
 
 A candidate replaces the current model when its held-out score is lower by at least the
-margin and it forecasts no fewer held-out throws within the bar; of several, the lowest
-score. Each candidate costs one detector run over the practice throws.
+margin and it forecasts no fewer held-out throws within the bar, and when it is no later:
+its timely score (below) no higher and no fewer throws within the bar in time than the
+current model's; of several, the lowest score. Each candidate costs one detector run over
+the practice throws, one more where it passes the held-out test (and the current model one,
+once).
 
 Then the person's **timing** (:data:`TIMING_CANDIDATES`): the first forecast's gate
 (:mod:`throwopt.operator.firstgate`) waits until the predicted peak is near, because an
@@ -168,6 +171,11 @@ def _is_better(trial: tuple[float, int], reference: tuple[float, int], margin: f
     return score < math.inf and score <= reference[0] - margin and within >= reference[1]
 
 
+def _is_no_later(trial: tuple[float, int], reference: tuple[float, int]) -> bool:
+    """Whether a trial's timely (score, within) is no worse than the reference's."""
+    return trial[0] <= reference[0] and trial[1] >= reference[1]
+
+
 def _untried(config: DetectorConfig, settings: Mapping[str, Any], known: set[str]) -> bool:
     """Whether ``settings`` are worth a trial on top of ``config``: all fields
     ``DetectorConfig`` has, and not all already ``config``'s."""
@@ -204,6 +212,17 @@ def select_model(
         if _untried(config, settings, known)
     ]
     passing = [item for item in tried if _is_better(_held_out(item[2]), reference, margin)]
+    if passing:
+        # and no worse in time: a model whose forecasts are better but later leaves a plan
+        # less time (a lagging elbow's one clock: its first forecasts 9-15 ms before the peak)
+        in_time = timely(targets, config, current)
+        passing = [
+            item
+            for item in passing
+            if _is_no_later(
+                timely(targets, dataclasses.replace(config, **item[1]), item[2]), in_time
+            )
+        ]
     winner = min(passing, key=lambda item: _held_out(item[2])[0]) if passing else None
     trials = [("current", current.score_with, current.within_with, winner is None)]
     for item in tried:
