@@ -208,9 +208,7 @@ class PlannerConfig:
             )
         rim = self.release_rim_depth_m
         if rim is not None and not 0.0 < rim < 1.0:
-            raise ValueError(
-                f"PlannerConfig.release_rim_depth_m={rim} must be in (0, 1) m or None"
-            )
+            raise ValueError(f"PlannerConfig.release_rim_depth_m={rim} must be in (0, 1) m or None")
         if self.blas_threads is not None and self.blas_threads < 1:
             raise ValueError(f"PlannerConfig.blas_threads={self.blas_threads} must be >= 1 or None")
         if not 0.0 <= self.near_max_distance < float("inf"):
