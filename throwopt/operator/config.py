@@ -29,8 +29,7 @@ class DetectorConfig:
     noise, ``line_position_sigma_m`` the markers' noise, ``line_bow_min_f`` an F test at about
     p = 0.005; the descent limit and the hand path's bounds from family seeds 100-101 and
     3100-3103; the first forecast's lead limits and speed fraction on family seeds 8300-8302).
-    ``throwopt bench detect`` evaluates seeds 2, 11-13 and 9000-9999. No real operator
-    but the eight pitches has been seen.
+    ``throwopt bench detect`` evaluates seeds 2, 11-13 and 9000-9999 and the eight pitches.
 
     Attributes:
         min_forward_speed_mps: Start rule 1: the hand's forward velocity must exceed this [m/s].
@@ -45,8 +44,7 @@ class DetectorConfig:
         max_descent_fraction: Start rule 5 too: the hand must not fall faster than this
             fraction of its speed (0.9: about 64 deg below the horizontal; an arm dropped
             straight down). Cartesian-path throws fall at up to 0.86 of their speed from the
-            cocked pose; an arm let down at 0.6-0.7, which the position rules, the elbow's
-            speed and its extension already refuse on every synthetic non-throw.
+            cocked pose; an arm let down at 0.6-0.7 (refused by the other rules).
         max_forearm_only_speed_mps: Rule 5 holds by itself at or above this hand speed [m/s]
             (no wave is that fast); below it the start is a "slow start", and a slow start's
             first forecast waits for the elbow to extend (``first_forecast_min_extension_deg``)
@@ -164,12 +162,10 @@ class DetectorConfig:
             minimum-jerk clock) is taken if its RMS residual is at most this [m], before the
             ``"arm"`` fallback. 0: off.
         line_start_fraction: The hand-line fit starts where the hand was last slower than this
-            fraction of its current speed: nearly still, so the fit sees the movement's onset
-            (at 120 Hz a fast throw has 3-4 samples from its onset to its peak).
-        line_restart_fraction: When the path since that start is not one smooth line (its RMS
-            residual above ``line_max_rms_m``: the trunk carrying the hand before the throw, a
-            wind-up flowing into it), the fit starts again where the hand was last slower than
-            this fraction of its speed (a later start, when above ``line_start_fraction``).
+            fraction of its speed (nearly still: the fit sees the movement's onset).
+        line_restart_fraction: Where that path is not one smooth line (RMS residual above
+            ``line_max_rms_m``: the trunk carried the hand, a wind-up flowed into the throw),
+            the fit starts again where the hand was last slower than this fraction of it.
         line_position_sigma_m: The hand-line fit's residual scale of the hand positions [m]
             (the markers' noise; it weighs the samples against the duration and path-end
             priors).
@@ -179,9 +175,9 @@ class DetectorConfig:
         line_bow_min_f: The bowed path replaces the straight line when the F statistic of
             its three bow coefficients (at the line's clock) is at least this.
         line_min_samples, line_min_span_s: The hand-line fit needs at least
-            ``line_min_samples`` hand samples of the movement (since its start, above), or 4 (the bow's F test needs them)
-            that span at least ``line_min_span_s`` [s]: the clock needs a stretch of the
-            movement in time, and at 120 Hz 6 samples come only 15-25 ms before the peak.
+            ``line_min_samples`` hand samples of the movement (since its start, above), or 4
+            (the bow's F test needs them) that span at least ``line_min_span_s`` [s]: the clock
+            needs a stretch of the movement in time.
         compiled_forecast: Run the forecasts (``"chain"``, its hand-line fallback, ``"arm"``,
             ``"grid"``) and the baseline in the compiled kernel
             (:mod:`throwopt.operator.forecast.kernel`: one C call each, 10-45 us instead of
