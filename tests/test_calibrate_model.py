@@ -116,6 +116,12 @@ def test_a_model_better_held_out_but_later_is_not_kept() -> None:
         ("one clock", True),
         ("two clocks", False),
     ]
+    assert chosen.in_time == (("current", 1.0, 3), ("one clock", 1.0, 3), ("two clocks", 1.5, 2))
+    assert chosen.to_json()["in_time"][2] == {
+        "model": "two clocks",
+        "timely_score": 1.5,
+        "within_bar_in_time": 2,
+    }
     in_time[1] = (1.1, 3)  # one clock a little later too: the current model stays
     again = select_model(
         [],

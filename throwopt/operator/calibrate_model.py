@@ -99,12 +99,16 @@ class ModelSelection:
         timing_trials: ``(name, timely held-out score, throws within the bar in time,
             kept)`` of the kept model's timing (``"current"``) and of each timing tried
             (:data:`TIMING_CANDIDATES`; empty: none tried).
+        in_time: ``(name, timely held-out score, throws within the bar in time)`` of the
+            current model and of each candidate that passed the held-out test (empty: none
+            did), the check that it is no later.
     """
 
     settings: dict[str, Any]
     correction: CorrectionFit
     trials: tuple[tuple[str, float, int, bool], ...]
     timing_trials: tuple[tuple[str, float, int, bool], ...] = ()
+    in_time: tuple[tuple[str, float, int], ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         """The selection as JSON (``throwopt calibrate --json``'s ``model``)."""
@@ -117,6 +121,9 @@ class ModelSelection:
             "timing_trials": [
                 {"timing": n, "timely_score": s, "within_bar_in_time": c, "kept": k}
                 for n, s, c, k in self.timing_trials
+            ],
+            "in_time": [
+                {"model": n, "timely_score": s, "within_bar_in_time": c} for n, s, c in self.in_time
             ],
         }
 
@@ -212,17 +219,19 @@ def select_model(
         if _untried(config, settings, known)
     ]
     passing = [item for item in tried if _is_better(_held_out(item[2]), reference, margin)]
+    in_time: list[tuple[str, float, int]] = []
     if passing:
         # and no worse in time: a model whose forecasts are better but later leaves a plan
         # less time (a lagging elbow's one clock: its first forecasts 9-15 ms before the peak)
-        in_time = timely(targets, config, current)
-        passing = [
-            item
-            for item in passing
-            if _is_no_later(
-                timely(targets, dataclasses.replace(config, **item[1]), item[2]), in_time
-            )
-        ]
+        reference_in_time = timely(targets, config, current)
+        in_time.append(("current", *reference_in_time))
+        no_later = []
+        for item in passing:
+            score = timely(targets, dataclasses.replace(config, **item[1]), item[2])
+            in_time.append((item[0], *score))
+            if _is_no_later(score, reference_in_time):
+                no_later.append(item)
+        passing = no_later
     winner = min(passing, key=lambda item: _held_out(item[2])[0]) if passing else None
     trials = [("current", current.score_with, current.within_with, winner is None)]
     for item in tried:
@@ -236,7 +245,7 @@ def select_model(
         if _untried(model, settings, known)
     ]
     if not timed:
-        return ModelSelection(kept, correction, tuple(trials))
+        return ModelSelection(kept, correction, tuple(trials), (), tuple(in_time))
     on_time = timely(targets, model, correction)
     scored = [
         (item, timely(targets, dataclasses.replace(model, **item[1]), item[2])) for item in timed
@@ -253,5 +262,7 @@ def select_model(
     for item, (score, within) in scored:
         timing_trials.append((item[0], score, within, item is timing))
     if timing is None:
-        return ModelSelection(kept, correction, tuple(trials), tuple(timing_trials))
-    return ModelSelection({**kept, **timing[1]}, timing[2], tuple(trials), tuple(timing_trials))
+        return ModelSelection(kept, correction, tuple(trials), tuple(timing_trials), tuple(in_time))
+    return ModelSelection(
+        {**kept, **timing[1]}, timing[2], tuple(trials), tuple(timing_trials), tuple(in_time)
+    )
