@@ -4,10 +4,10 @@ picked on their practice throws by how well it forecasts them once corrected.
 The chain forecast can run the arm on one minimum-jerk clock (``chain_clocks`` 1), on two
 coupled clocks for a distal lag (2), or choose per throw (0, the default: the two clocks give
 the direction where they explain the angles better, and half the peak speed; with
-``chain_two_clock_speed_weight`` 0 the one clock's speed and time stay). Which one forecasts a person best is not
-seen in one throw: a lagging elbow makes the one-clock speed miss by a fraction that is much
-the person's own, and the two-clock fit can be right in direction and scatter in speed. Five
-practice throws can tell, once the person's correction
+``chain_two_clock_speed_weight`` 0 the one clock's speed and time stay). Which one
+forecasts a person best is not seen in one throw: a lagging elbow makes the one-clock speed
+miss by a fraction that is much the person's own, and the two-clock fit can be right in
+direction and scatter in speed. Five practice throws can tell, once the person's correction
 (:mod:`throwopt.operator.calibrate_correct`) is applied, since a constant bias is what the
 correction removes. So :func:`select_model` fits the correction for each candidate and judges
 each by its **held-out** score: every practice throw forecast by the candidate and corrected
