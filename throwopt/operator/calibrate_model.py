@@ -227,9 +227,9 @@ def select_model(
         in_time.append(("current", *reference_in_time))
         no_later = []
         for item in passing:
-            score = timely(targets, dataclasses.replace(config, **item[1]), item[2])
-            in_time.append((item[0], *score))
-            if _is_no_later(score, reference_in_time):
+            trial = timely(targets, dataclasses.replace(config, **item[1]), item[2])
+            in_time.append((item[0], *trial))
+            if _is_no_later(trial, reference_in_time):
                 no_later.append(item)
         passing = no_later
     winner = min(passing, key=lambda item: _held_out(item[2])[0]) if passing else None
