@@ -1337,14 +1337,22 @@ static int line_fit(int n, const double *tt, double *const *y, const double *y_m
     return 1;
 }
 
-/* the hand-path fit from the movement's start at start_fraction of the newest speed, at t_now.
-   Returns 0 when the samples cannot support it (fewer than line_min_samples samples, unless
-   4 span line_min_span_s; out untouched), 1 with out = peak_mps, t_peak_s, azimuth_deg,
+/* how many of the newest n_rows rows are the movement's (line._movement_start): those from
+   the last one slower than fraction of the newest speed on (all n_rows when none is) */
+static int movement_rows(const double *hist, int cap, int head, int n_rows, double fraction) {
+    const double slow_below = fraction * hist[cap + ((head - 1) % cap + cap) % cap];
+    for (int age = 0; age < n_rows; age++)
+        if (hist[cap + ((head - 1 - age) % cap + cap) % cap] < slow_below) return age + 1;
+    return n_rows;
+}
+
+/* the hand-path fit at t_now to the newest n rows (the movement's: movement_rows). Returns 0
+   when the samples cannot support it (fewer than line_min_samples samples, unless 4 span
+   line_min_span_s; out untouched), 1 with out = peak_mps, t_peak_s, azimuth_deg,
    elevation_deg, duration_s, n_samples, rms_m; -1 when the scratch is too small. */
 static int line_attempt(const double *arm, int arm_cap, int arm_head, int arm_count,
                         const double *hist, int cap, int head, int count, double t_now,
-                        const double *par, double start_fraction, double *out,
-                        arena_t *arena) {
+                        const double *par, int n, double *out, arena_t *arena) {
     const int m = (int)par[14], horizon_steps = (int)par[12];
     const double *lp = LINE_PAR(par, m);
     const double sigma = lp[1], ridge = lp[2], min_f = lp[3];
@@ -1352,22 +1360,7 @@ static int line_attempt(const double *arm, int arm_cap, int arm_head, int arm_co
     const int has_bow = lp[6] != 0.0, min_samples = (int)lp[7];
     const double min_span_s = lp[8];
     const double since = t_now - par[0];
-    int n_rows = 0;
-    for (int age = 0; age < count; age++) {
-        int i = ((head - 1 - age) % cap + cap) % cap;
-        if (hist[i] < since) break;
-        n_rows++;
-    }
-    if (n_rows < 4) return 0;
-    /* the movement's start: the last row slower than start_fraction of the newest speed */
     const int newest = ((head - 1) % cap + cap) % cap;
-    const double slow_below = start_fraction * hist[cap + newest];
-    int first_age = n_rows - 1;  /* the oldest row */
-    for (int age = 0; age < n_rows; age++) {
-        int i = ((head - 1 - age) % cap + cap) % cap;
-        if (hist[cap + i] < slow_below) { first_age = age; break; }
-    }
-    const int n = first_age + 1;
     if (n < 4) return 0;
     if (n < min_samples &&
         hist[newest] - hist[((head - n) % cap + cap) % cap] < min_span_s)
@@ -1543,15 +1536,6 @@ static int line_attempt(const double *arm, int arm_cap, int arm_head, int arm_co
     return 1;
 }
 
-/* the rows of the movement (line.line_forecast): the newest n_rows rows since the last one
-   slower than fraction of the newest speed (all n_rows when none is) */
-static int movement_rows(const double *hist, int cap, int head, int n_rows, double fraction) {
-    const double slow_below = fraction * hist[cap + ((head - 1) % cap + cap) % cap];
-    for (int age = 0; age < n_rows; age++)
-        if (hist[cap + ((head - 1 - age) % cap + cap) % cap] < slow_below) return age + 1;
-    return n_rows;
-}
-
 /* the hand-path forecast (line.line_forecast) at t_now: fitted from where the hand was last
    slower than line_start_fraction of its speed, and again from line_restart_fraction's start
    (a later one) when that fit's RMS residual is above line_max_rms_m. Returns as line_attempt,
@@ -1560,20 +1544,22 @@ static int line_forecast(const double *arm, int arm_cap, int arm_head, int arm_c
                          const double *hist, int cap, int head, int count, double t_now,
                          const double *par, double *out, arena_t *arena) {
     const double *lp = LINE_PAR(par, (int)par[14]);
-    const size_t mark = arena->used;
-    int status = line_attempt(arm, arm_cap, arm_head, arm_count, hist, cap, head, count, t_now,
-                              par, lp[0], out, arena);
-    if (status != 1 || !(out[6] > lp[10])) return status;
     const double since = t_now - par[0];
     int n_rows = 0;
     for (int age = 0; age < count; age++) {
         if (hist[((head - 1 - age) % cap + cap) % cap] < since) break;
         n_rows++;
     }
-    if (movement_rows(hist, cap, head, n_rows, lp[9]) >= (int)out[5]) return status;
+    const int n = movement_rows(hist, cap, head, n_rows, lp[0]);
+    const size_t mark = arena->used;
+    int status = line_attempt(arm, arm_cap, arm_head, arm_count, hist, cap, head, count, t_now,
+                              par, n, out, arena);
+    if (status != 1 || !(out[6] > lp[10])) return status;
+    const int n_later = movement_rows(hist, cap, head, n_rows, lp[9]);
+    if (n_later >= n) return status;
     arena->used = mark;  /* the first fit's scratch is done with */
     const int again = line_attempt(arm, arm_cap, arm_head, arm_count, hist, cap, head, count,
-                                   t_now, par, lp[9], out, arena);
+                                   t_now, par, n_later, out, arena);
     return again < 0 ? again : 1;
 }
 

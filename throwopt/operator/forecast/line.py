@@ -246,12 +246,14 @@ def line_forecast(
     if rows.shape[0] < _MIN_SAMPLES:
         return None
     end_prior = _end_prior(arm, config, t_now - config.arm_search_s)
-    found = _attempt(config, grid, history, rows, t_now, end_prior, config.line_start_fraction)
+    first = _movement_start(rows, config.line_start_fraction)
+    found = _attempt(config, grid, history, rows, t_now, end_prior, first)
     if found is None or not found[1] > config.line_max_rms_m:
         return found
-    if rows.shape[0] - _movement_start(rows, config.line_restart_fraction) >= found[0].n_samples:
+    later = _movement_start(rows, config.line_restart_fraction)
+    if later <= first:
         return found  # the same movement: nothing new to fit
-    again = _attempt(config, grid, history, rows, t_now, end_prior, config.line_restart_fraction)
+    again = _attempt(config, grid, history, rows, t_now, end_prior, later)
     return again if again is not None else found
 
 
@@ -269,10 +271,10 @@ def _attempt(
     rows: np.ndarray,
     t_now: float,
     end_prior: tuple[np.ndarray, float, float] | None,
-    fraction: float,
+    first: int,
 ) -> tuple[Forecast, float] | None:
-    """:func:`line_forecast` fitted from the movement's start at ``fraction`` of the speed."""
-    first = _movement_start(rows, fraction)
+    """:func:`line_forecast` fitted to ``rows`` from row ``first`` on (the movement's start,
+    :func:`_movement_start`)."""
     n = rows.shape[0] - first
     if n < _MIN_SAMPLES or (
         n < config.line_min_samples and rows[-1, 0] - rows[first, 0] < config.line_min_span_s
