@@ -170,6 +170,26 @@ def test_the_trunk_carries_the_shoulder_along_the_throw() -> None:
     assert rel_peak < 0.97 * made.truth.peak_speed_mps
 
 
+@pytest.mark.parametrize("elbow_deg", [8.6, 20.0, 35.0])
+def test_the_elbow_ends_its_extension_at_the_release_flexion(elbow_deg: float) -> None:
+    spec = ThrowSpec(release_elbow_rad=math.radians(elbow_deg), peak_speed_mps=12.0)
+    made = synthesize_throw(spec, CLEAN, np.random.default_rng(4))
+    assert made.truth is not None
+    rec = made.recording
+    upper = rec.elbow_m - rec.shoulder_m
+    fore = rec.hand_m - rec.elbow_m
+    cos = np.sum(upper * fore, axis=1) / (
+        np.linalg.norm(upper, axis=1) * np.linalg.norm(fore, axis=1)
+    )
+    flexion = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    t_end = _t_fast(CLEAN, spec) + made.truth.duration_s
+    at_end = int(np.argmin(np.abs(rec.t_s - t_end)))
+    # the end of the fast phase is the extension's end: the flexion asked for, its least
+    assert flexion[at_end] == pytest.approx(elbow_deg, abs=0.05)
+    fast = (rec.t_s >= _t_fast(CLEAN, spec)) & (rec.t_s <= t_end)
+    assert flexion[fast].min() == pytest.approx(elbow_deg, abs=0.05)
+
+
 def test_marker_clusters_off_the_bone_are_a_constant_offset() -> None:
     offset_deg = (2.0, -3.0, 4.0)
     shifted = dataclasses.replace(
@@ -240,8 +260,14 @@ def test_families_draw_their_parameter_sizes_rates_and_speeds() -> None:
                 assert 2.0 <= angle <= 6.0
             if family == "slow_fast":
                 assert person.speed_range_mps in ((3.0, 5.0), (14.0, 18.0))
+            if family == "bent_elbow":
+                assert 10.0 <= math.degrees(style.release_elbow_rad) <= 35.0
+            else:
+                assert style.release_elbow_rad == ThrowSpec().release_elbow_rad
             for throw in throws:
                 assert throw.truth is not None and throw.throw is not None
+                if family != "bent_elbow":  # only that family varies it
+                    assert throw.throw.release_elbow_rad == ThrowSpec().release_elbow_rad
                 requested = throw.throw.peak_speed_mps
                 assert low <= requested <= high
                 assert throw.truth.peak_speed_mps == pytest.approx(requested, rel=0.03)
@@ -325,6 +351,7 @@ def test_bad_throw_specs_name_the_field() -> None:
         (ThrowSpec(shoulder_travel_m=-0.1), "shoulder_travel_m"),
         (ThrowSpec(peak_speed_mps=0.0), "peak_speed_mps"),
         (ThrowSpec(excursion=0.0), "excursion"),
+        (ThrowSpec(release_elbow_rad=-0.1), "release_elbow_rad"),
     ):
         with pytest.raises(ValueError, match=field):
             synthesize_throw(bad, CLEAN, rng)

@@ -37,6 +37,7 @@ from throwopt.operator.config import DetectorConfig
 from throwopt.operator.recording import Recording
 from throwopt.operator.synthetic_families import (
     FAMILIES,
+    NON_THROW_STREAM,
     FamilyOperator,
     draw_operator,
     family_non_throws,
@@ -273,7 +274,7 @@ def evaluate_families(
         out["all_families"]["calibrated"] = _row(all_calibrated)
         samples, configs = [], []
         for k, (person, own) in enumerate(calibrated_mixed):
-            rng = np.random.default_rng([seed, len(FAMILIES) + 1, k])
+            rng = np.random.default_rng([seed, NON_THROW_STREAM + 1, k])
             for kind in ALL_NON_THROW_KINDS:
                 samples.append(synthesize_non_throw(kind, person.operator, rng, style=person.style))
                 configs.append(own)

@@ -25,7 +25,11 @@ The families (:data:`FAMILIES`) and the parameter that makes each:
   elbow and hand markers 0.5-2 cm off the joint centres (``elbow_marker_offset_m``,
   ``hand_marker_offset_m``);
 * ``slow_fast``: gentle tossers (3-5 m/s) and hard throwers (14-18 m/s), half each;
-* ``mixed``: many styles and sizes, each operator a random combination of the above.
+* ``mixed``: many styles and sizes, each operator a random combination of the above (but
+  ``bent_elbow``);
+* ``bent_elbow``: the elbow's extension ends at ``ThrowSpec.release_elbow_rad`` = 10-35 deg of
+  flexion (the other families: 8.6 deg; the real pitches of ``shared/data/mocap``: 19-34 deg),
+  one clock.
 
 Every family but ``slow_fast`` draws each operator's speed range within 3-18 m/s (its low end
 3-10 m/s, its high end at least 4 m/s above, at most 18). Sets are seeded
@@ -61,6 +65,7 @@ from throwopt.operator.synthetic_throw import synthesize_throw
 
 __all__ = [
     "FAMILIES",
+    "NON_THROW_STREAM",
     "FamilyOperator",
     "FamilySession",
     "draw_operator",
@@ -82,7 +87,15 @@ FAMILIES = (
     "marker_offset",
     "slow_fast",
     "mixed",
+    "bent_elbow",
 )
+#: Streams of the non-throw sets (:func:`family_non_throws`, and the calibrated operators' in
+#: ``throwopt.benchmarks.detect_families``): fixed, so that a family added to
+#: :data:`FAMILIES` leaves them as they are.
+NON_THROW_STREAM = 8
+#: The release elbow of every family but ``bent_elbow`` [rad] (not varied: the other families'
+#: throws stay as they were drawn before it).
+_DEFAULT_RELEASE_ELBOW_RAD = ThrowSpec().release_elbow_rad
 #: Peak hand speeds the families span [m/s].
 MIN_SPEED_MPS, MAX_SPEED_MPS = 3.0, 18.0
 #: Still arm at the start of the later recordings of a practice session [s].
@@ -137,6 +150,8 @@ def _style(family: str, rng: np.random.Generator) -> dict[str, float | str]:
         }
     if family == "trunk_carry":
         return {"shoulder_travel_m": float(rng.uniform(0.1, 0.3))}
+    if family == "bent_elbow":
+        return {"release_elbow_rad": float(np.radians(rng.uniform(10.0, 35.0)))}
     if family == "mixed":
         path = str(rng.choice(["one_clock", "distal_lag", "straight_line", "curved_path"]))
         style = _style(path, rng)
@@ -202,6 +217,9 @@ def draw_throw(person: FamilyOperator, rng: np.random.Generator) -> ThrowSpec:
         path_bow_m=_jitter(rng, style.path_bow_m),
         shoulder_travel_m=_jitter(rng, style.shoulder_travel_m),
         excursion=min(1.0, 0.6 + speed / 15.0),
+        release_elbow_rad=style.release_elbow_rad
+        if style.release_elbow_rad == _DEFAULT_RELEASE_ELBOW_RAD
+        else _jitter(rng, style.release_elbow_rad),
     )
 
 
@@ -333,7 +351,7 @@ def family_non_throws(
 ) -> list[SyntheticRecording]:
     """Seeded: ``n_each`` of each non-throw kind, by operators of the ``mixed`` family (sizes,
     rates, marker offsets; a rehearsal in the operator's own throwing style)."""
-    rng = np.random.default_rng([seed, len(FAMILIES)])
+    rng = np.random.default_rng([seed, NON_THROW_STREAM])
     out = []
     for kind in kinds:
         for _ in range(n_each):

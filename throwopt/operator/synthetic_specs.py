@@ -115,6 +115,9 @@ class ThrowSpec:
         excursion: Scale of the fast phase's joint excursion: the cocked pose is
             ``release + excursion * (cocked - release)`` (1: the full overhand wind-up; gentle
             tosses use less).
+        release_elbow_rad: Elbow flexion at the end of the fast phase [rad] (0 = straight; the
+            default 0.15 rad is 8.6 deg; the real pitches of ``shared/data/mocap`` end their
+            extension at 19-34 deg).
     """
 
     azimuth_deg: float = 0.0
@@ -129,6 +132,7 @@ class ThrowSpec:
     path_bow_angle_deg: float = 0.0
     shoulder_travel_m: float = 0.0
     excursion: float = 1.0
+    release_elbow_rad: float = 0.15
 
 
 @dataclass(frozen=True, slots=True)

@@ -98,6 +98,8 @@ def _check(throw: ThrowSpec) -> None:
         problems.append(f"shoulder_travel_m={throw.shoulder_travel_m} m must be within [0, 0.6]")
     if not (0.2 <= throw.excursion <= 1.2):
         problems.append(f"excursion={throw.excursion} must be within [0.2, 1.2]")
+    if not (0.0 <= throw.release_elbow_rad <= 1.0):
+        problems.append(f"release_elbow_rad={throw.release_elbow_rad} must be within [0, 1]")
     if problems:
         raise ValueError("ThrowSpec: " + "; ".join(problems))
 
@@ -139,7 +141,7 @@ def synthesize_throw(
     _check(throw)
     hanging = np.zeros(4)
     cocked = np.array([2.5, 0.25, throw.cocked_yaw_rad, 1.9])
-    release = np.array([throw.release_pitch_rad, 0.1, -0.1, 0.15])
+    release = np.array([throw.release_pitch_rad, 0.1, -0.1, throw.release_elbow_rad])
     if throw.excursion != 1.0:
         cocked = release + throw.excursion * (cocked - release)
     rest = np.array([0.3, 0.05, 0.0, 0.3])
