@@ -220,16 +220,19 @@ def select_model(
     ]
     passing = [item for item in tried if _is_better(_held_out(item[2]), reference, margin)]
     in_time: list[tuple[str, float, int]] = []
+    # the timely scores already known (by model name), so the timing step does not run the
+    # detector over the practice throws again for the model it keeps
+    timely_of: dict[str, tuple[float, int]] = {}
     if passing:
         # and no worse in time: a model whose forecasts are better but later leaves a plan
         # less time (a lagging elbow's one clock: its first forecasts 9-15 ms before the peak)
-        reference_in_time = timely(targets, config, current)
-        in_time.append(("current", *reference_in_time))
+        timely_of["current"] = timely(targets, config, current)
+        in_time.append(("current", *timely_of["current"]))
         no_later = []
         for item in passing:
-            trial = timely(targets, dataclasses.replace(config, **item[1]), item[2])
-            in_time.append((item[0], *trial))
-            if _is_no_later(trial, reference_in_time):
+            timely_of[item[0]] = timely(targets, dataclasses.replace(config, **item[1]), item[2])
+            in_time.append((item[0], *timely_of[item[0]]))
+            if _is_no_later(timely_of[item[0]], timely_of["current"]):
                 no_later.append(item)
         passing = no_later
     winner = min(passing, key=lambda item: _held_out(item[2])[0]) if passing else None
@@ -246,7 +249,8 @@ def select_model(
     ]
     if not timed:
         return ModelSelection(kept, correction, tuple(trials), (), tuple(in_time))
-    on_time = timely(targets, model, correction)
+    kept_name = "current" if winner is None else winner[0]
+    on_time = timely_of[kept_name] if kept_name in timely_of else timely(targets, model, correction)
     scored = [
         (item, timely(targets, dataclasses.replace(model, **item[1]), item[2])) for item in timed
     ]
